@@ -1,0 +1,38 @@
+# Front door: `make demo` runs the main demo, `make test` runs the tests.
+# Both create .venv/ on first use (idempotent; re-installs only when pyproject.toml changes).
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+# Single-host runs: DDS over shared memory only (see README, "Networking").
+export FASTDDS_BUILTIN_TRANSPORTS ?= SHM
+export MPLBACKEND ?= Agg
+
+.PHONY: venv demo test test-fast lint bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade "pip>=24"
+	$(PY) -m pip install --quiet -e ".[ros,sim,perception,eval,dev]"
+	touch $(STAMP)
+
+demo: venv
+	$(PY) -m emp_core.demo_main --out demo_output
+
+test: venv
+	$(PY) -m pytest -q
+
+test-fast: venv
+	$(PY) -m pytest -q -m "not ros"
+
+lint: venv
+	$(VENV)/bin/ruff check .
+
+bench: venv
+	$(PY) -m benchmarks.lasa_table1 --quick
+
+clean:
+	rm -rf $(VENV) demo_output .pytest_cache
