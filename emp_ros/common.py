@@ -1,0 +1,103 @@
+"""Shared rclpy plumbing for every EMP node: process set-up, QoS profiles, main runner.
+
+Keep node files thin: they convert messages to arrays, call the core, and convert back.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+__all__ = [
+    "configure_single_host_transport",
+    "sensor_qos",
+    "command_qos",
+    "latched_qos",
+    "run_node",
+]
+
+
+def configure_single_host_transport() -> None:
+    """Default Fast DDS to shared-memory transport only (no traffic on the network interface).
+
+    Respects a value the user already set (multi-host use: ``FASTDDS_BUILTIN_TRANSPORTS=DEFAULT``).
+    Must run before ``rclpy.init``.
+    """
+    os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
+
+
+def sensor_qos(depth: int = 5):
+    """Best-effort, shallow, volatile: high-rate measurements (poses, joint states, images)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.BEST_EFFORT,
+        history=HistoryPolicy.KEEP_LAST,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def command_qos(depth: int = 1):
+    """Reliable keep-last: commands (torques, twists, gripper)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        history=HistoryPolicy.KEEP_LAST,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def latched_qos(depth: int = 1):
+    """Reliable transient-local: slow-changing state a late joiner must still get (status, scene)."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+
+    return QoSProfile(
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE,
+        history=HistoryPolicy.KEEP_LAST,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = None,
+             multithreaded: bool = False) -> int:
+    """Initialise rclpy with ``argv`` (standard ``--ros-args``), spin the node, shut down cleanly.
+
+    Returns a process exit code: 0 on Ctrl-C / external shutdown, 1 on an exception raised
+    while constructing or spinning the node (the error is logged, not swallowed).
+    """
+    configure_single_host_transport()
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+
+    args = list(sys.argv if argv is None else argv)
+    rclpy.init(args=args)
+    node = None
+    executor = MultiThreadedExecutor(num_threads=2) if multithreaded else SingleThreadedExecutor()
+    code = 0
+    try:
+        node = node_factory()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # noqa: BLE001 - report and exit non-zero
+        if node is not None:
+            node.get_logger().fatal(f"{type(exc).__name__}: {exc}")
+        else:
+            print(f"[fatal] {type(exc).__name__}: {exc}", file=sys.stderr)
+        code = 1
+    finally:
+        executor.shutdown()
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
