@@ -1,0 +1,145 @@
+"""Gaussian mixtures: the value object shared by clustering, LPV-DS and elastic editing.
+
+A mixture of K Gaussians in R^d:
+
+* ``priors`` (K,), positive, sum to 1,
+* ``means`` (K, d),
+* ``covariances`` (K, d, d), symmetric positive definite.
+
+For an ordered mixture (see :func:`emp_core.gmm.fit_damm`) component k is the k-th
+segment along the demonstration, component K-1 the one nearest the attractor.
+
+The scheduling function of an LPV-DS is the posterior
+``gamma_k(x) = pi_k N(x | mu_k, Sigma_k) / sum_j pi_j N(x | mu_j, Sigma_j)``,
+computed with log-sum-exp so it is finite far from every Gaussian.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+
+from .exceptions import InvalidInputError
+
+__all__ = ["GaussianMixture"]
+
+
+def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
+    arr = np.array(a, dtype=float, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class GaussianMixture:
+    """K Gaussians in R^d with priors; see the module docstring for shapes.
+
+    Inputs are copied and validated (shapes, finiteness, priors > 0 summing to 1 within
+    1e-6 -- they are renormalised --, covariances symmetrised and checked positive
+    definite). Stored arrays are read-only. Precomputed Cholesky factors make
+    :meth:`posterior` cheap.
+    """
+
+    priors: NDArray[np.float64]
+    means: NDArray[np.float64]
+    covariances: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        pri = np.array(self.priors, dtype=float)
+        mu = np.array(self.means, dtype=float)
+        cov = np.array(self.covariances, dtype=float)
+        if mu.ndim != 2:
+            raise InvalidInputError(f"Expected means with shape (K, d), got {mu.shape}")
+        K, d = mu.shape
+        if K < 1:
+            raise InvalidInputError("Expected at least one Gaussian")
+        if pri.shape != (K,):
+            raise InvalidInputError(f"Expected priors with shape ({K},), got {pri.shape}")
+        if cov.shape != (K, d, d):
+            raise InvalidInputError(f"Expected covariances with shape ({K}, {d}, {d}), got {cov.shape}")
+        for nm, a in (("priors", pri), ("means", mu), ("covariances", cov)):
+            if not np.all(np.isfinite(a)):
+                raise InvalidInputError(f"Expected finite mixture {nm}")
+        if np.any(pri <= 0.0):
+            raise InvalidInputError("Expected strictly positive priors")
+        if abs(pri.sum() - 1.0) > 1e-6:
+            raise InvalidInputError(f"Expected priors summing to 1, got {pri.sum():.8g}")
+        pri = pri / pri.sum()
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        try:
+            chol = np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError as exc:
+            raise InvalidInputError("Expected positive definite covariances") from exc
+        object.__setattr__(self, "priors", _readonly(pri))
+        object.__setattr__(self, "means", _readonly(mu))
+        object.__setattr__(self, "covariances", _readonly(cov))
+        # log pi_k - 0.5 log det Sigma_k - d/2 log 2 pi
+        logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+        object.__setattr__(self, "_log_norm", _readonly(np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi)))
+        object.__setattr__(self, "_chol_inv", _readonly(np.linalg.inv(chol)))
+
+    @property
+    def n_components(self) -> int:
+        return int(self.means.shape[0])
+
+    @property
+    def dim(self) -> int:
+        return int(self.means.shape[1])
+
+    def log_joint(self, X: npt.ArrayLike) -> NDArray[np.float64]:
+        """(N, K) values of log(pi_k N(x_n | mu_k, Sigma_k)) for points X (N, d)."""
+        arr = np.asarray(X, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != self.dim:
+            raise InvalidInputError(f"Expected points with shape (N, {self.dim}), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise InvalidInputError("Expected finite points")
+        return self._log_joint(arr)
+
+    def _log_joint(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        # whitened differences: L_k^-1 (x - mu_k), shape (N, K, d)
+        diff = X[:, None, :] - self.means[None, :, :]
+        z = np.einsum("kij,nkj->nki", self._chol_inv, diff)  # type: ignore[attr-defined]
+        return self._log_norm[None, :] - 0.5 * np.sum(z * z, axis=2)  # type: ignore[attr-defined]
+
+    def posterior(self, X: npt.ArrayLike) -> NDArray[np.float64]:
+        """(N, K) responsibilities gamma_k(x_n) of points X (N, d); rows sum to 1."""
+        arr = np.asarray(X, dtype=float)
+        if arr.ndim == 1:
+            raise InvalidInputError(f"Expected points with shape (N, {self.dim}); use posterior_one for (d,)")
+        return self._posterior(np.asarray(self.log_joint(arr)))
+
+    def posterior_one(self, x: npt.ArrayLike) -> NDArray[np.float64]:
+        """(K,) responsibilities of one point x (d,)."""
+        arr = np.asarray(x, dtype=float)
+        if arr.shape != (self.dim,):
+            raise InvalidInputError(f"Expected point with shape ({self.dim},), got {arr.shape}")
+        return self.posterior(arr[None, :])[0]
+
+    @staticmethod
+    def _posterior(logj: NDArray[np.float64]) -> NDArray[np.float64]:
+        m = np.max(logj, axis=1, keepdims=True)
+        w = np.exp(logj - m)
+        return w / np.sum(w, axis=1, keepdims=True)
+
+    def _posterior_unchecked(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Hot-loop version of :meth:`posterior` (no checks)."""
+        return self._posterior(self._log_joint(X))
+
+    def to_dict(self) -> dict[str, list]:
+        """Plain-list representation (for YAML/JSON files)."""
+        return {
+            "priors": self.priors.tolist(),
+            "means": self.means.tolist(),
+            "covariances": self.covariances.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GaussianMixture:
+        try:
+            return cls(priors=np.asarray(d["priors"]), means=np.asarray(d["means"]),
+                       covariances=np.asarray(d["covariances"]))
+        except KeyError as exc:
+            raise InvalidInputError(f"Mixture dictionary lacks key {exc}") from exc
