@@ -20,7 +20,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: venv
-	$(PY) -m emp_core.demo_main --out demo_output
+	$(PY) -m emp_ros.demo --out demo_output
 
 test: venv
 	$(PY) -m pytest -q

@@ -1,0 +1,322 @@
+"""SE(3) LPV-DS policy: a position LPV-DS and a quaternion DS, learned from ONE demonstration.
+
+``Se3Policy.fit(demo)`` clusters the demonstration (ordered, directionality-aware
+mixture), learns the position DS (P-QLF + A_k) and the orientation DS (tangent-space
+mixture at the attractor + A_k), and certifies both; a policy that fails its own
+certificate is never returned.
+
+``velocity(pose)`` gives the desired linear velocity [m/s] and angular velocity [rad/s],
+both expressed in the base frame (the frame of the demonstration).
+
+Files: :meth:`Se3Policy.save` writes a versioned ``.npz`` (plain arrays plus a JSON
+header, loadable with ``numpy.load(path, allow_pickle=False)``); the layout is in
+:data:`FILE_FORMAT`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+
+from .certificate import CertificateReport, certify
+from .demo import Demonstration
+from .exceptions import CertificateError, DemonstrationError, PolicyFileError
+from .lpvds import LpvDs, fit_lpvds
+from .mixture import GaussianMixture
+from .quaternion_ds import QuaternionDs, fit_quaternion_ds
+from .rotations import check_pose, quat_multiply, quaternion_distance, quaternion_from_rotvec
+
+__all__ = ["Se3Policy", "RolloutResult", "FILE_FORMAT", "FILE_VERSION"]
+
+FILE_VERSION = 1
+FILE_FORMAT = """\
+emp-se3-policy, version 1 (.npz, no pickles):
+  header              () str   JSON: {"format": "emp-se3-policy", "version": 1, "orientation_dt": s, "meta": {...}}
+  pos_priors          (K,)     position mixture priors
+  pos_means           (K,3)    [m], base frame
+  pos_covariances     (K,3,3)  [m^2]
+  pos_A               (K,3,3)  [1/s]
+  pos_P               (3,3)    Lyapunov matrix (trace-normalised)
+  pos_attractor       (3,)     [m]
+  ori_priors          (K,)
+  ori_means           (K,3)    chart coordinates at the orientation attractor [rad]
+  ori_covariances     (K,3,3)
+  ori_A               (K,3,3)  [1/s]
+  ori_attractor       (4,)     unit quaternion (x, y, z, w), w >= 0
+"""
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """Integrated trajectory of a policy.
+
+    poses : (M, 7) poses along the rollout, base frame.
+    t : (M,) [s].
+    converged : True when position and orientation errors fell below the tolerances.
+    position_error : final |x - x*| [m]; orientation_error : final angle to q* [rad].
+    status : "converged", "max_steps" or "diverged".
+    """
+
+    poses: NDArray[np.float64]
+    t: NDArray[np.float64]
+    converged: bool
+    position_error: float
+    orientation_error: float
+    status: str
+
+
+@dataclass(frozen=True, eq=False)
+class Se3Policy:
+    """Position LPV-DS + quaternion DS (see module docstring).
+
+    Parameters
+    ----------
+    position : LpvDs
+    orientation : QuaternionDs
+    orientation_dt : float
+        Look-ahead step [s] used to turn the orientation DS into an angular velocity
+        (``omega = rotvec(q_next q^-1) / dt``).
+    meta : dict
+        Free-form JSON-serialisable provenance (source demo, K, timings...).
+    """
+
+    position: LpvDs
+    orientation: QuaternionDs
+    orientation_dt: float = 0.01
+    meta: dict[str, Any] = field(default_factory=dict, compare=False)
+
+    # ------------------------------------------------------------------ learning
+    @classmethod
+    def fit(
+        cls,
+        demo: Demonstration,
+        *,
+        n_components: int | None = None,
+        p_method: str = "gmm",
+        seed: int = 0,
+        orientation_dt: float = 0.01,
+        certify_samples: int = 400,
+    ) -> Se3Policy:
+        """Learn a certified policy from one (preprocessed) demonstration.
+
+        Parameters
+        ----------
+        demo : Demonstration
+            3D demonstration in the base frame; use :func:`emp_core.preprocess.preprocess`
+            first for raw recordings.
+        n_components : int or None
+            Number of Gaussians; None picks it automatically.
+        p_method : {"gmm", "convex", "baseline"}
+            P-QLF formulation of the position DS.
+        seed : int
+            Seed of the clustering (results are deterministic).
+
+        Raises
+        ------
+        DemonstrationError
+            Planar demonstrations (use :mod:`emp_core.lpvds` directly for 2D data).
+        CertificateError
+            The learned policy fails its own certificate (never returned).
+        """
+        from .gmm import fit_damm
+
+        if demo.dim != 3:
+            raise DemonstrationError("Se3Policy needs a 3D demonstration")
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        x = np.asarray(demo.positions)
+        xdot = demo.velocities()
+        clustering = fit_damm(x, xdot, n_components=n_components, seed=seed)
+        timings["clustering_s"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        pos = fit_lpvds(x, xdot, clustering.mixture, attractor=x[-1], p_method=p_method,
+                        labels=clustering.labels)
+        timings["position_ds_s"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        ori = fit_quaternion_ds(np.asarray(demo.quaternions), np.asarray(demo.t), clustering.labels)
+        timings["orientation_ds_s"] = time.perf_counter() - t2
+        meta = {
+            "demo": demo.name,
+            "n_components": int(clustering.mixture.n_components),
+            "p_method": p_method,
+            "seed": seed,
+            "timings": timings,
+        }
+        policy = cls(position=pos, orientation=ori, orientation_dt=orientation_dt, meta=meta)
+        report = policy.certify(n_samples=certify_samples)
+        if not report.ok:
+            raise CertificateError("learned policy failed its certificate: " + report.summary())
+        return policy
+
+    def certify(self, **kwargs: Any) -> CertificateReport:
+        """Stability certificate of this policy (see :func:`emp_core.certificate.certify`)."""
+        return certify(self, **kwargs)
+
+    # ------------------------------------------------------------------ evaluation
+    @property
+    def n_components(self) -> int:
+        return int(self.position.mixture.n_components)
+
+    @property
+    def attractor_pose(self) -> NDArray[np.float64]:
+        """(7,) target pose (x*, q*)."""
+        return np.concatenate([np.asarray(self.position.attractor), np.asarray(self.orientation.attractor)])
+
+    def velocity(self, pose: npt.ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Desired (linear velocity (3,) [m/s], angular velocity (3,) [rad/s]) at ``pose`` (7,).
+
+        Both are expressed in the base frame. The pose quaternion is normalised.
+        """
+        p = check_pose(pose)
+        return self._velocity(p)
+
+    def _velocity(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Unchecked :meth:`velocity` for the control loop (p: (7,), unit quaternion)."""
+        v = self.position._velocity(p[:3])
+        w = self.orientation._angular_velocity(p[3:], self.orientation_dt)
+        return v, w
+
+    def rollout(
+        self,
+        start_pose: npt.ArrayLike,
+        *,
+        dt: float = 0.01,
+        max_steps: int = 5000,
+        position_tol: float = 1e-3,
+        orientation_tol: float = np.deg2rad(0.5),
+        max_speed: float | None = None,
+    ) -> RolloutResult:
+        """Integrate the policy from ``start_pose`` (7,) with explicit Euler steps of ``dt`` [s].
+
+        Positions: ``x += f(x) dt``; orientations: ``q <- exp(omega dt) q`` (base-frame
+        omega, as a robot executes it). Stops when both errors are below the tolerances
+        (``status="converged"``), after ``max_steps``, or when the state stops being finite.
+        ``max_speed`` [m/s] optionally saturates the linear velocity, as a controller would.
+        """
+        p = check_pose(start_pose)
+        if dt <= 0 or not np.isfinite(dt):
+            raise ValueError(f"Expected dt > 0, got {dt}")
+        x_att = np.asarray(self.position.attractor)
+        q_att = np.asarray(self.orientation.attractor)
+        poses = [p.copy()]
+        status = "max_steps"
+        for _ in range(int(max_steps)):
+            v, w = self._velocity(p)
+            if max_speed is not None:
+                s = np.linalg.norm(v)
+                if s > max_speed:
+                    v = v * (max_speed / s)
+            p = p.copy()
+            p[:3] = p[:3] + v * dt
+            q = quat_multiply(quaternion_from_rotvec(w * dt), p[3:])
+            p[3:] = q / np.linalg.norm(q)
+            if not np.all(np.isfinite(p)):
+                status = "diverged"
+                break
+            poses.append(p)
+            if (np.linalg.norm(p[:3] - x_att) < position_tol
+                    and quaternion_distance(p[3:], q_att) < orientation_tol):
+                status = "converged"
+                break
+        arr = np.asarray(poses)
+        last = arr[-1]
+        return RolloutResult(
+            poses=arr,
+            t=np.arange(arr.shape[0]) * dt,
+            converged=status == "converged",
+            position_error=float(np.linalg.norm(last[:3] - x_att)) if np.all(np.isfinite(last)) else float("inf"),
+            orientation_error=float(quaternion_distance(last[3:], q_att)) if np.all(np.isfinite(last)) else float("inf"),
+            status=status,
+        )
+
+    # ------------------------------------------------------------------ files
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The file payload (see :data:`FILE_FORMAT`)."""
+        pos, ori = self.position, self.orientation
+        header = {"format": "emp-se3-policy", "version": FILE_VERSION,
+                  "orientation_dt": self.orientation_dt, "meta": self.meta}
+        return {
+            "header": np.array(json.dumps(header, default=_json_default)),
+            "pos_priors": np.asarray(pos.mixture.priors),
+            "pos_means": np.asarray(pos.mixture.means),
+            "pos_covariances": np.asarray(pos.mixture.covariances),
+            "pos_A": np.asarray(pos.A),
+            "pos_P": np.asarray(pos.P),
+            "pos_attractor": np.asarray(pos.attractor),
+            "ori_priors": np.asarray(ori.mixture.priors),
+            "ori_means": np.asarray(ori.mixture.means),
+            "ori_covariances": np.asarray(ori.mixture.covariances),
+            "ori_A": np.asarray(ori.A),
+            "ori_attractor": np.asarray(ori.attractor),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, NDArray]) -> Se3Policy:
+        """Inverse of :meth:`to_arrays`; raises PolicyFileError on malformed content."""
+        try:
+            header = json.loads(str(arrays["header"]))
+            if header.get("format") != "emp-se3-policy":
+                raise PolicyFileError(f"not an emp-se3-policy file (format={header.get('format')!r})")
+            if int(header.get("version", -1)) != FILE_VERSION:
+                raise PolicyFileError(f"unsupported policy file version {header.get('version')}")
+            pos = LpvDs(
+                mixture=GaussianMixture(arrays["pos_priors"], arrays["pos_means"], arrays["pos_covariances"]),
+                A=np.asarray(arrays["pos_A"], dtype=float),
+                attractor=np.asarray(arrays["pos_attractor"], dtype=float),
+                P=np.asarray(arrays["pos_P"], dtype=float),
+            )
+            ori = QuaternionDs(
+                mixture=GaussianMixture(arrays["ori_priors"], arrays["ori_means"], arrays["ori_covariances"]),
+                A=np.asarray(arrays["ori_A"], dtype=float),
+                attractor=np.asarray(arrays["ori_attractor"], dtype=float),
+            )
+        except KeyError as exc:
+            raise PolicyFileError(f"policy file lacks array {exc}") from exc
+        except (ValueError, TypeError, json.JSONDecodeError) as exc:
+            if isinstance(exc, PolicyFileError):
+                raise
+            raise PolicyFileError(f"malformed policy file: {exc}") from exc
+        return cls(position=pos, orientation=ori, orientation_dt=float(header.get("orientation_dt", 0.01)),
+                   meta=dict(header.get("meta", {})))
+
+    def save(self, path: str | Path) -> Path:
+        """Write the policy to ``path`` (``.npz``); returns the path written."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(".npz")
+        np.savez(path, **self.to_arrays())
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, *, verify: bool = True) -> Se3Policy:
+        """Read a policy file; with ``verify`` (default) the certificate must pass."""
+        path = Path(path)
+        if not path.is_file():
+            raise PolicyFileError(f"policy file not found: {path}")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+            raise PolicyFileError(f"cannot read policy file {path}: {exc}") from exc
+        policy = cls.from_arrays(arrays)
+        if verify:
+            report = policy.certify()
+            if not report.ok:
+                raise CertificateError(f"policy file {path} fails its certificate: {report.summary()}")
+        return policy
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
