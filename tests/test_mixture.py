@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+from scipy.stats import multivariate_normal
+
+from emp_core.exceptions import InvalidInputError
+from emp_core.mixture import GaussianMixture
+
+
+def random_mixture(rng, K=4, d=3):
+    mu = rng.normal(size=(K, d))
+    A = rng.normal(size=(K, d, d))
+    cov = A @ np.swapaxes(A, 1, 2) + 0.1 * np.eye(d)
+    pri = rng.random(K) + 0.1
+    return GaussianMixture(pri / pri.sum(), mu, cov)
+
+
+def test_posterior_matches_scipy_and_is_finite_far_away():
+    rng = np.random.default_rng(0)
+    g = random_mixture(rng)
+    X = rng.normal(size=(20, 3))
+    ref = np.stack([g.priors[k] * multivariate_normal(g.means[k], g.covariances[k]).pdf(X)
+                    for k in range(g.n_components)], axis=1)
+    ref /= ref.sum(axis=1, keepdims=True)
+    assert np.allclose(g.posterior(X), ref, atol=1e-12)
+    far = g.posterior(np.full((1, 3), 1e4))
+    assert np.all(np.isfinite(far)) and far.sum() == pytest.approx(1.0)
+    assert np.allclose(g.posterior_one(X[0]), ref[0], atol=1e-12)
+
+
+def test_arrays_copied_and_read_only():
+    rng = np.random.default_rng(1)
+    mu = rng.normal(size=(2, 3))
+    cov = np.stack([np.eye(3)] * 2)
+    g = GaussianMixture(np.array([0.5, 0.5]), mu, cov)
+    mu[0, 0] = 99.0
+    assert g.means[0, 0] != 99.0
+    with pytest.raises(ValueError):
+        g.means[0, 0] = 1.0
+    g2 = GaussianMixture.from_dict(g.to_dict())
+    assert np.allclose(g2.covariances, g.covariances)
+
+
+def test_bad_mixtures_rejected():
+    eye = np.stack([np.eye(2)] * 2)
+    with pytest.raises(InvalidInputError, match="priors summing to 1"):
+        GaussianMixture(np.array([0.5, 0.6]), np.zeros((2, 2)), eye)
+    with pytest.raises(InvalidInputError, match="positive definite"):
+        GaussianMixture(np.array([0.5, 0.5]), np.zeros((2, 2)), np.stack([np.eye(2), -np.eye(2)]))
+    with pytest.raises(InvalidInputError, match="finite"):
+        GaussianMixture(np.array([0.5, 0.5]), np.array([[np.nan, 0], [0, 0]]), eye)
+    with pytest.raises(InvalidInputError, match="shape"):
+        GaussianMixture(np.array([1.0]), np.zeros((1, 2)), np.eye(2))
+    g = GaussianMixture(np.array([0.5, 0.5]), np.zeros((2, 2)), eye)
+    with pytest.raises(InvalidInputError, match="shape \\(N, 2\\)"):
+        g.posterior(np.zeros((3, 3)))
