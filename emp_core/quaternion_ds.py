@@ -1,0 +1,556 @@
+"""Orientation dynamical system of the SE(3) LPV-DS, in the tangent space at the attractor.
+
+Following Sun & Figueroa, "SE(3) Linear Parameter Varying Dynamical Systems for Globally
+Asymptotically Stable End-Effector Control" (IROS 2024) and the appendix of the Elastic
+Motion Policy paper, an orientation q (unit quaternion (x, y, z, w)) is represented by its
+chart coordinates at the attractor q* (see :mod:`emp_core.riemannian`):
+
+    z = B(q*)^T log_{q*}(q')  in R^3 [rad],   q' = q flipped to the hemisphere q' . q* >= 0,
+
+i.e. half the rotation vector of ``q * q*^-1`` in the world (base) frame. The DS is
+
+    zdot = sum_k gamma_k(z) A_k z,      A_k + A_k^T <= -eps I  (eps > 0, strict),
+
+with ``gamma_k`` the posterior of a K-component :class:`~emp_core.mixture.GaussianMixture`
+in the chart. ``V(z) = z^T z`` is a Lyapunov function: ``Vdot = 2 z^T zdot <= -eps V``,
+so every orientation except the exact 180 deg rotation from q* (the chart boundary)
+converges to q*. Both q and -q give the same z: the double cover is handled by the
+hemisphere choice, not by duplicating data.
+
+The robot is commanded an angular velocity ``omega`` [rad/s] **in the world/base frame**
+(``fr3_link0``): over a control period dt, ``q_next = exp(omega dt) * q`` with
+``omega = rotvec(q_next * q^-1) / dt``, where q_next is the DS step in the chart.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+
+from .exceptions import CertificateError, DemonstrationError, InvalidInputError, OptimizationError
+from .mixture import GaussianMixture
+from .riemannian import (
+    chart_from_quaternions_impl,
+    exp_map_impl,
+    tangent_basis_impl,
+)
+from .rotations import (
+    check_quaternion,
+    check_quaternions,
+    quat_multiply,
+    quaternion_from_rotvec,
+)
+
+__all__ = ["QuaternionDs", "fit_quaternion_ds", "rollout_orientation"]
+
+#: Default LMI margin eps [1/s]: A_k + A_k^T <= -eps I, so V = z^T z decays at least
+#: as exp(-eps t).
+DEFAULT_EPS = 1e-2
+#: Default bound on the spectral norm of each A_k [1/s] (keeps the fit well-posed when a
+#: component sees nearly no motion).
+DEFAULT_MAX_NORM = 20.0
+#: Default covariance floor [rad^2] added to each orientation Gaussian's covariance
+#: (chart units; 1e-3 rad^2 ~ a chart std of 0.032 rad ~ 3.6 deg of rotation). Orientation
+#: is often nearly constant within a segment, which would otherwise give singular Gaussians
+#: and switch-like scheduling.
+DEFAULT_COV_FLOOR = 1e-3
+#: Relative slack on the LMI check after fitting: max eig(A_k + A_k^T) must be
+#: <= -(1 - LMI_CHECK_RTOL) eps (solver tolerance), and always < 0.
+LMI_CHECK_RTOL = 1e-3
+#: Largest chart step between consecutive demonstration samples [rad] before the
+#: demonstration is rejected (crosses the 180 deg boundary, or a glitch).
+MAX_CHART_JUMP = 0.25
+
+_SMALL_SIN = 1e-9
+
+
+def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
+    arr = np.array(a, dtype=float, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+def _lmi_max_eigenvalues(A: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(K,) max eigenvalue of A_k + A_k^T."""
+    return np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))[:, -1]
+
+
+def _check_dt(dt: float) -> float:
+    dtf = float(dt)
+    if not np.isfinite(dtf) or dtf <= 0.0:
+        raise InvalidInputError(f"Expected a finite time step dt > 0 [s], got {dt}")
+    return dtf
+
+
+@dataclass(frozen=True, eq=False)
+class QuaternionDs:
+    """Orientation LPV-DS in the chart at the attractor (see the module docstring).
+
+    Parameters
+    ----------
+    mixture : GaussianMixture
+        K Gaussians in the 3-D chart (coordinates z [rad]); scheduling ``gamma_k(z)``.
+    A : array-like, shape (K, 3, 3) [1/s]
+        System matrices; each must satisfy ``max eig(A_k + A_k^T) < 0``.
+    attractor : array-like, shape (4,)
+        Target orientation q* (x, y, z, w); normalised and stored with w >= 0.
+
+    Raises
+    ------
+    InvalidInputError
+        Wrong types/shapes, non-finite values, zero attractor.
+    CertificateError
+        Some A_k + A_k^T is not negative definite (the DS would not be certified stable).
+
+    Notes
+    -----
+    Arrays are copied and stored read-only. Methods without underscore check their input;
+    the ``*_impl`` methods are unchecked (unit (4,) float quaternion, dt > 0) for the
+    control loop.
+    """
+
+    mixture: GaussianMixture
+    A: NDArray[np.float64]
+    attractor: NDArray[np.float64]
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mixture, GaussianMixture):
+            raise InvalidInputError(
+                f"Expected mixture to be a GaussianMixture, got {type(self.mixture).__name__}"
+            )
+        if self.mixture.dim != 3:
+            raise InvalidInputError(
+                f"Expected a mixture in the 3-D chart, got dimension {self.mixture.dim}"
+            )
+        K = self.mixture.n_components
+        A = np.array(self.A, dtype=float)
+        if A.shape != (K, 3, 3):
+            raise InvalidInputError(
+                f"Expected A with shape ({K}, 3, 3), got array with shape {A.shape}"
+            )
+        if not np.all(np.isfinite(A)):
+            raise InvalidInputError("Expected finite system matrices A")
+        q_att = check_quaternion(self.attractor, name="attractor quaternion")
+        if q_att[3] < 0.0:
+            q_att = -q_att
+        lmi = _lmi_max_eigenvalues(A)
+        if np.any(lmi >= 0.0):
+            bad = np.flatnonzero(lmi >= 0.0).tolist()
+            raise CertificateError(
+                f"Orientation DS not stable: A_k + A_k^T not negative definite for k = {bad} "
+                f"(max eigenvalues {lmi[bad]})"
+            )
+        object.__setattr__(self, "A", _readonly(A))
+        object.__setattr__(self, "attractor", _readonly(q_att))
+        basis = tangent_basis_impl(q_att)
+        object.__setattr__(self, "_basis", _readonly(basis))
+        object.__setattr__(self, "_basis_T", _readonly(basis.T))
+        object.__setattr__(self, "_A_flat", _readonly(A.reshape(K, 9)))
+        object.__setattr__(self, "_lmi", _readonly(lmi))
+        # Hot-path scheduling: whitened residuals w = W z - c, stacked over the K Gaussians
+        # (W = blockrows L_k^-1, c = L_k^-1 mu_k), and log(pi_k) - log det L_k - 3/2 log 2 pi.
+        chol = np.linalg.cholesky(self.mixture.covariances)
+        chol_inv = np.linalg.inv(chol)
+        logdet = np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+        object.__setattr__(self, "_W", _readonly(chol_inv.reshape(3 * K, 3)))
+        object.__setattr__(
+            self, "_c", _readonly(np.einsum("kij,kj->ki", chol_inv, self.mixture.means).ravel())
+        )
+        object.__setattr__(
+            self,
+            "_log_norm",
+            _readonly(np.log(self.mixture.priors) - logdet - 1.5 * np.log(2 * np.pi)),
+        )
+
+    # ------------------------------------------------------------------ properties
+
+    @property
+    def n_components(self) -> int:
+        return self.mixture.n_components
+
+    @property
+    def lmi_max_eigenvalues(self) -> NDArray[np.float64]:
+        """(K,) max eigenvalue of ``A_k + A_k^T`` [1/s]; all strictly negative."""
+        return self._lmi  # type: ignore[attr-defined]
+
+    @property
+    def lmi_margin(self) -> float:
+        """Certified margin ``-max_k max eig(A_k + A_k^T)`` [1/s] (> 0): Vdot <= -margin V."""
+        return float(-np.max(self._lmi))  # type: ignore[attr-defined]
+
+    # ------------------------------------------------------------------ chart
+
+    def _check_q(self, q: npt.ArrayLike) -> NDArray[np.float64]:
+        return check_quaternion(q, name="orientation quaternion q")
+
+    def chart_coordinates(self, q: npt.ArrayLike) -> NDArray[np.float64]:
+        """Chart coordinates z (3,) [rad] of the orientation q (4,) (x, y, z, w), any sign."""
+        return self.chart_coordinates_impl(self._check_q(q))
+
+    def chart_coordinates_impl(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Unchecked :meth:`chart_coordinates` (q unit (4,))."""
+        return self._z_of(q)
+
+    def chart_velocities(self, Z: npt.ArrayLike) -> NDArray[np.float64]:
+        """DS velocities zdot (N, 3) [rad/s] at chart coordinates Z (N, 3) [rad]."""
+        ZZ = np.asarray(Z, dtype=float)
+        if ZZ.ndim != 2 or ZZ.shape[1] != 3:
+            raise InvalidInputError(
+                f"Expected chart coordinates with shape (N, 3), got array with shape {ZZ.shape}"
+            )
+        if not np.all(np.isfinite(ZZ)):
+            raise InvalidInputError("Expected finite chart coordinates")
+        return self._chart_velocities(ZZ)
+
+    def _chart_velocities(self, Z: NDArray[np.float64]) -> NDArray[np.float64]:
+        gamma = self.mixture.posterior(Z)  # (N, K)
+        M = (gamma @ self._A_flat).reshape(-1, 3, 3)  # type: ignore[attr-defined]
+        return np.einsum("nij,nj->ni", M, Z)
+
+    def chart_velocity(self, q: npt.ArrayLike) -> NDArray[np.float64]:
+        """DS velocity zdot (3,) [rad/s] in the chart at the orientation q (4,) (x, y, z, w)."""
+        return self.chart_velocity_impl(self._check_q(q))
+
+    def chart_velocity_impl(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Unchecked :meth:`chart_velocity`."""
+        return self._zdot(self.chart_coordinates_impl(q))
+
+    def _gamma(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(K,) posterior of one chart point z (3,); equals ``mixture.posterior``."""
+        w = self._W @ z - self._c  # type: ignore[attr-defined]
+        logj = self._log_norm - 0.5 * np.sum((w * w).reshape(-1, 3), axis=1)  # type: ignore[attr-defined]
+        e = np.exp(logj - logj.max())
+        return e / e.sum()
+
+    def _zdot(self, z: NDArray[np.float64]) -> NDArray[np.float64]:
+        return (self._gamma(z) @ self._A_flat).reshape(3, 3) @ z  # type: ignore[attr-defined]
+
+    def _z_of(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Chart coordinates of a unit q (4,), hemisphere-flipped: (theta / s) B^T q'."""
+        d = float(q @ self.attractor)
+        u = self._basis_T @ q  # type: ignore[attr-defined]
+        if d < 0.0:
+            u = -u
+            d = -d
+        s = math.sqrt(float(u @ u))
+        k = math.atan2(s, d) / s if s > _SMALL_SIN else 1.0 + s * s / 6.0
+        return k * u
+
+    # ------------------------------------------------------------------ stepping
+
+    def next_orientation(self, q: npt.ArrayLike, dt: float) -> NDArray[np.float64]:
+        """Orientation after one DS step of dt [s] from q (4,) (x, y, z, w).
+
+        ``q_next = exp_{q*}(B (z + zdot dt))`` (explicit Euler in the chart), returned with
+        the sign of q (``q_next . q >= 0``).
+        """
+        return self.next_orientation_impl(self._check_q(q), _check_dt(dt))
+
+    def next_orientation_impl(self, q: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Unchecked :meth:`next_orientation` (q unit (4,), dt > 0)."""
+        z = self._z_of(q)
+        z_next = z + dt * self._zdot(z)
+        q_next = exp_map_impl(self.attractor, self._basis @ z_next)  # type: ignore[attr-defined]
+        return -q_next if q_next @ q < 0.0 else q_next
+
+    def angular_velocity(self, q: npt.ArrayLike, dt: float) -> NDArray[np.float64]:
+        """Commanded angular velocity omega (3,) [rad/s], **world/base frame**.
+
+        ``omega = rotvec(q_next * q^-1) / dt`` with q_next = :meth:`next_orientation`, so
+        that rotating q by ``exp(omega dt)`` in the world frame (left multiplication)
+        gives q_next.
+
+        Parameters
+        ----------
+        q : array-like, shape (4,)
+            Current end-effector orientation (x, y, z, w) in the base frame, any sign.
+        dt : float
+            Control period [s], > 0.
+        """
+        return self.angular_velocity_impl(self._check_q(q), _check_dt(dt))
+
+    def angular_velocity_impl(self, q: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Unchecked :meth:`angular_velocity` (q unit (4,), dt > 0)."""
+        # With q' = e(z) * q* (hemisphere-flipped q, e(z) = (sin|z| z/|z|, cos|z|)) the step
+        # q_next * q'^-1 = e(z_next) * e(z)^-1: no product with q* needed.
+        z = self._z_of(q)
+        zx, zy, zz = z
+        nx, ny, nz = z + dt * self._zdot(z)
+        tb = math.sqrt(zx * zx + zy * zy + zz * zz)
+        ta = math.sqrt(nx * nx + ny * ny + nz * nz)
+        kb = math.sin(tb) / tb if tb > 1e-8 else 1.0 - tb * tb / 6.0
+        ka = math.sin(ta) / ta if ta > 1e-8 else 1.0 - ta * ta / 6.0
+        bx, by, bz, bw = kb * zx, kb * zy, kb * zz, math.cos(tb)
+        ax, ay, az, aw = ka * nx, ka * ny, ka * nz, math.cos(ta)
+        # r = a * conj(b) = (bw a_v - aw b_v - a_v x b_v, aw bw + a_v . b_v)
+        rx = bw * ax - aw * bx - (ay * bz - az * by)
+        ry = bw * ay - aw * by - (az * bx - ax * bz)
+        rz = bw * az - aw * bz - (ax * by - ay * bx)
+        rw = aw * bw + ax * bx + ay * by + az * bz
+        if rw < 0.0:
+            rx, ry, rz, rw = -rx, -ry, -rz, -rw
+        s = math.sqrt(rx * rx + ry * ry + rz * rz)
+        # rotation angle / sin(angle / 2) -> 2 + s^2 / 3 near the identity
+        k = 2.0 * math.atan2(s, rw) / s if s > 1e-8 else 2.0 + s * s / 3.0
+        return np.array([rx, ry, rz]) * (k / dt)
+
+    # ------------------------------------------------------------------ Lyapunov
+
+    def lyapunov(self, q: npt.ArrayLike) -> float:
+        """Lyapunov function V = z^T z [rad^2] at the orientation q (4,) (x, y, z, w)."""
+        z = self.chart_coordinates(q)
+        return float(z @ z)
+
+    def lyapunov_derivative(self, q: npt.ArrayLike) -> float:
+        """Vdot = 2 z^T zdot [rad^2/s] of the continuous-time DS at q (4,); < 0 unless q = q*."""
+        z = self.chart_coordinates(q)
+        return float(2.0 * z @ self._zdot(z))
+
+    # ------------------------------------------------------------------ files
+
+    def to_dict(self) -> dict:
+        """Plain-list representation (YAML/JSON): mixture, A (K,3,3), attractor (xyzw)."""
+        return {
+            "mixture": self.mixture.to_dict(),
+            "A": self.A.tolist(),
+            "attractor_xyzw": self.attractor.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> QuaternionDs:
+        """Inverse of :meth:`to_dict` (re-validates and re-checks the certificate)."""
+        try:
+            return cls(
+                mixture=GaussianMixture.from_dict(d["mixture"]),
+                A=np.asarray(d["A"], dtype=float),
+                attractor=np.asarray(d["attractor_xyzw"], dtype=float),
+            )
+        except KeyError as exc:
+            raise InvalidInputError(f"Orientation DS dictionary lacks key {exc}") from exc
+
+
+# ---------------------------------------------------------------------------- fitting
+
+
+def _fit_matrices(
+    Z: NDArray[np.float64],
+    Zdot: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    eps: float,
+    max_norm: float,
+) -> NDArray[np.float64]:
+    """A (K, 3, 3) with A_k + A_k^T <= -eps I, by the project's LMI solver."""
+    try:
+        from .lmi import fit_lpv_matrices
+    except ImportError:  # pragma: no cover - transitional: emp_core.lmi is being written
+        return _fit_matrices_cvxpy(Z, Zdot, gamma, eps, max_norm)
+    return np.asarray(
+        fit_lpv_matrices(Z, Zdot, gamma, np.eye(3), eps=eps, max_norm=max_norm), dtype=float
+    )
+
+
+def _fit_matrices_cvxpy(
+    Z: NDArray[np.float64],
+    Zdot: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    eps: float,
+    max_norm: float,
+) -> NDArray[np.float64]:
+    """Fallback: least squares on zdot with the LMIs as semidefinite constraints (cvxpy)."""
+    import cvxpy as cp
+
+    K = gamma.shape[1]
+    d = Z.shape[1]
+    As = [cp.Variable((d, d)) for _ in range(K)]
+    pred = sum(cp.multiply(gamma[:, [k]], Z @ As[k].T) for k in range(K))
+    cons = []
+    for Ak in As:
+        S = Ak + Ak.T
+        cons.append(0.5 * (S + S.T) << -eps * np.eye(d))
+        cons.append(cp.sigma_max(Ak) <= max_norm)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(pred - Zdot) / Z.shape[0]), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL)
+    except cp.SolverError as exc:
+        raise OptimizationError(f"Orientation LMI fit failed: {exc}") from exc
+    if prob.status not in ("optimal", "optimal_inaccurate") or any(Ak.value is None for Ak in As):
+        raise OptimizationError(f"Orientation LMI fit failed (solver status {prob.status})")
+    return np.stack([Ak.value for Ak in As])
+
+
+def fit_quaternion_ds(
+    quaternions: npt.ArrayLike,
+    t: npt.ArrayLike,
+    labels: npt.ArrayLike,
+    *,
+    attractor: npt.ArrayLike | None = None,
+    eps: float = DEFAULT_EPS,
+    max_norm: float = DEFAULT_MAX_NORM,
+    cov_floor: float = DEFAULT_COV_FLOOR,
+) -> QuaternionDs:
+    """Learn the orientation DS from one demonstration, with Gaussians from given labels.
+
+    Steps: chart coordinates ``z_n`` of the samples at the attractor (each sample flipped to
+    the attractor's hemisphere, so antipodal sign flips in the data are harmless); chart
+    velocities by finite differences of z(t) (:func:`numpy.gradient`, second order, non-uniform
+    t); one Gaussian per label with prior = share of samples, mean and covariance of that
+    component's z plus ``cov_floor * I``; ``A_k`` by :func:`emp_core.lmi.fit_lpv_matrices`
+    (least squares on zdot with ``A_k + A_k^T <= -eps I``, ``|A_k| <= max_norm``); the LMIs
+    are re-checked.
+
+    Parameters
+    ----------
+    quaternions : array-like, shape (N, 4)
+        Demonstrated orientations (x, y, z, w), base frame, any signs; normalised.
+    t : array-like, shape (N,)
+        Time stamps [s], strictly increasing.
+    labels : array-like of int, shape (N,)
+        Component index per sample (e.g. from the position clustering); K = max + 1 and
+        every component 0..K-1 must own at least one sample.
+    attractor : array-like, shape (4,), optional
+        Target orientation q* (x, y, z, w). Default: the last sample. Stored with w >= 0.
+    eps : float
+        Strict LMI margin [1/s], > 0 (default :data:`DEFAULT_EPS`).
+    max_norm : float
+        Bound on the norm of each A_k [1/s], > 0 (default :data:`DEFAULT_MAX_NORM`).
+    cov_floor : float
+        Variance [rad^2] added to every covariance, > 0 (default :data:`DEFAULT_COV_FLOOR`).
+
+    Returns
+    -------
+    QuaternionDs
+
+    Raises
+    ------
+    InvalidInputError
+        Bad shapes, non-finite values, zero quaternions, bad labels or parameters.
+    DemonstrationError
+        Non-increasing time stamps, fewer than 3 samples, or a chart jump larger than
+        :data:`MAX_CHART_JUMP` between samples (the demonstration passes 180 deg away from the
+        attractor, or has a glitch).
+    OptimizationError
+        The LMI solver failed.
+    CertificateError
+        The fitted matrices do not satisfy ``max eig(A_k + A_k^T) <= -(1 - 1e-3) eps``.
+    """
+    Q = check_quaternions(quaternions, name="quaternions")
+    n = Q.shape[0]
+    tt = np.asarray(t, dtype=float)
+    if tt.shape != (n,):
+        raise InvalidInputError(f"Expected t with shape ({n},), got array with shape {tt.shape}")
+    if not np.all(np.isfinite(tt)):
+        raise InvalidInputError("Expected finite time stamps t")
+    if n < 3:
+        raise DemonstrationError(f"Expected at least 3 samples, got {n}")
+    if np.any(np.diff(tt) <= 0.0):
+        i = int(np.argmax(np.diff(tt) <= 0.0))
+        raise DemonstrationError(
+            f"Time stamps must be strictly increasing (violated at sample {i + 1})"
+        )
+    lab_raw = np.asarray(labels)
+    if lab_raw.shape != (n,):
+        raise InvalidInputError(
+            f"Expected labels with shape ({n},), got array with shape {lab_raw.shape}"
+        )
+    if not np.issubdtype(lab_raw.dtype, np.integer):
+        if not (
+            np.all(np.isfinite(lab_raw.astype(float))) and np.all(lab_raw == np.round(lab_raw))
+        ):
+            raise InvalidInputError("Expected integer component labels")
+    lab = lab_raw.astype(int)
+    if np.any(lab < 0):
+        raise InvalidInputError("Expected non-negative component labels")
+    K = int(lab.max()) + 1
+    counts = np.bincount(lab, minlength=K)
+    if np.any(counts == 0):
+        empty = np.flatnonzero(counts == 0).tolist()
+        raise InvalidInputError(f"Every component 0..{K - 1} needs samples; empty: {empty}")
+    for nm, val in (("eps", eps), ("max_norm", max_norm), ("cov_floor", cov_floor)):
+        if not np.isfinite(float(val)) or float(val) <= 0.0:
+            raise InvalidInputError(f"Expected {nm} > 0, got {val}")
+    if float(eps) > 2.0 * float(max_norm):
+        # A_k + A_k^T <= -eps I needs |A_k| >= eps / 2
+        raise InvalidInputError(f"Expected eps <= 2 max_norm, got eps={eps}, max_norm={max_norm}")
+
+    if attractor is None:
+        q_att = Q[-1].copy()
+    else:
+        q_att = check_quaternion(attractor, name="attractor quaternion")
+    if q_att[3] < 0.0:
+        q_att = -q_att
+
+    Z = chart_from_quaternions_impl(q_att, Q)
+    jumps = np.linalg.norm(np.diff(Z, axis=0), axis=1)
+    if np.max(jumps) > MAX_CHART_JUMP:
+        i = int(np.argmax(jumps))
+        raise DemonstrationError(
+            f"Orientation jumps by {jumps[i]:.3g} rad in the chart between samples {i} and {i + 1} "
+            "(the demonstration passes 180 deg away from the attractor, or has a glitch)"
+        )
+    Zdot = np.gradient(Z, tt, axis=0)
+
+    priors = counts / n
+    means = np.stack([Z[lab == k].mean(axis=0) for k in range(K)])
+    covs = np.empty((K, 3, 3))
+    for k in range(K):
+        D = Z[lab == k] - means[k]
+        covs[k] = D.T @ D / max(counts[k], 1) + float(cov_floor) * np.eye(3)
+    mixture = GaussianMixture(priors=priors, means=means, covariances=covs)
+    gamma = mixture.posterior(Z)
+
+    A = _fit_matrices(Z, Zdot, gamma, float(eps), float(max_norm))
+    if A.shape != (K, 3, 3) or not np.all(np.isfinite(A)):
+        raise OptimizationError("Orientation LMI fit returned non-finite or mis-shaped matrices")
+    lmi = _lmi_max_eigenvalues(A)
+    limit = -(1.0 - LMI_CHECK_RTOL) * float(eps)
+    if np.any(lmi > limit):
+        bad = np.flatnonzero(lmi > limit).tolist()
+        raise CertificateError(
+            f"Fitted orientation matrices violate A_k + A_k^T <= -eps I (eps={eps}) for k = {bad}: "
+            f"max eigenvalues {lmi[bad]}"
+        )
+    return QuaternionDs(mixture=mixture, A=A, attractor=q_att)
+
+
+# ---------------------------------------------------------------------------- rollout
+
+
+def rollout_orientation(
+    ds: QuaternionDs, q0: npt.ArrayLike, dt: float, n_steps: int
+) -> NDArray[np.float64]:
+    """Integrate the commanded world-frame angular velocity as the robot would.
+
+    ``q_{k+1} = exp(omega_k dt) * q_k`` with ``omega_k = ds.angular_velocity(q_k, dt)``
+    (left multiplication: omega in the base frame).
+
+    Parameters
+    ----------
+    ds : QuaternionDs
+    q0 : array-like, shape (4,)
+        Initial orientation (x, y, z, w), normalised.
+    dt : float
+        Time step [s], > 0.
+    n_steps : int
+        Number of steps, >= 0.
+
+    Returns
+    -------
+    Q : ndarray, shape (n_steps + 1, 4)
+        Orientations (x, y, z, w), starting with q0 (normalised), sign-continuous.
+    """
+    q = check_quaternion(q0, name="initial quaternion q0")
+    dtf = _check_dt(dt)
+    if int(n_steps) != n_steps or n_steps < 0:
+        raise InvalidInputError(f"Expected a non-negative integer n_steps, got {n_steps}")
+    out = np.empty((int(n_steps) + 1, 4))
+    out[0] = q
+    for k in range(int(n_steps)):
+        omega = ds.angular_velocity_impl(q, dtf)
+        q = quat_multiply(quaternion_from_rotvec(omega * dtf), q)
+        q /= np.linalg.norm(q)
+        out[k + 1] = q
+    return out
