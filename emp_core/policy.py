@@ -181,7 +181,7 @@ class Se3Policy:
     def _velocity(self, p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Unchecked :meth:`velocity` for the control loop (p: (7,), unit quaternion)."""
         v = self.position._velocity(p[:3])
-        w = self.orientation._angular_velocity(p[3:], self.orientation_dt)
+        w = self.orientation.angular_velocity_impl(p[3:], self.orientation_dt)
         return v, w
 
     def rollout(
