@@ -19,7 +19,13 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from .exceptions import DemonstrationError
-from .rotations import check_quaternions
+from .rotations import (
+    check_quaternions,
+    quat_conjugate,
+    quat_multiply,
+    quaternion_distance,
+    rotvec_from_quaternion,
+)
 
 __all__ = ["Demonstration"]
 
@@ -104,6 +110,27 @@ class Demonstration:
     def velocities(self) -> NDArray[np.float64]:
         """(N, d) linear velocities [m/s] by central finite differences (one-sided at the ends)."""
         return np.gradient(self.positions, self.t, axis=0)
+
+    def angular_velocities(self) -> NDArray[np.float64]:
+        """(N, 3) angular velocities [rad/s] in the base (world) frame, by finite differences.
+
+        Central differences ``rotvec(q_{i+1} q_{i-1}^*) / (t_{i+1} - t_{i-1})`` inside,
+        one-sided at the ends; independent of the quaternions' signs.
+        """
+        q = self.quaternions
+        t = self.t
+        lo = np.concatenate([[0], np.arange(self.n_samples - 2), [self.n_samples - 2]])
+        hi = np.concatenate([[1], np.arange(2, self.n_samples), [self.n_samples - 1]])
+        rv = rotvec_from_quaternion(quat_multiply(q[hi], quat_conjugate(q[lo])))
+        return rv / (t[hi] - t[lo])[:, None]
+
+    def path_length(self) -> float:
+        """Length [m] of the piecewise-linear position path."""
+        return float(np.sum(np.linalg.norm(np.diff(self.positions, axis=0), axis=1)))
+
+    def rotation_angle(self) -> float:
+        """Rotation angle [rad] between the first and the last orientation, in [0, pi]."""
+        return float(quaternion_distance(self.quaternions[0], self.quaternions[-1]))
 
     @classmethod
     def from_arrays(
