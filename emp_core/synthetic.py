@@ -4,19 +4,21 @@
 frame ``fr3_link0`` of a Franka arm, sampled at ``dt``, with positions [m] and unit
 quaternions (x, y, z, w) (sign-continuous, final quaternion with w >= 0).
 
-``kind="book_placing"`` (4.6 s)
+``kind="book_placing"`` (4.6 s, 461 samples at dt = 0.01)
     Start (0.45, -0.25, 0.35) with the gripper pointing down; a curved, lifted path
-    (cubic Bezier, ~0.5 m) to a pre-placement point, then a straight 8 cm approach along
-    +x (sliding the book into a shelf) to the target (0.55, 0.20, 0.20). One
-    minimum-jerk speed profile along the whole path (peak ~0.24 m/s, like the recorded
-    book-placing demos). The orientation turns ~80 deg (75 deg about the vertical plus
-    25 deg of tilt about x), on its own minimum-jerk profile, finished when the approach
+    (quintic Bezier, 0.56 m, zero curvature where it meets the approach) to a
+    pre-placement point, then a straight 8 cm approach along +x (sliding the book into
+    a shelf) to the target (0.55, 0.20, 0.20): 0.64 m in all. One minimum-jerk speed
+    profile along the whole path (peak 0.29 m/s, like the recorded book-placing demos'
+    0.27-0.31 m/s). The orientation turns 78 deg (75 deg about the vertical, then 25 deg
+    of tilt about x), on its own minimum-jerk profile, finished when the approach
     starts. 0.2 s holds at both ends.
 ``kind="pouring"`` (6.9 s)
     Carry a bottle held from the side (gripper z along +x) from (0.45, -0.25, 0.25) to
     (0.55, 0.10, 0.32) on a lifted arc, tilt it 100 deg about the horizontal x axis
     (the gripper's approach axis) while easing 2 cm down, hold 0.5 s, and turn back upright
-    while retreating 2 cm up and back; ends upright at (0.55, 0.08, 0.32).
+    while retreating 2 cm up and back; ends upright at (0.55, 0.08, 0.32). Path 0.46 m,
+    peak speed 0.30 m/s, peak angular speed 1.8 rad/s.
 
 Human-likeness: a smooth low-frequency wobble (random 0.3-1.5 Hz sinusoids, ~3 mm and
 ~1 deg, zero at the ends of the transport phase) plus white sensor noise (0.05 mm,
@@ -24,6 +26,8 @@ Human-likeness: a smooth low-frequency wobble (random 0.3-1.5 Hz sinusoids, ~3 m
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,14 +63,12 @@ def minimum_jerk(tau: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _bezier(ctrl: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Cubic Bezier curve (len(u), 3) through 4 control points (4, 3)."""
-    u = u[:, None]
-    return (
-        (1 - u) ** 3 * ctrl[0]
-        + 3 * (1 - u) ** 2 * u * ctrl[1]
-        + 3 * (1 - u) * u**2 * ctrl[2]
-        + u**3 * ctrl[3]
-    )
+    """Bezier curve (len(u), 3) of degree len(ctrl) - 1 through control points (m, 3)."""
+    deg = ctrl.shape[0] - 1
+    k = np.arange(deg + 1)
+    binom = np.array([math.comb(deg, int(i)) for i in k], dtype=float)
+    basis = binom * u[:, None] ** k * (1.0 - u[:, None]) ** (deg - k)  # Bernstein (len(u), m)
+    return basis @ ctrl
 
 
 def _along_polyline(points: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -101,8 +103,17 @@ def _book_placing(t: NDArray, rng: np.random.Generator, noise: float):
     target = np.array([0.55, 0.20, 0.20])
     approach_dir = np.array([1.0, 0.0, 0.0])
     pre = target - 0.08 * approach_dir
+    # Quintic Bezier whose last three control points lie on the approach line: tangent
+    # along it and zero curvature at the junction, so the acceleration stays continuous.
     ctrl = np.array(
-        [start, start + [0.03, 0.16, 0.10], pre - 0.12 * approach_dir + [0.0, 0.0, 0.04], pre]
+        [
+            start,
+            start + [0.02, 0.08, 0.07],
+            [0.40, 0.02, 0.42],
+            pre - 0.12 * approach_dir,
+            pre - 0.06 * approach_dir,
+            pre,
+        ]
     )
     curve = _bezier(ctrl, np.linspace(0.0, 1.0, 4001))
     straight = pre + np.linspace(0.0, 0.08, 161)[1:, None] * approach_dir
