@@ -1,0 +1,431 @@
+"""Laplacian editing of the Gaussian chain of an ordered mixture (the geometry of EMP).
+
+Notation (d = 3 for positions and for quaternion chart coordinates)
+-------------------------------------------------------------------
+* An ordered mixture of K Gaussians (component 0 at the start of the demonstration,
+  K-1 at the attractor) defines a **chain** of K+1 nodes (K+1, d):
+  ``p_0`` = demonstration start, ``p_k`` (k = 1..K-1) = the **joint** between Gaussians
+  k-1 and k (the mean of their product, :func:`joints_from_mixture`), ``p_K`` =
+  attractor. Segment k (``p_k -> p_{k+1}``) carries Gaussian k.
+* ``L`` is the symmetric Laplacian of the path graph on the nodes (uniform weights,
+  ``(L p)_i = 2 p_i - p_{i-1} - p_{i+1}``, ``p_0 - p_1`` and ``p_K - p_{K-1}`` at the
+  ends), ``Delta = L p`` the **differential coordinates** (the local shape).
+
+Editing (:class:`ChainEditor`)
+------------------------------
+Given the new first and last node, the new second and second-to-last node (the first and
+last segments are held in the start and end frames) and one rotation per node, the edited
+chain solves ``min || L p' - R_i Delta_i ||^2`` with those four nodes fixed (hard
+constraints). The free nodes enter a linear least-squares problem whose matrix depends on
+the chain length only: its pseudo-inverse is computed once in the constructor and each edit
+is one small matrix product.
+
+* Per-node rotations: by default the geodesic interpolation ``R(s_i) = slerp(R_start,
+  R_end, s_i)`` at the node's normalised arc length ``s_i`` (0 at the start, 1 at the
+  attractor), so a rigid motion of both ends by the same rotation is reproduced exactly.
+  Optionally ``refine_iterations`` ARAP-style local/global steps re-estimate each node's
+  rotation from its two incident edges (a Procrustes fit regularised towards the
+  interpolated rotation) and solve again.
+* ``K = 2`` (three nodes): node 1 would be fixed twice (first segment in the start frame,
+  last segment in the end frame), which is contradictory in general. The **end** wins (the
+  approach to the target is what the task is about): node 1 follows the end frame and the
+  first segment stretches and turns to meet the new start. ``K = 3`` has no free node (four
+  fixed nodes), K >= 4 has K-3 free nodes.
+* Shape error: ``|| L p' - R_i Delta_i ||_F / || Delta ||_F`` with the rotations actually
+  used (0 for a rigid motion of the whole chain).
+
+Segment maps (:func:`segment_maps`)
+-----------------------------------
+Each segment k moves by the similarity ``x -> p'_k + S_k (x - p_k)`` with
+``S_k = R_k (I + (s_k - 1) u u^T)``: ``u`` the old unit direction, ``s_k`` the stretch ratio
+``|p'_{k+1} - p'_k| / |p_{k+1} - p_k|`` and ``R_k`` the rotation that takes ``F_k u`` to the
+new direction composed with the segment's frame rotation ``F_k`` (the start rotation for
+the first segment, the end rotation for the last, the interpolated rotation at the
+segment's mid arc length in between), so segments do not twist arbitrarily about their own
+axis. The map sends ``p_k -> p'_k`` and ``p_{k+1} -> p'_{k+1}``; covariances transform as
+``S_k Sigma S_k^T`` (SPD by construction), velocities as ``S_k v``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+
+from .exceptions import InvalidInputError
+from .mixture import GaussianMixture
+from .rotations import (
+    matrix_from_quaternion,
+    quat_conjugate,
+    quat_multiply,
+    quaternion_from_matrix,
+    quaternion_from_rotvec,
+    rotvec_from_quaternion,
+)
+
+__all__ = [
+    "joints_from_mixture",
+    "chain_nodes",
+    "path_laplacian",
+    "arc_length_parameters",
+    "interpolate_rotations",
+    "rotation_between",
+    "segment_maps",
+    "apply_segment_maps",
+    "transform_mixture",
+    "ChainEdit",
+    "ChainEditor",
+]
+
+# Segments shorter than this (in the chain's units) are not stretched, only rotated.
+_MIN_SEGMENT = 1e-9
+# Weight of the interpolated rotation in the ARAP-style local step (relative to the
+# squared edge lengths of the node, see ChainEditor).
+_ARAP_PRIOR = 0.5
+
+
+def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
+    arr = np.array(a, dtype=float, copy=True)
+    arr.setflags(write=False)
+    return arr
+
+
+# ----------------------------------------------------------------------------- chain
+
+
+def joints_from_mixture(mixture: GaussianMixture) -> NDArray[np.float64]:
+    """(K-1, d) joints between consecutive Gaussians of an ordered mixture.
+
+    ``beta_k`` is the mean of the (normalised) product of Gaussians k and k+1:
+    ``Sigma_t = (Sigma_k^-1 + Sigma_{k+1}^-1)^-1``,
+    ``beta_k = Sigma_t (Sigma_k^-1 mu_k + Sigma_{k+1}^-1 mu_{k+1})``, computed in the
+    equivalent inverse-free form
+    ``beta_k = Sigma_{k+1} (Sigma_k + Sigma_{k+1})^-1 mu_k + Sigma_k (Sigma_k + Sigma_{k+1})^-1 mu_{k+1}``.
+    Units are those of the mixture (m for positions, rad for chart coordinates).
+    """
+    mu = np.asarray(mixture.means)
+    cov = np.asarray(mixture.covariances)
+    if mu.shape[0] < 2:
+        return np.zeros((0, mu.shape[1]))
+    Sa, Sb = cov[:-1], cov[1:]
+    S = Sa + Sb
+    # Sigma_b S^-1 mu_a + Sigma_a S^-1 mu_b  (S symmetric, solve once for both right-hand sides)
+    rhs = np.stack([mu[:-1], mu[1:]], axis=2)  # (K-1, d, 2)
+    sol = np.linalg.solve(S, rhs)
+    return np.einsum("kij,kj->ki", Sb, sol[..., 0]) + np.einsum("kij,kj->ki", Sa, sol[..., 1])
+
+
+def chain_nodes(mixture: GaussianMixture, start: npt.ArrayLike, attractor: npt.ArrayLike) -> NDArray[np.float64]:
+    """(K+1, d) chain nodes: ``start``, the K-1 joints of ``mixture``, ``attractor``."""
+    s = np.asarray(start, dtype=float)
+    a = np.asarray(attractor, dtype=float)
+    d = mixture.dim
+    if s.shape != (d,) or a.shape != (d,):
+        raise InvalidInputError(f"Expected start and attractor with shape ({d},), got {s.shape} and {a.shape}")
+    return np.vstack([s[None], joints_from_mixture(mixture), a[None]])
+
+
+def path_laplacian(n_nodes: int) -> NDArray[np.float64]:
+    """(n, n) symmetric Laplacian ``D - W`` of the path graph with ``n >= 2`` nodes."""
+    if n_nodes < 2:
+        raise InvalidInputError(f"Expected a path with at least 2 nodes, got {n_nodes}")
+    L = 2.0 * np.eye(n_nodes) - np.eye(n_nodes, k=1) - np.eye(n_nodes, k=-1)
+    L[0, 0] = L[-1, -1] = 1.0
+    return L
+
+
+def arc_length_parameters(nodes: npt.ArrayLike) -> NDArray[np.float64]:
+    """(n,) normalised arc length of each node along the chain, 0 at node 0, 1 at the last.
+
+    A chain of zero length gets uniformly spaced parameters.
+    """
+    X = np.asarray(nodes, dtype=float)
+    seg = np.linalg.norm(np.diff(X, axis=0), axis=1)
+    total = float(np.sum(seg))
+    if total <= _MIN_SEGMENT:
+        return np.linspace(0.0, 1.0, X.shape[0])
+    return np.concatenate([[0.0], np.cumsum(seg)]) / total
+
+
+def interpolate_rotations(R_start: npt.ArrayLike, R_end: npt.ArrayLike, s: npt.ArrayLike) -> NDArray[np.float64]:
+    """(n, 3, 3) geodesic interpolation ``R_start expm(s log(R_start^T R_end))`` at s (n,).
+
+    Uses the shorter arc (rotation angle of ``R_start^T R_end`` in [0, pi]).
+    """
+    qs = quaternion_from_matrix(np.asarray(R_start, dtype=float))
+    qe = quaternion_from_matrix(np.asarray(R_end, dtype=float))
+    r = rotvec_from_quaternion(quat_multiply(quat_conjugate(qs), qe))
+    ss = np.asarray(s, dtype=float)
+    q = quat_multiply(qs[None, :], quaternion_from_rotvec(ss[:, None] * r[None, :]))
+    return matrix_from_quaternion(q)
+
+
+def rotation_between(a: npt.ArrayLike, b: npt.ArrayLike) -> NDArray[np.float64]:
+    """(..., 3, 3) minimal rotation taking unit vector(s) ``a`` to unit vector(s) ``b`` (..., 3).
+
+    Antiparallel pairs get a half turn about an axis orthogonal to ``a``.
+    """
+    A = np.asarray(a, dtype=float)
+    B = np.asarray(b, dtype=float)
+    single = A.ndim == 1
+    A = A.reshape(-1, 3)
+    B = B.reshape(-1, 3)
+    v = np.cross(A, B)
+    c = np.sum(A * B, axis=1)
+    # Rodrigues with 1 / (1 + c): R = I + [v]x + [v]x^2 / (1 + c)
+    Vx = np.zeros((A.shape[0], 3, 3))
+    Vx[:, 0, 1], Vx[:, 0, 2], Vx[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    Vx[:, 1, 0], Vx[:, 2, 0], Vx[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    anti = c < -1.0 + 1e-9
+    denom = np.where(anti, 1.0, 1.0 + c)
+    R = np.eye(3)[None] + Vx + (Vx @ Vx) / denom[:, None, None]
+    for i in np.flatnonzero(anti):
+        # any axis orthogonal to a: cross with the coordinate axis least aligned with it
+        e = np.zeros(3)
+        e[int(np.argmin(np.abs(A[i])))] = 1.0
+        n = np.cross(A[i], e)
+        n /= np.linalg.norm(n)
+        R[i] = 2.0 * np.outer(n, n) - np.eye(3)
+    return R[0] if single else R
+
+
+# ----------------------------------------------------------------------------- segment maps
+
+
+def segment_maps(
+    old_nodes: npt.ArrayLike, new_nodes: npt.ArrayLike, frame_rotations: npt.ArrayLike
+) -> NDArray[np.float64]:
+    """(K, d, d) linear parts ``S_k`` of the segment similarities (see module docstring).
+
+    Parameters
+    ----------
+    old_nodes, new_nodes : (K+1, d) chain before and after editing (d = 3).
+    frame_rotations : (K, 3, 3) frame rotation ``F_k`` of each segment (fixes the twist).
+    """
+    X = np.asarray(old_nodes, dtype=float)
+    Y = np.asarray(new_nodes, dtype=float)
+    F = np.asarray(frame_rotations, dtype=float)
+    d_old = np.diff(X, axis=0)
+    d_new = np.diff(Y, axis=0)
+    l_old = np.linalg.norm(d_old, axis=1)
+    l_new = np.linalg.norm(d_new, axis=1)
+    short = (l_old < _MIN_SEGMENT) | (l_new < _MIN_SEGMENT)
+    u = d_old / np.where(short, 1.0, l_old)[:, None]
+    u_new = d_new / np.where(short, 1.0, l_new)[:, None]
+    Fu = np.einsum("kij,kj->ki", F, u)
+    R = rotation_between(np.where(short[:, None], [1.0, 0.0, 0.0], Fu),
+                         np.where(short[:, None], [1.0, 0.0, 0.0], u_new)) @ F
+    s = np.where(short, 1.0, l_new / np.where(short, 1.0, l_old))
+    stretch = np.eye(3)[None] + (s - 1.0)[:, None, None] * np.einsum("ki,kj->kij", u, u)
+    return R @ stretch
+
+
+def apply_segment_maps(
+    X: npt.ArrayLike,
+    labels: npt.ArrayLike,
+    old_nodes: npt.ArrayLike,
+    new_nodes: npt.ArrayLike,
+    S: npt.ArrayLike,
+    V: npt.ArrayLike | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Move points X (N, d) (and their velocities V (N, d)) with the map of their segment.
+
+    ``x -> p'_k + S_k (x - p_k)``, ``v -> S_k v`` with ``k = labels[n]`` (N,) in 0..K-1.
+    Returns new arrays (the inputs are not modified).
+    """
+    Xa = np.asarray(X, dtype=float)
+    lab = np.asarray(labels, dtype=int)
+    P0 = np.asarray(old_nodes, dtype=float)[lab]
+    P1 = np.asarray(new_nodes, dtype=float)[lab]
+    Sk = np.asarray(S, dtype=float)[lab]
+    Xn = P1 + np.einsum("nij,nj->ni", Sk, Xa - P0)
+    Vn = None if V is None else np.einsum("nij,nj->ni", Sk, np.asarray(V, dtype=float))
+    return Xn, Vn
+
+
+def transform_mixture(
+    mixture: GaussianMixture, old_nodes: npt.ArrayLike, new_nodes: npt.ArrayLike, S: npt.ArrayLike
+) -> GaussianMixture:
+    """Mixture with ``mu'_k = p'_k + S_k (mu_k - p_k)`` and ``Sigma'_k = S_k Sigma_k S_k^T``.
+
+    Priors are unchanged.
+    """
+    Sa = np.asarray(S, dtype=float)
+    P0 = np.asarray(old_nodes, dtype=float)[:-1]
+    P1 = np.asarray(new_nodes, dtype=float)[:-1]
+    mu = P1 + np.einsum("kij,kj->ki", Sa, np.asarray(mixture.means) - P0)
+    cov = Sa @ np.asarray(mixture.covariances) @ np.swapaxes(Sa, 1, 2)
+    return GaussianMixture(priors=np.asarray(mixture.priors), means=mu, covariances=cov)
+
+
+# ----------------------------------------------------------------------------- editor
+
+
+@dataclass(frozen=True, eq=False)
+class ChainEdit:
+    """Result of :meth:`ChainEditor.edit`.
+
+    Attributes
+    ----------
+    nodes : (K+1, d) edited chain.
+    node_rotations : (K+1, 3, 3) rotation applied to each node's differential coordinates.
+    segment_rotations : (K, 3, 3) frame rotation ``F_k`` of each segment.
+    segment_maps : (K, 3, 3) linear parts ``S_k`` (see :func:`segment_maps`).
+    shape_error : relative Laplacian residual ``|L p' - R Delta| / |Delta|`` (>= 0).
+    """
+
+    nodes: NDArray[np.float64]
+    node_rotations: NDArray[np.float64]
+    segment_rotations: NDArray[np.float64]
+    segment_maps: NDArray[np.float64]
+    shape_error: float
+
+
+class ChainEditor:
+    """Closed-form Laplacian editor of one chain (see module docstring).
+
+    Parameters
+    ----------
+    nodes : array-like, shape (K+1, 3)
+        The nominal chain (K >= 2 segments), e.g. from :func:`chain_nodes`.
+    refine_iterations : int
+        ARAP-style rotation refinements after the interpolated-rotation solve (0 = none).
+
+    Notes
+    -----
+    The constructor computes ``M = (L_f^T L_f)^-1 L_f^T`` for the free nodes f once; an
+    edit costs ``O(K^2)`` flops. Stored arrays are read-only copies.
+    """
+
+    def __init__(self, nodes: npt.ArrayLike, *, refine_iterations: int = 0) -> None:
+        X = np.array(nodes, dtype=float)
+        if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 3:
+            raise InvalidInputError(f"Expected chain nodes with shape (K+1, 3), K >= 2, got {X.shape}")
+        if not np.all(np.isfinite(X)):
+            raise InvalidInputError("Expected finite chain nodes")
+        if int(refine_iterations) < 0:
+            raise InvalidInputError(f"Expected refine_iterations >= 0, got {refine_iterations}")
+        n = X.shape[0]
+        K = n - 1
+        self.n_segments = K
+        self.refine_iterations = int(refine_iterations)
+        self.nodes = _readonly(X)
+        L = path_laplacian(n)
+        self._L = _readonly(L)
+        self.delta = _readonly(L @ X)
+        self._delta_norm = max(float(np.linalg.norm(self.delta)), 1e-12)
+        self.arc_length = _readonly(arc_length_parameters(X))
+        s = self.arc_length
+        # segment frame parameters: first segment = start frame, last = end frame
+        mid = 0.5 * (s[:-1] + s[1:])
+        mid[0], mid[-1] = 0.0, 1.0
+        self._segment_s = _readonly(mid)
+        # fixed nodes: 0, 1, K-1, K (for K = 2, node 1 is the end-frame node; see docstring)
+        fixed = sorted({0, 1, K - 1, K})
+        free = [i for i in range(n) if i not in fixed]
+        self._fixed = np.array(fixed, dtype=int)
+        self._free = np.array(free, dtype=int)
+        self._L_fixed = _readonly(L[:, self._fixed])
+        if free:
+            Lf = L[:, self._free]
+            # L_f has full column rank (every free node has two neighbours), so the
+            # normal matrix is SPD; pinv of a (n, f) matrix with f <= n - 3.
+            self._M = _readonly(np.linalg.solve(Lf.T @ Lf, Lf.T))
+        else:
+            self._M = np.zeros((0, n))
+        # neighbour edges of each node (for the ARAP local step)
+        self._edges = _readonly(np.diff(X, axis=0))
+
+    # ------------------------------------------------------------------ solving
+    def _solve(self, anchors: NDArray[np.float64], delta_target: NDArray[np.float64]) -> NDArray[np.float64]:
+        n = self.n_segments + 1
+        Y = np.empty((n, 3))
+        Y[self._fixed] = anchors
+        if self._free.size:
+            Y[self._free] = self._M @ (delta_target - self._L_fixed @ anchors)
+        return Y
+
+    def _anchors(self, first, second, second_last, last) -> NDArray[np.float64]:
+        K = self.n_segments
+        if K == 2:
+            return np.stack([first, second_last, last])
+        return np.stack([first, second, second_last, last])
+
+    def _refine_rotations(self, Y: NDArray[np.float64], R_prior: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per node: argmax_R tr(R^T (sum_edges e' e^T + lambda |e|^2 R_prior)) (Procrustes)."""
+        e_old = self._edges
+        e_new = np.diff(Y, axis=0)
+        C = np.einsum("ki,kj->kij", e_new, e_old)  # (K, 3, 3) per edge
+        M = np.zeros((Y.shape[0], 3, 3))
+        M[:-1] += C
+        M[1:] += C
+        w = np.zeros(Y.shape[0])
+        sq = np.sum(e_old * e_old, axis=1)
+        w[:-1] += sq
+        w[1:] += sq
+        M += _ARAP_PRIOR * w[:, None, None] * R_prior
+        U, _, Vt = np.linalg.svd(M)
+        D = np.ones((Y.shape[0], 3))
+        D[:, 2] = np.sign(np.linalg.det(U @ Vt))
+        return (U * D[:, None, :]) @ Vt
+
+    def edit(
+        self,
+        first: npt.ArrayLike,
+        second: npt.ArrayLike,
+        second_last: npt.ArrayLike,
+        last: npt.ArrayLike,
+        R_start: npt.ArrayLike,
+        R_end: npt.ArrayLike,
+    ) -> ChainEdit:
+        """Edit the chain: new nodes 0, 1, K-1, K (each (3,)) and the start/end rotations (3, 3).
+
+        ``second`` is ignored for K = 2 (the end frame wins; see the module docstring).
+        Inputs are not checked here beyond what numpy does (internal hot path; callers
+        validate poses at the public boundary).
+        """
+        f = np.asarray(first, dtype=float)
+        s1 = np.asarray(second, dtype=float)
+        sl = np.asarray(second_last, dtype=float)
+        la = np.asarray(last, dtype=float)
+        Rs = np.asarray(R_start, dtype=float)
+        Re = np.asarray(R_end, dtype=float)
+        anchors = self._anchors(f, s1, sl, la)
+        node_s = self.arc_length
+        R_interp = interpolate_rotations(Rs, Re, np.concatenate([node_s, self._segment_s]))
+        R_nodes = R_interp[: node_s.shape[0]]
+        R_seg = R_interp[node_s.shape[0]:]
+        target = np.einsum("nij,nj->ni", R_nodes, self.delta)
+        Y = self._solve(anchors, target)
+        for _ in range(self.refine_iterations):
+            R_nodes = self._refine_rotations(Y, R_interp[: node_s.shape[0]])
+            target = np.einsum("nij,nj->ni", R_nodes, self.delta)
+            Y = self._solve(anchors, target)
+        resid = float(np.linalg.norm(self._L @ Y - target)) / self._delta_norm
+        S = segment_maps(self.nodes, Y, R_seg)
+        return ChainEdit(nodes=Y, node_rotations=R_nodes, segment_rotations=R_seg, segment_maps=S,
+                         shape_error=resid)
+
+    def edit_rigid_ends(
+        self,
+        start: npt.ArrayLike,
+        R_start: npt.ArrayLike,
+        end: npt.ArrayLike,
+        R_end: npt.ArrayLike,
+    ) -> ChainEdit:
+        """Edit with the first segment rigid in the start frame and the last in the end frame.
+
+        ``p'_0 = start``, ``p'_1 = start + R_start (p_1 - p_0)``,
+        ``p'_{K-1} = end + R_end (p_{K-1} - p_K)``, ``p'_K = end`` (positions [m], (3,);
+        rotations (3, 3) are the world-frame changes of the start and end frames).
+        """
+        X = self.nodes
+        st = np.asarray(start, dtype=float)
+        en = np.asarray(end, dtype=float)
+        Rs = np.asarray(R_start, dtype=float)
+        Re = np.asarray(R_end, dtype=float)
+        second = st + Rs @ (X[1] - X[0])
+        second_last = en + Re @ (X[-2] - X[-1])
+        return self.edit(st, second, second_last, en, Rs, Re)
