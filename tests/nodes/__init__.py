@@ -1,0 +1,1 @@
+"""Tiny rclpy nodes the launcher and bag tests start as real processes."""
