@@ -1,0 +1,655 @@
+"""PyBullet FR3 stand-in: a torque-controlled arm, a position-controlled gripper, a scene.
+
+ROS-free. One :class:`FrankaSim` owns one PyBullet ``DIRECT`` client (explicit client id,
+no GUI, real-time simulation off, fixed time step). The world frame of the client is the
+robot base frame ``fr3_link0``. Units: [rad], [rad/s], [N m], [m], [N], [s].
+
+Model: the Panda URDF of example-robot-data (FR3 stand-in, see :mod:`emp_ros.fr3`), or any
+URDF with ``panda_joint1..7`` or ``fr3_joint1..7``, finger joints ``*_finger_joint1/2`` and a
+TCP link ``*_hand_tcp``. It is loaded with a fixed base and ``URDF_USE_INERTIA_FROM_FILE``
+(so PyBullet's dynamics match pinocchio's on the same file to ~1e-9 N m). The joint
+position limits are the URDF's (PyBullet enforces them as constraints). Link damping is set
+to 0 (PyBullet's default of 0.04 is not in the URDF and no model-based controller knows it).
+
+Arm: ``TORQUE_CONTROL`` after the default velocity motors are disabled. Commands are
+checked: wrong length and non-finite commands are rejected (the last valid command stays
+applied) and counted; finite commands are clamped to the FR3 limits ``TAU_MAX`` (counted).
+The measured effort is the applied (clamped) command.
+
+Gripper: the two fingers are position-controlled to half the commanded width each, with a
+force limit; the width is the sum of the two finger positions, in [0, 0.08] m.
+
+External wrench: a (6,) wrench (force [N], torque [N m]) in ``fr3_link0``, applied at the
+TCP origin during each following step until cleared or until its duration ends.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+
+from emp_core.exceptions import InvalidInputError
+from emp_ros.fr3 import Q_HOME, TAU_MAX, default_urdf_path
+
+from .scene import CameraSpec, Scene, SceneObject, empty_scene
+
+__all__ = [
+    "FrankaSim",
+    "TorqueCheck",
+    "GRIPPER_WIDTH_MAX",
+    "opengl_view_matrix",
+    "opengl_projection_matrix",
+]
+
+GRIPPER_WIDTH_MAX = 0.08  # [m] Franka Hand
+_ARM_NAME_SETS = (
+    tuple(f"panda_joint{i}" for i in range(1, 8)),
+    tuple(f"fr3_joint{i}" for i in range(1, 8)),
+)
+_FINGER_NAME_SETS = (
+    ("panda_finger_joint1", "panda_finger_joint2"),
+    ("fr3_finger_joint1", "fr3_finger_joint2"),
+)
+_TCP_LINK_NAMES = ("panda_hand_tcp", "fr3_hand_tcp")
+
+
+class TorqueCheck:
+    """Outcome codes of :meth:`FrankaSim.command_torque` (plain ints, cheap to compare)."""
+
+    OK = 0
+    CLAMPED = 1
+    REJECTED_LENGTH = 2
+    REJECTED_NONFINITE = 3
+
+
+@dataclass(frozen=True)
+class _Counters:
+    commands: int
+    clamped: int
+    rejected_length: int
+    rejected_nonfinite: int
+
+
+def opengl_view_matrix(camera2base_pose: NDArray[np.float64]) -> list[float]:
+    """PyBullet/OpenGL view matrix (16 floats, column-major) of an optical-frame pose (7,).
+
+    The optical frame has z forward, x right, y down; the OpenGL camera looks along -z with
+    y up, i.e. it is the optical frame rotated by pi about x.
+    """
+    from emp_core.rotations import matrix_from_quaternion
+
+    R = matrix_from_quaternion(camera2base_pose[3:]) @ np.diag(
+        [1.0, -1.0, -1.0]
+    )  # gl camera -> base
+    t = np.asarray(camera2base_pose[:3], dtype=float)
+    base2gl = np.eye(4)
+    base2gl[:3, :3] = R.T
+    base2gl[:3, 3] = -R.T @ t
+    return base2gl.T.reshape(-1).tolist()
+
+
+def opengl_projection_matrix(camera: CameraSpec) -> list[float]:
+    """OpenGL projection (16 floats, column-major) reproducing the pinhole intrinsics.
+
+    Pixel (u, v) of the rendered image (row 0 at the top) shows the point with
+    ``u = fx X / Z + cx``, ``v = fy Y / Z + cy`` (optical frame), pixel centres at integer
+    coordinates (OpenCV convention). TinyRenderer samples column u at NDC ``x = 2 u / w - 1``
+    and, its buffer being flipped vertically, row v at ``y = 1 - 2 (v + 1) / h`` (measured on
+    rendered images; the tests check it to a fraction of a pixel).
+    """
+    w, h, n, f = camera.width, camera.height, camera.near, camera.far
+    P = np.zeros((4, 4))
+    P[0, 0] = 2.0 * camera.fx / w
+    P[0, 2] = 1.0 - 2.0 * camera.cx / w
+    P[1, 1] = 2.0 * camera.fy / h
+    P[1, 2] = 2.0 * (camera.cy + 1.0) / h - 1.0
+    P[2, 2] = -(f + n) / (f - n)
+    P[2, 3] = -2.0 * f * n / (f - n)
+    P[3, 2] = -1.0
+    return P.T.reshape(-1).tolist()
+
+
+class FrankaSim:
+    """A PyBullet FR3 stand-in with a scene, stepped explicitly at a fixed rate.
+
+    Parameters
+    ----------
+    scene : Scene, optional
+        Table, objects, camera (default: an empty scene, no table).
+    urdf_path : path, optional
+        Robot URDF (default :func:`emp_ros.fr3.default_urdf_path`).
+    step_hz : float
+        Physics rate [Hz]; the time step is ``1 / step_hz`` (rounded to whole nanoseconds).
+    q_init : (7,) array-like, optional
+        Initial arm joint positions [rad] (default ``Q_HOME``); must lie within the URDF limits.
+    gripper_width : float
+        Initial and commanded gripper width [m], in [0, 0.08].
+    gripper_force : float
+        Force limit of each finger's position motor [N].
+    tau_max : (7,) array-like, optional
+        Torque limits [N m] (default FR3 ``TAU_MAX``).
+
+    Notes
+    -----
+    The arm starts at rest at ``q_init`` with zero torque command. Nothing happens until
+    :meth:`step` is called.
+    """
+
+    def __init__(
+        self,
+        scene: Scene | None = None,
+        *,
+        urdf_path: str | Path | None = None,
+        step_hz: float = 1000.0,
+        q_init: npt.ArrayLike | None = None,
+        gripper_width: float = GRIPPER_WIDTH_MAX,
+        gripper_force: float = 70.0,
+        tau_max: npt.ArrayLike | None = None,
+    ) -> None:
+        import pybullet as pb
+
+        self._pb = pb
+        if not (
+            isinstance(step_hz, int | float)
+            and math.isfinite(step_hz)
+            and 10.0 <= step_hz <= 100000.0
+        ):
+            raise InvalidInputError(f"Expected step_hz in [10, 100000] Hz, got {step_hz!r}")
+        self.step_ns = int(round(1e9 / float(step_hz)))
+        self.dt = self.step_ns * 1e-9
+        self.scene = scene if scene is not None else empty_scene()
+        if not isinstance(self.scene, Scene):
+            raise InvalidInputError(f"Expected a Scene, got {type(scene).__name__}")
+        self.tau_max = np.array(TAU_MAX if tau_max is None else tau_max, dtype=float)
+        if (
+            self.tau_max.shape != (7,)
+            or not np.all(np.isfinite(self.tau_max))
+            or np.any(self.tau_max <= 0)
+        ):
+            raise InvalidInputError(
+                f"Expected tau_max with shape (7,), positive and finite, got {tau_max!r}"
+            )
+        self.tau_max.setflags(write=False)
+        q0 = np.array(Q_HOME if q_init is None else q_init, dtype=float)
+        if q0.shape != (7,) or not np.all(np.isfinite(q0)):
+            raise InvalidInputError(f"Expected q_init with shape (7,) and finite, got {q_init!r}")
+        self._check_gripper_width(gripper_width)
+        if not (
+            isinstance(gripper_force, int | float)
+            and math.isfinite(gripper_force)
+            and gripper_force > 0
+        ):
+            raise InvalidInputError(f"Expected a positive gripper_force [N], got {gripper_force!r}")
+        self.urdf_path = Path(urdf_path) if urdf_path else default_urdf_path()
+        if not self.urdf_path.is_file():
+            raise InvalidInputError(f"URDF not found: {self.urdf_path}")
+
+        self.client = pb.connect(pb.DIRECT)
+        if self.client < 0:
+            raise RuntimeError("PyBullet: could not create a DIRECT client")
+        self._closed = False
+        try:
+            self._build(q0, float(gripper_width), float(gripper_force))
+        except Exception:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ construction
+    def _build(self, q0: NDArray[np.float64], width: float, gripper_force: float) -> None:
+        pb, c = self._pb, self.client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=self.dt, numSubSteps=0, physicsClientId=c)
+        pb.setRealTimeSimulation(0, physicsClientId=c)
+        pb.setGravity(*self.scene.gravity.tolist(), physicsClientId=c)
+        self.robot = pb.loadURDF(
+            str(self.urdf_path),
+            useFixedBase=True,
+            flags=pb.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=c,
+        )
+        joints: dict[str, int] = {}
+        links: dict[str, int] = {}
+        lower, upper = {}, {}
+        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
+            info = pb.getJointInfo(self.robot, j, physicsClientId=c)
+            name = info[1].decode()
+            joints[name] = j
+            links[info[12].decode()] = j
+            lower[name], upper[name] = info[8], info[9]
+        arm_names = next((s for s in _ARM_NAME_SETS if all(n in joints for n in s)), None)
+        finger_names = next((s for s in _FINGER_NAME_SETS if all(n in joints for n in s)), None)
+        tcp = next((links[n] for n in _TCP_LINK_NAMES if n in links), None)
+        if arm_names is None or finger_names is None or tcp is None:
+            raise InvalidInputError(
+                f"URDF {self.urdf_path} lacks the expected joints/links (panda_* or fr3_*: "
+                f"joint1..7, "
+                f"finger_joint1/2, hand_tcp); it has joints {sorted(joints)}"
+            )
+        self.urdf_joint_names = arm_names
+        self.arm_joints = [joints[n] for n in arm_names]
+        self.finger_joints = [joints[n] for n in finger_names]
+        self.tcp_link = tcp
+        ls = pb.getLinkState(self.robot, tcp, physicsClientId=c)
+        self._tcp_inertial_inv = pb.invertTransform(ls[2], ls[3])
+        self._tcp_inertial_is_identity = bool(
+            np.allclose(ls[2], 0.0, atol=1e-12) and np.allclose(ls[3], [0, 0, 0, 1], atol=1e-12)
+        )
+        self.q_lower = np.array([lower[n] for n in arm_names])
+        self.q_upper = np.array([upper[n] for n in arm_names])
+        if np.any(q0 < self.q_lower) or np.any(q0 > self.q_upper):
+            raise InvalidInputError(
+                f"q_init {np.round(q0, 4).tolist()} is outside the URDF limits "
+                f"[{np.round(self.q_lower, 4).tolist()}, {np.round(self.q_upper, 4).tolist()}]"
+            )
+        # Movable joints in PyBullet's dof order (for inverse dynamics etc.).
+        self.dof_joints = [
+            j
+            for j in range(pb.getNumJoints(self.robot, physicsClientId=c))
+            if pb.getJointInfo(self.robot, j, physicsClientId=c)[2] != pb.JOINT_FIXED
+        ]
+        for link in range(-1, pb.getNumJoints(self.robot, physicsClientId=c)):
+            pb.changeDynamics(
+                self.robot, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
+            )
+        for j, q in zip(self.arm_joints, q0, strict=True):
+            pb.resetJointState(self.robot, j, float(q), 0.0, physicsClientId=c)
+        for j in self.finger_joints:
+            pb.resetJointState(self.robot, j, width / 2.0, 0.0, physicsClientId=c)
+        # Default velocity motors off, or the arm stays braked under torque control.
+        pb.setJointMotorControlArray(
+            self.robot, self.arm_joints, pb.VELOCITY_CONTROL, forces=[0.0] * 7, physicsClientId=c
+        )
+        self._gripper_force = gripper_force
+        self.set_gripper_width(width)
+
+        self._tau = np.zeros(7)  # applied (clamped) torque [N m]
+        self._tau_list = [0.0] * 7
+        self._clip_buf = np.zeros(7)
+        self._n_commands = 0
+        self._n_clamped = 0
+        self._n_rejected_length = 0
+        self._n_rejected_nonfinite = 0
+        self._wrench_force = [0.0, 0.0, 0.0]
+        self._wrench_torque = [0.0, 0.0, 0.0]
+        self._wrench_steps_left = 0  # -1: until cleared
+        self.steps = 0
+
+        self._object_ids: dict[str, int] = {}
+        if self.scene.table is not None:
+            self._table_id = self._create_object(self.scene.table)
+        for obj in self.scene.objects:
+            self._object_ids[obj.name] = self._create_object(obj)
+        self._camera_view: list[float] | None = None
+        self._camera_proj: list[float] | None = None
+        if self.scene.camera is not None:
+            self._camera_view = opengl_view_matrix(self.scene.camera.pose)
+            self._camera_proj = opengl_projection_matrix(self.scene.camera)
+        self.read_state()
+
+    def _create_object(self, obj: SceneObject) -> int:
+        pb, c = self._pb, self.client
+        rgba = obj.color.tolist()
+        if obj.shape == "box":
+            half = (obj.size / 2.0).tolist()
+            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+            vis = pb.createVisualShape(
+                pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c
+            )
+        elif obj.shape == "compound":
+            n = len(obj.parts)
+            halves = [(p.size / 2.0).tolist() for p in obj.parts]
+            positions = [p.pose[:3].tolist() for p in obj.parts]
+            orientations = [p.pose[3:].tolist() for p in obj.parts]
+            col = pb.createCollisionShapeArray(
+                [pb.GEOM_BOX] * n,
+                halfExtents=halves,
+                collisionFramePositions=positions,
+                collisionFrameOrientations=orientations,
+                physicsClientId=c,
+            )
+            vis = pb.createVisualShapeArray(
+                [pb.GEOM_BOX] * n,
+                halfExtents=halves,
+                visualFramePositions=positions,
+                visualFrameOrientations=orientations,
+                rgbaColors=[rgba] * n,
+                physicsClientId=c,
+            )
+        else:  # mesh
+            scale = obj.mesh_scale.tolist()
+            flags = pb.GEOM_FORCE_CONCAVE_TRIMESH if obj.is_static else 0
+            col = pb.createCollisionShape(
+                pb.GEOM_MESH,
+                fileName=str(obj.mesh_path),
+                meshScale=scale,
+                flags=flags,
+                physicsClientId=c,
+            )
+            vis = pb.createVisualShape(
+                pb.GEOM_MESH,
+                fileName=str(obj.mesh_path),
+                meshScale=scale,
+                rgbaColor=rgba,
+                physicsClientId=c,
+            )
+        if col < 0 or vis < 0:
+            raise InvalidInputError(f"PyBullet could not create the shape of object {obj.name!r}")
+        body = pb.createMultiBody(
+            baseMass=obj.mass,
+            baseCollisionShapeIndex=col,
+            baseVisualShapeIndex=vis,
+            basePosition=obj.pose[:3].tolist(),
+            baseOrientation=obj.pose[3:].tolist(),
+            physicsClientId=c,
+        )
+        pb.changeDynamics(body, -1, lateralFriction=obj.friction, physicsClientId=c)
+        if obj.texture_path is not None:
+            tex = pb.loadTexture(str(obj.texture_path), physicsClientId=c)
+            pb.changeVisualShape(
+                body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c
+            )
+        return body
+
+    # ------------------------------------------------------------------ commands
+    def command_torque(self, tau: npt.ArrayLike) -> int:
+        """Set the arm torque command [N m] applied from the next step on.
+
+        Returns a :class:`TorqueCheck` code. A command of the wrong length or with a
+        non-finite element is rejected: the previous valid command stays applied. A finite
+        command is clamped element-wise to ``[-tau_max, tau_max]`` (code ``CLAMPED`` if any
+        element was). The input is never modified.
+        """
+        self._n_commands += 1
+        arr = np.asarray(tau, dtype=float)
+        if arr.shape != (7,):
+            self._n_rejected_length += 1
+            return TorqueCheck.REJECTED_LENGTH
+        if not np.isfinite(arr).all():
+            self._n_rejected_nonfinite += 1
+            return TorqueCheck.REJECTED_NONFINITE
+        buf = self._clip_buf
+        np.clip(arr, -self.tau_max, self.tau_max, out=buf)
+        code = TorqueCheck.OK
+        if not np.array_equal(buf, arr):
+            self._n_clamped += 1
+            code = TorqueCheck.CLAMPED
+        self._tau[:] = buf
+        self._tau_list = buf.tolist()
+        return code
+
+    @staticmethod
+    def _check_gripper_width(width: float) -> None:
+        if (
+            isinstance(width, bool)
+            or not isinstance(width, int | float)
+            or not math.isfinite(width)
+        ):
+            raise InvalidInputError(f"Expected a finite gripper width [m], got {width!r}")
+        if not 0.0 <= width <= GRIPPER_WIDTH_MAX:
+            raise InvalidInputError(
+                f"Expected a gripper width in [0, {GRIPPER_WIDTH_MAX}] m, got {width!r}"
+            )
+
+    def set_gripper_width(self, width: float) -> None:
+        """Command the gripper opening [m] in [0, 0.08] (each finger moves to width / 2)."""
+        self._check_gripper_width(width)
+        pb = self._pb
+        self.gripper_command = float(width)
+        pb.setJointMotorControlArray(
+            self.robot,
+            self.finger_joints,
+            pb.POSITION_CONTROL,
+            targetPositions=[width / 2.0] * 2,
+            forces=[self._gripper_force] * 2,
+            physicsClientId=self.client,
+        )
+
+    def set_ee_wrench(self, wrench: npt.ArrayLike, duration_s: float | None = None) -> None:
+        """Apply an external wrench (6,) = force [N], torque [N m] in ``fr3_link0`` at the TCP.
+
+        ``duration_s`` [s of simulated time]: None or <= 0 holds it until :meth:`clear_ee_wrench`
+        or a new wrench; otherwise it ends after ``ceil(duration_s / dt)`` steps.
+        """
+        w = np.array(wrench, dtype=float)
+        if w.shape != (6,) or not np.all(np.isfinite(w)):
+            raise InvalidInputError(f"Expected a finite wrench with shape (6,), got {wrench!r}")
+        if duration_s is not None and not math.isfinite(duration_s):
+            raise InvalidInputError(f"Expected a finite wrench duration [s], got {duration_s!r}")
+        self._wrench_force = w[:3].tolist()
+        self._wrench_torque = w[3:].tolist()
+        if duration_s is None or duration_s <= 0.0:
+            self._wrench_steps_left = -1
+        else:
+            self._wrench_steps_left = max(1, int(math.ceil(duration_s / self.dt - 1e-9)))
+        if not np.any(w):
+            self._wrench_steps_left = 0
+
+    def clear_ee_wrench(self) -> None:
+        """Stop applying the external wrench."""
+        self._wrench_steps_left = 0
+
+    @property
+    def ee_wrench_active(self) -> bool:
+        return self._wrench_steps_left != 0
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps with the current torque command (and wrench, if any)."""
+        pb, c, rid = self._pb, self.client, self.robot
+        torque_control = pb.TORQUE_CONTROL
+        for _ in range(n):
+            # Torque commands (and external forces) last one step in PyBullet: re-send every step.
+            pb.setJointMotorControlArray(
+                rid, self.arm_joints, torque_control, forces=self._tau_list, physicsClientId=c
+            )
+            if self._wrench_steps_left:
+                self._apply_wrench()
+            pb.stepSimulation(physicsClientId=c)
+        self.steps += n
+
+    def _apply_wrench(self) -> None:
+        pb, c = self._pb, self.client
+        tcp_pos = self.ee_pose()[:3].tolist()
+        pb.applyExternalForce(
+            self.robot,
+            self.tcp_link,
+            self._wrench_force,
+            tcp_pos,
+            pb.WORLD_FRAME,
+            physicsClientId=c,
+        )
+        pb.applyExternalTorque(
+            self.robot, self.tcp_link, self._wrench_torque, pb.WORLD_FRAME, physicsClientId=c
+        )
+        if self._wrench_steps_left > 0:
+            self._wrench_steps_left -= 1
+
+    @property
+    def time_ns(self) -> int:
+        """Simulated time [ns] = steps * step_ns (exact)."""
+        return self.steps * self.step_ns
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self.time_ns * 1e-9
+
+    # ------------------------------------------------------------------ state
+    def read_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Read the arm state: (q (7,) [rad], dq (7,) [rad/s], tau (7,) [N m] applied command).
+
+        Returns new arrays (one PyBullet call).
+        """
+        states = self._pb.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
+        q = np.array([s[0] for s in states])
+        dq = np.array([s[1] for s in states])
+        return q, dq, self._tau.copy()
+
+    def read_state_lists(self) -> tuple[list[float], list[float], list[float]]:
+        """Like :meth:`read_state` but as Python lists (cheapest path into ROS messages)."""
+        states = self._pb.getJointStates(self.robot, self.arm_joints, physicsClientId=self.client)
+        return [s[0] for s in states], [s[1] for s in states], self._tau_list
+
+    @property
+    def applied_torque(self) -> NDArray[np.float64]:
+        """(7,) torque [N m] applied at the last/next step (copy)."""
+        return self._tau.copy()
+
+    def finger_state(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(positions (2,) [m], velocities (2,) [m/s]) of the two fingers."""
+        states = self._pb.getJointStates(
+            self.robot, self.finger_joints, physicsClientId=self.client
+        )
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    @property
+    def gripper_width(self) -> float:
+        """Measured gripper opening [m] (sum of the finger positions)."""
+        return float(np.sum(self.finger_state()[0]))
+
+    def dof_positions(self) -> NDArray[np.float64]:
+        """Positions of every movable joint in PyBullet dof order (arm then fingers), (9,)."""
+        states = self._pb.getJointStates(self.robot, self.dof_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states])
+
+    def ee_pose(self) -> NDArray[np.float64]:
+        """TCP pose (7,) in ``fr3_link0``: position [m], quaternion xyzw."""
+        ls = self._pb.getLinkState(
+            self.robot, self.tcp_link, computeForwardKinematics=True, physicsClientId=self.client
+        )
+        # ls[4:6] (URDF link frame) are single precision; ls[0:2] (inertial frame) are double.
+        # link = inertial * inv(local inertial offset), with the offset fixed at build time.
+        if self._tcp_inertial_is_identity:
+            return np.array(ls[0] + ls[1])
+        pos, orn = self._pb.multiplyTransforms(
+            ls[0], ls[1], *self._tcp_inertial_inv, physicsClientId=self.client
+        )
+        return np.array(pos + orn)
+
+    def gravity_torque(self) -> NDArray[np.float64]:
+        """(7,) arm torques [N m] that hold the current configuration at rest (PyBullet ID).
+
+        Uses the current finger positions; zero joint velocities and accelerations.
+        """
+        q = self.dof_positions().tolist()
+        zeros = [0.0] * len(q)
+        tau = self._pb.calculateInverseDynamics(
+            self.robot, q, zeros, zeros, physicsClientId=self.client
+        )
+        idx = [self.dof_joints.index(j) for j in self.arm_joints]
+        return np.array(tau)[idx]
+
+    def reset_arm(self, q: npt.ArrayLike) -> None:
+        """Teleport the arm to ``q`` (7,) [rad] at rest (no physics step)."""
+        arr = np.array(q, dtype=float)
+        if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+            raise InvalidInputError(f"Expected finite q with shape (7,), got {q!r}")
+        for j, v in zip(self.arm_joints, arr, strict=True):
+            self._pb.resetJointState(self.robot, j, float(v), 0.0, physicsClientId=self.client)
+
+    # ------------------------------------------------------------------ objects
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return tuple(self._object_ids)
+
+    def _object_id(self, name: str) -> int:
+        try:
+            return self._object_ids[name]
+        except KeyError:
+            raise InvalidInputError(
+                f"no object {name!r}; objects: {list(self._object_ids)}"
+            ) from None
+
+    def object_pose(self, name: str) -> NDArray[np.float64]:
+        """Pose (7,) of object ``name`` in ``fr3_link0``."""
+        pos, orn = self._pb.getBasePositionAndOrientation(
+            self._object_id(name), physicsClientId=self.client
+        )
+        return np.array(pos + orn)
+
+    def object_poses(self) -> NDArray[np.float64]:
+        """Poses (n, 7) of all objects, in :attr:`object_names` order."""
+        out = np.empty((len(self._object_ids), 7))
+        for i, body in enumerate(self._object_ids.values()):
+            pos, orn = self._pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+            out[i, :3] = pos
+            out[i, 3:] = orn
+        return out
+
+    def set_object_pose(self, name: str, pose: npt.ArrayLike) -> None:
+        """Teleport object ``name`` to ``pose`` (7,) in ``fr3_link0`` and zero its velocity."""
+        from emp_core.rotations import check_pose
+
+        body = self._object_id(name)
+        p = check_pose(pose)
+        self._pb.resetBasePositionAndOrientation(
+            body, p[:3].tolist(), p[3:].tolist(), physicsClientId=self.client
+        )
+        self._pb.resetBaseVelocity(
+            body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.client
+        )
+
+    # ------------------------------------------------------------------ camera
+    def set_visual_state(self, dof_positions: npt.ArrayLike, object_poses: npt.ArrayLike) -> None:
+        """Teleport robot (9,) dof positions and (n, 7) object poses (used by a render mirror)."""
+        pb, c = self._pb, self.client
+        for j, v in zip(self.dof_joints, np.asarray(dof_positions, dtype=float), strict=True):
+            pb.resetJointState(self.robot, j, float(v), 0.0, physicsClientId=c)
+        for body, pose in zip(
+            self._object_ids.values(), np.asarray(object_poses, dtype=float), strict=True
+        ):
+            pb.resetBasePositionAndOrientation(
+                body, pose[:3].tolist(), pose[3:].tolist(), physicsClientId=c
+            )
+
+    def render_camera(self) -> NDArray[np.uint8]:
+        """RGB image (height, width, 3) uint8 of the scene camera (TinyRenderer, CPU).
+
+        Costs roughly 25-80 ms per frame (320x240 to 640x480) and blocks the caller.
+        """
+        cam = self.scene.camera
+        if cam is None:
+            raise InvalidInputError("the scene has no camera")
+        pb = self._pb
+        _, _, rgba, _, _ = pb.getCameraImage(
+            cam.width,
+            cam.height,
+            self._camera_view,
+            self._camera_proj,
+            renderer=pb.ER_TINY_RENDERER,
+            flags=pb.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self.client,
+        )
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(cam.height, cam.width, 4)
+        return np.ascontiguousarray(rgba[:, :, :3])
+
+    # ------------------------------------------------------------------ bookkeeping
+    @property
+    def counters(self) -> _Counters:
+        """Torque command counters: received, clamped, rejected (length), rejected (non-finite)."""
+        return _Counters(
+            self._n_commands, self._n_clamped, self._n_rejected_length, self._n_rejected_nonfinite
+        )
+
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if not getattr(self, "_closed", True):
+            self._closed = True
+            try:
+                self._pb.disconnect(physicsClientId=self.client)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+
+    def __enter__(self) -> FrankaSim:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # pragma: no cover - best effort
+        self.close()
