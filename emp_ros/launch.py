@@ -36,6 +36,12 @@ Command line of a node: ``<program> <args...> --ros-args <ros_args...> -r __node
 when there is a ROS argument). Parameters are applied in the order given; inline values are
 written as YAML (``30.0`` stays a double, ``"17"`` a string), nested dicts become dotted names.
 
+Substitution: ``${VAR}`` or ``${VAR:-default}`` in a string is replaced by that environment
+variable -- in ``executable``, ``parameters`` (file paths and string values), ``remappings``,
+``node_name``, ``namespace``, ``args``, ``ros_args`` and ``cwd`` from the node's final
+environment; in ``env`` values from the caller's environment. An unset variable without a
+default is an error (``task_file: ${EMP_TASK_FILE}`` makes a graph demand it).
+
 Relative paths (parameter files, ``cwd``, an ``executable`` containing ``/``) resolve against
 the folder of the graph file; ``args`` are passed verbatim. A ``module`` must be importable
 from the node's ``cwd``, its ``PYTHONPATH`` or the launcher's ``sys.path``: this is checked
@@ -106,6 +112,9 @@ _NODE_KEYS = (
     "name", "module", "executable", "parameters", "remappings", "node_name", "namespace",
     "args", "ros_args", "env", "cwd", "required", "respawn", "respawn_delay", "max_respawns",
 )
+_SUBSTITUTED_KEYS = ("executable", "parameters", "remappings", "node_name", "namespace", "args",
+                     "ros_args", "cwd")
+_SUBST_RE = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)(?::-([^}]*))?\}")
 _NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _ENV_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _MODULE_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
@@ -169,7 +178,27 @@ def _unknown_keys(where: str, data: Mapping[str, Any], allowed: Sequence[str]) -
             )
 
 
-def _env_dict(where: str, value: Any) -> dict[str, str | None]:
+def _substitute(value: Any, env: Mapping[str, str], where: str) -> Any:
+    """Expand ``${VAR}`` / ``${VAR:-default}`` in every string inside ``value`` (a copy)."""
+    if isinstance(value, str):
+        def repl(match: re.Match[str]) -> str:
+            name, default = match.group(1), match.group(2)
+            if name in env:
+                return env[name]
+            if default is not None:
+                return default
+            raise GraphError(f"{where}: environment variable {name} is not set "
+                             f"(write ${{{name}:-default}} for a default)")
+
+        return _SUBST_RE.sub(repl, value)
+    if isinstance(value, list):
+        return [_substitute(v, env, where) for v in value]
+    if isinstance(value, Mapping):
+        return {k: _substitute(v, env, where) for k, v in value.items()}
+    return value
+
+
+def _env_dict(where: str, value: Any, caller_env: Mapping[str, str]) -> dict[str, str | None]:
     if value is None:
         return {}
     if not isinstance(value, Mapping):
@@ -183,7 +212,7 @@ def _env_dict(where: str, value: Any) -> dict[str, str | None]:
         elif isinstance(item, bool):
             env[key] = "true" if item else "false"
         elif isinstance(item, str | int | float):
-            env[key] = str(item)
+            env[key] = _substitute(str(item), caller_env, f"{where}: env: {key}")
         else:
             raise GraphError(f"{where}: env: {key} must be a scalar, got {type(item).__name__}")
     return env
@@ -254,7 +283,10 @@ def _parse_node(index: int, data: Any, base: Path, graph_env: Mapping[str, str |
     _unknown_keys(where, data, _NODE_KEYS)
 
     env = dict(graph_env)
-    env.update(_env_dict(where, data.get("env")))
+    env.update(_env_dict(where, data.get("env"), caller_env))
+    merged = child_environment(caller_env, env)
+    data = {k: (_substitute(v, merged, where) if k in _SUBSTITUTED_KEYS else v)
+            for k, v in data.items()}
     cwd = _resolve_path(base, data["cwd"], where, "cwd") if "cwd" in data else None
     if cwd is not None and not cwd.is_dir():
         raise GraphError(f"{where}: cwd {cwd} is not a directory")
@@ -266,7 +298,6 @@ def _parse_node(index: int, data: Any, base: Path, graph_env: Mapping[str, str |
         module = data["module"]
         if not isinstance(module, str) or not _MODULE_RE.match(module):
             raise GraphError(f"{where}: module must be a dotted module name, got {module!r}")
-        merged = child_environment(caller_env, env)
         search = [str(cwd or Path.cwd())]
         search += [p for p in merged.get("PYTHONPATH", "").split(os.pathsep) if p]
         search += [p for p in sys.path if p]
@@ -393,7 +424,7 @@ def parse_graph(data: Any, base_dir: Path, source: str = "<graph>",
         description = data.get("description", "")
         if not isinstance(description, str):
             raise GraphError("description must be a string")
-        graph_env = _env_dict("graph", data.get("env"))
+        graph_env = _env_dict("graph", data.get("env"), caller_env)
         nodes = data.get("nodes")
         if not isinstance(nodes, list) or not nodes:
             raise GraphError("'nodes' must be a non-empty list")

@@ -154,6 +154,45 @@ def test_graph_and_node_env_are_merged_in_order(tmp_path):
     assert dict(spec.env) == {"A": None, "B": "node", "N": "17", "FLAG": "true"}
 
 
+def test_environment_variables_are_substituted(tmp_path):
+    (tmp_path / "p.yaml").write_text("/**:\n  ros__parameters: {}\n")
+    path = write_graph(tmp_path, {
+        "env": {"FROM_CALLER": "${HOME_DIR}/x", "PICK": "graph"},
+        "nodes": [node("a", args=["${PICK}", "${UNSET:-fallback}"],
+                       parameters=["${PDIR}/p.yaml", {"task_file": "${FROM_CALLER}/task.yaml",
+                                                      "ids": ["${PICK}", 2]}],
+                       env={"PICK": "node"})],
+    })
+    caller = {"HOME_DIR": "/data", "PDIR": str(tmp_path), "PATH": os.environ["PATH"]}
+    spec = load_graph(path, caller_env=caller).nodes[0]
+    assert spec.command[3:] == (
+        "node", "fallback", "--ros-args", "--params-file", str(tmp_path / "p.yaml"),
+        "-p", "task_file:=/data/x/task.yaml", "-p", "ids:=[node, 2]")
+    assert spec.env["FROM_CALLER"] == "/data/x"
+    with pytest.raises(GraphError, match=r"nodes\[0\] \(a\): environment variable PDIR is not set"):
+        load_graph(path, caller_env={"HOME_DIR": "/data"})
+    with pytest.raises(GraphError, match=r"graph: env: FROM_CALLER: environment variable HOME_DIR"):
+        load_graph(path, caller_env={})
+
+
+CONFIG_GRAPHS = sorted((REPO_ROOT / "config" / "graphs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIG_GRAPHS, ids=[p.stem for p in CONFIG_GRAPHS])
+def test_shipped_graph_files_are_valid(path):
+    env = {**os.environ, "EMP_TASK_FILE": "/tmp/task.yaml"}
+    graph = load_graph(path, caller_env=env)
+    assert graph.on_exit == "stop_all" and graph.description
+    assert {"sim", "controller"} <= {n.name for n in graph.nodes}
+
+
+def test_closed_loop_graph_demands_a_task_file():
+    assert {p.name for p in CONFIG_GRAPHS} >= {"sim_controller.yaml", "closed_loop.yaml"}
+    env = {k: v for k, v in os.environ.items() if k != "EMP_TASK_FILE"}
+    with pytest.raises(GraphError, match=r"\(policy\): environment variable EMP_TASK_FILE"):
+        load_graph(REPO_ROOT / "config" / "graphs" / "closed_loop.yaml", caller_env=env)
+
+
 def test_cli_reports_an_invalid_graph_in_one_line_with_exit_code_2(tmp_path):
     path = write_graph(tmp_path, {"nodes": [node("a", module="no_such_pkg.node")]})
     proc = subprocess.run([sys.executable, "-m", "emp_ros.launch", str(path)],
@@ -394,3 +433,23 @@ def test_keep_running_reaps_a_dead_node_and_respawn_restarts_one(tmp_path):
     assert "listener exited (exit code 0); respawning in 0.1 s (2/2)" in run.stderr
     assert "[emp-launch] listener exited (exit code 0): stopping all nodes" in run.stderr
     assert "[emp-launch] talker stopped" in run.stderr
+
+
+@pytest.mark.ros
+def test_shipped_sim_controller_graph_runs_and_stops_on_sigint():
+    """The real simulator and controller under the launcher: both come up, the lockstep loop
+    runs (the sim reports steps), SIGINT stops both (and the sim's render worker) cleanly."""
+    env = {**os.environ, "ROS_DOMAIN_ID": str(unique_domain_id()), "EMP_SCENE": "empty"}
+    with LaunchRun(REPO_ROOT / "config" / "graphs" / "sim_controller.yaml", env) as run:
+        assert run.wait_for("controller ready", 60.0), run.text()
+        assert run.wait_for("sim ready", 60.0), run.text()
+        assert run.wait_for("[sim]        [INFO]", 60.0)
+        assert wait_until(lambda: "steps/s" in run.text() or run.proc.poll() is not None, 30.0), \
+            run.text()
+        assert run.proc.poll() is None, run.text()
+        run.proc.send_signal(signal.SIGINT)
+        code = run.wait(STOP_TIMEOUT_S)
+    assert code == 0, run.text()
+    assert "[emp-launch] sim stopped" in run.stderr
+    assert "[emp-launch] controller stopped" in run.stderr
+    assert all(gone(pid) for name in ("sim", "controller") for pid in run.pid_of(name))
