@@ -490,6 +490,8 @@ class ImpedanceGains:
     regularization: float = 1e-6
     _lam_t: tuple = field(init=False, repr=False, compare=False)
     _neg_limits: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _jl_lo: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _jl_hi: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -516,6 +518,11 @@ class ImpedanceGains:
                      "nullspace_damping", "joint_limit_margin", "joint_limit_stiffness",
                      "regularization"):
             set_(self, name, _positive(getattr(self, name), name, allow_zero=True))
+        if 2.0 * self.joint_limit_margin >= float(np.min(self.q_upper - self.q_lower)):
+            raise InvalidInputError(
+                f"Expected joint_limit_margin < half the smallest joint range, got {self.joint_limit_margin}")
+        set_(self, "_jl_lo", _frozen(self.q_lower + self.joint_limit_margin, 7, "q_lower"))
+        set_(self, "_jl_hi", _frozen(self.q_upper - self.joint_limit_margin, 7, "q_upper"))
         if self.projector not in _PROJECTORS:
             raise InvalidInputError(f"Expected projector in {_PROJECTORS}, got {self.projector!r}")
 
@@ -656,8 +663,8 @@ class PassiveDsImpedance:
             tau += _nullspace_torque(tau0, J, Minv if gn.projector == "dynamic" else None,
                                      gn.regularization)
         if gn.joint_limit_stiffness > 0.0:
-            tau += _joint_limit_impl(q, gn.q_lower, gn.q_upper, gn.joint_limit_margin,
-                                     gn.joint_limit_stiffness)
+            # = _joint_limit_impl: distance into the band is clip(q, inner bounds) - q.
+            tau += gn.joint_limit_stiffness * (np.minimum(np.maximum(q, gn._jl_lo), gn._jl_hi) - q)
         # Rate limit on the command above gravity (Franka semantics), then magnitude limit.
         cmd = tau - g
         step = gn.torque_rate_limit * gn.control_period

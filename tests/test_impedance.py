@@ -210,6 +210,8 @@ def test_gains_validation_and_read_only():
         _gains(nullspace_stiffness=-1.0)
     with pytest.raises(InvalidInputError, match="q_upper > q_lower"):
         _gains(q_lower=Q_HI, q_upper=Q_LO)
+    with pytest.raises(InvalidInputError, match="joint_limit_margin < half"):
+        _gains(joint_limit_margin=1.5)
     with pytest.raises(InvalidInputError, match=r"posture with shape \(7,\)"):
         _gains(posture=np.zeros(6))
     with pytest.raises(InvalidInputError, match="ImpedanceGains"):
@@ -286,6 +288,20 @@ def test_controller_rate_and_magnitude_limits_and_counts():
     ctl.reset()
     first = ctl.step(**t, desired_twist=np.zeros(6))
     assert np.all(np.abs(first.torque - np.clip(t["gravity"], -TAU_MAX, TAU_MAX)) <= 1.0 + 1e-9)
+
+
+def test_controller_joint_limit_term_matches_the_public_function():
+    rng = np.random.default_rng(9)
+    ctl_on = PassiveDsImpedance(_gains(torque_rate_limit=1e9))
+    ctl_off = PassiveDsImpedance(_gains(torque_rate_limit=1e9, joint_limit_stiffness=0.0))
+    t = _random_terms(rng)
+    t["q"] = Q_LO + np.array([0.02, 0.5, 0.5, 0.5, 0.5, 0.5, 0.05])  # joints 1 and 7 near the lower limit
+    t["gravity"] = np.zeros(7)
+    t["nonlinear"] = np.zeros(7)
+    t["dq"] = np.zeros(7)
+    d = ctl_on.step(**t, desired_twist=np.zeros(6)).torque - ctl_off.step(**t, desired_twist=np.zeros(6)).torque
+    np.testing.assert_allclose(d, joint_limit_torque(t["q"], Q_LO, Q_HI, margin=0.1, stiffness=20.0), atol=1e-9)
+    assert d[0] > 0 and d[6] > 0 and np.count_nonzero(np.abs(d) > 1e-12) == 2
 
 
 def test_controller_does_not_mutate_inputs_and_checks_them():

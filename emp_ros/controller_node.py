@@ -1,0 +1,507 @@
+"""Passive DS impedance controller node: desired twist + joint states -> joint torques.
+
+Run: ``emp-controller`` (or ``python -m emp_ros.controller_node``), with standard ``--ros-args``
+(``--params-file config/controller.yaml``, ``-p use_sim_time:=true``, ``-r`` remaps).
+
+Topics (relative names, all remappable)
+---------------------------------------
+subscribes  ``joint_states``                sensor_msgs/JointState       best effort, depth 1
+            ``emp/desired_twist``           geometry_msgs/TwistStamped   best effort, depth 1
+                                            (frame ``fr3_link0`` or empty; linear [m/s], angular
+                                            [rad/s], both in the base frame)
+publishes   ``effort_controller/commands``  std_msgs/Float64MultiArray   reliable, depth 1: 7 [N m]
+            ``ee_pose``                     geometry_msgs/PoseStamped    best effort (TCP
+                                            ``fr3_hand_tcp`` in ``fr3_link0``, pinocchio FK)
+            ``ee_twist``                    geometry_msgs/TwistStamped   best effort (J dq, base frame)
+            ``emp/status``                  diagnostic_msgs/DiagnosticArray  reliable, transient
+                                            local (name ``controller``)
+
+Behaviour
+---------
+* Every JointState is answered by exactly one torque command, straight from the subscription
+  callback (so a lockstep simulator never waits on a timer). The command carries the stamp of
+  the state it answers in ``layout.dim[0]`` (label ``stamp``, size = sec, stride = nanosec),
+  the exact-matching convention of ``sim/sim_node.py``. The torque is computed by
+  :class:`emp_core.impedance.PassiveDsImpedance` on the pinocchio terms of
+  :class:`emp_ros.robot_model.RobotModel`; ``ee_pose``/``ee_twist`` are stamped with the joint
+  state's stamp (the measurement they describe).
+* Watchdog: a twist older than ``watchdog_timeout`` [s] of the node clock (sim time with
+  ``use_sim_time``) -- or none yet -- switches to *hold*: zero desired velocity plus a weak
+  Cartesian spring (``hold_linear_stiffness``, ``hold_angular_stiffness``) to the pose latched at
+  the switch. The DS impedance alone only damps, so without that spring the arm would not hold a
+  pose against model errors or pushes. A fresh twist resumes tracking.
+* Non-finite or wrongly framed twists are rejected (counted); twists faster than
+  ``max_linear_speed`` / ``max_angular_speed`` are scaled down (counted). A non-finite joint
+  state or torque is answered with gravity compensation only (counted), never a NaN.
+* Torques respect ``torque_limits`` (magnitude, default FR3 ``TAU_MAX``) and
+  ``torque_rate_limit`` (on the command above gravity, Franka semantics); hits are counted.
+* Gains can be changed at run time (validated: a bad set is rejected whole); the model
+  parameters (``urdf_path``, ``finger_position``, ``urdf_tcp_frame``, ``joint_names``) are
+  read-only after start.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from emp_core.exceptions import InvalidInputError
+from emp_core.impedance import ImpedanceGains, PassiveDsImpedance
+
+from .common import command_qos, latched_qos, run_node, sensor_qos
+from .fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, Q_LOWER, Q_UPPER, TAU_MAX, URDF_TCP_FRAME
+
+__all__ = [
+    "PARAMETERS",
+    "READ_ONLY_PARAMETERS",
+    "gains_from_parameters",
+    "validate_parameters",
+    "make_controller_node_class",
+    "main",
+]
+
+#: Parameter defaults (the one place they live; ``config/controller.yaml`` mirrors them).
+PARAMETERS: dict[str, Any] = {
+    "urdf_path": "",  # empty: emp_ros.fr3.default_urdf_path() (the simulator's URDF)
+    "finger_position": 0.04,  # [m] per finger, where the sim/gripper holds them
+    "urdf_tcp_frame": URDF_TCP_FRAME,
+    "joint_names": list(JOINT_NAMES),
+    "base_frame": BASE_FRAME,
+    "linear_damping": [100.0, 100.0, 100.0],  # [N s/m] along f, across f
+    "angular_damping": 5.0,  # [N m s/rad]
+    "speed_threshold": 0.01,  # [m/s] below: keep the previous damping basis
+    "hold_linear_stiffness": 300.0,  # [N/m]
+    "hold_angular_stiffness": 10.0,  # [N m/rad]
+    "hold_max_error": 0.05,  # [m]
+    "hold_max_angle": 0.5,  # [rad]
+    "nullspace_stiffness": 10.0,  # [N m/rad]
+    "nullspace_damping": 2.0,  # [N m s/rad]
+    "nullspace_posture": [float(v) for v in Q_HOME],  # [rad]
+    "nullspace_projector": "dynamic",  # dynamic | pseudoinverse
+    "joint_limit_margin": 0.1,  # [rad]
+    "joint_limit_stiffness": 20.0,  # [N m/rad]
+    "torque_limits": [float(v) for v in TAU_MAX],  # [N m]
+    "torque_rate_limit": 1000.0,  # [N m/s]
+    "control_period": 0.001,  # [s] nominal tick, for the rate limit
+    "watchdog_timeout": 0.1,  # [s] of the node clock
+    "max_linear_speed": 1.0,  # [m/s]
+    "max_angular_speed": 2.5,  # [rad/s]
+    "publish_divider": 1,  # ee_pose / ee_twist every n-th tick
+    "status_period": 0.1,  # [s] of the node clock
+}
+READ_ONLY_PARAMETERS = frozenset({"urdf_path", "finger_position", "urdf_tcp_frame", "joint_names"})
+
+_POSITIVE = ("angular_damping", "speed_threshold", "hold_max_error", "hold_max_angle",
+             "torque_rate_limit", "control_period", "watchdog_timeout", "max_linear_speed",
+             "max_angular_speed", "status_period")
+_NON_NEGATIVE = ("hold_linear_stiffness", "hold_angular_stiffness", "nullspace_stiffness",
+                 "nullspace_damping", "joint_limit_margin", "joint_limit_stiffness")
+
+
+def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
+    """:class:`ImpedanceGains` from a parameter mapping (missing keys take :data:`PARAMETERS`).
+
+    Raises
+    ------
+    InvalidInputError
+        A value is out of range (the message names the parameter).
+    """
+    v = {**PARAMETERS, **values}
+    tl = np.array(v["torque_limits"], dtype=float)
+    if tl.shape != (7,) or np.any(tl > TAU_MAX) or np.any(tl <= 0.0):
+        raise InvalidInputError(f"torque_limits: expected 7 values in (0, TAU_MAX={list(TAU_MAX)}], got {list(tl)}")
+    lam = np.array(v["linear_damping"], dtype=float)
+    if lam.shape != (3,):
+        raise InvalidInputError(f"linear_damping: expected 3 values [N s/m], got {list(lam)}")
+    try:
+        return ImpedanceGains(
+            linear_damping=lam,
+            angular_damping=v["angular_damping"],
+            posture=v["nullspace_posture"],
+            q_lower=Q_LOWER,
+            q_upper=Q_UPPER,
+            torque_limits=tl,
+            speed_threshold=v["speed_threshold"],
+            hold_linear_stiffness=v["hold_linear_stiffness"],
+            hold_angular_stiffness=v["hold_angular_stiffness"],
+            hold_max_error=v["hold_max_error"],
+            hold_max_angle=v["hold_max_angle"],
+            nullspace_stiffness=v["nullspace_stiffness"],
+            nullspace_damping=v["nullspace_damping"],
+            projector=v["nullspace_projector"],
+            joint_limit_margin=v["joint_limit_margin"],
+            joint_limit_stiffness=v["joint_limit_stiffness"],
+            torque_rate_limit=v["torque_rate_limit"],
+            control_period=v["control_period"],
+        )
+    except InvalidInputError as exc:
+        raise InvalidInputError(f"invalid controller gains: {exc}") from exc
+
+
+def validate_parameters(values: dict[str, Any]) -> None:
+    """Check a full or partial parameter mapping; raise :class:`InvalidInputError` if unusable."""
+    v = {**PARAMETERS, **values}
+    for name in _POSITIVE:
+        x = float(v[name])
+        if not (math.isfinite(x) and x > 0.0):
+            raise InvalidInputError(f"{name}: expected > 0, got {v[name]}")
+    for name in _NON_NEGATIVE:
+        x = float(v[name])
+        if not (math.isfinite(x) and x >= 0.0):
+            raise InvalidInputError(f"{name}: expected >= 0, got {v[name]}")
+    if int(v["publish_divider"]) < 1:
+        raise InvalidInputError(f"publish_divider: expected >= 1, got {v['publish_divider']}")
+    fp = float(v["finger_position"])
+    if not 0.0 <= fp <= 0.04:
+        raise InvalidInputError(f"finger_position: expected in [0, 0.04] m, got {fp}")
+    if len(v["joint_names"]) != 7 or len(set(v["joint_names"])) != 7:
+        raise InvalidInputError(f"joint_names: expected 7 distinct names, got {list(v['joint_names'])}")
+    if not v["base_frame"]:
+        raise InvalidInputError("base_frame: expected a non-empty frame name")
+    if len(v["nullspace_posture"]) != 7:
+        raise InvalidInputError("nullspace_posture: expected 7 joint angles [rad]")
+    gains_from_parameters(v)
+
+
+class _TickTimes:
+    """Ring buffer of per-tick compute times [s] (the last ``size`` ticks)."""
+
+    def __init__(self, size: int = 2000) -> None:
+        self.buf = np.zeros(size)
+        self.n = 0
+
+    def add(self, dt: float) -> None:
+        self.buf[self.n % self.buf.shape[0]] = dt
+        self.n += 1
+
+    def percentiles_us(self) -> tuple[float, float, float]:
+        k = min(self.n, self.buf.shape[0])
+        if k == 0:
+            return (math.nan, math.nan, math.nan)
+        p50, p99 = np.percentile(self.buf[:k], [50.0, 99.0])
+        return float(p50 * 1e6), float(p99 * 1e6), float(self.buf[:k].max() * 1e6)
+
+
+def make_controller_node_class():
+    """The rclpy node class (built lazily so importing this module does not need rclpy)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import PoseStamped, TwistStamped
+    from rcl_interfaces.msg import SetParametersResult
+    from rclpy.clock import Clock, ClockType
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from .robot_model import RobotModel
+
+    class ControllerNode(Node):
+        """See the module docstring. ``counts`` holds the counters reported on ``emp/status``."""
+
+        def __init__(self, **kwargs: Any) -> None:
+            super().__init__("controller", **kwargs)
+            for name, default in PARAMETERS.items():
+                self.declare_parameter(name, default)
+            values = {n: self.get_parameter(n).value for n in PARAMETERS}
+            validate_parameters(values)
+            self._values = values
+            self.model = RobotModel(values["urdf_path"] or None, finger_position=values["finger_position"],
+                                    tcp_frame=values["urdf_tcp_frame"])
+            self.controller = PassiveDsImpedance(gains_from_parameters(values))
+            self._apply_runtime(values)
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+
+            self.counts = {
+                "ticks": 0, "fallbacks": 0, "saturated_ticks": 0, "rate_limited_ticks": 0,
+                "twists": 0, "rejected_twists": 0, "clipped_twists": 0, "watchdog_trips": 0,
+            }
+            self.mode = "waiting"  # waiting (no twist yet) | active | hold
+            self.hold_pose: np.ndarray | None = None
+            self.max_torque_ratio = 0.0
+            self._twist = np.zeros(6)
+            self._zero_twist = np.zeros(6)
+            self._twist_ns: int | None = None
+            self._index: np.ndarray | None = None
+            self._names_seen: list[str] | None = None
+            self._last_gravity = np.zeros(7)
+            self._last_pose = np.full(7, math.nan)
+            self._last_status_ns: int | None = None
+            self._last_status_wall = -math.inf
+            self._last_warn: dict[str, float] = {}
+            self._times = _TickTimes()
+            self._torque_limits = np.array(values["torque_limits"], dtype=float)
+
+            self._cmd_msg = Float64MultiArray()
+            # Lockstep answer tag (sim/sim_node.py convention): the stamp of the state answered.
+            self._tag = MultiArrayDimension(label="stamp", size=0, stride=0)
+            self._cmd_msg.layout.dim = [self._tag]
+            self._pose_msg = PoseStamped()
+            self._ee_twist_msg = TwistStamped()
+            self._cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", command_qos(1))
+            self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", sensor_qos(1))
+            self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", sensor_qos(1))
+            self._status_pub = self.create_publisher(DiagnosticArray, "emp/status", latched_qos(1))
+            self.create_subscription(JointState, "joint_states", self._on_joint_state, sensor_qos(1))
+            self.create_subscription(TwistStamped, "emp/desired_twist", self._on_twist, sensor_qos(1))
+            # Status keeps flowing (wall clock) even when no joint states arrive.
+            self.create_timer(1.0, self._on_status_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._msgs = (DiagnosticArray, DiagnosticStatus, KeyValue, SetParametersResult)
+            self.get_logger().info(
+                f"controller ready: URDF {self.model.urdf_path.name}, fingers at {self.model.finger_position} m, "
+                f"watchdog {self._watchdog_ns * 1e-9:.3f} s, use_sim_time={self.get_parameter('use_sim_time').value}")
+
+        # ------------------------------------------------------------------ parameters
+        def _apply_runtime(self, values: dict[str, Any]) -> None:
+            self._watchdog_ns = int(float(values["watchdog_timeout"]) * 1e9)
+            self._status_ns = int(float(values["status_period"]) * 1e9)
+            self._max_v = float(values["max_linear_speed"])
+            self._max_w = float(values["max_angular_speed"])
+            self._divider = int(values["publish_divider"])
+            self._base_frame = str(values["base_frame"])
+
+        def _on_set_parameters(self, params):
+            result = self._msgs[3]
+            new = dict(self._values)
+            for p in params:
+                if p.name not in PARAMETERS:
+                    continue  # use_sim_time and friends: rclpy handles them
+                if p.name in READ_ONLY_PARAMETERS and p.value != self._values[p.name]:
+                    return result(successful=False, reason=f"{p.name} is read-only after start")
+                new[p.name] = p.value
+            try:
+                validate_parameters(new)
+                gains = gains_from_parameters(new)
+            except (InvalidInputError, TypeError, ValueError) as exc:
+                return result(successful=False, reason=str(exc))
+            self._values = new
+            self.controller.gains = gains
+            self._torque_limits = np.array(new["torque_limits"], dtype=float)
+            self._apply_runtime(new)
+            self._pose_msg.header.frame_id = self._base_frame
+            return result(successful=True)
+
+        def _warn(self, key: str, text: str, period: float = 2.0) -> None:
+            t = time.monotonic()
+            if t - self._last_warn.get(key, -math.inf) > period:
+                self._last_warn[key] = t
+                self.get_logger().warning(text)
+
+        # ------------------------------------------------------------------ inputs
+        def _on_twist(self, msg) -> None:
+            frame = msg.header.frame_id
+            if frame and frame != self._base_frame:
+                self.counts["rejected_twists"] += 1
+                self._warn("frame", f"rejected desired twist in frame {frame!r} (expected {self._base_frame!r})")
+                return
+            t = msg.twist
+            tw = np.array([t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z])
+            if not np.all(np.isfinite(tw)):
+                self.counts["rejected_twists"] += 1
+                self._warn("nan", "rejected a non-finite desired twist")
+                return
+            sv = math.sqrt(tw[0] ** 2 + tw[1] ** 2 + tw[2] ** 2)
+            sw = math.sqrt(tw[3] ** 2 + tw[4] ** 2 + tw[5] ** 2)
+            if sv > self._max_v or sw > self._max_w:
+                self.counts["clipped_twists"] += 1
+                if sv > self._max_v:
+                    tw[:3] *= self._max_v / sv
+                if sw > self._max_w:
+                    tw[3:] *= self._max_w / sw
+            self._twist = tw
+            self._twist_ns = self.get_clock().now().nanoseconds
+            self.counts["twists"] += 1
+
+        def _joint_vectors(self, msg):
+            """(q, dq) (7,) in ``joint_names`` order, or None if the message lacks or garbles them."""
+            names = msg.name
+            if names != self._names_seen:
+                self._names_seen = list(names)
+                want = self._values["joint_names"]
+                self._n_expected = len(names) if names else 7
+                if not names:
+                    self._index = np.arange(7)  # unnamed: assume controller order
+                elif all(n in names for n in want):
+                    self._index = np.array([names.index(n) for n in want])
+                else:
+                    self._index = None
+                    self._warn("names", f"joint_states lacks joints {[n for n in want if n not in names]}")
+                self._identity = (self._index is not None and self._n_expected == 7
+                                  and bool(np.all(self._index == np.arange(7))))
+            if self._index is None:
+                return None
+            pos, vel = msg.position, msg.velocity
+            if len(pos) != self._n_expected or len(vel) != self._n_expected:
+                return None
+            q = np.array(pos)
+            dq = np.array(vel)
+            if not self._identity:
+                q, dq = q[self._index], dq[self._index]
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+                return None
+            return q, dq
+
+        # ------------------------------------------------------------------ control path
+        def _on_joint_state(self, msg) -> None:
+            t0 = time.perf_counter()
+            now_ns = self.get_clock().now().nanoseconds
+            self.counts["ticks"] += 1
+            state = self._joint_vectors(msg)
+            tau = None
+            if state is not None:
+                q, dq = state
+                try:
+                    tau = self._compute(q, dq, now_ns)
+                except Exception as exc:  # noqa: BLE001 - the answer must go out
+                    self._warn("compute", f"controller step failed: {type(exc).__name__}: {exc}")
+                    tau = None
+                if tau is not None and not np.all(np.isfinite(tau)):
+                    tau = None
+                if tau is None:
+                    try:
+                        g = self.model.gravity_unchecked(q)
+                        if np.all(np.isfinite(g)):
+                            self._last_gravity = g
+                    except Exception:  # noqa: BLE001
+                        pass
+            if tau is None:
+                self.counts["fallbacks"] += 1
+                self._warn("fallback", "non-finite state or torque: sending gravity compensation only")
+                tau = np.clip(self._last_gravity, -self._torque_limits, self._torque_limits)
+                self.controller.note_sent(tau, self._last_gravity)
+            out = array.array("d")
+            out.frombytes(tau.tobytes())
+            self._cmd_msg.data = out
+            stamp = msg.header.stamp
+            self._tag.size = stamp.sec
+            self._tag.stride = stamp.nanosec
+            self._cmd_pub.publish(self._cmd_msg)
+            self._times.add(time.perf_counter() - t0)
+            if state is not None and self.counts["ticks"] % self._divider == 0:
+                self._publish_ee(msg.header.stamp, state)
+            if self._last_status_ns is None or now_ns - self._last_status_ns >= self._status_ns:
+                self._publish_status(now_ns)
+
+        def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
+            terms = self.model.terms_unchecked(q, dq)
+            self._last_gravity = terms.gravity
+            pose = self._last_pose
+            pose[:3] = terms.tcp_position
+            pose[3:] = terms.tcp_quaternion
+            # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
+            fresh = (self._twist_ns is not None and now_ns > 0
+                     and now_ns - self._twist_ns <= self._watchdog_ns)
+            if fresh:
+                if self.mode != "active":
+                    self.mode = "active"
+                    self.hold_pose = None
+                    self._log_mode("tracking the desired twist")
+                twist, hold = self._twist, None
+            else:
+                if self.mode == "active":
+                    self.counts["watchdog_trips"] += 1
+                    self.mode = "hold"
+                    self.hold_pose = None
+                    self._log_mode(f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
+                                   warn=True)
+                if self.hold_pose is None:
+                    self.hold_pose = pose.copy()
+                twist, hold = self._zero_twist, self.hold_pose
+            cmd = self.controller.step_unchecked(
+                q, dq, terms.tcp_position, terms.tcp_quaternion, terms.jacobian, terms.mass_inverse,
+                terms.nonlinear, terms.gravity, twist, hold)
+            if cmd.saturated:
+                self.counts["saturated_ticks"] += 1
+            if cmd.rate_limited:
+                self.counts["rate_limited_ticks"] += 1
+            r = float(np.max(np.abs(cmd.torque) / self._torque_limits))
+            if r > self.max_torque_ratio:
+                self.max_torque_ratio = r
+            self._ee_vel = terms.jacobian @ dq
+            return cmd.torque
+
+        def _log_mode(self, text: str, warn: bool = False) -> None:
+            # rclpy loggers pin the severity per call site: one call site per severity.
+            if warn:
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
+            self._last_status_ns = None  # report the change right away
+
+        def _publish_ee(self, stamp, state) -> None:
+            pose, v = self._last_pose, getattr(self, "_ee_vel", None)
+            if v is None or not np.all(np.isfinite(pose)):
+                return
+            m = self._pose_msg
+            m.header.stamp = stamp
+            m.header.frame_id = self._base_frame
+            p, o = m.pose.position, m.pose.orientation
+            p.x, p.y, p.z, o.x, o.y, o.z, o.w = pose.tolist()
+            self._pose_pub.publish(m)
+            t = self._ee_twist_msg
+            t.header.stamp = stamp
+            t.header.frame_id = self._base_frame
+            lin, ang = t.twist.linear, t.twist.angular
+            lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = v.tolist()
+            self._ee_twist_pub.publish(t)
+
+        # ------------------------------------------------------------------ status
+        def _on_status_timer(self) -> None:
+            if time.monotonic() - self._last_status_wall > 0.9:
+                self._publish_status(self.get_clock().now().nanoseconds)
+
+        def status_values(self) -> dict[str, str]:
+            """The key/values reported on ``emp/status`` (strings)."""
+            p50, p99, pmax = self._times.percentiles_us()
+            hold_err = math.nan
+            if self.hold_pose is not None and np.all(np.isfinite(self._last_pose)):
+                hold_err = float(np.linalg.norm(self._last_pose[:3] - self.hold_pose[:3]))
+            vals = {
+                "watchdog": self.mode,
+                "tick_time_us_p50": f"{p50:.1f}",
+                "tick_time_us_p99": f"{p99:.1f}",
+                "tick_time_us_max": f"{pmax:.1f}",
+                "max_torque_ratio": f"{self.max_torque_ratio:.4f}",
+                "hold_error_m": f"{hold_err:.5f}",
+                "hold_pose": "" if self.hold_pose is None else " ".join(f"{x:.6f}" for x in self.hold_pose),
+                "limit_hits": str(self.counts["saturated_ticks"] + self.counts["rate_limited_ticks"]),
+            }
+            vals.update({k: str(v) for k, v in self.counts.items()})
+            return vals
+
+        def _publish_status(self, now_ns: int) -> None:
+            DiagnosticArray, DiagnosticStatus, KeyValue, _ = self._msgs
+            self._last_status_ns = now_ns
+            self._last_status_wall = time.monotonic()
+            if self.counts["fallbacks"] and self._last_fallbacks_reported != self.counts["fallbacks"]:
+                level, message = DiagnosticStatus.ERROR, "non-finite input or torque: gravity compensation sent"
+            elif self.mode == "active":
+                level, message = DiagnosticStatus.OK, "tracking the desired twist"
+            elif self.mode == "hold":
+                level, message = DiagnosticStatus.WARN, "watchdog: no desired twist, holding pose"
+            else:
+                level, message = DiagnosticStatus.WARN, "waiting for a desired twist (holding pose)"
+            self._last_fallbacks_reported = self.counts["fallbacks"]
+            arr = DiagnosticArray()
+            arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
+            st = DiagnosticStatus(level=level, name="controller", message=message, hardware_id="fr3")
+            st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
+            arr.status = [st]
+            self._status_pub.publish(arr)
+
+        _last_fallbacks_reported = 0
+
+    return ControllerNode
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``emp-controller``; accepts standard ``--ros-args``."""
+    cls = make_controller_node_class()
+    return run_node(cls, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
