@@ -544,6 +544,7 @@ class Launcher:
         self._children = [_Child(spec) for spec in graph.nodes]
         self._stop_requests = 0
         self._stopping = False
+        self._killed = False
         self._stop_deadline = 0.0
         self._failed = False
         self._width = max(len(s.name) for s in graph.nodes)
@@ -617,6 +618,7 @@ class Launcher:
         self._signal_all(signal.SIGINT)
 
     def _kill_remaining(self, why: str) -> None:
+        self._killed = True
         for child in self._children:
             if child.running:
                 self._say(f"{child.spec.name} {why}: SIGKILL")
@@ -658,10 +660,10 @@ class Launcher:
                 self._begin_stop(f"{child.spec.name} failed to start")
                 break
         while True:
-            if self._stop_requests >= 2 and any(c.running for c in self._children):
-                self._kill_remaining("killed on second stop request")
-            elif self._stop_requests and not self._stopping:
+            if self._stop_requests and not self._stopping:
                 self._begin_stop("stop requested")
+            if self._stop_requests >= 2 and not self._killed:
+                self._kill_remaining("killed on second stop request")
             for child in self._children:
                 if child.running:
                     code = child.proc.poll()
@@ -676,9 +678,8 @@ class Launcher:
                             self._begin_stop(f"{child.spec.name} failed to respawn")
             running = any(c.running for c in self._children)
             pending = any(c.respawn_at is not None for c in self._children)
-            if self._stopping and running and now > self._stop_deadline:
+            if self._stopping and running and not self._killed and now > self._stop_deadline:
                 self._kill_remaining(f"did not stop within {self.graph.stop_timeout:g} s")
-                self._stop_deadline = math.inf
             if not running and (self._stopping or not pending):
                 break
             time.sleep(POLL_PERIOD_S)

@@ -40,7 +40,12 @@ STRING = "std_msgs/msg/String"
 N_JOINT_STATES = 1000  # at 500 Hz: 2 s
 N_POSES = 50  # at 25 Hz, the object moving along x
 JOINT_PERIOD_S = 0.002
-MAX_LAG_S = 0.060  # replay timing tolerance (2 loaded cores; the field notes saw 2-23 ms)
+# Replay timing tolerances. Quiet machine: max lag 4-8 ms. With other jobs on the 2 cores a
+# process is sometimes descheduled for tens of ms (seen: max 79 ms, p99 68 ms), so the max is
+# bounded loosely and the median tightly.
+MAX_LAG_S = 0.25
+MEDIAN_LAG_S = 0.010
+SPEED_RTOL = 0.10  # playback speed (bag time per wall time), robust estimate, vs --rate
 
 
 def stamp(t_s: float):
@@ -248,6 +253,45 @@ def test_cli_tools_fail_in_one_line_on_bad_bags_and_arguments(tmp_path):
     assert not (tmp_path / "new").exists()
 
 
+def test_record_topic_selection_rules(tmp_path):
+    from emp_ros.record import RecordOptions
+
+    chosen = RecordOptions(tmp_path / "a", topics=["/ee_pose", "/joint_states", "/ee_pose"])
+    assert chosen.topics == ("/ee_pose", "/joint_states")
+    assert chosen.wants("/ee_pose") and not chosen.wants("/ee_twist")
+    every = RecordOptions(tmp_path / "a", all_topics=True, exclude=r"^/camera/")
+    assert every.wants("/ee_twist") and every.wants("/sim/objects/book/pose")
+    assert not every.wants("/camera/color/image_raw")
+    assert not every.wants("/rosout") and not every.wants("/parameter_events")
+    with pytest.raises(BagError, match=r"give topics to record, or --all"):
+        RecordOptions(tmp_path / "a")
+    with pytest.raises(BagError, match=r"not both"):
+        RecordOptions(tmp_path / "a", topics=["/x"], all_topics=True)
+    with pytest.raises(BagError, match=r"--exclude is not a valid regular expression"):
+        RecordOptions(tmp_path / "a", all_topics=True, exclude="(")
+    with pytest.raises(BagError, match=r"--duration must be > 0"):
+        RecordOptions(tmp_path / "a", topics=["/x"], duration=0.0)
+
+
+def test_message_class_import_from_type_names():
+    from emp_ros.record import import_message_class
+
+    assert import_message_class(JOINT_STATE).__name__ == "JointState"
+    with pytest.raises(BagError, match=r"not a message type name"):
+        import_message_class("sensor_msgs/JointState")
+    with pytest.raises(BagError, match=r"cannot import message type nope_msgs/msg/X"):
+        import_message_class("nope_msgs/msg/X")
+
+
+@pytest.mark.parametrize("tool", ["emp-launch", "emp-record", "emp-play"])
+def test_console_scripts_are_installed(tool):
+    script = Path(sys.executable).parent / tool
+    if not script.exists():
+        pytest.skip(f"{tool} not installed in this environment (pip install -e .)")
+    proc = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.startswith(f"usage: {tool}")
+
+
 # ------------------------------------------------------------------ real nodes
 def raw_qos(reliable: bool = True, latched: bool = False, depth: int = 1000):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -351,8 +395,8 @@ def test_recorder_discovers_types_records_chosen_topics_byte_identical(recorded)
     assert info.topic("/joint_states").offered_qos[0].reliability == "reliable"
     assert "topic /never never appeared" in log
     assert f"wrote {N_JOINT_STATES + N_POSES + 1} messages" in log
-    # Receive stamps follow the 500 Hz publishing (2 s long, within scheduling noise).
-    assert info.duration_s == pytest.approx((N_JOINT_STATES - 1) * JOINT_PERIOD_S, abs=0.3)
+    # Receive stamps follow the 500 Hz publishing: at least its 2.0 s, plus scheduling noise.
+    assert 0.95 * (N_JOINT_STATES - 1) * JOINT_PERIOD_S < info.duration_s < 3.5
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == N_JOINT_STATES + N_POSES + 1
 
@@ -385,6 +429,16 @@ def play_into_client(bag: Path, rate: float, topics: list[str] | None = None):
         return sink, player.log_text()
 
 
+def playback_speed(times: list[float], stamps_ns: list[int], k: int = 100) -> float:
+    """Bag seconds played per wall second: median of (d stamp / d arrival) over pairs i, i+k.
+
+    Robust to a short stall of the receiving process (it skews only the pairs spanning it).
+    """
+    t = np.asarray(times)
+    s = np.asarray(stamps_ns, dtype=np.float64) * 1e-9
+    return float(np.median((s[k:] - s[:-k]) / (t[k:] - t[:-k])))
+
+
 def lags_s(times: list[float], stamps_ns: list[int], rate: float) -> np.ndarray:
     """Arrival time minus scheduled time, relative to the earliest message [s]."""
     offsets = np.asarray(times) - np.asarray(stamps_ns, dtype=np.float64) * 1e-9 / rate
@@ -406,8 +460,12 @@ def test_player_replays_every_message_on_original_timing(recorded):
     all_stamps = sum((stamps[t] for t in published), [])
     lag = lags_s(all_times, all_stamps, 1.0)
     print(f"replay rate 1.0: {len(all_times)} messages, max lag {lag.max() * 1e3:.1f} ms, "
-          f"p99 {np.percentile(lag, 99) * 1e3:.1f} ms; player: {log.strip().splitlines()[-1]}")
+          f"p99 {np.percentile(lag, 99) * 1e3:.1f} ms, median {np.median(lag) * 1e3:.2f} ms; "
+          f"player: {log.strip().splitlines()[-1]}")
     assert lag.max() < MAX_LAG_S
+    assert np.median(lag) < MEDIAN_LAG_S
+    speed = playback_speed(sink.times["/joint_states"], stamps["/joint_states"])
+    assert speed == pytest.approx(1.0, rel=0.02)
     assert f"published {N_JOINT_STATES + N_POSES + 1} messages" in log
 
 
@@ -422,6 +480,7 @@ def test_player_rate_factor_and_topic_selection(recorded):
     with BagReader(bag) as reader:
         stamps = [m.timestamp_ns for m in reader.messages(["/joint_states"])]
     expected = (stamps[-1] - stamps[0]) * 1e-9 / rate
+    speed = playback_speed(sink.times["/joint_states"], stamps)
     print(f"replay rate {rate}: {len(sink.times['/joint_states'])} messages in {span:.3f} s "
-          f"(expected {expected:.3f} s)")
-    assert span == pytest.approx(expected, abs=MAX_LAG_S + 0.05 * expected)
+          f"(expected {expected:.3f} s), measured speed {speed:.3f}")
+    assert speed == pytest.approx(rate, rel=SPEED_RTOL)

@@ -406,6 +406,28 @@ def test_sigint_stops_all_nodes_cleanly_with_code_0(tmp_path):
 
 
 @pytest.mark.ros
+def test_second_sigint_kills_at_once(tmp_path):
+    path = write_graph(tmp_path, {
+        "env": {"ROS_DOMAIN_ID": str(unique_domain_id())},
+        "stop_timeout": 60.0,
+        "nodes": [node("stubborn", parameters=[{"ignore_sigint": True}])],
+    })
+    with LaunchRun(path) as run:
+        assert run.wait_for("[stubborn] talker ready"), run.text()
+        run.proc.send_signal(signal.SIGINT)
+        assert run.wait_for("stop requested: stopping all nodes")
+        run.proc.send_signal(signal.SIGINT)
+        t_second = time.monotonic()
+        code = run.wait(STOP_TIMEOUT_S)
+        elapsed = time.monotonic() - t_second
+    assert code == 1, run.text()
+    assert "[emp-launch] stubborn killed on second stop request: SIGKILL" in run.stderr
+    assert run.stderr.count("SIGKILL") == 2  # the announcement and one kill line
+    assert elapsed < 5.0
+    assert all(gone(pid) for pid in run.pid_of("stubborn"))
+
+
+@pytest.mark.ros
 def test_keep_running_reaps_a_dead_node_and_respawn_restarts_one(tmp_path):
     """keep_running: a killed node is reaped (no zombie) while the rest run on; a respawning
     node is restarted max_respawns times, then its exit (code 0) stops the graph cleanly...
