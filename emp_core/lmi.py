@@ -1,0 +1,570 @@
+"""Certified least-squares fit of the LPV-DS system matrices A_k (the LMI problem).
+
+Given demonstrated positions relative to the attractor ``x_i`` (N, d), velocities
+``xdot_i`` (N, d), scheduling weights ``gamma_ik`` (N, K) and a Lyapunov matrix P (d, d),
+:func:`fit_lpv_matrices` solves
+
+    minimise    sum_i || xdot_i - sum_k gamma_ik A_k x_i ||^2
+    subject to  A_k^T P + P A_k <= -eps I           (stability LMI, exact)
+                || T A_k T^{-1} ||_F <= max_norm     (norm bound; T^T T = P)
+
+for k = 1..K. It is used for the position DS (P from :mod:`emp_core.lyapunov`) and for the
+orientation DS (``P = I``: ``A_k + A_k^T <= -eps I`` and ``||A_k||_F <= max_norm``).
+
+Change of variables
+-------------------
+With ``P = U diag(lam) U^T`` let ``T = diag(sqrt(lam)) U^T`` (so ``T^T T = P``) and
+``B_k = T A_k T^{-1}``. Then ``A_k^T P + P A_k = T^T (B_k + B_k^T) T``, so the LMI is
+exactly ``sym(B_k) <= -(eps/2) diag(1/lam)`` with ``sym(B) = (B + B^T)/2`` -- no
+conservatism. The norm bound ``||B_k||_F <= max_norm`` is invariant under rotations of
+the data and implies ``||A_k||_P <= max_norm`` (the operator norm induced by
+``|x|_P = sqrt(x^T P x)``), ``||A_k||_2 <= sqrt(cond P) max_norm``, and for ``P = I``
+``||A_k||_2 <= ||A_k||_F <= max_norm`` [1/s]. (The published fit has no bound; on LASA it
+returns ``||A_k||_F`` up to ~94, which makes explicit integration overshoot near the
+attractor.) In B-coordinates the objective is ``sum_b (1/lam_b) || (T xdot)_b -
+Zeta phi_b ||^2`` (``Zeta`` the (N, K d) matrix of ``gamma_ik (T x_i)``): a quadratic whose
+(K d^2) x (K d^2) Hessian is formed once per call.
+
+Solver
+------
+A dense primal-dual interior-point method (Mehrotra predictor-corrector; HKM direction
+for the K d x d semidefinite blocks ``-(eps/2) diag(1/lam) - sym(B_k)``, Nesterov-Todd
+scaling for the K second-order cones ``(max_norm, vec B_k)``), started from the strictly
+feasible ``B_k = -tau I`` (or from a blend of the warm start ``A0`` with it). Each iteration
+forms the Schur complement (the constant Hessian plus block-diagonal cone terms),
+factorises it once (LAPACK ``potrf``) and solves twice. It stops at a duality gap below
+``tol * (1 + f)`` (f normalised by ``sum |xdot_i|^2``; default tol 1e-7), typically in
+9-13 iterations. The iterate is strictly interior, so the returned A_k satisfy the
+constraints exactly; they are re-checked with eigenvalues before returning
+(:class:`~emp_core.exceptions.OptimizationError` otherwise).
+
+:func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
+
+Performance note: the solver does many small dense operations. A multi-threaded BLAS
+(OpenBLAS' default) is much slower for them on a busy 2-core machine than a single
+thread; real-time processes should set ``OPENBLAS_NUM_THREADS=1`` (before numpy loads).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+from scipy.linalg import lapack
+
+from .exceptions import InvalidInputError, OptimizationError
+
+__all__ = [
+    "DEFAULT_EPS",
+    "DEFAULT_MAX_NORM",
+    "fit_lpv_matrices",
+    "fit_lpv_matrices_cvxpy",
+    "lmi_max_eigenvalues",
+    "lpv_objective",
+    "lpv_norms",
+]
+
+#: Default stability margin eps [1/s] of ``A_k^T P + P A_k <= -eps I``.
+DEFAULT_EPS = 1e-2
+#: Default bound [1/s] on ``||T A_k T^{-1}||_F`` (see the module docstring).
+DEFAULT_MAX_NORM = 20.0
+#: Default relative duality-gap tolerance of the interior-point method.
+DEFAULT_TOL = 1e-7
+_MAX_ITER = 60
+# internal margin inflation so that rounding never breaks the certified eps
+_EPS_INFLATE = 1e-8
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def _check_inputs(x_rel, xdot, gamma, P):
+    X = np.array(x_rel, dtype=float, copy=True)
+    V = np.array(xdot, dtype=float, copy=True)
+    G = np.array(gamma, dtype=float, copy=True)
+    Pm = np.array(P, dtype=float, copy=True)
+    if X.ndim != 2 or X.shape[1] not in (2, 3) or X.shape[0] < 1:
+        raise InvalidInputError(
+            f"Expected x_rel with shape (N, 2) or (N, 3), N >= 1, got {X.shape}"
+        )
+    N, d = X.shape
+    if V.shape != (N, d):
+        raise InvalidInputError(f"Expected xdot with shape ({N}, {d}), got {V.shape}")
+    if G.ndim != 2 or G.shape[0] != N or G.shape[1] < 1:
+        raise InvalidInputError(f"Expected gamma with shape ({N}, K), K >= 1, got {G.shape}")
+    if Pm.shape != (d, d):
+        raise InvalidInputError(f"Expected P with shape ({d}, {d}), got {Pm.shape}")
+    for nm, a in (("x_rel", X), ("xdot", V), ("gamma", G), ("P", Pm)):
+        if not np.all(np.isfinite(a)):
+            raise InvalidInputError(f"Expected finite {nm}")
+    if np.any(G < 0.0):
+        raise InvalidInputError("Expected non-negative gamma")
+    if not np.allclose(Pm, Pm.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(Pm).max())):
+        raise InvalidInputError("Expected a symmetric P")
+    Pm = 0.5 * (Pm + Pm.T)
+    lam = np.linalg.eigvalsh(Pm)
+    if lam[0] <= 0.0:
+        raise InvalidInputError(f"Expected a positive definite P, smallest eigenvalue {lam[0]:.3g}")
+    return X, V, G, Pm
+
+
+def _check_bounds(eps: float, max_norm: float, lam_min: float, d: int) -> tuple[float, float]:
+    e = float(eps)
+    b = float(max_norm)
+    if not (e > 0.0 and math.isfinite(e)):
+        raise InvalidInputError(f"Expected eps > 0, got {eps}")
+    if not (b > 0.0 and math.isfinite(b)):
+        raise InvalidInputError(f"Expected max_norm > 0, got {max_norm}")
+    # the interior start B_k = -tau I needs eps / (2 lambda_min) * sqrt(d) < max_norm
+    if e * math.sqrt(d) / (2.0 * lam_min) >= b:
+        raise InvalidInputError(
+            f"Infeasible bounds: eps sqrt(d) / (2 lambda_min(P)) = "
+            f"{e * math.sqrt(d) / (2 * lam_min):.4g} must be below max_norm = {b:.4g}"
+        )
+    return e, b
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def lmi_max_eigenvalues(A: npt.ArrayLike, P: npt.ArrayLike) -> NDArray[np.float64]:
+    """(K,) largest eigenvalue of ``A_k^T P + P A_k`` for A (K, d, d), P (d, d)."""
+    Am = np.asarray(A, dtype=float)
+    Pm = np.asarray(P, dtype=float)
+    if Am.ndim != 3 or Am.shape[1:] != Pm.shape or Pm.shape[0] != Pm.shape[1]:
+        raise InvalidInputError(f"Expected A (K, d, d) and P (d, d), got {Am.shape} and {Pm.shape}")
+    Q = np.swapaxes(Am, 1, 2) @ Pm + Pm @ Am
+    return np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, 1, 2)))[:, -1]
+
+
+def lpv_norms(A: npt.ArrayLike, P: npt.ArrayLike) -> NDArray[np.float64]:
+    """(K,) Frobenius norms ``||T A_k T^{-1}||_F`` (P = T^T T, T = diag(sqrt(lam)) U^T).
+
+    The quantity bounded by ``max_norm`` in :func:`fit_lpv_matrices`; it bounds the
+    operator norm of A_k induced by ``|x|_P``.
+    """
+    Am = np.asarray(A, dtype=float)
+    lam, U = np.linalg.eigh(np.asarray(P, dtype=float))
+    T = np.sqrt(lam)[:, None] * U.T
+    B = T[None] @ Am @ (U / np.sqrt(lam)[None, :])[None]
+    return np.sqrt(np.sum(B * B, axis=(1, 2)))
+
+
+def lpv_objective(
+    A: npt.ArrayLike, x_rel: npt.ArrayLike, xdot: npt.ArrayLike, gamma: npt.ArrayLike
+) -> float:
+    """``sum_i || xdot_i - sum_k gamma_ik A_k x_i ||^2`` (units of xdot squared)."""
+    Am = np.asarray(A, dtype=float)
+    X = np.asarray(x_rel, dtype=float)
+    V = np.asarray(xdot, dtype=float)
+    G = np.asarray(gamma, dtype=float)
+    pred = np.einsum("nk,kij,nj->ni", G, Am, X)
+    return float(np.sum((V - pred) ** 2))
+
+
+@lru_cache(maxsize=4)
+def _structure(d: int):
+    """Constant maps: symmetriser Fs (d^2, d^2), rotation vectors g (npr, d^2), g g^T."""
+    d2 = d * d
+    Fs = np.zeros((d2, d2))
+    for a in range(d):
+        for b in range(d):
+            Fs[a * d + b, a * d + b] += 0.5
+            Fs[b * d + a, a * d + b] += 0.5
+    pairs = [(a, b) for a in range(d) for b in range(a + 1, d)]
+    g = np.zeros((len(pairs), d2))
+    for j, (a, b) in enumerate(pairs):
+        g[j, a * d + b] = 0.5
+        g[j, b * d + a] = -0.5
+    gg = np.einsum("ja,jb->jab", g, g)
+    ia = np.array([a * d + b for a, b in pairs], dtype=int)
+    ib = np.array([b * d + a for a, b in pairs], dtype=int)
+    for arr in (Fs, g, gg):
+        arr.setflags(write=False)
+    return Fs, g, gg, ia, ib
+
+
+def _inv_sym(M: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Inverses of a stack (B, d, d) of symmetric positive definite matrices."""
+    if M.shape[1] == 2:
+        a, b, c = M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]
+        det = a * c - b * b
+        out = np.empty_like(M)
+        out[:, 0, 0] = c / det
+        out[:, 1, 1] = a / det
+        out[:, 0, 1] = out[:, 1, 0] = -b / det
+        return out
+    return np.linalg.inv(M)
+
+
+def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
+    """Smallest eigenvalue over the stack of ``M^{-1} dM`` (M SPD, dM symmetric)."""
+    A = Minv @ dM
+    if A.shape[1] == 2:
+        tr = A[:, 0, 0] + A[:, 1, 1]
+        det = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+        disc = np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
+        return float(np.min(0.5 * tr - disc))
+    # d = 3: real roots of the characteristic polynomial (A is similar to a symmetric matrix)
+    a = A.reshape(A.shape[0], 9).T
+    tr = a[0] + a[4] + a[8]
+    tr2 = np.einsum("kij,kji->k", A, A)
+    c1 = 0.5 * (tr * tr - tr2)
+    det = (
+        a[0] * (a[4] * a[8] - a[5] * a[7])
+        - a[1] * (a[3] * a[8] - a[5] * a[6])
+        + a[2] * (a[3] * a[7] - a[4] * a[6])
+    )
+    q = tr / 3.0
+    p = c1 - tr * q  # depressed cubic t^3 + p t + r, lambda = t + q
+    r = c1 * q - 2.0 * q**3 - det  # 2 a^3/27 - a b/3 + c with a = -tr, b = c1, c = -det
+    pn = np.minimum(p, 0.0)
+    s = np.sqrt(-pn / 3.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        arg = np.where(s > 0.0, -r / (2.0 * s**3), 0.0)
+    phi = np.arccos(np.clip(arg, -1.0, 1.0)) / 3.0
+    # the smallest of the three roots 2 s cos(phi - 2 pi k / 3): k = 1
+    lam_min = q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)
+    return float(np.min(lam_min))
+
+
+# --------------------------------------------------------------------------- problem
+
+
+class _Problem:
+    """The LMI least-squares problem in B-coordinates (see the module docstring)."""
+
+    def __init__(self, X, V, G, P, eps, beta):
+        N, d = X.shape
+        K = G.shape[1]
+        self.N, self.d, self.K = N, d, K
+        d2 = d * d
+        self.n = K * d2
+        lam, U = np.linalg.eigh(P)
+        self.lam = lam
+        self.T = np.sqrt(lam)[:, None] * U.T
+        self.Ti = U / np.sqrt(lam)[None, :]
+        Xt = X @ self.T.T
+        Vt = V @ self.T.T
+        Zm = (G[:, :, None] * Xt[:, None, :]).reshape(N, K * d)
+        M = Zm.T @ Zm
+        C = (Zm.T @ Vt).reshape(K, d, d)  # C[k, l, b]
+        fs = float(np.sum(V * V))
+        if fs <= 0.0:
+            fs = 1.0
+        self.fs = fs
+        w = 2.0 / (lam * fs)
+        H = np.zeros((K, d, d, K, d, d))
+        Mk = M.reshape(K, d, K, d)
+        for b in range(d):
+            H[:, b, :, :, b, :] = w[b] * Mk
+        self.H = H.reshape(self.n, self.n)
+        self.q = -(C * w[None, None, :]).transpose(0, 2, 1).reshape(self.n)
+        self.f0 = 1.0  # sum |xdot|^2 / fs
+        e_int = eps * (1.0 + _EPS_INFLATE)
+        self.C_up = -(0.5 * e_int) * np.diag(1.0 / lam)
+        self.e_b = 0.5 * e_int / lam[0]
+        self.beta = beta
+
+    def objective(self, phi):
+        return self.f0 + 0.5 * phi @ (self.H @ phi) + self.q @ phi
+
+    def to_A(self, phi):
+        B = phi.reshape(self.K, self.d, self.d)
+        return self.Ti[None] @ B @ self.T[None]
+
+    def from_A(self, A):
+        return (self.T[None] @ A @ self.Ti[None]).reshape(self.n)
+
+
+def _soc_step(x0, x1, dx0, dx1):
+    """Largest t with (x0, x1) + t (dx0, dx1) in the second-order cone (rows are cones)."""
+    c = x0 * x0 - np.einsum("ki,ki->k", x1, x1)
+    b = 2.0 * (x0 * dx0 - np.einsum("ki,ki->k", x1, dx1))
+    a = dx0 * dx0 - np.einsum("ki,ki->k", dx1, dx1)
+    disc = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
+    # first positive root of a t^2 + b t + c (c > 0); a < 0 always has one, a >= 0 iff b < 0
+    has = (a < 0.0) | ((b < 0.0) & (b * b >= 4.0 * a * c))
+    # the first positive root 2c / (-b + disc) (the stable form of (-b - disc) / 2a)
+    inv = np.where(has, (disc - b) / (2.0 * c), 0.0)
+    return float(np.max(inv))  # 1 / t_max (0 when the ray stays in the cone)
+
+
+def _solve_ipm(
+    pb: _Problem, tol: float, phi0: NDArray[np.float64] | None
+) -> tuple[NDArray[np.float64], int, float]:
+    """Primal-dual IPM: PSD blocks S_k = C_up - sym(B_k) (HKM), SOC (beta, vec B_k) (NT)."""
+    K, d, n = pb.K, pb.d, pb.n
+    d2 = d * d
+    Fs = _structure(d)[0]
+    H, q = pb.H, pb.q
+    C_up, beta = pb.C_up, pb.beta
+    ar = np.arange(K)
+    eye_d2 = np.eye(d2)
+
+    tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
+    center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
+    phi = center
+    if phi0 is not None:
+        cand = 0.8 * phi0 + 0.2 * center
+        if _strictly_feasible(pb, cand):
+            phi = cand
+
+    def sym_of(v):
+        B = v.reshape(K, d, d)
+        return 0.5 * (B + np.swapaxes(B, 1, 2))
+
+    S = C_up - sym_of(phi)
+    Z = np.tile(np.eye(d), (K, 1, 1))
+    s0 = np.full(K, beta)  # SOC slack (s0, s1) = (beta, vec B_k)
+    s1 = phi.reshape(K, d2).copy()
+    z0 = np.full(K, 1.0)  # SOC dual, strictly inside
+    z1 = np.zeros((K, d2))
+    nu = float(K * d + K)
+    gap = np.inf
+    fval = pb.objective(phi)
+    qmax = 1.0 + float(np.abs(q).max())
+    n_iter = 0
+    for it in range(_MAX_ITER):
+        n_iter = it
+        SZi = _inv_sym(np.concatenate((S, Z)))
+        Si = SZi[:K]
+        gap = float(np.vdot(Z, S)) + float(s0 @ z0 + np.vdot(s1, z1))
+        Hphi = H @ phi
+        fval = pb.f0 + 0.5 * phi @ Hphi + q @ phi
+        rd = Hphi + q + (Z.reshape(K, d2) - z1).reshape(n)
+        if gap <= tol * (1.0 + abs(fval)) and float(np.abs(rd).max()) <= tol * qmax:
+            break
+        mu = gap / nu
+        # NT scaling of the second-order cones
+        sJs = s0 * s0 - np.einsum("ki,ki->k", s1, s1)
+        zJz = z0 * z0 - np.einsum("ki,ki->k", z1, z1)
+        rs, rz = np.sqrt(sJs), np.sqrt(zJz)
+        sb0, sb1 = s0 / rs, s1 / rs[:, None]
+        zb0, zb1 = z0 / rz, z1 / rz[:, None]
+        gam = np.sqrt(0.5 * (1.0 + sb0 * zb0 + np.einsum("ki,ki->k", sb1, zb1)))
+        w0 = (sb0 + zb0) / (2.0 * gam)  # J-normalised NT scaling point
+        w1 = (sb1 - zb1) / (2.0 * gam)[:, None]
+        eta = np.sqrt(rs / rz)
+        # W = eta (2 v v^T - J) with v the Jordan square root of w: W z = W^{-1} s = lam
+        v0 = np.sqrt(0.5 * (w0 + 1.0))
+        v1 = w1 / np.sqrt(2.0 * (w0 + 1.0))[:, None]
+        vz = v0 * z0 + np.einsum("ki,ki->k", v1, z1)
+        l0 = eta * (2.0 * v0 * vz - z0)
+        l1 = eta[:, None] * (2.0 * v1 * vz[:, None] + z1)
+        # Schur complement; the cone term is the (vec B) block of W^{-2} = (2 Jw w^T J - J) / eta^2
+        kr = np.einsum("jab,jcd->jacbd", Z, Si).reshape(K, d2, d2)
+        Hb = Fs @ kr @ Fs
+        ie2 = 1.0 / (eta * eta)
+        Hb += np.einsum("k,ki,kj->kij", 2.0 * ie2, w1, w1)
+        Hb += ie2[:, None, None] * eye_d2
+        Sch = H.copy()
+        Sch.reshape(K, d2, K, d2)[ar, :, ar, :] += Hb
+        cf, info = lapack.dpotrf(Sch, lower=1, clean=0, overwrite_a=1)
+        if info != 0:
+            raise OptimizationError(
+                f"LMI interior point: Schur complement not positive definite (info {info})"
+            )
+        Zt = -Z
+        # predictor r_c = -lam o lam
+        rc0 = -(l0 * l0 + np.einsum("ki,ki->k", l1, l1))
+        rc1 = -2.0 * l0[:, None] * l1
+        alpha = 0.0
+        lsq = l0 * l0 - np.einsum("ki,ki->k", l1, l1)
+        for corrector in (False, True):
+            # xi = lam^{-1} o rc (Jordan algebra)
+            xi0 = (l0 * rc0 - np.einsum("ki,ki->k", l1, rc1)) / lsq
+            xi1 = (rc1 - xi0[:, None] * l1) / l0[:, None]
+            # W^{-1} x = (1/eta) (2 u (u.x) - J x), u = J v
+            vxi = v0 * xi0 - np.einsum("ki,ki->k", v1, xi1)
+            wx1 = (-2.0 * v1 * vxi[:, None] + xi1) / eta[:, None]
+            rhs = -rd - Zt.reshape(n) + wx1.reshape(n)
+            dphi, info = lapack.dpotrs(cf, rhs, lower=1)
+            dSy = sym_of(dphi)
+            dS = -dSy
+            Xm = Z @ dS @ Si
+            dZ = Zt - 0.5 * (Xm + np.swapaxes(Xm, 1, 2))
+            ds1 = dphi.reshape(K, d2)
+            # dz = W^{-1} (xi - W^{-1} ds), ds = (0, ds1)
+            vds = -np.einsum("ki,ki->k", v1, ds1)
+            a0 = (2.0 * v0 * vds) / eta
+            a1 = (-2.0 * v1 * vds[:, None] + ds1) / eta[:, None]
+            e0, e1 = xi0 - a0, xi1 - a1
+            ve = v0 * e0 - np.einsum("ki,ki->k", v1, e1)
+            dz0 = (2.0 * v0 * ve - e0) / eta
+            dz1 = (-2.0 * v1 * ve[:, None] + e1) / eta[:, None]
+            mx = max(
+                -_min_gen_eig(SZi, np.concatenate((dS, dZ))),
+                _soc_step(s0, s1, np.zeros(K), ds1),
+                _soc_step(z0, z1, dz0, dz1),
+            )
+            alpha = 1.0 / mx if mx > 0.0 else np.inf
+            if not corrector:
+                alpha = min(1.0, alpha)
+                gap_aff = float(np.vdot(Z + alpha * dZ, S + alpha * dS)) + float(
+                    s0 @ (z0 + alpha * dz0) + np.vdot(s1 + alpha * ds1, z1 + alpha * dz1)
+                )
+                smu = (gap_aff / gap) ** 3 * mu
+                Cm = dZ @ dS @ Si
+                Zt = smu * Si - Z - 0.5 * (Cm + np.swapaxes(Cm, 1, 2))
+                # scaled directions for the second-order correction: (W^{-1} ds) o (W dz)
+                p0, p1 = a0, a1
+                vdz = v0 * dz0 + np.einsum("ki,ki->k", v1, dz1)
+                r0 = eta * (2.0 * v0 * vdz - dz0)
+                r1 = eta[:, None] * (2.0 * v1 * vdz[:, None] + dz1)
+                rc0 = (
+                    smu
+                    - (l0 * l0 + np.einsum("ki,ki->k", l1, l1))
+                    - (p0 * r0 + np.einsum("ki,ki->k", p1, r1))
+                )
+                rc1 = -2.0 * l0[:, None] * l1 - (p0[:, None] * r1 + r0[:, None] * p1)
+            else:
+                alpha = min(1.0, 0.99 * alpha)
+        phi = phi + alpha * dphi
+        S = S + alpha * dS
+        Z = Z + alpha * dZ
+        Z = 0.5 * (Z + np.swapaxes(Z, 1, 2))
+        s1 = s1 + alpha * ds1
+        z0 = z0 + alpha * dz0
+        z1 = z1 + alpha * dz1
+    else:
+        if not gap <= 1e-4 * (1.0 + abs(fval)):
+            raise OptimizationError(
+                f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {gap:.3g})"
+            )
+    return phi, n_iter, fval
+
+
+def _strictly_feasible(pb: _Problem, phi: NDArray[np.float64]) -> bool:
+    K, d = pb.K, pb.d
+    B = phi.reshape(K, d, d)
+    Sy = 0.5 * (B + np.swapaxes(B, 1, 2))
+    up = np.linalg.eigvalsh(pb.C_up - Sy)[:, 0]
+    fro = np.linalg.norm(phi.reshape(K, d * d), axis=1)
+    return bool(np.all(up > 0.0) and np.all(fro < pb.beta))
+
+
+def fit_lpv_matrices(
+    x_rel: npt.ArrayLike,
+    xdot: npt.ArrayLike,
+    gamma: npt.ArrayLike,
+    P: npt.ArrayLike,
+    *,
+    eps: float = DEFAULT_EPS,
+    max_norm: float = DEFAULT_MAX_NORM,
+    A0: npt.ArrayLike | None = None,
+    tol: float = DEFAULT_TOL,
+) -> NDArray[np.float64]:
+    """Fit the LPV-DS matrices A_k by constrained least squares (module docstring).
+
+    Parameters
+    ----------
+    x_rel : array-like, shape (N, d), d in {2, 3}
+        Positions relative to the attractor ``x - x*`` (or chart coordinates for the
+        orientation DS).
+    xdot : array-like, shape (N, d)
+        Velocities at those points (unit of x per second).
+    gamma : array-like, shape (N, K)
+        Scheduling weights (mixture posteriors), non-negative (rows usually sum to 1).
+    P : array-like, shape (d, d)
+        Symmetric positive definite Lyapunov matrix (``np.eye(d)`` for the orientation DS).
+    eps : float
+        Stability margin [1/s] of ``A_k^T P + P A_k <= -eps I``, > 0.
+    max_norm : float
+        Bound [1/s] on ``||T A_k T^{-1}||_F`` (``T^T T = P``; for P = I on ``||A_k||_F``,
+        hence on ``||A_k||_2``), > 0; requires ``eps sqrt(d) / (2 lambda_min(P)) < max_norm``.
+    A0 : array-like, shape (K, d, d), optional
+        Previous solution (warm start for the real-time loop); used as the starting point
+        (blended with the interior centre) when it is strictly feasible for this P.
+    tol : float
+        Relative duality-gap tolerance (default 1e-7).
+
+    Returns
+    -------
+    NDArray, shape (K, d, d)
+        The A_k; ``A_k^T P + P A_k <= -eps I`` and the norm bound hold (checked).
+
+    Raises
+    ------
+    InvalidInputError
+        Bad shapes, non-finite values, negative gamma, P not SPD, infeasible bounds.
+    OptimizationError
+        The solver failed, or the result fails the LMI check.
+    """
+    X, V, G, Pm = _check_inputs(x_rel, xdot, gamma, P)
+    lam_min = float(np.linalg.eigvalsh(Pm)[0])
+    e, b = _check_bounds(eps, max_norm, lam_min, X.shape[1])
+    t = float(tol)
+    if not (0.0 < t < 1e-2):
+        raise InvalidInputError(f"Expected 0 < tol < 1e-2, got {tol}")
+    K, d = G.shape[1], X.shape[1]
+    A0m = None
+    if A0 is not None:
+        A0m = np.asarray(A0, dtype=float)
+        if A0m.shape != (K, d, d) or not np.all(np.isfinite(A0m)):
+            raise InvalidInputError(
+                f"Expected finite A0 with shape ({K}, {d}, {d}), got {A0m.shape}"
+            )
+    pb = _Problem(X, V, G, Pm, e, b)
+    phi0 = None if A0m is None else pb.from_A(A0m)
+    phi, _, _ = _solve_ipm(pb, t, phi0)
+    A = pb.to_A(phi)
+    _verify(A, Pm, e, b)
+    return A
+
+
+def _verify(A: NDArray[np.float64], P: NDArray[np.float64], eps: float, beta: float) -> None:
+    lmi = lmi_max_eigenvalues(A, P)
+    if not np.all(lmi <= -eps * (1.0 - 1e-9)):
+        k = int(np.argmax(lmi))
+        raise OptimizationError(
+            f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi[k]:.6g} > -{eps:.6g}"
+        )
+    nrm = lpv_norms(A, P)
+    if not np.all(nrm <= beta * (1.0 + 1e-6)):
+        k = int(np.argmax(nrm))
+        raise OptimizationError(f"A_{k} exceeds the norm bound: {nrm[k]:.6g} > {beta:.6g}")
+
+
+def fit_lpv_matrices_cvxpy(
+    x_rel: npt.ArrayLike,
+    xdot: npt.ArrayLike,
+    gamma: npt.ArrayLike,
+    P: npt.ArrayLike,
+    *,
+    eps: float = DEFAULT_EPS,
+    max_norm: float = DEFAULT_MAX_NORM,
+) -> NDArray[np.float64]:
+    """Reference: the problem of :func:`fit_lpv_matrices` in cvxpy, solved by Clarabel.
+
+    Written directly in A_k: ``A_k^T P + P A_k << -eps I`` and
+    ``norm(T A_k T^-1, "fro") <= max_norm``. The result is only as exactly feasible as
+    Clarabel's tolerances (not re-checked).
+    """
+    import cvxpy as cp
+
+    X, V, G, Pm = _check_inputs(x_rel, xdot, gamma, P)
+    lam, U = np.linalg.eigh(Pm)
+    e, b = _check_bounds(eps, max_norm, float(lam[0]), X.shape[1])
+    T = np.sqrt(lam)[:, None] * U.T
+    Ti = U / np.sqrt(lam)[None, :]
+    N, d = X.shape
+    K = G.shape[1]
+    As = [cp.Variable((d, d)) for _ in range(K)]
+    pred = sum(cp.multiply(G[:, [k]], X @ As[k].T) for k in range(K))
+    cons = []
+    for Ak in As:
+        Lk = Ak.T @ Pm + Pm @ Ak
+        cons.append(0.5 * (Lk + Lk.T) << -e * np.eye(d))
+        cons.append(cp.norm(T @ Ak @ Ti, "fro") <= b)
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(V - pred)), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL)
+    except cp.SolverError as exc:
+        raise OptimizationError(f"cvxpy LMI fit failed: {exc}") from exc
+    if prob.status not in ("optimal", "optimal_inaccurate") or any(Ak.value is None for Ak in As):
+        raise OptimizationError(f"cvxpy LMI fit failed (status {prob.status})")
+    return np.stack([np.asarray(Ak.value) for Ak in As])
