@@ -232,7 +232,8 @@ def make_controller_node_class():
             self._last_status_ns: int | None = None
             self._last_status_wall = -math.inf
             self._last_warn: dict[str, float] = {}
-            self._times = _TickTimes()
+            self._times = _TickTimes()  # wall time, state received -> torque published
+            self._cpu_times = _TickTimes()  # CPU time of the same span (robust to a busy machine)
             self._torque_limits = np.array(values["torque_limits"], dtype=float)
 
             self._cmd_msg = Float64MultiArray()
@@ -347,6 +348,7 @@ def make_controller_node_class():
         # ------------------------------------------------------------------ control path
         def _on_joint_state(self, msg) -> None:
             t0 = time.perf_counter()
+            c0 = time.thread_time()
             now_ns = self.get_clock().now().nanoseconds
             self.counts["ticks"] += 1
             state = self._joint_vectors(msg)
@@ -380,6 +382,7 @@ def make_controller_node_class():
             self._tag.stride = stamp.nanosec
             self._cmd_pub.publish(self._cmd_msg)
             self._times.add(time.perf_counter() - t0)
+            self._cpu_times.add(time.thread_time() - c0)
             if state is not None and self.counts["ticks"] % self._divider == 0:
                 self._publish_ee(msg.header.stamp, state)
             if self._last_status_ns is None or now_ns - self._last_status_ns >= self._status_ns:
@@ -456,6 +459,7 @@ def make_controller_node_class():
         def status_values(self) -> dict[str, str]:
             """The key/values reported on ``emp/status`` (strings)."""
             p50, p99, pmax = self._times.percentiles_us()
+            c50, c99, _ = self._cpu_times.percentiles_us()
             hold_err = math.nan
             if self.hold_pose is not None and np.all(np.isfinite(self._last_pose)):
                 hold_err = float(np.linalg.norm(self._last_pose[:3] - self.hold_pose[:3]))
@@ -464,6 +468,8 @@ def make_controller_node_class():
                 "tick_time_us_p50": f"{p50:.1f}",
                 "tick_time_us_p99": f"{p99:.1f}",
                 "tick_time_us_max": f"{pmax:.1f}",
+                "tick_cpu_us_p50": f"{c50:.1f}",
+                "tick_cpu_us_p99": f"{c99:.1f}",
                 "max_torque_ratio": f"{self.max_torque_ratio:.4f}",
                 "hold_error_m": f"{hold_err:.5f}",
                 "hold_pose": "" if self.hold_pose is None else " ".join(f"{x:.6f}" for x in self.hold_pose),

@@ -1,0 +1,285 @@
+"""Controller node: parameters, message handling, fallbacks, watchdog, lockstep answers.
+
+Most tests drive the node's callbacks in-process (deterministic, fast); one starts the node as
+a process and plays a lockstep simulator over DDS with remapped topics.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from emp_core.exceptions import InvalidInputError
+from emp_ros.controller_node import PARAMETERS, gains_from_parameters, validate_parameters
+from emp_ros.fr3 import JOINT_NAMES, Q_HOME, TAU_MAX
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def test_parameter_file_mirrors_the_defaults():
+    doc = yaml.safe_load((REPO / "config" / "controller.yaml").read_text())
+    assert doc["/**"]["ros__parameters"] == PARAMETERS
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"linear_damping": [100.0, -1.0, 100.0]}, "positive linear_damping"),
+        ({"linear_damping": [100.0, 100.0]}, "linear_damping: expected 3"),
+        ({"torque_limits": [90.0] * 7}, "torque_limits"),
+        ({"publish_divider": 0}, "publish_divider"),
+        ({"nullspace_projector": "magic"}, "projector"),
+        ({"finger_position": 0.05}, "finger_position"),
+        ({"watchdog_timeout": 0.0}, "watchdog_timeout"),
+        ({"joint_names": ["a"] * 7}, "joint_names"),
+        ({"hold_linear_stiffness": -1.0}, "hold_linear_stiffness"),
+    ],
+)
+def test_validate_parameters_rejects(change, match):
+    with pytest.raises(InvalidInputError, match=match):
+        validate_parameters(change)
+
+
+def test_gains_from_default_parameters():
+    g = gains_from_parameters({})
+    np.testing.assert_array_equal(g.linear_damping, PARAMETERS["linear_damping"])
+    np.testing.assert_array_equal(g.torque_limits, TAU_MAX)
+    np.testing.assert_array_equal(g.posture, PARAMETERS["nullspace_posture"])
+
+
+# ---------------------------------------------------------------------------- in-process node
+rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("pinocchio")
+
+from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
+from rclpy.context import Context  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from emp_ros.common import command_qos, sensor_qos  # noqa: E402
+from emp_ros.controller_node import make_controller_node_class  # noqa: E402
+from emp_ros.robot_model import RobotModel  # noqa: E402
+
+
+class _Capture:
+    """Stands in for a publisher: keeps copies of what the node publishes."""
+
+    def __init__(self) -> None:
+        self.data: list[np.ndarray] = []
+        self.tags: list[tuple[str, int, int]] = []
+
+    def publish(self, msg) -> None:
+        self.data.append(np.array(msg.data))
+        d = msg.layout.dim[0]
+        self.tags.append((d.label, d.size, d.stride))
+
+
+@pytest.fixture
+def node():
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=unique_domain_id())
+    n = make_controller_node_class()(context=ctx, parameter_overrides=[
+        Parameter("watchdog_timeout", value=0.05)])
+    n._cmd_pub = _Capture()
+    try:
+        yield n
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return RobotModel()
+
+
+def joint_state(q, dq=None, names=JOINT_NAMES, t_ns: int = 0) -> JointState:
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+    m.name = list(names)
+    m.position = [float(v) for v in q]
+    m.velocity = [float(v) for v in (np.zeros(len(q)) if dq is None else dq)]
+    return m
+
+
+def twist(v=(0.0, 0.0, 0.0), w=(0.0, 0.0, 0.0), frame="fr3_link0") -> TwistStamped:
+    m = TwistStamped()
+    m.header.frame_id = frame
+    m.twist.linear.x, m.twist.linear.y, m.twist.linear.z = (float(x) for x in v)
+    m.twist.angular.x, m.twist.angular.y, m.twist.angular.z = (float(x) for x in w)
+    return m
+
+
+def test_node_declares_every_parameter_with_its_default(node):
+    for name, default in PARAMETERS.items():
+        value = node.get_parameter(name).value
+        if isinstance(default, list):
+            assert list(value) == default, name
+        elif name == "watchdog_timeout":
+            assert value == 0.05  # the override
+        else:
+            assert value == default, name
+
+
+def test_parameter_sets_are_validated_and_applied(node):
+    bad = node.set_parameters([Parameter("linear_damping", value=[100.0, -5.0, 100.0])])[0]
+    assert not bad.successful and "linear_damping" in bad.reason
+    ro = node.set_parameters([Parameter("finger_position", value=0.01)])[0]
+    assert not ro.successful and "read-only" in ro.reason
+    ok = node.set_parameters([Parameter("angular_damping", value=7.5),
+                              Parameter("torque_rate_limit", value=500.0)])[0]
+    assert ok.successful
+    assert node.controller.gains.angular_damping == 7.5
+    assert node.controller.gains.torque_rate_limit == 500.0
+    assert list(node.get_parameter("linear_damping").value) == PARAMETERS["linear_damping"]
+
+
+def test_idle_node_answers_with_gravity_and_the_stamp_tag(node, model):
+    node._on_joint_state(joint_state(Q_HOME, t_ns=1_234_000_000))
+    assert len(node._cmd_pub.data) == 1
+    np.testing.assert_allclose(node._cmd_pub.data[0], model.gravity(Q_HOME), atol=1e-9)
+    assert node._cmd_pub.tags[0] == ("stamp", 1, 234_000_000)
+    assert node.mode == "waiting" and node.hold_pose is not None
+    np.testing.assert_allclose(node.hold_pose[:3], model.tcp_pose(Q_HOME)[:3], atol=1e-12)
+
+
+def test_joints_are_matched_by_name(node):
+    rng = np.random.default_rng(0)
+    q, dq = Q_HOME + rng.normal(scale=0.1, size=7), rng.normal(scale=0.1, size=7)
+    node._on_joint_state(joint_state(q, dq))
+    ordered = node._cmd_pub.data[-1]
+    node.controller.reset()
+    node.hold_pose = None
+    perm = [6, 2, 0, 5, 1, 3, 4]
+    names = [JOINT_NAMES[i] for i in perm] + ["fr3_finger_joint1"]
+    node._on_joint_state(joint_state(np.r_[q[perm], 0.04], np.r_[dq[perm], 0.0], names=names))
+    np.testing.assert_allclose(node._cmd_pub.data[-1], ordered, atol=1e-12)
+
+
+def test_bad_joint_states_get_gravity_compensation(node, model):
+    node._on_joint_state(joint_state(Q_HOME))
+    q = Q_HOME.copy()
+    q[2] = np.nan
+    node._on_joint_state(joint_state(q))
+    short = joint_state(Q_HOME)
+    short.velocity = []
+    node._on_joint_state(short)
+    node._on_joint_state(joint_state(Q_HOME[:6], names=JOINT_NAMES[:6]))
+    assert len(node._cmd_pub.data) == 4  # every state answered, exactly once
+    for tau in node._cmd_pub.data[1:]:
+        assert np.all(np.isfinite(tau))
+        np.testing.assert_allclose(tau, model.gravity(Q_HOME), atol=1e-9)
+    assert node.counts["fallbacks"] == 3
+
+
+def test_non_finite_torque_is_never_published(node, model, monkeypatch):
+    def broken(*args, **kwargs):
+        raise FloatingPointError("boom")
+
+    node._on_joint_state(joint_state(Q_HOME))
+    monkeypatch.setattr(node.controller, "step_unchecked", broken)
+    q = Q_HOME + 0.05
+    node._on_joint_state(joint_state(q))
+    np.testing.assert_allclose(node._cmd_pub.data[-1], model.gravity(q), atol=1e-9)
+    monkeypatch.setattr(node.controller, "step_unchecked",
+                        lambda *a: type("C", (), {"torque": np.full(7, np.nan), "saturated": 0,
+                                                  "rate_limited": 0})())
+    node._on_joint_state(joint_state(q))
+    assert np.all(np.isfinite(node._cmd_pub.data[-1]))
+    assert node.counts["fallbacks"] == 2
+    assert node.status_values()["fallbacks"] == "2"
+
+
+def test_twists_are_checked_clipped_and_used(node):
+    node._on_twist(twist(v=(np.nan, 0.0, 0.0)))
+    node._on_twist(twist(v=(0.1, 0.0, 0.0), frame="world"))
+    assert node.counts["rejected_twists"] == 2 and node._twist_ns is None
+    node._on_twist(twist(v=(3.0, 0.0, 0.0), w=(0.0, 0.0, 10.0)))
+    assert node.counts["clipped_twists"] == 1
+    np.testing.assert_allclose(node._twist, [1.0, 0, 0, 0, 0, 2.5])  # max_linear/angular_speed
+    node._on_twist(twist(v=(0.05, 0.0, 0.0), frame=""))  # empty frame = base frame
+    node._on_joint_state(joint_state(Q_HOME))
+    assert node.mode == "active"
+    assert node.counts["twists"] == 2
+
+
+def test_watchdog_holds_then_resumes(node):
+    node._on_twist(twist(v=(0.05, 0.0, 0.0)))
+    node._on_joint_state(joint_state(Q_HOME))
+    assert node.mode == "active" and node.hold_pose is None
+    time.sleep(0.08)  # > watchdog_timeout = 0.05 s of the (wall) node clock
+    q = Q_HOME + 0.01
+    node._on_joint_state(joint_state(q))
+    assert node.mode == "hold" and node.counts["watchdog_trips"] == 1
+    latched = node.hold_pose.copy()
+    node._on_joint_state(joint_state(q + 0.01))
+    np.testing.assert_array_equal(node.hold_pose, latched)  # latched once, not re-latched
+    values = node.status_values()
+    assert values["watchdog"] == "hold" and float(values["hold_error_m"]) > 0.0
+    node._on_twist(twist(v=(0.05, 0.0, 0.0)))
+    node._on_joint_state(joint_state(q))
+    assert node.mode == "active" and node.hold_pose is None
+
+
+def test_status_message_reports_the_watchdog_and_limits(node):
+    published = []
+    node._status_pub = type("P", (), {"publish": lambda self, m: published.append(m)})()
+    node._on_joint_state(joint_state(Q_HOME))
+    assert published, "status is published on the first tick"
+    st = published[-1].status[0]
+    assert st.name == "controller"
+    keys = {kv.key for kv in st.values}
+    assert {"watchdog", "tick_time_us_p50", "tick_time_us_p99", "limit_hits", "fallbacks",
+            "rejected_twists", "watchdog_trips", "max_torque_ratio"} <= keys
+
+
+# ---------------------------------------------------------------------------- over DDS
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_process_answers_every_state_once_on_remapped_topics(model):
+    dom = unique_domain_id()
+    remaps = {"joint_states": "/robot/joint_states", "effort_controller/commands": "/robot/torque"}
+    with NodeProcess("emp_ros.controller_node", domain_id=dom, remaps=remaps,
+                     params={"status_period": 0.01}) as proc, TestClient(dom) as c:
+        answers = c.subscribe("/robot/torque", Float64MultiArray, command_qos(10))
+        poses = c.subscribe("/ee_pose", PoseStamped, sensor_qos(10))
+        pub = c.publisher("/robot/joint_states", JointState, command_qos(10))
+        assert c.wait_for_matched("/robot/joint_states", timeout=20.0), proc.log_tail()
+        assert c.wait_for_matched("/robot/torque", timeout=20.0), proc.log_tail()
+        rng = np.random.default_rng(1)
+        n = 200
+
+        def tag(m) -> int:
+            return m.layout.dim[0].size * 10**9 + m.layout.dim[0].stride
+
+        # State 0 is re-sent until answered (a best-effort reader may miss what is published
+        # before it has matched the writer, as the simulator's start-up re-publish also handles).
+        first = joint_state(Q_HOME, t_ns=1_000_000)
+
+        def send_first() -> bool:
+            pub.publish(first)
+            return answers.count > 0
+
+        assert wait_until(send_first, 20.0, period=0.3), proc.log_tail()
+        for k in range(1, n):  # a hand-played lockstep simulator: next state only after the answer
+            q = Q_HOME + rng.normal(scale=0.05, size=7)
+            t_ns = (k + 1) * 1_000_000
+            before = answers.count
+            pub.publish(joint_state(q, t_ns=t_ns))
+            got = answers.wait_for(lambda m, t=t_ns: tag(m) == t, timeout=10.0, after_count=before)
+            assert got is not None, f"no answer to state {k}:\n{proc.log_tail()}"
+            assert len(got.data) == 7 and np.all(np.isfinite(got.data))
+            assert np.all(np.abs(got.data) <= TAU_MAX)
+        time.sleep(0.2)  # let any duplicate arrive before counting
+        tags = [tag(m) for m in answers.snapshot() if tag(m) != 1_000_000]
+        assert sorted(tags) == [(k + 1) * 1_000_000 for k in range(1, n)], "each state answered exactly once"
+        assert poses.wait_for(timeout=5.0) is not None
+        last = poses.last
+        stamp = last.header.stamp.sec * 10**9 + last.header.stamp.nanosec
+        assert last.header.frame_id == "fr3_link0" and 0 < stamp <= n * 1_000_000
+        proc.assert_running()
