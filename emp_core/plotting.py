@@ -79,11 +79,12 @@ def plot_demo_and_rollouts(demo: Demonstration, policy, rollouts: Sequence[NDArr
 
 
 def plot_lyapunov_levels(demo: Demonstration, policy, *, n_grid: int = 60) -> object:
-    """Level sets of V(x) = (x - x*)^T P (x - x*) and the DS streamlines in the demo's best-fit plane."""
+    """Level sets of V(x) = (x - x*)^T P (x - x*) and DS streamlines in the plane through x*
+    spanned by the demonstration's two principal directions."""
     x = np.asarray(demo.positions)
     x_att = np.asarray(policy.position.attractor)
-    c = x.mean(axis=0)
-    _, _, Vt = np.linalg.svd(x - c)
+    c = x_att
+    _, _, Vt = np.linalg.svd(x - x.mean(axis=0))
     e1, e2 = Vt[0], Vt[1]
     a = (x - c) @ e1
     b = (x - c) @ e2
@@ -92,7 +93,6 @@ def plot_lyapunov_levels(demo: Demonstration, policy, *, n_grid: int = 60) -> ob
     gb = np.linspace(b.min() - pad, b.max() + pad, n_grid)
     A, B = np.meshgrid(ga, gb)
     pts = c + A.reshape(-1, 1) * e1 + B.reshape(-1, 1) * e2
-    # in-plane evaluation: the plane through the demo's centroid
     E = pts - x_att
     V = np.einsum("ni,ij,nj->n", E, policy.position.P, E).reshape(A.shape)
     F = policy.position.velocities(pts)
@@ -104,12 +104,10 @@ def plot_lyapunov_levels(demo: Demonstration, policy, *, n_grid: int = 60) -> ob
     ax.clabel(cs, fontsize=6)
     ax.streamplot(ga, gb, U, W, color="0.6", density=1.2, linewidth=0.6)
     ax.plot(a, b, "k", linewidth=2, label="demonstration")
-    pa = (x_att - c) @ e1
-    pb = (x_att - c) @ e2
-    ax.plot(pa, pb, "r*", markersize=12, label="attractor")
-    ax.set_xlabel("first principal direction [m]")
-    ax.set_ylabel("second principal direction [m]")
-    ax.set_title("Lyapunov level sets V(x) and DS streamlines (demo plane)")
+    ax.plot(0.0, 0.0, "r*", markersize=12, label="attractor")
+    ax.set_xlabel("first principal direction of the demo, from x* [m]")
+    ax.set_ylabel("second principal direction, from x* [m]")
+    ax.set_title("Lyapunov level sets V(x) and DS streamlines (plane through x*)")
     ax.set_aspect("equal")
     ax.legend(fontsize=8)
     return fig
