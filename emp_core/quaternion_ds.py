@@ -32,6 +32,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from .exceptions import CertificateError, DemonstrationError, InvalidInputError, OptimizationError
+from .lmi import fit_lpv_matrices
 from .mixture import GaussianMixture
 from .riemannian import (
     chart_from_quaternions_impl,
@@ -50,8 +51,8 @@ __all__ = ["QuaternionDs", "fit_quaternion_ds", "rollout_orientation"]
 #: Default LMI margin eps [1/s]: A_k + A_k^T <= -eps I, so V = z^T z decays at least
 #: as exp(-eps t).
 DEFAULT_EPS = 1e-2
-#: Default bound on the spectral norm of each A_k [1/s] (keeps the fit well-posed when a
-#: component sees nearly no motion).
+#: Default bound on the Frobenius norm (hence on the spectral norm) of each A_k [1/s] (keeps
+#: the fit well-posed when a component sees nearly no motion).
 DEFAULT_MAX_NORM = 20.0
 #: Default covariance floor [rad^2] added to each orientation Gaussian's covariance
 #: (chart units; 1e-3 rad^2 ~ a chart std of 0.032 rad ~ 3.6 deg of rotation). Orientation
@@ -60,7 +61,7 @@ DEFAULT_MAX_NORM = 20.0
 DEFAULT_COV_FLOOR = 1e-3
 #: Relative slack on the LMI check after fitting: max eig(A_k + A_k^T) must be
 #: <= -(1 - LMI_CHECK_RTOL) eps (solver tolerance), and always < 0.
-LMI_CHECK_RTOL = 1e-3
+LMI_CHECK_RTOL = 1e-6
 #: Largest chart step between consecutive demonstration samples [rad] before the
 #: demonstration is rejected (crosses the 180 deg boundary, or a glitch).
 MAX_CHART_JUMP = 0.25
@@ -336,52 +337,6 @@ class QuaternionDs:
 # ---------------------------------------------------------------------------- fitting
 
 
-def _fit_matrices(
-    Z: NDArray[np.float64],
-    Zdot: NDArray[np.float64],
-    gamma: NDArray[np.float64],
-    eps: float,
-    max_norm: float,
-) -> NDArray[np.float64]:
-    """A (K, 3, 3) with A_k + A_k^T <= -eps I, by the project's LMI solver."""
-    try:
-        from .lmi import fit_lpv_matrices
-    except ImportError:  # pragma: no cover - transitional: emp_core.lmi is being written
-        return _fit_matrices_cvxpy(Z, Zdot, gamma, eps, max_norm)
-    return np.asarray(
-        fit_lpv_matrices(Z, Zdot, gamma, np.eye(3), eps=eps, max_norm=max_norm), dtype=float
-    )
-
-
-def _fit_matrices_cvxpy(
-    Z: NDArray[np.float64],
-    Zdot: NDArray[np.float64],
-    gamma: NDArray[np.float64],
-    eps: float,
-    max_norm: float,
-) -> NDArray[np.float64]:
-    """Fallback: least squares on zdot with the LMIs as semidefinite constraints (cvxpy)."""
-    import cvxpy as cp
-
-    K = gamma.shape[1]
-    d = Z.shape[1]
-    As = [cp.Variable((d, d)) for _ in range(K)]
-    pred = sum(cp.multiply(gamma[:, [k]], Z @ As[k].T) for k in range(K))
-    cons = []
-    for Ak in As:
-        S = Ak + Ak.T
-        cons.append(0.5 * (S + S.T) << -eps * np.eye(d))
-        cons.append(cp.sigma_max(Ak) <= max_norm)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(pred - Zdot) / Z.shape[0]), cons)
-    try:
-        prob.solve(solver=cp.CLARABEL)
-    except cp.SolverError as exc:
-        raise OptimizationError(f"Orientation LMI fit failed: {exc}") from exc
-    if prob.status not in ("optimal", "optimal_inaccurate") or any(Ak.value is None for Ak in As):
-        raise OptimizationError(f"Orientation LMI fit failed (solver status {prob.status})")
-    return np.stack([Ak.value for Ak in As])
-
-
 def fit_quaternion_ds(
     quaternions: npt.ArrayLike,
     t: npt.ArrayLike,
@@ -399,8 +354,8 @@ def fit_quaternion_ds(
     velocities by finite differences of z(t) (:func:`numpy.gradient`, second order, non-uniform
     t); one Gaussian per label with prior = share of samples, mean and covariance of that
     component's z plus ``cov_floor * I``; ``A_k`` by :func:`emp_core.lmi.fit_lpv_matrices`
-    (least squares on zdot with ``A_k + A_k^T <= -eps I``, ``|A_k| <= max_norm``); the LMIs
-    are re-checked.
+    (least squares on zdot with ``A_k + A_k^T <= -eps I``, ``||A_k||_F <= max_norm``,
+    ``P = I``); the LMIs are re-checked here.
 
     Parameters
     ----------
@@ -416,7 +371,8 @@ def fit_quaternion_ds(
     eps : float
         Strict LMI margin [1/s], > 0 (default :data:`DEFAULT_EPS`).
     max_norm : float
-        Bound on the norm of each A_k [1/s], > 0 (default :data:`DEFAULT_MAX_NORM`).
+        Bound on the Frobenius norm of each A_k [1/s], > 0 (default :data:`DEFAULT_MAX_NORM`);
+        the LMI solver requires ``eps * sqrt(3) / 2 < max_norm``.
     cov_floor : float
         Variance [rad^2] added to every covariance, > 0 (default :data:`DEFAULT_COV_FLOOR`).
 
@@ -427,15 +383,16 @@ def fit_quaternion_ds(
     Raises
     ------
     InvalidInputError
-        Bad shapes, non-finite values, zero quaternions, bad labels or parameters.
+        Bad shapes, non-finite values, zero quaternions, bad labels or parameters
+        (including infeasible ``eps``/``max_norm``, raised by the LMI solver).
     DemonstrationError
         Non-increasing time stamps, fewer than 3 samples, or a chart jump larger than
         :data:`MAX_CHART_JUMP` between samples (the demonstration passes 180 deg away from the
         attractor, or has a glitch).
     OptimizationError
-        The LMI solver failed.
+        The LMI solver failed (or its own LMI/norm check failed).
     CertificateError
-        The fitted matrices do not satisfy ``max eig(A_k + A_k^T) <= -(1 - 1e-3) eps``.
+        The fitted matrices do not satisfy ``max eig(A_k + A_k^T) <= -(1 - 1e-6) eps``.
     """
     Q = check_quaternions(quaternions, name="quaternions")
     n = Q.shape[0]
@@ -472,9 +429,6 @@ def fit_quaternion_ds(
     for nm, val in (("eps", eps), ("max_norm", max_norm), ("cov_floor", cov_floor)):
         if not np.isfinite(float(val)) or float(val) <= 0.0:
             raise InvalidInputError(f"Expected {nm} > 0, got {val}")
-    if float(eps) > 2.0 * float(max_norm):
-        # A_k + A_k^T <= -eps I needs |A_k| >= eps / 2
-        raise InvalidInputError(f"Expected eps <= 2 max_norm, got eps={eps}, max_norm={max_norm}")
 
     if attractor is None:
         q_att = Q[-1].copy()
@@ -502,7 +456,9 @@ def fit_quaternion_ds(
     mixture = GaussianMixture(priors=priors, means=means, covariances=covs)
     gamma = mixture.posterior(Z)
 
-    A = _fit_matrices(Z, Zdot, gamma, float(eps), float(max_norm))
+    A = np.asarray(
+        fit_lpv_matrices(Z, Zdot, gamma, np.eye(3), eps=eps, max_norm=max_norm), dtype=float
+    )
     if A.shape != (K, 3, 3) or not np.all(np.isfinite(A)):
         raise OptimizationError("Orientation LMI fit returned non-finite or mis-shaped matrices")
     lmi = _lmi_max_eigenvalues(A)

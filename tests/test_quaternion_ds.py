@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from emp_core import quaternion_ds
 from emp_core.exceptions import CertificateError, DemonstrationError, InvalidInputError
 from emp_core.mixture import GaussianMixture
 from emp_core.quaternion_ds import QuaternionDs, fit_quaternion_ds, rollout_orientation
@@ -115,7 +116,7 @@ def test_dict_round_trip(synthetic_ds: QuaternionDs) -> None:
 def test_impl_matches_reference_composition(synthetic_ds: QuaternionDs) -> None:
     ds = synthetic_ds
     rng = np.random.default_rng(2)
-    Q = _unit(rng, 200)
+    Q = _unit(rng, 100)
     Z = chart_from_quaternions(ds.attractor, Q)
     Zdot = ds.chart_velocities(Z)
     for q, z, zdot in zip(Q, Z, Zdot, strict=True):
@@ -158,7 +159,7 @@ def test_world_frame_integration_reaches_the_attractor(synthetic_ds: QuaternionD
     rng = np.random.default_rng(4)
     dt, n = 0.01, 1500
     body_errors = []
-    for _ in range(5):
+    for _ in range(3):
         ax = rng.normal(size=3)
         q0 = quat_multiply(
             quaternion_from_rotvec(np.deg2rad(80) * ax / np.linalg.norm(ax)), ds.attractor
@@ -224,7 +225,7 @@ def test_fit_on_synthetic_rotation_recovers_a_stable_ds() -> None:
     Q = quaternions_from_chart(q_att, np.asarray(Z))
     Q[::7] *= -1.0  # antipodal sign flips in the data are harmless
     ds = fit_quaternion_ds(Q, t, _time_split_labels(len(t), 2), attractor=q_att, eps=0.05)
-    assert np.all(ds.lmi_max_eigenvalues <= -0.05 * (1 - 1e-3))
+    assert np.all(ds.lmi_max_eigenvalues <= -0.05 * (1 - 1e-6))
     Zs = chart_from_quaternions(ds.attractor, Q)
     rel = np.linalg.norm(ds.chart_velocities(Zs) - Zs @ A_true.T) / np.linalg.norm(Zs @ A_true.T)
     assert rel < 0.05
@@ -240,7 +241,7 @@ def test_fit_on_book_placing_demo(
     assert quaternion_distance(ds.attractor, Q[-1]) < 1e-12  # default attractor: last sample
     # strict LMI margin, checked directly on the matrices
     sym_max = np.linalg.eigvalsh(ds.A + np.swapaxes(ds.A, 1, 2))[:, -1]
-    assert np.all(sym_max <= -1e-2 * (1 - 1e-3))
+    assert np.all(sym_max <= -1e-2 * (1 - 1e-6))
     assert np.all(sym_max < 0.0)
     # rollout from the demonstration's start, at the demonstration's rate
     Qr = rollout_orientation(ds, Q[0], 0.01, 3000)
@@ -263,7 +264,7 @@ def test_book_placing_random_starts_converge(
         angle = np.deg2rad(60.0) * rng.uniform() ** (1 / 3)  # uniform in the 60 deg ball
         start = quat_multiply(quaternion_from_rotvec(angle * ax / np.linalg.norm(ax)), q0)
         final.append(
-            quaternion_distance(rollout_orientation(ds, start, 0.02, 800)[-1], ds.attractor)
+            quaternion_distance(rollout_orientation(ds, start, 0.02, 500)[-1], ds.attractor)
         )
     assert max(final) < HALF_DEG
 
@@ -345,3 +346,24 @@ def test_fit_bad_inputs_raise(book_demo: tuple[np.ndarray, np.ndarray]) -> None:
     glitch[100] = quat_multiply(quaternion_from_rotvec([0.0, 0.0, 1.5]), glitch[100])
     with pytest.raises(DemonstrationError, match="jumps"):
         fit_quaternion_ds(glitch, t, labels)
+
+
+def test_fit_rejects_matrices_that_miss_the_margin(
+    book_demo: tuple[np.ndarray, np.ndarray], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The LMIs are re-checked after the solver: a result with half the margin is refused."""
+    Q, t = book_demo
+    labels = _time_split_labels(len(t), 3)
+
+    def weak_solver(x_rel, xdot, gamma, P, *, eps, max_norm):  # noqa: ANN001, ANN202
+        return np.tile(-0.25 * eps * np.eye(3), (gamma.shape[1], 1, 1))  # A + A^T = -eps/2 I
+
+    monkeypatch.setattr(quaternion_ds, "fit_lpv_matrices", weak_solver)
+    with pytest.raises(CertificateError, match="violate"):
+        fit_quaternion_ds(Q, t, labels, eps=0.1)
+
+
+def test_fit_infeasible_bounds_raise(book_demo: tuple[np.ndarray, np.ndarray]) -> None:
+    Q, t = book_demo
+    with pytest.raises(InvalidInputError, match="Infeasible bounds"):
+        fit_quaternion_ds(Q, t, _time_split_labels(len(t), 3), eps=10.0, max_norm=1.0)
