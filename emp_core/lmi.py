@@ -187,48 +187,52 @@ def _structure(d: int):
     return Fs, g, gg, ia, ib
 
 
+# cofactor index tables of a 3x3 matrix in row-major order: cof = f[I1] f[I2] - f[I3] f[I4]
+_C1 = np.array([4, 5, 3, 2, 0, 1, 1, 2, 0])
+_C2 = np.array([8, 6, 7, 7, 8, 6, 5, 3, 4])
+_C3 = np.array([5, 3, 4, 1, 2, 0, 2, 0, 1])
+_C4 = np.array([7, 8, 6, 8, 6, 7, 4, 5, 3])
+
+
 def _inv_sym(M: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inverses of a stack (B, d, d) of symmetric positive definite matrices."""
-    if M.shape[1] == 2:
-        a, b, c = M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]
-        det = a * c - b * b
-        out = np.empty_like(M)
-        out[:, 0, 0] = c / det
-        out[:, 1, 1] = a / det
-        out[:, 0, 1] = out[:, 1, 0] = -b / det
-        return out
-    return np.linalg.inv(M)
+    """Inverses of a stack (B, d, d) of symmetric positive definite matrices (closed form)."""
+    B, d = M.shape[0], M.shape[1]
+    if d == 2:
+        f = M.reshape(B, 4)
+        det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 1]
+        sign = np.array([1.0, -1.0, -1.0, 1.0])
+        return (f[:, [3, 1, 2, 0]] * sign / det[:, None]).reshape(B, 2, 2)
+    f = M.reshape(B, 9)
+    cof = f[:, _C1] * f[:, _C2] - f[:, _C3] * f[:, _C4]
+    det = np.sum(f[:, :3] * cof[:, :3], axis=1)
+    return (cof / det[:, None]).reshape(B, 3, 3)  # symmetric: adj = cof^T = cof
 
 
 def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
     """Smallest eigenvalue over the stack of ``M^{-1} dM`` (M SPD, dM symmetric)."""
     A = Minv @ dM
-    if A.shape[1] == 2:
-        tr = A[:, 0, 0] + A[:, 1, 1]
-        det = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+    B, d = A.shape[0], A.shape[1]
+    if d == 2:
+        f = A.reshape(B, 4)
+        tr = f[:, 0] + f[:, 3]
+        det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
         disc = np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
         return float(np.min(0.5 * tr - disc))
-    # d = 3: real roots of the characteristic polynomial (A is similar to a symmetric matrix)
-    a = A.reshape(A.shape[0], 9).T
-    tr = a[0] + a[4] + a[8]
-    tr2 = np.einsum("kij,kji->k", A, A)
-    c1 = 0.5 * (tr * tr - tr2)
-    det = (
-        a[0] * (a[4] * a[8] - a[5] * a[7])
-        - a[1] * (a[3] * a[8] - a[5] * a[6])
-        + a[2] * (a[3] * a[7] - a[4] * a[6])
-    )
+    # d = 3: smallest real root of the characteristic polynomial (A is similar to a
+    # symmetric matrix, so its roots are real), trigonometric form of the cubic
+    f = A.reshape(B, 9)
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = f.T
+    tr = a0 + a4 + a8
+    c1 = a0 * a4 - a1 * a3 + a0 * a8 - a2 * a6 + a4 * a8 - a5 * a7  # sum of principal 2x2 minors
+    det = a0 * (a4 * a8 - a5 * a7) - a1 * (a3 * a8 - a5 * a6) + a2 * (a3 * a7 - a4 * a6)
     q = tr / 3.0
-    p = c1 - tr * q  # depressed cubic t^3 + p t + r, lambda = t + q
-    r = c1 * q - 2.0 * q**3 - det  # 2 a^3/27 - a b/3 + c with a = -tr, b = c1, c = -det
-    pn = np.minimum(p, 0.0)
-    s = np.sqrt(-pn / 3.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        arg = np.where(s > 0.0, -r / (2.0 * s**3), 0.0)
+    p3 = np.maximum(q * q - c1 / 3.0, 0.0)  # -p/3 of the depressed cubic t^3 + p t + r
+    s = np.sqrt(p3)
+    r = c1 * q - 2.0 * q**3 - det
+    den = 2.0 * s * p3
+    arg = np.divide(-r, den, out=np.zeros_like(den), where=den > 1e-300)
     phi = np.arccos(np.clip(arg, -1.0, 1.0)) / 3.0
-    # the smallest of the three roots 2 s cos(phi - 2 pi k / 3): k = 1
-    lam_min = q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)
-    return float(np.min(lam_min))
+    return float(np.min(q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)))
 
 
 # --------------------------------------------------------------------------- problem
@@ -280,17 +284,23 @@ class _Problem:
         return (self.T[None] @ A @ self.Ti[None]).reshape(self.n)
 
 
-def _soc_step(x0, x1, dx0, dx1):
-    """Largest t with (x0, x1) + t (dx0, dx1) in the second-order cone (rows are cones)."""
-    c = x0 * x0 - np.einsum("ki,ki->k", x1, x1)
-    b = 2.0 * (x0 * dx0 - np.einsum("ki,ki->k", x1, dx1))
-    a = dx0 * dx0 - np.einsum("ki,ki->k", dx1, dx1)
-    disc = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
-    # first positive root of a t^2 + b t + c (c > 0); a < 0 always has one, a >= 0 iff b < 0
-    has = (a < 0.0) | ((b < 0.0) & (b * b >= 4.0 * a * c))
-    # the first positive root 2c / (-b + disc) (the stable form of (-b - disc) / 2a)
-    inv = np.where(has, (disc - b) / (2.0 * c), 0.0)
-    return float(np.max(inv))  # 1 / t_max (0 when the ray stays in the cone)
+def _soc_step(x: NDArray[np.float64], dx: NDArray[np.float64], jv: NDArray[np.float64]) -> float:
+    """1 / (largest t with x + t dx in the second-order cones); rows are cones (x0, x1)."""
+    c = (x * x) @ jv
+    b = 2.0 * ((x * dx) @ jv)
+    a = (dx * dx) @ jv
+    bb = b * b
+    disc = np.sqrt(np.maximum(bb - 4.0 * a * c, 0.0))
+    # the first positive root of a t^2 + b t + c (c > 0) exists iff a < 0, or b < 0 with a
+    # real root; it is 2c / (-b + disc) (the stable form of (-b - disc) / 2a)
+    has = (a < 0.0) | ((b < 0.0) & (bb >= 4.0 * a * c))
+    return float(np.max(np.where(has, (disc - b) / (2.0 * c), 0.0)))
+
+
+def _nt_apply(scale, v, x, jv):
+    """Rows of ``scale (2 v v^T - J) x``: W x with (scale, v) = (eta, v), W^{-1} x with
+    (1/eta, J v)."""
+    return scale * (2.0 * v * np.sum(v * x, axis=1)[:, None] - x * jv)
 
 
 def _solve_ipm(
@@ -303,7 +313,9 @@ def _solve_ipm(
     H, q = pb.H, pb.q
     C_up, beta = pb.C_up, pb.beta
     ar = np.arange(K)
-    eye_d2 = np.eye(d2)
+    diag = np.arange(d2)
+    jv = -np.ones(d2 + 1)
+    jv[0] = 1.0
 
     tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
     center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
@@ -317,12 +329,20 @@ def _solve_ipm(
         B = v.reshape(K, d, d)
         return 0.5 * (B + np.swapaxes(B, 1, 2))
 
+    def circ(a, b):  # Jordan product of the rows
+        out = a[:, :1] * b + b[:, :1] * a
+        out[:, 0] = np.sum(a * b, axis=1)
+        return out
+
     S = C_up - sym_of(phi)
     Z = np.tile(np.eye(d), (K, 1, 1))
-    s0 = np.full(K, beta)  # SOC slack (s0, s1) = (beta, vec B_k)
-    s1 = phi.reshape(K, d2).copy()
-    z0 = np.full(K, 1.0)  # SOC dual, strictly inside
-    z1 = np.zeros((K, d2))
+    # second-order cones: slack s = (beta, vec B_k), dual z; rows = cones
+    s_ = np.empty((K, d2 + 1))
+    s_[:, 0] = beta
+    s_[:, 1:] = phi.reshape(K, d2)
+    z_ = np.zeros((K, d2 + 1))
+    z_[:, 0] = 1.0
+    ds_ = np.zeros((K, d2 + 1))
     nu = float(K * d + K)
     gap = np.inf
     fval = pb.objective(phi)
@@ -332,35 +352,37 @@ def _solve_ipm(
         n_iter = it
         SZi = _inv_sym(np.concatenate((S, Z)))
         Si = SZi[:K]
-        gap = float(np.vdot(Z, S)) + float(s0 @ z0 + np.vdot(s1, z1))
+        gap = float(np.vdot(Z, S) + np.vdot(s_, z_))
         Hphi = H @ phi
         fval = pb.f0 + 0.5 * phi @ Hphi + q @ phi
-        rd = Hphi + q + (Z.reshape(K, d2) - z1).reshape(n)
+        rd = Hphi + q + (Z.reshape(K, d2) - z_[:, 1:]).reshape(n)
         if gap <= tol * (1.0 + abs(fval)) and float(np.abs(rd).max()) <= tol * qmax:
             break
         mu = gap / nu
-        # NT scaling of the second-order cones
-        sJs = s0 * s0 - np.einsum("ki,ki->k", s1, s1)
-        zJz = z0 * z0 - np.einsum("ki,ki->k", z1, z1)
-        rs, rz = np.sqrt(sJs), np.sqrt(zJz)
-        sb0, sb1 = s0 / rs, s1 / rs[:, None]
-        zb0, zb1 = z0 / rz, z1 / rz[:, None]
-        gam = np.sqrt(0.5 * (1.0 + sb0 * zb0 + np.einsum("ki,ki->k", sb1, zb1)))
-        w0 = (sb0 + zb0) / (2.0 * gam)  # J-normalised NT scaling point
-        w1 = (sb1 - zb1) / (2.0 * gam)[:, None]
+        # Nesterov-Todd scaling of the cones: W = eta (2 v v^T - J), W z = W^{-1} s = lam
+        rs = np.sqrt((s_ * s_) @ jv)
+        rz = np.sqrt((z_ * z_) @ jv)
+        sb = s_ / rs[:, None]
+        zb = z_ / rz[:, None]
+        gam2 = np.sqrt(2.0 + 2.0 * np.sum(sb * zb, axis=1))  # 2 gamma
+        w = (sb + zb * jv) / gam2[:, None]  # J-normalised NT point
         eta = np.sqrt(rs / rz)
-        # W = eta (2 v v^T - J) with v the Jordan square root of w: W z = W^{-1} s = lam
-        v0 = np.sqrt(0.5 * (w0 + 1.0))
-        v1 = w1 / np.sqrt(2.0 * (w0 + 1.0))[:, None]
-        vz = v0 * z0 + np.einsum("ki,ki->k", v1, z1)
-        l0 = eta * (2.0 * v0 * vz - z0)
-        l1 = eta[:, None] * (2.0 * v1 * vz[:, None] + z1)
-        # Schur complement; the cone term is the (vec B) block of W^{-2} = (2 Jw w^T J - J) / eta^2
+        v = w.copy()
+        v[:, 0] += 1.0
+        v /= np.sqrt(2.0 * v[:, :1])  # Jordan square root of w: (w + e) / sqrt(2 (w0 + 1))
+        u = v * jv
+        ieta = (1.0 / eta)[:, None]
+
+        etac = eta[:, None]
+        lam = _nt_apply(etac, v, z_, jv)
+        lJl = (lam * lam) @ jv
+        lol = circ(lam, lam)
+        # Schur complement: H + block diagonal (HKM PSD term + (vec B) block of W^{-2})
         kr = np.einsum("jab,jcd->jacbd", Z, Si).reshape(K, d2, d2)
         Hb = Fs @ kr @ Fs
-        ie2 = 1.0 / (eta * eta)
-        Hb += np.einsum("k,ki,kj->kij", 2.0 * ie2, w1, w1)
-        Hb += ie2[:, None, None] * eye_d2
+        w1 = w[:, 1:]
+        Hb += (2.0 * ieta[:, :, None] ** 2) * (w1[:, :, None] * w1[:, None, :])
+        Hb[:, diag, diag] += ieta**2
         Sch = H.copy()
         Sch.reshape(K, d2, K, d2)[ar, :, ar, :] += Hb
         cf, info = lapack.dpotrf(Sch, lower=1, clean=0, overwrite_a=1)
@@ -369,67 +391,46 @@ def _solve_ipm(
                 f"LMI interior point: Schur complement not positive definite (info {info})"
             )
         Zt = -Z
-        # predictor r_c = -lam o lam
-        rc0 = -(l0 * l0 + np.einsum("ki,ki->k", l1, l1))
-        rc1 = -2.0 * l0[:, None] * l1
+        rc = -lol
         alpha = 0.0
-        lsq = l0 * l0 - np.einsum("ki,ki->k", l1, l1)
         for corrector in (False, True):
-            # xi = lam^{-1} o rc (Jordan algebra)
-            xi0 = (l0 * rc0 - np.einsum("ki,ki->k", l1, rc1)) / lsq
-            xi1 = (rc1 - xi0[:, None] * l1) / l0[:, None]
-            # W^{-1} x = (1/eta) (2 u (u.x) - J x), u = J v
-            vxi = v0 * xi0 - np.einsum("ki,ki->k", v1, xi1)
-            wx1 = (-2.0 * v1 * vxi[:, None] + xi1) / eta[:, None]
-            rhs = -rd - Zt.reshape(n) + wx1.reshape(n)
+            # xi solves lam o xi = rc (Jordan algebra)
+            xi0 = ((lam * rc) @ jv) / lJl
+            xi = (rc - xi0[:, None] * lam) / lam[:, :1]
+            xi[:, 0] = xi0
+            wxi = _nt_apply(ieta, u, xi, jv)
+            rhs = -rd - Zt.reshape(n) + wxi[:, 1:].reshape(n)
             dphi, info = lapack.dpotrs(cf, rhs, lower=1)
-            dSy = sym_of(dphi)
-            dS = -dSy
+            dS = -sym_of(dphi)
             Xm = Z @ dS @ Si
             dZ = Zt - 0.5 * (Xm + np.swapaxes(Xm, 1, 2))
-            ds1 = dphi.reshape(K, d2)
-            # dz = W^{-1} (xi - W^{-1} ds), ds = (0, ds1)
-            vds = -np.einsum("ki,ki->k", v1, ds1)
-            a0 = (2.0 * v0 * vds) / eta
-            a1 = (-2.0 * v1 * vds[:, None] + ds1) / eta[:, None]
-            e0, e1 = xi0 - a0, xi1 - a1
-            ve = v0 * e0 - np.einsum("ki,ki->k", v1, e1)
-            dz0 = (2.0 * v0 * ve - e0) / eta
-            dz1 = (-2.0 * v1 * ve[:, None] + e1) / eta[:, None]
+            ds_[:, 1:] = dphi.reshape(K, d2)
+            wds = _nt_apply(ieta, u, ds_, jv)
+            dz_ = wxi - _nt_apply(ieta, u, wds, jv)
             mx = max(
                 -_min_gen_eig(SZi, np.concatenate((dS, dZ))),
-                _soc_step(s0, s1, np.zeros(K), ds1),
-                _soc_step(z0, z1, dz0, dz1),
+                _soc_step(np.concatenate((s_, z_)), np.concatenate((ds_, dz_)), jv),
             )
             alpha = 1.0 / mx if mx > 0.0 else np.inf
             if not corrector:
                 alpha = min(1.0, alpha)
-                gap_aff = float(np.vdot(Z + alpha * dZ, S + alpha * dS)) + float(
-                    s0 @ (z0 + alpha * dz0) + np.vdot(s1 + alpha * ds1, z1 + alpha * dz1)
+                gap_aff = float(
+                    np.vdot(Z + alpha * dZ, S + alpha * dS)
+                    + np.vdot(s_ + alpha * ds_, z_ + alpha * dz_)
                 )
                 smu = (gap_aff / gap) ** 3 * mu
                 Cm = dZ @ dS @ Si
                 Zt = smu * Si - Z - 0.5 * (Cm + np.swapaxes(Cm, 1, 2))
-                # scaled directions for the second-order correction: (W^{-1} ds) o (W dz)
-                p0, p1 = a0, a1
-                vdz = v0 * dz0 + np.einsum("ki,ki->k", v1, dz1)
-                r0 = eta * (2.0 * v0 * vdz - dz0)
-                r1 = eta[:, None] * (2.0 * v1 * vdz[:, None] + dz1)
-                rc0 = (
-                    smu
-                    - (l0 * l0 + np.einsum("ki,ki->k", l1, l1))
-                    - (p0 * r0 + np.einsum("ki,ki->k", p1, r1))
-                )
-                rc1 = -2.0 * l0[:, None] * l1 - (p0[:, None] * r1 + r0[:, None] * p1)
+                rc = rc - circ(wds, _nt_apply(etac, v, dz_, jv))
+                rc[:, 0] += smu
             else:
                 alpha = min(1.0, 0.99 * alpha)
         phi = phi + alpha * dphi
-        S = S + alpha * dS
+        S = C_up - sym_of(phi)  # primal slacks recomputed from phi (no drift)
+        s_[:, 1:] = phi.reshape(K, d2)
         Z = Z + alpha * dZ
         Z = 0.5 * (Z + np.swapaxes(Z, 1, 2))
-        s1 = s1 + alpha * ds1
-        z0 = z0 + alpha * dz0
-        z1 = z1 + alpha * dz1
+        z_ = z_ + alpha * dz_
     else:
         if not gap <= 1e-4 * (1.0 + abs(fval)):
             raise OptimizationError(
