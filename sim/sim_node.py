@@ -430,6 +430,8 @@ class SimNode(Node):
             remaining = deadline - time.perf_counter()
             if remaining <= 0.0:
                 return
+            if not self.context.ok():  # shutting down
+                return
             nxt = self._fast.take(remaining)
             if nxt is None:
                 return

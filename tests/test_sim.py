@@ -397,3 +397,33 @@ def test_render_worker_gives_the_inline_image_of_the_snapshot():
     finally:
         worker.close()
     assert not worker.alive
+
+
+def test_mesh_object_with_texture_loads_falls_and_renders(tmp_path):
+    import shutil
+
+    import pybullet_data
+
+    data = tmp_path / "meshes"
+    data.mkdir()
+    shutil.copy(f"{pybullet_data.getDataPath()}/cube.obj", data / "cube.obj")
+    shutil.copy(f"{pybullet_data.getDataPath()}/checker_blue.png", data / "checker.png")
+    scene_file = tmp_path / "mesh_scene.yaml"
+    scene_file.write_text(
+        "version: 1\n"
+        "table: {size: [1.0, 1.4, 0.04], position: [0.35, 0.0, -0.02]}\n"
+        "objects:\n"
+        "  - {name: cube, shape: mesh, mesh: meshes/cube.obj, texture: meshes/checker.png,\n"
+        "     mesh_scale: [0.05, 0.05, 0.05], mass: 0.2, pose: [0.5, 0.2, 0.2, 0, 0, 0, 1]}\n"
+        "camera: {width: 96, height: 72, fov_y_deg: 50.0, position: [0.9, 0.2, 0.4],\n"
+        "         look_at: [0.5, 0.2, 0.05]}\n"
+    )
+    scene = load_scene(scene_file)
+    assert scene.object("cube").mesh_path == data / "cube.obj"
+    with FrankaSim(scene) as s:
+        _hold_still(s, 1000)
+        z = s.object_pose("cube")[2]
+        assert z == pytest.approx(0.025, abs=3e-3)  # a 0.05 m cube (obj spans +-0.5) on z = 0
+        rgb = s.render_camera()
+    assert rgb.shape == (72, 96, 3)
+    assert rgb.std() > 5.0
