@@ -41,6 +41,7 @@ from .scene import CameraSpec, Scene, SceneObject, empty_scene
 __all__ = [
     "FrankaSim",
     "TorqueCheck",
+    "TorqueCounters",
     "GRIPPER_WIDTH_MAX",
     "opengl_view_matrix",
     "opengl_projection_matrix",
@@ -68,7 +69,9 @@ class TorqueCheck:
 
 
 @dataclass(frozen=True)
-class _Counters:
+class TorqueCounters:
+    """Torque commands received, clamped, rejected for length, rejected as non-finite."""
+
     commands: int
     clamped: int
     rejected_length: int
@@ -630,9 +633,9 @@ class FrankaSim:
 
     # ------------------------------------------------------------------ bookkeeping
     @property
-    def counters(self) -> _Counters:
+    def counters(self) -> TorqueCounters:
         """Torque command counters: received, clamped, rejected (length), rejected (non-finite)."""
-        return _Counters(
+        return TorqueCounters(
             self._n_commands, self._n_clamped, self._n_rejected_length, self._n_rejected_nonfinite
         )
 
