@@ -6,6 +6,7 @@ Keep node files thin: they convert messages to arrays, call the core, and conver
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -67,15 +68,27 @@ def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = No
              multithreaded: bool = False) -> int:
     """Initialise rclpy with ``argv`` (standard ``--ros-args``), spin the node, shut down cleanly.
 
-    Returns a process exit code: 0 on Ctrl-C / external shutdown, 1 on an exception raised
-    while constructing or spinning the node (the error is logged, not swallowed).
+    Returns a process exit code: 0 on Ctrl-C / SIGINT / SIGTERM / external shutdown, 1 on an
+    exception raised while constructing or spinning the node (the error is logged, not
+    swallowed).
+
+    Signals: rclpy's handlers shut the context down and wake the executor; the Python-level
+    handlers installed here only record the signal, so no ``KeyboardInterrupt`` is raised in
+    the middle of a callback (it can surface as an unrelated pybind11 error, "Unable to
+    convert call argument", and a spurious exit code 1). An exception a callback raises
+    because the context was shut down under it counts as part of the shutdown, not a failure.
     """
     configure_single_host_transport()
     import rclpy
     from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 
     args = list(sys.argv if argv is None else argv)
-    rclpy.init(args=args)
+    signals_received: list[int] = []
+    previous = {
+        s: signal.signal(s, lambda signum, _frame: signals_received.append(signum))
+        for s in (signal.SIGINT, signal.SIGTERM)
+    }
+    rclpy.init(args=args)  # its C handlers chain to the Python ones above
     node = None
     executor = MultiThreadedExecutor(num_threads=2) if multithreaded else SingleThreadedExecutor()
     code = 0
@@ -86,11 +99,15 @@ def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = No
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception as exc:  # noqa: BLE001 - report and exit non-zero
-        if node is not None:
+        if signals_received or not rclpy.ok():
+            print(f"[info] shutdown interrupted a callback: {type(exc).__name__}: {exc}",
+                  file=sys.stderr)
+        elif node is not None:
             node.get_logger().fatal(f"{type(exc).__name__}: {exc}")
+            code = 1
         else:
             print(f"[fatal] {type(exc).__name__}: {exc}", file=sys.stderr)
-        code = 1
+            code = 1
     finally:
         executor.shutdown()
         if node is not None:
@@ -100,4 +117,6 @@ def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = No
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     return code
