@@ -240,6 +240,28 @@ def test_rollouts_avoid_and_converge(case, ds):
     assert err.max() < 1e-3, f"{np.sum(err >= 1e-3)} trajectories did not converge"
 
 
+def test_lpvds_rollouts_through_the_wrapper():
+    """A (hand-built, nonlinear) LpvDs wrapped in ModulatedDs: no entry, convergence."""
+    lpvds = pytest.importorskip("emp_core.lpvds")
+    from emp_core.mixture import GaussianMixture
+
+    mix = GaussianMixture(priors=[0.5, 0.5], means=[[0.2, 0.0, 0.3], [0.5, 0.2, 0.25]],
+                          covariances=np.array([np.eye(3), np.eye(3)]) * 0.02)
+    A = np.array([[[-1.0, -1.2, 0.0], [1.2, -1.0, 0.0], [0.0, 0.0, -1.0]],
+                  np.diag([-1.5, -0.8, -1.2])])  # A_k + A_k^T < 0: V = |x - x*|^2, P = I
+    ds = lpvds.LpvDs(mixture=mix, A=A, attractor=ATTRACTOR, P=np.eye(3))
+    obstacles = CASES["ellipsoid"](None)
+    mds = ModulatedDs(ds, obstacles)
+    X = _starts(np.random.default_rng(10), obstacles)
+    min_g = np.full(len(X), np.inf)
+    for _ in range(3200):  # 16 s at 5 ms
+        min_g = np.minimum(min_g, obstacles[0].gamma(X))
+        X = X + 0.005 * mds.velocities(X)
+    assert min_g.min() >= 1.0 and np.mean(min_g < 1.5) > 0.1
+    assert np.linalg.norm(X - ATTRACTOR, axis=1).max() < 1e-3
+    np.testing.assert_allclose(mds.velocity(X[0]), modulate(X[0], ds.velocity(X[0]), obstacles))
+
+
 def test_moving_obstacle_no_penetration_in_its_frame():
     rng = np.random.default_rng(7)
     v = np.array([0.0, -0.15, 0.0])
