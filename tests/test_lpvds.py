@@ -157,3 +157,26 @@ def test_fit_lpvds_does_not_mutate_inputs():
     np.testing.assert_array_equal(lab, lab0)
     att[0] += 1.0
     assert ds.attractor[0] != att[0]
+
+
+def test_fit_is_equivariant_under_rigid_motions():
+    """Rotating and translating the data rotates P and A_k: P' = R P R^T, A_k' = R A_k R^T."""
+    from emp_core.rotations import matrix_from_quaternion
+
+    X, V = spiral_demo_3d()
+    mix, lab = time_split_mixture(X, 5)
+    rng = np.random.default_rng(2)
+    for p_method in ("gmm", "convex"):
+        ds = fit_lpvds(X, V, mix, labels=lab, p_method=p_method)
+        q = rng.normal(size=4)
+        R = matrix_from_quaternion(q / np.linalg.norm(q))
+        t = rng.normal(size=3)
+        mix2 = GaussianMixture(
+            mix.priors, mix.means @ R.T + t, R[None] @ mix.covariances @ R.T[None]
+        )
+        ds2 = fit_lpvds(X @ R.T + t, V @ R.T, mix2, labels=lab, p_method=p_method)
+        np.testing.assert_allclose(ds2.P, R @ ds.P @ R.T, atol=1e-5)
+        np.testing.assert_allclose(
+            ds2.A, R[None] @ ds.A @ R.T[None], atol=1e-3 * np.abs(ds.A).max()
+        )
+        np.testing.assert_allclose(ds2.attractor, R @ ds.attractor + t, atol=1e-12)
