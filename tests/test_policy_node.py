@@ -1,0 +1,154 @@
+"""The EMP policy node over real DDS: twist stream, adaptation, bad input, status."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
+from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
+
+from emp_core.taskfile import load_task_file, save_task_file  # noqa: E402
+from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
+from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def task_file(tmp_path_factory):
+    demo = load_any_demo("builtin:book_placing")
+    seg = learn_task(demo, end_object="target")
+    return save_task_file(tmp_path_factory.mktemp("task") / "task.npz", seg)
+
+
+def _status(msg) -> dict[str, str]:
+    return {kv.key: kv.value for kv in msg.status[0].values}
+
+
+def _pose_msg(client, pose, stamp_now=True):
+    m = PoseStamped()
+    m.header.frame_id = "fr3_link0"
+    if stamp_now:
+        m.header.stamp = client.node.get_clock().now().to_msg()
+    fill_pose_msg(m.pose, pose)
+    return m
+
+
+@pytest.fixture(scope="module")
+def running(task_file):
+    dom = unique_domain_id()
+    params = {"task_file": str(task_file), "control_rate_hz": 200.0, "pose_max_age_s": 0.5,
+              "max_linear_speed": 0.25, "max_angular_speed": 1.0}
+    with NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node, TestClient(dom) as client:
+        assert client.wait_for_subscriber("/ee_pose", timeout=30.0), node.log_tail()
+        assert client.wait_for_subscriber("/objects/target/pose", timeout=30.0), node.log_tail()
+        twists = client.subscribe("/emp/desired_twist", TwistStamped)
+        status = client.subscribe("/emp/status", DiagnosticArray)
+        yield node, client, twists, status
+
+
+def _wait_status(status, pred, timeout=15.0):
+    return status.wait_for(lambda m: pred(_status(m)), timeout=timeout, after_count=status.count)
+
+
+def test_zero_twist_without_ee_pose_then_policy_velocity(running, task_file):
+    node, client, twists, status = running
+    assert twists.wait_for_count(20, timeout=20.0), node.log_tail()
+    v, w = twist_from_msg(twists.last)
+    assert np.allclose(v, 0) and np.allclose(w, 0)  # no /ee_pose yet -> zero twist
+    bundle = load_task_file(task_file)
+    seg = bundle.segments[0]
+    pose = np.asarray(seg.demo.poses[len(seg.demo.t) // 2])
+    deadline = time.monotonic() + 15.0
+    got = None
+    while time.monotonic() < deadline:
+        client.publish("/ee_pose", _pose_msg(client, pose))
+        got = twists.wait_for(lambda m: np.linalg.norm(twist_from_msg(m)[0]) > 1e-6, timeout=0.2,
+                              after_count=twists.count)
+        if got is not None:
+            break
+    assert got is not None, node.log_tail()
+    v_ref, w_ref = seg.policy.velocity(pose)
+    s = np.linalg.norm(v_ref)
+    if s > 0.25:
+        v_ref = v_ref * 0.25 / s
+    v, w = twist_from_msg(got)
+    # identity object poses: the adapted policy is (numerically) the nominal one
+    assert np.allclose(v, v_ref, atol=1e-4), (v, v_ref)
+    assert np.allclose(w, w_ref, atol=1e-3), (w, w_ref)
+    # the stream runs at the control rate
+    n0, t0 = twists.count, time.monotonic()
+    time.sleep(1.0)
+    rate = (twists.count - n0) / (time.monotonic() - t0)
+    assert rate > 120.0, rate
+
+
+def test_moved_object_adapts_and_bad_poses_rejected(running, task_file):
+    node, client, twists, status = running
+    bundle = load_task_file(task_file)
+    seg = bundle.segments[0]
+    nominal = np.array(bundle.nominal_object_poses["target"])
+    first = _wait_status(status, lambda s: True)
+    assert first is not None
+    v0 = int(_status(first)["policy_version"])
+    moved = nominal.copy()
+    moved[:3] += [0.05, -0.08, 0.02]
+    ok = wait_until(lambda: (client.publish("/objects/target/pose", _pose_msg(client, moved)) or True)
+                    and int(_status(status.last)["policy_version"]) > v0, timeout=20.0, period=0.05)
+    assert ok, node.log_tail()
+    st = _status(status.last)
+    assert st["last_error"] == "" and float(st["adaptation_latency_ms"]) > 0
+    # the served policy now ends at the moved keypose: compare with an in-process adaptation
+    adapter = seg.make_adapter("emp")
+    res = adapter.adapt({"target": moved}, robot_pose=None)
+    assert res.report.ok
+    assert np.linalg.norm(res.policy.attractor_pose[:3] - (moved[:3] + seg.task.end.keypose[:3])) < 1e-6
+
+    version = int(st["policy_version"])
+    rejected = int(st["poses_rejected"])
+    bad = moved.copy()
+    bad[0] = math.nan
+    unnorm = moved.copy()
+    unnorm[3:] *= 3.0
+    far = moved.copy()
+    far[:3] += [2.0, 0, 0]  # a jump: rejected until confirmed
+    for p in (bad, unnorm, far):
+        client.publish("/objects/target/pose", _pose_msg(client, p))
+    stale = _pose_msg(client, moved + np.array([0.01, 0, 0, 0, 0, 0, 0]))
+    stale.header.stamp.sec -= 5
+    client.publish("/objects/target/pose", stale)
+    got = _wait_status(status, lambda s: int(s["poses_rejected"]) >= rejected + 4)
+    assert got is not None, _status(status.last)
+    assert int(_status(got)["policy_version"]) == version
+    # the twist stays finite and saturated
+    client.publish("/ee_pose", _pose_msg(client, np.asarray(seg.demo.poses[0])))
+    for m in twists.snapshot()[-200:]:
+        v, w = twist_from_msg(m)
+        assert np.all(np.isfinite(v)) and np.all(np.isfinite(w))
+        assert np.linalg.norm(v) <= 0.25 + 1e-9 and np.linalg.norm(w) <= 1.0 + 1e-9
+
+
+def test_stale_object_stream_reported(running):
+    node, client, twists, status = running
+    # nothing has been published on the object topic for a while: the node holds the last
+    # adaptation and says the object is stale
+    got = _wait_status(status, lambda s: "target" in s["stale_objects"], timeout=10.0)
+    assert got is not None, _status(status.last)
+    assert got.status[0].level == DiagnosticStatus.WARN
+    n = twists.count
+    assert twists.wait_for_count(n + 50, timeout=5.0)  # the twist stream continues
+
+
+def test_missing_task_file_fails_cleanly(tmp_path):
+    dom = unique_domain_id()
+    with NodeProcess("emp_ros.policy_node", domain_id=dom,
+                     params={"task_file": str(tmp_path / "nope.npz")}) as node:
+        assert wait_until(lambda: not node.running(), timeout=30.0)
+        code = node.stop()
+    assert code == 1
+    assert "task file not found" in node.log_text()
