@@ -13,12 +13,13 @@ Notation (d = 3 for positions and for quaternion chart coordinates)
 
 Editing (:class:`ChainEditor`)
 ------------------------------
-Given the new first and last node, the new second and second-to-last node (the first and
-last segments are held in the start and end frames) and one rotation per node, the edited
-chain solves ``min || L p' - R_i Delta_i ||^2`` with those four nodes fixed (hard
-constraints). The free nodes enter a linear least-squares problem whose matrix depends on
-the chain length only: its pseudo-inverse is computed once in the constructor and each edit
-is one small matrix product.
+The first ``s`` segments are held rigidly in the start frame and the last ``e`` segments in
+the end frame (``s = e = 1`` by default: nodes 0, 1 and K-1, K fixed). Given the new places
+of those fixed nodes and one rotation per node, the edited chain solves
+``min || L p' - R_i Delta_i ||^2`` over the free nodes (hard constraints on the fixed ones).
+This is a linear least-squares problem whose matrix depends on the chain only: its
+pseudo-inverse is computed once in the constructor and each edit is one small matrix
+product.
 
 * Per-node rotations: by default the geodesic interpolation ``R(s_i) = slerp(R_start,
   R_end, s_i)`` at the node's normalised arc length ``s_i`` (0 at the start, 1 at the
@@ -26,11 +27,11 @@ is one small matrix product.
   Optionally ``refine_iterations`` ARAP-style local/global steps re-estimate each node's
   rotation from its two incident edges (a Procrustes fit regularised towards the
   interpolated rotation) and solve again.
-* ``K = 2`` (three nodes): node 1 would be fixed twice (first segment in the start frame,
-  last segment in the end frame), which is contradictory in general. The **end** wins (the
-  approach to the target is what the task is about): node 1 follows the end frame and the
-  first segment stretches and turns to meet the new start. ``K = 3`` has no free node (four
-  fixed nodes), K >= 4 has K-3 free nodes.
+* Overlapping blocks (short chains, ``K = 2``): a node cannot follow both frames; the
+  **end** wins (the approach to the target is what the task is about). For ``K = 2`` with
+  one segment per block, node 1 follows the end frame and the first segment stretches and
+  turns to meet the new start. There may be no free node at all (``K = 3``): then the chain
+  is given by the blocks and the segment between them.
 * Shape error: ``|| L p' - R_i Delta_i ||_F / || Delta ||_F`` with the rotations actually
   used (0 for a rigid motion of the whole chain).
 
@@ -74,6 +75,7 @@ __all__ = [
     "rotation_between",
     "segment_maps",
     "apply_segment_maps",
+    "blend_segment_maps",
     "transform_mixture",
     "ChainEdit",
     "ChainEditor",
@@ -102,7 +104,7 @@ def joints_from_mixture(mixture: GaussianMixture) -> NDArray[np.float64]:
     ``Sigma_t = (Sigma_k^-1 + Sigma_{k+1}^-1)^-1``,
     ``beta_k = Sigma_t (Sigma_k^-1 mu_k + Sigma_{k+1}^-1 mu_{k+1})``, computed in the
     equivalent inverse-free form
-    ``beta_k = Sigma_{k+1} (Sigma_k + Sigma_{k+1})^-1 mu_k + Sigma_k (Sigma_k + Sigma_{k+1})^-1 mu_{k+1}``.
+    ``beta_k = Sigma_{k+1} S^-1 mu_k + Sigma_k S^-1 mu_{k+1}``, ``S = Sigma_k + Sigma_{k+1}``.
     Units are those of the mixture (m for positions, rad for chart coordinates).
     """
     mu = np.asarray(mixture.means)
@@ -117,13 +119,17 @@ def joints_from_mixture(mixture: GaussianMixture) -> NDArray[np.float64]:
     return np.einsum("kij,kj->ki", Sb, sol[..., 0]) + np.einsum("kij,kj->ki", Sa, sol[..., 1])
 
 
-def chain_nodes(mixture: GaussianMixture, start: npt.ArrayLike, attractor: npt.ArrayLike) -> NDArray[np.float64]:
+def chain_nodes(
+    mixture: GaussianMixture, start: npt.ArrayLike, attractor: npt.ArrayLike
+) -> NDArray[np.float64]:
     """(K+1, d) chain nodes: ``start``, the K-1 joints of ``mixture``, ``attractor``."""
     s = np.asarray(start, dtype=float)
     a = np.asarray(attractor, dtype=float)
     d = mixture.dim
     if s.shape != (d,) or a.shape != (d,):
-        raise InvalidInputError(f"Expected start and attractor with shape ({d},), got {s.shape} and {a.shape}")
+        raise InvalidInputError(
+            f"Expected start and attractor with shape ({d},), got {s.shape} and {a.shape}"
+        )
     return np.vstack([s[None], joints_from_mixture(mixture), a[None]])
 
 
@@ -149,7 +155,9 @@ def arc_length_parameters(nodes: npt.ArrayLike) -> NDArray[np.float64]:
     return np.concatenate([[0.0], np.cumsum(seg)]) / total
 
 
-def interpolate_rotations(R_start: npt.ArrayLike, R_end: npt.ArrayLike, s: npt.ArrayLike) -> NDArray[np.float64]:
+def interpolate_rotations(
+    R_start: npt.ArrayLike, R_end: npt.ArrayLike, s: npt.ArrayLike
+) -> NDArray[np.float64]:
     """(n, 3, 3) geodesic interpolation ``R_start expm(s log(R_start^T R_end))`` at s (n,).
 
     Uses the shorter arc (rotation angle of ``R_start^T R_end`` in [0, pi]).
@@ -215,8 +223,13 @@ def segment_maps(
     u = d_old / np.where(short, 1.0, l_old)[:, None]
     u_new = d_new / np.where(short, 1.0, l_new)[:, None]
     Fu = np.einsum("kij,kj->ki", F, u)
-    R = rotation_between(np.where(short[:, None], [1.0, 0.0, 0.0], Fu),
-                         np.where(short[:, None], [1.0, 0.0, 0.0], u_new)) @ F
+    R = (
+        rotation_between(
+            np.where(short[:, None], [1.0, 0.0, 0.0], Fu),
+            np.where(short[:, None], [1.0, 0.0, 0.0], u_new),
+        )
+        @ F
+    )
     s = np.where(short, 1.0, l_new / np.where(short, 1.0, l_old))
     stretch = np.eye(3)[None] + (s - 1.0)[:, None, None] * np.einsum("ki,kj->kij", u, u)
     return R @ stretch
@@ -243,6 +256,30 @@ def apply_segment_maps(
     Xn = P1 + np.einsum("nij,nj->ni", Sk, Xa - P0)
     Vn = None if V is None else np.einsum("nij,nj->ni", Sk, np.asarray(V, dtype=float))
     return Xn, Vn
+
+
+def blend_segment_maps(
+    X: npt.ArrayLike,
+    weights: npt.ArrayLike,
+    old_nodes: npt.ArrayLike,
+    new_nodes: npt.ArrayLike,
+    S: npt.ArrayLike,
+) -> NDArray[np.float64]:
+    """Move points X (N, d) with the weight-blended segment maps (linear blend skinning).
+
+    ``x -> sum_k w_nk (p'_k + S_k (x - p_k))`` with ``weights`` (N, K), rows summing to 1
+    (e.g. the nominal mixture's posterior). Unlike :func:`apply_segment_maps` the moved
+    trajectory is as smooth as the weights: no jumps where the hard label changes.
+    """
+    Xa = np.asarray(X, dtype=float)
+    W = np.asarray(weights, dtype=float)
+    P0 = np.asarray(old_nodes, dtype=float)[:-1]
+    P1 = np.asarray(new_nodes, dtype=float)[:-1]
+    Sa = np.asarray(S, dtype=float)
+    # per segment: p'_k - S_k p_k + S_k x
+    offs = P1 - np.einsum("kij,kj->ki", Sa, P0)  # (K, d)
+    WS = np.einsum("nk,kij->nij", W, Sa)  # (N, d, d)
+    return W @ offs + np.einsum("nij,nj->ni", WS, Xa)
 
 
 def transform_mixture(
@@ -290,6 +327,10 @@ class ChainEditor:
     ----------
     nodes : array-like, shape (K+1, 3)
         The nominal chain (K >= 2 segments), e.g. from :func:`chain_nodes`.
+    start_segments, end_segments : int
+        Number of segments held rigidly in the start / end frame (>= 1 each; default 1).
+        Nodes ``0 .. start_segments`` follow the start frame and nodes
+        ``K - end_segments .. K`` the end frame; where the two overlap, the end wins.
     refine_iterations : int
         ARAP-style rotation refinements after the interpolated-rotation solve (0 = none).
 
@@ -299,16 +340,30 @@ class ChainEditor:
     edit costs ``O(K^2)`` flops. Stored arrays are read-only copies.
     """
 
-    def __init__(self, nodes: npt.ArrayLike, *, refine_iterations: int = 0) -> None:
+    def __init__(
+        self,
+        nodes: npt.ArrayLike,
+        *,
+        start_segments: int = 1,
+        end_segments: int = 1,
+        refine_iterations: int = 0,
+    ) -> None:
         X = np.array(nodes, dtype=float)
         if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 3:
-            raise InvalidInputError(f"Expected chain nodes with shape (K+1, 3), K >= 2, got {X.shape}")
+            raise InvalidInputError(
+                f"Expected chain nodes with shape (K+1, 3), K >= 2, got {X.shape}"
+            )
         if not np.all(np.isfinite(X)):
             raise InvalidInputError("Expected finite chain nodes")
         if int(refine_iterations) < 0:
             raise InvalidInputError(f"Expected refine_iterations >= 0, got {refine_iterations}")
         n = X.shape[0]
         K = n - 1
+        for nm, val in (("start_segments", start_segments), ("end_segments", end_segments)):
+            if int(val) != val or not 1 <= int(val) <= K:
+                raise InvalidInputError(f"Expected 1 <= {nm} <= K = {K}, got {val}")
+        e = int(end_segments)
+        sseg = min(int(start_segments), K - e)  # the end wins where they overlap
         self.n_segments = K
         self.refine_iterations = int(refine_iterations)
         self.nodes = _readonly(X)
@@ -317,29 +372,37 @@ class ChainEditor:
         self.delta = _readonly(L @ X)
         self._delta_norm = max(float(np.linalg.norm(self.delta)), 1e-12)
         self.arc_length = _readonly(arc_length_parameters(X))
-        s = self.arc_length
-        # segment frame parameters: first segment = start frame, last = end frame
-        mid = 0.5 * (s[:-1] + s[1:])
-        mid[0], mid[-1] = 0.0, 1.0
+        self.end_fixed = np.arange(K - e, K + 1)
+        self.start_fixed = np.arange(0, sseg + 1) if sseg >= 1 else np.zeros(1, dtype=int)
+        self.start_fixed = self.start_fixed[self.start_fixed < K - e]
+        for a in (self.end_fixed, self.start_fixed):
+            a.setflags(write=False)
+        # segment frame parameters: start block = start frame, end block = end frame
+        sarc = self.arc_length
+        mid = 0.5 * (sarc[:-1] + sarc[1:])
+        k = np.arange(K)
+        if self.start_fixed.size:
+            mid[k + 1 <= self.start_fixed[-1]] = 0.0
+        mid[k >= K - e] = 1.0
         self._segment_s = _readonly(mid)
-        # fixed nodes: 0, 1, K-1, K (for K = 2, node 1 is the end-frame node; see docstring)
-        fixed = sorted({0, 1, K - 1, K})
-        free = [i for i in range(n) if i not in fixed]
-        self._fixed = np.array(fixed, dtype=int)
-        self._free = np.array(free, dtype=int)
-        self._L_fixed = _readonly(L[:, self._fixed])
-        if free:
+        fixed = np.concatenate([self.start_fixed, self.end_fixed])
+        self._fixed = fixed
+        self._free = np.array([i for i in range(n) if i not in set(fixed.tolist())], dtype=int)
+        self._L_fixed = _readonly(L[:, fixed])
+        if self._free.size:
             Lf = L[:, self._free]
             # L_f has full column rank (every free node has two neighbours), so the
-            # normal matrix is SPD; pinv of a (n, f) matrix with f <= n - 3.
+            # normal matrix is SPD.
             self._M = _readonly(np.linalg.solve(Lf.T @ Lf, Lf.T))
         else:
             self._M = np.zeros((0, n))
-        # neighbour edges of each node (for the ARAP local step)
+        # edges (for the ARAP local step)
         self._edges = _readonly(np.diff(X, axis=0))
 
     # ------------------------------------------------------------------ solving
-    def _solve(self, anchors: NDArray[np.float64], delta_target: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _solve(
+        self, anchors: NDArray[np.float64], delta_target: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         n = self.n_segments + 1
         Y = np.empty((n, 3))
         Y[self._fixed] = anchors
@@ -347,13 +410,9 @@ class ChainEditor:
             Y[self._free] = self._M @ (delta_target - self._L_fixed @ anchors)
         return Y
 
-    def _anchors(self, first, second, second_last, last) -> NDArray[np.float64]:
-        K = self.n_segments
-        if K == 2:
-            return np.stack([first, second_last, last])
-        return np.stack([first, second, second_last, last])
-
-    def _refine_rotations(self, Y: NDArray[np.float64], R_prior: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _refine_rotations(
+        self, Y: NDArray[np.float64], R_prior: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Per node: argmax_R tr(R^T (sum_edges e' e^T + lambda |e|^2 R_prior)) (Procrustes)."""
         e_old = self._edges
         e_new = np.diff(Y, axis=0)
@@ -373,30 +432,33 @@ class ChainEditor:
 
     def edit(
         self,
-        first: npt.ArrayLike,
-        second: npt.ArrayLike,
-        second_last: npt.ArrayLike,
-        last: npt.ArrayLike,
+        start_anchors: npt.ArrayLike,
+        end_anchors: npt.ArrayLike,
         R_start: npt.ArrayLike,
         R_end: npt.ArrayLike,
     ) -> ChainEdit:
-        """Edit the chain: new nodes 0, 1, K-1, K (each (3,)) and the start/end rotations (3, 3).
+        """Edit the chain given the new places of its fixed nodes and the end rotations.
 
-        ``second`` is ignored for K = 2 (the end frame wins; see the module docstring).
-        Inputs are not checked here beyond what numpy does (internal hot path; callers
-        validate poses at the public boundary).
+        Parameters
+        ----------
+        start_anchors : (len(start_fixed), 3)
+            New positions of the nodes :attr:`start_fixed` (node 0 first).
+        end_anchors : (len(end_fixed), 3)
+            New positions of the nodes :attr:`end_fixed` (the last node last).
+        R_start, R_end : (3, 3)
+            World-frame rotation changes of the start and end frames.
+
+        Unchecked beyond what numpy does (internal hot path; callers validate poses).
         """
-        f = np.asarray(first, dtype=float)
-        s1 = np.asarray(second, dtype=float)
-        sl = np.asarray(second_last, dtype=float)
-        la = np.asarray(last, dtype=float)
+        anchors = np.vstack(
+            [np.asarray(start_anchors, dtype=float), np.asarray(end_anchors, dtype=float)]
+        )
         Rs = np.asarray(R_start, dtype=float)
         Re = np.asarray(R_end, dtype=float)
-        anchors = self._anchors(f, s1, sl, la)
         node_s = self.arc_length
         R_interp = interpolate_rotations(Rs, Re, np.concatenate([node_s, self._segment_s]))
         R_nodes = R_interp[: node_s.shape[0]]
-        R_seg = R_interp[node_s.shape[0]:]
+        R_seg = R_interp[node_s.shape[0] :]
         target = np.einsum("nij,nj->ni", R_nodes, self.delta)
         Y = self._solve(anchors, target)
         for _ in range(self.refine_iterations):
@@ -405,8 +467,13 @@ class ChainEditor:
             Y = self._solve(anchors, target)
         resid = float(np.linalg.norm(self._L @ Y - target)) / self._delta_norm
         S = segment_maps(self.nodes, Y, R_seg)
-        return ChainEdit(nodes=Y, node_rotations=R_nodes, segment_rotations=R_seg, segment_maps=S,
-                         shape_error=resid)
+        return ChainEdit(
+            nodes=Y,
+            node_rotations=R_nodes,
+            segment_rotations=R_seg,
+            segment_maps=S,
+            shape_error=resid,
+        )
 
     def edit_rigid_ends(
         self,
@@ -415,10 +482,10 @@ class ChainEditor:
         end: npt.ArrayLike,
         R_end: npt.ArrayLike,
     ) -> ChainEdit:
-        """Edit with the first segment rigid in the start frame and the last in the end frame.
+        """Edit with the start block rigid in the start frame and the end block in the end frame.
 
-        ``p'_0 = start``, ``p'_1 = start + R_start (p_1 - p_0)``,
-        ``p'_{K-1} = end + R_end (p_{K-1} - p_K)``, ``p'_K = end`` (positions [m], (3,);
+        ``p'_i = start + R_start (p_i - p_0)`` for i in :attr:`start_fixed`,
+        ``p'_i = end + R_end (p_i - p_K)`` for i in :attr:`end_fixed` (positions [m], (3,);
         rotations (3, 3) are the world-frame changes of the start and end frames).
         """
         X = self.nodes
@@ -426,6 +493,6 @@ class ChainEditor:
         en = np.asarray(end, dtype=float)
         Rs = np.asarray(R_start, dtype=float)
         Re = np.asarray(R_end, dtype=float)
-        second = st + Rs @ (X[1] - X[0])
-        second_last = en + Re @ (X[-2] - X[-1])
-        return self.edit(st, second, second_last, en, Rs, Re)
+        sa = st + (X[self.start_fixed] - X[0]) @ Rs.T
+        ea = en + (X[self.end_fixed] - X[-1]) @ Re.T
+        return self.edit(sa, ea, Rs, Re)

@@ -183,7 +183,9 @@ def test_segment_maps_and_mixture_transform(K):
     rng = np.random.default_rng(30 + K)
     X = _random_chain(rng, K)
     editor = ChainEditor(X)
-    e = editor.edit_rigid_ends(X[0] + [0.2, -0.1, 0.05], _rot(rng, 1.0), X[-1] + [0.0, 0.1, 0.0], _rot(rng, 1.0))
+    e = editor.edit_rigid_ends(
+        X[0] + [0.2, -0.1, 0.05], _rot(rng, 1.0), X[-1] + [0.0, 0.1, 0.0], _rot(rng, 1.0)
+    )
     S = e.segment_maps
     old, new = np.diff(X, axis=0), np.diff(e.nodes, axis=0)
     np.testing.assert_allclose(np.einsum("kij,kj->ki", S, old), new, atol=1e-12)
@@ -248,3 +250,31 @@ def test_editor_input_checks():
         ChainEditor(np.full((4, 3), np.nan))
     with pytest.raises(InvalidInputError, match="refine_iterations >= 0"):
         ChainEditor(np.zeros((4, 3)), refine_iterations=-1)
+
+
+@pytest.mark.parametrize("K,s,e", [(6, 2, 2), (6, 1, 3), (4, 3, 3), (3, 2, 2), (8, 1, 8)])
+def test_rigid_blocks_at_both_ends(K, s, e):
+    """Blocks of several segments follow their frame exactly; where they overlap, the end wins."""
+    rng = np.random.default_rng(40 + K + s + e)
+    X = _random_chain(rng, K)
+    editor = ChainEditor(X, start_segments=s, end_segments=e)
+    np.testing.assert_array_equal(editor.end_fixed, np.arange(K - e, K + 1))
+    assert set(editor.start_fixed.tolist()).isdisjoint(editor.end_fixed.tolist())
+    assert editor.start_fixed.size == (min(s, K - e - 1) + 1 if K - e >= 1 else 0)
+    Rs, Re = _rot(rng, 1.0), _rot(rng, 1.0)
+    start, end = X[0] + [0.1, 0.2, -0.1], X[-1] + [-0.2, 0.0, 0.1]
+    ed = editor.edit_rigid_ends(start, Rs, end, Re)
+    for i in editor.start_fixed:
+        np.testing.assert_allclose(ed.nodes[i], start + Rs @ (X[i] - X[0]), atol=1e-12)
+    for i in editor.end_fixed:
+        np.testing.assert_allclose(ed.nodes[i], end + Re @ (X[i] - X[-1]), atol=1e-12)
+    # segments inside a block are moved rigidly by that block's rotation
+    for k in range(K):
+        if k >= K - e:
+            np.testing.assert_allclose(ed.segment_maps[k], Re, atol=1e-10)
+        elif editor.start_fixed.size and k + 1 <= editor.start_fixed[-1]:
+            np.testing.assert_allclose(ed.segment_maps[k], Rs, atol=1e-10)
+    with pytest.raises(InvalidInputError, match="1 <= end_segments <= K"):
+        ChainEditor(X, end_segments=0)
+    with pytest.raises(InvalidInputError, match="1 <= start_segments <= K"):
+        ChainEditor(X, start_segments=K + 1)
