@@ -32,11 +32,12 @@ for the K d x d semidefinite blocks ``-(eps/2) diag(1/lam) - sym(B_k)``, Nestero
 scaling for the K second-order cones ``(max_norm, vec B_k)``), started from the strictly
 feasible ``B_k = -tau I`` (or from a blend of the warm start ``A0`` with it). Each iteration
 forms the Schur complement (the constant Hessian plus block-diagonal cone terms),
-factorises it once (LAPACK ``potrf``) and solves twice. It stops at a duality gap below
-``tol * (1 + f)`` (f normalised by ``sum |xdot_i|^2``; default tol 1e-7), typically in
-9-13 iterations. The iterate is strictly interior, so the returned A_k satisfy the
-constraints exactly; they are re-checked with eigenvalues before returning
-(:class:`~emp_core.exceptions.OptimizationError` otherwise).
+factorises it once (LAPACK ``potrf``) and solves twice. It stops when the duality gap is
+below ``tol`` times the objective (so the objective is within ``1 + tol`` of the optimum;
+default 1e-3) and the dual residual is below 1e-7, typically in 8-11 iterations. The
+iterate is strictly interior, so the returned A_k satisfy the constraints exactly; they
+are re-checked with eigenvalues before returning (:class:`~emp_core.exceptions.
+OptimizationError` otherwise).
 
 :func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
 
@@ -71,8 +72,9 @@ __all__ = [
 DEFAULT_EPS = 1e-2
 #: Default bound [1/s] on ``||T A_k T^{-1}||_F`` (see the module docstring).
 DEFAULT_MAX_NORM = 20.0
-#: Default relative duality-gap tolerance of the interior-point method.
-DEFAULT_TOL = 1e-7
+#: Default tolerance of the interior-point method on the duality gap relative to the
+#: objective (the returned objective is within this fraction of the optimum).
+DEFAULT_TOL = 1e-3
 _MAX_ITER = 60
 # internal margin inflation so that rounding never breaks the certified eps
 _EPS_INFLATE = 1e-8
@@ -235,6 +237,21 @@ def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
     return float(np.min(q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)))
 
 
+def _min_eig_lower_bound(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
+    """Lower bound of the smallest eigenvalue of ``M^{-1} dM`` over the stack.
+
+    Laguerre-Samuelson: eigenvalues with mean m and sum of squares s2 are all
+    ``>= m - sqrt((d - 1)/d (s2 - d m^2))``; here ``s2 = tr(A^2)`` (A is similar to a
+    symmetric matrix).
+    """
+    A = Minv @ dM
+    B, d = A.shape[0], A.shape[1]
+    f = A.reshape(B, d * d)
+    m = np.sum(f[:, :: d + 1], axis=1) / d
+    s2 = np.sum(A * np.swapaxes(A, 1, 2), axis=(1, 2))
+    return float(np.min(m - np.sqrt(np.maximum((d - 1.0) / d * (s2 - d * m * m), 0.0))))
+
+
 # --------------------------------------------------------------------------- problem
 
 
@@ -356,7 +373,7 @@ def _solve_ipm(
         Hphi = H @ phi
         fval = pb.f0 + 0.5 * phi @ Hphi + q @ phi
         rd = Hphi + q + (Z.reshape(K, d2) - z_[:, 1:]).reshape(n)
-        if gap <= tol * (1.0 + abs(fval)) and float(np.abs(rd).max()) <= tol * qmax:
+        if gap <= tol * fval + 1e-12 and float(np.abs(rd).max()) <= 1e-7 * qmax:
             break
         mu = gap / nu
         # Nesterov-Todd scaling of the cones: W = eta (2 v v^T - J), W z = W^{-1} s = lam
@@ -407,8 +424,11 @@ def _solve_ipm(
             ds_[:, 1:] = dphi.reshape(K, d2)
             wds = _nt_apply(ieta, u, ds_, jv)
             dz_ = wxi - _nt_apply(ieta, u, wds, jv)
+            # predictor: a cheap lower bound of the PSD step (only sets sigma); corrector: exact
+            dSZ = np.concatenate((dS, dZ))
+            lmin = _min_gen_eig(SZi, dSZ) if corrector else _min_eig_lower_bound(SZi, dSZ)
             mx = max(
-                -_min_gen_eig(SZi, np.concatenate((dS, dZ))),
+                -lmin,
                 _soc_step(np.concatenate((s_, z_)), np.concatenate((ds_, dz_)), jv),
             )
             alpha = 1.0 / mx if mx > 0.0 else np.inf
@@ -432,7 +452,7 @@ def _solve_ipm(
         Z = 0.5 * (Z + np.swapaxes(Z, 1, 2))
         z_ = z_ + alpha * dz_
     else:
-        if not gap <= 1e-4 * (1.0 + abs(fval)):
+        if not gap <= 1e-2 * fval + 1e-9:
             raise OptimizationError(
                 f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {gap:.3g})"
             )
@@ -481,7 +501,8 @@ def fit_lpv_matrices(
         Previous solution (warm start for the real-time loop); used as the starting point
         (blended with the interior centre) when it is strictly feasible for this P.
     tol : float
-        Relative duality-gap tolerance (default 1e-7).
+        Stop when the duality gap is below ``tol`` times the objective, i.e. the objective
+        is within a factor ``1 + tol`` of the optimum (default 1e-3).
 
     Returns
     -------

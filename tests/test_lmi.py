@@ -119,7 +119,8 @@ def test_warm_start_gives_the_same_optimum():
     A_cold = fit_lpv_matrices(X, V2, G, P)
     A_warm = fit_lpv_matrices(X, V2, G, P, A0=A)
     f_cold, f_warm = lpv_objective(A_cold, X, V2, G), lpv_objective(A_warm, X, V2, G)
-    assert f_warm == pytest.approx(f_cold, rel=1e-4)
+    # both are within the solver tolerance (1e-3 of the objective) of the optimum
+    assert f_warm == pytest.approx(f_cold, rel=2e-3)
     # an infeasible warm start (wrong P) is ignored, not an error
     A_bad = fit_lpv_matrices(X, V2, G, P, A0=np.tile(np.eye(3), (8, 1, 1)))
     check_certified(A_bad, P, 1e-2, 20.0)
