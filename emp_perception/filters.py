@@ -189,7 +189,8 @@ class PoseFilter:
             if self._candidate_count >= self.confirm_after:
                 return self._start(p, t, "confirmed jump")
             self.rejected += 1
-            return FilterDecision(False, None, f"jump: {dist * 1e3:.1f} mm / {math.degrees(ang):.1f} deg from the estimate")
+            return FilterDecision(False, None,
+                                  f"jump: {dist * 1e3:.1f} mm / {math.degrees(ang):.1f} deg from the estimate")
         self._candidate = None
         self._candidate_count = 0
         dt = t - last

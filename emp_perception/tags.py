@@ -102,7 +102,8 @@ class CameraModel:
         if K.shape != (3, 3) or not np.all(np.isfinite(K)):
             raise InvalidInputError(f"K: expected a finite (3, 3) matrix, got shape {K.shape}")
         if K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1.0) > 1e-9 or np.any(K[[1, 2, 2], [0, 0, 1]] != 0):
-            raise InvalidInputError(f"K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
+            raise InvalidInputError(
+                f"K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
         d = np.array(self.dist, dtype=float).ravel()
         if d.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
             raise InvalidInputError(f"dist: expected 0, 4, 5, 8, 12 or 14 finite coefficients, got {d.size}")
@@ -324,7 +325,8 @@ class TagDetector:
         if not (math.isfinite(min_side_px) and min_side_px >= 0):
             raise InvalidInputError(f"min_side_px: expected a non-negative number, got {min_side_px!r}")
         if not 0.0 <= error_correction_rate <= 1.0:
-            raise InvalidInputError(f"error_correction_rate: expected a number in [0, 1], got {error_correction_rate!r}")
+            raise InvalidInputError(
+                f"error_correction_rate: expected a number in [0, 1], got {error_correction_rate!r}")
         self.refinement = refinement
         self.min_side_px = float(min_side_px)
         self.edge_refinement = bool(edge_refinement)
@@ -493,7 +495,8 @@ class FusionSettings:
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"{name}: expected a positive number, got {v!r}")
         if not (math.isfinite(self.ambiguity_floor_px) and self.ambiguity_floor_px >= 0):
-            raise InvalidInputError(f"ambiguity_floor_px: expected a non-negative number, got {self.ambiguity_floor_px!r}")
+            raise InvalidInputError(
+                f"ambiguity_floor_px: expected a non-negative number, got {self.ambiguity_floor_px!r}")
 
 
 @dataclass(frozen=True)
@@ -737,7 +740,8 @@ def estimate_body(body: TagBody, detections: Mapping[int, TagDetection] | Sequen
         rms_best = _rms_of(prob.residuals(T_best, kept), kept)
     if rms_best > s.max_body_rms_px:
         return BodyEstimate(body.name, False,
-                            f"residual {rms_best:.2f} px > {s.max_body_rms_px:.2f} px (blur, noise or a wrong tag size?)",
+                            f"residual {rms_best:.2f} px > {s.max_body_rms_px:.2f} px "
+                            "(blur, noise or a wrong tag size?)",
                             visible_ids=visible, tag_ids=used_best, outlier_ids=outliers, rms_px=rms_best)
     angles = prob.view_angles(T_best, used_best)
     # A fit worse than the assumed corner noise says the noise is larger: scale up.
@@ -747,7 +751,8 @@ def estimate_body(body: TagBody, detections: Mapping[int, TagDetection] | Sequen
     if pos_std > s.max_position_std_m or rot_std > s.max_rotation_std_rad:
         return BodyEstimate(body.name, False,
                             f"too uncertain: predicted std {pos_std * 1e3:.1f} mm / {math.degrees(rot_std):.2f} deg "
-                            f"(limits {s.max_position_std_m * 1e3:.1f} mm / {math.degrees(s.max_rotation_std_rad):.2f} deg;"
+                            f"(limits {s.max_position_std_m * 1e3:.1f} mm / "
+                            f"{math.degrees(s.max_rotation_std_rad):.2f} deg;"
                             f" tags {list(used_best)} too small or too far)",
                             visible_ids=visible, tag_ids=used_best, outlier_ids=outliers, rms_px=rms_best,
                             position_std_m=pos_std, rotation_std_rad=rot_std)

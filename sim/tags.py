@@ -2,7 +2,9 @@
 
 * :func:`tag_image` draws a 36h11 tag (``cv2.aruco.generateImageMarker``) with a white border.
 * :func:`attach_tags` / :func:`attach_tag_body` create one thin textured plate per tag in a
-  PyBullet client, placed at ``tag2body`` on a body (or fixed in the world). Plates are
+  PyBullet client, placed at ``tag2body`` on a body (or fixed in the world);
+  :func:`attach_config_tags` does it for the objects of a scene named like the tag bodies of
+  a :class:`~emp_perception.bodies.TagConfig`, plus the base reference cube. Plates are
   visual-only bodies (no mass, no collision); :meth:`TagAttachment.sync` moves them to the
   parent's current pose (call it before rendering; :func:`render_camera` does).
 * :func:`render_camera` renders RGB with ``getCameraImage`` from OpenCV intrinsics and the
@@ -27,7 +29,7 @@ Conventions
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,7 +43,7 @@ from emp_core.rotations import (
     matrix_from_quaternion,
     quaternion_from_matrix,
 )
-from emp_perception.bodies import TagBody, TagSpec
+from emp_perception.bodies import TagBody, TagConfig, TagSpec
 
 __all__ = [
     "TAG_CELLS",
@@ -51,6 +53,7 @@ __all__ = [
     "attach_tags",
     "attach_tag_body",
     "add_tagged_box",
+    "attach_config_tags",
     "degrade_image",
     "projection_matrix_from_intrinsics",
     "intrinsics_from_projection_matrix",
@@ -419,6 +422,41 @@ def add_tagged_box(
         physicsClientId=client,
     )
     return bid, attach_tag_body(client, bid, tag_body, **kwargs)
+
+
+def attach_config_tags(client: int, object_ids: Mapping[str, int], config: TagConfig, *,
+                       reference_half_extents: Sequence[float] | None = (0.05, 0.05, 0.05),
+                       reference_rgba: Sequence[float] = (0.6, 0.6, 0.6, 1.0),
+                       **kwargs) -> dict[str, TagAttachment]:
+    """Tag plates for a simulator scene from a tag configuration.
+
+    Every object of ``object_ids`` (scene name -> PyBullet body id; the body's base frame must
+    be the object frame) whose name is a tag body of ``config`` gets that body's tags; the
+    base reference body (if any) becomes a static box of ``reference_half_extents`` [m]
+    centred on its frame at ``body2base`` (the world is the base frame), with its tags
+    (``reference_half_extents=None``: plates only, no box).
+
+    Returns
+    -------
+    dict name -> TagAttachment
+        Call :meth:`TagAttachment.sync` on each (or pass them to :func:`render_camera`)
+        before rendering, after objects moved.
+    """
+    out: dict[str, TagAttachment] = {}
+    names = set(config.body_names)
+    for name, bid in object_ids.items():
+        if name in names and (config.base_reference is None or name != config.base_reference.body):
+            out[name] = attach_tag_body(client, int(bid), config.body(name), **kwargs)
+    ref = config.base_reference
+    if ref is not None:
+        body = config.body(ref.body)
+        if reference_half_extents is None:
+            out[ref.body] = attach_tag_body(client, -1, body, parent2world=ref.body2base, **kwargs)
+        else:
+            _, att = add_tagged_box(client, body, reference_half_extents, ref.body2base, rgba=reference_rgba,
+                                    **kwargs)
+            out[ref.body] = att
+    return out
 
 
 def degrade_image(

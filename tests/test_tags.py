@@ -504,3 +504,27 @@ def test_filter_input_checks():
     f = PoseFilter()
     f.update(p, 0.0)
     assert np.array_equal(p, [0, 0, 0, 0, 0, 0, 1.0])  # caller's array untouched
+
+
+def test_attach_config_tags_follows_scene_objects(config):
+    from sim.tags import attach_config_tags
+
+    c = pb.connect(pb.DIRECT)
+    try:
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.08, 0.015, 0.11], physicsClientId=c)
+        book = pb.createMultiBody(0.4, -1, vis, basePosition=[0.5, 0.0, 0.11], physicsClientId=c)
+        other = pb.createMultiBody(0.4, -1, vis, basePosition=[0.5, 0.5, 0.11], physicsClientId=c)
+        atts = attach_config_tags(c, {"book": book, "mug": other}, config)
+        assert set(atts) == {"book", "base_ref"}
+        pb.resetBasePositionAndOrientation(book, [0.3, 0.1, 0.2], [0, 0, 0.3826834, 0.9238795], physicsClientId=c)
+        atts["book"].sync()
+        T = np.eye(4)
+        T[:3, :3] = matrix_from_quaternion(np.array([0, 0, 0.3826834, 0.9238795]))
+        T[:3, 3] = [0.3, 0.1, 0.2]
+        pos, orn = pb.getBasePositionAndOrientation(atts["book"].plate_ids[0], physicsClientId=c)
+        want = T @ config.body("book").tags[0].tag2body
+        assert np.allclose(pos, want[:3, 3], atol=1e-6)
+        ref_tags = atts["base_ref"].tag2world()
+        assert np.allclose(ref_tags[0], config.base_reference.body2base @ config.body("base_ref").tag(0).tag2body)
+    finally:
+        pb.disconnect(physicsClientId=c)
