@@ -26,7 +26,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-__all__ = ["AdaptiveServer", "ServerStats"]
+__all__ = ["AdaptiveServer", "ServerStats", "ProcessAdapter"]
 
 
 @dataclass(frozen=True)
@@ -170,3 +170,91 @@ class AdaptiveServer:
                 self._cv.notify_all()
             if not error and self._on_swap is not None:
                 self._on_swap(result.policy, result)
+
+
+# ----------------------------------------------------------------------------- process worker
+
+def _adapter_process_main(conn, factory, niceness: int) -> None:
+    """Child process: build the adapter once, then answer adapt requests until told to stop."""
+    import os
+
+    if niceness:
+        try:
+            os.nice(niceness)
+        except OSError:
+            pass
+    try:
+        adapter = factory()
+    except Exception as exc:  # noqa: BLE001 - reported to the parent
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    conn.send(("ready", None))
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        poses, robot_pose = msg
+        try:
+            conn.send(("ok", adapter.adapt(poses, robot_pose=robot_pose)))
+        except Exception as exc:  # noqa: BLE001
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class ProcessAdapter:
+    """Run an adapter in a child process (no GIL shared with the control loop).
+
+    ``factory`` is a picklable zero-argument callable (e.g. a ``functools.partial`` of a
+    module-level function) that builds the adapter in the child; ``adapt`` forwards the
+    call and returns the child's result (policy and report are sent back through a pipe).
+    ``niceness`` lowers the child's scheduling priority so that on a loaded machine the
+    control path wins the CPU. The child is started with the ``spawn`` method (the parent
+    may hold DDS threads, which ``fork`` would copy in an undefined state).
+
+    Raises
+    ------
+    RuntimeError
+        The child failed to build the adapter, or died.
+    """
+
+    def __init__(self, factory: Callable[[], Any], *, niceness: int = 5, start_timeout: float = 60.0) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_adapter_process_main, args=(child, factory, niceness),
+                                 name="emp-adapt-worker", daemon=True)
+        self._proc.start()
+        child.close()
+        self._lock = threading.Lock()
+        if not self._conn.poll(start_timeout):
+            self.close()
+            raise RuntimeError("adaptation worker did not start in time")
+        kind, info = self._conn.recv()
+        if kind != "ready":
+            self.close()
+            raise RuntimeError(f"adaptation worker failed to start: {info}")
+
+    def adapt(self, object_poses: dict[str, np.ndarray], robot_pose: np.ndarray | None = None) -> Any:
+        with self._lock:
+            try:
+                self._conn.send((object_poses, robot_pose))
+                kind, payload = self._conn.recv()
+            except (EOFError, OSError, BrokenPipeError) as exc:
+                raise RuntimeError(f"adaptation worker died: {exc}") from exc
+        if kind != "ok":
+            raise RuntimeError(payload)
+        return payload
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (OSError, BrokenPipeError, EOFError):
+            pass
+        self._proc.join(2.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(2.0)
+        self._conn.close()

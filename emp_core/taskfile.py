@@ -40,7 +40,7 @@ from .exceptions import CertificateError, InvalidInputError, PolicyFileError
 from .policy import Se3Policy
 from .task import Task
 
-__all__ = ["TaskSegment", "TaskBundle", "save_task_file", "load_task_file", "NominalAdapter",
+__all__ = ["TaskSegment", "TaskBundle", "save_task_file", "load_task_file", "NominalAdapter", "adapter_from_task_file",
            "TASK_FILE_FORMAT_VERSION"]
 
 TASK_FILE_FORMAT_VERSION = 1
@@ -239,3 +239,8 @@ def load_task_file(path: str | Path, *, verify: bool = True) -> TaskBundle:
     if not segments:
         raise PolicyFileError(f"task file {path} has no segments")
     return TaskBundle(tuple(segments), name=str(header.get("name", "")))
+
+
+def adapter_from_task_file(path: str | Path, method: str = "emp", **options: Any):
+    """Load a task file and build its adapter (picklable entry point for worker processes)."""
+    return load_task_file(path).make_adapter(method, **options)

@@ -26,6 +26,7 @@ Behaviour
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 
@@ -54,6 +55,7 @@ PARAMETERS = {
     "object_topic_prefix": "/objects",
     "base_frame": "fr3_link0",
     "assume_nominal_objects": True,
+    "adaptation_process": True,  # adapt in a child process (no GIL shared with the control path)
 }
 
 
@@ -67,9 +69,9 @@ def make_policy_node_class():
     from visualization_msgs.msg import MarkerArray
 
     from emp_core.pose_gate import PoseGate
-    from emp_core.runtime import AdaptiveServer
+    from emp_core.runtime import AdaptiveServer, ProcessAdapter
     from emp_core.rotations import quaternion_distance
-    from emp_core.taskfile import load_task_file
+    from emp_core.taskfile import adapter_from_task_file, load_task_file
 
     from .markers import policy_markers
 
@@ -84,9 +86,15 @@ def make_policy_node_class():
             if not task_file:
                 raise ValueError("parameter task_file is required (a task file written by emp-extract / emp_core)")
             self.bundle = load_task_file(task_file)
-            self.adapter = self.bundle.make_adapter(str(g("method")))
+            method = str(g("method"))
+            if g("adaptation_process") and self.bundle.n_segments == 1:
+                self.adapter = ProcessAdapter(functools.partial(adapter_from_task_file, task_file, method))
+                initial = self.bundle.segments[0].policy
+            else:
+                self.adapter = self.bundle.make_adapter(method)
+                initial = self.adapter.current_policy
             self.object_names = list(self.bundle.object_names)
-            self.server = AdaptiveServer(self.adapter, self.adapter.current_policy, )
+            self.server = AdaptiveServer(self.adapter, initial)
             self.gates = {n: PoseGate(max_age=g("pose_max_age_s"), max_jump_m=g("max_pose_jump_m"),
                                       max_jump_rad=g("max_pose_jump_rad"),
                                       confirm_after=int(g("jump_confirm_count"))) for n in self.object_names}
@@ -127,7 +135,7 @@ def make_policy_node_class():
                 self._maybe_submit(force=True)
             self.get_logger().info(
                 f"loaded task {task_file}: objects {self.object_names}, method {g('method')}, "
-                f"{self.bundle.n_segments} segment(s), K={self.adapter.current_policy.n_components}")
+                f"{self.bundle.n_segments} segment(s), K={initial.n_components}")
 
         # -------------------------------------------------------------- parameters
         def _on_set_parameters(self, params):
@@ -269,6 +277,9 @@ def make_policy_node_class():
 
         def close(self) -> None:
             self.server.close()
+            close = getattr(self.adapter, "close", None)
+            if callable(close):
+                close()
 
     return _PolicyNode
 

@@ -1,0 +1,191 @@
+"""End to end: sim + controller + EMP policy launched with emp-launch, real DDS, real physics.
+
+A policy learned from the first real book-placing demonstration drives the simulated FR3
+(lockstep, sim time) to its keypose; then the target object moves during execution on a
+30 Hz pose stream and the robot converges to the new keypose. Judged on the simulator's
+ground-truth TCP pose (/sim/ee_pose).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
+from rosutil import REPO_ROOT, TestClient, node_env, unique_domain_id, wait_until  # noqa: E402
+
+from emp_core.datasets import load_franka_h5  # noqa: E402
+from emp_core.preprocess import preprocess  # noqa: E402
+from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+from emp_core.task import compose_poses  # noqa: E402
+from emp_core.taskfile import save_task_file  # noqa: E402
+from emp_ros.conversions import fill_pose_msg, pose_from_msg, stamp_to_sec  # noqa: E402
+from emp_ros.learn import learn_task  # noqa: E402
+
+POS_TOL = 5e-3
+ANG_TOL = np.deg2rad(3.0)
+
+
+def _policy_status(collector) -> dict[str, str]:
+    """Key/values of the newest /emp/status message of the policy node (the controller also publishes)."""
+    for msg in reversed(collector.snapshot()):
+        for st in msg.status:
+            if st.name == "emp_policy":
+                return {kv.key: kv.value for kv in st.values}
+    return {}
+
+
+class PoseStreamer:
+    """Publishes /objects/target/pose at 30 Hz (wall clock) from a thread; pose settable."""
+
+    def __init__(self, client: TestClient, pose: np.ndarray, rate_hz: float = 30.0) -> None:
+        self.client, self.pose, self.period = client, np.array(pose), 1.0 / rate_hz
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            m = PoseStamped()
+            m.header.frame_id = "fr3_link0"
+            m.header.stamp = self.client.node.get_clock().now().to_msg()
+            fill_pose_msg(m.pose, self.pose)
+            self.client.publish("/objects/target/pose", m)
+            self.sent += 1
+            next_t += self.period
+            time.sleep(max(0.0, next_t - time.monotonic()))
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+
+@pytest.fixture(scope="module")
+def book_task(datasets_dir, tmp_path_factory):
+    raw = load_franka_h5(datasets_dir / "se3_demos" / "book_placing.h5", demo="demo_001")
+    demo = preprocess(raw)
+    seg = learn_task(demo, end_object="target")
+    path = save_task_file(tmp_path_factory.mktemp("e2e") / "book_task.npz", seg)
+    return path, seg, np.asarray(raw.meta["q"][0])
+
+
+def _write_graph(tmp: Path, task_file: Path, q_init: np.ndarray) -> Path:
+    graph = {
+        "description": "e2e test: sim + controller + policy",
+        "on_exit": "stop_all",
+        "stop_timeout": 5.0,
+        "nodes": [
+            {"name": "sim", "module": "sim.sim_node",
+             "parameters": [{"scene": "empty", "mode": "lockstep", "step_hz": 1000.0,
+                             "q_init": [float(v) for v in q_init], "camera_enabled": False}]},
+            {"name": "controller", "module": "emp_ros.controller_node",
+             "parameters": [{"use_sim_time": True}]},
+            {"name": "policy", "module": "emp_ros.policy_node",
+             "parameters": [{"task_file": str(task_file), "use_sim_time": True,
+                             "object_topic_prefix": "/objects", "assume_nominal_objects": False}]},
+        ],
+    }
+    p = tmp / "graph.yaml"
+    p.write_text(yaml.safe_dump(graph))
+    return p
+
+
+def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
+    task_file, seg, q_init = book_task
+    nominal = np.array(seg.task.nominal_object_poses["target"])
+    keypose = np.asarray(seg.task.end.keypose)
+    dom = unique_domain_id()
+    graph = _write_graph(tmp_path, task_file, q_init)
+    log = open(tmp_path / "launch.log", "wb")  # noqa: SIM115
+    proc = subprocess.Popen([sys.executable, "-m", "emp_ros.launch", str(graph)], cwd=REPO_ROOT,
+                            env=node_env(dom), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+
+    def tail() -> str:
+        return (tmp_path / "launch.log").read_text(errors="replace")[-4000:]
+
+    streamer = None
+    try:
+        with TestClient(dom) as client:
+            ee = client.subscribe("/sim/ee_pose", PoseStamped)
+            twists = client.subscribe("/emp/desired_twist", TwistStamped)
+            status = client.subscribe("/emp/status", DiagnosticArray)
+            assert client.wait_for_subscriber("/objects/target/pose", timeout=60.0), tail()
+            streamer = PoseStreamer(client, nominal)
+
+            def error_to(target_pose):
+                m = ee.last
+                if m is None:
+                    return np.inf, np.inf
+                p = pose_from_msg(m)
+                return np.linalg.norm(p[:3] - target_pose[:3]), quaternion_distance(p[3:], target_pose[3:])
+
+            # --- phase 1: reach the demonstrated keypose
+            goal1 = compose_poses(nominal, keypose)
+            reached = wait_until(lambda: all(np.less(error_to(goal1), (POS_TOL, ANG_TOL))), timeout=240.0,
+                                 period=0.1)
+            assert reached, (error_to(goal1), tail())
+            assert proc.poll() is None, tail()
+
+            # --- phase 2: the target moves during execution (smoothly over ~1.5 s, 30 Hz stream)
+            moved = nominal.copy()
+            moved[:3] += [0.06, -0.08, 0.03]
+            moved[3:] = quat_multiply(quaternion_from_rotvec([0, 0, np.deg2rad(25.0)]), nominal[3:])
+            version0 = int(_policy_status(status)["policy_version"])
+            n_twist0 = twists.count
+            t_start = time.monotonic()
+            for i in range(1, 46):
+                s = i / 45.0
+                p = nominal.copy()
+                p[:3] = (1 - s) * nominal[:3] + s * moved[:3]
+                p[3:] = quat_multiply(quaternion_from_rotvec([0, 0, s * np.deg2rad(25.0)]), nominal[3:])
+                streamer.pose = p
+                time.sleep(1.0 / 30.0)
+            # adaptation rate while the pose stream was changing at 30 Hz
+            moving_s = time.monotonic() - t_start
+            st = _policy_status(status)
+            adaptations = int(st["policy_version"]) - version0
+            goal2 = compose_poses(moved, keypose)
+            reached2 = wait_until(lambda: all(np.less(error_to(goal2), (POS_TOL, ANG_TOL))), timeout=240.0,
+                                  period=0.1)
+            assert reached2, (error_to(goal2), tail())
+            st = _policy_status(status)
+            assert st["adaptation_failures"] == "0", st
+            assert float(st["max_control_gap_ms"]) > 0
+            # the twist stream never stalled: stamps (sim time) of consecutive twists
+            stamps = np.array([stamp_to_sec(m.header.stamp) for m in list(twists.messages)[n_twist0 - twists.count:]])
+            gaps = np.diff(stamps)
+            period = 1.0 / 200.0
+            assert gaps.size > 100
+            rate = adaptations / moving_s
+            print(f"\n[e2e] adaptations while moving: {adaptations} in {moving_s:.2f} s = {rate:.1f}/s; "
+                  f"latency {st['adaptation_latency_ms']} ms (max {st['max_adaptation_latency_ms']} ms); "
+                  f"max twist gap {1e3 * np.max(gaps):.2f} ms sim time")
+            assert np.max(gaps) <= 2.0 * period + 1.5e-3, np.sort(gaps)[-5:]
+            assert rate >= 25.0, (rate, st)
+            streamer.stop()
+    finally:
+        if streamer is not None:
+            streamer.stop()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(30.0)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(10.0)
+        log.close()
+    assert proc.returncode == 0, tail()
