@@ -338,7 +338,7 @@ def _solve_ipm(
     center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
     phi = center
     if phi0 is not None:
-        cand = 0.8 * phi0 + 0.2 * center
+        cand = 0.9 * phi0 + 0.1 * center
         if _strictly_feasible(pb, cand):
             phi = cand
 
@@ -373,7 +373,8 @@ def _solve_ipm(
         Hphi = H @ phi
         fval = pb.f0 + 0.5 * phi @ Hphi + q @ phi
         rd = Hphi + q + (Z.reshape(K, d2) - z_[:, 1:]).reshape(n)
-        if gap <= tol * fval + 1e-12 and float(np.abs(rd).max()) <= 1e-7 * qmax:
+        rmax = float(np.abs(rd).max())
+        if gap <= tol * fval + 1e-12 and rmax <= 1e-6 * qmax:
             break
         mu = gap / nu
         # Nesterov-Todd scaling of the cones: W = eta (2 v v^T - J), W z = W^{-1} s = lam
@@ -402,11 +403,21 @@ def _solve_ipm(
         Hb[:, diag, diag] += ieta**2
         Sch = H.copy()
         Sch.reshape(K, d2, K, d2)[ar, :, ar, :] += Hb
-        cf, info = lapack.dpotrf(Sch, lower=1, clean=0, overwrite_a=1)
+        # Sch is symmetric: its transpose is the same matrix in Fortran order (no copy)
+        cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
         if info != 0:
-            raise OptimizationError(
-                f"LMI interior point: Schur complement not positive definite (info {info})"
-            )
+            # numerically indefinite near the boundary: accept a nearly optimal iterate, or
+            # retry with a tiny diagonal regularisation
+            if gap <= 1e-2 * fval + 1e-9 and rmax <= 1e-4 * qmax:
+                break
+            Sch = H.copy()
+            Sch.reshape(K, d2, K, d2)[ar, :, ar, :] += Hb
+            Sch[np.diag_indices(n)] += 1e-12 * float(np.max(np.abs(np.diagonal(Sch))))
+            cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
+            if info != 0:
+                raise OptimizationError(
+                    f"LMI interior point: Schur complement not positive definite (info {info})"
+                )
         Zt = -Z
         rc = -lol
         alpha = 0.0
