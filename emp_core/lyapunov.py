@@ -80,6 +80,8 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from .exceptions import InvalidInputError, OptimizationError
+from .lmi import _inv_sym as _inv_sym_stack
+from .lmi import _min_gen_eig as _min_gen_eig_stack
 
 __all__ = [
     "DEFAULT_EPS",
@@ -343,10 +345,8 @@ class _Small:
         return out if W is None else out + c * W
 
     def min_gen_eig(self, M, dM) -> float:
-        """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric)."""
-        L = np.linalg.cholesky(M)
-        Li = np.linalg.inv(L)
-        return float(np.linalg.eigvalsh(Li @ dM @ Li.T)[0])
+        """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric), closed form."""
+        return _min_gen_eig_stack(_inv_sym_stack(M[None]), dM[None])
 
     def min_eig(self, M) -> float:
         return float(np.linalg.eigvalsh(M)[0])
@@ -355,7 +355,10 @@ class _Small:
         return np.asarray(M, dtype=float)
 
     def solve_m(self, H, r) -> NDArray[np.float64]:
-        return np.linalg.solve(H, r)
+        try:
+            return np.linalg.solve(H, r)
+        except np.linalg.LinAlgError:
+            return np.full(r.shape, np.nan)
 
 
 class _Small2(_Small):
@@ -479,56 +482,63 @@ def _solve_hinge(
     obj = float(t0.sum())
     gap = np.inf
     n_iter = 0
+    p_ok, S_ok, gap_ok, obj_ok = p.copy(), S, np.inf, obj
     for it in range(_MAX_ITER):
         n_iter = it
         xw = x * w
         gap = float(xw.sum()) + sm.vdot(Z, S)
         obj = float(x[N:].sum())
-        if gap <= tol * (1.0 + abs(obj)):
-            break
-        mu = gap / nu
-        Si = sm.inv(S)
-        R = x / w
-        W = 1.0 / (R[:N] + R[N:])
-        H = (GT * W) @ G + sm.hs(Z, Si)
-        # predictor (sigma = 0): rc = -x w, Zt = -Z ; corrector: Mehrotra
-        rw = -x
-        Zt = sm.lincomb(-1.0, Z, 0.0, Z)
-        smu = 0.0
-        for corrector in (False, True):
-            q = rw[:N] - rw[N:]
-            dp = sm.solve_m(H, sm.estar(Zt) - GT @ (W * q))
-            dy = W * (G @ dp + q)
-            dw[:N] = dy
-            np.negative(dy, out=dw[N:])
-            np.multiply(R, dw, out=dx)
-            np.subtract(rw, dx, out=dx)
-            dS = sm.from_p(dp)
-            dZ = sm.lincomb(1.0, Zt, -1.0, sm.symprod(Z, dS, Si))
-            np.divide(dstate, state, out=ratio)
-            mx = max(-float(ratio.min()), -sm.min_gen_eig(S, dS), -sm.min_gen_eig(Z, dZ))
-            alpha = 1.0 / mx if mx > 0.0 else np.inf
-            if not corrector:
-                alpha = min(1.0, alpha)
-                mu_aff = (
-                    float((x + alpha * dx) @ (w + alpha * dw))
-                    + sm.vdot(sm.axpy(alpha, dZ, Z), sm.axpy(alpha, dS, S))
-                ) / nu
-                smu = (mu_aff / mu) ** 3 * mu
-                rw = (smu - xw - dx * dw) / w
-                C = sm.symprod(dZ, dS, Si)
-                Zt = sm.lincomb(smu, Si, -1.0, Z, -1.0, C)
-            else:
-                alpha = min(1.0, 0.99 * alpha)
-        p += alpha * dp
-        state += alpha * dstate
-        S = sm.axpy(alpha, dS, S)
-        Z = sm.axpy(alpha, dZ, Z)
-    else:
-        if not gap <= 1e-6 * (1.0 + abs(obj)):
-            raise OptimizationError(
-                f"P-QLF interior point did not converge in {_MAX_ITER} iterations (gap {gap:.3g})"
-            )
+        if not (math.isfinite(gap) and sm.min_eig(S) > 0.0):
+            break  # numerical breakdown: fall back to the last good iterate
+        p_ok, S_ok, gap_ok, obj_ok = p.copy(), S, gap, obj
+        try:
+            if gap <= tol * (1.0 + abs(obj)):
+                break
+            mu = gap / nu
+            Si = sm.inv(S)
+            R = x / w
+            W = 1.0 / (R[:N] + R[N:])
+            H = (GT * W) @ G + sm.hs(Z, Si)
+            # predictor (sigma = 0): rc = -x w, Zt = -Z ; corrector: Mehrotra
+            rw = -x
+            Zt = sm.lincomb(-1.0, Z, 0.0, Z)
+            smu = 0.0
+            for corrector in (False, True):
+                q = rw[:N] - rw[N:]
+                dp = sm.solve_m(H, sm.estar(Zt) - GT @ (W * q))
+                dy = W * (G @ dp + q)
+                dw[:N] = dy
+                np.negative(dy, out=dw[N:])
+                np.multiply(R, dw, out=dx)
+                np.subtract(rw, dx, out=dx)
+                dS = sm.from_p(dp)
+                dZ = sm.lincomb(1.0, Zt, -1.0, sm.symprod(Z, dS, Si))
+                np.divide(dstate, state, out=ratio)
+                mx = max(-float(ratio.min()), -sm.min_gen_eig(S, dS), -sm.min_gen_eig(Z, dZ))
+                alpha = 1.0 / mx if mx > 0.0 else np.inf
+                if not corrector:
+                    alpha = min(1.0, alpha)
+                    mu_aff = (
+                        float((x + alpha * dx) @ (w + alpha * dw))
+                        + sm.vdot(sm.axpy(alpha, dZ, Z), sm.axpy(alpha, dS, S))
+                    ) / nu
+                    smu = (mu_aff / mu) ** 3 * mu
+                    rw = (smu - xw - dx * dw) / w
+                    C = sm.symprod(dZ, dS, Si)
+                    Zt = sm.lincomb(smu, Si, -1.0, Z, -1.0, C)
+                else:
+                    alpha = min(1.0, 0.99 * alpha)
+            p += alpha * dp
+            state += alpha * dstate
+            S = sm.axpy(alpha, dS, S)
+            Z = sm.axpy(alpha, dZ, Z)
+        except (ArithmeticError, np.linalg.LinAlgError):
+            break  # numerical breakdown near the boundary: keep the last good iterate
+    if not gap_ok <= 1e-6 * (1.0 + abs(obj_ok)):
+        raise OptimizationError(
+            f"P-QLF interior point did not converge in {n_iter + 1} iterations (gap {gap_ok:.3g})"
+        )
+    p, S = p_ok, S_ok
     P = sm.to_array(S) + eps * np.eye(d)
     # objective at the returned point (not the epigraph variables)
     val = float(np.maximum(c + G @ p, 0.0).sum())
