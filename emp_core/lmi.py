@@ -206,7 +206,7 @@ def _inv_sym(M: NDArray[np.float64]) -> NDArray[np.float64]:
         return (f[:, [3, 1, 2, 0]] * sign / det[:, None]).reshape(B, 2, 2)
     f = M.reshape(B, 9)
     cof = f[:, _C1] * f[:, _C2] - f[:, _C3] * f[:, _C4]
-    det = np.sum(f[:, :3] * cof[:, :3], axis=1)
+    det = (f[:, :3] * cof[:, :3]).sum(axis=1)
     return (cof / det[:, None]).reshape(B, 3, 3)  # symmetric: adj = cof^T = cof
 
 
@@ -233,7 +233,7 @@ def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
     r = c1 * q - 2.0 * q**3 - det
     den = 2.0 * s * p3
     arg = np.divide(-r, den, out=np.zeros_like(den), where=den > 1e-300)
-    phi = np.arccos(np.clip(arg, -1.0, 1.0)) / 3.0
+    phi = np.arccos(np.minimum(np.maximum(arg, -1.0), 1.0)) / 3.0
     return float(np.min(q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)))
 
 
@@ -247,8 +247,8 @@ def _min_eig_lower_bound(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> 
     A = Minv @ dM
     B, d = A.shape[0], A.shape[1]
     f = A.reshape(B, d * d)
-    m = np.sum(f[:, :: d + 1], axis=1) / d
-    s2 = np.sum(A * np.swapaxes(A, 1, 2), axis=(1, 2))
+    m = (f[:, :: d + 1]).sum(axis=1) / d
+    s2 = np.sum(A * A.transpose(0, 2, 1), axis=(1, 2))
     return float(np.min(m - np.sqrt(np.maximum((d - 1.0) / d * (s2 - d * m * m), 0.0))))
 
 
@@ -317,7 +317,7 @@ def _soc_step(x: NDArray[np.float64], dx: NDArray[np.float64], jv: NDArray[np.fl
 def _nt_apply(scale, v, x, jv):
     """Rows of ``scale (2 v v^T - J) x``: W x with (scale, v) = (eta, v), W^{-1} x with
     (1/eta, J v)."""
-    return scale * (2.0 * v * np.sum(v * x, axis=1)[:, None] - x * jv)
+    return scale * (2.0 * v * (v * x).sum(axis=1)[:, None] - x * jv)
 
 
 def _solve_ipm(
@@ -344,11 +344,11 @@ def _solve_ipm(
 
     def sym_of(v):
         B = v.reshape(K, d, d)
-        return 0.5 * (B + np.swapaxes(B, 1, 2))
+        return 0.5 * (B + B.transpose(0, 2, 1))
 
     def circ(a, b):  # Jordan product of the rows
         out = a[:, :1] * b + b[:, :1] * a
-        out[:, 0] = np.sum(a * b, axis=1)
+        out[:, 0] = (a * b).sum(axis=1)
         return out
 
     S = C_up - sym_of(phi)
@@ -382,7 +382,7 @@ def _solve_ipm(
         rz = np.sqrt((z_ * z_) @ jv)
         sb = s_ / rs[:, None]
         zb = z_ / rz[:, None]
-        gam2 = np.sqrt(2.0 + 2.0 * np.sum(sb * zb, axis=1))  # 2 gamma
+        gam2 = np.sqrt(2.0 + 2.0 * (sb * zb).sum(axis=1))  # 2 gamma
         w = (sb + zb * jv) / gam2[:, None]  # J-normalised NT point
         eta = np.sqrt(rs / rz)
         v = w.copy()
@@ -396,7 +396,7 @@ def _solve_ipm(
         lJl = (lam * lam) @ jv
         lol = circ(lam, lam)
         # Schur complement: H + block diagonal (HKM PSD term + (vec B) block of W^{-2})
-        kr = np.einsum("jab,jcd->jacbd", Z, Si).reshape(K, d2, d2)
+        kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(K, d2, d2)
         Hb = Fs @ kr @ Fs
         w1 = w[:, 1:]
         Hb += (2.0 * ieta[:, :, None] ** 2) * (w1[:, :, None] * w1[:, None, :])
@@ -431,7 +431,7 @@ def _solve_ipm(
             dphi, info = lapack.dpotrs(cf, rhs, lower=1)
             dS = -sym_of(dphi)
             Xm = Z @ dS @ Si
-            dZ = Zt - 0.5 * (Xm + np.swapaxes(Xm, 1, 2))
+            dZ = Zt - 0.5 * (Xm + Xm.transpose(0, 2, 1))
             ds_[:, 1:] = dphi.reshape(K, d2)
             wds = _nt_apply(ieta, u, ds_, jv)
             dz_ = wxi - _nt_apply(ieta, u, wds, jv)
@@ -451,7 +451,7 @@ def _solve_ipm(
                 )
                 smu = (gap_aff / gap) ** 3 * mu
                 Cm = dZ @ dS @ Si
-                Zt = smu * Si - Z - 0.5 * (Cm + np.swapaxes(Cm, 1, 2))
+                Zt = smu * Si - Z - 0.5 * (Cm + Cm.transpose(0, 2, 1))
                 rc = rc - circ(wds, _nt_apply(etac, v, dz_, jv))
                 rc[:, 0] += smu
             else:
@@ -460,7 +460,7 @@ def _solve_ipm(
         S = C_up - sym_of(phi)  # primal slacks recomputed from phi (no drift)
         s_[:, 1:] = phi.reshape(K, d2)
         Z = Z + alpha * dZ
-        Z = 0.5 * (Z + np.swapaxes(Z, 1, 2))
+        Z = 0.5 * (Z + Z.transpose(0, 2, 1))
         z_ = z_ + alpha * dz_
     else:
         if not gap <= 1e-2 * fval + 1e-9:
