@@ -17,6 +17,7 @@
     angular_damping: 5.0             # [N m s/rad] on (w - w_des)
     speed_threshold: 0.01            # [m/s] below: damping basis blends to the previous one
     # --- hold (watchdog): weak spring to the pose latched when the twist stream stops ---
+    hold_damping: 300.0              # [N s/m] isotropic linear damping while holding (a brake)
     hold_linear_stiffness: 300.0     # [N/m]
     hold_angular_stiffness: 10.0     # [N m/rad]
     hold_max_error: 0.05             # [m] spring error clip
@@ -38,3 +39,6 @@
     max_angular_speed: 2.5           # [rad/s]
     publish_divider: 1               # ee_pose / ee_twist every n-th tick
     status_period: 0.1               # [s] of the node clock, emp/status
+    lockstep_burst_s: 0.02           # [s] wall: after a joint state, serve joint states, /clock and
+                                     # twists directly (no executor) this long; 0 disables it
+    joint_states_reliability: reliable  # QoS of the joint_states reader: reliable | best_effort

@@ -18,8 +18,9 @@ continuous and never NaN. Angular part: ``Mw = -D_w (w - w_d)``.
 
 The DS impedance only damps velocity errors, so it does not correct position drift by itself; a
 converging DS does. To *hold* a pose (e.g. when the twist stream stops) the controller adds a weak
-Cartesian spring towards a latched pose: ``F += K_x (x_hold - x)``,
-``Mw += K_w rotvec(q_hold q^-1)`` (errors clipped to ``hold_max_error`` / ``hold_max_angle``).
+Cartesian spring towards a latched pose: ``F = -D_h v + K_x (x_hold - x)``,
+``Mw = -D_w w + K_w rotvec(q_hold q^-1)`` (errors clipped to ``hold_max_error`` /
+``hold_max_angle``), with the isotropic brake ``D_h = hold_damping I`` in place of D(x).
 
 Joint torque::
 
@@ -40,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv as _dposv
 
 from .exceptions import InvalidInputError
 
@@ -63,7 +65,9 @@ _PROJECTORS = ("dynamic", "pseudoinverse")
 def _vector(x: npt.ArrayLike, n: int, name: str) -> NDArray[np.float64]:
     arr = np.array(x, dtype=float)
     if arr.shape != (n,):
-        raise InvalidInputError(f"Expected {name} with shape ({n},), got array with shape {arr.shape}")
+        raise InvalidInputError(
+            f"Expected {name} with shape ({n},), got array with shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"Expected a finite {name}, got {arr}")
     return arr
@@ -72,7 +76,9 @@ def _vector(x: npt.ArrayLike, n: int, name: str) -> NDArray[np.float64]:
 def _matrix(x: npt.ArrayLike, shape: tuple[int, int], name: str) -> NDArray[np.float64]:
     arr = np.array(x, dtype=float)
     if arr.shape != shape:
-        raise InvalidInputError(f"Expected {name} with shape {shape}, got array with shape {arr.shape}")
+        raise InvalidInputError(
+            f"Expected {name} with shape {shape}, got array with shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"Expected a finite {name}")
     return arr
@@ -80,7 +86,12 @@ def _matrix(x: npt.ArrayLike, shape: tuple[int, int], name: str) -> NDArray[np.f
 
 def _positive(x: float, name: str, *, allow_zero: bool = False, allow_inf: bool = False) -> float:
     v = float(x)
-    if math.isnan(v) or (math.isinf(v) and not allow_inf) or v < 0.0 or (v == 0.0 and not allow_zero):
+    if (
+        math.isnan(v)
+        or (math.isinf(v) and not allow_inf)
+        or v < 0.0
+        or (v == 0.0 and not allow_zero)
+    ):
         bound = ">= 0" if allow_zero else "> 0"
         raise InvalidInputError(f"Expected {name} {bound}, got {x}")
     return v
@@ -164,7 +175,9 @@ def damping_basis(
 def _damping_basis_impl(
     f: NDArray[np.float64], prev: NDArray[np.float64] | None, thr: float
 ) -> tuple[NDArray[np.float64], float]:
-    cols, w = _basis_cols(f.tolist(), None if prev is None else tuple(map(tuple, prev.T.tolist())), thr)
+    cols, w = _basis_cols(
+        f.tolist(), None if prev is None else tuple(map(tuple, prev.T.tolist())), thr
+    )
     return _basis_array(cols), w
 
 
@@ -273,13 +286,17 @@ def nullspace_projector(
     """
     J = np.array(jacobian, dtype=float)
     if J.ndim != 2 or J.shape[0] > J.shape[1] or not np.all(np.isfinite(J)):
-        raise InvalidInputError(f"Expected a finite jacobian with shape (m, n), m <= n, got {J.shape}")
+        raise InvalidInputError(
+            f"Expected a finite jacobian with shape (m, n), m <= n, got {J.shape}"
+        )
     M = None if mass is None else _matrix(mass, (J.shape[1], J.shape[1]), "mass")
     eps = _positive(regularization, "regularization", allow_zero=True)
     return _nullspace_impl(J, M, eps)
 
 
-def _nullspace_impl(J: NDArray[np.float64], M: NDArray[np.float64] | None, eps: float) -> NDArray[np.float64]:
+def _nullspace_impl(
+    J: NDArray[np.float64], M: NDArray[np.float64] | None, eps: float
+) -> NDArray[np.float64]:
     m, n = J.shape
     if M is None:
         Jbar = np.linalg.solve(J @ J.T + eps * np.eye(m), J).T
@@ -301,11 +318,16 @@ def _nullspace_torque(
         A = J @ MinvJt
         b = MinvJt.T @ tau0
     A.flat[:: A.shape[0] + 1] += eps
-    return tau0 - J.T @ np.linalg.solve(A, b)
+    # A is symmetric positive definite (eps > 0 or J full rank): Cholesky solve straight through
+    # LAPACK (~1 us) instead of np.linalg.solve (~7 us of Python-side checks for a 6x6).
+    _, x, info = _dposv(A, b)
+    if info != 0:
+        x = np.linalg.lstsq(A, b, rcond=None)[0]  # singular without regularisation
+    return tau0 - J.T @ x
 
 
 def saturate_torque(tau: npt.ArrayLike, limits: npt.ArrayLike) -> tuple[NDArray[np.float64], int]:
-    """Clip tau (n,) [N m] to [-limits, limits]; returns (clipped copy, number of clipped joints)."""
+    """Clip tau (n,) [N m] to [-limits, limits]; returns (clipped copy, clipped joint count)."""
     t = _vector(tau, np.size(tau), "tau")
     lim = _vector(limits, t.shape[0], "limits")
     if np.any(lim < 0.0):
@@ -357,8 +379,13 @@ def joint_limit_torque(
     hi = _vector(q_upper, qa.shape[0], "q_upper")
     if np.any(hi <= lo):
         raise InvalidInputError("Expected q_upper > q_lower")
-    return _joint_limit_impl(qa, lo, hi, _positive(margin, "margin", allow_zero=True),
-                             _positive(stiffness, "stiffness", allow_zero=True))
+    return _joint_limit_impl(
+        qa,
+        lo,
+        hi,
+        _positive(margin, "margin", allow_zero=True),
+        _positive(stiffness, "stiffness", allow_zero=True),
+    )
 
 
 def _joint_limit_impl(q, lo, hi, margin: float, k: float) -> NDArray[np.float64]:
@@ -390,7 +417,10 @@ def pose_error_wrench(
     if abs(np.linalg.norm(qc) - 1.0) > 1e-6 or abs(np.linalg.norm(qr) - 1.0) > 1e-6:
         raise InvalidInputError("Expected unit quaternions (x, y, z, w)")
     return _pose_error_wrench_impl(
-        x, qc, xr, qr,
+        x,
+        qc,
+        xr,
+        qr,
         _positive(linear_stiffness, "linear_stiffness", allow_zero=True),
         _positive(angular_stiffness, "angular_stiffness", allow_zero=True),
         _positive(max_error, "max_error", allow_inf=True),
@@ -445,6 +475,9 @@ class ImpedanceGains:
         Isotropic damping on (w - w_d).
     speed_threshold : float [m/s]
         Below |f| = speed_threshold the damping basis blends to the previous one.
+    hold_damping : float [N s/m]
+        Isotropic linear damping in hold mode (replaces the DS damping; a brake: an arm
+        moving at v stops within about m v / hold_damping of where the hold began).
     hold_linear_stiffness, hold_angular_stiffness : float [N/m], [N m/rad]
         Spring to the latched pose in hold mode.
     hold_max_error, hold_max_angle : float [m], [rad]
@@ -476,6 +509,7 @@ class ImpedanceGains:
     q_upper: NDArray[np.float64]
     torque_limits: NDArray[np.float64]
     speed_threshold: float = 0.01
+    hold_damping: float = 300.0
     hold_linear_stiffness: float = 300.0
     hold_angular_stiffness: float = 10.0
     hold_max_error: float = 0.05
@@ -490,6 +524,7 @@ class ImpedanceGains:
     regularization: float = 1e-6
     _lam_t: tuple = field(init=False, repr=False, compare=False)
     _neg_limits: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _hold_D: list = field(init=False, repr=False, compare=False)
     _jl_lo: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _jl_hi: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
@@ -511,16 +546,32 @@ class ImpedanceGains:
         set_(self, "torque_limits", tl)
         set_(self, "_neg_limits", _frozen(-tl, 7, "torque_limits"))
         set_(self, "angular_damping", _positive(self.angular_damping, "angular_damping"))
-        for name in ("speed_threshold", "hold_max_error", "hold_max_angle", "torque_rate_limit",
-                     "control_period"):
+        for name in (
+            "speed_threshold",
+            "hold_damping",
+            "hold_max_error",
+            "hold_max_angle",
+            "torque_rate_limit",
+            "control_period",
+        ):
             set_(self, name, _positive(getattr(self, name), name))
-        for name in ("hold_linear_stiffness", "hold_angular_stiffness", "nullspace_stiffness",
-                     "nullspace_damping", "joint_limit_margin", "joint_limit_stiffness",
-                     "regularization"):
+        for name in (
+            "hold_linear_stiffness",
+            "hold_angular_stiffness",
+            "nullspace_stiffness",
+            "nullspace_damping",
+            "joint_limit_margin",
+            "joint_limit_stiffness",
+            "regularization",
+        ):
             set_(self, name, _positive(getattr(self, name), name, allow_zero=True))
+        hd = self.hold_damping
+        set_(self, "_hold_D", [[hd, 0.0, 0.0], [0.0, hd, 0.0], [0.0, 0.0, hd]])
         if 2.0 * self.joint_limit_margin >= float(np.min(self.q_upper - self.q_lower)):
             raise InvalidInputError(
-                f"Expected joint_limit_margin < half the smallest joint range, got {self.joint_limit_margin}")
+                "Expected joint_limit_margin < half the smallest joint range, "
+                f"got {self.joint_limit_margin}"
+            )
         set_(self, "_jl_lo", _frozen(self.q_lower + self.joint_limit_margin, 7, "q_lower"))
         set_(self, "_jl_hi", _frozen(self.q_upper - self.joint_limit_margin, 7, "q_upper"))
         if self.projector not in _PROJECTORS:
@@ -634,34 +685,57 @@ class PassiveDsImpedance:
                 raise InvalidInputError("Expected a non-zero hold_pose quaternion")
             hp[3:] /= n
         return self.step_unchecked(
-            _vector(q, 7, "q"), _vector(dq, 7, "dq"), x, quat, _matrix(jacobian, (6, 7), "jacobian"),
-            _matrix(mass_inverse, (7, 7), "mass_inverse"), _vector(nonlinear, 7, "nonlinear"),
-            _vector(gravity, 7, "gravity"), _vector(desired_twist, 6, "desired_twist"), hp,
+            _vector(q, 7, "q"),
+            _vector(dq, 7, "dq"),
+            x,
+            quat,
+            _matrix(jacobian, (6, 7), "jacobian"),
+            _matrix(mass_inverse, (7, 7), "mass_inverse"),
+            _vector(nonlinear, 7, "nonlinear"),
+            _vector(gravity, 7, "gravity"),
+            _vector(desired_twist, 6, "desired_twist"),
+            hp,
         )
 
     def step_unchecked(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
         """:meth:`step` without input checks (finite float64 arrays of the documented shapes)."""
         gn = self.gains
-        twist = J @ dq
-        err = twist_des - twist  # (f - v, w_d - w)
-        D, self._basis_cols = _ds_damping_lists(
-            twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
+        err = (twist_des - J @ dq).tolist()  # (f - v, w_d - w)
+        if hold_pose is None:
+            D, self._basis_cols = _ds_damping_lists(
+                twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
+            )
+        else:  # hold: isotropic brake (the DS basis is kept for when tracking resumes)
+            D = gn._hold_D
+        ex, ey, ez = err[0], err[1], err[2]
+        kw = gn.angular_damping
+        wrench = np.array(
+            [
+                D[0][0] * ex + D[0][1] * ey + D[0][2] * ez,
+                D[1][0] * ex + D[1][1] * ey + D[1][2] * ez,
+                D[2][0] * ex + D[2][1] * ey + D[2][2] * ez,
+                kw * err[3],
+                kw * err[4],
+                kw * err[5],
+            ]
         )
-        ex, ey, ez = err[:3].tolist()
-        wrench = err * gn.angular_damping
-        wrench[:3] = [D[0][0] * ex + D[0][1] * ey + D[0][2] * ez,
-                      D[1][0] * ex + D[1][1] * ey + D[1][2] * ez,
-                      D[2][0] * ex + D[2][1] * ey + D[2][2] * ez]
         if hold_pose is not None:
             wrench += _pose_error_wrench_impl(
-                position, quaternion, hold_pose[:3], hold_pose[3:], gn.hold_linear_stiffness,
-                gn.hold_angular_stiffness, gn.hold_max_error, gn.hold_max_angle,
+                position,
+                quaternion,
+                hold_pose[:3],
+                hold_pose[3:],
+                gn.hold_linear_stiffness,
+                gn.hold_angular_stiffness,
+                gn.hold_max_error,
+                gn.hold_max_angle,
             )
         tau = nle + J.T @ wrench
         if gn.nullspace_stiffness > 0.0 or gn.nullspace_damping > 0.0:
             tau0 = gn.nullspace_stiffness * (gn.posture - q) - gn.nullspace_damping * dq
-            tau += _nullspace_torque(tau0, J, Minv if gn.projector == "dynamic" else None,
-                                     gn.regularization)
+            tau += _nullspace_torque(
+                tau0, J, Minv if gn.projector == "dynamic" else None, gn.regularization
+            )
         if gn.joint_limit_stiffness > 0.0:
             # = _joint_limit_impl: distance into the band is clip(q, inner bounds) - q.
             tau += gn.joint_limit_stiffness * (np.minimum(np.maximum(q, gn._jl_lo), gn._jl_hi) - q)

@@ -3,18 +3,22 @@
 Run: ``emp-controller`` (or ``python -m emp_ros.controller_node``), with standard ``--ros-args``
 (``--params-file config/controller.yaml``, ``-p use_sim_time:=true``, ``-r`` remaps).
 
-Topics (relative names, all remappable)
----------------------------------------
-subscribes  ``joint_states``                sensor_msgs/JointState       best effort, depth 1
-            ``emp/desired_twist``           geometry_msgs/TwistStamped   best effort, depth 1
-                                            (frame ``fr3_link0`` or empty; linear [m/s], angular
-                                            [rad/s], both in the base frame)
-publishes   ``effort_controller/commands``  std_msgs/Float64MultiArray   reliable, depth 1: 7 [N m]
-            ``ee_pose``                     geometry_msgs/PoseStamped    best effort (TCP
-                                            ``fr3_hand_tcp`` in ``fr3_link0``, pinocchio FK)
-            ``ee_twist``                    geometry_msgs/TwistStamped   best effort (J dq, base frame)
-            ``emp/status``                  diagnostic_msgs/DiagnosticArray  reliable, transient
-                                            local (name ``controller``)
+Topics (relative names, all remappable; QoS chosen for compatibility and purpose)
+--------------------------------------------------------------------------------
+subscribes
+  ``joint_states`` (sensor_msgs/JointState): reliable keep-last 1 (``joint_states_reliability``
+  = best_effort for sensor-data publishers). Joints matched by name (``joint_names``).
+  ``emp/desired_twist`` (geometry_msgs/TwistStamped): best effort keep-last 1 (matches both
+  reliable and best-effort publishers); frame ``fr3_link0`` or empty; linear [m/s] and angular
+  [rad/s] velocity of the TCP, both in the base frame.
+publishes
+  ``effort_controller/commands`` (std_msgs/Float64MultiArray): reliable keep-last 1, 7 torques
+  [N m] (gravity included).
+  ``ee_pose`` (geometry_msgs/PoseStamped) and ``ee_twist`` (geometry_msgs/TwistStamped):
+  best effort keep-last 1; the TCP ``fr3_hand_tcp`` (URDF ``panda_hand_tcp``) in
+  ``fr3_link0`` from pinocchio FK, and its twist J dq (base frame), every
+  ``publish_divider``-th tick.
+  ``emp/status`` (diagnostic_msgs/DiagnosticArray): reliable transient-local keep-last 1.
 
 Behaviour
 ---------
@@ -28,8 +32,10 @@ Behaviour
 * Watchdog: a twist older than ``watchdog_timeout`` [s] of the node clock (sim time with
   ``use_sim_time``) -- or none yet -- switches to *hold*: zero desired velocity plus a weak
   Cartesian spring (``hold_linear_stiffness``, ``hold_angular_stiffness``) to the pose latched at
-  the switch. The DS impedance alone only damps, so without that spring the arm would not hold a
-  pose against model errors or pushes. A fresh twist resumes tracking.
+  the switch, and the linear damping raised to ``hold_damping`` (brakes a moving arm: from
+  0.2 m/s it stops within ~7 mm of the latch). The DS impedance alone only damps, so without
+  that spring the arm would not hold a pose against model errors or pushes. A fresh twist
+  resumes tracking.
 * Non-finite or wrongly framed twists are rejected (counted); twists faster than
   ``max_linear_speed`` / ``max_angular_speed`` are scaled down (counted). A non-finite joint
   state or torque is answered with gravity compensation only (counted), never a NaN.
@@ -37,12 +43,30 @@ Behaviour
   ``torque_rate_limit`` (on the command above gravity, Franka semantics); hits are counted.
 * Gains can be changed at run time (validated: a bad set is rejected whole); the model
   parameters (``urdf_path``, ``finger_position``, ``urdf_tcp_frame``, ``joint_names``) are
-  read-only after start.
+  read-only after start. Defaults: :data:`PARAMETERS` (mirrored by ``config/controller.yaml``).
+
+Hot path
+--------
+rclpy's message objects and its executor's generic wait each cost a few hundred us per tick
+on a 2-core machine, more than the control law itself. So ``joint_states`` is subscribed raw
+and decoded by :mod:`emp_ros.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
+published as pre-serialised bytes, and after answering a state the callback keeps serving
+``joint_states``, ``/clock`` (``use_sim_time``) and ``emp/desired_twist`` directly from a
+private wait set for up to ``lockstep_burst_s`` [s] (0 disables it); timers and parameter
+services run between bursts.
+
+Status (``emp/status``, name ``controller``, every ``status_period`` of the node clock, on
+every watchdog change, and at least once per wall second): level OK (tracking), WARN (hold or
+waiting), ERROR (a fallback since the last report); values ``watchdog`` (waiting | active |
+hold), ``compute_us_p50/p99`` (state received -> torque ready), ``tick_time_us_p50/p99/max``
+(-> torque published), ``tick_cpu_us_p50/p99`` (thread CPU time of the same span), over the
+last 2000 ticks; ``max_torque_ratio`` (max |tau| / limit), ``hold_pose``, ``hold_error_m``,
+``limit_hits`` (= ``saturated_ticks`` + ``rate_limited_ticks``), ``ticks``, ``fallbacks``,
+``twists``, ``rejected_twists``, ``clipped_twists``, ``watchdog_trips``.
 """
 
 from __future__ import annotations
 
-import array
 import math
 import sys
 import time
@@ -75,6 +99,7 @@ PARAMETERS: dict[str, Any] = {
     "linear_damping": [100.0, 100.0, 100.0],  # [N s/m] along f, across f
     "angular_damping": 5.0,  # [N m s/rad]
     "speed_threshold": 0.01,  # [m/s] below: keep the previous damping basis
+    "hold_damping": 300.0,  # [N s/m] isotropic linear damping while holding (a brake)
     "hold_linear_stiffness": 300.0,  # [N/m]
     "hold_angular_stiffness": 10.0,  # [N m/rad]
     "hold_max_error": 0.05,  # [m]
@@ -93,14 +118,35 @@ PARAMETERS: dict[str, Any] = {
     "max_angular_speed": 2.5,  # [rad/s]
     "publish_divider": 1,  # ee_pose / ee_twist every n-th tick
     "status_period": 0.1,  # [s] of the node clock
+    "lockstep_burst_s": 0.02,  # [s] wall: serve the loop's topics without the executor (0: off)
+    "joint_states_reliability": "reliable",  # reliable | best_effort (QoS of the state reader)
 }
-READ_ONLY_PARAMETERS = frozenset({"urdf_path", "finger_position", "urdf_tcp_frame", "joint_names"})
+READ_ONLY_PARAMETERS = frozenset(
+    {"urdf_path", "finger_position", "urdf_tcp_frame", "joint_names", "joint_states_reliability"}
+)
 
-_POSITIVE = ("angular_damping", "speed_threshold", "hold_max_error", "hold_max_angle",
-             "torque_rate_limit", "control_period", "watchdog_timeout", "max_linear_speed",
-             "max_angular_speed", "status_period")
-_NON_NEGATIVE = ("hold_linear_stiffness", "hold_angular_stiffness", "nullspace_stiffness",
-                 "nullspace_damping", "joint_limit_margin", "joint_limit_stiffness")
+_POSITIVE = (
+    "angular_damping",
+    "hold_damping",
+    "speed_threshold",
+    "hold_max_error",
+    "hold_max_angle",
+    "torque_rate_limit",
+    "control_period",
+    "watchdog_timeout",
+    "max_linear_speed",
+    "max_angular_speed",
+    "status_period",
+)
+_NON_NEGATIVE = (
+    "lockstep_burst_s",
+    "hold_linear_stiffness",
+    "hold_angular_stiffness",
+    "nullspace_stiffness",
+    "nullspace_damping",
+    "joint_limit_margin",
+    "joint_limit_stiffness",
+)
 
 
 def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
@@ -114,7 +160,9 @@ def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
     v = {**PARAMETERS, **values}
     tl = np.array(v["torque_limits"], dtype=float)
     if tl.shape != (7,) or np.any(tl > TAU_MAX) or np.any(tl <= 0.0):
-        raise InvalidInputError(f"torque_limits: expected 7 values in (0, TAU_MAX={list(TAU_MAX)}], got {list(tl)}")
+        raise InvalidInputError(
+            f"torque_limits: expected 7 values in (0, TAU_MAX={list(TAU_MAX)}], got {list(tl)}"
+        )
     lam = np.array(v["linear_damping"], dtype=float)
     if lam.shape != (3,):
         raise InvalidInputError(f"linear_damping: expected 3 values [N s/m], got {list(lam)}")
@@ -127,6 +175,7 @@ def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
             q_upper=Q_UPPER,
             torque_limits=tl,
             speed_threshold=v["speed_threshold"],
+            hold_damping=v["hold_damping"],
             hold_linear_stiffness=v["hold_linear_stiffness"],
             hold_angular_stiffness=v["hold_angular_stiffness"],
             hold_max_error=v["hold_max_error"],
@@ -160,12 +209,58 @@ def validate_parameters(values: dict[str, Any]) -> None:
     if not 0.0 <= fp <= 0.04:
         raise InvalidInputError(f"finger_position: expected in [0, 0.04] m, got {fp}")
     if len(v["joint_names"]) != 7 or len(set(v["joint_names"])) != 7:
-        raise InvalidInputError(f"joint_names: expected 7 distinct names, got {list(v['joint_names'])}")
+        raise InvalidInputError(
+            f"joint_names: expected 7 distinct names, got {list(v['joint_names'])}"
+        )
+    if v["joint_states_reliability"] not in ("reliable", "best_effort"):
+        raise InvalidInputError(
+            "joint_states_reliability: expected reliable | best_effort, "
+            f"got {v['joint_states_reliability']!r}"
+        )
     if not v["base_frame"]:
         raise InvalidInputError("base_frame: expected a non-empty frame name")
     if len(v["nullspace_posture"]) != 7:
         raise InvalidInputError("nullspace_posture: expected 7 joint angles [rad]")
     gains_from_parameters(v)
+
+
+class _FastPath:
+    """Take messages from a few subscriptions, waiting on a wait set that holds only them.
+
+    Uses the rclpy C-extension wait set, as the executors do internally (the same device as the
+    simulator node's lockstep fast path).
+    """
+
+    def __init__(self, context, capacity: int) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self._ctx = context
+        with context.handle:
+            self._ws = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, context.handle)
+
+    def serve(self, entries, timeout_s: float) -> bool:
+        """Dispatch every message ready on ``entries`` ((subscription, handler) pairs, in priority
+        order); wait up to ``timeout_s`` [s] if none is. False if nothing came."""
+        for attempt in (0, 1):
+            took = False
+            for sub, handler in entries:
+                with sub.handle, self._ctx.handle:
+                    info = sub.handle.take_message(sub.msg_type, sub.raw)
+                if info is not None:
+                    handler(info[0])
+                    took = True
+            if took or attempt:
+                return took
+            ws = self._ws
+            with self._ctx.handle:
+                ws.clear_entities()
+                for sub, _ in entries:
+                    with sub.handle:
+                        ws.add_subscription(sub.handle)
+                ws.wait(int(timeout_s * 1e9))
+                if not ws.get_ready_entities("subscription"):
+                    return False
+        return False
 
 
 class _TickTimes:
@@ -195,8 +290,9 @@ def make_controller_node_class():
     from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from std_msgs.msg import Float64MultiArray
 
+    from .cdr import Float64ArrayEncoder, JointStateParser, PoseStampedEncoder, TwistStampedEncoder
     from .robot_model import RobotModel
 
     class ControllerNode(Node):
@@ -209,15 +305,24 @@ def make_controller_node_class():
             values = {n: self.get_parameter(n).value for n in PARAMETERS}
             validate_parameters(values)
             self._values = values
-            self.model = RobotModel(values["urdf_path"] or None, finger_position=values["finger_position"],
-                                    tcp_frame=values["urdf_tcp_frame"])
+            self.model = RobotModel(
+                values["urdf_path"] or None,
+                finger_position=values["finger_position"],
+                tcp_frame=values["urdf_tcp_frame"],
+            )
             self.controller = PassiveDsImpedance(gains_from_parameters(values))
             self._apply_runtime(values)
             self.add_on_set_parameters_callback(self._on_set_parameters)
 
             self.counts = {
-                "ticks": 0, "fallbacks": 0, "saturated_ticks": 0, "rate_limited_ticks": 0,
-                "twists": 0, "rejected_twists": 0, "clipped_twists": 0, "watchdog_trips": 0,
+                "ticks": 0,
+                "fallbacks": 0,
+                "saturated_ticks": 0,
+                "rate_limited_ticks": 0,
+                "twists": 0,
+                "rejected_twists": 0,
+                "clipped_twists": 0,
+                "watchdog_trips": 0,
             }
             self.mode = "waiting"  # waiting (no twist yet) | active | hold
             self.hold_pose: np.ndarray | None = None
@@ -226,34 +331,56 @@ def make_controller_node_class():
             self._zero_twist = np.zeros(6)
             self._twist_ns: int | None = None
             self._index: np.ndarray | None = None
-            self._names_seen: list[str] | None = None
+            self._names_seen: tuple[str, ...] | None = None
             self._last_gravity = np.zeros(7)
             self._last_pose = np.full(7, math.nan)
             self._last_status_ns: int | None = None
             self._last_status_wall = -math.inf
             self._last_warn: dict[str, float] = {}
+            self._compute_times = _TickTimes()  # wall time, state received -> torque ready (no DDS)
             self._times = _TickTimes()  # wall time, state received -> torque published
             self._cpu_times = _TickTimes()  # CPU time of the same span (robust to a busy machine)
             self._torque_limits = np.array(values["torque_limits"], dtype=float)
+            self._inv_torque_limits = 1.0 / self._torque_limits
 
-            self._cmd_msg = Float64MultiArray()
-            # Lockstep answer tag (sim/sim_node.py convention): the stamp of the state answered.
-            self._tag = MultiArrayDimension(label="stamp", size=0, stride=0)
-            self._cmd_msg.layout.dim = [self._tag]
-            self._pose_msg = PoseStamped()
-            self._ee_twist_msg = TwistStamped()
-            self._cmd_pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", command_qos(1))
+            # Hot-path messages are (de)serialised by hand (emp_ros.cdr). The torque command is
+            # tagged with the stamp it answers (sim/sim_node.py lockstep convention).
+            self._parser = JointStateParser()
+            self._cmd_enc = Float64ArrayEncoder(7, label="stamp")
+            self._make_encoders()
+            self._ee_valid = False
+            self._ee_vel = np.zeros(6)
+            self._cmd_pub = self.create_publisher(
+                Float64MultiArray, "effort_controller/commands", command_qos(1)
+            )
             self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", sensor_qos(1))
             self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", sensor_qos(1))
             self._status_pub = self.create_publisher(DiagnosticArray, "emp/status", latched_qos(1))
-            self.create_subscription(JointState, "joint_states", self._on_joint_state, sensor_qos(1))
-            self.create_subscription(TwistStamped, "emp/desired_twist", self._on_twist, sensor_qos(1))
+            # Reliable by default: in lockstep a lost state stalls the loop until the simulator's
+            # timeout (best_effort for sensor-data publishers, which a reliable reader rejects).
+            js_qos = (
+                command_qos(1)
+                if values["joint_states_reliability"] == "reliable"
+                else sensor_qos(1)
+            )
+            self._js_sub = self.create_subscription(
+                JointState, "joint_states", self._on_joint_state_sub, js_qos, raw=True
+            )
+            self._twist_sub = self.create_subscription(
+                TwistStamped, "emp/desired_twist", self._on_twist, sensor_qos(1)
+            )
+            self._fast = _FastPath(self.context, 3)
+            self._clock_handle = self.get_clock().handle
             # Status keeps flowing (wall clock) even when no joint states arrive.
-            self.create_timer(1.0, self._on_status_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(
+                1.0, self._on_status_timer, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            )
             self._msgs = (DiagnosticArray, DiagnosticStatus, KeyValue, SetParametersResult)
             self.get_logger().info(
-                f"controller ready: URDF {self.model.urdf_path.name}, fingers at {self.model.finger_position} m, "
-                f"watchdog {self._watchdog_ns * 1e-9:.3f} s, use_sim_time={self.get_parameter('use_sim_time').value}")
+                f"controller ready: URDF {self.model.urdf_path.name}, fingers at "
+                f"{self.model.finger_position} m, watchdog {self._watchdog_ns * 1e-9:.3f} s, "
+                f"use_sim_time={self.get_parameter('use_sim_time').value}"
+            )
 
         # ------------------------------------------------------------------ parameters
         def _apply_runtime(self, values: dict[str, Any]) -> None:
@@ -263,6 +390,7 @@ def make_controller_node_class():
             self._max_w = float(values["max_angular_speed"])
             self._divider = int(values["publish_divider"])
             self._base_frame = str(values["base_frame"])
+            self._burst_s = float(values["lockstep_burst_s"])
 
         def _on_set_parameters(self, params):
             result = self._msgs[3]
@@ -281,9 +409,14 @@ def make_controller_node_class():
             self._values = new
             self.controller.gains = gains
             self._torque_limits = np.array(new["torque_limits"], dtype=float)
+            self._inv_torque_limits = 1.0 / self._torque_limits
             self._apply_runtime(new)
-            self._pose_msg.header.frame_id = self._base_frame
+            self._make_encoders()
             return result(successful=True)
+
+        def _make_encoders(self) -> None:
+            self._pose_enc = PoseStampedEncoder(self._base_frame)
+            self._twist_enc = TwistStampedEncoder(self._base_frame)
 
         def _warn(self, key: str, text: str, period: float = 2.0) -> None:
             t = time.monotonic()
@@ -296,10 +429,15 @@ def make_controller_node_class():
             frame = msg.header.frame_id
             if frame and frame != self._base_frame:
                 self.counts["rejected_twists"] += 1
-                self._warn("frame", f"rejected desired twist in frame {frame!r} (expected {self._base_frame!r})")
+                self._warn(
+                    "frame",
+                    f"rejected desired twist in frame {frame!r} (expected {self._base_frame!r})",
+                )
                 return
             t = msg.twist
-            tw = np.array([t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z])
+            tw = np.array(
+                [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
+            )
             if not np.all(np.isfinite(tw)):
                 self.counts["rejected_twists"] += 1
                 self._warn("nan", "rejected a non-finite desired twist")
@@ -316,11 +454,13 @@ def make_controller_node_class():
             self._twist_ns = self.get_clock().now().nanoseconds
             self.counts["twists"] += 1
 
-        def _joint_vectors(self, msg):
-            """(q, dq) (7,) in ``joint_names`` order, or None if the message lacks or garbles them."""
-            names = msg.name
-            if names != self._names_seen:
-                self._names_seen = list(names)
+        def _joint_vectors(self, names, pos, vel):
+            """(q, dq) (7,) in ``joint_names`` order, or None if the state lacks or garbles them.
+
+            ``names`` is a tuple; the raw path hands the same object while names do not change.
+            """
+            if names is not self._names_seen and names != self._names_seen:
+                self._names_seen = names
                 want = self._values["joint_names"]
                 self._n_expected = len(names) if names else 7
                 if not names:
@@ -329,29 +469,81 @@ def make_controller_node_class():
                     self._index = np.array([names.index(n) for n in want])
                 else:
                     self._index = None
-                    self._warn("names", f"joint_states lacks joints {[n for n in want if n not in names]}")
-                self._identity = (self._index is not None and self._n_expected == 7
-                                  and bool(np.all(self._index == np.arange(7))))
-            if self._index is None:
+                    self._warn(
+                        "names", f"joint_states lacks joints {[n for n in want if n not in names]}"
+                    )
+                self._identity = (
+                    self._index is not None
+                    and self._n_expected == 7
+                    and bool(np.all(self._index == np.arange(7)))
+                )
+            if self._index is None or len(pos) != self._n_expected or len(vel) != self._n_expected:
                 return None
-            pos, vel = msg.position, msg.velocity
-            if len(pos) != self._n_expected or len(vel) != self._n_expected:
-                return None
-            q = np.array(pos)
-            dq = np.array(vel)
-            if not self._identity:
-                q, dq = q[self._index], dq[self._index]
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            q, dq = (pos, vel) if self._identity else (pos[self._index], vel[self._index])
+            # one reduction: NaN/inf anywhere makes the sum non-finite
+            if not math.isfinite(float(q @ q + dq @ dq)):
                 return None
             return q, dq
 
         # ------------------------------------------------------------------ control path
-        def _on_joint_state(self, msg) -> None:
+        def _on_joint_state_sub(self, raw: bytes) -> None:
+            """Subscription callback: answer, then serve the loop's topics for a short burst."""
+            self._on_joint_state_raw(raw)
+            if self._burst_s > 0.0:
+                self._serve_burst()
+
+        def _serve_burst(self) -> None:
+            """Keep serving joint states, /clock and twists without the executor.
+
+            The executor's generic wait over every entity of the node costs a few hundred us per
+            wake-up on a 2-core machine; in a 1 kHz loop that is most of the budget. For at most
+            ``lockstep_burst_s`` [s] the three hot subscriptions are waited on directly; timers
+            and parameter services run in between bursts.
+            """
+            ts = self._time_source
+            clock_sub = getattr(ts, "_clock_sub", None)  # rclpy's /clock reader (use_sim_time)
+            entries = [(self._js_sub, self._on_joint_state_raw), (self._twist_sub, self._on_twist)]
+            if clock_sub is not None:
+                entries.insert(0, (clock_sub, ts.clock_callback))
+            deadline = time.perf_counter() + self._burst_s
+            while self.context.ok():
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0.0 or not self._fast.serve(entries, remaining):
+                    return
+
+        def _on_joint_state_raw(self, raw: bytes) -> None:
+            """The subscription callback: raw CDR bytes (rclpy's message objects cost ~30 us)."""
             t0 = time.perf_counter()
             c0 = time.thread_time()
-            now_ns = self.get_clock().now().nanoseconds
+            try:
+                js = self._parser.parse(raw)
+            except InvalidInputError as exc:
+                self._warn("cdr", f"undecodable joint state: {exc}")
+                return  # no stamp to answer
+            self._tick(t0, c0, js.sec, js.nanosec, js.names, js.position, js.velocity)
+
+        def _on_joint_state(self, msg) -> None:
+            """Same as the raw callback, for a sensor_msgs/JointState object."""
+            t0 = time.perf_counter()
+            c0 = time.thread_time()
+            st = msg.header.stamp
+            self._tick(
+                t0,
+                c0,
+                st.sec,
+                st.nanosec,
+                tuple(msg.name),
+                np.array(msg.position, dtype=float),
+                np.array(msg.velocity, dtype=float),
+            )
+
+        def _tick(self, t0: float, c0: float, sec: int, nanosec: int, names, pos, vel) -> None:
+            """Answer one joint state with exactly one torque command (never a non-finite one)."""
+            with self._clock_handle:  # = get_clock().now(), without building a Time object
+                now_ns = self._clock_handle.get_now().nanoseconds
             self.counts["ticks"] += 1
-            state = self._joint_vectors(msg)
+            self._ee_valid = False
+            state = self._joint_vectors(names, pos, vel)
             tau = None
             if state is not None:
                 q, dq = state
@@ -360,9 +552,10 @@ def make_controller_node_class():
                 except Exception as exc:  # noqa: BLE001 - the answer must go out
                     self._warn("compute", f"controller step failed: {type(exc).__name__}: {exc}")
                     tau = None
-                if tau is not None and not np.all(np.isfinite(tau)):
+                if tau is not None and not math.isfinite(float(tau @ tau)):
                     tau = None
                 if tau is None:
+                    self._ee_valid = False
                     try:
                         g = self.model.gravity_unchecked(q)
                         if np.all(np.isfinite(g)):
@@ -371,20 +564,19 @@ def make_controller_node_class():
                         pass
             if tau is None:
                 self.counts["fallbacks"] += 1
-                self._warn("fallback", "non-finite state or torque: sending gravity compensation only")
+                self._warn(
+                    "fallback", "non-finite state or torque: sending gravity compensation only"
+                )
                 tau = np.clip(self._last_gravity, -self._torque_limits, self._torque_limits)
                 self.controller.note_sent(tau, self._last_gravity)
-            out = array.array("d")
-            out.frombytes(tau.tobytes())
-            self._cmd_msg.data = out
-            stamp = msg.header.stamp
-            self._tag.size = stamp.sec
-            self._tag.stride = stamp.nanosec
-            self._cmd_pub.publish(self._cmd_msg)
+            out = self._cmd_enc.encode(tau, sec, nanosec)
+            self._compute_times.add(time.perf_counter() - t0)
+            self._cmd_pub.publish(out)
             self._times.add(time.perf_counter() - t0)
             self._cpu_times.add(time.thread_time() - c0)
-            if state is not None and self.counts["ticks"] % self._divider == 0:
-                self._publish_ee(msg.header.stamp, state)
+            if self._ee_valid and self.counts["ticks"] % self._divider == 0:
+                self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
+                self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
             if self._last_status_ns is None or now_ns - self._last_status_ns >= self._status_ns:
                 self._publish_status(now_ns)
 
@@ -395,8 +587,11 @@ def make_controller_node_class():
             pose[:3] = terms.tcp_position
             pose[3:] = terms.tcp_quaternion
             # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
-            fresh = (self._twist_ns is not None and now_ns > 0
-                     and now_ns - self._twist_ns <= self._watchdog_ns)
+            fresh = (
+                self._twist_ns is not None
+                and now_ns > 0
+                and now_ns - self._twist_ns <= self._watchdog_ns
+            )
             if fresh:
                 if self.mode != "active":
                     self.mode = "active"
@@ -408,22 +603,34 @@ def make_controller_node_class():
                     self.counts["watchdog_trips"] += 1
                     self.mode = "hold"
                     self.hold_pose = None
-                    self._log_mode(f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
-                                   warn=True)
+                    self._log_mode(
+                        f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
+                        warn=True,
+                    )
                 if self.hold_pose is None:
                     self.hold_pose = pose.copy()
                 twist, hold = self._zero_twist, self.hold_pose
             cmd = self.controller.step_unchecked(
-                q, dq, terms.tcp_position, terms.tcp_quaternion, terms.jacobian, terms.mass_inverse,
-                terms.nonlinear, terms.gravity, twist, hold)
+                q,
+                dq,
+                terms.tcp_position,
+                terms.tcp_quaternion,
+                terms.jacobian,
+                terms.mass_inverse,
+                terms.nonlinear,
+                terms.gravity,
+                twist,
+                hold,
+            )
             if cmd.saturated:
                 self.counts["saturated_ticks"] += 1
             if cmd.rate_limited:
                 self.counts["rate_limited_ticks"] += 1
-            r = float(np.max(np.abs(cmd.torque) / self._torque_limits))
+            r = float(np.max(np.abs(cmd.torque) * self._inv_torque_limits))
             if r > self.max_torque_ratio:
                 self.max_torque_ratio = r
             self._ee_vel = terms.jacobian @ dq
+            self._ee_valid = True
             return cmd.torque
 
         def _log_mode(self, text: str, warn: bool = False) -> None:
@@ -434,23 +641,6 @@ def make_controller_node_class():
                 self.get_logger().info(text)
             self._last_status_ns = None  # report the change right away
 
-        def _publish_ee(self, stamp, state) -> None:
-            pose, v = self._last_pose, getattr(self, "_ee_vel", None)
-            if v is None or not np.all(np.isfinite(pose)):
-                return
-            m = self._pose_msg
-            m.header.stamp = stamp
-            m.header.frame_id = self._base_frame
-            p, o = m.pose.position, m.pose.orientation
-            p.x, p.y, p.z, o.x, o.y, o.z, o.w = pose.tolist()
-            self._pose_pub.publish(m)
-            t = self._ee_twist_msg
-            t.header.stamp = stamp
-            t.header.frame_id = self._base_frame
-            lin, ang = t.twist.linear, t.twist.angular
-            lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = v.tolist()
-            self._ee_twist_pub.publish(t)
-
         # ------------------------------------------------------------------ status
         def _on_status_timer(self) -> None:
             if time.monotonic() - self._last_status_wall > 0.9:
@@ -459,12 +649,15 @@ def make_controller_node_class():
         def status_values(self) -> dict[str, str]:
             """The key/values reported on ``emp/status`` (strings)."""
             p50, p99, pmax = self._times.percentiles_us()
+            k50, k99, _ = self._compute_times.percentiles_us()
             c50, c99, _ = self._cpu_times.percentiles_us()
             hold_err = math.nan
             if self.hold_pose is not None and np.all(np.isfinite(self._last_pose)):
                 hold_err = float(np.linalg.norm(self._last_pose[:3] - self.hold_pose[:3]))
             vals = {
                 "watchdog": self.mode,
+                "compute_us_p50": f"{k50:.1f}",
+                "compute_us_p99": f"{k99:.1f}",
                 "tick_time_us_p50": f"{p50:.1f}",
                 "tick_time_us_p99": f"{p99:.1f}",
                 "tick_time_us_max": f"{pmax:.1f}",
@@ -472,8 +665,12 @@ def make_controller_node_class():
                 "tick_cpu_us_p99": f"{c99:.1f}",
                 "max_torque_ratio": f"{self.max_torque_ratio:.4f}",
                 "hold_error_m": f"{hold_err:.5f}",
-                "hold_pose": "" if self.hold_pose is None else " ".join(f"{x:.6f}" for x in self.hold_pose),
-                "limit_hits": str(self.counts["saturated_ticks"] + self.counts["rate_limited_ticks"]),
+                "hold_pose": ""
+                if self.hold_pose is None
+                else " ".join(f"{x:.6f}" for x in self.hold_pose),
+                "limit_hits": str(
+                    self.counts["saturated_ticks"] + self.counts["rate_limited_ticks"]
+                ),
             }
             vals.update({k: str(v) for k, v in self.counts.items()})
             return vals
@@ -482,8 +679,14 @@ def make_controller_node_class():
             DiagnosticArray, DiagnosticStatus, KeyValue, _ = self._msgs
             self._last_status_ns = now_ns
             self._last_status_wall = time.monotonic()
-            if self.counts["fallbacks"] and self._last_fallbacks_reported != self.counts["fallbacks"]:
-                level, message = DiagnosticStatus.ERROR, "non-finite input or torque: gravity compensation sent"
+            if (
+                self.counts["fallbacks"]
+                and self._last_fallbacks_reported != self.counts["fallbacks"]
+            ):
+                level, message = (
+                    DiagnosticStatus.ERROR,
+                    "non-finite input or torque: gravity compensation sent",
+                )
             elif self.mode == "active":
                 level, message = DiagnosticStatus.OK, "tracking the desired twist"
             elif self.mode == "hold":
@@ -493,7 +696,9 @@ def make_controller_node_class():
             self._last_fallbacks_reported = self.counts["fallbacks"]
             arr = DiagnosticArray()
             arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
-            st = DiagnosticStatus(level=level, name="controller", message=message, hardware_id="fr3")
+            st = DiagnosticStatus(
+                level=level, name="controller", message=message, hardware_id="fr3"
+            )
             st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
             arr.status = [st]
             self._status_pub.publish(arr)

@@ -17,6 +17,7 @@ Joint vectors are (7,) in URDF order ``panda_joint1..7`` (= ``fr3_joint1..7``), 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -102,7 +103,9 @@ class RobotModel:
             raise InvalidInputError(f"URDF not found: {path}")
         finger_position = float(finger_position)
         if not (np.isfinite(finger_position) and 0.0 <= finger_position <= 0.04):
-            raise InvalidInputError(f"Expected finger_position in [0, 0.04] m, got {finger_position}")
+            raise InvalidInputError(
+                f"Expected finger_position in [0, 0.04] m, got {finger_position}"
+            )
         full = pin.buildModelFromUrdf(str(path))
         names = list(full.names)
         missing = [n for n in URDF_JOINT_NAMES if n not in names]
@@ -114,7 +117,9 @@ class RobotModel:
             q_ref[full.joints[jid].idx_q] = finger_position
         model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
         if model.nq != _N_ARM or model.nv != _N_ARM:
-            raise InvalidInputError(f"Expected a 7-joint arm after locking fingers, got nq={model.nq}")
+            raise InvalidInputError(
+                f"Expected a 7-joint arm after locking fingers, got nq={model.nq}"
+            )
         if [model.names[i] for i in range(1, model.njoints)] != list(URDF_JOINT_NAMES):
             raise InvalidInputError(f"Unexpected joint order {list(model.names)[1:]}")
         if not model.existFrame(tcp_frame):
@@ -155,7 +160,9 @@ class RobotModel:
         """TCP Jacobian (6, 7), ``LOCAL_WORLD_ALIGNED``: [v; w] = J dq, base-frame axes."""
         qa = self._check(q, "q")
         pin = self._pin
-        return np.array(pin.computeFrameJacobian(self._model, self._data, qa, self._tcp_id, self._lwa))
+        return np.array(
+            pin.computeFrameJacobian(self._model, self._data, qa, self._tcp_id, self._lwa)
+        )
 
     def tcp_twist(self, q: npt.ArrayLike, dq: npt.ArrayLike) -> NDArray[np.float64]:
         """TCP twist (6,) = (v [m/s], w [rad/s]) in the base frame for joint velocities dq (7,)."""
@@ -181,7 +188,9 @@ class RobotModel:
         M = np.array(self._pin.crba(self._model, self._data, qa))
         return np.triu(M) + np.triu(M, 1).T
 
-    def inverse_dynamics(self, q: npt.ArrayLike, dq: npt.ArrayLike, ddq: npt.ArrayLike) -> NDArray[np.float64]:
+    def inverse_dynamics(
+        self, q: npt.ArrayLike, dq: npt.ArrayLike, ddq: npt.ArrayLike
+    ) -> NDArray[np.float64]:
         """Joint torque (7,) [N m] producing acceleration ddq (7,) at (q, dq) (RNEA)."""
         qa, va, aa = self._check(q, "q"), self._check(dq, "dq"), self._check(ddq, "ddq")
         return np.array(self._pin.rnea(self._model, self._data, qa, va, aa))
@@ -194,31 +203,23 @@ class RobotModel:
     def terms_unchecked(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> DynamicsTerms:
         """Like :meth:`terms` without input checks: q, dq must be finite float64 arrays (7,).
 
-        The returned arrays are fresh copies (never views into pinocchio's data).
+        The returned arrays are new arrays (pinocchio returns copies of M, M^-1, n, g and the
+        Jacobian; the TCP pose, a view into pinocchio's data, is copied here).
         """
         pin, model, data = self._pin, self._model, self._data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacement(model, data, self._tcp_id)
         J = pin.getFrameJacobian(model, data, self._tcp_id, self._lwa)
         oMf = data.oMf[self._tcp_id]
-        quat = np.array(pin.Quaternion(oMf.rotation).coeffs())
-        if quat[3] < 0.0:
-            quat = -quat
+        position = oMf.translation.copy()
+        quat = _quaternion_from_rotation(oMf.rotation.tolist())
         nle = pin.nonLinearEffects(model, data, q, dq)
         g = pin.computeGeneralizedGravity(model, data, q)
-        M = np.array(pin.crba(model, data, q))
-        Minv = np.array(pin.computeMinverse(model, data, q))
+        M = pin.crba(model, data, q)
+        Minv = pin.computeMinverse(model, data, q)
         if self._minv_upper_only:
             Minv = np.triu(Minv) + np.triu(Minv, 1).T
-        return DynamicsTerms(
-            tcp_position=np.array(oMf.translation),
-            tcp_quaternion=quat,
-            jacobian=np.array(J),
-            nonlinear=np.array(nle),
-            gravity=np.array(g),
-            mass=M,
-            mass_inverse=Minv,
-        )
+        return DynamicsTerms(position, quat, J, nle, g, M, Minv)
 
     def gravity_unchecked(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """g(q) without input checks (fallback path of the controller)."""
@@ -228,7 +229,35 @@ class RobotModel:
     def _check(x: npt.ArrayLike, name: str) -> NDArray[np.float64]:
         arr = np.array(x, dtype=float)
         if arr.shape != (_N_ARM,):
-            raise InvalidInputError(f"Expected {name} with shape (7,), got array with shape {arr.shape}")
+            raise InvalidInputError(
+                f"Expected {name} with shape (7,), got array with shape {arr.shape}"
+            )
         if not np.all(np.isfinite(arr)):
             raise InvalidInputError(f"Expected a finite {name}, got {arr}")
         return arr
+
+
+def _quaternion_from_rotation(R: list[list[float]]) -> NDArray[np.float64]:
+    """(x, y, z, w), w >= 0, of a rotation matrix given as nested lists (Shepperd's method).
+
+    Hot-path twin of :func:`emp_core.rotations.quaternion_from_matrix` (which first projects
+    onto SO(3) with an SVD): plain float arithmetic on an already orthonormal matrix.
+    """
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    tr = r00 + r11 + r22
+    if tr >= r00 and tr >= r11 and tr >= r22:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        x, y, z, w = (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, 0.25 * s
+    elif r00 >= r11 and r00 >= r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        x, y, z, w = 0.25 * s, (r01 + r10) / s, (r02 + r20) / s, (r21 - r12) / s
+    elif r11 >= r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        x, y, z, w = (r01 + r10) / s, 0.25 * s, (r12 + r21) / s, (r02 - r20) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        x, y, z, w = (r02 + r20) / s, (r12 + r21) / s, 0.25 * s, (r10 - r01) / s
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if w < 0.0:
+        n = -n
+    return np.array([x / n, y / n, z / n, w / n])

@@ -60,8 +60,9 @@ def linear_ds(target: np.ndarray, k: float = K_DS):
 
     def law(pose: np.ndarray) -> np.ndarray:
         # pose_error_wrench with unit stiffness = (x_t - x, rotvec(q_t q^-1)) in the base frame
-        err = pose_error_wrench(pose[:3], pose[3:], target[:3], target[3:], linear_stiffness=1.0,
-                                angular_stiffness=1.0)
+        err = pose_error_wrench(
+            pose[:3], pose[3:], target[:3], target[3:], linear_stiffness=1.0, angular_stiffness=1.0
+        )
         return k * err
 
     return law
@@ -79,7 +80,9 @@ class Rig:
         self.domain = unique_domain_id()
         params = {"use_sim_time": True, "publish_divider": 4}
         params.update(controller_params or {})
-        self.controller = NodeProcess("emp_ros.controller_node", domain_id=self.domain, params=params).start()
+        self.controller = NodeProcess(
+            "emp_ros.controller_node", domain_id=self.domain, params=params
+        ).start()
         self.client = TestClient(self.domain, name="closed_loop_client")
         self.sim: NodeProcess | None = None
         self._law = None
@@ -123,7 +126,8 @@ class Rig:
         with self._lock:
             if self._twist_pub is None:
                 self._twist_pub = self.client.node.create_publisher(
-                    TwistStamped, "/emp/desired_twist", command_qos(1))
+                    TwistStamped, "/emp/desired_twist", command_qos(1)
+                )
 
     def push(self, force, frame: str = "fr3_link0") -> None:
         m = WrenchStamped()
@@ -134,15 +138,22 @@ class Rig:
     # ------------------------------------------------------------------ simulator side
     def start_sim(self, q_init=Q_HOME, **params) -> NodeProcess:
         self.stop_sim()
-        p = {"mode": "lockstep", "scene": "empty", "q_init": [float(v) for v in q_init],
-             "status_period_s": 0.2, "ground_truth_hz": 200.0}
+        p = {
+            "mode": "lockstep",
+            "scene": "empty",
+            "q_init": [float(v) for v in q_init],
+            "status_period_s": 0.2,
+            "ground_truth_hz": 200.0,
+        }
         p.update(params)
         self.truth.clear()
         self.sim_status.clear()
         self.sim = NodeProcess("sim.sim_node", domain_id=self.domain, params=p).start()
         first = self.truth.wait_for(timeout=DISCOVERY_S, after_count=self.truth.count)
-        assert first is not None, f"no ground truth from the simulator:\n{self.sim.log_tail()}\n" \
-                                  f"controller:\n{self.controller.log_tail()}"
+        assert first is not None, (
+            f"no ground truth from the simulator:\n{self.sim.log_tail()}\n"
+            f"controller:\n{self.controller.log_tail()}"
+        )
         assert self.client.wait_for_matched("/sim/ee_wrench", timeout=DISCOVERY_S)
         return self.sim
 
@@ -159,8 +170,10 @@ class Rig:
     def wait_until_time(self, t: float) -> None:
         budget = DISCOVERY_S + 1000.0 * max(t - self.now(), 0.0) / MIN_RATE
         msg = self.truth.wait_for(lambda m: _stamp(m) >= t, timeout=budget)
-        assert msg is not None, (f"sim time stuck at {self.now():.3f} s (waiting for {t:.3f} s)\n"
-                                 f"sim:\n{self.sim.log_tail()}\ncontroller:\n{self.controller.log_tail()}")
+        assert msg is not None, (
+            f"sim time stuck at {self.now():.3f} s (waiting for {t:.3f} s)\n"
+            f"sim:\n{self.sim.log_tail()}\ncontroller:\n{self.controller.log_tail()}"
+        )
 
     def run_for(self, duration: float) -> float:
         """Wait ``duration`` [s] of simulated time; returns the end time."""
@@ -177,22 +190,37 @@ class Rig:
         def ok(m) -> bool:
             return after_time is None or _stamp(m) >= after_time
 
-        msg = self.ctl_status.wait_for(ok, timeout=DISCOVERY_S, after_count=max(self.ctl_status.count - 1, 0))
+        msg = self.ctl_status.wait_for(
+            ok, timeout=DISCOVERY_S, after_count=max(self.ctl_status.count - 1, 0)
+        )
         assert msg is not None, f"no controller status:\n{self.controller.log_tail()}"
         return _values(msg)
 
     def check_loop_health(self) -> tuple[dict[str, str], dict[str, str]]:
         """Lockstep answered once per state, no torque clamped/rejected, no fallback."""
         t = self.now()
-        msg = self.sim_status.wait_for(lambda m: float(_values(m)["sim_time_s"]) >= t,
-                                       timeout=DISCOVERY_S, after_count=max(self.sim_status.count - 1, 0))
+        msg = self.sim_status.wait_for(
+            lambda m: float(_values(m)["sim_time_s"]) >= t,
+            timeout=DISCOVERY_S,
+            after_count=max(self.sim_status.count - 1, 0),
+        )
         assert msg is not None, f"no simulator status:\n{self.sim.log_tail()}"
         sim = _values(msg)
         ctl = self.controller_status()
-        assert int(sim["lockstep_timeouts"]) == 0, sim
+        # A timeout at t = 0 is the start-up race (the first states published before the
+        # controller's reader matched the new simulator); none may happen once the loop runs.
+        running = [
+            _values(m) for m in self.sim_status.snapshot() if float(_values(m)["sim_time_s"]) > 0.0
+        ]
+        assert running, "no simulator status while running"
+        assert int(sim["lockstep_timeouts"]) == int(running[0]["lockstep_timeouts"]), (
+            f"lockstep timeouts while running: {sim}\n{self.sim.log_tail()}"
+        )
         assert int(sim["lockstep_stale_answers"]) <= 2, sim  # start-up re-publish only
         assert int(sim["torque_clamped"]) == 0, f"a command exceeded TAU_MAX: {sim}"
-        assert int(sim["torque_rejected_length"]) == 0 and int(sim["torque_rejected_nonfinite"]) == 0, sim
+        assert (
+            int(sim["torque_rejected_length"]) == 0 and int(sim["torque_rejected_nonfinite"]) == 0
+        ), sim
         assert int(ctl["fallbacks"]) == 0, ctl
         assert float(ctl["max_torque_ratio"]) <= 1.0, ctl
         return sim, ctl
@@ -212,7 +240,9 @@ def rig():
         r.close()
 
 
-def _converge_and_check(r: Rig, target: np.ndarray, duration: float, *, pos_tol=5e-3, ang_tol_deg=2.0):
+def _converge_and_check(
+    r: Rig, target: np.ndarray, duration: float, *, pos_tol=5e-3, ang_tol_deg=2.0
+):
     r.set_law(linear_ds(target))
     t_end = r.run_for(duration)
     _, P = r.trajectory(t_end - 0.1, t_end + 1.0)
@@ -296,7 +326,8 @@ class TestOneStart:
         r.wait_until_time(t0 + 0.25)  # mid-motion
         trips_before = int(r.controller_status()["watchdog_trips"])
         t_last = r.kill_twist_publisher()
-        t, P = r.trajectory(t_last - 0.02, t_last + 0.01)
+        r.wait_until_time(t_last + 0.02)  # the ground truth of that moment has arrived
+        t, P = r.trajectory(t_last - 0.03, t_last)
         speed = np.linalg.norm(P[-1, :3] - P[0, :3]) / max(t[-1] - t[0], 1e-9)
         assert speed > 0.05, f"not mid-motion: {speed:.3f} m/s when the stream stopped"
         t_end = r.run_for(1.5)
@@ -313,13 +344,15 @@ class TestOneStart:
         r.check_loop_health()
 
 
-START_DELTAS = np.array([
-    [0.3, -0.2, 0.1, -0.3, 0.2, 0.3, -0.3],
-    [-0.4, 0.2, -0.2, 0.3, -0.3, -0.2, 0.4],
-    [0.6, 0.3, 0.0, 0.2, 0.0, -0.3, 0.0],
-    [-0.2, -0.3, 0.3, -0.4, 0.4, 0.4, -0.5],
-    [0.1, 0.4, -0.3, 0.5, -0.2, -0.4, 0.6],
-])
+START_DELTAS = np.array(
+    [
+        [0.3, -0.2, 0.1, -0.3, 0.2, 0.3, -0.3],
+        [-0.4, 0.2, -0.2, 0.3, -0.3, -0.2, 0.4],
+        [0.6, 0.3, 0.0, 0.2, 0.0, -0.3, 0.0],
+        [-0.2, -0.3, 0.3, -0.4, 0.4, 0.4, -0.5],
+        [0.1, 0.4, -0.3, 0.5, -0.2, -0.4, 0.6],
+    ]
+)
 TARGET = np.r_[0.45, 0.05, 0.35, _rot_z(20.0)]
 
 

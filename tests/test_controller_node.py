@@ -36,6 +36,8 @@ def test_parameter_file_mirrors_the_defaults():
         ({"watchdog_timeout": 0.0}, "watchdog_timeout"),
         ({"joint_names": ["a"] * 7}, "joint_names"),
         ({"hold_linear_stiffness": -1.0}, "hold_linear_stiffness"),
+        ({"joint_states_reliability": "sometimes"}, "joint_states_reliability"),
+        ({"lockstep_burst_s": -0.1}, "lockstep_burst_s"),
     ],
 )
 def test_validate_parameters_rejects(change, match):
@@ -57,6 +59,7 @@ pytest.importorskip("pinocchio")
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
@@ -74,6 +77,8 @@ class _Capture:
         self.tags: list[tuple[str, int, int]] = []
 
     def publish(self, msg) -> None:
+        if isinstance(msg, bytes):  # the node publishes pre-serialised CDR
+            msg = deserialize_message(msg, Float64MultiArray)
         self.data.append(np.array(msg.data))
         d = msg.layout.dim[0]
         self.tags.append((d.label, d.size, d.stride))
@@ -83,8 +88,9 @@ class _Capture:
 def node():
     ctx = Context()
     rclpy.init(context=ctx, domain_id=unique_domain_id())
-    n = make_controller_node_class()(context=ctx, parameter_overrides=[
-        Parameter("watchdog_timeout", value=0.05)])
+    n = make_controller_node_class()(
+        context=ctx, parameter_overrides=[Parameter("watchdog_timeout", value=0.05)]
+    )
     n._cmd_pub = _Capture()
     try:
         yield n
@@ -131,8 +137,9 @@ def test_parameter_sets_are_validated_and_applied(node):
     assert not bad.successful and "linear_damping" in bad.reason
     ro = node.set_parameters([Parameter("finger_position", value=0.01)])[0]
     assert not ro.successful and "read-only" in ro.reason
-    ok = node.set_parameters([Parameter("angular_damping", value=7.5),
-                              Parameter("torque_rate_limit", value=500.0)])[0]
+    ok = node.set_parameters(
+        [Parameter("angular_damping", value=7.5), Parameter("torque_rate_limit", value=500.0)]
+    )[0]
     assert ok.successful
     assert node.controller.gains.angular_damping == 7.5
     assert node.controller.gains.torque_rate_limit == 500.0
@@ -146,6 +153,21 @@ def test_idle_node_answers_with_gravity_and_the_stamp_tag(node, model):
     assert node._cmd_pub.tags[0] == ("stamp", 1, 234_000_000)
     assert node.mode == "waiting" and node.hold_pose is not None
     np.testing.assert_allclose(node.hold_pose[:3], model.tcp_pose(Q_HOME)[:3], atol=1e-12)
+
+
+def test_raw_and_message_callbacks_agree(node):
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q, dq = Q_HOME + rng.normal(scale=0.1, size=7), rng.normal(scale=0.1, size=7)
+        msg = joint_state(q, dq, t_ns=5_000_000)
+        node.controller.reset()
+        node._on_joint_state(msg)
+        node.controller.reset()
+        node._on_joint_state_raw(serialize_message(msg))
+        np.testing.assert_array_equal(node._cmd_pub.data[-1], node._cmd_pub.data[-2])
+        assert node._cmd_pub.tags[-1] == node._cmd_pub.tags[-2] == ("stamp", 0, 5_000_000)
+    node._on_joint_state_raw(b"\x00\x01\x00\x00\x01")  # undecodable: nothing to answer
+    assert len(node._cmd_pub.data) == 6
 
 
 def test_joints_are_matched_by_name(node):
@@ -186,9 +208,13 @@ def test_non_finite_torque_is_never_published(node, model, monkeypatch):
     q = Q_HOME + 0.05
     node._on_joint_state(joint_state(q))
     np.testing.assert_allclose(node._cmd_pub.data[-1], model.gravity(q), atol=1e-9)
-    monkeypatch.setattr(node.controller, "step_unchecked",
-                        lambda *a: type("C", (), {"torque": np.full(7, np.nan), "saturated": 0,
-                                                  "rate_limited": 0})())
+    monkeypatch.setattr(
+        node.controller,
+        "step_unchecked",
+        lambda *a: type(
+            "C", (), {"torque": np.full(7, np.nan), "saturated": 0, "rate_limited": 0}
+        )(),
+    )
     node._on_joint_state(joint_state(q))
     assert np.all(np.isfinite(node._cmd_pub.data[-1]))
     assert node.counts["fallbacks"] == 2
@@ -234,8 +260,16 @@ def test_status_message_reports_the_watchdog_and_limits(node):
     st = published[-1].status[0]
     assert st.name == "controller"
     keys = {kv.key for kv in st.values}
-    assert {"watchdog", "tick_time_us_p50", "tick_time_us_p99", "limit_hits", "fallbacks",
-            "rejected_twists", "watchdog_trips", "max_torque_ratio"} <= keys
+    assert {
+        "watchdog",
+        "tick_time_us_p50",
+        "tick_time_us_p99",
+        "limit_hits",
+        "fallbacks",
+        "rejected_twists",
+        "watchdog_trips",
+        "max_torque_ratio",
+    } <= keys
 
 
 # ---------------------------------------------------------------------------- over DDS
@@ -244,8 +278,12 @@ def test_status_message_reports_the_watchdog_and_limits(node):
 def test_process_answers_every_state_once_on_remapped_topics(model):
     dom = unique_domain_id()
     remaps = {"joint_states": "/robot/joint_states", "effort_controller/commands": "/robot/torque"}
-    with NodeProcess("emp_ros.controller_node", domain_id=dom, remaps=remaps,
-                     params={"status_period": 0.01}) as proc, TestClient(dom) as c:
+    with (
+        NodeProcess(
+            "emp_ros.controller_node", domain_id=dom, remaps=remaps, params={"status_period": 0.01}
+        ) as proc,
+        TestClient(dom) as c,
+    ):
         answers = c.subscribe("/robot/torque", Float64MultiArray, command_qos(10))
         poses = c.subscribe("/ee_pose", PoseStamped, sensor_qos(10))
         pub = c.publisher("/robot/joint_states", JointState, command_qos(10))
@@ -277,7 +315,9 @@ def test_process_answers_every_state_once_on_remapped_topics(model):
             assert np.all(np.abs(got.data) <= TAU_MAX)
         time.sleep(0.2)  # let any duplicate arrive before counting
         tags = [tag(m) for m in answers.snapshot() if tag(m) != 1_000_000]
-        assert sorted(tags) == [(k + 1) * 1_000_000 for k in range(1, n)], "each state answered exactly once"
+        assert sorted(tags) == [(k + 1) * 1_000_000 for k in range(1, n)], (
+            "each state answered exactly once"
+        )
         assert poses.wait_for(timeout=5.0) is not None
         last = poses.last
         stamp = last.header.stamp.sec * 10**9 + last.header.stamp.nanosec

@@ -13,6 +13,7 @@ from emp_core.impedance import (
     ImpedanceCommand,
     ImpedanceGains,
     PassiveDsImpedance,
+    _nullspace_torque,  # noqa: PLC2701 - hot-path twin of the public one
     damping_basis,
     ds_damping_matrix,
     joint_limit_torque,
@@ -21,7 +22,6 @@ from emp_core.impedance import (
     pose_error_wrench,
     saturate_torque,
 )
-from emp_core.impedance import _nullspace_torque  # noqa: PLC2701 - hot-path twin of the public one
 from emp_core.rotations import quaternion_from_rotvec
 
 LAM = np.array([120.0, 60.0, 30.0])
@@ -32,8 +32,14 @@ TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 
 
 def _gains(**kw) -> ImpedanceGains:
-    base = dict(linear_damping=LAM, angular_damping=5.0, posture=Q_HOME, q_lower=Q_LO, q_upper=Q_HI,
-                torque_limits=TAU_MAX)
+    base = dict(
+        linear_damping=LAM,
+        angular_damping=5.0,
+        posture=Q_HOME,
+        q_lower=Q_LO,
+        q_upper=Q_HI,
+        torque_limits=TAU_MAX,
+    )
     base.update(kw)
     return ImpedanceGains(**base)
 
@@ -44,9 +50,11 @@ def _random_spd(rng, n: int) -> np.ndarray:
 
 
 def test_core_module_imports_without_ros_or_pinocchio():
-    code = ("import sys; import emp_core.impedance; "
-            "bad = [m for m in ('rclpy', 'pinocchio', 'pybullet') if m in sys.modules]; "
-            "sys.exit(1 if bad else 0)")
+    code = (
+        "import sys; import emp_core.impedance; "
+        "bad = [m for m in ('rclpy', 'pinocchio', 'pybullet') if m in sys.modules]; "
+        "sys.exit(1 if bad else 0)"
+    )
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
 
@@ -88,7 +96,9 @@ def test_damping_is_continuous_in_f_including_the_threshold():
     speeds = np.linspace(0.0, 0.03, 3001)  # threshold 0.01 inside
     Ds = [ds_damping_matrix(s * direction, LAM, prev, speed_threshold=0.01)[0] for s in speeds]
     jumps = [np.abs(a - b).max() for a, b in zip(Ds[:-1], Ds[1:], strict=True)]
-    assert max(jumps) < 0.5, f"largest change of D between neighbouring speeds: {max(jumps):.3f} N s/m"
+    assert max(jumps) < 0.5, (
+        f"largest change of D between neighbouring speeds: {max(jumps):.3f} N s/m"
+    )
 
 
 def test_basis_turns_continuously_with_f():
@@ -129,7 +139,9 @@ def test_dynamically_consistent_projector_causes_no_task_acceleration():
         np.testing.assert_allclose(N @ N, N, atol=1e-9)
         np.testing.assert_allclose(N @ J.T, 0.0, atol=1e-9)  # task wrenches pass through N as 0
         tau0 = rng.normal(size=7)
-        np.testing.assert_allclose(_nullspace_torque(tau0, J, np.linalg.inv(M), 0.0), N @ tau0, atol=1e-9)
+        np.testing.assert_allclose(
+            _nullspace_torque(tau0, J, np.linalg.inv(M), 0.0), N @ tau0, atol=1e-9
+        )
 
 
 def test_pseudoinverse_projector():
@@ -168,7 +180,9 @@ def test_saturate_and_rate_limit():
 
 def test_joint_limit_torque_pushes_away_only_near_limits():
     q = Q_HOME.copy()
-    np.testing.assert_array_equal(joint_limit_torque(q, Q_LO, Q_HI, margin=0.1, stiffness=20.0), 0.0)
+    np.testing.assert_array_equal(
+        joint_limit_torque(q, Q_LO, Q_HI, margin=0.1, stiffness=20.0), 0.0
+    )
     q[0] = Q_LO[0] + 0.04  # 0.06 rad inside the lower band
     q[3] = Q_HI[3] - 0.02  # 0.08 rad inside the upper band
     tau = joint_limit_torque(q, Q_LO, Q_HI, margin=0.1, stiffness=20.0)
@@ -181,19 +195,44 @@ def test_joint_limit_torque_pushes_away_only_near_limits():
 
 def test_pose_error_wrench():
     q_ref = quaternion_from_rotvec([0.0, 0.0, 0.2])
-    w = pose_error_wrench([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.01, 0.0, 0.0], q_ref,
-                          linear_stiffness=300.0, angular_stiffness=10.0)
+    w = pose_error_wrench(
+        [0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [0.01, 0.0, 0.0],
+        q_ref,
+        linear_stiffness=300.0,
+        angular_stiffness=10.0,
+    )
     np.testing.assert_allclose(w, [3.0, 0.0, 0.0, 0.0, 0.0, 2.0], atol=1e-12)
-    w_neg = pose_error_wrench([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -1.0], [0.01, 0.0, 0.0], -q_ref,
-                              linear_stiffness=300.0, angular_stiffness=10.0)
+    w_neg = pose_error_wrench(
+        [0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, -1.0],
+        [0.01, 0.0, 0.0],
+        -q_ref,
+        linear_stiffness=300.0,
+        angular_stiffness=10.0,
+    )
     np.testing.assert_allclose(w_neg, w, atol=1e-12)  # quaternion sign does not matter
-    clipped = pose_error_wrench([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [1.0, 0.0, 0.0], q_ref,
-                                linear_stiffness=300.0, angular_stiffness=10.0, max_error=0.05,
-                                max_angle=0.1)
+    clipped = pose_error_wrench(
+        [0.0, 0.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [1.0, 0.0, 0.0],
+        q_ref,
+        linear_stiffness=300.0,
+        angular_stiffness=10.0,
+        max_error=0.05,
+        max_angle=0.1,
+    )
     np.testing.assert_allclose(clipped, [15.0, 0.0, 0.0, 0.0, 0.0, 1.0], atol=1e-12)
     with pytest.raises(InvalidInputError, match="unit quaternions"):
-        pose_error_wrench(np.zeros(3), [0, 0, 0, 2.0], np.zeros(3), q_ref, linear_stiffness=1.0,
-                          angular_stiffness=1.0)
+        pose_error_wrench(
+            np.zeros(3),
+            [0, 0, 0, 2.0],
+            np.zeros(3),
+            q_ref,
+            linear_stiffness=1.0,
+            angular_stiffness=1.0,
+        )
 
 
 # ---------------------------------------------------------------- gains
@@ -223,17 +262,27 @@ def _random_terms(rng):
     J = rng.normal(size=(6, 7)) * 0.3
     M = _random_spd(rng, 7) * 0.1
     return dict(
-        q=Q_HOME + rng.normal(scale=0.2, size=7), dq=rng.normal(scale=0.3, size=7),
-        position=rng.normal(size=3) * 0.3, quaternion=quaternion_from_rotvec(rng.normal(size=3) * 0.5),
-        jacobian=J, mass_inverse=np.linalg.inv(M), nonlinear=rng.normal(size=7),
+        q=Q_HOME + rng.normal(scale=0.2, size=7),
+        dq=rng.normal(scale=0.3, size=7),
+        position=rng.normal(size=3) * 0.3,
+        quaternion=quaternion_from_rotvec(rng.normal(size=3) * 0.5),
+        jacobian=J,
+        mass_inverse=np.linalg.inv(M),
+        nonlinear=rng.normal(size=7),
         gravity=rng.normal(size=7) * 5,
     )
 
 
 def test_controller_wrench_is_the_passive_ds_law():
     rng = np.random.default_rng(4)
-    ctl = PassiveDsImpedance(_gains(nullspace_stiffness=0.0, nullspace_damping=0.0,
-                                    joint_limit_stiffness=0.0, torque_rate_limit=1e9))
+    ctl = PassiveDsImpedance(
+        _gains(
+            nullspace_stiffness=0.0,
+            nullspace_damping=0.0,
+            joint_limit_stiffness=0.0,
+            torque_rate_limit=1e9,
+        )
+    )
     for _ in range(20):
         t = _random_terms(rng)
         twist_des = rng.normal(size=6) * 0.2
@@ -268,6 +317,12 @@ def test_hold_spring_pulls_back_to_the_latched_pose():
     hold = np.concatenate([t["position"] + [0.01, 0.0, 0.0], t["quaternion"]])
     cmd = ctl.step(**t, desired_twist=np.zeros(6), hold_pose=hold)
     np.testing.assert_allclose(cmd.wrench, [3.0, 0, 0, 0, 0, 0], atol=1e-9)  # 300 N/m * 1 cm
+    # moving: the brake hold_damping (isotropic) replaces the DS damping
+    t["dq"] = np.linalg.lstsq(t["jacobian"], np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0]), rcond=None)[
+        0
+    ]
+    cmd = ctl.step(**t, desired_twist=np.zeros(6), hold_pose=hold)
+    np.testing.assert_allclose(cmd.wrench, [3.0 - 300.0 * 0.1, 0, 0, 0, 0, 0], atol=1e-6)
 
 
 def test_controller_rate_and_magnitude_limits_and_counts():
@@ -295,12 +350,19 @@ def test_controller_joint_limit_term_matches_the_public_function():
     ctl_on = PassiveDsImpedance(_gains(torque_rate_limit=1e9))
     ctl_off = PassiveDsImpedance(_gains(torque_rate_limit=1e9, joint_limit_stiffness=0.0))
     t = _random_terms(rng)
-    t["q"] = Q_LO + np.array([0.02, 0.5, 0.5, 0.5, 0.5, 0.5, 0.05])  # joints 1 and 7 near the lower limit
+    t["q"] = Q_LO + np.array(
+        [0.02, 0.5, 0.5, 0.5, 0.5, 0.5, 0.05]
+    )  # joints 1 and 7 near the lower limit
     t["gravity"] = np.zeros(7)
     t["nonlinear"] = np.zeros(7)
     t["dq"] = np.zeros(7)
-    d = ctl_on.step(**t, desired_twist=np.zeros(6)).torque - ctl_off.step(**t, desired_twist=np.zeros(6)).torque
-    np.testing.assert_allclose(d, joint_limit_torque(t["q"], Q_LO, Q_HI, margin=0.1, stiffness=20.0), atol=1e-9)
+    d = (
+        ctl_on.step(**t, desired_twist=np.zeros(6)).torque
+        - ctl_off.step(**t, desired_twist=np.zeros(6)).torque
+    )
+    np.testing.assert_allclose(
+        d, joint_limit_torque(t["q"], Q_LO, Q_HI, margin=0.1, stiffness=20.0), atol=1e-9
+    )
     assert d[0] > 0 and d[6] > 0 and np.count_nonzero(np.abs(d) > 1e-12) == 2
 
 

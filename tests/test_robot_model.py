@@ -23,13 +23,22 @@ def model() -> RobotModel:
 def bullet():
     pb = pytest.importorskip("pybullet")
     c = pb.connect(pb.DIRECT)
-    rid = pb.loadURDF(str(default_urdf_path()), useFixedBase=True, flags=pb.URDF_USE_INERTIA_FROM_FILE,
-                      physicsClientId=c)
+    rid = pb.loadURDF(
+        str(default_urdf_path()),
+        useFixedBase=True,
+        flags=pb.URDF_USE_INERTIA_FROM_FILE,
+        physicsClientId=c,
+    )
     pb.setGravity(0.0, 0.0, -9.81, physicsClientId=c)
-    dof = [j for j in range(pb.getNumJoints(rid, physicsClientId=c))
-           if pb.getJointInfo(rid, j, physicsClientId=c)[2] != pb.JOINT_FIXED]
-    links = {pb.getJointInfo(rid, j, physicsClientId=c)[12].decode(): j
-             for j in range(pb.getNumJoints(rid, physicsClientId=c))}
+    dof = [
+        j
+        for j in range(pb.getNumJoints(rid, physicsClientId=c))
+        if pb.getJointInfo(rid, j, physicsClientId=c)[2] != pb.JOINT_FIXED
+    ]
+    links = {
+        pb.getJointInfo(rid, j, physicsClientId=c)[12].decode(): j
+        for j in range(pb.getNumJoints(rid, physicsClientId=c))
+    }
     yield pb, c, rid, dof, links["panda_hand_tcp"]
     pb.disconnect(physicsClientId=c)
 
@@ -54,10 +63,15 @@ def test_fk_reproduces_recorded_fr3_poses(model, datasets_dir):
             ee2base = f[name]["O_T_EE"][:].reshape(-1, 4, 4).transpose(0, 2, 1)  # column-major
             fk = np.array([model.tcp2base(qi) for qi in q])
             pos_err = np.linalg.norm(fk[:, :3, 3] - ee2base[:, :3, 3], axis=1)
-            ang_err = quaternion_distance(quaternion_from_matrix(fk[:, :3, :3]),
-                                          quaternion_from_matrix(ee2base[:, :3, :3]))
-            assert pos_err.max() < 1e-3, f"{name}: max FK position error {pos_err.max() * 1e3:.3f} mm"
-            assert np.degrees(ang_err.max()) < 0.5, f"{name}: max FK angle error {np.degrees(ang_err.max()):.3f} deg"
+            ang_err = quaternion_distance(
+                quaternion_from_matrix(fk[:, :3, :3]), quaternion_from_matrix(ee2base[:, :3, :3])
+            )
+            assert pos_err.max() < 1e-3, (
+                f"{name}: max FK position error {pos_err.max() * 1e3:.3f} mm"
+            )
+            assert np.degrees(ang_err.max()) < 0.5, (
+                f"{name}: max FK angle error {np.degrees(ang_err.max()):.3f} deg"
+            )
 
 
 def test_gravity_consistent_with_recorded_torques(model, datasets_dir):
@@ -85,9 +99,16 @@ def test_inverse_dynamics_and_fk_match_pybullet(model, bullet):
     pb, c, rid, dof, tcp_link = bullet
     for q, dq, ddq in _random_states(model, 10, seed=0):
         fingers = [FINGER, FINGER]
-        tau_pb = pb.calculateInverseDynamics(rid, q.tolist() + fingers, dq.tolist() + [0.0, 0.0],
-                                             ddq.tolist() + [0.0, 0.0], physicsClientId=c)
-        np.testing.assert_allclose(model.inverse_dynamics(q, dq, ddq), tau_pb[:7], atol=1e-8, rtol=0)
+        tau_pb = pb.calculateInverseDynamics(
+            rid,
+            q.tolist() + fingers,
+            dq.tolist() + [0.0, 0.0],
+            ddq.tolist() + [0.0, 0.0],
+            physicsClientId=c,
+        )
+        np.testing.assert_allclose(
+            model.inverse_dynamics(q, dq, ddq), tau_pb[:7], atol=1e-8, rtol=0
+        )
         for j, v in zip(dof, q.tolist() + fingers, strict=True):
             pb.resetJointState(rid, j, v, 0.0, physicsClientId=c)
         ls = pb.getLinkState(rid, tcp_link, computeForwardKinematics=True, physicsClientId=c)
@@ -109,7 +130,9 @@ def test_jacobian_matches_finite_differences(model):
             Tp, Tm = model.tcp2base(q + dq), model.tcp2base(q - dq)
             num[:3, i] = (Tp[:3, 3] - Tm[:3, 3]) / (2 * h)
             # angular velocity in the base frame: rotvec(R(q+h) R(q-h)^T) / 2h
-            num[3:, i] = rotvec_from_quaternion(quaternion_from_matrix(Tp[:3, :3] @ Tm[:3, :3].T)) / (2 * h)
+            num[3:, i] = rotvec_from_quaternion(
+                quaternion_from_matrix(Tp[:3, :3] @ Tm[:3, :3].T)
+            ) / (2 * h)
         np.testing.assert_allclose(J, num, atol=1e-6)
         assert T0.shape == (4, 4)
 
@@ -178,3 +201,27 @@ def test_input_checks(model, tmp_path):
         RobotModel(tmp_path / "missing.urdf")
     with pytest.raises(InvalidInputError, match="no frame"):
         RobotModel(tcp_frame="not_a_frame")
+
+
+def test_hot_path_quaternion_matches_the_checked_conversion(model):
+    """terms_unchecked's Shepperd branch choice is right for every rotation (random + edges)."""
+    rng = np.random.default_rng(5)
+    qs = list(rng.uniform(model.q_lower, model.q_upper, size=(200, 7)))
+    for q in qs:
+        t = model.terms_unchecked(np.asarray(q, dtype=float), np.zeros(7))
+        ref = quaternion_from_matrix(model.tcp2base(q)[:3, :3])
+        np.testing.assert_allclose(t.tcp_quaternion, ref, atol=1e-12)
+        assert t.tcp_quaternion[3] >= 0.0
+    from emp_ros.robot_model import _quaternion_from_rotation  # noqa: PLC0415
+
+    for R in (
+        np.eye(3),
+        np.diag([1.0, -1.0, -1.0]),
+        np.diag([-1.0, 1.0, -1.0]),
+        np.diag([-1.0, -1.0, 1.0]),
+    ):
+        np.testing.assert_allclose(
+            np.abs(_quaternion_from_rotation(R.tolist())),
+            np.abs(quaternion_from_matrix(R)),
+            atol=1e-12,
+        )

@@ -1,0 +1,234 @@
+"""Hand-rolled CDR codecs for the messages of the 1 kHz torque loop (ROS-free).
+
+rclpy turns every message into Python objects field by field: on a 2-core machine that costs
+~15-45 us for a JointState and ~10-20 us per published PoseStamped, more than the controller's
+whole computation. The controller therefore subscribes to ``joint_states`` with ``raw=True`` and
+publishes pre-serialised bytes (``Publisher.publish(bytes)``), using these codecs.
+
+Format: the ROS 2 default wire format, XCDR1 little endian: a 4-byte encapsulation header
+``00 01 00 00``, then the fields in declaration order, each primitive aligned to its size
+relative to the end of that header; strings are ``uint32`` length (including the NUL) + bytes +
+NUL; sequences are a ``uint32`` count + elements. ``tests/test_cdr.py`` checks every codec
+against ``rclpy.serialization`` (byte for byte where rclpy's own buffers are not padded).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from emp_core.exceptions import InvalidInputError
+
+__all__ = [
+    "RawJointState",
+    "parse_joint_state",
+    "JointStateParser",
+    "Float64ArrayEncoder",
+    "PoseStampedEncoder",
+    "TwistStampedEncoder",
+]
+
+_HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+def _align(pos: int, n: int) -> int:
+    """Next position aligned to ``n`` bytes relative to the end of the encapsulation header."""
+    return pos + (-(pos - 4)) % n
+
+
+def _string(s: str) -> bytes:
+    b = s.encode() + b"\x00"
+    return _U32.pack(len(b)) + b
+
+
+@dataclass(frozen=True)
+class RawJointState:
+    """The fields of a sensor_msgs/JointState that the controller uses.
+
+    Attributes
+    ----------
+    sec, nanosec : int
+        ``header.stamp``.
+    names : tuple of str
+        Joint names. :class:`JointStateParser` returns the *same* tuple object while the names
+        do not change, so ``names is previous_names`` is a valid cheap test.
+    position, velocity, effort : ndarray, shape (n,)
+        Copies (never views into the message buffer) [rad], [rad/s], [N m]; possibly empty.
+    """
+
+    sec: int
+    nanosec: int
+    names: tuple[str, ...]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    effort: NDArray[np.float64]
+
+
+def _scan(raw: bytes):
+    """Full parse: (sec, nanosec, names, name spans, [(offset, count)] of the 3 arrays)."""
+    if raw[:2] != _HEADER[:2]:
+        raise InvalidInputError(f"unsupported CDR encapsulation {raw[:4].hex()}")
+    sec, nanosec = _STAMP.unpack_from(raw, 4)
+    (n_frame,) = _U32.unpack_from(raw, 12)
+    pos = _align(16 + n_frame, 4)
+    (count,) = _U32.unpack_from(raw, pos)
+    pos += 4
+    names, spans = [], []
+    for _ in range(count):
+        pos = _align(pos, 4)
+        (n,) = _U32.unpack_from(raw, pos)
+        if n < 1 or pos + 4 + n > len(raw):
+            raise InvalidInputError(f"bad string length {n} at byte {pos} of a JointState")
+        names.append(bytes(raw[pos + 4 : pos + 3 + n]).decode())
+        spans.append((pos, pos + 4 + n))  # length prefix .. NUL (padding excluded: not zeroed)
+        pos += 4 + n
+    arrays = []
+    for _ in range(3):
+        pos = _align(pos, 4)
+        (n,) = _U32.unpack_from(raw, pos)
+        pos += 4
+        if n:
+            pos = _align(pos, 8)
+        if pos + 8 * n > len(raw):
+            raise InvalidInputError(
+                f"truncated JointState: {n} doubles at byte {pos} of {len(raw)}"
+            )
+        arrays.append((pos, n))
+        pos += 8 * n
+    return sec, nanosec, tuple(names), tuple(spans), tuple(arrays)
+
+
+def _arrays(raw: bytes, layout) -> list[NDArray[np.float64]]:
+    return [
+        np.frombuffer(raw, dtype="<f8", count=n, offset=off).copy() if n else np.empty(0)
+        for off, n in layout
+    ]
+
+
+def parse_joint_state(raw: bytes) -> RawJointState:
+    """Decode a CDR-serialised sensor_msgs/JointState.
+
+    Raises
+    ------
+    InvalidInputError
+        Not little-endian CDR, or truncated / inconsistent lengths.
+    """
+    try:
+        sec, nanosec, names, _, layout = _scan(raw)
+    except struct.error as exc:
+        raise InvalidInputError(f"truncated JointState ({len(raw)} bytes): {exc}") from exc
+    p, v, e = _arrays(raw, layout)
+    return RawJointState(sec, nanosec, names, p, v, e)
+
+
+class JointStateParser:
+    """:func:`parse_joint_state` with a fast path for a stream whose layout does not change.
+
+    The byte layout of a JointState depends only on the message length, the frame id length and
+    the names. When those match the previous message (the name strings are compared on the raw
+    bytes, padding excluded), the arrays are read at the cached offsets.
+    """
+
+    def __init__(self) -> None:
+        self._len = -1
+        self._n_frame = -1
+        self._spans: tuple[tuple[int, int], ...] = ()
+        self._key = b""
+        self._names: tuple[str, ...] = ()
+        self._layout: tuple[tuple[int, int], ...] = ()
+
+    def parse(self, raw: bytes) -> RawJointState:
+        """Decode one message (see :func:`parse_joint_state`)."""
+        if len(raw) == self._len and raw[:2] == _HEADER[:2]:
+            sec, nanosec = _STAMP.unpack_from(raw, 4)
+            (n_frame,) = _U32.unpack_from(raw, 12)
+            if (
+                n_frame == self._n_frame
+                and b"".join([raw[a:b] for a, b in self._spans]) == self._key
+            ):
+                p, v, e = _arrays(raw, self._layout)
+                return RawJointState(sec, nanosec, self._names, p, v, e)
+        try:
+            sec, nanosec, names, spans, layout = _scan(raw)
+        except struct.error as exc:
+            raise InvalidInputError(f"truncated JointState ({len(raw)} bytes): {exc}") from exc
+        self._len = len(raw)
+        (self._n_frame,) = _U32.unpack_from(raw, 12)
+        self._spans = spans
+        self._key = b"".join([raw[a:b] for a, b in spans])
+        self._names = names
+        self._layout = layout
+        p, v, e = _arrays(raw, layout)
+        return RawJointState(sec, nanosec, names, p, v, e)
+
+
+class Float64ArrayEncoder:
+    """std_msgs/Float64MultiArray with a one-dimension layout whose ``label`` tags it.
+
+    ``encode(data, size, stride)`` fills ``layout.dim[0].size/stride`` (the lockstep answer tag
+    ``label="stamp"``: size = sec, stride = nanosec) and ``data`` (n doubles).
+    """
+
+    def __init__(self, n: int, label: str = "stamp") -> None:
+        head = bytearray(_HEADER)
+        head += _U32.pack(1) + _string(label)
+        head += b"\x00" * ((-(len(head) - 4)) % 4)
+        self._dims_at = len(head)
+        head += b"\x00" * 12  # size, stride, data_offset (0)
+        head += b"\x00" * ((-(len(head) - 4)) % 4)
+        head += _U32.pack(n)
+        head += b"\x00" * ((-(len(head) - 4)) % 8)
+        self._data_at = len(head)
+        self._buf = bytearray(head + b"\x00" * (8 * n))
+        self._n = n
+        self._dims = struct.Struct("<II")
+        self._doubles = struct.Struct(f"<{n}d")
+
+    def encode(self, data: NDArray[np.float64], size: int, stride: int) -> bytes:
+        """Serialised message (new bytes object) for ``data`` (n,) and the tag."""
+        buf = self._buf
+        self._dims.pack_into(buf, self._dims_at, size, stride)
+        buf[self._data_at :] = data.astype("<f8", copy=False).tobytes()
+        return bytes(buf)
+
+
+class _StampedEncoder:
+    """Header (stamp, frame_id) + ``n`` doubles: PoseStamped (7) and TwistStamped (6)."""
+
+    def __init__(self, frame_id: str, n: int) -> None:
+        head = bytearray(_HEADER) + b"\x00" * 8 + _string(frame_id)
+        head += b"\x00" * ((-(len(head) - 4)) % 8)
+        self._data_at = len(head)
+        self._buf = bytearray(head + b"\x00" * (8 * n))
+        self.frame_id = frame_id
+
+    def encode(self, sec: int, nanosec: int, values: NDArray[np.float64]) -> bytes:
+        buf = self._buf
+        _STAMP.pack_into(buf, 4, sec, nanosec)
+        buf[self._data_at :] = values.astype("<f8", copy=False).tobytes()
+        return bytes(buf)
+
+
+class PoseStampedEncoder(_StampedEncoder):
+    """geometry_msgs/PoseStamped: ``encode(sec, nanosec, pose)``.
+
+    pose (7,) = (x, y, z, qx, qy, qz, qw) [m].
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        super().__init__(frame_id, 7)
+
+
+class TwistStampedEncoder(_StampedEncoder):
+    """geometry_msgs/TwistStamped: ``encode(sec, nanosec, twist)``.
+
+    twist (6,) = (v [m/s], w [rad/s]).
+    """
+
+    def __init__(self, frame_id: str) -> None:
+        super().__init__(frame_id, 6)
