@@ -27,8 +27,9 @@ Zeta phi_b ||^2`` (``Zeta`` the (N, K d) matrix of ``gamma_ik (T x_i)``): a quad
 
 Solver
 ------
-A dense primal-dual interior-point method (Mehrotra predictor-corrector; HKM direction
-for the K d x d semidefinite blocks ``-(eps/2) diag(1/lam) - sym(B_k)``, Nesterov-Todd
+A dense primal-dual interior-point method (predictor-corrector with Mehrotra's
+second-order correction, the centring parameter set from the previous step length; HKM
+direction for the K d x d semidefinite blocks ``-(eps/2) diag(1/lam) - sym(B_k)``, Nesterov-Todd
 scaling for the K second-order cones ``(max_norm, vec B_k)``), started from the strictly
 feasible ``B_k = -tau I`` (or from a blend of the warm start ``A0`` with it). Each iteration
 forms the Schur complement (the constant Hessian plus block-diagonal cone terms),
@@ -237,21 +238,6 @@ def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
     return float(np.min(q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)))
 
 
-def _min_eig_lower_bound(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
-    """Lower bound of the smallest eigenvalue of ``M^{-1} dM`` over the stack.
-
-    Laguerre-Samuelson: eigenvalues with mean m and sum of squares s2 are all
-    ``>= m - sqrt((d - 1)/d (s2 - d m^2))``; here ``s2 = tr(A^2)`` (A is similar to a
-    symmetric matrix).
-    """
-    A = Minv @ dM
-    B, d = A.shape[0], A.shape[1]
-    f = A.reshape(B, d * d)
-    m = (f[:, :: d + 1]).sum(axis=1) / d
-    s2 = np.sum(A * A.transpose(0, 2, 1), axis=(1, 2))
-    return float(np.min(m - np.sqrt(np.maximum((d - 1.0) / d * (s2 - d * m * m), 0.0))))
-
-
 # --------------------------------------------------------------------------- problem
 
 
@@ -360,11 +346,14 @@ def _solve_ipm(
     z_ = np.zeros((K, d2 + 1))
     z_[:, 0] = 1.0
     ds_ = np.zeros((K, d2 + 1))
+    Sch = np.empty((n, n))
+    Sch4 = Sch.reshape(K, d2, K, d2)
     nu = float(K * d + K)
     gap = np.inf
     fval = pb.objective(phi)
     qmax = 1.0 + float(np.abs(q).max())
     n_iter = 0
+    a_prev = 1.0
     for it in range(_MAX_ITER):
         n_iter = it
         SZi = _inv_sym(np.concatenate((S, Z)))
@@ -401,8 +390,8 @@ def _solve_ipm(
         w1 = w[:, 1:]
         Hb += (2.0 * ieta[:, :, None] ** 2) * (w1[:, :, None] * w1[:, None, :])
         Hb[:, diag, diag] += ieta**2
-        Sch = H.copy()
-        Sch.reshape(K, d2, K, d2)[ar, :, ar, :] += Hb
+        np.copyto(Sch, H)  # preallocated buffer (potrf factorises it in place)
+        Sch4[ar, :, ar, :] += Hb
         # Sch is symmetric: its transpose is the same matrix in Fortran order (no copy)
         cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
         if info != 0:
@@ -410,8 +399,8 @@ def _solve_ipm(
             # retry with a tiny diagonal regularisation
             if gap <= 1e-2 * fval + 1e-9 and rmax <= 1e-4 * qmax:
                 break
-            Sch = H.copy()
-            Sch.reshape(K, d2, K, d2)[ar, :, ar, :] += Hb
+            np.copyto(Sch, H)
+            Sch4[ar, :, ar, :] += Hb
             Sch[np.diag_indices(n)] += 1e-12 * float(np.max(np.abs(np.diagonal(Sch))))
             cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
             if info != 0:
@@ -420,7 +409,6 @@ def _solve_ipm(
                 )
         Zt = -Z
         rc = -lol
-        alpha = 0.0
         for corrector in (False, True):
             # xi solves lam o xi = rc (Jordan algebra)
             xi0 = ((lam * rc) @ jv) / lJl
@@ -435,27 +423,21 @@ def _solve_ipm(
             ds_[:, 1:] = dphi.reshape(K, d2)
             wds = _nt_apply(ieta, u, ds_, jv)
             dz_ = wxi - _nt_apply(ieta, u, wds, jv)
-            # predictor: a cheap lower bound of the PSD step (only sets sigma); corrector: exact
-            dSZ = np.concatenate((dS, dZ))
-            lmin = _min_gen_eig(SZi, dSZ) if corrector else _min_eig_lower_bound(SZi, dSZ)
-            mx = max(
-                -lmin,
-                _soc_step(np.concatenate((s_, z_)), np.concatenate((ds_, dz_)), jv),
-            )
-            alpha = 1.0 / mx if mx > 0.0 else np.inf
             if not corrector:
-                alpha = min(1.0, alpha)
-                gap_aff = float(
-                    np.vdot(Z + alpha * dZ, S + alpha * dS)
-                    + np.vdot(s_ + alpha * ds_, z_ + alpha * dz_)
-                )
-                smu = (gap_aff / gap) ** 3 * mu
+                # centring: sigma from the previous step length (instead of Mehrotra's
+                # affine step, which costs a step-length evaluation for the same iterations)
+                smu = (0.1 if a_prev > 0.5 else (0.3 if a_prev > 0.1 else 0.6)) * mu
                 Cm = dZ @ dS @ Si
                 Zt = smu * Si - Z - 0.5 * (Cm + Cm.transpose(0, 2, 1))
                 rc = rc - circ(wds, _nt_apply(etac, v, dz_, jv))
                 rc[:, 0] += smu
             else:
-                alpha = min(1.0, 0.99 * alpha)
+                mx = max(
+                    -_min_gen_eig(SZi, np.concatenate((dS, dZ))),
+                    _soc_step(np.concatenate((s_, z_)), np.concatenate((ds_, dz_)), jv),
+                )
+                alpha = min(1.0, 0.99 / mx) if mx > 0.0 else 1.0
+        a_prev = alpha
         phi = phi + alpha * dphi
         S = C_up - sym_of(phi)  # primal slacks recomputed from phi (no drift)
         s_[:, 1:] = phi.reshape(K, d2)
