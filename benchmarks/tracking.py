@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -310,20 +311,28 @@ def rate_trials(config: TagConfig, n: int, seed: int) -> dict:
             r1.append(t1 - t0)
             r2.append(t2 - t1)
             frames.append(img)
-        td, tt = [], []
-        for k, img in enumerate(frames):
-            t0 = time.perf_counter()
-            det_only.detect(img)
-            t1 = time.perf_counter()
-            tracker.process(img, camera, stamp=0.033 * (k + 1))
-            t2 = time.perf_counter()
-            td.append(t1 - t0)
-            tt.append(t2 - t1)
-        return {"frames": n, "detect_ms_mean": 1e3 * float(np.mean(td)), "detect_ms_max": 1e3 * float(np.max(td)),
+        td, tt, cd, ct = [], [], [], []
+        load = os.getloadavg()[0]
+        for rep in range(3):
+            for k, img in enumerate(frames):
+                t0, c0 = time.perf_counter(), time.process_time()
+                det_only.detect(img)
+                t1, c1 = time.perf_counter(), time.process_time()
+                tracker.process(img, camera, stamp=0.033 * (k + 1) + 100.0 * rep)
+                t2, c2 = time.perf_counter(), time.process_time()
+                td.append(t1 - t0)
+                tt.append(t2 - t1)
+                cd.append(c1 - c0)
+                ct.append(c2 - c1)
+        return {"frames": 3 * n, "detect_ms_mean": 1e3 * float(np.mean(td)), "detect_ms_max": 1e3 * float(np.max(td)),
                 "detect_hz": 1.0 / float(np.mean(td)), "tracker_ms_mean": 1e3 * float(np.mean(tt)),
                 "tracker_ms_max": 1e3 * float(np.max(tt)), "tracker_hz": 1.0 / float(np.mean(tt)),
+                "detect_cpu_ms_mean": 1e3 * float(np.mean(cd)), "tracker_cpu_ms_mean": 1e3 * float(np.mean(ct)),
+                "load_average_1min": load, "cpu_count": os.cpu_count(),
                 "render_ms_ss1": 1e3 * float(np.mean(r1)), "render_ms_ss2": 1e3 * float(np.mean(r2)),
-                "note": "scene of tagged boxes only (no robot); the sim's robot adds rendering time"}
+                "note": "scene of tagged boxes + table (no robot); the sim's robot adds rendering time. "
+                        "Wall times include waiting for the CPU when the machine is loaded; cpu_ms is "
+                        "this process's CPU time (all threads)."}
     finally:
         scene.close()
 
@@ -335,7 +344,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--supersample", type=int, default=2)
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/tracking.json"))
+    ap.add_argument("--parts", default="accuracy,bad,base,rate",
+                    help="comma-separated subset of accuracy, bad, base, rate")
     args = ap.parse_args(argv)
+    parts = set(args.parts.split(","))
     from emp_perception.bodies import default_tag_config_path
 
     config = load_tag_config(args.config or default_tag_config_path())
@@ -343,43 +355,52 @@ def main(argv: list[str] | None = None) -> int:
                      "camera": "640x480, fx = fy = 615 px", "distance_m": [0.5, 1.0]}
     scene = TagScene(config, bodies=("book", "rack", "demo_gripper"))
     try:
-        acc = {}
-        for name in ("book", "rack", "demo_gripper"):
-            for ss in sorted({args.supersample, 1}):
-                rows = accuracy_trials(scene, name, args.poses, args.seed, supersample=ss)
-                acc[f"{name} (supersample {ss})"] = _summary(rows)
-        results["accuracy_camera_frame"] = acc
-        bad = {}
-        for label, deg in (("motion blur 6 px", {"blur_px": 6.0, "blur_angle_deg": 30.0}),
-                           ("motion blur 12 px", {"blur_px": 12.0, "blur_angle_deg": 30.0}),
-                           ("dark (gain 0.15) + noise 3", {"gain": 0.15, "noise_std": 3.0}),
-                           ("dark (gain 0.08) + noise 4", {"gain": 0.08, "noise_std": 4.0})):
-            rows = []
-            for name in ("book", "rack"):
-                rows += accuracy_trials(scene, name, max(10, args.poses // 4), args.seed + 1,
-                                        supersample=args.supersample, degrade=deg)
-            bad[label] = _summary(rows)
-        results["bad_input"] = bad
+        if "accuracy" in parts:
+            acc = {}
+            for name in ("book", "rack", "demo_gripper"):
+                for ss in sorted({args.supersample, 1}):
+                    rows = accuracy_trials(scene, name, args.poses, args.seed, supersample=ss)
+                    acc[f"{name} (supersample {ss})"] = _summary(rows)
+            results["accuracy_camera_frame"] = acc
+        if "bad" in parts:
+            bad = {}
+            for label, deg in (("motion blur 6 px", {"blur_px": 6.0, "blur_angle_deg": 30.0}),
+                               ("motion blur 12 px", {"blur_px": 12.0, "blur_angle_deg": 30.0}),
+                               ("dark (gain 0.15) + noise 3", {"gain": 0.15, "noise_std": 3.0}),
+                               ("dark (gain 0.08) + noise 4", {"gain": 0.08, "noise_std": 4.0})):
+                rows = []
+                for name in ("book", "rack"):
+                    rows += accuracy_trials(scene, name, max(10, args.poses // 4), args.seed + 1,
+                                            supersample=args.supersample, degrade=deg)
+                bad[label] = _summary(rows)
+            results["bad_input"] = bad
     finally:
         scene.close()
-    results["base_frame_via_reference"] = base_frame_trials(config, max(10, args.poses // 4), args.seed,
-                                                            supersample=args.supersample)
-    results["rate"] = rate_trials(config, 30, args.seed)
+    if "base" in parts:
+        results["base_frame_via_reference"] = base_frame_trials(config, max(10, args.poses // 4), args.seed,
+                                                                supersample=args.supersample)
+    if "rate" in parts:
+        results["rate"] = rate_trials(config, 30, args.seed)
 
     print(f"Accuracy, camera frame, {args.poses} random poses at 0.5-1.0 m (640x480, f = 615 px)")
     print(f"{'body':34s} {'posed':>7s} {'mean mm':>8s} {'max mm':>8s} {'mean deg':>9s} {'max deg':>8s}  no pose")
-    for k, v in {**results["accuracy_camera_frame"], **results["bad_input"]}.items():
+    for k, v in {**results.get("accuracy_camera_frame", {}), **results.get("bad_input", {})}.items():
         if "pos_mean_mm" in v:
             print(f"{k:34s} {v['with_pose']:3d}/{v['trials']:<3d} {v['pos_mean_mm']:8.2f} {v['pos_max_mm']:8.2f} "
                   f"{v['rot_mean_deg']:9.2f} {v['rot_max_deg']:8.2f}  {v['no_pose_reasons']}")
         else:
             print(f"{k:34s} {v['with_pose']:3d}/{v['trials']:<3d} {'-':>8s} {'-':>8s} {'-':>9s} {'-':>8s}  "
                   f"{v['no_pose_reasons']}")
-    print("Base frame via the reference cube (book_placing camera):", json.dumps(results["base_frame_via_reference"]))
-    r = results["rate"]
-    print(f"Rate: detection {r['detect_ms_mean']:.1f} ms ({r['detect_hz']:.0f} Hz), full tracker "
-          f"{r['tracker_ms_mean']:.1f} ms ({r['tracker_hz']:.0f} Hz, max {r['tracker_ms_max']:.1f} ms); "
-          f"rendering {r['render_ms_ss1']:.0f} ms (supersample 1), {r['render_ms_ss2']:.0f} ms (supersample 2)")
+    if "base_frame_via_reference" in results:
+        print("Base frame via the reference cube (book_placing camera):",
+              json.dumps(results["base_frame_via_reference"]))
+    if "rate" in results:
+        r = results["rate"]
+        print(f"Rate (load average {r['load_average_1min']:.1f} on {r['cpu_count']} cores): detection "
+              f"{r['detect_ms_mean']:.1f} ms wall / {r['detect_cpu_ms_mean']:.1f} ms CPU ({r['detect_hz']:.0f} Hz); "
+              f"full tracker {r['tracker_ms_mean']:.1f} ms wall / {r['tracker_cpu_ms_mean']:.1f} ms CPU "
+              f"({r['tracker_hz']:.0f} Hz, max {r['tracker_ms_max']:.1f} ms); rendering {r['render_ms_ss1']:.0f} ms "
+              f"(supersample 1), {r['render_ms_ss2']:.0f} ms (supersample 2)")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")

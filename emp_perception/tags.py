@@ -232,70 +232,70 @@ def refine_corners_edges(gray: NDArray[np.float32], corners: npt.ArrayLike, *, s
         return None
     t = (b - a) / L[:, None]
     n = np.column_stack([-t[:, 1], t[:, 0]])
-    r = np.clip(0.75 * L / 8.0, 1.0, 3.0)
-    n_off = int(np.ceil(np.max(r) / step_px))
+    r = float(np.clip(0.75 * np.min(L) / 8.0, 1.0, 3.0))  # stay within the one-cell black border
+    n_off = int(np.ceil(r / step_px))
     offs = np.arange(-n_off, n_off + 1) * step_px  # (no,)
-    ns = int(np.clip(np.round(np.max(L)), 8, 80))
-    frac = np.linspace(0.12, 0.88, ns)  # (ns,)
-    s_along = frac[None, :] * L[:, None]  # (4, ns)
-    P = (a[:, None, None, :] + s_along[:, :, None, None] * t[:, None, None, :]
-         + offs[None, None, :, None] * n[:, None, None, :])  # (4, ns, no, 2)
+    ns = int(np.clip(np.round(np.max(L)), 8, 48))
+    s_along = np.linspace(0.12, 0.88, ns)[None, :] * L[:, None]  # (4, ns)
+    base = a[:, None, :] + s_along[:, :, None] * t[:, None, :]  # (4, ns, 2)
+    P = base[:, :, None, :] + offs[None, None, :, None] * n[:, None, None, :]  # (4, ns, no, 2)
     mx = P[..., 0].reshape(4 * ns, -1).astype(np.float32)
     my = P[..., 1].reshape(4 * ns, -1).astype(np.float32)
-    img = cv2.remap(gray, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    img = img.reshape(4, ns, -1).astype(float)
-    # Only use offsets within each edge's own radius.
-    inside = np.abs(offs)[None, :] <= r[:, None] + 1e-9  # (4, no)
+    prof = cv2.remap(gray, mx, my, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = prof.astype(float)  # (4 ns, no)
     k = max(1, int(round(0.5 / step_px)))
-    lines = []
-    widths: list[NDArray[np.float64]] = []
-    line_res: list[NDArray[np.float64]] = []
-    for e in range(4):
-        idx = np.nonzero(inside[e])[0]
-        prof = img[e][:, idx]  # (ns, m)
-        o = offs[idx]
-        lo = prof[:, :k].mean(axis=1)
-        hi = prof[:, -k:].mean(axis=1)
-        contrast = hi - lo
-        d = (prof - 0.5 * (lo + hi)[:, None]) * np.sign(contrast)[:, None]
-        cross = (d[:, :-1] < 0) & (d[:, 1:] >= 0)
-        ok = (cross.sum(axis=1) == 1) & (np.abs(contrast) >= min_contrast)
-        if np.count_nonzero(ok) < 4:
+    lo = prof[:, :k].mean(axis=1)
+    hi = prof[:, -k:].mean(axis=1)
+    contrast = hi - lo
+    d = (prof - 0.5 * (lo + hi)[:, None]) * np.sign(contrast)[:, None]
+    cross = (d[:, :-1] < 0) & (d[:, 1:] >= 0)
+    ok = (cross.sum(axis=1) == 1) & (np.abs(contrast) >= min_contrast)
+    q = np.argmax(cross, axis=1)
+    rows = np.arange(4 * ns)
+    d0, d1 = d[rows, q], d[rows, q + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        off = offs[q] + (-d0 / (d1 - d0)) * step_px
+    ok &= np.isfinite(off)
+    grad = np.max(np.abs(np.diff(prof, axis=1)), axis=1) / step_px
+    width = np.abs(contrast) / np.maximum(grad, 1e-9)
+    pts = base.reshape(-1, 2) + off[:, None] * np.repeat(n, ns, axis=0)  # (4 ns, 2)
+    pts = pts.reshape(4, ns, 2)
+    w = np.where(ok, np.abs(contrast), 0.0).reshape(4, ns)
+    if np.min(np.count_nonzero(w > 0, axis=1)) < 4:
+        return None
+    pts = np.where(w[..., None] > 0, pts, 0.0)
+    normals = np.empty((4, 2))
+    offsets = np.empty(4)
+    res_all = []
+    for it in range(2):
+        sw = w.sum(axis=1)  # (4,)
+        m = np.einsum("es,esk->ek", w, pts) / sw[:, None]
+        dev = pts - m[:, None, :]
+        cxx = np.einsum("es,es->e", w, dev[..., 0] ** 2) / sw
+        cyy = np.einsum("es,es->e", w, dev[..., 1] ** 2) / sw
+        cxy = np.einsum("es,es->e", w, dev[..., 0] * dev[..., 1]) / sw
+        theta = 0.5 * np.arctan2(2.0 * cxy, cxx - cyy)  # direction of the line
+        normals = np.column_stack([-np.sin(theta), np.cos(theta)])
+        offsets = np.einsum("ek,ek->e", normals, m)
+        res = np.einsum("esk,ek->es", dev, normals)
+        sig = np.sqrt(np.einsum("es,es->e", w, res**2) / sw)
+        keep = (np.abs(res) <= 3.0 * sig[:, None] + 0.05) & (w > 0)
+        res_all = res[keep]
+        if it == 1 or np.all(keep == (w > 0)):
+            break
+        w = np.where(keep, w, 0.0)
+        if np.min(np.count_nonzero(w > 0, axis=1)) < 4:
             return None
-        q = np.argmax(cross[ok], axis=1)
-        rows = np.nonzero(ok)[0]
-        d0 = d[rows, q]
-        d1 = d[rows, q + 1]
-        off = o[q] + (-d0 / (d1 - d0)) * step_px
-        pts = a[e] + s_along[e, rows, None] * t[e] + off[:, None] * n[e]
-        grad = np.max(np.abs(np.diff(prof[rows], axis=1)), axis=1) / step_px
-        widths.append(np.abs(contrast[rows]) / np.maximum(grad, 1e-9))
-        w = np.abs(contrast[rows])
-        for _ in range(2):
-            m = (w[:, None] * pts).sum(axis=0) / w.sum()
-            _, _, vt = np.linalg.svd((pts - m) * np.sqrt(w)[:, None], full_matrices=False)
-            nn = vt[1]
-            res = (pts - m) @ nn
-            sig = float(np.sqrt((w * res**2).sum() / w.sum()))
-            keep = np.abs(res) <= 3.0 * sig + 0.05
-            if keep.all():
-                break
-            pts, w = pts[keep], w[keep]
-            if len(pts) < 4:
-                return None
-        lines.append((nn, float(nn @ m)))
-        line_res.append(res[keep] if not keep.all() else res)
     out = np.empty((4, 2))
     for i in range(4):
-        (n1, d1), (n2, d2) = lines[(i - 1) % 4], lines[i]
-        A = np.array([n1, n2])
+        A = np.array([normals[(i - 1) % 4], normals[i]])
         if abs(np.linalg.det(A)) < 1e-3:
             return None
-        out[i] = np.linalg.solve(A, [d1, d2])
+        out[i] = np.linalg.solve(A, [offsets[(i - 1) % 4], offsets[i]])
     if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c, axis=1)) > max_shift_px:
         return None
-    return EdgeRefinement(corners=_readonly(out), edge_width_px=float(np.median(np.concatenate(widths))),
-                          line_rms_px=float(np.sqrt(np.mean(np.concatenate(line_res) ** 2))))
+    return EdgeRefinement(corners=_readonly(out), edge_width_px=float(np.median(width[ok])),
+                          line_rms_px=float(np.sqrt(np.mean(res_all**2))))
 
 
 class TagDetector:
