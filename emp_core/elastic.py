@@ -651,7 +651,7 @@ class ElasticMotionPolicy:
         # ---- positions
         t = clock()
         ped = self._pos_editor
-        pos = ped.edit_rigid_ends(start[:3], R_s, x_t, R_e)
+        pos = ped.edit_rigid_ends(start[:3], R_s, x_t, R_e, dq_s, dq_e)
         S = pos.segment_maps
         pos_mix = transform_mixture(self._pos_mixture, ped.nodes, pos.nodes, S)
         if self.sample_maps == "blend":
@@ -674,7 +674,7 @@ class ElasticMotionPolicy:
         if start_anchors.shape[0]:
             start_anchors[0] = chart_from_quaternions_impl(q_t, start[None, 3:])[0]
         end_anchors = Zold[oed.end_fixed] @ R_e.T
-        ori = oed.edit(start_anchors, end_anchors, R_s, R_e)
+        ori = oed.edit(start_anchors, end_anchors, R_s, R_e, dq_s, dq_e)
         So = ori.segment_maps
         ori_mix = transform_mixture(self._ori_mixture, Zold, ori.nodes, So)
         if self.sample_maps == "blend":

@@ -164,6 +164,13 @@ def interpolate_rotations(
     """
     qs = quaternion_from_matrix(np.asarray(R_start, dtype=float))
     qe = quaternion_from_matrix(np.asarray(R_end, dtype=float))
+    return _interpolate_quaternions(qs, qe, s)
+
+
+def _interpolate_quaternions(
+    qs: NDArray[np.float64], qe: NDArray[np.float64], s: npt.ArrayLike
+) -> NDArray[np.float64]:
+    """(n, 3, 3) rotation matrices of slerp(qs, qe, s) (unit xyzw quaternions, shorter arc)."""
     r = rotvec_from_quaternion(quat_multiply(quat_conjugate(qs), qe))
     ss = np.asarray(s, dtype=float)
     q = quat_multiply(qs[None, :], quaternion_from_rotvec(ss[:, None] * r[None, :]))
@@ -277,9 +284,11 @@ def blend_segment_maps(
     P1 = np.asarray(new_nodes, dtype=float)[:-1]
     Sa = np.asarray(S, dtype=float)
     # per segment: p'_k - S_k p_k + S_k x
+    K, d = Sa.shape[0], Sa.shape[1]
     offs = P1 - np.einsum("kij,kj->ki", Sa, P0)  # (K, d)
-    WS = np.einsum("nk,kij->nij", W, Sa)  # (N, d, d)
-    return W @ offs + np.einsum("nij,nj->ni", WS, Xa)
+    # all K maps applied to all points at once: (N, d) @ (d, K d) -> (N, K, d)
+    Y = (Xa @ Sa.transpose(2, 0, 1).reshape(d, K * d)).reshape(-1, K, d)
+    return W @ offs + np.einsum("nk,nkd->nd", W, Y)
 
 
 def transform_mixture(
@@ -436,6 +445,8 @@ class ChainEditor:
         end_anchors: npt.ArrayLike,
         R_start: npt.ArrayLike,
         R_end: npt.ArrayLike,
+        q_start: npt.ArrayLike | None = None,
+        q_end: npt.ArrayLike | None = None,
     ) -> ChainEdit:
         """Edit the chain given the new places of its fixed nodes and the end rotations.
 
@@ -447,16 +458,21 @@ class ChainEditor:
             New positions of the nodes :attr:`end_fixed` (the last node last).
         R_start, R_end : (3, 3)
             World-frame rotation changes of the start and end frames.
+        q_start, q_end : (4,), optional
+            The same rotations as unit (x, y, z, w) quaternions (saves two conversions).
 
         Unchecked beyond what numpy does (internal hot path; callers validate poses).
         """
         anchors = np.vstack(
             [np.asarray(start_anchors, dtype=float), np.asarray(end_anchors, dtype=float)]
         )
-        Rs = np.asarray(R_start, dtype=float)
-        Re = np.asarray(R_end, dtype=float)
         node_s = self.arc_length
-        R_interp = interpolate_rotations(Rs, Re, np.concatenate([node_s, self._segment_s]))
+        params = np.concatenate([node_s, self._segment_s])
+        if q_start is not None and q_end is not None:
+            qs = np.asarray(q_start, dtype=float)
+            R_interp = _interpolate_quaternions(qs, np.asarray(q_end, dtype=float), params)
+        else:
+            R_interp = interpolate_rotations(R_start, R_end, params)
         R_nodes = R_interp[: node_s.shape[0]]
         R_seg = R_interp[node_s.shape[0] :]
         target = np.einsum("nij,nj->ni", R_nodes, self.delta)
@@ -481,6 +497,8 @@ class ChainEditor:
         R_start: npt.ArrayLike,
         end: npt.ArrayLike,
         R_end: npt.ArrayLike,
+        q_start: npt.ArrayLike | None = None,
+        q_end: npt.ArrayLike | None = None,
     ) -> ChainEdit:
         """Edit with the start block rigid in the start frame and the end block in the end frame.
 
@@ -495,4 +513,4 @@ class ChainEditor:
         Re = np.asarray(R_end, dtype=float)
         sa = st + (X[self.start_fixed] - X[0]) @ Rs.T
         ea = en + (X[self.end_fixed] - X[-1]) @ Re.T
-        return self.edit(sa, ea, Rs, Re)
+        return self.edit(sa, ea, Rs, Re, q_start, q_end)

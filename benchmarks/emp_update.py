@@ -1,0 +1,260 @@
+"""Latency of one full elastic update (``ElasticMotionPolicy.adapt``) and a morph figure.
+
+Run: ``python -m benchmarks.emp_update [--datasets DIR] [--poses 200] [--reference-poses 20]``
+
+For K in {4, 8, 12, 20}: a policy is fitted with K Gaussians to the book-placing
+demonstration (``se3_demos/book_placing.h5``, ``demo_001``; the generated book-placing demo
+when the data sets are absent), then ``adapt`` runs on ``--poses`` random new start/end
+object poses (translation up to 0.3 m, rotation up to 90 deg about the vertical and 30 deg
+about a horizontal axis). One update = pose validation + position and orientation
+Laplacian editing + P (GMM-informed convex P-QLF) + A_k re-learning for both DS + the
+certificate. Reported: p50 / p99 / max [ms] and the per-stage medians. The reference is
+the same update "the plain way" (``solver="cvxpy"``: the P-QLF and both LMI problems built
+and solved through cvxpy + Clarabel on each call, no warm start), timed on the first
+``--reference-poses`` poses in the same run.
+
+Writes ``benchmarks/results/emp_update.json``
+(``{"<K>": {"p50_ms", "p99_ms", "max_ms", "reference_p50_ms", ...}}``) and
+``benchmarks/results/emp_morph.png`` (nominal and three adapted paths with their Gaussians
+and the object frames).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from emp_core.datasets import find_datasets_dir, load_demo
+from emp_core.elastic import STAGES, ElasticMotionPolicy
+from emp_core.policy import Se3Policy
+from emp_core.preprocess import preprocess
+from emp_core.rotations import quat_multiply, quaternion_from_rotvec
+from emp_core.synthetic import generate_demo
+from emp_core.task import task_from_demo
+
+KS = (4, 8, 12, 20)
+
+
+def random_poses(rng: np.random.Generator, nominal: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Every object moved by a random translation (<= 0.3 m), yaw (<= 90) and tilt (<= 30 deg)."""
+    out = {}
+    for name, pose in nominal.items():
+        d = rng.normal(size=3)
+        t = d / np.linalg.norm(d) * rng.uniform(0.0, 0.3)
+        yaw = quaternion_from_rotvec([0.0, 0.0, np.deg2rad(rng.uniform(-90.0, 90.0))])
+        a = rng.uniform(0.0, 2.0 * np.pi)
+        tilt = quaternion_from_rotvec(
+            np.deg2rad(rng.uniform(0.0, 30.0)) * np.array([np.cos(a), np.sin(a), 0.0])
+        )
+        q = quat_multiply(quat_multiply(tilt, yaw), pose[3:])
+        out[name] = np.concatenate([pose[:3] + t, q / np.linalg.norm(q)])
+    return out
+
+
+def load_book_placing(datasets: str | None):
+    d = find_datasets_dir(datasets)
+    path = None if d is None else Path(d) / "se3_demos" / "book_placing.h5"
+    if path is not None and path.is_file():
+        return preprocess(load_demo(path, demo="demo_001")), f"{path} demo_001"
+    return preprocess(
+        generate_demo("book_placing", seed=0)
+    ), "generated book_placing (emp_core.synthetic)"
+
+
+def make_task(demo, policy):
+    poses = {
+        "start_object": np.asarray(demo.poses[0]),
+        "end_object": np.asarray(policy.attractor_pose),
+    }
+    return task_from_demo(
+        demo,
+        poses,
+        end_object="end_object",
+        start_object="start_object",
+        end_pose=policy.attractor_pose,
+    )
+
+
+def _pct(a, q):
+    return float(np.percentile(np.asarray(a) * 1e3, q))
+
+
+def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tuple]:
+    policy = Se3Policy.fit(demo, n_components=K)
+    task = make_task(demo, policy)
+    emp = ElasticMotionPolicy(policy, demo, task)
+    rng = np.random.default_rng(seed)
+    poses = [random_poses(rng, dict(task.nominal_object_poses)) for _ in range(n_poses)]
+    for p in poses[:5]:  # warm-up (imports, caches)
+        emp.adapt(p)
+    lat, stages, ok, shape, oshape, disp = [], {s: [] for s in STAGES}, 0, [], [], []
+    for p in poses:
+        t0 = time.perf_counter()
+        res = emp.adapt(p)
+        lat.append(time.perf_counter() - t0)
+        if res.report.ok:
+            ok += 1
+            for s in STAGES:
+                stages[s].append(res.report.stage_latency_s[s])
+            shape.append(res.report.shape_error)
+            oshape.append(res.report.orientation_shape_error)
+            disp.append(float(np.max(res.report.elastic_displacement)))
+    ref = ElasticMotionPolicy(policy, demo, task, solver="cvxpy", warm_start=False)
+    ref_lat, ref_ok = [], 0
+    for p in poses[:n_ref]:
+        t0 = time.perf_counter()
+        r = ref.adapt(p)
+        ref_lat.append(time.perf_counter() - t0)
+        ref_ok += int(r.report.ok)
+    row = {
+        "p50_ms": _pct(lat, 50),
+        "p99_ms": _pct(lat, 99),
+        "max_ms": float(np.max(lat) * 1e3),
+        "reference_p50_ms": _pct(ref_lat, 50),
+        "speedup_p50": _pct(ref_lat, 50) / _pct(lat, 50),
+        "n_poses": n_poses,
+        "n_ok": ok,
+        "n_reference": n_ref,
+        "n_reference_ok": ref_ok,
+        "stage_p50_ms": {s: _pct(v, 50) for s, v in stages.items() if v},
+        "shape_error_p50": float(np.median(shape)) if shape else float("nan"),
+        "shape_error_max": float(np.max(shape)) if shape else float("nan"),
+        "orientation_shape_error_p50": float(np.median(oshape)) if oshape else float("nan"),
+        "elastic_displacement_max_m": float(np.max(disp)) if disp else float("nan"),
+    }
+    return row, (policy, task, emp, poses)
+
+
+#: Object moves of the morph figure: (object, translation [m], yaw [deg], tilt about x [deg]).
+PLOT_CASES = (
+    ("end object moved +15 cm in y, yawed 45 deg", (("end_object", (0.0, 0.15, 0.05), 45.0, 0.0),)),
+    ("start object moved and yawed -30 deg", (("start_object", (-0.1, -0.12, 0.08), -30.0, 0.0),)),
+    (
+        "both moved; end yawed -60, tilted 20 deg",
+        (
+            ("end_object", (0.1, -0.1, 0.0), -60.0, 20.0),
+            ("start_object", (0.05, 0.15, -0.05), 30.0, 0.0),
+        ),
+    ),
+)
+
+
+def _moved(pose: np.ndarray, t, yaw_deg: float, tilt_deg: float) -> np.ndarray:
+    dq = quat_multiply(
+        quaternion_from_rotvec([np.deg2rad(tilt_deg), 0.0, 0.0]),
+        quaternion_from_rotvec([0.0, 0.0, np.deg2rad(yaw_deg)]),
+    )
+    q = quat_multiply(dq, pose[3:])
+    return np.concatenate([pose[:3] + np.asarray(t, dtype=float), q / np.linalg.norm(q)])
+
+
+def plot_morph(demo, policy, task, emp, path: Path) -> None:
+    """Nominal and three adapted rollouts with their Gaussians (1.5 sigma) and object frames."""
+    from matplotlib.figure import Figure
+
+    from emp_core.plotting import draw_frame_3d, draw_gaussians_3d
+
+    nominal = {k: np.asarray(v) for k, v in task.nominal_object_poses.items()}
+    cases = [("nominal", nominal)]
+    for title, moves in PLOT_CASES:
+        obj = dict(nominal)
+        for name, t, yaw, tilt in moves:
+            obj[name] = _moved(nominal[name], t, yaw, tilt)
+        cases.append((title, obj))
+    runs = []
+    for title, obj in cases:
+        res = emp.adapt(obj)
+        pol = res.policy if res.report.ok else policy
+        start = res.report.start_pose if res.report.ok else np.asarray(demo.poses[0])
+        runs.append((title, obj, res, pol, pol.rollout(start, dt=0.01, max_steps=4000)))
+    allp = np.vstack([r[4].poses[:, :3] for r in runs] + [np.asarray(demo.positions)])
+    c, rad = allp.mean(axis=0), 0.55 * np.max(np.ptp(allp, axis=0))
+    fig = Figure(figsize=(13, 11))
+    for i, (title, obj, res, pol, roll) in enumerate(runs):
+        ax = fig.add_subplot(2, 2, i + 1, projection="3d")
+        ax.plot(*np.asarray(demo.positions).T, color="0.55", lw=1.2, ls="--", label="demonstration")
+        ax.plot(*roll.poses[:, :3].T, color="tab:blue", lw=2.2, label="rollout of the policy")
+        draw_gaussians_3d(
+            ax,
+            pol.position.mixture,
+            n_sigma=1.5,
+            color="tab:orange",
+            alpha=0.3,
+            label="Gaussians (1.5 sigma)",
+        )
+        for name, pose in obj.items():
+            draw_frame_3d(ax, pose, length=0.07, label=name.replace("_object", ""))
+        sub = (
+            ""
+            if i == 0
+            else (
+                f"\nshape error {res.report.shape_error:.2f}, "
+                f"adapt {res.report.latency_s * 1e3:.1f} ms"
+            )
+        )
+        ax.set_title(title + sub, fontsize=10)
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.set_xlim(c[0] - rad, c[0] + rad)
+        ax.set_ylim(c[1] - rad, c[1] + rad)
+        ax.set_zlim(c[2] - rad, c[2] + rad)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=28, azim=-60)
+        if i == 0:
+            ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle(
+        f"Elastic Motion Policy (K={policy.n_components}): the Gaussians and the path morph with "
+        "the start and end object frames (RGB axes)",
+        fontsize=11,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument(
+        "--datasets", default=os.environ.get("EMP_DATASETS"), help="shared datasets directory"
+    )
+    ap.add_argument("--poses", type=int, default=200)
+    ap.add_argument("--reference-poses", type=int, default=20)
+    ap.add_argument("--ks", type=int, nargs="*", default=list(KS))
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="benchmarks/results")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    demo, source = load_book_placing(args.datasets)
+    print(f"demonstration: {source} ({demo.n_samples} samples)")
+    results, keep = {}, None
+    print(
+        f"{'K':>3} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'ref p50':>9} {'x':>6}"
+        "  stage p50 [ms]"
+    )
+    for K in args.ks:
+        row, ctx = bench_k(demo, K, args.poses, args.reference_poses, args.seed + K)
+        results[str(K)] = row
+        st = " ".join(f"{k}={v:.2f}" for k, v in row["stage_p50_ms"].items())
+        print(
+            f"{K:>3} {row['p50_ms']:8.2f} {row['p99_ms']:8.2f} {row['max_ms']:8.2f} "
+            f"{row['reference_p50_ms']:9.1f} {row['speedup_p50']:6.0f}  {st}  "
+            f"(ok {row['n_ok']}/{row['n_poses']}, "
+            f"ref ok {row['n_reference_ok']}/{row['n_reference']})"
+        )
+        if keep is None or K == 8:
+            keep = ctx
+    (out / "emp_update.json").write_text(json.dumps(results, indent=2))
+    policy, task, emp, _ = keep
+    plot_morph(demo, policy, task, emp, out / "emp_morph.png")
+    print(f"wrote {out / 'emp_update.json'} and {out / 'emp_morph.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
