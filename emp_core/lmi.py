@@ -79,6 +79,8 @@ DEFAULT_TOL = 1e-3
 _MAX_ITER = 60
 # internal margin inflation so that rounding never breaks the certified eps
 _EPS_INFLATE = 1e-8
+# relative magnitude below which Hessian entries are set to zero (subnormal avoidance)
+_TINY = 1e-100
 
 
 # --------------------------------------------------------------------------- checks
@@ -268,8 +270,13 @@ class _Problem:
         Mk = M.reshape(K, d, K, d)
         for b in range(d):
             H[:, b, :, :, b, :] = w[b] * Mk
-        self.H = H.reshape(self.n, self.n)
-        self.q = -(C * w[None, None, :]).transpose(0, 2, 1).reshape(self.n)
+        H = H.reshape(self.n, self.n)
+        q = -(C * w[None, None, :]).transpose(0, 2, 1).reshape(self.n)
+        # posteriors far from a Gaussian are ~1e-300: their products would make the
+        # factorisations crawl through subnormal arithmetic; they are negligible, drop them
+        H[np.abs(H) < _TINY * float(np.abs(H).max(initial=0.0))] = 0.0
+        q[np.abs(q) < _TINY * float(np.abs(q).max(initial=0.0))] = 0.0
+        self.H, self.q = H, q
         self.f0 = 1.0  # sum |xdot|^2 / fs
         e_int = eps * (1.0 + _EPS_INFLATE)
         self.C_up = -(0.5 * e_int) * np.diag(1.0 / lam)
