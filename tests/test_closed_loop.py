@@ -276,6 +276,7 @@ class TestOneStart:
         t, P = r.trajectory(t0, t1)
         assert t[-1] - t[0] >= 9.99 and len(t) > 1000
         drift = np.linalg.norm(P[:, :3] - P[0, :3], axis=1).max()
+        print(f"\n[closed-loop] zero twist: drift {drift * 1e3:.4f} mm over {t[-1] - t[0]:.2f} s")
         assert drift < 1e-3, f"drift {drift * 1e3:.3f} mm over {t[-1] - t[0]:.2f} s"
         r.check_loop_health()
 
@@ -289,6 +290,7 @@ class TestOneStart:
         t, P = r.trajectory(t0 + 0.5, t1)  # steady state: after 0.5 s
         v = np.array([np.polyfit(t - t[0], P[:, i], 1)[0] for i in range(3)])
         err = np.linalg.norm(v - v_des) / np.linalg.norm(v_des)
+        print(f"\n[closed-loop] constant twist: v = {v.round(4)} m/s, error {err:.2%}")
         assert err < 0.10, f"steady-state velocity {v.round(4)} m/s vs {v_des}: error {err:.1%}"
         # and at every 50 ms window, not only on average
         vw = np.diff(P[::10, 0]) / np.diff(t[::10])
@@ -313,9 +315,11 @@ class TestOneStart:
         rel = P[:, :3] - start[:3]
         off = rel - np.outer(rel @ d, d)
         peak = np.linalg.norm(off, axis=1).max()
+        print(f"\n[closed-loop] 20 N push: peak displacement {peak * 1e3:.1f} mm")
         assert peak > 0.02, f"the push displaced the arm by only {peak * 1e3:.1f} mm"
         assert off[np.argmax(np.linalg.norm(off, axis=1)), 1] > 0.0, "displaced against the push"
-        _converge_and_check(r, target, 3.0)
+        pos, ang = _converge_and_check(r, target, 3.0)
+        print(f"[closed-loop] after the push: {pos * 1e3:.2f} mm, {ang:.3f} deg")
         r.check_loop_health()
 
     def test_watchdog_holds_pose_when_twist_stream_stops(self, sim):
@@ -338,6 +342,8 @@ class TestOneStart:
         # the latch happens once the last twist is older than watchdog_timeout (0.1 s)
         t_hold, P_hold = r.trajectory(t_last + 0.15, t_end)
         dev = np.linalg.norm(P_hold[:, :3] - hold[:3], axis=1).max()
+        print(f"\n[closed-loop] watchdog: {speed:.3f} m/s when the stream stopped, max "
+              f"{dev * 1e3:.1f} mm from the held pose")
         assert dev < 0.01, f"moved {dev * 1e3:.1f} mm away from the held pose"
         v_end = np.linalg.norm(P_hold[-1, :3] - P_hold[-11, :3]) / (t_hold[-1] - t_hold[-11])
         assert v_end < 2e-3, f"still moving at {v_end * 1e3:.2f} mm/s"
@@ -364,6 +370,7 @@ def test_converges_to_target_from_five_start_configurations(rig):
         rig.start_sim(Q_HOME + delta)
         pos, ang = _converge_and_check(rig, TARGET, 2.5)
         errors.append((pos, ang))
+        print(f"\n[closed-loop] start {len(errors)}: {pos * 1e3:.2f} mm, {ang:.3f} deg after 2.5 s")
         rig.check_loop_health()
     rig.stop_sim()
     assert len(errors) == 5

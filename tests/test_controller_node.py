@@ -170,6 +170,26 @@ def test_raw_and_message_callbacks_agree(node):
     assert len(node._cmd_pub.data) == 6
 
 
+def test_ee_pose_and_twist_are_the_model_fk(node, model):
+    got = {"pose": [], "twist": []}
+    node._pose_pub = type("P", (), {"publish": lambda self, b: got["pose"].append(b)})()
+    node._ee_twist_pub = type("P", (), {"publish": lambda self, b: got["twist"].append(b)})()
+    rng = np.random.default_rng(4)
+    q, dq = Q_HOME + rng.normal(scale=0.2, size=7), rng.normal(scale=0.3, size=7)
+    node._on_joint_state(joint_state(q, dq, t_ns=2_500_000_000))
+    pose = deserialize_message(got["pose"][-1], PoseStamped)
+    tw = deserialize_message(got["twist"][-1], TwistStamped)
+    for m in (pose, tw):
+        assert m.header.frame_id == "fr3_link0"
+        assert (m.header.stamp.sec, m.header.stamp.nanosec) == (2, 500_000_000)
+    p, o = pose.pose.position, pose.pose.orientation
+    np.testing.assert_allclose([p.x, p.y, p.z, o.x, o.y, o.z, o.w], model.tcp_pose(q), atol=1e-12)
+    lin, ang = tw.twist.linear, tw.twist.angular
+    np.testing.assert_allclose(
+        [lin.x, lin.y, lin.z, ang.x, ang.y, ang.z], model.tcp_twist(q, dq), atol=1e-12
+    )
+
+
 def test_joints_are_matched_by_name(node):
     rng = np.random.default_rng(0)
     q, dq = Q_HOME + rng.normal(scale=0.1, size=7), rng.normal(scale=0.1, size=7)
