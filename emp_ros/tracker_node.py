@@ -89,8 +89,10 @@ def image_to_array(msg) -> np.ndarray:
         raise ValueError(f"unsupported image encoding {enc!r} (supported: {sorted(_ENCODINGS)})")
     ch = _ENCODINGS[enc]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
-    data = np.frombuffer(bytes(msg.data), dtype=np.uint8) if not isinstance(msg.data, np.ndarray) \
-        else np.asarray(msg.data, dtype=np.uint8)
+    try:
+        data = np.frombuffer(msg.data, dtype=np.uint8)  # bytes / array('B'): no copy
+    except TypeError:
+        data = np.asarray(msg.data, dtype=np.uint8)
     if h < 1 or w < 1 or step < w * ch or data.size < h * step:
         raise ValueError(f"image {w}x{h} {enc}: step {step} / {data.size} bytes do not fit")
     img = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)

@@ -149,3 +149,22 @@ def test_tracker_node_publishes_book_pose_in_base_frame():
 
 def _stamp(client):
     return client.node.get_clock().now().to_msg()
+
+
+def test_image_to_array_encodings_and_checks():
+    from sensor_msgs.msg import Image
+
+    from emp_ros.tracker_node import image_to_array
+
+    rgb = np.random.default_rng(0).integers(0, 255, (4, 5, 3), dtype=np.uint8)
+    m = _image_msg(rgb, Image().header.stamp)
+    assert np.array_equal(image_to_array(m), rgb)
+    m.encoding = "bgr8"
+    assert np.array_equal(image_to_array(m), rgb[:, :, ::-1])
+    mono = Image(height=4, width=5, encoding="mono8", step=8, data=bytes(range(32)))  # padded rows
+    out = image_to_array(mono)
+    assert out.shape == (4, 5) and out[1, 0] == 8
+    with pytest.raises(ValueError, match="encoding"):
+        image_to_array(Image(height=1, width=1, encoding="yuv422", step=2, data=b"\x00\x00"))
+    with pytest.raises(ValueError, match="do not fit"):
+        image_to_array(Image(height=4, width=5, encoding="rgb8", step=15, data=b"\x00" * 10))
