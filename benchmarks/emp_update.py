@@ -13,6 +13,10 @@ the same update "the plain way" (``solver="cvxpy"``: the P-QLF and both LMI prob
 and solved through cvxpy + Clarabel on each call, no warm start), timed on the first
 ``--reference-poses`` poses in the same run.
 
+``OPENBLAS_NUM_THREADS`` is set to 1 unless already set (the solvers do many small dense
+operations; multi-threaded BLAS on 2 loaded cores made one LMI solve up to 100x slower).
+The machine's load average is recorded with the results.
+
 Writes ``benchmarks/results/emp_update.json``
 (``{"<K>": {"p50_ms", "p99_ms", "max_ms", "reference_p50_ms", ...}}``) and
 ``benchmarks/results/emp_morph.png`` (nominal and three adapted paths with their Gaussians
@@ -21,21 +25,24 @@ and the object frames).
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import time
-from pathlib import Path
 
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads
 
-from emp_core.datasets import find_datasets_dir, load_demo
-from emp_core.elastic import STAGES, ElasticMotionPolicy
-from emp_core.policy import Se3Policy
-from emp_core.preprocess import preprocess
-from emp_core.rotations import quat_multiply, quaternion_from_rotvec
-from emp_core.synthetic import generate_demo
-from emp_core.task import task_from_demo
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from emp_core.datasets import find_datasets_dir, load_demo  # noqa: E402
+from emp_core.elastic import STAGES, ElasticMotionPolicy  # noqa: E402
+from emp_core.policy import Se3Policy  # noqa: E402
+from emp_core.preprocess import preprocess  # noqa: E402
+from emp_core.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
+from emp_core.synthetic import generate_demo  # noqa: E402
+from emp_core.task import task_from_demo  # noqa: E402
 
 KS = (4, 8, 12, 20)
 
@@ -249,6 +256,10 @@ def main(argv=None) -> int:
         )
         if keep is None or K == 8:
             keep = ctx
+    load = os.getloadavg()
+    for row in results.values():
+        row["load_average_1_5_15"] = [round(v, 2) for v in load]
+        row["openblas_threads"] = os.environ.get("OPENBLAS_NUM_THREADS")
     (out / "emp_update.json").write_text(json.dumps(results, indent=2))
     policy, task, emp, _ = keep
     plot_morph(demo, policy, task, emp, out / "emp_morph.png")

@@ -11,33 +11,44 @@ certified policy for new object poses. Stages (each timed in the report):
    ``T_t' = object2base' * keypose`` (exactly the task keypose: the new attractor is the
    target, not one step short of it).
 2. **position editing** (:mod:`emp_core.laplacian`): the chain start -> joints ->
-   attractor is edited with the first segment rigid in the start frame
-   (``R_s = R(q_s') R(q_s)^T``, world frame) and the last segment rigid in the end frame
-   (``R_e = R(q*') R(q*)^T``); differential coordinates are rotated by the geodesic
-   interpolation between ``R_s`` and ``R_e`` along the arc length. (This is the same
-   problem as "place the chain rigidly with the end change, then Laplacian-edit": the
-   Laplacian is translation invariant and the interpolation is equivariant, so both give
-   the same solution; the rigid placement is :mod:`emp_core.baseline`.) Each Gaussian
-   and the demonstration samples it owns move with the segment similarity ``S_k``.
+   attractor is edited with a start block rigid in the start frame
+   (``R_s = R(q_s') R(q_s)^T``, world frame; by default the first segment) and an end block
+   rigid in the end frame (``R_e = R(q*') R(q*)^T``; the segments covering the last
+   ``approach_length`` of the chain, default 5 cm -- see below); differential coordinates
+   are rotated by the geodesic interpolation between ``R_s`` and ``R_e`` along the arc
+   length. (This is the same problem as "place the chain rigidly with the end change, then
+   Laplacian-edit": the Laplacian is translation invariant and the interpolation is
+   equivariant, so both give the same solution; the rigid placement alone is
+   :mod:`emp_core.baseline`.) Each Gaussian moves with its segment similarity ``S_k``;
+   the demonstration samples move with the maps blended by the nominal posterior weights
+   (``sample_maps="blend"``; ``"label"``: each with its own Gaussian's map), their
+   velocities are the time derivative of the moved trajectory.
 3. **orientation editing**, in ONE chart. The chart coordinates ``z`` of
    :mod:`emp_core.riemannian` are half the world-frame rotation vector of ``q q*^-1``.
    Left-multiplying every orientation by ``dq_e = q*' q*^-1`` (an isometry of S^3) maps
-   them to ``R(dq_e) z`` in the canonical chart at ``q*'``: the basis change of the
-   guidance, ``C = B(q*')^T L(dq_e) B(q*)``, is exactly ``R(dq_e) = R_e`` (tested). So
-   the orientation chain (demo start orientation -> joints of the chart Gaussians ->
-   ``0``) is edited in R^3 exactly like the positions: ``z'_K = 0``,
-   ``z'_{K-1} = R_e z_{K-1}`` (last segment rigid with the end), ``z'_0`` = chart of the
-   new start orientation, ``z'_1`` = chart of ``dq_s q_1`` (first segment rigid with the
-   start; ``q_1`` the first joint's orientation), per-node rotations interpolated between
-   ``R_s`` and ``R_e``. Chart Gaussians and chart samples move with the chart segment
-   maps; the result is directly in the canonical chart of the new attractor.
+   them to ``R(dq_e) z`` in the canonical chart at ``q*'``: the basis change
+   ``C = B(q*')^T L(dq_e) B(q*)`` is exactly ``R(dq_e) = R_e`` (tested). So the
+   orientation chain (demo start orientation -> joints of the chart Gaussians -> ``0``)
+   is edited in R^3 like the positions, with the same blocks: end-block nodes
+   ``z'_i = R_e z_i`` (``z'_K = 0``), start-block nodes ``z'_i`` = chart of ``dq_s q_i``
+   (``q_i`` the node's orientation; node 0 = exactly the new start orientation), per-node
+   rotations interpolated between ``R_s`` and ``R_e``. Chart Gaussians and chart samples
+   move with the chart segment maps; the result is directly in the canonical chart of the
+   new attractor, whose orientation is exactly the task target.
 4. **re-learning**: position ``P`` by the GMM-informed convex P-QLF
-   (:func:`emp_core.lyapunov.fit_p_gmm` on the edited means and mean velocities), the
-   position ``A_k`` by :func:`emp_core.lmi.fit_lpv_matrices` on the edited samples (with
-   ``P``), the orientation ``A_k`` by the same solver with ``P = I``; warm-started from the
-   last successful adaptation (or the nominal policy).
+   (:func:`emp_core.lyapunov.fit_p_gmm` on the edited means and the mean velocity of each
+   Gaussian's edited samples), the position ``A_k`` by
+   :func:`emp_core.lmi.fit_lpv_matrices` on the edited samples (with ``P``), the
+   orientation ``A_k`` by the same solver with ``P = I``; same margins and bounds as the
+   nominal fits, so identity poses reproduce the nominal policy (to solver tolerance).
 5. **certify** (:func:`emp_core.certificate.certify`). A policy that fails is never
    returned: :attr:`ElasticMotionPolicy.current_policy` keeps the last valid one.
+
+Why a 5 cm approach block: on the se3_demos the clustering's last Gaussian covers only the
+final slow-down (0.4-2 cm of path), so with one rigid segment the Laplacian edit bent the
+approach itself and the re-learned DS approached 30-120 deg off the demonstrated
+direction; with the final 5 cm rigid the approach in the end-object frame is kept (see
+``tests/test_elastic.py`` for the measured angles).
 
 Failures (bad poses, solver errors, certificate failures) never raise from
 :meth:`~ElasticMotionPolicy.adapt` (unless ``raise_on_failure=True``): the result carries

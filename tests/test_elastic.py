@@ -363,6 +363,22 @@ def test_common_rigid_motion_matches_the_rigid_baseline(synthetic):
     assert_policies_close(r1.policy, r2.policy, geom_atol=1e-9, dyn_rtol=1e-3)
 
 
+def test_adapt_does_not_modify_its_inputs(synthetic):
+    demo, policy, task = synthetic
+    emp = ElasticMotionPolicy(policy, demo, task)
+    rng = np.random.default_rng(9)
+    poses = {k: moved(v, *random_delta(rng)) for k, v in task.nominal_object_poses.items()}
+    poses["end_object"][3:] *= 1.0 + 5e-4  # within tolerance: normalised on a copy
+    copies = {k: v.copy() for k, v in poses.items()}
+    robot = np.asarray(demo.poses[0]).copy()
+    res = emp.adapt(poses, robot_pose=robot)
+    assert res.report.ok
+    for k, v in poses.items():
+        np.testing.assert_array_equal(v, copies[k])
+    np.testing.assert_array_equal(robot, demo.poses[0])
+    assert not res.policy.position.A.flags.writeable
+
+
 def test_small_pose_change_gives_a_small_policy_change(synthetic):
     demo, policy, task = synthetic
     emp = ElasticMotionPolicy(policy, demo, task, warm_start=False)
