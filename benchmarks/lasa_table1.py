@@ -185,18 +185,28 @@ def lmi_timing(datasets, Ks=(4, 8, 12, 20), n_calls: int = 40, n_samples: int = 
         Xs, Vs = X[idx] - x_att, V[idx]
         G = cl.mixture.posterior(X[idx])
         row = {}
+        rng = np.random.default_rng(K)
         for nm, PP in (("position_P", P), ("P_identity", np.eye(3))):
-            fit_lpv_matrices(Xs, Vs, G, PP)  # warm-up
-            ts = []
+            A_prev = fit_lpv_matrices(Xs, Vs, G, PP)  # warm-up, and the warm start below
+            wall, cpu, warm = [], [], []
             for _ in range(n_calls):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 fit_lpv_matrices(Xs, Vs, G, PP)
-                ts.append(time.perf_counter() - t0)
-            ts = np.asarray(ts) * 1e3
+                wall.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
+                # the elastic loop: a slightly different problem, warm-started
+                Vp = Vs * (1.0 + 0.05 * rng.normal(size=Vs.shape))
+                t0 = time.perf_counter()
+                fit_lpv_matrices(Xs, Vp, G, PP, A0=A_prev)
+                warm.append(time.perf_counter() - t0)
+            wall, cpu, warm = (np.asarray(a) * 1e3 for a in (wall, cpu, warm))
             row[nm] = {
-                "p50_ms": float(np.median(ts)),
-                "p99_ms": float(np.percentile(ts, 99)),
-                "min_ms": float(ts.min()),
+                "p50_ms": float(np.median(wall)),
+                "p99_ms": float(np.percentile(wall, 99)),
+                "min_ms": float(wall.min()),
+                "cpu_p50_ms": float(np.median(cpu)),
+                "warm_p50_ms": float(np.median(warm)),
+                "warm_p99_ms": float(np.percentile(warm, 99)),
             }
         out[str(K)] = row
     return out
@@ -329,13 +339,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  {k:15s}{se3[k] * 1e3:9.2f} ms")
     lt = lmi_timing(root)
     out["lmi_fit_times_ms"] = lt
-    print(f"\nfit_lpv_matrices per call ({lt['source']}, N=200, d=3) [ms]:")
+    print(
+        f"\nfit_lpv_matrices per call ({lt['source']}, N=200, d=3) [ms] (wall p50/p99, CPU p50;"
+        " warm: A0 = previous solution, velocities perturbed by 5 %):"
+    )
     for K in (4, 8, 12, 20):
-        a, b = lt[str(K)]["position_P"], lt[str(K)]["P_identity"]
-        print(
-            f"  K={K:2d}  position P: p50 {a['p50_ms']:6.2f} p99 {a['p99_ms']:6.2f}"
-            f"   P=I: p50 {b['p50_ms']:6.2f} p99 {b['p99_ms']:6.2f}"
-        )
+        for nm in ("position_P", "P_identity"):
+            r = lt[str(K)][nm]
+            print(
+                f"  K={K:2d} {nm:10s}: p50 {r['p50_ms']:6.2f} p99 {r['p99_ms']:6.2f}"
+                f" cpu {r['cpu_p50_ms']:6.2f} | warm p50 {r['warm_p50_ms']:6.2f}"
+                f" p99 {r['warm_p99_ms']:6.2f}"
+            )
     elapsed = time.perf_counter() - t_start
     try:
         load = os.getloadavg()

@@ -27,18 +27,20 @@ Zeta phi_b ||^2`` (``Zeta`` the (N, K d) matrix of ``gamma_ik (T x_i)``): a quad
 
 Solver
 ------
-A dense primal-dual interior-point method (predictor-corrector with Mehrotra's
-second-order correction, the centring parameter set from the previous step length; HKM
-direction for the K d x d semidefinite blocks ``-(eps/2) diag(1/lam) - sym(B_k)``, Nesterov-Todd
-scaling for the K second-order cones ``(max_norm, vec B_k)``), started from the strictly
+A dense primal-dual interior-point method: HKM direction for the K d x d semidefinite
+blocks ``-(eps/2) diag(1/lam) - sym(B_k) >= 0``; the norm bounds as the convex quadratic
+constraints ``(max_norm^2 - |vec B_k|^2)/2 = t_k >= 0`` with slacks t_k (their curvature
+enters the Newton matrix); predictor-corrector with Mehrotra's second-order terms and a
+centring parameter set from the previous step length. It starts from the strictly
 feasible ``B_k = -tau I`` (or from a blend of the warm start ``A0`` with it). Each iteration
-forms the Schur complement (the constant Hessian plus block-diagonal cone terms),
-factorises it once (LAPACK ``potrf``) and solves twice. It stops when the duality gap is
-below ``tol`` times the objective (so the objective is within ``1 + tol`` of the optimum;
-default 1e-3) and the dual residual is below 1e-7, typically in 8-11 iterations. The
-iterate is strictly interior, so the returned A_k satisfy the constraints exactly; they
-are re-checked with eigenvalues before returning (:class:`~emp_core.exceptions.
-OptimizationError` otherwise).
+forms the Schur complement (the constant Hessian plus block-diagonal terms), factorises it
+once (LAPACK ``potrf``) and solves twice. It stops at a primal feasible iterate whose
+Lagrangian gap ``sum_k <Z_k, S_k> + y_k g_k`` is below ``tol`` times the objective (so the
+objective is within ``1 + tol`` of the optimum; default 1e-3, in practice ~1e-4) with the
+dual residual below 1e-6, typically in 8-12 iterations. Components that rounding left on
+the boundary are blended with their interior point, so the returned A_k satisfy the
+constraints exactly; they are re-checked with eigenvalues before returning
+(:class:`~emp_core.exceptions.OptimizationError` otherwise).
 
 :func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
 
@@ -171,25 +173,16 @@ def lpv_objective(
 
 
 @lru_cache(maxsize=4)
-def _structure(d: int):
-    """Constant maps: symmetriser Fs (d^2, d^2), rotation vectors g (npr, d^2), g g^T."""
+def _symmetriser(d: int) -> NDArray[np.float64]:
+    """(d^2, d^2) matrix of vec(B) -> vec(sym B) (row-major vec)."""
     d2 = d * d
     Fs = np.zeros((d2, d2))
     for a in range(d):
         for b in range(d):
             Fs[a * d + b, a * d + b] += 0.5
             Fs[b * d + a, a * d + b] += 0.5
-    pairs = [(a, b) for a in range(d) for b in range(a + 1, d)]
-    g = np.zeros((len(pairs), d2))
-    for j, (a, b) in enumerate(pairs):
-        g[j, a * d + b] = 0.5
-        g[j, b * d + a] = -0.5
-    gg = np.einsum("ja,jb->jab", g, g)
-    ia = np.array([a * d + b for a, b in pairs], dtype=int)
-    ib = np.array([b * d + a for a, b in pairs], dtype=int)
-    for arr in (Fs, g, gg):
-        arr.setflags(write=False)
-    return Fs, g, gg, ia, ib
+    Fs.setflags(write=False)
+    return Fs
 
 
 # cofactor index tables of a 3x3 matrix in row-major order: cof = f[I1] f[I2] - f[I3] f[I4]
@@ -294,38 +287,25 @@ class _Problem:
         return (self.T[None] @ A @ self.Ti[None]).reshape(self.n)
 
 
-def _soc_step(x: NDArray[np.float64], dx: NDArray[np.float64], jv: NDArray[np.float64]) -> float:
-    """1 / (largest t with x + t dx in the second-order cones); rows are cones (x0, x1)."""
-    c = (x * x) @ jv
-    b = 2.0 * ((x * dx) @ jv)
-    a = (dx * dx) @ jv
-    bb = b * b
-    disc = np.sqrt(np.maximum(bb - 4.0 * a * c, 0.0))
-    # the first positive root of a t^2 + b t + c (c > 0) exists iff a < 0, or b < 0 with a
-    # real root; it is 2c / (-b + disc) (the stable form of (-b - disc) / 2a)
-    has = (a < 0.0) | ((b < 0.0) & (bb >= 4.0 * a * c))
-    return float(np.max(np.where(has, (disc - b) / (2.0 * c), 0.0)))
-
-
-def _nt_apply(scale, v, x, jv):
-    """Rows of ``scale (2 v v^T - J) x``: W x with (scale, v) = (eta, v), W^{-1} x with
-    (1/eta, J v)."""
-    return scale * (2.0 * v * (v * x).sum(axis=1)[:, None] - x * jv)
-
-
 def _solve_ipm(
     pb: _Problem, tol: float, phi0: NDArray[np.float64] | None
 ) -> tuple[NDArray[np.float64], int, float]:
-    """Primal-dual IPM: PSD blocks S_k = C_up - sym(B_k) (HKM), SOC (beta, vec B_k) (NT)."""
+    """Primal-dual interior-point method on the LMI least-squares problem.
+
+    Constraints: K PSD blocks ``S_k = C_up - sym(B_k) >= 0`` (dual Z_k, HKM direction)
+    and K norm bounds ``g_k(phi) = (beta^2 - |vec B_k|^2) / 2 = t_k``, ``t_k >= 0`` (slack
+    t_k, dual y_k; the Lagrangian Hessian carries the curvature ``y_k I``). Predictor-
+    corrector with Mehrotra's second-order term; the centring parameter follows the previous
+    step length. Returns (phi, iterations, normalised objective).
+    """
     K, d, n = pb.K, pb.d, pb.n
     d2 = d * d
-    Fs = _structure(d)[0]
+    Fs = _symmetriser(d)
     H, q = pb.H, pb.q
     C_up, beta = pb.C_up, pb.beta
     ar = np.arange(K)
     diag = np.arange(d2)
-    jv = -np.ones(d2 + 1)
-    jv[0] = 1.0
+    half_b2 = 0.5 * beta * beta
 
     tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
     center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
@@ -334,25 +314,11 @@ def _solve_ipm(
         cand = 0.9 * phi0 + 0.1 * center
         if _strictly_feasible(pb, cand):
             phi = cand
-
-    def sym_of(v):
-        B = v.reshape(K, d, d)
-        return 0.5 * (B + B.transpose(0, 2, 1))
-
-    def circ(a, b):  # Jordan product of the rows
-        out = a[:, :1] * b + b[:, :1] * a
-        out[:, 0] = (a * b).sum(axis=1)
-        return out
-
-    S = C_up - sym_of(phi)
+    Pk = phi.reshape(K, d2)  # view of phi
+    S = C_up - 0.5 * (phi.reshape(K, d, d) + phi.reshape(K, d, d).transpose(0, 2, 1))
     Z = np.tile(np.eye(d), (K, 1, 1))
-    # second-order cones: slack s = (beta, vec B_k), dual z; rows = cones
-    s_ = np.empty((K, d2 + 1))
-    s_[:, 0] = beta
-    s_[:, 1:] = phi.reshape(K, d2)
-    z_ = np.zeros((K, d2 + 1))
-    z_[:, 0] = 1.0
-    ds_ = np.zeros((K, d2 + 1))
+    t = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
+    y = np.ones(K)
     Sch = np.empty((n, n))
     Sch4 = Sch.reshape(K, d2, K, d2)
     nu = float(K * d + K)
@@ -363,40 +329,27 @@ def _solve_ipm(
     a_prev = 1.0
     for it in range(_MAX_ITER):
         n_iter = it
+        g = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
+        rg = g - t
         SZi = _inv_sym(np.concatenate((S, Z)))
         Si = SZi[:K]
-        gap = float(np.vdot(Z, S) + np.vdot(s_, z_))
+        gap = float(np.vdot(Z, S) + y @ t)
         Hphi = H @ phi
         fval = pb.f0 + 0.5 * phi @ Hphi + q @ phi
-        rd = Hphi + q + (Z.reshape(K, d2) - z_[:, 1:]).reshape(n)
+        rd = Hphi + q + (Z.reshape(K, d2) + y[:, None] * Pk).reshape(n)
         rmax = float(np.abs(rd).max())
-        if gap <= tol * fval + 1e-12 and rmax <= 1e-6 * qmax:
-            break
+        # stop at a primal feasible point (S > 0 is kept by the steps; g >= 0 checked) whose
+        # Lagrangian gap <Z, S> + y.g bounds the suboptimality (rd ~ 0)
+        if rmax <= 1e-6 * qmax and float(g.min()) >= 0.0:
+            gap_true = float(np.vdot(Z, S) + y @ g)
+            if gap_true <= tol * fval + 1e-12:
+                break
         mu = gap / nu
-        # Nesterov-Todd scaling of the cones: W = eta (2 v v^T - J), W z = W^{-1} s = lam
-        rs = np.sqrt((s_ * s_) @ jv)
-        rz = np.sqrt((z_ * z_) @ jv)
-        sb = s_ / rs[:, None]
-        zb = z_ / rz[:, None]
-        gam2 = np.sqrt(2.0 + 2.0 * (sb * zb).sum(axis=1))  # 2 gamma
-        w = (sb + zb * jv) / gam2[:, None]  # J-normalised NT point
-        eta = np.sqrt(rs / rz)
-        v = w.copy()
-        v[:, 0] += 1.0
-        v /= np.sqrt(2.0 * v[:, :1])  # Jordan square root of w: (w + e) / sqrt(2 (w0 + 1))
-        u = v * jv
-        ieta = (1.0 / eta)[:, None]
-
-        etac = eta[:, None]
-        lam = _nt_apply(etac, v, z_, jv)
-        lJl = (lam * lam) @ jv
-        lol = circ(lam, lam)
-        # Schur complement: H + block diagonal (HKM PSD term + (vec B) block of W^{-2})
+        yt = y / t
+        # Schur complement: H + block diagonal (HKM term + y I + (y/t) phi_k phi_k^T)
         kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(K, d2, d2)
-        Hb = Fs @ kr @ Fs
-        w1 = w[:, 1:]
-        Hb += (2.0 * ieta[:, :, None] ** 2) * (w1[:, :, None] * w1[:, None, :])
-        Hb[:, diag, diag] += ieta**2
+        Hb = Fs @ kr @ Fs + yt[:, None, None] * (Pk[:, :, None] * Pk[:, None, :])
+        Hb[:, diag, diag] += y[:, None]
         np.copyto(Sch, H)  # preallocated buffer (potrf factorises it in place)
         Sch4[ar, :, ar, :] += Hb
         # Sch is symmetric: its transpose is the same matrix in Fortran order (no copy)
@@ -415,48 +368,72 @@ def _solve_ipm(
                     f"LMI interior point: Schur complement not positive definite (info {info})"
                 )
         Zt = -Z
-        rc = -lol
+        rc = -(y * t)
         for corrector in (False, True):
-            # xi solves lam o xi = rc (Jordan algebra)
-            xi0 = ((lam * rc) @ jv) / lJl
-            xi = (rc - xi0[:, None] * lam) / lam[:, :1]
-            xi[:, 0] = xi0
-            wxi = _nt_apply(ieta, u, xi, jv)
-            rhs = -rd - Zt.reshape(n) + wxi[:, 1:].reshape(n)
+            wk = (rc - y * rg) / t
+            rhs = -rd - (Zt.reshape(K, d2) + wk[:, None] * Pk).reshape(n)
             dphi, info = lapack.dpotrs(cf, rhs, lower=1)
-            dS = -sym_of(dphi)
+            dB = dphi.reshape(K, d, d)
+            dS = -0.5 * (dB + dB.transpose(0, 2, 1))
             Xm = Z @ dS @ Si
             dZ = Zt - 0.5 * (Xm + Xm.transpose(0, 2, 1))
-            ds_[:, 1:] = dphi.reshape(K, d2)
-            wds = _nt_apply(ieta, u, ds_, jv)
-            dz_ = wxi - _nt_apply(ieta, u, wds, jv)
+            pd = (Pk * dphi.reshape(K, d2)).sum(axis=1)
+            dt = rg - pd
+            dy = wk + yt * pd
             if not corrector:
                 # centring: sigma from the previous step length (instead of Mehrotra's
                 # affine step, which costs a step-length evaluation for the same iterations)
                 smu = (0.1 if a_prev > 0.5 else (0.3 if a_prev > 0.1 else 0.6)) * mu
                 Cm = dZ @ dS @ Si
                 Zt = smu * Si - Z - 0.5 * (Cm + Cm.transpose(0, 2, 1))
-                rc = rc - circ(wds, _nt_apply(etac, v, dz_, jv))
-                rc[:, 0] += smu
+                rc = smu - y * t - dy * dt
+                # second-order term of the norm constraint: g(phi + dphi) = g - pd - |dphi|^2/2
+                rg = rg - 0.5 * (dphi.reshape(K, d2) ** 2).sum(axis=1)
             else:
-                mx = max(
-                    -_min_gen_eig(SZi, np.concatenate((dS, dZ))),
-                    _soc_step(np.concatenate((s_, z_)), np.concatenate((ds_, dz_)), jv),
-                )
+                ratio = np.concatenate((dt / t, dy / y))
+                mx = max(-_min_gen_eig(SZi, np.concatenate((dS, dZ))), -float(ratio.min()))
                 alpha = min(1.0, 0.99 / mx) if mx > 0.0 else 1.0
         a_prev = alpha
         phi = phi + alpha * dphi
-        S = C_up - sym_of(phi)  # primal slacks recomputed from phi (no drift)
-        s_[:, 1:] = phi.reshape(K, d2)
+        Pk = phi.reshape(K, d2)
+        S = S + alpha * dS
         Z = Z + alpha * dZ
         Z = 0.5 * (Z + Z.transpose(0, 2, 1))
-        z_ = z_ + alpha * dz_
+        # slack reset: where the norm constraint is looser than its slack, use the true value
+        t = np.maximum(t + alpha * dt, half_b2 - 0.5 * (Pk * Pk).sum(axis=1))
+        y = y + alpha * dy
     else:
         if not gap <= 1e-2 * fval + 1e-9:
             raise OptimizationError(
                 f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {gap:.3g})"
             )
     return phi, n_iter, fval
+
+
+def _repair(pb: _Problem, phi: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Move components that are (by rounding) on or outside the boundary strictly inside.
+
+    Each offending B_k is blended with the interior point ``-tau I`` of its own constraint
+    set (convex: the blend is feasible), with the smallest weight 2^-j that works.
+    """
+    K, d = pb.K, pb.d
+    B = phi.reshape(K, d, d).copy()
+    tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
+    centre = -tau * np.eye(d)
+
+    def bad(Bk):
+        Sy = 0.5 * (Bk + Bk.transpose(0, 2, 1))
+        lmin = np.linalg.eigvalsh(pb.C_up[None] - Sy)[:, 0]
+        fro = np.sqrt((Bk.reshape(Bk.shape[0], -1) ** 2).sum(axis=1))
+        return (lmin <= 0.0) | (fro >= pb.beta)
+
+    idx = np.flatnonzero(bad(B))
+    theta = 2.0**-30
+    while idx.size and theta <= 1.0:
+        B[idx] = (1.0 - theta) * B[idx] + theta * centre
+        idx = idx[bad(B[idx])]
+        theta *= 2.0
+    return B.reshape(pb.n)
 
 
 def _strictly_feasible(pb: _Problem, phi: NDArray[np.float64]) -> bool:
@@ -533,7 +510,7 @@ def fit_lpv_matrices(
     pb = _Problem(X, V, G, Pm, e, b)
     phi0 = None if A0m is None else pb.from_A(A0m)
     phi, _, _ = _solve_ipm(pb, t, phi0)
-    A = pb.to_A(phi)
+    A = pb.to_A(_repair(pb, phi))
     _verify(A, Pm, e, b)
     return A
 
