@@ -196,9 +196,9 @@ def _adapter_process_main(conn, factory, niceness: int) -> None:
             return
         if msg is None:
             return
-        poses, robot_pose = msg
+        poses, robot_pose, kwargs = msg
         try:
-            conn.send(("ok", adapter.adapt(poses, robot_pose=robot_pose)))
+            conn.send(("ok", adapter.adapt(poses, robot_pose=robot_pose, **kwargs)))
         except Exception as exc:  # noqa: BLE001
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
 
@@ -237,10 +237,12 @@ class ProcessAdapter:
             self.close()
             raise RuntimeError(f"adaptation worker failed to start: {info}")
 
-    def adapt(self, object_poses: dict[str, np.ndarray], robot_pose: np.ndarray | None = None) -> Any:
+    def adapt(self, object_poses: dict[str, np.ndarray], robot_pose: np.ndarray | None = None,
+              **kwargs: Any) -> Any:
+        """Forward ``adapter.adapt(object_poses, robot_pose=robot_pose, **kwargs)`` to the child."""
         with self._lock:
             try:
-                self._conn.send((object_poses, robot_pose))
+                self._conn.send((object_poses, robot_pose, kwargs))
                 kind, payload = self._conn.recv()
             except (EOFError, OSError, BrokenPipeError) as exc:
                 raise RuntimeError(f"adaptation worker died: {exc}") from exc

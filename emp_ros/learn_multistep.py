@@ -1,0 +1,203 @@
+"""``emp-learn-multistep``: ONE long demonstration -> a multi-segment task file.
+
+Usage::
+
+    python -m emp_ros.learn_multistep DEMO -o task.npz --object cube x y z qx qy qz qw \\
+        --object box x y z qx qy qz qw [--embedding object_relative] [--n-components K]
+
+Steps (:func:`learn_multistep_task`):
+
+1. Segmentation (:func:`emp_core.segmentation.segment_demonstration`): the demonstration
+   is cut at every gripper event, then UVD finds the sub-goals inside each
+   gripper-constant chunk.
+2. One certified :class:`~emp_core.policy.Se3Policy` per segment (its sub-demonstration,
+   attractor = the segment's final pose).
+3. The segment's *relevant object*: the object nearest (position) to the segment's final
+   end-effector pose, excluding an object held in the hand during the segment (the object
+   nearest the end-effector when the gripper closed, until it opens: its frame moves with
+   the hand, a goal in it would run away with the robot). The keypose is the final pose
+   (the policy's attractor) in that object's frame.
+4. Start constraint: segment 0 starts at the robot (``{"type": "robot"}``); segment i > 0
+   starts at its first demonstrated pose (= the previous segment's goal, the shared
+   boundary frame) expressed in the previous segment's end-object frame, so it moves with
+   the previous goal.
+5. ``gripper_after`` [m]: ``closed_width`` / ``open_width`` at segments that end with a
+   gripper event (the new state), None elsewhere: the sequencer commands the gripper only
+   where the demonstrator did.
+
+Objects are given as name -> ``object2base`` pose (7,) = (x, y, z, qx, qy, qz, qw) at
+demonstration time (static).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["learn_multistep_task", "relevant_objects", "main", "OPEN_WIDTH", "CLOSED_WIDTH"]
+
+#: Gripper widths [m] commanded after an "open" / "close" event.
+OPEN_WIDTH = 0.08
+CLOSED_WIDTH = 0.0
+
+
+def _held_objects(demo, positions: Mapping[str, np.ndarray]) -> list[str | None]:
+    """Per frame: the object held in the hand (None when the gripper is open)."""
+    n = demo.n_samples
+    held: list[str | None] = [None] * n
+    if demo.gripper is None or not positions:
+        return held
+    g = np.asarray(demo.gripper, dtype=bool)
+    current = None
+    for i in range(n):
+        if g[i] and (i == 0 or not g[i - 1]):
+            x = np.asarray(demo.positions[i])
+            current = min(positions, key=lambda k: float(np.linalg.norm(positions[k] - x)))
+        elif not g[i]:
+            current = None
+        held[i] = current
+    return held
+
+
+def relevant_objects(demo, segments, objects: Mapping[str, Any]) -> list[str]:
+    """Name of the relevant object of each segment (see the module docstring, step 3)."""
+    from emp_core.exceptions import InvalidInputError
+    from emp_core.rotations import check_pose
+
+    if not objects:
+        raise InvalidInputError("Expected at least one object (name -> pose (7,))")
+    positions = {
+        str(k): check_pose(v, name=f"pose of object {k!r}")[:3] for k, v in objects.items()
+    }
+    held = _held_objects(demo, positions)
+    out = []
+    for seg in segments:
+        inside = {h for h in held[seg.start + 1 : seg.goal_index + 1] if h is not None}
+        cands = [k for k in positions if k not in inside] or list(positions)
+        x = np.asarray(demo.positions[seg.goal_index])
+        out.append(min(cands, key=lambda k: float(np.linalg.norm(positions[k] - x))))
+    return out
+
+
+def learn_multistep_task(
+    demo,
+    objects: Mapping[str, Any],
+    *,
+    embedding: Any = "object_relative",
+    n_components: int | None = None,
+    seed: int = 0,
+    open_width: float = OPEN_WIDTH,
+    closed_width: float = CLOSED_WIDTH,
+    **segment_options: Any,
+):
+    """Segment ``demo`` and learn one :class:`~emp_core.taskfile.TaskSegment` per segment.
+
+    Parameters
+    ----------
+    demo : Demonstration
+        The whole (preprocessed, 10 ms) demonstration, base frame, with a gripper signal
+        (True = closed) for gripper cuts.
+    objects : mapping name -> (7,)
+        Object poses at demonstration time, base frame.
+    embedding : segmentation embedding (default ``"object_relative"``)
+    n_components : Gaussians per segment policy (None: automatic)
+    seed : clustering seed
+    open_width, closed_width : [m] gripper widths for "open" / "close" events
+    **segment_options : passed to :func:`emp_core.segmentation.segment_demonstration`
+
+    Returns
+    -------
+    list of TaskSegment
+        In execution order; names ``"<demo>/segment<k>"``.
+    """
+    from emp_core.gmm import fit_damm
+    from emp_core.policy import Se3Policy
+    from emp_core.segmentation import segment_demonstration, split_demonstration
+    from emp_core.task import task_from_demo
+    from emp_core.taskfile import TaskSegment
+
+    objs = {str(k): np.asarray(v, dtype=float) for k, v in objects.items()}
+    segments = segment_demonstration(demo, embedding=embedding, objects=objs, **segment_options)
+    parts = split_demonstration(demo, segments)
+    names = relevant_objects(demo, segments, objs)
+    out = []
+    prev_end: str | None = None
+    for seg, sub, obj in zip(segments, parts, names, strict=True):
+        policy = Se3Policy.fit(sub, n_components=n_components, seed=seed)
+        labels = fit_damm(
+            np.asarray(sub.positions), sub.velocities(), n_components=policy.n_components, seed=seed
+        ).labels
+        used = {obj: objs[obj]}
+        if prev_end is not None:
+            used[prev_end] = objs[prev_end]
+        task = task_from_demo(
+            sub,
+            used,
+            end_object=obj,
+            start_object=prev_end,
+            end_pose=policy.attractor_pose,
+            name=sub.name,
+        )
+        width = None
+        if seg.reason == "gripper" and seg.gripper_after is not None:
+            width = closed_width if seg.gripper_after else open_width
+        out.append(
+            TaskSegment(
+                policy=policy,
+                demo=sub,
+                task=task,
+                labels=labels,
+                gripper_after=width,
+                name=sub.name,
+            )
+        )
+        prev_end = obj
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="emp-learn-multistep", description=__doc__.split("\n\n")[0])
+    ap.add_argument("demo", help="demonstration file (with a gripper signal)")
+    ap.add_argument("-o", "--output", required=True, help="task file to write (.npz)")
+    ap.add_argument(
+        "--object",
+        nargs=8,
+        action="append",
+        required=True,
+        metavar=("NAME", "X", "Y", "Z", "QX", "QY", "QZ", "QW"),
+        help="object pose at demonstration time (repeatable)",
+    )
+    ap.add_argument("--embedding", default="object_relative")
+    ap.add_argument("--n-components", type=int, default=None)
+    args = ap.parse_args(argv)
+    from emp_core.exceptions import EmpError
+    from emp_core.taskfile import save_task_file
+
+    from .learn import load_any_demo
+
+    try:
+        objects = {o[0]: np.array([float(v) for v in o[1:]]) for o in args.object}
+        demo = load_any_demo(args.demo)
+        segs = learn_multistep_task(
+            demo, objects, embedding=args.embedding, n_components=args.n_components
+        )
+        out = save_task_file(Path(args.output), segs, name=demo.name)
+    except (EmpError, OSError, ValueError) as exc:
+        print(f"emp-learn-multistep: error: {exc}", file=sys.stderr)
+        return 1
+    desc = ", ".join(
+        f"{s.task.end.object}"
+        + ("" if s.gripper_after is None else f" [gripper {s.gripper_after}]")
+        for s in segs
+    )
+    print(f"emp-learn-multistep: wrote {out} ({len(segs)} segments: {desc})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
