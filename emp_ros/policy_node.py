@@ -6,6 +6,7 @@ Topics (all remappable)
 -----------------------
 subscribes  ``/ee_pose``                 geometry_msgs/PoseStamped   measured TCP pose (base frame)
             ``/objects/<name>/pose``     geometry_msgs/PoseStamped   one per object the task names
+            ``/obstacles/<name>/pose``   geometry_msgs/PoseStamped   one per tracked obstacle (optional)
 publishes   ``/emp/desired_twist``       geometry_msgs/TwistStamped  base frame, at ``control_rate_hz``
             ``/emp/status``              diagnostic_msgs/DiagnosticArray
             ``/emp/markers``             visualization_msgs/MarkerArray (Gaussians, path, attractor)
@@ -22,6 +23,32 @@ Behaviour
   poses are assumed (``assume_nominal_objects``, default true) or a zero twist is sent.
 * The twist is saturated at ``max_linear_speed`` / ``max_angular_speed``; a non-finite
   result or a missing/stale ``/ee_pose`` gives a zero twist (counted, reported).
+
+Multi-step tasks (task files with several segments)
+---------------------------------------------------
+A :class:`~emp_core.sequencer.TaskSequencer` holds one certified policy per segment. The
+control timer runs its cheap activation step (segment i is active until the TCP is within
+``activation_position_tol`` [m] / ``activation_orientation_tol`` [rad] of its attractor)
+and publishes the segment's ``gripper_after`` width on ``/gripper/command`` when -- and only
+when -- a segment completes; the next segment activates ``gripper_dwell_s`` later (at once
+without a gripper event). The adaptation worker (the child process with
+``adaptation_process``) re-morphs the active segment and the ones to come; finished ones
+are left alone. A segment with a robot start uses the TCP pose at its activation.
+``/emp/status`` reports ``active_segment``, ``n_segments`` and ``task_finished``.
+
+Obstacles
+---------
+``obstacles`` (a YAML or JSON string) lists spheres / ellipsoids, e.g.
+``"[{name: ball, center: [0.5, 0.0, 0.3], radius: 0.09}]"`` (an ellipsoid gives
+``axes: [a, b, c]`` and optionally ``orientation: [qx, qy, qz, qw]``; optional ``margin`` [m]
+overrides ``obstacle_margin``). An entry with ``topic: true`` (or without ``center``) follows
+``<obstacle_topic_prefix>/<name>/pose`` (PoseStamped, base frame); its velocity is the finite
+difference of consecutive poses (low-pass filtered, zeroed when the stream is older than
+``pose_max_age_s``); it is ignored until its first pose. The control path modulates the
+linear velocity of the active policy (:func:`emp_core.obstacles.modulate_impl`, reactivity
+``obstacle_rho``) before saturation (which keeps its direction). ``/emp/status`` reports
+``n_obstacles`` and ``min_gamma`` (smallest distance function at the TCP; 1 = on a
+margin-inflated boundary).
 """
 
 from __future__ import annotations
@@ -56,7 +83,55 @@ PARAMETERS = {
     "base_frame": "fr3_link0",
     "assume_nominal_objects": True,
     "adaptation_process": True,  # adapt in a child process (no GIL shared with the control path)
+    "activation_position_tol": 0.01,  # [m] multi-step: a segment completes within this of its goal
+    "activation_orientation_tol": 0.0872664626,  # [rad] (5 deg)
+    "gripper_dwell_s": 0.5,  # [s] wait after a gripper command before the next segment
+    "obstacles": "",  # YAML/JSON list of spheres / ellipsoids (see the module docstring)
+    "obstacle_margin": 0.02,  # [m] default safety margin
+    "obstacle_rho": 1.0,  # reactivity of the modulation
+    "obstacle_topic_prefix": "/obstacles",
 }
+
+
+def parse_obstacles(text: str, default_margin: float):
+    """Obstacle specs from the ``obstacles`` parameter -> list of (name, obstacle or None, tracked).
+
+    ``obstacle`` is None for a tracked obstacle that has no pose yet (its shape is kept in a
+    template built at the origin). Raises ValueError with a clear message on a bad entry.
+    """
+    import yaml
+
+    from emp_core.obstacles import EllipsoidObstacle, SphereObstacle
+
+    if not text.strip():
+        return []
+    try:
+        spec = yaml.safe_load(text)  # JSON is YAML
+    except yaml.YAMLError as exc:
+        raise ValueError(f"parameter obstacles: not YAML/JSON: {exc}") from exc
+    if isinstance(spec, dict):
+        spec = [{"name": k, **v} for k, v in spec.items()]
+    if not isinstance(spec, list):
+        raise ValueError("parameter obstacles: expected a list of obstacles (or a mapping name -> spec)")
+    out = []
+    for i, e in enumerate(spec):
+        if not isinstance(e, dict):
+            raise ValueError(f"parameter obstacles: entry {i} is not a mapping")
+        name = str(e.get("name", f"obstacle{i}"))
+        tracked = bool(e.get("topic", "center" not in e))
+        center = e.get("center", [0.0, 0.0, 0.0])
+        margin = float(e.get("margin", default_margin))
+        try:
+            if "radius" in e:
+                template = SphereObstacle(center, float(e["radius"]), margin)
+            elif "axes" in e:
+                template = EllipsoidObstacle(center, e["axes"], e.get("orientation", [0.0, 0.0, 0.0, 1.0]), margin)
+            else:
+                raise ValueError("needs a radius (sphere) or axes (ellipsoid)")
+        except (ValueError, TypeError) as exc:
+            raise ValueError(f"parameter obstacles: entry {i} ({name!r}): {exc}") from exc
+        out.append((name, template, tracked))
+    return out
 
 
 def make_policy_node_class():
@@ -68,9 +143,11 @@ def make_policy_node_class():
     from std_msgs.msg import Float64
     from visualization_msgs.msg import MarkerArray
 
+    from emp_core.obstacles import EllipsoidObstacle, modulate_impl
     from emp_core.pose_gate import PoseGate
-    from emp_core.runtime import AdaptiveServer, ProcessAdapter
     from emp_core.rotations import quaternion_distance
+    from emp_core.runtime import AdaptiveServer, ProcessAdapter
+    from emp_core.sequencer import SegmentAdapters, TaskSequencer, segment_adapters_from_task_file
     from emp_core.taskfile import adapter_from_task_file, load_task_file
 
     from .markers import policy_markers
@@ -87,12 +164,34 @@ def make_policy_node_class():
                 raise ValueError("parameter task_file is required (a task file written by emp-extract / emp_core)")
             self.bundle = load_task_file(task_file)
             method = str(g("method"))
-            if g("adaptation_process") and self.bundle.n_segments == 1:
+            self.sequencer = None
+            if self.bundle.n_segments > 1:
+                segs = self.bundle.segments
+                if g("adaptation_process"):
+                    inner = ProcessAdapter(functools.partial(segment_adapters_from_task_file, task_file, method))
+                else:
+                    inner = SegmentAdapters([s.make_adapter(method) for s in segs], segs)
+                self.sequencer = TaskSequencer(inner, segs, position_tol=float(g("activation_position_tol")),
+                                               orientation_tol=float(g("activation_orientation_tol")),
+                                               dwell_s=float(g("gripper_dwell_s")))
+                self.adapter = self.sequencer
+                initial = self.sequencer.current_policy
+            elif g("adaptation_process"):
                 self.adapter = ProcessAdapter(functools.partial(adapter_from_task_file, task_file, method))
                 initial = self.bundle.segments[0].policy
             else:
                 self.adapter = self.bundle.make_adapter(method)
                 initial = self.adapter.current_policy
+            # obstacles: name -> [obstacle or None, tracked, last stamp, filtered velocity]
+            self.obstacle_margin = float(g("obstacle_margin"))
+            self.obstacle_rho = float(g("obstacle_rho"))
+            if not self.obstacle_rho > 0:
+                raise ValueError("parameter obstacle_rho must be > 0")
+            self.obstacle_state: dict[str, list] = {}
+            for name, template, tracked in parse_obstacles(str(g("obstacles")), self.obstacle_margin):
+                self.obstacle_state[name] = [None if tracked else template, tracked, None, np.zeros(3), template]
+            self.obstacles: tuple = ()
+            self._rebuild_obstacles()
             self.object_names = list(self.bundle.object_names)
             self.server = AdaptiveServer(self.adapter, initial)
             self.gates = {n: PoseGate(max_age=g("pose_max_age_s"), max_jump_m=g("max_pose_jump_m"),
@@ -106,7 +205,8 @@ def make_policy_node_class():
             self.ee_time = -np.inf
             self.robot_start_pose: np.ndarray | None = None
             self.counts = {"twists": 0, "zero_twist_no_pose": 0, "non_finite": 0, "saturated": 0,
-                           "poses_accepted": 0, "poses_rejected": 0}
+                           "poses_accepted": 0, "poses_rejected": 0, "gripper_commands": 0,
+                           "obstacle_poses": 0}
             self.last_warn: dict[str, float] = {}
             self.control_period = 1.0 / float(g("control_rate_hz"))
             self.max_dt_seen = 0.0
@@ -121,6 +221,13 @@ def make_policy_node_class():
             for n in self.object_names:
                 self.create_subscription(PoseStamped, f"{prefix}/{n}/pose",
                                          lambda msg, n=n: self._on_object_pose(n, msg), sensor_qos())
+            oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
+            for n, st in self.obstacle_state.items():
+                if st[1]:
+                    self.create_subscription(PoseStamped, f"{oprefix}/{n}/pose",
+                                             lambda msg, n=n: self._on_obstacle_pose(n, msg), sensor_qos())
+            self._modulate = modulate_impl
+            self._Ellipsoid = EllipsoidObstacle
             self._twist_msg = TwistStamped()
             self._twist_msg.header.frame_id = str(g("base_frame"))
             self.create_timer(self.control_period, self._on_control)
@@ -135,7 +242,8 @@ def make_policy_node_class():
                 self._maybe_submit(force=True)
             self.get_logger().info(
                 f"loaded task {task_file}: objects {self.object_names}, method {g('method')}, "
-                f"{self.bundle.n_segments} segment(s), K={initial.n_components}")
+                f"{self.bundle.n_segments} segment(s), K={initial.n_components}, "
+                f"{len(self.obstacle_state)} obstacle(s)")
 
         # -------------------------------------------------------------- parameters
         def _on_set_parameters(self, params):
@@ -146,7 +254,10 @@ def make_policy_node_class():
                     return self._SetParametersResult(successful=False, reason=f"{p.name} must be > 0")
                 if p.name == "method" and p.value not in ("emp", "baseline", "nominal"):
                     return self._SetParametersResult(successful=False, reason="method: emp | baseline | nominal")
-                if p.name in ("task_file", "method", "control_rate_hz", "object_topic_prefix") and hasattr(self, "bundle"):
+                if p.name in ("task_file", "method", "control_rate_hz", "object_topic_prefix", "obstacles",
+                              "obstacle_topic_prefix", "obstacle_margin", "obstacle_rho",
+                              "activation_position_tol", "activation_orientation_tol",
+                              "gripper_dwell_s") and hasattr(self, "bundle"):
                     return self._SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
             return self._SetParametersResult(successful=True)
 
@@ -197,7 +308,48 @@ def make_policy_node_class():
                        for n in self.object_names):
                     return
             self.last_submitted = {n: p.copy() for n, p in self.object_poses.items()}
-            self.server.submit(self.last_submitted, robot_pose=self.robot_start_pose)
+            robot_pose = self.robot_start_pose
+            if self.sequencer is not None and self.sequencer.activation_pose is not None:
+                robot_pose = self.sequencer.activation_pose  # start of the active segment
+            self.server.submit(self.last_submitted, robot_pose=robot_pose)
+
+        # -------------------------------------------------------------- obstacles
+        def _rebuild_obstacles(self) -> None:
+            self.obstacles = tuple(st[0] for st in self.obstacle_state.values() if st[0] is not None)
+
+        def _on_obstacle_pose(self, name: str, msg) -> None:
+            p = pose_from_msg(msg)
+            n = float(np.linalg.norm(p[3:]))
+            if not np.all(np.isfinite(p)) or n < 0.5:
+                self._warn(f"obs-{name}", f"obstacle '{name}': rejected a non-finite pose")
+                return
+            st = self.obstacle_state[name]
+            stamp = stamp_to_sec(msg.header.stamp) or self._now()
+            old, last = st[0], st[2]
+            vel = st[3]
+            if old is not None and last is not None and stamp - last > 1e-4:
+                raw = (p[:3] - old.center) / (stamp - last)
+                vel = 0.5 * vel + 0.5 * raw if np.all(np.isfinite(raw)) else vel
+            template = st[4]
+            if isinstance(template, self._Ellipsoid):
+                obs = self._Ellipsoid(p[:3], template.axes, p[3:] / n, template.margin, vel)
+            else:
+                obs = template.translated(p[:3], vel)
+            st[0], st[2], st[3] = obs, stamp, vel
+            self.counts["obstacle_poses"] += 1
+            self._rebuild_obstacles()
+
+        def _expire_obstacle_velocities(self) -> None:
+            now, max_age = self._now(), float(self.get_parameter("pose_max_age_s").value)
+            changed = False
+            for st in self.obstacle_state.values():
+                if st[0] is not None and st[2] is not None and max_age > 0 and now - st[2] > max_age \
+                        and np.any(st[3] != 0.0):
+                    st[3] = np.zeros(3)
+                    st[0] = st[0].translated(st[0].center, st[3])
+                    changed = True
+            if changed:
+                self._rebuild_obstacles()
 
         # -------------------------------------------------------------- control path
         def _on_control(self) -> None:
@@ -210,7 +362,10 @@ def make_policy_node_class():
             v = w = None
             if self.ee_pose is not None and self._now() - self.ee_time <= self.get_parameter("ee_pose_timeout_s").value:
                 try:
-                    v, w = self.server.policy._velocity(self.ee_pose)
+                    policy = self.server.policy if self.sequencer is None else self._sequence_step()
+                    v, w = policy._velocity(self.ee_pose)
+                    if self.obstacles:
+                        v = self._modulate(self.ee_pose[:3], v, self.obstacles, self.obstacle_rho)
                 except Exception as exc:  # noqa: BLE001 - never let the control path die
                     self._warn("vel", f"policy evaluation failed: {exc}")
                 if v is not None and not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
@@ -234,8 +389,30 @@ def make_policy_node_class():
             self.twist_pub.publish(msg)
             self.counts["twists"] += 1
 
+        def _sequence_step(self):
+            """Activation step of a multi-step task; returns the active segment's policy."""
+            seq = self.sequencer
+            res = seq.step_impl(self.ee_pose, self._now())
+            for e in res.events:
+                m = self._Float64()
+                m.data = float(e.width)
+                self.gripper_pub.publish(m)
+                self.counts["gripper_commands"] += 1
+                self.get_logger().info(f"segment {e.segment} done: gripper -> {e.width:.3f} m")
+            if res.switched and not res.finished and not seq.waiting:
+                self.get_logger().info(f"segment {res.active_segment} active")
+                self._maybe_submit(force=True)
+            return seq.current_policy
+
         # -------------------------------------------------------------- reporting
+        def _min_gamma(self) -> str:
+            if not self.obstacles or self.ee_pose is None:
+                return ""
+            x = self.ee_pose[:3]
+            return f"{min(float(o._gamma_grad(x)[0]) for o in self.obstacles):.4f}"
+
         def _publish_status(self) -> None:
+            self._expire_obstacle_velocities()
             st = self.server.stats()
             now = self._now()
             stale = [n for n in self.object_names if self.gates[n].age(now) > self.gates[n].max_age > 0]
@@ -257,6 +434,10 @@ def make_policy_node_class():
                 "stale_objects": ",".join(stale),
                 "max_control_gap_ms": f"{self.max_dt_seen * 1e3:.2f}",
                 "active_segment": str(getattr(self.adapter, "active_segment", 0)),
+                "n_segments": self.bundle.n_segments,
+                "task_finished": "" if self.sequencer is None else str(self.sequencer.finished),
+                "n_obstacles": len(self.obstacles),
+                "min_gamma": self._min_gamma(),
                 **{k: v for k, v in self.counts.items()},
                 **{f"rejected_{n}": sum(self.gates[n].rejected.values()) for n in self.object_names},
             }
@@ -269,7 +450,8 @@ def make_policy_node_class():
 
         def _publish_markers(self) -> None:
             try:
-                arr = self._policy_markers(self.server.policy, self.ee_pose, self.get_parameter("base_frame").value,
+                policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
+                arr = self._policy_markers(policy, self.ee_pose, self.get_parameter("base_frame").value,
                                            self.get_clock().now().to_msg())
                 self.marker_pub.publish(arr)
             except Exception as exc:  # noqa: BLE001
