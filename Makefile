@@ -8,6 +8,9 @@ STAMP  := $(VENV)/.installed
 # Single-host runs: DDS over shared memory only (see README, "Networking").
 export FASTDDS_BUILTIN_TRANSPORTS ?= SHM
 export MPLBACKEND ?= Agg
+# Many tiny linear-algebra problems: one BLAS thread per process (threaded OpenBLAS made
+# single solves up to 100x slower on a loaded 2-core machine).
+export OPENBLAS_NUM_THREADS ?= 1
 
 .PHONY: venv demo test test-fast lint bench clean
 

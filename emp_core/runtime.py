@@ -222,6 +222,10 @@ class ProcessAdapter:
     def __init__(self, factory: Callable[[], Any], *, niceness: int = 5, start_timeout: float = 60.0) -> None:
         import multiprocessing as mp
 
+        import os
+
+        # the child is a fresh interpreter: one BLAS thread (tiny problems; see the Makefile)
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_adapter_process_main, args=(child, factory, niceness),

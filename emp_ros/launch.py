@@ -470,6 +470,9 @@ def child_environment(caller_env: Mapping[str, str],
     """
     env = {k: v for k, v in caller_env.items() if k != BOOTSTRAP_FLAG}
     env.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
+    # one BLAS thread per node: the nodes solve many tiny problems, and threaded OpenBLAS
+    # on a loaded 2-core machine made single solves up to 100x slower
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env.setdefault("PYTHONUNBUFFERED", "1")
     for key, value in dict(overrides).items():
         if value is None:

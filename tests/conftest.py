@@ -14,6 +14,8 @@ import pytest
 REPO_ROOT = Path(__file__).resolve().parents[1]
 os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# tiny linear-algebra problems everywhere: threaded BLAS only adds contention on 2 cores
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def find_datasets_dir() -> Path | None:

@@ -111,6 +111,7 @@ def node_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str
     env.pop("_ROS_WHEELS_BOOTSTRAP_COMPLETE", None)
     env["ROS_DOMAIN_ID"] = str(int(domain_id))
     env["FASTDDS_BUILTIN_TRANSPORTS"] = "SHM"
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env["PYTHONUNBUFFERED"] = "1"
     env["RCUTILS_COLORIZED_OUTPUT"] = "0"
     env.setdefault("MPLBACKEND", "Agg")
