@@ -50,6 +50,10 @@ message naming the parameter).
   runtime), ``lockstep_burst_s`` (0.02: how long the torque callback keeps serving the
   exchange before yielding to the other callbacks; 0 disables the fast path)
 - ``realtime_factor`` (1.0), ``max_catchup_steps`` (20): realtime mode
+- ``lockstep_max_rtf`` (0.0 = as fast as possible): in lockstep, never run faster than this
+  real-time factor. Unpaced lockstep takes every free cycle; pacing at 1.0 leaves CPU to the
+  other nodes of a closed loop on a small machine, and makes their wall-clock rates (pose
+  streams, adaptation rates) mean the same as in sim time.
 - ``q_init`` (Q_HOME, 7 values [rad]), ``gripper_width_init`` (0.08 m)
 - ``ground_truth_hz`` (100.0; 0 = only at start), ``clock_hz`` (1000.0; 0 = every state)
 - ``camera_enabled`` (true; only if the scene has a camera), ``camera_rate_hz`` (0.0 = the
@@ -130,6 +134,7 @@ class SimNodeConfig:
     lockstep_on_timeout: str = "republish"
     lockstep_burst_s: float = 0.02
     realtime_factor: float = 1.0
+    lockstep_max_rtf: float = 0.0
     max_catchup_steps: int = 20
     q_init: tuple[float, ...] = tuple(float(v) for v in Q_HOME)
     gripper_width_init: float = GRIPPER_WIDTH_MAX
@@ -155,6 +160,7 @@ class SimNodeConfig:
             ("realtime_factor", 1e-3, 1000.0),
             ("status_period_s", 0.01, 3600.0),
             ("lockstep_burst_s", 0.0, 1.0),
+            ("lockstep_max_rtf", 0.0, 1000.0),
         ):
             v = getattr(self, name)
             if not (math.isfinite(v) and lo <= v <= hi):
@@ -256,6 +262,8 @@ class SimNode(Node):
         )
         self._decim = self.cfg.control_decimation
         self._lockstep = self.cfg.mode == "lockstep"
+        self._max_rtf = float(self.cfg.lockstep_max_rtf)
+        self._pace_anchor: tuple[float, int] | None = None
         self._timeout_s = self.cfg.lockstep_timeout_s
         self._on_timeout_step = self.cfg.lockstep_on_timeout == "step"
         self._wrench_duration = self.cfg.ee_wrench_duration_s
@@ -459,6 +467,8 @@ class SimNode(Node):
             self._advance(self._decim)
 
     def _advance(self, n: int) -> None:
+        if self._max_rtf > 0.0:
+            self._pace()
         t0 = time.perf_counter()
         self.sim.step(n)
         self._step_time_s += time.perf_counter() - t0
@@ -468,6 +478,19 @@ class SimNode(Node):
             self._publish_ground_truth()
         if self._cam is not None:
             self._camera_tick()
+
+    def _pace(self) -> None:
+        """Sleep while simulated time is ahead of ``lockstep_max_rtf`` * wall time."""
+        now = time.perf_counter()
+        if self._pace_anchor is None:
+            self._pace_anchor = (now, self.sim.time_ns)
+            return
+        wall0, sim0 = self._pace_anchor
+        ahead = (self.sim.time_ns - sim0) * 1e-9 / self._max_rtf - (now - wall0)
+        if ahead > 1e-3:
+            time.sleep(ahead)
+        elif ahead < -0.1:  # fell far behind (a stall): re-anchor instead of racing to catch up
+            self._pace_anchor = (now, self.sim.time_ns)
 
     def _publish_state(self, force_clock: bool = False) -> None:
         q, dq, tau = self.sim.read_state_lists()

@@ -90,10 +90,10 @@ def _write_graph(tmp: Path, task_file: Path, q_init: np.ndarray) -> Path:
         "stop_timeout": 5.0,
         "nodes": [
             {"name": "sim", "module": "sim.sim_node",
-             "parameters": [{"scene": "empty", "mode": "lockstep", "step_hz": 1000.0,
+             "parameters": [{"scene": "empty", "mode": "lockstep", "step_hz": 1000.0, "lockstep_max_rtf": 1.0,
                              "q_init": [float(v) for v in q_init], "camera_enabled": False}]},
             {"name": "controller", "module": "emp_ros.controller_node",
-             "parameters": [{"use_sim_time": True}]},
+             "parameters": [{"use_sim_time": True, "publish_divider": 5}]},
             {"name": "policy", "module": "emp_ros.policy_node",
              "parameters": [{"task_file": str(task_file), "use_sim_time": True,
                              "object_topic_prefix": "/objects", "assume_nominal_objects": False}]},

@@ -17,10 +17,12 @@ nodes:
       - scene: ${EMP_SCENE:-book_placing}
         mode: lockstep
         step_hz: 1000.0
+        lockstep_max_rtf: 1.0      # paced: leaves CPU to the policy's adaptation worker
   - name: controller
     module: emp_ros.controller_node
     parameters:
       - use_sim_time: true
+        publish_divider: 5         # /ee_pose at 200 Hz: the policy's control rate
   - name: policy
     module: emp_ros.policy_node
     parameters:
