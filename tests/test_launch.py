@@ -133,7 +133,8 @@ def test_child_environment_merges_and_defaults():
               "DROP": "x"}
     env = child_environment(caller, {"KEEP": "node", "DROP": None, "NEW": "1"})
     assert env == {"PATH": "/bin", "KEEP": "node", "NEW": "1",
-                   "FASTDDS_BUILTIN_TRANSPORTS": "SHM", "PYTHONUNBUFFERED": "1"}
+                   "FASTDDS_BUILTIN_TRANSPORTS": "SHM", "PYTHONUNBUFFERED": "1",
+                   "OPENBLAS_NUM_THREADS": "1"}
     # A caller's (multi-host) transport choice wins over the default; an env can set it too.
     assert child_environment({"FASTDDS_BUILTIN_TRANSPORTS": "DEFAULT"})[
         "FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
