@@ -48,7 +48,9 @@ difference of consecutive poses (low-pass filtered, zeroed when the stream is ol
 linear velocity of the active policy (:func:`emp_core.obstacles.modulate_impl`, reactivity
 ``obstacle_rho``) before saturation (which keeps its direction). ``/emp/status`` reports
 ``n_obstacles`` and ``min_gamma`` (smallest distance function at the TCP; 1 = on a
-margin-inflated boundary).
+margin-inflated boundary). On the command line quote the value so that rcl reads one YAML
+string: ``-p obstacles:="'[{name: ball, center: [0.5, 0.0, 0.3], radius: 0.09}]'"``;
+in a parameter file it is a plain string.
 """
 
 from __future__ import annotations
