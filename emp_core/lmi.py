@@ -79,6 +79,8 @@ DEFAULT_MAX_NORM = 20.0
 #: objective (the returned objective is within this fraction of the optimum).
 DEFAULT_TOL = 1e-3
 _MAX_ITER = 60
+# duality measure of the interior-point start relative to objective / barrier parameter
+_MU0_REL = 1e-2
 # internal margin inflation so that rounding never breaks the certified eps
 _EPS_INFLATE = 1e-8
 # relative magnitude below which Hessian entries are set to zero (subnormal avoidance)
@@ -303,8 +305,6 @@ def _solve_ipm(
     Fs = _symmetriser(d)
     H, q = pb.H, pb.q
     C_up, beta = pb.C_up, pb.beta
-    ar = np.arange(K)
-    diag = np.arange(d2)
     half_b2 = 0.5 * beta * beta
 
     tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
@@ -316,12 +316,20 @@ def _solve_ipm(
             phi = cand
     Pk = phi.reshape(K, d2)  # view of phi
     S = C_up - 0.5 * (phi.reshape(K, d, d) + phi.reshape(K, d, d).transpose(0, 2, 1))
-    Z = np.tile(np.eye(d), (K, 1, 1))
     t = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
-    y = np.ones(K)
-    Sch = np.empty((n, n))
-    Sch4 = Sch.reshape(K, d2, K, d2)
     nu = float(K * d + K)
+    # perfectly centred dual start (Z S = mu0 I, y t = mu0) at a duality measure scaled to
+    # the objective: starting far above it (Z = I, y = 1) costs ~2-3 extra iterations
+    mu0 = _MU0_REL * max(pb.objective(phi), 1e-12) / nu
+    Z = mu0 * _inv_sym(S)
+    y = mu0 / t
+    Sch = np.empty((n, n))
+    # views of the diagonal blocks and of the diagonal of Sch (no fancy indexing)
+    it_sz = Sch.itemsize
+    Sch_blocks = np.lib.stride_tricks.as_strided(
+        Sch, shape=(K, d2, d2), strides=((n + 1) * d2 * it_sz, n * it_sz, it_sz)
+    )
+    Sch_diag = np.lib.stride_tricks.as_strided(Sch, shape=(n,), strides=((n + 1) * it_sz,))
     gap = np.inf
     fval = pb.objective(phi)
     qmax = 1.0 + float(np.abs(q).max())
@@ -348,10 +356,11 @@ def _solve_ipm(
         yt = y / t
         # Schur complement: H + block diagonal (HKM term + y I + (y/t) phi_k phi_k^T)
         kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(K, d2, d2)
-        Hb = Fs @ kr @ Fs + yt[:, None, None] * (Pk[:, :, None] * Pk[:, None, :])
-        Hb[:, diag, diag] += y[:, None]
+        Pw = Pk * yt[:, None]
+        Hb = Fs @ kr @ Fs + Pw[:, :, None] * Pk[:, None, :]
         np.copyto(Sch, H)  # preallocated buffer (potrf factorises it in place)
-        Sch4[ar, :, ar, :] += Hb
+        Sch_blocks += Hb
+        Sch_diag += np.repeat(y, d2)
         # Sch is symmetric: its transpose is the same matrix in Fortran order (no copy)
         cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
         if info != 0:
@@ -360,8 +369,9 @@ def _solve_ipm(
             if gap <= 1e-2 * fval + 1e-9 and rmax <= 1e-4 * qmax:
                 break
             np.copyto(Sch, H)
-            Sch4[ar, :, ar, :] += Hb
-            Sch[np.diag_indices(n)] += 1e-12 * float(np.max(np.abs(np.diagonal(Sch))))
+            Sch_blocks += Hb
+            Sch_diag += np.repeat(y, d2)
+            Sch_diag += 1e-12 * float(np.max(np.abs(Sch_diag)))
             cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
             if info != 0:
                 raise OptimizationError(

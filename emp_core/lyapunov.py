@@ -450,8 +450,60 @@ class _Small2(_Small):
         return np.array(((h22 * r0 - h12 * r1) / det, (h11 * r1 - h12 * r0) / det))
 
 
+def _inv3(m: list[float]) -> list[float]:
+    """Inverse of a 3x3 matrix given row-major as 9 floats (cofactors / determinant)."""
+    a, b, c, d, e, f, g, h, i = m
+    c00, c01, c02 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * c00 + b * c01 + c * c02
+    r = 1.0 / det
+    return [
+        c00 * r, (c * h - b * i) * r, (b * f - c * e) * r,
+        c01 * r, (a * i - c * g) * r, (c * d - a * f) * r,
+        c02 * r, (b * g - a * h) * r, (a * e - b * d) * r,
+    ]  # fmt: skip
+
+
+def _min_root3(a: list[float]) -> float:
+    """Smallest root of the characteristic polynomial of a 3x3 matrix (9 floats, row-major)
+    with real eigenvalues (trigonometric form of the cubic)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
+    tr = a0 + a4 + a8
+    c1 = a0 * a4 - a1 * a3 + a0 * a8 - a2 * a6 + a4 * a8 - a5 * a7
+    det = a0 * (a4 * a8 - a5 * a7) - a1 * (a3 * a8 - a5 * a6) + a2 * (a3 * a7 - a4 * a6)
+    q = tr / 3.0
+    p3 = max(q * q - c1 / 3.0, 0.0)
+    s = math.sqrt(p3)
+    den = 2.0 * s * p3
+    if den <= 1e-300:
+        return q
+    r = c1 * q - 2.0 * q**3 - det
+    arg = min(max(-r / den, -1.0), 1.0)
+    return q + 2.0 * s * math.cos(math.acos(arg) / 3.0 + 2.0 * math.pi / 3.0)
+
+
+class _Small3(_Small):
+    """The d = 3 block with the step length in closed form on Python floats (numpy's
+    per-call overhead dominates for one 3x3 matrix). The inverse (HKM direction) and
+    ``min_eig`` (feasibility test) stay LAPACK's: the cofactor inverse and the cubic's
+    smallest root lose digits near the boundary, which stalls the method."""
+
+    def __init__(self) -> None:
+        super().__init__(3)
+
+    def min_gen_eig(self, M, dM) -> float:
+        """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric): real spectrum."""
+        mi = _inv3(M.ravel().tolist())
+        e = dM.ravel().tolist()
+        prod = [
+            mi[r] * e[c] + mi[r + 1] * e[c + 3] + mi[r + 2] * e[c + 6]
+            for r in (0, 3, 6)
+            for c in (0, 1, 2)
+        ]
+        return _min_root3(prod)
+
+
 def _small(d: int) -> _Small:
-    return _Small2() if d == 2 else _Small(d)
+    return _Small2() if d == 2 else _Small3()
 
 
 def _solve_hinge(
