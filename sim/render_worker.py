@@ -49,8 +49,8 @@ def _worker_main(conn, scene: Scene, urdf_path: str) -> None:
                 return
             if msg is None:
                 return
-            stamp_ns, dofs, poses = msg
-            sim.set_visual_state(dofs, poses)
+            stamp_ns, dofs, poses, gripper = msg
+            sim.set_visual_state(dofs, poses, gripper)
             t0 = time.perf_counter()
             rgb = sim.render_camera()
             conn.send((stamp_ns, time.perf_counter() - t0))
@@ -92,12 +92,19 @@ class RenderWorker:
             raise RuntimeError("render worker failed to start")
 
     def request(
-        self, stamp_ns: int, dof_positions: NDArray[np.float64], object_poses: NDArray[np.float64]
+        self,
+        stamp_ns: int,
+        dof_positions: NDArray[np.float64],
+        object_poses: NDArray[np.float64],
+        demo_gripper: tuple[NDArray[np.float64], float] | None = None,
     ) -> bool:
-        """Ask for a frame of the given snapshot; False (nothing sent) if one is in flight."""
+        """Ask for a frame of the given snapshot; False (nothing sent) if one is in flight.
+
+        ``demo_gripper``: ``(tcp_pose (7,), width [m])`` of the scene's demonstration gripper.
+        """
         if self.busy:
             return False
-        self._conn.send((stamp_ns, dof_positions, object_poses))
+        self._conn.send((stamp_ns, dof_positions, object_poses, demo_gripper))
         self.busy = True
         return True
 

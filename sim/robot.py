@@ -21,6 +21,13 @@ force limit; the width is the sum of the two finger positions, in [0, 0.08] m.
 
 External wrench: a (6,) wrench (force [N], torque [N m]) in ``fr3_link0``, applied at the
 TCP origin during each following step until cleared or until its duration ends.
+
+Tags and the demonstration gripper (scene keys ``tags`` and ``demo_gripper``): objects named
+like the tag bodies of the scene's tag config carry textured tag plates (plus the config's
+base reference tag cube, a static box); a scene with a ``demo_gripper`` gets the visual-only
+tagged handheld gripper of :mod:`sim.demonstrator`, placed with :meth:`FrankaSim.set_demo_gripper`.
+An object held with :meth:`FrankaSim.hold_object` is carried kinematically with the gripper's
+TCP (teleported at every :meth:`FrankaSim.set_demo_gripper`) until :meth:`FrankaSim.release_object`.
 """
 
 from __future__ import annotations
@@ -287,12 +294,37 @@ class FrankaSim:
             self._table_id = self._create_object(self.scene.table)
         for obj in self.scene.objects:
             self._object_ids[obj.name] = self._create_object(obj)
+        self.tag_attachments: dict = {}
+        self.demo_gripper = None
+        self._held: tuple[int, NDArray[np.float64]] | None = None
+        self._held_name: str | None = None
+        if self.scene.tags is not None:
+            self._build_tags()
         self._camera_view: list[float] | None = None
         self._camera_proj: list[float] | None = None
         if self.scene.camera is not None:
             self._camera_view = opengl_view_matrix(self.scene.camera.pose)
             self._camera_proj = opengl_projection_matrix(self.scene.camera)
         self.read_state()
+
+    def _build_tags(self) -> None:
+        from emp_perception.bodies import load_tag_config
+
+        from .tags import attach_config_tags
+
+        config = load_tag_config(self.scene.tags)
+        self.tag_config = config
+        self.tag_attachments = attach_config_tags(self.client, self._object_ids, config)
+        spec = self.scene.demo_gripper
+        if spec is not None:
+            from .demonstrator import DemoGripperBody
+
+            try:
+                body = config.body(spec.tag_body)
+            except KeyError as exc:
+                raise InvalidInputError(f"demo_gripper: {exc.args[0]}") from None
+            self.demo_gripper = DemoGripperBody(self.client, body, spec.tcp2body)
+            self.demo_gripper.set_state(spec.pose, spec.width)
 
     def _create_object(self, obj: SceneObject) -> int:
         pb, c = self._pb, self.client
@@ -597,10 +629,72 @@ class FrankaSim:
             body, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], physicsClientId=self.client
         )
 
+    # ------------------------------------------------------------------ demo gripper
+    def _require_demo_gripper(self):
+        if self.demo_gripper is None:
+            raise InvalidInputError("the scene has no demo_gripper")
+        return self.demo_gripper
+
+    def set_demo_gripper(self, tcp_pose: npt.ArrayLike, width: float) -> None:
+        """Place the demonstration gripper: TCP pose (7,) in ``fr3_link0``, width [m].
+
+        A held object is teleported along (at rest). Visuals follow at the next render.
+        """
+        g = self._require_demo_gripper()
+        from emp_core.rotations import check_pose
+
+        p = check_pose(tcp_pose, name="demo gripper TCP pose")
+        g.set_state(p, float(width))
+        if self._held is not None:
+            from emp_core.task import compose_poses
+
+            body, object2tcp = self._held
+            o = compose_poses(p, object2tcp)
+            self._pb.resetBasePositionAndOrientation(
+                body, o[:3].tolist(), o[3:].tolist(), physicsClientId=self.client
+            )
+            self._pb.resetBaseVelocity(body, [0.0] * 3, [0.0] * 3, physicsClientId=self.client)
+
+    def demo_gripper_state(self) -> tuple[NDArray[np.float64], float] | None:
+        """(TCP pose (7,) in ``fr3_link0``, width [m]) of the demonstration gripper, or None."""
+        if self.demo_gripper is None:
+            return None
+        return self.demo_gripper.tcp_pose.copy(), float(self.demo_gripper.width)
+
+    def demo_gripper_body_pose(self) -> NDArray[np.float64]:
+        """(7,) pose of the gripper's tag cube (its tag-body frame) in ``fr3_link0``."""
+        return self._require_demo_gripper().body_pose()
+
+    def hold_object(self, name: str, object2tcp: npt.ArrayLike) -> None:
+        """Carry object ``name`` with the demonstration gripper at ``object2tcp`` (7,)."""
+        from emp_core.rotations import check_pose
+
+        self._require_demo_gripper()
+        self._held = (self._object_id(name), check_pose(object2tcp, name="object2tcp"))
+        self._held_name = name
+
+    def release_object(self) -> None:
+        """Let go of the held object (it falls under physics from where it is)."""
+        self._held = None
+        self._held_name = None
+
+    @property
+    def held_object(self) -> str | None:
+        """Name of the object carried by the demonstration gripper, if any."""
+        return self._held_name
+
     # ------------------------------------------------------------------ camera
-    def set_visual_state(self, dof_positions: npt.ArrayLike, object_poses: npt.ArrayLike) -> None:
-        """Teleport robot (9,) dof positions and (n, 7) object poses (used by a render mirror)."""
+    def set_visual_state(
+        self,
+        dof_positions: npt.ArrayLike,
+        object_poses: npt.ArrayLike,
+        demo_gripper: tuple[npt.ArrayLike, float] | None = None,
+    ) -> None:
+        """Teleport robot (9,) dof positions, (n, 7) object poses and (optionally) the demo
+        gripper ``(tcp_pose (7,), width)`` (used by a render mirror)."""
         pb, c = self._pb, self.client
+        if demo_gripper is not None and self.demo_gripper is not None:
+            self.demo_gripper.set_state(*demo_gripper)
         for j, v in zip(self.dof_joints, np.asarray(dof_positions, dtype=float), strict=True):
             pb.resetJointState(self.robot, j, float(v), 0.0, physicsClientId=c)
         for body, pose in zip(
@@ -619,6 +713,10 @@ class FrankaSim:
         if cam is None:
             raise InvalidInputError("the scene has no camera")
         pb = self._pb
+        for att in self.tag_attachments.values():
+            att.sync()
+        if self.demo_gripper is not None:
+            self.demo_gripper.apply()
         _, _, rgba, _, _ = pb.getCameraImage(
             cam.width,
             cam.height,

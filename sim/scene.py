@@ -50,6 +50,11 @@ File format (version 1)::
       up: [0.0, 0.0, 1.0]
       # pose: [x, y, z, qx, qy, qz, qw]  # ... or the optical-frame pose directly
       rate_hz: 10.0                      # [Hz] of simulated time
+    tags: ../tags.yaml                   # optional tag config (emp_perception.bodies): every
+                                         # object named like one of its tag bodies gets those
+                                         # tags drawn on it, plus the base reference tag cube
+    demo_gripper: {...}                  # optional tagged handheld demonstration gripper and
+                                         # its scripted demonstration: see sim.demonstrator
 
 The camera pose is that of ``camera_color_optical_frame`` (z forward, x right, y down).
 """
@@ -311,9 +316,31 @@ class Scene:
     objects: tuple[SceneObject, ...] = ()
     camera: CameraSpec | None = None
     source: Path | None = None
+    tags: Path | None = None
+    demo_gripper: Any = None  # sim.demonstrator.DemoGripperSpec
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "gravity", _vec(self.gravity, 3, "gravity"))
+        if self.tags is not None:
+            tags = Path(self.tags)
+            if not tags.is_file():
+                raise SceneError(f"tag config file not found: {tags}")
+            object.__setattr__(self, "tags", tags)
+        if self.demo_gripper is not None:
+            from .demonstrator import DemoGripperSpec
+
+            if not isinstance(self.demo_gripper, DemoGripperSpec):
+                raise SceneError("demo_gripper: expected a DemoGripperSpec")
+            if self.tags is None:
+                raise SceneError("demo_gripper: needs a tag config ('tags') for the cube's tags")
+            names = {o.name for o in self.objects} | {"fr3_link0"}
+            demo = self.demo_gripper.demonstration
+            unknown = [] if demo is None else [f for f in demo.frames if f not in names]
+            if unknown:
+                raise SceneError(
+                    f"demo_gripper demonstration: via-point frames {unknown} are not scene "
+                    f"objects (objects: {sorted(names - {'fr3_link0'})})"
+                )
         object.__setattr__(self, "objects", tuple(self.objects))
         names = [o.name for o in self.objects]
         dupes = sorted({n for n in names if names.count(n) > 1})
@@ -540,7 +567,11 @@ def scene_from_dict(data: Any, base_dir: str | Path = ".", *, name: str | None =
         data = {}
     if not isinstance(data, dict):
         raise SceneError(f"scene: expected a mapping at the top level, got {type(data).__name__}")
-    _check_keys(data, {"version", "name", "gravity", "table", "objects", "camera"}, "scene")
+    _check_keys(
+        data,
+        {"version", "name", "gravity", "table", "objects", "camera", "tags", "demo_gripper"},
+        "scene",
+    )
     version = data.get("version", SCENE_FILE_VERSION)
     if version != SCENE_FILE_VERSION:
         raise SceneError(
@@ -574,12 +605,22 @@ def scene_from_dict(data: Any, base_dir: str | Path = ".", *, name: str | None =
     scene_name = data.get("name", name or "scene")
     if not isinstance(scene_name, str):
         raise SceneError(f"scene name: expected a string, got {scene_name!r}")
+    tags = data.get("tags")
+    if tags is not None and not isinstance(tags, str):
+        raise SceneError(f"tags: expected a path to a tag config file, got {tags!r}")
+    demo_gripper = None
+    if data.get("demo_gripper") is not None:
+        from .demonstrator import demo_gripper_from_dict
+
+        demo_gripper = demo_gripper_from_dict(data["demo_gripper"])
     return Scene(
         name=scene_name,
         gravity=data.get("gravity", [0.0, 0.0, -9.81]),
         table=table,
         objects=objects,
         camera=camera,
+        tags=(base / tags) if tags is not None else None,
+        demo_gripper=demo_gripper,
     )
 
 
@@ -613,6 +654,8 @@ def load_scene(path: str | Path) -> Scene:
         objects=scene.objects,
         camera=scene.camera,
         source=p.resolve(),
+        tags=scene.tags,
+        demo_gripper=scene.demo_gripper,
     )
 
 

@@ -22,6 +22,13 @@ Published (all RELIABLE, so reliable and best-effort subscribers both match):
 - ``camera/color/image_raw`` (sensor_msgs/Image, rgb8) and ``camera/color/camera_info``
   (sensor_msgs/CameraInfo, plumb_bob, zero distortion), same stamp, frame
   ``camera_color_optical_frame``, at the camera rate of simulated time.
+- With a scene ``demo_gripper`` (see :mod:`sim.demonstrator`), at ``ground_truth_hz``:
+  ``sim/demo_gripper/pose`` (PoseStamped: the gripper's tag-cube frame, the frame the tracker
+  estimates), ``sim/demo_gripper/tcp_pose`` (PoseStamped: its TCP) and
+  ``demo_gripper/joint_states`` (sensor_msgs/JointState, name ``demo_gripper_width``,
+  position = width [m]: what the handheld gripper itself reports); with a scripted
+  demonstration also ``sim/demonstrator/state`` (std_msgs/String, transient-local:
+  ``waiting`` | ``running`` | ``done``).
 - ``sim/status`` (diagnostic_msgs/DiagnosticArray): every ``status_period_s`` of wall time:
   steps per wall second, real-time factor, physics step time, torque clamp/reject counts,
   lockstep timeouts, camera frames; transient-local.
@@ -36,6 +43,8 @@ Subscribed:
   for ``ee_wrench_duration_s`` of simulated time (<= 0: until replaced); a zero wrench clears.
 - ``sim/objects/<name>/set_pose`` (geometry_msgs/PoseStamped): teleport an object at rest
   (frame ``fr3_link0`` or empty).
+- ``sim/demonstrator/start`` (std_msgs/Empty): start the scene's scripted demonstration
+  (``start: trigger``) at the current simulated time.
 
 Parameters
 ----------
@@ -59,6 +68,8 @@ message naming the parameter).
 - ``camera_enabled`` (true; only if the scene has a camera), ``camera_rate_hz`` (0.0 = the
   scene's), ``camera_worker`` (true)
 - ``ee_wrench_duration_s`` (1.0, runtime), ``status_period_s`` (1.0)
+- ``demonstrator_enabled`` (true): play the scene's scripted demonstration (false: the
+  demonstration gripper stays at rest and nothing is carried)
 
 Timing modes (parameter ``mode``)
 ---------------------------------
@@ -103,7 +114,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Empty, Float64, Float64MultiArray, String
 
 from emp_core.exceptions import InvalidInputError
 from emp_core.rotations import check_pose, matrix_from_quaternion
@@ -145,6 +156,7 @@ class SimNodeConfig:
     camera_worker: bool = True
     ee_wrench_duration_s: float = 1.0
     status_period_s: float = 1.0
+    demonstrator_enabled: bool = True
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> InvalidInputError:
@@ -260,6 +272,7 @@ class SimNode(Node):
             q_init=self.cfg.q_init,
             gripper_width=self.cfg.gripper_width_init,
         )
+        self._setup_demo_gripper()
         self._decim = self.cfg.control_decimation
         self._lockstep = self.cfg.mode == "lockstep"
         self._max_rtf = float(self.cfg.lockstep_max_rtf)
@@ -398,6 +411,50 @@ class SimNode(Node):
             f"{list(self.sim.object_names)}, camera: {self._cam_timing}"
         )
 
+    # ------------------------------------------------------------ demo gripper
+    def _setup_demo_gripper(self) -> None:
+        self._player = None
+        self._demo_state = "none"
+        spec = self.scene.demo_gripper
+        if spec is None:
+            return
+        pub = self.create_publisher
+        self._dg_pub = pub(PoseStamped, "sim/demo_gripper/pose", _reliable(10))
+        self._dg_tcp_pub = pub(PoseStamped, "sim/demo_gripper/tcp_pose", _reliable(10))
+        self._dg_width_pub = pub(JointState, "demo_gripper/joint_states", _reliable(10))
+        self._dg_msg = PoseStamped()
+        self._dg_msg.header.frame_id = BASE_FRAME
+        self._dg_tcp_msg = PoseStamped()
+        self._dg_tcp_msg.header.frame_id = BASE_FRAME
+        self._dg_width_msg = JointState()
+        self._dg_width_msg.name = ["demo_gripper_width"]
+        if spec.demonstration is None or not self.cfg.demonstrator_enabled:
+            return
+        from .demonstrator import DemonstrationPlayer, ScriptedDemonstrator
+
+        frames = {n: self.sim.object_pose(n) for n in self.sim.object_names}
+        demo = ScriptedDemonstrator(spec.demonstration, frames, spec.width)
+        self._player = DemonstrationPlayer(self.sim, demo)
+        self._demo_state_pub = pub(String, "sim/demonstrator/state", latched_qos(1))
+        self.create_subscription(
+            Empty, "sim/demonstrator/start", self._on_demo_start, _reliable(10)
+        )
+        self._publish_demo_state()
+        n_via = len(spec.demonstration.via_points)
+        self.get_logger().info(
+            f"scripted demonstration: {demo.duration_s:.2f} s, {n_via} via-points, "
+            f"start: {spec.demonstration.start}"
+        )
+
+    def _publish_demo_state(self) -> None:
+        self._demo_state = self._player.state
+        self._demo_state_pub.publish(String(data=self._demo_state))
+
+    def _on_demo_start(self, _msg) -> None:
+        if self._player.start(self.sim.time):
+            self.get_logger().info(f"demonstration started at t = {self.sim.time:.3f} s")
+            self._publish_demo_state()
+
     # ------------------------------------------------------------ parameters
     def _declare_and_read(self) -> SimNodeConfig:
         d = SimNodeConfig()
@@ -471,6 +528,10 @@ class SimNode(Node):
             self._pace()
         t0 = time.perf_counter()
         self.sim.step(n)
+        if self._player is not None:
+            self._player.update(self.sim.time)
+            if self._player.state != self._demo_state:
+                self._publish_demo_state()
         self._step_time_s += time.perf_counter() - t0
         self._step_count_window += n
         self._publish_state()
@@ -528,6 +589,17 @@ class SimNode(Node):
             _stamp(om.header.stamp, t_ns)
             _fill_pose(om.pose, pose)
             pub.publish(om)
+        if sim.demo_gripper is not None:
+            tcp, width = sim.demo_gripper_state()
+            for pub, dm, pose in ((self._dg_pub, self._dg_msg, sim.demo_gripper_body_pose()),
+                                  (self._dg_tcp_pub, self._dg_tcp_msg, tcp)):
+                _stamp(dm.header.stamp, t_ns)
+                _fill_pose(dm.pose, pose)
+                pub.publish(dm)
+            wm = self._dg_width_msg
+            _stamp(wm.header.stamp, t_ns)
+            wm.position = [width]
+            self._dg_width_pub.publish(wm)
 
     def _on_watchdog(self) -> None:
         self._poll_worker()
@@ -590,7 +662,9 @@ class SimNode(Node):
         if self._next_frame_ns <= t_ns:  # fell behind (e.g. a big decimation): skip ahead
             self._next_frame_ns = t_ns + self._cam_period_ns
         if self._worker is not None:
-            if not self._worker.request(t_ns, sim.dof_positions(), sim.object_poses()):
+            if not self._worker.request(
+                t_ns, sim.dof_positions(), sim.object_poses(), sim.demo_gripper_state()
+            ):
                 self._frames_skipped += 1
         else:
             t0 = time.perf_counter()
@@ -709,6 +783,8 @@ class SimNode(Node):
             "camera_render_ms": (
                 f"{1e3 * self._render_time_s / self._frames:.1f}" if self._frames else "nan"
             ),
+            "demonstrator": self._demo_state,
+            "held_object": self.sim.held_object or "",
         }
         return values
 
