@@ -28,7 +28,10 @@ Parameters (``PARAMETERS`` has the defaults)
 --------------------------------------------
 ``tag_config`` (bundled config/tags.yaml), ``base_source`` (auto | reference | extrinsic |
 camera), ``camera2base`` (7 doubles x y z qx qy qz qw, optical frame in the base frame; empty:
-the config's), ``static_camera``, ``image_topic``, ``camera_info_topic``, ``status_rate_hz``,
+the config's), ``static_camera``, ``image_topic``, ``camera_info_topic``, ``image_reliable``
+(false: best-effort images; over shared memory best effort loses most 640x480 rgb8 frames,
+~0.9 MB each, fragmented: 17-22 of 50 delivered vs 48 of 50 reliable -- set it true with a
+reliable publisher such as the simulator), ``status_rate_hz``,
 detector (``edge_refinement``, ``min_tag_side_px``), fusion (``max_position_std_m``,
 ``max_rotation_std_deg``, ``max_tag_rms_px``, ``max_body_rms_px``, ``corner_noise_px``,
 ``max_view_angle_deg``), filter (``filter``, ``filter_min_cutoff_hz``, ``filter_beta_pos``,
@@ -43,7 +46,7 @@ import time
 
 import numpy as np
 
-from .common import latched_qos, run_node, sensor_qos
+from .common import command_qos, latched_qos, run_node, sensor_qos
 from .conversions import fill_pose_msg, stamp_to_sec
 
 __all__ = ["make_tracker_node_class", "main", "PARAMETERS", "image_to_array"]
@@ -55,6 +58,7 @@ PARAMETERS = {
     "static_camera": True,
     "image_topic": "/camera/color/image_raw",
     "camera_info_topic": "/camera/color/camera_info",
+    "image_reliable": False,  # subscribe images RELIABLE (needs a reliable publisher; see docstring)
     "status_rate_hz": 2.0,
     "edge_refinement": True,
     "min_tag_side_px": 8.0,
@@ -156,7 +160,8 @@ def make_tracker_node_class():
             self.pubs = {b.name: self.create_publisher(PoseStamped, b.topic, sensor_qos())
                          for b in self.tracker.tracked_bodies}
             self.status_pub = self.create_publisher(DiagnosticArray, "/emp/status", latched_qos(depth=1))
-            self.create_subscription(Image, str(g("image_topic")), self._on_image, sensor_qos(depth=1))
+            image_qos = command_qos(1) if g("image_reliable") else sensor_qos(depth=1)
+            self.create_subscription(Image, str(g("image_topic")), self._on_image, image_qos)
             self.create_subscription(CameraInfo, str(g("camera_info_topic")), self._on_info, sensor_qos(depth=1))
             self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
             self.counts = {"frames": 0, "frames_bad": 0, "frames_without_camera_info": 0, "detections": 0,
