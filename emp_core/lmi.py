@@ -85,6 +85,8 @@ _MU0_REL = 1e-2
 _EPS_INFLATE = 1e-8
 # relative magnitude below which Hessian entries are set to zero (subnormal avoidance)
 _TINY = 1e-100
+# relative magnitude below which scheduling weights are set to zero (subnormal avoidance)
+_TINY_GAMMA = 1e-50
 
 
 # --------------------------------------------------------------------------- checks
@@ -111,7 +113,8 @@ def _check_inputs(x_rel, xdot, gamma, P):
             raise InvalidInputError(f"Expected finite {nm}")
     if np.any(G < 0.0):
         raise InvalidInputError("Expected non-negative gamma")
-    if not np.allclose(Pm, Pm.T, rtol=1e-9, atol=1e-12 * max(1.0, np.abs(Pm).max())):
+    asym = np.abs(Pm - Pm.T)
+    if not np.all(asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(Pm.T)):
         raise InvalidInputError("Expected a symmetric P")
     Pm = 0.5 * (Pm + Pm.T)
     lam = np.linalg.eigvalsh(Pm)
@@ -253,8 +256,13 @@ class _Problem:
         self.Ti = U / np.sqrt(lam)[None, :]
         Xt = X @ self.T.T
         Vt = V @ self.T.T
+        # posteriors far from a Gaussian are ~1e-300: their products are subnormal, which
+        # makes every product below crawl (10x slower Gram matrix) and the factorisations
+        # too; they are negligible (objective terms below 1e-100 relative), drop them
+        G = np.where(G < _TINY_GAMMA * float(G.max(initial=0.0)), 0.0, G)
         Zm = (G[:, :, None] * Xt[:, None, :]).reshape(N, K * d)
         M = Zm.T @ Zm
+        M[np.abs(M) < _TINY * float(np.abs(M).max(initial=0.0))] = 0.0
         C = (Zm.T @ Vt).reshape(K, d, d)  # C[k, l, b]
         fs = float(np.sum(V * V))
         if fs <= 0.0:
@@ -267,9 +275,6 @@ class _Problem:
             H[:, b, :, :, b, :] = w[b] * Mk
         H = H.reshape(self.n, self.n)
         q = -(C * w[None, None, :]).transpose(0, 2, 1).reshape(self.n)
-        # posteriors far from a Gaussian are ~1e-300: their products would make the
-        # factorisations crawl through subnormal arithmetic; they are negligible, drop them
-        H[np.abs(H) < _TINY * float(np.abs(H).max(initial=0.0))] = 0.0
         q[np.abs(q) < _TINY * float(np.abs(q).max(initial=0.0))] = 0.0
         self.H, self.q = H, q
         self.f0 = 1.0  # sum |xdot|^2 / fs

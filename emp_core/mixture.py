@@ -26,6 +26,9 @@ from .exceptions import InvalidInputError
 
 __all__ = ["GaussianMixture"]
 
+# log-ratio floor of the posterior weights (exp(-300) ~ 5e-131; see _posterior)
+_LOG_FLOOR = 300.0
+
 
 def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
     arr = np.array(a, dtype=float, copy=True)
@@ -79,7 +82,10 @@ class GaussianMixture:
         # log pi_k - 0.5 log det Sigma_k - d/2 log 2 pi
         logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
         object.__setattr__(self, "_log_norm", _readonly(np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi)))
-        object.__setattr__(self, "_chol_inv", _readonly(np.linalg.inv(chol)))
+        chol_inv = np.linalg.inv(chol)
+        object.__setattr__(self, "_chol_inv", _readonly(chol_inv))
+        # (K, d, d) transposed copy: the batched whitening is one matmul
+        object.__setattr__(self, "_chol_inv_t", _readonly(np.ascontiguousarray(np.swapaxes(chol_inv, 1, 2))))
 
     @property
     def n_components(self) -> int:
@@ -99,10 +105,10 @@ class GaussianMixture:
         return self._log_joint(arr)
 
     def _log_joint(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        # whitened differences: L_k^-1 (x - mu_k), shape (N, K, d)
-        diff = X[:, None, :] - self.means[None, :, :]
-        z = np.einsum("kij,nkj->nki", self._chol_inv, diff)  # type: ignore[attr-defined]
-        return self._log_norm[None, :] - 0.5 * np.sum(z * z, axis=2)  # type: ignore[attr-defined]
+        # whitened differences (x - mu_k)^T L_k^-T, shape (K, N, d) (matmul: einsum is 4x slower)
+        diff = X[None, :, :] - self.means[:, None, :]
+        z = diff @ self._chol_inv_t  # type: ignore[attr-defined]
+        return self._log_norm[None, :] - 0.5 * np.sum(z * z, axis=2).T  # type: ignore[attr-defined]
 
     def posterior(self, X: npt.ArrayLike) -> NDArray[np.float64]:
         """(N, K) responsibilities gamma_k(x_n) of points X (N, d); rows sum to 1."""
@@ -121,7 +127,9 @@ class GaussianMixture:
     @staticmethod
     def _posterior(logj: NDArray[np.float64]) -> NDArray[np.float64]:
         m = np.max(logj, axis=1, keepdims=True)
-        w = np.exp(logj - m)
+        # floor at exp(-_LOG_FLOOR) ~ 1e-130: below it exp() returns subnormal numbers, whose
+        # arithmetic here and in every consumer (products, fits) is ~10x slower
+        w = np.exp(np.maximum(logj - m, -_LOG_FLOOR))
         return w / np.sum(w, axis=1, keepdims=True)
 
     def _posterior_unchecked(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
