@@ -20,7 +20,10 @@ Behaviour
   re-morphs the policy in a worker thread (coalescing bursts to the newest poses) and swaps
   the certified result in atomically. The control timer only reads the current policy.
 * Until every object the task names has been seen, the nominal (demonstration) object
-  poses are assumed (``assume_nominal_objects``, default true) or a zero twist is sent.
+  poses are assumed (``assume_nominal_objects``, default true) or nothing is adapted. A
+  zero twist is sent until the first certified adaptation is in whenever the task starts at
+  the robot's pose or the objects are not assumed (the nominal policy does not start where
+  the robot is).
 * The twist is saturated at ``max_linear_speed`` / ``max_angular_speed``; a non-finite
   result or a missing/stale ``/ee_pose`` gives a zero twist (counted, reported).
 
@@ -57,6 +60,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import threading
 import time
 
 import numpy as np
@@ -196,6 +200,8 @@ def make_policy_node_class():
             self._rebuild_obstacles()
             self.object_names = list(self.bundle.object_names)
             self.server = AdaptiveServer(self.adapter, initial)
+            self._initial_policy = initial
+            self._await_first_adaptation = bool(self.bundle.needs_robot_start or not g("assume_nominal_objects"))
             self.gates = {n: PoseGate(max_age=g("pose_max_age_s"), max_jump_m=g("max_pose_jump_m"),
                                       max_jump_rad=g("max_pose_jump_rad"),
                                       confirm_after=int(g("jump_confirm_count"))) for n in self.object_names}
@@ -207,7 +213,7 @@ def make_policy_node_class():
             self.ee_time = -np.inf
             self.robot_start_pose: np.ndarray | None = None
             self.counts = {"twists": 0, "zero_twist_no_pose": 0, "non_finite": 0, "saturated": 0,
-                           "poses_accepted": 0, "poses_rejected": 0, "gripper_commands": 0,
+                           "poses_accepted": 0, "poses_rejected": 0, "zero_twist_waiting": 0, "gripper_commands": 0,
                            "obstacle_poses": 0}
             self.last_warn: dict[str, float] = {}
             self.control_period = 1.0 / float(g("control_rate_hz"))
@@ -234,6 +240,7 @@ def make_policy_node_class():
             self._twist_msg.header.frame_id = str(g("base_frame"))
             self.create_timer(self.control_period, self._on_control)
             self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
+            self._marker_thread: threading.Thread | None = None
             self.create_timer(1.0 / float(g("marker_rate_hz")), self._publish_markers)
             self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
             self._MarkerArray, self._Float64 = MarkerArray, Float64
@@ -362,7 +369,12 @@ def make_policy_node_class():
             msg = self._twist_msg
             msg.header.stamp = self.get_clock().now().to_msg()
             v = w = None
-            if self.ee_pose is not None and self._now() - self.ee_time <= self.get_parameter("ee_pose_timeout_s").value:
+            if (self.sequencer is None and self._await_first_adaptation
+                    and self.server.policy is self._initial_policy):
+                # the nominal policy neither starts at the robot nor knows the objects yet:
+                # hold still until the first certified adaptation is in
+                self.counts["zero_twist_waiting"] += 1
+            elif self.ee_pose is not None and self._now() - self.ee_time <= self.get_parameter("ee_pose_timeout_s").value:
                 try:
                     policy = self.server.policy if self.sequencer is None else self._sequence_step()
                     v, w = policy._velocity(self.ee_pose)
@@ -451,13 +463,24 @@ def make_policy_node_class():
             self.status_pub.publish(arr)
 
         def _publish_markers(self) -> None:
-            try:
-                policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
-                arr = self._policy_markers(policy, self.ee_pose, self.get_parameter("base_frame").value,
-                                           self.get_clock().now().to_msg())
-                self.marker_pub.publish(arr)
-            except Exception as exc:  # noqa: BLE001
-                self._warn("markers", f"marker generation failed: {exc}", 10.0)
+            # The predicted path is a rollout (a few ms of Python): build the markers in a
+            # helper thread so the control timer is never held up by it (the GIL switch
+            # interval is 0.5 ms, see main()). At most one marker job at a time.
+            if self._marker_thread is not None and self._marker_thread.is_alive():
+                return
+            policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
+            pose = None if self.ee_pose is None else self.ee_pose.copy()
+            frame = self.get_parameter("base_frame").value
+            stamp = self.get_clock().now().to_msg()
+
+            def job() -> None:
+                try:
+                    self.marker_pub.publish(self._policy_markers(policy, pose, frame, stamp))
+                except Exception as exc:  # noqa: BLE001
+                    self._warn("markers", f"marker generation failed: {exc}", 10.0)
+
+            self._marker_thread = threading.Thread(target=job, name="emp-markers", daemon=True)
+            self._marker_thread.start()
 
         def close(self) -> None:
             self.server.close()

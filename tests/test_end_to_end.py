@@ -145,6 +145,7 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             moved[:3] += [0.06, -0.08, 0.03]
             moved[3:] = quat_multiply(quaternion_from_rotvec([0, 0, np.deg2rad(25.0)]), nominal[3:])
             version0 = int(_policy_status(status)["policy_version"])
+            t_move_sim = stamp_to_sec(twists.last.header.stamp)
             n_twist0 = twists.count
             t_start = time.monotonic()
             for i in range(1, 46):
@@ -173,7 +174,9 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             rate = adaptations / moving_s
             print(f"\n[e2e] adaptations while moving: {adaptations} in {moving_s:.2f} s = {rate:.1f}/s; "
                   f"latency {st['adaptation_latency_ms']} ms (max {st['max_adaptation_latency_ms']} ms); "
-                  f"max twist gap {1e3 * np.max(gaps):.2f} ms sim time")
+                  f"max twist gap {1e3 * np.max(gaps):.2f} ms sim time (node-side max wall gap between control "
+                  f"ticks {st['max_control_gap_ms']} ms); gaps > 10 ms at sim t = "
+                  f"{[round(float(x), 3) for x in stamps[1:][gaps > 0.0105]]}, moving from sim t = {t_move_sim:.3f}")
             assert np.max(gaps) <= 2.0 * period + 1.5e-3, np.sort(gaps)[-5:]
             assert rate >= 25.0, (rate, st)
             streamer.stop()

@@ -63,7 +63,9 @@ def test_zero_twist_without_ee_pose_then_policy_velocity(running, task_file):
     assert np.allclose(v, 0) and np.allclose(w, 0)  # no /ee_pose yet -> zero twist
     bundle = load_task_file(task_file)
     seg = bundle.segments[0]
-    pose = np.asarray(seg.demo.poses[len(seg.demo.t) // 2])
+    # the task starts at the robot: with the robot at the demonstration's start and the
+    # objects where they were, the adapted policy is (numerically) the nominal one
+    pose = np.asarray(seg.demo.poses[0])
     deadline = time.monotonic() + 15.0
     got = None
     while time.monotonic() < deadline:
