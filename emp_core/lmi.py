@@ -37,9 +37,12 @@ forms the Schur complement (the constant Hessian plus block-diagonal terms), fac
 once (LAPACK ``potrf``) and solves twice. It stops at a primal feasible iterate whose
 Lagrangian gap ``sum_k <Z_k, S_k> + y_k g_k`` is below ``tol`` times the objective (so the
 objective is within ``1 + tol`` of the optimum; default 1e-3, in practice ~1e-4) with the
-dual residual below 1e-6, typically in 8-12 iterations. Components that rounding left on
-the boundary are blended with their interior point, so the returned A_k satisfy the
-constraints exactly; they are re-checked with eigenvalues before returning
+dual residual below 1e-6, typically in 7-10 iterations (the dual start is centred, ``Z_k
+S_k = mu0 I``, at a duality measure ``mu0`` of 1 % of the starting objective per barrier
+unit). :func:`fit_lpv_matrices_batch` iterates several problems of the same size in
+lockstep (one set of array operations for all, their own steps and stopping tests).
+Components that rounding left on the boundary are blended with their interior point, so
+the returned A_k satisfy the constraints exactly; they are re-checked with eigenvalues before returning
 (:class:`~emp_core.exceptions.OptimizationError` otherwise).
 
 :func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
@@ -52,7 +55,9 @@ thread; real-time processes should set ``OPENBLAS_NUM_THREADS=1`` (before numpy 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -65,6 +70,7 @@ __all__ = [
     "DEFAULT_EPS",
     "DEFAULT_MAX_NORM",
     "fit_lpv_matrices",
+    "fit_lpv_matrices_batch",
     "fit_lpv_matrices_cvxpy",
     "lmi_max_eigenvalues",
     "lpv_objective",
@@ -213,6 +219,11 @@ def _inv_sym(M: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
     """Smallest eigenvalue over the stack of ``M^{-1} dM`` (M SPD, dM symmetric)."""
+    return float(np.min(_min_gen_eigs(Minv, dM)))
+
+
+def _min_gen_eigs(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(B,) smallest eigenvalue of each ``M_b^{-1} dM_b`` (M SPD, dM symmetric), closed form."""
     A = Minv @ dM
     B, d = A.shape[0], A.shape[1]
     if d == 2:
@@ -220,7 +231,7 @@ def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
         tr = f[:, 0] + f[:, 3]
         det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
         disc = np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
-        return float(np.min(0.5 * tr - disc))
+        return 0.5 * tr - disc
     # d = 3: smallest real root of the characteristic polynomial (A is similar to a
     # symmetric matrix, so its roots are real), trigonometric form of the cubic
     f = A.reshape(B, 9)
@@ -235,7 +246,7 @@ def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
     den = 2.0 * s * p3
     arg = np.divide(-r, den, out=np.zeros_like(den), where=den > 1e-300)
     phi = np.arccos(np.minimum(np.maximum(arg, -1.0), 1.0)) / 3.0
-    return float(np.min(q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)))
+    return q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)
 
 
 # --------------------------------------------------------------------------- problem
@@ -281,6 +292,7 @@ class _Problem:
         e_int = eps * (1.0 + _EPS_INFLATE)
         self.C_up = -(0.5 * e_int) * np.diag(1.0 / lam)
         self.e_b = 0.5 * e_int / lam[0]
+        self.eps = eps
         self.beta = beta
 
     def objective(self, phi):
@@ -297,132 +309,180 @@ class _Problem:
 def _solve_ipm(
     pb: _Problem, tol: float, phi0: NDArray[np.float64] | None
 ) -> tuple[NDArray[np.float64], int, float]:
-    """Primal-dual interior-point method on the LMI least-squares problem.
+    """Interior-point method on one problem; returns (phi, iterations, normalised objective)."""
+    return _solve_ipm_batch([pb], tol, [phi0])[0]
+
+
+def _solve_ipm_batch(
+    pbs: list[_Problem], tol: float, phi0s: list[NDArray[np.float64] | None]
+) -> list[tuple[NDArray[np.float64], int, float]]:
+    """Primal-dual interior-point method on R independent problems of the same (K, d).
 
     Constraints: K PSD blocks ``S_k = C_up - sym(B_k) >= 0`` (dual Z_k, HKM direction)
     and K norm bounds ``g_k(phi) = (beta^2 - |vec B_k|^2) / 2 = t_k``, ``t_k >= 0`` (slack
     t_k, dual y_k; the Lagrangian Hessian carries the curvature ``y_k I``). Predictor-
     corrector with Mehrotra's second-order term; the centring parameter follows the previous
-    step length. Returns (phi, iterations, normalised objective).
+    step length. The R problems are iterated in lockstep (stacked arrays: the per-call
+    overhead of the many small numpy operations is paid once) with their own step lengths,
+    centring and stopping test; a problem that has converged is frozen (zero step). Each
+    has its own Schur complement and factorisation. Returns, per problem, (phi,
+    iterations, normalised objective).
     """
-    K, d, n = pb.K, pb.d, pb.n
+    R = len(pbs)
+    K, d, n = pbs[0].K, pbs[0].d, pbs[0].n
+    RK = R * K
     d2 = d * d
     Fs = _symmetriser(d)
-    H, q = pb.H, pb.q
-    C_up, beta = pb.C_up, pb.beta
-    half_b2 = 0.5 * beta * beta
+    H = np.stack([pb.H for pb in pbs])  # (R, n, n)
+    q = np.stack([pb.q for pb in pbs])  # (R, n)
+    C_up = np.repeat(np.stack([pb.C_up for pb in pbs]), K, axis=0)  # (RK, d, d)
+    half_b2 = np.repeat([0.5 * pb.beta * pb.beta for pb in pbs], K)  # (RK,)
+    f0 = np.array([pb.f0 for pb in pbs])
 
-    tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
-    center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
-    phi = center
-    if phi0 is not None:
-        cand = 0.9 * phi0 + 0.1 * center
-        if _strictly_feasible(pb, cand):
-            phi = cand
-    Pk = phi.reshape(K, d2)  # view of phi
-    S = C_up - 0.5 * (phi.reshape(K, d, d) + phi.reshape(K, d, d).transpose(0, 2, 1))
+    phi = np.empty((R, n))
+    for r, pb in enumerate(pbs):
+        tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
+        center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
+        phi[r] = center
+        if phi0s[r] is not None:
+            cand = 0.9 * phi0s[r] + 0.1 * center
+            if _strictly_feasible(pb, cand):
+                phi[r] = cand
+    Pk = phi.reshape(RK, d2)  # view of phi
+    B = phi.reshape(RK, d, d)
+    S = C_up - 0.5 * (B + B.transpose(0, 2, 1))
     t = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
     nu = float(K * d + K)
     # perfectly centred dual start (Z S = mu0 I, y t = mu0) at a duality measure scaled to
     # the objective: starting far above it (Z = I, y = 1) costs ~2-3 extra iterations
-    mu0 = _MU0_REL * max(pb.objective(phi), 1e-12) / nu
-    Z = mu0 * _inv_sym(S)
+    obj0 = np.array([pb.objective(phi[r]) for r, pb in enumerate(pbs)])
+    mu0 = np.repeat(_MU0_REL * np.maximum(obj0, 1e-12) / nu, K)
+    Z = mu0[:, None, None] * _inv_sym(S)
     y = mu0 / t
-    Sch = np.empty((n, n))
-    # views of the diagonal blocks and of the diagonal of Sch (no fancy indexing)
+    Sch = np.empty((R, n, n))
+    # views of the diagonal blocks and of the diagonals of Sch (no fancy indexing)
     it_sz = Sch.itemsize
     Sch_blocks = np.lib.stride_tricks.as_strided(
-        Sch, shape=(K, d2, d2), strides=((n + 1) * d2 * it_sz, n * it_sz, it_sz)
+        Sch,
+        shape=(R, K, d2, d2),
+        strides=(n * n * it_sz, (n + 1) * d2 * it_sz, n * it_sz, it_sz),
     )
-    Sch_diag = np.lib.stride_tricks.as_strided(Sch, shape=(n,), strides=((n + 1) * it_sz,))
-    gap = np.inf
-    fval = pb.objective(phi)
-    qmax = 1.0 + float(np.abs(q).max())
+    Sch_diag = np.lib.stride_tricks.as_strided(
+        Sch, shape=(R, n), strides=(n * n * it_sz, (n + 1) * it_sz)
+    )
+    cfs: list = [None] * R
+    dphi = np.zeros((R, n))
+    results: list = [None] * R
+    active = np.ones(R, dtype=bool)
+    a_prev = np.ones(R)
+    alpha = np.ones(R)
+    qmax = 1.0 + np.abs(q).max(axis=1)
+    gap = np.full(R, np.inf)
+    fval = obj0
     n_iter = 0
-    a_prev = 1.0
     for it in range(_MAX_ITER):
         n_iter = it
         g = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
         rg = g - t
         SZi = _inv_sym(np.concatenate((S, Z)))
-        Si = SZi[:K]
-        gap = float(np.vdot(Z, S) + y @ t)
-        Hphi = H @ phi
-        fval = pb.f0 + 0.5 * phi @ Hphi + q @ phi
-        rd = Hphi + q + (Z.reshape(K, d2) + y[:, None] * Pk).reshape(n)
-        rmax = float(np.abs(rd).max())
+        Si = SZi[:RK]
+        zs = (Z * S).reshape(R, K * d2).sum(axis=1)
+        gap = zs + (y * t).reshape(R, K).sum(axis=1)
+        Hphi = (H @ phi[:, :, None])[:, :, 0]
+        fval = f0 + (phi * (0.5 * Hphi + q)).sum(axis=1)
+        rd = Hphi + q + (Z.reshape(RK, d2) + y[:, None] * Pk).reshape(R, n)
+        rmax = np.abs(rd).max(axis=1)
         # stop at a primal feasible point (S > 0 is kept by the steps; g >= 0 checked) whose
         # Lagrangian gap <Z, S> + y.g bounds the suboptimality (rd ~ 0)
-        if rmax <= 1e-6 * qmax and float(g.min()) >= 0.0:
-            gap_true = float(np.vdot(Z, S) + y @ g)
-            if gap_true <= tol * fval + 1e-12:
+        cand = active & (rmax <= 1e-6 * qmax) & (g.reshape(R, K).min(axis=1) >= 0.0)
+        if cand.any():
+            gap_true = zs + (y * g).reshape(R, K).sum(axis=1)
+            for r in np.flatnonzero(cand & (gap_true <= tol * fval + 1e-12)):
+                results[r] = (phi[r].copy(), it, float(fval[r]))
+                active[r] = False
+            if not active.any():
                 break
         mu = gap / nu
         yt = y / t
         # Schur complement: H + block diagonal (HKM term + y I + (y/t) phi_k phi_k^T)
-        kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(K, d2, d2)
+        kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(RK, d2, d2)
         Pw = Pk * yt[:, None]
-        Hb = Fs @ kr @ Fs + Pw[:, :, None] * Pk[:, None, :]
-        np.copyto(Sch, H)  # preallocated buffer (potrf factorises it in place)
+        Hb = (Fs @ kr @ Fs + Pw[:, :, None] * Pk[:, None, :]).reshape(R, K, d2, d2)
+        yd = np.repeat(y, d2).reshape(R, n)
+        np.copyto(Sch, H)  # preallocated buffers (potrf factorises them in place)
         Sch_blocks += Hb
-        Sch_diag += np.repeat(y, d2)
-        # Sch is symmetric: its transpose is the same matrix in Fortran order (no copy)
-        cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
-        if info != 0:
-            # numerically indefinite near the boundary: accept a nearly optimal iterate, or
-            # retry with a tiny diagonal regularisation
-            if gap <= 1e-2 * fval + 1e-9 and rmax <= 1e-4 * qmax:
-                break
-            np.copyto(Sch, H)
-            Sch_blocks += Hb
-            Sch_diag += np.repeat(y, d2)
-            Sch_diag += 1e-12 * float(np.max(np.abs(Sch_diag)))
-            cf, info = lapack.dpotrf(Sch.T, lower=1, clean=0, overwrite_a=1)
+        Sch_diag += yd
+        for r in np.flatnonzero(active):
+            # Sch[r] is symmetric: its transpose is the same matrix in Fortran order (no copy)
+            cf, info = lapack.dpotrf(Sch[r].T, lower=1, clean=0, overwrite_a=1)
             if info != 0:
-                raise OptimizationError(
-                    f"LMI interior point: Schur complement not positive definite (info {info})"
-                )
+                # numerically indefinite near the boundary: accept a nearly optimal
+                # iterate, or retry with a tiny diagonal regularisation
+                if gap[r] <= 1e-2 * fval[r] + 1e-9 and rmax[r] <= 1e-4 * qmax[r]:
+                    results[r] = (phi[r].copy(), it, float(fval[r]))
+                    active[r] = False
+                    continue
+                np.copyto(Sch[r], H[r])
+                Sch_blocks[r] += Hb[r]
+                Sch_diag[r] += yd[r]
+                Sch_diag[r] += 1e-12 * float(np.max(np.abs(Sch_diag[r])))
+                cf, info = lapack.dpotrf(Sch[r].T, lower=1, clean=0, overwrite_a=1)
+                if info != 0:
+                    raise OptimizationError(
+                        f"LMI interior point: Schur complement not positive definite (info {info})"
+                    )
+            cfs[r] = cf
+        if not active.any():
+            break
+        act = np.flatnonzero(active)
         Zt = -Z
         rc = -(y * t)
         for corrector in (False, True):
             wk = (rc - y * rg) / t
-            rhs = -rd - (Zt.reshape(K, d2) + wk[:, None] * Pk).reshape(n)
-            dphi, info = lapack.dpotrs(cf, rhs, lower=1)
-            dB = dphi.reshape(K, d, d)
+            rhs = -rd - (Zt.reshape(RK, d2) + wk[:, None] * Pk).reshape(R, n)
+            for r in act:
+                dphi[r] = lapack.dpotrs(cfs[r], rhs[r], lower=1)[0]
+            dP = dphi.reshape(RK, d2)
+            dB = dphi.reshape(RK, d, d)
             dS = -0.5 * (dB + dB.transpose(0, 2, 1))
             Xm = Z @ dS @ Si
             dZ = Zt - 0.5 * (Xm + Xm.transpose(0, 2, 1))
-            pd = (Pk * dphi.reshape(K, d2)).sum(axis=1)
+            pd = (Pk * dP).sum(axis=1)
             dt = rg - pd
             dy = wk + yt * pd
             if not corrector:
                 # centring: sigma from the previous step length (instead of Mehrotra's
                 # affine step, which costs a step-length evaluation for the same iterations)
-                smu = (0.1 if a_prev > 0.5 else (0.3 if a_prev > 0.1 else 0.6)) * mu
+                sig = np.where(a_prev > 0.5, 0.1, np.where(a_prev > 0.1, 0.3, 0.6))
+                smu = np.repeat(sig * mu, K)
                 Cm = dZ @ dS @ Si
-                Zt = smu * Si - Z - 0.5 * (Cm + Cm.transpose(0, 2, 1))
+                Zt = smu[:, None, None] * Si - Z - 0.5 * (Cm + Cm.transpose(0, 2, 1))
                 rc = smu - y * t - dy * dt
                 # second-order term of the norm constraint: g(phi + dphi) = g - pd - |dphi|^2/2
-                rg = rg - 0.5 * (dphi.reshape(K, d2) ** 2).sum(axis=1)
+                rg = rg - 0.5 * (dP * dP).sum(axis=1)
             else:
-                ratio = np.concatenate((dt / t, dy / y))
-                mx = max(-_min_gen_eig(SZi, np.concatenate((dS, dZ))), -float(ratio.min()))
-                alpha = min(1.0, 0.99 / mx) if mx > 0.0 else 1.0
+                ratio = np.minimum(dt / t, dy / y).reshape(R, K).min(axis=1)
+                ev = _min_gen_eigs(SZi, np.concatenate((dS, dZ))).reshape(2, R, K)
+                mx = np.maximum(-ev.min(axis=(0, 2)), -ratio)
+                alpha = np.where(mx > 0.0, np.minimum(1.0, 0.99 / np.where(mx > 0.0, mx, 1.0)), 1.0)
+                alpha[~active] = 0.0  # frozen: converged (its result is stored)
         a_prev = alpha
-        phi = phi + alpha * dphi
-        Pk = phi.reshape(K, d2)
-        S = S + alpha * dS
-        Z = Z + alpha * dZ
+        ab = np.repeat(alpha, K)
+        phi = phi + alpha[:, None] * dphi
+        Pk = phi.reshape(RK, d2)
+        S = S + ab[:, None, None] * dS
+        Z = Z + ab[:, None, None] * dZ
         Z = 0.5 * (Z + Z.transpose(0, 2, 1))
         # slack reset: where the norm constraint is looser than its slack, use the true value
-        t = np.maximum(t + alpha * dt, half_b2 - 0.5 * (Pk * Pk).sum(axis=1))
-        y = y + alpha * dy
-    else:
-        if not gap <= 1e-2 * fval + 1e-9:
+        t = np.maximum(t + ab * dt, half_b2 - 0.5 * (Pk * Pk).sum(axis=1))
+        y = y + ab * dy
+    for r in np.flatnonzero(active):
+        if not gap[r] <= 1e-2 * fval[r] + 1e-9:
             raise OptimizationError(
-                f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {gap:.3g})"
+                f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {gap[r]:.3g})"
             )
-    return phi, n_iter, fval
+        results[r] = (phi[r].copy(), n_iter, float(fval[r]))
+    return results
 
 
 def _repair(pb: _Problem, phi: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -508,12 +568,90 @@ def fit_lpv_matrices(
     OptimizationError
         The solver failed, or the result fails the LMI check.
     """
-    X, V, G, Pm = _check_inputs(x_rel, xdot, gamma, P)
-    lam_min = float(np.linalg.eigvalsh(Pm)[0])
-    e, b = _check_bounds(eps, max_norm, lam_min, X.shape[1])
+    t = _check_tol(tol)
+    pb, phi0, Pm = _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0)
+    phi, _, _ = _solve_ipm(pb, t, phi0)
+    return _finish(pb, phi, Pm)
+
+
+def fit_lpv_matrices_batch(
+    problems: Sequence[Mapping[str, Any]], *, tol: float = DEFAULT_TOL
+) -> list[NDArray[np.float64]]:
+    """Several independent :func:`fit_lpv_matrices` problems solved together.
+
+    The same results as one :func:`fit_lpv_matrices` call per problem (to the last bit),
+    faster: problems with the same (K, d) are iterated in lockstep, so the per-call
+    overhead of the interior point's many small array operations is paid once per group
+    (the position and orientation fits of an elastic update: ~30 % less time).
+
+    Parameters
+    ----------
+    problems : sequence of mappings
+        The keyword arguments of :func:`fit_lpv_matrices` per problem: ``x_rel``,
+        ``xdot``, ``gamma``, ``P`` (required) and ``eps``, ``max_norm``, ``A0`` (optional,
+        same defaults).
+    tol : float
+        Relative duality-gap tolerance, shared (see :func:`fit_lpv_matrices`).
+
+    Returns
+    -------
+    list of NDArray, shapes (K_i, d_i, d_i)
+        The A_k of each problem, in order, each checked like :func:`fit_lpv_matrices`'s.
+
+    Raises
+    ------
+    InvalidInputError
+        A problem lacks a required argument, has an unknown one, or fails the checks of
+        :func:`fit_lpv_matrices`.
+    OptimizationError
+        A solve failed or a result fails its LMI check.
+    """
+    t = _check_tol(tol)
+    prepared = []
+    for i, kw in enumerate(problems):
+        unknown = set(kw) - _BATCH_KEYS
+        missing = {"x_rel", "xdot", "gamma", "P"} - set(kw)
+        if unknown or missing:
+            raise InvalidInputError(
+                f"Problem {i}: unknown arguments {sorted(unknown)}, missing {sorted(missing)}"
+            )
+        prepared.append(
+            _prepare(
+                kw["x_rel"],
+                kw["xdot"],
+                kw["gamma"],
+                kw["P"],
+                kw.get("eps", DEFAULT_EPS),
+                kw.get("max_norm", DEFAULT_MAX_NORM),
+                kw.get("A0"),
+            )
+        )
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, (pb, _, _) in enumerate(prepared):
+        groups.setdefault((pb.K, pb.d), []).append(i)
+    out: list[NDArray[np.float64]] = [np.empty(0)] * len(prepared)
+    for idx in groups.values():
+        sols = _solve_ipm_batch([prepared[i][0] for i in idx], t, [prepared[i][1] for i in idx])
+        for i, (phi, _, _) in zip(idx, sols, strict=True):
+            out[i] = _finish(prepared[i][0], phi, prepared[i][2])
+    return out
+
+
+_BATCH_KEYS = frozenset({"x_rel", "xdot", "gamma", "P", "eps", "max_norm", "A0"})
+
+
+def _check_tol(tol: float) -> float:
     t = float(tol)
     if not (0.0 < t < 1e-2):
         raise InvalidInputError(f"Expected 0 < tol < 1e-2, got {tol}")
+    return t
+
+
+def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
+    """Checked inputs -> (problem, warm start phi0 or None, P)."""
+    X, V, G, Pm = _check_inputs(x_rel, xdot, gamma, P)
+    lam_min = float(np.linalg.eigvalsh(Pm)[0])
+    e, b = _check_bounds(eps, max_norm, lam_min, X.shape[1])
     K, d = G.shape[1], X.shape[1]
     A0m = None
     if A0 is not None:
@@ -524,9 +662,13 @@ def fit_lpv_matrices(
             )
     pb = _Problem(X, V, G, Pm, e, b)
     phi0 = None if A0m is None else pb.from_A(A0m)
-    phi, _, _ = _solve_ipm(pb, t, phi0)
+    return pb, phi0, Pm
+
+
+def _finish(pb: _Problem, phi: NDArray[np.float64], Pm: NDArray[np.float64]):
+    """Interior-point solution -> verified A_k (K, d, d)."""
     A = pb.to_A(_repair(pb, phi))
-    _verify(A, Pm, e, b)
+    _verify(A, Pm, pb.eps, pb.beta)
     return A
 
 

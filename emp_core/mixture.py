@@ -85,7 +85,8 @@ class GaussianMixture:
         chol_inv = np.linalg.inv(chol)
         object.__setattr__(self, "_chol_inv", _readonly(chol_inv))
         # (K, d, d) transposed copy: the batched whitening is one matmul
-        object.__setattr__(self, "_chol_inv_t", _readonly(np.ascontiguousarray(np.swapaxes(chol_inv, 1, 2))))
+        chol_inv_t = np.ascontiguousarray(np.swapaxes(chol_inv, 1, 2))
+        object.__setattr__(self, "_chol_inv_t", _readonly(chol_inv_t))
 
     @property
     def n_components(self) -> int:
@@ -105,10 +106,11 @@ class GaussianMixture:
         return self._log_joint(arr)
 
     def _log_joint(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
-        # whitened differences (x - mu_k)^T L_k^-T, shape (K, N, d) (matmul: einsum is 4x slower)
+        # whitened differences (x - mu_k)^T L_k^-T, shape (K, N, d) (matmul; einsum: 4x slower)
         diff = X[None, :, :] - self.means[:, None, :]
         z = diff @ self._chol_inv_t  # type: ignore[attr-defined]
-        return self._log_norm[None, :] - 0.5 * np.sum(z * z, axis=2).T  # type: ignore[attr-defined]
+        lognorm = self._log_norm  # type: ignore[attr-defined]
+        return lognorm[None, :] - 0.5 * np.sum(z * z, axis=2).T
 
     def posterior(self, X: npt.ArrayLike) -> NDArray[np.float64]:
         """(N, K) responsibilities gamma_k(x_n) of points X (N, d); rows sum to 1."""

@@ -8,6 +8,7 @@ import pytest
 from emp_core.exceptions import InvalidInputError
 from emp_core.lmi import (
     fit_lpv_matrices,
+    fit_lpv_matrices_batch,
     fit_lpv_matrices_cvxpy,
     lmi_max_eigenvalues,
     lpv_norms,
@@ -168,3 +169,24 @@ def test_no_caller_mutation():
     for a, c in zip(arrays, copies, strict=True):
         np.testing.assert_array_equal(a, c)
     np.testing.assert_array_equal(A, A0)
+
+
+def test_batch_equals_separate_fits():
+    # two problems of the same (K, d) iterate in lockstep, the third alone; each result must
+    # be bit-identical to its own fit_lpv_matrices call (own step lengths and stopping test)
+    problems = []
+    for seed, (K, d), P_identity, eps in ((0, (6, 3), False, 1e-2), (1, (6, 3), True, 0.2),
+                                         (2, (4, 2), False, 1e-2)):
+        X, V, G, P = random_problem(K, d, seed, scale_A=6.0)
+        problems.append({"x_rel": X, "xdot": V, "gamma": G,
+                         "P": np.eye(d) if P_identity else P, "eps": eps, "max_norm": 20.0})
+    problems[1]["A0"] = fit_lpv_matrices(**{**problems[1], "eps": 0.3})
+    out = fit_lpv_matrices_batch(problems)
+    assert len(out) == 3
+    for kw, A in zip(problems, out, strict=True):
+        np.testing.assert_array_equal(A, fit_lpv_matrices(**kw))
+        check_certified(A, kw["P"], kw["eps"], kw["max_norm"])
+    with pytest.raises(InvalidInputError, match="missing"):
+        fit_lpv_matrices_batch([{k: v for k, v in problems[0].items() if k != "P"}])
+    with pytest.raises(InvalidInputError, match="unknown"):
+        fit_lpv_matrices_batch([{**problems[0], "Q": 1.0}])
