@@ -42,8 +42,8 @@ S_k = mu0 I``, at a duality measure ``mu0`` of 1 % of the starting objective per
 unit). :func:`fit_lpv_matrices_batch` iterates several problems of the same size in
 lockstep (one set of array operations for all, their own steps and stopping tests).
 Components that rounding left on the boundary are blended with their interior point, so
-the returned A_k satisfy the constraints exactly; they are re-checked with eigenvalues before returning
-(:class:`~emp_core.exceptions.OptimizationError` otherwise).
+the returned A_k satisfy the constraints exactly; they are re-checked with eigenvalues
+before returning (:class:`~emp_core.exceptions.OptimizationError` otherwise).
 
 :func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
 
@@ -271,10 +271,12 @@ class _Problem:
         # makes every product below crawl (10x slower Gram matrix) and the factorisations
         # too; they are negligible (objective terms below 1e-100 relative), drop them
         G = np.where(G < _TINY_GAMMA * float(G.max(initial=0.0)), 0.0, G)
-        Zm = (G[:, :, None] * Xt[:, None, :]).reshape(N, K * d)
-        M = Zm.T @ Zm
+        # Zm[i, (k, l)] = gamma_ik (T x_i)_l, formed as (N, d, K) (a broadcast whose inner
+        # loop runs over K is ~2x faster than over d), reordered in the small products
+        Zl = (Xt[:, :, None] * G[:, None, :]).reshape(N, d * K)
+        M = (Zl.T @ Zl).reshape(d, K, d, K).transpose(1, 0, 3, 2).reshape(K * d, K * d)
         M[np.abs(M) < _TINY * float(np.abs(M).max(initial=0.0))] = 0.0
-        C = (Zm.T @ Vt).reshape(K, d, d)  # C[k, l, b]
+        C = (Zl.T @ Vt).reshape(d, K, d).transpose(1, 0, 2)  # C[k, l, b]
         fs = float(np.sum(V * V))
         if fs <= 0.0:
             fs = 1.0

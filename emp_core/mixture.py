@@ -109,8 +109,10 @@ class GaussianMixture:
         # whitened differences (x - mu_k)^T L_k^-T, shape (K, N, d) (matmul; einsum: 4x slower)
         diff = X[None, :, :] - self.means[:, None, :]
         z = diff @ self._chol_inv_t  # type: ignore[attr-defined]
-        lognorm = self._log_norm  # type: ignore[attr-defined]
-        return lognorm[None, :] - 0.5 * np.sum(z * z, axis=2).T
+        out = np.ascontiguousarray(np.sum(z * z, axis=2).T)  # (N, K), C order
+        out *= -0.5
+        out += self._log_norm  # type: ignore[attr-defined]
+        return out
 
     def posterior(self, X: npt.ArrayLike) -> NDArray[np.float64]:
         """(N, K) responsibilities gamma_k(x_n) of points X (N, d); rows sum to 1."""
