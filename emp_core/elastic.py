@@ -127,6 +127,10 @@ DEFAULT_APPROACH_LENGTH = 0.05
 #: Default path length [m] after the start held rigidly in the start frame.
 DEFAULT_DEPARTURE_LENGTH = 0.0
 
+# duality-gap tolerance of the P-QLF interior point in an update (its default, 1e-9, costs
+# ~2 more iterations; the objective differs by < 1e-7 relative, P stays exactly feasible)
+_P_QLF_TOL = 1e-6
+
 #: Timed stages of :meth:`ElasticMotionPolicy.adapt` (``AdaptationReport.stage_latency_s``):
 #: pose validation; Laplacian editing of the position and orientation chains (with the
 #: mixtures and samples); ``position_relearn``: the P-QLF and the position scheduling
@@ -707,7 +711,10 @@ class ElasticMotionPolicy:
         warm = self._current if self.warm_start else None
         cvx = self.solver == "cvxpy"
         means_rel = pos_mix.means - x_t
-        P = (fit_p_gmm_cvxpy if cvx else fit_p_gmm)(means_rel, mean_v)
+        if cvx:
+            P = fit_p_gmm_cvxpy(means_rel, mean_v)
+        else:
+            P = fit_p_gmm(means_rel, mean_v, tol=_P_QLF_TOL)
         gamma = pos_mix._posterior_unchecked(Xn)
         pos_problem = {
             "x_rel": Xn - x_t, "xdot": Vn, "gamma": gamma, "P": P,
