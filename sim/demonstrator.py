@@ -9,9 +9,11 @@ seen by a camera. This module provides the simulated counterpart (ROS-free):
   mass, no collision): it never pushes anything; objects it "grasps" are carried
   kinematically by the simulator (:meth:`sim.robot.FrankaSim.hold_object`).
 * :class:`ScriptedDemonstrator` -- a human-like TCP trajectory through task via-points,
-  precomputed from a :class:`DemonstrationSpec`: minimum-jerk moves with a curved (bulging)
-  path, slow drift while moving, physiological tremor all the time, via-point placement and
-  timing errors (all seeded), and gripper open/close events (width ramps).
+  precomputed from a :class:`DemonstrationSpec`: minimum-jerk moves (quintic Hermite
+  segments: the hand stops where it holds or works the gripper, and passes through the
+  other via-points without stopping) with a curved (bulging) path, slow drift while moving,
+  physiological tremor all the time, via-point placement and timing errors (all seeded),
+  and gripper open/close events (width ramps).
 * :class:`DemonstrationPlayer` -- plays a demonstrator in a :class:`~sim.robot.FrankaSim`:
   waiting -> running -> done; on a closing event it picks up the nearest object within
   ``grasp_radius`` of the TCP, on an opening event it lets go.
@@ -397,6 +399,47 @@ def _band_noise(
     return out
 
 
+def _via_point_velocities(
+    X: NDArray[np.float64], via_points: tuple[ViaPoint, ...], durations: list[float]
+) -> NDArray[np.float64]:
+    """(n, 3) TCP velocities [m/s] at the via-points: zero at the ends, where the hand holds
+    or the gripper acts; elsewhere the hand passes through without stopping, heading for the
+    next via-point: the velocity of the chord between its neighbours (non-uniform
+    Catmull-Rom) projected on the direction of the next move (so it never overshoots sideways
+    into the next move, e.g. when it turns down into a slot)."""
+    n = X.shape[0]
+    out = np.zeros((n, 3))
+    for i in range(1, n - 1):
+        v = via_points[i]
+        if v.hold_s > 0.0 or v.gripper_width is not None:
+            continue
+        chord = (X[i + 1] - X[i - 1]) / (durations[i] + durations[i + 1])
+        nxt = X[i + 1] - X[i]
+        norm = float(np.linalg.norm(nxt))
+        if norm > 1e-9:
+            u = nxt / norm
+            out[i] = max(0.0, float(np.dot(chord, u))) * u
+    return out
+
+
+def _quintic_hermite(
+    p0: NDArray[np.float64],
+    m0: NDArray[np.float64],
+    p1: NDArray[np.float64],
+    m1: NDArray[np.float64],
+    tau: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """(len(tau), 3) quintic Hermite curve on tau in [0, 1]: positions p0, p1, derivatives
+    (d/dtau) m0, m1, zero second derivatives at both ends (minimum jerk when m0 = m1 = 0)."""
+    t2, t3 = tau**2, tau**3
+    t4, t5 = t2 * t2, t2 * t3
+    h0 = 1.0 - 10.0 * t3 + 15.0 * t4 - 6.0 * t5
+    h1 = tau - 6.0 * t3 + 8.0 * t4 - 3.0 * t5
+    h3 = 10.0 * t3 - 15.0 * t4 + 6.0 * t5
+    h4 = -4.0 * t3 + 7.0 * t4 - 3.0 * t5
+    return h0[:, None] * p0 + h1[:, None] * m0 + h3[:, None] * p1 + h4[:, None] * m1
+
+
 def _perpendicular(rng: np.random.Generator, d: NDArray[np.float64]) -> NDArray[np.float64]:
     n = np.linalg.norm(d)
     v = rng.normal(size=3)
@@ -493,6 +536,7 @@ class ScriptedDemonstrator:
         env = np.zeros(M)  # 1 in the middle of moves, 0 on via-points and holds
         P[:] = V[0, :3]
         Q[:] = V[0, 3:]
+        vel = _via_point_velocities(V[:, :3], spec.via_points, durations)
         for i in range(1, len(V)):
             t0, t1 = arrivals[i] - durations[i], arrivals[i]
             t_end = arrivals[i + 1] - durations[i + 1] if i + 1 < len(V) else total
@@ -504,7 +548,11 @@ class ScriptedDemonstrator:
             # a longer reach bows more: full bulge_m from 0.3 m on
             scale = min(1.0, float(np.linalg.norm(d)) / 0.3)
             bulge = noise.bulge_m * scale * rng.uniform(0.3, 1.0) * _perpendicular(rng, d)
-            P[mv] = V[i - 1, :3] + s[:, None] * d[None, :] + bow[:, None] * bulge[None, :]
+            T = t1 - t0
+            P[mv] = (
+                _quintic_hermite(V[i - 1, :3], vel[i - 1] * T, V[i, :3], vel[i] * T, tau)
+                + bow[:, None] * bulge[None, :]
+            )
             Q[mv] = _slerp(V[i - 1, 3:], V[i, 3:], s)
             env[mv] = bow
             hold = (t >= t1) & (t <= t_end + 0.5 * dt)

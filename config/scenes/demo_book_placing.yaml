@@ -53,7 +53,7 @@ camera:
 demo_gripper:
   tag_body: demo_gripper
   tcp2body: [0.0, 0.0, -0.11, 0.9238795, 0.3826834, 0.0, 0.0]   # TCP in the tag-cube frame
-  pose: [0.50, 0.22, 0.21, 1.0, 0.0, 0.0, 0.0]       # at rest (replaced by the script's start)
+  pose: [0.50, 0.285, 0.21, 1.0, 0.0, 0.0, 0.0]      # at rest (replaced by the script's start)
   width: 0.08
   demonstration:
     start: trigger             # emp-record-demo --start-demonstrator publishes sim/demonstrator/start
@@ -64,15 +64,16 @@ demo_gripper:
     noise: {tremor_m: 0.0004, tremor_rad: 0.002, drift_m: 0.002, drift_rad: 0.01,
             bulge_m: 0.02, placement_m: 0.002, placement_rad: 0.01, timing: 0.1}
     via_points:
-      # grasp the book 1 cm below its top edge, fingers closing across its thickness
-      - {frame: book, pose: [0.0, 0.0, 0.10, 1.0, 0.0, 0.0, 0.0], hold_s: 1.0,
+      # grasp the book's top edge near one end (clear of its large tags), 1 cm below the top,
+      # fingers closing across its thickness
+      - {frame: book, pose: [0.065, 0.0, 0.10, 1.0, 0.0, 0.0, 0.0], hold_s: 1.0,
          gripper_width: 0.03, gripper_at_s: 0.3}
       # lift it
-      - {frame: book, pose: [0.0, 0.0, 0.25, 1.0, 0.0, 0.0, 0.0], duration_s: 0.8}
+      - {frame: book, pose: [0.065, 0.0, 0.25, 1.0, 0.0, 0.0, 0.0], duration_s: 0.8}
       # over the middle slot of the rack
-      - {frame: rack, pose: [0.0, -0.002, 0.37, 1.0, 0.0, 0.0, 0.0], duration_s: 1.6}
+      - {frame: rack, pose: [0.065, -0.002, 0.37, 1.0, 0.0, 0.0, 0.0], duration_s: 1.6}
       # down into the slot (book bottom 5 mm above the base plate), release, wait
-      - {frame: rack, pose: [0.0, -0.002, 0.225, 1.0, 0.0, 0.0, 0.0], duration_s: 1.0, hold_s: 1.2,
+      - {frame: rack, pose: [0.065, -0.002, 0.225, 1.0, 0.0, 0.0, 0.0], duration_s: 1.0, hold_s: 1.2,
          gripper_width: 0.08, gripper_at_s: 0.6}
       # retreat
-      - {frame: rack, pose: [0.0, -0.002, 0.32, 1.0, 0.0, 0.0, 0.0], duration_s: 0.7, hold_s: 0.3}
+      - {frame: rack, pose: [0.065, -0.002, 0.32, 1.0, 0.0, 0.0, 0.0], duration_s: 0.7, hold_s: 0.3}
