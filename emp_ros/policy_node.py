@@ -89,6 +89,7 @@ PARAMETERS = {
     "base_frame": "fr3_link0",
     "assume_nominal_objects": True,
     "adaptation_process": True,  # adapt in a child process (no GIL shared with the control path)
+    "adaptation_niceness": 0,  # nice increment of that child (> 0 yields the CPU to the control path)
     "activation_position_tol": 0.01,  # [m] multi-step: a segment completes within this of its goal
     "activation_orientation_tol": 0.0872664626,  # [rad] (5 deg)
     "gripper_dwell_s": 0.5,  # [s] wait after a gripper command before the next segment
@@ -174,7 +175,8 @@ def make_policy_node_class():
             if self.bundle.n_segments > 1:
                 segs = self.bundle.segments
                 if g("adaptation_process"):
-                    inner = ProcessAdapter(functools.partial(segment_adapters_from_task_file, task_file, method))
+                    inner = ProcessAdapter(functools.partial(segment_adapters_from_task_file, task_file, method),
+                                           niceness=int(g("adaptation_niceness")))
                 else:
                     inner = SegmentAdapters([s.make_adapter(method) for s in segs], segs)
                 self.sequencer = TaskSequencer(inner, segs, position_tol=float(g("activation_position_tol")),
@@ -183,7 +185,8 @@ def make_policy_node_class():
                 self.adapter = self.sequencer
                 initial = self.sequencer.current_policy
             elif g("adaptation_process"):
-                self.adapter = ProcessAdapter(functools.partial(adapter_from_task_file, task_file, method))
+                self.adapter = ProcessAdapter(functools.partial(adapter_from_task_file, task_file, method),
+                                              niceness=int(g("adaptation_niceness")))
                 initial = self.bundle.segments[0].policy
             else:
                 self.adapter = self.bundle.make_adapter(method)
