@@ -167,6 +167,10 @@ def _closed_loop(segment, task_path: Path, q_init, out: Path, summary: dict, fig
     }
     for i, (t, e, a) in enumerate(res.reached):
         print(f"[demo] keypose {i + 1} reached at t={t:.1f} s: {e * 1e3:.2f} mm / {np.rad2deg(a):.2f} deg")
+    if res.settled is not None:
+        summary["closed_loop"]["settled_error"] = {"position_m": res.settled[0], "orientation_rad": res.settled[1]}
+        print(f"[demo] settled at the moved keypose: {res.settled[0] * 1e3:.2f} mm / "
+              f"{np.rad2deg(res.settled[1]):.2f} deg")
     print(f"[demo] adaptations: {summary['closed_loop']['adaptations']} "
           f"(failures {summary['closed_loop']['adaptation_failures']}), peak rate "
           f"{summary['closed_loop']['max_adaptation_rate_hz']:.1f}/s on a 30 Hz pose stream")

@@ -34,6 +34,7 @@ class ClosedLoopResult:
     status: list[dict[str, str]] = field(default_factory=list)
     goals: list[tuple[float, np.ndarray]] = field(default_factory=list)
     reached: list[tuple[float, float, float]] = field(default_factory=list)  # t, pos err [m], ang err [rad]
+    settled: tuple[float, float] | None = None  # pos err [m], ang err [rad] 1.5 s after reaching keypose 2
     exit_code: int | None = None
 
 
@@ -165,8 +166,12 @@ def run_closed_loop(task_file: Path, nominal_object: np.ndarray, keypose: np.nda
                 time.sleep(1.0 / POSE_RATE_HZ)
             goal2 = compose_poses(moved, keypose)
             res.goals.append((time.monotonic() - t0, goal2))
-            wait_reached(goal2)
-            time.sleep(1.0)
+            if wait_reached(goal2):
+                time.sleep(1.5)  # let it settle, then measure
+                with lock:
+                    last = res.ee_poses[-1]
+                res.settled = (float(np.linalg.norm(last[:3] - goal2[:3])),
+                               float(quaternion_distance(last[3:], goal2[3:])))
     finally:
         stop.set()
         if streamer.is_alive():
