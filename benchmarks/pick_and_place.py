@@ -6,8 +6,10 @@ and a static open box (inner 0.20 x 0.14 m, walls 5 cm) on a table. In the nomin
 both (+y).
 
 Demonstration (ONE, scripted, :func:`scripted_demo`): human-like legs, each a cubic Bezier
-path (lift off / set down vertically, 12-15 cm above the grasp or place point) traversed
-with one minimum-jerk speed profile, the yaw turning on its own minimum-jerk profile, with
+path: a straight vertical 5 cm lift off the grasp / place point, a cubic Bezier (leaving
+upwards, arriving vertically) into a point 6 cm above the next grasp / place point, a
+straight vertical 6 cm descent, the whole leg traversed
+with one minimum-jerk speed profile (no stop at the via point), the yaw turning on its own minimum-jerk profile, with
 a smooth 1 mm wobble and 0.1 mm white noise: start (the robot's home pose) -> grasp
 ``cube_a`` [close] -> place it at spot 1 of the box [open] -> grasp ``cube_b`` [close] ->
 place it at spot 2 [open] -> retreat 12 cm up. The gripper stops 0.6 s at every grasp /
@@ -21,8 +23,8 @@ poses of the scene.
 
 Test time (:func:`ood_layout`): the box is placed BETWEEN the cubes: ``cube_a`` at
 (0.45, -0.24) m, ``cube_b`` at (0.50, +0.24) m, box at (0.50, 0.0) m, each position
-perturbed uniformly by +-3 cm (cubes) / +-2 cm (box) in x and y, yaws uniform in +-30 deg
-(cubes) and +-15 deg (box). The ID trial uses the nominal layout.
+perturbed uniformly by +-3 cm (cubes) / +-2 cm (box) in x and y, yaws uniform within
++-20 deg (cubes) and +-15 deg (box) of their nominal yaws (30, 20, -15 deg). The ID trial uses the nominal layout.
 
 Execution, in-process like :mod:`benchmarks.obstacle_avoidance`: :class:`sim.robot.FrankaSim`
 at 1 kHz (DIRECT), the controller node's passive DS impedance law
@@ -61,9 +63,13 @@ CUBES = ("cube_a", "cube_b")
 BOX = "box"
 BOX_INNER = (0.20, 0.14)  # [m] inner footprint (x, y) in the box frame
 BOX_WALL_TOP = 0.05  # [m] above the box frame
-SPOTS = ((-0.045, 0.0, 0.03), (0.045, 0.0, 0.03))  # [m] TCP place points in the box frame
+SPOTS = ((-0.045, 0.0, 0.04), (0.045, 0.0, 0.04))  # [m] TCP place points in the box frame
+# (cube centre 1.4 cm above its resting height: room for a 1 cm grasp offset)
 GRASP_Z = 0.0  # [m] TCP at the cube centre (cube frame)
-APPROACH_H = 0.13  # [m] vertical approach / lift-off height of the Bezier legs
+LIFT_H = 0.05  # [m] straight vertical lift off a grasp / place point
+ARC_LIFT_H = 0.08  # [m] Bezier control point above the end of the lift
+DESCENT_H = 0.06  # [m] final straight vertical descent onto a grasp / place point
+ARC_H = 0.07  # [m] control point above the descent start
 POS_TOL = 0.01  # [m] sequencer activation tolerance
 ORI_TOL = float(np.deg2rad(5.0))
 DWELL_S = 0.5
@@ -73,6 +79,7 @@ MAX_ANGULAR = 1.0  # [rad/s]
 T_MAX = 45.0  # [s] simulated, per trial
 SETTLE_S = 1.5  # [s] after the task finished
 REST_SPEED = 0.01  # [m/s]
+YAW_RANGE_DEG = {"cube_a": 20.0, "cube_b": 20.0, BOX: 15.0}  # test-time yaw +- around nominal
 _DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # TCP z pointing down (x, y, z, w)
 
 
@@ -103,17 +110,22 @@ def nominal_layout(scene) -> dict[str, NDArray[np.float64]]:
     return {o.name: np.asarray(o.pose, dtype=float).copy() for o in scene.objects}
 
 
-def ood_layout(rng: np.random.Generator) -> dict[str, NDArray[np.float64]]:
-    """A randomised test layout with the box BETWEEN the cubes (module docstring)."""
+def ood_layout(rng: np.random.Generator, nominal=None) -> dict[str, NDArray[np.float64]]:
+    """A randomised test layout with the box BETWEEN the cubes (module docstring).
 
-    def pose(x, y, dxy, dyaw_deg, z):
+    Yaws are drawn around the nominal (scene file) yaws: ``YAW_RANGE_DEG``.
+    """
+    nominal = nominal if nominal is not None else nominal_layout(load_pick_and_place_scene())
+
+    def pose(name, x, y, dxy, z):
         p = np.array([x, y, z]) + np.r_[rng.uniform(-dxy, dxy, 2), 0.0]
-        return np.concatenate([p, _yaw_quat(np.deg2rad(rng.uniform(-dyaw_deg, dyaw_deg)))])
+        yaw = _yaw_of(nominal[name][3:]) + np.deg2rad(rng.uniform(-1.0, 1.0) * YAW_RANGE_DEG[name])
+        return np.concatenate([p, _yaw_quat(yaw)])
 
     return {
-        "cube_a": pose(0.45, -0.24, 0.03, 30.0, 0.02),
-        "cube_b": pose(0.50, 0.24, 0.03, 30.0, 0.02),
-        BOX: pose(0.50, 0.0, 0.02, 15.0, 0.0),
+        "cube_a": pose("cube_a", 0.45, -0.24, 0.03, 0.02),
+        "cube_b": pose("cube_b", 0.50, 0.24, 0.03, 0.02),
+        BOX: pose(BOX, 0.50, 0.0, 0.02, 0.0),
     }
 
 
@@ -129,13 +141,24 @@ def place_pose(box_pose, spot: int) -> NDArray[np.float64]:
     return compose_poses(box_pose, tcp_down(SPOTS[spot], 0.0))
 
 
-def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift0, lift1):
-    """Positions (n, 3) and yaws (n,) of one leg (cubic Bezier, minimum-jerk along it)."""
+def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift, descent):
+    """Positions (n, 3) and yaws (n,) of one leg, minimum-jerk along its arc length.
+
+    Path: straight up ``lift`` [m] from ``p0``, a cubic Bezier (leaving upwards, arriving
+    vertically) to the point ``descent`` [m] above ``p1``, then straight down to ``p1``.
+    """
     from emp_core.synthetic import _along_polyline, _bezier, minimum_jerk
 
     up = np.array([0.0, 0.0, 1.0])
-    ctrl = np.stack([p0, p0 + lift0 * up, p1 + lift1 * up, p1])
+    above = p1 + descent * up
+    arc_h = ARC_H if descent > 0.0 else 0.0
+    top = p0 + lift * up
+    ctrl = np.stack([top, top + (ARC_LIFT_H if lift > 0.0 else 0.0) * up, above + arc_h * up, above])
     dense = _bezier(ctrl, np.linspace(0.0, 1.0, 2001))
+    if lift > 0.0:
+        dense = np.vstack([p0 + np.linspace(0.0, 1.0, 101)[:-1, None] * (top - p0), dense])
+    if descent > 0.0:
+        dense = np.vstack([dense, above + np.linspace(0.0, 1.0, 101)[1:, None] * (p1 - above)])
     length = float(np.sum(np.linalg.norm(np.diff(dense, axis=0), axis=1)))
     n = int(round(t_move / dt))
     tau = np.arange(1, n + 1) / n
@@ -184,9 +207,9 @@ def scripted_demo(objects, start_pose, *, dt: float = 0.01, seed: int = 0, wobbl
     for k, (goal, t_move, stop, event) in enumerate(targets):
         yaw1 = _yaw_of(quat_multiply(goal[3:], [-1.0, 0.0, 0.0, 0.0]))
         yaw1 = yaw0 + (yaw1 - yaw0 + np.pi) % (2 * np.pi) - np.pi
-        lift0 = 0.0 if k == 0 else APPROACH_H
-        lift1 = APPROACH_H if event is not None else 0.0
-        x, yaw = _leg(p0, goal[:3], yaw0, yaw1, t_move, dt, lift0, lift1)
+        lift = 0.0 if k == 0 or event is None else LIFT_H
+        descent = DESCENT_H if event is not None else 0.0
+        x, yaw = _leg(p0, goal[:3], yaw0, yaw1, t_move, dt, lift, descent)
         n_stop = int(round(stop / dt))
         xs += [x, np.tile(goal[:3], (n_stop, 1))]
         yaws += [yaw, np.full(n_stop, yaw1)]
@@ -287,12 +310,14 @@ def run_trial(segments, layout, method: str, scene=None, *, t_max: float = T_MAX
             reason = f"adaptation failed: {res.report.reason}"
         n_steps = int(round(t_max / sim.dt))
         finished_at = None
+        last_err = (np.nan, np.nan)
         for k in range(n_steps):
             q, dq, _ = sim.read_state()
             terms = model.terms_unchecked(q, dq)
             if k % POLICY_DECIMATION == 0:
                 pose = np.concatenate([terms.tcp_position, terms.tcp_quaternion])
                 step = seq.step_impl(pose, k * sim.dt)
+                last_err = (step.position_error, step.orientation_error)
                 for e in step.events:
                     sim.set_gripper_width(float(e.width))
                 if step.switched and not step.finished and not seq.waiting:
@@ -335,7 +360,8 @@ def run_trial(segments, layout, method: str, scene=None, *, t_max: float = T_MAX
                     why.append(f"{c} not in the box ({where})")
     if finished_at is None:
         ok_all = False
-        why.insert(0, f"timeout in segment {seq.active_segment}")
+        why.insert(0, f"timeout in segment {seq.active_segment} (error {last_err[0] * 100:.1f} cm, "
+                      f"{np.rad2deg(last_err[1]):.1f} deg)")
     if reason:
         why.insert(0, reason)
     return TrialResult(
@@ -411,7 +437,7 @@ def main(argv: list[str] | None = None) -> int:
             for s in segments]
     print(f"learned {len(segments)} segments: {', '.join(desc)} ({time.perf_counter() - t0:.1f} s)")
     rng = np.random.default_rng(args.seed)
-    layouts = [ood_layout(rng) for _ in range(args.trials)]
+    layouts = [ood_layout(rng, nominal) for _ in range(args.trials)]
     summary: dict = {
         "trials": args.trials,
         "seed": args.seed,
@@ -419,8 +445,8 @@ def main(argv: list[str] | None = None) -> int:
         "demo_duration_s": round(float(demo.t[-1]), 2),
         "layout": {
             "nominal": {k: np.round(v, 4).tolist() for k, v in nominal.items()},
-            "ood": "cube_a (0.45, -0.24) +-3 cm, cube_b (0.50, 0.24) +-3 cm, yaw +-30 deg; "
-                   "box (0.50, 0.0) +-2 cm, yaw +-15 deg",
+            "ood": "cube_a (0.45, -0.24) +-3 cm, cube_b (0.50, 0.24) +-3 cm, yaw nominal +-20 deg; "
+                   "box (0.50, 0.0) +-2 cm, yaw nominal +-15 deg",
         },
         "methods": {},
     }
