@@ -5,11 +5,11 @@ and a static open box (inner 0.20 x 0.14 m, walls 5 cm) on a table. In the nomin
 (demonstration) layout both cubes are on the robot's right and the box is to the side of
 both (+y).
 
-Demonstration (ONE, scripted, :func:`scripted_demo`): human-like legs, each a cubic Bezier
-path: a straight vertical 5 cm lift off the grasp / place point, a cubic Bezier (leaving
+Demonstration (ONE, scripted, :func:`scripted_demo`): human-like legs, each one path of
+a straight vertical 5 cm lift off the grasp / place point, a cubic Bezier (leaving
 upwards, arriving vertically) into a point 6 cm above the next grasp / place point, a
-straight vertical 6 cm descent, the whole leg traversed
-with one minimum-jerk speed profile (no stop at the via point), the yaw turning on its own minimum-jerk profile, with
+straight vertical 6 cm descent, the whole leg traversed with one minimum-jerk speed
+profile (no stop at the via points), the yaw turning on its own minimum-jerk profile, with
 a smooth 1 mm wobble and 0.1 mm white noise: start (the robot's home pose) -> grasp
 ``cube_a`` [close] -> place it at spot 1 of the box [open] -> grasp ``cube_b`` [close] ->
 place it at spot 2 [open] -> retreat 12 cm up. The gripper stops 0.6 s at every grasp /
@@ -19,12 +19,15 @@ box's x axis).
 
 Learning: :func:`emp_ros.learn_multistep.learn_multistep_task` (gripper cuts + UVD inside,
 one certified SE(3) policy per segment, relevant object per segment) with the nominal object
-poses of the scene.
+poses of the scene. It finds 6 segments: grasp ``cube_a`` [close] -> place in box [open] ->
+lift (UVD cut: the 5 cm lift heads away from ``cube_b``'s lower grasp height; box frame) ->
+grasp ``cube_b`` [close] -> place in box [open] -> retreat (box frame).
 
 Test time (:func:`ood_layout`): the box is placed BETWEEN the cubes: ``cube_a`` at
 (0.45, -0.24) m, ``cube_b`` at (0.50, +0.24) m, box at (0.50, 0.0) m, each position
 perturbed uniformly by +-3 cm (cubes) / +-2 cm (box) in x and y, yaws uniform within
-+-20 deg (cubes) and +-15 deg (box) of their nominal yaws (30, 20, -15 deg). The ID trial uses the nominal layout.
++-20 deg (cubes) and +-15 deg (box) of their nominal yaws (30, 20, -15 deg). The ID
+trial uses the nominal layout.
 
 Execution, in-process like :mod:`benchmarks.obstacle_avoidance`: :class:`sim.robot.FrankaSim`
 at 1 kHz (DIRECT), the controller node's passive DS impedance law
@@ -153,7 +156,8 @@ def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift, descent):
     above = p1 + descent * up
     arc_h = ARC_H if descent > 0.0 else 0.0
     top = p0 + lift * up
-    ctrl = np.stack([top, top + (ARC_LIFT_H if lift > 0.0 else 0.0) * up, above + arc_h * up, above])
+    lift_h = ARC_LIFT_H if lift > 0.0 else 0.0
+    ctrl = np.stack([top, top + lift_h * up, above + arc_h * up, above])
     dense = _bezier(ctrl, np.linspace(0.0, 1.0, 2001))
     if lift > 0.0:
         dense = np.vstack([p0 + np.linspace(0.0, 1.0, 101)[:-1, None] * (top - p0), dense])
@@ -381,6 +385,7 @@ def _plot(path: Path, demo, layouts, results_by_method, nominal):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     from emp_core.task import compose_poses
 
     methods = list(results_by_method)

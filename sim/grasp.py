@@ -127,7 +127,7 @@ class RigidGrasp:
         )
 
     def update(self) -> GraspEvent | None:
-        """Attach or release according to the gripper state (module docstring); the event or None."""
+        """Attach or release by the gripper state (see the module docstring); the event or None."""
         s = self._sim
         command = float(s.gripper_command)
         if self._held is not None:
@@ -141,7 +141,9 @@ class RigidGrasp:
             d = self._distance(name)
             if d < best_d:
                 best, best_d = name, d
-        if best is None or best_d > self.capture_radius or not self._fingers_touch(self._bodies[best]):
+        if best is None or best_d > self.capture_radius:
+            return None
+        if not self._fingers_touch(self._bodies[best]):
             return None
         self._attach(best, command)
         ev = GraspEvent("attach", best, s.time, best_d)
