@@ -12,8 +12,9 @@ tracked object's poses, each with its own time stamps (a rosbag2 bag is read int
    from the median of their +-2 neighbours -- removed (counted).
 2. **Motion and still phases.** Speed = secant over +-``speed_window_s``; the demonstration
    moves where the speed exceeds ``still_speed`` [m/s] or the angular speed exceeds
-   ``still_angular_speed`` [rad/s]. It *ends* at the first gripper opening after the motion
-   started (the release), or at the end of the recording. The **start pose** is the robust
+   ``still_angular_speed`` [rad/s] (ignoring blips and pauses shorter than ``min_move_s``).
+   It *ends* when the gripper starts opening for the first time after the motion started
+   (the release), or at the end of the recording. The **start pose** is the robust
    mean of the still samples before the motion (at most ``window_s`` of them), the **end
    pose** that of the still samples between the end of the motion and the end (at most
    ``window_s``); averaging a still phase beats one frame's tracking noise by ~sqrt(n).
@@ -194,6 +195,19 @@ class GripperTrack:
         idx = np.searchsorted(self.t, np.asarray(t, dtype=float), side="right") - 1
         return self.closed[np.clip(idx, 0, self.t.size - 1)]
 
+    def opening_start(self, k: int) -> float:
+        """When the opening that crosses to "open" at sample ``k`` began [s].
+
+        With a width signal: the last sample before ``k`` from which the width rose
+        monotonically (the gripper started opening before it crossed the threshold).
+        """
+        if self.width is None:
+            return float(self.t[k])
+        j = k
+        while j > 0 and self.width[j - 1] < self.width[j] - 1e-6:
+            j -= 1
+        return float(self.t[j])
+
     def width_at(self, t: float) -> float | None:
         if self.width is None:
             return None
@@ -251,9 +265,11 @@ class ExtractionSettings:
     smooth_window_s : float
         Savitzky-Golay window of the preprocessing [s] (0.2).
     speed_window_s : float
-        Half-width of the secant speed estimate [s] (0.15; covers tracker rates >= ~7 Hz).
+        Half-width of the secant speed estimate [s] (0.25: several samples at tracker rates of
+        ~10 Hz, so that 1-2 mm / 0.5 deg of tracking noise stays well below the thresholds).
     still_speed, still_angular_speed : float
-        Below both the hand is still [m/s] (0.02), [rad/s] (0.15).
+        Below both the hand is still [m/s] (0.03), [rad/s] (0.2); a human hand moves at
+        0.2-1 m/s, a held one at < 0.01 m/s.
     window_s : float
         Longest still phase averaged into the start / end pose [s] (0.8).
     outlier_m, outlier_rad : float
@@ -263,6 +279,9 @@ class ExtractionSettings:
         Longest tolerated gap between gripper samples during the motion [s] (1.0).
     min_duration_s : float
         Shortest usable motion [s] (0.5).
+    min_move_s : float
+        Moving blips and pauses shorter than this are ignored when finding the motion [s]
+        (0.25: tracker noise on a still hand, a slow-down at a via-point).
     min_path_m : float
         Shortest usable path of the TCP [m] (0.03).
     moved_m, moved_rad : float
@@ -282,14 +301,15 @@ class ExtractionSettings:
     tcp2gripper: NDArray[np.float64] = field(default_factory=lambda: np.array(DEFAULT_TCP2GRIPPER))
     dt: float = 0.01
     smooth_window_s: float = 0.2
-    speed_window_s: float = 0.15
-    still_speed: float = 0.02
-    still_angular_speed: float = 0.15
+    speed_window_s: float = 0.25
+    still_speed: float = 0.03
+    still_angular_speed: float = 0.2
     window_s: float = 0.8
     outlier_m: float = 0.02
     outlier_rad: float = 0.2
     max_gap_s: float = 1.0
     min_duration_s: float = 0.5
+    min_move_s: float = 0.25
     min_path_m: float = 0.03
     moved_m: float = 0.02
     moved_rad: float = 0.1
@@ -314,6 +334,7 @@ class ExtractionSettings:
             "outlier_rad",
             "max_gap_s",
             "min_duration_s",
+            "min_move_s",
             "min_path_m",
             "moved_m",
             "moved_rad",
@@ -426,6 +447,32 @@ def _drop_outliers(
         if np.linalg.norm(P[i, :3] - med) > max_m or quaternion_distance(P[i, 3:], qm) > max_rad:
             bad[i] = True
     return t[~bad], P[~bad], int(bad.sum())
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int, bool]]:
+    """Maximal runs of equal values: (first index, last index, value)."""
+    edges = np.flatnonzero(mask[1:] != mask[:-1]) + 1
+    starts = np.concatenate([[0], edges])
+    ends = np.concatenate([edges - 1, [mask.size - 1]])
+    return [(int(a), int(b), bool(mask[a])) for a, b in zip(starts, ends, strict=True)]
+
+
+def _debounce(mask: NDArray[np.bool_], t: NDArray[np.float64], min_s: float) -> NDArray[np.bool_]:
+    """Drop moving runs shorter than ``min_s`` [s] (noise blips), then fill shorter pauses
+    between the remaining ones (slow-downs at via-points).
+
+    A run lasts from its first to its last sample; a pause from the last moving sample before
+    it to the first one after it.
+    """
+    out = mask.copy()
+    n = out.size
+    for a, b, moving in _runs(out):
+        if moving and t[b] - t[a] < min_s:
+            out[a : b + 1] = False
+    for a, b, moving in _runs(out):
+        if not moving and a > 0 and b < n - 1 and t[b + 1] - t[a - 1] < min_s:
+            out[a : b + 1] = True
+    return out
 
 
 def _object_spread(track: PoseTrack) -> tuple[float, float]:
@@ -623,21 +670,28 @@ def extract_demonstration(
     # ---- 2. motion and still phases
     t1 = clock()
     v, w = _speeds(t, P, s.speed_window_s)
-    moving = (v > s.still_speed) | (w > s.still_angular_speed)
-    if not np.any(moving):
+    raw_moving = (v > s.still_speed) | (w > s.still_angular_speed)
+    if not np.any(raw_moving):
         raise ExtractionError(
             f"the demonstration gripper never moves (peak speed {v.max():.3f} m/s, "
             f"{w.max():.3f} rad/s; still below {s.still_speed} m/s and "
             f"{s.still_angular_speed} rad/s)"
         )
+    moving = _debounce(raw_moving, t, s.min_move_s)
+    if not np.any(moving):
+        raise ExtractionError(
+            f"demonstration too short: the gripper moves only in blips shorter than "
+            f"{s.min_move_s:g} s (peak speed {v.max():.3f} m/s)"
+        )
     i_m0 = int(np.argmax(moving))
     t_end, end_reason = float(t[-1]), "end of recording"
     gs = recording.gripper_state
     if gs is not None and gs.t.size:
-        opens = np.flatnonzero(gs.closed[:-1] & ~gs.closed[1:]) + 1
-        opens = [gs.t[k] for k in opens if gs.t[k] > t[i_m0]]
+        opens = [
+            k for k in np.flatnonzero(gs.closed[:-1] & ~gs.closed[1:]) + 1 if gs.t[k] > t[i_m0]
+        ]
         if opens:
-            t_end, end_reason = float(opens[0]), "gripper opened"
+            t_end, end_reason = gs.opening_start(opens[0]), "gripper opened"
     in_demo = t <= t_end + 1e-9
     mov_idx = np.flatnonzero(moving & in_demo)
     if mov_idx.size == 0:
