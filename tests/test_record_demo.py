@@ -304,6 +304,40 @@ def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted,
     assert proc.returncode == 0, log.read_text(errors="replace")[-3000:]
 
 
+def test_extract_node_gives_the_cli_result_and_reports_bad_requests(bag, extracted, tmp_path):
+    import json
+
+    from rosutil import NodeProcess
+    from std_msgs.msg import String
+
+    from emp_ros.common import latched_qos
+
+    dom = unique_domain_id()
+    params = {"bag": str(bag), "output": str(tmp_path / "node_task.npz"), "plot": False}
+    with (
+        NodeProcess("emp_ros.extract_node", domain_id=dom, params=params) as node,
+        TestClient(dom) as client,
+    ):
+        results = client.subscribe("/emp/extract/result", String, qos=latched_qos(10))
+        first = results.wait_for(lambda m: True, timeout=60.0)
+        assert first is not None, node.log_tail()
+        res = json.loads(first.data)
+        assert res["ok"], res
+        assert res["end_object"] == "rack" and res["start"] == "book"
+        np.testing.assert_allclose(
+            res["end_keypose"][:3], extracted["report"]["end"]["keypose"][:3], atol=1e-9
+        )
+        assert Path(res["task_file"]).is_file()
+        request = client.publisher("/emp/extract/request", String)
+        assert client.wait_for_subscriber("/emp/extract/request"), node.log_tail()
+        request.publish(String(data=str(tmp_path / "missing_bag")))
+        bad = results.wait_for(lambda m: "missing_bag" in m.data, timeout=30.0)
+        assert bad is not None, node.log_tail()
+        res = json.loads(bad.data)
+        assert not res["ok"] and "no such bag" in res["error"]
+        node.assert_running()
+
+
 def test_recorder_without_a_tracked_gripper_fails_clearly(tmp_path):
     dom = unique_domain_id()
     res = subprocess.run(
