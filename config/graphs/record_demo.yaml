@@ -5,8 +5,12 @@
 # starts the demonstrator once it receives gripper poses and stops when the demonstrator is
 # done; its exit stops the graph.
 #
-#   EMP_DEMO_BAG=demo1 emp-launch config/graphs/record_demo.yaml
-#   emp-extract demo1 -o demo1_task.npz          # -> task file + PNG summary
+#   EMP_DEMO_BAG=demo1 emp-launch config/graphs/record_demo.yaml   # (default bag: ./demo_bag)
+#   emp-extract demo1 -o demo1_task.npz          # -> task file + report + PNG summary
+#   EMP_SCENE=demo_book_placing EMP_TASK_FILE=demo1_task.npz emp-launch config/graphs/closed_loop.yaml
+#   (start the arm near the demonstration's start, e.g. -p q_init:=[...] on the sim, as
+#   tests/test_record_demo.py does: from Q_HOME the controller drives joint 6 into its limit
+#   while turning the hand by 90 deg)
 #
 # The robot is held still by the controller (lockstep sim time). Rendering is inline
 # (camera_worker: false): one 640x480 frame every 0.1 s of simulated time, deterministic.
@@ -38,6 +42,6 @@ nodes:
         max_jump_m: 0.1              # the hand moves up to ~0.5 m/s: 50 mm between frames
   - name: recorder
     module: emp_ros.record_demo
-    args: [-o, "${EMP_DEMO_BAG}", --start-demonstrator, --until-done, --ground-truth]
+    args: [-o, "${EMP_DEMO_BAG:-demo_bag}", --start-demonstrator, --until-done, --ground-truth]
     ros_args: [-p, "use_sim_time:=true"]
     required: true
