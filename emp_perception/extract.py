@@ -27,7 +27,8 @@ tracked object's poses, each with its own time stamps (a rosbag2 bag is read int
    and cannot anchor the end. The **end object** is the static tracked object whose frame
    origin is nearest the end pose (robust mean of all its samples). The **start object** is
    the object (its pose just before the motion) nearest the start pose if it lies within
-   ``start_radius`` [m], otherwise the motion starts wherever the robot is (``"robot"``).
+   ``start_radius`` [m] and nearer than the robot base (the origin of ``fr3_link0``);
+   otherwise the motion starts wherever the robot is (``"robot"``).
 5. **Keyposes.** ``end keypose = inv(end object2base) * end pose`` (the final TCP pose in
    the end object's frame), likewise the start keypose.
 
@@ -288,8 +289,8 @@ class ExtractionSettings:
         An object whose position / rotation spread exceeds these moved during the
         demonstration [m] (0.02), [rad] (0.1).
     start_radius : float
-        The start object must lie within this of the start pose [m] (0.15), else the
-        motion starts at the robot (``"robot"``).
+        The start object must lie within this of the start pose [m] (0.15), and nearer
+        than the robot base, else the motion starts at the robot (``"robot"``).
     object_window_s : float
         An object's pose at an instant: robust mean of its samples within +- this [s] (0.5).
     end_object, start_object : str or None
@@ -819,6 +820,8 @@ def extract_demonstration(
             for o in summaries.values()
             if o.pose_start is not None and o.distance_start <= s.start_radius
         ]
+        base_distance = float(np.linalg.norm(start_pose[:3]))  # the robot base is the origin
+        cands = [o for o in cands if o.distance_start < base_distance]
         start_object = min(cands, key=lambda o: o.distance_start).name if cands else _ROBOT
     # ---- 5. keyposes (from the demonstration's own first / last samples: the policy's
     # attractor and start, which the task must match)

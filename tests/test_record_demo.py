@@ -338,6 +338,29 @@ def test_extract_node_gives_the_cli_result_and_reports_bad_requests(bag, extract
         node.assert_running()
 
 
+def test_recorder_topic_selection():
+    from emp_ros.record_demo import DemoRecordOptions
+
+    o = DemoRecordOptions(Path("unused"), ground_truth=False)
+    assert o.wants("/demo_gripper/pose") and o.wants("/demo_gripper/joint_states")
+    assert o.wants("/objects/book/pose") and o.wants("/emp/status")
+    assert not o.wants("/objects/book/pose/extra") and not o.wants("/camera/color/image_raw")
+    assert not o.wants("/sim/objects/book/pose") and not o.wants("/joint_states")
+    o = DemoRecordOptions(
+        Path("unused"), objects=["rack"], images=True, ground_truth=True, until_done=True
+    )
+    assert o.wants("/objects/rack/pose") and not o.wants("/objects/book/pose")
+    assert o.wants("/camera/color/image_raw") and o.wants("/camera/color/camera_info")
+    assert o.wants("/sim/objects/book/pose") and o.wants("/sim/demo_gripper/tcp_pose")
+    assert o.wants("/sim/demonstrator/state")
+    from emp_ros.bag import BagError
+
+    with pytest.raises(BagError, match="--objects: 'a/b' is not a valid object name"):
+        DemoRecordOptions(Path("unused"), objects=["a/b"])
+    with pytest.raises(BagError, match="--gripper-topic must be an absolute name"):
+        DemoRecordOptions(Path("unused"), gripper_topic="demo_gripper/pose")
+
+
 def test_recorder_without_a_tracked_gripper_fails_clearly(tmp_path):
     dom = unique_domain_id()
     res = subprocess.run(
