@@ -28,40 +28,30 @@ def configure_single_host_transport() -> None:
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
 
 
-def sensor_qos(depth: int = 5):
-    """Best-effort, shallow, volatile: high-rate measurements (poses, joint states, images)."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
+def _keep_last_qos(depth: int, reliable: bool, transient_local: bool):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     return QoSProfile(
         depth=depth,
-        reliability=ReliabilityPolicy.BEST_EFFORT,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         history=HistoryPolicy.KEEP_LAST,
-        durability=DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
     )
+
+
+def sensor_qos(depth: int = 5):
+    """Best-effort, shallow, volatile: high-rate measurements (poses, joint states, images)."""
+    return _keep_last_qos(depth, reliable=False, transient_local=False)
 
 
 def command_qos(depth: int = 1):
     """Reliable keep-last: commands (torques, twists, gripper)."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
-
-    return QoSProfile(
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        durability=DurabilityPolicy.VOLATILE,
-    )
+    return _keep_last_qos(depth, reliable=True, transient_local=False)
 
 
 def latched_qos(depth: int = 1):
     """Reliable transient-local: slow-changing state a late joiner must still get (status, scene)."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy, DurabilityPolicy
-
-    return QoSProfile(
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
+    return _keep_last_qos(depth, reliable=True, transient_local=True)
 
 
 def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = None,
