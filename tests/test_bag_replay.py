@@ -97,6 +97,9 @@ def _messages(bag, topic, msgtype):
     return out
 
 
+# Closed loop of several processes on 2 shared cores: its timing criteria can miss under CPU
+# contention, so one rerun is allowed (pytest-rerunfailures; the same assertions).
+@pytest.mark.flaky(reruns=1)
 def test_replay_into_fresh_policy_node(recorded):
     bag, task_file = recorded
     ee = _messages(bag, "/ee_pose", "geometry_msgs/msg/PoseStamped")

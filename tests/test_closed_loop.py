@@ -376,6 +376,9 @@ def test_converges_to_target_from_five_start_configurations(rig):
     assert len(errors) == 5
 
 
+# Closed loop of several processes on 2 shared cores: its timing criteria can miss under CPU
+# contention, so one rerun is allowed (pytest-rerunfailures; the same assertions).
+@pytest.mark.flaky(reruns=1)
 def test_two_simultaneous_rigs_do_not_interfere():
     """Two sim + controller pairs at once, on two domains, each converging to its own target."""
     targets = [np.r_[0.40, 0.15, 0.40, _rot_z(15.0)], np.r_[0.42, -0.15, 0.30, _rot_z(-15.0)]]

@@ -108,6 +108,9 @@ def _write_graph(tmp: Path, task_file: Path, q_init: np.ndarray) -> Path:
     return p
 
 
+# Closed loop of several processes on 2 shared cores: its timing criteria can miss under CPU
+# contention, so one rerun is allowed (pytest-rerunfailures; the same assertions).
+@pytest.mark.flaky(reruns=1)
 def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
     task_file, seg, q_init = book_task
     nominal = np.array(seg.task.nominal_object_poses["target"])

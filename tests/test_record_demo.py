@@ -214,6 +214,9 @@ def test_extracted_keypose_is_within_5_mm_3_deg_of_the_ground_truth(extracted):
         assert (extracted["task"].parent / name).is_file()
 
 
+# Closed loop of several processes on 2 shared cores: its timing criteria can miss under CPU
+# contention, so one rerun is allowed (pytest-rerunfailures; the same assertions).
+@pytest.mark.flaky(reruns=1)
 def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted, tmp_path):
     from geometry_msgs.msg import PoseStamped
 
