@@ -141,6 +141,9 @@ def parse_obstacles(text: str, default_margin: float):
     return out
 
 
+_LIVE_PARAMETERS = ("ee_pose_timeout_s", "max_linear_speed", "max_angular_speed")
+
+
 def make_policy_node_class():
     """The rclpy node class (built lazily so importing this module does not need rclpy)."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -164,6 +167,9 @@ def make_policy_node_class():
             super().__init__("emp_policy")
             for name, default in PARAMETERS.items():
                 self.declare_parameter(name, default)
+            # run-time tunables read on every control tick: cached here, refreshed by the
+            # parameter callback (no get_parameter() calls in the control path)
+            self._live = {n: float(self.get_parameter(n).value) for n in _LIVE_PARAMETERS}
             self.add_on_set_parameters_callback(self._on_set_parameters)
             g = lambda n: self.get_parameter(n).value  # noqa: E731
             task_file = str(g("task_file"))
@@ -271,6 +277,9 @@ def make_policy_node_class():
                               "activation_position_tol", "activation_orientation_tol",
                               "gripper_dwell_s") and hasattr(self, "bundle"):
                     return self._SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
+            for p in params:
+                if p.name in _LIVE_PARAMETERS:
+                    self._live[p.name] = float(p.value)
             return self._SetParametersResult(successful=True)
 
         def _now(self) -> float:
@@ -377,7 +386,7 @@ def make_policy_node_class():
                 # the nominal policy neither starts at the robot nor knows the objects yet:
                 # hold still until the first certified adaptation is in
                 self.counts["zero_twist_waiting"] += 1
-            elif self.ee_pose is not None and self._now() - self.ee_time <= self.get_parameter("ee_pose_timeout_s").value:
+            elif self.ee_pose is not None and self._now() - self.ee_time <= self._live["ee_pose_timeout_s"]:
                 try:
                     policy = self.server.policy if self.sequencer is None else self._sequence_step()
                     v, w = policy._velocity(self.ee_pose)
@@ -393,8 +402,8 @@ def make_policy_node_class():
             if v is None:
                 v = w = np.zeros(3)
             else:
-                vmax = self.get_parameter("max_linear_speed").value
-                wmax = self.get_parameter("max_angular_speed").value
+                vmax = self._live["max_linear_speed"]
+                wmax = self._live["max_angular_speed"]
                 sv, sw = np.linalg.norm(v), np.linalg.norm(w)
                 if sv > vmax or sw > wmax:
                     self.counts["saturated"] += 1
