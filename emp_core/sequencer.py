@@ -42,6 +42,19 @@ A segment's start is given by its :class:`~emp_core.task.Task`:
 Either way the served DS is globally convergent to its attractor, so the start only shapes
 the path; a robot that is off the previous goal (e.g. pushed away) still converges.
 
+Completion against the newest object poses
+------------------------------------------
+A served policy lags the object poses by one adaptation (milliseconds when warm, longer
+while the adaptation worker starts up or the machine is loaded). Its attractor alone must
+therefore not decide that a segment is done: a gripper that opens at the attractor of a
+policy adapted to where the box WAS drops the cube beside it. With
+:meth:`TaskSequencer.set_object_poses` (the node calls it with every accepted pose set)
+a segment completes only when the robot is within the tolerances of BOTH its served
+attractor and its goal computed from the newest poses (``task.end_pose``). A robot that
+reached a stale attractor waits there (still converged, zero velocity) until the
+adaptation to the new poses is installed, then moves on and completes. Without object
+poses (or for the ``nominal`` method, which never adapts) the attractor alone decides.
+
 Gripper events are returned by :meth:`TaskSequencer.step` as :class:`GripperEvent` s
 (segment index, width [m], time); after an event the next segment waits ``dwell_s`` [s]
 (the completed segment keeps the robot at its goal while the gripper moves).
@@ -298,6 +311,9 @@ class TaskSequencer:
         self._activation_time: float | None = None
         self._lock = threading.Lock()  # serialises installs against activation changes
         self._attractors = tuple(self._attractor(p) for p in self._policies)
+        # goals from the newest object poses (None: unknown, the attractor alone decides)
+        self._goals: tuple[tuple[NDArray[np.float64], NDArray[np.float64]] | None, ...]
+        self._goals = (None,) * len(segs)
 
     @staticmethod
     def _attractor(policy: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -342,6 +358,32 @@ class TaskSequencer:
     def activation_pose(self) -> NDArray[np.float64] | None:
         """(7,) robot pose when the active segment activated (None before the first step)."""
         return None if self._activation_pose is None else self._activation_pose.copy()
+
+    @property
+    def goals(self) -> tuple[NDArray[np.float64] | None, ...]:
+        """Per segment, the (7,) goal from the newest :meth:`set_object_poses` (None: unknown)."""
+        return tuple(None if g is None else np.concatenate(g) for g in self._goals)
+
+    def set_object_poses(self, object_poses: Mapping[str, npt.ArrayLike] | None) -> None:
+        """Newest ``object2base`` poses (name -> (7,)): the goals completion is checked against.
+
+        Each segment's goal is its ``task.end_pose`` at these poses; a segment whose end
+        object is missing keeps no goal (its attractor alone decides). ``None`` clears all
+        goals. Cheap (one pose product per segment); safe to call from any thread.
+        """
+        if object_poses is None:
+            self._goals = (None,) * self.n_segments
+            return
+        poses = {str(k): check_pose(v, name=f"object pose '{k}'") for k, v in object_poses.items()}
+        goals = []
+        for seg in self._segments:
+            task = getattr(seg, "task", None)
+            if task is None or task.end.object not in poses:
+                goals.append(None)
+                continue
+            g = task.end_pose(poses)
+            goals.append((g[:3].copy(), g[3:].copy()))
+        self._goals = tuple(goals)
 
     def reset(self) -> None:
         """Back to segment 0 (policies kept)."""
@@ -388,6 +430,14 @@ class TaskSequencer:
                 self._activate(self._active + 1, p, t)
             return StepResult(self._active, True, False, (), dx, da)
         if dx > self.position_tol or da > self.orientation_tol:
+            return StepResult(self._active, False, False, (), dx, da)
+        goal = self._goals[self._active]
+        if goal is not None and (
+            np.linalg.norm(p[:3] - goal[0]) > self.position_tol
+            or quaternion_distance(p[3:], goal[1]) > self.orientation_tol
+        ):
+            # at the served attractor, but the objects moved since it was adapted: wait
+            # for the adaptation to the newest poses (module docstring)
             return StepResult(self._active, False, False, (), dx, da)
         # the active segment reached its goal
         k = self._active

@@ -31,7 +31,9 @@ Multi-step tasks (task files with several segments)
 ---------------------------------------------------
 A :class:`~emp_core.sequencer.TaskSequencer` holds one certified policy per segment. The
 control timer runs its cheap activation step (segment i is active until the TCP is within
-``activation_position_tol`` [m] / ``activation_orientation_tol`` [rad] of its attractor)
+``activation_position_tol`` [m] / ``activation_orientation_tol`` [rad] of its attractor AND
+of its goal at the newest object poses -- a robot at the attractor of a policy adapted to
+old poses waits for the new one instead of firing the gripper in the wrong place)
 and publishes the segment's ``gripper_after`` width on ``/gripper/command`` when -- and only
 when -- a segment completes; the next segment activates ``gripper_dwell_s`` later (at once
 without a gripper event). The adaptation worker (the child process with
@@ -176,7 +178,7 @@ def make_policy_node_class():
             if not task_file:
                 raise ValueError("parameter task_file is required (a task file written by emp-extract / emp_core)")
             self.bundle = load_task_file(task_file)
-            method = str(g("method"))
+            method = self.method = str(g("method"))
             self.sequencer = None
             if self.bundle.n_segments > 1:
                 segs = self.bundle.segments
@@ -329,6 +331,9 @@ def make_policy_node_class():
                        for n in self.object_names):
                     return
             self.last_submitted = {n: p.copy() for n, p in self.object_poses.items()}
+            if self.sequencer is not None and self.method != "nominal":
+                # a segment completes only at its goal for these poses (not at a stale attractor)
+                self.sequencer.set_object_poses(self.last_submitted)
             robot_pose = self.robot_start_pose
             if self.sequencer is not None and self.sequencer.activation_pose is not None:
                 robot_pose = self.sequencer.activation_pose  # start of the active segment

@@ -175,6 +175,39 @@ def test_remorph_active_and_future_segments_only(task):
     assert seq.step(goal1, 0.2).switched
 
 
+def test_stale_attractor_does_not_complete_before_the_adaptation(task):
+    """Objects moved, adaptation not in yet: no gripper event at the old attractor."""
+    _, objects, segments = task
+    seq = _sequencer(segments, dwell_s=0.0)
+    seq.step(np.asarray(seq.policies[0].attractor_pose), 0.0)  # the grasp
+    assert seq.active_segment == 1
+    seq.step(np.asarray(seq.policies[1].attractor_pose), 0.1)  # the lift
+    assert seq.active_segment == 2
+    moved = {k: v.copy() for k, v in objects.items()}
+    moved["target"][:3] += [0.05, -0.05, 0.0]
+    seq.set_object_poses(moved)  # what the node does when the poses arrive
+    goal2 = compose_poses(moved["target"], segments[2].task.end.keypose)
+    np.testing.assert_allclose(seq.goals[2], goal2)
+    stale = np.asarray(seq.policies[2].attractor_pose)  # the nominal place
+    for i in range(3):
+        r = seq.step(stale, 0.2 + 0.01 * i)
+        assert not r.switched and not r.events and r.position_error < 1e-9
+    # the goal alone does not complete either while the served policy points elsewhere
+    assert not seq.step(goal2, 0.3).switched
+    res = seq.adapt(moved)
+    assert res.report.ok, res.report.reason
+    assert not seq.step(stale, 0.4).switched
+    r = seq.step(goal2, 0.5)
+    assert r.switched and [e.width for e in r.events] == [0.08]
+    # without object poses the attractor alone decides again
+    seq.reset()
+    seq.set_object_poses(None)
+    assert all(g is None for g in seq.goals)
+    assert seq.step(np.asarray(seq.policies[0].attractor_pose), 0.0).switched
+    with pytest.raises(InvalidInputError, match="object pose 'target'"):
+        seq.set_object_poses({"target": np.zeros(7)})
+
+
 class _Failing:
     def __init__(self, policy, raise_exc=False):
         self.current_policy = policy
