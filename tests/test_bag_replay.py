@@ -65,14 +65,18 @@ def recorded(tmp_path_factory):
         holder = {"pose": nominal.copy()}
         stop = threading.Event()
         streamer = threading.Thread(target=_stream, args=(client, stop, holder), daemon=True)
+        # the object topic exists (so the recorder can discover it) before anything is sent on it
+        client.publisher("/objects/target/pose", PoseStamped)
         rec = NodeProcess("emp_ros.record", domain_id=dom, args=[*TOPICS, "-o", str(bag)])
         with rec:
-            for topic in TOPICS[::2]:
+            for topic in TOPICS:
                 assert rec.wait_for_log(f"subscribed {topic} ", timeout=60.0), rec.log_tail()
-            # the arm rests (no object pose yet, zero twists) until the recorder listens, so the
-            # bag holds the pose the policy latched as its start; now the object appears
+            # the arm rests (no object pose yet, zero twists) until the recorder listens on all
+            # three topics -- the policy and the recorder both matched on the object topic -- so
+            # the bag holds the pose the policy latched as its start and the very first object
+            # pose the policy adapted to; now the object appears
+            assert client.wait_for_matched("/objects/target/pose", timeout=60.0, count=2), rec.log_tail()
             streamer.start()
-            assert rec.wait_for_log("subscribed /objects/target/pose ", timeout=60.0), rec.log_tail()
             time.sleep(2.0)  # the arm moves toward the keypose (nominal object)
             for i in range(1, 31):  # then the object moves and turns over 1 s
                 s = i / 30.0
@@ -107,6 +111,10 @@ def test_replay_into_fresh_policy_node(recorded):
     tw = _messages(bag, "/emp/desired_twist", "geometry_msgs/msg/TwistStamped")
     assert len(ee) > 300 and len(obj) > 100 and len(tw) > 300, (len(ee), len(obj), len(tw))
     t0_bag = min(ee[0][0], obj[0][0])
+    # the recording holds every input the policy acted on: it moved only after the first
+    # recorded object pose (else the replayed node would lack what the recorded one had)
+    t_moving = next(t for t, m in tw if np.linalg.norm(twist_from_msg(m)[0]) > 0.0)
+    assert t_moving > obj[0][0], ((t_moving - obj[0][0]) * 1e-9, "s: twists before the first recorded object pose")
     dom = unique_domain_id()
     with NodeProcess("emp_ros.policy_node", domain_id=dom,
                      params={"task_file": str(task_file), "assume_nominal_objects": False,
@@ -132,7 +140,8 @@ def test_replay_into_fresh_policy_node(recorded):
     new_v = np.array([np.concatenate(twist_from_msg(m)) for m in got_tw.snapshot()])
     window = (new_t > 0.2) & (new_t < rec_t[-1] - 0.2)
     errs = []
-    for t, v in zip(new_t[window], new_v[window]):
+    cmp_t = new_t[window]
+    for t, v in zip(cmp_t, new_v[window]):
         j = np.searchsorted(rec_t, t)
         cands = [k for k in (j - 2, j - 1, j, j + 1) if 0 <= k < len(rec_t)]
         errs.append(min(np.linalg.norm(rec_v[k, :3] - v[:3]) for k in cands))
@@ -144,5 +153,7 @@ def test_replay_into_fresh_policy_node(recorded):
     print(f"\n[replay] {errs.size} twists compared: median {1e3 * np.median(errs):.2f} mm/s, "
           f"p90 {1e3 * np.percentile(errs, 90):.2f} mm/s, max {1e3 * errs.max():.1f} mm/s; "
           f"{got_ee.count}/{len(ee)} ee poses and {got_obj.count}/{len(obj)} object poses replayed")
-    assert np.median(errs) < 2e-3, np.median(errs)
-    assert np.percentile(errs, 90) < 1e-2, np.percentile(errs, 90)
+    bad = cmp_t[errs > 1e-2]
+    where = f"errors > 10 mm/s at t = {bad.min():.2f} .. {bad.max():.2f} s ({bad.size})" if bad.size else ""
+    assert np.median(errs) < 2e-3, (np.median(errs), where)
+    assert np.percentile(errs, 90) < 1e-2, (np.percentile(errs, 90), where)
