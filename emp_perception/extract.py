@@ -14,14 +14,18 @@ tracked object's poses, each with its own time stamps (a rosbag2 bag is read int
    moves where the speed exceeds ``still_speed`` [m/s] or the angular speed exceeds
    ``still_angular_speed`` [rad/s] (ignoring blips and pauses shorter than ``min_move_s``).
    It *ends* when the gripper starts opening for the first time after the motion started
-   (the release), or at the end of the recording. The **start pose** is the robust
-   mean of the still samples before the motion (at most ``window_s`` of them), the **end
-   pose** that of the still samples between the end of the motion and the end (at most
-   ``window_s``); averaging a still phase beats one frame's tracking noise by ~sqrt(n).
+   (the release), or at the end of the recording (always with ``end_at_release=False``:
+   a multi-step demonstration, every gripper event kept for the segmentation). The
+   **start pose** is the robust mean of the still samples before the motion (at most
+   ``window_s`` of them), the **end pose** that of the still samples between the end of the
+   motion and the end (at most ``window_s``); averaging a still phase beats one frame's
+   tracking noise by ~sqrt(n).
 3. **Cleaned demonstration.** The still windows replaced by their means, the motion
    samples in between, then :func:`emp_core.preprocess.preprocess` (trim, resample to
    ``dt``, smooth, sign-continuous quaternions, attractor at ``w >= 0``); the gripper state
-   (True = closed) at every sample. The demonstration's last sample is the end pose.
+   (True = closed) at every resampled sample, read from the gripper-state track itself
+   (denser than the camera-rate poses: events keep their time). The demonstration's last
+   sample is the end pose.
 4. **Relevant objects.** An object that moved during the demonstration (its position
    spread exceeds ``moved_m`` or its rotation spread ``moved_rad``) was manipulated (carried)
    and cannot anchor the end. The **end object** is the static tracked object whose frame
@@ -297,6 +301,12 @@ class ExtractionSettings:
         Override the automatic choice (``start_object="robot"``: robot start).
     closed_below : float
         Width below which a width signal counts as closed [m] (0.06; used by readers).
+    end_at_release : bool
+        True (default, single-step tasks): the demonstration ends when the gripper starts
+        opening for the first time after the motion started. False (multi-step tasks, cut
+        afterwards by :func:`emp_core.segmentation.segment_demonstration`): it runs to the
+        end of the recording and keeps every gripper event; the end pose is the still phase
+        at the end of the recording.
     """
 
     tcp2gripper: NDArray[np.float64] = field(default_factory=lambda: np.array(DEFAULT_TCP2GRIPPER))
@@ -319,6 +329,7 @@ class ExtractionSettings:
     end_object: str | None = None
     start_object: str | None = None
     closed_below: float = 0.06
+    end_at_release: bool = True
 
     def __post_init__(self) -> None:
         p = check_pose(self.tcp2gripper, name="tcp2gripper")
@@ -360,6 +371,11 @@ class ExtractionSettings:
                 raise InvalidInputError(
                     f"ExtractionSettings.{name}: expected an object name or None, got {v!r}"
                 )
+        if not isinstance(self.end_at_release, bool | np.bool_):
+            raise InvalidInputError(
+                f"ExtractionSettings.end_at_release: expected a bool, got {self.end_at_release!r}"
+            )
+        object.__setattr__(self, "end_at_release", bool(self.end_at_release))
         if self.end_object == _ROBOT:
             raise InvalidInputError(
                 "ExtractionSettings.end_object: the end needs an object, not 'robot'"
@@ -687,7 +703,7 @@ def extract_demonstration(
     i_m0 = int(np.argmax(moving))
     t_end, end_reason = float(t[-1]), "end of recording"
     gs = recording.gripper_state
-    if gs is not None and gs.t.size:
+    if s.end_at_release and gs is not None and gs.t.size:
         opens = [
             k for k in np.flatnonzero(gs.closed[:-1] & ~gs.closed[1:]) + 1 if gs.t[k] > t[i_m0]
         ]
@@ -757,6 +773,11 @@ def extract_demonstration(
     # The smoothing may move the last sample by a fraction of a millimetre: pin it to the end
     # pose (the attractor) with a blend over the last smoothing window.
     demo = _pin_end(demo, end_pose, s.smooth_window_s)
+    if closed is not None:
+        # The resampling held the state of the previous gripper-pose sample (camera rate,
+        # ~10 Hz); the gripper's own track is denser: label every resampled frame from it,
+        # so gripper events (segment cuts) keep their time to within one resampled step.
+        demo = replace(demo, gripper=gs.closed_at(demo.t + t[first]))
     timings["demonstration"] = clock() - t2
 
     # ---- 4. objects
