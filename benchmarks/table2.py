@@ -403,6 +403,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
             if finished_at is not None and t >= finished_at + SETTLE_S:
                 break
         hold_q = sim.read_state()[0]
+        final_poses = poses_now()
         ok, why, final = task.judge(sim, layout, grasp, monitor)
         t_end = sim.time - t_start
     active = seq.active_segment if seq is not None else dmp.active
@@ -414,6 +415,11 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
         lim = _near_joint_limit(model, hold_q)
         if lim:
             msg += f"; joint limit (joints {lim})"
+        goal = segments[active].task.end_pose(final_poses)
+        try:
+            ik(model, goal, hold_q, n_random=6)
+        except EmpError:
+            msg += "; unreachable: no IK solution for the segment's goal within the joint limits"
         reasons.append(msg)
     if dmp is not None and getattr(dmp, "missed", None):
         reasons.append(f"missed target of segments {dmp.missed} (moved on after the rollout)")

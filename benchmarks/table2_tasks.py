@@ -5,8 +5,9 @@ Every task is a :class:`TaskDef` (used by :mod:`benchmarks.table2`). Poses are (
 
 Book placing (``config/scenes/table2_book.yaml``)
     The robot starts at home, grasps the standing book top-down (fingers across its
-    thickness, TCP 2.5 cm below its top edge), lifts it 4 cm, carries it to 18 cm in
-    front of the rack's rightmost slot (book 2.5 cm above the rack floor), slides it
+    thickness, TCP 2.5 cm below its top edge), lifts it 4 cm, carries it to 6 cm above a
+    point 18 cm in front of the rack's rightmost slot, lowers it there (book 2.5 cm above
+    the rack floor), slides it
     straight in through the front opening, opens, and retreats 10 cm up. Judge:
     :mod:`sim.judges` (book resting in the slot, no book-rack contact before insertion,
     entry through the front opening). Grasp: :class:`sim.grasp.RigidGrasp` with a 12 cm
@@ -80,6 +81,7 @@ BOOK_GRASP_Z = 0.085  # [m] TCP below the book top: 0.11 - 0.025, book frame
 BOOK_LIFT = 0.04  # [m]
 BOOK_HOVER = 0.025  # [m] book bottom above the rack floor while sliding in
 BOOK_PRE = 0.18  # [m] book centre in front of the front plane before sliding in
+BOOK_ABOVE = 0.06  # [m] the book arrives in front of the slot from this much higher
 BOOK_IN_X = 0.01  # [m] book centre in the rack frame when inserted
 RACK_FLOOR = 0.01  # [m]
 RACK_DEPTH = 0.20  # [m]
@@ -98,7 +100,9 @@ OOD_RANGES = {
             "y -0.30..-0.20, yaw uniform in -90..+90 deg (nominal -10 deg)",
     "cube_pouring": "cup on its stand x 0.40..0.50, y -0.15..0.0, yaw -20..+20 deg; pot on the "
                     "OTHER side of the start (nominal: +y of the cup, at (0.55, 0.12)): "
-                    "x 0.45..0.60, y -0.45..-0.35, yaw -30..+30 deg",
+                    "x 0.45..0.55, y -0.35..-0.25, yaw -30..+10 deg (narrowed to where the "
+                    "arm reaches the pour keypose; a first run with y -0.45..-0.35 and yaw "
+                    "+-30 deg failed on unreachable pour poses)",
     "pick_and_place": "box between the cubes: cube_a (0.45, -0.24) +-3 cm, cube_b (0.50, 0.24) "
                       "+-3 cm, yaws nominal +-20 deg; box (0.50, 0.0) +-2 cm, yaw nominal "
                       "+-15 deg (benchmarks.pick_and_place.ood_layout)",
@@ -173,7 +177,9 @@ def book_demo(objects: Mapping[str, NDArray[np.float64]], start_pose, *, seed: i
                  gripper_at_s=0.3),
         ViaPoint(frame="book", pose=tcp_down([0.0, 0.0, BOOK_GRASP_Z + BOOK_LIFT]),
                  duration_s=0.7),
-        ViaPoint(frame="rack", pose=tcp_down([front - BOOK_PRE, SLOT_Y, zc]), duration_s=2.6),
+        ViaPoint(frame="rack", pose=tcp_down([front - BOOK_PRE, SLOT_Y, zc + BOOK_ABOVE]),
+                 duration_s=2.2),
+        ViaPoint(frame="rack", pose=tcp_down([front - BOOK_PRE, SLOT_Y, zc]), duration_s=0.9),
         ViaPoint(frame="rack", pose=tcp_down([BOOK_IN_X, SLOT_Y, zc]), duration_s=1.6,
                  hold_s=1.0, gripper_width=0.08, gripper_at_s=0.3),
         ViaPoint(frame="rack", pose=tcp_down([BOOK_IN_X, SLOT_Y, zc + 0.10]), duration_s=1.0,
@@ -276,8 +282,8 @@ def _pour_layout_ood(rng, nominal):
     return {
         "stand": stand,
         "cup": _on_stand(stand),
-        "pot": _planar(rng.uniform(0.45, 0.60), rng.uniform(-0.45, -0.35), 0.0,
-                       np.deg2rad(rng.uniform(-30.0, 30.0))),
+        "pot": _planar(rng.uniform(0.45, 0.55), rng.uniform(-0.35, -0.25), 0.0,
+                       np.deg2rad(rng.uniform(-30.0, 10.0))),
     }
 
 

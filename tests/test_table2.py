@@ -1,0 +1,164 @@
+"""Table II harness (benchmarks.table2): simulator judges and one ID trial per task with EMP."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from emp_core.exceptions import InvalidInputError
+from emp_core.task import compose_poses
+
+pytest.importorskip("pybullet")
+
+
+def _sim(scene_name: str):
+    from benchmarks.table2_tasks import _scene
+    from sim.robot import FrankaSim
+
+    return FrankaSim(_scene(scene_name))
+
+
+def _settle(sim, seconds: float = 0.6) -> None:
+    """Let the objects settle with the arm held still (gravity torque each step)."""
+    for _ in range(int(round(seconds / sim.dt))):
+        sim.command_torque(sim.gravity_torque())
+        sim.step()
+
+
+def _yaw(a: float) -> np.ndarray:
+    return np.array([0.0, 0.0, np.sin(a / 2.0), np.cos(a / 2.0)])
+
+
+# ---------------------------------------------------------------- book judge
+def test_book_placed_in_slot_by_hand_is_success_and_outside_is_failure():
+    from sim.judges import BookEntryMonitor, RackGeometry, book_in_slot, object_speeds
+
+    g = RackGeometry()
+    with _sim("table2_book") as sim:
+        rack = sim.object_pose("rack")
+        in_slot = compose_poses(rack, np.r_[0.01, g.slot_y, g.floor_z + 0.11 + 0.002, 0, 0, 0, 1])
+        sim.set_object_pose("book", in_slot)
+        _settle(sim)
+        v = book_in_slot(sim.object_pose("book"), rack,
+                         speed=object_speeds(sim, ["book"])["book"])
+        assert v.ok, v.reason
+        # the middle slot is not the target
+        sim.set_object_pose("book", compose_poses(rack, np.r_[0.01, 0.0, 0.122, 0, 0, 0, 1]))
+        _settle(sim)
+        v = book_in_slot(sim.object_pose("book"), rack)
+        assert not v.ok and "not in the slot" in v.reason
+        # standing on the table in front of the rack
+        sim.set_object_pose("book", compose_poses(rack, np.r_[-0.25, g.slot_y, 0.11, 0, 0, 0, 1]))
+        _settle(sim)
+        v = book_in_slot(sim.object_pose("book"), rack)
+        assert not v.ok and "not in the slot" in v.reason
+        # a held book is not placed
+        assert not book_in_slot(in_slot, rack, held=True).ok
+        # touching a divider's front edge before insertion is a collision
+        mon = BookEntryMonitor(sim)
+        sim.set_object_pose("book", compose_poses(
+            rack, np.r_[-0.10 - 0.08 + 0.005, -0.0375, 0.13, 0, 0, 0, 1]))
+        sim.step()
+        mon.update()
+        assert not mon.verdict().ok and "hit the rack" in mon.verdict().reason
+
+
+def test_book_entry_monitor_accepts_the_front_path_and_rejects_the_top():
+    from sim.judges import BookEntryMonitor, RackGeometry
+
+    g = RackGeometry()
+    with _sim("table2_book") as sim:
+        rack = sim.object_pose("rack")
+        mon = BookEntryMonitor(sim)
+        for x in np.linspace(-0.30, 0.01, 40):  # slid in through the front, 2 cm above the floor
+            sim.set_object_pose("book", compose_poses(
+                rack, np.r_[x, g.slot_y, g.floor_z + 0.02 + 0.11, 0, 0, 0, 1]))
+            sim.step()
+            mon.update()
+        assert mon.verdict().ok, mon.verdict().reason
+        assert mon.inserted
+        mon = BookEntryMonitor(sim)
+        for z in np.linspace(0.45, 0.14, 40):  # lowered into the slot from the top
+            sim.set_object_pose("book", compose_poses(rack, np.r_[0.01, g.slot_y, z, 0, 0, 0, 1]))
+            sim.step()
+            mon.update()
+        assert not mon.verdict().ok
+        assert "not through the slot's front opening" in mon.verdict().reason
+
+
+# ---------------------------------------------------------------- pouring judge
+def test_cubes_teleported_into_the_pot_count_and_a_tilted_cup_fails():
+    from benchmarks.table2_tasks import STAND_H, _cubes_in_cup
+    from sim.judges import count_in_pot, cup_at_start, object_speeds
+
+    cubes = [n for n, _ in _cubes_in_cup()]
+    with _sim("table2_pouring") as sim:
+        pot, stand = sim.object_pose("pot"), sim.object_pose("stand")
+        _settle(sim, 0.3)
+        assert count_in_pot([sim.object_pose(c) for c in cubes], pot) == 0  # still in the cup
+        for i, c in enumerate(cubes):
+            sim.set_object_pose(c, compose_poses(
+                pot, np.r_[-0.06 + 0.03 * (i % 4), -0.03 + 0.04 * (i // 4), 0.03, 0, 0, 0, 1]))
+        _settle(sim)
+        assert count_in_pot([sim.object_pose(c) for c in cubes], pot) == len(cubes)
+        start = stand.copy()
+        start[2] += STAND_H
+        v = cup_at_start(sim.object_pose("cup"), start, speed=object_speeds(sim, ["cup"])["cup"])
+        assert v.ok, v.reason
+        # laid on its side on the stand: not upright
+        tilted = compose_poses(start, np.r_[0.0, 0.0, 0.035, np.sin(np.pi / 4), 0, 0,
+                                            np.cos(np.pi / 4)])
+        sim.set_object_pose("cup", tilted)
+        _settle(sim)
+        v = cup_at_start(sim.object_pose("cup"), start)
+        assert not v.ok and "not upright" in v.reason
+    moved = start.copy()
+    moved[0] += 0.05
+    assert "from its start place" in cup_at_start(moved, start).reason
+    assert not cup_at_start(start, start, held=True).ok
+    with pytest.raises(InvalidInputError, match="max_offset"):
+        cup_at_start(start, start, max_offset=0.0)
+    with pytest.raises(InvalidInputError, match="pose"):
+        count_in_pot([np.zeros(3)], start)
+
+
+# ---------------------------------------------------------------- layouts, table
+def test_layouts_are_deterministic_and_ood_ranges_hold():
+    from benchmarks.table2 import learned, trial_seed
+    from benchmarks.table2_tasks import get_task, yaw_of
+
+    _, _, nominal = learned("book")
+    task = get_task("book")
+    a = task.layout("OOD", np.random.default_rng(trial_seed(0, "book", "OOD", 3)), nominal)
+    b = task.layout("OOD", np.random.default_rng(trial_seed(0, "book", "OOD", 3)), nominal)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    racks = [task.layout("OOD", np.random.default_rng(i), nominal)["rack"] for i in range(50)]
+    yaws = [abs(np.rad2deg(yaw_of(r[3:]))) for r in racks]
+    assert max(yaws) <= 90.0 + 1e-9 and max(yaws) > 60.0
+    idl = task.layout("ID", np.random.default_rng(1), nominal)
+    assert np.linalg.norm(idl["rack"][:2] - nominal["rack"][:2]) < 0.015
+    with pytest.raises(InvalidInputError, match="Unknown task"):
+        get_task("juggling")
+
+
+def test_format_table_puts_the_paper_beside():
+    from benchmarks.table2 import format_table
+
+    txt = format_table({"book": {"OOD": {"emp": {"success": 9, "trials": 10}}}})
+    assert "9/10" in txt and "8/10" in txt and "4/10" in txt
+
+
+# ---------------------------------------------------------------- one ID trial per task
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("task", ["book", "cube_pouring", "pick_and_place"])
+def test_one_id_trial_with_emp_succeeds(task):
+    from benchmarks.table2 import learned, run_trial, trial_seed
+    from benchmarks.table2_tasks import get_task
+
+    _, _, nominal = learned(task)
+    s = trial_seed(0, task, "ID", 0)
+    layout = get_task(task).layout("ID", np.random.default_rng(s), nominal)
+    r = run_trial(task, layout, "emp", seed=s, cell="ID", trial=0)
+    assert r.success, r.reasons
+    assert r.segments_done == r.n_segments
+    assert len(r.trace) > 10
