@@ -17,6 +17,31 @@ so every orientation except the exact 180 deg rotation from q* (the chart bounda
 converges to q*. Both q and -q give the same z: the double cover is handled by the
 hemisphere choice, not by duplicating data.
 
+Prior on the rates (pseudo-observations)
+----------------------------------------
+Least squares on ``zdot`` alone is ill-posed when a component sees little rotation: with a
+demonstration that turns by half a degree (book placing: the hand keeps its orientation)
+the samples span a fraction of a degree in the chart and the tracker's noise in ``zdot``
+dominates. The unregularised fit then returns A_k with skew parts near the norm bound --
+eigenvalues ``-0.02 +- 14j`` [1/s] on a camera-recorded demonstration: a certified but
+barely damped spiral around the attractor, which a compliant robot tracks so slowly that
+it stalls degrees away from the goal. The fit therefore adds, per component k, three
+pseudo-samples ``z = a_k e_i`` with one-hot scheduling and ``zdot = -prior_rate z``; their
+squared residual is ``a_k^2 ||A_k + prior_rate I||_F^2``, a ridge towards the isotropic DS
+``zdot = -prior_rate z``, with ``a_k^2 = prior_scale^2 N_k`` (``N_k = sum_n gamma_nk``, the
+component's share of the samples). This is "N_k samples spread over prior_scale": where the
+demonstrated rotation spans much more than ``prior_scale`` (default 0.01 rad of chart, ~1.1
+deg of rotation) the data decide and the bias is of order ``(prior_scale / spread)^2``;
+where it spans less, the component converges isotropically at ``prior_rate`` (default 1/s).
+Measured on ``../shared/datasets/se3_demos`` (policy rollout from the demo start, orientation
+error to the demo at the nearest demo position, median / max): book_placing 1.1/2.0 deg
+without the prior vs 1.0/2.0 with it, bottle2shelf 1.1/2.7 vs 1.5/3.2, pouring_clfd
+5.4/24.3 vs 3.9/21.7, umi_traj1 0.8/1.9 vs 0.9/2.2, while the largest imaginary part of
+an eigenvalue of the A_k drops from 13.7-14.0 to 0.4-1.4 [1/s]; on the camera-recorded
+sim demonstration above the slowest rate goes from 0.005 to 0.53 [1/s].
+:func:`orientation_prior_samples` builds the pseudo-samples; the elastic re-learning
+(:mod:`emp_core.elastic`) uses the same ones.
+
 The robot is commanded an angular velocity ``omega`` [rad/s] **in the world/base frame**
 (``fr3_link0``): over a control period dt, ``q_next = exp(omega dt) * q`` with
 ``omega = rotvec(q_next * q^-1) / dt``, where q_next is the DS step in the chart.
@@ -46,7 +71,14 @@ from .rotations import (
     quaternion_from_rotvec,
 )
 
-__all__ = ["QuaternionDs", "fit_quaternion_ds", "rollout_orientation"]
+__all__ = [
+    "DEFAULT_PRIOR_RATE",
+    "DEFAULT_PRIOR_SCALE",
+    "QuaternionDs",
+    "fit_quaternion_ds",
+    "orientation_prior_samples",
+    "rollout_orientation",
+]
 
 #: Default LMI margin eps [1/s]: A_k + A_k^T <= -eps I, so V = z^T z decays at least
 #: as exp(-eps t).
@@ -54,6 +86,10 @@ DEFAULT_EPS = 1e-2
 #: Default bound on the Frobenius norm (hence on the spectral norm) of each A_k [1/s] (keeps
 #: the fit well-posed when a component sees nearly no motion).
 DEFAULT_MAX_NORM = 20.0
+#: Default rate [1/s] of the isotropic DS the fit is regularised towards (module docstring).
+DEFAULT_PRIOR_RATE = 1.0
+#: Default chart spread [rad] the prior is worth per sample (module docstring); 0 disables it.
+DEFAULT_PRIOR_SCALE = 0.01
 #: Default covariance floor [rad^2] added to each orientation Gaussian's covariance
 #: (chart units; 1e-3 rad^2 ~ a chart std of 0.032 rad ~ 3.6 deg of rotation). Orientation
 #: is often nearly constant within a segment, which would otherwise give singular Gaussians
@@ -337,6 +373,45 @@ class QuaternionDs:
 # ---------------------------------------------------------------------------- fitting
 
 
+def orientation_prior_samples(
+    gamma: npt.ArrayLike,
+    rate: float = DEFAULT_PRIOR_RATE,
+    scale: float = DEFAULT_PRIOR_SCALE,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Pseudo-samples of the rate prior (module docstring) for scheduling weights ``gamma``.
+
+    Parameters
+    ----------
+    gamma : array-like, shape (N, K)
+        Scheduling weights of the real samples (``N_k`` = column sums).
+    rate : float
+        Prior convergence rate [1/s], > 0.
+    scale : float
+        Chart spread [rad] the prior is worth per sample, >= 0 (0: no pseudo-samples).
+
+    Returns
+    -------
+    Z : (3 K', 3) [rad], Zdot : (3 K', 3) [rad/s], G : (3 K', K)
+        To be stacked under the real ``(z, zdot, gamma)``; K' = number of components with
+        ``N_k > 0`` (none when ``scale == 0``).
+    """
+    G0 = np.asarray(gamma, dtype=float)
+    if G0.ndim != 2 or not np.all(np.isfinite(G0)):
+        raise InvalidInputError(f"Expected finite gamma with shape (N, K), got shape {G0.shape}")
+    if not np.isfinite(float(rate)) or float(rate) <= 0.0:
+        raise InvalidInputError(f"Expected prior_rate > 0 [1/s], got {rate}")
+    if not np.isfinite(float(scale)) or float(scale) < 0.0:
+        raise InvalidInputError(f"Expected prior_scale >= 0 [rad], got {scale}")
+    K = G0.shape[1]
+    nk = G0.sum(axis=0)
+    ks = np.flatnonzero(nk > 0.0) if float(scale) > 0.0 else np.empty(0, dtype=int)
+    a = float(scale) * np.sqrt(nk[ks])
+    Z = (a[:, None, None] * np.eye(3)[None]).reshape(-1, 3)
+    G = np.zeros((3 * ks.size, K))
+    G[np.arange(3 * ks.size), np.repeat(ks, 3)] = 1.0
+    return Z, -float(rate) * Z, G
+
+
 def fit_quaternion_ds(
     quaternions: npt.ArrayLike,
     t: npt.ArrayLike,
@@ -346,6 +421,8 @@ def fit_quaternion_ds(
     eps: float = DEFAULT_EPS,
     max_norm: float = DEFAULT_MAX_NORM,
     cov_floor: float = DEFAULT_COV_FLOOR,
+    prior_rate: float = DEFAULT_PRIOR_RATE,
+    prior_scale: float = DEFAULT_PRIOR_SCALE,
 ) -> QuaternionDs:
     """Learn the orientation DS from one demonstration, with Gaussians from given labels.
 
@@ -355,7 +432,8 @@ def fit_quaternion_ds(
     t); one Gaussian per label with prior = share of samples, mean and covariance of that
     component's z plus ``cov_floor * I``; ``A_k`` by :func:`emp_core.lmi.fit_lpv_matrices`
     (least squares on zdot with ``A_k + A_k^T <= -eps I``, ``||A_k||_F <= max_norm``,
-    ``P = I``); the LMIs are re-checked here.
+    ``P = I``), with the rate prior's pseudo-samples (module docstring); the LMIs are
+    re-checked here.
 
     Parameters
     ----------
@@ -375,6 +453,10 @@ def fit_quaternion_ds(
         the LMI solver requires ``eps * sqrt(3) / 2 < max_norm``.
     cov_floor : float
         Variance [rad^2] added to every covariance, > 0 (default :data:`DEFAULT_COV_FLOOR`).
+    prior_rate, prior_scale : float
+        Rate prior [1/s] and its weight as a chart spread [rad] per sample (module
+        docstring; defaults :data:`DEFAULT_PRIOR_RATE`, :data:`DEFAULT_PRIOR_SCALE`;
+        ``prior_scale=0`` is the plain least-squares fit).
 
     Returns
     -------
@@ -455,9 +537,14 @@ def fit_quaternion_ds(
         covs[k] = D.T @ D / max(counts[k], 1) + float(cov_floor) * np.eye(3)
     mixture = GaussianMixture(priors=priors, means=means, covariances=covs)
     gamma = mixture.posterior(Z)
+    Zp, Zdp, Gp = orientation_prior_samples(gamma, prior_rate, prior_scale)
 
     A = np.asarray(
-        fit_lpv_matrices(Z, Zdot, gamma, np.eye(3), eps=eps, max_norm=max_norm), dtype=float
+        fit_lpv_matrices(
+            np.vstack([Z, Zp]), np.vstack([Zdot, Zdp]), np.vstack([gamma, Gp]), np.eye(3),
+            eps=eps, max_norm=max_norm,
+        ),
+        dtype=float,
     )
     if A.shape != (K, 3, 3) or not np.all(np.isfinite(A)):
         raise OptimizationError("Orientation LMI fit returned non-finite or mis-shaped matrices")

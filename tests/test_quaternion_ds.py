@@ -367,3 +367,76 @@ def test_fit_infeasible_bounds_raise(book_demo: tuple[np.ndarray, np.ndarray]) -
     Q, t = book_demo
     with pytest.raises(InvalidInputError, match="Infeasible bounds"):
         fit_quaternion_ds(Q, t, _time_split_labels(len(t), 3), eps=10.0, max_norm=1.0)
+
+
+def _still_hand_demo(seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A demo whose hand turns by 0.6 deg in 3.6 s, seen through 0.05 deg tracker noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 3.6, 0.01)
+    s = t / t[-1]
+    q_goal = _unit(rng)
+    axis = np.array([0.3, -0.8, 0.5]) / np.linalg.norm([0.3, -0.8, 0.5])
+    rv = np.outer((1.0 - (10 * s**3 - 15 * s**4 + 6 * s**5)) * np.deg2rad(0.6), axis)
+    rv += np.deg2rad(0.05) * rng.normal(size=rv.shape)
+    Q = np.stack([quat_multiply(quaternion_from_rotvec(r), q_goal) for r in rv])
+    labels = np.minimum((4 * s).astype(int), 3)
+    return Q, t, labels
+
+
+def test_rate_prior_tames_a_nearly_constant_orientation() -> None:
+    """Without the prior the noise-driven fit spirals; with it the DS converges at ~1/s."""
+    Q, t, labels = _still_hand_demo()
+    plain = fit_quaternion_ds(Q, t, labels, prior_scale=0.0)
+    ds = fit_quaternion_ds(Q, t, labels)
+    def rates(d):
+        eig = np.concatenate([np.linalg.eigvals(A) for A in d.A])
+        return float(np.max(np.abs(eig.imag))), float(np.min(-eig.real))
+    imag_plain, slow_plain = rates(plain)
+    imag, slow = rates(ds)
+    assert imag_plain > 3.0 or slow_plain < 0.1, (imag_plain, slow_plain)  # what the prior fixes
+    assert imag < 1.0 and slow > 0.3, (imag, slow)
+    # a 5 deg error closes to < 0.5 deg within 5 s (the plain fit need not)
+    q0 = quat_multiply(quaternion_from_rotvec(np.deg2rad([5.0, 0.0, 0.0])), ds.attractor)
+    traj = rollout_orientation(ds, q0, 0.01, 500)
+    assert quaternion_distance(traj[-1], ds.attractor) < np.deg2rad(0.5)
+
+
+def test_rate_prior_barely_moves_a_well_excited_fit() -> None:
+    """A demo turning by ~90 deg: the prior's pull is of order (scale / spread)^2."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 4.0, 0.01)
+    s = t / t[-1]
+    q_goal = _unit(rng)
+    rv = np.outer(1.0 - (10 * s**3 - 15 * s**4 + 6 * s**5), np.array([1.2, -0.6, 0.5]))
+    Q = np.stack([quat_multiply(quaternion_from_rotvec(r), q_goal) for r in rv])
+    labels = np.minimum((3 * s).astype(int), 2)
+    plain = fit_quaternion_ds(Q, t, labels, prior_scale=0.0)
+    ds = fit_quaternion_ds(Q, t, labels)
+    # the demonstrated motion is reproduced as without the prior (the data span one axis of
+    # the chart: the A_k off that axis are the prior's, and were arbitrary before)
+    Z = chart_from_quaternions(ds.attractor, Q)
+    rel = np.linalg.norm(ds.chart_velocities(Z) - plain.chart_velocities(Z)) / np.linalg.norm(
+        plain.chart_velocities(Z)
+    )
+    assert rel < 0.02, rel
+
+
+def test_rate_prior_samples_and_bad_values() -> None:
+    gamma = np.array([[1.0, 0.0], [0.5, 0.5], [0.0, 1.0], [0.0, 1.0]])
+    Z, Zd, G = quaternion_ds.orientation_prior_samples(gamma, rate=2.0, scale=0.1)
+    assert Z.shape == (6, 3) and G.shape == (6, 2)
+    np.testing.assert_allclose(Zd, -2.0 * Z)
+    # squared residual of A on the pseudo-samples = scale^2 N_k ||A_k + rate I||_F^2
+    A = np.stack([_stable_matrix(np.random.default_rng(1), 0.1)] * 2)
+    res = np.einsum("nk,kij,nj->ni", G, A, Z) - Zd
+    expected = sum(
+        0.01 * nk * np.sum((A[k] + 2.0 * np.eye(3)) ** 2) for k, nk in enumerate([1.5, 2.5])
+    )
+    assert np.sum(res**2) == pytest.approx(expected, rel=1e-12)
+    assert quaternion_ds.orientation_prior_samples(gamma, scale=0.0)[0].shape == (0, 3)
+    with pytest.raises(InvalidInputError, match="prior_rate"):
+        quaternion_ds.orientation_prior_samples(gamma, rate=0.0)
+    with pytest.raises(InvalidInputError, match="prior_scale"):
+        quaternion_ds.orientation_prior_samples(gamma, scale=float("nan"))
+    with pytest.raises(InvalidInputError, match="gamma"):
+        quaternion_ds.orientation_prior_samples(np.ones(3))
