@@ -82,7 +82,12 @@ from .lmi import fit_lpv_matrices as _FIT_LPV_MATRICES
 from .lpvds import LpvDs
 from .policy import Se3Policy
 from .quaternion_ds import DEFAULT_EPS as QDS_DEFAULT_EPS
-from .quaternion_ds import QuaternionDs
+from .quaternion_ds import (
+    DEFAULT_PRIOR_RATE,
+    DEFAULT_PRIOR_SCALE,
+    QuaternionDs,
+    orientation_prior_samples,
+)
 from .riemannian import chart_from_quaternions_impl, quaternions_from_chart_impl
 from .rotations import (
     matrix_from_quaternion,
@@ -108,6 +113,9 @@ DEFAULT_WORKSPACE = ((-1.5, -1.5, -1.0), (1.5, 1.5, 2.0))
 DEFAULT_QUATERNION_TOL = 1e-3
 #: Tolerance [m] / [rad] between the task's nominal start/end and the policy's.
 DEFAULT_CONSISTENCY_TOL = (1e-3, np.deg2rad(0.5))
+#: An object-defined start is replaced by the measured robot pose when the robot is within
+#: this distance [m] and angle [rad] of it (see ``start_snap`` of ElasticMotionPolicy).
+DEFAULT_START_SNAP = (0.02, float(np.deg2rad(10.0)))
 #: Default LMI margin [1/s] of the re-learned position matrices (A_k^T P + P A_k <= -eps I):
 #: the one :func:`emp_core.lpvds.fit_lpvds` uses for the nominal policy.
 DEFAULT_POSITION_EPS = LMI_DEFAULT_EPS
@@ -401,10 +409,24 @@ class ElasticMotionPolicy:
         ARAP-style rotation refinements of the chain editor (default 0).
     position_eps, orientation_eps, max_norm : float
         LMI margins [1/s] and the bound on |A_k| [1/s] of the re-learned matrices.
+    orientation_prior_rate, orientation_prior_scale : float
+        The rate prior of the re-learned orientation DS ([1/s], [rad]; see
+        :mod:`emp_core.quaternion_ds`; defaults as in
+        :func:`~emp_core.quaternion_ds.fit_quaternion_ds`).
     workspace, quaternion_tol :
         See :class:`PoseValidator`.
     consistency_tol : (float, float)
         [m], [rad]; see ``task``.
+    start_snap : (float, float)
+        [m], [rad] (default :data:`DEFAULT_START_SNAP`). With an object-defined start
+        (``task.start.type == "object"``) and a ``robot_pose`` passed to :meth:`adapt`
+        that lies within these of that start, the robot pose is the start. The robot then
+        IS where the motion begins (it holds the book it grasped), up to the tracking
+        error of the object -- and a start a few millimetres off the morphed one can land
+        in the demonstration's slow start region: measured on a camera-recorded sim book
+        placing, a robot 2 mm below the book-defined start first crawled 13 cm along the
+        table at 7 mm/s (rollout 28 s instead of 4.5 s). ``(0, 0)`` disables it; farther
+        robot poses are ignored (the object's start holds).
     certify_samples : int
         Random states per DS in the certificate of each adapted policy.
     warm_start : bool
@@ -441,9 +463,12 @@ class ElasticMotionPolicy:
         position_eps: float = DEFAULT_POSITION_EPS,
         orientation_eps: float = DEFAULT_ORIENTATION_EPS,
         max_norm: float = DEFAULT_MAX_NORM,
+        orientation_prior_rate: float = DEFAULT_PRIOR_RATE,
+        orientation_prior_scale: float = DEFAULT_PRIOR_SCALE,
         workspace: Any = DEFAULT_WORKSPACE,
         quaternion_tol: float = DEFAULT_QUATERNION_TOL,
         consistency_tol: tuple[float, float] = DEFAULT_CONSISTENCY_TOL,
+        start_snap: tuple[float, float] = DEFAULT_START_SNAP,
         certify_samples: int = DEFAULT_CERTIFY_SAMPLES,
         warm_start: bool = False,
         solver: str = "fast",
@@ -480,11 +505,21 @@ class ElasticMotionPolicy:
             raise InvalidInputError(f"Elastic editing needs K >= 2 Gaussians, the policy has {K}")
         if policy.orientation.n_components != K:
             raise InvalidInputError("Position and orientation mixtures have different K")
+        snap = np.asarray(start_snap, dtype=float)
+        if snap.shape != (2,) or not np.all(np.isfinite(snap)) or np.any(snap < 0.0):
+            raise InvalidInputError(
+                f"Expected start_snap = (metres >= 0, radians >= 0), got {start_snap}"
+            )
+        self.start_snap = (float(snap[0]), float(snap[1]))
         self.task = task
         self.validator = PoseValidator(workspace, quaternion_tol)
         self.position_eps = float(position_eps)
         self.orientation_eps = float(orientation_eps)
         self.max_norm = float(max_norm)
+        # checked once here (raises InvalidInputError on bad values)
+        orientation_prior_samples(np.ones((1, 1)), orientation_prior_rate, orientation_prior_scale)
+        self.orientation_prior_rate = float(orientation_prior_rate)
+        self.orientation_prior_scale = float(orientation_prior_scale)
         self.certify_samples = int(certify_samples)
         self.warm_start = bool(warm_start)
         self.solver = solver
@@ -606,7 +641,8 @@ class ElasticMotionPolicy:
             Current poses of (at least) the task's objects, base frame.
         robot_pose : (7,), optional
             Current end-effector pose (base frame); the start of a task with a robot start
-            constraint. Without it such a task keeps the demonstration's start.
+            constraint (without it such a task keeps the demonstration's start), and of a
+            task with an object start when it lies within ``start_snap`` of that start.
 
         Returns
         -------
@@ -653,6 +689,13 @@ class ElasticMotionPolicy:
         else:
             start = task.start_pose(poses, None)
             self.validator.position(start[:3], "start end-effector pose")
+            if robot_pose is not None and self.start_snap[0] > 0.0:
+                rp = self.validator.pose(robot_pose, "robot pose")
+                if (
+                    np.linalg.norm(rp[:3] - start[:3]) <= self.start_snap[0]
+                    and quaternion_distance(rp[3:], start[3:]) <= self.start_snap[1]
+                ):
+                    start = rp  # the robot is at the start (see start_snap)
         if target[6] < 0.0:
             target[3:] = -target[3:]
         return start, target
@@ -724,8 +767,12 @@ class ElasticMotionPolicy:
         stages["position_relearn"] = clock() - t
         t = clock()
         gz = ori_mix._posterior_unchecked(Zn)
+        Zp, Zdp, Gp = orientation_prior_samples(
+            gz, self.orientation_prior_rate, self.orientation_prior_scale
+        )
         ori_problem = {
-            "x_rel": Zn, "xdot": Zdn, "gamma": gz, "P": np.eye(3),
+            "x_rel": np.vstack([Zn, Zp]), "xdot": np.vstack([Zdn, Zdp]),
+            "gamma": np.vstack([gz, Gp]), "P": np.eye(3),
             "eps": self.orientation_eps, "max_norm": self.max_norm,
             **_warm(warm, "orientation", cvx),
         }  # fmt: skip

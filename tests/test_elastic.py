@@ -424,6 +424,27 @@ def test_robot_start_constraint(synthetic):
     assert roll.converged
 
 
+def test_object_start_snaps_to_a_nearby_robot_pose(synthetic):
+    demo, policy, task = synthetic
+    emp = ElasticMotionPolicy(policy, demo, task)
+    poses = dict(task.nominal_object_poses)
+    start = compose_poses(poses["start_object"], task.start.keypose)
+    near = moved(start, np.array([0.0, 0.0, 0.004]), quaternion_from_rotvec([0.0, 0.02, 0.0]))
+    r = emp.adapt(poses, robot_pose=near)
+    assert r.report.ok, r.report.reason
+    np.testing.assert_allclose(r.report.start_pose, near, atol=1e-12)  # the robot is the start
+    mu0, mu1 = policy.position.mixture.means, r.policy.position.mixture.means
+    assert np.linalg.norm((mu1[0] - mu0[0]) - (near[:3] - start[:3])) < 2e-3  # moved with it
+    far = moved(start, np.array([0.0, 0.0, 0.05]), quaternion_from_rotvec([0.0, 0.0, 0.0]))
+    r = emp.adapt(poses, robot_pose=far)
+    np.testing.assert_allclose(r.report.start_pose[:3], start[:3], atol=1e-9)  # object start
+    off = ElasticMotionPolicy(policy, demo, task, start_snap=(0.0, 0.0))
+    r = off.adapt(poses, robot_pose=near)
+    np.testing.assert_allclose(r.report.start_pose[:3], start[:3], atol=1e-9)
+    with pytest.raises(InvalidInputError, match="start_snap"):
+        ElasticMotionPolicy(policy, demo, task, start_snap=(-1.0, 0.0))
+
+
 # ----------------------------------------------------------------------------- failures
 
 
