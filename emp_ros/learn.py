@@ -27,13 +27,22 @@ __all__ = ["learn_task", "main"]
 
 def learn_task(demo, *, end_object: str = "target", end_object_pose=None, start_object: str | None = None,
                start_object_pose=None, n_components: int | None = None, seed: int = 0):
-    """Learn a single-segment :class:`~emp_core.taskfile.TaskSegment` from a preprocessed demo."""
+    """Learn a single-segment :class:`~emp_core.taskfile.TaskSegment` from a preprocessed demo.
+
+    ``n_components=None`` picks K by reproduction
+    (:func:`emp_core.reproduction.fit_reproducing`: the automatic K unless its rollout
+    strays from the demonstrated path, then the first larger K that follows it).
+    """
     from emp_core.gmm import fit_damm
     from emp_core.policy import Se3Policy
+    from emp_core.reproduction import fit_reproducing
     from emp_core.task import task_from_demo
     from emp_core.taskfile import TaskSegment
 
-    policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
+    if n_components is None:
+        policy, _ = fit_reproducing(demo, seed=seed)
+    else:
+        policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
     labels = fit_damm(np.asarray(demo.positions), demo.velocities(), n_components=policy.n_components,
                       seed=seed).labels
     if end_object_pose is None:

@@ -105,7 +105,8 @@ def learn_multistep_task(
     objects : mapping name -> (7,)
         Object poses at demonstration time, base frame.
     embedding : segmentation embedding (default ``"object_relative"``)
-    n_components : Gaussians per segment policy (None: automatic)
+    n_components : Gaussians per segment policy (None: automatic, checked by reproduction:
+        :func:`emp_core.reproduction.fit_reproducing`)
     seed : clustering seed
     open_width, closed_width : [m] gripper widths for "open" / "close" events
     **segment_options : passed to :func:`emp_core.segmentation.segment_demonstration`
@@ -117,6 +118,7 @@ def learn_multistep_task(
     """
     from emp_core.gmm import fit_damm
     from emp_core.policy import Se3Policy
+    from emp_core.reproduction import fit_reproducing
     from emp_core.segmentation import segment_demonstration, split_demonstration
     from emp_core.task import task_from_demo
     from emp_core.taskfile import TaskSegment
@@ -128,7 +130,10 @@ def learn_multistep_task(
     out = []
     prev_end: str | None = None
     for seg, sub, obj in zip(segments, parts, names, strict=True):
-        policy = Se3Policy.fit(sub, n_components=n_components, seed=seed)
+        if n_components is None:
+            policy, _ = fit_reproducing(sub, seed=seed)
+        else:
+            policy = Se3Policy.fit(sub, n_components=n_components, seed=seed)
         labels = fit_damm(
             np.asarray(sub.positions), sub.velocities(), n_components=policy.n_components, seed=seed
         ).labels
