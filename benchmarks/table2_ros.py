@@ -8,9 +8,15 @@ Graph per trial (its own ``ROS_DOMAIN_ID``, ``FASTDDS_BUILTIN_TRANSPORTS=SHM``):
   run the grasp model (:class:`sim.grasp.RigidGrasp`) and the task's entry monitor after
   every lockstep advance, and judge from the ground-truth state at the end;
 * ``emp_ros.controller_node`` (500 Hz, sim time) and ``emp_ros.policy_node`` (the task
-  file learned from the ONE demonstration, ``method`` emp or baseline, object poses from
-  the simulator's ground-truth topics ``/sim/objects/<name>/pose``, adaptation in its
-  child process) as child processes started by :class:`emp_ros.launch.Launcher`.
+  file learned from the ONE demonstration, ``method`` emp or baseline, adaptation in its
+  child process) as child processes started by :class:`emp_ros.launch.Launcher`;
+* the object poses: the harness streams the simulator's ground truth on
+  ``/objects/<name>/pose`` at 30 Hz of simulated time (stamped with sim time), the pose of
+  an object held in the gripper frozen at its grasp pose while it is held. Why: the segment
+  after a grasp starts at the grasp pose in the grasped object's frame (the multi-step
+  learner's start constraint); a stream that follows the carried object drags that start
+  along with the hand and the node re-morphs the active segment continuously -- observed
+  with the live stream: the robot stalls right after the grasp (timeout in segment 1).
 
 The trial ends when the policy node reports ``task_finished`` on ``/emp/status`` (then
 ``SETTLE_S`` of simulated settling) or at the task's ``t_max`` of simulated time; the
@@ -34,6 +40,7 @@ import numpy as np
 
 __all__ = ["run_trial_ros"]
 
+POSE_RATE_HZ = 30.0  # [Hz] of simulated time: the object pose stream (as a tracker's)
 WALL_TIMEOUT_FACTOR = 6.0  # wall-clock budget = this x the task's t_max (loaded machine)
 
 
@@ -68,10 +75,12 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
     dom = _domain_id()
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
+    from emp_ros.conversions import fill_pose_msg
     from emp_ros.launch import Launcher, parse_graph
     from sim.grasp import RigidGrasp
     from sim.sim_node import SimNode
@@ -87,7 +96,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
                              "control_period": 0.002}]},
             {"name": "policy", "module": "emp_ros.policy_node",
              "parameters": [{"task_file": str(task_file), "use_sim_time": True,
-                             "method": method, "object_topic_prefix": "/sim/objects",
+                             "method": method, "object_topic_prefix": "/objects",
                              "assume_nominal_objects": False}]},
         ],
     }, Path.cwd(), "<table2 graph>")
@@ -132,6 +141,24 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
                 state["finished_at"] = sim.time
 
     client.create_subscription(DiagnosticArray, "/emp/status", on_status, 10)
+    pubs = {n: client.create_publisher(PoseStamped, f"/objects/{n}/pose", 10)
+            for n in task.policy_objects}
+    frozen: dict[str, np.ndarray] = {}
+
+    def publish_poses() -> None:
+        t_ns = sim.time_ns
+        for n, pub in pubs.items():
+            if grasp.held == n:
+                pose = frozen.setdefault(n, sim.object_pose(n))
+            else:
+                frozen.pop(n, None)
+                pose = sim.object_pose(n)
+            m = PoseStamped()
+            m.header.frame_id = "fr3_link0"
+            m.header.stamp.sec = int(t_ns // 1_000_000_000)
+            m.header.stamp.nanosec = int(t_ns % 1_000_000_000)
+            fill_pose_msg(m.pose, pose)
+            pub.publish(m)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(sim_node)
     ex.add_node(client)
@@ -145,10 +172,13 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
     try:
         runner.start()
         deadline = time.monotonic() + WALL_TIMEOUT_FACTOR * task.t_max + 60.0
-        next_trace = 0.0
+        next_trace = next_pose = 0.0
         while time.monotonic() < deadline and runner.is_alive():
             ex.spin_once(timeout_sec=0.01)
             t = sim.time - t_start
+            if t >= next_pose:
+                publish_poses()
+                next_pose = t + 1.0 / POSE_RATE_HZ
             if t >= next_trace:
                 trace.append(sim.ee_pose()[:3].round(4).tolist())
                 next_trace += 0.02
