@@ -568,9 +568,13 @@ def main(argv: list[str] | None = None) -> int:
     trials_path = out / ("table2_trials_quick.json" if args.quick else "table2_trials.json")
     meta = {"seed": args.seed, "backend": args.backend, "ood_ranges": OOD_RANGES,
             "wall_s": round(time.perf_counter() - t0, 1)}
-    trials_path.write_text(json.dumps(
-        {"meta": meta, "trials": [{k: v for k, v in r.items() if k != "trace"} for r in rows]},
-        indent=1))
+    new_rows = [{k: v for k, v in r.items() if k != "trace"} for r in rows]
+    if trials_path.is_file() and not args.quick:  # keep the trials of the cells not rerun
+        done = {(r["task"], r["cell"], r["method"]) for r in new_rows}
+        old_rows = [r for r in json.loads(trials_path.read_text()).get("trials", [])
+                    if (r["task"], r["cell"], r["method"]) not in done]
+        new_rows = old_rows + new_rows
+    trials_path.write_text(json.dumps({"meta": meta, "trials": new_rows}, indent=1))
     if not args.quick:
         for task in args.tasks:
             _plot(out / f"table2_{task}.png", task, learned(task, 0)[1],

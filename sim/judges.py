@@ -155,18 +155,18 @@ class BookEntryMonitor:
         rel = relative_pose(s.object_pose(self._book_name), s.object_pose(self._rack_name))
         front = -g.depth / 2.0
         in_slot_y = abs(rel[1] - g.slot_y) < g.slot_width / 2.0
-        if not self.inserted and in_slot_y and rel[0] > front + g.insert_depth:
-            self.inserted = True
         bottom = rel[2] - g.book_size[2] / 2.0
         rack_half_w = 0.5 * 0.235
         over = abs(rel[1]) < rack_half_w and front < rel[0] < -front
         inside = over and bottom < g.divider_top
         if inside and not self._was_inside and not self.inserted and self.wrong_entry is None:
             # entering the rack volume: legal only across the front plane, in the slot
-            if not (rel[0] < front + g.book_size[0] / 2.0 + 0.02 and in_slot_y):
+            if not (rel[0] < front + g.insert_depth and in_slot_y):
                 self.wrong_entry = (f"book entered the rack not through the slot's front opening "
                                     f"(at {np.round(rel[:3], 3).tolist()} in the rack frame)")
         self._was_inside = inside
+        if not self.inserted and inside and in_slot_y and rel[0] > front + g.insert_depth:
+            self.inserted = True
         if self.inserted or self.collision is not None:
             return
         pts = s._pb.getContactPoints(self._book, self._rack, physicsClientId=s.client)
