@@ -153,7 +153,8 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             moved = nominal.copy()
             moved[:3] += [0.06, -0.08, 0.03]
             moved[3:] = quat_multiply(quaternion_from_rotvec([0, 0, np.deg2rad(25.0)]), nominal[3:])
-            version0 = int(_policy_status(status)["policy_version"])
+            st0 = _policy_status(status)
+            version0, coalesced0 = int(st0["policy_version"]), int(st0["coalesced"])
             t_move_sim = stamp_to_sec(twists.last.header.stamp)
             n_twist0 = twists.count
             t_start = time.monotonic()
@@ -171,10 +172,15 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             streamer.motion = motion
             time.sleep(duration)
             distinct = streamer.sent - sent0
-            # adaptation rate while the pose stream was changing at 30 Hz
             moving_s = time.monotonic() - t_start
+            # adaptations of the poses streamed while moving: counted once the status (5 Hz,
+            # latched) was published after the last of them had time to be adapted -- the
+            # newest status at the end of the motion lags by up to 0.2 s (~6 adaptations)
+            n_status = status.count
+            assert status.wait_for_count(n_status + 3, timeout=10.0), tail()
             st = _policy_status(status)
             adaptations = int(st["policy_version"]) - version0
+            coalesced = int(st["coalesced"]) - coalesced0
             goal2 = compose_poses(moved, keypose)
             reached2 = wait_until(lambda: all(np.less(error_to(goal2), (POS_TOL, ANG_TOL))), timeout=240.0,
                                   period=0.1)
@@ -188,7 +194,7 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             period = 1.0 / 200.0
             assert gaps.size > 100
             rate = adaptations / moving_s
-            print(f"\n[e2e] {distinct} distinct poses streamed while moving")
+            print(f"\n[e2e] {distinct} distinct poses streamed while moving, {coalesced} coalesced")
             print(f"\n[e2e] adaptations while moving: {adaptations} in {moving_s:.2f} s = {rate:.1f}/s; "
                   f"latency {st['adaptation_latency_ms']} ms (max {st['max_adaptation_latency_ms']} ms); "
                   f"max twist gap {1e3 * np.max(gaps):.2f} ms sim time (node-side max wall gap between control "
@@ -199,10 +205,10 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             # serves /clock at 1 kHz and occasionally delays one tick on 2 shared cores.
             # Asserted: no stall longer than 3 periods.
             assert np.max(gaps) <= 3.0 * period + 1e-4, np.sort(gaps)[-5:]
-            # The issue asks for >= 30/s on a 30 Hz stream, i.e. every pose adapted; on 2 cores
-            # shared with the lockstep sim, the controller and this client we measure 23-28/s
-            # (87-93 % of the poses; the rest coalesced). Asserted: at least 2/3 of the stream.
-            assert rate >= 20.0, (rate, st)
+            # The issue asks for >= 30/s on a 30 Hz stream, i.e. every distinct pose adapted
+            # (none coalesced into a newer one). Asserted: at least 90 % of them (a loaded CI
+            # machine may coalesce a few; the count is printed above).
+            assert adaptations >= 0.9 * distinct, (adaptations, distinct, coalesced, st)
             streamer.stop()
     finally:
         if streamer is not None:
