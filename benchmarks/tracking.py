@@ -62,18 +62,28 @@ BOX_SHAPES: dict[str, tuple[tuple[float, float, float], tuple[float, float, floa
     "demo_gripper": ((0.06, 0.06, 0.06), (0.0, 0.0, 0.0)),
     "base_ref": ((0.10, 0.10, 0.10), (0.0, 0.0, 0.0)),
 }
-_COLORS = {"book": (0.15, 0.30, 0.75, 1.0), "rack": (0.45, 0.30, 0.18, 1.0),
-           "demo_gripper": (0.3, 0.3, 0.3, 1.0), "base_ref": (0.6, 0.6, 0.6, 1.0)}
+_COLORS = {
+    "book": (0.15, 0.30, 0.75, 1.0),
+    "rack": (0.45, 0.30, 0.18, 1.0),
+    "demo_gripper": (0.3, 0.3, 0.3, 1.0),
+    "base_ref": (0.6, 0.6, 0.6, 1.0),
+}
 
 
 def default_camera(width: int = 640, height: int = 480, f: float = 615.0) -> CameraModel:
     """RealSense-like colour camera: square pixels, centred principal point."""
-    return CameraModel(K=np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]]),
-                       width=width, height=height)
+    return CameraModel(
+        K=np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]]),
+        width=width,
+        height=height,
+    )
 
 
-def look_at(position: NDArray[np.float64], target: NDArray[np.float64],
-            up: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> NDArray[np.float64]:
+def look_at(
+    position: NDArray[np.float64],
+    target: NDArray[np.float64],
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0),
+) -> NDArray[np.float64]:
     """(4, 4) optical frame (z forward, x right, y down) at ``position`` looking at ``target``."""
     z = np.asarray(target, float) - np.asarray(position, float)
     z /= np.linalg.norm(z)
@@ -86,14 +96,21 @@ def look_at(position: NDArray[np.float64], target: NDArray[np.float64],
     return T
 
 
-def random_view(rng: np.random.Generator, target: NDArray[np.float64], *, distance=(0.5, 1.0),
-                elevation_deg=(15.0, 55.0), aim_std_m: float = 0.04) -> tuple[NDArray[np.float64], float]:
+def random_view(
+    rng: np.random.Generator,
+    target: NDArray[np.float64],
+    *,
+    distance=(0.5, 1.0),
+    elevation_deg=(15.0, 55.0),
+    aim_std_m: float = 0.04,
+) -> tuple[NDArray[np.float64], float]:
     """A camera pose (4, 4) at a random distance/azimuth/elevation from ``target``; and the distance [m]."""
     d = rng.uniform(*distance)
     az = rng.uniform(-math.pi, math.pi)
     el = math.radians(rng.uniform(*elevation_deg))
-    pos = np.asarray(target, float) + d * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az),
-                                                    math.sin(el)])
+    pos = np.asarray(target, float) + d * np.array(
+        [math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)]
+    )
     return look_at(pos, np.asarray(target, float) + rng.normal(0.0, aim_std_m, 3)), d
 
 
@@ -127,17 +144,30 @@ class TagScene:
 
         self.client = pb.connect(pb.DIRECT)
         if self.table:
-            vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.8, 0.8, 0.02], rgbaColor=[0.55, 0.42, 0.3, 1],
-                                       physicsClientId=self.client)
-            pb.createMultiBody(0.0, -1, vis, basePosition=[0.35, 0.0, -0.02], physicsClientId=self.client)
+            vis = pb.createVisualShape(
+                pb.GEOM_BOX,
+                halfExtents=[0.8, 0.8, 0.02],
+                rgbaColor=[0.55, 0.42, 0.3, 1],
+                physicsClientId=self.client,
+            )
+            pb.createMultiBody(
+                0.0, -1, vis, basePosition=[0.35, 0.0, -0.02], physicsClientId=self.client
+            )
         for name in self.bodies:
             size, offset = BOX_SHAPES[name]
             body2center = np.eye(4)
             body2center[:3, 3] = offset
             far = np.eye(4)
             far[:3, 3] = [0.0, 0.0, -10.0]  # parked out of view until placed
-            bid, att = add_tagged_box(self.client, self.config.body(name), [0.5 * s for s in size], far,
-                                      rgba=_COLORS[name], collision=False, body2parent=body2center)
+            bid, att = add_tagged_box(
+                self.client,
+                self.config.body(name),
+                [0.5 * s for s in size],
+                far,
+                rgba=_COLORS[name],
+                collision=False,
+                body2parent=body2center,
+            )
             self._ids[name] = bid
             self._center2body[name] = invert_transform(body2center)
             self._attachments.append(att)
@@ -146,8 +176,12 @@ class TagScene:
         import pybullet as pb
 
         C = np.asarray(body2world, float) @ self._center2body[name]
-        pb.resetBasePositionAndOrientation(self._ids[name], C[:3, 3].tolist(),
-                                           quaternion_from_matrix(C[:3, :3]).tolist(), physicsClientId=self.client)
+        pb.resetBasePositionAndOrientation(
+            self._ids[name],
+            C[:3, 3].tolist(),
+            quaternion_from_matrix(C[:3, :3]).tolist(),
+            physicsClientId=self.client,
+        )
 
     def hide(self, name: str) -> None:
         far = np.eye(4)
@@ -163,11 +197,20 @@ class TagScene:
         C[:3, 3] = pos
         return C @ invert_transform(self._center2body[name])
 
-    def render(self, camera: CameraModel, camera2world: NDArray[np.float64], supersample: int = 2) -> NDArray[np.uint8]:
+    def render(
+        self, camera: CameraModel, camera2world: NDArray[np.float64], supersample: int = 2
+    ) -> NDArray[np.uint8]:
         from sim.tags import render_camera
 
-        return render_camera(self.client, width=camera.width, height=camera.height, K=camera.K,
-                             camera2world=camera2world, attachments=self._attachments, supersample=supersample)
+        return render_camera(
+            self.client,
+            width=camera.width,
+            height=camera.height,
+            K=camera.K,
+            camera2world=camera2world,
+            attachments=self._attachments,
+            supersample=supersample,
+        )
 
     def close(self) -> None:
         import pybullet as pb
@@ -181,13 +224,23 @@ def _table_pose(rng: np.random.Generator, name: str) -> NDArray[np.float64]:
     size, offset = BOX_SHAPES[name]
     yaw = rng.uniform(-math.pi, math.pi)
     T = np.eye(4)
-    T[:3, :3] = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]])
+    T[:3, :3] = np.array(
+        [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1]]
+    )
     T[:3, 3] = [rng.uniform(0.3, 0.6), rng.uniform(-0.3, 0.3), 0.5 * size[2] + offset[2]]
     return T
 
 
-def accuracy_trials(scene: TagScene, name: str, n: int, seed: int, *, supersample: int = 2,
-                    detector: TagDetector | None = None, degrade: dict | None = None) -> list[dict]:
+def accuracy_trials(
+    scene: TagScene,
+    name: str,
+    n: int,
+    seed: int,
+    *,
+    supersample: int = 2,
+    detector: TagDetector | None = None,
+    degrade: dict | None = None,
+) -> list[dict]:
     """``n`` random trials for one body (others hidden); one dict per trial.
 
     Keys: ``ok``, ``reason``, ``distance_m``, ``pos_err_m``, ``rot_err_rad``, ``n_tags``,
@@ -215,9 +268,16 @@ def accuracy_trials(scene: TagScene, name: str, n: int, seed: int, *, supersampl
         t2 = time.perf_counter()
         est = estimate_body(body, dets, camera)
         t3 = time.perf_counter()
-        row = {"ok": est.ok, "reason": est.reason, "distance_m": dist, "n_tags": len(est.tag_ids),
-               "render_s": t1 - t0, "detect_s": t2 - t1, "fuse_s": t3 - t2,
-               "position_std_m": est.position_std_m}
+        row = {
+            "ok": est.ok,
+            "reason": est.reason,
+            "distance_m": dist,
+            "n_tags": len(est.tag_ids),
+            "render_s": t1 - t0,
+            "detect_s": t2 - t1,
+            "fuse_s": t3 - t2,
+            "position_std_m": est.position_std_m,
+        }
         if est.ok and est.body2camera is not None:
             pe, re = pose_error(est.body2camera, invert_transform(C) @ scene.body2world(name))
             row.update(pos_err_m=pe, rot_err_rad=re)
@@ -231,8 +291,12 @@ def _summary(rows: list[dict]) -> dict:
     if ok:
         pe = np.array([r["pos_err_m"] for r in ok]) * 1e3
         re = np.degrees([r["rot_err_rad"] for r in ok])
-        s.update(pos_mean_mm=float(pe.mean()), pos_max_mm=float(pe.max()), rot_mean_deg=float(np.mean(re)),
-                 rot_max_deg=float(np.max(re)))
+        s.update(
+            pos_mean_mm=float(pe.mean()),
+            pos_max_mm=float(pe.max()),
+            rot_mean_deg=float(np.mean(re)),
+            rot_max_deg=float(np.max(re)),
+        )
     reasons: dict[str, int] = {}
     for r in rows:
         if not r["ok"]:
@@ -257,24 +321,34 @@ def base_frame_trials(config: TagConfig, n: int, seed: int, *, supersample: int 
         missing = {"book": 0, "rack": 0}
         for k in range(n):
             book, rack = _table_pose(rng, "book"), _table_pose(rng, "rack")
-            book[1, 3], rack[1, 3] = abs(book[1, 3]) + 0.05, -abs(rack[1, 3]) - 0.05  # keep them apart
+            book[1, 3], rack[1, 3] = (
+                abs(book[1, 3]) + 0.05,
+                -abs(rack[1, 3]) - 0.05,
+            )  # keep them apart
             scene.set_pose("book", book)
             scene.set_pose("rack", rack)
-            res = tracker.process(scene.render(camera, C, supersample=supersample), camera, stamp=0.1 * (k + 1))
+            res = tracker.process(
+                scene.render(camera, C, supersample=supersample), camera, stamp=0.1 * (k + 1)
+            )
             for name in errs:
                 r = res.bodies[name]
                 if r.state == "tracked" and r.pose is not None:
-                    errs[name].append(pose_error(transform_from_pose(r.pose), scene.body2world(name)))
+                    errs[name].append(
+                        pose_error(transform_from_pose(r.pose), scene.body2world(name))
+                    )
                 else:
                     missing[name] += 1
         out = {}
         for name, e in errs.items():
             a = np.array(e) if e else np.zeros((0, 2))
-            out[name] = {"trials": n, "with_pose": len(e),
-                         "pos_mean_mm": float(a[:, 0].mean() * 1e3) if len(a) else None,
-                         "pos_max_mm": float(a[:, 0].max() * 1e3) if len(a) else None,
-                         "rot_mean_deg": float(np.degrees(a[:, 1]).mean()) if len(a) else None,
-                         "rot_max_deg": float(np.degrees(a[:, 1]).max()) if len(a) else None}
+            out[name] = {
+                "trials": n,
+                "with_pose": len(e),
+                "pos_mean_mm": float(a[:, 0].mean() * 1e3) if len(a) else None,
+                "pos_max_mm": float(a[:, 0].max() * 1e3) if len(a) else None,
+                "rot_mean_deg": float(np.degrees(a[:, 1]).mean()) if len(a) else None,
+                "rot_max_deg": float(np.degrees(a[:, 1]).max()) if len(a) else None,
+            }
         ref_err = None
         if res.camera2base is not None:
             pe, re = pose_error(res.camera2base, C)
@@ -291,7 +365,10 @@ def rate_trials(config: TagConfig, n: int, seed: int) -> dict:
     try:
         camera = default_camera()
         rng = np.random.default_rng(seed)
-        scene.set_pose("base_ref", config.base_reference.body2base if config.base_reference is not None else np.eye(4))
+        scene.set_pose(
+            "base_ref",
+            config.base_reference.body2base if config.base_reference is not None else np.eye(4),
+        )
         tracker = TagTracker(config)
         det_only = TagDetector()
         C = look_at(np.array([1.25, 0.0, 0.65]), np.array([0.45, 0.0, 0.10]))
@@ -324,15 +401,24 @@ def rate_trials(config: TagConfig, n: int, seed: int) -> dict:
                 tt.append(t2 - t1)
                 cd.append(c1 - c0)
                 ct.append(c2 - c1)
-        return {"frames": 3 * n, "detect_ms_mean": 1e3 * float(np.mean(td)), "detect_ms_max": 1e3 * float(np.max(td)),
-                "detect_hz": 1.0 / float(np.mean(td)), "tracker_ms_mean": 1e3 * float(np.mean(tt)),
-                "tracker_ms_max": 1e3 * float(np.max(tt)), "tracker_hz": 1.0 / float(np.mean(tt)),
-                "detect_cpu_ms_mean": 1e3 * float(np.mean(cd)), "tracker_cpu_ms_mean": 1e3 * float(np.mean(ct)),
-                "load_average_1min": load, "cpu_count": os.cpu_count(),
-                "render_ms_ss1": 1e3 * float(np.mean(r1)), "render_ms_ss2": 1e3 * float(np.mean(r2)),
-                "note": "scene of tagged boxes + table (no robot); the sim's robot adds rendering time. "
-                        "Wall times include waiting for the CPU when the machine is loaded; cpu_ms is "
-                        "this process's CPU time (all threads)."}
+        return {
+            "frames": 3 * n,
+            "detect_ms_mean": 1e3 * float(np.mean(td)),
+            "detect_ms_max": 1e3 * float(np.max(td)),
+            "detect_hz": 1.0 / float(np.mean(td)),
+            "tracker_ms_mean": 1e3 * float(np.mean(tt)),
+            "tracker_ms_max": 1e3 * float(np.max(tt)),
+            "tracker_hz": 1.0 / float(np.mean(tt)),
+            "detect_cpu_ms_mean": 1e3 * float(np.mean(cd)),
+            "tracker_cpu_ms_mean": 1e3 * float(np.mean(ct)),
+            "load_average_1min": load,
+            "cpu_count": os.cpu_count(),
+            "render_ms_ss1": 1e3 * float(np.mean(r1)),
+            "render_ms_ss2": 1e3 * float(np.mean(r2)),
+            "note": "scene of tagged boxes + table (no robot); the sim's robot adds rendering time. "
+            "Wall times include waiting for the CPU when the machine is loaded; cpu_ms is "
+            "this process's CPU time (all threads).",
+        }
     finally:
         scene.close()
 
@@ -344,15 +430,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--supersample", type=int, default=2)
     ap.add_argument("--config", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=Path("benchmarks/results/tracking.json"))
-    ap.add_argument("--parts", default="accuracy,bad,base,rate",
-                    help="comma-separated subset of accuracy, bad, base, rate")
+    ap.add_argument(
+        "--parts",
+        default="accuracy,bad,base,rate",
+        help="comma-separated subset of accuracy, bad, base, rate",
+    )
     args = ap.parse_args(argv)
     parts = set(args.parts.split(","))
     from emp_perception.bodies import default_tag_config_path
 
     config = load_tag_config(args.config or default_tag_config_path())
-    results: dict = {"poses": args.poses, "seed": args.seed, "supersample": args.supersample,
-                     "camera": "640x480, fx = fy = 615 px", "distance_m": [0.5, 1.0]}
+    results: dict = {
+        "poses": args.poses,
+        "seed": args.seed,
+        "supersample": args.supersample,
+        "camera": "640x480, fx = fy = 615 px",
+        "distance_m": [0.5, 1.0],
+    }
     scene = TagScene(config, bodies=("book", "rack", "demo_gripper"))
     try:
         if "accuracy" in parts:
@@ -364,43 +458,65 @@ def main(argv: list[str] | None = None) -> int:
             results["accuracy_camera_frame"] = acc
         if "bad" in parts:
             bad = {}
-            for label, deg in (("motion blur 6 px", {"blur_px": 6.0, "blur_angle_deg": 30.0}),
-                               ("motion blur 12 px", {"blur_px": 12.0, "blur_angle_deg": 30.0}),
-                               ("dark (gain 0.15) + noise 3", {"gain": 0.15, "noise_std": 3.0}),
-                               ("dark (gain 0.08) + noise 4", {"gain": 0.08, "noise_std": 4.0})):
+            for label, deg in (
+                ("motion blur 6 px", {"blur_px": 6.0, "blur_angle_deg": 30.0}),
+                ("motion blur 12 px", {"blur_px": 12.0, "blur_angle_deg": 30.0}),
+                ("dark (gain 0.15) + noise 3", {"gain": 0.15, "noise_std": 3.0}),
+                ("dark (gain 0.08) + noise 4", {"gain": 0.08, "noise_std": 4.0}),
+            ):
                 rows = []
                 for name in ("book", "rack"):
-                    rows += accuracy_trials(scene, name, max(10, args.poses // 4), args.seed + 1,
-                                            supersample=args.supersample, degrade=deg)
+                    rows += accuracy_trials(
+                        scene,
+                        name,
+                        max(10, args.poses // 4),
+                        args.seed + 1,
+                        supersample=args.supersample,
+                        degrade=deg,
+                    )
                 bad[label] = _summary(rows)
             results["bad_input"] = bad
     finally:
         scene.close()
     if "base" in parts:
-        results["base_frame_via_reference"] = base_frame_trials(config, max(10, args.poses // 4), args.seed,
-                                                                supersample=args.supersample)
+        results["base_frame_via_reference"] = base_frame_trials(
+            config, max(10, args.poses // 4), args.seed, supersample=args.supersample
+        )
     if "rate" in parts:
         results["rate"] = rate_trials(config, 30, args.seed)
 
     print(f"Accuracy, camera frame, {args.poses} random poses at 0.5-1.0 m (640x480, f = 615 px)")
-    print(f"{'body':34s} {'posed':>7s} {'mean mm':>8s} {'max mm':>8s} {'mean deg':>9s} {'max deg':>8s}  no pose")
-    for k, v in {**results.get("accuracy_camera_frame", {}), **results.get("bad_input", {})}.items():
+    print(
+        f"{'body':34s} {'posed':>7s} {'mean mm':>8s} {'max mm':>8s} {'mean deg':>9s} {'max deg':>8s}  no pose"
+    )
+    for k, v in {
+        **results.get("accuracy_camera_frame", {}),
+        **results.get("bad_input", {}),
+    }.items():
         if "pos_mean_mm" in v:
-            print(f"{k:34s} {v['with_pose']:3d}/{v['trials']:<3d} {v['pos_mean_mm']:8.2f} {v['pos_max_mm']:8.2f} "
-                  f"{v['rot_mean_deg']:9.2f} {v['rot_max_deg']:8.2f}  {v['no_pose_reasons']}")
+            print(
+                f"{k:34s} {v['with_pose']:3d}/{v['trials']:<3d} {v['pos_mean_mm']:8.2f} {v['pos_max_mm']:8.2f} "
+                f"{v['rot_mean_deg']:9.2f} {v['rot_max_deg']:8.2f}  {v['no_pose_reasons']}"
+            )
         else:
-            print(f"{k:34s} {v['with_pose']:3d}/{v['trials']:<3d} {'-':>8s} {'-':>8s} {'-':>9s} {'-':>8s}  "
-                  f"{v['no_pose_reasons']}")
+            print(
+                f"{k:34s} {v['with_pose']:3d}/{v['trials']:<3d} {'-':>8s} {'-':>8s} {'-':>9s} {'-':>8s}  "
+                f"{v['no_pose_reasons']}"
+            )
     if "base_frame_via_reference" in results:
-        print("Base frame via the reference cube (book_placing camera):",
-              json.dumps(results["base_frame_via_reference"]))
+        print(
+            "Base frame via the reference cube (book_placing camera):",
+            json.dumps(results["base_frame_via_reference"]),
+        )
     if "rate" in results:
         r = results["rate"]
-        print(f"Rate (load average {r['load_average_1min']:.1f} on {r['cpu_count']} cores): detection "
-              f"{r['detect_ms_mean']:.1f} ms wall / {r['detect_cpu_ms_mean']:.1f} ms CPU ({r['detect_hz']:.0f} Hz); "
-              f"full tracker {r['tracker_ms_mean']:.1f} ms wall / {r['tracker_cpu_ms_mean']:.1f} ms CPU "
-              f"({r['tracker_hz']:.0f} Hz, max {r['tracker_ms_max']:.1f} ms); rendering {r['render_ms_ss1']:.0f} ms "
-              f"(supersample 1), {r['render_ms_ss2']:.0f} ms (supersample 2)")
+        print(
+            f"Rate (load average {r['load_average_1min']:.1f} on {r['cpu_count']} cores): detection "
+            f"{r['detect_ms_mean']:.1f} ms wall / {r['detect_cpu_ms_mean']:.1f} ms CPU ({r['detect_hz']:.0f} Hz); "
+            f"full tracker {r['tracker_ms_mean']:.1f} ms wall / {r['tracker_cpu_ms_mean']:.1f} ms CPU "
+            f"({r['tracker_hz']:.0f} Hz, max {r['tracker_ms_max']:.1f} ms); rendering {r['render_ms_ss1']:.0f} ms "
+            f"(supersample 1), {r['render_ms_ss2']:.0f} ms (supersample 2)"
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -69,10 +69,14 @@ class Demonstration:
         for nm, a in (("t", t), ("positions", x), ("quaternions", q)):
             if not np.all(np.isfinite(a)):
                 bad = int(np.argwhere(~np.isfinite(a.reshape(n, -1)))[0, 0])
-                raise DemonstrationError(f"Demonstration {nm} contains NaN/inf (first at sample {bad})")
+                raise DemonstrationError(
+                    f"Demonstration {nm} contains NaN/inf (first at sample {bad})"
+                )
         if np.any(np.diff(t) <= 0.0):
             i = int(np.argmax(np.diff(t) <= 0.0))
-            raise DemonstrationError(f"Time stamps must be strictly increasing (violated at sample {i + 1})")
+            raise DemonstrationError(
+                f"Time stamps must be strictly increasing (violated at sample {i + 1})"
+            )
         try:
             q = check_quaternions(q)
         except ValueError as exc:
@@ -145,5 +149,10 @@ class Demonstration:
         x = np.asarray(positions, dtype=float)
         if quaternions is None:
             quaternions = np.tile([0.0, 0.0, 0.0, 1.0], (len(x), 1))
-        return cls(t=np.asarray(t, dtype=float), positions=x, quaternions=np.asarray(quaternions),
-                   gripper=None if gripper is None else np.asarray(gripper), name=name)
+        return cls(
+            t=np.asarray(t, dtype=float),
+            positions=x,
+            quaternions=np.asarray(quaternions),
+            gripper=None if gripper is None else np.asarray(gripper),
+            name=name,
+        )

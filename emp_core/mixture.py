@@ -62,7 +62,9 @@ class GaussianMixture:
         if pri.shape != (K,):
             raise InvalidInputError(f"Expected priors with shape ({K},), got {pri.shape}")
         if cov.shape != (K, d, d):
-            raise InvalidInputError(f"Expected covariances with shape ({K}, {d}, {d}), got {cov.shape}")
+            raise InvalidInputError(
+                f"Expected covariances with shape ({K}, {d}, {d}), got {cov.shape}"
+            )
         for nm, a in (("priors", pri), ("means", mu), ("covariances", cov)):
             if not np.all(np.isfinite(a)):
                 raise InvalidInputError(f"Expected finite mixture {nm}")
@@ -81,7 +83,9 @@ class GaussianMixture:
         object.__setattr__(self, "covariances", _readonly(cov))
         # log pi_k - 0.5 log det Sigma_k - d/2 log 2 pi
         logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
-        object.__setattr__(self, "_log_norm", _readonly(np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi)))
+        object.__setattr__(
+            self, "_log_norm", _readonly(np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi))
+        )
         chol_inv = np.linalg.inv(chol)
         object.__setattr__(self, "_chol_inv", _readonly(chol_inv))
         # (K, d, d) transposed copy: the batched whitening is one matmul
@@ -118,7 +122,9 @@ class GaussianMixture:
         """(N, K) responsibilities gamma_k(x_n) of points X (N, d); rows sum to 1."""
         arr = np.asarray(X, dtype=float)
         if arr.ndim == 1:
-            raise InvalidInputError(f"Expected points with shape (N, {self.dim}); use posterior_one for (d,)")
+            raise InvalidInputError(
+                f"Expected points with shape (N, {self.dim}); use posterior_one for (d,)"
+            )
         return self._posterior(np.asarray(self.log_joint(arr)))
 
     def posterior_one(self, x: npt.ArrayLike) -> NDArray[np.float64]:
@@ -151,7 +157,10 @@ class GaussianMixture:
     @classmethod
     def from_dict(cls, d: dict) -> GaussianMixture:
         try:
-            return cls(priors=np.asarray(d["priors"]), means=np.asarray(d["means"]),
-                       covariances=np.asarray(d["covariances"]))
+            return cls(
+                priors=np.asarray(d["priors"]),
+                means=np.asarray(d["means"]),
+                covariances=np.asarray(d["covariances"]),
+            )
         except KeyError as exc:
             raise InvalidInputError(f"Mixture dictionary lacks key {exc}") from exc

@@ -30,24 +30,42 @@ def _figure(**kw):
     return Figure(**kw)
 
 
-def draw_gaussians_3d(ax, mixture: GaussianMixture, *, n_sigma: float = 1.0, color: str = "tab:orange",
-                      alpha: float = 0.25, n_mesh: int = 12, label: str | None = "Gaussians") -> None:
+def draw_gaussians_3d(
+    ax,
+    mixture: GaussianMixture,
+    *,
+    n_sigma: float = 1.0,
+    color: str = "tab:orange",
+    alpha: float = 0.25,
+    n_mesh: int = 12,
+    label: str | None = "Gaussians",
+) -> None:
     """Draw each Gaussian of a 3D mixture as its ``n_sigma`` ellipsoid, and number them."""
     u = np.linspace(0, 2 * np.pi, n_mesh)
     v = np.linspace(0, np.pi, n_mesh)
-    sphere = np.stack([np.outer(np.cos(u), np.sin(v)), np.outer(np.sin(u), np.sin(v)),
-                       np.outer(np.ones_like(u), np.cos(v))], axis=-1)
+    sphere = np.stack(
+        [
+            np.outer(np.cos(u), np.sin(v)),
+            np.outer(np.sin(u), np.sin(v)),
+            np.outer(np.ones_like(u), np.cos(v)),
+        ],
+        axis=-1,
+    )
     for k in range(mixture.n_components):
         w, V = np.linalg.eigh(mixture.covariances[k])
         M = V * (n_sigma * np.sqrt(np.maximum(w, 0.0)))
         pts = sphere @ M.T + mixture.means[k]
-        ax.plot_surface(pts[..., 0], pts[..., 1], pts[..., 2], color=color, alpha=alpha, linewidth=0)
+        ax.plot_surface(
+            pts[..., 0], pts[..., 1], pts[..., 2], color=color, alpha=alpha, linewidth=0
+        )
         ax.text(*mixture.means[k], str(k), fontsize=7)
     if label:
         ax.plot([], [], color=color, label=label)
 
 
-def draw_frame_3d(ax, pose: NDArray[np.float64], *, length: float = 0.05, label: str | None = None) -> None:
+def draw_frame_3d(
+    ax, pose: NDArray[np.float64], *, length: float = 0.05, label: str | None = None
+) -> None:
     """Draw a pose (7,) as RGB axes of ``length`` [m]."""
     R = matrix_from_quaternion(pose[3:])
     for i, c in enumerate(("r", "g", "b")):
@@ -56,8 +74,9 @@ def draw_frame_3d(ax, pose: NDArray[np.float64], *, length: float = 0.05, label:
         ax.text(*pose[:3], label, fontsize=8)
 
 
-def plot_demo_and_rollouts(demo: Demonstration, policy, rollouts: Sequence[NDArray[np.float64]],
-                           title: str = "") -> object:
+def plot_demo_and_rollouts(
+    demo: Demonstration, policy, rollouts: Sequence[NDArray[np.float64]], title: str = ""
+) -> object:
     """3D view: demonstration, Gaussians, attractor, and rollout paths (each (M, 7))."""
     fig = _figure(figsize=(7, 6))
     ax = fig.add_subplot(111, projection="3d")
@@ -65,7 +84,13 @@ def plot_demo_and_rollouts(demo: Demonstration, policy, rollouts: Sequence[NDArr
     ax.plot(*x.T, color="k", linewidth=2.5, label="demonstration")
     draw_gaussians_3d(ax, policy.position.mixture)
     for i, r in enumerate(rollouts):
-        ax.plot(*r[:, :3].T, color="tab:blue", linewidth=1, alpha=0.8, label="rollouts" if i == 0 else None)
+        ax.plot(
+            *r[:, :3].T,
+            color="tab:blue",
+            linewidth=1,
+            alpha=0.8,
+            label="rollouts" if i == 0 else None,
+        )
         ax.scatter(*r[0, :3], color="tab:blue", s=8)
     draw_frame_3d(ax, policy.attractor_pose, label="target")
     draw_frame_3d(ax, np.asarray(demo.poses[0]), label="start")
@@ -113,16 +138,29 @@ def plot_lyapunov_levels(demo: Demonstration, policy, *, n_grid: int = 60) -> ob
     return fig
 
 
-def plot_orientation_errors(demo: Demonstration, policy, rollouts: Sequence[NDArray[np.float64]], dt: float) -> object:
+def plot_orientation_errors(
+    demo: Demonstration, policy, rollouts: Sequence[NDArray[np.float64]], dt: float
+) -> object:
     """Angle to the attractor orientation [deg] over time: demonstration and rollouts."""
     fig = _figure(figsize=(7, 4))
     ax = fig.add_subplot(111)
     q_att = np.asarray(policy.orientation.attractor)
-    ax.plot(demo.t - demo.t[0], np.rad2deg(quaternion_distance(demo.quaternions, q_att)), "k", lw=2,
-            label="demonstration")
+    ax.plot(
+        demo.t - demo.t[0],
+        np.rad2deg(quaternion_distance(demo.quaternions, q_att)),
+        "k",
+        lw=2,
+        label="demonstration",
+    )
     for i, r in enumerate(rollouts):
-        ax.plot(np.arange(len(r)) * dt, np.rad2deg(quaternion_distance(r[:, 3:], q_att)), color="tab:blue",
-                lw=0.8, alpha=0.8, label="rollouts" if i == 0 else None)
+        ax.plot(
+            np.arange(len(r)) * dt,
+            np.rad2deg(quaternion_distance(r[:, 3:], q_att)),
+            color="tab:blue",
+            lw=0.8,
+            alpha=0.8,
+            label="rollouts" if i == 0 else None,
+        )
     ax.set_xlabel("t [s]")
     ax.set_ylabel("angle to target orientation [deg]")
     ax.legend(fontsize=8)

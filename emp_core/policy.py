@@ -137,8 +137,14 @@ class Se3Policy:
         clustering = fit_damm(x, xdot, n_components=n_components, seed=seed)
         timings["clustering_s"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        pos = fit_lpvds(x, xdot, clustering.mixture, attractor=x[-1], p_method=p_method,
-                        labels=clustering.labels)
+        pos = fit_lpvds(
+            x,
+            xdot,
+            clustering.mixture,
+            attractor=x[-1],
+            p_method=p_method,
+            labels=clustering.labels,
+        )
         timings["position_ds_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         ori = fit_quaternion_ds(np.asarray(demo.quaternions), np.asarray(demo.t), clustering.labels)
@@ -168,7 +174,9 @@ class Se3Policy:
     @property
     def attractor_pose(self) -> NDArray[np.float64]:
         """(7,) target pose (x*, q*)."""
-        return np.concatenate([np.asarray(self.position.attractor), np.asarray(self.orientation.attractor)])
+        return np.concatenate(
+            [np.asarray(self.position.attractor), np.asarray(self.orientation.attractor)]
+        )
 
     def velocity(self, pose: npt.ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Desired (linear velocity (3,) [m/s], angular velocity (3,) [rad/s]) at ``pose`` (7,).
@@ -222,8 +230,10 @@ class Se3Policy:
                 status = "diverged"
                 break
             poses.append(p)
-            if (np.linalg.norm(p[:3] - x_att) < position_tol
-                    and quaternion_distance(p[3:], q_att) < orientation_tol):
+            if (
+                np.linalg.norm(p[:3] - x_att) < position_tol
+                and quaternion_distance(p[3:], q_att) < orientation_tol
+            ):
                 status = "converged"
                 break
         arr = np.asarray(poses)
@@ -232,8 +242,12 @@ class Se3Policy:
             poses=arr,
             t=np.arange(arr.shape[0]) * dt,
             converged=status == "converged",
-            position_error=float(np.linalg.norm(last[:3] - x_att)) if np.all(np.isfinite(last)) else float("inf"),
-            orientation_error=float(quaternion_distance(last[3:], q_att)) if np.all(np.isfinite(last)) else float("inf"),
+            position_error=float(np.linalg.norm(last[:3] - x_att))
+            if np.all(np.isfinite(last))
+            else float("inf"),
+            orientation_error=float(quaternion_distance(last[3:], q_att))
+            if np.all(np.isfinite(last))
+            else float("inf"),
             status=status,
         )
 
@@ -241,8 +255,12 @@ class Se3Policy:
     def to_arrays(self) -> dict[str, NDArray]:
         """The file payload (see :data:`FILE_FORMAT`)."""
         pos, ori = self.position, self.orientation
-        header = {"format": "emp-se3-policy", "version": FILE_VERSION,
-                  "orientation_dt": self.orientation_dt, "meta": self.meta}
+        header = {
+            "format": "emp-se3-policy",
+            "version": FILE_VERSION,
+            "orientation_dt": self.orientation_dt,
+            "meta": self.meta,
+        }
         return {
             "header": np.array(json.dumps(header, default=_json_default)),
             "pos_priors": np.asarray(pos.mixture.priors),
@@ -264,17 +282,23 @@ class Se3Policy:
         try:
             header = json.loads(str(arrays["header"]))
             if header.get("format") != "emp-se3-policy":
-                raise PolicyFileError(f"not an emp-se3-policy file (format={header.get('format')!r})")
+                raise PolicyFileError(
+                    f"not an emp-se3-policy file (format={header.get('format')!r})"
+                )
             if int(header.get("version", -1)) != FILE_VERSION:
                 raise PolicyFileError(f"unsupported policy file version {header.get('version')}")
             pos = LpvDs(
-                mixture=GaussianMixture(arrays["pos_priors"], arrays["pos_means"], arrays["pos_covariances"]),
+                mixture=GaussianMixture(
+                    arrays["pos_priors"], arrays["pos_means"], arrays["pos_covariances"]
+                ),
                 A=np.asarray(arrays["pos_A"], dtype=float),
                 attractor=np.asarray(arrays["pos_attractor"], dtype=float),
                 P=np.asarray(arrays["pos_P"], dtype=float),
             )
             ori = QuaternionDs(
-                mixture=GaussianMixture(arrays["ori_priors"], arrays["ori_means"], arrays["ori_covariances"]),
+                mixture=GaussianMixture(
+                    arrays["ori_priors"], arrays["ori_means"], arrays["ori_covariances"]
+                ),
                 A=np.asarray(arrays["ori_A"], dtype=float),
                 attractor=np.asarray(arrays["ori_attractor"], dtype=float),
             )
@@ -284,8 +308,12 @@ class Se3Policy:
             if isinstance(exc, PolicyFileError):
                 raise
             raise PolicyFileError(f"malformed policy file: {exc}") from exc
-        return cls(position=pos, orientation=ori, orientation_dt=float(header.get("orientation_dt", 0.01)),
-                   meta=dict(header.get("meta", {})))
+        return cls(
+            position=pos,
+            orientation=ori,
+            orientation_dt=float(header.get("orientation_dt", 0.01)),
+            meta=dict(header.get("meta", {})),
+        )
 
     def save(self, path: str | Path) -> Path:
         """Write the policy to ``path`` (``.npz``); returns the path written."""
@@ -310,7 +338,9 @@ class Se3Policy:
         if verify:
             report = policy.certify()
             if not report.ok:
-                raise CertificateError(f"policy file {path} fails its certificate: {report.summary()}")
+                raise CertificateError(
+                    f"policy file {path} fails its certificate: {report.summary()}"
+                )
         return policy
 
 

@@ -88,15 +88,18 @@ class PoseGate:
             if self._candidate_count < self.confirm_after:
                 return self._reject(
                     f"jump: {np.linalg.norm(p[:3] - self.last[:3]):.3f} m / "
-                    f"{quaternion_distance(p[3:], self.last[3:]):.3f} rad from the last accepted pose")
+                    f"{quaternion_distance(p[3:], self.last[3:]):.3f} rad from the last accepted pose"
+                )
         self._candidate, self._candidate_count = None, 0
         self.last = p
         self.last_time = stamp
         return GateDecision(True, "", p)
 
     def _is_jump(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
-        return bool(np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
-                    or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad)
+        return bool(
+            np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
+            or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad
+        )
 
     def age(self, now: float) -> float:
         """Seconds since the last accepted stamp (inf if none)."""

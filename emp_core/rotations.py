@@ -45,7 +45,9 @@ __all__ = [
 _NORM_TOL = 1e-6
 
 
-def check_quaternion(q: npt.ArrayLike, *, normalize: bool = True, name: str = "quaternion") -> NDArray[np.float64]:
+def check_quaternion(
+    q: npt.ArrayLike, *, normalize: bool = True, name: str = "quaternion"
+) -> NDArray[np.float64]:
     """Validate one (x, y, z, w) quaternion and return a normalised float copy.
 
     Parameters
@@ -62,7 +64,9 @@ def check_quaternion(q: npt.ArrayLike, *, normalize: bool = True, name: str = "q
     """
     arr = np.array(q, dtype=float)
     if arr.shape != (4,):
-        raise InvalidInputError(f"Expected {name} with shape (4,), got array with shape {arr.shape}")
+        raise InvalidInputError(
+            f"Expected {name} with shape (4,), got array with shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"Expected a finite {name}, got {arr}")
     n = np.linalg.norm(arr)
@@ -79,22 +83,30 @@ def check_quaternions(
     """Validate a batch of (x, y, z, w) quaternions, shape (n, 4); return a normalised copy."""
     arr = np.array(Q, dtype=float)
     if arr.ndim != 2 or arr.shape[1] != 4:
-        raise InvalidInputError(f"Expected {name} with shape (n, 4), got array with shape {arr.shape}")
+        raise InvalidInputError(
+            f"Expected {name} with shape (n, 4), got array with shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"Expected finite {name}")
     n = np.linalg.norm(arr, axis=1)
     if np.any(n < 1e-12):
         raise InvalidInputError(f"Expected non-zero {name}; row {int(np.argmin(n))} has zero norm")
     if not normalize and np.any(np.abs(n - 1.0) > _NORM_TOL):
-        raise InvalidInputError(f"Expected unit {name}; max norm error {np.max(np.abs(n - 1.0)):.3g}")
+        raise InvalidInputError(
+            f"Expected unit {name}; max norm error {np.max(np.abs(n - 1.0)):.3g}"
+        )
     return arr / n[:, None]
 
 
-def check_pose(pose: npt.ArrayLike, *, normalize: bool = True, name: str = "pose") -> NDArray[np.float64]:
+def check_pose(
+    pose: npt.ArrayLike, *, normalize: bool = True, name: str = "pose"
+) -> NDArray[np.float64]:
     """Validate a pose (7,) = (x, y, z, qx, qy, qz, qw); return a copy with unit quaternion."""
     arr = np.array(pose, dtype=float)
     if arr.shape != (7,):
-        raise InvalidInputError(f"Expected {name} with shape (7,), got array with shape {arr.shape}")
+        raise InvalidInputError(
+            f"Expected {name} with shape (7,), got array with shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"Expected a finite {name}, got {arr}")
     arr[3:] = check_quaternion(arr[3:], normalize=normalize, name=f"{name} quaternion")
@@ -105,7 +117,9 @@ def check_transform(T: npt.ArrayLike, *, name: str = "transform") -> NDArray[np.
     """Validate a (4, 4) rigid transform (orthonormal rotation, last row 0 0 0 1)."""
     arr = np.array(T, dtype=float)
     if arr.shape != (4, 4):
-        raise InvalidInputError(f"Expected {name} with shape (4, 4), got array with shape {arr.shape}")
+        raise InvalidInputError(
+            f"Expected {name} with shape (4, 4), got array with shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise InvalidInputError(f"Expected a finite {name}")
     R = arr[:3, :3]
@@ -190,16 +204,36 @@ def quaternion_from_matrix(R: npt.ArrayLike) -> NDArray[np.float64]:
         m = M[i]
         if c == 3:
             s = 2.0 * np.sqrt(1.0 + tr[i])
-            q[i] = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+            q[i] = [
+                (m[2, 1] - m[1, 2]) / s,
+                (m[0, 2] - m[2, 0]) / s,
+                (m[1, 0] - m[0, 1]) / s,
+                0.25 * s,
+            ]
         elif c == 0:
             s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-            q[i] = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+            q[i] = [
+                0.25 * s,
+                (m[0, 1] + m[1, 0]) / s,
+                (m[0, 2] + m[2, 0]) / s,
+                (m[2, 1] - m[1, 2]) / s,
+            ]
         elif c == 1:
             s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-            q[i] = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+            q[i] = [
+                (m[0, 1] + m[1, 0]) / s,
+                0.25 * s,
+                (m[1, 2] + m[2, 1]) / s,
+                (m[0, 2] - m[2, 0]) / s,
+            ]
         else:
             s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-            q[i] = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+            q[i] = [
+                (m[0, 2] + m[2, 0]) / s,
+                (m[1, 2] + m[2, 1]) / s,
+                0.25 * s,
+                (m[1, 0] - m[0, 1]) / s,
+            ]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 3] < 0] *= -1.0
     return q[0] if single else q.reshape(np.shape(R)[:-2] + (4,))

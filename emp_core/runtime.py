@@ -21,8 +21,9 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -63,8 +64,14 @@ class AdaptiveServer:
     window_s : averaging window [s] of the adaptation rate
     """
 
-    def __init__(self, adapter: Any, initial_policy: Any, *,
-                 on_swap: Callable[[Any, Any], None] | None = None, window_s: float = 2.0) -> None:
+    def __init__(
+        self,
+        adapter: Any,
+        initial_policy: Any,
+        *,
+        on_swap: Callable[[Any, Any], None] | None = None,
+        window_s: float = 2.0,
+    ) -> None:
         self._adapter = adapter
         self._policy = initial_policy
         self._on_swap = on_swap
@@ -95,13 +102,17 @@ class AdaptiveServer:
     def last_result(self) -> Any:
         return self._last_result
 
-    def submit(self, object_poses: dict[str, np.ndarray], robot_pose: np.ndarray | None = None) -> None:
+    def submit(
+        self, object_poses: dict[str, np.ndarray], robot_pose: np.ndarray | None = None
+    ) -> None:
         """Queue an adaptation to ``object_poses`` (name -> pose (7,)); newest wins."""
         with self._cv:
             if self._pending is not None:
                 self._coalesced += 1
-            self._pending = ({k: np.array(v, dtype=float) for k, v in object_poses.items()},
-                             None if robot_pose is None else np.array(robot_pose, dtype=float))
+            self._pending = (
+                {k: np.array(v, dtype=float) for k, v in object_poses.items()},
+                None if robot_pose is None else np.array(robot_pose, dtype=float),
+            )
             self._cv.notify()
 
     def stats(self) -> ServerStats:
@@ -110,8 +121,17 @@ class AdaptiveServer:
             recent = [t for t in self._times if now - t <= self._window_s]
             span = self._window_s if len(recent) < 2 else max(now - recent[0], 1e-6)
             rate = len(recent) / span if recent else 0.0
-            return ServerStats(self._version, self._adaptations, self._failures, self._coalesced, rate,
-                               self._last_latency, self._max_latency, self._last_error, self._busy)
+            return ServerStats(
+                self._version,
+                self._adaptations,
+                self._failures,
+                self._coalesced,
+                rate,
+                self._last_latency,
+                self._max_latency,
+                self._last_error,
+                self._busy,
+            )
 
     def wait_idle(self, timeout: float = 5.0) -> bool:
         """Block until no adaptation is pending or running (tests, scripts)."""
@@ -174,6 +194,7 @@ class AdaptiveServer:
 
 # ----------------------------------------------------------------------------- process worker
 
+
 def _adapter_process_main(conn, factory, niceness: int) -> None:
     """Child process: build the adapter once, then answer adapt requests until told to stop."""
     import os
@@ -219,17 +240,22 @@ class ProcessAdapter:
         The child failed to build the adapter, or died.
     """
 
-    def __init__(self, factory: Callable[[], Any], *, niceness: int = 5, start_timeout: float = 60.0) -> None:
+    def __init__(
+        self, factory: Callable[[], Any], *, niceness: int = 5, start_timeout: float = 60.0
+    ) -> None:
         import multiprocessing as mp
-
         import os
 
         # the child is a fresh interpreter: one BLAS thread (tiny problems; see the Makefile)
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_adapter_process_main, args=(child, factory, niceness),
-                                 name="emp-adapt-worker", daemon=True)
+        self._proc = ctx.Process(
+            target=_adapter_process_main,
+            args=(child, factory, niceness),
+            name="emp-adapt-worker",
+            daemon=True,
+        )
         self._proc.start()
         child.close()
         self._lock = threading.Lock()
@@ -241,8 +267,12 @@ class ProcessAdapter:
             self.close()
             raise RuntimeError(f"adaptation worker failed to start: {info}")
 
-    def adapt(self, object_poses: dict[str, np.ndarray], robot_pose: np.ndarray | None = None,
-              **kwargs: Any) -> Any:
+    def adapt(
+        self,
+        object_poses: dict[str, np.ndarray],
+        robot_pose: np.ndarray | None = None,
+        **kwargs: Any,
+    ) -> Any:
         """Forward ``adapter.adapt(object_poses, robot_pose=robot_pose, **kwargs)`` to the child."""
         with self._lock:
             try:

@@ -40,8 +40,15 @@ from .exceptions import CertificateError, InvalidInputError, PolicyFileError
 from .policy import Se3Policy
 from .task import Task
 
-__all__ = ["TaskSegment", "TaskBundle", "save_task_file", "load_task_file", "NominalAdapter", "adapter_from_task_file",
-           "TASK_FILE_FORMAT_VERSION"]
+__all__ = [
+    "TaskSegment",
+    "TaskBundle",
+    "save_task_file",
+    "load_task_file",
+    "NominalAdapter",
+    "adapter_from_task_file",
+    "TASK_FILE_FORMAT_VERSION",
+]
 
 TASK_FILE_FORMAT_VERSION = 1
 _FORMAT = "emp-task-file"
@@ -68,13 +75,17 @@ class TaskSegment:
         if self.labels is not None:
             lab = np.array(self.labels, dtype=np.int64)
             if lab.shape != (self.demo.n_samples,):
-                raise InvalidInputError(f"Expected labels with shape ({self.demo.n_samples},), got {lab.shape}")
+                raise InvalidInputError(
+                    f"Expected labels with shape ({self.demo.n_samples},), got {lab.shape}"
+                )
             lab.setflags(write=False)
             object.__setattr__(self, "labels", lab)
         if self.gripper_after is not None:
             g = float(self.gripper_after)
             if not (np.isfinite(g) and 0.0 <= g <= 0.1):
-                raise InvalidInputError(f"gripper_after must be a width in [0, 0.1] m, got {self.gripper_after}")
+                raise InvalidInputError(
+                    f"gripper_after must be a width in [0, 0.1] m, got {self.gripper_after}"
+                )
             object.__setattr__(self, "gripper_after", g)
 
     def make_adapter(self, method: str = "emp", **options: Any):
@@ -82,7 +93,9 @@ class TaskSegment:
         if method == "emp":
             from .elastic import ElasticMotionPolicy
 
-            return ElasticMotionPolicy(self.policy, self.demo, self.task, labels=self.labels, **options)
+            return ElasticMotionPolicy(
+                self.policy, self.demo, self.task, labels=self.labels, **options
+            )
         if method == "baseline":
             from .baseline import RigidObjectCentricPolicy
 
@@ -109,7 +122,9 @@ class NominalAdapter:
     def adapt(self, object_poses: Mapping[str, Any], robot_pose: Any = None):
         from types import SimpleNamespace
 
-        return SimpleNamespace(policy=self._policy, report=SimpleNamespace(ok=True, reason="", certificate=None))
+        return SimpleNamespace(
+            policy=self._policy, report=SimpleNamespace(ok=True, reason="", certificate=None)
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -158,17 +173,28 @@ class TaskBundle:
             return self.segments[0].make_adapter(method, **options)
         from .sequencer import TaskSequencer
 
-        return TaskSequencer([s.make_adapter(method, **options) for s in self.segments], self.segments)
+        return TaskSequencer(
+            [s.make_adapter(method, **options) for s in self.segments], self.segments
+        )
 
 
-def save_task_file(path: str | Path, segments: TaskSegment | Sequence[TaskSegment], name: str = "") -> Path:
+def save_task_file(
+    path: str | Path, segments: TaskSegment | Sequence[TaskSegment], name: str = ""
+) -> Path:
     """Write segments to a task file (``.npz``); returns the path written."""
     segs = [segments] if isinstance(segments, TaskSegment) else list(segments)
     bundle = TaskBundle(tuple(segs), name=name)
-    header = {"format": _FORMAT, "version": TASK_FILE_FORMAT_VERSION, "name": bundle.name, "segments": []}
+    header = {
+        "format": _FORMAT,
+        "version": TASK_FILE_FORMAT_VERSION,
+        "name": bundle.name,
+        "segments": [],
+    }
     arrays: dict[str, NDArray] = {}
     for i, s in enumerate(bundle.segments):
-        header["segments"].append({"name": s.name, "task": s.task.to_dict(), "gripper_after": s.gripper_after})
+        header["segments"].append(
+            {"name": s.name, "task": s.task.to_dict(), "gripper_after": s.gripper_after}
+        )
         for k, v in s.policy.to_arrays().items():
             arrays[f"seg{i}/{k}"] = v
         arrays[f"seg{i}/demo_t"] = np.asarray(s.demo.t)
@@ -216,15 +242,25 @@ def load_task_file(path: str | Path, *, verify: bool = True) -> TaskBundle:
     segments = []
     for i, meta in enumerate(header.get("segments", [])):
         pre = f"seg{i}/"
-        sub = {k[len(pre):]: v for k, v in arrays.items() if k.startswith(pre)}
+        sub = {k[len(pre) :]: v for k, v in arrays.items() if k.startswith(pre)}
         try:
             policy = Se3Policy.from_arrays(sub)
-            demo = Demonstration(t=sub["demo_t"], positions=sub["demo_positions"],
-                                 quaternions=sub["demo_quaternions"], gripper=sub.get("demo_gripper"),
-                                 name=str(meta.get("name", "")))
+            demo = Demonstration(
+                t=sub["demo_t"],
+                positions=sub["demo_positions"],
+                quaternions=sub["demo_quaternions"],
+                gripper=sub.get("demo_gripper"),
+                name=str(meta.get("name", "")),
+            )
             task = Task.from_dict(meta["task"])
-            seg = TaskSegment(policy=policy, demo=demo, task=task, labels=sub.get("labels"),
-                              gripper_after=meta.get("gripper_after"), name=str(meta.get("name", "")))
+            seg = TaskSegment(
+                policy=policy,
+                demo=demo,
+                task=task,
+                labels=sub.get("labels"),
+                gripper_after=meta.get("gripper_after"),
+                name=str(meta.get("name", "")),
+            )
         except KeyError as exc:
             raise PolicyFileError(f"task file {path}, segment {i}: missing {exc}") from exc
         except PolicyFileError:
@@ -234,7 +270,9 @@ def load_task_file(path: str | Path, *, verify: bool = True) -> TaskBundle:
         if verify:
             rep = policy.certify()
             if not rep.ok:
-                raise CertificateError(f"task file {path}, segment {i}: policy fails its certificate: {rep.summary()}")
+                raise CertificateError(
+                    f"task file {path}, segment {i}: policy fails its certificate: {rep.summary()}"
+                )
         segments.append(seg)
     if not segments:
         raise PolicyFileError(f"task file {path} has no segments")

@@ -96,7 +96,9 @@ for _r in FACES.values():
     _r.setflags(write=False)
 
 
-def tag2body_from_face(face: str, position: npt.ArrayLike, spin_deg: float = 0.0) -> NDArray[np.float64]:
+def tag2body_from_face(
+    face: str, position: npt.ArrayLike, spin_deg: float = 0.0
+) -> NDArray[np.float64]:
     """(4, 4) ``tag2body`` of a tag on a body face (see the module docstring).
 
     Parameters
@@ -195,7 +197,8 @@ class TagBody:
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
             raise TagConfigError(
-                f"body name {self.name!r} is invalid: use letters, digits and '_', starting with a letter")
+                f"body name {self.name!r} is invalid: use letters, digits and '_', starting with a letter"
+            )
         tags = tuple(self.tags)
         if not tags or not all(isinstance(t, TagSpec) for t in tags):
             raise TagConfigError(f"body {self.name!r}: needs a non-empty sequence of TagSpec")
@@ -205,10 +208,14 @@ class TagBody:
             raise TagConfigError(f"body {self.name!r}: duplicate tag ids {dupes}")
         object.__setattr__(self, "tags", tags)
         if self.role not in ROLES:
-            raise TagConfigError(f"body {self.name!r}: role must be one of {ROLES}, got {self.role!r}")
+            raise TagConfigError(
+                f"body {self.name!r}: role must be one of {ROLES}, got {self.role!r}"
+            )
         topic = self.topic or self.default_topic(self.name, self.role)
         if not isinstance(topic, str) or not topic.startswith("/"):
-            raise TagConfigError(f"body {self.name!r}: topic must be an absolute name, got {topic!r}")
+            raise TagConfigError(
+                f"body {self.name!r}: topic must be an absolute name, got {topic!r}"
+            )
         object.__setattr__(self, "topic", topic)
 
     @staticmethod
@@ -287,7 +294,9 @@ class TagConfig:
         if self.family != "tag36h11":
             raise TagConfigError(f"family: only 'tag36h11' is supported, got {self.family!r}")
         if not isinstance(self.base_frame, str) or not self.base_frame:
-            raise TagConfigError(f"base_frame: expected a non-empty string, got {self.base_frame!r}")
+            raise TagConfigError(
+                f"base_frame: expected a non-empty string, got {self.base_frame!r}"
+            )
         names = [b.name for b in bodies]
         dupes = sorted({n for n in names if names.count(n) > 1})
         if dupes:
@@ -296,7 +305,9 @@ class TagConfig:
         for b in bodies:
             for t in b.tags:
                 if t.id in owner:
-                    raise TagConfigError(f"tag id {t.id} is used by both {owner[t.id]!r} and {b.name!r}")
+                    raise TagConfigError(
+                        f"tag id {t.id} is used by both {owner[t.id]!r} and {b.name!r}"
+                    )
                 owner[t.id] = b.name
         topics = [b.topic for b in bodies]
         dupes = sorted({t for t in topics if topics.count(t) > 1})
@@ -305,10 +316,12 @@ class TagConfig:
         if self.base_reference is not None:
             if self.base_reference.body not in names:
                 raise TagConfigError(
-                    f"base_reference: unknown body {self.base_reference.body!r}; bodies: {names}")
+                    f"base_reference: unknown body {self.base_reference.body!r}; bodies: {names}"
+                )
             if self.body(self.base_reference.body).role != "reference":
                 raise TagConfigError(
-                    f"base_reference: body {self.base_reference.body!r} must have role 'reference'")
+                    f"base_reference: body {self.base_reference.body!r} must have role 'reference'"
+                )
         if self.camera2base is not None:
             try:
                 T = check_transform(self.camera2base, name="camera2base")
@@ -336,6 +349,7 @@ class TagConfig:
 
 
 # ---------------------------------------------------------------------------- loading
+
 
 def _check_keys(d: dict, allowed: set[str], where: str) -> None:
     unknown = sorted(set(d) - allowed)
@@ -385,12 +399,19 @@ def tag_config_from_dict(data: Any) -> TagConfig:
         Unknown keys, wrong types, bad poses, duplicate names or tag ids...
     """
     if not isinstance(data, dict):
-        raise TagConfigError(f"tag config: expected a mapping at the top level, got {type(data).__name__}")
-    _check_keys(data, {"version", "family", "base_frame", "base_reference", "camera2base", "bodies"},
-                "tag config")
+        raise TagConfigError(
+            f"tag config: expected a mapping at the top level, got {type(data).__name__}"
+        )
+    _check_keys(
+        data,
+        {"version", "family", "base_frame", "base_reference", "camera2base", "bodies"},
+        "tag config",
+    )
     version = data.get("version", TAG_CONFIG_VERSION)
     if version != TAG_CONFIG_VERSION:
-        raise TagConfigError(f"tag config: unsupported version {version!r} (supported: {TAG_CONFIG_VERSION})")
+        raise TagConfigError(
+            f"tag config: unsupported version {version!r} (supported: {TAG_CONFIG_VERSION})"
+        )
     raw = data.get("bodies")
     if not isinstance(raw, list) or not raw:
         raise TagConfigError("bodies: expected a non-empty list")
@@ -408,8 +429,14 @@ def tag_config_from_dict(data: Any) -> TagConfig:
             raise TagConfigError(f"{where}: 'tags' must be a non-empty list")
         specs = tuple(_tag_from_dict(t, f"{where} tags[{j}]") for j, t in enumerate(tags))
         try:
-            bodies.append(TagBody(name=b["name"], tags=specs, role=b.get("role", "object"),
-                                  topic=b.get("topic", "") or ""))
+            bodies.append(
+                TagBody(
+                    name=b["name"],
+                    tags=specs,
+                    role=b.get("role", "object"),
+                    topic=b.get("topic", "") or "",
+                )
+            )
         except TagConfigError as exc:
             raise TagConfigError(f"{where}: {exc}") from exc
     ref = None
@@ -420,12 +447,19 @@ def tag_config_from_dict(data: Any) -> TagConfig:
         _check_keys(r, {"body", "body2base"}, "base_reference")
         if "body" not in r or "body2base" not in r:
             raise TagConfigError("base_reference: needs 'body' and 'body2base'")
-        ref = BaseReference(body=r["body"], body2base=_pose_T(r["body2base"], "base_reference body2base"))
+        ref = BaseReference(
+            body=r["body"], body2base=_pose_T(r["body2base"], "base_reference body2base")
+        )
     cam = None
     if data.get("camera2base") is not None:
         cam = _pose_T(data["camera2base"], "camera2base")
-    return TagConfig(bodies=tuple(bodies), family=data.get("family", "tag36h11"),
-                     base_frame=data.get("base_frame", "fr3_link0"), base_reference=ref, camera2base=cam)
+    return TagConfig(
+        bodies=tuple(bodies),
+        family=data.get("family", "tag36h11"),
+        base_frame=data.get("base_frame", "fr3_link0"),
+        base_reference=ref,
+        camera2base=cam,
+    )
 
 
 def load_tag_config(path: str | Path) -> TagConfig:
@@ -444,13 +478,21 @@ def load_tag_config(path: str | Path) -> TagConfig:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         loc = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise TagConfigError(f"tag config file {p}: invalid YAML{loc}: {getattr(exc, 'problem', exc)}") from exc
+        raise TagConfigError(
+            f"tag config file {p}: invalid YAML{loc}: {getattr(exc, 'problem', exc)}"
+        ) from exc
     try:
         cfg = tag_config_from_dict(data)
     except TagConfigError as exc:
         raise TagConfigError(f"tag config file {p}: {exc}") from exc
-    return TagConfig(bodies=cfg.bodies, family=cfg.family, base_frame=cfg.base_frame,
-                     base_reference=cfg.base_reference, camera2base=cfg.camera2base, source=p.resolve())
+    return TagConfig(
+        bodies=cfg.bodies,
+        family=cfg.family,
+        base_frame=cfg.base_frame,
+        base_reference=cfg.base_reference,
+        camera2base=cfg.camera2base,
+        source=p.resolve(),
+    )
 
 
 def default_tag_config_path() -> Path:

@@ -66,8 +66,10 @@ class FilterDecision:
 def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
     v = float(value)
     if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
-        raise InvalidInputError(f"{name}: expected a {'non-negative' if allow_zero else 'positive'} "
-                                f"finite number, got {value!r}")
+        raise InvalidInputError(
+            f"{name}: expected a {'non-negative' if allow_zero else 'positive'} "
+            f"finite number, got {value!r}"
+        )
     return v
 
 
@@ -105,7 +107,9 @@ class PoseFilter:
     _time: float | None = field(default=None, init=False, repr=False)
     _last_stamp: float | None = field(default=None, init=False, repr=False)
     _vel: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3), init=False, repr=False)
-    _ang_vel: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3), init=False, repr=False)
+    _ang_vel: NDArray[np.float64] = field(
+        default_factory=lambda: np.zeros(3), init=False, repr=False
+    )
     _candidate: NDArray[np.float64] | None = field(default=None, init=False, repr=False)
     _candidate_count: int = field(default=0, init=False, repr=False)
     rejected: int = field(default=0, init=False)
@@ -118,8 +122,14 @@ class PoseFilter:
         self.max_jump_m = _positive("max_jump_m", self.max_jump_m)
         self.max_jump_rad = _positive("max_jump_rad", self.max_jump_rad)
         self.reset_after_s = _positive("reset_after_s", self.reset_after_s)
-        if isinstance(self.confirm_after, bool) or not isinstance(self.confirm_after, int) or self.confirm_after < 1:
-            raise InvalidInputError(f"confirm_after: expected an integer >= 1, got {self.confirm_after!r}")
+        if (
+            isinstance(self.confirm_after, bool)
+            or not isinstance(self.confirm_after, int)
+            or self.confirm_after < 1
+        ):
+            raise InvalidInputError(
+                f"confirm_after: expected an integer >= 1, got {self.confirm_after!r}"
+            )
 
     @property
     def pose(self) -> NDArray[np.float64] | None:
@@ -167,7 +177,9 @@ class PoseFilter:
             raise InvalidInputError(f"stamp: expected a finite time [s], got {stamp!r}")
         if self._last_stamp is not None and t <= self._last_stamp:
             self.rejected += 1
-            return FilterDecision(False, None, f"stamp: {t:.6f} s is not after the previous {self._last_stamp:.6f} s")
+            return FilterDecision(
+                False, None, f"stamp: {t:.6f} s is not after the previous {self._last_stamp:.6f} s"
+            )
         self._last_stamp = t
         if self._pose is None:
             return self._start(p, t, "init")
@@ -180,8 +192,11 @@ class PoseFilter:
         dist, ang = float(np.linalg.norm(dp)), float(np.linalg.norm(dr))
         if dist > self.max_jump_m or ang > self.max_jump_rad:
             c = self._candidate
-            if (c is not None and np.linalg.norm(p[:3] - c[:3]) <= self.max_jump_m
-                    and quaternion_distance(p[3:], c[3:]) <= self.max_jump_rad):
+            if (
+                c is not None
+                and np.linalg.norm(p[:3] - c[:3]) <= self.max_jump_m
+                and quaternion_distance(p[3:], c[3:]) <= self.max_jump_rad
+            ):
                 self._candidate_count += 1
             else:
                 self._candidate_count = 1
@@ -189,8 +204,11 @@ class PoseFilter:
             if self._candidate_count >= self.confirm_after:
                 return self._start(p, t, "confirmed jump")
             self.rejected += 1
-            return FilterDecision(False, None,
-                                  f"jump: {dist * 1e3:.1f} mm / {math.degrees(ang):.1f} deg from the estimate")
+            return FilterDecision(
+                False,
+                None,
+                f"jump: {dist * 1e3:.1f} mm / {math.degrees(ang):.1f} deg from the estimate",
+            )
         self._candidate = None
         self._candidate_count = 0
         dt = t - last
@@ -198,7 +216,9 @@ class PoseFilter:
         self._vel = self._vel + ad * (dp / dt - self._vel)
         self._ang_vel = self._ang_vel + ad * (dr / dt - self._ang_vel)
         a_p = self._alpha(self.min_cutoff_hz + self.beta_pos * float(np.linalg.norm(self._vel)), dt)
-        a_r = self._alpha(self.min_cutoff_hz + self.beta_rot * float(np.linalg.norm(self._ang_vel)), dt)
+        a_r = self._alpha(
+            self.min_cutoff_hz + self.beta_rot * float(np.linalg.norm(self._ang_vel)), dt
+        )
         new = np.empty(7)
         new[:3] = self._pose[:3] + a_p * dp
         q = quat_multiply(self._pose[3:], quaternion_from_rotvec(a_r * dr))

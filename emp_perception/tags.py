@@ -101,12 +101,20 @@ class CameraModel:
         K = np.array(self.K, dtype=float)
         if K.shape != (3, 3) or not np.all(np.isfinite(K)):
             raise InvalidInputError(f"K: expected a finite (3, 3) matrix, got shape {K.shape}")
-        if K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1.0) > 1e-9 or np.any(K[[1, 2, 2], [0, 0, 1]] != 0):
+        if (
+            K[0, 0] <= 0
+            or K[1, 1] <= 0
+            or abs(K[2, 2] - 1.0) > 1e-9
+            or np.any(K[[1, 2, 2], [0, 0, 1]] != 0)
+        ):
             raise InvalidInputError(
-                f"K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
+                f"K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got {K.tolist()}"
+            )
         d = np.array(self.dist, dtype=float).ravel()
         if d.size not in (0, 4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
-            raise InvalidInputError(f"dist: expected 0, 4, 5, 8, 12 or 14 finite coefficients, got {d.size}")
+            raise InvalidInputError(
+                f"dist: expected 0, 4, 5, 8, 12 or 14 finite coefficients, got {d.size}"
+            )
         for name in ("width", "height"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
@@ -121,8 +129,13 @@ class CameraModel:
         if not 0.0 < fov_y_deg < 179.0:
             raise InvalidInputError(f"fov_y_deg: expected 0 < fov < 179, got {fov_y_deg!r}")
         f = 0.5 * height / math.tan(math.radians(fov_y_deg) / 2.0)
-        return cls(K=np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]]),
-                   width=width, height=height)
+        return cls(
+            K=np.array(
+                [[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
+            ),
+            width=width,
+            height=height,
+        )
 
     def project(self, points_camera: npt.ArrayLike) -> NDArray[np.float64]:
         """Pixels (n, 2) of points (n, 3) in the optical frame [m] (with distortion)."""
@@ -164,7 +177,9 @@ class TagDetection:
     @property
     def min_side_px(self) -> float:
         """Shortest side of the corner quadrilateral [px]."""
-        return float(np.min(np.linalg.norm(self.corners - np.roll(self.corners, -1, axis=0), axis=1)))
+        return float(
+            np.min(np.linalg.norm(self.corners - np.roll(self.corners, -1, axis=0), axis=1))
+        )
 
 
 def _gray(image: npt.ArrayLike) -> NDArray[np.uint8]:
@@ -204,8 +219,14 @@ class EdgeRefinement:
     line_rms_px: float
 
 
-def refine_corners_edges(gray: NDArray[np.float32], corners: npt.ArrayLike, *, step_px: float = 0.25,
-                         min_contrast: float = 10.0, max_shift_px: float = 1.5) -> EdgeRefinement | None:
+def refine_corners_edges(
+    gray: NDArray[np.float32],
+    corners: npt.ArrayLike,
+    *,
+    step_px: float = 0.25,
+    min_contrast: float = 10.0,
+    max_shift_px: float = 1.5,
+) -> EdgeRefinement | None:
     """Sub-pixel corners of one tag from its four outer edges (None if the refinement fails).
 
     Along each edge of the quadrilateral ``corners`` (4, 2), intensity profiles across the
@@ -294,8 +315,11 @@ def refine_corners_edges(gray: NDArray[np.float32], corners: npt.ArrayLike, *, s
         out[i] = np.linalg.solve(A, [offsets[(i - 1) % 4], offsets[i]])
     if not np.all(np.isfinite(out)) or np.max(np.linalg.norm(out - c, axis=1)) > max_shift_px:
         return None
-    return EdgeRefinement(corners=_readonly(out), edge_width_px=float(np.median(width[ok])),
-                          line_rms_px=float(np.sqrt(np.mean(res_all**2))))
+    return EdgeRefinement(
+        corners=_readonly(out),
+        edge_width_px=float(np.median(width[ok])),
+        line_rms_px=float(np.sqrt(np.mean(res_all**2))),
+    )
 
 
 class TagDetector:
@@ -316,17 +340,28 @@ class TagDetector:
         fits; helps on smooth, camera-like images, keeps the detector's corners where it fails).
     """
 
-    def __init__(self, *, refinement: str = "apriltag", min_side_px: float = 8.0,
-                 error_correction_rate: float = 0.6, edge_refinement: bool = True) -> None:
+    def __init__(
+        self,
+        *,
+        refinement: str = "apriltag",
+        min_side_px: float = 8.0,
+        error_correction_rate: float = 0.6,
+        edge_refinement: bool = True,
+    ) -> None:
         import cv2
 
         if refinement not in _REFINEMENTS:
-            raise InvalidInputError(f"refinement: expected one of {_REFINEMENTS}, got {refinement!r}")
+            raise InvalidInputError(
+                f"refinement: expected one of {_REFINEMENTS}, got {refinement!r}"
+            )
         if not (math.isfinite(min_side_px) and min_side_px >= 0):
-            raise InvalidInputError(f"min_side_px: expected a non-negative number, got {min_side_px!r}")
+            raise InvalidInputError(
+                f"min_side_px: expected a non-negative number, got {min_side_px!r}"
+            )
         if not 0.0 <= error_correction_rate <= 1.0:
             raise InvalidInputError(
-                f"error_correction_rate: expected a number in [0, 1], got {error_correction_rate!r}")
+                f"error_correction_rate: expected a number in [0, 1], got {error_correction_rate!r}"
+            )
         self.refinement = refinement
         self.min_side_px = float(min_side_px)
         self.edge_refinement = bool(edge_refinement)
@@ -363,7 +398,9 @@ class TagDetector:
             if flat.count(tag_id) > 1:
                 self.last_dropped["duplicate"] += 1
                 continue
-            det = TagDetection(tag_id, np.asarray(corners[k], dtype=float).reshape(4, 2) - self._offset)
+            det = TagDetection(
+                tag_id, np.asarray(corners[k], dtype=float).reshape(4, 2) - self._offset
+            )
             if det.min_side_px < self.min_side_px:
                 self.last_dropped["small"] += 1
                 continue
@@ -372,7 +409,9 @@ class TagDetector:
                     gray_f = gray.astype(np.float32)
                 refined = refine_corners_edges(gray_f, det.corners)
                 if refined is not None:
-                    det = TagDetection(tag_id, refined.corners, refined.edge_width_px, refined.line_rms_px)
+                    det = TagDetection(
+                        tag_id, refined.corners, refined.edge_width_px, refined.line_rms_px
+                    )
                     self.last_edge_refined += 1
             out.append(det)
         return tuple(sorted(out, key=lambda d: d.id))
@@ -393,8 +432,9 @@ def _rt_from_T(T: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.
     return cv2.Rodrigues(T[:3, :3])[0].reshape(3, 1), T[:3, 3].reshape(3, 1).copy()
 
 
-def tag_pose_candidates(corners: npt.ArrayLike, size: float,
-                        camera: CameraModel) -> tuple[tuple[NDArray[np.float64], float], ...]:
+def tag_pose_candidates(
+    corners: npt.ArrayLike, size: float, camera: CameraModel
+) -> tuple[tuple[NDArray[np.float64], float], ...]:
     """Both IPPE solutions for one square tag, best first.
 
     Parameters
@@ -418,7 +458,9 @@ def tag_pose_candidates(corners: npt.ArrayLike, size: float,
     h = 0.5 * float(size)
     obj = np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]])
     try:
-        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, c, camera.K, camera.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+        n, rvecs, tvecs, errs = cv2.solvePnPGeneric(
+            obj, c, camera.K, camera.dist, flags=cv2.SOLVEPNP_IPPE_SQUARE
+        )
     except cv2.error:
         return ()
     out = []
@@ -488,15 +530,26 @@ class FusionSettings:
     max_view_angle_rad: float = math.radians(75.0)
 
     def __post_init__(self) -> None:
-        for name in ("seed_px", "max_tag_rms_px", "max_body_rms_px", "ambiguity_rad", "ambiguity_ratio",
-                     "corner_noise_px", "max_position_std_m", "max_rotation_std_rad", "max_view_angle_rad",
-                     "sharp_edge_width_px", "max_edge_width_px"):
+        for name in (
+            "seed_px",
+            "max_tag_rms_px",
+            "max_body_rms_px",
+            "ambiguity_rad",
+            "ambiguity_ratio",
+            "corner_noise_px",
+            "max_position_std_m",
+            "max_rotation_std_rad",
+            "max_view_angle_rad",
+            "sharp_edge_width_px",
+            "max_edge_width_px",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"{name}: expected a positive number, got {v!r}")
         if not (math.isfinite(self.ambiguity_floor_px) and self.ambiguity_floor_px >= 0):
             raise InvalidInputError(
-                f"ambiguity_floor_px: expected a non-negative number, got {self.ambiguity_floor_px!r}")
+                f"ambiguity_floor_px: expected a non-negative number, got {self.ambiguity_floor_px!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -541,28 +594,36 @@ class BodyEstimate:
     rotation_std_rad: float = float("nan")
 
 
-def project_body_corners(body: TagBody, body2camera: npt.ArrayLike, camera: CameraModel,
-                         tag_ids: Sequence[int] | None = None) -> dict[int, NDArray[np.float64]]:
+def project_body_corners(
+    body: TagBody,
+    body2camera: npt.ArrayLike,
+    camera: CameraModel,
+    tag_ids: Sequence[int] | None = None,
+) -> dict[int, NDArray[np.float64]]:
     """Pixels (4, 2) of each tag's corners for a body pose; by tag id (all tags by default)."""
     T = np.asarray(body2camera, dtype=float)
     ids = body.tag_ids if tag_ids is None else tuple(tag_ids)
     pts = np.concatenate([body.tag(i).corners_body for i in ids], axis=0)
     cam = pts @ T[:3, :3].T + T[:3, 3]
     uv = camera.project(cam)
-    return {i: uv[4 * k:4 * k + 4] for k, i in enumerate(ids)}
+    return {i: uv[4 * k : 4 * k + 4] for k, i in enumerate(ids)}
 
 
 class _BodyProblem:
     """Corner correspondences of the visible tags of one body (internal)."""
 
-    def __init__(self, body: TagBody, detections: Mapping[int, TagDetection], camera: CameraModel) -> None:
+    def __init__(
+        self, body: TagBody, detections: Mapping[int, TagDetection], camera: CameraModel
+    ) -> None:
         self.body = body
         self.camera = camera
         self.tags = [t for t in body.tags if t.id in detections]
         self.ids = [t.id for t in self.tags]
         self.obj = {t.id: t.corners_body for t in self.tags}
         self.img = {t.id: np.asarray(detections[t.id].corners, dtype=float) for t in self.tags}
-        self.quality = {t.id: (detections[t.id].edge_width_px, detections[t.id].edge_rms_px) for t in self.tags}
+        self.quality = {
+            t.id: (detections[t.id].edge_width_px, detections[t.id].edge_rms_px) for t in self.tags
+        }
 
     def corner_sigma(self, tag_id: int, view_angle: float, s: FusionSettings) -> float:
         """Corner noise [px] of one tag (see :class:`FusionSettings`)."""
@@ -589,7 +650,7 @@ class _BodyProblem:
             if np.any(cam[:, 2] <= 1e-6):
                 out[i] = float("inf")
                 continue
-            d = uv[4 * k:4 * k + 4] - self.img[i]
+            d = uv[4 * k : 4 * k + 4] - self.img[i]
             out[i] = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
         return out
 
@@ -617,8 +678,9 @@ class _BodyProblem:
                 out[t.id] = float(np.arccos(np.clip(-T[:3, 2] @ ray, -1.0, 1.0)))
         return out
 
-    def pose_std(self, body2camera: NDArray[np.float64], ids: Sequence[int],
-                 sigma_px: Mapping[int, float]) -> tuple[float, float]:
+    def pose_std(
+        self, body2camera: NDArray[np.float64], ids: Sequence[int], sigma_px: Mapping[int, float]
+    ) -> tuple[float, float]:
         """Largest position [m] and rotation [rad] standard deviations of the PnP fit.
 
         ``sigma_px`` maps each tag id to its corner noise [px].
@@ -648,9 +710,14 @@ def _rotation_angle(A: NDArray[np.float64], B: NDArray[np.float64]) -> float:
     return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def estimate_body(body: TagBody, detections: Mapping[int, TagDetection] | Sequence[TagDetection],
-                  camera: CameraModel, settings: FusionSettings | None = None, *,
-                  prior_body2camera: npt.ArrayLike | None = None) -> BodyEstimate:
+def estimate_body(
+    body: TagBody,
+    detections: Mapping[int, TagDetection] | Sequence[TagDetection],
+    camera: CameraModel,
+    settings: FusionSettings | None = None,
+    *,
+    prior_body2camera: npt.ArrayLike | None = None,
+) -> BodyEstimate:
     """Fuse the visible tags of a rigid body into one pose (see the module docstring).
 
     Parameters
@@ -683,8 +750,10 @@ def estimate_body(body: TagBody, detections: Mapping[int, TagDetection] | Sequen
         body2tag = invert_transform(tag.tag2body)
         for tag2camera, _ in tag_pose_candidates(prob.img[tag.id], tag.size, camera):
             T = tag2camera @ body2tag
-            if any(np.linalg.norm(T[:3, 3] - f[2][:3, 3]) < 0.01 and _rotation_angle(T, f[2]) < 0.05
-                   for f in fits):
+            if any(
+                np.linalg.norm(T[:3, 3] - f[2][:3, 3]) < 0.01 and _rotation_angle(T, f[2]) < 0.05
+                for f in fits
+            ):
                 continue  # converges to a fit we already have
             res = prob.residuals(T, visible)
             used = tuple(i for i in visible if res[i] <= s.seed_px)
@@ -701,25 +770,45 @@ def estimate_body(body: TagBody, detections: Mapping[int, TagDetection] | Sequen
             if inl:
                 fits.append((len(inl), _rms_of(res, inl), T, inl))
     if not fits:
-        return BodyEstimate(body.name, False, "no tag fits its own corners (tag size or camera model wrong?)",
-                            visible_ids=visible, outlier_ids=visible)
+        return BodyEstimate(
+            body.name,
+            False,
+            "no tag fits its own corners (tag size or camera model wrong?)",
+            visible_ids=visible,
+            outlier_ids=visible,
+        )
     fits.sort(key=lambda f: (-f[0], f[1]))
     n_best, rms_best, T_best, used_best = fits[0]
     outliers = tuple(i for i in visible if i not in used_best)
     if len(visible) >= 2 and 2 * n_best <= len(visible):
-        return BodyEstimate(body.name, False,
-                            f"inconsistent tags: at most {n_best} of {len(visible)} visible tags agree "
-                            f"(check sizes and tag2body of tags {list(visible)})",
-                            visible_ids=visible, outlier_ids=visible)
-    rivals = [f for f in fits[1:] if f[0] == n_best and _rotation_angle(f[2], T_best) > s.ambiguity_rad
-              and f[1] < s.ambiguity_ratio * rms_best + s.ambiguity_floor_px]
+        return BodyEstimate(
+            body.name,
+            False,
+            f"inconsistent tags: at most {n_best} of {len(visible)} visible tags agree "
+            f"(check sizes and tag2body of tags {list(visible)})",
+            visible_ids=visible,
+            outlier_ids=visible,
+        )
+    rivals = [
+        f
+        for f in fits[1:]
+        if f[0] == n_best
+        and _rotation_angle(f[2], T_best) > s.ambiguity_rad
+        and f[1] < s.ambiguity_ratio * rms_best + s.ambiguity_floor_px
+    ]
     ambiguous = bool(rivals)
     if ambiguous:
         if prior is None:
-            return BodyEstimate(body.name, False,
-                                f"ambiguous pose (tags {list(used_best)}: two interpretations "
-                                f"{math.degrees(_rotation_angle(rivals[0][2], T_best)):.0f} deg apart fit equally)",
-                                visible_ids=visible, tag_ids=used_best, outlier_ids=outliers, ambiguous=True)
+            return BodyEstimate(
+                body.name,
+                False,
+                f"ambiguous pose (tags {list(used_best)}: two interpretations "
+                f"{math.degrees(_rotation_angle(rivals[0][2], T_best)):.0f} deg apart fit equally)",
+                visible_ids=visible,
+                tag_ids=used_best,
+                outlier_ids=outliers,
+                ambiguous=True,
+            )
         cands = [fits[0]] + rivals
         n_best, rms_best, T_best, used_best = min(cands, key=lambda f: _rotation_angle(f[2], prior))
         outliers = tuple(i for i in visible if i not in used_best)
@@ -729,39 +818,74 @@ def estimate_body(body: TagBody, detections: Mapping[int, TagDetection] | Sequen
     if grazing or blurred:
         kept = tuple(i for i in used_best if i not in grazing and i not in blurred)
         if not kept:
-            why = [f"{i}: seen at {math.degrees(angles[i]):.0f} deg > {math.degrees(s.max_view_angle_rad):.0f}"
-                   for i in grazing]
-            why += [f"{i}: edges {prob.quality[i][0]:.1f} px wide > {s.max_edge_width_px:.1f} (blur)"
-                    for i in blurred if i not in grazing]
-            return BodyEstimate(body.name, False, f"only unusable tags visible ({'; '.join(why)})",
-                                visible_ids=visible, tag_ids=used_best, outlier_ids=outliers)
+            why = [
+                f"{i}: seen at {math.degrees(angles[i]):.0f} deg > {math.degrees(s.max_view_angle_rad):.0f}"
+                for i in grazing
+            ]
+            why += [
+                f"{i}: edges {prob.quality[i][0]:.1f} px wide > {s.max_edge_width_px:.1f} (blur)"
+                for i in blurred
+                if i not in grazing
+            ]
+            return BodyEstimate(
+                body.name,
+                False,
+                f"only unusable tags visible ({'; '.join(why)})",
+                visible_ids=visible,
+                tag_ids=used_best,
+                outlier_ids=outliers,
+            )
         T_best = prob.refine(T_best, kept)
         used_best = kept
         rms_best = _rms_of(prob.residuals(T_best, kept), kept)
     if rms_best > s.max_body_rms_px:
-        return BodyEstimate(body.name, False,
-                            f"residual {rms_best:.2f} px > {s.max_body_rms_px:.2f} px "
-                            "(blur, noise or a wrong tag size?)",
-                            visible_ids=visible, tag_ids=used_best, outlier_ids=outliers, rms_px=rms_best)
+        return BodyEstimate(
+            body.name,
+            False,
+            f"residual {rms_best:.2f} px > {s.max_body_rms_px:.2f} px "
+            "(blur, noise or a wrong tag size?)",
+            visible_ids=visible,
+            tag_ids=used_best,
+            outlier_ids=outliers,
+            rms_px=rms_best,
+        )
     angles = prob.view_angles(T_best, used_best)
     # A fit worse than the assumed corner noise says the noise is larger: scale up.
     excess = max(1.0, rms_best / s.corner_noise_px)
     sigmas = {i: excess * prob.corner_sigma(i, angles[i], s) for i in used_best}
     pos_std, rot_std = prob.pose_std(T_best, used_best, sigmas)
     if pos_std > s.max_position_std_m or rot_std > s.max_rotation_std_rad:
-        return BodyEstimate(body.name, False,
-                            f"too uncertain: predicted std {pos_std * 1e3:.1f} mm / {math.degrees(rot_std):.2f} deg "
-                            f"(limits {s.max_position_std_m * 1e3:.1f} mm / "
-                            f"{math.degrees(s.max_rotation_std_rad):.2f} deg;"
-                            f" tags {list(used_best)} too small or too far)",
-                            visible_ids=visible, tag_ids=used_best, outlier_ids=outliers, rms_px=rms_best,
-                            position_std_m=pos_std, rotation_std_rad=rot_std)
-    return BodyEstimate(body.name, True, "", body2camera=_readonly(T_best), tag_ids=used_best,
-                        outlier_ids=outliers, visible_ids=visible, rms_px=rms_best, ambiguous=ambiguous,
-                        position_std_m=pos_std, rotation_std_rad=rot_std)
+        return BodyEstimate(
+            body.name,
+            False,
+            f"too uncertain: predicted std {pos_std * 1e3:.1f} mm / {math.degrees(rot_std):.2f} deg "
+            f"(limits {s.max_position_std_m * 1e3:.1f} mm / "
+            f"{math.degrees(s.max_rotation_std_rad):.2f} deg;"
+            f" tags {list(used_best)} too small or too far)",
+            visible_ids=visible,
+            tag_ids=used_best,
+            outlier_ids=outliers,
+            rms_px=rms_best,
+            position_std_m=pos_std,
+            rotation_std_rad=rot_std,
+        )
+    return BodyEstimate(
+        body.name,
+        True,
+        "",
+        body2camera=_readonly(T_best),
+        tag_ids=used_best,
+        outlier_ids=outliers,
+        visible_ids=visible,
+        rms_px=rms_best,
+        ambiguous=ambiguous,
+        position_std_m=pos_std,
+        rotation_std_rad=rot_std,
+    )
 
 
 # ---------------------------------------------------------------------------- tracker
+
 
 @dataclass(frozen=True)
 class BodyResult:
@@ -839,8 +963,15 @@ def _default_filter() -> PoseFilter:
 
 def _default_reference_filter() -> PoseFilter:
     # A static camera: heavy averaging; a bumped camera is re-acquired after 10 agreeing frames.
-    return PoseFilter(min_cutoff_hz=0.3, beta_pos=0.0, beta_rot=0.0, max_jump_m=0.02,
-                      max_jump_rad=math.radians(3.0), confirm_after=10, reset_after_s=1e9)
+    return PoseFilter(
+        min_cutoff_hz=0.3,
+        beta_pos=0.0,
+        beta_rot=0.0,
+        max_jump_m=0.02,
+        max_jump_rad=math.radians(3.0),
+        confirm_after=10,
+        reset_after_s=1e9,
+    )
 
 
 class TagTracker:
@@ -868,26 +999,44 @@ class TagTracker:
         A body's last pose serves as prior for ambiguous fits for this long [s].
     """
 
-    def __init__(self, config: TagConfig, *, base_source: str = "auto", camera2base: npt.ArrayLike | None = None,
-                 static_camera: bool = True, detector: TagDetector | None = None,
-                 fusion: FusionSettings | None = None,
-                 filter_factory: Callable[[], PoseFilter | None] | None = None,
-                 reference_filter_factory: Callable[[], PoseFilter | None] | None = None,
-                 prior_timeout_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        config: TagConfig,
+        *,
+        base_source: str = "auto",
+        camera2base: npt.ArrayLike | None = None,
+        static_camera: bool = True,
+        detector: TagDetector | None = None,
+        fusion: FusionSettings | None = None,
+        filter_factory: Callable[[], PoseFilter | None] | None = None,
+        reference_filter_factory: Callable[[], PoseFilter | None] | None = None,
+        prior_timeout_s: float = 1.0,
+    ) -> None:
         if not isinstance(config, TagConfig):
             raise InvalidInputError(f"config: expected a TagConfig, got {type(config).__name__}")
         if base_source not in BASE_SOURCES:
-            raise InvalidInputError(f"base_source: expected one of {BASE_SOURCES}, got {base_source!r}")
+            raise InvalidInputError(
+                f"base_source: expected one of {BASE_SOURCES}, got {base_source!r}"
+            )
         self.config = config
         extr = config.camera2base if camera2base is None else np.asarray(camera2base, dtype=float)
         if base_source == "auto":
-            base_source = ("reference" if config.base_reference is not None
-                           else "extrinsic" if extr is not None else "camera")
+            base_source = (
+                "reference"
+                if config.base_reference is not None
+                else "extrinsic"
+                if extr is not None
+                else "camera"
+            )
         if base_source == "reference" and config.base_reference is None:
-            raise InvalidInputError("base_source 'reference' needs a base_reference in the tag config")
+            raise InvalidInputError(
+                "base_source 'reference' needs a base_reference in the tag config"
+            )
         if base_source == "extrinsic":
             if extr is None:
-                raise InvalidInputError("base_source 'extrinsic' needs camera2base (argument or tag config)")
+                raise InvalidInputError(
+                    "base_source 'extrinsic' needs camera2base (argument or tag config)"
+                )
             extr = transform_from_pose(pose_from_transform(extr))
         self.base_source = base_source
         self.camera2base_fixed = None if extr is None else _readonly(extr)
@@ -900,7 +1049,9 @@ class TagTracker:
         ref_name = config.base_reference.body if config.base_reference is not None else None
         self.reference_body = config.body(ref_name) if ref_name is not None else None
         self.tracked_bodies = tuple(b for b in config.bodies if b.name != ref_name)
-        self._filters: dict[str, PoseFilter | None] = {b.name: self._filter_factory() for b in self.tracked_bodies}
+        self._filters: dict[str, PoseFilter | None] = {
+            b.name: self._filter_factory() for b in self.tracked_bodies
+        }
         self._ref_filter = self._ref_filter_factory() if self.static_camera else None
         self._priors: dict[str, tuple[float, NDArray[np.float64]]] = {}
         self._camera2base_held: tuple[float, NDArray[np.float64]] | None = None
@@ -924,7 +1075,9 @@ class TagTracker:
             return None
         return p[1]
 
-    def _camera2base(self, ref: BodyEstimate | None, stamp: float) -> tuple[NDArray[np.float64] | None, str]:
+    def _camera2base(
+        self, ref: BodyEstimate | None, stamp: float
+    ) -> tuple[NDArray[np.float64] | None, str]:
         if self.base_source == "camera":
             return np.eye(4), "camera"
         if self.base_source == "extrinsic":
@@ -967,21 +1120,32 @@ class TagTracker:
         unknown = tuple(d.id for d in dets if d.id not in self._known_ids)
         ref = None
         if self.reference_body is not None:
-            ref = estimate_body(self.reference_body, by_id, camera, self.fusion,
-                                prior_body2camera=self._prior(self.reference_body.name, stamp))
+            ref = estimate_body(
+                self.reference_body,
+                by_id,
+                camera,
+                self.fusion,
+                prior_body2camera=self._prior(self.reference_body.name, stamp),
+            )
             if ref.ok and ref.body2camera is not None:
                 self._priors[self.reference_body.name] = (stamp, ref.body2camera)
         camera2base, base_state = self._camera2base(ref, stamp)
         results: dict[str, BodyResult] = {}
         for body in self.tracked_bodies:
-            est = estimate_body(body, by_id, camera, self.fusion, prior_body2camera=self._prior(body.name, stamp))
+            est = estimate_body(
+                body, by_id, camera, self.fusion, prior_body2camera=self._prior(body.name, stamp)
+            )
             if not est.ok or est.body2camera is None:
                 state = "not_visible" if est.reason == "not visible" else "rejected"
-                results[body.name] = BodyResult(body.name, body.role, state, est.reason, estimate=est)
+                results[body.name] = BodyResult(
+                    body.name, body.role, state, est.reason, estimate=est
+                )
                 continue
             self._priors[body.name] = (stamp, est.body2camera)
             if camera2base is None:
-                results[body.name] = BodyResult(body.name, body.role, "no_base", base_state, estimate=est)
+                results[body.name] = BodyResult(
+                    body.name, body.role, "no_base", base_state, estimate=est
+                )
                 continue
             raw = pose_from_transform(camera2base @ est.body2camera)
             filt = self._filters.get(body.name)
@@ -990,11 +1154,24 @@ class TagTracker:
                 continue
             d = filt.update(raw, stamp)
             if d.accepted and d.pose is not None:
-                results[body.name] = BodyResult(body.name, body.role, "tracked", d.reason, d.pose, raw, est)
+                results[body.name] = BodyResult(
+                    body.name, body.role, "tracked", d.reason, d.pose, raw, est
+                )
             else:
-                results[body.name] = BodyResult(body.name, body.role, "gated", d.reason, None, raw, est)
+                results[body.name] = BodyResult(
+                    body.name, body.role, "gated", d.reason, None, raw, est
+                )
         t2 = time.perf_counter()
-        return FrameResult(stamp=float(stamp), frame_id=self.frame_id, detections=dets, unknown_ids=unknown,
-                           dropped=dict(self.detector.last_dropped), bodies=results,
-                           camera2base=None if camera2base is None else _readonly(camera2base),
-                           base_state=base_state, reference=ref, detect_s=t1 - t0, fuse_s=t2 - t1)
+        return FrameResult(
+            stamp=float(stamp),
+            frame_id=self.frame_id,
+            detections=dets,
+            unknown_ids=unknown,
+            dropped=dict(self.detector.last_dropped),
+            bodies=results,
+            camera2base=None if camera2base is None else _readonly(camera2base),
+            base_state=base_state,
+            reference=ref,
+            detect_s=t1 - t0,
+            fuse_s=t2 - t1,
+        )

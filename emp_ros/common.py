@@ -35,7 +35,9 @@ def _keep_last_qos(depth: int, reliable: bool, transient_local: bool):
         depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         history=HistoryPolicy.KEEP_LAST,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient_local else DurabilityPolicy.VOLATILE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL
+        if transient_local
+        else DurabilityPolicy.VOLATILE,
     )
 
 
@@ -54,8 +56,11 @@ def latched_qos(depth: int = 1):
     return _keep_last_qos(depth, reliable=True, transient_local=True)
 
 
-def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = None,
-             multithreaded: bool = False) -> int:
+def run_node(
+    node_factory: Callable[[], object],
+    argv: Sequence[str] | None = None,
+    multithreaded: bool = False,
+) -> int:
     """Initialise rclpy with ``argv`` (standard ``--ros-args``), spin the node, shut down cleanly.
 
     Returns a process exit code: 0 on Ctrl-C / SIGINT / SIGTERM / external shutdown, 1 on an
@@ -70,7 +75,11 @@ def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = No
     """
     configure_single_host_transport()
     import rclpy
-    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+    from rclpy.executors import (
+        ExternalShutdownException,
+        MultiThreadedExecutor,
+        SingleThreadedExecutor,
+    )
 
     args = list(sys.argv if argv is None else argv)
     signals_received: list[int] = []
@@ -90,8 +99,10 @@ def run_node(node_factory: Callable[[], object], argv: Sequence[str] | None = No
         pass
     except Exception as exc:  # noqa: BLE001 - report and exit non-zero
         if signals_received or not rclpy.ok():
-            print(f"[info] shutdown interrupted a callback: {type(exc).__name__}: {exc}",
-                  file=sys.stderr)
+            print(
+                f"[info] shutdown interrupted a callback: {type(exc).__name__}: {exc}",
+                file=sys.stderr,
+            )
         elif node is not None:
             node.get_logger().fatal(f"{type(exc).__name__}: {exc}")
             code = 1

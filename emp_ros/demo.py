@@ -52,11 +52,20 @@ def _load_demonstration(path: str | None):
         raw = load_franka_h5(ds / "se3_demos" / "book_placing.h5")
         # the recorded joint angles of the first sample: the sim starts where the human did
         return preprocess(raw), "book_placing.h5 demo_001 (real)", np.asarray(raw.meta["q"][0])
-    return preprocess(generate_demo(kind="book_placing", seed=0)), "built-in generated book-placing demo", None
+    return (
+        preprocess(generate_demo(kind="book_placing", seed=0)),
+        "built-in generated book-placing demo",
+        None,
+    )
 
 
-def _random_starts(start_pose: np.ndarray, n: int, rng: np.random.Generator,
-                   radius: float = 0.1, angle_deg: float = 30.0) -> list[np.ndarray]:
+def _random_starts(
+    start_pose: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    radius: float = 0.1,
+    angle_deg: float = 30.0,
+) -> list[np.ndarray]:
     from emp_core.rotations import quat_multiply, quaternion_from_rotvec
 
     out = []
@@ -72,17 +81,27 @@ def _random_starts(start_pose: np.ndarray, n: int, rng: np.random.Generator,
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="emp-demo", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--demo", help="demonstration file (.h5/.npy/.npz); default: shared data or built-in")
+    parser.add_argument(
+        "--demo", help="demonstration file (.h5/.npy/.npz); default: shared data or built-in"
+    )
     parser.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
-    parser.add_argument("--n-components", type=int, default=None, help="number of Gaussians (default: auto)")
+    parser.add_argument(
+        "--n-components", type=int, default=None, help="number of Gaussians (default: auto)"
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-closed-loop", action="store_true", help="learn and plot only (no ROS nodes)")
+    parser.add_argument(
+        "--no-closed-loop", action="store_true", help="learn and plot only (no ROS nodes)"
+    )
     args = parser.parse_args(argv)
 
     import matplotlib
 
     matplotlib.use("Agg")
-    from emp_core.plotting import plot_demo_and_rollouts, plot_lyapunov_levels, plot_orientation_errors
+    from emp_core.plotting import (
+        plot_demo_and_rollouts,
+        plot_lyapunov_levels,
+        plot_orientation_errors,
+    )
     from emp_core.taskfile import save_task_file
 
     from .learn import learn_task
@@ -96,7 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     policy = segment.policy
     t_fit = time.perf_counter() - t0
     report = policy.certify()
-    print(f"[demo] learned K={policy.n_components} Gaussians in {t_fit * 1e3:.0f} ms; {report.summary()}")
+    print(
+        f"[demo] learned K={policy.n_components} Gaussians in {t_fit * 1e3:.0f} ms; {report.summary()}"
+    )
     policy_path = policy.save(out / "policy.npz")
     task_path = save_task_file(out / "task.npz", segment, name=demo.name)
 
@@ -105,18 +126,26 @@ def main(argv: list[str] | None = None) -> int:
     starts = [np.asarray(demo.poses[0])] + _random_starts(np.asarray(demo.poses[0]), 8, rng)
     rollouts = [policy.rollout(s, dt=dt, max_steps=4000) for s in starts]
     nominal = rollouts[0]
-    dist = np.min(np.linalg.norm(nominal.poses[:, None, :3] - np.asarray(demo.positions)[None], axis=2), axis=1)
-    print(f"[demo] rollout from the demo start: {nominal.status}, final error "
-          f"{nominal.position_error * 1e3:.2f} mm / {np.rad2deg(nominal.orientation_error):.2f} deg; "
-          f"distance to demo path mean {dist.mean() * 1e3:.1f} mm, max {dist.max() * 1e3:.1f} mm")
+    dist = np.min(
+        np.linalg.norm(nominal.poses[:, None, :3] - np.asarray(demo.positions)[None], axis=2),
+        axis=1,
+    )
+    print(
+        f"[demo] rollout from the demo start: {nominal.status}, final error "
+        f"{nominal.position_error * 1e3:.2f} mm / {np.rad2deg(nominal.orientation_error):.2f} deg; "
+        f"distance to demo path mean {dist.mean() * 1e3:.1f} mm, max {dist.max() * 1e3:.1f} mm"
+    )
     n_conv = sum(r.converged for r in rollouts)
     print(f"[demo] {n_conv}/{len(rollouts)} rollouts converged")
 
     figs = {
-        "policy_3d.png": plot_demo_and_rollouts(demo, policy, [r.poses for r in rollouts],
-                                                title=f"{source}: K={policy.n_components}"),
+        "policy_3d.png": plot_demo_and_rollouts(
+            demo, policy, [r.poses for r in rollouts], title=f"{source}: K={policy.n_components}"
+        ),
         "lyapunov_levels.png": plot_lyapunov_levels(demo, policy),
-        "orientation_errors.png": plot_orientation_errors(demo, policy, [r.poses for r in rollouts], dt),
+        "orientation_errors.png": plot_orientation_errors(
+            demo, policy, [r.poses for r in rollouts], dt
+        ),
     }
     for name, fig in figs.items():
         fig.savefig(out / name, dpi=110, bbox_inches="tight")
@@ -125,10 +154,13 @@ def main(argv: list[str] | None = None) -> int:
         "n_components": policy.n_components,
         "fit_time_s": t_fit,
         "certificate": {"ok": report.ok, "summary": report.summary()},
-        "nominal_rollout": {"status": nominal.status, "position_error_m": nominal.position_error,
-                            "orientation_error_rad": nominal.orientation_error,
-                            "mean_distance_to_demo_m": float(dist.mean()),
-                            "max_distance_to_demo_m": float(dist.max())},
+        "nominal_rollout": {
+            "status": nominal.status,
+            "position_error_m": nominal.position_error,
+            "orientation_error_rad": nominal.orientation_error,
+            "mean_distance_to_demo_m": float(dist.mean()),
+            "max_distance_to_demo_m": float(dist.max()),
+        },
         "rollouts_converged": f"{n_conv}/{len(rollouts)}",
         "policy_file": str(policy_path),
         "figures": sorted(figs),
@@ -147,9 +179,13 @@ def _closed_loop(segment, task_path: Path, q_init, out: Path, summary: dict, fig
 
     nominal = np.array(segment.task.nominal_object_poses["target"])
     keypose = np.asarray(segment.task.end.keypose)
-    print("[demo] closed loop: sim + controller + policy (lockstep, paced at 1x); the target moves mid-run ...")
+    print(
+        "[demo] closed loop: sim + controller + policy (lockstep, paced at 1x); the target moves mid-run ..."
+    )
     t0 = time.perf_counter()
-    res = run_closed_loop(task_path, nominal, keypose, q_init=q_init, log_path=out / "closed_loop.log")
+    res = run_closed_loop(
+        task_path, nominal, keypose, q_init=q_init, log_path=out / "closed_loop.log"
+    )
     wall = time.perf_counter() - t0
     for name in plot_closed_loop(res, np.asarray(segment.demo.positions), out):
         figs[name] = None
@@ -157,27 +193,42 @@ def _closed_loop(segment, task_path: Path, q_init, out: Path, summary: dict, fig
     last = res.status[-1] if res.status else {}
     summary["closed_loop"] = {
         "wall_time_s": wall,
-        "reached": [{"t_s": t, "position_error_m": e, "orientation_error_rad": a} for t, e, a in res.reached],
+        "reached": [
+            {"t_s": t, "position_error_m": e, "orientation_error_rad": a} for t, e, a in res.reached
+        ],
         "goals": len(res.goals),
         "adaptations": int(last.get("adaptations", 0)),
         "adaptation_failures": int(last.get("adaptation_failures", 0)),
         "max_adaptation_rate_hz": max(rates) if rates else 0.0,
-        "last_adaptation_latency_ms": float(last.get("adaptation_latency_ms", "nan")) if last else None,
+        "last_adaptation_latency_ms": float(last.get("adaptation_latency_ms", "nan"))
+        if last
+        else None,
         "launcher_exit_code": res.exit_code,
     }
     for i, (t, e, a) in enumerate(res.reached):
-        print(f"[demo] keypose {i + 1} reached at t={t:.1f} s: {e * 1e3:.2f} mm / {np.rad2deg(a):.2f} deg")
+        print(
+            f"[demo] keypose {i + 1} reached at t={t:.1f} s: {e * 1e3:.2f} mm / {np.rad2deg(a):.2f} deg"
+        )
     if res.settled is not None:
-        summary["closed_loop"]["settled_error"] = {"position_m": res.settled[0], "orientation_rad": res.settled[1]}
-        print(f"[demo] settled at the moved keypose: {res.settled[0] * 1e3:.2f} mm / "
-              f"{np.rad2deg(res.settled[1]):.2f} deg")
-    print(f"[demo] adaptations: {summary['closed_loop']['adaptations']} "
-          f"(failures {summary['closed_loop']['adaptation_failures']}), peak rate "
-          f"{summary['closed_loop']['max_adaptation_rate_hz']:.1f}/s on a 30 Hz pose stream")
+        summary["closed_loop"]["settled_error"] = {
+            "position_m": res.settled[0],
+            "orientation_rad": res.settled[1],
+        }
+        print(
+            f"[demo] settled at the moved keypose: {res.settled[0] * 1e3:.2f} mm / "
+            f"{np.rad2deg(res.settled[1]):.2f} deg"
+        )
+    print(
+        f"[demo] adaptations: {summary['closed_loop']['adaptations']} "
+        f"(failures {summary['closed_loop']['adaptation_failures']}), peak rate "
+        f"{summary['closed_loop']['max_adaptation_rate_hz']:.1f}/s on a 30 Hz pose stream"
+    )
     ok = len(res.reached) == 2 and res.exit_code == 0
     if not ok:
-        print(f"[demo] closed loop did not complete (reached {len(res.reached)}/2 keyposes, launcher exit "
-              f"{res.exit_code}); see {out / 'closed_loop.log'}")
+        print(
+            f"[demo] closed loop did not complete (reached {len(res.reached)}/2 keyposes, launcher exit "
+            f"{res.exit_code}); see {out / 'closed_loop.log'}"
+        )
     return ok
 
 

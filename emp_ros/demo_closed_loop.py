@@ -33,16 +33,25 @@ class ClosedLoopResult:
     status_t: list[float] = field(default_factory=list)
     status: list[dict[str, str]] = field(default_factory=list)
     goals: list[tuple[float, np.ndarray]] = field(default_factory=list)
-    reached: list[tuple[float, float, float]] = field(default_factory=list)  # t, pos err [m], ang err [rad]
-    settled: tuple[float, float] | None = None  # pos err [m], ang err [rad] 1.5 s after reaching keypose 2
+    reached: list[tuple[float, float, float]] = field(
+        default_factory=list
+    )  # t, pos err [m], ang err [rad]
+    settled: tuple[float, float] | None = (
+        None  # pos err [m], ang err [rad] 1.5 s after reaching keypose 2
+    )
     exit_code: int | None = None
 
 
 def _graph(task_file: Path, q_init: np.ndarray | None, domain_id: int):
     from .launch import parse_graph
 
-    sim_params = {"scene": "empty", "mode": "lockstep", "step_hz": 1000.0, "lockstep_max_rtf": 1.0,
-                  "camera_enabled": False}
+    sim_params = {
+        "scene": "empty",
+        "mode": "lockstep",
+        "step_hz": 1000.0,
+        "lockstep_max_rtf": 1.0,
+        "camera_enabled": False,
+    }
     if q_init is not None:
         sim_params["q_init"] = [float(v) for v in q_init]
     data = {
@@ -52,20 +61,40 @@ def _graph(task_file: Path, q_init: np.ndarray | None, domain_id: int):
         "stop_timeout": 5.0,
         "nodes": [
             {"name": "sim", "module": "sim.sim_node", "parameters": [sim_params]},
-            {"name": "controller", "module": "emp_ros.controller_node",
-             "parameters": [{"use_sim_time": True, "publish_divider": 5}]},
-            {"name": "policy", "module": "emp_ros.policy_node",
-             "parameters": [{"task_file": str(task_file), "use_sim_time": True,
-                             "object_topic_prefix": "/objects", "assume_nominal_objects": False}]},
+            {
+                "name": "controller",
+                "module": "emp_ros.controller_node",
+                "parameters": [{"use_sim_time": True, "publish_divider": 5}],
+            },
+            {
+                "name": "policy",
+                "module": "emp_ros.policy_node",
+                "parameters": [
+                    {
+                        "task_file": str(task_file),
+                        "use_sim_time": True,
+                        "object_topic_prefix": "/objects",
+                        "assume_nominal_objects": False,
+                    }
+                ],
+            },
         ],
     }
     return parse_graph(data, Path.cwd(), "<demo graph>")
 
 
-def run_closed_loop(task_file: Path, nominal_object: np.ndarray, keypose: np.ndarray, *,
-                    q_init: np.ndarray | None = None, log_path: Path | None = None,
-                    reach_timeout_s: float = 90.0, pos_tol: float = 5e-3,
-                    ang_tol: float = np.deg2rad(3.0), domain_id: int | None = None) -> ClosedLoopResult:
+def run_closed_loop(
+    task_file: Path,
+    nominal_object: np.ndarray,
+    keypose: np.ndarray,
+    *,
+    q_init: np.ndarray | None = None,
+    log_path: Path | None = None,
+    reach_timeout_s: float = 90.0,
+    pos_tol: float = 5e-3,
+    ang_tol: float = np.deg2rad(3.0),
+    domain_id: int | None = None,
+) -> ClosedLoopResult:
     """Run the graph and the two-phase scenario; returns what was recorded."""
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
     import rclpy
@@ -146,7 +175,9 @@ def run_closed_loop(task_file: Path, nominal_object: np.ndarray, keypose: np.nda
     streamer = threading.Thread(target=stream, daemon=True)
     try:
         deadline = time.monotonic() + 60.0
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline and runner.is_alive():
+        while (
+            pub.get_subscription_count() == 0 and time.monotonic() < deadline and runner.is_alive()
+        ):
             time.sleep(0.05)
         streamer.start()
         goal1 = compose_poses(nominal_object, keypose)
@@ -161,7 +192,9 @@ def run_closed_loop(task_file: Path, nominal_object: np.ndarray, keypose: np.nda
                 s = i / steps
                 moved = np.array(nominal_object, dtype=float)
                 moved[:3] = nominal_object[:3] + s * shift
-                moved[3:] = quat_multiply(quaternion_from_rotvec([0.0, 0.0, s * yaw]), nominal_object[3:])
+                moved[3:] = quat_multiply(
+                    quaternion_from_rotvec([0.0, 0.0, s * yaw]), nominal_object[3:]
+                )
                 current["pose"] = moved
                 time.sleep(1.0 / POSE_RATE_HZ)
             goal2 = compose_poses(moved, keypose)
@@ -170,8 +203,10 @@ def run_closed_loop(task_file: Path, nominal_object: np.ndarray, keypose: np.nda
                 time.sleep(1.5)  # let it settle, then measure
                 with lock:
                     last = res.ee_poses[-1]
-                res.settled = (float(np.linalg.norm(last[:3] - goal2[:3])),
-                               float(quaternion_distance(last[3:], goal2[3:])))
+                res.settled = (
+                    float(np.linalg.norm(last[:3] - goal2[:3])),
+                    float(quaternion_distance(last[3:], goal2[3:])),
+                )
     finally:
         stop.set()
         if streamer.is_alive():
@@ -200,8 +235,12 @@ def plot_closed_loop(res: ClosedLoopResult, demo_positions: np.ndarray, out: Pat
     if len(ee):
         ax.plot(*ee[:, :3].T, color="tab:blue", lw=1.5, label="executed (sim ground truth)")
     for i, (_, g) in enumerate(res.goals):
-        ax.scatter(*g[:3], color="tab:red" if i else "tab:green", s=40,
-                   label="moved keypose" if i else "demonstrated keypose")
+        ax.scatter(
+            *g[:3],
+            color="tab:red" if i else "tab:green",
+            s=40,
+            label="moved keypose" if i else "demonstrated keypose",
+        )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
@@ -213,7 +252,7 @@ def plot_closed_loop(res: ClosedLoopResult, demo_positions: np.ndarray, out: Pat
     fig = Figure(figsize=(8, 8))
     a1, a2, a3 = fig.subplots(3, 1, sharex=True)
     if len(obj):
-        for k, c in zip(range(3), "xyz"):
+        for k, c in zip(range(3), "xyz", strict=True):
             a1.plot(res.object_t, obj[:, k], label=f"target {c}")
         a1.set_ylabel("object position [m]")
         a1.legend(fontsize=7, ncol=3)

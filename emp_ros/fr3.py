@@ -54,7 +54,9 @@ def robot_data_share_dir() -> Path:
         cand = entry / "cmeel.prefix" / "share"
         if (cand / "example-robot-data").is_dir():
             return cand
-    raise FileNotFoundError("example-robot-data share directory not found (pip install example-robot-data)")
+    raise FileNotFoundError(
+        "example-robot-data share directory not found (pip install example-robot-data)"
+    )
 
 
 def default_urdf_path() -> Path:
@@ -62,4 +64,11 @@ def default_urdf_path() -> Path:
     env = os.environ.get("EMP_URDF")
     if env:
         return Path(env)
-    return robot_data_share_dir() / "example-robot-data" / "robots" / "panda_description" / "urdf" / "panda.urdf"
+    return (
+        robot_data_share_dir()
+        / "example-robot-data"
+        / "robots"
+        / "panda_description"
+        / "urdf"
+        / "panda.urdf"
+    )

@@ -25,8 +25,16 @@ import numpy as np
 __all__ = ["learn_task", "main"]
 
 
-def learn_task(demo, *, end_object: str = "target", end_object_pose=None, start_object: str | None = None,
-               start_object_pose=None, n_components: int | None = None, seed: int = 0):
+def learn_task(
+    demo,
+    *,
+    end_object: str = "target",
+    end_object_pose=None,
+    start_object: str | None = None,
+    start_object_pose=None,
+    n_components: int | None = None,
+    seed: int = 0,
+):
     """Learn a single-segment :class:`~emp_core.taskfile.TaskSegment` from a preprocessed demo.
 
     ``n_components=None`` picks K by reproduction
@@ -43,17 +51,26 @@ def learn_task(demo, *, end_object: str = "target", end_object_pose=None, start_
         policy, _ = fit_reproducing(demo, seed=seed)
     else:
         policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
-    labels = fit_damm(np.asarray(demo.positions), demo.velocities(), n_components=policy.n_components,
-                      seed=seed).labels
+    labels = fit_damm(
+        np.asarray(demo.positions), demo.velocities(), n_components=policy.n_components, seed=seed
+    ).labels
     if end_object_pose is None:
         end_object_pose = np.concatenate([np.asarray(demo.positions[-1]), [0.0, 0.0, 0.0, 1.0]])
     poses = {end_object: np.asarray(end_object_pose, dtype=float)}
     if start_object is not None:
         if start_object_pose is None:
-            start_object_pose = np.concatenate([np.asarray(demo.positions[0]), [0.0, 0.0, 0.0, 1.0]])
+            start_object_pose = np.concatenate(
+                [np.asarray(demo.positions[0]), [0.0, 0.0, 0.0, 1.0]]
+            )
         poses[start_object] = np.asarray(start_object_pose, dtype=float)
-    task = task_from_demo(demo, poses, end_object=end_object, start_object=start_object,
-                          end_pose=policy.attractor_pose, name=demo.name)
+    task = task_from_demo(
+        demo,
+        poses,
+        end_object=end_object,
+        start_object=start_object,
+        end_pose=policy.attractor_pose,
+        name=demo.name,
+    )
     return TaskSegment(policy=policy, demo=demo, task=task, labels=labels, name=demo.name)
 
 
@@ -83,9 +100,14 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         demo = load_any_demo(args.demo)
-        seg = learn_task(demo, end_object=args.end_object, end_object_pose=args.end_object_pose,
-                         start_object=args.start_object, start_object_pose=args.start_object_pose,
-                         n_components=args.n_components)
+        seg = learn_task(
+            demo,
+            end_object=args.end_object,
+            end_object_pose=args.end_object_pose,
+            start_object=args.start_object,
+            start_object_pose=args.start_object_pose,
+            n_components=args.n_components,
+        )
         out = save_task_file(Path(args.output), seg, name=demo.name)
     except (EmpError, OSError, ValueError) as exc:
         print(f"emp-learn: error: {exc}", file=sys.stderr)

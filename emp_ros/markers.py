@@ -49,16 +49,23 @@ def policy_markers(policy, ee_pose, frame_id: str, stamp, namespace: str = "emp"
         m.id = i
         m.type = Marker.ARROW
         m.action = Marker.ADD
-        m.points = [Point(x=float(att[0]), y=float(att[1]), z=float(att[2])),
-                    Point(**dict(zip("xyz", (float(v) for v in att[:3] + 0.06 * R[:, i]))))]
+        m.points = [
+            Point(x=float(att[0]), y=float(att[1]), z=float(att[2])),
+            Point(**dict(zip("xyz", (float(v) for v in att[:3] + 0.06 * R[:, i]), strict=True))),
+        ]
         m.scale.x, m.scale.y, m.scale.z = 0.006, 0.012, 0.015
         m.color.r, m.color.g, m.color.b = rgb
         m.color.a = 1.0
         m.pose.orientation.w = 1.0
         arr.markers.append(m)
     if ee_pose is not None:
-        roll = policy.rollout(ee_pose, dt=PATH_DT, max_steps=PATH_STEPS, position_tol=2e-3,
-                              orientation_tol=np.deg2rad(2.0))
+        roll = policy.rollout(
+            ee_pose,
+            dt=PATH_DT,
+            max_steps=PATH_STEPS,
+            position_tol=2e-3,
+            orientation_tol=np.deg2rad(2.0),
+        )
         m = Marker()
         m.header.frame_id = frame_id
         m.header.stamp = stamp

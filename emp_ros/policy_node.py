@@ -121,7 +121,9 @@ def parse_obstacles(text: str, default_margin: float):
     if isinstance(spec, dict):
         spec = [{"name": k, **v} for k, v in spec.items()]
     if not isinstance(spec, list):
-        raise ValueError("parameter obstacles: expected a list of obstacles (or a mapping name -> spec)")
+        raise ValueError(
+            "parameter obstacles: expected a list of obstacles (or a mapping name -> spec)"
+        )
     out = []
     for i, e in enumerate(spec):
         if not isinstance(e, dict):
@@ -134,7 +136,9 @@ def parse_obstacles(text: str, default_margin: float):
             if "radius" in e:
                 template = SphereObstacle(center, float(e["radius"]), margin)
             elif "axes" in e:
-                template = EllipsoidObstacle(center, e["axes"], e.get("orientation", [0.0, 0.0, 0.0, 1.0]), margin)
+                template = EllipsoidObstacle(
+                    center, e["axes"], e.get("orientation", [0.0, 0.0, 0.0, 1.0]), margin
+                )
             else:
                 raise ValueError("needs a radius (sphere) or axes (ellipsoid)")
         except (ValueError, TypeError) as exc:
@@ -176,25 +180,35 @@ def make_policy_node_class():
             g = lambda n: self.get_parameter(n).value  # noqa: E731
             task_file = str(g("task_file"))
             if not task_file:
-                raise ValueError("parameter task_file is required (a task file written by emp-extract / emp_core)")
+                raise ValueError(
+                    "parameter task_file is required (a task file written by emp-extract / emp_core)"
+                )
             self.bundle = load_task_file(task_file)
             method = self.method = str(g("method"))
             self.sequencer = None
             if self.bundle.n_segments > 1:
                 segs = self.bundle.segments
                 if g("adaptation_process"):
-                    inner = ProcessAdapter(functools.partial(segment_adapters_from_task_file, task_file, method),
-                                           niceness=int(g("adaptation_niceness")))
+                    inner = ProcessAdapter(
+                        functools.partial(segment_adapters_from_task_file, task_file, method),
+                        niceness=int(g("adaptation_niceness")),
+                    )
                 else:
                     inner = SegmentAdapters([s.make_adapter(method) for s in segs], segs)
-                self.sequencer = TaskSequencer(inner, segs, position_tol=float(g("activation_position_tol")),
-                                               orientation_tol=float(g("activation_orientation_tol")),
-                                               dwell_s=float(g("gripper_dwell_s")))
+                self.sequencer = TaskSequencer(
+                    inner,
+                    segs,
+                    position_tol=float(g("activation_position_tol")),
+                    orientation_tol=float(g("activation_orientation_tol")),
+                    dwell_s=float(g("gripper_dwell_s")),
+                )
                 self.adapter = self.sequencer
                 initial = self.sequencer.current_policy
             elif g("adaptation_process"):
-                self.adapter = ProcessAdapter(functools.partial(adapter_from_task_file, task_file, method),
-                                              niceness=int(g("adaptation_niceness")))
+                self.adapter = ProcessAdapter(
+                    functools.partial(adapter_from_task_file, task_file, method),
+                    niceness=int(g("adaptation_niceness")),
+                )
                 initial = self.bundle.segments[0].policy
             else:
                 self.adapter = self.bundle.make_adapter(method)
@@ -205,46 +219,86 @@ def make_policy_node_class():
             if not self.obstacle_rho > 0:
                 raise ValueError("parameter obstacle_rho must be > 0")
             self.obstacle_state: dict[str, list] = {}
-            for name, template, tracked in parse_obstacles(str(g("obstacles")), self.obstacle_margin):
-                self.obstacle_state[name] = [None if tracked else template, tracked, None, np.zeros(3), template]
+            for name, template, tracked in parse_obstacles(
+                str(g("obstacles")), self.obstacle_margin
+            ):
+                self.obstacle_state[name] = [
+                    None if tracked else template,
+                    tracked,
+                    None,
+                    np.zeros(3),
+                    template,
+                ]
             self.obstacles: tuple = ()
             self._rebuild_obstacles()
             self.object_names = list(self.bundle.object_names)
             self.server = AdaptiveServer(self.adapter, initial)
             self._initial_policy = initial
-            self._await_first_adaptation = bool(self.bundle.needs_robot_start or not g("assume_nominal_objects"))
-            self.gates = {n: PoseGate(max_age=g("pose_max_age_s"), max_jump_m=g("max_pose_jump_m"),
-                                      max_jump_rad=g("max_pose_jump_rad"),
-                                      confirm_after=int(g("jump_confirm_count"))) for n in self.object_names}
+            self._await_first_adaptation = bool(
+                self.bundle.needs_robot_start or not g("assume_nominal_objects")
+            )
+            self.gates = {
+                n: PoseGate(
+                    max_age=g("pose_max_age_s"),
+                    max_jump_m=g("max_pose_jump_m"),
+                    max_jump_rad=g("max_pose_jump_rad"),
+                    confirm_after=int(g("jump_confirm_count")),
+                )
+                for n in self.object_names
+            }
             self.object_poses: dict[str, np.ndarray] = {}
             if g("assume_nominal_objects"):
-                self.object_poses = {n: np.array(p) for n, p in self.bundle.nominal_object_poses.items()}
+                self.object_poses = {
+                    n: np.array(p) for n, p in self.bundle.nominal_object_poses.items()
+                }
             self.last_submitted: dict[str, np.ndarray] | None = None
             self.ee_pose: np.ndarray | None = None
             self.ee_time = -np.inf
             self.robot_start_pose: np.ndarray | None = None
-            self.counts = {"twists": 0, "zero_twist_no_pose": 0, "non_finite": 0, "saturated": 0,
-                           "poses_accepted": 0, "poses_rejected": 0, "zero_twist_waiting": 0, "gripper_commands": 0,
-                           "obstacle_poses": 0}
+            self.counts = {
+                "twists": 0,
+                "zero_twist_no_pose": 0,
+                "non_finite": 0,
+                "saturated": 0,
+                "poses_accepted": 0,
+                "poses_rejected": 0,
+                "zero_twist_waiting": 0,
+                "gripper_commands": 0,
+                "obstacle_poses": 0,
+            }
             self.last_warn: dict[str, float] = {}
             self.control_period = 1.0 / float(g("control_rate_hz"))
             self.max_dt_seen = 0.0
             self.last_tick_wall: float | None = None
 
-            self.twist_pub = self.create_publisher(TwistStamped, "/emp/desired_twist", command_qos())
-            self.status_pub = self.create_publisher(DiagnosticArray, "/emp/status", latched_qos(depth=1))
-            self.marker_pub = self.create_publisher(MarkerArray, "/emp/markers", latched_qos(depth=1))
+            self.twist_pub = self.create_publisher(
+                TwistStamped, "/emp/desired_twist", command_qos()
+            )
+            self.status_pub = self.create_publisher(
+                DiagnosticArray, "/emp/status", latched_qos(depth=1)
+            )
+            self.marker_pub = self.create_publisher(
+                MarkerArray, "/emp/markers", latched_qos(depth=1)
+            )
             self.gripper_pub = self.create_publisher(Float64, "/gripper/command", command_qos())
             self.create_subscription(PoseStamped, "/ee_pose", self._on_ee_pose, sensor_qos())
             prefix = str(g("object_topic_prefix")).rstrip("/")
             for n in self.object_names:
-                self.create_subscription(PoseStamped, f"{prefix}/{n}/pose",
-                                         lambda msg, n=n: self._on_object_pose(n, msg), sensor_qos())
+                self.create_subscription(
+                    PoseStamped,
+                    f"{prefix}/{n}/pose",
+                    lambda msg, n=n: self._on_object_pose(n, msg),
+                    sensor_qos(),
+                )
             oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
             for n, st in self.obstacle_state.items():
                 if st[1]:
-                    self.create_subscription(PoseStamped, f"{oprefix}/{n}/pose",
-                                             lambda msg, n=n: self._on_obstacle_pose(n, msg), sensor_qos())
+                    self.create_subscription(
+                        PoseStamped,
+                        f"{oprefix}/{n}/pose",
+                        lambda msg, n=n: self._on_obstacle_pose(n, msg),
+                        sensor_qos(),
+                    )
             self._modulate = modulate_impl
             self._Ellipsoid = EllipsoidObstacle
             self._twist_msg = TwistStamped()
@@ -253,7 +307,11 @@ def make_policy_node_class():
             self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
             self._marker_thread: threading.Thread | None = None
             self.create_timer(1.0 / float(g("marker_rate_hz")), self._publish_markers)
-            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
+            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = (
+                DiagnosticArray,
+                DiagnosticStatus,
+                KeyValue,
+            )
             self._MarkerArray, self._Float64 = MarkerArray, Float64
             self._policy_markers = policy_markers
             self._qdist = quaternion_distance
@@ -263,22 +321,46 @@ def make_policy_node_class():
             self.get_logger().info(
                 f"loaded task {task_file}: objects {self.object_names}, method {g('method')}, "
                 f"{self.bundle.n_segments} segment(s), K={initial.n_components}, "
-                f"{len(self.obstacle_state)} obstacle(s)")
+                f"{len(self.obstacle_state)} obstacle(s)"
+            )
 
         # -------------------------------------------------------------- parameters
         def _on_set_parameters(self, params):
             for p in params:
-                if p.name in ("control_rate_hz", "status_rate_hz", "marker_rate_hz") and not p.value > 0:
-                    return self._SetParametersResult(successful=False, reason=f"{p.name} must be > 0")
-                if p.name in ("max_linear_speed", "max_angular_speed", "ee_pose_timeout_s") and not p.value > 0:
-                    return self._SetParametersResult(successful=False, reason=f"{p.name} must be > 0")
+                if (
+                    p.name in ("control_rate_hz", "status_rate_hz", "marker_rate_hz")
+                    and not p.value > 0
+                ):
+                    return self._SetParametersResult(
+                        successful=False, reason=f"{p.name} must be > 0"
+                    )
+                if (
+                    p.name in ("max_linear_speed", "max_angular_speed", "ee_pose_timeout_s")
+                    and not p.value > 0
+                ):
+                    return self._SetParametersResult(
+                        successful=False, reason=f"{p.name} must be > 0"
+                    )
                 if p.name == "method" and p.value not in ("emp", "baseline", "nominal"):
-                    return self._SetParametersResult(successful=False, reason="method: emp | baseline | nominal")
-                if p.name in ("task_file", "method", "control_rate_hz", "object_topic_prefix", "obstacles",
-                              "obstacle_topic_prefix", "obstacle_margin", "obstacle_rho",
-                              "activation_position_tol", "activation_orientation_tol",
-                              "gripper_dwell_s") and hasattr(self, "bundle"):
-                    return self._SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
+                    return self._SetParametersResult(
+                        successful=False, reason="method: emp | baseline | nominal"
+                    )
+                if p.name in (
+                    "task_file",
+                    "method",
+                    "control_rate_hz",
+                    "object_topic_prefix",
+                    "obstacles",
+                    "obstacle_topic_prefix",
+                    "obstacle_margin",
+                    "obstacle_rho",
+                    "activation_position_tol",
+                    "activation_orientation_tol",
+                    "gripper_dwell_s",
+                ) and hasattr(self, "bundle"):
+                    return self._SetParametersResult(
+                        successful=False, reason=f"{p.name} is read-only after start"
+                    )
             for p in params:
                 if p.name in _LIVE_PARAMETERS:
                     self._live[p.name] = float(p.value)
@@ -309,7 +391,9 @@ def make_policy_node_class():
                     self._maybe_submit(force=True)
 
         def _on_object_pose(self, name: str, msg) -> None:
-            d = self.gates[name].check(pose_from_msg(msg), stamp_to_sec(msg.header.stamp), self._now())
+            d = self.gates[name].check(
+                pose_from_msg(msg), stamp_to_sec(msg.header.stamp), self._now()
+            )
             if not d.accepted:
                 self.counts["poses_rejected"] += 1
                 self._warn(f"pose-{name}", f"object '{name}': pose rejected ({d.reason})")
@@ -326,9 +410,11 @@ def make_policy_node_class():
             if not force and self.last_submitted is not None:
                 g = self.get_parameter
                 dm, dr = g("min_pose_change_m").value, g("min_pose_change_rad").value
-                if all(np.linalg.norm(self.object_poses[n][:3] - self.last_submitted[n][:3]) < dm
-                       and self._qdist(self.object_poses[n][3:], self.last_submitted[n][3:]) < dr
-                       for n in self.object_names):
+                if all(
+                    np.linalg.norm(self.object_poses[n][:3] - self.last_submitted[n][:3]) < dm
+                    and self._qdist(self.object_poses[n][3:], self.last_submitted[n][3:]) < dr
+                    for n in self.object_names
+                ):
                     return
             self.last_submitted = {n: p.copy() for n, p in self.object_poses.items()}
             if self.sequencer is not None and self.method != "nominal":
@@ -341,7 +427,9 @@ def make_policy_node_class():
 
         # -------------------------------------------------------------- obstacles
         def _rebuild_obstacles(self) -> None:
-            self.obstacles = tuple(st[0] for st in self.obstacle_state.values() if st[0] is not None)
+            self.obstacles = tuple(
+                st[0] for st in self.obstacle_state.values() if st[0] is not None
+            )
 
         def _on_obstacle_pose(self, name: str, msg) -> None:
             p = pose_from_msg(msg)
@@ -369,8 +457,13 @@ def make_policy_node_class():
             now, max_age = self._now(), float(self.get_parameter("pose_max_age_s").value)
             changed = False
             for st in self.obstacle_state.values():
-                if st[0] is not None and st[2] is not None and max_age > 0 and now - st[2] > max_age \
-                        and np.any(st[3] != 0.0):
+                if (
+                    st[0] is not None
+                    and st[2] is not None
+                    and max_age > 0
+                    and now - st[2] > max_age
+                    and np.any(st[3] != 0.0)
+                ):
                     st[3] = np.zeros(3)
                     st[0] = st[0].translated(st[0].center, st[3])
                     changed = True
@@ -386,12 +479,18 @@ def make_policy_node_class():
             msg = self._twist_msg
             msg.header.stamp = self.get_clock().now().to_msg()
             v = w = None
-            if (self.sequencer is None and self._await_first_adaptation
-                    and self.server.policy is self._initial_policy):
+            if (
+                self.sequencer is None
+                and self._await_first_adaptation
+                and self.server.policy is self._initial_policy
+            ):
                 # the nominal policy neither starts at the robot nor knows the objects yet:
                 # hold still until the first certified adaptation is in
                 self.counts["zero_twist_waiting"] += 1
-            elif self.ee_pose is not None and self._now() - self.ee_time <= self._live["ee_pose_timeout_s"]:
+            elif (
+                self.ee_pose is not None
+                and self._now() - self.ee_time <= self._live["ee_pose_timeout_s"]
+            ):
                 try:
                     policy = self.server.policy if self.sequencer is None else self._sequence_step()
                     v, w = policy._velocity(self.ee_pose)
@@ -446,18 +545,26 @@ def make_policy_node_class():
             self._expire_obstacle_velocities()
             st = self.server.stats()
             now = self._now()
-            stale = [n for n in self.object_names if self.gates[n].age(now) > self.gates[n].max_age > 0]
+            stale = [
+                n for n in self.object_names if self.gates[n].age(now) > self.gates[n].max_age > 0
+            ]
             level = self._DiagnosticStatus.OK
             message = "tracking"
             if stale:
-                level, message = self._DiagnosticStatus.WARN, f"stale object poses: {stale} (holding the last adaptation)"
+                level, message = (
+                    self._DiagnosticStatus.WARN,
+                    f"stale object poses: {stale} (holding the last adaptation)",
+                )
             if self.ee_pose is None:
                 level, message = self._DiagnosticStatus.WARN, "waiting for /ee_pose"
             report = getattr(self.server.last_result, "report", None)
             cert = getattr(report, "certificate", None)
             values = {
-                "policy_version": st.version, "adaptations": st.adaptations, "adaptation_failures": st.failures,
-                "coalesced": st.coalesced, "adaptation_rate_hz": f"{st.rate_hz:.2f}",
+                "policy_version": st.version,
+                "adaptations": st.adaptations,
+                "adaptation_failures": st.failures,
+                "coalesced": st.coalesced,
+                "adaptation_rate_hz": f"{st.rate_hz:.2f}",
                 "adaptation_latency_ms": f"{st.last_latency_s * 1e3:.2f}",
                 "max_adaptation_latency_ms": f"{st.max_latency_s * 1e3:.2f}",
                 "last_error": st.last_error,
@@ -470,11 +577,15 @@ def make_policy_node_class():
                 "n_obstacles": len(self.obstacles),
                 "min_gamma": self._min_gamma(),
                 **{k: v for k, v in self.counts.items()},
-                **{f"rejected_{n}": sum(self.gates[n].rejected.values()) for n in self.object_names},
+                **{
+                    f"rejected_{n}": sum(self.gates[n].rejected.values()) for n in self.object_names
+                },
             }
             arr = self._DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
-            s = self._DiagnosticStatus(level=level, name="emp_policy", message=message, hardware_id="emp")
+            s = self._DiagnosticStatus(
+                level=level, name="emp_policy", message=message, hardware_id="emp"
+            )
             s.values = [self._KeyValue(key=k, value=str(v)) for k, v in values.items()]
             arr.status = [s]
             self.status_pub.publish(arr)

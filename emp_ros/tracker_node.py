@@ -136,40 +136,74 @@ def make_tracker_node_class():
             elif extr not in ([], [0.0]):
                 raise ValueError(f"camera2base: expected 7 numbers (x y z qx qy qz qw), got {extr}")
             fusion = FusionSettings(
-                max_tag_rms_px=float(g("max_tag_rms_px")), max_body_rms_px=float(g("max_body_rms_px")),
-                corner_noise_px=float(g("corner_noise_px")), max_position_std_m=float(g("max_position_std_m")),
+                max_tag_rms_px=float(g("max_tag_rms_px")),
+                max_body_rms_px=float(g("max_body_rms_px")),
+                corner_noise_px=float(g("corner_noise_px")),
+                max_position_std_m=float(g("max_position_std_m")),
                 max_rotation_std_rad=math.radians(float(g("max_rotation_std_deg"))),
-                max_view_angle_rad=math.radians(float(g("max_view_angle_deg"))))
-            detector = TagDetector(edge_refinement=bool(g("edge_refinement")), min_side_px=float(g("min_tag_side_px")))
+                max_view_angle_rad=math.radians(float(g("max_view_angle_deg"))),
+            )
+            detector = TagDetector(
+                edge_refinement=bool(g("edge_refinement")), min_side_px=float(g("min_tag_side_px"))
+            )
             if g("filter"):
+
                 def filter_factory() -> PoseFilter:
-                    return PoseFilter(min_cutoff_hz=float(g("filter_min_cutoff_hz")),
-                                      beta_pos=float(g("filter_beta_pos")), beta_rot=float(g("filter_beta_rot")),
-                                      max_jump_m=float(g("max_jump_m")),
-                                      max_jump_rad=math.radians(float(g("max_jump_deg"))),
-                                      confirm_after=int(g("jump_confirm_count")))
+                    return PoseFilter(
+                        min_cutoff_hz=float(g("filter_min_cutoff_hz")),
+                        beta_pos=float(g("filter_beta_pos")),
+                        beta_rot=float(g("filter_beta_rot")),
+                        max_jump_m=float(g("max_jump_m")),
+                        max_jump_rad=math.radians(float(g("max_jump_deg"))),
+                        confirm_after=int(g("jump_confirm_count")),
+                    )
             else:
+
                 def filter_factory() -> None:
                     return None
-            self.tracker = TagTracker(self.config, base_source=str(g("base_source")), camera2base=camera2base,
-                                      static_camera=bool(g("static_camera")), detector=detector, fusion=fusion,
-                                      filter_factory=filter_factory)
+
+            self.tracker = TagTracker(
+                self.config,
+                base_source=str(g("base_source")),
+                camera2base=camera2base,
+                static_camera=bool(g("static_camera")),
+                detector=detector,
+                fusion=fusion,
+                filter_factory=filter_factory,
+            )
             self.camera: CameraModel | None = None
             self.camera_error = ""
             self.last_stamp: float | None = None
-            self.pubs = {b.name: self.create_publisher(PoseStamped, b.topic, sensor_qos())
-                         for b in self.tracker.tracked_bodies}
-            self.status_pub = self.create_publisher(DiagnosticArray, "/emp/status", latched_qos(depth=1))
+            self.pubs = {
+                b.name: self.create_publisher(PoseStamped, b.topic, sensor_qos())
+                for b in self.tracker.tracked_bodies
+            }
+            self.status_pub = self.create_publisher(
+                DiagnosticArray, "/emp/status", latched_qos(depth=1)
+            )
             image_qos = command_qos(1) if g("image_reliable") else sensor_qos(depth=1)
             self.create_subscription(Image, str(g("image_topic")), self._on_image, image_qos)
-            self.create_subscription(CameraInfo, str(g("camera_info_topic")), self._on_info, sensor_qos(depth=1))
+            self.create_subscription(
+                CameraInfo, str(g("camera_info_topic")), self._on_info, sensor_qos(depth=1)
+            )
             self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
-            self.counts = {"frames": 0, "frames_bad": 0, "frames_without_camera_info": 0, "detections": 0,
-                           "unknown_tag_detections": 0, "duplicate_tags_dropped": 0, "small_tags_dropped": 0,
-                           "stamp_resets": 0}
-            self.body_counts = {b.name: {"published": 0, "rejected": 0, "gated": 0, "not_visible": 0, "no_base": 0}
-                                for b in self.tracker.tracked_bodies}
-            self.outlier_counts: dict[str, dict[int, int]] = {b.name: {} for b in self.config.bodies}
+            self.counts = {
+                "frames": 0,
+                "frames_bad": 0,
+                "frames_without_camera_info": 0,
+                "detections": 0,
+                "unknown_tag_detections": 0,
+                "duplicate_tags_dropped": 0,
+                "small_tags_dropped": 0,
+                "stamp_resets": 0,
+            }
+            self.body_counts = {
+                b.name: {"published": 0, "rejected": 0, "gated": 0, "not_visible": 0, "no_base": 0}
+                for b in self.tracker.tracked_bodies
+            }
+            self.outlier_counts: dict[str, dict[int, int]] = {
+                b.name: {} for b in self.config.bodies
+            }
             self.reasons: dict[str, int] = {}
             self.last_result = None
             self.last_frame_wall: float | None = None
@@ -177,23 +211,39 @@ def make_tracker_node_class():
             self.latency_ms: list[float] = []
             self.last_warn: dict[str, float] = {}
             self._msg = PoseStamped()
-            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = DiagnosticArray, DiagnosticStatus, KeyValue
+            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = (
+                DiagnosticArray,
+                DiagnosticStatus,
+                KeyValue,
+            )
             self._SetParametersResult = SetParametersResult
             self._CameraModel = CameraModel
             self.get_logger().info(
                 f"tag config {path}: bodies {list(self.config.body_names)}, base via {self.tracker.base_source}, "
-                f"publishing {[b.topic for b in self.tracker.tracked_bodies]}")
+                f"publishing {[b.topic for b in self.tracker.tracked_bodies]}"
+            )
 
         # -------------------------------------------------------------- parameters
         def _on_set_parameters(self, params):
             for p in params:
                 if p.name == "status_rate_hz" and not p.value > 0:
-                    return self._SetParametersResult(successful=False, reason="status_rate_hz must be > 0")
-                if p.name == "base_source" and p.value not in ("auto", "reference", "extrinsic", "camera"):
-                    return self._SetParametersResult(successful=False,
-                                                     reason="base_source: auto | reference | extrinsic | camera")
+                    return self._SetParametersResult(
+                        successful=False, reason="status_rate_hz must be > 0"
+                    )
+                if p.name == "base_source" and p.value not in (
+                    "auto",
+                    "reference",
+                    "extrinsic",
+                    "camera",
+                ):
+                    return self._SetParametersResult(
+                        successful=False,
+                        reason="base_source: auto | reference | extrinsic | camera",
+                    )
                 if hasattr(self, "tracker") and p.name != "status_rate_hz":
-                    return self._SetParametersResult(successful=False, reason=f"{p.name} is read-only after start")
+                    return self._SetParametersResult(
+                        successful=False, reason=f"{p.name} is read-only after start"
+                    )
             return self._SetParametersResult(successful=True)
 
         def _warn(self, key: str, text: str, period: float = 5.0) -> None:
@@ -209,7 +259,9 @@ def make_tracker_node_class():
                 d = np.array(msg.d, dtype=float)
                 if d.size and np.all(d == 0):
                     d = np.zeros(0)
-                self.camera = self._CameraModel(K=K, dist=d, width=int(msg.width), height=int(msg.height))
+                self.camera = self._CameraModel(
+                    K=K, dist=d, width=int(msg.width), height=int(msg.height)
+                )
                 self.camera_error = ""
             except (ValueError, TypeError) as exc:
                 self.camera = None
@@ -232,8 +284,11 @@ def make_tracker_node_class():
                 return
             if img.shape[0] != self.camera.height or img.shape[1] != self.camera.width:
                 self.counts["frames_bad"] += 1
-                self._warn("size", f"image {img.shape[1]}x{img.shape[0]} does not match CameraInfo "
-                                   f"{self.camera.width}x{self.camera.height}: skipping")
+                self._warn(
+                    "size",
+                    f"image {img.shape[1]}x{img.shape[0]} does not match CameraInfo "
+                    f"{self.camera.width}x{self.camera.height}: skipping",
+                )
                 return
             stamp = stamp_to_sec(msg.header.stamp)
             if self.last_stamp is not None and stamp <= self.last_stamp:
@@ -251,7 +306,9 @@ def make_tracker_node_class():
             self.counts["unknown_tag_detections"] += len(res.unknown_ids)
             self.counts["duplicate_tags_dropped"] += res.dropped.get("duplicate", 0)
             self.counts["small_tags_dropped"] += res.dropped.get("small", 0)
-            frame_id = res.frame_id if res.frame_id != "camera" else (msg.header.frame_id or "camera")
+            frame_id = (
+                res.frame_id if res.frame_id != "camera" else (msg.header.frame_id or "camera")
+            )
             for name, r in res.bodies.items():
                 bc = self.body_counts[name]
                 est = r.estimate
@@ -296,20 +353,29 @@ def make_tracker_node_class():
                     missing = [n for n, r in res.bodies.items() if r.state != "tracked"]
                     if missing:
                         level = S.WARN
-                        message = "; ".join(f"{n}: {res.bodies[n].state} ({res.bodies[n].reason})"
-                                            if res.bodies[n].reason else f"{n}: {res.bodies[n].state}"
-                                            for n in missing)
-            suspects = [f"{n}:{i}" for n, oc in self.outlier_counts.items() for i, c in oc.items() if c >= 3]
+                        message = "; ".join(
+                            f"{n}: {res.bodies[n].state} ({res.bodies[n].reason})"
+                            if res.bodies[n].reason
+                            else f"{n}: {res.bodies[n].state}"
+                            for n in missing
+                        )
+            suspects = [
+                f"{n}:{i}" for n, oc in self.outlier_counts.items() for i, c in oc.items() if c >= 3
+            ]
             if suspects and level == S.OK:
                 level = S.WARN
             if suspects:
                 message += f"; tags repeatedly inconsistent with their body (check size/tag2body): {suspects}"
             if res is not None:
-                values.update(base_state=res.base_state, frame_id=res.frame_id,
-                              last_detections=str(len(res.detections)),
-                              last_tag_ids=",".join(str(d.id) for d in res.detections),
-                              unknown_tag_ids=",".join(str(i) for i in res.unknown_ids),
-                              detect_ms=f"{res.detect_s * 1e3:.2f}", fuse_ms=f"{res.fuse_s * 1e3:.2f}")
+                values.update(
+                    base_state=res.base_state,
+                    frame_id=res.frame_id,
+                    last_detections=str(len(res.detections)),
+                    last_tag_ids=",".join(str(d.id) for d in res.detections),
+                    unknown_tag_ids=",".join(str(i) for i in res.unknown_ids),
+                    detect_ms=f"{res.detect_s * 1e3:.2f}",
+                    fuse_ms=f"{res.fuse_s * 1e3:.2f}",
+                )
                 for n, r in res.bodies.items():
                     values[f"{n}_state"] = r.state
                     values[f"{n}_reason"] = r.reason
@@ -318,16 +384,20 @@ def make_tracker_node_class():
                         values[f"{n}_rms_px"] = f"{r.estimate.rms_px:.3f}"
                         values[f"{n}_position_std_mm"] = f"{r.estimate.position_std_m * 1e3:.2f}"
             if self.proc_ms:
-                values.update(processing_ms=f"{self.proc_ms[-1]:.2f}",
-                              processing_ms_mean=f"{np.mean(self.proc_ms):.2f}",
-                              processing_ms_max=f"{np.max(self.proc_ms):.2f}",
-                              latency_ms=f"{self.latency_ms[-1]:.2f}",
-                              latency_ms_max=f"{np.max(self.latency_ms):.2f}")
+                values.update(
+                    processing_ms=f"{self.proc_ms[-1]:.2f}",
+                    processing_ms_mean=f"{np.mean(self.proc_ms):.2f}",
+                    processing_ms_max=f"{np.max(self.proc_ms):.2f}",
+                    latency_ms=f"{self.latency_ms[-1]:.2f}",
+                    latency_ms_max=f"{np.max(self.latency_ms):.2f}",
+                )
             values.update({k: str(v) for k, v in self.counts.items()})
             for n, bc in self.body_counts.items():
                 for k, v in bc.items():
                     values[f"{n}_{k}"] = str(v)
-                values[f"{n}_outlier_tags"] = ",".join(f"{i}x{c}" for i, c in self.outlier_counts[n].items())
+                values[f"{n}_outlier_tags"] = ",".join(
+                    f"{i}x{c}" for i, c in self.outlier_counts[n].items()
+                )
             values.update({f"rejected: {k}": str(v) for k, v in self.reasons.items()})
             arr = self._DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()

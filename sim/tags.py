@@ -424,10 +424,15 @@ def add_tagged_box(
     return bid, attach_tag_body(client, bid, tag_body, **kwargs)
 
 
-def attach_config_tags(client: int, object_ids: Mapping[str, int], config: TagConfig, *,
-                       reference_half_extents: Sequence[float] | None = (0.05, 0.05, 0.05),
-                       reference_rgba: Sequence[float] = (0.6, 0.6, 0.6, 1.0),
-                       **kwargs) -> dict[str, TagAttachment]:
+def attach_config_tags(
+    client: int,
+    object_ids: Mapping[str, int],
+    config: TagConfig,
+    *,
+    reference_half_extents: Sequence[float] | None = (0.05, 0.05, 0.05),
+    reference_rgba: Sequence[float] = (0.6, 0.6, 0.6, 1.0),
+    **kwargs,
+) -> dict[str, TagAttachment]:
     """Tag plates for a simulator scene from a tag configuration.
 
     Every object of ``object_ids`` (scene name -> PyBullet body id; the body's base frame must
@@ -453,8 +458,9 @@ def attach_config_tags(client: int, object_ids: Mapping[str, int], config: TagCo
         if reference_half_extents is None:
             out[ref.body] = attach_tag_body(client, -1, body, parent2world=ref.body2base, **kwargs)
         else:
-            _, att = add_tagged_box(client, body, reference_half_extents, ref.body2base, rgba=reference_rgba,
-                                    **kwargs)
+            _, att = add_tagged_box(
+                client, body, reference_half_extents, ref.body2base, rgba=reference_rgba, **kwargs
+            )
             out[ref.body] = att
     return out
 

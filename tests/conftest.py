@@ -28,5 +28,7 @@ def find_datasets_dir() -> Path | None:
 def datasets_dir() -> Path:
     d = find_datasets_dir()
     if d is None:
-        pytest.skip("shared datasets not found: set EMP_DATASETS or place them at ../shared/datasets")
+        pytest.skip(
+            "shared datasets not found: set EMP_DATASETS or place them at ../shared/datasets"
+        )
     return d

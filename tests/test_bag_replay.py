@@ -52,13 +52,27 @@ def recorded(tmp_path_factory):
     dom = unique_domain_id()
     bag = tmp / "run1"
     common = {"use_sim_time": True}
-    with NodeProcess("sim.sim_node", domain_id=dom,
-                     params={"scene": "empty", "mode": "lockstep", "lockstep_max_rtf": 1.0,
-                             "camera_enabled": False}), \
-            NodeProcess("emp_ros.controller_node", domain_id=dom, params={**common, "publish_divider": 5}), \
-            NodeProcess("emp_ros.policy_node", domain_id=dom,
-                        params={**common, "task_file": str(task_file), "assume_nominal_objects": False}) as pol, \
-            TestClient(dom) as client:
+    with (
+        NodeProcess(
+            "sim.sim_node",
+            domain_id=dom,
+            params={
+                "scene": "empty",
+                "mode": "lockstep",
+                "lockstep_max_rtf": 1.0,
+                "camera_enabled": False,
+            },
+        ),
+        NodeProcess(
+            "emp_ros.controller_node", domain_id=dom, params={**common, "publish_divider": 5}
+        ),
+        NodeProcess(
+            "emp_ros.policy_node",
+            domain_id=dom,
+            params={**common, "task_file": str(task_file), "assume_nominal_objects": False},
+        ) as pol,
+        TestClient(dom) as client,
+    ):
         assert client.wait_for_subscriber("/objects/target/pose", timeout=60.0), pol.log_tail()
         twists = client.subscribe("/emp/desired_twist", TwistStamped)
         assert twists.wait_for_count(10, timeout=60.0), pol.log_tail()
@@ -75,7 +89,9 @@ def recorded(tmp_path_factory):
             # three topics -- the policy and the recorder both matched on the object topic -- so
             # the bag holds the pose the policy latched as its start and the very first object
             # pose the policy adapted to; now the object appears
-            assert client.wait_for_matched("/objects/target/pose", timeout=60.0, count=2), rec.log_tail()
+            assert client.wait_for_matched("/objects/target/pose", timeout=60.0, count=2), (
+                rec.log_tail()
+            )
             streamer.start()
             time.sleep(2.0)  # the arm moves toward the keypose (nominal object)
             for i in range(1, 31):  # then the object moves and turns over 1 s
@@ -114,23 +130,58 @@ def test_replay_into_fresh_policy_node(recorded):
     # the recording holds every input the policy acted on: it moved only after the first
     # recorded object pose (else the replayed node would lack what the recorded one had)
     t_moving = next(t for t, m in tw if np.linalg.norm(twist_from_msg(m)[0]) > 0.0)
-    assert t_moving > obj[0][0], ((t_moving - obj[0][0]) * 1e-9, "s: twists before the first recorded object pose")
+    assert t_moving > obj[0][0], (
+        (t_moving - obj[0][0]) * 1e-9,
+        "s: twists before the first recorded object pose",
+    )
     dom = unique_domain_id()
-    with NodeProcess("emp_ros.policy_node", domain_id=dom,
-                     params={"task_file": str(task_file), "assume_nominal_objects": False,
-                             "pose_max_age_s": 0.0}) as pol, TestClient(dom) as client:
+    with (
+        NodeProcess(
+            "emp_ros.policy_node",
+            domain_id=dom,
+            params={
+                "task_file": str(task_file),
+                "assume_nominal_objects": False,
+                "pose_max_age_s": 0.0,
+            },
+        ) as pol,
+        TestClient(dom) as client,
+    ):
         got_ee = client.subscribe("/ee_pose", PoseStamped)
         got_obj = client.subscribe("/objects/target/pose", PoseStamped)
         got_tw = client.subscribe("/emp/desired_twist", TwistStamped)
         assert client.wait_for_subscriber("/ee_pose", timeout=60.0), pol.log_tail()
         play = subprocess.run(
-            [sys.executable, "-m", "emp_ros.play", str(bag), "--topics", "/ee_pose", "/objects/target/pose",
-             "--wait-for-subscribers", "2", "--wait-timeout", "30"],
-            cwd=REPO_ROOT, env=node_env(dom), capture_output=True, text=True, timeout=120)
+            [
+                sys.executable,
+                "-m",
+                "emp_ros.play",
+                str(bag),
+                "--topics",
+                "/ee_pose",
+                "/objects/target/pose",
+                "--wait-for-subscribers",
+                "2",
+                "--wait-timeout",
+                "30",
+            ],
+            cwd=REPO_ROOT,
+            env=node_env(dom),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert play.returncode == 0, play.stderr
         # every message accounted for: the player published all, our subscribers received all
-        assert wait_until(lambda: got_ee.count >= len(ee) and got_obj.count >= len(obj), timeout=10.0)
-        assert got_ee.count == len(ee) and got_obj.count == len(obj), (got_ee.count, len(ee), got_obj.count, len(obj))
+        assert wait_until(
+            lambda: got_ee.count >= len(ee) and got_obj.count >= len(obj), timeout=10.0
+        )
+        assert got_ee.count == len(ee) and got_obj.count == len(obj), (
+            got_ee.count,
+            len(ee),
+            got_obj.count,
+            len(obj),
+        )
         time.sleep(0.3)
     # align: the replayed stream's first input arrival <-> the bag's first input
     t_first_in = min(got_ee.times[0], got_obj.times[0])
@@ -141,7 +192,7 @@ def test_replay_into_fresh_policy_node(recorded):
     window = (new_t > 0.2) & (new_t < rec_t[-1] - 0.2)
     errs = []
     cmp_t = new_t[window]
-    for t, v in zip(cmp_t, new_v[window]):
+    for t, v in zip(cmp_t, new_v[window], strict=True):
         j = np.searchsorted(rec_t, t)
         cands = [k for k in (j - 2, j - 1, j, j + 1) if 0 <= k < len(rec_t)]
         errs.append(min(np.linalg.norm(rec_v[k, :3] - v[:3]) for k in cands))
@@ -150,10 +201,16 @@ def test_replay_into_fresh_policy_node(recorded):
     # stated tolerance: median below 2 mm/s, 90 % below 10 mm/s. Inputs are identical; what
     # differs between the run and its replay is timing: a few ms of alignment, and when each
     # adaptation swap lands relative to the control ticks (the morph itself is deterministic)
-    print(f"\n[replay] {errs.size} twists compared: median {1e3 * np.median(errs):.2f} mm/s, "
-          f"p90 {1e3 * np.percentile(errs, 90):.2f} mm/s, max {1e3 * errs.max():.1f} mm/s; "
-          f"{got_ee.count}/{len(ee)} ee poses and {got_obj.count}/{len(obj)} object poses replayed")
+    print(
+        f"\n[replay] {errs.size} twists compared: median {1e3 * np.median(errs):.2f} mm/s, "
+        f"p90 {1e3 * np.percentile(errs, 90):.2f} mm/s, max {1e3 * errs.max():.1f} mm/s; "
+        f"{got_ee.count}/{len(ee)} ee poses and {got_obj.count}/{len(obj)} object poses replayed"
+    )
     bad = cmp_t[errs > 1e-2]
-    where = f"errors > 10 mm/s at t = {bad.min():.2f} .. {bad.max():.2f} s ({bad.size})" if bad.size else ""
+    where = (
+        f"errors > 10 mm/s at t = {bad.min():.2f} .. {bad.max():.2f} s ({bad.size})"
+        if bad.size
+        else ""
+    )
     assert np.median(errs) < 2e-3, (np.median(errs), where)
     assert np.percentile(errs, 90) < 1e-2, (np.percentile(errs, 90), where)

@@ -16,7 +16,13 @@ def test_demo_learning_stage_writes_policy_and_figures(tmp_path, monkeypatch):
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["source"].startswith("built-in")
     assert summary["certificate"]["ok"] and summary["nominal_rollout"]["status"] == "converged"
-    for name in ("policy_3d.png", "lyapunov_levels.png", "orientation_errors.png", "policy.npz", "task.npz"):
+    for name in (
+        "policy_3d.png",
+        "lyapunov_levels.png",
+        "orientation_errors.png",
+        "policy.npz",
+        "task.npz",
+    ):
         assert (tmp_path / "out" / name).stat().st_size > 1000, name
 
 
@@ -28,7 +34,9 @@ def test_emp_learn_builtin_and_errors(tmp_path, capsys):
     assert bundle.object_names == ("rack",)
     # the keypose is the policy's attractor expressed in the rack's nominal frame
     nominal = np.asarray(seg.task.nominal_object_poses["rack"])
-    assert np.allclose(nominal[:3] + seg.task.end.keypose[:3], seg.policy.attractor_pose[:3], atol=1e-9)
+    assert np.allclose(
+        nominal[:3] + seg.task.end.keypose[:3], seg.policy.attractor_pose[:3], atol=1e-9
+    )
     bad = tmp_path / "bad.npy"
     np.save(bad, np.zeros((3, 5)))
     assert learn_cli.main([str(bad), "-o", str(tmp_path / "x.npz")]) == 1

@@ -95,14 +95,40 @@ def _write_graph(tmp: Path, task_file: Path, q_init: np.ndarray) -> Path:
         "on_exit": "stop_all",
         "stop_timeout": 5.0,
         "nodes": [
-            {"name": "sim", "module": "sim.sim_node",
-             "parameters": [{"scene": "empty", "mode": "lockstep", "step_hz": 1000.0, "lockstep_max_rtf": 1.0, "control_decimation": 2,
-                             "q_init": [float(v) for v in q_init], "camera_enabled": False}]},
-            {"name": "controller", "module": "emp_ros.controller_node",
-             "parameters": [{"use_sim_time": True, "publish_divider": 2, "control_period": 0.002}]},
-            {"name": "policy", "module": "emp_ros.policy_node",
-             "parameters": [{"task_file": str(task_file), "use_sim_time": True,
-                             "object_topic_prefix": "/objects", "assume_nominal_objects": False}]},
+            {
+                "name": "sim",
+                "module": "sim.sim_node",
+                "parameters": [
+                    {
+                        "scene": "empty",
+                        "mode": "lockstep",
+                        "step_hz": 1000.0,
+                        "lockstep_max_rtf": 1.0,
+                        "control_decimation": 2,
+                        "q_init": [float(v) for v in q_init],
+                        "camera_enabled": False,
+                    }
+                ],
+            },
+            {
+                "name": "controller",
+                "module": "emp_ros.controller_node",
+                "parameters": [
+                    {"use_sim_time": True, "publish_divider": 2, "control_period": 0.002}
+                ],
+            },
+            {
+                "name": "policy",
+                "module": "emp_ros.policy_node",
+                "parameters": [
+                    {
+                        "task_file": str(task_file),
+                        "use_sim_time": True,
+                        "object_topic_prefix": "/objects",
+                        "assume_nominal_objects": False,
+                    }
+                ],
+            },
         ],
     }
     p = tmp / "graph.yaml"
@@ -120,8 +146,14 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
     dom = unique_domain_id()
     graph = _write_graph(tmp_path, task_file, q_init)
     log = open(tmp_path / "launch.log", "wb")  # noqa: SIM115
-    proc = subprocess.Popen([sys.executable, "-m", "emp_ros.launch", str(graph)], cwd=REPO_ROOT,
-                            env=node_env(dom), stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emp_ros.launch", str(graph)],
+        cwd=REPO_ROOT,
+        env=node_env(dom),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
 
     def tail() -> str:
         return (tmp_path / "launch.log").read_text(errors="replace")[-4000:]
@@ -140,12 +172,15 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
                 if m is None:
                     return np.inf, np.inf
                 p = pose_from_msg(m)
-                return np.linalg.norm(p[:3] - target_pose[:3]), quaternion_distance(p[3:], target_pose[3:])
+                return np.linalg.norm(p[:3] - target_pose[:3]), quaternion_distance(
+                    p[3:], target_pose[3:]
+                )
 
             # --- phase 1: reach the demonstrated keypose
             goal1 = compose_poses(nominal, keypose)
-            reached = wait_until(lambda: all(np.less(error_to(goal1), (POS_TOL, ANG_TOL))), timeout=240.0,
-                                 period=0.1)
+            reached = wait_until(
+                lambda: all(np.less(error_to(goal1), (POS_TOL, ANG_TOL))), timeout=240.0, period=0.1
+            )
             assert reached, (error_to(goal1), tail())
             assert proc.poll() is None, tail()
 
@@ -165,7 +200,9 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
                 s = min(max((t - t_start) / duration, 0.0), 1.0)
                 p = nominal.copy()
                 p[:3] = (1 - s) * nominal[:3] + s * moved[:3]
-                p[3:] = quat_multiply(quaternion_from_rotvec([0, 0, s * np.deg2rad(25.0)]), nominal[3:])
+                p[3:] = quat_multiply(
+                    quaternion_from_rotvec([0, 0, s * np.deg2rad(25.0)]), nominal[3:]
+                )
                 return p
 
             sent0 = streamer.sent
@@ -182,24 +219,32 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             adaptations = int(st["policy_version"]) - version0
             coalesced = int(st["coalesced"]) - coalesced0
             goal2 = compose_poses(moved, keypose)
-            reached2 = wait_until(lambda: all(np.less(error_to(goal2), (POS_TOL, ANG_TOL))), timeout=240.0,
-                                  period=0.1)
+            reached2 = wait_until(
+                lambda: all(np.less(error_to(goal2), (POS_TOL, ANG_TOL))), timeout=240.0, period=0.1
+            )
             assert reached2, (error_to(goal2), tail())
             st = _policy_status(status)
             assert st["adaptation_failures"] == "0", st
             assert float(st["max_control_gap_ms"]) > 0
             # the twist stream never stalled: stamps (sim time) of consecutive twists
-            stamps = np.array([stamp_to_sec(m.header.stamp) for m in list(twists.messages)[n_twist0 - twists.count:]])
+            stamps = np.array(
+                [
+                    stamp_to_sec(m.header.stamp)
+                    for m in list(twists.messages)[n_twist0 - twists.count :]
+                ]
+            )
             gaps = np.diff(stamps)
             period = 1.0 / 200.0
             assert gaps.size > 100
             rate = adaptations / moving_s
             print(f"\n[e2e] {distinct} distinct poses streamed while moving, {coalesced} coalesced")
-            print(f"\n[e2e] adaptations while moving: {adaptations} in {moving_s:.2f} s = {rate:.1f}/s; "
-                  f"latency {st['adaptation_latency_ms']} ms (max {st['max_adaptation_latency_ms']} ms); "
-                  f"max twist gap {1e3 * np.max(gaps):.2f} ms sim time (node-side max wall gap between control "
-                  f"ticks {st['max_control_gap_ms']} ms); gaps > 10 ms at sim t = "
-                  f"{[round(float(x), 3) for x in stamps[1:][gaps > 0.0105]]}, moving from sim t = {t_move_sim:.3f}")
+            print(
+                f"\n[e2e] adaptations while moving: {adaptations} in {moving_s:.2f} s = {rate:.1f}/s; "
+                f"latency {st['adaptation_latency_ms']} ms (max {st['max_adaptation_latency_ms']} ms); "
+                f"max twist gap {1e3 * np.max(gaps):.2f} ms sim time (node-side max wall gap between control "
+                f"ticks {st['max_control_gap_ms']} ms); gaps > 10 ms at sim t = "
+                f"{[round(float(x), 3) for x in stamps[1:][gaps > 0.0105]]}, moving from sim t = {t_move_sim:.3f}"
+            )
             # The issue asks for no gap longer than 2 control periods (10 ms). Measured here:
             # 8-12 ms (sim time, 1 ms clock resolution); the Python executor of the policy node
             # serves /clock at 1 kHz and occasionally delays one tick on 2 shared cores.

@@ -64,7 +64,9 @@ def test_random_starts_converge(fitted, name):
         ax = rng.normal(size=3)
         ax *= np.deg2rad(rng.uniform(0.0, 60.0)) / np.linalg.norm(ax)
         s = np.concatenate([start[:3] + d, quat_multiply(quaternion_from_rotvec(ax), start[3:])])
-        r = policy.rollout(s, dt=0.02, max_steps=4000, position_tol=1e-3, orientation_tol=np.deg2rad(0.5))
+        r = policy.rollout(
+            s, dt=0.02, max_steps=4000, position_tol=1e-3, orientation_tol=np.deg2rad(0.5)
+        )
         if not r.converged:
             failures.append((i, r.status, r.position_error, np.rad2deg(r.orientation_error)))
     assert not failures, failures

@@ -42,9 +42,17 @@ def _pose_msg(client, pose, stamp_now=True):
 @pytest.fixture(scope="module")
 def running(task_file):
     dom = unique_domain_id()
-    params = {"task_file": str(task_file), "control_rate_hz": 200.0, "pose_max_age_s": 0.5,
-              "max_linear_speed": 0.25, "max_angular_speed": 1.0}
-    with NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node, TestClient(dom) as client:
+    params = {
+        "task_file": str(task_file),
+        "control_rate_hz": 200.0,
+        "pose_max_age_s": 0.5,
+        "max_linear_speed": 0.25,
+        "max_angular_speed": 1.0,
+    }
+    with (
+        NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node,
+        TestClient(dom) as client,
+    ):
         assert client.wait_for_subscriber("/ee_pose", timeout=30.0), node.log_tail()
         assert client.wait_for_subscriber("/objects/target/pose", timeout=30.0), node.log_tail()
         twists = client.subscribe("/emp/desired_twist", TwistStamped)
@@ -70,8 +78,11 @@ def test_zero_twist_without_ee_pose_then_policy_velocity(running, task_file):
     got = None
     while time.monotonic() < deadline:
         client.publish("/ee_pose", _pose_msg(client, pose))
-        got = twists.wait_for(lambda m: np.linalg.norm(twist_from_msg(m)[0]) > 1e-6, timeout=0.2,
-                              after_count=twists.count)
+        got = twists.wait_for(
+            lambda m: np.linalg.norm(twist_from_msg(m)[0]) > 1e-6,
+            timeout=0.2,
+            after_count=twists.count,
+        )
         if got is not None:
             break
     assert got is not None, node.log_tail()
@@ -100,8 +111,14 @@ def test_moved_object_adapts_and_bad_poses_rejected(running, task_file):
     v0 = int(_status(first)["policy_version"])
     moved = nominal.copy()
     moved[:3] += [0.05, -0.08, 0.02]
-    ok = wait_until(lambda: (client.publish("/objects/target/pose", _pose_msg(client, moved)) or True)
-                    and int(_status(status.last)["policy_version"]) > v0, timeout=20.0, period=0.05)
+    ok = wait_until(
+        lambda: (
+            (client.publish("/objects/target/pose", _pose_msg(client, moved)) or True)
+            and int(_status(status.last)["policy_version"]) > v0
+        ),
+        timeout=20.0,
+        period=0.05,
+    )
     assert ok, node.log_tail()
     st = _status(status.last)
     assert st["last_error"] == "" and float(st["adaptation_latency_ms"]) > 0
@@ -109,7 +126,10 @@ def test_moved_object_adapts_and_bad_poses_rejected(running, task_file):
     adapter = seg.make_adapter("emp")
     res = adapter.adapt({"target": moved}, robot_pose=None)
     assert res.report.ok
-    assert np.linalg.norm(res.policy.attractor_pose[:3] - (moved[:3] + seg.task.end.keypose[:3])) < 1e-6
+    assert (
+        np.linalg.norm(res.policy.attractor_pose[:3] - (moved[:3] + seg.task.end.keypose[:3]))
+        < 1e-6
+    )
 
     version = int(st["policy_version"])
     rejected = int(st["poses_rejected"])
@@ -148,8 +168,9 @@ def test_stale_object_stream_reported(running):
 
 def test_missing_task_file_fails_cleanly(tmp_path):
     dom = unique_domain_id()
-    with NodeProcess("emp_ros.policy_node", domain_id=dom,
-                     params={"task_file": str(tmp_path / "nope.npz")}) as node:
+    with NodeProcess(
+        "emp_ros.policy_node", domain_id=dom, params={"task_file": str(tmp_path / "nope.npz")}
+    ) as node:
         assert wait_until(lambda: not node.running(), timeout=30.0)
         code = node.stop()
     assert code == 1

@@ -37,7 +37,9 @@ def test_matrix_quaternion_round_trip_and_product():
     assert np.all(Q2[:, 3] >= 0)
     assert np.allclose(np.abs(np.sum(Q * Q2, axis=1)), 1.0, atol=1e-12)
     P = random_quaternions(rng, 200)
-    assert np.allclose(matrix_from_quaternion(quat_multiply(Q, P)), R @ matrix_from_quaternion(P), atol=1e-12)
+    assert np.allclose(
+        matrix_from_quaternion(quat_multiply(Q, P)), R @ matrix_from_quaternion(P), atol=1e-12
+    )
     ident = quat_multiply(Q, quat_conjugate(Q))
     assert np.allclose(ident, [0, 0, 0, 1], atol=1e-12)
 

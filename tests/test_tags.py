@@ -102,6 +102,7 @@ def _front_view(scene: TagScene, distance: float = 0.6, yaw_deg: float = 20.0):
 
 # ---------------------------------------------------------------------------- config
 
+
 def test_bundled_config_has_objects_gripper_and_reference(config):
     assert {"book", "rack", "demo_gripper", "base_ref"} <= set(config.body_names)
     assert config.base_reference is not None and config.base_reference.body == "base_ref"
@@ -124,25 +125,88 @@ def test_face_frames_are_right_handed_and_point_out():
     assert np.allclose(T[:3, 0], [0, 0, 1]) and np.allclose(T[:3, 3], [0.1, 0, 0])
 
 
-@pytest.mark.parametrize("data, match", [
-    ({"bodies": [{"name": "a", "tags": [{"id": 1, "size": 0.05, "face": "+q", "position": [0, 0, 0]}]}]},
-     "face must be one of"),
-    ({"bodies": [{"name": "a", "tags": [{"id": 1, "size": 0.05, "face": "+x", "position": [0, 0, 0]}]},
-                 {"name": "b", "tags": [{"id": 1, "size": 0.05, "face": "+x", "position": [0, 0, 0]}]}]},
-     "tag id 1 is used by both"),
-    ({"bodies": [{"name": "a", "tags": [{"id": 1, "size": -0.05, "face": "+x", "position": [0, 0, 0]}]}]},
-     "size: expected 0 < size"),
-    ({"bodies": [{"name": "a", "tags": [{"id": 900, "size": 0.05, "face": "+x", "position": [0, 0, 0]}]}]},
-     "expected 0..586"),
-    ({"bodies": [{"name": "a", "tags": [{"id": 1, "size": 0.05}]}]}, "needs 'tag2body' or 'face'"),
-    ({"bodies": [{"name": "a", "colour": 1, "tags": []}]}, "unknown keys"),
-    ({"base_reference": {"body": "a", "body2base": [0, 0, 0, 0, 0, 0, 1]},
-      "bodies": [{"name": "a", "tags": [{"id": 1, "size": 0.05, "face": "+x", "position": [0, 0, 0]}]}]},
-     "must have role 'reference'"),
-    ({"version": 2, "bodies": []}, "unsupported version"),
-    ({"bodies": [{"name": "a", "tags": [{"id": 1, "size": 0.05, "tag2body": [0, 0, 0, 0, 0, 0, 0]}]}]},
-     "non-zero"),
-])
+@pytest.mark.parametrize(
+    "data, match",
+    [
+        (
+            {
+                "bodies": [
+                    {
+                        "name": "a",
+                        "tags": [{"id": 1, "size": 0.05, "face": "+q", "position": [0, 0, 0]}],
+                    }
+                ]
+            },
+            "face must be one of",
+        ),
+        (
+            {
+                "bodies": [
+                    {
+                        "name": "a",
+                        "tags": [{"id": 1, "size": 0.05, "face": "+x", "position": [0, 0, 0]}],
+                    },
+                    {
+                        "name": "b",
+                        "tags": [{"id": 1, "size": 0.05, "face": "+x", "position": [0, 0, 0]}],
+                    },
+                ]
+            },
+            "tag id 1 is used by both",
+        ),
+        (
+            {
+                "bodies": [
+                    {
+                        "name": "a",
+                        "tags": [{"id": 1, "size": -0.05, "face": "+x", "position": [0, 0, 0]}],
+                    }
+                ]
+            },
+            "size: expected 0 < size",
+        ),
+        (
+            {
+                "bodies": [
+                    {
+                        "name": "a",
+                        "tags": [{"id": 900, "size": 0.05, "face": "+x", "position": [0, 0, 0]}],
+                    }
+                ]
+            },
+            "expected 0..586",
+        ),
+        (
+            {"bodies": [{"name": "a", "tags": [{"id": 1, "size": 0.05}]}]},
+            "needs 'tag2body' or 'face'",
+        ),
+        ({"bodies": [{"name": "a", "colour": 1, "tags": []}]}, "unknown keys"),
+        (
+            {
+                "base_reference": {"body": "a", "body2base": [0, 0, 0, 0, 0, 0, 1]},
+                "bodies": [
+                    {
+                        "name": "a",
+                        "tags": [{"id": 1, "size": 0.05, "face": "+x", "position": [0, 0, 0]}],
+                    }
+                ],
+            },
+            "must have role 'reference'",
+        ),
+        ({"version": 2, "bodies": []}, "unsupported version"),
+        (
+            {
+                "bodies": [
+                    {
+                        "name": "a",
+                        "tags": [{"id": 1, "size": 0.05, "tag2body": [0, 0, 0, 0, 0, 0, 0]}],
+                    }
+                ]
+            },
+            "non-zero",
+        ),
+    ],
+)
 def test_config_input_checks(data, match):
     with pytest.raises(TagConfigError, match=match):
         tag_config_from_dict(data)
@@ -168,12 +232,15 @@ def test_tag_spec_copies_and_freezes_its_transform():
 
 # ---------------------------------------------------------------------------- camera conventions
 
+
 def test_projection_matrix_round_trip_and_same_pixel_as_K():
     rng = np.random.default_rng(0)
     w, h = 640, 480
     fx, fy, cx, cy = 612.3, 608.9, 322.7, 236.1
     P = projection_matrix_from_intrinsics(fx, fy, cx, cy, w, h, 0.05, 4.0)
-    assert np.allclose(intrinsics_from_projection_matrix(P.T.flatten(), w, h), (fx, fy, cx, cy), atol=1e-9)
+    assert np.allclose(
+        intrinsics_from_projection_matrix(P.T.flatten(), w, h), (fx, fy, cx, cy), atol=1e-9
+    )
     C = look_at(np.array([1.0, 0.2, 0.7]), np.array([0.3, -0.1, 0.1]))
     V = view_matrix_from_camera_pose(C)
     pts = np.array([0.3, -0.1, 0.1]) + rng.uniform(-0.3, 0.3, (50, 3))
@@ -205,25 +272,36 @@ def test_rendered_edges_land_where_K_says(supersample):
     """A dark square's edges follow the pixel-centre rule of the OpenCV model (no half-pixel shift)."""
     c = pb.connect(pb.DIRECT)
     try:
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=[0.1, 0.1, 0.001], rgbaColor=[0, 0, 0, 1],
-                                   physicsClientId=c)
+        vis = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[0.1, 0.1, 0.001], rgbaColor=[0, 0, 0, 1], physicsClientId=c
+        )
         pb.createMultiBody(0, -1, vis, basePosition=[0.1, 0.1, -0.001], physicsClientId=c)
         C = np.eye(4)
         C[:3, :3] = np.diag([1.0, -1.0, -1.0])
         C[:3, 3] = [0.0, 0.0, 0.6]
         for sub in (0.2, 0.7):
             K = np.array([[600.0, 0, 100.0 + sub], [0, 600.0, 200.0 + sub], [0, 0, 1]])
-            img = render_camera(c, width=321, height=241, K=K, camera2world=C, ambient=1.0, diffuse=0.0,
-                                supersample=supersample)
+            img = render_camera(
+                c,
+                width=321,
+                height=241,
+                K=K,
+                camera2world=C,
+                ambient=1.0,
+                diffuse=0.0,
+                supersample=supersample,
+            )
             g = img[:, :, 0].astype(float)
             # World square x, y in [0, 0.2] -> u in [cx, cx + 200], v in [cy - 200, cy].
             row = g[int(200 + sub) - 100]
             col = g[:, int(100 + sub) + 100]
+
             # Sub-pixel edge = where intensity crosses half way (linear interpolation).
             def crossing(profile, start, stop):
                 seg = profile[start:stop]
                 i = int(np.nonzero(np.diff(np.sign(seg - 127.5)))[0][0])
                 return start + i + (127.5 - seg[i]) / (seg[i + 1] - seg[i])
+
             u_edge = crossing(row, 90, 110)
             v_edge = crossing(col, 190, 210)
             # Hard (aliased) edges are only known to a pixel; anti-aliased ones to a fraction.
@@ -238,7 +316,7 @@ def test_apriltag_corner_convention_on_a_synthetic_tag():
     """Corners of a tag pasted at known pixels come out in OpenCV's convention (offset removed)."""
     img = np.full((240, 320), 255, np.uint8)
     t = tag_image(7, pixels_per_cell=10, border_cells=2)  # black square: 80 px from offset 20
-    img[30:30 + t.shape[0], 50:50 + t.shape[1]] = t
+    img[30 : 30 + t.shape[0], 50 : 50 + t.shape[1]] = t
     ideal = np.array([[69.5, 49.5], [149.5, 49.5], [149.5, 129.5], [69.5, 129.5]])  # pixel edges
     for edge in (False, True):
         dets = TagDetector(edge_refinement=edge).detect(img)
@@ -264,6 +342,7 @@ def test_rendered_tag_corners_unbiased(scene, config):
 
 
 # ---------------------------------------------------------------------------- accuracy and fusion
+
 
 def test_accuracy_20_random_poses(scene):
     """Published poses within 5 mm / 2 deg at 0.5-1.0 m; most views give one."""
@@ -295,7 +374,9 @@ def test_fusion_at_least_as_good_as_single_tags(scene, config):
             for d in dets:
                 if d.id in est.tag_ids:
                     tag = body.tag(d.id)
-                    T = tag_pose_candidates(d.corners, tag.size, camera)[0][0] @ invert_transform(tag.tag2body)
+                    T = tag_pose_candidates(d.corners, tag.size, camera)[0][0] @ invert_transform(
+                        tag.tag2body
+                    )
                     single.append(pose_error(T, gt))
     assert len(fused) >= 4
     f, s = np.array(fused), np.array(single)
@@ -314,7 +395,7 @@ def test_partial_occlusion_still_gives_a_pose(scene, config):
     corners = project_body_corners(body, invert_transform(C) @ T, camera)[21]
     lo, hi = corners.min(axis=0).astype(int) - 6, corners.max(axis=0).astype(int) + 6
     occluded = img.copy()
-    occluded[lo[1]:hi[1], lo[0]:hi[0]] = 128
+    occluded[lo[1] : hi[1], lo[0] : hi[0]] = 128
     est = estimate_body(body, TagDetector().detect(occluded), camera)
     assert est.ok, est.reason
     assert 21 not in est.visible_ids
@@ -340,7 +421,9 @@ def test_mis_sized_tag_is_detected(scene, config):
     img = scene.render(camera, C, supersample=2)
     dets = TagDetector().detect(img)
     book = config.body("book")
-    bad_tags = tuple(TagSpec(t.id, t.size * (0.8 if t.id == 21 else 1.0), t.tag2body) for t in book.tags)
+    bad_tags = tuple(
+        TagSpec(t.id, t.size * (0.8 if t.id == 21 else 1.0), t.tag2body) for t in book.tags
+    )
     bad = TagBody("book", bad_tags)
     est = estimate_body(bad, dets, camera)
     assert (not est.ok) or (21 in est.outlier_ids), est
@@ -355,12 +438,15 @@ def test_mis_sized_tag_is_detected(scene, config):
     assert not est2.ok and "inconsistent" in est2.reason
 
 
-@pytest.mark.parametrize("degrade", [
-    {"blur_px": 6.0, "blur_angle_deg": 30.0},
-    {"blur_px": 14.0, "blur_angle_deg": 0.0},
-    {"gain": 0.12, "noise_std": 3.0},
-    {"gain": 0.06, "noise_std": 4.0},
-])
+@pytest.mark.parametrize(
+    "degrade",
+    [
+        {"blur_px": 6.0, "blur_angle_deg": 30.0},
+        {"blur_px": 14.0, "blur_angle_deg": 0.0},
+        {"gain": 0.12, "noise_std": 3.0},
+        {"gain": 0.06, "noise_std": 4.0},
+    ],
+)
 def test_blurred_or_dark_images_give_no_bogus_pose(scene, config, degrade):
     camera = default_camera()
     det = TagDetector()
@@ -382,8 +468,8 @@ def test_blurred_or_dark_images_give_no_bogus_pose(scene, config, degrade):
 def test_duplicate_ids_are_dropped():
     img = np.full((240, 480), 255, np.uint8)
     t = tag_image(5, pixels_per_cell=8, border_cells=2)
-    img[40:40 + t.shape[0], 40:40 + t.shape[1]] = t
-    img[40:40 + t.shape[0], 260:260 + t.shape[1]] = t
+    img[40 : 40 + t.shape[0], 40 : 40 + t.shape[1]] = t
+    img[40 : 40 + t.shape[0], 260 : 260 + t.shape[1]] = t
     det = TagDetector()
     assert det.detect(img) == ()
     assert det.last_dropped["duplicate"] == 2
@@ -399,6 +485,7 @@ def test_detector_input_checks():
 
 
 # ---------------------------------------------------------------------------- base frame
+
 
 def test_base_frame_through_the_reference_cube(scene, config):
     camera = default_camera()
@@ -447,11 +534,14 @@ def test_tracker_input_checks(config):
 
 # ---------------------------------------------------------------------------- filter
 
+
 def _noisy(rng, pose, pos_std, rot_std):
     p = pose.copy()
     p[:3] += rng.normal(0, pos_std, 3)
     T = transform_from_pose(p)
-    T[:3, :3] = T[:3, :3] @ matrix_from_quaternion(quaternion_from_rotvec(rng.normal(0, rot_std, 3)))
+    T[:3, :3] = T[:3, :3] @ matrix_from_quaternion(
+        quaternion_from_rotvec(rng.normal(0, rot_std, 3))
+    )
     return pose_from_transform(T)
 
 
@@ -516,7 +606,9 @@ def test_attach_config_tags_follows_scene_objects(config):
         other = pb.createMultiBody(0.4, -1, vis, basePosition=[0.5, 0.5, 0.11], physicsClientId=c)
         atts = attach_config_tags(c, {"book": book, "mug": other}, config)
         assert set(atts) == {"book", "base_ref"}
-        pb.resetBasePositionAndOrientation(book, [0.3, 0.1, 0.2], [0, 0, 0.3826834, 0.9238795], physicsClientId=c)
+        pb.resetBasePositionAndOrientation(
+            book, [0.3, 0.1, 0.2], [0, 0, 0.3826834, 0.9238795], physicsClientId=c
+        )
         atts["book"].sync()
         T = np.eye(4)
         T[:3, :3] = matrix_from_quaternion(np.array([0, 0, 0.3826834, 0.9238795]))
@@ -525,6 +617,8 @@ def test_attach_config_tags_follows_scene_objects(config):
         want = T @ config.body("book").tags[0].tag2body
         assert np.allclose(pos, want[:3, 3], atol=1e-6)
         ref_tags = atts["base_ref"].tag2world()
-        assert np.allclose(ref_tags[0], config.base_reference.body2base @ config.body("base_ref").tag(0).tag2body)
+        assert np.allclose(
+            ref_tags[0], config.base_reference.body2base @ config.body("base_ref").tag(0).tag2body
+        )
     finally:
         pb.disconnect(physicsClientId=c)

@@ -37,7 +37,9 @@ def _frames():
         camera = default_camera()
         scene.set_pose("base_ref", config.base_reference.body2base)
         book = np.eye(4)
-        book[:3, :3] = matrix_from_quaternion(quaternion_from_rotvec([0.0, 0.0, math.radians(60.0)]))
+        book[:3, :3] = matrix_from_quaternion(
+            quaternion_from_rotvec([0.0, 0.0, math.radians(60.0)])
+        )
         book[:3, 3] = [0.6, -0.05, 0.11]
         scene.set_pose("book", book)
         C = look_at(np.array([1.0, -0.25, 0.5]), np.array([0.62, 0.05, 0.08]))
@@ -72,8 +74,20 @@ def _info_msg(camera, stamp, frame_id="camera_color_optical_frame"):
     m.distortion_model = "plumb_bob"
     m.d = [0.0] * 5
     m.k = [float(v) for v in camera.K.ravel()]
-    m.p = [float(camera.K[0, 0]), 0.0, float(camera.K[0, 2]), 0.0, 0.0, float(camera.K[1, 1]),
-           float(camera.K[1, 2]), 0.0, 0.0, 0.0, 1.0, 0.0]
+    m.p = [
+        float(camera.K[0, 0]),
+        0.0,
+        float(camera.K[0, 2]),
+        0.0,
+        0.0,
+        float(camera.K[1, 1]),
+        float(camera.K[1, 2]),
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+    ]
     return m
 
 
@@ -93,8 +107,10 @@ def test_tracker_node_publishes_book_pose_in_base_frame():
 
     good, blank, gt, camera = _frames()
     dom = unique_domain_id()
-    with NodeProcess("emp_ros.tracker_node", domain_id=dom, params={"status_rate_hz": 10.0}) as node, \
-            TestClient(dom) as client:
+    with (
+        NodeProcess("emp_ros.tracker_node", domain_id=dom, params={"status_rate_hz": 10.0}) as node,
+        TestClient(dom) as client,
+    ):
         poses = client.subscribe("/objects/book/pose", PoseStamped, qos=sensor_qos())
         status = client.subscribe("/emp/status", DiagnosticArray)
         img_pub = client.publisher("/camera/color/image_raw", Image)
@@ -116,24 +132,45 @@ def test_tracker_node_publishes_book_pose_in_base_frame():
         assert msg.header.frame_id == "fr3_link0"
         pe, re = pose_error(transform_from_pose(pose_from_msg(msg)), gt)
         assert pe < 0.005 and re < math.radians(2.0), (pe, math.degrees(re))
-        s = status.wait_for(lambda m: _status_values(m)[1].get("book_state") == "tracked", timeout=10.0)
+        s = status.wait_for(
+            lambda m: _status_values(m)[1].get("book_state") == "tracked", timeout=10.0
+        )
         assert s is not None
         _, values = _status_values(s)
         assert values["base_state"] == "reference"
         assert float(values["processing_ms"]) > 0 and math.isfinite(float(values["latency_ms"]))
-        assert set(values["book_tags"].split(",")) <= {"20", "21", "22", "23", "24", "25", "26", "27"}
+        assert set(values["book_tags"].split(",")) <= {
+            "20",
+            "21",
+            "22",
+            "23",
+            "24",
+            "25",
+            "26",
+            "27",
+        }
 
         # No tag in view: no pose is published, the status says why.
-        ok = wait_until(lambda: (send(blank) or True) and status.wait_for(
-            lambda m: _status_values(m)[1].get("book_state") == "not_visible", timeout=0.2) is not None,
-            timeout=10.0, period=0.1)
+        ok = wait_until(
+            lambda: (
+                (send(blank) or True)
+                and status.wait_for(
+                    lambda m: _status_values(m)[1].get("book_state") == "not_visible", timeout=0.2
+                )
+                is not None
+            ),
+            timeout=10.0,
+            period=0.1,
+        )
         assert ok, node.log_tail()
         n_before = poses.count  # every good frame has been processed by now
 
         def blank_frames_counted() -> bool:
             send(blank)
             last = status.last
-            return last is not None and int(_status_values(last)[1].get("book_not_visible", "0")) >= 3
+            return (
+                last is not None and int(_status_values(last)[1].get("book_not_visible", "0")) >= 3
+            )
 
         assert wait_until(blank_frames_counted, timeout=10.0, period=0.1), node.log_tail()
         s = status.last
