@@ -196,11 +196,24 @@ def _symmetriser(d: int) -> NDArray[np.float64]:
     return Fs
 
 
-# cofactor index tables of a 3x3 matrix in row-major order: cof = f[I1] f[I2] - f[I3] f[I4]
-_C1 = np.array([4, 5, 3, 2, 0, 1, 1, 2, 0])
-_C2 = np.array([8, 6, 7, 7, 8, 6, 5, 3, 4])
-_C3 = np.array([5, 3, 4, 1, 2, 0, 2, 0, 1])
-_C4 = np.array([7, 8, 6, 8, 6, 7, 4, 5, 3])
+# gathered index tables of a 3x3 matrix f (row-major, 9 entries), one gather per call.
+# Inverse: cof = f[i1] f[i2] - f[i3] f[i4] (the rows of _INV_IDX).
+_INV_IDX = np.array(
+    [
+        [4, 5, 3, 2, 0, 1, 1, 2, 0],
+        [8, 6, 7, 7, 8, 6, 5, 3, 4],
+        [5, 3, 4, 1, 2, 0, 2, 0, 1],
+        [7, 8, 6, 8, 6, 7, 4, 5, 3],
+    ]
+).ravel()
+# Characteristic polynomial: products of the row pairs (0, 1), (2, 3), (4, 5), (6, 7) are
+# the positive and negative terms of the principal 2x2 minors (their sum c1) and of the
+# first cofactor row (det = f[:3] . cof); the trace from the diagonal.
+_EIG_IDX = np.array(
+    [[0, 0, 4], [4, 8, 8], [1, 2, 5], [3, 6, 7], [4, 5, 3], [8, 6, 7], [5, 3, 4], [7, 8, 6]]
+).ravel()
+_DIAG3 = np.array([0, 4, 8])
+_TWO_PI_3 = 2.0 * math.pi / 3.0
 
 
 def _inv_sym(M: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -212,9 +225,12 @@ def _inv_sym(M: NDArray[np.float64]) -> NDArray[np.float64]:
         sign = np.array([1.0, -1.0, -1.0, 1.0])
         return (f[:, [3, 1, 2, 0]] * sign / det[:, None]).reshape(B, 2, 2)
     f = M.reshape(B, 9)
-    cof = f[:, _C1] * f[:, _C2] - f[:, _C3] * f[:, _C4]
+    g = f[:, _INV_IDX].reshape(B, 2, 2, 9)
+    pr = g[:, :, 0] * g[:, :, 1]
+    cof = pr[:, 0] - pr[:, 1]
     det = (f[:, :3] * cof[:, :3]).sum(axis=1)
-    return (cof / det[:, None]).reshape(B, 3, 3)  # symmetric: adj = cof^T = cof
+    cof /= det[:, None]
+    return cof.reshape(B, 3, 3)  # symmetric: adj = cof^T = cof
 
 
 def _min_gen_eig(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> float:
@@ -232,21 +248,22 @@ def _min_gen_eigs(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> NDArray
         det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
         disc = np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
         return 0.5 * tr - disc
-    # d = 3: smallest real root of the characteristic polynomial (A is similar to a
-    # symmetric matrix, so its roots are real), trigonometric form of the cubic
+    # d = 3: smallest real root of the characteristic polynomial l^3 - tr l^2 + c1 l - det
+    # (A is similar to a symmetric matrix, so its roots are real), trigonometric form
     f = A.reshape(B, 9)
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = f.T
-    tr = a0 + a4 + a8
-    c1 = a0 * a4 - a1 * a3 + a0 * a8 - a2 * a6 + a4 * a8 - a5 * a7  # sum of principal 2x2 minors
-    det = a0 * (a4 * a8 - a5 * a7) - a1 * (a3 * a8 - a5 * a6) + a2 * (a3 * a7 - a4 * a6)
-    q = tr / 3.0
-    p3 = np.maximum(q * q - c1 / 3.0, 0.0)  # -p/3 of the depressed cubic t^3 + p t + r
+    g = f[:, _EIG_IDX].reshape(B, 4, 2, 3)
+    pr = g[:, :, 0] * g[:, :, 1]  # (B, 4, 3)
+    c1 = (pr[:, 0] - pr[:, 1]).sum(axis=1)  # sum of the principal 2x2 minors
+    det = (f[:, :3] * (pr[:, 2] - pr[:, 3])).sum(axis=1)
+    q = f[:, _DIAG3].sum(axis=1) / 3.0
+    qq = q * q
+    p3 = np.maximum(qq - c1 / 3.0, 0.0)  # -p/3 of the depressed cubic t^3 + p t + r
     s = np.sqrt(p3)
-    r = c1 * q - 2.0 * q**3 - det
+    r = q * (c1 - 2.0 * qq) - det
     den = 2.0 * s * p3
     arg = np.divide(-r, den, out=np.zeros_like(den), where=den > 1e-300)
-    phi = np.arccos(np.minimum(np.maximum(arg, -1.0), 1.0)) / 3.0
-    return q + 2.0 * s * np.cos(phi + 2.0 * math.pi / 3.0)
+    np.clip(arg, -1.0, 1.0, out=arg)
+    return q + 2.0 * s * np.cos(np.arccos(arg) / 3.0 + _TWO_PI_3)
 
 
 # --------------------------------------------------------------------------- problem
@@ -341,6 +358,7 @@ def _solve_ipm_batch(
     half_b2 = np.repeat([0.5 * pb.beta * pb.beta for pb in pbs], K)  # (RK,)
     f0 = np.array([pb.f0 for pb in pbs])
 
+    half_b2 = half_b2.reshape(R, K)
     phi = np.empty((R, n))
     for r, pb in enumerate(pbs):
         tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
@@ -350,17 +368,24 @@ def _solve_ipm_batch(
             cand = 0.9 * phi0s[r] + 0.1 * center
             if _strictly_feasible(pb, cand):
                 phi[r] = cand
-    Pk = phi.reshape(RK, d2)  # view of phi
+    Pk = phi.reshape(RK, d2)  # views of phi (updated in place)
     B = phi.reshape(RK, d, d)
-    S = C_up - 0.5 * (B + B.transpose(0, 2, 1))
-    t = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
+    # S_k and Z_k stacked in one array (one inverse, one step-length evaluation, one
+    # update per iteration), and their steps likewise
+    SZ = np.empty((2 * RK, d, d))
+    S, Z = SZ[:RK], SZ[RK:]
+    np.subtract(C_up, 0.5 * (B + B.transpose(0, 2, 1)), out=S)
+    pp = (Pk * Pk).sum(axis=1).reshape(R, K)
+    t = half_b2 - 0.5 * pp
     nu = float(K * d + K)
     # perfectly centred dual start (Z S = mu0 I, y t = mu0) at a duality measure scaled to
     # the objective: starting far above it (Z = I, y = 1) costs ~2-3 extra iterations
     obj0 = np.array([pb.objective(phi[r]) for r, pb in enumerate(pbs)])
-    mu0 = np.repeat(_MU0_REL * np.maximum(obj0, 1e-12) / nu, K)
-    Z = mu0[:, None, None] * _inv_sym(S)
-    y = mu0 / t
+    mu0 = _MU0_REL * np.maximum(obj0, 1e-12) / nu  # (R,)
+    Z[...] = (mu0[:, None, None, None] * _inv_sym(S).reshape(R, K, d, d)).reshape(RK, d, d)
+    y = mu0[:, None] / t  # (R, K)
+    dSZ = np.empty((2 * RK, d, d))
+    dS, dZ = dSZ[:RK], dSZ[RK:]
     Sch = np.empty((R, n, n))
     # views of the diagonal blocks and of the diagonals of Sch (no fancy indexing)
     it_sz = Sch.itemsize
@@ -370,63 +395,68 @@ def _solve_ipm_batch(
         strides=(n * n * it_sz, (n + 1) * d2 * it_sz, n * it_sz, it_sz),
     )
     Sch_diag = np.lib.stride_tricks.as_strided(
-        Sch, shape=(R, n), strides=(n * n * it_sz, (n + 1) * it_sz)
+        Sch, shape=(R, K, d2), strides=(n * n * it_sz, (n + 1) * d2 * it_sz, (n + 1) * it_sz)
     )
     cfs: list = [None] * R
     dphi = np.zeros((R, n))
     results: list = [None] * R
-    active = np.ones(R, dtype=bool)
-    a_prev = np.ones(R)
-    alpha = np.ones(R)
-    qmax = 1.0 + np.abs(q).max(axis=1)
-    gap = np.full(R, np.inf)
-    fval = obj0
+    active = [True] * R
+    a_prev = [1.0] * R
+    alpha = [1.0] * R
+    qmax = (1.0 + np.abs(q).max(axis=1)).tolist()
+    gap_l = [math.inf] * R
+    fval_l = obj0.tolist()
     n_iter = 0
     for it in range(_MAX_ITER):
         n_iter = it
-        g = half_b2 - 0.5 * (Pk * Pk).sum(axis=1)
+        g = half_b2 - 0.5 * pp
         rg = g - t
-        SZi = _inv_sym(np.concatenate((S, Z)))
+        SZi = _inv_sym(SZ)
         Si = SZi[:RK]
+        yt_ = y * t
         zs = (Z * S).reshape(R, K * d2).sum(axis=1)
-        gap = zs + (y * t).reshape(R, K).sum(axis=1)
+        gap = zs + yt_.sum(axis=1)
         Hphi = (H @ phi[:, :, None])[:, :, 0]
         fval = f0 + (phi * (0.5 * Hphi + q)).sum(axis=1)
-        rd = Hphi + q + (Z.reshape(RK, d2) + y[:, None] * Pk).reshape(R, n)
-        rmax = np.abs(rd).max(axis=1)
+        rd = Hphi + q
+        rd += (Z.reshape(RK, d2) + y.reshape(RK, 1) * Pk).reshape(R, n)
+        rmax = np.abs(rd).max(axis=1).tolist()
+        gap_l, fval_l = gap.tolist(), fval.tolist()
         # stop at a primal feasible point (S > 0 is kept by the steps; g >= 0 checked) whose
         # Lagrangian gap <Z, S> + y.g bounds the suboptimality (rd ~ 0)
-        cand = active & (rmax <= 1e-6 * qmax) & (g.reshape(R, K).min(axis=1) >= 0.0)
-        if cand.any():
-            gap_true = zs + (y * g).reshape(R, K).sum(axis=1)
-            for r in np.flatnonzero(cand & (gap_true <= tol * fval + 1e-12)):
-                results[r] = (phi[r].copy(), it, float(fval[r]))
-                active[r] = False
-            if not active.any():
+        cand = [r for r in range(R) if active[r] and rmax[r] <= 1e-6 * qmax[r]]
+        if cand:
+            gmin = g.min(axis=1).tolist()
+            gap_true = (zs + (y * g).sum(axis=1)).tolist()
+            for r in cand:
+                if gmin[r] >= 0.0 and gap_true[r] <= tol * fval_l[r] + 1e-12:
+                    results[r] = (phi[r].copy(), it, fval_l[r])
+                    active[r] = False
+            if not any(active):
                 break
-        mu = gap / nu
         yt = y / t
         # Schur complement: H + block diagonal (HKM term + y I + (y/t) phi_k phi_k^T)
         kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(RK, d2, d2)
-        Pw = Pk * yt[:, None]
-        Hb = (Fs @ kr @ Fs + Pw[:, :, None] * Pk[:, None, :]).reshape(R, K, d2, d2)
-        yd = np.repeat(y, d2).reshape(R, n)
+        Hb = Fs @ kr @ Fs
+        Hb += (Pk * yt.reshape(RK, 1))[:, :, None] * Pk[:, None, :]
         np.copyto(Sch, H)  # preallocated buffers (potrf factorises them in place)
-        Sch_blocks += Hb
-        Sch_diag += yd
-        for r in np.flatnonzero(active):
+        Sch_blocks += Hb.reshape(R, K, d2, d2)
+        Sch_diag += y[:, :, None]
+        for r in range(R):
+            if not active[r]:
+                continue
             # Sch[r] is symmetric: its transpose is the same matrix in Fortran order (no copy)
             cf, info = lapack.dpotrf(Sch[r].T, lower=1, clean=0, overwrite_a=1)
             if info != 0:
                 # numerically indefinite near the boundary: accept a nearly optimal
                 # iterate, or retry with a tiny diagonal regularisation
-                if gap[r] <= 1e-2 * fval[r] + 1e-9 and rmax[r] <= 1e-4 * qmax[r]:
-                    results[r] = (phi[r].copy(), it, float(fval[r]))
+                if gap_l[r] <= 1e-2 * fval_l[r] + 1e-9 and rmax[r] <= 1e-4 * qmax[r]:
+                    results[r] = (phi[r].copy(), it, fval_l[r])
                     active[r] = False
                     continue
                 np.copyto(Sch[r], H[r])
-                Sch_blocks[r] += Hb[r]
-                Sch_diag[r] += yd[r]
+                Sch_blocks[r] += Hb.reshape(R, K, d2, d2)[r]
+                Sch_diag[r] += y[r][:, None]
                 Sch_diag[r] += 1e-12 * float(np.max(np.abs(Sch_diag[r])))
                 cf, info = lapack.dpotrf(Sch[r].T, lower=1, clean=0, overwrite_a=1)
                 if info != 0:
@@ -434,56 +464,69 @@ def _solve_ipm_batch(
                         f"LMI interior point: Schur complement not positive definite (info {info})"
                     )
             cfs[r] = cf
-        if not active.any():
+        if not any(active):
             break
-        act = np.flatnonzero(active)
+        act = [r for r in range(R) if active[r]]
         Zt = -Z
-        rc = -(y * t)
+        rc = -yt_
         for corrector in (False, True):
             wk = (rc - y * rg) / t
-            rhs = -rd - (Zt.reshape(RK, d2) + wk[:, None] * Pk).reshape(R, n)
+            rhs = -rd
+            rhs -= (Zt.reshape(RK, d2) + wk.reshape(RK, 1) * Pk).reshape(R, n)
             for r in act:
                 dphi[r] = lapack.dpotrs(cfs[r], rhs[r], lower=1)[0]
             dP = dphi.reshape(RK, d2)
             dB = dphi.reshape(RK, d, d)
-            dS = -0.5 * (dB + dB.transpose(0, 2, 1))
+            np.add(dB, dB.transpose(0, 2, 1), out=dS)
+            dS *= -0.5
             Xm = Z @ dS @ Si
-            dZ = Zt - 0.5 * (Xm + Xm.transpose(0, 2, 1))
-            pd = (Pk * dP).sum(axis=1)
+            np.add(Xm, Xm.transpose(0, 2, 1), out=dZ)
+            dZ *= -0.5
+            dZ += Zt
+            pd = (Pk * dP).sum(axis=1).reshape(R, K)
             dt = rg - pd
             dy = wk + yt * pd
             if not corrector:
                 # centring: sigma from the previous step length (instead of Mehrotra's
                 # affine step, which costs a step-length evaluation for the same iterations)
-                sig = np.where(a_prev > 0.5, 0.1, np.where(a_prev > 0.1, 0.3, 0.6))
-                smu = np.repeat(sig * mu, K)
+                smu = np.array(
+                    [
+                        (0.1 if a > 0.5 else 0.3 if a > 0.1 else 0.6) * gap_l[r] / nu
+                        for r, a in enumerate(a_prev)
+                    ]
+                )[:, None]
                 Cm = dZ @ dS @ Si
-                Zt = smu[:, None, None] * Si - Z - 0.5 * (Cm + Cm.transpose(0, 2, 1))
-                rc = smu - y * t - dy * dt
+                Zt = (smu[:, :, None, None] * Si.reshape(R, K, d, d)).reshape(RK, d, d)
+                Zt -= Z
+                Cm += Cm.transpose(0, 2, 1)
+                Cm *= 0.5
+                Zt -= Cm
+                rc = smu - yt_ - dy * dt
                 # second-order term of the norm constraint: g(phi + dphi) = g - pd - |dphi|^2/2
-                rg = rg - 0.5 * (dP * dP).sum(axis=1)
+                rg = rg - 0.5 * (dP * dP).sum(axis=1).reshape(R, K)
             else:
-                ratio = np.minimum(dt / t, dy / y).reshape(R, K).min(axis=1)
-                ev = _min_gen_eigs(SZi, np.concatenate((dS, dZ))).reshape(2, R, K)
-                mx = np.maximum(-ev.min(axis=(0, 2)), -ratio)
-                alpha = np.where(mx > 0.0, np.minimum(1.0, 0.99 / np.where(mx > 0.0, mx, 1.0)), 1.0)
-                alpha[~active] = 0.0  # frozen: converged (its result is stored)
-        a_prev = alpha
-        ab = np.repeat(alpha, K)
-        phi = phi + alpha[:, None] * dphi
-        Pk = phi.reshape(RK, d2)
-        S = S + ab[:, None, None] * dS
-        Z = Z + ab[:, None, None] * dZ
-        Z = 0.5 * (Z + Z.transpose(0, 2, 1))
+                ratio = np.minimum(dt / t, dy / y).min(axis=1).tolist()
+                ev = _min_gen_eigs(SZi, dSZ).reshape(2, R, K).min(axis=(0, 2)).tolist()
+                for r in range(R):
+                    mx = max(-ev[r], -ratio[r])
+                    alpha[r] = (min(1.0, 0.99 / mx) if mx > 0.0 else 1.0) if active[r] else 0.0
+        a_prev = list(alpha)
+        al = np.array(alpha)
+        phi += al[:, None] * dphi  # Pk and B are views of phi
+        SZ.reshape(2, R, K * d2)[...] += al[None, :, None] * dSZ.reshape(2, R, K * d2)
+        pp = (Pk * Pk).sum(axis=1).reshape(R, K)
         # slack reset: where the norm constraint is looser than its slack, use the true value
-        t = np.maximum(t + ab * dt, half_b2 - 0.5 * (Pk * Pk).sum(axis=1))
-        y = y + ab * dy
-    for r in np.flatnonzero(active):
-        if not gap[r] <= 1e-2 * fval[r] + 1e-9:
+        t = np.maximum(t + al[:, None] * dt, half_b2 - 0.5 * pp)
+        y = y + al[:, None] * dy
+    for r in range(R):
+        if not active[r]:
+            continue
+        if not gap_l[r] <= 1e-2 * fval_l[r] + 1e-9:
             raise OptimizationError(
-                f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {gap[r]:.3g})"
+                f"LMI interior point did not converge in {_MAX_ITER} iterations "
+                f"(gap {gap_l[r]:.3g})"
             )
-        results[r] = (phi[r].copy(), n_iter, float(fval[r]))
+        results[r] = (phi[r].copy(), n_iter, fval_l[r])
     return results
 
 
