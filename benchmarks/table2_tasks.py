@@ -5,9 +5,9 @@ Every task is a :class:`TaskDef` (used by :mod:`benchmarks.table2`). Poses are (
 
 Book placing (``config/scenes/table2_book.yaml``)
     The robot starts at home, grasps the standing book top-down (fingers across its
-    thickness, TCP 2.5 cm below its top edge), lifts it 4 cm, carries it to 6 cm above a
-    point 18 cm in front of the rack's rightmost slot, lowers it there (book 2.5 cm above
-    the rack floor), slides it
+    thickness, TCP 2.5 cm below its top edge), lifts it 20 cm (above the rack), carries it
+    at that height to 17 cm above a point 20 cm in front of the rack's rightmost slot,
+    lowers it there (book 2.5 cm above the rack floor), slides it
     straight in through the front opening, opens, and retreats 10 cm up. Judge:
     :mod:`sim.judges` (book resting in the slot, no book-rack contact before insertion,
     entry through the front opening). Grasp: :class:`sim.grasp.RigidGrasp` with a 12 cm
@@ -34,10 +34,12 @@ per segment; UVD options :data:`SEGMENTATION`), as for pick and place. Segments 
 book: grasp [close] -> carry to the front of the slot (rack) -> slide in [open] (rack) ->
 retreat (rack); pouring: carry
 upright beside the pot (pot) -> tilt (pot) -> back onto the stand [open] (stand) -> back off
-(cup). The demonstrator pauses 0.4 s beside the pot before tilting, so that the tilt is a
-segment of its own: the orientation DS of one segment turns the cup independently of the
-position (it converges faster), which spills the cubes on the way when carrying and tilting
-share a segment.
+(cup). The tilt must be a segment of its own: the orientation DS of one segment turns the
+cup independently of the position (it converges faster), which spills the cubes on the
+table when carrying and tilting share a segment (measured: 1/10 ID). UVD finds no sub-goal
+at the demonstrator's 0.4 s pause beside the pot (the tilt is mostly a rotation), so that
+cut is added from the script's timing (``demo.meta["tilt_start_s"]``) and the segments are
+passed to ``learn_multistep_task(segments=...)``.
 
 Layouts (deterministic given the trial's generator): ``ID`` = the demonstration layout
 with small noise (+-1 cm in x, y and +-5 deg in yaw per object); ``OOD`` = the ranges in
@@ -69,19 +71,21 @@ __all__ = [
 
 _DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # TCP z pointing down (x, y, z, w)
 TCP_SIDE = np.array([-0.5, -0.5, -0.5, 0.5])  # side grasp: TCP z along +y, x up, y along +x
-#: UVD options of the book and pouring demonstrations: sub-goals at least 1.5 s apart, so
-#: that the short lift after the grasp is not a segment of its own (its goal would live in
-#: the rack frame, the held book being excluded from the relevant objects).
+#: UVD options of the book and pouring demonstrations: sub-goals at least 2 s (book) / 1.5 s
+#: (pouring) apart, so that the lift after the grasp is not a segment of its own (its goal
+#: would live in the rack's or the pot's frame, the held object being excluded from the
+#: relevant objects: with the rack turned, that lift goal swings out of reach).
 SEGMENTATION = {"gamma": 0.003, "min_segment_s": 1.5}
+BOOK_SEGMENTATION = {"gamma": 0.003, "min_segment_s": 2.0}
 ID_XY = 0.01  # [m] ID noise
 ID_YAW = float(np.deg2rad(5.0))  # [rad]
 
 # ---- book placing geometry (rack frame, see the scene file)
 BOOK_GRASP_Z = 0.085  # [m] TCP below the book top: 0.11 - 0.025, book frame
-BOOK_LIFT = 0.04  # [m]
+BOOK_LIFT = 0.20  # [m]
 BOOK_HOVER = 0.025  # [m] book bottom above the rack floor while sliding in
-BOOK_PRE = 0.18  # [m] book centre in front of the front plane before sliding in
-BOOK_ABOVE = 0.06  # [m] the book arrives in front of the slot from this much higher
+BOOK_PRE = 0.20  # [m] book centre in front of the front plane before sliding in
+BOOK_ABOVE = 0.17  # [m] the book arrives in front of the slot from this much higher
 BOOK_IN_X = 0.01  # [m] book centre in the rack frame when inserted
 RACK_FLOOR = 0.01  # [m]
 RACK_DEPTH = 0.20  # [m]
@@ -176,7 +180,7 @@ def book_demo(objects: Mapping[str, NDArray[np.float64]], start_pose, *, seed: i
         ViaPoint(frame="book", pose=grasp, duration_s=1.0, hold_s=1.0, gripper_width=0.03,
                  gripper_at_s=0.3),
         ViaPoint(frame="book", pose=tcp_down([0.0, 0.0, BOOK_GRASP_Z + BOOK_LIFT]),
-                 duration_s=0.7),
+                 duration_s=1.2),
         ViaPoint(frame="rack", pose=tcp_down([front - BOOK_PRE, SLOT_Y, zc + BOOK_ABOVE]),
                  duration_s=2.2),
         ViaPoint(frame="rack", pose=tcp_down([front - BOOK_PRE, SLOT_Y, zc]), duration_s=0.9),
@@ -261,7 +265,10 @@ def pouring_demo(objects: Mapping[str, NDArray[np.float64]], *, seed: int = 0):
     )
     spec = DemonstrationSpec(via_points=vps, noise=_noise(), seed=seed, start="auto")
     d = ScriptedDemonstrator(spec, frames=dict(objects), initial_width=0.055)
-    return demo_from_demonstrator(d, name="scripted/cube_pouring")
+    demo = demo_from_demonstrator(d, name="scripted/cube_pouring")
+    # the end of the pause beside the pot (the tilt starts there) [s]
+    demo.meta["tilt_start_s"] = float(d.arrival_times[2] + vps[2].hold_s)
+    return demo
 
 
 def _pour_layout_id(rng, nominal):
@@ -402,15 +409,28 @@ def _learn_book(seed: int = 0):
 
     nominal = _nominal("table2_book", ("book", "rack"))
     demo = book_demo(nominal, home_tcp_pose(), seed=seed)
-    return learn_multistep_task(demo, nominal, seed=seed, **SEGMENTATION), demo, nominal
+    return learn_multistep_task(demo, nominal, seed=seed, **BOOK_SEGMENTATION), demo, nominal
 
 
 def _learn_pouring(seed: int = 0):
     from emp_ros.learn_multistep import learn_multistep_task
 
+    from emp_core.segmentation import Segment, segment_demonstration
+
     nominal = _nominal("table2_pouring", ("stand", "cup", "pot"))
     demo = pouring_demo(nominal, seed=seed)
-    return learn_multistep_task(demo, nominal, seed=seed, **SEGMENTATION), demo, nominal
+    segments = segment_demonstration(demo, objects=nominal, **SEGMENTATION)
+    # UVD finds no sub-goal at the pause before the tilt (mostly a rotation): add it from
+    # the script, so that carrying and tilting are separate segments
+    cut = int(round(demo.meta["tilt_start_s"] / float(demo.t[1] - demo.t[0])))
+    out = []
+    for sg in segments:
+        if sg.start + 10 < cut < sg.goal_index - 10:
+            out.append(Segment(sg.start, cut + 1, cut, "uvd", sg.gripper_after))
+            out.append(Segment(cut, sg.stop, sg.goal_index, sg.reason, sg.gripper_after))
+        else:
+            out.append(sg)
+    return learn_multistep_task(demo, nominal, seed=seed, segments=out), demo, nominal
 
 
 def _learn_pp(seed: int = 0):

@@ -93,6 +93,7 @@ def learn_multistep_task(
     seed: int = 0,
     open_width: float = OPEN_WIDTH,
     closed_width: float = CLOSED_WIDTH,
+    segments: Any = None,
     **segment_options: Any,
 ):
     """Segment ``demo`` and learn one :class:`~emp_core.taskfile.TaskSegment` per segment.
@@ -109,6 +110,9 @@ def learn_multistep_task(
         :func:`emp_core.reproduction.fit_reproducing`)
     seed : clustering seed
     open_width, closed_width : [m] gripper widths for "open" / "close" events
+    segments : list of Segment, optional
+        Use these segments instead of segmenting ``demo`` (e.g. the result of
+        :func:`emp_core.segmentation.segment_demonstration` with a known sub-goal added).
     **segment_options : passed to :func:`emp_core.segmentation.segment_demonstration`
 
     Returns
@@ -124,7 +128,8 @@ def learn_multistep_task(
     from emp_core.taskfile import TaskSegment
 
     objs = {str(k): np.asarray(v, dtype=float) for k, v in objects.items()}
-    segments = segment_demonstration(demo, embedding=embedding, objects=objs, **segment_options)
+    if segments is None:
+        segments = segment_demonstration(demo, embedding=embedding, objects=objs, **segment_options)
     parts = split_demonstration(demo, segments)
     names = relevant_objects(demo, segments, objs)
     out = []
