@@ -78,6 +78,8 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgetrf as _dgetrf
+from scipy.linalg.lapack import dgetrs as _dgetrs
 
 from .exceptions import InvalidInputError, OptimizationError
 from .lmi import _inv_sym as _inv_sym_stack
@@ -348,17 +350,30 @@ class _Small:
         """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric), closed form."""
         return _min_gen_eig_stack(_inv_sym_stack(M[None]), dM[None])
 
+    def step_pre(self, M, Minv=None):
+        """What :meth:`min_gen_eig_pre` needs of M (computed once per iteration)."""
+        return M
+
+    def min_gen_eig_pre(self, pre, dM) -> float:
+        return self.min_gen_eig(pre, dM)
+
     def min_eig(self, M) -> float:
         return float(np.linalg.eigvalsh(M)[0])
 
     def to_array(self, M) -> NDArray[np.float64]:
         return np.asarray(M, dtype=float)
 
-    def solve_m(self, H, r) -> NDArray[np.float64]:
-        try:
-            return np.linalg.solve(H, r)
-        except np.linalg.LinAlgError:
+    def factor_m(self, H):
+        """LU factors of the m x m Newton matrix (LAPACK getrf: the factorisation of
+        ``np.linalg.solve``, done once for the predictor and corrector solves)."""
+        lu, piv, info = _dgetrf(H)
+        return None if info != 0 else (lu, piv)
+
+    def solve_m(self, F, r) -> NDArray[np.float64]:
+        if F is None:  # singular Newton matrix: numerical breakdown (caught by the caller)
             return np.full(r.shape, np.nan)
+        x, info = _dgetrs(F[0], F[1], r)
+        return x if info == 0 else np.full(r.shape, np.nan)
 
 
 class _Small2(_Small):
@@ -443,6 +458,9 @@ class _Small2(_Small):
         a, b, c = M
         return np.array(((a, b), (b, c)))
 
+    def factor_m(self, H):
+        return H
+
     def solve_m(self, H, r):
         (h11, h12), (_, h22) = H.tolist()
         r0, r1 = float(r[0]), float(r[1])
@@ -492,7 +510,13 @@ class _Small3(_Small):
 
     def min_gen_eig(self, M, dM) -> float:
         """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric): real spectrum."""
-        mi = _inv3(M.ravel().tolist())
+        return self.min_gen_eig_pre(self.step_pre(M), dM)
+
+    def step_pre(self, M, Minv=None):
+        """M^{-1} as 9 floats (row-major): LAPACK's ``Minv`` when given, else cofactors."""
+        return Minv.ravel().tolist() if Minv is not None else _inv3(M.ravel().tolist())
+
+    def min_gen_eig_pre(self, mi, dM) -> float:
         e = dM.ravel().tolist()
         prod = [
             mi[r] * e[c] + mi[r + 1] * e[c + 3] + mi[r + 2] * e[c + 6]
@@ -552,12 +576,14 @@ def _solve_hinge(
             W = 1.0 / (R[:N] + R[N:])
             H = (GT * W) @ G + sm.hs(Z, Si)
             # predictor (sigma = 0): rc = -x w, Zt = -Z ; corrector: Mehrotra
+            Hf = sm.factor_m(H)
+            pre_S, pre_Z = sm.step_pre(S, Si), sm.step_pre(Z)
             rw = -x
             Zt = sm.lincomb(-1.0, Z, 0.0, Z)
             smu = 0.0
             for corrector in (False, True):
                 q = rw[:N] - rw[N:]
-                dp = sm.solve_m(H, sm.estar(Zt) - GT @ (W * q))
+                dp = sm.solve_m(Hf, sm.estar(Zt) - GT @ (W * q))
                 dy = W * (G @ dp + q)
                 dw[:N] = dy
                 np.negative(dy, out=dw[N:])
@@ -566,7 +592,11 @@ def _solve_hinge(
                 dS = sm.from_p(dp)
                 dZ = sm.lincomb(1.0, Zt, -1.0, sm.symprod(Z, dS, Si))
                 np.divide(dstate, state, out=ratio)
-                mx = max(-float(ratio.min()), -sm.min_gen_eig(S, dS), -sm.min_gen_eig(Z, dZ))
+                mx = max(
+                    -float(ratio.min()),
+                    -sm.min_gen_eig_pre(pre_S, dS),
+                    -sm.min_gen_eig_pre(pre_Z, dZ),
+                )
                 alpha = 1.0 / mx if mx > 0.0 else np.inf
                 if not corrector:
                     alpha = min(1.0, alpha)
