@@ -34,13 +34,17 @@ enters the Newton matrix); predictor-corrector with Mehrotra's second-order term
 centring parameter set from the previous step length. It starts from the strictly
 feasible ``B_k = -tau I`` (or from a blend of the warm start ``A0`` with it). Each iteration
 forms the Schur complement (the constant Hessian plus block-diagonal terms), factorises it
-once (LAPACK ``potrf``) and solves twice. It stops at a primal feasible iterate whose
-Lagrangian gap ``sum_k <Z_k, S_k> + y_k g_k`` is below ``tol`` times the objective (so the
-objective is within ``1 + tol`` of the optimum; default 1e-3, in practice ~1e-4) with the
-dual residual below 1e-6, typically in 7-10 iterations (the dual start is centred, ``Z_k
-S_k = mu0 I``, at a duality measure ``mu0`` of 1 % of the starting objective per barrier
-unit). :func:`fit_lpv_matrices_batch` iterates several problems of the same size in
-lockstep (one set of array operations for all, their own steps and stopping tests).
+once (LAPACK ``potrf``) and solves twice. With the dual residual below 1e-6, the
+Lagrangian bound ``f* >= f(phi) - sum_k (<Z_k, S_k> + y_k g_k)`` holds at any iterate; the
+method stops at a primal feasible point whose objective is within ``tol`` times itself of
+that bound (so within ``1 + tol`` of the optimum; default 1e-3, in practice 1e-4 to 1e-3):
+the iterate itself when it is feasible, else -- the norm constraints are nonlinear, so near
+the optimum an iterate can lie slightly outside a ball (``g_k < 0``) for a few more
+iterations -- the iterate with those B_k pulled into their balls along the segment to
+``-tau I``. Typically 6-10 iterations (the dual start is centred, ``Z_k S_k = mu0 I``, at a
+duality measure ``mu0`` of 1 % of the starting objective per barrier unit).
+:func:`fit_lpv_matrices_batch` iterates several problems of the same size in lockstep
+(one set of array operations for all, their own steps and stopping tests).
 Components that rounding left on the boundary are blended with their interior point, so
 the returned A_k satisfy the constraints exactly; they are re-checked with eigenvalues
 before returning (:class:`~emp_core.exceptions.OptimizationError` otherwise).
@@ -429,9 +433,23 @@ def _solve_ipm_batch(
             gmin = g.min(axis=1).tolist()
             gap_true = (zs + (y * g).sum(axis=1)).tolist()
             for r in cand:
-                if gmin[r] >= 0.0 and gap_true[r] <= tol * fval_l[r] + 1e-12:
+                if gap_true[r] > tol * fval_l[r] + 1e-12:
+                    continue
+                if gmin[r] >= 0.0:
                     results[r] = (phi[r].copy(), it, fval_l[r])
                     active[r] = False
+                    continue
+                # the norm constraints are nonlinear: near the optimum the iterate can lie
+                # slightly outside a ball (g_k < 0) for several more iterations. The
+                # Lagrangian bound f* >= f - <Z, S> - y.g holds for any phi (rd ~ 0), so a
+                # feasible point pulled into the balls is accepted when its objective is
+                # within the tolerance of that bound.
+                ph = _pull_into_balls(pbs[r], phi[r])
+                if ph is not None:
+                    f2 = pbs[r].objective(ph)
+                    if f2 - (fval_l[r] - gap_true[r]) <= tol * f2 + 1e-12:
+                        results[r] = (ph, it, f2)
+                        active[r] = False
             if not any(active):
                 break
         yt = y / t
@@ -528,6 +546,38 @@ def _solve_ipm_batch(
             )
         results[r] = (phi[r].copy(), n_iter, fval_l[r])
     return results
+
+
+def _pull_into_balls(pb: _Problem, phi: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """phi with each B_k outside its norm ball moved towards the centre ``-tau I`` (strictly
+    inside both constraint sets) just far enough to lie inside; None if that fails.
+
+    The blend ``B + theta (C - B)`` keeps the LMI strictly (both ends satisfy it strictly,
+    the set is convex); theta is the first crossing of the sphere ``|B'|_F = beta
+    (1 - 1e-10)``, in closed form.
+    """
+    K, d = pb.K, pb.d
+    Bf = phi.reshape(K, d * d)
+    n2 = (Bf * Bf).sum(axis=1)
+    target = pb.beta * pb.beta * (1.0 - 2e-10)
+    out = np.flatnonzero(n2 >= target)
+    tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
+    centre = -tau * np.eye(d).ravel()
+    res = Bf.copy()
+    for k in out.tolist():
+        D = centre - Bf[k]
+        a = float(D @ D)
+        b = 2.0 * float(Bf[k] @ D)
+        c0 = float(n2[k]) - target
+        disc = b * b - 4.0 * a * c0
+        if a <= 0.0 or disc < 0.0:
+            return None
+        theta = (-b - math.sqrt(disc)) / (2.0 * a)
+        if not 0.0 <= theta <= 1.0:
+            return None
+        res[k] = Bf[k] + theta * D
+    ph = res.reshape(pb.n)
+    return ph if _strictly_feasible(pb, ph) else None
 
 
 def _repair(pb: _Problem, phi: NDArray[np.float64]) -> NDArray[np.float64]:
