@@ -127,10 +127,10 @@ def _check_inputs(x_rel, xdot, gamma, P):
     if not np.all(asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(Pm.T)):
         raise InvalidInputError("Expected a symmetric P")
     Pm = 0.5 * (Pm + Pm.T)
-    lam = np.linalg.eigvalsh(Pm)
+    lam, U = np.linalg.eigh(Pm)
     if lam[0] <= 0.0:
         raise InvalidInputError(f"Expected a positive definite P, smallest eigenvalue {lam[0]:.3g}")
-    return X, V, G, Pm
+    return X, V, G, Pm, (lam, U)
 
 
 def _check_bounds(eps: float, max_norm: float, lam_min: float, d: int) -> tuple[float, float]:
@@ -276,13 +276,13 @@ def _min_gen_eigs(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> NDArray
 class _Problem:
     """The LMI least-squares problem in B-coordinates (see the module docstring)."""
 
-    def __init__(self, X, V, G, P, eps, beta):
+    def __init__(self, X, V, G, P, eps, beta, eig=None):
         N, d = X.shape
         K = G.shape[1]
         self.N, self.d, self.K = N, d, K
         d2 = d * d
         self.n = K * d2
-        lam, U = np.linalg.eigh(P)
+        lam, U = np.linalg.eigh(P) if eig is None else eig
         self.lam = lam
         self.T = np.sqrt(lam)[:, None] * U.T
         self.Ti = U / np.sqrt(lam)[None, :]
@@ -744,9 +744,8 @@ def _check_tol(tol: float) -> float:
 
 def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
     """Checked inputs -> (problem, warm start phi0 or None, P)."""
-    X, V, G, Pm = _check_inputs(x_rel, xdot, gamma, P)
-    lam_min = float(np.linalg.eigvalsh(Pm)[0])
-    e, b = _check_bounds(eps, max_norm, lam_min, X.shape[1])
+    X, V, G, Pm, eig = _check_inputs(x_rel, xdot, gamma, P)
+    e, b = _check_bounds(eps, max_norm, float(eig[0][0]), X.shape[1])
     K, d = G.shape[1], X.shape[1]
     A0m = None
     if A0 is not None:
@@ -755,7 +754,7 @@ def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
             raise InvalidInputError(
                 f"Expected finite A0 with shape ({K}, {d}, {d}), got {A0m.shape}"
             )
-    pb = _Problem(X, V, G, Pm, e, b)
+    pb = _Problem(X, V, G, Pm, e, b, eig)
     phi0 = None if A0m is None else pb.from_A(A0m)
     return pb, phi0, Pm
 
@@ -763,18 +762,30 @@ def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
 def _finish(pb: _Problem, phi: NDArray[np.float64], Pm: NDArray[np.float64]):
     """Interior-point solution -> verified A_k (K, d, d)."""
     A = pb.to_A(_repair(pb, phi))
-    _verify(A, Pm, pb.eps, pb.beta)
+    _verify(A, Pm, pb.eps, pb.beta, pb)
     return A
 
 
-def _verify(A: NDArray[np.float64], P: NDArray[np.float64], eps: float, beta: float) -> None:
+def _verify(
+    A: NDArray[np.float64],
+    P: NDArray[np.float64],
+    eps: float,
+    beta: float,
+    pb: _Problem | None = None,
+) -> None:
+    """LMI and norm bound of A (K, d, d), recomputed from A (the norms with the problem's
+    ``T`` when given: the factor of the same eigendecomposition of P)."""
     lmi = lmi_max_eigenvalues(A, P)
     if not np.all(lmi <= -eps * (1.0 - 1e-9)):
         k = int(np.argmax(lmi))
         raise OptimizationError(
             f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi[k]:.6g} > -{eps:.6g}"
         )
-    nrm = lpv_norms(A, P)
+    if pb is None:
+        nrm = lpv_norms(A, P)
+    else:
+        Bm = (pb.T @ A @ pb.Ti).reshape(A.shape[0], -1)
+        nrm = np.sqrt((Bm * Bm).sum(axis=1))
     if not np.all(nrm <= beta * (1.0 + 1e-6)):
         k = int(np.argmax(nrm))
         raise OptimizationError(f"A_{k} exceeds the norm bound: {nrm[k]:.6g} > {beta:.6g}")
@@ -797,8 +808,7 @@ def fit_lpv_matrices_cvxpy(
     """
     import cvxpy as cp
 
-    X, V, G, Pm = _check_inputs(x_rel, xdot, gamma, P)
-    lam, U = np.linalg.eigh(Pm)
+    X, V, G, Pm, (lam, U) = _check_inputs(x_rel, xdot, gamma, P)
     e, b = _check_bounds(eps, max_norm, float(lam[0]), X.shape[1])
     T = np.sqrt(lam)[:, None] * U.T
     Ti = U / np.sqrt(lam)[None, :]
