@@ -17,7 +17,7 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import NodeProcess, TestClient, unique_domain_id  # noqa: E402
+from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from test_segmentation import _pick_and_place  # noqa: E402
 
@@ -76,8 +76,20 @@ def test_multistep_segments_and_gripper(pick_and_place):
         status = client.subscribe("/emp/status", DiagnosticArray)
         gripper = client.subscribe("/gripper/command", Float64)
         assert client.wait_for_publisher("/gripper/command", timeout=15.0)
-        for name, pose in moved.items():
-            client.publish(f"/objects/{name}/pose", _pose_msg(client, pose))
+        # the moved poses must arrive (a single publish right after the publisher is created
+        # can be lost before the two ends match: the node then runs the nominal layout); the
+        # node's status counts what it accepted
+        for name in moved:
+            client.publisher(f"/objects/{name}/pose", PoseStamped)
+            assert client.wait_for_matched(f"/objects/{name}/pose", timeout=30.0), node.log_tail()
+
+        def accepted() -> bool:
+            for name, pose in moved.items():
+                client.publish(f"/objects/{name}/pose", _pose_msg(client, pose))
+            st = status.last
+            return st is not None and int(_status(st)["poses_accepted"]) >= len(moved)
+
+        assert wait_until(accepted, timeout=30.0, period=0.25), node.log_tail()
         p = np.array(demo.poses[0])
         trace = []  # (wall time, pose, gripper commands so far)
         deadline = time.monotonic() + 90.0
