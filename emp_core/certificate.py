@@ -62,7 +62,9 @@ class CertificateReport:
         )
 
 
-def lmi_max_eigenvalues(A: NDArray[np.float64], P: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+def lmi_max_eigenvalues(
+    A: NDArray[np.float64], P: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
     """(K,) max eigenvalue of ``A_k^T P + P A_k`` (``P=None``: ``A_k + A_k^T``) for A (K, d, d)."""
     if P is None:
         S = A + np.swapaxes(A, 1, 2)
@@ -72,8 +74,9 @@ def lmi_max_eigenvalues(A: NDArray[np.float64], P: NDArray[np.float64] | None = 
     return np.linalg.eigvalsh(S)[:, -1]
 
 
-def _sample_around(mixture, center: NDArray[np.float64], n: int, rng: np.random.Generator,
-                   spread: float = 3.0) -> NDArray[np.float64]:
+def _sample_around(
+    mixture, center: NDArray[np.float64], n: int, rng: np.random.Generator, spread: float = 3.0
+) -> NDArray[np.float64]:
     """Points around the Gaussians (within ``spread`` sigma) and around ``center``."""
     K, d = mixture.means.shape
     ks = rng.integers(0, K, size=n)
@@ -87,8 +90,9 @@ def _sample_around(mixture, center: NDArray[np.float64], n: int, rng: np.random.
     return pts
 
 
-def certify(policy: Se3Policy, *, n_samples: int = 400, margin: float = DEFAULT_MARGIN,
-            seed: int = 0) -> CertificateReport:
+def certify(
+    policy: Se3Policy, *, n_samples: int = 400, margin: float = DEFAULT_MARGIN, seed: int = 0
+) -> CertificateReport:
     """Check every LMI of ``policy`` and sample the Lyapunov derivatives; see module docstring.
 
     Parameters
@@ -103,33 +107,42 @@ def certify(policy: Se3Policy, *, n_samples: int = 400, margin: float = DEFAULT_
     failures: list[str] = []
     pos = policy.position
     ori = policy.orientation
-    finite = all(np.all(np.isfinite(a)) for a in (pos.A, pos.P, pos.attractor, ori.A, ori.attractor))
+    finite = all(
+        np.all(np.isfinite(a)) for a in (pos.A, pos.P, pos.attractor, ori.A, ori.attractor)
+    )
     if not finite:
         nan = np.array([np.nan])
-        return CertificateReport(False, nan, nan, float("nan"), float("nan"), 0, ("non-finite parameters",))
+        return CertificateReport(
+            False, nan, nan, float("nan"), float("nan"), 0, ("non-finite parameters",)
+        )
     if np.min(np.linalg.eigvalsh(pos.P)) <= 0.0:
         failures.append("P is not positive definite")
     pos_lmi = lmi_max_eigenvalues(np.asarray(pos.A), np.asarray(pos.P))
     ori_lmi = lmi_max_eigenvalues(np.asarray(ori.A))
     if np.any(pos_lmi > -margin):
-        failures.append(f"position LMI violated for Gaussian(s) {np.flatnonzero(pos_lmi > -margin).tolist()}")
+        failures.append(
+            f"position LMI violated for Gaussian(s) {np.flatnonzero(pos_lmi > -margin).tolist()}"
+        )
     if np.any(ori_lmi > -margin):
-        failures.append(f"orientation LMI violated for Gaussian(s) {np.flatnonzero(ori_lmi > -margin).tolist()}")
+        failures.append(
+            f"orientation LMI violated for Gaussian(s) {np.flatnonzero(ori_lmi > -margin).tolist()}"
+        )
 
     rng = np.random.default_rng(seed)
     X = _sample_around(pos.mixture, np.asarray(pos.attractor), n_samples, rng)
     E = X - pos.attractor
-    F = pos.velocities(X)
+    # the policy's own (unchecked: X is finite) evaluation of the DS
+    F = pos._velocities(X)
     e2 = np.sum(E * E, axis=1)
     keep = e2 > 1e-12
-    vdot_x = 2.0 * np.einsum("ni,ij,nj->n", E, pos.P, F)
+    vdot_x = 2.0 * np.sum((E @ pos.P) * F, axis=1)
     pos_vdot = float(np.max(vdot_x[keep] / e2[keep])) if np.any(keep) else -np.inf
 
     Z = _sample_around(ori.mixture, np.zeros(3), n_samples, rng)
     # stay inside the chart's domain (geodesic distance < pi/2 on S^3)
     nz = np.linalg.norm(Z, axis=1)
     Z = np.where((nz > 1.5)[:, None], Z * (1.5 / np.maximum(nz, 1e-12))[:, None], Z)
-    Zdot = ori.chart_velocities(Z)
+    Zdot = ori._chart_velocities(Z)
     z2 = np.sum(Z * Z, axis=1)
     keepz = z2 > 1e-12
     vdot_q = 2.0 * np.sum(Z * Zdot, axis=1)
