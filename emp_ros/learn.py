@@ -22,7 +22,29 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["learn_task", "main"]
+__all__ = ["fit_policy_and_labels", "learn_task", "main"]
+
+
+def fit_policy_and_labels(demo, n_components: int | None = None, seed: int = 0):
+    """A certified :class:`~emp_core.policy.Se3Policy` for ``demo`` and its sample labels (N,).
+
+    ``n_components=None`` picks K by reproduction
+    (:func:`emp_core.reproduction.fit_reproducing`: the automatic K unless its rollout
+    strays from the demonstrated path, then the first larger K that follows it). The labels
+    are the clustering's at that K (what the elastic policy edits).
+    """
+    from emp_core.gmm import fit_damm
+    from emp_core.policy import Se3Policy
+    from emp_core.reproduction import fit_reproducing
+
+    if n_components is None:
+        policy, _ = fit_reproducing(demo, seed=seed)
+    else:
+        policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
+    labels = fit_damm(
+        np.asarray(demo.positions), demo.velocities(), n_components=policy.n_components, seed=seed
+    ).labels
+    return policy, labels
 
 
 def learn_task(
@@ -37,23 +59,12 @@ def learn_task(
 ):
     """Learn a single-segment :class:`~emp_core.taskfile.TaskSegment` from a preprocessed demo.
 
-    ``n_components=None`` picks K by reproduction
-    (:func:`emp_core.reproduction.fit_reproducing`: the automatic K unless its rollout
-    strays from the demonstrated path, then the first larger K that follows it).
+    ``n_components=None`` picks K by reproduction (:func:`fit_policy_and_labels`).
     """
-    from emp_core.gmm import fit_damm
-    from emp_core.policy import Se3Policy
-    from emp_core.reproduction import fit_reproducing
     from emp_core.task import task_from_demo
     from emp_core.taskfile import TaskSegment
 
-    if n_components is None:
-        policy, _ = fit_reproducing(demo, seed=seed)
-    else:
-        policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
-    labels = fit_damm(
-        np.asarray(demo.positions), demo.velocities(), n_components=policy.n_components, seed=seed
-    ).labels
+    policy, labels = fit_policy_and_labels(demo, n_components, seed)
     if end_object_pose is None:
         end_object_pose = np.concatenate([np.asarray(demo.positions[-1]), [0.0, 0.0, 0.0, 1.0]])
     poses = {end_object: np.asarray(end_object_pose, dtype=float)}

@@ -120,12 +120,11 @@ def learn_multistep_task(
     list of TaskSegment
         In execution order; names ``"<demo>/segment<k>"``.
     """
-    from emp_core.gmm import fit_damm
-    from emp_core.policy import Se3Policy
-    from emp_core.reproduction import fit_reproducing
     from emp_core.segmentation import segment_demonstration, split_demonstration
     from emp_core.task import task_from_demo
     from emp_core.taskfile import TaskSegment
+
+    from .learn import fit_policy_and_labels
 
     objs = {str(k): np.asarray(v, dtype=float) for k, v in objects.items()}
     if segments is None:
@@ -135,13 +134,7 @@ def learn_multistep_task(
     out = []
     prev_end: str | None = None
     for seg, sub, obj in zip(segments, parts, names, strict=True):
-        if n_components is None:
-            policy, _ = fit_reproducing(sub, seed=seed)
-        else:
-            policy = Se3Policy.fit(sub, n_components=n_components, seed=seed)
-        labels = fit_damm(
-            np.asarray(sub.positions), sub.velocities(), n_components=policy.n_components, seed=seed
-        ).labels
+        policy, labels = fit_policy_and_labels(sub, n_components, seed)
         used = {obj: objs[obj]}
         if prev_end is not None:
             used[prev_end] = objs[prev_end]
