@@ -8,14 +8,20 @@ when the data sets are absent), then ``adapt`` runs on ``--poses`` random new st
 object poses (translation up to 0.3 m, rotation up to 90 deg about the vertical and 30 deg
 about a horizontal axis). One update = pose validation + position and orientation
 Laplacian editing + P (GMM-informed convex P-QLF) + A_k re-learning for both DS + the
-certificate. Reported: p50 / p99 / max [ms] and the per-stage medians. The reference is
+certificate. Reported: p50 / p99 / max [ms] of the wall-clock latency, the p50 / p99 of
+the CPU time of the update's thread (``time.thread_time``: what the update costs, without
+the time it waited for the CPU on a loaded machine), and the per-stage medians. The
+reference is
 the same update "the plain way" (``solver="cvxpy"``: the P-QLF and both LMI problems built
 and solved through cvxpy + Clarabel on each call, no warm start), timed on the first
 ``--reference-poses`` poses in the same run.
 
 ``OPENBLAS_NUM_THREADS`` is set to 1 unless already set (the solvers do many small dense
 operations; multi-threaded BLAS on 2 loaded cores made one LMI solve up to 100x slower).
-The machine's load average is recorded with the results.
+The machine's load average (at the start and the end) is recorded with the results: on a
+2-core machine running other work, the p99 is set by the scheduler (an update preempted
+once waits a time slice, ~4-5 ms, measured as wall minus CPU time), so compare runs by the
+CPU columns or run at a higher priority (``nice -n -5 python -m benchmarks.emp_update``).
 
 Writes ``benchmarks/results/emp_update.json``
 (``{"<K>": {"p50_ms", "p99_ms", "max_ms", "reference_p50_ms", ...}}``) and
@@ -99,11 +105,14 @@ def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tu
     poses = [random_poses(rng, dict(task.nominal_object_poses)) for _ in range(n_poses)]
     for p in poses[:5]:  # warm-up (imports, caches)
         emp.adapt(p)
-    lat, stages, ok, shape, oshape, disp = [], {s: [] for s in STAGES}, 0, [], [], []
+    lat, cpu, stages, ok = [], [], {s: [] for s in STAGES}, 0
+    shape, oshape, disp = [], [], []
     for p in poses:
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         res = emp.adapt(p)
         lat.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         if res.report.ok:
             ok += 1
             for s in STAGES:
@@ -122,6 +131,8 @@ def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tu
         "p50_ms": _pct(lat, 50),
         "p99_ms": _pct(lat, 99),
         "max_ms": float(np.max(lat) * 1e3),
+        "cpu_p50_ms": _pct(cpu, 50),
+        "cpu_p99_ms": _pct(cpu, 99),
         "reference_p50_ms": _pct(ref_lat, 50),
         "speedup_p50": _pct(ref_lat, 50) / _pct(lat, 50),
         "n_poses": n_poses,
@@ -240,9 +251,11 @@ def main(argv=None) -> int:
     demo, source = load_book_placing(args.datasets)
     print(f"demonstration: {source} ({demo.n_samples} samples)")
     results, keep = {}, None
+    load0 = os.getloadavg()
+    print(f"load average (1, 5, 15 min): {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
     print(
-        f"{'K':>3} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'ref p50':>9} {'x':>6}"
-        "  stage p50 [ms]"
+        f"{'K':>3} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'cpu p50':>8} {'cpu p99':>8}"
+        f" {'ref p50':>9} {'x':>6}  stage p50 [ms]"
     )
     for K in args.ks:
         row, ctx = bench_k(demo, K, args.poses, args.reference_poses, args.seed + K)
@@ -250,14 +263,17 @@ def main(argv=None) -> int:
         st = " ".join(f"{k}={v:.2f}" for k, v in row["stage_p50_ms"].items())
         print(
             f"{K:>3} {row['p50_ms']:8.2f} {row['p99_ms']:8.2f} {row['max_ms']:8.2f} "
-            f"{row['reference_p50_ms']:9.1f} {row['speedup_p50']:6.0f}  {st}  "
+            f"{row['cpu_p50_ms']:8.2f} {row['cpu_p99_ms']:8.2f} {row['reference_p50_ms']:9.1f} "
+            f"{row['speedup_p50']:6.0f}  {st}  "
             f"(ok {row['n_ok']}/{row['n_poses']}, "
             f"ref ok {row['n_reference_ok']}/{row['n_reference']})"
         )
         if keep is None or K == 8:
             keep = ctx
     load = os.getloadavg()
+    print(f"load average (1, 5, 15 min): {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     for row in results.values():
+        row["load_average_1_5_15_start"] = [round(v, 2) for v in load0]
         row["load_average_1_5_15"] = [round(v, 2) for v in load]
         row["openblas_threads"] = os.environ.get("OPENBLAS_NUM_THREADS")
     (out / "emp_update.json").write_text(json.dumps(results, indent=2))
