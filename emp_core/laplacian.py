@@ -49,6 +49,7 @@ axis. The map sends ``p_k -> p'_k`` and ``p_{k+1} -> p'_{k+1}``; covariances tra
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,12 +59,7 @@ from numpy.typing import NDArray
 from .exceptions import InvalidInputError
 from .mixture import GaussianMixture
 from .rotations import (
-    matrix_from_quaternion,
-    quat_conjugate,
-    quat_multiply,
     quaternion_from_matrix,
-    quaternion_from_rotvec,
-    rotvec_from_quaternion,
 )
 
 __all__ = [
@@ -170,11 +166,41 @@ def interpolate_rotations(
 def _interpolate_quaternions(
     qs: NDArray[np.float64], qe: NDArray[np.float64], s: npt.ArrayLike
 ) -> NDArray[np.float64]:
-    """(n, 3, 3) rotation matrices of slerp(qs, qe, s) (unit xyzw quaternions, shorter arc)."""
-    r = rotvec_from_quaternion(quat_multiply(quat_conjugate(qs), qe))
+    """(n, 3, 3) rotation matrices of slerp(qs, qe, s) (unit xyzw quaternions, shorter arc).
+
+    ``R(qs) expm(s [r]x)`` with ``r = rotvec(qs^-1 qe)`` (angle in [0, pi]), Rodrigues'
+    formula vectorised over s (on a few floats and one (n, 3, 3) product: this runs twice
+    per elastic update).
+    """
+    x1, y1, z1, w1 = (float(v) for v in qs)
+    x2, y2, z2, w2 = (float(v) for v in qe)
+    # relative rotation conj(qs) * qe (Hamilton product, xyzw), shorter arc (w >= 0)
+    rx = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
+    ry = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
+    rz = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
+    rw = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    if rw < 0.0:
+        rx, ry, rz, rw = -rx, -ry, -rz, -rw
+    sv = math.sqrt(rx * rx + ry * ry + rz * rz)
+    xx, yy, zz = x1 * x1, y1 * y1, z1 * z1
+    xy, xz, yz = x1 * y1, x1 * z1, y1 * z1
+    wx, wy, wz = w1 * x1, w1 * y1, w1 * z1
+    R0 = np.array(
+        [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)],
+        ]
+    )
     ss = np.asarray(s, dtype=float)
-    q = quat_multiply(qs[None, :], quaternion_from_rotvec(ss[:, None] * r[None, :]))
-    return matrix_from_quaternion(q)
+    if sv == 0.0:
+        return np.broadcast_to(R0, (ss.shape[0], 3, 3)).copy()
+    angle = 2.0 * math.atan2(sv, min(rw, 1.0))
+    ux, uy, uz = rx / sv, ry / sv, rz / sv
+    U = np.array([[0.0, -uz, uy], [uz, 0.0, -ux], [-uy, ux, 0.0]])
+    th = (angle * ss)[:, None, None]
+    R_rel = np.eye(3) + np.sin(th) * U + (1.0 - np.cos(th)) * (U @ U)
+    return R0 @ R_rel
 
 
 def rotation_between(a: npt.ArrayLike, b: npt.ArrayLike) -> NDArray[np.float64]:

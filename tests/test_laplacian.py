@@ -19,7 +19,13 @@ from emp_core.laplacian import (
     transform_mixture,
 )
 from emp_core.mixture import GaussianMixture
-from emp_core.rotations import matrix_from_quaternion, quaternion_from_rotvec
+from emp_core.rotations import (
+    matrix_from_quaternion,
+    quat_conjugate,
+    quat_multiply,
+    quaternion_from_rotvec,
+    rotvec_from_quaternion,
+)
 
 KS = (2, 3, 4, 8, 20)
 
@@ -112,6 +118,36 @@ def test_rotation_interpolation_and_alignment():
     np.testing.assert_allclose(rotation_between(a, -a) @ a, -a, atol=1e-12)
     assert np.linalg.det(rotation_between(a, -a)) == pytest.approx(1.0)
     np.testing.assert_allclose(rotation_between(a, a), np.eye(3), atol=1e-15)
+
+
+def test_closed_form_slerp_matches_the_quaternion_helpers():
+    """The hot-path slerp (Rodrigues on floats) equals qs * exp(s log(qs^-1 qe)) through
+    the rotation helpers, shorter arc included (q and -q, identity, near-identity, pi)."""
+    from emp_core.laplacian import _interpolate_quaternions
+
+    def reference(qs, qe, s):
+        r = rotvec_from_quaternion(quat_multiply(quat_conjugate(qs), qe))
+        q = quat_multiply(qs[None, :], quaternion_from_rotvec(s[:, None] * r[None, :]))
+        return matrix_from_quaternion(q)
+
+    rng = np.random.default_rng(7)
+
+    def unit(v):
+        return v / np.linalg.norm(v)
+
+    q0 = unit(rng.normal(size=4))
+    pairs = [(unit(rng.normal(size=4)), unit(rng.normal(size=4))) for _ in range(100)]
+    pairs += [
+        (q0, q0),
+        (q0, -q0),
+        (q0, unit(q0 + 1e-9 * rng.normal(size=4))),
+        (np.array([0.0, 0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0])),  # half turn
+    ]
+    s = np.concatenate([np.linspace(0.0, 1.0, 21), [0.37, 0.999]])
+    for qs, qe in pairs:
+        np.testing.assert_allclose(
+            _interpolate_quaternions(qs, qe, s), reference(qs, qe, s), atol=1e-13
+        )
 
 
 @pytest.mark.parametrize("K", KS)
