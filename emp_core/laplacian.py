@@ -79,6 +79,15 @@ __all__ = [
 
 # Segments shorter than this (in the chain's units) are not stretched, only rotated.
 _MIN_SEGMENT = 1e-9
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+# (3, 9): v @ _CROSS is the row-major [v]x (cross-product matrix) of v (3,)
+_CROSS = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0],
+        [0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    ]
+)
 # Weight of the interpolated rotation in the ARAP-style local step (relative to the
 # squared edge lengths of the node, see ChainEditor).
 _ARAP_PRIOR = 0.5
@@ -213,15 +222,17 @@ def rotation_between(a: npt.ArrayLike, b: npt.ArrayLike) -> NDArray[np.float64]:
     single = A.ndim == 1
     A = A.reshape(-1, 3)
     B = B.reshape(-1, 3)
-    v = np.cross(A, B)
-    c = np.sum(A * B, axis=1)
-    # Rodrigues with 1 / (1 + c): R = I + [v]x + [v]x^2 / (1 + c)
-    Vx = np.zeros((A.shape[0], 3, 3))
-    Vx[:, 0, 1], Vx[:, 0, 2], Vx[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    Vx[:, 1, 0], Vx[:, 2, 0], Vx[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    # a x b by components (np.cross costs ~4x more on these small arrays)
+    v = A[:, _I1] * B[:, _I2] - A[:, _I2] * B[:, _I1]
+    c = (A * B).sum(axis=1)
+    # Rodrigues with 1 / (1 + c): R = I + [v]x + [v]x^2 / (1 + c), and for unit a, b
+    # [v]x^2 = v v^T - |v|^2 I with |v|^2 = 1 - c^2: R = c I + [v]x + v v^T / (1 + c)
     anti = c < -1.0 + 1e-9
     denom = np.where(anti, 1.0, 1.0 + c)
-    R = np.eye(3)[None] + Vx + (Vx @ Vx) / denom[:, None, None]
+    vs = v / denom[:, None]
+    R = (v @ _CROSS).reshape(-1, 3, 3)
+    R += vs[:, :, None] * v[:, None, :]
+    R += c[:, None, None] * np.eye(3)
     for i in np.flatnonzero(anti):
         # any axis orthogonal to a: cross with the coordinate axis least aligned with it
         e = np.zeros(3)
@@ -246,25 +257,37 @@ def segment_maps(
     frame_rotations : (K, 3, 3) frame rotation ``F_k`` of each segment (fixes the twist).
     """
     X = np.asarray(old_nodes, dtype=float)
-    Y = np.asarray(new_nodes, dtype=float)
-    F = np.asarray(frame_rotations, dtype=float)
-    d_old = np.diff(X, axis=0)
-    d_new = np.diff(Y, axis=0)
-    l_old = np.linalg.norm(d_old, axis=1)
-    l_new = np.linalg.norm(d_new, axis=1)
-    short = (l_old < _MIN_SEGMENT) | (l_new < _MIN_SEGMENT)
-    u = d_old / np.where(short, 1.0, l_old)[:, None]
-    u_new = d_new / np.where(short, 1.0, l_new)[:, None]
-    Fu = np.einsum("kij,kj->ki", F, u)
-    R = (
-        rotation_between(
-            np.where(short[:, None], [1.0, 0.0, 0.0], Fu),
-            np.where(short[:, None], [1.0, 0.0, 0.0], u_new),
-        )
-        @ F
+    return _segment_maps(
+        _OldChain(X), np.asarray(new_nodes, dtype=float), np.asarray(frame_rotations, dtype=float)
     )
-    s = np.where(short, 1.0, l_new / np.where(short, 1.0, l_old))
-    stretch = np.eye(3)[None] + (s - 1.0)[:, None, None] * np.einsum("ki,kj->kij", u, u)
+
+
+class _OldChain:
+    """Per-segment quantities of a chain that :func:`segment_maps` needs (precomputed once
+    per :class:`ChainEditor`): unit directions u_k, lengths l_k, projectors u_k u_k^T."""
+
+    def __init__(self, X: NDArray[np.float64]) -> None:
+        d_old = np.diff(X, axis=0)
+        self.length = np.linalg.norm(d_old, axis=1)
+        self.short = self.length < _MIN_SEGMENT
+        self.u = d_old / np.where(self.short, 1.0, self.length)[:, None]
+        self.uu = self.u[:, :, None] * self.u[:, None, :]
+
+
+def _segment_maps(old: _OldChain, Y: NDArray[np.float64], F: NDArray[np.float64]):
+    d_new = np.diff(Y, axis=0)
+    l_new = np.linalg.norm(d_new, axis=1)
+    short = old.short | (l_new < _MIN_SEGMENT)
+    l_old = np.where(short, 1.0, old.length)
+    u_new = d_new / np.where(short, 1.0, l_new)[:, None]
+    Fu = (F @ old.u[:, :, None])[:, :, 0]
+    if short.any():
+        e1 = np.array([1.0, 0.0, 0.0])
+        Fu = np.where(short[:, None], e1, Fu)
+        u_new = np.where(short[:, None], e1, u_new)
+    R = rotation_between(Fu, u_new) @ F
+    s = np.where(short, 1.0, l_new / l_old)
+    stretch = np.eye(3) + (s - 1.0)[:, None, None] * old.uu
     return R @ stretch
 
 
@@ -431,6 +454,7 @@ class ChainEditor:
             self._M = _readonly(np.linalg.solve(Lf.T @ Lf, Lf.T))
         else:
             self._M = np.zeros((0, n))
+        self._old_chain = _OldChain(X)
         # edges (for the ARAP local step)
         self._edges = _readonly(np.diff(X, axis=0))
 
@@ -508,7 +532,7 @@ class ChainEditor:
             target = np.einsum("nij,nj->ni", R_nodes, self.delta)
             Y = self._solve(anchors, target)
         resid = float(np.linalg.norm(self._L @ Y - target)) / self._delta_norm
-        S = segment_maps(self.nodes, Y, R_seg)
+        S = _segment_maps(self._old_chain, Y, R_seg)
         return ChainEdit(
             nodes=Y,
             node_rotations=R_nodes,
