@@ -549,7 +549,7 @@ def _label_stats(model: _Model, x, u, valid, labels, K) -> dict[str, NDArray[np.
     N, d = x.shape
     cnt = np.bincount(labels, minlength=K).astype(float)
     means = np.stack([np.bincount(labels, weights=x[:, i], minlength=K) for i in range(d)], 1)
-    means /= cnt[:, None]
+    means = means / cnt[:, None]
     covs = np.empty((K, d, d))
     su = np.zeros((K, d))
     nu = np.bincount(labels, weights=valid.astype(float), minlength=K)

@@ -208,8 +208,10 @@ class SphereObstacle:
         self, center: npt.ArrayLike, velocity: npt.ArrayLike | None = None
     ) -> SphereObstacle:
         """Copy at a new centre [m] (and velocity [m/s], unchanged if None)."""
-        return SphereObstacle(center, self.radius, self.margin,
-                              self.velocity if velocity is None else velocity)
+        v = self.velocity if velocity is None else velocity
+        return SphereObstacle(
+            np.asarray(center, dtype=float), self.radius, self.margin, np.asarray(v, dtype=float)
+        )
 
 
 @dataclass(frozen=True)
@@ -287,8 +289,11 @@ class EllipsoidObstacle:
         self, center: npt.ArrayLike, velocity: npt.ArrayLike | None = None
     ) -> EllipsoidObstacle:
         """Copy at a new centre [m] (and velocity [m/s], unchanged if None)."""
-        return EllipsoidObstacle(center, self.axes, self.orientation, self.margin,
-                                 self.velocity if velocity is None else velocity)
+        v = self.velocity if velocity is None else velocity
+        return EllipsoidObstacle(
+            np.asarray(center, dtype=float), self.axes, self.orientation, self.margin,
+            np.asarray(v, dtype=float),
+        )
 
 
 Obstacle = SphereObstacle | EllipsoidObstacle

@@ -240,7 +240,7 @@ class Se3Policy:
         last = arr[-1]
         return RolloutResult(
             poses=arr,
-            t=np.arange(arr.shape[0]) * dt,
+            t=np.arange(arr.shape[0], dtype=np.float64) * float(dt),
             converged=status == "converged",
             position_error=float(np.linalg.norm(last[:3] - x_att))
             if np.all(np.isfinite(last))
@@ -320,7 +320,7 @@ class Se3Policy:
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
-        np.savez(path, **self.to_arrays())
+        np.savez(path, **self.to_arrays())  # type: ignore[arg-type]  # numpy stubs: **kwds
         return path
 
     @classmethod

@@ -520,7 +520,7 @@ def preprocess(
     InvalidInputError
         Bad parameters.
     """
-    checks = {
+    checks: dict[str, Any] = {
         "min_path_length": min_path_length,
         "min_rotation": min_rotation,
         "min_duration": min_duration,

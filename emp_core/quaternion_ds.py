@@ -113,7 +113,7 @@ def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
 
 def _lmi_max_eigenvalues(A: NDArray[np.float64]) -> NDArray[np.float64]:
     """(K,) max eigenvalue of A_k + A_k^T."""
-    return np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))[:, -1]
+    return np.asarray(np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))[:, -1], dtype=np.float64)
 
 
 def _check_dt(dt: float) -> float:

@@ -156,9 +156,10 @@ class AdaptiveServer:
             with self._cv:
                 while self._pending is None and not self._stop:
                     self._cv.wait()
-                if self._stop:
+                pending = self._pending
+                if self._stop or pending is None:
                     return
-                poses, robot_pose = self._pending
+                poses, robot_pose = pending
                 self._pending = None
                 self._busy = True
             t0 = time.perf_counter()
@@ -179,7 +180,7 @@ class AdaptiveServer:
                 self._last_latency = latency
                 self._max_latency = max(self._max_latency, latency)
                 self._last_result = result
-                if error:
+                if error or result is None:
                     self._failures += 1
                     self._last_error = error
                 else:
@@ -188,7 +189,7 @@ class AdaptiveServer:
                     self._adaptations += 1
                     self._times.append(time.monotonic())
                 self._cv.notify_all()
-            if not error and self._on_swap is not None:
+            if not error and result is not None and self._on_swap is not None:
                 self._on_swap(result.policy, result)
 
 

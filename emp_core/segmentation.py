@@ -538,7 +538,7 @@ def demonstration_embedding(
     demo = _check_demo(demo)
     n = demo.n_samples
     is_path = isinstance(embedding, str) and embedding.endswith(".npy")
-    if isinstance(embedding, PathLike) or is_path:
+    if isinstance(embedding, PathLike | str) and (is_path or isinstance(embedding, PathLike)):
         path = Path(embedding)
         try:
             arr = np.load(path, allow_pickle=False)

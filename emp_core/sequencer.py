@@ -375,7 +375,7 @@ class TaskSequencer:
             self._goals = (None,) * self.n_segments
             return
         poses = {str(k): check_pose(v, name=f"object pose '{k}'") for k, v in object_poses.items()}
-        goals = []
+        goals: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = []
         for seg in self._segments:
             task = getattr(seg, "task", None)
             if task is None or task.end.object not in poses:

@@ -233,4 +233,7 @@ def generate_demo(
     for value in meta.values():
         if isinstance(value, np.ndarray):
             value.setflags(write=False)
-    return Demonstration(t=t, positions=x, quaternions=q, name=f"synthetic/{kind}", meta=meta)
+    return Demonstration(
+        t=np.asarray(t, dtype=np.float64), positions=x, quaternions=q, name=f"synthetic/{kind}",
+        meta=meta,
+    )

@@ -184,7 +184,7 @@ def save_task_file(
     """Write segments to a task file (``.npz``); returns the path written."""
     segs = [segments] if isinstance(segments, TaskSegment) else list(segments)
     bundle = TaskBundle(tuple(segs), name=name)
-    header = {
+    header: dict[str, Any] = {
         "format": _FORMAT,
         "version": TASK_FILE_FORMAT_VERSION,
         "name": bundle.name,
@@ -209,7 +209,7 @@ def save_task_file(
     if path.suffix != ".npz":
         path = path.with_suffix(".npz")
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, **arrays)
+    np.savez(path, **arrays)  # type: ignore[arg-type]  # numpy stubs: **kwds
     return path
 
 
