@@ -40,8 +40,11 @@ Run::
         [--methods emp baseline dmp] [--cells ID OOD] [--quick] [--jobs 2] [--seed 0]
 
 writes ``benchmarks/results/table2.json`` (``{task: {"ID"|"OOD": {method: {"success": n,
-"trials": n}}}}``), ``table2_trials.json`` (every trial: layout, success, reasons, time),
-and ``table2_<task>.png`` (executed TCP paths, top view).
+"trials": n}}}}``; cells run before are kept, the cells run now replaced),
+``table2_trials.json`` (every trial: layout, success, reasons, time) and
+``table2_<task>.png`` (executed TCP paths, top view); ``--backend ros`` writes the same as
+``table2_ros*``; ``--quick`` writes only ``table2_trials_quick.json`` (and ``table2.json``
+when there is none).
 """
 
 from __future__ import annotations
@@ -415,6 +418,13 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
         lim = _near_joint_limit(model, hold_q)
         if lim:
             msg += f"; joint limit (joints {lim})"
+        tail = np.asarray(trace[-250:])  # the last 5 s at 50 Hz
+        if len(tail) > 10:
+            moved = float(np.sum(np.linalg.norm(np.diff(tail, axis=0), axis=1)))
+            if moved > 0.10:
+                msg += f"; circling the goal ({moved * 100:.0f} cm of path in the last 5 s)"
+            elif moved < 0.01:
+                msg += "; stalled"
         goal = segments[active].task.end_pose(final_poses)
         try:
             ik(model, goal, hold_q, n_random=6)
@@ -494,6 +504,20 @@ def _plot(path: Path, task: str, demo, rows: list[dict]) -> None:
     plt.close(fig)
 
 
+def _git_commit() -> str:
+    """HEAD commit (and "+dirty") of the working tree the harness runs from, "" if unknown."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return head + ("+dirty" if dirty else "")
+
+
 def format_table(table: dict) -> str:
     """The measured table beside the paper's OOD numbers (text)."""
     lines = [f"{'task':<16}{'cell':<5}" + "".join(f"{m:>12}" for m in METHODS)
@@ -556,7 +580,8 @@ def main(argv: list[str] | None = None) -> int:
         c = cell.setdefault(r["method"], {"success": 0, "trials": 0})
         c["trials"] += 1
         c["success"] += int(r["success"])
-    path = out / "table2.json"
+    stem = "table2" if args.backend == "inproc" else "table2_ros"
+    path = out / f"{stem}.json"
     if path.is_file() and not args.quick:  # merge with cells run before
         old = json.loads(path.read_text())
         for task, cells in table.items():
@@ -565,9 +590,10 @@ def main(argv: list[str] | None = None) -> int:
         table = old
     if not args.quick or not path.is_file():
         path.write_text(json.dumps(table, indent=2, sort_keys=True))
-    trials_path = out / ("table2_trials_quick.json" if args.quick else "table2_trials.json")
+    trials_path = out / (f"{stem}_trials_quick.json" if args.quick else f"{stem}_trials.json")
     meta = {"seed": args.seed, "backend": args.backend, "ood_ranges": OOD_RANGES,
-            "wall_s": round(time.perf_counter() - t0, 1)}
+            "wall_s": round(time.perf_counter() - t0, 1), "commit": _git_commit(),
+            "tasks_run": args.tasks, "methods_run": args.methods, "cells_run": args.cells}
     new_rows = [{k: v for k, v in r.items() if k != "trace"} for r in rows]
     if trials_path.is_file() and not args.quick:  # keep the trials of the cells not rerun
         done = {(r["task"], r["cell"], r["method"]) for r in new_rows}
@@ -577,7 +603,7 @@ def main(argv: list[str] | None = None) -> int:
     trials_path.write_text(json.dumps({"meta": meta, "trials": new_rows}, indent=1))
     if not args.quick:
         for task in args.tasks:
-            _plot(out / f"table2_{task}.png", task, learned(task, 0)[1],
+            _plot(out / f"{stem}_{task}.png", task, learned(task, 0)[1],
                   [r for r in rows if r["task"] == task])
     print(format_table(table))
     print(f"wall {meta['wall_s']} s")

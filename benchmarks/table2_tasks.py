@@ -97,6 +97,7 @@ POUR_ROLL = float(np.deg2rad(135.0))  # [rad] about the TCP z axis: the mouth ti
 N_CUBES = 8
 POUR_MIN_FRACTION = 0.8
 SET_DOWN_H = 0.005  # [m] the cup is let go this high above the stand (no pressing into it)
+PRE_POUR_HOLD_S = 0.4  # [s] the demonstrator pauses beside the pot before tilting
 STAND_H = 0.05  # [m] the cup frame is this far above the stand frame at the start
 
 OOD_RANGES = {
@@ -256,7 +257,7 @@ def pouring_demo(objects: Mapping[str, NDArray[np.float64]], *, seed: int = 0):
     vps = (
         ViaPoint(frame="stand", pose=start, hold_s=0.5),
         ViaPoint(frame="stand", pose=up, duration_s=1.0),
-        ViaPoint(frame="pot", pose=pre, duration_s=2.2, hold_s=0.4),
+        ViaPoint(frame="pot", pose=pre, duration_s=2.2, hold_s=PRE_POUR_HOLD_S),
         ViaPoint(frame="pot", pose=pour, duration_s=1.4, hold_s=1.2),
         ViaPoint(frame="stand", pose=up, duration_s=2.6),
         ViaPoint(frame="stand", pose=down, duration_s=1.0, hold_s=1.0, gripper_width=0.08,
@@ -413,9 +414,8 @@ def _learn_book(seed: int = 0):
 
 
 def _learn_pouring(seed: int = 0):
-    from emp_ros.learn_multistep import learn_multistep_task
-
     from emp_core.segmentation import Segment, segment_demonstration
+    from emp_ros.learn_multistep import learn_multistep_task
 
     nominal = _nominal("table2_pouring", ("stand", "cup", "pot"))
     demo = pouring_demo(nominal, seed=seed)
