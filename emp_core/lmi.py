@@ -210,13 +210,6 @@ _INV_IDX = np.array(
         [7, 8, 6, 8, 6, 7, 4, 5, 3],
     ]
 ).ravel()
-# Characteristic polynomial: products of the row pairs (0, 1), (2, 3), (4, 5), (6, 7) are
-# the positive and negative terms of the principal 2x2 minors (their sum c1) and of the
-# first cofactor row (det = f[:3] . cof); the trace from the diagonal.
-_EIG_IDX = np.array(
-    [[0, 0, 4], [4, 8, 8], [1, 2, 5], [3, 6, 7], [4, 5, 3], [8, 6, 7], [5, 3, 4], [7, 8, 6]]
-).ravel()
-_DIAG3 = np.array([0, 4, 8])
 _TWO_PI_3 = 2.0 * math.pi / 3.0
 
 
@@ -253,21 +246,20 @@ def _min_gen_eigs(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> NDArray
         disc = np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
         return 0.5 * tr - disc
     # d = 3: smallest real root of the characteristic polynomial l^3 - tr l^2 + c1 l - det
-    # (A is similar to a symmetric matrix, so its roots are real), trigonometric form
-    f = A.reshape(B, 9)
-    g = f[:, _EIG_IDX].reshape(B, 4, 2, 3)
-    pr = g[:, :, 0] * g[:, :, 1]  # (B, 4, 3)
-    c1 = (pr[:, 0] - pr[:, 1]).sum(axis=1)  # sum of the principal 2x2 minors
-    det = (f[:, :3] * (pr[:, 2] - pr[:, 3])).sum(axis=1)
-    q = f[:, _DIAG3].sum(axis=1) / 3.0
+    # (A is similar to a symmetric matrix, so its roots are real), trigonometric form; the
+    # entries as contiguous (B,) rows (element-wise products on them are the cheapest)
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A.reshape(B, 9).T.copy()
+    c1 = a0 * a4 - a1 * a3 + a0 * a8 - a2 * a6 + a4 * a8 - a5 * a7  # principal 2x2 minors
+    det = a0 * (a4 * a8 - a5 * a7) - a1 * (a3 * a8 - a5 * a6) + a2 * (a3 * a7 - a4 * a6)
+    q = (a0 + a4 + a8) * (1.0 / 3.0)
     qq = q * q
-    p3 = np.maximum(qq - c1 / 3.0, 0.0)  # -p/3 of the depressed cubic t^3 + p t + r
+    p3 = np.maximum(qq - c1 * (1.0 / 3.0), 0.0)  # -p/3 of the depressed cubic t^3 + p t + r
     s = np.sqrt(p3)
     r = q * (c1 - 2.0 * qq) - det
     den = 2.0 * s * p3
     arg = np.divide(-r, den, out=np.zeros_like(den), where=den > 1e-300)
-    np.clip(arg, -1.0, 1.0, out=arg)
-    return q + 2.0 * s * np.cos(np.arccos(arg) / 3.0 + _TWO_PI_3)
+    arg = np.minimum(np.maximum(arg, -1.0), 1.0)
+    return q + 2.0 * s * np.cos(np.arccos(arg) * (1.0 / 3.0) + _TWO_PI_3)
 
 
 # --------------------------------------------------------------------------- problem
