@@ -71,7 +71,7 @@ def lmi_max_eigenvalues(
     else:
         PA = P[None] @ A
         S = PA + np.swapaxes(PA, 1, 2)
-    return np.linalg.eigvalsh(S)[:, -1]
+    return np.asarray(np.linalg.eigvalsh(S)[:, -1], dtype=np.float64)
 
 
 def _sample_around(

@@ -351,19 +351,19 @@ def _solve_ipm_batch(
     H = np.stack([pb.H for pb in pbs])  # (R, n, n)
     q = np.stack([pb.q for pb in pbs])  # (R, n)
     C_up = np.repeat(np.stack([pb.C_up for pb in pbs]), K, axis=0)  # (RK, d, d)
-    half_b2 = np.repeat([0.5 * pb.beta * pb.beta for pb in pbs], K)  # (RK,)
+    half_b2 = np.repeat([0.5 * pb.beta * pb.beta for pb in pbs], K).reshape(R, K)
     f0 = np.array([pb.f0 for pb in pbs])
 
-    half_b2 = half_b2.reshape(R, K)
     phi = np.empty((R, n))
     for r, pb in enumerate(pbs):
         tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
         center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
         phi[r] = center
-        if phi0s[r] is not None:
-            cand = 0.9 * phi0s[r] + 0.1 * center
-            if _strictly_feasible(pb, cand):
-                phi[r] = cand
+        start = phi0s[r]
+        if start is not None:
+            blend = 0.9 * start + 0.1 * center
+            if _strictly_feasible(pb, blend):
+                phi[r] = blend
     Pk = phi.reshape(RK, d2)  # views of phi (updated in place)
     B = phi.reshape(RK, d, d)
     # S_k and Z_k stacked in one array (one inverse, one step-length evaluation, one
