@@ -39,6 +39,12 @@ when -- a segment completes; the next segment activates ``gripper_dwell_s`` late
 without a gripper event). The adaptation worker (the child process with
 ``adaptation_process``) re-morphs the active segment and the ones to come; finished ones
 are left alone. A segment with a robot start uses the TCP pose at its activation.
+Held objects: when a segment completes with a closing gripper command (a width below half
+the task's largest ``gripper_after``), its end object is held until the next opening
+command. While held, that object's pose is frozen at its last pose before the grasp for the
+adaptation (its stream still counts for staleness): a tracked object in the hand moves with
+the robot, and a segment whose start is fixed to it (the lift after a grasp) would otherwise
+be re-morphed at every pose to start where the robot already is, and stall.
 ``/emp/status`` reports ``active_segment``, ``n_segments`` and ``task_finished``.
 
 Obstacles
@@ -247,6 +253,10 @@ def make_policy_node_class():
                 for n in self.object_names
             }
             self.object_poses: dict[str, np.ndarray] = {}
+            # multi-step: the object in the gripper (its pose frozen while held)
+            self.held_object: str | None = None
+            widths = [s.gripper_after for s in self.bundle.segments if s.gripper_after is not None]
+            self._closed_below = 0.5 * max(widths) if widths else 0.0
             if g("assume_nominal_objects"):
                 self.object_poses = {
                     n: np.array(p) for n, p in self.bundle.nominal_object_poses.items()
@@ -264,6 +274,7 @@ def make_policy_node_class():
                 "poses_rejected": 0,
                 "zero_twist_waiting": 0,
                 "gripper_commands": 0,
+                "held_poses_frozen": 0,
                 "obstacle_poses": 0,
             }
             self.last_warn: dict[str, float] = {}
@@ -399,6 +410,9 @@ def make_policy_node_class():
                 self._warn(f"pose-{name}", f"object '{name}': pose rejected ({d.reason})")
                 return
             self.counts["poses_accepted"] += 1
+            if name == self.held_object:
+                self.counts["held_poses_frozen"] += 1
+                return  # in the hand: frozen at its grasp pose (module docstring)
             self.object_poses[name] = d.pose
             self._maybe_submit()
 
@@ -529,6 +543,11 @@ def make_policy_node_class():
                 self.gripper_pub.publish(m)
                 self.counts["gripper_commands"] += 1
                 self.get_logger().info(f"segment {e.segment} done: gripper -> {e.width:.3f} m")
+                if float(e.width) < self._closed_below:
+                    self.held_object = self.bundle.segments[e.segment].task.end.object
+                    self.get_logger().info(f"holding '{self.held_object}': its pose is frozen")
+                else:
+                    self.held_object = None
             if res.switched and not res.finished and not seq.waiting:
                 self.get_logger().info(f"segment {res.active_segment} active")
                 self._maybe_submit(force=True)
@@ -570,6 +589,7 @@ def make_policy_node_class():
                 "last_error": st.last_error,
                 "certified": "" if cert is None else str(bool(getattr(cert, "ok", False))),
                 "stale_objects": ",".join(stale),
+                "held_object": self.held_object or "",
                 "max_control_gap_ms": f"{self.max_dt_seen * 1e3:.2f}",
                 "active_segment": str(getattr(self.adapter, "active_segment", 0)),
                 "n_segments": self.bundle.n_segments,

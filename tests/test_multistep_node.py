@@ -22,7 +22,7 @@ from std_msgs.msg import Float64  # noqa: E402
 from test_segmentation import _pick_and_place  # noqa: E402
 
 from emp_core.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
-from emp_core.task import compose_poses  # noqa: E402
+from emp_core.task import compose_poses, relative_pose  # noqa: E402
 from emp_core.taskfile import save_task_file  # noqa: E402
 from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
 from emp_ros.learn_multistep import learn_multistep_task  # noqa: E402
@@ -94,7 +94,19 @@ def test_multistep_segments_and_gripper(pick_and_place):
         trace = []  # (wall time, pose, gripper commands so far)
         deadline = time.monotonic() + 90.0
         finished = False
+        # the objects are streamed as a tracker would: the cube rides in the hand between
+        # the close and the open command (the node must freeze it, not chase it)
+        cube_in_hand, cube = None, moved["cube"]
+        step = 0
         while time.monotonic() < deadline:
+            if gripper.count == 1:
+                if cube_in_hand is None:
+                    cube_in_hand = relative_pose(cube, p)
+                cube = compose_poses(p, cube_in_hand)
+            if step % 3 == 0:
+                client.publish("/objects/cube/pose", _pose_msg(client, cube))
+                client.publish("/objects/target/pose", _pose_msg(client, moved["target"]))
+            step += 1
             client.publish("/ee_pose", _pose_msg(client, p))
             n = twists.count
             if not twists.wait_for_count(n + 2, timeout=2.0):
@@ -113,6 +125,10 @@ def test_multistep_segments_and_gripper(pick_and_place):
         st = _status(status.last)
         assert st["n_segments"] == "4" and st["active_segment"] == "3", st
         assert st["adaptation_failures"] == "0", st
+        # the cube in the hand was frozen (and released at the place): the node re-morphed at
+        # the segment activations only, not at every pose of the moving cube (600+ without)
+        assert int(st["held_poses_frozen"]) > 10 and st["held_object"] == "", st
+        assert int(st["adaptations"]) < 40, st
         # the segments were active in order (status samples at 5 Hz)
         seen = [int(_status(m)["active_segment"]) for m in status.snapshot()]
         assert seen == sorted(seen) and set(seen) >= {0, 2, 3}, seen
