@@ -39,8 +39,9 @@ certified policy for new object poses. Stages (each timed in the report):
    (:func:`emp_core.lyapunov.fit_p_gmm` on the edited means and the mean velocity of each
    Gaussian's edited samples), the position ``A_k`` by
    :func:`emp_core.lmi.fit_lpv_matrices` on the edited samples (with ``P``), the
-   orientation ``A_k`` by the same solver with ``P = I``; same margins and bounds as the
-   nominal fits, so identity poses reproduce the nominal policy (to solver tolerance).
+   orientation ``A_k`` by the same solver with ``P = I``; same margins, bounds and rate
+   priors (:func:`emp_core.lmi.rate_prior_samples`) as the nominal fits, so identity poses
+   reproduce the nominal policy (to solver tolerance).
 5. **certify** (:func:`emp_core.certificate.certify`). A policy that fails is never
    returned: :attr:`ElasticMotionPolicy.current_policy` keeps the last valid one.
 
@@ -79,6 +80,9 @@ from .laplacian import (
 from .lmi import DEFAULT_EPS as LMI_DEFAULT_EPS
 from .lmi import DEFAULT_MAX_NORM as LMI_DEFAULT_MAX_NORM
 from .lmi import fit_lpv_matrices as _FIT_LPV_MATRICES
+from .lmi import rate_prior_samples
+from .lpvds import DEFAULT_PRIOR_RATE as POS_PRIOR_RATE
+from .lpvds import DEFAULT_PRIOR_SCALE as POS_PRIOR_SCALE
 from .lpvds import LpvDs
 from .policy import Se3Policy
 from .quaternion_ds import DEFAULT_EPS as QDS_DEFAULT_EPS
@@ -413,6 +417,9 @@ class ElasticMotionPolicy:
         The rate prior of the re-learned orientation DS ([1/s], [rad]; see
         :mod:`emp_core.quaternion_ds`; defaults as in
         :func:`~emp_core.quaternion_ds.fit_quaternion_ds`).
+    position_prior_rate, position_prior_scale : float
+        The same for the position DS ([1/s], [m]; defaults as in
+        :func:`~emp_core.lpvds.fit_lpvds`).
     workspace, quaternion_tol :
         See :class:`PoseValidator`.
     consistency_tol : (float, float)
@@ -465,6 +472,8 @@ class ElasticMotionPolicy:
         max_norm: float = DEFAULT_MAX_NORM,
         orientation_prior_rate: float = DEFAULT_PRIOR_RATE,
         orientation_prior_scale: float = DEFAULT_PRIOR_SCALE,
+        position_prior_rate: float = POS_PRIOR_RATE,
+        position_prior_scale: float = POS_PRIOR_SCALE,
         workspace: Any = DEFAULT_WORKSPACE,
         quaternion_tol: float = DEFAULT_QUATERNION_TOL,
         consistency_tol: tuple[float, float] = DEFAULT_CONSISTENCY_TOL,
@@ -520,6 +529,9 @@ class ElasticMotionPolicy:
         orientation_prior_samples(np.ones((1, 1)), orientation_prior_rate, orientation_prior_scale)
         self.orientation_prior_rate = float(orientation_prior_rate)
         self.orientation_prior_scale = float(orientation_prior_scale)
+        rate_prior_samples(np.ones((1, 1)), position_prior_rate, position_prior_scale)
+        self.position_prior_rate = float(position_prior_rate)
+        self.position_prior_scale = float(position_prior_scale)
         self.certify_samples = int(certify_samples)
         self.warm_start = bool(warm_start)
         self.solver = solver
@@ -759,8 +771,10 @@ class ElasticMotionPolicy:
         else:
             P = fit_p_gmm(means_rel, mean_v, tol=_P_QLF_TOL)
         gamma = pos_mix._posterior_unchecked(Xn)
+        Xp, Vp, Gp = rate_prior_samples(gamma, self.position_prior_rate, self.position_prior_scale)
         pos_problem = {
-            "x_rel": Xn - x_t, "xdot": Vn, "gamma": gamma, "P": P,
+            "x_rel": np.vstack([Xn - x_t, Xp]), "xdot": np.vstack([Vn, Vp]),
+            "gamma": np.vstack([gamma, Gp]), "P": P,
             "eps": self.position_eps, "max_norm": self.max_norm,
             **_warm(warm, "position", cvx),
         }  # fmt: skip

@@ -76,6 +76,7 @@ __all__ = [
     "fit_lpv_matrices",
     "fit_lpv_matrices_batch",
     "fit_lpv_matrices_cvxpy",
+    "rate_prior_samples",
     "lmi_max_eigenvalues",
     "lpv_objective",
     "lpv_norms",
@@ -821,3 +822,41 @@ def fit_lpv_matrices_cvxpy(
     if prob.status not in ("optimal", "optimal_inaccurate") or any(Ak.value is None for Ak in As):
         raise OptimizationError(f"cvxpy LMI fit failed (status {prob.status})")
     return np.stack([np.asarray(Ak.value) for Ak in As])
+
+
+# --------------------------------------------------------------------------- rate prior
+
+
+def rate_prior_samples(
+    gamma: npt.ArrayLike, rate: float, scale: float, dim: int = 3
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Pseudo-samples of a ridge towards ``xdot = -rate x`` for :func:`fit_lpv_matrices`.
+
+    Per component k with ``N_k = sum_n gamma_nk > 0``: ``dim`` samples ``x = a_k e_i``
+    (``a_k^2 = scale^2 N_k``) with one-hot scheduling on k and ``xdot = -rate x``. Stacked
+    under the real ``(x_rel, xdot, gamma)`` they add ``a_k^2 ||A_k + rate I||_F^2`` to the
+    objective: N_k samples' worth of an isotropic DS spread over ``scale`` (units of x).
+    Where the data of a component span much more than ``scale`` they decide; where they
+    hardly move (the end of a demonstration, a hand held still) the component converges at
+    ``rate`` instead of fitting the noise (spirals near the norm bound). Used by
+    :func:`emp_core.lpvds.fit_lpvds`, :func:`emp_core.quaternion_ds.fit_quaternion_ds` and
+    the elastic re-learning.
+
+    Returns ``(X (dim K', dim), Xdot (dim K', dim), G (dim K', K))``, empty when
+    ``scale == 0``.
+    """
+    G0 = np.asarray(gamma, dtype=float)
+    if G0.ndim != 2 or not np.all(np.isfinite(G0)):
+        raise InvalidInputError(f"Expected finite gamma with shape (N, K), got shape {G0.shape}")
+    if not np.isfinite(float(rate)) or float(rate) <= 0.0:
+        raise InvalidInputError(f"Expected prior_rate > 0 [1/s], got {rate}")
+    if not np.isfinite(float(scale)) or float(scale) < 0.0:
+        raise InvalidInputError(f"Expected prior_scale >= 0, got {scale}")
+    K = G0.shape[1]
+    nk = G0.sum(axis=0)
+    ks = np.flatnonzero(nk > 0.0) if float(scale) > 0.0 else np.empty(0, dtype=int)
+    a = float(scale) * np.sqrt(nk[ks])
+    X = (a[:, None, None] * np.eye(dim)[None]).reshape(-1, dim)
+    G = np.zeros((dim * ks.size, K))
+    G[np.arange(dim * ks.size), np.repeat(ks, dim)] = 1.0
+    return X, -float(rate) * X, G

@@ -22,7 +22,13 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from .exceptions import CertificateError, InvalidInputError, OptimizationError
-from .lmi import DEFAULT_EPS, DEFAULT_MAX_NORM, fit_lpv_matrices, lmi_max_eigenvalues
+from .lmi import (
+    DEFAULT_EPS,
+    DEFAULT_MAX_NORM,
+    fit_lpv_matrices,
+    lmi_max_eigenvalues,
+    rate_prior_samples,
+)
 from .lyapunov import DEFAULT_EPS as DEFAULT_P_EPS
 from .lyapunov import fit_p_baseline, fit_p_convex, fit_p_gmm
 from .mixture import GaussianMixture
@@ -218,6 +224,12 @@ def _mean_velocities(
     return np.where(counts[:, None] > 0, hard, soft)
 
 
+#: Rate [1/s] of the isotropic DS the A_k fit is regularised towards (see fit_lpvds).
+DEFAULT_PRIOR_RATE = 1.0
+#: Spread [units of x] the rate prior is worth per sample (see fit_lpvds); 0 disables it.
+DEFAULT_PRIOR_SCALE = 0.005
+
+
 def fit_lpvds(
     positions: npt.ArrayLike,
     velocities: npt.ArrayLike,
@@ -229,6 +241,8 @@ def fit_lpvds(
     eps: float = DEFAULT_EPS,
     max_norm: float = DEFAULT_MAX_NORM,
     p_eps: float = DEFAULT_P_EPS,
+    prior_rate: float = DEFAULT_PRIOR_RATE,
+    prior_scale: float = DEFAULT_PRIOR_SCALE,
 ) -> LpvDs:
     """Learn a certified position LPV-DS from demonstration samples and a mixture.
 
@@ -260,6 +274,14 @@ def fit_lpvds(
         Norm bound [1/s] of :func:`~emp_core.lmi.fit_lpv_matrices`.
     p_eps : float
         Eigenvalue bound of the convex P estimators (trace P = 1).
+    prior_rate, prior_scale : float
+        Ridge of the A_k fit towards ``xdot = -prior_rate (x - x*)`` [1/s], worth
+        ``prior_scale`` (units of x, default 5 mm) of spread per sample
+        (:func:`emp_core.lmi.rate_prior_samples`); ``prior_scale=0``: plain least squares.
+        Without it the components where the demonstration slows down fit the noise:
+        measured on the table2 pouring segments, A_k eigenvalues -0.02 +- 11.5j 1/s (the
+        robot circled the goal); with it the largest imaginary part is 0.2-0.6 and the
+        se3_demos' reproduction is unchanged (0.3-0.8 cm).
 
     Returns
     -------
@@ -309,8 +331,12 @@ def fit_lpvds(
         P = fit_p_convex(x_rel, V, eps=p_eps)
     else:
         P = fit_p_baseline(x_rel, V)
+    Xp, Vp, Gp = rate_prior_samples(gamma, prior_rate, prior_scale, X.shape[1])
     try:
-        A = fit_lpv_matrices(x_rel, V, gamma, P, eps=eps, max_norm=max_norm)
+        A = fit_lpv_matrices(
+            np.vstack([x_rel, Xp]), np.vstack([V, Vp]), np.vstack([gamma, Gp]), P,
+            eps=eps, max_norm=max_norm,
+        )
     except OptimizationError as exc:
         if "fails its LMI" in str(exc):
             raise CertificateError(str(exc)) from exc

@@ -57,7 +57,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from .exceptions import CertificateError, DemonstrationError, InvalidInputError, OptimizationError
-from .lmi import fit_lpv_matrices
+from .lmi import fit_lpv_matrices, rate_prior_samples
 from .mixture import GaussianMixture
 from .riemannian import (
     chart_from_quaternions_impl,
@@ -395,21 +395,7 @@ def orientation_prior_samples(
         To be stacked under the real ``(z, zdot, gamma)``; K' = number of components with
         ``N_k > 0`` (none when ``scale == 0``).
     """
-    G0 = np.asarray(gamma, dtype=float)
-    if G0.ndim != 2 or not np.all(np.isfinite(G0)):
-        raise InvalidInputError(f"Expected finite gamma with shape (N, K), got shape {G0.shape}")
-    if not np.isfinite(float(rate)) or float(rate) <= 0.0:
-        raise InvalidInputError(f"Expected prior_rate > 0 [1/s], got {rate}")
-    if not np.isfinite(float(scale)) or float(scale) < 0.0:
-        raise InvalidInputError(f"Expected prior_scale >= 0 [rad], got {scale}")
-    K = G0.shape[1]
-    nk = G0.sum(axis=0)
-    ks = np.flatnonzero(nk > 0.0) if float(scale) > 0.0 else np.empty(0, dtype=int)
-    a = float(scale) * np.sqrt(nk[ks])
-    Z = (a[:, None, None] * np.eye(3)[None]).reshape(-1, 3)
-    G = np.zeros((3 * ks.size, K))
-    G[np.arange(3 * ks.size), np.repeat(ks, 3)] = 1.0
-    return Z, -float(rate) * Z, G
+    return rate_prior_samples(gamma, rate, scale, 3)
 
 
 def fit_quaternion_ds(

@@ -180,3 +180,30 @@ def test_fit_is_equivariant_under_rigid_motions():
             ds2.A, R[None] @ ds.A @ R.T[None], atol=1e-3 * np.abs(ds.A).max()
         )
         np.testing.assert_allclose(ds2.attractor, R @ ds.attractor + t, atol=1e-12)
+
+
+def _nearly_still_segment(seed: int):
+    """8 mm of motion in 2 s seen through 0.3 mm of tracker noise (a cup tilted in place)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, 2.0, 0.01)
+    s = t / t[-1]
+    m = 10 * s**3 - 15 * s**4 + 6 * s**5
+    x = np.array([0.5, -0.3, 0.3]) + np.outer(m, [0.006, 0.003, -0.004])
+    x = x + 3e-4 * rng.normal(size=x.shape)
+    v = np.gradient(x, t, axis=0)
+    labels = np.minimum((3 * s).astype(int), 2)
+    means = np.stack([x[labels == k].mean(axis=0) for k in range(3)])
+    covs = np.stack([np.cov(x[labels == k].T) + 1e-6 * np.eye(3) for k in range(3)])
+    mix = GaussianMixture(priors=np.bincount(labels) / len(t), means=means, covariances=covs)
+    return x, v, mix, labels
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_rate_prior_removes_the_noise_spiral_of_a_nearly_still_segment(seed):
+    x, v, mix, labels = _nearly_still_segment(seed)
+    plain = fit_lpvds(x, v, mix, attractor=x[-1], labels=labels, prior_scale=0.0)
+    ds = fit_lpvds(x, v, mix, attractor=x[-1], labels=labels)
+    eig_plain = np.concatenate([np.linalg.eigvals(A) for A in plain.A])
+    eig = np.concatenate([np.linalg.eigvals(A) for A in ds.A])
+    assert np.abs(eig_plain.imag).max() > 5.0  # measured 13.2, 13.7 [1/s]: a spiral
+    assert np.abs(eig.imag).max() < 0.5 and (-eig.real).min() > 0.3  # measured 0.05-0.07, 0.48-0.57
