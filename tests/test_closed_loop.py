@@ -144,6 +144,10 @@ class Rig:
             "q_init": [float(v) for v in q_init],
             "status_period_s": 0.2,
             "ground_truth_hz": 200.0,
+            # paced at real time: unpaced, the lockstep sim can outrun this test's Python
+            # twist client on a slow machine, whose twists then arrive stale in sim time (a
+            # fresh-clone run measured 12 % velocity error instead of 1.5 %)
+            "lockstep_max_rtf": 1.0,
         }
         p.update(params)
         self.truth.clear()
