@@ -292,6 +292,59 @@ class NodeProcess:
         self.stop()
 
 
+def launch_graph(
+    graph: str | Path,
+    domain_id: int,
+    log_path: str | Path,
+    extra_env: Mapping[str, str] | None = None,
+) -> subprocess.Popen:
+    """Start ``emp_ros.launch graph`` in its own process group, output to ``log_path``.
+
+    Stop it with :func:`stop_launched` (which also closes the log file).
+    """
+    log = open(log_path, "wb")  # noqa: SIM115 - closed by stop_launched
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emp_ros.launch", str(graph)],
+        cwd=REPO_ROOT,
+        env=node_env(domain_id, extra_env),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    proc.log_file = log  # type: ignore[attr-defined]
+    return proc
+
+
+def stop_launched(proc: subprocess.Popen) -> None:
+    """SIGINT the launcher's process group (SIGKILL after 30 s); close its log."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(30.0)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10.0)
+    log = getattr(proc, "log_file", None)
+    if log is not None:
+        log.close()
+
+
+def bag_poses(bag: str | Path, topic: str):
+    """(n, 8) rows (header stamp [s], pose (7,)) of a PoseStamped topic of a bag."""
+    import numpy as np
+
+    from emp_ros.bag import BagReader, deserialize_message
+
+    rows = []
+    with BagReader(bag) as reader:
+        for m in reader.messages([topic]):
+            msg = deserialize_message(m.data, m.msgtype)
+            p, o = msg.pose.position, msg.pose.orientation
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            rows.append((stamp, p.x, p.y, p.z, o.x, o.y, o.z, o.w))
+    return np.array(rows).reshape(-1, 8)
+
+
 def wait_until(predicate: Callable[[], bool], timeout: float, period: float = 0.02) -> bool:
     """Poll ``predicate`` until it is true or ``timeout`` [s] passes; returns its last value."""
     deadline = time.monotonic() + timeout

@@ -8,10 +8,6 @@ ground-truth TCP pose (/sim/ee_pose).
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,7 +20,13 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import REPO_ROOT, TestClient, node_env, unique_domain_id, wait_until  # noqa: E402
+from rosutil import (  # noqa: E402
+    TestClient,
+    launch_graph,
+    stop_launched,
+    unique_domain_id,
+    wait_until,
+)
 
 from emp_core.datasets import load_franka_h5  # noqa: E402
 from emp_core.preprocess import preprocess  # noqa: E402
@@ -145,15 +147,7 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
     keypose = np.asarray(seg.task.end.keypose)
     dom = unique_domain_id()
     graph = _write_graph(tmp_path, task_file, q_init)
-    log = open(tmp_path / "launch.log", "wb")  # noqa: SIM115
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "emp_ros.launch", str(graph)],
-        cwd=REPO_ROOT,
-        env=node_env(dom),
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
+    proc = launch_graph(graph, dom, tmp_path / "launch.log")
 
     def tail() -> str:
         return (tmp_path / "launch.log").read_text(errors="replace")[-4000:]
@@ -259,12 +253,5 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
     finally:
         if streamer is not None:
             streamer.stop()
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(30.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(10.0)
-        log.close()
+        stop_launched(proc)
     assert proc.returncode == 0, tail()

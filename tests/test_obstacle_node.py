@@ -11,10 +11,6 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -26,7 +22,14 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import REPO_ROOT, NodeProcess, TestClient, node_env, unique_domain_id, wait_until  # noqa: E402
+from rosutil import (  # noqa: E402
+    NodeProcess,
+    TestClient,
+    launch_graph,
+    stop_launched,
+    unique_domain_id,
+    wait_until,
+)
 
 from emp_core.obstacles import SphereObstacle  # noqa: E402
 from emp_core.rotations import quaternion_distance  # noqa: E402
@@ -192,15 +195,7 @@ def test_closed_loop_sphere_on_book_placing_path(datasets_dir, tmp_path):
     gpath = Path(tmp_path) / "graph.yaml"
     gpath.write_text(yaml.safe_dump(graph))
     dom = unique_domain_id()
-    log = open(tmp_path / "launch.log", "wb")  # noqa: SIM115
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "emp_ros.launch", str(gpath)],
-        cwd=REPO_ROOT,
-        env=node_env(dom),
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
+    proc = launch_graph(gpath, dom, tmp_path / "launch.log")
 
     def tail() -> str:
         return (tmp_path / "launch.log").read_text(errors="replace")[-4000:]
@@ -237,12 +232,5 @@ def test_closed_loop_sphere_on_book_placing_path(datasets_dir, tmp_path):
             assert st.get("n_obstacles") == "1", st
             assert float(st["min_gamma"]) > 1.0
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGINT)
-            try:
-                proc.wait(30.0)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-                proc.wait(10.0)
-        log.close()
+        stop_launched(proc)
     assert proc.returncode == 0, tail()

@@ -16,8 +16,6 @@ the images into poses, emp-record-demo writes the bag) and reuses it:
 from __future__ import annotations
 
 import math
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -31,7 +29,16 @@ pytest.importorskip("rclpy")
 pytest.importorskip("cv2")
 pytest.importorskip("pybullet")
 
-from rosutil import REPO_ROOT, TestClient, node_env, unique_domain_id, wait_until  # noqa: E402
+from rosutil import (  # noqa: E402
+    REPO_ROOT,
+    TestClient,
+    bag_poses,
+    launch_graph,
+    node_env,
+    stop_launched,
+    unique_domain_id,
+    wait_until,
+)
 
 from emp_core.rotations import (  # noqa: E402
     quat_conjugate,
@@ -46,52 +53,6 @@ pytestmark = pytest.mark.ros
 POS_TOL = 5e-3
 ANG_TOL = math.radians(3.0)
 GRAPH = REPO_ROOT / "config" / "graphs" / "record_demo.yaml"
-
-
-def _launch(graph: Path, dom: int, log: Path, extra_env: dict | None = None) -> subprocess.Popen:
-    out = open(log, "wb")  # noqa: SIM115 - owned by the process' lifetime
-    return subprocess.Popen(
-        [sys.executable, "-m", "emp_ros.launch", str(graph)],
-        cwd=REPO_ROOT,
-        env=node_env(dom, extra_env),
-        stdout=out,
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(30.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(10.0)
-
-
-def _bag_poses(bag: Path, topic: str) -> np.ndarray:
-    """(n, 8) rows (header stamp [s], pose (7,)) of a PoseStamped topic."""
-    from emp_ros.bag import BagReader, deserialize_message
-
-    rows = []
-    with BagReader(bag) as reader:
-        for m in reader.messages([topic]):
-            msg = deserialize_message(m.data, m.msgtype)
-            p, o = msg.pose.position, msg.pose.orientation
-            rows.append(
-                (
-                    msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
-                    p.x,
-                    p.y,
-                    p.z,
-                    o.x,
-                    o.y,
-                    o.z,
-                    o.w,
-                )
-            )
-    return np.array(rows)
 
 
 def _at(rows: np.ndarray, t: float) -> np.ndarray:
@@ -129,11 +90,11 @@ def bag(tmp_path_factory) -> Path:
     dom = unique_domain_id()
     log = tmp / "record.log"
     t0 = time.monotonic()
-    proc = _launch(GRAPH, dom, log, {"EMP_DEMO_BAG": str(out)})
+    proc = launch_graph(GRAPH, dom, log, {"EMP_DEMO_BAG": str(out)})
     try:
         proc.wait(240.0)
     except subprocess.TimeoutExpired:
-        _stop(proc)
+        stop_launched(proc)
         pytest.fail(
             "recording did not finish in 240 s:\n" + log.read_text(errors="replace")[-4000:]
         )
@@ -157,9 +118,9 @@ def extracted(bag) -> dict:
     assert res.returncode == 0, res.stdout + res.stderr
     report = yaml.safe_load((out.parent / "task_extraction.yaml").read_text())
     # ground truth: the simulator's TCP at the release (the gripper starts opening), rack frame
-    tcp_gt = _bag_poses(bag, "/sim/demo_gripper/tcp_pose")
-    rack_gt = _bag_poses(bag, "/sim/objects/rack/pose")
-    book_gt = _bag_poses(bag, "/sim/objects/book/pose")
+    tcp_gt = bag_poses(bag, "/sim/demo_gripper/tcp_pose")
+    rack_gt = bag_poses(bag, "/sim/objects/rack/pose")
+    book_gt = bag_poses(bag, "/sim/objects/book/pose")
     t_end, t_start = report["t_end_s"], report["t_motion_s"][0]
     gt_end = relative_pose(_at(tcp_gt, t_end), _at(rack_gt, t_end))
     gt_start = relative_pose(_at(tcp_gt, t_start), _at(book_gt, t_start))
@@ -185,8 +146,8 @@ def test_bag_holds_camera_tracked_poses_and_the_gripper_state(bag):
     assert counts["/demo_gripper/joint_states"] >= 500, counts
     assert counts["/sim/demonstrator/state"] >= 2, counts
     # the tracked gripper poses come from the camera: close to the ground truth, but not it
-    tracked = _bag_poses(bag, "/demo_gripper/pose")
-    gt = _bag_poses(bag, "/sim/demo_gripper/pose")
+    tracked = bag_poses(bag, "/demo_gripper/pose")
+    gt = bag_poses(bag, "/sim/demo_gripper/pose")
     err = np.array([np.linalg.norm(row[1:4] - _at(gt, row[0])[:3]) for row in tracked])
     assert np.median(err) < 3e-3 and err.max() < 1e-2, (np.median(err), err.max())
     assert np.median(err) > 5e-5
@@ -273,7 +234,7 @@ def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted,
     gp.write_text(yaml.safe_dump(graph))
     dom = unique_domain_id()
     log = tmp_path / "closed_loop.log"
-    proc = _launch(gp, dom, log)
+    proc = launch_graph(gp, dom, log)
     t0 = time.monotonic()
     try:
         with TestClient(dom) as client:
@@ -303,7 +264,7 @@ def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted,
             assert reached, (pe, math.degrees(re), log.read_text(errors="replace")[-3000:])
             assert proc.poll() is None, log.read_text(errors="replace")[-3000:]
     finally:
-        _stop(proc)
+        stop_launched(proc)
     assert proc.returncode == 0, log.read_text(errors="replace")[-3000:]
 
 

@@ -26,10 +26,7 @@ two adjacent true segments (lengths between the truth midpoints); acceptance: <=
 
 from __future__ import annotations
 
-import os
-import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -41,7 +38,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("cv2")
 pytest.importorskip("pybullet")
 
-from rosutil import REPO_ROOT, node_env, unique_domain_id  # noqa: E402
+from rosutil import REPO_ROOT, bag_poses, launch_graph, stop_launched, unique_domain_id  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -102,30 +99,6 @@ def _graph(bag: Path) -> dict:
     }
 
 
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(30.0)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(10.0)
-
-
-def _bag_poses(bag: Path, topic: str) -> np.ndarray:
-    """(n, 8) rows (header stamp [s], pose (7,)) of a PoseStamped topic."""
-    from emp_ros.bag import BagReader, deserialize_message
-
-    rows = []
-    with BagReader(bag) as reader:
-        for m in reader.messages([topic]):
-            msg = deserialize_message(m.data, m.msgtype)
-            p, o = msg.pose.position, msg.pose.orientation
-            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-            rows.append((stamp, p.x, p.y, p.z, o.x, o.y, o.z, o.w))
-    return np.array(rows).reshape(-1, 8)
-
-
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory) -> Path:
     tmp = tmp_path_factory.mktemp("segmentation_recorded")
@@ -134,23 +107,16 @@ def bag(tmp_path_factory) -> Path:
     graph.write_text(yaml.safe_dump(_graph(out)))
     log = tmp / "record.log"
     t0 = time.monotonic()
-    with open(log, "wb") as f:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "emp_ros.launch", str(graph)],
-            cwd=REPO_ROOT,
-            env=node_env(unique_domain_id()),
-            stdout=f,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
+    proc = launch_graph(graph, unique_domain_id(), log)
+    try:
+        proc.wait(RECORD_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        stop_launched(proc)
+        pytest.fail(
+            f"recording did not finish in {RECORD_TIMEOUT_S:g} s:\n"
+            + log.read_text(errors="replace")[-4000:]
         )
-        try:
-            proc.wait(RECORD_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            _stop(proc)
-            pytest.fail(
-                f"recording did not finish in {RECORD_TIMEOUT_S:g} s:\n"
-                + log.read_text(errors="replace")[-4000:]
-            )
+    stop_launched(proc)  # closes the log
     text = log.read_text(errors="replace")
     assert proc.returncode == 0, text[-4000:]
     print(f"\n[segmentation_recorded] recorded {out} in {time.monotonic() - t0:.1f} s wall")
@@ -167,7 +133,7 @@ def script(bag) -> dict:
     spec = scene.demo_gripper.demonstration
     frames = {o.name: np.asarray(o.pose, dtype=float) for o in scene.objects}
     demo = ScriptedDemonstrator(spec, frames, scene.demo_gripper.width)
-    gt = _bag_poses(bag, "/sim/demo_gripper/tcp_pose")
+    gt = bag_poses(bag, "/sim/demo_gripper/tcp_pose")
     assert len(gt) > 100, len(gt)
 
     def mismatch(offset: float) -> float:
@@ -223,8 +189,8 @@ def test_bag_holds_camera_tracked_poses_and_the_gripper_state(bag):
     # the cubes are small and hidden in the hand while carried: tracked part of the time
     assert counts["/objects/cube_a/pose"] >= 30 and counts["/objects/cube_b/pose"] >= 30, counts
     assert counts["/demo_gripper/joint_states"] >= 1000, counts
-    tracked = _bag_poses(bag, "/demo_gripper/pose")
-    gt = _bag_poses(bag, "/sim/demo_gripper/pose")
+    tracked = bag_poses(bag, "/demo_gripper/pose")
+    gt = bag_poses(bag, "/sim/demo_gripper/pose")
     idx = np.clip(np.searchsorted(gt[:, 0], tracked[:, 0] + 1e-6) - 1, 0, len(gt) - 1)
     err = np.linalg.norm(tracked[:, 1:4] - gt[idx, 1:4], axis=1)
     print(
