@@ -326,10 +326,11 @@ def task_from_demo(
         start = StartConstraint(
             "object", start_object, relative_pose(demo_poses[0], poses[start_object])
         )
-    used = {end_object} | ({start_object} if start_object else set())
+    used = (end_object,) if start_object is None else (end_object, start_object)
     return Task(
         start=start,
         end=end,
-        nominal_object_poses={k: poses[k] for k in used},
+        # a tuple, not a set: a set of strings iterates in a per-process (hash-seeded) order
+        nominal_object_poses={k: poses[k] for k in dict.fromkeys(used)},
         name=name or demo.name,
     )
