@@ -290,6 +290,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     from emp_ros.fr3 import Q_HOME
     from emp_ros.robot_model import RobotModel
     from sim.grasp import RigidGrasp
+    from sim.judges import RobotContactLog
     from sim.robot import FrankaSim
 
     t_wall = time.perf_counter()
@@ -325,6 +326,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
             sim.set_object_pose(name, pose)
         grasp = RigidGrasp(sim, task.graspable, capture_radius=task.capture_radius)
         monitor = task.setup(sim, layout, grasp) if task.setup is not None else None
+        contacts = RobotContactLog(sim, ignore=task.graspable + task.contact_ok)
         hold_q = q0.copy()
         if task.start_in_hand:
             sim.set_gripper_width(0.0)
@@ -401,6 +403,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
             sim.step()
             if k % 10 == 0:
                 grasp.update()
+                contacts.update(t)
             if monitor is not None and k % task.monitor_every == 0:
                 monitor.update()
             if finished_at is not None and t >= finished_at + SETTLE_S:
@@ -435,6 +438,8 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
         reasons.append(f"missed target of segments {dmp.missed} (moved on after the rollout)")
     reasons += why
     ok = ok and not any(r.startswith("adaptation failed") for r in reasons)
+    if not ok:  # diagnostics of a failure (contacts alone do not fail a trial)
+        reasons += contacts.reasons()
     return TrialOutcome(
         task=task_name, cell=cell, method=method, trial=trial, seed=seed, success=bool(ok),
         reasons=reasons, time_s=round(float(t_end), 3), segments_done=int(n_done),

@@ -83,6 +83,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
     from emp_ros.conversions import fill_pose_msg
     from emp_ros.launch import Launcher, parse_graph
     from sim.grasp import RigidGrasp
+    from sim.judges import RobotContactLog
     from sim.sim_node import SimNode
 
     graph = parse_graph({
@@ -114,6 +115,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
         sim.set_object_pose(name, pose)
     grasp = RigidGrasp(sim, task.graspable, capture_radius=task.capture_radius)
     monitor = task.setup(sim, layout, grasp) if task.setup is not None else None
+    contacts = RobotContactLog(sim, ignore=task.graspable + task.contact_ok)
     if task.start_in_hand:
         sim.set_gripper_width(0.0)
     state = {"finished_at": None, "segment": 0, "n": len(segments), "steps": 0}
@@ -124,6 +126,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
         state["steps"] += n
         if state["steps"] % 10 < n:
             grasp.update()
+            contacts.update(sim.time - t_start)
         if monitor is not None and state["steps"] % task.monitor_every < n:
             monitor.update()
 
@@ -207,6 +210,8 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
         ok = False
         reasons.append(f"timeout in segment {state['segment']}")
     reasons += why
+    if not ok:  # diagnostics of a failure (contacts alone do not fail a trial)
+        reasons += contacts.reasons()
     return TrialOutcome(
         task=task_name, cell=cell, method=method, trial=trial, seed=seed, success=bool(ok),
         reasons=reasons, time_s=round(float(t_end), 3),

@@ -99,6 +99,12 @@ POUR_MIN_FRACTION = 0.8
 SET_DOWN_H = 0.005  # [m] the cup is let go this high above the stand (no pressing into it)
 PRE_POUR_HOLD_S = 0.4  # [s] the demonstrator pauses beside the pot before tilting
 STAND_H = 0.05  # [m] the cup frame is this far above the stand frame at the start
+STAND_HALF = 0.045  # [m] half side of the stand's square footprint (scene file)
+POT_HALF = 0.11  # [m] half side of the pot's square footprint (scene file)
+#: [m] free gap required between the stand's and the pot's footprints in an OOD layout
+#: (a draw closer than this is redrawn: the first OOD run drew the stand 2.5 cm INSIDE the
+#: pot's wall, a physically impossible scene that both policies "failed")
+POUR_CLEARANCE = 0.03
 
 OOD_RANGES = {
     "book": "book x 0.45..0.60, y 0.15..0.35, yaw -30..+30 deg; rack x 0.45..0.55, "
@@ -107,7 +113,8 @@ OOD_RANGES = {
                     "OTHER side of the start (nominal: +y of the cup, at (0.55, 0.12)): "
                     "x 0.45..0.55, y -0.35..-0.25, yaw -30..+10 deg (narrowed to where the "
                     "arm reaches the pour keypose; a first run with y -0.45..-0.35 and yaw "
-                    "+-30 deg failed on unreachable pour poses)",
+                    "+-30 deg failed on unreachable pour poses); layouts whose stand and pot "
+                    "footprints are closer than 3 cm are redrawn",
     "pick_and_place": "box between the cubes: cube_a (0.45, -0.24) +-3 cm, cube_b (0.50, 0.24) "
                       "+-3 cm, yaws nominal +-20 deg; box (0.50, 0.0) +-2 cm, yaw nominal "
                       "+-15 deg (benchmarks.pick_and_place.ood_layout)",
@@ -284,15 +291,33 @@ def _on_stand(stand) -> NDArray[np.float64]:
     return cup
 
 
+def squares_clear(pose_a, half_a: float, pose_b, half_b: float, gap: float) -> bool:
+    """True when two yawed square footprints (centre and yaw of the planar poses (7,), half
+    sides [m]) are at least ``gap`` [m] apart: separating-axis test of square a grown by
+    ``gap`` on every side (a square, not a rounded, grown footprint: conservative at corners).
+    """
+    centres = [np.asarray(pose_a[:2], dtype=float), np.asarray(pose_b[:2], dtype=float)]
+    axes = []
+    for pose in (pose_a, pose_b):
+        c, s = np.cos(yaw_of(pose[3:])), np.sin(yaw_of(pose[3:]))
+        axes.append(np.array([[c, s], [-s, c]]))  # rows: the square's x and y axes
+    halves = (half_a + gap, half_b)
+    d = centres[1] - centres[0]
+    for axis in np.vstack(axes):
+        r = sum(h * float(np.abs(ax @ axis).sum()) for h, ax in zip(halves, axes, strict=True))
+        if abs(float(d @ axis)) >= r:
+            return True
+    return False
+
+
 def _pour_layout_ood(rng, nominal):
-    stand = _planar(rng.uniform(0.40, 0.50), rng.uniform(-0.15, 0.0), nominal["stand"][2],
-                    np.deg2rad(rng.uniform(-20.0, 20.0)))
-    return {
-        "stand": stand,
-        "cup": _on_stand(stand),
-        "pot": _planar(rng.uniform(0.45, 0.55), rng.uniform(-0.35, -0.25), 0.0,
-                       np.deg2rad(rng.uniform(-30.0, 10.0))),
-    }
+    while True:  # redraw until the stand and the pot stand apart (POUR_CLEARANCE)
+        stand = _planar(rng.uniform(0.40, 0.50), rng.uniform(-0.15, 0.0), nominal["stand"][2],
+                        np.deg2rad(rng.uniform(-20.0, 20.0)))
+        pot = _planar(rng.uniform(0.45, 0.55), rng.uniform(-0.35, -0.25), 0.0,
+                      np.deg2rad(rng.uniform(-30.0, 10.0)))
+        if squares_clear(stand, STAND_HALF, pot, POT_HALF, POUR_CLEARANCE):
+            return {"stand": stand, "cup": _on_stand(stand), "pot": pot}
 
 
 @lru_cache(maxsize=1)
@@ -370,7 +395,9 @@ class TaskDef:
     ``learn()`` -> (segments, demo, nominal layout); ``layout(kind, rng, nominal)`` -> name
     -> (7,); ``setup(sim, layout, grasp)`` -> monitor or None (called once the objects are
     placed); ``judge(sim, layout, grasp, monitor)`` -> (ok, reasons, final state dict);
-    ``start_in_hand``: the cup task starts with ``graspable[0]`` held (IK start).
+    ``start_in_hand``: the cup task starts with ``graspable[0]`` held (IK start);
+    ``contact_ok``: objects besides the graspable ones the robot may touch (the cubes in
+    the cup), left out of the collision diagnostics.
     """
 
     name: str
@@ -386,6 +413,7 @@ class TaskDef:
     start_in_hand: bool = False
     t_max: float = 45.0
     monitor_every: int = 10
+    contact_ok: tuple[str, ...] = ()
     extra: dict = field(default_factory=dict)
 
     def layout(self, kind: str, rng, nominal):
@@ -449,7 +477,7 @@ TASKS: dict[str, TaskDef] = {
         name="cube_pouring", scene="table2_pouring", graspable=("cup",), capture_radius=0.08,
         policy_objects=("stand", "cup", "pot"), learn=_learn_pouring, id_layout=_pour_layout_id,
         ood_layout=_pour_layout_ood, judge=_pour_judge, setup=_pour_setup, start_in_hand=True,
-        t_max=40.0),
+        t_max=40.0, contact_ok=tuple(f"cube_{i}" for i in range(N_CUBES))),
     "pick_and_place": TaskDef(
         name="pick_and_place", scene="pick_and_place", graspable=("cube_a", "cube_b"),
         capture_radius=0.03, policy_objects=("cube_a", "cube_b", "box"), learn=_learn_pp,

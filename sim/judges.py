@@ -17,6 +17,8 @@ scalar last.
   counts when its centre is inside the pot's inner footprint below the wall tops; the cup
   must stand upright (tilt < ``max_tilt``) within ``max_offset`` [m] of its start place
   (the stand's top centre), at rest and not held.
+* Diagnostics (:class:`RobotContactLog`): which robot links touched which scene objects,
+  and when -- the failure reasons name the collisions (e.g. the forearm resting on the pot).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from emp_core.task import relative_pose
 __all__ = [
     "RackGeometry",
     "PotGeometry",
+    "RobotContactLog",
     "Verdict",
     "tilt_angle",
     "book_in_slot",
@@ -224,6 +227,44 @@ def cup_at_start(
     if speed > REST_SPEED:
         return Verdict(False, f"cup still moving ({speed:.3f} m/s)")
     return Verdict(True)
+
+
+class RobotContactLog:
+    """First contact time of every (robot link, scene object) pair during a trial.
+
+    Parameters
+    ----------
+    sim : sim.robot.FrankaSim
+    ignore : sequence of str
+        Objects whose contacts are expected (the graspable ones: the fingers hold them).
+    """
+
+    def __init__(self, sim, ignore: Sequence[str] = ()) -> None:
+        self._sim = sim
+        ids = dict(sim._object_ids)
+        self._names = {i: n for n, i in ids.items() if n not in set(ignore)}
+        self.first: dict[tuple[int, str], float] = {}
+
+    def update(self, t: float) -> None:
+        """Record the contacts at the current simulator state (``t`` [s]: the trial's time)."""
+        s = self._sim
+        for c in s._pb.getContactPoints(bodyA=s.robot, physicsClientId=s.client):
+            name = self._names.get(c[2])
+            if name is not None:
+                self.first.setdefault((int(c[3]), name), float(t))
+
+    def reasons(self) -> list[str]:
+        """One line per object touched: the links and the first contact time."""
+        by_obj: dict[str, list[tuple[float, int]]] = {}
+        for (link, name), t in self.first.items():
+            by_obj.setdefault(name, []).append((t, link))
+        out = []
+        for name in sorted(by_obj):
+            hits = sorted(by_obj[name])
+            links = ", ".join(str(link) for _, link in hits)
+            out.append(f"collision: robot link(s) {links} touched {name} (first at "
+                       f"{hits[0][0]:.1f} s)")
+        return out
 
 
 def object_speeds(sim, names: Sequence[str]) -> Mapping[str, float]:

@@ -141,6 +141,46 @@ def test_layouts_are_deterministic_and_ood_ranges_hold():
         get_task("juggling")
 
 
+def test_pouring_ood_layouts_keep_the_stand_clear_of_the_pot():
+    from benchmarks.table2 import learned
+    from benchmarks.table2_tasks import (
+        POT_HALF, POUR_CLEARANCE, STAND_HALF, _planar, get_task, squares_clear,
+    )
+
+    # the separating-axis test against hand-checked cases: aligned squares 5 cm apart, and a
+    # square turned 45 deg whose corner comes within 0.86 cm
+    a = _planar(0.0, 0.0, 0.0, 0.0)
+    assert squares_clear(a, 0.05, _planar(0.2, 0.0, 0.0, 0.0), 0.1, 0.049)
+    assert not squares_clear(a, 0.05, _planar(0.2, 0.0, 0.0, 0.0), 0.1, 0.051)
+    turned = _planar(0.2, 0.0, 0.0, np.pi / 4)
+    assert squares_clear(a, 0.05, turned, 0.1, 0.008)
+    assert not squares_clear(a, 0.05, turned, 0.1, 0.009)
+    _, _, nominal = learned("cube_pouring")
+    task = get_task("cube_pouring")
+    for i in range(40):
+        lay = task.layout("OOD", np.random.default_rng(i), nominal)
+        assert squares_clear(lay["stand"], STAND_HALF, lay["pot"], POT_HALF, POUR_CLEARANCE)
+        assert -0.35 <= lay["pot"][1] <= -0.25 and -0.15 <= lay["stand"][1] <= 0.0
+
+
+def test_contact_log_names_the_robot_links_that_touched_an_object():
+    from sim.judges import RobotContactLog
+
+    with _sim("table2_pouring") as sim:
+        log = RobotContactLog(sim, ignore=("cup",))
+        log.update(0.0)
+        assert log.reasons() == []
+        # the pot moved so that its -x wall cuts through the hand
+        tcp = sim.ee_pose()
+        sim.set_object_pose("pot", np.r_[tcp[0] + 0.105, tcp[1], tcp[2] - 0.04, 0.0, 0.0, 0.0, 1.0])
+        sim.step()
+        log.update(0.25)
+        (line,) = log.reasons()
+        assert "touched pot (first at 0.2 s)" in line
+        log.update(0.5)  # the first contact time is kept
+        assert log.reasons() == [line]
+
+
 def test_format_table_puts_the_paper_beside():
     from benchmarks.table2 import format_table
 
