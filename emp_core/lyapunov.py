@@ -631,6 +631,19 @@ def _fit_hinge_family(
     X, V, *, eps, weighting, margin, reweight_iterations, reweight_delta, tol, base_weights=None
 ) -> NDArray[np.float64]:
     d = X.shape[1]
+
+    def solve(X, V, n, w):
+        G, c = _hinge_coefficients(X, V, w / n)
+        return _solve_hinge(G, c + w * margin, d, eps, tol)[0]
+
+    return _reweighted(
+        X, V, weighting, margin, reweight_iterations, reweight_delta, base_weights, solve
+    )
+
+
+def _reweighted(X, V, weighting, margin, reweight_iterations, reweight_delta, base_weights, solve):
+    """The hinge problem on the informative points, re-solved with weights ``w0 / (score^+
+    + delta)``; ``solve(X, V, n, w)`` -> P. Returns the P with the fewest violations."""
     ok = _informative(X, V)
     if not np.any(ok):
         raise InvalidInputError("No point with both x != x* and xdot != 0: P is undetermined")
@@ -640,9 +653,7 @@ def _fit_hinge_family(
     best_P, best_count = None, None
     w = w0
     for r in range(reweight_iterations + 1):
-        scale = w / n
-        G, c = _hinge_coefficients(X, V, scale)
-        P, _, _ = _solve_hinge(G, c + w * margin, d, eps, tol)
+        P = solve(X, V, n, w)
         s = np.einsum("ij,jk,ik->i", V, P, X)
         count = int(np.count_nonzero(s >= 0.0))
         if best_count is None or count < best_count:
@@ -729,23 +740,12 @@ def _cvxpy_hinge(X, V, n, w, margin, eps):
 def _fit_hinge_family_cvxpy(
     X, V, *, eps, weighting, margin, reweight_iterations, reweight_delta, base_weights=None
 ):
-    ok = _informative(X, V)
-    if not np.any(ok):
-        raise InvalidInputError("No point with both x != x* and xdot != 0: P is undetermined")
-    X, V = X[ok], V[ok]
-    w0 = np.ones(X.shape[0]) if base_weights is None else base_weights[ok]
-    n = _scores_scale(X, V, weighting)
-    best_P, best_count = None, None
-    w = w0
-    for r in range(reweight_iterations + 1):
-        P = _cvxpy_hinge(X, V, n, w, margin, eps)
-        s = np.einsum("ij,jk,ik->i", V, P, X)
-        count = int(np.count_nonzero(s >= 0.0))
-        if best_count is None or count < best_count:
-            best_P, best_count = P, count
-        if r < reweight_iterations:
-            w = w0 / (np.maximum(s / n + margin, 0.0) + reweight_delta)
-    return best_P
+    def solve(X, V, n, w):
+        return _cvxpy_hinge(X, V, n, w, margin, eps)
+
+    return _reweighted(
+        X, V, weighting, margin, reweight_iterations, reweight_delta, base_weights, solve
+    )
 
 
 def fit_p_convex_cvxpy(
