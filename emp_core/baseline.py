@@ -20,7 +20,6 @@ wherever the robot is). Same interface as :class:`emp_core.elastic.ElasticMotion
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -33,13 +32,12 @@ from .elastic import (
     DEFAULT_CONSISTENCY_TOL,
     DEFAULT_QUATERNION_TOL,
     DEFAULT_WORKSPACE,
-    AdaptationReport,
-    AdaptationResult,
+    PolicyAdapter,
     PoseValidator,
     _check_consistency,
     _rotation_delta,
 )
-from .exceptions import AdaptationError, EmpError, InvalidInputError
+from .exceptions import AdaptationError, InvalidInputError
 from .laplacian import joints_from_mixture
 from .lpvds import LpvDs
 from .mixture import GaussianMixture
@@ -95,7 +93,7 @@ def rigid_transform_policy(policy: Se3Policy, target_pose: npt.ArrayLike) -> Se3
     )
 
 
-class RigidObjectCentricPolicy:
+class RigidObjectCentricPolicy(PolicyAdapter):
     """Object-centric SE(3) LPV-DS: the nominal policy attached rigidly to the end object.
 
     Parameters
@@ -135,71 +133,34 @@ class RigidObjectCentricPolicy:
         _check_consistency("end", task.nominal_end_pose(), self._att_pose, consistency_tol)
         self._joints = joints_from_mixture(policy.position.mixture)
 
-    @property
-    def nominal_policy(self) -> Se3Policy:
-        return self._nominal
-
-    @property
-    def current_policy(self) -> Se3Policy:
-        """The last valid (certified) policy."""
-        return self._current
-
-    @property
-    def version(self) -> int:
-        return self._version
-
-    def adapt(
-        self, object_poses: Mapping[str, npt.ArrayLike], robot_pose: npt.ArrayLike | None = None
-    ) -> AdaptationResult:
+    def _adapt(self, object_poses, robot_pose, stages):
         """Move the nominal policy rigidly with the end object (``robot_pose`` is ignored)."""
         t0 = time.perf_counter()
-        stages: dict[str, float] = {}
-        try:
-            poses = self.validator.object_poses(object_poses, (self.task.end.object,))
-            target = self.task.end_pose(poses)
-            self.validator.position(target[:3], "target end-effector pose")
-            stages["validate"] = time.perf_counter() - t0
-            t1 = time.perf_counter()
-            policy = rigid_transform_policy(self._nominal, target)
-            stages["transform"] = time.perf_counter() - t1
-            t2 = time.perf_counter()
-            cert = certify(policy, n_samples=self.certify_samples)
-            stages["certify"] = time.perf_counter() - t2
-            if not cert.ok:
-                raise AdaptationError(
-                    "rigidly moved policy failed its certificate: " + cert.summary()
-                )
-        except (EmpError, ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
-            reason = str(exc) if isinstance(exc, EmpError) else f"{type(exc).__name__}: {exc}"
-            if self.raise_on_failure:
-                raise AdaptationError(reason) from exc
-            return AdaptationResult(
-                self._current,
-                AdaptationReport(
-                    ok=False,
-                    reason=reason,
-                    latency_s=time.perf_counter() - t0,
-                    stage_latency_s=stages,
-                ),
-            )
+        poses = self.validator.object_poses(object_poses, (self.task.end.object,))
+        target = self.task.end_pose(poses)
+        self.validator.position(target[:3], "target end-effector pose")
+        stages["validate"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        policy = rigid_transform_policy(self._nominal, target)
+        stages["transform"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        cert = certify(policy, n_samples=self.certify_samples)
+        stages["certify"] = time.perf_counter() - t2
+        if not cert.ok:
+            raise AdaptationError("rigidly moved policy failed its certificate: " + cert.summary())
         _, R = _rotation_delta(target[3:], self._att_pose[3:])
         moved = (self._joints - self._att_pose[:3]) @ R.T + target[:3]
-        self._current = policy
-        self._version += 1
-        report = AdaptationReport(
-            ok=True,
-            target_pose=np.asarray(policy.attractor_pose),
-            joint_displacement=np.linalg.norm(moved - self._joints, axis=1),
-            elastic_displacement=np.zeros(self._joints.shape[0]),
-            shape_error=0.0,
-            orientation_joint_displacement=np.zeros(self._joints.shape[0]),
-            orientation_shape_error=0.0,
-            target_error=(
+        zeros = np.zeros(self._joints.shape[0])
+        return policy, {
+            "target_pose": np.asarray(policy.attractor_pose),
+            "joint_displacement": np.linalg.norm(moved - self._joints, axis=1),
+            "elastic_displacement": zeros,
+            "shape_error": 0.0,
+            "orientation_joint_displacement": zeros.copy(),
+            "orientation_shape_error": 0.0,
+            "target_error": (
                 float(np.linalg.norm(policy.position.attractor - target[:3])),
                 float(quaternion_distance(policy.orientation.attractor, target[3:])),
             ),
-            certificate=cert,
-            latency_s=time.perf_counter() - t0,
-            stage_latency_s=stages,
-        )
-        return AdaptationResult(policy, report)
+            "certificate": cert,
+        }

@@ -382,7 +382,83 @@ def _check_consistency(
 # ============================================================================ EMP
 
 
-class ElasticMotionPolicy:
+class PolicyAdapter:
+    """What the elastic policy and the rigid baseline share: the nominal and the last valid
+    policy, the count of successful adaptations, and :meth:`adapt`'s failure handling.
+
+    A subclass sets ``_nominal``, ``_current``, ``_version`` and ``raise_on_failure`` and
+    implements ``_adapt(object_poses, robot_pose, stages) -> (policy, report fields)``,
+    raising on failure (``stages``: name -> latency [s], filled as it goes).
+    """
+
+    _nominal: Se3Policy
+    _current: Se3Policy
+    _version: int
+    raise_on_failure: bool
+
+    @property
+    def nominal_policy(self) -> Se3Policy:
+        return self._nominal
+
+    @property
+    def current_policy(self) -> Se3Policy:
+        """The last valid (certified) policy: the nominal one until an adaptation succeeds."""
+        return self._current
+
+    @property
+    def version(self) -> int:
+        """Number of successful adaptations so far."""
+        return self._version
+
+    def _adapt(self, object_poses, robot_pose, stages) -> tuple[Se3Policy, dict[str, Any]]:
+        raise NotImplementedError
+
+    def adapt(
+        self, object_poses: Mapping[str, npt.ArrayLike], robot_pose: npt.ArrayLike | None = None
+    ) -> AdaptationResult:
+        """Adapt the nominal policy to ``object_poses`` (name -> ``object2base`` pose (7,)).
+
+        Parameters
+        ----------
+        object_poses : mapping str -> (7,)
+            Current poses of (at least) the task's objects, base frame.
+        robot_pose : (7,), optional
+            Current end-effector pose (base frame); what it is used for depends on the
+            adapter (see its class).
+
+        Returns
+        -------
+        AdaptationResult
+            The new certified policy and the report, or (``report.ok`` False) the last
+            valid policy and why the adaptation failed.
+        """
+        t0 = time.perf_counter()
+        stages: dict[str, float] = {}
+        try:
+            policy, report_fields = self._adapt(object_poses, robot_pose, stages)
+        except (EmpError, ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
+            latency = time.perf_counter() - t0
+            reason = str(exc) if isinstance(exc, EmpError) else f"{type(exc).__name__}: {exc}"
+            if self.raise_on_failure:
+                raise AdaptationError(reason) from exc
+            return AdaptationResult(
+                self._current,
+                AdaptationReport(
+                    ok=False, reason=reason, latency_s=latency, stage_latency_s=dict(stages)
+                ),
+            )
+        latency = time.perf_counter() - t0
+        self._current = policy
+        self._version += 1
+        return AdaptationResult(
+            policy,
+            AdaptationReport(
+                ok=True, latency_s=latency, stage_latency_s=dict(stages), **report_fields
+            ),
+        )
+
+
+class ElasticMotionPolicy(PolicyAdapter):
     """Morph a nominal SE(3) policy to new object poses (see the module docstring).
 
     Parameters
@@ -624,68 +700,14 @@ class ElasticMotionPolicy:
 
     # ------------------------------------------------------------------ properties
     @property
-    def nominal_policy(self) -> Se3Policy:
-        return self._nominal
-
-    @property
-    def current_policy(self) -> Se3Policy:
-        """The last valid (certified) policy: the nominal one until an adaptation succeeds."""
-        return self._current
-
-    @property
-    def version(self) -> int:
-        """Number of successful adaptations so far."""
-        return self._version
-
-    @property
     def n_components(self) -> int:
         return self._nominal.n_components
 
     # ------------------------------------------------------------------ adaptation
-    def adapt(
-        self, object_poses: Mapping[str, npt.ArrayLike], robot_pose: npt.ArrayLike | None = None
-    ) -> AdaptationResult:
-        """Morph the nominal policy to ``object_poses`` (name -> ``object2base`` pose (7,)).
-
-        Parameters
-        ----------
-        object_poses : mapping str -> (7,)
-            Current poses of (at least) the task's objects, base frame.
-        robot_pose : (7,), optional
-            Current end-effector pose (base frame); the start of a task with a robot start
-            constraint (without it such a task keeps the demonstration's start), and of a
-            task with an object start when it lies within ``start_snap`` of that start.
-
-        Returns
-        -------
-        AdaptationResult
-            The new certified policy and the report, or (``report.ok`` False) the last
-            valid policy and why the adaptation failed.
-        """
-        t0 = time.perf_counter()
-        stages: dict[str, float] = {}
-        try:
-            policy, report_fields = self._adapt(object_poses, robot_pose, stages)
-        except (EmpError, ValueError, np.linalg.LinAlgError, ArithmeticError) as exc:
-            latency = time.perf_counter() - t0
-            reason = str(exc) if isinstance(exc, EmpError) else f"{type(exc).__name__}: {exc}"
-            if self.raise_on_failure:
-                raise AdaptationError(reason) from exc
-            return AdaptationResult(
-                self._current,
-                AdaptationReport(
-                    ok=False, reason=reason, latency_s=latency, stage_latency_s=dict(stages)
-                ),
-            )
-        latency = time.perf_counter() - t0
-        self._current = policy
-        self._version += 1
-        return AdaptationResult(
-            policy,
-            AdaptationReport(
-                ok=True, latency_s=latency, stage_latency_s=dict(stages), **report_fields
-            ),
-        )
+    # adapt(object_poses, robot_pose=None) (PolicyAdapter): ``robot_pose`` (7,) is the
+    # current end-effector pose (base frame): the start of a task with a robot start
+    # constraint (without it such a task keeps the demonstration's start), and of a task
+    # with an object start when it lies within ``start_snap`` of that start.
 
     def _target_and_start(self, object_poses, robot_pose):
         task = self.task
