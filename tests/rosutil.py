@@ -11,6 +11,8 @@ Used by every test that starts real nodes over real DDS (shared-memory transport
 - :class:`TestClient` -- an rclpy context + node in that domain, spun in a background
   thread, with ``wait_for_publisher``, ``wait_for_subscriber``, ``wait_for_message``,
   collecting subscriptions and cached publishers.
+- :class:`PoseStreamer` -- publishes a (settable or moving) PoseStamped at a fixed wall-clock
+  rate from a thread through a :class:`TestClient` (object pose streams).
 
 Discovery is waited for with timeouts (default 15 s), never with fixed sleeps.
 
@@ -60,6 +62,7 @@ __all__ = [
     "TestClient",
     "wait_until",
     "CpuMonitor",
+    "PoseStreamer",
 ]
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -634,6 +637,58 @@ class TestClient:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class PoseStreamer:
+    """Publishes a geometry_msgs/PoseStamped on ``topic`` at ``rate_hz`` (wall clock) from a thread.
+
+    ``pose`` (7,) = (x, y, z, qx, qy, qz, qw) [m], base frame ``frame_id``, is sent as is
+    unless ``motion`` is set: a callable monotonic time [s] -> pose (7,), sampled per message
+    (then ``pose`` holds the last pose sent). ``sent`` counts the messages. Stop with
+    :meth:`stop`.
+    """
+
+    def __init__(
+        self,
+        client: TestClient,
+        topic: str,
+        pose: Any,
+        rate_hz: float = 30.0,
+        frame_id: str = "fr3_link0",
+    ) -> None:
+        import numpy as np
+
+        self.client, self.topic, self.frame_id = client, topic, frame_id
+        self.pose, self.period = np.array(pose, dtype=float), 1.0 / rate_hz
+        self.motion: Callable[[float], Any] | None = None
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="pose-streamer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from geometry_msgs.msg import PoseStamped
+
+        from emp_ros.conversions import fill_pose_msg
+
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            m = PoseStamped()
+            m.header.frame_id = self.frame_id
+            m.header.stamp = self.client.node.get_clock().now().to_msg()
+            motion = self.motion
+            if motion is not None:
+                self.pose = motion(time.monotonic())
+            fill_pose_msg(m.pose, self.pose)
+            self.client.publish(self.topic, m)
+            self.sent += 1
+            next_t += self.period
+            time.sleep(max(0.0, next_t - time.monotonic()))
+
+    def stop(self) -> None:
+        """Stop publishing (idempotent)."""
+        self._stop.set()
+        self._thread.join(2.0)
 
 
 # ------------------------------------------------------------------------ echo peer

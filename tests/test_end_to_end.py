@@ -8,7 +8,6 @@ ground-truth TCP pose (/sim/ee_pose).
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rosutil import (  # noqa: E402
+    PoseStreamer,
     TestClient,
     launch_graph,
     stop_launched,
@@ -33,7 +33,7 @@ from emp_core.preprocess import preprocess  # noqa: E402
 from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
 from emp_core.task import compose_poses  # noqa: E402
 from emp_core.taskfile import save_task_file  # noqa: E402
-from emp_ros.conversions import fill_pose_msg, pose_from_msg, stamp_to_sec  # noqa: E402
+from emp_ros.conversions import pose_from_msg, stamp_to_sec  # noqa: E402
 from emp_ros.learn import learn_task  # noqa: E402
 
 POS_TOL = 5e-3
@@ -47,37 +47,6 @@ def _policy_status(collector) -> dict[str, str]:
             if st.name == "emp_policy":
                 return {kv.key: kv.value for kv in st.values}
     return {}
-
-
-class PoseStreamer:
-    """Publishes /objects/target/pose at 30 Hz (wall clock) from a thread; pose settable."""
-
-    def __init__(self, client: TestClient, pose: np.ndarray, rate_hz: float = 30.0) -> None:
-        self.client, self.pose, self.period = client, np.array(pose), 1.0 / rate_hz
-        self.motion = None  # optional callable: monotonic time -> pose (7,), sampled per message
-        self.sent = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            m = PoseStamped()
-            m.header.frame_id = "fr3_link0"
-            m.header.stamp = self.client.node.get_clock().now().to_msg()
-            motion = self.motion
-            if motion is not None:
-                self.pose = motion(time.monotonic())
-            fill_pose_msg(m.pose, self.pose)
-            self.client.publish("/objects/target/pose", m)
-            self.sent += 1
-            next_t += self.period
-            time.sleep(max(0.0, next_t - time.monotonic()))
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
 
 
 @pytest.fixture(scope="module")
@@ -159,7 +128,7 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
             twists = client.subscribe("/emp/desired_twist", TwistStamped)
             status = client.subscribe("/emp/status", DiagnosticArray)
             assert client.wait_for_subscriber("/objects/target/pose", timeout=60.0), tail()
-            streamer = PoseStreamer(client, nominal)
+            streamer = PoseStreamer(client, "/objects/target/pose", nominal)
 
             def error_to(target_pose):
                 m = ee.last
