@@ -199,6 +199,11 @@ class AdaptiveServer:
 def _adapter_process_main(conn, factory, niceness: int) -> None:
     """Child process: build the adapter once, then answer adapt requests until told to stop."""
     import os
+    import signal
+
+    # the parent owns our lifetime (a None request or a closed pipe ends us): a Ctrl-C sent
+    # to the whole process group must not kill us mid-answer with a KeyboardInterrupt
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     if niceness:
         try:

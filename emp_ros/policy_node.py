@@ -26,6 +26,27 @@ Behaviour
   the robot is).
 * The twist is saturated at ``max_linear_speed`` / ``max_angular_speed``; a non-finite
   result or a missing/stale ``/ee_pose`` gives a zero twist (counted, reported).
+* Scheduling (when the OS permits real-time scheduling: ``CAP_SYS_NICE`` or an rtprio
+  limit; otherwise everything stays normal, logged and reported): the node's threads -- the
+  one that spins it (control timer, input callbacks), the DDS threads delivering ``/clock``
+  and the poses, the adaptation result thread, the marker thread -- run under
+  ``SCHED_FIFO`` at ``control_priority`` (default 10), the adaptation worker process below
+  it at ``adaptation_priority`` (default 5): the worker never delays a twist, and both run
+  ahead of the simulator, the controller and other jobs (0 = normal scheduling;
+  ``control_scheduling``, ``adaptation_scheduling`` in the status). Why
+  (``benchmarks/policy_timing.py``, 2 cores shared with the simulator, the controller, the
+  worker and other jobs): the adaptation's cost to this process is small (it runs in its
+  own process and hands back ~7 kB, ~0.1 ms to unpickle); the twist gaps came from the CPU
+  run queue -- the node's threads waited, runnable, 0.2-0.45 s per second -- and from
+  normal-priority threads holding the GIL while preempted (a marker thread started per job:
+  ``Thread.start()`` blocked the timer until the new thread ran, 15-90 ms on a loaded
+  machine). Markers are built by one long-lived thread, fed the newest job.
+* ``/emp/status`` reports the gaps between control ticks: ``max_control_gap_ms`` (wall
+  clock, since start), and on the timer's own clock -- simulated time with
+  ``use_sim_time``, the time base of the control period and of the twists' stamps --
+  ``control_gap_ms_p50`` / ``_p99`` / ``_max_recent`` (last 1000 ticks) and
+  ``control_gaps_over_2_periods`` (count since start). With ``use_sim_time`` the wall-clock
+  gaps include the simulator's own slow-downs.
 
 Multi-step tasks (task files with several segments)
 ---------------------------------------------------
@@ -67,9 +88,12 @@ in a parameter file it is a plain string.
 from __future__ import annotations
 
 import functools
+import multiprocessing
+import os
 import sys
 import threading
 import time
+from collections import deque
 
 import numpy as np
 
@@ -98,6 +122,8 @@ PARAMETERS = {
     "assume_nominal_objects": True,
     "adaptation_process": True,  # adapt in a child process (no GIL shared with the control path)
     "adaptation_niceness": 0,  # nice increment of that child (> 0 yields the CPU to the control path)
+    "control_priority": 10,  # SCHED_FIFO priority of the node's threads (not the worker); 0: normal
+    "adaptation_priority": 5,  # SCHED_FIFO priority of the adaptation process (< control); 0: normal
     "activation_position_tol": 0.01,  # [m] multi-step: a segment completes within this of its goal
     "activation_orientation_tol": 0.0872664626,  # [rad] (5 deg)
     "gripper_dwell_s": 0.5,  # [s] wait after a gripper command before the next segment
@@ -153,7 +179,71 @@ def parse_obstacles(text: str, default_margin: float):
     return out
 
 
+def set_control_priority(priority: int) -> str:
+    """Run the threads this process has now under ``SCHED_FIFO`` at ``priority`` (1..99).
+
+    Called by the node at the end of its construction: the thread that will spin it
+    (control timer, input callbacks), the DDS threads that deliver ``/clock`` and the poses,
+    the adaptation server's result thread and the marker thread (at normal priority, a
+    thread holding the GIL while preempted would stall the control timer) -- but not the
+    adaptation worker process, started before. With ``SCHED_RESET_ON_FORK``: threads and
+    processes started later get normal scheduling. ``0`` leaves everything alone. Needs
+    ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO`` >= ``priority``; without it the threads keep
+    normal scheduling. Returns what was applied, for the status (``"SCHED_FIFO 10"``,
+    ``"normal"``, ``"normal (SCHED_FIFO not permitted: ...)"``).
+    """
+    if priority <= 0:
+        return "normal"
+    if not hasattr(os, "sched_setscheduler"):
+        return "normal (no SCHED_FIFO on this platform)"
+    try:
+        tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        tids = [0]  # no /proc: the calling thread only
+    policy, param = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
+    try:
+        os.sched_setscheduler(0, policy, param)  # the calling (spinning) thread first
+    except OSError as exc:
+        return f"normal (SCHED_FIFO not permitted: {exc.strerror})"
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, policy, param)
+        except ProcessLookupError:
+            pass  # the thread ended meanwhile
+    return f"SCHED_FIFO {priority}"
+
+
+def build_adapter_at_priority(priority: int, factory):
+    """In the adaptation worker process: ``SCHED_FIFO`` at ``priority`` (if permitted), then
+    ``factory()``.
+
+    Below the control thread's priority, the worker never delays a twist, and it runs ahead
+    of the simulator, the controller and other jobs -- its latency (and so the adaptation
+    rate, and where a bag replay's swaps land) does not depend on the machine's load.
+    ``0`` (or no permission) leaves the worker at normal scheduling.
+    """
+    if priority > 0 and hasattr(os, "sched_setscheduler"):
+        try:
+            os.sched_setscheduler(
+                0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
+            )
+        except OSError:
+            pass  # reported by the node (adaptation_scheduling)
+    return factory()
+
+
+def _scheduling_of(pid: int) -> str:
+    """``"SCHED_FIFO <priority>"`` or ``"normal"`` for a process (``"?"`` if unknown)."""
+    try:
+        if os.sched_getscheduler(pid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO:
+            return f"SCHED_FIFO {os.sched_getparam(pid).sched_priority}"
+        return "normal"
+    except (OSError, AttributeError):
+        return "?"
+
+
 _LIVE_PARAMETERS = ("ee_pose_timeout_s", "max_linear_speed", "max_angular_speed")
+_RECENT_TICKS = 1000  # control ticks behind the status' control_gap_ms_p50/p99/max_recent
 
 
 def make_policy_node_class():
@@ -189,6 +279,20 @@ def make_policy_node_class():
                 raise ValueError(
                     "parameter task_file is required (a task file written by emp-extract / emp_core)"
                 )
+            priority = int(g("control_priority"))
+            adaptation_priority = int(g("adaptation_priority"))
+            max_priority = (
+                os.sched_get_priority_max(os.SCHED_FIFO) if hasattr(os, "SCHED_FIFO") else 99
+            )
+            if not 0 <= priority <= max_priority:
+                raise ValueError(
+                    f"parameter control_priority must be in [0, {max_priority}], got {priority}"
+                )
+            if not (adaptation_priority == 0 or 0 < adaptation_priority < priority):
+                raise ValueError(
+                    "parameter adaptation_priority must be 0 or below control_priority "
+                    f"({priority}), got {adaptation_priority}"
+                )
             self.bundle = load_task_file(task_file)
             method = self.method = str(g("method"))
             self.sequencer = None
@@ -196,7 +300,11 @@ def make_policy_node_class():
                 segs = self.bundle.segments
                 if g("adaptation_process"):
                     inner = ProcessAdapter(
-                        functools.partial(segment_adapters_from_task_file, task_file, method),
+                        functools.partial(
+                            build_adapter_at_priority,
+                            adaptation_priority,
+                            functools.partial(segment_adapters_from_task_file, task_file, method),
+                        ),
                         niceness=int(g("adaptation_niceness")),
                     )
                 else:
@@ -212,7 +320,11 @@ def make_policy_node_class():
                 initial = self.sequencer.current_policy
             elif g("adaptation_process"):
                 self.adapter = ProcessAdapter(
-                    functools.partial(adapter_from_task_file, task_file, method),
+                    functools.partial(
+                        build_adapter_at_priority,
+                        adaptation_priority,
+                        functools.partial(adapter_from_task_file, task_file, method),
+                    ),
                     niceness=int(g("adaptation_niceness")),
                 )
                 initial = self.bundle.segments[0].policy
@@ -276,11 +388,14 @@ def make_policy_node_class():
                 "gripper_commands": 0,
                 "held_poses_frozen": 0,
                 "obstacle_poses": 0,
+                "control_gaps_over_2_periods": 0,
             }
             self.last_warn: dict[str, float] = {}
             self.control_period = 1.0 / float(g("control_rate_hz"))
             self.max_dt_seen = 0.0
             self.last_tick_wall: float | None = None
+            self.last_tick_stamp: float | None = None
+            self._recent_gaps: deque[float] = deque(maxlen=_RECENT_TICKS)
 
             self.twist_pub = self.create_publisher(
                 TwistStamped, "/emp/desired_twist", command_qos()
@@ -316,7 +431,16 @@ def make_policy_node_class():
             self._twist_msg.header.frame_id = str(g("base_frame"))
             self.create_timer(self.control_period, self._on_control)
             self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
-            self._marker_thread: threading.Thread | None = None
+            self._policy_markers = policy_markers
+            # one long-lived marker thread, fed the newest job: starting a thread per job
+            # would block the spinning thread in Thread.start() until the new thread runs
+            self._marker_cv = threading.Condition()
+            self._marker_job: tuple | None = None
+            self._marker_stop = False
+            self._marker_thread = threading.Thread(
+                target=self._marker_loop, name="emp-markers", daemon=True
+            )
+            self._marker_thread.start()
             self.create_timer(1.0 / float(g("marker_rate_hz")), self._publish_markers)
             self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = (
                 DiagnosticArray,
@@ -324,11 +448,20 @@ def make_policy_node_class():
                 KeyValue,
             )
             self._MarkerArray, self._Float64 = MarkerArray, Float64
-            self._policy_markers = policy_markers
             self._qdist = quaternion_distance
             self._SetParametersResult = SetParametersResult
             if self.object_poses and not self.bundle.needs_robot_start:
                 self._maybe_submit(force=True)
+            # run_node spins this node in the constructing thread; the workers exist by now
+            self.control_scheduling = set_control_priority(priority)
+            workers = [p for p in multiprocessing.active_children() if p.name == "emp-adapt-worker"]
+            self.adaptation_scheduling = (
+                ",".join(_scheduling_of(p.pid) for p in workers) if workers else "in-process"
+            )
+            self.get_logger().info(
+                f"control thread scheduling: {self.control_scheduling}; adaptation worker: "
+                f"{self.adaptation_scheduling}"
+            )
             self.get_logger().info(
                 f"loaded task {task_file}: objects {self.object_names}, method {g('method')}, "
                 f"{self.bundle.n_segments} segment(s), K={initial.n_components}, "
@@ -360,6 +493,8 @@ def make_policy_node_class():
                     "task_file",
                     "method",
                     "control_rate_hz",
+                    "control_priority",
+                    "adaptation_priority",
                     "object_topic_prefix",
                     "obstacles",
                     "obstacle_topic_prefix",
@@ -490,8 +625,17 @@ def make_policy_node_class():
             if self.last_tick_wall is not None:
                 self.max_dt_seen = max(self.max_dt_seen, wall - self.last_tick_wall)
             self.last_tick_wall = wall
+            now = self.get_clock().now()
+            # gaps on the timer's own clock (simulated time with use_sim_time): the stamps
+            t = now.nanoseconds * 1e-9
+            if self.last_tick_stamp is not None:
+                gap = t - self.last_tick_stamp
+                self._recent_gaps.append(gap)
+                if gap > 2.0 * self.control_period + 1e-6:
+                    self.counts["control_gaps_over_2_periods"] += 1
+            self.last_tick_stamp = t
             msg = self._twist_msg
-            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.header.stamp = now.to_msg()
             v = w = None
             if (
                 self.sequencer is None
@@ -560,6 +704,17 @@ def make_policy_node_class():
             x = self.ee_pose[:3]
             return f"{min(float(o._gamma_grad(x)[0]) for o in self.obstacles):.4f}"
 
+        def _recent_gap_values(self) -> dict[str, str]:
+            gaps = np.array(self._recent_gaps) * 1e3
+            if gaps.size == 0:
+                return {f"control_gap_ms_{k}": "" for k in ("p50", "p99", "max_recent")}
+            p50, p99 = np.percentile(gaps, [50.0, 99.0])
+            return {
+                "control_gap_ms_p50": f"{p50:.2f}",
+                "control_gap_ms_p99": f"{p99:.2f}",
+                "control_gap_ms_max_recent": f"{gaps.max():.2f}",
+            }
+
         def _publish_status(self) -> None:
             self._expire_obstacle_velocities()
             st = self.server.stats()
@@ -591,6 +746,9 @@ def make_policy_node_class():
                 "stale_objects": ",".join(stale),
                 "held_object": self.held_object or "",
                 "max_control_gap_ms": f"{self.max_dt_seen * 1e3:.2f}",
+                **self._recent_gap_values(),
+                "control_scheduling": self.control_scheduling,
+                "adaptation_scheduling": self.adaptation_scheduling,
                 "active_segment": str(getattr(self.adapter, "active_segment", 0)),
                 "n_segments": self.bundle.n_segments,
                 "task_finished": "" if self.sequencer is None else str(self.sequencer.finished),
@@ -611,26 +769,35 @@ def make_policy_node_class():
             self.status_pub.publish(arr)
 
         def _publish_markers(self) -> None:
-            # The predicted path is a rollout (a few ms of Python): build the markers in a
-            # helper thread so the control timer is never held up by it (the GIL switch
-            # interval is 0.5 ms, see main()). At most one marker job at a time.
-            if self._marker_thread is not None and self._marker_thread.is_alive():
-                return
+            # The predicted path is a rollout (~10 ms of Python): the marker thread builds and
+            # publishes it, so the control timer is never held up by it (the GIL switch
+            # interval is 0.5 ms, see main()). A job not started yet is replaced by the newest.
             policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
             pose = None if self.ee_pose is None else self.ee_pose.copy()
             frame = self.get_parameter("base_frame").value
             stamp = self.get_clock().now().to_msg()
+            with self._marker_cv:
+                self._marker_job = (policy, pose, frame, stamp)
+                self._marker_cv.notify()
 
-            def job() -> None:
+        def _marker_loop(self) -> None:
+            while True:
+                with self._marker_cv:
+                    while self._marker_job is None and not self._marker_stop:
+                        self._marker_cv.wait()
+                    if self._marker_stop:
+                        return
+                    job, self._marker_job = self._marker_job, None
                 try:
-                    self.marker_pub.publish(self._policy_markers(policy, pose, frame, stamp))
+                    self.marker_pub.publish(self._policy_markers(*job))
                 except Exception as exc:  # noqa: BLE001
                     self._warn("markers", f"marker generation failed: {exc}", 10.0)
 
-            self._marker_thread = threading.Thread(target=job, name="emp-markers", daemon=True)
-            self._marker_thread.start()
-
         def close(self) -> None:
+            with self._marker_cv:
+                self._marker_stop = True
+                self._marker_cv.notify()
+            self._marker_thread.join(2.0)
             self.server.close()
             close = getattr(self.adapter, "close", None)
             if callable(close):

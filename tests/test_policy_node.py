@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,3 +178,93 @@ def test_missing_task_file_fails_cleanly(tmp_path):
         code = node.stop()
     assert code == 1
     assert "task file not found" in node.log_text()
+
+
+def _child_pids(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """The process exists and is not a zombie (an orphan's exit is reaped by init, or not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_control_thread_and_worker_scheduling(running):
+    node, client, twists, status = running
+    got = _wait_status(status, lambda s: True)
+    assert got is not None
+    sched = _status(got)["control_scheduling"]
+    children = _child_pids(node.pid)  # the adaptation worker (and multiprocessing's tracker)
+    workers = [c for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+    assert len(workers) == 1, children
+    worker_policy = os.sched_getscheduler(workers[0]) & ~os.SCHED_RESET_ON_FORK
+    if sched.startswith("SCHED_FIFO"):
+        # the spinning (main) thread; threads and processes it starts get normal scheduling
+        assert os.sched_getscheduler(node.pid) == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+        assert os.sched_getparam(node.pid).sched_priority == 10
+        # and the threads it had at the end of its construction (DDS delivery, results)
+        tids = [int(t) for t in os.listdir(f"/proc/{node.pid}/task")]
+        fifo = [
+            t for t in tids if os.sched_getscheduler(t) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO
+        ]
+        assert len(fifo) > 1, (len(fifo), len(tids))
+        # the worker below the control thread: it can never delay a twist
+        assert worker_policy == os.SCHED_FIFO
+        assert os.sched_getparam(workers[0]).sched_priority == 5
+        assert _status(got)["adaptation_scheduling"] == "SCHED_FIFO 5"
+    else:  # not permitted here (no CAP_SYS_NICE / rtprio limit): normal scheduling, said so
+        assert sched.startswith("normal ("), sched
+        assert os.sched_getscheduler(node.pid) == os.SCHED_OTHER
+        assert worker_policy == os.SCHED_OTHER
+        assert _status(got)["adaptation_scheduling"] == "normal"
+
+
+@pytest.mark.parametrize(
+    "params, message",
+    [
+        ({"control_priority": 100}, "control_priority must be in [0, 99], got 100"),
+        ({"adaptation_priority": 10}, "adaptation_priority must be 0 or below control_priority"),
+        (
+            {"control_priority": 0, "adaptation_priority": 5},
+            "adaptation_priority must be 0 or below control_priority (0), got 5",
+        ),
+    ],
+)
+def test_bad_priorities_fail_cleanly(task_file, params, message):
+    dom = unique_domain_id()
+    with NodeProcess(
+        "emp_ros.policy_node", domain_id=dom, params={"task_file": str(task_file), **params}
+    ) as node:
+        assert wait_until(lambda: not node.running(), timeout=30.0)
+        code = node.stop()
+    assert code == 1
+    assert message in node.log_text()
+
+
+def test_killed_node_leaves_no_worker_behind(task_file):
+    dom = unique_domain_id()
+    with NodeProcess(
+        "emp_ros.policy_node", domain_id=dom, params={"task_file": str(task_file)}
+    ) as node:
+        assert node.wait_for_log("control thread scheduling", timeout=60.0), node.log_tail()
+        children = _child_pids(node.pid)
+        assert children, "no adaptation worker process"
+        os.kill(node.pid, signal.SIGKILL)
+        node.proc.wait(10.0)
+        # the worker sees its pipe close and exits (they are not our children: poll /proc)
+        assert wait_until(lambda: not any(_alive(c) for c in children), timeout=10.0), [
+            Path(f"/proc/{c}/cmdline").read_bytes() for c in children if _alive(c)
+        ]
