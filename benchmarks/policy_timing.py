@@ -56,6 +56,7 @@ import argparse
 import json
 import os
 import platform
+import shutil
 import struct
 import tempfile
 import threading
@@ -298,7 +299,7 @@ def run(args: argparse.Namespace) -> dict:
     proc = launch_graph(graph, dom, log)
 
     def tail() -> str:
-        return log.read_text(errors="replace")[-3000:]
+        return f"{log}:\n" + log.read_text(errors="replace")[-3000:]
 
     arrivals: list[tuple[float, bytes]] = []
     recording = threading.Event()
@@ -430,6 +431,10 @@ def run(args: argparse.Namespace) -> dict:
             streamer.stop()
         stop_launched(proc)
     out["launcher_returncode"] = proc.returncode
+    if proc.returncode == 0:
+        shutil.rmtree(tmp, ignore_errors=True)  # else kept: task, graph and launch.log
+    else:
+        out["launch_log"] = str(log)
     out["period_ms"] = period * 1e3
     return out
 
