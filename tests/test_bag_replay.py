@@ -27,8 +27,10 @@ from emp_core.taskfile import save_task_file  # noqa: E402
 from emp_ros.bag import BagReader, deserialize_message  # noqa: E402
 from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
 from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
+from emp_ros.policy_node import PARAMETERS as POLICY_PARAMETERS  # noqa: E402
 
 TOPICS = ["/ee_pose", "/objects/target/pose", "/emp/desired_twist"]
+TWIST_HZ = float(POLICY_PARAMETERS["control_rate_hz"])  # the policy node's default rate
 
 
 def _stream(client, stop, holder):
@@ -93,15 +95,22 @@ def recorded(tmp_path_factory):
                 rec.log_tail()
             )
             streamer.start()
-            time.sleep(2.0)  # the arm moves toward the keypose (nominal object)
+
+            def sim_seconds(seconds: float) -> None:
+                # the policy publishes TWIST_HZ twists per second of SIM time: counting them
+                # paces the script in sim time however slowly a loaded machine runs the sim
+                n = twists.count + int(round(seconds * TWIST_HZ))
+                assert twists.wait_for_count(n, timeout=60.0 + 20.0 * seconds), pol.log_tail()
+
+            sim_seconds(2.0)  # the arm moves toward the keypose (nominal object)
             for i in range(1, 31):  # then the object moves and turns over 1 s
                 s = i / 30.0
                 p = nominal.copy()
                 p[:3] += s * np.array([0.04, -0.05, 0.02])
                 p[3:] = quat_multiply(quaternion_from_rotvec([0, 0, s * 0.3]), nominal[3:])
                 holder["pose"] = p
-                time.sleep(1.0 / 30.0)
-            time.sleep(2.0)
+                sim_seconds(1.0 / 30.0)
+            sim_seconds(2.0)
             rec.stop()
         stop.set()
         streamer.join(2.0)

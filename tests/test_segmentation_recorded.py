@@ -54,7 +54,9 @@ def _graph(bag: Path) -> dict:
     return {
         "description": "recorded pick-and-place demonstration (test_segmentation_recorded)",
         "on_exit": "stop_all",
-        "stop_timeout": 5.0,
+        # the tracker may be inside an 800x600 tag detection when the recorder exits, which
+        # takes seconds on a loaded machine (a 5 s budget SIGKILLed it at RTF 0.06: exit 1)
+        "stop_timeout": 20.0,
         "nodes": [
             {
                 "name": "sim",

@@ -144,7 +144,12 @@ def test_layouts_are_deterministic_and_ood_ranges_hold():
 def test_pouring_ood_layouts_keep_the_stand_clear_of_the_pot():
     from benchmarks.table2 import learned
     from benchmarks.table2_tasks import (
-        POT_HALF, POUR_CLEARANCE, STAND_HALF, _planar, get_task, squares_clear,
+        POT_HALF,
+        POUR_CLEARANCE,
+        STAND_HALF,
+        _planar,
+        get_task,
+        squares_clear,
     )
 
     # the separating-axis test against hand-checked cases: aligned squares 5 cm apart, and a

@@ -19,7 +19,7 @@
 # Schema and behaviour: docs/launch.md. Relative paths resolve against this folder.
 description: scripted demonstration through the sim camera -> tag tracker -> demonstration bag
 on_exit: stop_all
-stop_timeout: 5.0
+stop_timeout: 20.0  # the tracker may be mid-frame (a tag detection takes seconds on a loaded machine)
 nodes:
   - name: sim
     module: sim.sim_node
