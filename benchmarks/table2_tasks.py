@@ -105,16 +105,19 @@ POT_HALF = 0.11  # [m] half side of the pot's square footprint (scene file)
 #: (a draw closer than this is redrawn: the first OOD run drew the stand 2.5 cm INSIDE the
 #: pot's wall, a physically impossible scene that both policies "failed")
 POUR_CLEARANCE = 0.03
+POUR_MAX_DRAWS = 200  # OOD pouring draws before giving up (about 1 in 4 is valid)
 
 OOD_RANGES = {
     "book": "book x 0.45..0.60, y 0.15..0.35, yaw -30..+30 deg; rack x 0.45..0.55, "
             "y -0.30..-0.20, yaw uniform in -90..+90 deg (nominal -10 deg)",
     "cube_pouring": "cup on its stand x 0.40..0.50, y -0.15..0.0, yaw -20..+20 deg; pot on the "
                     "OTHER side of the start (nominal: +y of the cup, at (0.55, 0.12)): "
-                    "x 0.45..0.55, y -0.35..-0.25, yaw -30..+10 deg (narrowed to where the "
-                    "arm reaches the pour keypose; a first run with y -0.45..-0.35 and yaw "
-                    "+-30 deg failed on unreachable pour poses); layouts whose stand and pot "
-                    "footprints are closer than 3 cm are redrawn",
+                    "x 0.55..0.72, y -0.45..-0.22, yaw -30..0 deg; a draw is redrawn when the "
+                    "stand and pot footprints are closer than 3 cm, the arm's start "
+                    "configuration comes within 1 cm of the pot, or the pour keypose has no IK "
+                    "solution (benchmarks.table2_feasibility; the first range, pot x "
+                    "0.45..0.55, y -0.35..-0.25, started every OOD trial with the forearm "
+                    "inside the pot's wall)",
     "pick_and_place": "box between the cubes: cube_a (0.45, -0.24) +-3 cm, cube_b (0.50, 0.24) "
                       "+-3 cm, yaws nominal +-20 deg; box (0.50, 0.0) +-2 cm, yaw nominal "
                       "+-15 deg (benchmarks.pick_and_place.ood_layout)",
@@ -311,13 +314,22 @@ def squares_clear(pose_a, half_a: float, pose_b, half_b: float, gap: float) -> b
 
 
 def _pour_layout_ood(rng, nominal):
-    while True:  # redraw until the stand and the pot stand apart (POUR_CLEARANCE)
+    from benchmarks.table2_feasibility import pouring_layout_problem
+
+    # redraw until the stand and the pot stand apart (POUR_CLEARANCE) and the layout is
+    # physically valid: the arm starts clear of the pot and reaches the pour pose (about a
+    # quarter of the draws; benchmarks.table2_feasibility)
+    for _ in range(POUR_MAX_DRAWS):
         stand = _planar(rng.uniform(0.40, 0.50), rng.uniform(-0.15, 0.0), nominal["stand"][2],
                         np.deg2rad(rng.uniform(-20.0, 20.0)))
-        pot = _planar(rng.uniform(0.45, 0.55), rng.uniform(-0.35, -0.25), 0.0,
-                      np.deg2rad(rng.uniform(-30.0, 10.0)))
-        if squares_clear(stand, STAND_HALF, pot, POT_HALF, POUR_CLEARANCE):
-            return {"stand": stand, "cup": _on_stand(stand), "pot": pot}
+        pot = _planar(rng.uniform(0.55, 0.72), rng.uniform(-0.45, -0.22), 0.0,
+                      np.deg2rad(rng.uniform(-30.0, 0.0)))
+        if not squares_clear(stand, STAND_HALF, pot, POT_HALF, POUR_CLEARANCE):
+            continue
+        layout = {"stand": stand, "cup": _on_stand(stand), "pot": pot}
+        if pouring_layout_problem(layout) is None:
+            return layout
+    raise RuntimeError(f"no valid pouring OOD layout in {POUR_MAX_DRAWS} draws")
 
 
 @lru_cache(maxsize=1)

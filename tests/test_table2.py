@@ -143,6 +143,7 @@ def test_layouts_are_deterministic_and_ood_ranges_hold():
 
 def test_pouring_ood_layouts_keep_the_stand_clear_of_the_pot():
     from benchmarks.table2 import learned
+    from benchmarks.table2_feasibility import pouring_layout_problem
     from benchmarks.table2_tasks import (
         POT_HALF,
         POUR_CLEARANCE,
@@ -162,10 +163,18 @@ def test_pouring_ood_layouts_keep_the_stand_clear_of_the_pot():
     assert not squares_clear(a, 0.05, turned, 0.1, 0.009)
     _, _, nominal = learned("cube_pouring")
     task = get_task("cube_pouring")
-    for i in range(40):
+    for i in range(2):  # each OOD draw runs IK and a collision query (3-10 s a layout)
         lay = task.layout("OOD", np.random.default_rng(i), nominal)
         assert squares_clear(lay["stand"], STAND_HALF, lay["pot"], POT_HALF, POUR_CLEARANCE)
-        assert -0.35 <= lay["pot"][1] <= -0.25 and -0.15 <= lay["stand"][1] <= 0.0
+        assert 0.55 <= lay["pot"][0] <= 0.72 and -0.45 <= lay["pot"][1] <= -0.22
+        assert -0.15 <= lay["stand"][1] <= 0.0
+        assert pouring_layout_problem(lay) is None
+    # the first OOD range's trial-1 layout: the arm starts with its forearm in the pot's wall
+    bad = {"stand": _planar(0.4211, -0.0884, 0.0, -0.324), "pot": _planar(0.4706, -0.3404, 0.0, -0.2255)}
+    bad["cup"] = bad["stand"].copy()
+    bad["cup"][2] += 0.05
+    why = pouring_layout_problem(bad)
+    assert why is not None and "of the pot" in why
 
 
 def test_contact_log_names_the_robot_links_that_touched_an_object():
