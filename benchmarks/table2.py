@@ -93,12 +93,33 @@ def trial_seed(seed: int, task: str, cell: str, trial: int) -> int:
     return int(seed) * 100003 + sum(ord(c) for c in task) * 1009 + (cell == "OOD") * 503 + trial
 
 
-@lru_cache(maxsize=4)
-def learned(task: str, seed: int = 0):
-    """(segments, demo, nominal layout) of a task (cached per process)."""
+DEMO_SOURCES = ("script", "camera")
+
+
+@lru_cache(maxsize=8)
+def learned(task: str, seed: int = 0, demo_source: str = "script"):
+    """(segments, demo, nominal layout) of a task (cached per process).
+
+    ``demo_source``: ``"script"`` (the scripted TCP trajectory taken directly) or
+    ``"camera"`` (the same script recorded through the simulated camera and the tag
+    tracker, :mod:`benchmarks.table2_camera`; ``nominal`` stays the scene's layout).
+    """
     from benchmarks.table2_tasks import get_task
 
+    if demo_source == "camera":
+        return _learned_camera(task, seed)[:3]
+    if demo_source != "script":
+        raise ValueError(f"demo_source: expected one of {DEMO_SOURCES}, got {demo_source!r}")
     return get_task(task).learn(seed)
+
+
+@lru_cache(maxsize=4)
+def _learned_camera(task: str, seed: int = 0):
+    """(segments, demo, nominal, CameraLearned) of the camera-recorded demonstration."""
+    from benchmarks.table2_camera import learn_from_camera
+
+    c = learn_from_camera(task, seed=seed)
+    return c.segments, c.demo, c.nominal, c
 
 
 def ik(model, target, q_seed, *, reg: float = 1e-3, n_random: int = 12) -> NDArray[np.float64]:
@@ -269,6 +290,7 @@ class TrialOutcome:
     adapt_s: float = 0.0
     wall_s: float = 0.0
     backend: str = "inproc"
+    demo_source: str = "script"
     trace: list = field(default_factory=list)  # (n, 3) TCP positions at 50 Hz
 
 
@@ -279,8 +301,9 @@ def _near_joint_limit(model, q) -> list[int]:
 
 
 def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell: str = "",
-              trial: int = 0) -> TrialOutcome:
-    """One closed-loop execution of ``task_name`` in ``layout`` with ``method`` (in-process)."""
+              trial: int = 0, demo_source: str = "script") -> TrialOutcome:
+    """One closed-loop execution of ``task_name`` in ``layout`` with ``method`` (in-process),
+    learned from the demonstration of ``demo_source`` (:func:`learned`)."""
     from benchmarks.table2_tasks import _scene, get_task
     from emp_core.exceptions import EmpError
     from emp_core.impedance import PassiveDsImpedance
@@ -295,7 +318,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
 
     t_wall = time.perf_counter()
     task = get_task(task_name)
-    segments, demo, nominal = learned(task_name, 0)
+    segments, demo, nominal = learned(task_name, 0, demo_source)
     model = RobotModel()
     ctrl = PassiveDsImpedance(gains_from_parameters({}))
     reasons: list[str] = []
@@ -311,7 +334,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
         except EmpError as exc:
             return TrialOutcome(task_name, cell, method, trial, seed, False,
                                 [f"unreachable start: {exc}"], 0.0, 0, len(segments),
-                                _round_layout(layout))
+                                _round_layout(layout), demo_source=demo_source)
     seq = dmp = None
     if method == "dmp":
         dmp = DmpSequence(segments)
@@ -445,7 +468,8 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
         reasons=reasons, time_s=round(float(t_end), 3), segments_done=int(n_done),
         n_segments=len(segments), layout=_round_layout(layout), final=final,
         grasps=[(e.kind, e.object, round(e.t, 3)) for e in grasp.events],
-        adapt_s=round(adapt_s, 3), wall_s=round(time.perf_counter() - t_wall, 1), trace=trace)
+        adapt_s=round(adapt_s, 3), wall_s=round(time.perf_counter() - t_wall, 1),
+        demo_source=demo_source, trace=trace)
 
 
 def _round_layout(layout: dict) -> dict:
@@ -454,10 +478,10 @@ def _round_layout(layout: dict) -> dict:
 
 # ============================================================================ the table
 def _job(args):
-    task, cell, method, trial, seed, backend = args
+    task, cell, method, trial, seed, backend, demo_source = args
     from benchmarks.table2_tasks import get_task
 
-    _, _, nominal = learned(task, 0)
+    _, _, nominal = learned(task, 0, demo_source)
     s = trial_seed(seed, task, cell, trial)
     layout = get_task(task).layout(cell, np.random.default_rng(s), nominal)
     if backend == "ros":
@@ -465,7 +489,8 @@ def _job(args):
 
         out = run_trial_ros(task, layout, method, seed=s, cell=cell, trial=trial)
     else:
-        out = run_trial(task, layout, method, seed=s, cell=cell, trial=trial)
+        out = run_trial(task, layout, method, seed=s, cell=cell, trial=trial,
+                        demo_source=demo_source)
     return asdict(out)
 
 
@@ -540,6 +565,27 @@ def format_table(table: dict) -> str:
     return "\n".join(lines)
 
 
+def _camera_reports(out: Path, tasks) -> dict:
+    """Record, extract and learn each task from the camera; print and write
+    ``table2_camera_demos.json`` (:func:`benchmarks.table2_camera.camera_report`, against
+    the script-derived learning)."""
+    from benchmarks.table2_camera import camera_report
+
+    reports = {}
+    for task in tasks:
+        t0 = time.perf_counter()
+        c = _learned_camera(task, 0)[3]
+        reports[task] = camera_report(c, learned(task, 0, "script")[0])
+        reports[task]["wall_s"] = round(time.perf_counter() - t0, 1)
+        r = reports[task]
+        print(f"[camera demo {task}] tracked TCP {r['tracked_tcp_mm']} mm, demo {r['demo_mm']} mm, "
+              f"{r['n_segments']} segments, keyposes "
+              f"{[(x.get('keypose_mm'), x.get('keypose_deg')) for x in r['segments']]} (mm, deg)",
+              flush=True)
+    (out / "table2_camera_demos.json").write_text(json.dumps(reports, indent=1))
+    return reports
+
+
 def main(argv: list[str] | None = None) -> int:
     from benchmarks.table2_tasks import OOD_RANGES, TASKS
 
@@ -553,12 +599,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument("--backend", choices=("inproc", "ros"), default="inproc")
     ap.add_argument("--out", default="benchmarks/results")
+    ap.add_argument("--demo-source", choices=DEMO_SOURCES, default="script",
+                    help="script: the scripted TCP trajectory taken directly; camera: the same "
+                         "script recorded through the simulated camera and the tag tracker "
+                         "(writes table2_camera*; in-process backend only)")
     args = ap.parse_args(argv)
+    if args.demo_source == "camera" and args.backend != "inproc":
+        ap.error("--demo-source camera runs with --backend inproc only")
     trials = 1 if args.quick else args.trials
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    jobs = [(task, cell, m, i, args.seed, args.backend)
+    jobs = [(task, cell, m, i, args.seed, args.backend, args.demo_source)
             for task in args.tasks for cell in args.cells for m in args.methods
             for i in range(trials)]
     if args.backend == "ros":
@@ -572,6 +624,8 @@ def main(argv: list[str] | None = None) -> int:
               f"segments {r['segments_done']}/{r['n_segments']} {'; '.join(r['reasons'])}",
               flush=True)
 
+    if args.demo_source == "camera":
+        _camera_reports(out, args.tasks)  # records + learns once; forked workers inherit it
     if args.jobs > 1:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             for r in pool.map(_job, jobs):
@@ -586,6 +640,8 @@ def main(argv: list[str] | None = None) -> int:
         c["trials"] += 1
         c["success"] += int(r["success"])
     stem = "table2" if args.backend == "inproc" else "table2_ros"
+    if args.demo_source == "camera":
+        stem = "table2_camera"
     path = out / f"{stem}.json"
     if path.is_file() and not args.quick:  # merge with cells run before
         old = json.loads(path.read_text())
@@ -596,7 +652,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick or not path.is_file():
         path.write_text(json.dumps(table, indent=2, sort_keys=True))
     trials_path = out / (f"{stem}_trials_quick.json" if args.quick else f"{stem}_trials.json")
-    meta = {"seed": args.seed, "backend": args.backend, "ood_ranges": OOD_RANGES,
+    meta = {"seed": args.seed, "backend": args.backend, "demo_source": args.demo_source,
+            "ood_ranges": OOD_RANGES,
             "wall_s": round(time.perf_counter() - t0, 1), "commit": _git_commit(),
             "tasks_run": args.tasks, "methods_run": args.methods, "cells_run": args.cells}
     new_rows = [{k: v for k, v in r.items() if k != "trace"} for r in rows]
@@ -608,7 +665,7 @@ def main(argv: list[str] | None = None) -> int:
     trials_path.write_text(json.dumps({"meta": meta, "trials": new_rows}, indent=1))
     if not args.quick:
         for task in args.tasks:
-            _plot(out / f"{stem}_{task}.png", task, learned(task, 0)[1],
+            _plot(out / f"{stem}_{task}.png", task, learned(task, 0, args.demo_source)[1],
                   [r for r in rows if r["task"] == task])
     print(format_table(table))
     print(f"wall {meta['wall_s']} s")

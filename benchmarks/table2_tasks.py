@@ -61,7 +61,10 @@ __all__ = [
     "OOD_RANGES",
     "get_task",
     "book_demo",
+    "book_demonstrator",
     "pouring_demo",
+    "pouring_demonstrator",
+    "pouring_segments",
     "demo_from_demonstrator",
     "yaw_quat",
     "yaw_of",
@@ -180,6 +183,12 @@ def _noise():
 # ============================================================================ book placing
 def book_demo(objects: Mapping[str, NDArray[np.float64]], start_pose, *, seed: int = 0):
     """ONE scripted book-placing demonstration (module docstring) in the layout ``objects``."""
+    return demo_from_demonstrator(book_demonstrator(objects, start_pose, seed=seed),
+                                  name="scripted/book_placing")
+
+
+def book_demonstrator(objects: Mapping[str, NDArray[np.float64]], start_pose, *, seed: int = 0):
+    """The :class:`~sim.demonstrator.ScriptedDemonstrator` of :func:`book_demo`."""
     from sim.demonstrator import DemonstrationSpec, ScriptedDemonstrator, ViaPoint
 
     grasp = tcp_down([0.0, 0.0, BOOK_GRASP_Z])  # book frame
@@ -201,8 +210,7 @@ def book_demo(objects: Mapping[str, NDArray[np.float64]], start_pose, *, seed: i
                  hold_s=0.3),
     )
     spec = DemonstrationSpec(via_points=vps, noise=_noise(), seed=seed, start="auto")
-    d = ScriptedDemonstrator(spec, frames=dict(objects), initial_width=0.08)
-    return demo_from_demonstrator(d, name="scripted/book_placing")
+    return ScriptedDemonstrator(spec, frames=dict(objects), initial_width=0.08)
 
 
 def _book_layout_id(rng, nominal):
@@ -252,6 +260,15 @@ def _cup_tcp(roll: float = 0.0) -> NDArray[np.float64]:
 
 def pouring_demo(objects: Mapping[str, NDArray[np.float64]], *, seed: int = 0):
     """ONE scripted pouring demonstration (module docstring) in the layout ``objects``."""
+    d, tilt_start_s = pouring_demonstrator(objects, seed=seed)
+    demo = demo_from_demonstrator(d, name="scripted/cube_pouring")
+    demo.meta["tilt_start_s"] = tilt_start_s
+    return demo
+
+
+def pouring_demonstrator(objects: Mapping[str, NDArray[np.float64]], *, seed: int = 0):
+    """(:class:`~sim.demonstrator.ScriptedDemonstrator`, script time [s] at which the tilt
+    starts: the end of the pause beside the pot) of :func:`pouring_demo`."""
     from sim.demonstrator import DemonstrationSpec, ScriptedDemonstrator, ViaPoint
 
     start = _cup_tcp()
@@ -276,10 +293,8 @@ def pouring_demo(objects: Mapping[str, NDArray[np.float64]], *, seed: int = 0):
     )
     spec = DemonstrationSpec(via_points=vps, noise=_noise(), seed=seed, start="auto")
     d = ScriptedDemonstrator(spec, frames=dict(objects), initial_width=0.055)
-    demo = demo_from_demonstrator(d, name="scripted/cube_pouring")
     # the end of the pause beside the pot (the tilt starts there) [s]
-    demo.meta["tilt_start_s"] = float(d.arrival_times[2] + vps[2].hold_s)
-    return demo
+    return d, float(d.arrival_times[2] + vps[2].hold_s)
 
 
 def _pour_layout_id(rng, nominal):
@@ -454,15 +469,23 @@ def _learn_book(seed: int = 0):
 
 
 def _learn_pouring(seed: int = 0):
-    from emp_core.segmentation import Segment, segment_demonstration
     from emp_ros.learn_multistep import learn_multistep_task
 
     nominal = _nominal("table2_pouring", ("stand", "cup", "pot"))
     demo = pouring_demo(nominal, seed=seed)
-    segments = segment_demonstration(demo, objects=nominal, **SEGMENTATION)
-    # UVD finds no sub-goal at the pause before the tilt (mostly a rotation): add it from
-    # the script, so that carrying and tilting are separate segments
-    cut = int(round(demo.meta["tilt_start_s"] / float(demo.t[1] - demo.t[0])))
+    segments = pouring_segments(demo, nominal, demo.meta["tilt_start_s"])
+    return learn_multistep_task(demo, nominal, seed=seed, segments=segments), demo, nominal
+
+
+def pouring_segments(demo, objects, tilt_start_s: float):
+    """The pouring demonstration's segments: UVD (:data:`SEGMENTATION`) plus a cut at
+    ``tilt_start_s`` [s of ``demo.t``] (the end of the pause beside the pot, from the
+    script's timing: UVD finds no sub-goal there, the tilt being mostly a rotation), so that
+    carrying and tilting are separate segments."""
+    from emp_core.segmentation import Segment, segment_demonstration
+
+    segments = segment_demonstration(demo, objects=objects, **SEGMENTATION)
+    cut = int(round((tilt_start_s - float(demo.t[0])) / float(demo.t[1] - demo.t[0])))
     out = []
     for sg in segments:
         if sg.start + 10 < cut < sg.goal_index - 10:
@@ -470,7 +493,7 @@ def _learn_pouring(seed: int = 0):
             out.append(Segment(cut, sg.stop, sg.goal_index, sg.reason, sg.gripper_after))
         else:
             out.append(sg)
-    return learn_multistep_task(demo, nominal, seed=seed, segments=out), demo, nominal
+    return out
 
 
 def _learn_pp(seed: int = 0):
