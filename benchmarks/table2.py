@@ -38,13 +38,19 @@ Run::
 
     python -m benchmarks.table2 [--trials 10] [--tasks book cube_pouring pick_and_place]
         [--methods emp baseline dmp] [--cells ID OOD] [--quick] [--jobs 2] [--seed 0]
+        [--demo-source script|camera]
 
 writes ``benchmarks/results/table2.json`` (``{task: {"ID"|"OOD": {method: {"success": n,
 "trials": n}}}}``; cells run before are kept, the cells run now replaced),
 ``table2_trials.json`` (every trial: layout, success, reasons, time) and
 ``table2_<task>.png`` (executed TCP paths, top view); ``--backend ros`` writes the same as
 ``table2_ros*``; ``--quick`` writes only ``table2_trials_quick.json`` (and ``table2.json``
-when there is none).
+when there is none). ``--demo-source camera`` (in-process only) learns every task from its
+ONE scripted demonstration recorded through the simulated camera and the tag tracker
+(:mod:`benchmarks.table2_camera`) instead of the script's TCP trajectory, and writes
+``table2_camera*`` plus ``table2_camera_demos.json`` (per task: the camera-derived
+demonstration's deviation from the placed TCP, the tracked object poses' errors, the learned
+segments and keyposes against the script-derived ones).
 """
 
 from __future__ import annotations

@@ -27,8 +27,9 @@ Pick and place (``config/scenes/pick_and_place.yaml``)
 The book and pouring demonstrations come from :class:`sim.demonstrator.ScriptedDemonstrator`
 (via-points, minimum-jerk moves that pass through non-stop via-points, human-like tremor,
 drift, bowed reaches, placement and timing errors; seeded), taken directly as the TCP
-trajectory (not through the camera and tag tracker), subsampled to 10 ms; the gripper
-signal is closed while the scripted width is below 7.5 cm. Learning:
+trajectory, subsampled to 10 ms; the gripper signal is closed while the scripted width is
+below 7.5 cm. (``python -m benchmarks.table2 --demo-source camera`` plays the same scripts
+through the simulated camera and the tag tracker instead: :mod:`benchmarks.table2_camera`.) Learning:
 :func:`emp_ros.learn_multistep.learn_multistep_task` (gripper cuts + UVD, relevant object
 per segment; UVD options :data:`SEGMENTATION`), as for pick and place. Segments found:
 book: grasp [close] -> carry to the front of the slot (rack) -> slide in [open] (rack) ->
