@@ -17,8 +17,8 @@ DDS; deterministic):
    above it, it is let go (physics).
 2. **Camera.** The scene camera is rendered at its rate (10 Hz of simulated time) and each
    frame goes to :class:`emp_perception.tags.TagTracker` (base frame through the base
-   reference tag cube; fusion and filter settings of the recorded pick-and-place test,
-   :data:`TRACKER_PARAMETERS` over :data:`emp_ros.tracker_node.PARAMETERS`); the tracked
+   reference tag cube; ``emp-tracker``'s defaults with :data:`TRACKER_PARAMETERS`: the jump
+   gate of the recorded pick-and-place test, wider uncertainty gates); the tracked
    gripper and object poses become :class:`~emp_perception.extract.PoseTrack` s. The gripper
    reports its width at 100 Hz (:class:`~emp_perception.extract.GripperTrack`, closed below
    ``ExtractionSettings.closed_below``), as ``demo_gripper/joint_states`` does.

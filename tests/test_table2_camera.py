@@ -26,7 +26,8 @@ DEMO_MEDIAN_M = 0.006
 DEMO_P95_M = 0.015
 DEMO_MAX_M = 0.020
 OBJECT_M = 0.008  # [m] tracked object poses against the scene's (measured 2-4 mm)
-CAMERA_RATE_HZ = 5.0  # [Hz] half the scene camera's rate: keeps the test < 60 s (~45 s here)
+CAMERA_RATE_HZ = 5.0  # [Hz] half the scene camera's rate: keeps the test < 60 s (31-46 s here
+# with other jobs on both cores)
 
 
 def _objects(scene):
