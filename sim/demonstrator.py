@@ -539,7 +539,8 @@ class ScriptedDemonstrator:
         vel = _via_point_velocities(V[:, :3], spec.via_points, durations)
         for i in range(1, len(V)):
             t0, t1 = arrivals[i] - durations[i], arrivals[i]
-            t_end = arrivals[i + 1] - durations[i + 1] if i + 1 < len(V) else total
+            # the last via-point holds to the last sample, which can lie up to dt past total
+            t_end = arrivals[i + 1] - durations[i + 1] if i + 1 < len(V) else float(t[-1])
             mv = (t >= t0) & (t < t1)
             tau = (t[mv] - t0) / (t1 - t0)
             s = _min_jerk(tau)

@@ -66,6 +66,19 @@ def test_noise_free_script_meets_its_via_points_and_timing(scene):
     assert acc.max() < 5.0
 
 
+@pytest.mark.parametrize("last_hold_s", [0.3, 0.3004, 0.3006])
+def test_the_script_ends_at_its_last_via_point(scene, last_hold_s):
+    """The sample count is rounded up, so the last sample can lie up to one period past the
+    script's end: it must hold the last via-point (it kept the FIRST one, a jump back)."""
+    spec = replace(scene.demo_gripper.demonstration, noise=DemoNoise.none())
+    vps = (*spec.via_points[:-1], replace(spec.via_points[-1], hold_s=last_hold_s))
+    d = ScriptedDemonstrator(replace(spec, via_points=vps), _frames(scene), 0.08)
+    np.testing.assert_allclose(d.tcp_poses[-1], d.via_point_poses[-1], atol=1e-9)
+    steps = np.linalg.norm(np.diff(d.tcp_poses[:, :3], axis=0), axis=1)
+    assert steps.max() < 0.5 / spec.rate_hz  # < 0.5 m/s between any two samples
+    np.testing.assert_allclose(d.state(d.duration_s)[0], d.via_point_poses[-1], atol=1e-9)
+
+
 def test_noise_is_seeded_bounded_and_human_sized(scene):
     spec = scene.demo_gripper.demonstration
     a = ScriptedDemonstrator(spec, _frames(scene))
