@@ -72,6 +72,7 @@ __all__ = ["main", "run"]
 from tests.rosutil import (  # noqa: E402
     PoseStreamer,
     TestClient,
+    closed_loop_graph,
     launch_graph,
     stop_launched,
     unique_domain_id,
@@ -83,46 +84,14 @@ RADIUS_M, YAW_RAD, MOTION_PERIOD_S = 0.03, np.deg2rad(10.0), 4.0
 
 
 def _graph(task_file: Path, policy_params: dict, policy_module: str) -> dict:
-    return {
-        "description": "policy timing benchmark: sim + controller + policy",
-        "on_exit": "stop_all",
-        "stop_timeout": 5.0,
-        "nodes": [
-            {
-                "name": "sim",
-                "module": "sim.sim_node",
-                "parameters": [
-                    {
-                        "scene": "empty",
-                        "mode": "lockstep",
-                        "step_hz": 1000.0,
-                        "lockstep_max_rtf": 1.0,
-                        "control_decimation": 2,
-                        "camera_enabled": False,
-                    }
-                ],
-            },
-            {
-                "name": "controller",
-                "module": "emp_ros.controller_node",
-                "parameters": [
-                    {"use_sim_time": True, "publish_divider": 2, "control_period": 0.002}
-                ],
-            },
-            {
-                "name": "policy",
-                "module": policy_module,
-                "parameters": [
-                    {
-                        "task_file": str(task_file),
-                        "use_sim_time": True,
-                        "assume_nominal_objects": False,
-                        **policy_params,
-                    }
-                ],
-            },
-        ],
-    }
+    return closed_loop_graph(
+        "policy timing benchmark: sim + controller + policy",
+        task_file,
+        sim={"lockstep_max_rtf": 1.0, "control_decimation": 2},
+        controller={"publish_divider": 2, "control_period": 0.002},
+        policy={"assume_nominal_objects": False, **policy_params},
+        policy_module=policy_module,
+    )
 
 
 def _circling(nominal: np.ndarray):

@@ -58,6 +58,7 @@ __all__ = [
     "format_param",
     "ros_args",
     "NodeProcess",
+    "closed_loop_graph",
     "Collector",
     "TestClient",
     "wait_until",
@@ -293,6 +294,44 @@ class NodeProcess:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def closed_loop_graph(
+    description: str,
+    task_file: str | Path,
+    *,
+    sim: Mapping[str, Any] | None = None,
+    controller: Mapping[str, Any] | None = None,
+    policy: Mapping[str, Any] | None = None,
+    policy_module: str = "emp_ros.policy_node",
+) -> dict[str, Any]:
+    """The emp-launch graph (a dict, for ``yaml.safe_dump``) of sim + controller + policy.
+
+    Base parameters: the sim in lockstep at 1 kHz in the ``empty`` scene without camera, the
+    controller and the policy (``task_file``) on sim time; ``sim`` / ``controller`` /
+    ``policy`` add to or override them. ``on_exit: stop_all``, ``stop_timeout`` 5 s.
+    """
+    base_sim = {"scene": "empty", "mode": "lockstep", "step_hz": 1000.0, "camera_enabled": False}
+    return {
+        "description": description,
+        "on_exit": "stop_all",
+        "stop_timeout": 5.0,
+        "nodes": [
+            {"name": "sim", "module": "sim.sim_node", "parameters": [{**base_sim, **(sim or {})}]},
+            {
+                "name": "controller",
+                "module": "emp_ros.controller_node",
+                "parameters": [{"use_sim_time": True, **(controller or {})}],
+            },
+            {
+                "name": "policy",
+                "module": policy_module,
+                "parameters": [
+                    {"task_file": str(task_file), "use_sim_time": True, **(policy or {})}
+                ],
+            },
+        ],
+    }
 
 
 def launch_graph(

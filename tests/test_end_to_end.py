@@ -22,6 +22,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rosutil import (  # noqa: E402
     PoseStreamer,
     TestClient,
+    closed_loop_graph,
     launch_graph,
     stop_launched,
     unique_domain_id,
@@ -61,47 +62,17 @@ def book_task(datasets_dir, tmp_path_factory):
 def _write_graph(tmp: Path, task_file: Path, q_init: np.ndarray) -> Path:
     # Lockstep paced at real time; the controller answers every 2nd physics step (500 Hz) so
     # that on 2 cores the policy node and its adaptation worker are not starved by the loop.
-    graph = {
-        "description": "e2e test: sim + controller + policy",
-        "on_exit": "stop_all",
-        "stop_timeout": 5.0,
-        "nodes": [
-            {
-                "name": "sim",
-                "module": "sim.sim_node",
-                "parameters": [
-                    {
-                        "scene": "empty",
-                        "mode": "lockstep",
-                        "step_hz": 1000.0,
-                        "lockstep_max_rtf": 1.0,
-                        "control_decimation": 2,
-                        "q_init": [float(v) for v in q_init],
-                        "camera_enabled": False,
-                    }
-                ],
-            },
-            {
-                "name": "controller",
-                "module": "emp_ros.controller_node",
-                "parameters": [
-                    {"use_sim_time": True, "publish_divider": 2, "control_period": 0.002}
-                ],
-            },
-            {
-                "name": "policy",
-                "module": "emp_ros.policy_node",
-                "parameters": [
-                    {
-                        "task_file": str(task_file),
-                        "use_sim_time": True,
-                        "object_topic_prefix": "/objects",
-                        "assume_nominal_objects": False,
-                    }
-                ],
-            },
-        ],
-    }
+    graph = closed_loop_graph(
+        "e2e test: sim + controller + policy",
+        task_file,
+        sim={
+            "lockstep_max_rtf": 1.0,
+            "control_decimation": 2,
+            "q_init": [float(v) for v in q_init],
+        },
+        controller={"publish_divider": 2, "control_period": 0.002},
+        policy={"object_topic_prefix": "/objects", "assume_nominal_objects": False},
+    )
     p = tmp / "graph.yaml"
     p.write_text(yaml.safe_dump(graph))
     return p

@@ -25,6 +25,7 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rosutil import (  # noqa: E402
     NodeProcess,
     TestClient,
+    closed_loop_graph,
     launch_graph,
     stop_launched,
     unique_domain_id,
@@ -156,42 +157,12 @@ def test_closed_loop_sphere_on_book_placing_path(datasets_dir, tmp_path):
     center = _on_path(demo, 0.45)
     goal = np.asarray(seg.policy.attractor_pose)
     spec = [{"name": "ball", "center": center.tolist(), "radius": RADIUS, "margin": 0.03}]
-    graph = {
-        "description": "obstacle test: sim + controller + policy",
-        "on_exit": "stop_all",
-        "stop_timeout": 5.0,
-        "nodes": [
-            {
-                "name": "sim",
-                "module": "sim.sim_node",
-                "parameters": [
-                    {
-                        "scene": "empty",
-                        "mode": "lockstep",
-                        "step_hz": 1000.0,
-                        "q_init": [float(v) for v in raw.meta["q"][0]],
-                        "camera_enabled": False,
-                    }
-                ],
-            },
-            {
-                "name": "controller",
-                "module": "emp_ros.controller_node",
-                "parameters": [{"use_sim_time": True}],
-            },
-            {
-                "name": "policy",
-                "module": "emp_ros.policy_node",
-                "parameters": [
-                    {
-                        "task_file": str(task_file),
-                        "use_sim_time": True,
-                        "obstacles": json.dumps(spec),
-                    }
-                ],
-            },
-        ],
-    }
+    graph = closed_loop_graph(
+        "obstacle test: sim + controller + policy",
+        task_file,
+        sim={"q_init": [float(v) for v in raw.meta["q"][0]]},
+        policy={"obstacles": json.dumps(spec)},
+    )
     gpath = Path(tmp_path) / "graph.yaml"
     gpath.write_text(yaml.safe_dump(graph))
     dom = unique_domain_id()

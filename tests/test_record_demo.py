@@ -33,6 +33,7 @@ from rosutil import (  # noqa: E402
     REPO_ROOT,
     TestClient,
     bag_poses,
+    closed_loop_graph,
     launch_graph,
     node_env,
     stop_launched,
@@ -191,45 +192,18 @@ def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted,
     seed = np.array(Q_HOME, dtype=float)
     seed[6] -= math.pi / 2.0
     q_init = _ik(np.asarray(seg.demo.poses[0]), seed)
-    graph = {
-        "description": "policy from the camera-recorded demonstration",
-        "on_exit": "stop_all",
-        "stop_timeout": 5.0,
-        "nodes": [
-            {
-                "name": "sim",
-                "module": "sim.sim_node",
-                "parameters": [
-                    {
-                        "scene": "demo_book_placing",
-                        "mode": "lockstep",
-                        "step_hz": 1000.0,
-                        "lockstep_max_rtf": 1.0,
-                        "camera_enabled": False,
-                        "demonstrator_enabled": False,
-                        "q_init": [float(v) for v in q_init],
-                    }
-                ],
-            },
-            {
-                "name": "controller",
-                "module": "emp_ros.controller_node",
-                "parameters": [{"use_sim_time": True, "publish_divider": 5}],
-            },
-            {
-                "name": "policy",
-                "module": "emp_ros.policy_node",
-                "parameters": [
-                    {
-                        "task_file": str(extracted["task"]),
-                        "use_sim_time": True,
-                        "object_topic_prefix": "/sim/objects",
-                        "assume_nominal_objects": False,
-                    }
-                ],
-            },
-        ],
-    }
+    graph = closed_loop_graph(
+        "policy from the camera-recorded demonstration",
+        extracted["task"],
+        sim={
+            "scene": "demo_book_placing",
+            "lockstep_max_rtf": 1.0,
+            "demonstrator_enabled": False,
+            "q_init": [float(v) for v in q_init],
+        },
+        controller={"publish_divider": 5},
+        policy={"object_topic_prefix": "/sim/objects", "assume_nominal_objects": False},
+    )
     gp = tmp_path / "graph.yaml"
     gp.write_text(yaml.safe_dump(graph))
     dom = unique_domain_id()
