@@ -17,6 +17,7 @@ the samples are evidence that the implementation evaluates what the LMIs certify
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -79,14 +80,49 @@ def _sample_around(
 ) -> NDArray[np.float64]:
     """Points around the Gaussians (within ``spread`` sigma) and around ``center``."""
     K, d = mixture.means.shape
+    ks, z, g = _draws(rng, n, K, d, spread)
+    return _points_around(mixture, center, ks, z, g)
+
+
+def _draws(
+    rng: np.random.Generator, n: int, K: int, d: int, spread: float
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """The random numbers of one :func:`_sample_around`: components (n,), uniform
+    coordinates (n, d) and standard normal offsets (n // 4, d)."""
     ks = rng.integers(0, K, size=n)
-    L = np.linalg.cholesky(mixture.covariances)
     z = rng.uniform(-spread, spread, size=(n, d))
+    # rng.normal(scale=s) is s * standard_normal (bit for bit): scaled in _points_around
+    g = rng.standard_normal(size=(n // 4, d))
+    return ks, z, g
+
+
+@lru_cache(maxsize=32)
+def _cached_draws(seed: int, n: int, shapes: tuple[tuple[int, int], ...], spread: float):
+    """The draws of consecutive :func:`_sample_around` calls (one per (K, d) in ``shapes``)
+    from ``default_rng(seed)``: they depend on nothing else, so repeated certificates (one
+    per elastic update) reuse them. Read-only arrays."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for K, d in shapes:
+        arrs = _draws(rng, n, K, d, spread)
+        for a in arrs:
+            a.setflags(write=False)
+        out.append(arrs)
+    return tuple(out)
+
+
+def _points_around(
+    mixture,
+    center: NDArray[np.float64],
+    ks: NDArray[np.int64],
+    z: NDArray[np.float64],
+    g: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    L = np.linalg.cholesky(mixture.covariances)
     pts = mixture.means[ks] + np.einsum("nij,nj->ni", L[ks], z)
     # a quarter of the samples around the attractor, at the scale of the whole mixture
     scale = np.max(np.ptp(np.vstack([mixture.means, center[None]]), axis=0)) + 1e-3
-    m = n // 4
-    pts[:m] = center + rng.normal(scale=scale, size=(m, d))
+    pts[: g.shape[0]] = center + scale * g
     return pts
 
 
@@ -107,46 +143,64 @@ def certify(
     failures: list[str] = []
     pos = policy.position
     ori = policy.orientation
-    finite = all(
-        np.all(np.isfinite(a)) for a in (pos.A, pos.P, pos.attractor, ori.A, ori.attractor)
-    )
+    finite = all(np.isfinite(a).all() for a in (pos.A, pos.P, pos.attractor, ori.A, ori.attractor))
     if not finite:
         nan = np.array([np.nan])
         return CertificateReport(
             False, nan, nan, float("nan"), float("nan"), 0, ("non-finite parameters",)
         )
-    if np.min(np.linalg.eigvalsh(pos.P)) <= 0.0:
+    A = np.asarray(pos.A)
+    Pm = np.asarray(pos.P)
+    Ao = np.asarray(ori.A)
+    K = A.shape[0]
+    if Pm.shape[0] == Ao.shape[1]:
+        # eigenvalues of P and of every LMI in one call (as lmi_max_eigenvalues, per matrix)
+        PA = Pm[None] @ A
+        ev = np.linalg.eigvalsh(
+            np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1), Ao + Ao.transpose(0, 2, 1)])
+        )
+        p_min = ev[0, 0]
+        pos_lmi, ori_lmi = ev[1 : K + 1, -1], ev[K + 1 :, -1]
+    else:  # a 2-D position DS (the orientation chart is 3-D)
+        p_min = np.min(np.linalg.eigvalsh(Pm))
+        pos_lmi = lmi_max_eigenvalues(A, Pm)
+        ori_lmi = lmi_max_eigenvalues(Ao)
+    if p_min <= 0.0:
         failures.append("P is not positive definite")
-    pos_lmi = lmi_max_eigenvalues(np.asarray(pos.A), np.asarray(pos.P))
-    ori_lmi = lmi_max_eigenvalues(np.asarray(ori.A))
-    if np.any(pos_lmi > -margin):
+    if (pos_lmi > -margin).any():
         failures.append(
             f"position LMI violated for Gaussian(s) {np.flatnonzero(pos_lmi > -margin).tolist()}"
         )
-    if np.any(ori_lmi > -margin):
+    if (ori_lmi > -margin).any():
         failures.append(
             f"orientation LMI violated for Gaussian(s) {np.flatnonzero(ori_lmi > -margin).tolist()}"
         )
 
-    rng = np.random.default_rng(seed)
-    X = _sample_around(pos.mixture, np.asarray(pos.attractor), n_samples, rng)
+    # the draws of default_rng(seed) for the position, then the orientation samples
+    draws_x, draws_z = _cached_draws(
+        int(seed),
+        int(n_samples),
+        (pos.mixture.means.shape, ori.mixture.means.shape),
+        3.0,
+    )
+    X = _points_around(pos.mixture, np.asarray(pos.attractor), *draws_x)
     E = X - pos.attractor
     # the policy's own (unchecked: X is finite) evaluation of the DS
     F = pos._velocities(X)
-    e2 = np.sum(E * E, axis=1)
+    e2 = (E * E).sum(axis=1)
     keep = e2 > 1e-12
-    vdot_x = 2.0 * np.sum((E @ pos.P) * F, axis=1)
-    pos_vdot = float(np.max(vdot_x[keep] / e2[keep])) if np.any(keep) else -np.inf
+    vdot_x = 2.0 * ((E @ pos.P) * F).sum(axis=1)
+    pos_vdot = float(np.max(vdot_x[keep] / e2[keep])) if keep.any() else -np.inf
 
-    Z = _sample_around(ori.mixture, np.zeros(3), n_samples, rng)
+    Z = _points_around(ori.mixture, np.zeros(3), *draws_z)
     # stay inside the chart's domain (geodesic distance < pi/2 on S^3)
     nz = np.linalg.norm(Z, axis=1)
     Z = np.where((nz > 1.5)[:, None], Z * (1.5 / np.maximum(nz, 1e-12))[:, None], Z)
     Zdot = ori._chart_velocities(Z)
-    z2 = np.sum(Z * Z, axis=1)
+    z2 = (Z * Z).sum(axis=1)
     keepz = z2 > 1e-12
-    vdot_q = 2.0 * np.sum(Z * Zdot, axis=1)
-    ori_vdot = float(np.max(vdot_q[keepz] / z2[keepz])) if np.any(keepz) else -np.inf
+    vdot_q = 2.0 * (Z * Zdot).sum(axis=1)
+    ori_vdot = float(np.max(vdot_q[keepz] / z2[keepz])) if keepz.any() else -np.inf
     if not np.isfinite(pos_vdot) or pos_vdot >= 0.0:
         failures.append(f"sampled position Vdot not negative (max Vdot/|e|^2 = {pos_vdot:.3g})")
     if not np.isfinite(ori_vdot) or ori_vdot >= 0.0:

@@ -58,6 +58,7 @@ the last valid policy and a report with ``ok=False`` and the reason.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -79,8 +80,8 @@ from .laplacian import (
 )
 from .lmi import DEFAULT_EPS as LMI_DEFAULT_EPS
 from .lmi import DEFAULT_MAX_NORM as LMI_DEFAULT_MAX_NORM
+from .lmi import _rate_prior_samples_impl, rate_prior_samples
 from .lmi import fit_lpv_matrices as _FIT_LPV_MATRICES
-from .lmi import rate_prior_samples
 from .lpvds import DEFAULT_PRIOR_RATE as POS_PRIOR_RATE
 from .lpvds import DEFAULT_PRIOR_SCALE as POS_PRIOR_SCALE
 from .lpvds import LpvDs
@@ -94,8 +95,6 @@ from .quaternion_ds import (
 )
 from .riemannian import chart_from_quaternions_impl, quaternions_from_chart_impl
 from .rotations import (
-    matrix_from_quaternion,
-    quat_conjugate,
     quat_multiply,
     quaternion_distance,
 )
@@ -130,6 +129,8 @@ DEFAULT_MAX_NORM = LMI_DEFAULT_MAX_NORM
 DEFAULT_ORIENTATION_EPS = QDS_DEFAULT_EPS
 #: Random states per DS in the certificate of an adapted policy.
 DEFAULT_CERTIFY_SAMPLES = 100
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 #: Default path length [m] before the target held rigidly in the end-object frame (the
 #: final approach; measured on the se3_demos: 1 segment (~0.4-2 cm on those demos, whose
@@ -267,9 +268,10 @@ class PoseValidator:
                 f"{name}: expected a pose with shape (7,) (x, y, z, qx, qy, qz, qw), "
                 f"got shape {arr.shape}"
             )
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             raise AdaptationError(f"{name}: pose contains NaN/inf: {arr}")
-        n = float(np.linalg.norm(arr[3:]))
+        q = arr[3:]
+        n = math.sqrt(float(q.dot(q)))  # = np.linalg.norm(q)
         if abs(n - 1.0) > self.quaternion_tol:
             raise AdaptationError(
                 f"{name}: quaternion norm {n:.6g} is not 1 (tolerance {self.quaternion_tol:g})"
@@ -280,7 +282,7 @@ class PoseValidator:
 
     def position(self, x: NDArray[np.float64], name: str) -> None:
         lo, hi = self.workspace
-        if np.any(x < lo) or np.any(x > hi):
+        if (x < lo).any() or (x > hi).any():
             raise AdaptationError(
                 f"{name}: position {np.round(x, 4).tolist()} m is outside the workspace box "
                 f"{lo.tolist()} .. {hi.tolist()} m"
@@ -308,9 +310,87 @@ def _rotation_delta(
     q_new: NDArray[np.float64], q_old: NDArray[np.float64]
 ) -> tuple[NDArray, NDArray]:
     """(dq (4,), R (3,3)) with dq = q_new q_old^-1: world-frame rotation taking q_old to q_new."""
-    dq = quat_multiply(q_new, quat_conjugate(q_old))
-    dq = dq / np.linalg.norm(dq)
-    return dq, matrix_from_quaternion(dq)
+    x, y, z, w = q_old.tolist()
+    dq = _unit(_quat_mul_floats(q_new.tolist(), (-x, -y, -z, w)))
+    return np.array(dq), np.array(_matrix_from_quat_floats(dq))
+
+
+# Scalar forms of rotations.quat_multiply / matrix_from_quaternion (the same formulas, on
+# Python floats: an update composes a handful of single quaternions, for which numpy's
+# per-call overhead is ~20x the arithmetic).
+
+
+def _quat_mul_floats(a: Any, b: Any) -> tuple[float, float, float, float]:
+    """Hamilton product a * b of two (x, y, z, w) quaternions given as 4 floats."""
+    x1, y1, z1, w1 = a
+    x2, y2, z2, w2 = b
+    return (
+        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+    )
+
+
+def _unit(q: Any) -> tuple[float, ...]:
+    n = math.sqrt(sum(v * v for v in q))
+    return tuple(v / n for v in q)
+
+
+def _matrix_from_quat_floats(q: Any) -> list[list[float]]:
+    """Rotation matrix (3 rows of 3 floats) of a unit (x, y, z, w) quaternion."""
+    x, y, z, w = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return [
+        [1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)],
+        [2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)],
+        [2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)],
+    ]
+
+
+def _compose_pose(a2b: NDArray[np.float64], c2a: Any) -> NDArray[np.float64]:
+    """:func:`emp_core.task.compose_poses` (``c2b = a2b * c2a``, (7,) poses) on floats."""
+    a = a2b.tolist()
+    c = c2a.tolist() if isinstance(c2a, np.ndarray) else list(c2a)
+    q = _unit(_quat_mul_floats(a[3:], c[3:]))
+    Ra = _matrix_from_quat_floats(a[3:])
+    cx, cy, cz = c[:3]
+    return np.array(
+        [a[i] + (Ra[i][0] * cx + Ra[i][1] * cy + Ra[i][2] * cz) for i in range(3)] + list(q)
+    )
+
+
+class _TimeDerivative:
+    """``np.gradient(F, t, axis=0)`` (edge order 1) for a fixed sample time vector t (N,),
+    with its coefficients computed once: the same formulas (and results) as numpy's."""
+
+    def __init__(self, t: NDArray[np.float64]) -> None:
+        dx = np.diff(t)
+        if dx.shape[0] < 1:
+            raise InvalidInputError("Expected at least two samples")
+        self._uniform = bool((dx == dx[0]).all())
+        if self._uniform:
+            self._dx = float(dx[0])
+        else:
+            dx1, dx2 = dx[:-1], dx[1:]
+            self._a = (-(dx2) / (dx1 * (dx1 + dx2)))[:, None]
+            self._b = ((dx2 - dx1) / (dx1 * dx2))[:, None]
+            self._c = (dx1 / (dx2 * (dx1 + dx2)))[:, None]
+            self._dx0, self._dxn = dx[0], dx[-1]
+
+    def __call__(self, F: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = np.empty_like(F)
+        if self._uniform:
+            out[1:-1] = (F[2:] - F[:-2]) / (2.0 * self._dx)
+            out[0] = (F[1] - F[0]) / self._dx
+            out[-1] = (F[-1] - F[-2]) / self._dx
+        else:
+            out[1:-1] = self._a * F[:-2] + self._b * F[1:-1] + self._c * F[2:]
+            out[0] = (F[1] - F[0]) / self._dx0
+            out[-1] = (F[-1] - F[-2]) / self._dxn
+        return out
 
 
 def _warm(policy: Se3Policy | None, part: str, cvx: bool) -> dict[str, Any]:
@@ -322,8 +402,10 @@ def _warm(policy: Se3Policy | None, part: str, cvx: bool) -> dict[str, Any]:
 
 def _label_means(V: NDArray[np.float64], labels: NDArray[np.int64], K: int) -> NDArray[np.float64]:
     """(K, d) mean of the rows of V with each label (every label present)."""
-    out = np.zeros((K, V.shape[1]))
-    np.add.at(out, labels, V)
+    # per column: the sums in sample order, as np.add.at's
+    out = np.stack(
+        [np.bincount(labels, weights=V[:, j], minlength=K) for j in range(V.shape[1])], axis=1
+    )
     return out / np.bincount(labels, minlength=K)[:, None]
 
 
@@ -666,6 +748,7 @@ class ElasticMotionPolicy(PolicyAdapter):
             if idx is not None
             else np.asarray(demo.t, dtype=float)
         )
+        self._time_derivative = _TimeDerivative(self._t)  # np.gradient(., self._t, axis=0)
         self._Wx = policy.position.mixture.posterior(X)
         self._Wz = policy.orientation.mixture.posterior(Z)
         for a in (self._X, self._V, self._Z, self._Zdot, self._labels, self._t, self._Wx, self._Wz):
@@ -712,7 +795,8 @@ class ElasticMotionPolicy(PolicyAdapter):
     def _target_and_start(self, object_poses, robot_pose):
         task = self.task
         poses = self.validator.object_poses(object_poses, task.objects)
-        target = task.end_pose(poses)
+        # task.end_pose / task.start_pose (compose_poses) on floats
+        target = _compose_pose(poses[task.end.object], task.end.keypose)
         self.validator.position(target[:3], "target end-effector pose")
         if task.start.type == "robot":
             start = (
@@ -721,7 +805,7 @@ class ElasticMotionPolicy(PolicyAdapter):
                 else self.validator.pose(robot_pose, "robot pose")
             )
         else:
-            start = task.start_pose(poses, None)
+            start = _compose_pose(poses[str(task.start.object)], task.start.keypose)
             self.validator.position(start[:3], "start end-effector pose")
             if robot_pose is not None and self.start_snap[0] > 0.0:
                 rp = self.validator.pose(robot_pose, "robot pose")
@@ -755,7 +839,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         pos_mix = transform_mixture(self._pos_mixture, ped.nodes, pos.nodes, S)
         if self.sample_maps == "blend":
             Xn = blend_segment_maps(self._X, self._Wx, ped.nodes, pos.nodes, S)
-            Vn = np.gradient(Xn, self._t, axis=0)
+            Vn = self._time_derivative(Xn)
             mean_v = _label_means(Vn, self._labels, self.n_components)
         else:
             Xn, Vn = apply_segment_maps(self._X, self._labels, ped.nodes, pos.nodes, S, self._V)
@@ -766,19 +850,21 @@ class ElasticMotionPolicy(PolicyAdapter):
         t = clock()
         oed = self._ori_editor
         Zold = oed.nodes
-        q_sb = quat_multiply(dq_s[None, :], self._q_start_block)
-        start_anchors = chart_from_quaternions_impl(
-            q_t, q_sb / np.linalg.norm(q_sb, axis=1, keepdims=True)
-        )
-        if start_anchors.shape[0]:
-            start_anchors[0] = chart_from_quaternions_impl(q_t, start[None, 3:])[0]
+        if self._q_start_block.shape[0]:
+            # start-block nodes rotated with the start frame; node 0 = the new start exactly
+            q_sb = quat_multiply(dq_s[None, :], self._q_start_block)
+            q_sb /= np.linalg.norm(q_sb, axis=1, keepdims=True)
+            q_sb[0] = start[3:]
+            start_anchors = chart_from_quaternions_impl(q_t, q_sb)
+        else:
+            start_anchors = np.zeros((0, 3))
         end_anchors = Zold[oed.end_fixed] @ R_e.T
         ori = oed.edit(start_anchors, end_anchors, R_s, R_e, dq_s, dq_e)
         So = ori.segment_maps
         ori_mix = transform_mixture(self._ori_mixture, Zold, ori.nodes, So)
         if self.sample_maps == "blend":
             Zn = blend_segment_maps(self._Z, self._Wz, Zold, ori.nodes, So)
-            Zdn = np.gradient(Zn, self._t, axis=0)
+            Zdn = self._time_derivative(Zn)
         else:
             Zn, Zdn = apply_segment_maps(self._Z, self._labels, Zold, ori.nodes, So, self._Zdot)
         stages["orientation_edit"] = clock() - t
@@ -793,7 +879,10 @@ class ElasticMotionPolicy(PolicyAdapter):
         else:
             P = fit_p_gmm(means_rel, mean_v, tol=_P_QLF_TOL)
         gamma = pos_mix._posterior_unchecked(Xn)
-        Xp, Vp, Gp = rate_prior_samples(gamma, self.position_prior_rate, self.position_prior_scale)
+        # (rate_prior_samples with the rate and scale checked in the constructor)
+        Xp, Vp, Gp = _rate_prior_samples_impl(
+            gamma, self.position_prior_rate, self.position_prior_scale, 3
+        )
         pos_problem = {
             "x_rel": np.vstack([Xn - x_t, Xp]), "xdot": np.vstack([Vn, Vp]),
             "gamma": np.vstack([gamma, Gp]), "P": P,
@@ -803,12 +892,13 @@ class ElasticMotionPolicy(PolicyAdapter):
         stages["position_relearn"] = clock() - t
         t = clock()
         gz = ori_mix._posterior_unchecked(Zn)
-        Zp, Zdp, Gp = orientation_prior_samples(
-            gz, self.orientation_prior_rate, self.orientation_prior_scale
+        # orientation_prior_samples (= rate_prior_samples in 3-D), checked in the constructor
+        Zp, Zdp, Gp = _rate_prior_samples_impl(
+            gz, self.orientation_prior_rate, self.orientation_prior_scale, 3
         )
         ori_problem = {
             "x_rel": np.vstack([Zn, Zp]), "xdot": np.vstack([Zdn, Zdp]),
-            "gamma": np.vstack([gz, Gp]), "P": np.eye(3),
+            "gamma": np.vstack([gz, Gp]), "P": _EYE3,
             "eps": self.orientation_eps, "max_norm": self.max_norm,
             **_warm(warm, "orientation", cvx),
         }  # fmt: skip
@@ -843,21 +933,28 @@ class ElasticMotionPolicy(PolicyAdapter):
             raise AdaptationError("adapted policy failed its certificate: " + cert.summary())
 
         # ---- report
-        rigid_pos = (ped.nodes - self._att_pose[:3]) @ R_e.T + x_t
         joints = slice(1, -1)
-        q_rigid = quaternions_from_chart_impl(q_t, Zold[joints] @ R_e.T)
-        q_new = quaternions_from_chart_impl(q_t, ori.nodes[joints])
+        nj = Zold.shape[0] - 2
+        # the rigidly moved and the edited orientation joints, one chart call
+        q_both = quaternions_from_chart_impl(
+            q_t, np.vstack([Zold[joints] @ R_e.T, ori.nodes[joints]])
+        )
+        q_ang = quaternion_distance(q_both[nj:], q_both[:nj])
+        rigid_pos = (ped.nodes[joints] - self._att_pose[:3]) @ R_e.T + x_t
+        att = position_ds.attractor
+        q_att = orientation_ds.attractor
+        dx_att = att - x_t
         fields = {
             "start_pose": start,
-            "target_pose": np.concatenate([position_ds.attractor, orientation_ds.attractor]),
+            "target_pose": np.concatenate([att, q_att]),
             "joint_displacement": np.linalg.norm(pos.nodes[joints] - ped.nodes[joints], axis=1),
-            "elastic_displacement": np.linalg.norm(pos.nodes[joints] - rigid_pos[joints], axis=1),
+            "elastic_displacement": np.linalg.norm(pos.nodes[joints] - rigid_pos, axis=1),
             "shape_error": pos.shape_error,
-            "orientation_joint_displacement": np.atleast_1d(quaternion_distance(q_new, q_rigid)),
+            "orientation_joint_displacement": np.atleast_1d(q_ang),
             "orientation_shape_error": ori.shape_error,
             "target_error": (
-                float(np.linalg.norm(position_ds.attractor - x_t)),
-                float(quaternion_distance(orientation_ds.attractor, q_t)),
+                math.sqrt(float(dx_att.dot(dx_att))),
+                float(quaternion_distance(q_att, q_t)),
             ),
             "certificate": cert,
         }

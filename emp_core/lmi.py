@@ -104,10 +104,11 @@ _TINY_GAMMA = 1e-50
 
 
 def _check_inputs(x_rel, xdot, gamma, P):
-    X = np.array(x_rel, dtype=float, copy=True)
-    V = np.array(xdot, dtype=float, copy=True)
-    G = np.array(gamma, dtype=float, copy=True)
-    Pm = np.array(P, dtype=float, copy=True)
+    # read-only use below: no copies (float arrays pass through np.asarray unchanged)
+    X = np.asarray(x_rel, dtype=float)
+    V = np.asarray(xdot, dtype=float)
+    G = np.asarray(gamma, dtype=float)
+    Pm = np.asarray(P, dtype=float)
     if X.ndim != 2 or X.shape[1] not in (2, 3) or X.shape[0] < 1:
         raise InvalidInputError(
             f"Expected x_rel with shape (N, 2) or (N, 3), N >= 1, got {X.shape}"
@@ -120,14 +121,15 @@ def _check_inputs(x_rel, xdot, gamma, P):
     if Pm.shape != (d, d):
         raise InvalidInputError(f"Expected P with shape ({d}, {d}), got {Pm.shape}")
     for nm, a in (("x_rel", X), ("xdot", V), ("gamma", G), ("P", Pm)):
-        if not np.all(np.isfinite(a)):
+        if not np.isfinite(a).all():
             raise InvalidInputError(f"Expected finite {nm}")
-    if np.any(G < 0.0):
+    if (G < 0.0).any():
         raise InvalidInputError("Expected non-negative gamma")
-    asym = np.abs(Pm - Pm.T)
-    if not np.all(asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(Pm.T)):
+    PmT = Pm.T
+    asym = np.abs(Pm - PmT)
+    if not (asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(PmT)).all():
         raise InvalidInputError("Expected a symmetric P")
-    Pm = 0.5 * (Pm + Pm.T)
+    Pm = 0.5 * (Pm + PmT)
     lam, U = np.linalg.eigh(Pm)
     if lam[0] <= 0.0:
         raise InvalidInputError(f"Expected a positive definite P, smallest eigenvalue {lam[0]:.3g}")
@@ -247,20 +249,50 @@ def _min_gen_eigs(Minv: NDArray[np.float64], dM: NDArray[np.float64]) -> NDArray
         disc = np.sqrt(np.maximum(0.25 * tr * tr - det, 0.0))
         return 0.5 * tr - disc
     # d = 3: smallest real root of the characteristic polynomial l^3 - tr l^2 + c1 l - det
-    # (A is similar to a symmetric matrix, so its roots are real), trigonometric form; the
-    # entries as contiguous (B,) rows (element-wise products on them are the cheapest)
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A.reshape(B, 9).T.copy()
-    c1 = a0 * a4 - a1 * a3 + a0 * a8 - a2 * a6 + a4 * a8 - a5 * a7  # principal 2x2 minors
-    det = a0 * (a4 * a8 - a5 * a7) - a1 * (a3 * a8 - a5 * a6) + a2 * (a3 * a7 - a4 * a6)
-    q = (a0 + a4 + a8) * (1.0 / 3.0)
+    # (A is similar to a symmetric matrix, so its roots are real), trigonometric form. The
+    # coefficients are signed sums of products of three entries (a row of ones stands in
+    # for the missing factors): one gather, two products and one matrix product for all.
+    F = np.empty((10, B))
+    F[:9] = A.reshape(B, 9).T
+    F[9] = 1.0
+    g = F[_CHARPOLY_IDX]  # (3, n_terms, B)
+    tr, c1, det = _CHARPOLY_SIGNS @ (g[0] * g[1] * g[2])
+    q = tr * (1.0 / 3.0)
     qq = q * q
     p3 = np.maximum(qq - c1 * (1.0 / 3.0), 0.0)  # -p/3 of the depressed cubic t^3 + p t + r
     s = np.sqrt(p3)
-    r = q * (c1 - 2.0 * qq) - det
-    den = 2.0 * s * p3
-    arg = np.divide(-r, den, out=np.zeros_like(den), where=den > 1e-300)
+    # -r / (2 s p3) with r = q (c1 - 2 q^2) - det; a (numerically) triple root has s ~ 0
+    # and any argument gives q
+    arg = (det - q * (c1 - 2.0 * qq)) / np.maximum(2.0 * s * p3, 1e-300)
     arg = np.minimum(np.maximum(arg, -1.0), 1.0)
     return q + 2.0 * s * np.cos(np.arccos(arg) * (1.0 / 3.0) + _TWO_PI_3)
+
+
+def _charpoly_tables() -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Index (3, T) and sign (3, T) tables of the trace, the sum of the principal 2x2
+    minors and the determinant of a 3x3 matrix as sums of T products of three entries
+    (row-major indices 0..8; 9 = a factor one)."""
+    one = 9
+    terms = (
+        # trace
+        (0, 0, one, one, 1.0), (0, 4, one, one, 1.0), (0, 8, one, one, 1.0),
+        # principal 2x2 minors
+        (1, 0, 4, one, 1.0), (1, 0, 8, one, 1.0), (1, 4, 8, one, 1.0),
+        (1, 1, 3, one, -1.0), (1, 2, 6, one, -1.0), (1, 5, 7, one, -1.0),
+        # determinant
+        (2, 0, 4, 8, 1.0), (2, 1, 5, 6, 1.0), (2, 2, 3, 7, 1.0),
+        (2, 0, 5, 7, -1.0), (2, 1, 3, 8, -1.0), (2, 2, 4, 6, -1.0),
+    )  # fmt: skip
+    idx = np.array([t[1:4] for t in terms], dtype=np.intp).T.copy()
+    signs = np.zeros((3, len(terms)))
+    for i, t in enumerate(terms):
+        signs[t[0], i] = t[4]
+    idx.setflags(write=False)
+    signs.setflags(write=False)
+    return idx, signs
+
+
+_CHARPOLY_IDX, _CHARPOLY_SIGNS = _charpoly_tables()
 
 
 # --------------------------------------------------------------------------- problem
@@ -289,9 +321,10 @@ class _Problem:
         # loop runs over K is ~2x faster than over d), reordered in the small products
         Zl = (Xt[:, :, None] * G[:, None, :]).reshape(N, d * K)
         M = (Zl.T @ Zl).reshape(d, K, d, K).transpose(1, 0, 3, 2).reshape(K * d, K * d)
-        M[np.abs(M) < _TINY * float(np.abs(M).max(initial=0.0))] = 0.0
+        aM = np.abs(M)
+        M[aM < _TINY * float(aM.max(initial=0.0))] = 0.0
         C = (Zl.T @ Vt).reshape(d, K, d).transpose(1, 0, 2)  # C[k, l, b]
-        fs = float(np.sum(V * V))
+        fs = float((V * V).sum())
         if fs <= 0.0:
             fs = 1.0
         self.fs = fs
@@ -302,7 +335,8 @@ class _Problem:
             H[:, b, :, :, b, :] = w[b] * Mk
         H = H.reshape(self.n, self.n)
         q = -(C * w[None, None, :]).transpose(0, 2, 1).reshape(self.n)
-        q[np.abs(q) < _TINY * float(np.abs(q).max(initial=0.0))] = 0.0
+        aq = np.abs(q)
+        q[aq < _TINY * float(aq.max(initial=0.0))] = 0.0
         self.H, self.q = H, q
         self.f0 = 1.0  # sum |xdot|^2 / fs
         e_int = eps * (1.0 + _EPS_INFLATE)
@@ -373,16 +407,22 @@ def _solve_ipm_batch(
     S, Z = SZ[:RK], SZ[RK:]
     np.subtract(C_up, 0.5 * (B + B.transpose(0, 2, 1)), out=S)
     pp = (Pk * Pk).sum(axis=1).reshape(R, K)
-    t = half_b2 - 0.5 * pp
+    g = half_b2 - 0.5 * pp
+    # the norm slacks t_k and their duals y_k stacked likewise (views, updated in place)
+    ty = np.empty((2, R, K))
+    t, y = ty[0], ty[1]
+    t[...] = g
     nu = float(K * d + K)
     # perfectly centred dual start (Z S = mu0 I, y t = mu0) at a duality measure scaled to
     # the objective: starting far above it (Z = I, y = 1) costs ~2-3 extra iterations
     obj0 = np.array([pb.objective(phi[r]) for r, pb in enumerate(pbs)])
     mu0 = _MU0_REL * np.maximum(obj0, 1e-12) / nu  # (R,)
     Z[...] = (mu0[:, None, None, None] * _inv_sym(S).reshape(R, K, d, d)).reshape(RK, d, d)
-    y = mu0[:, None] / t  # (R, K)
+    np.divide(mu0[:, None], t, out=y)
     dSZ = np.empty((2 * RK, d, d))
     dS, dZ = dSZ[:RK], dSZ[RK:]
+    dty = np.empty((2, R, K))
+    dt, dy = dty[0], dty[1]
     Sch = np.empty((R, n, n))
     # views of the diagonal blocks and of the diagonals of Sch (no fancy indexing)
     it_sz = Sch.itemsize
@@ -396,17 +436,20 @@ def _solve_ipm_batch(
     )
     cfs: list = [None] * R
     dphi = np.zeros((R, n))
+    dP = dphi.reshape(RK, d2)  # views of dphi
+    dB = dphi.reshape(RK, d, d)
+    Zf = Z.reshape(RK, d2)
+    y_col = y.reshape(RK, 1)
     results: list = [None] * R
     active = [True] * R
     a_prev = [1.0] * R
     alpha = [1.0] * R
     qmax = (1.0 + np.abs(q).max(axis=1)).tolist()
     gap_l = [math.inf] * R
-    fval_l = obj0.tolist()
+    fval_l: list[float] | None = obj0.tolist()
     n_iter = 0
     for it in range(_MAX_ITER):
         n_iter = it
-        g = half_b2 - 0.5 * pp
         rg = g - t
         SZi = _inv_sym(SZ)
         Si = SZi[:RK]
@@ -414,15 +457,19 @@ def _solve_ipm_batch(
         zs = (Z * S).reshape(R, K * d2).sum(axis=1)
         gap = zs + yt_.sum(axis=1)
         Hphi = (H @ phi[:, :, None])[:, :, 0]
-        fval = f0 + (phi * (0.5 * Hphi + q)).sum(axis=1)
         rd = Hphi + q
-        rd += (Z.reshape(RK, d2) + y.reshape(RK, 1) * Pk).reshape(R, n)
+        rd += (Zf + y_col * Pk).reshape(R, n)
         rmax = np.abs(rd).max(axis=1).tolist()
-        gap_l, fval_l = gap.tolist(), fval.tolist()
+        gap_l = gap.tolist()
         # stop at a primal feasible point (S > 0 is kept by the steps; g >= 0 checked) whose
         # Lagrangian gap <Z, S> + y.g bounds the suboptimality (rd ~ 0)
         cand = [r for r in range(R) if active[r] and rmax[r] <= 1e-6 * qmax[r]]
+        # the objectives only where a test needs them (at phi of this iteration)
+        fval_l = None
+        if cand or it == _MAX_ITER - 1:
+            fval_l = (f0 + (phi * (0.5 * Hphi + q)).sum(axis=1)).tolist()
         if cand:
+            assert fval_l is not None
             gmin = g.min(axis=1).tolist()
             gap_true = (zs + (y * g).sum(axis=1)).tolist()
             for r in cand:
@@ -449,7 +496,8 @@ def _solve_ipm_batch(
         # Schur complement: H + block diagonal (HKM term + y I + (y/t) phi_k phi_k^T)
         kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(RK, d2, d2)
         Hb = Fs @ kr @ Fs
-        Hb += (Pk * yt.reshape(RK, 1))[:, :, None] * Pk[:, None, :]
+        Pyt = Pk * yt.reshape(RK, 1)
+        Hb += Pyt[:, :, None] * Pk[:, None, :]
         np.copyto(Sch, H)  # preallocated buffers (potrf factorises them in place)
         Sch_blocks += Hb.reshape(R, K, d2, d2)
         Sch_diag += y[:, :, None]
@@ -461,6 +509,8 @@ def _solve_ipm_batch(
             if info != 0:
                 # numerically indefinite near the boundary: accept a nearly optimal
                 # iterate, or retry with a tiny diagonal regularisation
+                if fval_l is None:
+                    fval_l = (f0 + (phi * (0.5 * Hphi + q)).sum(axis=1)).tolist()
                 if gap_l[r] <= 1e-2 * fval_l[r] + 1e-9 and rmax[r] <= 1e-4 * qmax[r]:
                     results[r] = (phi[r].copy(), it, fval_l[r])
                     active[r] = False
@@ -478,6 +528,7 @@ def _solve_ipm_batch(
         if not any(active):
             break
         act = [r for r in range(R) if active[r]]
+        # predictor (affine direction): Zt = -Z, rc = -y t
         Zt = -Z
         rc = -yt_
         for corrector in (False, True):
@@ -486,8 +537,6 @@ def _solve_ipm_batch(
             rhs -= (Zt.reshape(RK, d2) + wk.reshape(RK, 1) * Pk).reshape(R, n)
             for r in act:
                 dphi[r] = lapack.dpotrs(cfs[r], rhs[r], lower=1)[0]
-            dP = dphi.reshape(RK, d2)
-            dB = dphi.reshape(RK, d, d)
             np.add(dB, dB.transpose(0, 2, 1), out=dS)
             dS *= -0.5
             Xm = Z @ dS @ Si
@@ -495,8 +544,9 @@ def _solve_ipm_batch(
             dZ *= -0.5
             dZ += Zt
             pd = (Pk * dP).sum(axis=1).reshape(R, K)
-            dt = rg - pd
-            dy = wk + yt * pd
+            np.subtract(rg, pd, out=dt)
+            np.multiply(yt, pd, out=dy)
+            dy += wk
             if not corrector:
                 # centring: sigma from the previous step length (instead of Mehrotra's
                 # affine step, which costs a step-length evaluation for the same iterations)
@@ -516,22 +566,25 @@ def _solve_ipm_batch(
                 # second-order term of the norm constraint: g(phi + dphi) = g - pd - |dphi|^2/2
                 rg = rg - 0.5 * (dP * dP).sum(axis=1).reshape(R, K)
             else:
-                ratio = np.minimum(dt / t, dy / y).min(axis=1).tolist()
-                ev = _min_gen_eigs(SZi, dSZ).reshape(2, R, K).min(axis=(0, 2)).tolist()
+                # largest steps keeping t, y > 0 and S, Z > 0: -1 / min(ratio, eigenvalue)
+                ev = _min_gen_eigs(SZi, dSZ).reshape(2, R, K)
+                worst = np.minimum(ev, dty / ty).min(axis=(0, 2)).tolist()
                 for r in range(R):
-                    mx = max(-ev[r], -ratio[r])
+                    mx = -worst[r]
                     alpha[r] = (min(1.0, 0.99 / mx) if mx > 0.0 else 1.0) if active[r] else 0.0
         a_prev = list(alpha)
         al = np.array(alpha)
         phi += al[:, None] * dphi  # Pk and B are views of phi
         SZ.reshape(2, R, K * d2)[...] += al[None, :, None] * dSZ.reshape(2, R, K * d2)
+        ty += al[None, :, None] * dty
         pp = (Pk * Pk).sum(axis=1).reshape(R, K)
+        g = half_b2 - 0.5 * pp
         # slack reset: where the norm constraint is looser than its slack, use the true value
-        t = np.maximum(t + al[:, None] * dt, half_b2 - 0.5 * pp)
-        y = y + al[:, None] * dy
+        np.maximum(t, g, out=t)
     for r in range(R):
         if not active[r]:
             continue
+        assert fval_l is not None  # set in the last iteration
         if not gap_l[r] <= 1e-2 * fval_l[r] + 1e-9:
             raise OptimizationError(
                 f"LMI interior point did not converge in {_MAX_ITER} iterations "
@@ -719,9 +772,11 @@ def fit_lpv_matrices_batch(
         groups.setdefault((pb.K, pb.d), []).append(i)
     out: list[NDArray[np.float64]] = [np.empty(0)] * len(prepared)
     for idx in groups.values():
-        sols = _solve_ipm_batch([prepared[i][0] for i in idx], t, [prepared[i][1] for i in idx])
-        for i, (phi, _, _) in zip(idx, sols, strict=True):
-            out[i] = _finish(prepared[i][0], phi, prepared[i][2])
+        pbs = [prepared[i][0] for i in idx]
+        sols = _solve_ipm_batch(pbs, t, [prepared[i][1] for i in idx])
+        As = _finish_batch(pbs, [phi for phi, _, _ in sols], [prepared[i][2] for i in idx])
+        for i, A in zip(idx, As, strict=True):
+            out[i] = A
     return out
 
 
@@ -759,6 +814,38 @@ def _finish(pb: _Problem, phi: NDArray[np.float64], Pm: NDArray[np.float64]):
     return A
 
 
+def _finish_batch(
+    pbs: list[_Problem], phis: list[NDArray[np.float64]], Pms: list[NDArray[np.float64]]
+) -> list[NDArray[np.float64]]:
+    """:func:`_finish` of problems of the same (K, d), the same results (bit for bit) with
+    one eigenvalue call for all of their boundary tests and one for all of their LMIs."""
+    if len(pbs) == 1:
+        return [_finish(pbs[0], phis[0], Pms[0])]
+    K, d = pbs[0].K, pbs[0].d
+    R = len(pbs)
+    B = np.stack(phis).reshape(R * K, d, d)
+    # _repair's test (rounding left a component on or outside the boundary: rare)
+    C_up = np.stack([pb.C_up for pb in pbs])
+    Sy = 0.5 * (B + B.transpose(0, 2, 1))
+    lmin = np.linalg.eigvalsh((C_up[:, None] - Sy.reshape(R, K, d, d)).reshape(R * K, d, d))
+    fro = np.sqrt((B.reshape(R * K, -1) ** 2).sum(axis=1))
+    beta = np.repeat([pb.beta for pb in pbs], K)
+    bad = ((lmin[:, 0] <= 0.0) | (fro >= beta)).reshape(R, K).any(axis=1).tolist()
+    Bs = [_repair(pb, phi) if b else phi for pb, phi, b in zip(pbs, phis, bad, strict=True)]
+    T = np.stack([pb.T for pb in pbs])[:, None]
+    Ti = np.stack([pb.Ti for pb in pbs])[:, None]
+    A = Ti @ np.stack(Bs).reshape(R, K, d, d) @ T  # (R, K, d, d)
+    # _verify's tests, all problems at once (the first failing one raises)
+    P = np.stack(Pms)[:, None]
+    Q = A.transpose(0, 1, 3, 2) @ P + P @ A
+    lmi = np.linalg.eigvalsh(0.5 * (Q + Q.transpose(0, 1, 3, 2)))[..., -1]  # (R, K)
+    Bm = (T @ A @ Ti).reshape(R, K, -1)
+    nrm = np.sqrt((Bm * Bm).sum(axis=2))
+    for r, pb in enumerate(pbs):
+        _check_verified(lmi[r], nrm[r], pb.eps, pb.beta)
+    return list(A)
+
+
 def _verify(
     A: NDArray[np.float64],
     P: NDArray[np.float64],
@@ -769,17 +856,24 @@ def _verify(
     """LMI and norm bound of A (K, d, d), recomputed from A (the norms with the problem's
     ``T`` when given: the factor of the same eigendecomposition of P)."""
     lmi = lmi_max_eigenvalues(A, P)
-    if not np.all(lmi <= -eps * (1.0 - 1e-9)):
-        k = int(np.argmax(lmi))
-        raise OptimizationError(
-            f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi[k]:.6g} > -{eps:.6g}"
-        )
     if pb is None:
         nrm = lpv_norms(A, P)
     else:
         Bm = (pb.T @ A @ pb.Ti).reshape(A.shape[0], -1)
         nrm = np.sqrt((Bm * Bm).sum(axis=1))
-    if not np.all(nrm <= beta * (1.0 + 1e-6)):
+    _check_verified(lmi, nrm, eps, beta)
+
+
+def _check_verified(
+    lmi: NDArray[np.float64], nrm: NDArray[np.float64], eps: float, beta: float
+) -> None:
+    """Raise OptimizationError unless the (K,) LMI eigenvalues and norms satisfy the bounds."""
+    if not (lmi <= -eps * (1.0 - 1e-9)).all():
+        k = int(np.argmax(lmi))
+        raise OptimizationError(
+            f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi[k]:.6g} > -{eps:.6g}"
+        )
+    if not (nrm <= beta * (1.0 + 1e-6)).all():
         k = int(np.argmax(nrm))
         raise OptimizationError(f"A_{k} exceeds the norm bound: {nrm[k]:.6g} > {beta:.6g}")
 
@@ -852,11 +946,18 @@ def rate_prior_samples(
         raise InvalidInputError(f"Expected prior_rate > 0 [1/s], got {rate}")
     if not np.isfinite(float(scale)) or float(scale) < 0.0:
         raise InvalidInputError(f"Expected prior_scale >= 0, got {scale}")
-    K = G0.shape[1]
-    nk = G0.sum(axis=0)
-    ks = np.flatnonzero(nk > 0.0) if float(scale) > 0.0 else np.empty(0, dtype=int)
-    a = float(scale) * np.sqrt(nk[ks])
+    return _rate_prior_samples_impl(G0, float(rate), float(scale), dim)
+
+
+def _rate_prior_samples_impl(
+    gamma: NDArray[np.float64], rate: float, scale: float, dim: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Unchecked :func:`rate_prior_samples` (gamma finite (N, K), rate > 0, scale >= 0)."""
+    K = gamma.shape[1]
+    nk = gamma.sum(axis=0)
+    ks = np.flatnonzero(nk > 0.0) if scale > 0.0 else np.empty(0, dtype=int)
+    a = scale * np.sqrt(nk[ks])
     X = (a[:, None, None] * np.eye(dim)[None]).reshape(-1, dim)
     G = np.zeros((dim * ks.size, K))
     G[np.arange(dim * ks.size), np.repeat(ks, dim)] = 1.0
-    return X, -float(rate) * X, G
+    return X, -rate * X, G
