@@ -19,6 +19,11 @@ Behaviour
   the last adapted ones are submitted to an :class:`~emp_core.runtime.AdaptiveServer`, which
   re-morphs the policy in a worker thread (coalescing bursts to the newest poses) and swaps
   the certified result in atomically. The control timer only reads the current policy.
+* Objects with a symmetry (``object_symmetries``, e.g. ``"cube_a:cube"``; groups of
+  :mod:`emp_core.symmetry`) are adapted to the equivalent pose whose orientation is nearest
+  their demonstration pose: a cube tipped onto another face is re-grasped top-down, not
+  from the side its tipped frame would ask for (``poses_symmetry_mapped`` counts the
+  accepted poses that were mapped).
 * Until every object the task names has been seen, the nominal (demonstration) object
   poses are assumed (``assume_nominal_objects``, default true) or nothing is adapted. A
   zero twist is sent until the first certified adaptation is in whenever the task starts at
@@ -127,6 +132,7 @@ PARAMETERS = {
     "activation_position_tol": 0.01,  # [m] multi-step: a segment completes within this of its goal
     "activation_orientation_tol": 0.0872664626,  # [rad] (5 deg)
     "gripper_dwell_s": 0.5,  # [s] wait after a gripper command before the next segment
+    "object_symmetries": "",  # "cube_a:cube, cube_b:cube" (emp_core.symmetry groups)
     "obstacles": "",  # YAML/JSON list of spheres / ellipsoids (see the module docstring)
     "obstacle_margin": 0.02,  # [m] default safety margin
     "obstacle_rho": 1.0,  # reactivity of the modulation
@@ -255,11 +261,13 @@ def make_policy_node_class():
     from std_msgs.msg import Float64
     from visualization_msgs.msg import MarkerArray
 
+    from emp_core.exceptions import InvalidInputError
     from emp_core.obstacles import EllipsoidObstacle, modulate_impl
     from emp_core.pose_gate import PoseGate
     from emp_core.rotations import quaternion_distance
     from emp_core.runtime import AdaptiveServer, ProcessAdapter
     from emp_core.sequencer import SegmentAdapters, TaskSequencer, segment_adapters_from_task_file
+    from emp_core.symmetry import canonical_pose, parse_symmetries
     from emp_core.taskfile import adapter_from_task_file, load_task_file
 
     from .markers import policy_markers
@@ -350,6 +358,17 @@ def make_policy_node_class():
             self.obstacles: tuple = ()
             self._rebuild_obstacles()
             self.object_names = list(self.bundle.object_names)
+            self.symmetries = parse_symmetries(str(g("object_symmetries")))
+            unknown = sorted(n for n in self.symmetries if n not in self.object_names)
+            if unknown:
+                raise InvalidInputError(
+                    f"object_symmetries names {unknown}, which the task does not use; "
+                    f"its objects: {self.object_names}"
+                )
+            # the equivalent pose nearest the demonstration's is the one adapted to
+            self._symmetry_refs = {
+                n: np.array(self.bundle.nominal_object_poses[n]) for n in self.symmetries
+            }
             self.server = AdaptiveServer(self.adapter, initial)
             self._initial_policy = initial
             self._await_first_adaptation = bool(
@@ -389,6 +408,7 @@ def make_policy_node_class():
                 "held_poses_frozen": 0,
                 "obstacle_poses": 0,
                 "control_gaps_over_2_periods": 0,
+                "poses_symmetry_mapped": 0,
             }
             self.last_warn: dict[str, float] = {}
             self.control_period = 1.0 / float(g("control_rate_hz"))
@@ -496,6 +516,7 @@ def make_policy_node_class():
                     "control_priority",
                     "adaptation_priority",
                     "object_topic_prefix",
+                    "object_symmetries",
                     "obstacles",
                     "obstacle_topic_prefix",
                     "obstacle_margin",
@@ -548,7 +569,13 @@ def make_policy_node_class():
             if name == self.held_object:
                 self.counts["held_poses_frozen"] += 1
                 return  # in the hand: frozen at its grasp pose (module docstring)
-            self.object_poses[name] = d.pose
+            pose = d.pose
+            group = self.symmetries.get(name)
+            if group is not None:
+                pose = canonical_pose(pose, self._symmetry_refs[name], group)
+                if quaternion_distance(pose[3:], d.pose[3:]) > 1e-6:
+                    self.counts["poses_symmetry_mapped"] += 1
+            self.object_poses[name] = pose
             self._maybe_submit()
 
         def _maybe_submit(self, force: bool = False) -> None:

@@ -268,3 +268,81 @@ def test_killed_node_leaves_no_worker_behind(task_file):
         assert wait_until(lambda: not any(_alive(c) for c in children), timeout=10.0), [
             Path(f"/proc/{c}/cmdline").read_bytes() for c in children if _alive(c)
         ]
+
+
+def test_symmetric_object_adapted_to_its_nearest_equivalent(task_file):
+    """``object_symmetries``: a target tipped 90 deg (a cube symmetry) is adapted to as the
+    upright equivalent nearest its demonstration pose, not to its tipped frame."""
+    from emp_core.rotations import quat_multiply, quaternion_from_rotvec
+    from emp_core.symmetry import canonical_pose
+
+    bundle = load_task_file(task_file)
+    seg = bundle.segments[0]
+    nominal = np.array(bundle.nominal_object_poses["target"])
+    tipped = nominal.copy()
+    tipped[:3] += [0.03, -0.04, 0.0]
+    tipped[3:] = quat_multiply(nominal[3:], quaternion_from_rotvec([np.pi / 2, 0.0, 0.0]))
+    upright = canonical_pose(tipped, nominal, "cube")
+    ee = np.asarray(seg.demo.poses[0])
+    expected = seg.make_adapter("emp").adapt({"target": upright}, robot_pose=ee)
+    as_tipped = seg.make_adapter("emp").adapt({"target": tipped}, robot_pose=ee)
+    assert expected.report.ok
+    v_ref, w_ref = expected.policy.velocity(ee)
+    s = np.linalg.norm(v_ref)
+    v_ref = v_ref * min(1.0, 0.25 / s)
+    w_ref = w_ref * min(1.0, 1.0 / np.linalg.norm(w_ref))
+    dom = unique_domain_id()
+    params = {"task_file": str(task_file), "object_symmetries": "target:cube",
+              "max_linear_speed": 0.25, "max_angular_speed": 1.0}
+    with (
+        NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node,
+        TestClient(dom) as client,
+    ):
+        assert client.wait_for_subscriber("/objects/target/pose", timeout=30.0), node.log_tail()
+        status = client.subscribe("/emp/status", DiagnosticArray)
+        twists = client.subscribe("/emp/desired_twist", TwistStamped)
+
+        def adapted():
+            client.publish("/ee_pose", _pose_msg(client, ee))
+            client.publish("/objects/target/pose", _pose_msg(client, tipped))
+            st = _status(status.last) if status.last is not None else {}
+            return int(st.get("policy_version", 0)) >= 1 and int(st["poses_symmetry_mapped"]) >= 1
+
+        assert wait_until(adapted, timeout=30.0, period=0.05), node.log_tail()
+        assert _status(status.last)["last_error"] == ""
+        got = None
+        deadline = time.monotonic() + 10.0
+        while got is None and time.monotonic() < deadline:
+            client.publish("/ee_pose", _pose_msg(client, ee))
+            got = twists.wait_for(
+                lambda m: np.linalg.norm(twist_from_msg(m)[0]) > 1e-6,
+                timeout=0.2, after_count=twists.count,
+            )
+        assert got is not None, node.log_tail()
+    v, w = twist_from_msg(got)
+    assert np.allclose(v, v_ref, atol=1e-6), (v, v_ref)
+    assert np.allclose(w, w_ref, atol=1e-6), (w, w_ref)
+    if as_tipped.report.ok:  # the tipped frame gives a twist 1000x farther than the tolerance
+        v_tip, w_tip = as_tipped.policy.velocity(ee)
+        v_tip = v_tip * min(1.0, 0.25 / np.linalg.norm(v_tip))
+        w_tip = w_tip * min(1.0, 1.0 / np.linalg.norm(w_tip))
+        assert np.linalg.norm(np.r_[v - v_tip, w - w_tip]) > 1e-3
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        ("shelf:cube", "object_symmetries names ['shelf'], which the task does not use"),
+        ("target:sphere", "Unknown symmetry group 'sphere'"),
+    ],
+)
+def test_bad_object_symmetries_fail_cleanly(task_file, spec, message):
+    dom = unique_domain_id()
+    with NodeProcess(
+        "emp_ros.policy_node", domain_id=dom,
+        params={"task_file": str(task_file), "object_symmetries": spec},
+    ) as node:
+        assert wait_until(lambda: not node.running(), timeout=30.0)
+        code = node.stop()
+    assert code == 1
+    assert message in node.log_text()
