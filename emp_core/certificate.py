@@ -121,7 +121,10 @@ def _points_around(
     L = np.linalg.cholesky(mixture.covariances)
     pts = mixture.means[ks] + np.einsum("nij,nj->ni", L[ks], z)
     # a quarter of the samples around the attractor, at the scale of the whole mixture
-    scale = np.max(np.ptp(np.vstack([mixture.means, center[None]]), axis=0)) + 1e-3
+    # (the largest per-axis peak-to-peak of the means and the centre)
+    means = mixture.means
+    span = np.maximum(means.max(axis=0), center) - np.minimum(means.min(axis=0), center)
+    scale = span.max() + 1e-3
     pts[: g.shape[0]] = center + scale * g
     return pts
 

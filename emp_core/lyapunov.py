@@ -78,8 +78,10 @@ from functools import lru_cache
 import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dgetrf as _dgetrf
 from scipy.linalg.lapack import dgetrs as _dgetrs
+from scipy.linalg.lapack import dsyev as _dsyev
 
 from .exceptions import InvalidInputError, OptimizationError
 from .lmi import _inv_sym as _inv_sym_stack
@@ -346,6 +348,18 @@ class _Small:
         out = a * X + b * Y
         return out if W is None else out + c * W
 
+    def neg(self, X):
+        """``-X`` (= ``lincomb(-1, X, 0, X)``)."""
+        return -X
+
+    def scale(self, a: float, X):
+        """``a X``."""
+        return a * X
+
+    def sub(self, X, Y):
+        """``X - Y`` (= ``lincomb(1, X, -1, Y)``)."""
+        return X - Y
+
     def min_gen_eig(self, M, dM) -> float:
         """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric), closed form."""
         return _min_gen_eig_stack(_inv_sym_stack(M[None]), dM[None])
@@ -431,6 +445,15 @@ class _Small2(_Small):
     def axpy(self, a: float, X, Y):
         return (Y[0] + a * X[0], Y[1] + a * X[1], Y[2] + a * X[2])
 
+    def neg(self, X):
+        return (-X[0], -X[1], -X[2])
+
+    def scale(self, a: float, X):
+        return (a * X[0], a * X[1], a * X[2])
+
+    def sub(self, X, Y):
+        return (X[0] - Y[0], X[1] - Y[1], X[2] - Y[2])
+
     def lincomb(self, a: float, X, b: float, Y, c: float = 0.0, W=None):
         if W is None:
             return (a * X[0] + b * Y[0], a * X[1] + b * Y[1], a * X[2] + b * Y[2])
@@ -503,10 +526,35 @@ class _Small3(_Small):
     """The d = 3 block with the step length in closed form on Python floats (numpy's
     per-call overhead dominates for one 3x3 matrix). The inverse (HKM direction) and
     ``min_eig`` (feasibility test) stay LAPACK's: the cofactor inverse and the cubic's
-    smallest root lose digits near the boundary, which stalls the method."""
+    smallest root lose digits near the boundary, which stalls the method. They call LAPACK
+    directly (``gesv`` as ``np.linalg.inv``, ``syev`` without vectors): numpy's wrappers
+    cost 3-6x the factorisation of a 3x3 matrix."""
 
     def __init__(self) -> None:
         super().__init__(3)
+        # Hs_jk = tr(E_j Z E_k Si) = sum_{abce} E_j[a, b] E_k[c, e] Z[b, c] Si[e, a]:
+        # one (m^2, 81) matrix applied to the outer product of vec Z and vec Si
+        E = self.E
+        m = self.m
+        self._hs_op = np.einsum("jab,kce->jkbcea", E, E).reshape(m * m, 81)
+        self._eye = np.eye(3)
+
+    def inv(self, S):
+        lu, piv, x, info = _dgesv(S, self._eye)
+        if info != 0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return x
+
+    def min_eig(self, M) -> float:
+        w, _, info = _dsyev(M, compute_v=0)
+        if info != 0:
+            raise np.linalg.LinAlgError("Eigenvalues did not converge")
+        return float(w[0])
+
+    def hs(self, Z, Si) -> NDArray[np.float64]:
+        return (self._hs_op @ (Z.reshape(9, 1) * Si.reshape(1, 9)).reshape(81)).reshape(
+            self.m, self.m
+        )
 
     def min_gen_eig(self, M, dM) -> float:
         """Smallest eigenvalue of M^{-1} dM (M SPD, dM symmetric): real spectrum."""
@@ -579,7 +627,7 @@ def _solve_hinge(
             Hf = sm.factor_m(H)
             pre_S, pre_Z = sm.step_pre(S, Si), sm.step_pre(Z)
             rw = -x
-            Zt = sm.lincomb(-1.0, Z, 0.0, Z)
+            Zt = sm.neg(Z)
             smu = 0.0
             for corrector in (False, True):
                 q = rw[:N] - rw[N:]
@@ -590,7 +638,7 @@ def _solve_hinge(
                 np.multiply(R, dw, out=dx)
                 np.subtract(rw, dx, out=dx)
                 dS = sm.from_p(dp)
-                dZ = sm.lincomb(1.0, Zt, -1.0, sm.symprod(Z, dS, Si))
+                dZ = sm.sub(Zt, sm.symprod(Z, dS, Si))
                 np.divide(dstate, state, out=ratio)
                 mx = max(
                     -float(ratio.min()),
@@ -607,7 +655,7 @@ def _solve_hinge(
                     smu = (mu_aff / mu) ** 3 * mu
                     rw = (smu - xw - dx * dw) / w
                     C = sm.symprod(dZ, dS, Si)
-                    Zt = sm.lincomb(smu, Si, -1.0, Z, -1.0, C)
+                    Zt = sm.sub(sm.sub(sm.scale(smu, Si), Z), C)
                 else:
                     alpha = min(1.0, 0.99 * alpha)
             p += alpha * dp
@@ -654,6 +702,8 @@ def _reweighted(X, V, weighting, margin, reweight_iterations, reweight_delta, ba
     w = w0
     for r in range(reweight_iterations + 1):
         P = solve(X, V, n, w)
+        if reweight_iterations == 0:
+            return P  # the only candidate
         s = np.einsum("ij,jk,ik->i", V, P, X)
         count = int(np.count_nonzero(s >= 0.0))
         if best_count is None or count < best_count:
