@@ -232,8 +232,8 @@ def rotation_between(a: npt.ArrayLike, b: npt.ArrayLike) -> NDArray[np.float64]:
     vs = v / denom[:, None]
     R = (v @ _CROSS).reshape(-1, 3, 3)
     R += vs[:, :, None] * v[:, None, :]
-    R += c[:, None, None] * np.eye(3)
-    for i in np.flatnonzero(anti):
+    R.reshape(-1, 9)[:, ::4] += c[:, None]  # + c I (the diagonal only)
+    for i in np.flatnonzero(anti) if anti.any() else ():
         # any axis orthogonal to a: cross with the coordinate axis least aligned with it
         e = np.zeros(3)
         e[int(np.argmin(np.abs(A[i])))] = 1.0
@@ -443,6 +443,8 @@ class ChainEditor:
             mid[k + 1 <= self.start_fixed[-1]] = 0.0
         mid[k >= K - e] = 1.0
         self._segment_s = _readonly(mid)
+        # slerp parameters of the node rotations, then of the segment rotations
+        self._interp_params = _readonly(np.concatenate([self.arc_length, mid]))
         fixed = np.concatenate([self.start_fixed, self.end_fixed])
         self._fixed = fixed
         self._free = np.array([i for i in range(n) if i not in set(fixed.tolist())], dtype=int)
@@ -513,11 +515,11 @@ class ChainEditor:
 
         Unchecked beyond what numpy does (internal hot path; callers validate poses).
         """
-        anchors = np.vstack(
-            [np.asarray(start_anchors, dtype=float), np.asarray(end_anchors, dtype=float)]
+        anchors = np.concatenate(
+            (np.asarray(start_anchors, dtype=float), np.asarray(end_anchors, dtype=float))
         )
         node_s = self.arc_length
-        params = np.concatenate([node_s, self._segment_s])
+        params = self._interp_params
         if q_start is not None and q_end is not None:
             qs = np.asarray(q_start, dtype=float)
             R_interp = _interpolate_quaternions(qs, np.asarray(q_end, dtype=float), params)

@@ -329,21 +329,35 @@ class _Problem:
             fs = 1.0
         self.fs = fs
         w = 2.0 / (lam * fs)
-        H = np.zeros((K, d, d, K, d, d))
-        Mk = M.reshape(K, d, K, d)
-        for b in range(d):
-            H[:, b, :, :, b, :] = w[b] * Mk
-        H = H.reshape(self.n, self.n)
+        # H[(k, b, c), (k', b', c')] = w_b M[(k, c), (k', c')] delta_bb' (formed on demand,
+        # in place in the solver's stacked array: see hessian_into)
+        self._w, self._Mk, self._H = w, M.reshape(K, d, K, d), None
         q = -(C * w[None, None, :]).transpose(0, 2, 1).reshape(self.n)
         aq = np.abs(q)
         q[aq < _TINY * float(aq.max(initial=0.0))] = 0.0
-        self.H, self.q = H, q
+        self.q = q
         self.f0 = 1.0  # sum |xdot|^2 / fs
         e_int = eps * (1.0 + _EPS_INFLATE)
         self.C_up = -(0.5 * e_int) * np.diag(1.0 / lam)
         self.e_b = 0.5 * e_int / lam[0]
         self.eps = eps
         self.beta = beta
+
+    def hessian_into(self, out: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Write the (n, n) Hessian H of the objective into ``out`` and keep it as ``H``."""
+        K, d = self.K, self.d
+        out.fill(0.0)
+        H6 = out.reshape(K, d, d, K, d, d)
+        for b in range(d):
+            np.multiply(self._w[b], self._Mk, out=H6[:, b, :, :, b, :])
+        self._H = out
+        return out
+
+    @property
+    def H(self) -> NDArray[np.float64]:
+        if self._H is None:
+            self.hessian_into(np.empty((self.n, self.n)))
+        return self._H
 
     def objective(self, phi):
         return self.f0 + 0.5 * phi @ (self.H @ phi) + self.q @ phi
@@ -383,17 +397,23 @@ def _solve_ipm_batch(
     RK = R * K
     d2 = d * d
     Fs = _symmetriser(d)
-    H = np.stack([pb.H for pb in pbs])  # (R, n, n)
+    H = np.empty((R, n, n))  # (R, n, n), each problem's H written in place
+    for r, pb in enumerate(pbs):
+        pb.hessian_into(H[r])
     q = np.stack([pb.q for pb in pbs])  # (R, n)
-    C_up = np.repeat(np.stack([pb.C_up for pb in pbs]), K, axis=0)  # (RK, d, d)
-    half_b2 = np.repeat([0.5 * pb.beta * pb.beta for pb in pbs], K).reshape(R, K)
+    C_up = np.empty((R, K, d, d))
+    C_up[...] = np.stack([pb.C_up for pb in pbs])[:, None]
+    C_up = C_up.reshape(RK, d, d)
+    half_b2 = np.empty((R, K))
+    half_b2[...] = np.array([0.5 * pb.beta * pb.beta for pb in pbs])[:, None]
     f0 = np.array([pb.f0 for pb in pbs])
 
     phi = np.empty((R, n))
+    eye_flat = np.eye(d).ravel()
     for r, pb in enumerate(pbs):
         tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
-        center = np.tile(-tau * np.eye(d), (K, 1, 1)).reshape(n)
-        phi[r] = center
+        phi[r].reshape(K, d2)[...] = -tau * eye_flat
+        center = phi[r].copy()
         start = phi0s[r]
         if start is not None:
             blend = 0.9 * start + 0.1 * center
@@ -426,13 +446,13 @@ def _solve_ipm_batch(
     Sch = np.empty((R, n, n))
     # views of the diagonal blocks and of the diagonals of Sch (no fancy indexing)
     it_sz = Sch.itemsize
-    Sch_blocks = np.lib.stride_tricks.as_strided(
-        Sch,
-        shape=(R, K, d2, d2),
+    Sch_blocks = np.ndarray(
+        (R, K, d2, d2),
+        buffer=Sch,
         strides=(n * n * it_sz, (n + 1) * d2 * it_sz, n * it_sz, it_sz),
     )
-    Sch_diag = np.lib.stride_tricks.as_strided(
-        Sch, shape=(R, K, d2), strides=(n * n * it_sz, (n + 1) * d2 * it_sz, (n + 1) * it_sz)
+    Sch_diag = np.ndarray(
+        (R, K, d2), buffer=Sch, strides=(n * n * it_sz, (n + 1) * d2 * it_sz, (n + 1) * it_sz)
     )
     cfs: list = [None] * R
     dphi = np.zeros((R, n))
@@ -440,6 +460,7 @@ def _solve_ipm_batch(
     dB = dphi.reshape(RK, d, d)
     Zf = Z.reshape(RK, d2)
     y_col = y.reshape(RK, 1)
+    Hext = np.empty((RK, d2 + 1, d2))
     results: list = [None] * R
     active = [True] * R
     a_prev = [1.0] * R
@@ -457,8 +478,8 @@ def _solve_ipm_batch(
         zs = (Z * S).reshape(R, K * d2).sum(axis=1)
         gap = zs + yt_.sum(axis=1)
         Hphi = (H @ phi[:, :, None])[:, :, 0]
-        rd = Hphi + q
-        rd += (Zf + y_col * Pk).reshape(R, n)
+        gq = Hphi + q  # gradient of the objective
+        rd = gq + (Zf + y_col * Pk).reshape(R, n)
         rmax = np.abs(rd).max(axis=1).tolist()
         gap_l = gap.tolist()
         # stop at a primal feasible point (S > 0 is kept by the steps; g >= 0 checked) whose
@@ -495,9 +516,12 @@ def _solve_ipm_batch(
         yt = y / t
         # Schur complement: H + block diagonal (HKM term + y I + (y/t) phi_k phi_k^T)
         kr = (Z[:, :, None, :, None] * Si[:, None, :, None, :]).reshape(RK, d2, d2)
-        Hb = Fs @ kr @ Fs
-        Pyt = Pk * yt.reshape(RK, 1)
-        Hb += Pyt[:, :, None] * Pk[:, None, :]
+        # Hext[:, :d2] = the HKM operator vec(X) -> vec(sym(Z X Si)) (X symmetric), and
+        # the last row phi_k^T: one product Hext dphi_k gives sym(Z dS Si) = -HKM dphi_k
+        # (dS = -sym(dB)) and phi_k . dphi_k in the steps below
+        np.matmul(Fs @ kr, Fs, out=Hext[:, :d2])
+        Hext[:, d2] = Pk
+        Hb = Hext[:, :d2] + (Pk * yt.reshape(RK, 1))[:, :, None] * Pk[:, None, :]
         np.copyto(Sch, H)  # preallocated buffers (potrf factorises them in place)
         Sch_blocks += Hb.reshape(R, K, d2, d2)
         Sch_diag += y[:, :, None]
@@ -528,50 +552,57 @@ def _solve_ipm_batch(
         if not any(active):
             break
         act = [r for r in range(R) if active[r]]
-        # predictor (affine direction): Zt = -Z, rc = -y t
-        Zt = -Z
-        rc = -yt_
-        for corrector in (False, True):
-            wk = (rc - y * rg) / t
-            rhs = -rd
-            rhs -= (Zt.reshape(RK, d2) + wk.reshape(RK, 1) * Pk).reshape(R, n)
-            for r in act:
-                dphi[r] = lapack.dpotrs(cfs[r], rhs[r], lower=1)[0]
-            np.add(dB, dB.transpose(0, 2, 1), out=dS)
-            dS *= -0.5
-            Xm = Z @ dS @ Si
-            np.add(Xm, Xm.transpose(0, 2, 1), out=dZ)
-            dZ *= -0.5
-            dZ += Zt
-            pd = (Pk * dP).sum(axis=1).reshape(R, K)
-            np.subtract(rg, pd, out=dt)
-            np.multiply(yt, pd, out=dy)
-            dy += wk
-            if not corrector:
-                # centring: sigma from the previous step length (instead of Mehrotra's
-                # affine step, which costs a step-length evaluation for the same iterations)
-                smu = np.array(
-                    [
-                        (0.1 if a > 0.5 else 0.3 if a > 0.1 else 0.6) * gap_l[r] / nu
-                        for r, a in enumerate(a_prev)
-                    ]
-                )[:, None]
-                Cm = dZ @ dS @ Si
-                Zt = (smu[:, :, None, None] * Si.reshape(R, K, d, d)).reshape(RK, d, d)
-                Zt -= Z
-                Cm += Cm.transpose(0, 2, 1)
-                Cm *= 0.5
-                Zt -= Cm
-                rc = smu - yt_ - dy * dt
-                # second-order term of the norm constraint: g(phi + dphi) = g - pd - |dphi|^2/2
-                rg = rg - 0.5 * (dP * dP).sum(axis=1).reshape(R, K)
-            else:
-                # largest steps keeping t, y > 0 and S, Z > 0: -1 / min(ratio, eigenvalue)
-                ev = _min_gen_eigs(SZi, dSZ).reshape(2, R, K)
-                worst = np.minimum(ev, dty / ty).min(axis=(0, 2)).tolist()
-                for r in range(R):
-                    mx = -worst[r]
-                    alpha[r] = (min(1.0, 0.99 / mx) if mx > 0.0 else 1.0) if active[r] else 0.0
+        # predictor (affine direction): Zt = -Z, rc = -y t, so wk = (rc - y rg) / t =
+        # -(y / t) g and rhs = -rd - (Zt + wk phi_k) = (y / t) rg phi_k - (H phi + q)
+        rhs = ((yt * rg).reshape(RK, 1) * Pk).reshape(R, n)
+        rhs -= gq
+        for r in act:
+            dphi[r] = lapack.dpotrs(cfs[r], rhs[r], lower=1)[0]
+        np.add(dB, dB.transpose(0, 2, 1), out=dS)
+        dS *= -0.5
+        hd = Hext @ dP[:, :, None]  # (RK, d2 + 1, 1)
+        np.subtract(hd[:, :d2, 0].reshape(RK, d, d), Z, out=dZ)  # Zt - sym(Z dS Si)
+        pd = hd[:, d2, 0].reshape(R, K)
+        np.subtract(rg, pd, out=dt)
+        np.subtract(pd, g, out=dy)
+        dy *= yt  # wk + yt pd
+        # centring: sigma from the previous step length (instead of Mehrotra's affine
+        # step, which costs a step-length evaluation for the same iterations)
+        smu = np.array(
+            [
+                (0.1 if a > 0.5 else 0.3 if a > 0.1 else 0.6) * gap_l[r] / nu
+                for r, a in enumerate(a_prev)
+            ]
+        )[:, None]
+        # corrector: Mehrotra's second-order terms
+        Cm = dZ @ dS @ Si
+        Zt = (smu[:, :, None, None] * Si.reshape(R, K, d, d)).reshape(RK, d, d)
+        Zt -= Z
+        Cm += Cm.transpose(0, 2, 1)
+        Cm *= 0.5
+        Zt -= Cm
+        rc = smu - yt_ - dy * dt
+        # second-order term of the norm constraint: g(phi + dphi) = g - pd - |dphi|^2/2
+        rg = rg - 0.5 * (dP * dP).sum(axis=1).reshape(R, K)
+        wk = (rc - y * rg) / t
+        rhs = -rd
+        rhs -= (Zt.reshape(RK, d2) + wk.reshape(RK, 1) * Pk).reshape(R, n)
+        for r in act:
+            dphi[r] = lapack.dpotrs(cfs[r], rhs[r], lower=1)[0]
+        np.add(dB, dB.transpose(0, 2, 1), out=dS)
+        dS *= -0.5
+        hd = Hext @ dP[:, :, None]
+        np.add(hd[:, :d2, 0].reshape(RK, d, d), Zt, out=dZ)
+        pd = hd[:, d2, 0].reshape(R, K)
+        np.subtract(rg, pd, out=dt)
+        np.multiply(yt, pd, out=dy)
+        dy += wk
+        # largest steps keeping t, y > 0 and S, Z > 0: -1 / min(ratio, eigenvalue)
+        ev = _min_gen_eigs(SZi, dSZ).reshape(2, R, K)
+        worst = np.minimum(ev, dty / ty).min(axis=(0, 2)).tolist()
+        for r in range(R):
+            mx = -worst[r]
+            alpha[r] = (min(1.0, 0.99 / mx) if mx > 0.0 else 1.0) if active[r] else 0.0
         a_prev = list(alpha)
         al = np.array(alpha)
         phi += al[:, None] * dphi  # Pk and B are views of phi

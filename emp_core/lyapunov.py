@@ -128,15 +128,16 @@ _MAX_ITER = 100
 def _check_pairs(
     x_rel: npt.ArrayLike, xdot: npt.ArrayLike, names: tuple[str, str] = ("x_rel", "xdot")
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    X = np.array(x_rel, dtype=float, copy=True)
-    V = np.array(xdot, dtype=float, copy=True)
+    # read-only below (no copies needed)
+    X = np.asarray(x_rel, dtype=float)
+    V = np.asarray(xdot, dtype=float)
     if X.ndim != 2 or X.shape[1] not in (2, 3):
         raise InvalidInputError(f"Expected {names[0]} with shape (N, 2) or (N, 3), got {X.shape}")
     if V.shape != X.shape:
         raise InvalidInputError(f"Expected {names[1]} with shape {X.shape}, got {V.shape}")
     if X.shape[0] < 1:
         raise InvalidInputError(f"Expected at least one point in {names[0]}")
-    if not (np.all(np.isfinite(X)) and np.all(np.isfinite(V))):
+    if not (np.isfinite(X).all() and np.isfinite(V).all()):
         raise InvalidInputError(f"Expected finite {names[0]} and {names[1]}")
     return X, V
 
@@ -574,7 +575,9 @@ class _Small3(_Small):
         return _min_root3(prod)
 
 
+@lru_cache(maxsize=4)
 def _small(d: int) -> _Small:
+    """The block operations for d (stateless after construction: shared)."""
     return _Small2() if d == 2 else _Small3()
 
 
@@ -693,7 +696,7 @@ def _reweighted(X, V, weighting, margin, reweight_iterations, reweight_delta, ba
     """The hinge problem on the informative points, re-solved with weights ``w0 / (score^+
     + delta)``; ``solve(X, V, n, w)`` -> P. Returns the P with the fewest violations."""
     ok = _informative(X, V)
-    if not np.any(ok):
+    if not ok.any():
         raise InvalidInputError("No point with both x != x* and xdot != 0: P is undetermined")
     X, V = X[ok], V[ok]
     w0 = np.ones(X.shape[0]) if base_weights is None else base_weights[ok]
@@ -975,7 +978,7 @@ def fit_p_baseline(
     if not (0.0 <= me < 1.0 / d):
         raise InvalidInputError(f"Expected 0 <= min_eig < 1/d, got {min_eig}")
     ok = _informative(X, V)
-    if not np.any(ok):
+    if not ok.any():
         raise InvalidInputError("No point with both x != x* and xdot != 0: P is undetermined")
     X, V = X[ok], V[ok]
     nv = np.linalg.norm(V, axis=1)
