@@ -84,6 +84,12 @@ MAX_LINEAR = 0.25  # [m/s]
 MAX_ANGULAR = 1.0  # [rad/s]
 SETTLE_S = 1.5  # [s]
 HOLD_START_S = 0.3  # [s] closing on the cup before the clock starts (pouring)
+#: Controller parameters of every trial (both backends, every method), over the controller
+#: node's defaults. linear_damping 200 N s/m (default 100): the passive DS law's velocity
+#: error is ~(force needed) / damping, and at 100 the arm drifted 1.5-2.5 cm off the
+#: policy's own rollout on the long pick-and-place traverses; the hand then landed a finger
+#: on cube_b (ROS pick and place ID 6/10 at 100, 10/10 at 200).
+CONTROLLER_PARAMETERS = {"linear_damping": [200.0, 200.0, 200.0]}
 DMP_KP = 4.0  # [1/s] position / orientation feedback of the DMP tracking
 DMP_GRACE_S = 3.0  # [s]
 JOINT_LIMIT_MARGIN = float(np.deg2rad(1.0))
@@ -314,6 +320,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     from emp_core.exceptions import EmpError
     from emp_core.impedance import PassiveDsImpedance
     from emp_core.sequencer import TaskSequencer
+    from emp_core.symmetry import canonical_poses
     from emp_core.task import compose_poses
     from emp_ros.controller_node import gains_from_parameters
     from emp_ros.fr3 import Q_HOME
@@ -326,7 +333,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     task = get_task(task_name)
     segments, demo, nominal = learned(task_name, 0, demo_source)
     model = RobotModel()
-    ctrl = PassiveDsImpedance(gains_from_parameters({}))
+    ctrl = PassiveDsImpedance(gains_from_parameters(CONTROLLER_PARAMETERS))
     reasons: list[str] = []
     q0 = np.asarray(Q_HOME, dtype=float)
     if task.start_in_hand:
@@ -374,7 +381,8 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
         t_start = sim.time
 
         def poses_now():
-            return {n: sim.object_pose(n) for n in task.policy_objects}
+            raw = {n: sim.object_pose(n) for n in task.policy_objects}
+            return canonical_poses(raw, nominal, task.symmetries)
 
         def adapt(robot_pose):
             t0 = time.perf_counter()

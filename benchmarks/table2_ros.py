@@ -51,7 +51,14 @@ def _domain_id() -> int:
 def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, cell: str = "",
                   trial: int = 0):
     """One trial of ``task_name`` in ``layout`` through the ROS nodes (module docstring)."""
-    from benchmarks.table2 import SETTLE_S, TrialOutcome, _round_layout, ik, learned
+    from benchmarks.table2 import (
+        CONTROLLER_PARAMETERS,
+        SETTLE_S,
+        TrialOutcome,
+        _round_layout,
+        ik,
+        learned,
+    )
     from benchmarks.table2_tasks import get_task
     from emp_core.exceptions import InvalidInputError
     from emp_core.task import compose_poses, relative_pose
@@ -94,11 +101,13 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
         "nodes": [
             {"name": "controller", "module": "emp_ros.controller_node",
              "parameters": [{"use_sim_time": True, "publish_divider": 2,
-                             "control_period": 0.002}]},
+                             "control_period": 0.002, **CONTROLLER_PARAMETERS}]},
             {"name": "policy", "module": "emp_ros.policy_node",
              "parameters": [{"task_file": str(task_file), "use_sim_time": True,
                              "method": method, "object_topic_prefix": "/objects",
-                             "assume_nominal_objects": False}]},
+                             "assume_nominal_objects": False,
+                             "object_symmetries": ",".join(
+                                 f"{k}:{v}" for k, v in task.symmetries.items())}]},
         ],
     }, Path.cwd(), "<table2 graph>")
     log = open(tmp / "graph.log", "w")  # noqa: SIM115
