@@ -111,8 +111,17 @@ def _canonical_quaternion(q: NDArray[np.float64], q_ref: NDArray[np.float64], gr
     return out if np.dot(out, q_ref) >= 0.0 else -out
 
 
+def _angle(q1, q2) -> float:
+    return 2.0 * float(np.arccos(min(1.0, abs(float(np.dot(q1, q2))))))
+
+
 def canonical_pose(
-    pose: npt.ArrayLike, reference: npt.ArrayLike, group: str
+    pose: npt.ArrayLike,
+    reference: npt.ArrayLike,
+    group: str,
+    *,
+    previous: npt.ArrayLike | None = None,
+    hysteresis: float = 0.0,
 ) -> NDArray[np.float64]:
     """The symmetric equivalent of ``pose`` whose orientation is nearest ``reference``'s.
 
@@ -125,20 +134,37 @@ def canonical_pose(
         only its orientation is used.
     group : str
         One of :data:`SYMMETRY_GROUPS`.
+    previous : array-like, shape (7,), optional
+        The previous result for this object (a pose stream). The equivalent nearest it is
+        kept while it is at most ``hysteresis`` [rad] farther from the reference than the
+        nearest one: an object measured about half-way between two equivalents (a cube
+        turned ~45 deg) does not flip between them from one measurement to the next.
+    hysteresis : float
+        [rad], >= 0 (default 0: always the nearest to the reference).
 
     Returns
     -------
     NDArray, shape (7,)
         Same position; orientation ``q g`` with ``g`` the group rotation (object frame)
-        minimising the angle to the reference orientation, sign-aligned with it. A new
-        array (the inputs are not modified).
+        minimising the angle to the reference orientation (or, within the hysteresis, to
+        ``previous``), sign-aligned with the reference. A new array (the inputs are not
+        modified).
     """
     g = _check_group(group)
     p = check_pose(pose, name="object pose")
     ref = check_pose(reference, name="reference pose")[3:]
+    h = float(hysteresis)
+    if not (np.isfinite(h) and h >= 0.0):
+        raise InvalidInputError(f"Expected hysteresis >= 0 [rad], got {hysteresis}")
     if g == "none":
         return p
-    p[3:] = _canonical_quaternion(p[3:], ref, g)
+    best = _canonical_quaternion(p[3:], ref, g)
+    if previous is not None and h > 0.0:
+        prev = check_pose(previous, name="previous pose")[3:]
+        near_prev = _canonical_quaternion(p[3:], prev, g)
+        if _angle(near_prev, ref) <= _angle(best, ref) + h:
+            best = near_prev if np.dot(near_prev, ref) >= 0.0 else -near_prev
+    p[3:] = best
     return p
 
 

@@ -23,7 +23,9 @@ Behaviour
   :mod:`emp_core.symmetry`) are adapted to the equivalent pose whose orientation is nearest
   their demonstration pose: a cube tipped onto another face is re-grasped top-down, not
   from the side its tipped frame would ask for (``poses_symmetry_mapped`` counts the
-  accepted poses that were mapped).
+  accepted poses that were mapped). Within ``symmetry_hysteresis`` [rad] the equivalent
+  chosen for the previous pose is kept, so a cube turned ~45 deg (half-way between two
+  equivalents) does not flip between them -- and re-morph -- at every measurement.
 * Until every object the task names has been seen, the nominal (demonstration) object
   poses are assumed (``assume_nominal_objects``, default true) or nothing is adapted. A
   zero twist is sent until the first certified adaptation is in whenever the task starts at
@@ -133,6 +135,7 @@ PARAMETERS = {
     "activation_orientation_tol": 0.0872664626,  # [rad] (5 deg)
     "gripper_dwell_s": 0.5,  # [s] wait after a gripper command before the next segment
     "object_symmetries": "",  # "cube_a:cube, cube_b:cube" (emp_core.symmetry groups)
+    "symmetry_hysteresis": 0.1745329252,  # [rad] (10 deg) keep the previous equivalent
     "obstacles": "",  # YAML/JSON list of spheres / ellipsoids (see the module docstring)
     "obstacle_margin": 0.02,  # [m] default safety margin
     "obstacle_rho": 1.0,  # reactivity of the modulation
@@ -369,6 +372,12 @@ def make_policy_node_class():
             self._symmetry_refs = {
                 n: np.array(self.bundle.nominal_object_poses[n]) for n in self.symmetries
             }
+            self._symmetry_hysteresis = float(g("symmetry_hysteresis"))
+            if not (np.isfinite(self._symmetry_hysteresis) and self._symmetry_hysteresis >= 0):
+                raise InvalidInputError(
+                    f"symmetry_hysteresis must be >= 0 [rad], got {self._symmetry_hysteresis}"
+                )
+            self._symmetry_last: dict[str, np.ndarray] = {}
             self.server = AdaptiveServer(self.adapter, initial)
             self._initial_policy = initial
             self._await_first_adaptation = bool(
@@ -517,6 +526,7 @@ def make_policy_node_class():
                     "adaptation_priority",
                     "object_topic_prefix",
                     "object_symmetries",
+                    "symmetry_hysteresis",
                     "obstacles",
                     "obstacle_topic_prefix",
                     "obstacle_margin",
@@ -572,7 +582,14 @@ def make_policy_node_class():
             pose = d.pose
             group = self.symmetries.get(name)
             if group is not None:
-                pose = canonical_pose(pose, self._symmetry_refs[name], group)
+                pose = canonical_pose(
+                    pose,
+                    self._symmetry_refs[name],
+                    group,
+                    previous=self._symmetry_last.get(name),
+                    hysteresis=self._symmetry_hysteresis,
+                )
+                self._symmetry_last[name] = pose
                 if quaternion_distance(pose[3:], d.pose[3:]) > 1e-6:
                     self.counts["poses_symmetry_mapped"] += 1
             self.object_poses[name] = pose

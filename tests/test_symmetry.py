@@ -146,3 +146,27 @@ def test_bad_input_is_rejected_clearly():
     # an unnormalised measurement is normalised, not rejected
     out = canonical_pose(np.r_[ref[:3], 2.0 * ref[3:]], ref, "cube")
     assert np.linalg.norm(out[3:]) == pytest.approx(1.0)
+
+
+def test_hysteresis_keeps_the_previous_equivalent_near_the_half_way_angle():
+    reference = _pose([0, 0, 0], Rotation.identity())
+    hyst = np.deg2rad(10.0)
+    previous = None
+    chosen = []
+    # a cube yawing back and forth across 45 deg (half-way between two equivalents)
+    for yaw in (40.0, 44.0, 46.0, 44.6, 47.0, 45.6, 52.0, 56.0, 44.0):
+        measured = _pose([0, 0, 0], Rotation.from_euler("z", yaw, degrees=True))
+        out = canonical_pose(measured, reference, "cube", previous=previous, hysteresis=hyst)
+        plain = canonical_pose(measured, reference, "cube")
+        assert _in_group(measured[3:], out[3:], "cube")
+        # never more than the hysteresis worse than the nearest equivalent
+        assert quaternion_distance(out[3:], reference[3:]) <= (
+            quaternion_distance(plain[3:], reference[3:]) + hyst + 1e-9
+        )
+        chosen.append(round(float(Rotation.from_quat(out[3:]).as_euler("xyz", degrees=True)[2])))
+        previous = out
+    # it keeps the +yaw equivalent across 45 deg until 52 deg (more than 10 deg worse than
+    # -38), then keeps the -yaw one when the cube comes back to 44 deg
+    assert chosen == [40, 44, 46, 45, 47, 46, -38, -34, -46]
+    with pytest.raises(InvalidInputError, match="hysteresis"):
+        canonical_pose(reference, reference, "cube", previous=reference, hysteresis=-1.0)
