@@ -68,6 +68,8 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from . import lmi as _lmi_module
+from . import lyapunov as _lyapunov_module
 from .certificate import CertificateReport, certify
 from .demo import Demonstration
 from .exceptions import AdaptationError, EmpError, InvalidInputError
@@ -95,7 +97,6 @@ from .quaternion_ds import (
 )
 from .riemannian import chart_from_quaternions_impl, quaternions_from_chart_impl
 from .rotations import (
-    quat_multiply,
     quaternion_distance,
 )
 from .task import Task
@@ -398,15 +399,6 @@ def _warm(policy: Se3Policy | None, part: str, cvx: bool) -> dict[str, Any]:
     if policy is None or cvx:
         return {}
     return {"A0": np.asarray(getattr(policy, part).A)}
-
-
-def _label_means(V: NDArray[np.float64], labels: NDArray[np.int64], K: int) -> NDArray[np.float64]:
-    """(K, d) mean of the rows of V with each label (every label present)."""
-    # per column: the sums in sample order, as np.add.at's
-    out = np.stack(
-        [np.bincount(labels, weights=V[:, j], minlength=K) for j in range(V.shape[1])], axis=1
-    )
-    return out / np.bincount(labels, minlength=K)[:, None]
 
 
 def _segments_covering(nodes: NDArray[np.float64], length: float, *, from_end: bool) -> int:
@@ -749,6 +741,12 @@ class ElasticMotionPolicy(PolicyAdapter):
             else np.asarray(demo.t, dtype=float)
         )
         self._time_derivative = _TimeDerivative(self._t)  # np.gradient(., self._t, axis=0)
+        # (K, N): row k averages the samples with label k (their mean as one product)
+        avg = np.zeros((K, lab.shape[0]))
+        avg[lab, np.arange(lab.shape[0])] = 1.0
+        avg /= avg.sum(axis=1, keepdims=True)
+        avg.setflags(write=False)
+        self._label_average = avg
         self._Wx = policy.position.mixture.posterior(X)
         self._Wz = policy.orientation.mixture.posterior(Z)
         for a in (self._X, self._V, self._Z, self._Zdot, self._labels, self._t, self._Wx, self._Wz):
@@ -820,8 +818,11 @@ class ElasticMotionPolicy(PolicyAdapter):
 
     def _adapt(self, object_poses, robot_pose, stages):
         # looked up at call time (tests inject failures by patching these modules)
-        from .lmi import fit_lpv_matrices, fit_lpv_matrices_batch, fit_lpv_matrices_cvxpy
-        from .lyapunov import fit_p_gmm, fit_p_gmm_cvxpy
+        fit_lpv_matrices = _lmi_module.fit_lpv_matrices
+        fit_lpv_matrices_batch = _lmi_module.fit_lpv_matrices_batch
+        fit_lpv_matrices_cvxpy = _lmi_module.fit_lpv_matrices_cvxpy
+        fit_p_gmm = _lyapunov_module.fit_p_gmm
+        fit_p_gmm_cvxpy = _lyapunov_module.fit_p_gmm_cvxpy
 
         clock = time.perf_counter
         t = clock()
@@ -840,7 +841,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         if self.sample_maps == "blend":
             Xn = blend_segment_maps(self._X, self._Wx, ped.nodes, pos.nodes, S)
             Vn = self._time_derivative(Xn)
-            mean_v = _label_means(Vn, self._labels, self.n_components)
+            mean_v = self._label_average @ Vn  # mean edited velocity of each label
         else:
             Xn, Vn = apply_segment_maps(self._X, self._labels, ped.nodes, pos.nodes, S, self._V)
             mean_v = np.einsum("kij,kj->ki", S, self._mean_v)
@@ -852,8 +853,8 @@ class ElasticMotionPolicy(PolicyAdapter):
         Zold = oed.nodes
         if self._q_start_block.shape[0]:
             # start-block nodes rotated with the start frame; node 0 = the new start exactly
-            q_sb = quat_multiply(dq_s[None, :], self._q_start_block)
-            q_sb /= np.linalg.norm(q_sb, axis=1, keepdims=True)
+            dqs = dq_s.tolist()
+            q_sb = np.array([_unit(_quat_mul_floats(dqs, q)) for q in self._q_start_block.tolist()])
             q_sb[0] = start[3:]
             start_anchors = chart_from_quaternions_impl(q_t, q_sb)
         else:
@@ -939,7 +940,8 @@ class ElasticMotionPolicy(PolicyAdapter):
         q_both = quaternions_from_chart_impl(
             q_t, np.vstack([Zold[joints] @ R_e.T, ori.nodes[joints]])
         )
-        q_ang = quaternion_distance(q_both[nj:], q_both[:nj])
+        # quaternion_distance(q_new, q_rigid)
+        q_ang = 2.0 * np.arccos(np.minimum(np.abs((q_both[nj:] * q_both[:nj]).sum(axis=1)), 1.0))
         rigid_pos = (ped.nodes[joints] - self._att_pose[:3]) @ R_e.T + x_t
         att = position_ds.attractor
         q_att = orientation_ds.attractor
@@ -954,7 +956,7 @@ class ElasticMotionPolicy(PolicyAdapter):
             "orientation_shape_error": ori.shape_error,
             "target_error": (
                 math.sqrt(float(dx_att.dot(dx_att))),
-                float(quaternion_distance(q_att, q_t)),
+                2.0 * math.acos(min(abs(float(q_att.dot(q_t))), 1.0)),
             ),
             "certificate": cert,
         }

@@ -126,11 +126,16 @@ def _check_inputs(x_rel, xdot, gamma, P):
     if (G < 0.0).any():
         raise InvalidInputError("Expected non-negative gamma")
     PmT = Pm.T
-    asym = np.abs(Pm - PmT)
-    if not (asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(PmT)).all():
-        raise InvalidInputError("Expected a symmetric P")
+    if not (Pm == PmT).all():  # (exactly symmetric: nothing to test or symmetrise)
+        asym = np.abs(Pm - PmT)
+        if not (asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(PmT)).all():
+            raise InvalidInputError("Expected a symmetric P")
     Pm = 0.5 * (Pm + PmT)
-    lam, U = np.linalg.eigh(Pm)
+    # LAPACK syevd (np.linalg.eigh's driver) called directly: numpy's wrapper costs ~3x the
+    # decomposition of a 3x3 matrix
+    lam, U, info = lapack.dsyevd(Pm, compute_v=1, lower=1)
+    if info != 0:
+        raise InvalidInputError("Eigendecomposition of P failed")
     if lam[0] <= 0.0:
         raise InvalidInputError(f"Expected a positive definite P, smallest eigenvalue {lam[0]:.3g}")
     return X, V, G, Pm, (lam, U)
@@ -986,6 +991,9 @@ def _rate_prior_samples_impl(
     """Unchecked :func:`rate_prior_samples` (gamma finite (N, K), rate > 0, scale >= 0)."""
     K = gamma.shape[1]
     nk = gamma.sum(axis=0)
+    if scale > 0.0 and (nk > 0.0).all():  # every component (posteriors are > 0)
+        X = ((scale * np.sqrt(nk))[:, None, None] * np.eye(dim)[None]).reshape(-1, dim)
+        return X, -rate * X, np.repeat(np.eye(K), dim, axis=0)
     ks = np.flatnonzero(nk > 0.0) if scale > 0.0 else np.empty(0, dtype=int)
     a = scale * np.sqrt(nk[ks])
     X = (a[:, None, None] * np.eye(dim)[None]).reshape(-1, dim)
