@@ -20,11 +20,13 @@ tracked object's poses, each with its own time stamps (a rosbag2 bag is read int
    ``window_s`` of them), the **end pose** that of the still samples between the end of the
    motion and the end (at most ``window_s``); averaging a still phase beats one frame's
    tracking noise by ~sqrt(n).
-3. **Cleaned demonstration.** The still windows replaced by their means, the motion
-   samples in between, then :func:`emp_core.preprocess.preprocess` (trim, resample to
-   ``dt``, smooth, sign-continuous quaternions, attractor at ``w >= 0``); the gripper state
-   (True = closed) at every resampled sample, read from the gripper-state track itself
-   (denser than the camera-rate poses: events keep their time). The demonstration's last
+3. **Cleaned demonstration.** The still windows replaced by their means, and so is every
+   pause inside the motion (a still phase of at least ``min_pause_s``: the hand held at a
+   grasp, a release, a via-point), the motion samples in between, then
+   :func:`emp_core.preprocess.preprocess` (trim, resample to ``dt``, smooth, sign-continuous
+   quaternions, attractor at ``w >= 0``); the gripper state (True = closed) at every
+   resampled sample, read from the gripper-state track itself (denser than the camera-rate
+   poses: events keep their time). The demonstration's last
    sample is the end pose.
 4. **Relevant objects.** An object that moved during the demonstration (its position
    spread exceeds ``moved_m`` or its rotation spread ``moved_rad``) was manipulated (carried)
@@ -277,6 +279,12 @@ class ExtractionSettings:
         0.2-1 m/s, a held one at < 0.01 m/s.
     window_s : float
         Longest still phase averaged into the start / end pose [s] (0.8).
+    min_pause_s : float
+        A still phase inside the motion (a pause: the hand held at a grasp, a release, a
+        via-point) lasting at least this long is replaced by the robust mean of its samples
+        [s] (0.3), as the start and end phases are: its tracking noise would otherwise be
+        a jitter of a few mm/s around the sub-goal that UVD cuts at (spurious sub-goals)
+        and the policy learns as its final approach.
     outlier_m, outlier_rad : float
         A sample this far from the median of its +-2 neighbours is dropped [m] (0.02),
         [rad] (0.2).
@@ -316,6 +324,7 @@ class ExtractionSettings:
     still_speed: float = 0.03
     still_angular_speed: float = 0.2
     window_s: float = 0.8
+    min_pause_s: float = 0.3
     outlier_m: float = 0.02
     outlier_rad: float = 0.2
     max_gap_s: float = 1.0
@@ -342,6 +351,7 @@ class ExtractionSettings:
             "still_speed",
             "still_angular_speed",
             "window_s",
+            "min_pause_s",
             "outlier_m",
             "outlier_rad",
             "max_gap_s",
@@ -593,6 +603,9 @@ class Extraction:
         Gripper samples dropped as outliers.
     max_gap_s : float
         Largest gap between gripper samples during the motion [s].
+    pauses : tuple of (float, float)
+        Still phases inside the motion replaced by their mean pose (first and last sample
+        time [s]; ``ExtractionSettings.min_pause_s``).
     timings_s : dict
         Wall time per stage [s].
     warnings : tuple of str
@@ -622,6 +635,7 @@ class Extraction:
     recording: DemoRecording
     timings_s: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    pauses: tuple[tuple[float, float], ...] = ()
 
     @property
     def object_poses(self) -> dict[str, NDArray[np.float64]]:
@@ -753,6 +767,17 @@ def extract_demonstration(
     D = P.copy()
     D[i_s] = start_pose
     D[i_e] = end_pose
+    pauses = []
+    for a, b, is_moving in _runs(moving):
+        if (
+            not is_moving
+            and a > i_m0
+            and b < i_m1
+            and t[b] <= t_end + 1e-9
+            and t[b] - t[a] >= s.min_pause_s
+        ):
+            D[a : b + 1] = mean_pose(P[a : b + 1])
+            pauses.append((float(t[a]), float(t[b])))
     first = int(i_s[0])
     last = int(i_e[-1])
     sel = slice(first, last + 1)
@@ -882,6 +907,7 @@ def extract_demonstration(
         recording=recording,
         timings_s=timings,
         warnings=tuple(warnings),
+        pauses=tuple(pauses),
     )
 
 

@@ -162,6 +162,41 @@ def test_cleaned_demonstration_ends_at_the_keypose_uniformly_sampled_and_gripper
     assert 0.5 < demo.path_length() < 0.8
 
 
+PAUSE_MARGIN_S = 0.15  # [s] inside a pause, away from the smoothing at its ends
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_pause_inside_the_motion_becomes_its_mean_pose(seed):
+    """The hand held still at the grasp (1 s, the gripper closing) of a whole recording
+    (``end_at_release=False``): with the pause refinement the cleaned demonstration rests at
+    the pause's mean pose (measured: < 0.5 mm spread, < 9 mm/s); without it (``min_pause_s``
+    longer than the pause) the 10 Hz tracking noise remains as a 3-5 mm, 36-54 mm/s jitter
+    around the sub-goal that a multi-step segmentation cuts at."""
+    s = Synthetic(seed=seed)
+    grasp = s.demo.events[1]  # events[0]: the gripper opening before the motion
+    ex = extract_demonstration(s.recording(), ExtractionSettings(end_at_release=False))
+    assert len(ex.pauses) == 1, ex.pauses
+    ((a, b),) = ex.pauses
+    assert a < grasp.t_start and grasp.t_end < b  # the hold at the grasp
+    plain = extract_demonstration(
+        s.recording(), ExtractionSettings(end_at_release=False, min_pause_s=100.0)
+    )
+    assert plain.pauses == ()
+    truth = np.array([s.demo.state(x)[0][:3] for x in np.linspace(a, b, 30)[5:-5]])
+    spreads, speeds = [], []
+    for e in (ex, plain):
+        d = e.demo
+        t = d.t + d.meta["t0"]
+        inside = (t > a + PAUSE_MARGIN_S) & (t < b - PAUSE_MARGIN_S)
+        P = np.asarray(d.positions)[inside]
+        spreads.append(float(np.ptp(P, axis=0).max()))
+        speeds.append(float(np.linalg.norm(d.velocities()[inside], axis=1).max()))
+        if e is ex:
+            assert np.linalg.norm(P.mean(axis=0) - truth.mean(axis=0)) < 0.0015
+    assert spreads[0] < 0.001 and speeds[0] < 0.012, (spreads, speeds)
+    assert spreads[1] > 0.002 and speeds[1] > 0.025, (spreads, speeds)
+
+
 def test_noise_free_demonstration_gives_the_exact_keypose():
     s = Synthetic(noise_m=0.0, noise_rad=0.0, drop=0.0, human_noise=False)
     ex = extract_demonstration(s.recording())
