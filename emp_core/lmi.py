@@ -322,13 +322,12 @@ class _Problem:
         # makes every product below crawl (10x slower Gram matrix) and the factorisations
         # too; they are negligible (objective terms below 1e-100 relative), drop them
         G = np.where(G < _TINY_GAMMA * float(G.max(initial=0.0)), 0.0, G)
-        # Zm[i, (k, l)] = gamma_ik (T x_i)_l, formed as (N, d, K) (a broadcast whose inner
-        # loop runs over K is ~2x faster than over d), reordered in the small products
-        Zl = (Xt[:, :, None] * G[:, None, :]).reshape(N, d * K)
-        M = (Zl.T @ Zl).reshape(d, K, d, K).transpose(1, 0, 3, 2).reshape(K * d, K * d)
+        # Zm[i, (k, l)] = gamma_ik (T x_i)_l (einsum: ~2x faster than the broadcast)
+        Zm = np.einsum("nk,nl->nkl", G, Xt).reshape(N, K * d)
+        M = Zm.T @ Zm
         aM = np.abs(M)
         M[aM < _TINY * float(aM.max(initial=0.0))] = 0.0
-        C = (Zl.T @ Vt).reshape(d, K, d).transpose(1, 0, 2)  # C[k, l, b]
+        C = (Zm.T @ Vt).reshape(K, d, d)  # C[k, l, b]
         fs = float((V * V).sum())
         if fs <= 0.0:
             fs = 1.0
