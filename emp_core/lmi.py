@@ -412,7 +412,19 @@ def _solve_ipm_batch(
     half_b2[...] = np.array([0.5 * pb.beta * pb.beta for pb in pbs])[:, None]
     f0 = np.array([pb.f0 for pb in pbs])
 
-    phi = np.empty((R, n))
+    # the iterate (phi, S and Z, t and y) in one buffer, and its step likewise, so that a
+    # step is one update (per-problem lengths: alpha gathered by each entry's problem)
+    n_sz, n_ty = 2 * RK * d2, 2 * RK
+    state = np.empty(R * n + n_sz + n_ty)
+    dstate = np.zeros(R * n + n_sz + n_ty)
+    state_problem = np.concatenate(
+        [
+            np.repeat(np.arange(R), n),
+            np.tile(np.repeat(np.arange(R), K * d2), 2),
+            np.tile(np.repeat(np.arange(R), K), 2),
+        ]
+    )
+    phi = state[: R * n].reshape(R, n)
     eye_flat = np.eye(d).ravel()
     for r, pb in enumerate(pbs):
         tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
@@ -427,13 +439,13 @@ def _solve_ipm_batch(
     B = phi.reshape(RK, d, d)
     # S_k and Z_k stacked in one array (one inverse, one step-length evaluation, one
     # update per iteration), and their steps likewise
-    SZ = np.empty((2 * RK, d, d))
+    SZ = state[R * n : R * n + n_sz].reshape(2 * RK, d, d)
     S, Z = SZ[:RK], SZ[RK:]
     np.subtract(C_up, 0.5 * (B + B.transpose(0, 2, 1)), out=S)
     pp = (Pk * Pk).sum(axis=1).reshape(R, K)
     g = half_b2 - 0.5 * pp
     # the norm slacks t_k and their duals y_k stacked likewise (views, updated in place)
-    ty = np.empty((2, R, K))
+    ty = state[R * n + n_sz :].reshape(2, R, K)
     t, y = ty[0], ty[1]
     t[...] = g
     nu = float(K * d + K)
@@ -443,9 +455,9 @@ def _solve_ipm_batch(
     mu0 = _MU0_REL * np.maximum(obj0, 1e-12) / nu  # (R,)
     Z[...] = (mu0[:, None, None, None] * _inv_sym(S).reshape(R, K, d, d)).reshape(RK, d, d)
     np.divide(mu0[:, None], t, out=y)
-    dSZ = np.empty((2 * RK, d, d))
+    dSZ = dstate[R * n : R * n + n_sz].reshape(2 * RK, d, d)
     dS, dZ = dSZ[:RK], dSZ[RK:]
-    dty = np.empty((2, R, K))
+    dty = dstate[R * n + n_sz :].reshape(2, R, K)
     dt, dy = dty[0], dty[1]
     Sch = np.empty((R, n, n))
     # views of the diagonal blocks and of the diagonals of Sch (no fancy indexing)
@@ -459,7 +471,7 @@ def _solve_ipm_batch(
         (R, K, d2), buffer=Sch, strides=(n * n * it_sz, (n + 1) * d2 * it_sz, (n + 1) * it_sz)
     )
     cfs: list = [None] * R
-    dphi = np.zeros((R, n))
+    dphi = dstate[: R * n].reshape(R, n)
     dP = dphi.reshape(RK, d2)  # views of dphi
     dB = dphi.reshape(RK, d, d)
     Zf = Z.reshape(RK, d2)
@@ -608,10 +620,8 @@ def _solve_ipm_batch(
             mx = -worst[r]
             alpha[r] = (min(1.0, 0.99 / mx) if mx > 0.0 else 1.0) if active[r] else 0.0
         a_prev = list(alpha)
-        al = np.array(alpha)
-        phi += al[:, None] * dphi  # Pk and B are views of phi
-        SZ.reshape(2, R, K * d2)[...] += al[None, :, None] * dSZ.reshape(2, R, K * d2)
-        ty += al[None, :, None] * dty
+        # phi, S, Z, t, y (views of state) += their problem's alpha times the step
+        state += np.array(alpha)[state_problem] * dstate
         pp = (Pk * Pk).sum(axis=1).reshape(R, K)
         g = half_b2 - 0.5 * pp
         # slack reset: where the norm constraint is looser than its slack, use the true value
