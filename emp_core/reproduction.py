@@ -119,6 +119,7 @@ def fit_reproducing(
     tol: float | None = None,
     candidates: Sequence[int] = DEFAULT_K_CANDIDATES,
     seed: int = 0,
+    min_components: int = 1,
     **fit_options,
 ):
     """Learn an :class:`~emp_core.policy.Se3Policy` whose rollout reproduces the demo.
@@ -134,6 +135,11 @@ def fit_reproducing(
         K tried in order after the automatic K fails (those <= the automatic K skipped).
     seed : int
         Clustering seed.
+    min_components : int
+        Smallest K used (default 1): an automatic K below it is replaced by a fit at
+        ``min_components`` before the reproduction check (e.g. a floor on the Gaussians
+        per metre of path that an elastically adapted policy needs,
+        :func:`emp_ros.learn_multistep.learn_multistep_task`).
     **fit_options
         Passed to :meth:`Se3Policy.fit` (``p_method``, ``orientation_dt``, ...).
 
@@ -146,7 +152,7 @@ def fit_reproducing(
     Raises
     ------
     InvalidInputError
-        ``tol`` not positive, or a candidate K < 1.
+        ``tol`` not positive, a candidate K < 1 or ``min_components`` < 1.
     EmpError
         The automatic fit itself fails (as :meth:`Se3Policy.fit` raises).
     """
@@ -158,7 +164,15 @@ def fit_reproducing(
     ks = [int(k) for k in candidates]
     if any(k < 1 for k in ks):
         raise InvalidInputError(f"Expected candidate K >= 1, got {list(candidates)}")
+    if (
+        isinstance(min_components, bool)
+        or not isinstance(min_components, int | np.integer)
+        or (min_components < 1)
+    ):
+        raise InvalidInputError(f"Expected an integer min_components >= 1, got {min_components!r}")
     policy = Se3Policy.fit(demo, n_components=None, seed=seed, **fit_options)
+    if policy.n_components < min_components:
+        policy = Se3Policy.fit(demo, n_components=int(min_components), seed=seed, **fit_options)
     best = (reproduction_deviation(policy, demo), policy)
     tried = [(policy.n_components, best[0])]
     if best[0] > tolerance:

@@ -25,20 +25,23 @@ import numpy as np
 __all__ = ["fit_policy_and_labels", "learn_task", "main"]
 
 
-def fit_policy_and_labels(demo, n_components: int | None = None, seed: int = 0):
+def fit_policy_and_labels(
+    demo, n_components: int | None = None, seed: int = 0, min_components: int = 1
+):
     """A certified :class:`~emp_core.policy.Se3Policy` for ``demo`` and its sample labels (N,).
 
     ``n_components=None`` picks K by reproduction
-    (:func:`emp_core.reproduction.fit_reproducing`: the automatic K unless its rollout
-    strays from the demonstrated path, then the first larger K that follows it). The labels
-    are the clustering's at that K (what the elastic policy edits).
+    (:func:`emp_core.reproduction.fit_reproducing`: the automatic K, at least
+    ``min_components``, unless its rollout strays from the demonstrated path, then the first
+    larger K that follows it). The labels are the clustering's at that K (what the elastic
+    policy edits).
     """
     from emp_core.gmm import fit_damm
     from emp_core.policy import Se3Policy
     from emp_core.reproduction import fit_reproducing
 
     if n_components is None:
-        policy, _ = fit_reproducing(demo, seed=seed)
+        policy, _ = fit_reproducing(demo, seed=seed, min_components=min_components)
     else:
         policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
     labels = fit_damm(

@@ -11,7 +11,14 @@ Steps (:func:`learn_multistep_task`):
    is cut at every gripper event, then UVD finds the sub-goals inside each
    gripper-constant chunk.
 2. One certified :class:`~emp_core.policy.Se3Policy` per segment (its sub-demonstration,
-   attractor = the segment's final pose).
+   attractor = the segment's final pose), with at least one Gaussian per
+   ``max_path_per_component`` (0.1 m) of the segment's path (sampled every 0.1 s): the
+   elastic adaptation bends the policy by moving its Gaussians, so one Gaussian stretched
+   over 15-20 cm of a reach cannot follow a turned target. (The clustering's automatic K follows the changes of the
+   velocity's direction: a smooth, camera-tracked reach gets fewer Gaussians than the same
+   reach with the hand's tremor in it. Measured on Table II book placing from the camera:
+   the carry to the rack, 0.88 m at K = 5, swung the hand to the robot's base in 3 of 10
+   OOD layouts; at the floor's K = 9 none did.)
 3. The segment's *relevant object*: the object nearest (position) to the segment's final
    end-effector pose, excluding an object held in the hand during the segment (the object
    nearest the end-effector when the gripper closed, until it opens: its frame moves with
@@ -39,11 +46,34 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["learn_multistep_task", "relevant_objects", "main", "OPEN_WIDTH", "CLOSED_WIDTH"]
+__all__ = [
+    "learn_multistep_task",
+    "relevant_objects",
+    "main",
+    "OPEN_WIDTH",
+    "CLOSED_WIDTH",
+    "MAX_PATH_PER_COMPONENT",
+]
 
 #: Gripper widths [m] commanded after an "open" / "close" event.
 OPEN_WIDTH = 0.08
 CLOSED_WIDTH = 0.0
+#: [m] of a segment's path per Gaussian at most (the floor on the automatic K; step 2).
+MAX_PATH_PER_COMPONENT = 0.1
+
+
+#: [s] sample spacing of the path length the K floor is computed from (step 2)
+PATH_STEP_S = 0.1
+
+
+def _coarse_path_length(demo) -> float:
+    """Path length [m] of ``demo``'s positions taken every :data:`PATH_STEP_S` (and the last):
+    a hand's tremor or tracking noise at 100 Hz adds 5-50 % to the 10 ms path, not to this."""
+    X = np.asarray(demo.positions)
+    dt = float(np.median(np.diff(np.asarray(demo.t))))
+    n = max(1, int(round(PATH_STEP_S / dt)))
+    Y = np.vstack([X[::n], X[-1:]])
+    return float(np.sum(np.linalg.norm(np.diff(Y, axis=0), axis=1)))
 
 
 def _held_objects(demo, positions: Mapping[str, np.ndarray]) -> list[str | None]:
@@ -94,6 +124,7 @@ def learn_multistep_task(
     open_width: float = OPEN_WIDTH,
     closed_width: float = CLOSED_WIDTH,
     segments: Any = None,
+    max_path_per_component: float | None = MAX_PATH_PER_COMPONENT,
     **segment_options: Any,
 ):
     """Segment ``demo`` and learn one :class:`~emp_core.taskfile.TaskSegment` per segment.
@@ -113,6 +144,10 @@ def learn_multistep_task(
     segments : list of Segment, optional
         Use these segments instead of segmenting ``demo`` (e.g. the result of
         :func:`emp_core.segmentation.segment_demonstration` with a known sub-goal added).
+    max_path_per_component : float or None
+        [m] with ``n_components=None``, each segment's K is at least
+        ``ceil(path length / max_path_per_component)`` (the path sampled every
+        :data:`PATH_STEP_S`; module docstring, step 2); None: no floor.
     **segment_options : passed to :func:`emp_core.segmentation.segment_demonstration`
 
     Returns
@@ -120,12 +155,20 @@ def learn_multistep_task(
     list of TaskSegment
         In execution order; names ``"<demo>/segment<k>"``.
     """
+    from emp_core.exceptions import InvalidInputError
     from emp_core.segmentation import segment_demonstration, split_demonstration
     from emp_core.task import task_from_demo
     from emp_core.taskfile import TaskSegment
 
     from .learn import fit_policy_and_labels
 
+    if max_path_per_component is not None and not (
+        np.isfinite(max_path_per_component) and max_path_per_component > 0.0
+    ):
+        raise InvalidInputError(
+            f"max_path_per_component: expected a positive length [m] or None, got "
+            f"{max_path_per_component!r}"
+        )
     objs = {str(k): np.asarray(v, dtype=float) for k, v in objects.items()}
     if segments is None:
         segments = segment_demonstration(demo, embedding=embedding, objects=objs, **segment_options)
@@ -134,7 +177,10 @@ def learn_multistep_task(
     out = []
     prev_end: str | None = None
     for seg, sub, obj in zip(segments, parts, names, strict=True):
-        policy, labels = fit_policy_and_labels(sub, n_components, seed)
+        k_min = 1
+        if max_path_per_component is not None:
+            k_min = max(1, int(np.ceil(_coarse_path_length(sub) / float(max_path_per_component))))
+        policy, labels = fit_policy_and_labels(sub, n_components, seed, min_components=k_min)
         used = {obj: objs[obj]}
         if prev_end is not None:
             used[prev_end] = objs[prev_end]

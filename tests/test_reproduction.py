@@ -72,9 +72,22 @@ def test_a_well_reproduced_demo_keeps_the_automatic_k(datasets_dir):
     assert rep.deviation_m < 0.006  # measured 4 mm
 
 
+def test_min_components_raises_an_automatic_k_below_it():
+    demo = _corner_demo(0)
+    auto = Se3Policy.fit(demo)
+    floor = auto.n_components + 3
+    policy, rep = fit_reproducing(demo, min_components=floor)
+    assert policy.n_components >= floor and rep.tried[0][0] == floor
+    same, rep_same = fit_reproducing(demo, min_components=1)
+    assert rep_same.tried[0][0] == auto.n_components  # no floor: the automatic K first
+
+
 def test_bad_arguments():
     demo = _corner_demo(0)
     with pytest.raises(InvalidInputError, match="tol"):
         fit_reproducing(demo, tol=0.0)
     with pytest.raises(InvalidInputError, match="candidate"):
         fit_reproducing(demo, candidates=[6, 0])
+    for bad in (0, 2.5, True):
+        with pytest.raises(InvalidInputError, match="min_components"):
+            fit_reproducing(demo, min_components=bad)
