@@ -697,3 +697,27 @@ def test_acceptance_on_real_demonstrations(name, real_demos):
             f"the nominal policy misses the demo's approach by {nominal_err:.1f} deg"
         )
     assert all(np.isfinite(shape)) and all(np.isfinite(oshape))
+
+
+def test_scalar_pose_helpers_equal_the_array_versions():
+    # the update's hot path composes single poses on Python floats and differentiates the
+    # moved samples with precomputed coefficients: the same as the generic helpers
+    from emp_core.elastic import _compose_pose, _rotation_delta, _TimeDerivative
+    from emp_core.rotations import matrix_from_quaternion, quat_conjugate, quat_multiply
+    from emp_core.task import compose_poses
+
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        qa, qb = rng.normal(size=(2, 4))
+        qa /= np.linalg.norm(qa)
+        qb /= np.linalg.norm(qb)
+        a2b = np.concatenate([rng.normal(size=3), qa])
+        c2a = np.concatenate([rng.normal(size=3), qb])
+        np.testing.assert_allclose(_compose_pose(a2b, c2a), compose_poses(a2b, c2a), atol=1e-15)
+        dq, R = _rotation_delta(qa, qb)
+        ref = quat_multiply(qa, quat_conjugate(qb))
+        np.testing.assert_allclose(dq, ref / np.linalg.norm(ref), atol=1e-15)
+        np.testing.assert_allclose(R, matrix_from_quaternion(dq), atol=1e-15)
+    F = rng.normal(size=(40, 3))
+    for t in (np.arange(40) * 0.01, np.cumsum(rng.uniform(0.005, 0.02, size=40))):
+        np.testing.assert_array_equal(_TimeDerivative(t)(F), np.gradient(F, t, axis=0))

@@ -190,3 +190,23 @@ def test_batch_equals_separate_fits():
         fit_lpv_matrices_batch([{k: v for k, v in problems[0].items() if k != "P"}])
     with pytest.raises(InvalidInputError, match="unknown"):
         fit_lpv_matrices_batch([{**problems[0], "Q": 1.0}])
+
+
+def test_closed_form_step_eigenvalues_and_inverses_match_lapack():
+    # the interior point's step length (smallest eigenvalue of M^-1 dM, characteristic
+    # polynomial in closed form) and its cofactor inverses, against numpy's LAPACK routines
+    from emp_core.lmi import _inv_sym, _min_gen_eigs
+
+    rng = np.random.default_rng(7)
+    for d in (2, 3):
+        L = rng.normal(size=(64, d, d))
+        M = L @ L.transpose(0, 2, 1) + 0.05 * np.eye(d)
+        dM = rng.normal(size=(64, d, d)) * rng.uniform(0.01, 10.0, size=(64, 1, 1))
+        dM = dM + dM.transpose(0, 2, 1)
+        dM[0] = 0.0  # triple root
+        dM[1] = 2.0 * M[1]  # eigenvalue 2, multiplicity d
+        Mi = _inv_sym(M)
+        np.testing.assert_allclose(Mi, np.linalg.inv(M), rtol=1e-9, atol=1e-9)
+        ref = np.linalg.eigvals(np.linalg.solve(M, dM)).real.min(axis=1)
+        scale = 1.0 + np.abs(np.linalg.eigvals(np.linalg.solve(M, dM))).max(axis=1)
+        np.testing.assert_allclose(_min_gen_eigs(Mi, dM), ref, rtol=0, atol=1e-7 * scale.max())
