@@ -45,10 +45,11 @@ writes ``benchmarks/results/table2.json`` (``{task: {"ID"|"OOD": {method: {"succ
 ``table2_trials.json`` (every trial: layout, success, reasons, time) and
 ``table2_<task>.png`` (executed TCP paths, top view); ``--backend ros`` writes the same as
 ``table2_ros*``; ``--quick`` writes only ``table2_trials_quick.json`` (and ``table2.json``
-when there is none). ``--demo-source camera`` (in-process only) learns every task from its
-ONE scripted demonstration recorded through the simulated camera and the tag tracker
+when there is none). ``--demo-source camera`` learns every task from its ONE scripted
+demonstration recorded through the simulated camera and the tag tracker
 (:mod:`benchmarks.table2_camera`) instead of the script's TCP trajectory, and writes
-``table2_camera*`` plus ``table2_camera_demos.json`` (per task: the camera-derived
+``table2_camera*`` (``--backend ros``: ``table2_ros_camera*``; the policy node's task file
+is then learned from the camera-derived demonstration) plus ``table2_camera_demos.json`` (per task: the camera-derived
 demonstration's deviation from the placed TCP, the tracked object poses' errors, the learned
 segments and keyposes against the script-derived ones).
 """
@@ -501,7 +502,8 @@ def _job(args):
     if backend == "ros":
         from benchmarks.table2_ros import run_trial_ros
 
-        out = run_trial_ros(task, layout, method, seed=s, cell=cell, trial=trial)
+        out = run_trial_ros(task, layout, method, seed=s, cell=cell, trial=trial,
+                            demo_source=demo_source)
     else:
         out = run_trial(task, layout, method, seed=s, cell=cell, trial=trial,
                         demo_source=demo_source)
@@ -616,10 +618,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--demo-source", choices=DEMO_SOURCES, default="script",
                     help="script: the scripted TCP trajectory taken directly; camera: the same "
                          "script recorded through the simulated camera and the tag tracker "
-                         "(writes table2_camera*; in-process backend only)")
+                         "(writes table2_camera* / table2_ros_camera*)")
     args = ap.parse_args(argv)
-    if args.demo_source == "camera" and args.backend != "inproc":
-        ap.error("--demo-source camera runs with --backend inproc only")
     trials = 1 if args.quick else args.trials
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -655,7 +655,7 @@ def main(argv: list[str] | None = None) -> int:
         c["success"] += int(r["success"])
     stem = "table2" if args.backend == "inproc" else "table2_ros"
     if args.demo_source == "camera":
-        stem = "table2_camera"
+        stem += "_camera"
     path = out / f"{stem}.json"
     if path.is_file() and not args.quick:  # merge with cells run before
         old = json.loads(path.read_text())

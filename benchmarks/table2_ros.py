@@ -49,8 +49,10 @@ def _domain_id() -> int:
 
 
 def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, cell: str = "",
-                  trial: int = 0):
-    """One trial of ``task_name`` in ``layout`` through the ROS nodes (module docstring)."""
+                  trial: int = 0, demo_source: str = "script"):
+    """One trial of ``task_name`` in ``layout`` through the ROS nodes (module docstring),
+    the task file learned from the demonstration of ``demo_source``
+    (:func:`benchmarks.table2.learned`)."""
     from benchmarks.table2 import (
         CONTROLLER_PARAMETERS,
         SETTLE_S,
@@ -71,7 +73,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
     os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
     t_wall = time.perf_counter()
     task = get_task(task_name)
-    segments, demo, nominal = learned(task_name, 0)
+    segments, demo, nominal = learned(task_name, 0, demo_source)
     q0 = np.asarray(Q_HOME, dtype=float)
     if task.start_in_hand:
         held = task.graspable[0]
@@ -227,4 +229,5 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
         segments_done=state["n"] if state["finished_at"] is not None else state["segment"],
         n_segments=state["n"], layout=_round_layout(layout), final=final,
         grasps=[(e.kind, e.object, round(e.t, 3)) for e in grasp.events],
-        wall_s=round(time.perf_counter() - t_wall, 1), backend="ros", trace=trace)
+        wall_s=round(time.perf_counter() - t_wall, 1), backend="ros", demo_source=demo_source,
+        trace=trace)
