@@ -118,7 +118,7 @@ def _points_around(
     z: NDArray[np.float64],
     g: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    L = np.linalg.cholesky(mixture.covariances)
+    L = mixture._chol  # np.linalg.cholesky(mixture.covariances), computed by the mixture
     pts = mixture.means[ks] + np.einsum("nij,nj->ni", L[ks], z)
     # a quarter of the samples around the attractor, at the scale of the whole mixture
     # (the largest per-axis peak-to-peak of the means and the centre)
@@ -154,20 +154,15 @@ def certify(
         )
     A = np.asarray(pos.A)
     Pm = np.asarray(pos.P)
-    Ao = np.asarray(ori.A)
-    K = A.shape[0]
-    if Pm.shape[0] == Ao.shape[1]:
-        # eigenvalues of P and of every LMI in one call (as lmi_max_eigenvalues, per matrix)
-        PA = Pm[None] @ A
-        ev = np.linalg.eigvalsh(
-            np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1), Ao + Ao.transpose(0, 2, 1)])
-        )
-        p_min = ev[0, 0]
-        pos_lmi, ori_lmi = ev[1 : K + 1, -1], ev[K + 1 :, -1]
-    else:  # a 2-D position DS (the orientation chart is 3-D)
-        p_min = np.min(np.linalg.eigvalsh(Pm))
-        pos_lmi = lmi_max_eigenvalues(A, Pm)
-        ori_lmi = lmi_max_eigenvalues(Ao)
+    # eigenvalues of P and of every position LMI in one call (as lmi_max_eigenvalues, per
+    # matrix)
+    PA = Pm[None] @ A
+    ev = np.linalg.eigvalsh(np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1)]))
+    p_min = ev[0, 0]
+    pos_lmi = ev[1:, -1]
+    # the orientation DS's own max eigenvalues of A_k + A_k^T, computed from its (read-only)
+    # A when it was built (lmi_max_eigenvalues(ori.A), bit for bit)
+    ori_lmi = np.array(ori.lmi_max_eigenvalues)
     if p_min <= 0.0:
         failures.append("P is not positive definite")
     if (pos_lmi > -margin).any():

@@ -75,10 +75,10 @@ from .demo import Demonstration
 from .exceptions import AdaptationError, EmpError, InvalidInputError
 from .laplacian import (
     ChainEditor,
+    _transform_mixture,
     apply_segment_maps,
     blend_segment_maps,
     chain_nodes,
-    transform_mixture,
 )
 from .lmi import DEFAULT_EPS as LMI_DEFAULT_EPS
 from .lmi import DEFAULT_MAX_NORM as LMI_DEFAULT_MAX_NORM
@@ -819,7 +819,7 @@ class ElasticMotionPolicy(PolicyAdapter):
     def _adapt(self, object_poses, robot_pose, stages):
         # looked up at call time (tests inject failures by patching these modules)
         fit_lpv_matrices = _lmi_module.fit_lpv_matrices
-        fit_lpv_matrices_batch = _lmi_module.fit_lpv_matrices_batch
+        fit_batch = _lmi_module._fit_batch
         fit_lpv_matrices_cvxpy = _lmi_module.fit_lpv_matrices_cvxpy
         fit_p_gmm = _lyapunov_module.fit_p_gmm
         fit_p_gmm_cvxpy = _lyapunov_module.fit_p_gmm_cvxpy
@@ -837,7 +837,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         ped = self._pos_editor
         pos = ped.edit_rigid_ends(start[:3], R_s, x_t, R_e, dq_s, dq_e)
         S = pos.segment_maps
-        pos_mix = transform_mixture(self._pos_mixture, ped.nodes, pos.nodes, S)
+        pos_mix = _transform_mixture(self._pos_mixture, ped.nodes, pos.nodes, S)
         if self.sample_maps == "blend":
             Xn = blend_segment_maps(self._X, self._Wx, ped.nodes, pos.nodes, S)
             Vn = self._time_derivative(Xn)
@@ -862,7 +862,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         end_anchors = Zold[oed.end_fixed] @ R_e.T
         ori = oed.edit(start_anchors, end_anchors, R_s, R_e, dq_s, dq_e)
         So = ori.segment_maps
-        ori_mix = transform_mixture(self._ori_mixture, Zold, ori.nodes, So)
+        ori_mix = _transform_mixture(self._ori_mixture, Zold, ori.nodes, So)
         if self.sample_maps == "blend":
             Zn = blend_segment_maps(self._Z, self._Wz, Zold, ori.nodes, So)
             Zdn = self._time_derivative(Zn)
@@ -879,7 +879,7 @@ class ElasticMotionPolicy(PolicyAdapter):
             P = fit_p_gmm_cvxpy(means_rel, mean_v)
         else:
             P = fit_p_gmm(means_rel, mean_v, tol=_P_QLF_TOL)
-        gamma = pos_mix._posterior_unchecked(Xn)
+        gamma = pos_mix._posterior_stacked(Xn)
         # (rate_prior_samples with the rate and scale checked in the constructor)
         Xp, Vp, Gp = _rate_prior_samples_impl(
             gamma, self.position_prior_rate, self.position_prior_scale, 3
@@ -892,7 +892,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         }  # fmt: skip
         stages["position_relearn"] = clock() - t
         t = clock()
-        gz = ori_mix._posterior_unchecked(Zn)
+        gz = ori_mix._posterior_stacked(Zn)
         # orientation_prior_samples (= rate_prior_samples in 3-D), checked in the constructor
         Zp, Zdp, Gp = _rate_prior_samples_impl(
             gz, self.orientation_prior_rate, self.orientation_prior_scale, 3
@@ -905,17 +905,22 @@ class ElasticMotionPolicy(PolicyAdapter):
         }  # fmt: skip
         stages["orientation_relearn"] = clock() - t
         t = clock()
-        if cvx:
-            A = fit_lpv_matrices_cvxpy(**pos_problem)
-            Ao = fit_lpv_matrices_cvxpy(**ori_problem)
-        elif fit_lpv_matrices is _FIT_LPV_MATRICES:
+        if not cvx and fit_lpv_matrices is _FIT_LPV_MATRICES:
             # both problems in one lockstep interior-point solve (same results, ~30 % faster)
-            A, Ao = fit_lpv_matrices_batch([pos_problem, ori_problem])
-        else:  # fit_lpv_matrices replaced (e.g. instrumented or failure-injecting tests)
-            A = fit_lpv_matrices(**pos_problem)
-            Ao = fit_lpv_matrices(**ori_problem)
-        position_ds = LpvDs(mixture=pos_mix, A=A, attractor=x_t, P=P)
-        orientation_ds = QuaternionDs(mixture=ori_mix, A=Ao, attractor=q_t)
+            (A, Ao), (_, lmi_o) = fit_batch([pos_problem, ori_problem])
+            # the solver verified these (P positive definite, the LMIs from exactly these A):
+            # no re-checks, the orientation DS takes its LMI eigenvalues from the solver
+            position_ds = LpvDs._trusted(pos_mix, A, x_t, P)
+            orientation_ds = QuaternionDs._trusted(ori_mix, Ao, q_t, lmi_o)
+        else:
+            if cvx:
+                A = fit_lpv_matrices_cvxpy(**pos_problem)
+                Ao = fit_lpv_matrices_cvxpy(**ori_problem)
+            else:  # fit_lpv_matrices replaced (e.g. instrumented or failure-injecting tests)
+                A = fit_lpv_matrices(**pos_problem)
+                Ao = fit_lpv_matrices(**ori_problem)
+            position_ds = LpvDs(mixture=pos_mix, A=A, attractor=x_t, P=P)
+            orientation_ds = QuaternionDs(mixture=ori_mix, A=Ao, attractor=q_t)
         stages["lmi_fit"] = clock() - t
 
         # ---- certificate

@@ -350,9 +350,25 @@ def transform_mixture(
     Sa = np.asarray(S, dtype=float)
     P0 = np.asarray(old_nodes, dtype=float)[:-1]
     P1 = np.asarray(new_nodes, dtype=float)[:-1]
-    mu = P1 + np.einsum("kij,kj->ki", Sa, np.asarray(mixture.means) - P0)
-    cov = Sa @ np.asarray(mixture.covariances) @ np.swapaxes(Sa, 1, 2)
+    mu, cov = _moved_gaussians(mixture, P0, P1, Sa)
     return GaussianMixture(priors=np.asarray(mixture.priors), means=mu, covariances=cov)
+
+
+def _moved_gaussians(mixture, P0, P1, S):
+    mu = P1 + np.einsum("kij,kj->ki", S, mixture.means - P0)
+    return mu, S @ mixture.covariances @ np.swapaxes(S, 1, 2)
+
+
+def _transform_mixture(
+    mixture: GaussianMixture,
+    old_nodes: NDArray[np.float64],
+    new_nodes: NDArray[np.float64],
+    S: NDArray[np.float64],
+) -> GaussianMixture:
+    """:func:`transform_mixture` of float arrays an editor has just produced (the same
+    mixture, built by the internal :meth:`GaussianMixture._trusted`: no shape checks)."""
+    mu, cov = _moved_gaussians(mixture, old_nodes[:-1], new_nodes[:-1], S)
+    return GaussianMixture._trusted(mixture.priors, mu, cov)
 
 
 # ----------------------------------------------------------------------------- editor

@@ -757,7 +757,7 @@ def fit_lpv_matrices(
     t = _check_tol(tol)
     pb, phi0, Pm = _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0)
     phi, _, _ = _solve_ipm(pb, t, phi0)
-    return _finish(pb, phi, Pm)
+    return _finish(pb, phi, Pm)[0]
 
 
 def fit_lpv_matrices_batch(
@@ -792,6 +792,15 @@ def fit_lpv_matrices_batch(
     OptimizationError
         A solve failed or a result fails its LMI check.
     """
+    return _fit_batch(problems, tol)[0]
+
+
+def _fit_batch(
+    problems: Sequence[Mapping[str, Any]], tol: float = DEFAULT_TOL
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """:func:`fit_lpv_matrices_batch`, also returning per problem the (K,) max eigenvalues
+    of ``A_k^T P + P A_k`` of its final check (computed from exactly the returned A; for
+    ``P = I`` they are those of ``A_k + A_k^T``, bit for bit)."""
     t = _check_tol(tol)
     prepared = []
     for i, kw in enumerate(problems):
@@ -816,13 +825,15 @@ def fit_lpv_matrices_batch(
     for i, (pb, _, _) in enumerate(prepared):
         groups.setdefault((pb.K, pb.d), []).append(i)
     out: list[NDArray[np.float64]] = [np.empty(0)] * len(prepared)
+    lmis: list[NDArray[np.float64]] = [np.empty(0)] * len(prepared)
     for idx in groups.values():
         pbs = [prepared[i][0] for i in idx]
         sols = _solve_ipm_batch(pbs, t, [prepared[i][1] for i in idx])
-        As = _finish_batch(pbs, [phi for phi, _, _ in sols], [prepared[i][2] for i in idx])
-        for i, A in zip(idx, As, strict=True):
+        As, ls = _finish_batch(pbs, [phi for phi, _, _ in sols], [prepared[i][2] for i in idx])
+        for i, A, lm in zip(idx, As, ls, strict=True):
             out[i] = A
-    return out
+            lmis[i] = lm
+    return out, lmis
 
 
 _BATCH_KEYS = frozenset({"x_rel", "xdot", "gamma", "P", "eps", "max_norm", "A0"})
@@ -853,19 +864,19 @@ def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
 
 
 def _finish(pb: _Problem, phi: NDArray[np.float64], Pm: NDArray[np.float64]):
-    """Interior-point solution -> verified A_k (K, d, d)."""
+    """Interior-point solution -> (verified A_k (K, d, d), their (K,) LMI eigenvalues)."""
     A = pb.to_A(_repair(pb, phi))
-    _verify(A, Pm, pb.eps, pb.beta, pb)
-    return A
+    return A, _verify(A, Pm, pb.eps, pb.beta, pb)
 
 
 def _finish_batch(
     pbs: list[_Problem], phis: list[NDArray[np.float64]], Pms: list[NDArray[np.float64]]
-) -> list[NDArray[np.float64]]:
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
     """:func:`_finish` of problems of the same (K, d), the same results (bit for bit) with
     one eigenvalue call for all of their boundary tests and one for all of their LMIs."""
     if len(pbs) == 1:
-        return [_finish(pbs[0], phis[0], Pms[0])]
+        A, lm = _finish(pbs[0], phis[0], Pms[0])
+        return [A], [lm]
     K, d = pbs[0].K, pbs[0].d
     R = len(pbs)
     B = np.stack(phis).reshape(R * K, d, d)
@@ -888,7 +899,7 @@ def _finish_batch(
     nrm = np.sqrt((Bm * Bm).sum(axis=2))
     for r, pb in enumerate(pbs):
         _check_verified(lmi[r], nrm[r], pb.eps, pb.beta)
-    return list(A)
+    return list(A), list(lmi)
 
 
 def _verify(
@@ -897,9 +908,10 @@ def _verify(
     eps: float,
     beta: float,
     pb: _Problem | None = None,
-) -> None:
+) -> NDArray[np.float64]:
     """LMI and norm bound of A (K, d, d), recomputed from A (the norms with the problem's
-    ``T`` when given: the factor of the same eigendecomposition of P)."""
+    ``T`` when given: the factor of the same eigendecomposition of P); returns the (K,)
+    LMI eigenvalues."""
     lmi = lmi_max_eigenvalues(A, P)
     if pb is None:
         nrm = lpv_norms(A, P)
@@ -907,6 +919,7 @@ def _verify(
         Bm = (pb.T @ A @ pb.Ti).reshape(A.shape[0], -1)
         nrm = np.sqrt((Bm * Bm).sum(axis=1))
     _check_verified(lmi, nrm, eps, beta)
+    return lmi
 
 
 def _check_verified(

@@ -39,12 +39,6 @@ __all__ = ["LpvDs", "fit_lpvds", "P_METHODS"]
 P_METHODS = ("gmm", "convex", "baseline")
 
 
-def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
-    arr = np.array(a, dtype=float, copy=True)
-    arr.setflags(write=False)
-    return arr
-
-
 @dataclass(frozen=True, eq=False)
 class LpvDs:
     """A position LPV-DS (see the module docstring).
@@ -93,11 +87,41 @@ class LpvDs:
         P = 0.5 * (P + P.T)
         if np.linalg.eigvalsh(P)[0] <= 0.0:
             raise InvalidInputError("Expected a positive definite P")
-        object.__setattr__(self, "A", _readonly(A))
-        object.__setattr__(self, "attractor", _readonly(x_att))
-        object.__setattr__(self, "P", _readonly(P))
+        self._store(A, x_att, P)
+
+    @classmethod
+    def _trusted(
+        cls,
+        mixture: GaussianMixture,
+        A: NDArray[np.float64],
+        attractor: NDArray[np.float64],
+        P: NDArray[np.float64],
+    ) -> LpvDs:
+        """Internal constructor for a DS whose parts its caller has just computed and
+        verified: ``mixture`` a GaussianMixture of dimension d, ``A`` finite float
+        (K, d, d), ``attractor`` finite float (d,), ``P`` a finite float (d, d) that the
+        caller checked symmetric positive definite (e.g. by the LMI solver's
+        eigendecomposition, :func:`emp_core.lmi.fit_lpv_matrices`). The same stored arrays
+        as the public constructor (copies; P symmetrised), without its checks.
+        """
+        self = object.__new__(cls)
+        object.__setattr__(self, "mixture", mixture)
+        self._store(np.array(A, dtype=float), np.array(attractor, dtype=float), 0.5 * (P + P.T))
+        return self
+
+    def _store(
+        self, A: NDArray[np.float64], x_att: NDArray[np.float64], P: NDArray[np.float64]
+    ) -> None:
+        """Set the read-only arrays from checked values the DS owns."""
         # (K, d*d) view for the hot path: f = (gamma @ A_flat).reshape(d, d) @ e
-        object.__setattr__(self, "_A_flat", _readonly(A.reshape(K, d * d)))
+        for nm, a in (
+            ("A", A),
+            ("attractor", x_att),
+            ("P", P),
+            ("_A_flat", A.reshape(A.shape[0], -1)),
+        ):
+            a.setflags(write=False)
+            object.__setattr__(self, nm, a)
 
     # ------------------------------------------------------------------ properties
     @property

@@ -17,6 +17,7 @@ computed with log-sum-exp so it is finite far from every Gaussian.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import numpy.typing as npt
@@ -30,10 +31,12 @@ __all__ = ["GaussianMixture"]
 _LOG_FLOOR = 300.0
 
 
-def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
-    arr = np.array(a, dtype=float, copy=True)
-    arr.setflags(write=False)
-    return arr
+@lru_cache(maxsize=16)
+def _block_sums(K: int, d: int) -> NDArray[np.float64]:
+    """(K d, K) matrix summing each consecutive block of d columns (read-only)."""
+    out = np.repeat(np.eye(K), d, axis=0)
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,23 +77,60 @@ class GaussianMixture:
             raise InvalidInputError(f"Expected priors summing to 1, got {pri.sum():.8g}")
         pri = pri / pri.sum()
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        self._store(pri, mu, cov)
+
+    @classmethod
+    def _trusted(
+        cls, priors: NDArray[np.float64], means: NDArray[np.float64], covariances: NDArray[np.float64]
+    ) -> GaussianMixture:
+        """Internal constructor for a mixture its caller has just computed from a valid one
+        (float arrays of consistent shapes, priors > 0 summing to 1 up to rounding; e.g. the
+        Gaussians moved by :mod:`emp_core.elastic`).
+
+        The same arithmetic and stored arrays as the public constructor (priors renormalised,
+        covariances symmetrised, their Cholesky factors), without its shape and prior checks
+        and its defensive copies: ``means`` is stored as given (the caller must not keep it).
+        Non-finite means or covariances and covariances that are not positive definite still
+        raise :class:`~emp_core.exceptions.InvalidInputError`.
+        """
+        self = object.__new__(cls)
+        if not np.isfinite(means).all():
+            raise InvalidInputError("Expected finite mixture means")
+        if not np.isfinite(covariances).all():
+            raise InvalidInputError("Expected finite mixture covariances")
+        cov = 0.5 * (covariances + np.swapaxes(covariances, 1, 2))
+        self._store(priors / priors.sum(), means, cov)
+        return self
+
+    def _store(
+        self, pri: NDArray[np.float64], mu: NDArray[np.float64], cov: NDArray[np.float64]
+    ) -> None:
+        """Set the (read-only) arrays from checked, normalised values the mixture may own."""
         try:
             chol = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError as exc:
             raise InvalidInputError("Expected positive definite covariances") from exc
-        object.__setattr__(self, "priors", _readonly(pri))
-        object.__setattr__(self, "means", _readonly(mu))
-        object.__setattr__(self, "covariances", _readonly(cov))
+        d = mu.shape[1]
+        for nm, a in (("priors", pri), ("means", mu), ("covariances", cov)):
+            a.setflags(write=False)
+            object.__setattr__(self, nm, a)
         # log pi_k - 0.5 log det Sigma_k - d/2 log 2 pi
         logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
-        object.__setattr__(
-            self, "_log_norm", _readonly(np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi))
-        )
+        log_norm = np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi)
         chol_inv = np.linalg.inv(chol)
-        object.__setattr__(self, "_chol_inv", _readonly(chol_inv))
         # (K, d, d) transposed copy: the batched whitening is one matmul
         chol_inv_t = np.ascontiguousarray(np.swapaxes(chol_inv, 1, 2))
-        object.__setattr__(self, "_chol_inv_t", _readonly(chol_inv_t))
+        # stacked whitening: rows k d .. k d + d - 1 of (W x - c) are L_k^-1 (x - mu_k)
+        c = np.einsum("kij,kj->ki", chol_inv, mu).ravel()
+        for nm, a in (
+            ("_chol", chol),
+            ("_log_norm", log_norm),
+            ("_chol_inv", chol_inv),
+            ("_chol_inv_t", chol_inv_t),
+            ("_c", c),
+        ):
+            a.setflags(write=False)
+            object.__setattr__(self, nm, a)
 
     @property
     def n_components(self) -> int:
@@ -136,15 +176,37 @@ class GaussianMixture:
 
     @staticmethod
     def _posterior(logj: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Responsibilities (N, K) from log joints (N, K), computed in place in ``logj``."""
         m = np.max(logj, axis=1, keepdims=True)
         # floor at exp(-_LOG_FLOOR) ~ 1e-130: below it exp() returns subnormal numbers, whose
         # arithmetic here and in every consumer (products, fits) is ~10x slower
-        w = np.exp(np.maximum(logj - m, -_LOG_FLOOR))
-        return w / np.sum(w, axis=1, keepdims=True)
+        w = np.subtract(logj, m, out=logj)
+        np.maximum(w, -_LOG_FLOOR, out=w)
+        np.exp(w, out=w)
+        w /= np.sum(w, axis=1, keepdims=True)
+        return w
 
     def _posterior_unchecked(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
         """Hot-loop version of :meth:`posterior` (no checks)."""
         return self._posterior(self._log_joint(X))
+
+    def _posterior_stacked(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`_posterior_unchecked` of many points X (N, d) with the whitening of all
+        K Gaussians as one matrix product ``X W^T - c`` (W (K d, d) the stacked
+        ``L_k^-1``, ``c_k = L_k^-1 mu_k``) and the squared norms as a second one: ~5x
+        faster for hundreds of points. Equal to it up to rounding (the differences
+        ``x - mu_k`` are not formed first: log densities within ~1e-12 absolute on the
+        se3_demos), not bit for bit; used for the batch posteriors of the elastic
+        re-learning.
+        """
+        K, d = self.means.shape
+        z = X @ self._chol_inv.reshape(K * d, d).T  # type: ignore[attr-defined]
+        z -= self._c  # type: ignore[attr-defined]
+        z *= z
+        logj = z @ _block_sums(K, d)
+        logj *= -0.5
+        logj += self._log_norm  # type: ignore[attr-defined]
+        return self._posterior(logj)
 
     def to_dict(self) -> dict[str, list]:
         """Plain-list representation (for YAML/JSON files)."""

@@ -105,12 +105,6 @@ MAX_CHART_JUMP = 0.25
 _SMALL_SIN = 1e-9
 
 
-def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
-    arr = np.array(a, dtype=float, copy=True)
-    arr.setflags(write=False)
-    return arr
-
-
 def _lmi_max_eigenvalues(A: NDArray[np.float64]) -> NDArray[np.float64]:
     """(K,) max eigenvalue of A_k + A_k^T."""
     return np.asarray(np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))[:, -1], dtype=np.float64)
@@ -181,27 +175,63 @@ class QuaternionDs:
                 f"Orientation DS not stable: A_k + A_k^T not negative definite for k = {bad} "
                 f"(max eigenvalues {lmi[bad]})"
             )
-        object.__setattr__(self, "A", _readonly(A))
-        object.__setattr__(self, "attractor", _readonly(q_att))
+        self._store(A, q_att, lmi)
+
+    @classmethod
+    def _trusted(
+        cls,
+        mixture: GaussianMixture,
+        A: NDArray[np.float64],
+        attractor: NDArray[np.float64],
+        lmi: NDArray[np.float64],
+    ) -> QuaternionDs:
+        """Internal constructor for matrices the LMI solver has just fitted and verified.
+
+        ``mixture`` a 3-D GaussianMixture, ``A`` a finite float (K, 3, 3) array, ``lmi`` the
+        (K,) max eigenvalues of ``A_k + A_k^T`` computed from exactly this A (the solver's
+        final check, see :func:`emp_core.lmi._fit_batch`), ``attractor`` a finite non-zero
+        float (4,) quaternion. The same stored arrays as the public constructor (the
+        attractor normalised and flipped to w >= 0, A copied), without its type and shape
+        checks and without recomputing the eigenvalues; a non-negative ``lmi`` still raises
+        :class:`~emp_core.exceptions.CertificateError`.
+        """
+        if (lmi >= 0.0).any():
+            raise CertificateError(
+                f"Orientation DS not stable: max eigenvalues of A_k + A_k^T {lmi.tolist()}"
+            )
+        self = object.__new__(cls)
+        object.__setattr__(self, "mixture", mixture)
+        # check_quaternion's normalisation (np.linalg.norm of a vector: sqrt of its dot)
+        q_att = attractor / math.sqrt(float(attractor.dot(attractor)))
+        if q_att[3] < 0.0:
+            q_att = -q_att
+        self._store(np.array(A, dtype=float), q_att, lmi)
+        return self
+
+    def _store(
+        self, A: NDArray[np.float64], q_att: NDArray[np.float64], lmi: NDArray[np.float64]
+    ) -> None:
+        """Set the read-only arrays (A, unit attractor with w >= 0, its LMI eigenvalues:
+        owned by the DS) and the hot-path tables."""
+        K = A.shape[0]
         basis = tangent_basis_impl(q_att)
-        object.__setattr__(self, "_basis", _readonly(basis))
-        object.__setattr__(self, "_basis_T", _readonly(basis.T))
-        object.__setattr__(self, "_A_flat", _readonly(A.reshape(K, 9)))
-        object.__setattr__(self, "_lmi", _readonly(lmi))
+        mix = self.mixture
         # Hot-path scheduling: whitened residuals w = W z - c, stacked over the K Gaussians
-        # (W = blockrows L_k^-1, c = L_k^-1 mu_k), and log(pi_k) - log det L_k - 3/2 log 2 pi.
-        chol = np.linalg.cholesky(self.mixture.covariances)
-        chol_inv = np.linalg.inv(chol)
-        logdet = np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
-        object.__setattr__(self, "_W", _readonly(chol_inv.reshape(3 * K, 3)))
-        object.__setattr__(
-            self, "_c", _readonly(np.einsum("kij,kj->ki", chol_inv, self.mixture.means).ravel())
-        )
-        object.__setattr__(
-            self,
-            "_log_norm",
-            _readonly(np.log(self.mixture.priors) - logdet - 1.5 * np.log(2 * np.pi)),
-        )
+        # (W = blockrows L_k^-1, c = L_k^-1 mu_k), and log(pi_k) - log det L_k - 3/2 log 2 pi:
+        # the mixture's own arrays (its log normaliser is that sum)
+        for nm, a in (
+            ("A", A),
+            ("attractor", q_att),
+            ("_basis", basis),
+            ("_basis_T", np.ascontiguousarray(basis.T)),
+            ("_A_flat", A.reshape(K, 9)),
+            ("_lmi", np.array(lmi, dtype=float)),
+            ("_W", mix._chol_inv.reshape(3 * K, 3)),  # type: ignore[attr-defined]
+            ("_c", mix._c),  # type: ignore[attr-defined]
+            ("_log_norm", mix._log_norm),  # type: ignore[attr-defined]
+        ):
+            a.setflags(write=False)
+            object.__setattr__(self, nm, a)
 
     # ------------------------------------------------------------------ properties
 
@@ -244,7 +274,7 @@ class QuaternionDs:
         return self._chart_velocities(ZZ)
 
     def _chart_velocities(self, Z: NDArray[np.float64]) -> NDArray[np.float64]:
-        gamma = self.mixture.posterior(Z)  # (N, K)
+        gamma = self.mixture._posterior_unchecked(Z)  # (N, K); Z finite (N, 3) floats
         M = (gamma @ self._A_flat).reshape(-1, 3, 3)  # type: ignore[attr-defined]
         return np.einsum("nij,nj->ni", M, Z)
 

@@ -7,6 +7,7 @@ import pytest
 
 from emp_core.exceptions import InvalidInputError
 from emp_core.lmi import (
+    _fit_batch,
     fit_lpv_matrices,
     fit_lpv_matrices_batch,
     fit_lpv_matrices_cvxpy,
@@ -186,6 +187,16 @@ def test_batch_equals_separate_fits():
     for kw, A in zip(problems, out, strict=True):
         np.testing.assert_array_equal(A, fit_lpv_matrices(**kw))
         check_certified(A, kw["P"], kw["eps"], kw["max_norm"])
+    # the internal variant also returns the eigenvalues of the final check, computed from
+    # exactly the returned A (for P = I: those of A_k + A_k^T, as QuaternionDs computes them)
+    As, lmis = _fit_batch(problems)
+    for kw, A, A_pub, lm in zip(problems, As, out, lmis, strict=True):
+        np.testing.assert_array_equal(A, A_pub)
+        np.testing.assert_allclose(lm, lmi_max_eigenvalues(A, kw["P"]), rtol=1e-12, atol=1e-14)
+        assert np.all(lm <= -kw["eps"] * (1.0 - 1e-9))
+    np.testing.assert_array_equal(
+        lmis[1], np.linalg.eigvalsh(As[1] + np.swapaxes(As[1], 1, 2))[:, -1]
+    )
     with pytest.raises(InvalidInputError, match="missing"):
         fit_lpv_matrices_batch([{k: v for k, v in problems[0].items() if k != "P"}])
     with pytest.raises(InvalidInputError, match="unknown"):

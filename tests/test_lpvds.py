@@ -115,6 +115,21 @@ def test_value_object_checks_and_read_only():
     np.testing.assert_allclose(again.velocities(pts), ds.velocities(pts), rtol=1e-12)
 
 
+def test_trusted_constructor_stores_what_the_public_one_does():
+    ds, _, _ = fitted_3d()
+    P = np.array(ds.P)
+    P[0, 1] += 1e-15 * abs(P[0, 1])  # symmetric to rounding: symmetrised by both
+    pub = LpvDs(mixture=ds.mixture, A=ds.A, attractor=ds.attractor, P=P)
+    A, att = np.array(ds.A), np.array(ds.attractor)
+    fast = LpvDs._trusted(ds.mixture, A, att, P)
+    for nm in ("A", "attractor", "P", "_A_flat"):
+        np.testing.assert_array_equal(getattr(pub, nm), getattr(fast, nm), err_msg=nm)
+        assert not getattr(fast, nm).flags.writeable, nm
+    assert fast.mixture is ds.mixture
+    A[0, 0, 0] = 99.0  # copies: the caller's arrays stay the caller's
+    assert fast.A[0, 0, 0] != 99.0 and A.flags.writeable
+
+
 def test_fit_lpvds_bad_inputs():
     X, V = spiral_demo_3d()
     mix, lab = time_split_mixture(X, 4)

@@ -53,3 +53,41 @@ def test_bad_mixtures_rejected():
     g = GaussianMixture(np.array([0.5, 0.5]), np.zeros((2, 2)), eye)
     with pytest.raises(InvalidInputError, match="shape \\(N, 2\\)"):
         g.posterior(np.zeros((3, 3)))
+
+
+def _stored(g):
+    return [g.priors, g.means, g.covariances, g._log_norm, g._chol, g._chol_inv, g._chol_inv_t, g._c]
+
+
+def test_trusted_constructor_stores_what_the_public_one_does():
+    rng = np.random.default_rng(2)
+    ref = random_mixture(rng, K=5)
+    S = rng.normal(size=(5, 3, 3))
+    mu = ref.means @ S[0].T + 0.3
+    cov = S @ ref.covariances @ np.swapaxes(S, 1, 2)  # not exactly symmetric
+    pub = GaussianMixture(ref.priors, mu, cov)
+    fast = GaussianMixture._trusted(ref.priors, mu.copy(), cov)
+    for a, b in zip(_stored(pub), _stored(fast), strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert not b.flags.writeable
+    np.testing.assert_array_equal(fast._chol, np.linalg.cholesky(fast.covariances))
+    with pytest.raises(InvalidInputError, match="finite mixture means"):
+        GaussianMixture._trusted(ref.priors, np.full_like(mu, np.nan), cov)
+    with pytest.raises(InvalidInputError, match="finite mixture covariances"):
+        GaussianMixture._trusted(ref.priors, mu.copy(), np.full_like(cov, np.inf))
+    with pytest.raises(InvalidInputError, match="positive definite"):
+        GaussianMixture._trusted(ref.priors, mu.copy(), -cov)
+
+
+@pytest.mark.parametrize("K", [1, 3, 12])
+def test_stacked_posterior_equals_the_posterior(K):
+    rng = np.random.default_rng(K)
+    g = random_mixture(rng, K=K)
+    # points near and far (1e3 sigma) from the Gaussians, offset from the origin
+    X = 0.5 + np.concatenate([rng.normal(size=(200, 3)), 1e3 * rng.normal(size=(5, 3))])
+    ref = g.posterior(X)
+    got = g._posterior_stacked(X)
+    assert got.shape == ref.shape
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(got.sum(axis=1), 1.0, rtol=0, atol=1e-14)
+    assert np.isfinite(got).all()

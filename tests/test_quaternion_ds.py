@@ -102,6 +102,39 @@ def test_construction_validates_and_freezes(synthetic_ds: QuaternionDs) -> None:
         QuaternionDs(mix2, ds.A[:1], ds.attractor)
 
 
+_DS_ARRAYS = ("A", "attractor", "_basis", "_basis_T", "_A_flat", "_lmi", "_W", "_c", "_log_norm")
+
+
+def test_hot_path_tables_and_trusted_constructor(synthetic_ds: QuaternionDs) -> None:
+    ds = synthetic_ds
+    mix = ds.mixture
+    # the scheduling tables (the mixture's own arrays) are those of its Cholesky factors
+    chol = np.linalg.cholesky(mix.covariances)
+    chol_inv = np.linalg.inv(chol)
+    np.testing.assert_array_equal(ds._W, chol_inv.reshape(-1, 3))
+    np.testing.assert_array_equal(ds._c, np.einsum("kij,kj->ki", chol_inv, mix.means).ravel())
+    log_norm = (
+        np.log(mix.priors) - np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+        - 1.5 * np.log(2 * np.pi)
+    )  # fmt: skip
+    np.testing.assert_array_equal(ds._log_norm, log_norm)
+    z = np.array([0.1, -0.2, 0.05])
+    np.testing.assert_allclose(ds._gamma(z), mix.posterior_one(z), rtol=0, atol=1e-15)
+    # the internal constructor (solver-verified matrices and eigenvalues) stores the same
+    q = -2.0 * np.asarray(ds.attractor)  # not unit, w < 0
+    pub = QuaternionDs(mix, np.asarray(ds.A), q)
+    lmi = quaternion_ds._lmi_max_eigenvalues(np.asarray(ds.A))
+    fast = QuaternionDs._trusted(mix, np.array(ds.A), q, lmi)
+    for nm in _DS_ARRAYS:
+        a, b = getattr(pub, nm), getattr(fast, nm)
+        np.testing.assert_array_equal(a, b, err_msg=nm)
+        assert not b.flags.writeable, nm
+        assert a.flags.c_contiguous == b.flags.c_contiguous, nm
+    assert lmi.flags.writeable  # the caller's array is not frozen
+    with pytest.raises(CertificateError, match="not stable"):
+        QuaternionDs._trusted(mix, np.array(ds.A), q, np.array([-1.0, 0.0]))
+
+
 def test_dict_round_trip(synthetic_ds: QuaternionDs) -> None:
     ds2 = QuaternionDs.from_dict(synthetic_ds.to_dict())
     rng = np.random.default_rng(1)
