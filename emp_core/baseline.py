@@ -52,10 +52,10 @@ __all__ = ["RigidObjectCentricPolicy", "rigid_transform_policy"]
 def _rotate_mixture(
     m: GaussianMixture, R: NDArray[np.float64], t: NDArray[np.float64]
 ) -> GaussianMixture:
-    return GaussianMixture(
-        priors=np.asarray(m.priors),
-        means=np.asarray(m.means) @ R.T + t,
-        covariances=R[None] @ np.asarray(m.covariances) @ R.T[None],
+    # a rigid motion of a valid mixture: the internal constructor (the same stored arrays
+    # as GaussianMixture(...), without its shape and prior checks)
+    return GaussianMixture._trusted(
+        m.priors, m.means @ R.T + t, R[None] @ m.covariances @ R.T[None]
     )
 
 
@@ -75,11 +75,13 @@ def rigid_transform_policy(policy: Se3Policy, target_pose: npt.ArrayLike) -> Se3
     t = tgt[:3] - R @ x_att
     pos, ori = policy.position, policy.orientation
     RT = R.T[None]
-    position = LpvDs(
-        mixture=_rotate_mixture(pos.mixture, R, t),
-        A=R[None] @ np.asarray(pos.A) @ RT,
-        attractor=tgt[:3].copy(),
-        P=R @ np.asarray(pos.P) @ R.T,
+    # R P R^T of the nominal (checked) P is symmetric positive definite up to rounding
+    # (symmetrised as by LpvDs(...); certify re-checks P): the internal constructor
+    position = LpvDs._trusted(
+        _rotate_mixture(pos.mixture, R, t),
+        R[None] @ np.asarray(pos.A) @ RT,
+        tgt[:3].copy(),
+        R @ np.asarray(pos.P) @ R.T,
     )
     orientation = QuaternionDs(
         mixture=_rotate_mixture(ori.mixture, R, np.zeros(3)),
