@@ -101,6 +101,26 @@ def test_camera_derived_book_demo_keeps_both_gripper_events(book):
     np.testing.assert_allclose(demo.t[events] + demo.meta["t0"], truth, atol=0.021)
 
 
+def test_the_holds_at_the_grasp_and_the_release_are_still_in_the_demo(book):
+    """The hand rests 1 s at the grasp and at the release (the gripper closing / opening):
+    both holds are pauses the extraction replaced by their mean pose, so the cleaned
+    demonstration does not jitter around the sub-goals there (the jitter left the pouring
+    policy a weak final approach that stalled 1.4 cm short, 0/3 ID)."""
+    from emp_core.segmentation import gripper_events
+
+    _, _, _, ex, _ = book
+    demo = ex.demo
+    t = demo.t + demo.meta["t0"]
+    speed = np.linalg.norm(demo.velocities(), axis=1)
+    for e in gripper_events(demo.gripper):
+        inside = [(a, b) for a, b in ex.pauses if a < t[e] < b]
+        assert len(inside) == 1, (t[e], ex.pauses)
+        a, b = inside[0]
+        assert b - a > 0.5, (a, b)
+        core = (t > a + 0.15) & (t < b - 0.15)
+        assert speed[core].max() < 0.01, speed[core].max()
+
+
 def test_tracked_objects_are_where_the_scene_put_them(book):
     from benchmarks.table2_camera import _pose_errors
 
