@@ -153,7 +153,18 @@ class GaussianMixture:
         # whitened differences (x - mu_k)^T L_k^-T, shape (K, N, d) (matmul; einsum: 4x slower)
         diff = X[None, :, :] - self.means[:, None, :]
         z = diff @ self._chol_inv_t  # type: ignore[attr-defined]
-        out = np.ascontiguousarray(np.sum(z * z, axis=2).T)  # (N, K), C order
+        z *= z
+        d = z.shape[2]
+        if d < 8:
+            # the squared norms as d - 1 additions of coordinate planes: the same sums, in
+            # the same order, as np.sum(z * z, axis=2) (numpy adds fewer than 8 terms in
+            # sequence; a reduction over a length-3 axis is ~3x slower than the additions)
+            sq = z[:, :, 0].copy()
+            for j in range(1, d):
+                sq += z[:, :, j]
+        else:
+            sq = np.sum(z, axis=2)
+        out = np.ascontiguousarray(sq.T)  # (N, K), C order
         out *= -0.5
         out += self._log_norm  # type: ignore[attr-defined]
         return out

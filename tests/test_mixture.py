@@ -91,3 +91,15 @@ def test_stacked_posterior_equals_the_posterior(K):
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-11)
     np.testing.assert_allclose(got.sum(axis=1), 1.0, rtol=0, atol=1e-14)
     assert np.isfinite(got).all()
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 7, 9])
+def test_log_joint_sums_like_numpy(d):
+    # the squared Mahalanobis norms are added plane by plane (d < 8): bit for bit the
+    # reduction numpy does
+    rng = np.random.default_rng(d)
+    g = random_mixture(rng, K=5, d=d)
+    X = rng.normal(size=(40, d)) * 3.0
+    z = (X[None] - g.means[:, None]) @ g._chol_inv_t
+    ref = np.ascontiguousarray(np.sum(z * z, axis=2).T) * -0.5 + g._log_norm
+    np.testing.assert_array_equal(g.log_joint(X), ref)
