@@ -129,6 +129,17 @@ def _points_around(
     return pts
 
 
+def _row_dots(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N,) ``(A * B).sum(axis=1)`` of (N, d) arrays, d < 8: the same sums in the same
+    order (numpy adds fewer than 8 terms in sequence), as column additions (a reduction
+    over a length-3 axis costs ~3x more)."""
+    P = A * B
+    out = P[:, 0].copy()
+    for j in range(1, P.shape[1]):
+        out += P[:, j]
+    return out
+
+
 def certify(
     policy: Se3Policy, *, n_samples: int = 400, margin: float = DEFAULT_MARGIN, seed: int = 0
 ) -> CertificateReport:
@@ -185,19 +196,19 @@ def certify(
     E = X - pos.attractor
     # the policy's own (unchecked: X is finite) evaluation of the DS
     F = pos._velocities(X)
-    e2 = (E * E).sum(axis=1)
+    e2 = _row_dots(E, E)
     keep = e2 > 1e-12
-    vdot_x = 2.0 * ((E @ pos.P) * F).sum(axis=1)
+    vdot_x = 2.0 * _row_dots(E @ pos.P, F)
     pos_vdot = float(np.max(vdot_x[keep] / e2[keep])) if keep.any() else -np.inf
 
     Z = _points_around(ori.mixture, np.zeros(3), *draws_z)
     # stay inside the chart's domain (geodesic distance < pi/2 on S^3)
-    nz = np.linalg.norm(Z, axis=1)
+    nz = np.sqrt(_row_dots(Z, Z))  # = np.linalg.norm(Z, axis=1)
     Z = np.where((nz > 1.5)[:, None], Z * (1.5 / np.maximum(nz, 1e-12))[:, None], Z)
     Zdot = ori._chart_velocities(Z)
-    z2 = (Z * Z).sum(axis=1)
+    z2 = _row_dots(Z, Z)
     keepz = z2 > 1e-12
-    vdot_q = 2.0 * (Z * Zdot).sum(axis=1)
+    vdot_q = 2.0 * _row_dots(Z, Zdot)
     ori_vdot = float(np.max(vdot_q[keepz] / z2[keepz])) if keepz.any() else -np.inf
     if not np.isfinite(pos_vdot) or pos_vdot >= 0.0:
         failures.append(f"sampled position Vdot not negative (max Vdot/|e|^2 = {pos_vdot:.3g})")

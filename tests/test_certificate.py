@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emp_core.certificate import _cached_draws, _draws, certify
+from emp_core.certificate import _cached_draws, _draws, _row_dots, certify
 from emp_core.policy import Se3Policy
 from emp_core.preprocess import preprocess
 from emp_core.synthetic import generate_demo
@@ -54,3 +54,11 @@ def test_certify_is_repeatable_and_flags_an_unstable_matrix(policy):
     assert not rep.ok
     assert rep.position_lmi[0] > 0.0
     assert any("position LMI" in f for f in rep.failures)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_row_dots_are_numpys_row_sums(d):
+    rng = np.random.default_rng(d)
+    A, B = rng.normal(size=(2, 50, d)) * 10.0 ** rng.uniform(-8, 8, size=(2, 50, 1))
+    np.testing.assert_array_equal(_row_dots(A, B), (A * B).sum(axis=1))
+    np.testing.assert_array_equal(np.sqrt(_row_dots(A, A)), np.linalg.norm(A, axis=1))
