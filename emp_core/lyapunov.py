@@ -505,7 +505,10 @@ def _inv3(m: list[float]) -> list[float]:
     ]  # fmt: skip
 
 
-def _min_root3(a: list[float]) -> float:
+_TWO_PI_3 = 2.0 * math.pi / 3.0
+
+
+def _min_root3(a) -> float:
     """Smallest root of the characteristic polynomial of a 3x3 matrix (9 floats, row-major)
     with real eigenvalues (trigonometric form of the cubic)."""
     a0, a1, a2, a3, a4, a5, a6, a7, a8 = a
@@ -520,7 +523,7 @@ def _min_root3(a: list[float]) -> float:
         return q
     r = c1 * q - 2.0 * q**3 - det
     arg = min(max(-r / den, -1.0), 1.0)
-    return q + 2.0 * s * math.cos(math.acos(arg) / 3.0 + 2.0 * math.pi / 3.0)
+    return q + 2.0 * s * math.cos(math.acos(arg) / 3.0 + _TWO_PI_3)
 
 
 class _Small3(_Small):
@@ -566,13 +569,18 @@ class _Small3(_Small):
         return Minv.ravel().tolist() if Minv is not None else _inv3(M.ravel().tolist())
 
     def min_gen_eig_pre(self, mi, dM) -> float:
-        e = dM.ravel().tolist()
-        prod = [
-            mi[r] * e[c] + mi[r + 1] * e[c + 3] + mi[r + 2] * e[c + 6]
-            for r in (0, 3, 6)
-            for c in (0, 1, 2)
-        ]
-        return _min_root3(prod)
+        e0, e1, e2, e3, e4, e5, e6, e7, e8 = dM.ravel().tolist()
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = mi
+        # M^{-1} dM (row-major), entry (r, c) = sum_j mi[r, j] e[j, c] in the order j = 0, 1, 2
+        return _min_root3(
+            (
+                m0 * e0 + m1 * e3 + m2 * e6, m0 * e1 + m1 * e4 + m2 * e7,
+                m0 * e2 + m1 * e5 + m2 * e8, m3 * e0 + m4 * e3 + m5 * e6,
+                m3 * e1 + m4 * e4 + m5 * e7, m3 * e2 + m4 * e5 + m5 * e8,
+                m6 * e0 + m7 * e3 + m8 * e6, m6 * e1 + m7 * e4 + m8 * e7,
+                m6 * e2 + m7 * e5 + m8 * e8,
+            )
+        )  # fmt: skip
 
 
 @lru_cache(maxsize=4)
