@@ -510,6 +510,34 @@ def _job(args):
     return asdict(out)
 
 
+TRACE_STORE_EVERY = 5  # keep every 5th 50 Hz trace sample (10 Hz) in *_traces.npz
+
+
+def _trace_key(r: dict) -> str:
+    return f"{r['task']}|{r['cell']}|{r['method']}|{r['trial']}"
+
+
+def _update_traces(path: Path, rows: list[dict]) -> dict[str, NDArray[np.float64]]:
+    """Merge this run's TCP traces (50 Hz, decimated to 10 Hz, float32) into ``path``
+    (an ``.npz`` keyed ``task|cell|method|trial``) and return every trace on record: the
+    plots then show the cells of earlier runs too (a run of one method or cell would
+    otherwise redraw the task's figure with that method or cell alone)."""
+    traces: dict[str, NDArray[np.float64]] = {}
+    if path.is_file():
+        try:
+            with np.load(path) as z:
+                traces = {k: np.asarray(z[k], dtype=float) for k in z.files}
+        except (OSError, ValueError) as exc:  # unreadable: start afresh, say so
+            print(f"[table2] ignoring unreadable {path.name}: {exc}", flush=True)
+    for r in rows:
+        tr = np.asarray(r.get("trace") or np.zeros((0, 3)), dtype=float).reshape(-1, 3)
+        if len(tr):
+            tr = np.vstack([tr[::TRACE_STORE_EVERY], tr[-1:]])
+        traces[_trace_key(r)] = tr
+    np.savez_compressed(path, **{k: v.astype(np.float32) for k, v in traces.items()})
+    return traces
+
+
 def _plot(path: Path, task: str, demo, rows: list[dict]) -> None:
     import matplotlib
 
@@ -678,9 +706,13 @@ def main(argv: list[str] | None = None) -> int:
         new_rows = old_rows + new_rows
     trials_path.write_text(json.dumps({"meta": meta, "trials": new_rows}, indent=1))
     if not args.quick:
+        traces = _update_traces(out / f"{stem}_traces.npz", rows)
         for task in args.tasks:
+            # every trial on record for the task (earlier runs' cells too), with its trace
+            plot_rows = [dict(r, trace=traces.get(_trace_key(r), np.zeros((0, 3))))
+                         for r in new_rows if r["task"] == task]
             _plot(out / f"{stem}_{task}.png", task, learned(task, 0, args.demo_source)[1],
-                  [r for r in rows if r["task"] == task])
+                  plot_rows)
     print(format_table(table))
     print(f"wall {meta['wall_s']} s")
     return 0

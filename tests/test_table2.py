@@ -216,3 +216,30 @@ def test_one_id_trial_with_emp_succeeds(task):
     assert r.success, r.reasons
     assert r.segments_done == r.n_segments
     assert len(r.trace) > 10
+
+
+def test_traces_of_earlier_runs_are_kept_for_the_plots(tmp_path):
+    """A run of one method merges its traces with those on record (the figure shows all)."""
+    from benchmarks.table2 import TRACE_STORE_EVERY, _update_traces
+
+    path = tmp_path / "t_traces.npz"
+    tr = np.column_stack([np.linspace(0, 1, 101), np.zeros(101), np.ones(101)])
+    first = [{"task": "book", "cell": "ID", "method": m, "trial": 0, "trace": tr.tolist()}
+             for m in ("emp", "dmp")]
+    _update_traces(path, first)
+    rerun = [{"task": "book", "cell": "ID", "method": "emp", "trial": 0,
+              "trace": (2 * tr).tolist()},
+             {"task": "book", "cell": "OOD", "method": "emp", "trial": 1, "trace": []}]
+    got = _update_traces(path, rerun)
+    assert sorted(got) == ["book|ID|dmp|0", "book|ID|emp|0", "book|OOD|emp|1"]
+    n = len(tr[::TRACE_STORE_EVERY]) + 1
+    assert got["book|ID|dmp|0"].shape == (n, 3)  # from the file: the first run's
+    np.testing.assert_allclose(got["book|ID|emp|0"][-1], 2 * tr[-1])  # replaced, end kept
+    np.testing.assert_allclose(got["book|ID|dmp|0"][-1], tr[-1])
+    assert got["book|OOD|emp|1"].shape == (0, 3)
+    # an unreadable file is replaced, not fatal
+    path.write_bytes(b"not an npz")
+    got = _update_traces(path, first[:1])
+    assert sorted(got) == ["book|ID|emp|0"]
+    with np.load(path) as z:
+        assert sorted(z.files) == ["book|ID|emp|0"]
