@@ -122,15 +122,15 @@ class GaussianMixture:
         chol_inv_t = np.ascontiguousarray(np.swapaxes(chol_inv, 1, 2))
         # stacked whitening: rows k d .. k d + d - 1 of (W x - c) are L_k^-1 (x - mu_k)
         c = np.einsum("kij,kj->ki", chol_inv, mu).ravel()
-        for nm, a in (
+        for nm, table in (
             ("_chol", chol),
             ("_log_norm", log_norm),
             ("_chol_inv", chol_inv),
             ("_chol_inv_t", chol_inv_t),
             ("_c", c),
         ):
-            a.setflags(write=False)
-            object.__setattr__(self, nm, a)
+            table.setflags(write=False)
+            object.__setattr__(self, nm, table)
 
     @property
     def n_components(self) -> int:
