@@ -75,20 +75,11 @@ def lmi_max_eigenvalues(
     return np.asarray(np.linalg.eigvalsh(S)[:, -1], dtype=np.float64)
 
 
-def _sample_around(
-    mixture, center: NDArray[np.float64], n: int, rng: np.random.Generator, spread: float = 3.0
-) -> NDArray[np.float64]:
-    """Points around the Gaussians (within ``spread`` sigma) and around ``center``."""
-    K, d = mixture.means.shape
-    ks, z, g = _draws(rng, n, K, d, spread)
-    return _points_around(mixture, center, ks, z, g)
-
-
 def _draws(
     rng: np.random.Generator, n: int, K: int, d: int, spread: float
 ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
-    """The random numbers of one :func:`_sample_around`: components (n,), uniform
-    coordinates (n, d) and standard normal offsets (n // 4, d)."""
+    """The random numbers of one set of sample points (:func:`_points_around`): components
+    (n,), uniform coordinates (n, d) and standard normal offsets (n // 4, d)."""
     ks = rng.integers(0, K, size=n)
     z = rng.uniform(-spread, spread, size=(n, d))
     # rng.normal(scale=s) is s * standard_normal (bit for bit): scaled in _points_around
@@ -98,7 +89,7 @@ def _draws(
 
 @lru_cache(maxsize=32)
 def _cached_draws(seed: int, n: int, shapes: tuple[tuple[int, int], ...], spread: float):
-    """The draws of consecutive :func:`_sample_around` calls (one per (K, d) in ``shapes``)
+    """The draws of consecutive sample sets (one :func:`_draws` per (K, d) in ``shapes``)
     from ``default_rng(seed)``: they depend on nothing else, so repeated certificates (one
     per elastic update) reuse them. Read-only arrays."""
     rng = np.random.default_rng(seed)
@@ -118,6 +109,8 @@ def _points_around(
     z: NDArray[np.float64],
     g: NDArray[np.float64],
 ) -> NDArray[np.float64]:
+    """Points around the Gaussians (within ``spread`` sigma) and around ``center``, from the
+    draws of :func:`_draws`."""
     L = mixture._chol  # np.linalg.cholesky(mixture.covariances), computed by the mixture
     pts = mixture.means[ks] + np.einsum("nij,nj->ni", L[ks], z)
     # a quarter of the samples around the attractor, at the scale of the whole mixture

@@ -34,7 +34,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from .exceptions import InvalidInputError
-from .rotations import check_pose, quat_multiply, quaternion_from_matrix
+from .rotations import check_pose, quat_multiply, quaternion_distance, quaternion_from_matrix
 
 __all__ = [
     "SYMMETRY_GROUPS",
@@ -111,10 +111,6 @@ def _canonical_quaternion(q: NDArray[np.float64], q_ref: NDArray[np.float64], gr
     return out if np.dot(out, q_ref) >= 0.0 else -out
 
 
-def _angle(q1, q2) -> float:
-    return 2.0 * float(np.arccos(min(1.0, abs(float(np.dot(q1, q2))))))
-
-
 def canonical_pose(
     pose: npt.ArrayLike,
     reference: npt.ArrayLike,
@@ -162,7 +158,7 @@ def canonical_pose(
     if previous is not None and h > 0.0:
         prev = check_pose(previous, name="previous pose")[3:]
         near_prev = _canonical_quaternion(p[3:], prev, g)
-        if _angle(near_prev, ref) <= _angle(best, ref) + h:
+        if quaternion_distance(near_prev, ref) <= quaternion_distance(best, ref) + h:
             best = near_prev if np.dot(near_prev, ref) >= 0.0 else -near_prev
     p[3:] = best
     return p
