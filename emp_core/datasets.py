@@ -6,11 +6,15 @@ set), ``quaternions`` (N, 4) unit (x, y, z, w), made sign-continuous along the t
 and flipped as a whole so that the final (attractor) quaternion has ``w >= 0``. Extra
 per-sample data goes into ``Demonstration.meta`` as read-only arrays.
 
-Locating the data: :func:`find_datasets_dir` (explicit path > ``$EMP_DATASETS`` >
-``./../shared/datasets`` relative to the current working directory).
+Locating the data: the repository ships the data sets in ``data/`` (``data/lasa``,
+``data/se3_demos``, each with a README on source and licence). :func:`find_datasets_dir`
+looks for the folder holding ``lasa/`` and ``se3_demos/``: an explicit path, else
+``$EMP_DATASETS``, else the ``data/`` folder of the source checkout this package is imported
+from. An installed wheel does not include the data sets; :func:`require_datasets_dir`
+raises an error naming both ways to provide them.
 
-What the files contain (inspected, numbers from the copies in ``shared/datasets``)
--------------------------------------------------------------------------------
+What the files contain (inspected, numbers from the copies in ``data/``)
+------------------------------------------------------------------------
 ``lasa/<Motion>.mat`` (30 motions; Khansari-Zadeh & Billard, IEEE T-RO 2011)
     MATLAB v5. ``demos``: 1x7 cell of structs with ``pos`` (2, 1000) [mm], ``vel``
     (2, 1000) [mm/s], ``acc`` (2, 1000) [mm/s^2], ``t`` (1, 1000) [s] starting at 0 and
@@ -83,7 +87,9 @@ from .rotations import (
 __all__ = [
     "CLFD_DT",
     "UMI_DT",
+    "DATASETS_ENV",
     "find_datasets_dir",
+    "require_datasets_dir",
     "lasa_motion_names",
     "load_lasa",
     "franka_h5_demo_names",
@@ -98,7 +104,8 @@ CLFD_DT = 0.01
 #: Sample period [s] assumed for the UMI pose array (no time stamps in the file).
 UMI_DT = 0.02
 
-_DEFAULT_RELATIVE_DIR = Path("..") / "shared" / "datasets"
+#: Environment variable naming a data-set folder (one holding ``lasa/`` and ``se3_demos/``).
+DATASETS_ENV = "EMP_DATASETS"
 _MM = 1e-3
 _CM = 1e-2
 # Tolerances for the consistency check of ee_quat_xyzw / ee_pos against O_T_EE.
@@ -179,8 +186,20 @@ def _load_npy(path: Path) -> NDArray[np.float64]:
 # --------------------------------------------------------------------------- location
 
 
+def _checkout_data_dir() -> Path | None:
+    """``<repo>/data`` when ``emp_core`` is imported from a source checkout, else ``None``.
+
+    A checkout is recognised by ``pyproject.toml`` next to the ``emp_core`` package; an
+    installed wheel (``site-packages/emp_core``) has neither that file nor ``data/``.
+    """
+    root = Path(__file__).resolve().parents[1]
+    if (root / "pyproject.toml").is_file() and (root / "data").is_dir():
+        return root / "data"
+    return None
+
+
 def find_datasets_dir(explicit: str | os.PathLike | None = None) -> Path | None:
-    """Locate the shared data-set folder (the one holding ``lasa/`` and ``se3_demos/``).
+    """Locate the data-set folder (the one holding ``lasa/`` and ``se3_demos/``).
 
     Parameters
     ----------
@@ -190,24 +209,47 @@ def find_datasets_dir(explicit: str | os.PathLike | None = None) -> Path | None:
     Returns
     -------
     Path or None
-        ``explicit``, else ``$EMP_DATASETS``, else ``./../shared/datasets`` relative to
-        the current working directory -- the first source that is set, if it is an
-        existing directory; ``None`` otherwise.
+        The first source that is set -- ``explicit``, else ``$EMP_DATASETS``, else the
+        ``data/`` folder of the source checkout this package is imported from -- resolved,
+        if it is an existing directory; ``None`` otherwise (an explicit path or
+        ``$EMP_DATASETS`` that does not exist is not replaced by ``data/``).
     """
     if explicit is not None:
-        cand = Path(explicit)
-    elif os.environ.get("EMP_DATASETS"):
-        cand = Path(os.environ["EMP_DATASETS"])
+        cand: Path | None = Path(explicit)
+    elif os.environ.get(DATASETS_ENV):
+        cand = Path(os.environ[DATASETS_ENV])
     else:
-        cand = Path.cwd() / _DEFAULT_RELATIVE_DIR
-    return cand.resolve() if cand.is_dir() else None
+        cand = _checkout_data_dir()
+    return cand.resolve() if cand is not None and cand.is_dir() else None
+
+
+def require_datasets_dir(explicit: str | os.PathLike | None = None) -> Path:
+    """:func:`find_datasets_dir`, raising when the data sets are not found.
+
+    Raises
+    ------
+    PolicyFileError
+        No data-set folder: the message names the source that was tried, ``$EMP_DATASETS``
+        and the repository's ``data/`` folder.
+    """
+    found = find_datasets_dir(explicit)
+    if found is not None:
+        return found
+    if explicit is not None:
+        tried = f"{explicit} is not a directory"
+    elif os.environ.get(DATASETS_ENV):
+        tried = f"${DATASETS_ENV}={os.environ[DATASETS_ENV]} is not a directory"
+    else:
+        tried = f"${DATASETS_ENV} is not set and emp_core is not imported from a source checkout"
+    raise PolicyFileError(
+        f"Data sets not found ({tried}). They are in the data/ folder of the repository "
+        f"(data/lasa, data/se3_demos): run from a checkout, or set ${DATASETS_ENV} to a "
+        "folder holding lasa/ and se3_demos/ (an installed package does not include them)."
+    )
 
 
 def _lasa_dir(dataset_dir: str | os.PathLike | None) -> Path:
-    root = find_datasets_dir(dataset_dir)
-    if root is None:
-        where = dataset_dir if dataset_dir is not None else "$EMP_DATASETS or ./../shared/datasets"
-        raise PolicyFileError(f"Data-set folder not found ({where})")
+    root = require_datasets_dir(dataset_dir)
     # Accept the data-set root (holding lasa/) or the lasa folder itself.
     return root / "lasa" if (root / "lasa").is_dir() else root
 
@@ -222,7 +264,7 @@ def lasa_motion_names(dataset_dir: str | os.PathLike | None = None) -> list[str]
     ----------
     dataset_dir : path-like, optional
         The data-set root (holding ``lasa/``) or the ``lasa`` folder itself; default
-        from :func:`find_datasets_dir`.
+        from :func:`require_datasets_dir`.
     """
     d = _lasa_dir(dataset_dir)
     names = sorted(p.stem for p in d.glob("*.mat"))

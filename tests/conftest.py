@@ -1,7 +1,9 @@
 """Shared pytest fixtures.
 
-``datasets_dir``: the shared data sets (``$EMP_DATASETS`` or ``<repo>/../shared/datasets``);
-tests that need them skip with a clear reason when they are absent.
+``datasets_dir``: the data sets, found by :func:`emp_core.datasets.require_datasets_dir`
+(``$EMP_DATASETS``, else the repository's ``data/``). They ship with the repository, so a
+test that needs them fails (it does not skip) when they are missing. Every test that uses
+the fixture carries the ``data`` marker (``-m "not data"`` leaves them out).
 """
 
 from __future__ import annotations
@@ -18,17 +20,18 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
-def find_datasets_dir() -> Path | None:
-    env = os.environ.get("EMP_DATASETS")
-    cand = Path(env) if env else REPO_ROOT.parent / "shared" / "datasets"
-    return cand if cand.is_dir() else None
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if "datasets_dir" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.data)
 
 
 @pytest.fixture(scope="session")
 def datasets_dir() -> Path:
-    d = find_datasets_dir()
-    if d is None:
-        pytest.skip(
-            "shared datasets not found: set EMP_DATASETS or place them at ../shared/datasets"
-        )
-    return d
+    from emp_core.datasets import require_datasets_dir
+    from emp_core.exceptions import PolicyFileError
+
+    try:
+        return require_datasets_dir()
+    except PolicyFileError as exc:
+        pytest.fail(str(exc), pytrace=False)

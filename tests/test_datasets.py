@@ -1,7 +1,11 @@
-"""Tests of emp_core.datasets: the real files (skipped without the shared data) and bad files."""
+"""Tests of emp_core.datasets: locating the data sets, the real files in data/, and bad files."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -9,8 +13,10 @@ import numpy as np
 import pytest
 import scipy.io
 
+import emp_core.datasets
 from emp_core.datasets import (
     CLFD_DT,
+    DATASETS_ENV,
     UMI_DT,
     find_datasets_dir,
     franka_h5_demo_names,
@@ -20,6 +26,7 @@ from emp_core.datasets import (
     load_franka_h5,
     load_lasa,
     load_umi_npy,
+    require_datasets_dir,
 )
 from emp_core.exceptions import DemonstrationError, InvalidInputError, PolicyFileError
 from emp_core.rotations import (
@@ -29,6 +36,8 @@ from emp_core.rotations import (
 )
 
 SE3 = "se3_demos"
+#: The checkout emp_core is imported from (the tests run from it).
+CHECKOUT = Path(emp_core.datasets.__file__).resolve().parents[1]
 
 
 def _assert_sign_continuous(q: np.ndarray) -> None:
@@ -54,19 +63,81 @@ def _assert_demo_conventions(demo, n: int | None = None, dim: int = 3) -> None:
 def test_find_datasets_dir_priority(tmp_path, monkeypatch):
     explicit = tmp_path / "explicit"
     env = tmp_path / "env"
-    proj = tmp_path / "proj"
-    for d in (explicit, env, proj, tmp_path / "shared" / "datasets"):
-        d.mkdir(parents=True)
-    monkeypatch.chdir(proj)
-    monkeypatch.delenv("EMP_DATASETS", raising=False)
-    assert find_datasets_dir() == (tmp_path / "shared" / "datasets").resolve()
-    monkeypatch.setenv("EMP_DATASETS", str(env))
+    for d in (explicit, env):
+        d.mkdir()
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv(DATASETS_ENV, raising=False)
+    # imported from a checkout: its data/ folder, whatever the working directory
+    assert find_datasets_dir() == (CHECKOUT / "data").resolve()
+    assert require_datasets_dir() == (CHECKOUT / "data").resolve()
+    monkeypatch.setenv(DATASETS_ENV, str(env))
     assert find_datasets_dir() == env.resolve()
     assert find_datasets_dir(explicit) == explicit.resolve()
     # an explicit path that does not exist is not silently replaced by another source
     assert find_datasets_dir(tmp_path / "missing") is None
-    monkeypatch.setenv("EMP_DATASETS", str(tmp_path / "missing"))
+    monkeypatch.setenv(DATASETS_ENV, str(tmp_path / "missing"))
     assert find_datasets_dir() is None
+
+
+def test_require_datasets_dir_names_the_ways_to_provide_the_data(tmp_path, monkeypatch):
+    monkeypatch.delenv(DATASETS_ENV, raising=False)
+    with pytest.raises(PolicyFileError, match=r"missing is not a directory.*data/.*EMP_DATASETS"):
+        require_datasets_dir(tmp_path / "missing")
+    monkeypatch.setenv(DATASETS_ENV, str(tmp_path / "gone"))
+    with pytest.raises(PolicyFileError, match=r"\$EMP_DATASETS=.*gone is not a directory"):
+        require_datasets_dir()
+    with pytest.raises(PolicyFileError, match="Data sets not found"):
+        lasa_motion_names()
+
+
+def _copy_core(root: Path) -> Path:
+    """A copy of the ``emp_core`` package in ``root`` (a fake checkout or site-packages)."""
+    shutil.copytree(
+        CHECKOUT / "emp_core", root / "emp_core", ignore=shutil.ignore_patterns("__pycache__")
+    )
+    return root
+
+
+def _lookup(root: Path, cwd: Path) -> str:
+    """What ``find_datasets_dir()`` returns in a process importing ``emp_core`` from ``root``."""
+    env = {k: v for k, v in os.environ.items() if k != DATASETS_ENV}
+    env["PYTHONPATH"] = str(root)
+    code = (
+        "import emp_core.datasets as d; "
+        f"assert d.__file__.startswith({str(root)!r}), d.__file__; "
+        "print(d.find_datasets_dir())"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, timeout=120
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout.strip()
+
+
+def test_lookup_never_consults_shared(tmp_path):
+    """A checkout without data/ does not fall back to ../shared/datasets (nor ./shared/...)."""
+    for sub in ("lasa", "se3_demos"):
+        (tmp_path / "shared" / "datasets" / sub).mkdir(parents=True)
+    proj = _copy_core(tmp_path / "proj")
+    (proj / "pyproject.toml").write_text("[project]\nname = 'fake-checkout'\n")
+    assert _lookup(proj, cwd=proj) == "None"
+    assert _lookup(proj, cwd=tmp_path) == "None"
+
+
+def test_lookup_finds_the_checkout_data_from_any_directory(tmp_path):
+    proj = _copy_core(tmp_path / "proj")
+    (proj / "pyproject.toml").write_text("[project]\nname = 'fake-checkout'\n")
+    (proj / "data" / "lasa").mkdir(parents=True)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    assert _lookup(proj, cwd=elsewhere) == str((proj / "data").resolve())
+
+
+def test_lookup_in_an_installed_package_finds_nothing(tmp_path):
+    """site-packages has no pyproject.toml: a data/ folder there is not taken for ours."""
+    site = _copy_core(tmp_path / "site-packages")
+    (site / "data" / "lasa").mkdir(parents=True)
+    assert _lookup(site, cwd=tmp_path) == "None"
 
 
 # --------------------------------------------------------------------------- LASA
@@ -370,5 +441,5 @@ def test_other_file_errors(tmp_path):
     scipy.io.savemat(tmp_path / "other.mat", {"x": np.zeros(3)})
     with pytest.raises(PolicyFileError, match="Expected a 'demos' cell array"):
         load_lasa(tmp_path / "other.mat")
-    with pytest.raises(PolicyFileError, match="Data-set folder not found"):
+    with pytest.raises(PolicyFileError, match="Data sets not found"):
         lasa_motion_names(tmp_path / "nowhere")

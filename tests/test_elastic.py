@@ -183,8 +183,6 @@ def real_demos(datasets_dir):
     out = {}
     for name, (fname, kw) in DEMOS.items():
         path = datasets_dir / "se3_demos" / fname
-        if not path.is_file():
-            pytest.skip(f"{path} not found")
         demo = preprocess(load_demo(path, **kw))
         policy = _fit(demo, n_components=ACCEPTANCE_K)
         out[name] = (demo, policy, make_task(demo, policy))
@@ -639,7 +637,7 @@ def test_extreme_number_of_gaussians(K, synthetic):
 # ----------------------------------------------------------------------------- acceptance
 
 
-@pytest.mark.shared
+@pytest.mark.data
 @pytest.mark.parametrize("name", list(DEMOS))
 def test_acceptance_on_real_demonstrations(name, real_demos):
     demo, policy, task = real_demos[name]

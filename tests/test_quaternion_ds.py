@@ -53,8 +53,6 @@ def synthetic_ds() -> QuaternionDs:
 def book_demo(datasets_dir: Path) -> tuple[np.ndarray, np.ndarray]:
     h5py = pytest.importorskip("h5py")
     path = datasets_dir / DEMO_FILE
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
     with h5py.File(path, "r") as f:
         g = f["demo_001"]
         return np.asarray(g["ee_quat_xyzw"], dtype=float), np.asarray(g["t_robot"], dtype=float)

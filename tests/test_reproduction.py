@@ -61,8 +61,6 @@ def test_no_candidate_passes_gives_the_best_one():
 
 def test_a_well_reproduced_demo_keeps_the_automatic_k(datasets_dir):
     path = datasets_dir / "se3_demos" / "book_placing.h5"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
     demo = preprocess(load_demo(path))
     policy, rep = fit_reproducing(demo)
     auto = Se3Policy.fit(demo)

@@ -53,8 +53,6 @@ def _random_states(model: RobotModel, n: int, seed: int):
 def test_fk_reproduces_recorded_fr3_poses(model, datasets_dir):
     """FK of the recorded joints at panda_hand_tcp matches the robot's own O_T_EE (all demos)."""
     path = datasets_dir / "se3_demos" / "book_placing.h5"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
     with h5py.File(path, "r") as f:
         demos = sorted(k for k in f if k.startswith("demo_"))
         assert len(demos) >= 1
@@ -81,8 +79,6 @@ def test_gravity_consistent_with_recorded_torques(model, datasets_dir):
     shoulder and elbow (joints 2 and 4, ~20-30 N m) agree to within 10 %.
     """
     path = datasets_dir / "se3_demos" / "book_placing.h5"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
     with h5py.File(path, "r") as f:
         g = f["demo_001"]
         q, tau_j, tau_ext = g["q"][:], g["tau_J"][:], g["tau_ext"][:]

@@ -329,15 +329,13 @@ def test_generated_demos():
         assert 4.2 <= d.t[segs[0].goal_index] <= 4.7
 
 
-@pytest.mark.shared
+@pytest.mark.data
 def test_recorded_single_step_demos_are_not_cut(datasets_dir):
     """Real human book-placing demonstrations (one step each): no spurious sub-goals."""
     from emp_core.datasets import franka_h5_demo_names, load_franka_h5
     from emp_core.preprocess import preprocess
 
     path = datasets_dir / "se3_demos" / "book_placing.h5"
-    if not path.is_file():
-        pytest.skip(f"{path} not found")
     for name in franka_h5_demo_names(path):
         demo = load_franka_h5(path, name)
         assert len(segment_demonstration(demo, embedding="pose")) == 1, name
