@@ -238,7 +238,9 @@ def plot_morph(demo, policy, task, emp, path: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(
-        "--datasets", default=os.environ.get("EMP_DATASETS"), help="shared datasets directory"
+        "--datasets",
+        default=None,
+        help="data-set folder holding se3_demos/ (default: $EMP_DATASETS, else the repository's data/)",
     )
     ap.add_argument("--poses", type=int, default=200)
     ap.add_argument("--reference-poses", type=int, default=20)

@@ -55,7 +55,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from emp_core.datasets import find_datasets_dir, lasa_motion_names, load_lasa  # noqa: E402
+from emp_core.datasets import (  # noqa: E402
+    find_datasets_dir,
+    lasa_motion_names,
+    load_lasa,
+    require_datasets_dir,
+)
+from emp_core.exceptions import PolicyFileError  # noqa: E402
 from emp_core.lyapunov import (  # noqa: E402
     fit_p_baseline,
     fit_p_convex,
@@ -255,16 +261,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--datasets",
         default=None,
-        help="data-set root (default $EMP_DATASETS or ../shared/datasets)",
+        help="data-set folder holding lasa/ (default: $EMP_DATASETS, else the repository's data/)",
     )
     ap.add_argument("--repeat", type=int, default=3, help="calls per run; the best time is kept")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="benchmarks/results/lasa_table1.json")
     args = ap.parse_args(argv)
 
-    root = find_datasets_dir(args.datasets)
-    if root is None:
-        print("LASA data set not found: pass --datasets or set EMP_DATASETS")
+    try:
+        root = require_datasets_dir(args.datasets)
+    except PolicyFileError as exc:
+        print(exc)
         return 2
     names = lasa_motion_names(root)
     if args.quick:

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
@@ -44,18 +43,14 @@ MAX_LINEAR = 0.25
 MAX_ANGULAR = 1.0
 
 
-def _datasets_dir() -> Path:
-    env = os.environ.get("EMP_DATASETS")
-    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "datasets"
-
-
 def learn_book_placing():
     """(policy, demo, recorded start configuration q0 (7,)) of the first real book-placing demo."""
-    from emp_core.datasets import load_franka_h5
+    from emp_core.datasets import load_franka_h5, require_datasets_dir
     from emp_core.preprocess import preprocess
     from emp_ros.learn import learn_task
 
-    raw = load_franka_h5(_datasets_dir() / "se3_demos" / "book_placing.h5", demo="demo_001")
+    path = require_datasets_dir() / "se3_demos" / "book_placing.h5"
+    raw = load_franka_h5(path, demo="demo_001")
     demo = preprocess(raw)
     seg = learn_task(demo, end_object="target")
     return seg.policy, demo, np.asarray(raw.meta["q"][0], dtype=float)

@@ -14,9 +14,11 @@ Usage::
    vs the executed path, object poses, errors and adaptation rate.
 
 The demonstration is, in order of preference: ``--demo PATH`` (any file
-:func:`emp_core.datasets.load_demo` reads), the first book-placing demo of the shared
-data sets when they are present (``$EMP_DATASETS`` or ``../shared/datasets``), or the
-built-in generated demonstration (so a fresh clone needs nothing else).
+:func:`emp_core.datasets.load_demo` reads), the first real book-placing demo
+(``se3_demos/book_placing.h5``, ``demo_001``) of the data sets that
+:func:`emp_core.datasets.find_datasets_dir` finds (``$EMP_DATASETS``, else the repository's
+``data/``: a clone has it), or the built-in generated demonstration (an installed package
+without the data sets).
 
 Writes to ``--out`` (default ``demo_output/``): ``policy.npz``, ``summary.json`` and
 PNG figures (demo + Gaussians + rollouts, Lyapunov level sets, orientation errors, and the
@@ -82,7 +84,9 @@ def _random_starts(
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="emp-demo", description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--demo", help="demonstration file (.h5/.npy/.npz); default: shared data or built-in"
+        "--demo",
+        help="demonstration file (.h5/.npy/.npz); default: data/se3_demos/book_placing.h5, "
+        "else built-in",
     )
     parser.add_argument("--out", default="demo_output", help="output folder (default: demo_output)")
     parser.add_argument(
