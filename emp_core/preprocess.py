@@ -5,7 +5,7 @@ Pure functions: each takes a :class:`~emp_core.demo.Demonstration` and returns a
 [m], times [s], angular velocities [rad/s] in the base frame.
 
 :func:`preprocess` chains them with the defaults below, which were checked on every file
-of the shared data sets (first demo of each ``se3_demos`` file, all LASA motions):
+of the data sets in ``data/`` (first demo of each ``se3_demos`` file, all LASA motions):
 
 * :func:`trim_still` -- drop the still start and end. A sample "moves" when its
   speed (norm of the mean velocity over a centred ``filter_window_s`` = 0.1 s) exceeds

@@ -33,7 +33,7 @@ component's share of the samples). This is "N_k samples spread over prior_scale"
 demonstrated rotation spans much more than ``prior_scale`` (default 0.01 rad of chart, ~1.1
 deg of rotation) the data decide and the bias is of order ``(prior_scale / spread)^2``;
 where it spans less, the component converges isotropically at ``prior_rate`` (default 1/s).
-Measured on ``../shared/datasets/se3_demos`` (policy rollout from the demo start, orientation
+Measured on ``data/se3_demos`` (policy rollout from the demo start, orientation
 error to the demo at the nearest demo position, median / max): book_placing 1.1/2.0 deg
 without the prior vs 1.0/2.0 with it, bottle2shelf 1.1/2.7 vs 1.5/3.2, pouring_clfd
 5.4/24.3 vs 3.9/21.7, umi_traj1 0.8/1.9 vs 0.9/2.2, while the largest imaginary part of

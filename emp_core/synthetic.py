@@ -1,4 +1,4 @@
-"""Built-in generated demonstrations (for a fresh machine without the shared data sets).
+"""Built-in generated demonstrations (for an installed package without the data sets).
 
 :func:`generate_demo` produces one human-like SE(3) end-effector demonstration in the base
 frame ``fr3_link0`` of a Franka arm, sampled at ``dt``, with positions [m] and unit

@@ -72,7 +72,7 @@ def test_random_starts_converge(fitted, name):
     assert not failures, failures
 
 
-def test_synthetic_demo_without_shared_data(tmp_path):
+def test_synthetic_demo_without_the_data_sets(tmp_path):
     demo = generate_demo(kind="book_placing", seed=0)
     policy = Se3Policy.fit(demo)
     assert policy.n_components >= 3
