@@ -38,7 +38,8 @@
     max_linear_speed: 1.0            # [m/s] faster desired twists are scaled down
     max_angular_speed: 2.5           # [rad/s]
     publish_divider: 1               # ee_pose / ee_twist every n-th tick
-    status_period: 0.1               # [s] of the node clock, emp/status
+    status_period: 0.1               # [s] of wall time, emp/status and /diagnostics
+    joint_state_timeout_s: 0.5       # [s] of wall time without joint_states -> status ERROR
     lockstep_burst_s: 0.02           # [s] wall: after a joint state, serve joint states, /clock and
                                      # twists directly (no executor) this long; 0 disables it
     joint_states_reliability: reliable  # QoS of the joint_states reader: reliable | best_effort

@@ -40,6 +40,7 @@ class ServerStats:
     last_latency_s, max_latency_s : adaptation latency (wall clock) [s].
     last_error : reason of the last failed adaptation ("" if none).
     busy : an adaptation is running.
+    consecutive_failures : failures since the last successful adaptation (0 after one).
     """
 
     version: int
@@ -51,6 +52,7 @@ class ServerStats:
     max_latency_s: float
     last_error: str
     busy: bool
+    consecutive_failures: int = 0
 
 
 class AdaptiveServer:
@@ -83,6 +85,7 @@ class AdaptiveServer:
         self._version = 0
         self._adaptations = 0
         self._failures = 0
+        self._consecutive_failures = 0
         self._coalesced = 0
         self._last_latency = 0.0
         self._max_latency = 0.0
@@ -131,6 +134,7 @@ class AdaptiveServer:
                 self._max_latency,
                 self._last_error,
                 self._busy,
+                self._consecutive_failures,
             )
 
     def wait_idle(self, timeout: float = 5.0) -> bool:
@@ -182,8 +186,10 @@ class AdaptiveServer:
                 self._last_result = result
                 if error or result is None:
                     self._failures += 1
+                    self._consecutive_failures += 1
                     self._last_error = error
                 else:
+                    self._consecutive_failures = 0
                     self._policy = result.policy  # the atomic swap
                     self._version += 1
                     self._adaptations += 1

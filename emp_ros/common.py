@@ -16,7 +16,13 @@ __all__ = [
     "command_qos",
     "latched_qos",
     "run_node",
+    "DIAGNOSTICS_TOPIC",
+    "StatusReporter",
+    "PolledSubscription",
 ]
+
+#: The standard ROS diagnostics topic (diagnostic_aggregator, rqt_robot_monitor read it).
+DIAGNOSTICS_TOPIC = "/diagnostics"
 
 
 def configure_single_host_transport() -> None:
@@ -121,3 +127,126 @@ def run_node(
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     return code
+
+
+class StatusReporter:
+    """Publishes a node's ``DiagnosticArray`` on its status topic and on ``/diagnostics``.
+
+    The report is made by a timer on the **steady (wall) clock**, never on the node's ROS
+    clock: with ``use_sim_time`` a ROS timer stops when ``/clock`` stops (a dead simulator),
+    and so would the one message that should say so. ``build()`` returns the node's
+    :class:`diagnostic_msgs.msg.DiagnosticStatus` list; each status is stamped with the node
+    clock's time, so status messages line up with the data they describe.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node that owns the publishers and the timer.
+    status_topic : str
+        The node's own status topic (e.g. ``emp/status``), reliable transient-local depth 1.
+    period_s : float
+        Report period [s] of wall time (> 0).
+    build : callable
+        ``build() -> list[DiagnosticStatus]``; an exception is logged and reported as an
+        ERROR status named after the node, never raised into the executor.
+    """
+
+    def __init__(self, node, status_topic: str, period_s: float, build) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.clock import Clock, ClockType
+
+        if not period_s > 0:
+            raise ValueError(f"status period must be > 0 s, got {period_s!r}")
+        self._node = node
+        self._build = build
+        self._Array = DiagnosticArray
+        self._status_pub = node.create_publisher(DiagnosticArray, status_topic, latched_qos(1))
+        self._diag_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos(10))
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.timer = node.create_timer(period_s, self.publish, clock=self._steady)
+        self.published = 0
+
+    def publish(self) -> None:
+        """Build and publish one report now (also called by the timer)."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+
+        try:
+            statuses = list(self._build())
+        except Exception as exc:  # noqa: BLE001 - a status must still go out
+            self._node.get_logger().error(
+                f"status report failed: {type(exc).__name__}: {exc}", throttle_duration_sec=5.0
+            )
+            statuses = [
+                DiagnosticStatus(
+                    level=DiagnosticStatus.ERROR,
+                    name=self._node.get_name(),
+                    message=f"status report failed: {type(exc).__name__}: {exc}",
+                )
+            ]
+        arr = self._Array()
+        arr.header.stamp = self._node.get_clock().now().to_msg()
+        arr.status = statuses
+        self._status_pub.publish(arr)
+        self._diag_pub.publish(arr)
+        self.published += 1
+
+
+class PolledSubscription:
+    """A subscription read by polling (:meth:`take_latest`), never by an executor callback.
+
+    For inputs whose rate the node does not control (poses from a tracker, a motion-capture
+    system, another stack): each message an executor dispatches costs a Python callback
+    (~0.1-0.3 ms here), so a 1 kHz stream on one topic could take a third of a core and
+    starve the timers. This subscription lives on the node (its name is resolved and
+    remapped like any other, it shows in the graph) but is not registered with the node's
+    executor: the DDS layer keeps the newest ``depth`` messages (keep-last) and drops the
+    rest without waking Python; the node reads them when IT wants to, at its own rate.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    msg_type : message class (e.g. ``geometry_msgs.msg.PoseStamped``)
+    topic : str
+        Topic name (relative names resolve in the node's namespace; remaps apply).
+    qos : rclpy.qos.QoSProfile
+        Use keep-last with a small depth (1: only the newest message is ever read).
+    """
+
+    def __init__(self, node, msg_type, topic: str, qos) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+
+        check_is_valid_msg_type(msg_type)  # imports the type support the C layer needs
+        self.msg_type = msg_type
+        self.topic = node.resolve_topic_name(topic)
+        with node.handle:
+            self._handle = _rclpy.Subscription(
+                node.handle, msg_type, topic, qos.get_c_qos_profile()
+            )
+        self.received = 0  # messages taken (read) so far
+        self.dropped = 0  # messages taken but superseded by a newer one in the same poll
+
+    def take_latest(self):
+        """The newest message waiting (older waiting ones are discarded), or None."""
+        latest = None
+        with self._handle:
+            while True:
+                info = self._handle.take_message(self.msg_type, False)
+                if info is None:
+                    break
+                if latest is not None:
+                    self.dropped += 1
+                latest = info[0]
+                self.received += 1
+        return latest
+
+    def publisher_count(self) -> int:
+        """Publishers matched to this subscription."""
+        with self._handle:
+            return self._handle.get_publisher_count()
+
+    def destroy(self) -> None:
+        """Release the subscription (idempotent)."""
+        if self._handle is not None:
+            self._handle.destroy_when_not_in_use()
+            self._handle = None

@@ -55,14 +55,18 @@ published as pre-serialised bytes, and after answering a state the callback keep
 private wait set for up to ``lockstep_burst_s`` [s] (0 disables it); timers and parameter
 services run between bursts.
 
-Status (``emp/status``, name ``controller``, every ``status_period`` of the node clock, on
-every watchdog change, and at least once per wall second): level OK (tracking), WARN (hold or
-waiting), ERROR (a fallback since the last report); values ``watchdog`` (waiting | active |
+Status (``emp/status`` and the standard ``/diagnostics``, name ``controller``, every
+``status_period`` of WALL time -- a steady-clock timer, so it keeps reporting when joint states
+or ``/clock`` stop -- and on every watchdog change): level OK (tracking), WARN (hold or
+waiting, or joint states late: stamp gaps over 2 ``control_period`` since the last report),
+ERROR (no ``joint_states`` for ``joint_state_timeout_s`` of wall time -- the simulator or robot
+is gone and no torque is being commanded -- or a fallback since the last report); values ``watchdog`` (waiting | active |
 hold), ``compute_us_p50/p99`` (state received -> torque ready), ``tick_time_us_p50/p99/max``
 (-> torque published), ``tick_cpu_us_p50/p99`` (thread CPU time of the same span), over the
 last 2000 ticks; ``max_torque_ratio`` (max |tau| / limit), ``hold_pose``, ``hold_error_m``,
 ``limit_hits`` (= ``saturated_ticks`` + ``rate_limited_ticks``), ``ticks``, ``fallbacks``,
-``twists``, ``rejected_twists``, ``clipped_twists``, ``watchdog_trips``.
+``twists``, ``rejected_twists``, ``clipped_twists``, ``watchdog_trips``, ``late_states``,
+``joint_state_age_s`` (wall time since the last joint state).
 """
 
 from __future__ import annotations
@@ -77,7 +81,7 @@ import numpy as np
 from emp_core.exceptions import InvalidInputError
 from emp_core.impedance import ImpedanceGains, PassiveDsImpedance
 
-from .common import command_qos, latched_qos, run_node, sensor_qos
+from .common import StatusReporter, command_qos, run_node, sensor_qos
 from .fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, Q_LOWER, Q_UPPER, TAU_MAX, URDF_TCP_FRAME
 
 __all__ = [
@@ -117,7 +121,8 @@ PARAMETERS: dict[str, Any] = {
     "max_linear_speed": 1.0,  # [m/s]
     "max_angular_speed": 2.5,  # [rad/s]
     "publish_divider": 1,  # ee_pose / ee_twist every n-th tick
-    "status_period": 0.1,  # [s] of the node clock
+    "status_period": 0.1,  # [s] of wall time (steady clock)
+    "joint_state_timeout_s": 0.5,  # [s] of wall time without joint_states -> status ERROR
     "lockstep_burst_s": 0.02,  # [s] wall: serve the loop's topics without the executor (0: off)
     "joint_states_reliability": "reliable",  # reliable | best_effort (QoS of the state reader)
 }
@@ -137,6 +142,7 @@ _POSITIVE = (
     "max_linear_speed",
     "max_angular_speed",
     "status_period",
+    "joint_state_timeout_s",
 )
 _NON_NEGATIVE = (
     "lockstep_burst_s",
@@ -287,7 +293,6 @@ def make_controller_node_class():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from geometry_msgs.msg import PoseStamped, TwistStamped
     from rcl_interfaces.msg import SetParametersResult
-    from rclpy.clock import Clock, ClockType
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -323,6 +328,7 @@ def make_controller_node_class():
                 "rejected_twists": 0,
                 "clipped_twists": 0,
                 "watchdog_trips": 0,
+                "late_states": 0,
             }
             self.mode = "waiting"  # waiting (no twist yet) | active | hold
             self.hold_pose: np.ndarray | None = None
@@ -334,8 +340,9 @@ def make_controller_node_class():
             self._names_seen: tuple[str, ...] | None = None
             self._last_gravity = np.zeros(7)
             self._last_pose = np.full(7, math.nan)
-            self._last_status_ns: int | None = None
-            self._last_status_wall = -math.inf
+            self._js_wall: float | None = None  # perf_counter time of the last joint state
+            self._last_state_ns: int | None = None
+            self._late_reported = 0
             self._last_warn: dict[str, float] = {}
             self._compute_times = _TickTimes()  # wall time, state received -> torque ready (no DDS)
             self._times = _TickTimes()  # wall time, state received -> torque published
@@ -355,7 +362,6 @@ def make_controller_node_class():
             )
             self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", sensor_qos(1))
             self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", sensor_qos(1))
-            self._status_pub = self.create_publisher(DiagnosticArray, "emp/status", latched_qos(1))
             # Reliable by default: in lockstep a lost state stalls the loop until the simulator's
             # timeout (best_effort for sensor-data publishers, which a reliable reader rejects).
             js_qos = (
@@ -371,11 +377,11 @@ def make_controller_node_class():
             )
             self._fast = _FastPath(self.context, 3)
             self._clock_handle = self.get_clock().handle
-            # Status keeps flowing (wall clock) even when no joint states arrive.
-            self.create_timer(
-                1.0, self._on_status_timer, clock=Clock(clock_type=ClockType.STEADY_TIME)
-            )
             self._msgs = (DiagnosticArray, DiagnosticStatus, KeyValue, SetParametersResult)
+            # Status on the steady clock: it keeps flowing when joint states or /clock stop.
+            self.status = StatusReporter(
+                self, "emp/status", float(values["status_period"]), self._status_report
+            )
             self.get_logger().info(
                 f"controller ready: URDF {self.model.urdf_path.name}, fingers at "
                 f"{self.model.finger_position} m, watchdog {self._watchdog_ns * 1e-9:.3f} s, "
@@ -385,7 +391,10 @@ def make_controller_node_class():
         # ------------------------------------------------------------------ parameters
         def _apply_runtime(self, values: dict[str, Any]) -> None:
             self._watchdog_ns = int(float(values["watchdog_timeout"]) * 1e9)
-            self._status_ns = int(float(values["status_period"]) * 1e9)
+            self._js_timeout_s = float(values["joint_state_timeout_s"])
+            self._control_period_ns = int(float(values["control_period"]) * 1e9)
+            if hasattr(self, "status"):
+                self.status.timer.timer_period_ns = int(float(values["status_period"]) * 1e9)
             self._max_v = float(values["max_linear_speed"])
             self._max_w = float(values["max_angular_speed"])
             self._divider = int(values["publish_divider"])
@@ -542,6 +551,12 @@ def make_controller_node_class():
             with self._clock_handle:  # = get_clock().now(), without building a Time object
                 now_ns = self._clock_handle.get_now().nanoseconds
             self.counts["ticks"] += 1
+            self._js_wall = t0
+            stamp_ns = sec * 1_000_000_000 + nanosec
+            last = self._last_state_ns
+            if last is not None and stamp_ns - last > 2 * self._control_period_ns:
+                self.counts["late_states"] += 1  # a state (and so its torque) came late
+            self._last_state_ns = stamp_ns
             self._ee_valid = False
             state = self._joint_vectors(names, pos, vel)
             tau = None
@@ -577,8 +592,6 @@ def make_controller_node_class():
             if self._ee_valid and self.counts["ticks"] % self._divider == 0:
                 self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
                 self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
-            if self._last_status_ns is None or now_ns - self._last_status_ns >= self._status_ns:
-                self._publish_status(now_ns)
 
         def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
             terms = self.model.terms_unchecked(q, dq)
@@ -639,13 +652,9 @@ def make_controller_node_class():
                 self.get_logger().warning(text)
             else:
                 self.get_logger().info(text)
-            self._last_status_ns = None  # report the change right away
+            self.status.publish()  # report the change right away
 
         # ------------------------------------------------------------------ status
-        def _on_status_timer(self) -> None:
-            if time.monotonic() - self._last_status_wall > 0.9:
-                self._publish_status(self.get_clock().now().nanoseconds)
-
         def status_values(self) -> dict[str, str]:
             """The key/values reported on ``emp/status`` (strings)."""
             p50, p99, pmax = self._times.percentiles_us()
@@ -671,15 +680,31 @@ def make_controller_node_class():
                 "limit_hits": str(
                     self.counts["saturated_ticks"] + self.counts["rate_limited_ticks"]
                 ),
+                "joint_state_age_s": ""
+                if self._js_wall is None
+                else f"{time.perf_counter() - self._js_wall:.3f}",
             }
             vals.update({k: str(v) for k, v in self.counts.items()})
             return vals
 
-        def _publish_status(self, now_ns: int) -> None:
-            DiagnosticArray, DiagnosticStatus, KeyValue, _ = self._msgs
-            self._last_status_ns = now_ns
-            self._last_status_wall = time.monotonic()
-            if (
+        def _status_report(self) -> list:
+            """One DiagnosticStatus: ERROR without joint states for ``joint_state_timeout_s``
+            (wall) -- no torque is being commanded, whatever the last mode was -- or after a
+            fallback since the last report; WARN in hold / waiting, or when states came late
+            (stamp gaps over 2 control periods) since the last report; OK while tracking."""
+            _, DiagnosticStatus, KeyValue, _ = self._msgs
+            js_age = None if self._js_wall is None else time.perf_counter() - self._js_wall
+            late = self.counts["late_states"] - self._late_reported
+            self._late_reported = self.counts["late_states"]
+            if js_age is None:
+                level, message = DiagnosticStatus.WARN, "waiting for joint_states"
+            elif js_age > self._js_timeout_s:
+                level, message = (
+                    DiagnosticStatus.ERROR,
+                    f"no joint_states for {js_age:.2f} s (simulator or robot down?): "
+                    f"no torque commanded; last mode {self.mode}",
+                )
+            elif (
                 self.counts["fallbacks"]
                 and self._last_fallbacks_reported != self.counts["fallbacks"]
             ):
@@ -693,15 +718,15 @@ def make_controller_node_class():
                 level, message = DiagnosticStatus.WARN, "watchdog: no desired twist, holding pose"
             else:
                 level, message = DiagnosticStatus.WARN, "waiting for a desired twist (holding pose)"
+            if late > 0 and level == DiagnosticStatus.OK:
+                level = DiagnosticStatus.WARN
+                message += f"; {late} joint state(s) late (gap over 2 control periods)"
             self._last_fallbacks_reported = self.counts["fallbacks"]
-            arr = DiagnosticArray()
-            arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(now_ns, 1_000_000_000)
             st = DiagnosticStatus(
                 level=level, name="controller", message=message, hardware_id="fr3"
             )
             st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
-            arr.status = [st]
-            self._status_pub.publish(arr)
+            return [st]
 
         _last_fallbacks_reported = 0
 

@@ -104,7 +104,14 @@ from collections import deque
 
 import numpy as np
 
-from .common import command_qos, latched_qos, run_node, sensor_qos
+from .common import (
+    PolledSubscription,
+    StatusReporter,
+    command_qos,
+    latched_qos,
+    run_node,
+    sensor_qos,
+)
 from .conversions import fill_twist_msg, pose_from_msg, stamp_to_sec
 
 __all__ = ["make_policy_node_class", "main", "PARAMETERS"]
@@ -119,6 +126,12 @@ PARAMETERS = {
     "max_angular_speed": 1.0,  # [rad/s]
     "ee_pose_timeout_s": 0.25,
     "pose_max_age_s": 0.5,
+    "pose_max_future_s": 0.05,  # [s] stamps further ahead of this node's clock are rejected
+    "frame_transforms": "",  # YAML {frame: [x, y, z, qx, qy, qz, qw]} (frame2base), accepted frames
+    "accept_empty_frame_id": False,  # an empty header.frame_id counts as the base frame
+    "input_rate_hz": 100.0,  # object / obstacle pose topics are read at this rate (newest wins)
+    "max_consecutive_failures": 3,  # failed adaptations in a row before the status says ERROR
+    "control_stall_s": 0.5,  # [s] wall time without a control tick before the status says ERROR
     "max_pose_jump_m": 0.15,
     "max_pose_jump_rad": 0.8,
     "jump_confirm_count": 5,
@@ -265,6 +278,7 @@ def make_policy_node_class():
     from visualization_msgs.msg import MarkerArray
 
     from emp_core.exceptions import InvalidInputError
+    from emp_core.frames import FrameResolver, parse_frame_transforms
     from emp_core.obstacles import EllipsoidObstacle, modulate_impl
     from emp_core.pose_gate import PoseGate
     from emp_core.rotations import quaternion_distance
@@ -383,15 +397,47 @@ def make_policy_node_class():
             self._await_first_adaptation = bool(
                 self.bundle.needs_robot_start or not g("assume_nominal_objects")
             )
+            base_frame = str(g("base_frame"))
+            self.frames = FrameResolver(
+                base_frame,
+                parse_frame_transforms(str(g("frame_transforms")), base_frame),
+                accept_empty=bool(g("accept_empty_frame_id")),
+            )
+            max_future = float(g("pose_max_future_s"))
             self.gates = {
                 n: PoseGate(
                     max_age=g("pose_max_age_s"),
+                    max_future=max_future,
                     max_jump_m=g("max_pose_jump_m"),
                     max_jump_rad=g("max_pose_jump_rad"),
                     confirm_after=int(g("jump_confirm_count")),
                 )
                 for n in self.object_names
             }
+            # obstacles may move fast: no jump gating, the other rules alike
+            self.obstacle_gates = {
+                n: PoseGate(
+                    max_age=g("pose_max_age_s"),
+                    max_future=max_future,
+                    max_jump_m=np.inf,
+                    max_jump_rad=np.inf,
+                )
+                for n, st in self.obstacle_state.items()
+                if st[1]
+            }
+            # /ee_pose: frame and stamp rules; its timeout is ee_pose_timeout_s
+            self.ee_gate = PoseGate(
+                max_age=float(g("ee_pose_timeout_s")),
+                max_future=max_future,
+                max_jump_m=np.inf,
+                max_jump_rad=np.inf,
+            )
+            self.max_consecutive_failures = int(g("max_consecutive_failures"))
+            self.control_stall_s = float(g("control_stall_s"))
+            if self.max_consecutive_failures < 1 or not self.control_stall_s > 0:
+                raise InvalidInputError(
+                    "max_consecutive_failures must be >= 1 and control_stall_s > 0 [s]"
+                )
             self.object_poses: dict[str, np.ndarray] = {}
             # multi-step: the object in the gripper (its pose frozen while held)
             self.held_object: str | None = None
@@ -404,6 +450,7 @@ def make_policy_node_class():
             self.last_submitted: dict[str, np.ndarray] | None = None
             self.ee_pose: np.ndarray | None = None
             self.ee_time = -np.inf
+            self.ee_wall: float | None = None  # steady-clock arrival of the last /ee_pose
             self.robot_start_pose: np.ndarray | None = None
             self.counts = {
                 "twists": 0,
@@ -418,7 +465,10 @@ def make_policy_node_class():
                 "obstacle_poses": 0,
                 "control_gaps_over_2_periods": 0,
                 "poses_symmetry_mapped": 0,
+                "ee_poses_rejected": 0,
+                "obstacle_poses_rejected": 0,
             }
+            self._reported = {"gaps": 0, "rejections": 0}
             self.last_warn: dict[str, float] = {}
             self.control_period = 1.0 / float(g("control_rate_hz"))
             self.max_dt_seen = 0.0
@@ -429,37 +479,39 @@ def make_policy_node_class():
             self.twist_pub = self.create_publisher(
                 TwistStamped, "/emp/desired_twist", command_qos()
             )
-            self.status_pub = self.create_publisher(
-                DiagnosticArray, "/emp/status", latched_qos(depth=1)
-            )
             self.marker_pub = self.create_publisher(
                 MarkerArray, "/emp/markers", latched_qos(depth=1)
             )
             self.gripper_pub = self.create_publisher(Float64, "/gripper/command", command_qos())
-            self.create_subscription(PoseStamped, "/ee_pose", self._on_ee_pose, sensor_qos())
+            # Pose inputs are polled (PolledSubscription): /ee_pose at every control tick, the
+            # object and obstacle poses at input_rate_hz -- a flood on any of them is dropped
+            # by DDS (keep-last 1) and never reaches Python (module docstring, "Inputs").
+            self._ee_sub = PolledSubscription(self, PoseStamped, "/ee_pose", sensor_qos(1))
             prefix = str(g("object_topic_prefix")).rstrip("/")
-            for n in self.object_names:
-                self.create_subscription(
-                    PoseStamped,
-                    f"{prefix}/{n}/pose",
-                    lambda msg, n=n: self._on_object_pose(n, msg),
-                    sensor_qos(),
-                )
             oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
-            for n, st in self.obstacle_state.items():
-                if st[1]:
-                    self.create_subscription(
-                        PoseStamped,
-                        f"{oprefix}/{n}/pose",
-                        lambda msg, n=n: self._on_obstacle_pose(n, msg),
-                        sensor_qos(),
-                    )
+            self._pose_inputs = [
+                (PolledSubscription(self, PoseStamped, f"{prefix}/{n}/pose", sensor_qos(1)),
+                 functools.partial(self._on_object_pose, n))
+                for n in self.object_names
+            ] + [
+                (PolledSubscription(self, PoseStamped, f"{oprefix}/{n}/pose", sensor_qos(1)),
+                 functools.partial(self._on_obstacle_pose, n))
+                for n, st in self.obstacle_state.items()
+                if st[1]
+            ]
+            input_rate = float(g("input_rate_hz"))
+            if not input_rate > 0:
+                raise InvalidInputError(f"input_rate_hz must be > 0, got {input_rate}")
             self._modulate = modulate_impl
             self._Ellipsoid = EllipsoidObstacle
             self._twist_msg = TwistStamped()
             self._twist_msg.header.frame_id = str(g("base_frame"))
             self.create_timer(self.control_period, self._on_control)
-            self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
+            self.create_timer(1.0 / input_rate, self._poll_inputs)
+            # status on the steady clock: it keeps reporting when simulated time stops
+            self.status = StatusReporter(
+                self, "/emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
+            )
             self._policy_markers = policy_markers
             # one long-lived marker thread, fed the newest job: starting a thread per job
             # would block the spinning thread in Thread.start() until the new thread runs
@@ -541,6 +593,8 @@ def make_policy_node_class():
             for p in params:
                 if p.name in _LIVE_PARAMETERS:
                     self._live[p.name] = float(p.value)
+                    if p.name == "ee_pose_timeout_s":
+                        self.ee_gate.max_age = float(p.value)
             return self._SetParametersResult(successful=True)
 
         def _now(self) -> float:
@@ -553,33 +607,50 @@ def make_policy_node_class():
                 self.get_logger().warning(text)
 
         # -------------------------------------------------------------- inputs
+        def _gate_pose(self, gate, msg, what: str):
+            """Frame, then the gate's rules; the accepted pose (7,) in the base frame, or None."""
+            frame = msg.header.frame_id
+            why = self.frames.refusal(frame)
+            if why:
+                gate.reject(why)
+                self._warn(f"frame-{what}", f"{what}: pose rejected ({why})", 5.0)
+                return None
+            pose = self.frames.to_base(pose_from_msg(msg), frame)
+            d = gate.check(pose, stamp_to_sec(msg.header.stamp), self._now(), time.monotonic())
+            if not d.accepted:
+                self._warn(f"pose-{what}", f"{what}: pose rejected ({d.reason})")
+                return None
+            return d.pose
+
+        def _poll_inputs(self) -> None:
+            for sub, handle in self._pose_inputs:
+                msg = sub.take_latest()
+                if msg is not None:
+                    handle(msg)
+
         def _on_ee_pose(self, msg) -> None:
-            p = pose_from_msg(msg)
-            n = np.linalg.norm(p[3:])
-            if not np.all(np.isfinite(p)) or n < 0.5:
-                self._warn("ee", "rejected a non-finite /ee_pose")
+            p = self._gate_pose(self.ee_gate, msg, "/ee_pose")
+            if p is None:
+                self.counts["ee_poses_rejected"] += 1
                 return
-            p[3:] /= n
             self.ee_pose = p
             self.ee_time = self._now()
+            self.ee_wall = time.monotonic()
             if self.robot_start_pose is None:
                 self.robot_start_pose = p.copy()
                 if self.bundle.needs_robot_start:
                     self._maybe_submit(force=True)
 
         def _on_object_pose(self, name: str, msg) -> None:
-            d = self.gates[name].check(
-                pose_from_msg(msg), stamp_to_sec(msg.header.stamp), self._now()
-            )
-            if not d.accepted:
+            accepted = self._gate_pose(self.gates[name], msg, f"object '{name}'")
+            if accepted is None:
                 self.counts["poses_rejected"] += 1
-                self._warn(f"pose-{name}", f"object '{name}': pose rejected ({d.reason})")
                 return
             self.counts["poses_accepted"] += 1
             if name == self.held_object:
                 self.counts["held_poses_frozen"] += 1
                 return  # in the hand: frozen at its grasp pose (module docstring)
-            pose = d.pose
+            pose = accepted
             group = self.symmetries.get(name)
             if group is not None:
                 pose = canonical_pose(
@@ -590,7 +661,7 @@ def make_policy_node_class():
                     hysteresis=self._symmetry_hysteresis,
                 )
                 self._symmetry_last[name] = pose
-                if quaternion_distance(pose[3:], d.pose[3:]) > 1e-6:
+                if quaternion_distance(pose[3:], accepted[3:]) > 1e-6:
                     self.counts["poses_symmetry_mapped"] += 1
             self.object_poses[name] = pose
             self._maybe_submit()
@@ -625,13 +696,13 @@ def make_policy_node_class():
             )
 
         def _on_obstacle_pose(self, name: str, msg) -> None:
-            p = pose_from_msg(msg)
-            n = float(np.linalg.norm(p[3:]))
-            if not np.all(np.isfinite(p)) or n < 0.5:
-                self._warn(f"obs-{name}", f"obstacle '{name}': rejected a non-finite pose")
+            p = self._gate_pose(self.obstacle_gates[name], msg, f"obstacle '{name}'")
+            if p is None:
+                self.counts["obstacle_poses_rejected"] += 1
                 return
+            n = 1.0  # the gate normalised the quaternion
             st = self.obstacle_state[name]
-            stamp = stamp_to_sec(msg.header.stamp) or self._now()
+            stamp = self.obstacle_gates[name].last_time
             old, last = st[0], st[2]
             vel = st[3]
             if old is not None and last is not None and stamp - last > 1e-4:
@@ -678,6 +749,9 @@ def make_policy_node_class():
                 if gap > 2.0 * self.control_period + 1e-6:
                     self.counts["control_gaps_over_2_periods"] += 1
             self.last_tick_stamp = t
+            ee_msg = self._ee_sub.take_latest()
+            if ee_msg is not None:
+                self._on_ee_pose(ee_msg)
             msg = self._twist_msg
             msg.header.stamp = now.to_msg()
             v = w = None
@@ -759,22 +833,89 @@ def make_policy_node_class():
                 "control_gap_ms_max_recent": f"{gaps.max():.2f}",
             }
 
-        def _publish_status(self) -> None:
+        def _health(self, st, stale: list[str]) -> tuple[int, str, dict[str, str]]:
+            """(level, message, extra values) of the status: every problem found, worst first.
+
+            ERROR: no /ee_pose for ``ee_pose_timeout_s`` of wall time after one was received
+            (controller or simulator down), no control tick for ``control_stall_s`` of wall
+            time (its clock stopped: a dead simulator with ``use_sim_time``), or
+            ``max_consecutive_failures`` failed adaptations in a row. WARN: waiting for the
+            first /ee_pose, stale object poses, a failed last adaptation, control ticks late
+            (gaps over 2 periods) or pose messages rejected since the previous report.
+            """
+            DS = self._DiagnosticStatus
+            wall = time.monotonic()
+            problems: list[tuple[int, str]] = []
+            ee_age = None if self.ee_wall is None else wall - self.ee_wall
+            if ee_age is None:
+                problems.append((DS.WARN, "waiting for /ee_pose"))
+            elif ee_age > self._live["ee_pose_timeout_s"]:
+                problems.append(
+                    (DS.ERROR, f"no /ee_pose for {ee_age:.2f} s (controller or simulator down?)")
+                )
+            tick_age = None
+            if self.last_tick_wall is not None:
+                tick_age = time.perf_counter() - self.last_tick_wall
+                if tick_age > self.control_stall_s:
+                    problems.append(
+                        (DS.ERROR, f"control loop stalled: no tick for {tick_age:.2f} s "
+                                   "(its clock stopped?)")
+                    )
+            if st.consecutive_failures >= self.max_consecutive_failures:
+                problems.append(
+                    (DS.ERROR, f"{st.consecutive_failures} adaptations failed in a row "
+                               f"(serving the last certified policy): {st.last_error}")
+                )
+            elif st.consecutive_failures > 0:
+                problems.append((DS.WARN, f"last adaptation failed: {st.last_error}"))
+            if stale:
+                problems.append(
+                    (DS.WARN, f"stale object poses: {stale} (holding the last adaptation)")
+                )
+            gaps = self.counts["control_gaps_over_2_periods"]
+            if gaps > self._reported["gaps"]:
+                problems.append(
+                    (DS.WARN, f"control loop late: {gaps - self._reported['gaps']} tick gap(s) "
+                              "over 2 periods since the last report")
+                )
+            rejections = self._rejections()
+            new = {k: v - self._reported.get(f"rej-{k}", 0) for k, v in rejections.items()}
+            new = {k: v for k, v in new.items() if v > 0}
+            if new:
+                problems.append((DS.WARN, f"pose messages rejected since the last report: {new}"))
+            self._reported["gaps"] = gaps
+            for k, v in rejections.items():
+                self._reported[f"rej-{k}"] = v
+            problems.sort(key=lambda x: -ord(x[0]))  # levels are single bytes: worst first
+            level = problems[0][0] if problems else DS.OK
+            message = "; ".join(m for _, m in problems) if problems else "tracking"
+            extra = {
+                "ee_pose_age_s": "" if ee_age is None else f"{ee_age:.3f}",
+                "control_tick_age_s": "" if tick_age is None else f"{tick_age:.3f}",
+                "consecutive_failures": str(st.consecutive_failures),
+                **{f"rejected_by_reason_{k}": str(v) for k, v in rejections.items()},
+                "input_messages_dropped": str(
+                    self._ee_sub.dropped + sum(sub.dropped for sub, _ in self._pose_inputs)
+                ),
+            }
+            return level, message, extra
+
+        def _rejections(self) -> dict[str, int]:
+            """Rejected pose messages by reason (frame, future, stale, jump, ...), all inputs."""
+            out: dict[str, int] = {}
+            gates = [*self.gates.values(), *self.obstacle_gates.values(), self.ee_gate]
+            for gate in gates:
+                for k, v in gate.rejected.items():
+                    out[k] = out.get(k, 0) + v
+            return out
+
+        def _status_report(self) -> list:
             self._expire_obstacle_velocities()
             st = self.server.stats()
             now = self._now()
-            stale = [
-                n for n in self.object_names if self.gates[n].age(now) > self.gates[n].max_age > 0
-            ]
-            level = self._DiagnosticStatus.OK
-            message = "tracking"
-            if stale:
-                level, message = (
-                    self._DiagnosticStatus.WARN,
-                    f"stale object poses: {stale} (holding the last adaptation)",
-                )
-            if self.ee_pose is None:
-                level, message = self._DiagnosticStatus.WARN, "waiting for /ee_pose"
+            wall = time.monotonic()
+            stale = [n for n in self.object_names if self.gates[n].is_stale(now, wall)]
+            level, message, extra = self._health(st, stale)
             report = getattr(self.server.last_result, "report", None)
             cert = getattr(report, "certificate", None)
             values = {
@@ -802,15 +943,13 @@ def make_policy_node_class():
                 **{
                     f"rejected_{n}": sum(self.gates[n].rejected.values()) for n in self.object_names
                 },
+                **extra,
             }
-            arr = self._DiagnosticArray()
-            arr.header.stamp = self.get_clock().now().to_msg()
             s = self._DiagnosticStatus(
                 level=level, name="emp_policy", message=message, hardware_id="emp"
             )
             s.values = [self._KeyValue(key=k, value=str(v)) for k, v in values.items()]
-            arr.status = [s]
-            self.status_pub.publish(arr)
+            return [s]
 
         def _publish_markers(self) -> None:
             # The predicted path is a rollout (~10 ms of Python): the marker thread builds and
@@ -838,6 +977,8 @@ def make_policy_node_class():
                     self._warn("markers", f"marker generation failed: {exc}", 10.0)
 
         def close(self) -> None:
+            for sub in [self._ee_sub, *(sub for sub, _ in self._pose_inputs)]:
+                sub.destroy()
             with self._marker_cv:
                 self._marker_stop = True
                 self._marker_cv.notify()

@@ -273,11 +273,8 @@ def test_watchdog_holds_then_resumes(node):
 
 
 def test_status_message_reports_the_watchdog_and_limits(node):
-    published = []
-    node._status_pub = type("P", (), {"publish": lambda self, m: published.append(m)})()
     node._on_joint_state(joint_state(Q_HOME))
-    assert published, "status is published on the first tick"
-    st = published[-1].status[0]
+    (st,) = node._status_report()  # what the steady-clock status timer publishes
     assert st.name == "controller"
     keys = {kv.key for kv in st.values}
     assert {

@@ -142,13 +142,13 @@ def test_moved_object_adapts_and_bad_poses_rejected(running, task_file):
     unnorm[3:] *= 3.0
     far = moved.copy()
     far[:3] += [2.0, 0, 0]  # a jump: rejected until confirmed
-    for p in (bad, unnorm, far):
-        client.publish("/objects/target/pose", _pose_msg(client, p))
     stale = _pose_msg(client, moved + np.array([0.01, 0, 0, 0, 0, 0, 0]))
     stale.header.stamp.sec -= 5
-    client.publish("/objects/target/pose", stale)
-    got = _wait_status(status, lambda s: int(s["poses_rejected"]) >= rejected + 4)
-    assert got is not None, _status(status.last)
+    # the node reads the newest pose of a topic (keep-last 1): one bad pose at a time
+    for i, m in enumerate([*(_pose_msg(client, p) for p in (bad, unnorm, far)), stale]):
+        client.publish("/objects/target/pose", m)
+        got = _wait_status(status, lambda s, i=i: int(s["poses_rejected"]) >= rejected + i + 1)
+        assert got is not None, (i, _status(status.last))
     assert int(_status(got)["policy_version"]) == version
     # the twist stays finite and saturated
     client.publish("/ee_pose", _pose_msg(client, np.asarray(seg.demo.poses[0])))
