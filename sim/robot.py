@@ -12,9 +12,27 @@ position limits are the URDF's (PyBullet enforces them as constraints). Link dam
 to 0 (PyBullet's default of 0.04 is not in the URDF and no model-based controller knows it).
 
 Arm: ``TORQUE_CONTROL`` after the default velocity motors are disabled. Commands are
-checked: wrong length and non-finite commands are rejected (the last valid command stays
-applied) and counted; finite commands are clamped to the FR3 limits ``TAU_MAX`` (counted).
-The measured effort is the applied (clamped) command.
+checked: finite commands are clamped to the FR3 limits ``TAU_MAX`` (counted); wrong length
+and non-finite commands are rejected (counted) and switch the arm to the *brake* at once, so
+a rejected command never leaves an earlier (e.g. saturated) torque in force. The measured
+effort is the applied torque: the (clamped) command, or the brake torque while braking.
+
+Brake (what libfranka does when a control loop stops: hold the arm, don't drop it): while
+braking, the torque is recomputed before every physics step as
+
+    tau = clip(g(q) - D dq, -tau_max, tau_max)
+
+with g(q) the gravity torque of PyBullet's inverse dynamics at the current configuration
+(zero velocity and acceleration, the fingers where they are; the URDF is loaded with its
+inertia, so this is the model a gravity-compensating controller uses) and D =
+``brake_damping`` (7,) [N m s/rad] diagonal. The brake is engaged by :meth:`FrankaSim.brake`,
+by a rejected command, and -- with ``command_timeout_s`` set -- by a command timeout: a physics
+step that starts ``command_timeout_s`` or more of simulated time after the last valid command
+brakes. The next valid command releases it. The damping acts explicitly (semi-implicit Euler
+of the physics step): it is stable while ``dt * max eig(M(q)^-1 D) < 2``; the default
+(10, 10, 10, 10, 3, 3, 1) gives at most 0.70 over random configurations at 1 kHz (and brings
+a joint to rest in ~0.03-0.1 s). Without ``command_timeout_s`` (the default) nothing brakes
+on its own, so an in-process harness that commands every control period is unaffected.
 
 Gripper: the two fingers are position-controlled to half the commanded width each, with a
 force limit; the width is the sum of the two finger positions, in [0, 0.08] m.
@@ -49,6 +67,8 @@ __all__ = [
     "FrankaSim",
     "TorqueCheck",
     "TorqueCounters",
+    "BrakeCounters",
+    "BRAKE_DAMPING",
     "GRIPPER_WIDTH_MAX",
     "opengl_view_matrix",
     "opengl_projection_matrix",
@@ -64,6 +84,8 @@ _FINGER_NAME_SETS = (
     ("fr3_finger_joint1", "fr3_finger_joint2"),
 )
 _TCP_LINK_NAMES = ("panda_hand_tcp", "fr3_hand_tcp")
+#: Default joint damping of the brake [N m s/rad] (see the module docstring for its stability).
+BRAKE_DAMPING = (10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 1.0)
 
 
 class TorqueCheck:
@@ -83,6 +105,15 @@ class TorqueCounters:
     clamped: int
     rejected_length: int
     rejected_nonfinite: int
+
+
+@dataclass(frozen=True)
+class BrakeCounters:
+    """Brake engagements (all causes), of them by command timeout, and physics steps braked."""
+
+    engaged: int
+    timeouts: int
+    steps: int
 
 
 def opengl_view_matrix(camera2base_pose: NDArray[np.float64]) -> list[float]:
@@ -143,11 +174,16 @@ class FrankaSim:
         Force limit of each finger's position motor [N].
     tau_max : (7,) array-like, optional
         Torque limits [N m] (default FR3 ``TAU_MAX``).
+    brake_damping : (7,) array-like or float, optional
+        Joint damping of the brake [N m s/rad], >= 0 (default :data:`BRAKE_DAMPING`).
+    command_timeout_s : float, optional
+        Brake when no valid torque command came for this long [s of simulated time], > 0;
+        None (default): never brake on a timeout.
 
     Notes
     -----
-    The arm starts at rest at ``q_init`` with zero torque command. Nothing happens until
-    :meth:`step` is called.
+    The arm starts at rest at ``q_init`` with zero torque command, not braking (call
+    :meth:`brake` to start braked). Nothing happens until :meth:`step` is called.
     """
 
     def __init__(
@@ -160,6 +196,8 @@ class FrankaSim:
         gripper_width: float = GRIPPER_WIDTH_MAX,
         gripper_force: float = 70.0,
         tau_max: npt.ArrayLike | None = None,
+        brake_damping: npt.ArrayLike | None = None,
+        command_timeout_s: float | None = None,
     ) -> None:
         import pybullet as pb
 
@@ -185,6 +223,31 @@ class FrankaSim:
                 f"Expected tau_max with shape (7,), positive and finite, got {tau_max!r}"
             )
         self.tau_max.setflags(write=False)
+        damping = np.broadcast_to(
+            np.array(BRAKE_DAMPING if brake_damping is None else brake_damping, dtype=float),
+            (7,) if np.ndim(brake_damping) == 0 else np.shape(brake_damping),
+        ).copy()
+        if damping.shape != (7,) or not np.all(np.isfinite(damping)) or np.any(damping < 0):
+            raise InvalidInputError(
+                "Expected brake_damping with shape (7,) (or a scalar), finite and >= 0 "
+                f"[N m s/rad], got {brake_damping!r}"
+            )
+        damping.setflags(write=False)
+        self.brake_damping = damping
+        if command_timeout_s is None:
+            self._timeout_steps = 0
+        elif (
+            isinstance(command_timeout_s, bool)
+            or not isinstance(command_timeout_s, int | float)
+            or not math.isfinite(command_timeout_s)
+            or command_timeout_s <= 0
+        ):
+            raise InvalidInputError(
+                f"Expected command_timeout_s > 0 [s] or None, got {command_timeout_s!r}"
+            )
+        else:
+            self._timeout_steps = max(1, int(math.ceil(command_timeout_s / self.dt - 1e-9)))
+        self.command_timeout_s = command_timeout_s
         q0 = np.array(Q_HOME if q_init is None else q_init, dtype=float)
         if q0.shape != (7,) or not np.all(np.isfinite(q0)):
             raise InvalidInputError(f"Expected q_init with shape (7,) and finite, got {q_init!r}")
@@ -284,6 +347,15 @@ class FrankaSim:
         self._n_clamped = 0
         self._n_rejected_length = 0
         self._n_rejected_nonfinite = 0
+        self._braking = False
+        self._brake_reason = ""
+        self._n_brakes = 0
+        self._n_brake_timeouts = 0
+        self._n_brake_steps = 0
+        self._last_valid_step = 0  # the step from which the last valid command applies
+        self._arm_dof = [self.dof_joints.index(j) for j in self.arm_joints]
+        self._damping_list = self.brake_damping.tolist()
+        self._tau_max_list = self.tau_max.tolist()
         self._wrench_force = [0.0, 0.0, 0.0]
         self._wrench_torque = [0.0, 0.0, 0.0]
         self._wrench_steps_left = 0  # -1: until cleared
@@ -395,17 +467,20 @@ class FrankaSim:
         """Set the arm torque command [N m] applied from the next step on.
 
         Returns a :class:`TorqueCheck` code. A command of the wrong length or with a
-        non-finite element is rejected: the previous valid command stays applied. A finite
-        command is clamped element-wise to ``[-tau_max, tau_max]`` (code ``CLAMPED`` if any
-        element was). The input is never modified.
+        non-finite element is rejected and engages the brake at once (reason ``rejected``;
+        no earlier command stays in force). A finite command is clamped element-wise to
+        ``[-tau_max, tau_max]`` (code ``CLAMPED`` if any element was), releases the brake and
+        restarts the command timeout. The input is never modified.
         """
         self._n_commands += 1
         arr = np.asarray(tau, dtype=float)
         if arr.shape != (7,):
             self._n_rejected_length += 1
+            self.brake("rejected")
             return TorqueCheck.REJECTED_LENGTH
         if not np.isfinite(arr).all():
             self._n_rejected_nonfinite += 1
+            self.brake("rejected")
             return TorqueCheck.REJECTED_NONFINITE
         buf = self._clip_buf
         np.clip(arr, -self.tau_max, self.tau_max, out=buf)
@@ -415,7 +490,49 @@ class FrankaSim:
             code = TorqueCheck.CLAMPED
         self._tau[:] = buf
         self._tau_list = buf.tolist()
+        self._braking = False
+        self._last_valid_step = self.steps
         return code
+
+    def brake(self, reason: str = "requested") -> None:
+        """Engage the brake now (gravity compensation minus joint damping, see the module doc).
+
+        ``reason`` is reported by :attr:`brake_reason` (``start``, ``timeout``, ``rejected``,
+        ...). A no-op except for the reason if already braking. Released by the next valid
+        :meth:`command_torque`.
+        """
+        if not self._braking:
+            self._braking = True
+            self._n_brakes += 1
+        self._brake_reason = str(reason)
+        self._set_brake_torque()
+
+    def _set_brake_torque(self) -> None:
+        pb, c = self._pb, self.client
+        states = pb.getJointStates(self.robot, self.dof_joints, physicsClientId=c)
+        q = [s[0] for s in states]
+        zeros = [0.0] * len(q)
+        g = pb.calculateInverseDynamics(self.robot, q, zeros, zeros, physicsClientId=c)
+        tau, lim, d = self._tau, self._tau_max_list, self._damping_list
+        for i, k in enumerate(self._arm_dof):
+            v = g[k] - d[i] * states[k][1]
+            tau[i] = min(max(v, -lim[i]), lim[i])
+        self._tau_list = tau.tolist()
+
+    @property
+    def braking(self) -> bool:
+        """True while the brake holds the arm (until the next valid command)."""
+        return self._braking
+
+    @property
+    def brake_reason(self) -> str:
+        """Why the brake was last engaged (``""`` if it never was)."""
+        return self._brake_reason
+
+    @property
+    def steps_since_command(self) -> int:
+        """Physics steps since the last valid command took effect (since start if none)."""
+        return self.steps - self._last_valid_step
 
     @staticmethod
     def _check_gripper_width(width: float) -> None:
@@ -477,7 +594,16 @@ class FrankaSim:
         """Advance ``n`` physics steps with the current torque command (and wrench, if any)."""
         pb, c, rid = self._pb, self.client, self.robot
         torque_control = pb.TORQUE_CONTROL
-        for _ in range(n):
+        timeout_steps = self._timeout_steps
+        for i in range(n):
+            if timeout_steps and not self._braking:
+                if self.steps + i - self._last_valid_step >= timeout_steps:
+                    self._n_brake_timeouts += 1
+                    self.brake("timeout")
+            elif self._braking:
+                self._set_brake_torque()
+            if self._braking:
+                self._n_brake_steps += 1
             # Torque commands (and external forces) last one step in PyBullet: re-send every step.
             pb.setJointMotorControlArray(
                 rid, self.arm_joints, torque_control, forces=self._tau_list, physicsClientId=c
@@ -736,6 +862,11 @@ class FrankaSim:
         return TorqueCounters(
             self._n_commands, self._n_clamped, self._n_rejected_length, self._n_rejected_nonfinite
         )
+
+    @property
+    def brake_counters(self) -> BrakeCounters:
+        """Brake counters: engagements (any cause), command timeouts, physics steps braked."""
+        return BrakeCounters(self._n_brakes, self._n_brake_timeouts, self._n_brake_steps)
 
     def close(self) -> None:
         """Disconnect the PyBullet client (idempotent)."""

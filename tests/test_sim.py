@@ -12,7 +12,7 @@ pytest.importorskip("pybullet")
 from emp_core.exceptions import InvalidInputError  # noqa: E402
 from emp_ros.fr3 import Q_HOME, TAU_MAX  # noqa: E402
 from sim.render_worker import RenderWorker  # noqa: E402
-from sim.robot import FrankaSim, TorqueCheck  # noqa: E402
+from sim.robot import BrakeCounters, FrankaSim, TorqueCheck  # noqa: E402
 from sim.scene import (  # noqa: E402
     SceneError,
     load_scene,
@@ -86,18 +86,90 @@ def test_torque_is_clamped_counted_and_reported_as_effort(sim):
     np.testing.assert_allclose(sim.read_state()[2], ok, rtol=0, atol=0)
 
 
-def test_non_finite_and_wrong_length_torques_are_rejected_and_the_last_valid_held(sim):
+def test_non_finite_and_wrong_length_torques_are_rejected_and_brake_the_arm(sim):
     valid = np.linspace(-1.0, 1.0, 7)
     assert sim.command_torque(valid) == TorqueCheck.OK
+    assert not sim.braking
     bad = valid.copy()
     bad[3] = np.nan
     assert sim.command_torque(bad) == TorqueCheck.REJECTED_NONFINITE
+    assert sim.braking and sim.brake_reason == "rejected"
     assert sim.command_torque(np.r_[valid[:6], np.inf]) == TorqueCheck.REJECTED_NONFINITE
     assert sim.command_torque(np.zeros(6)) == TorqueCheck.REJECTED_LENGTH
     assert sim.command_torque(np.zeros(8)) == TorqueCheck.REJECTED_LENGTH
-    np.testing.assert_array_equal(sim.applied_torque, valid)
+    # at rest the brake torque is the gravity torque (no earlier command left in force)
+    np.testing.assert_allclose(sim.applied_torque, sim.gravity_torque(), rtol=0, atol=1e-12)
     c = sim.counters
     assert (c.commands, c.rejected_nonfinite, c.rejected_length, c.clamped) == (5, 2, 2, 0)
+    assert sim.brake_counters.engaged == 1  # one engagement while it stays braked
+    assert sim.command_torque(valid) == TorqueCheck.OK  # a valid command releases it
+    assert not sim.braking
+    np.testing.assert_array_equal(sim.applied_torque, valid)
+
+
+def test_brake_after_a_saturated_command_stops_and_holds_the_arm(sim):
+    p0 = sim.ee_pose()
+    sim.command_torque(sim.gravity_torque() + np.r_[TAU_MAX[0], np.zeros(6)])
+    sim.step(50)  # 50 ms of saturated joint-1 torque: the arm swings
+    v_swing = abs(sim.read_state()[1][0])
+    assert v_swing > 1.0
+    assert sim.command_torque(np.full(7, np.nan)) == TorqueCheck.REJECTED_NONFINITE
+    sim.step(1)
+    tau = sim.applied_torque
+    assert tau[0] < 0.0  # not the saturated command: the damping works against the swing
+    # the brake torque is recomputed every step: gravity at q minus damping * dq
+    sim.step(599)
+    q, dq, tau = sim.read_state()
+    assert np.max(np.abs(dq)) < 0.02, dq  # from 16 rad/s (joint 1) to rest in 0.6 s
+    expected = np.clip(sim.gravity_torque() - sim.brake_damping * dq, -TAU_MAX, TAU_MAX)
+    sim.step(1)  # the torque of each step is computed from the state it starts from
+    np.testing.assert_allclose(sim.applied_torque, expected, rtol=0, atol=1e-9)
+    p1 = sim.ee_pose()
+    sim.step(500)  # and it holds where it stopped (gravity compensated)
+    assert np.linalg.norm(sim.ee_pose()[:3] - p1[:3]) < 2e-3
+    assert np.linalg.norm(p1[:3] - p0[:3]) > 0.01  # it had moved: the test did something
+    assert sim.brake_counters.steps == 1101
+
+
+def test_command_timeout_brakes_after_command_timeout_s_of_sim_time():
+    with FrankaSim(command_timeout_s=0.05) as s:
+        assert s.command_timeout_s == 0.05
+        cmd = s.gravity_torque() + np.r_[np.zeros(6), 0.2]
+        s.command_torque(cmd)
+        s.step(50)  # steps 0..49 start < 50 ms after the command
+        assert not s.braking
+        np.testing.assert_array_equal(s.applied_torque, cmd)
+        s.step(1)  # step 50 starts 50 ms after it: brakes
+        assert s.braking and s.brake_reason == "timeout"
+        assert s.brake_counters == BrakeCounters(engaged=1, timeouts=1, steps=1)
+        s.step(300)
+        assert np.max(np.abs(s.read_state()[1])) < 0.01
+        assert s.brake_counters.timeouts == 1  # one timeout per silence
+        s.command_torque(s.gravity_torque())
+        assert not s.braking and s.steps_since_command == 0
+        s.step(50)
+        assert not s.braking
+        s.step(1)
+        assert s.brake_counters.timeouts == 2
+    with FrankaSim() as s:  # default: no timeout, the last command stays
+        s.command_torque(s.gravity_torque())
+        s.step(2000)
+        assert not s.braking and s.brake_counters == BrakeCounters(0, 0, 0)
+
+
+def test_brake_parameters_are_checked():
+    with pytest.raises(InvalidInputError, match="brake_damping"):
+        FrankaSim(brake_damping=[1.0] * 6)
+    with pytest.raises(InvalidInputError, match="brake_damping"):
+        FrankaSim(brake_damping=-1.0)
+    with pytest.raises(InvalidInputError, match="command_timeout_s"):
+        FrankaSim(command_timeout_s=0.0)
+    with pytest.raises(InvalidInputError, match="command_timeout_s"):
+        FrankaSim(command_timeout_s=float("nan"))
+    with FrankaSim(brake_damping=2.0) as s:
+        np.testing.assert_array_equal(s.brake_damping, np.full(7, 2.0))
+        with pytest.raises(ValueError):
+            s.brake_damping[0] = 1.0  # read-only
 
 
 def test_torque_command_lasts_for_every_step_until_replaced(sim):
