@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from emp_core.certificate import _cached_draws, _draws, _row_dots, certify
+from emp_core.lpvds import LpvDs
 from emp_core.policy import Se3Policy
 from emp_core.preprocess import preprocess
+from emp_core.quaternion_ds import QuaternionDs
 from emp_core.synthetic import generate_demo
 
 
@@ -45,8 +49,6 @@ def test_certify_is_repeatable_and_flags_an_unstable_matrix(policy):
         a.orientation_lmi, np.linalg.eigvalsh(Ao + np.swapaxes(Ao, 1, 2))[:, -1]
     )
     # an unstable position matrix fails both the LMI and (sampled near it) Vdot
-    from dataclasses import replace
-
     A = np.array(policy.position.A)
     A[0] = -A[0]
     bad = replace(policy, position=replace(policy.position, A=A))
@@ -62,3 +64,84 @@ def test_row_dots_are_numpys_row_sums(d):
     A, B = rng.normal(size=(2, 50, d)) * 10.0 ** rng.uniform(-8, 8, size=(2, 50, 1))
     np.testing.assert_array_equal(_row_dots(A, B), (A * B).sum(axis=1))
     np.testing.assert_array_equal(np.sqrt(_row_dots(A, A)), np.linalg.norm(A, axis=1))
+
+
+class _OffTargetLpvDs(LpvDs):
+    """A position DS whose stored A, P and attractor are the certified ones (the LMIs hold)
+    but whose evaluation converges to ``attractor + offset`` [m]: the implementation does
+    not evaluate what the LMIs certify (what the sampled check is there for)."""
+
+    offset = np.array([0.05, 0.0, 0.0])
+
+    def _velocities(self, X):
+        return super()._velocities(X - self.offset)
+
+
+class _OffTargetQuaternionDs(QuaternionDs):
+    """The orientation twin: chart velocities converging to ``offset`` [rad], not to 0."""
+
+    offset = np.array([0.0, 0.0, 0.1])
+
+    def _chart_velocities(self, Z):
+        return super()._chart_velocities(Z - self.offset)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_policy_that_passes_the_lmis_but_not_the_sampled_vdot_is_flagged(policy, seed):
+    pos, ori = policy.position, policy.orientation
+    # control: the same subclasses with a zero offset certify
+    on_target = replace(
+        policy,
+        position=type("OnTarget", (_OffTargetLpvDs,), {"offset": np.zeros(3)})(
+            pos.mixture, pos.A, pos.attractor, pos.P
+        ),
+        orientation=type("OnTargetQ", (_OffTargetQuaternionDs,), {"offset": np.zeros(3)})(
+            ori.mixture, ori.A, ori.attractor
+        ),
+    )
+    assert certify(on_target, n_samples=400, seed=seed).ok
+    # position: every LMI holds (the same A and P), the sampled Vdot does not
+    bad = replace(policy, position=_OffTargetLpvDs(pos.mixture, pos.A, pos.attractor, pos.P))
+    rep = certify(bad, n_samples=400, seed=seed)
+    assert np.all(rep.position_lmi < -1e-6) and np.all(rep.orientation_lmi < -1e-6)
+    assert not rep.ok and rep.position_vdot_max > 0.0
+    assert rep.failures == (
+        f"sampled position Vdot not negative (max Vdot/|e|^2 = {rep.position_vdot_max:.3g})",
+    )
+    # orientation: the same with the chart velocities
+    bad = replace(policy, orientation=_OffTargetQuaternionDs(ori.mixture, ori.A, ori.attractor))
+    rep = certify(bad, n_samples=400, seed=seed)
+    assert np.all(rep.position_lmi < -1e-6) and np.all(rep.orientation_lmi < -1e-6)
+    assert not rep.ok and rep.orientation_vdot_max > 0.0
+    assert rep.failures == (
+        f"sampled orientation Vdot not negative (max Vdot/|z|^2 = {rep.orientation_vdot_max:.3g})",
+    )
+
+
+def test_lmis_are_checked_against_the_margin(policy):
+    pos_lmi = policy.position.lmi_max_eigenvalues()
+    ori_lmi = np.asarray(policy.orientation.lmi_max_eigenvalues)
+    assert certify(policy, n_samples=64).ok
+    # a margin between the smallest and the largest |eigenvalue|: some Gaussians fail it
+    for lmi, name in ((pos_lmi, "position"), (ori_lmi, "orientation")):
+        margin = float(np.median(-lmi))
+        flagged = np.flatnonzero(lmi > -margin).tolist()
+        assert 0 < len(flagged) < lmi.size
+        rep = certify(policy, n_samples=64, margin=margin)
+        assert not rep.ok
+        assert f"{name} LMI violated for Gaussian(s) {flagged}" in rep.failures
+        np.testing.assert_array_equal(rep.position_lmi, certify(policy, n_samples=64).position_lmi)
+
+
+def test_indefinite_p_and_non_finite_parameters_are_flagged(policy):
+    pos = policy.position
+    # the internal constructor does not check P (its callers do): the certificate does
+    neg = LpvDs._trusted(pos.mixture, np.asarray(pos.A), np.asarray(pos.attractor), -pos.P)
+    rep = certify(replace(policy, position=neg), n_samples=64)
+    assert not rep.ok and "P is not positive definite" in rep.failures
+    nan_att = np.asarray(pos.attractor).copy()
+    nan_att[1] = np.nan
+    nan = LpvDs._trusted(pos.mixture, np.asarray(pos.A), nan_att, np.asarray(pos.P))
+    rep = certify(replace(policy, position=nan), n_samples=64)
+    assert not rep.ok and rep.failures == ("non-finite parameters",)
+    assert rep.n_samples == 0 and np.isnan(rep.position_vdot_max)

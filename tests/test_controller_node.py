@@ -64,6 +64,7 @@ from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noq
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from emp_core.impedance import PassiveDsImpedance  # noqa: E402
 from emp_ros.common import command_qos, sensor_qos  # noqa: E402
 from emp_ros.controller_node import make_controller_node_class  # noqa: E402
 from emp_ros.robot_model import RobotModel  # noqa: E402
@@ -254,11 +255,18 @@ def test_twists_are_checked_clipped_and_used(node):
     assert node.counts["twists"] == 2
 
 
+def _wait_past_watchdog(node, since_ns: int) -> None:
+    """Until the node clock is more than ``watchdog_timeout`` past ``since_ns``."""
+    timeout_ns = int(node.get_parameter("watchdog_timeout").value * 1e9)
+    assert wait_until(lambda: node.get_clock().now().nanoseconds - since_ns > timeout_ns, 5.0)
+
+
 def test_watchdog_holds_then_resumes(node):
     node._on_twist(twist(v=(0.05, 0.0, 0.0)))
+    t_twist = node.get_clock().now().nanoseconds  # (the node stamped the twist before this)
     node._on_joint_state(joint_state(Q_HOME))
     assert node.mode == "active" and node.hold_pose is None
-    time.sleep(0.08)  # > watchdog_timeout = 0.05 s of the (wall) node clock
+    _wait_past_watchdog(node, t_twist)  # watchdog_timeout = 0.05 s of the (wall) node clock
     q = Q_HOME + 0.01
     node._on_joint_state(joint_state(q))
     assert node.mode == "hold" and node.counts["watchdog_trips"] == 1
@@ -270,6 +278,88 @@ def test_watchdog_holds_then_resumes(node):
     node._on_twist(twist(v=(0.05, 0.0, 0.0)))
     node._on_joint_state(joint_state(q))
     assert node.mode == "active" and node.hold_pose is None
+
+
+def _controller_inputs(model, q, dq) -> dict:
+    t = model.terms(q, dq)
+    return dict(
+        q=q,
+        dq=dq,
+        position=t.tcp_position,
+        quaternion=t.tcp_quaternion,
+        jacobian=t.jacobian,
+        mass_inverse=t.mass_inverse,
+        nonlinear=t.nonlinear,
+        gravity=t.gravity,
+    )
+
+
+def test_watchdog_hold_commands_the_hold_law_not_the_stale_twist(node, model):
+    # no rate limit (1e6 N m/s): the torque of one tick is the control law's alone
+    assert node.set_parameters([Parameter("torque_rate_limit", value=1e6)])[0].successful
+    gains = node.controller.gains
+    stale = np.array([0.05, -0.03, 0.02, 0.0, 0.0, 0.3])  # within the speed limits
+    rng = np.random.default_rng(12)
+    q0 = Q_HOME + rng.normal(scale=0.05, size=7)
+    node._on_twist(twist(v=stale[:3], w=stale[3:]))
+    t_twist = node.get_clock().now().nanoseconds
+    node._on_joint_state(joint_state(q0))
+    assert node.mode == "active"
+    # tracking: the twist is used
+    active = PassiveDsImpedance(gains).step(
+        **_controller_inputs(model, q0, np.zeros(7)), desired_twist=stale
+    )
+    np.testing.assert_allclose(node._cmd_pub.data[-1], active.torque, rtol=0, atol=1e-9)
+
+    _wait_past_watchdog(node, t_twist)
+    q, dq = q0 + rng.normal(scale=0.01, size=7), rng.normal(scale=0.05, size=7)
+    node._on_joint_state(joint_state(q, dq))
+    assert node.mode == "hold"
+    latched = node.hold_pose.copy()
+    np.testing.assert_allclose(latched, model.tcp_pose(q), atol=1e-12)  # latched at the trip
+    inputs = _controller_inputs(model, q, dq)
+    hold = PassiveDsImpedance(gains).step(**inputs, desired_twist=np.zeros(6), hold_pose=latched)
+    np.testing.assert_allclose(node._cmd_pub.data[-1], hold.torque, rtol=0, atol=1e-9)
+    # at the latched pose the hold wrench is the brake alone: -hold_damping v, -k_w w
+    v = inputs["jacobian"] @ dq
+    np.testing.assert_allclose(
+        hold.wrench, np.r_[-gains.hold_damping * v[:3], -gains.angular_damping * v[3:]], atol=1e-9
+    )
+    # ... which is far from what the stale twist would command
+    kept = PassiveDsImpedance(gains).step(**inputs, desired_twist=stale, hold_pose=latched)
+    assert np.max(np.abs(node._cmd_pub.data[-1] - kept.torque)) > 1.0  # [N m]
+
+    # displaced while holding: the spring pulls back to the latched pose, still no twist
+    q2, dq2 = q + rng.normal(scale=0.02, size=7), np.zeros(7)
+    node._on_joint_state(joint_state(q2, dq2))
+    assert node.mode == "hold"
+    np.testing.assert_array_equal(node.hold_pose, latched)
+    inputs2 = _controller_inputs(model, q2, dq2)
+    hold2 = PassiveDsImpedance(gains).step(**inputs2, desired_twist=np.zeros(6), hold_pose=latched)
+    np.testing.assert_allclose(node._cmd_pub.data[-1], hold2.torque, rtol=0, atol=1e-9)
+    x_err = latched[:3] - inputs2["position"]
+    assert 0.0 < np.linalg.norm(x_err) < gains.hold_max_error
+    np.testing.assert_allclose(hold2.wrench[:3], gains.hold_linear_stiffness * x_err, atol=1e-9)
+
+
+def test_no_tracking_before_the_first_sim_clock(model):
+    # use_sim_time without /clock: the node clock reads 0, a twist's age is unknown -> hold
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=unique_domain_id())
+    n = make_controller_node_class()(
+        context=ctx, parameter_overrides=[Parameter("use_sim_time", value=True)]
+    )
+    n._cmd_pub = _Capture()
+    try:
+        assert n.get_clock().now().nanoseconds == 0
+        n._on_twist(twist(v=(0.05, 0.0, 0.0)))
+        assert n.counts["twists"] == 1
+        n._on_joint_state(joint_state(Q_HOME))
+        assert n.mode == "waiting"
+        np.testing.assert_allclose(n._cmd_pub.data[-1], model.gravity(Q_HOME), atol=1e-9)
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=ctx)
 
 
 def test_status_message_reports_the_watchdog_and_limits(node):

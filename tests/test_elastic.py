@@ -344,6 +344,85 @@ def _delta(q_new, q_old):
     return dq, matrix_from_quaternion(dq / np.linalg.norm(dq))
 
 
+def _frame_beside(ee_pose, offset, rotvec) -> np.ndarray:
+    """An object frame ``offset`` [m] from ``ee_pose`` and turned by ``rotvec`` [rad]."""
+    q = quat_multiply(quaternion_from_rotvec(rotvec), ee_pose[3:])
+    return np.concatenate([np.asarray(ee_pose[:3]) + offset, q / np.linalg.norm(q)])
+
+
+def _expected_ee2base(object2base, keypose) -> tuple[np.ndarray, np.ndarray]:
+    """(position, quaternion) of ``object2base * keypose``, written out."""
+    x = object2base[:3] + matrix_from_quaternion(object2base[3:]) @ keypose[:3]
+    return x, quat_multiply(object2base[3:], keypose[3:])
+
+
+@pytest.fixture(scope="module")
+def offset_task(synthetic):
+    """The synthetic task with object frames that are NOT the end-effector's start/end poses
+    (10-16 cm away, turned by 0.9-1.2 rad): non-identity keyposes."""
+    demo, policy, _ = synthetic
+    objects = {
+        "start_object": _frame_beside(demo.poses[0], [0.10, -0.05, 0.0], [0.3, 0.0, 0.8]),
+        "end_object": _frame_beside(policy.attractor_pose, [-0.12, 0.08, -0.05], [0.0, -0.4, 1.1]),
+    }
+    task = task_from_demo(
+        demo, objects, end_object="end_object", start_object="start_object",
+        end_pose=policy.attractor_pose,
+    )  # fmt: skip
+    for kp in (task.start.keypose, task.end.keypose):
+        assert np.linalg.norm(kp[:3]) > 0.1
+        assert quaternion_distance(kp[3:], [0.0, 0.0, 0.0, 1.0]) > 0.8
+    return demo, policy, task
+
+
+def test_non_identity_keyposes_turn_with_their_objects(offset_task):
+    demo, policy, task = offset_task
+    emp = ElasticMotionPolicy(policy, demo, task)
+    base = RigidObjectCentricPolicy(policy, task)
+    rng = np.random.default_rng(21)
+    nominal = task.nominal_object_poses
+    for _ in range(4):
+        # turned by 30-90 deg about the vertical (plus a tilt): a keypose offset that were
+        # not rotated with its object would miss by 8-20 cm
+        poses = {}
+        for name, pose in nominal.items():
+            t, dq = random_delta(rng, max_t=0.1)
+            while quaternion_distance(dq, [0.0, 0.0, 0.0, 1.0]) < np.deg2rad(30.0):
+                t, dq = random_delta(rng, max_t=0.1)
+            poses[name] = moved(pose, t, dq)
+        res = emp.adapt(poses)
+        assert res.report.ok, res.report.reason
+        x_t, q_t = _expected_ee2base(poses["end_object"], task.end.keypose)
+        np.testing.assert_allclose(res.policy.position.attractor, x_t, atol=1e-12)
+        assert quaternion_distance(res.policy.orientation.attractor, q_t) < 1e-7
+        x_s, q_s = _expected_ee2base(poses["start_object"], task.start.keypose)
+        np.testing.assert_allclose(res.report.start_pose[:3], x_s, atol=1e-12)
+        assert quaternion_distance(res.report.start_pose[3:], q_s) < 1e-7
+        # the keyposes are constant in the object frames
+        kp_end = relative_pose(res.policy.attractor_pose, poses["end_object"])
+        np.testing.assert_allclose(kp_end[:3], task.end.keypose[:3], atol=1e-10)
+        assert quaternion_distance(kp_end[3:], task.end.keypose[3:]) < 1e-7
+        # the rigid baseline's target is the same pose
+        rb = base.adapt({"end_object": poses["end_object"]})
+        assert rb.report.ok, rb.report.reason
+        np.testing.assert_allclose(rb.policy.position.attractor, x_t, atol=1e-12)
+        assert quaternion_distance(rb.policy.orientation.attractor, q_t) < 1e-7
+    # an object inside the workspace whose keypose puts the target outside it
+    obj = np.array(nominal["end_object"], dtype=float)
+    obj[:3] = np.array([1.6, 0.0, 0.3]) - matrix_from_quaternion(obj[3:]) @ task.end.keypose[:3]
+    assert np.all(np.abs(obj[:3]) < 1.5)  # DEFAULT_WORKSPACE: |x|, |y| < 1.5, -1 < z < 2
+    for adapter, poses in (
+        (emp, dict(nominal, end_object=obj)),
+        (base, {"end_object": obj}),
+    ):
+        before = adapter.current_policy
+        res = adapter.adapt(poses)
+        assert not res.report.ok
+        assert res.report.reason.startswith("target end-effector pose: position [1.6, ")
+        assert "outside the workspace box" in res.report.reason
+        assert res.policy is before and adapter.current_policy is before
+
+
 def test_common_rigid_motion_matches_the_rigid_baseline(synthetic):
     """Moving start and end objects together: EMP = rigidly moved nominal (equivariance)."""
     demo, policy, task = synthetic
@@ -464,10 +543,12 @@ def test_failure_injection_keeps_the_last_valid_policy(synthetic):
         good, end_object=np.r_[good["end_object"][:3], 1.5 * good["end_object"][3:]]
     )
     far = dict(good, start_object=np.r_[100.0, 0.0, 0.0, good["start_object"][3:]])
+    below = dict(good, end_object=np.r_[0.4, 0.0, -1.2, good["end_object"][3:]])
     cases = [
         (nan_pose, "NaN/inf"),
         (unnormalised, "quaternion norm 1.5"),
         (far, "outside the workspace box"),
+        (below, r"object 'end_object': position \[0.4, 0.0, -1.2\] m is outside the workspace"),
         ({"end_object": good["end_object"]}, "no pose given for object 'start_object'"),
         (dict(good, end_object=np.zeros(3)), r"shape \(7,\)"),
         ([1, 2, 3], "must be a mapping"),
