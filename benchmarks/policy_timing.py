@@ -280,7 +280,7 @@ def run(args: argparse.Namespace) -> dict:
     streamer = None
     out: dict = {"domain_id": dom, "policy_params": policy_params, "loadavg": {}}
     try:
-        with TestClient(dom, name="policy_timing") as client:
+        with TestClient(dom, name="policy_timing", use_sim_time=True) as client:
             status = client.subscribe("/emp/status", DiagnosticArray, maxlen=5000)
             client.node.create_subscription(
                 TwistStamped, "/emp/desired_twist", on_twist, command_qos(100), raw=True

@@ -102,6 +102,7 @@ def run_closed_loop(
     from geometry_msgs.msg import PoseStamped
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
 
     from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
     from emp_core.task import compose_poses
@@ -117,7 +118,12 @@ def run_closed_loop(
     runner.start()
     ctx = Context()
     rclpy.init(context=ctx, domain_id=dom)
-    node = rclpy.create_node("emp_demo_client", context=ctx)
+    # on the graph's clock (simulated time): the policy rejects stamps from the future
+    node = rclpy.create_node(
+        "emp_demo_client",
+        context=ctx,
+        parameter_overrides=[Parameter("use_sim_time", value=True)],
+    )
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)

@@ -425,9 +425,11 @@ def make_policy_node_class():
                 for n, st in self.obstacle_state.items()
                 if st[1]
             }
-            # /ee_pose: frame and stamp rules; its timeout is ee_pose_timeout_s
+            # /ee_pose: frame and stamp rules; its stamp may be ee_pose_timeout_s old (off with
+            # pose_max_age_s <= 0, as for the object poses: replaying a bag on another clock)
+            self._ee_stamp_check = float(g("pose_max_age_s")) > 0
             self.ee_gate = PoseGate(
-                max_age=float(g("ee_pose_timeout_s")),
+                max_age=float(g("ee_pose_timeout_s")) if self._ee_stamp_check else 0.0,
                 max_future=max_future,
                 max_jump_m=np.inf,
                 max_jump_rad=np.inf,
@@ -593,7 +595,7 @@ def make_policy_node_class():
             for p in params:
                 if p.name in _LIVE_PARAMETERS:
                     self._live[p.name] = float(p.value)
-                    if p.name == "ee_pose_timeout_s":
+                    if p.name == "ee_pose_timeout_s" and self._ee_stamp_check:
                         self.ee_gate.max_age = float(p.value)
             return self._SetParametersResult(successful=True)
 

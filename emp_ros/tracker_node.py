@@ -10,7 +10,8 @@ subscribes  ``/camera/color/image_raw``    sensor_msgs/Image (rgb8, bgr8, rgba8,
 publishes   ``/objects/<name>/pose``       geometry_msgs/PoseStamped, one per ``object`` body
             ``/demo_gripper/pose``         geometry_msgs/PoseStamped, per ``gripper`` body
                                            (topics as set in the tag config)
-            ``/emp/status``                diagnostic_msgs/DiagnosticArray (``emp_tracker``)
+            ``/emp/status``, ``/diagnostics`` diagnostic_msgs/DiagnosticArray (``emp_tracker``),
+                                           every 1 / ``status_rate_hz`` s of wall time
 
 Poses are stamped with the image's stamp and expressed in the tag config's base frame
 (``fr3_link0``) through the base reference tag body, or a fixed ``camera2base``, or (``base_source
@@ -46,7 +47,7 @@ import time
 
 import numpy as np
 
-from .common import command_qos, latched_qos, run_node, sensor_qos
+from .common import StatusReporter, command_qos, run_node, sensor_qos
 from .conversions import fill_pose_msg, stamp_to_sec
 
 __all__ = ["make_tracker_node_class", "main", "PARAMETERS", "image_to_array"]
@@ -178,15 +179,15 @@ def make_tracker_node_class():
                 b.name: self.create_publisher(PoseStamped, b.topic, sensor_qos())
                 for b in self.tracker.tracked_bodies
             }
-            self.status_pub = self.create_publisher(
-                DiagnosticArray, "/emp/status", latched_qos(depth=1)
-            )
             image_qos = command_qos(1) if g("image_reliable") else sensor_qos(depth=1)
             self.create_subscription(Image, str(g("image_topic")), self._on_image, image_qos)
             self.create_subscription(
                 CameraInfo, str(g("camera_info_topic")), self._on_info, sensor_qos(depth=1)
             )
-            self.create_timer(1.0 / float(g("status_rate_hz")), self._publish_status)
+            # status on the steady clock (keeps reporting when sim time stops), + /diagnostics
+            self.status = StatusReporter(
+                self, "/emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
+            )
             self.counts = {
                 "frames": 0,
                 "frames_bad": 0,
@@ -337,7 +338,7 @@ def make_tracker_node_class():
             del self.proc_ms[:-100], self.latency_ms[:-100]
 
         # -------------------------------------------------------------- reporting
-        def _publish_status(self) -> None:
+        def _status_report(self) -> list:
             S = self._DiagnosticStatus
             res = self.last_result
             level, message = S.OK, "tracking"
@@ -399,12 +400,9 @@ def make_tracker_node_class():
                     f"{i}x{c}" for i, c in self.outlier_counts[n].items()
                 )
             values.update({f"rejected: {k}": str(v) for k, v in self.reasons.items()})
-            arr = self._DiagnosticArray()
-            arr.header.stamp = self.get_clock().now().to_msg()
             s = S(level=level, name="emp_tracker", message=message, hardware_id="emp")
             s.values = [self._KeyValue(key=k, value=v) for k, v in values.items()]
-            arr.status = [s]
-            self.status_pub.publish(arr)
+            return [s]
 
     return _TrackerNode
 

@@ -518,6 +518,8 @@ class TestClient:
     domain_id : int
     name : str
         Node name.
+    use_sim_time : bool
+        Follow ``/clock`` (for stamping messages sent into a simulated-time graph).
 
     Notes
     -----
@@ -528,16 +530,22 @@ class TestClient:
 
     __test__ = False  # not a pytest test class
 
-    def __init__(self, domain_id: int, name: str = "test_client") -> None:
+    def __init__(
+        self, domain_id: int, name: str = "test_client", use_sim_time: bool = False
+    ) -> None:
         os.environ.setdefault("FASTDDS_BUILTIN_TRANSPORTS", "SHM")
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
 
         self.domain_id = int(domain_id)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
-        self.node = rclpy.create_node(name, context=self.context)
+        # use_sim_time: the client's clock follows /clock, so what it stamps is on the graph's
+        # clock (nodes reject stamps from the future and judge staleness by them)
+        overrides = [Parameter("use_sim_time", value=True)] if use_sim_time else []
+        self.node = rclpy.create_node(name, context=self.context, parameter_overrides=overrides)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._lock = threading.Lock()

@@ -73,7 +73,7 @@ def recorded(tmp_path_factory):
             domain_id=dom,
             params={**common, "task_file": str(task_file), "assume_nominal_objects": False},
         ) as pol,
-        TestClient(dom) as client,
+        TestClient(dom, use_sim_time=True) as client,  # stamps on the graph's (sim) clock
     ):
         assert client.wait_for_subscriber("/objects/target/pose", timeout=60.0), pol.log_tail()
         twists = client.subscribe("/emp/desired_twist", TwistStamped)

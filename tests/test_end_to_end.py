@@ -94,7 +94,7 @@ def test_book_placing_closed_loop_and_moving_target(book_task, tmp_path):
 
     streamer = None
     try:
-        with TestClient(dom) as client:
+        with TestClient(dom, use_sim_time=True) as client:
             ee = client.subscribe("/sim/ee_pose", PoseStamped)
             twists = client.subscribe("/emp/desired_twist", TwistStamped)
             status = client.subscribe("/emp/status", DiagnosticArray)
