@@ -192,10 +192,15 @@ def _checkout_data_dir() -> Path | None:
     A checkout is recognised by ``pyproject.toml`` next to the ``emp_core`` package; an
     installed wheel (``site-packages/emp_core``) has neither that file nor ``data/``.
     """
-    root = Path(__file__).resolve().parents[1]
+    root = _package_parent()
     if (root / "pyproject.toml").is_file() and (root / "data").is_dir():
         return root / "data"
     return None
+
+
+def _package_parent() -> Path:
+    """The folder holding the ``emp_core`` package (a checkout's root, or site-packages)."""
+    return Path(__file__).resolve().parents[1]
 
 
 def find_datasets_dir(explicit: str | os.PathLike | None = None) -> Path | None:
@@ -240,7 +245,10 @@ def require_datasets_dir(explicit: str | os.PathLike | None = None) -> Path:
     elif os.environ.get(DATASETS_ENV):
         tried = f"${DATASETS_ENV}={os.environ[DATASETS_ENV]} is not a directory"
     else:
-        tried = f"${DATASETS_ENV} is not set and emp_core is not imported from a source checkout"
+        tried = (
+            f"${DATASETS_ENV} is not set, and {_package_parent() / 'data'} is not the data/ "
+            "folder of a source checkout"
+        )
     raise PolicyFileError(
         f"Data sets not found ({tried}). They are in the data/ folder of the repository "
         f"(data/lasa, data/se3_demos): run from a checkout, or set ${DATASETS_ENV} to a "
