@@ -19,7 +19,16 @@ blocks of ``--block`` seconds until each had ``--duration`` seconds (the first
   differs, so the node re-morphs at up to 30 Hz (the issue's situation);
 * **static** -- the same stream holding one pose: nothing is adapted, only the control timer
   and the input callbacks run. The reference for this noisy 2-core machine: the
-  moving/static ratios compare the two under the same load, in the same run.
+  moving/static ratios compare the two under the same load, in the same run;
+* **flood** (with ``--flood-hz F``, e.g. 1000) -- the static stream plus a second stream of
+  the same pose on the same topic at F Hz (a misconfigured tracker, a bag played too fast):
+  the flood/static ratios of the real-time factor and the twist gaps say whether an input
+  flood reaches the control path (the policy node reads pose topics at ``input_rate_hz``,
+  newest wins; before that, every message was a callback: RTF 0.58 -> 0.10 at 1 kHz).
+  Generating 1000 messages per second costs this process ~0.1 core, which on 2 cores slows
+  the lockstep loop by itself; so with ``--flood-hz`` the other conditions carry the same
+  generator too, publishing on a topic nobody subscribes to (``/benchmark/decoy/pose``):
+  the ratio isolates what RECEIVING the flood costs the graph.
 
 What is measured per condition
 ------------------------------
@@ -80,6 +89,7 @@ from tests.rosutil import (  # noqa: E402
 )
 
 OBJECT_TOPIC = "/objects/target/pose"
+DECOY_TOPIC = "/benchmark/decoy/pose"  # the flood generator's topic outside the flood condition
 RADIUS_M, YAW_RAD, MOTION_PERIOD_S = 0.03, np.deg2rad(10.0), 4.0
 
 
@@ -278,6 +288,7 @@ def run(args: argparse.Namespace) -> dict:
             arrivals.append((time.perf_counter(), raw[4:12]))
 
     streamer = None
+    conditions = ("static", "moving", "flood") if args.flood_hz > 0 else ("static", "moving")
     out: dict = {"domain_id": dom, "policy_params": policy_params, "loadavg": {}}
     try:
         with TestClient(dom, name="policy_timing", use_sim_time=True) as client:
@@ -317,15 +328,26 @@ def run(args: argparse.Namespace) -> dict:
                     "node_over": 0,
                     "cpu": _CpuWindow(roles),
                 }
-                for c in ("static", "moving")
+                for c in conditions
             }
             n_blocks = max(1, int(np.ceil(args.duration / (args.block - args.settle))))
             for _ in range(n_blocks):
-                for cond in ("static", "moving"):
+                for cond in conditions:
                     acc = per[cond]
-                    streamer.motion = None if cond == "static" else _circling(nominal)
-                    if cond == "static":
+                    streamer.motion = None if cond != "moving" else _circling(nominal)
+                    if cond != "moving":
                         streamer.pose = nominal.copy()
+                    flood = (
+                        PoseStreamer(
+                            client,
+                            OBJECT_TOPIC if cond == "flood" else DECOY_TOPIC,
+                            nominal,
+                            rate_hz=args.flood_hz,
+                        )
+                        if args.flood_hz > 0
+                        else None
+                    )
+                    flood_sent0 = 0
                     time.sleep(args.settle)
                     s0 = policy_status()
                     sent0 = streamer.sent
@@ -337,6 +359,10 @@ def run(args: argparse.Namespace) -> dict:
                     recording.clear()
                     t1 = time.monotonic()
                     acc["cpu"].stop()
+                    if flood is not None:
+                        if cond == "flood":
+                            acc["poses"] += flood.sent - flood_sent0
+                        flood.stop()
                     # the newest status (5 Hz) lags by up to 0.2 s: wait for one more
                     n_st = status.count
                     status.wait_for_count(n_st + 1, timeout=2.0)
@@ -425,6 +451,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--policy-module", default="emp_ros.policy_node", help="module run as the policy node"
     )
+    ap.add_argument(
+        "--flood-hz",
+        type=float,
+        default=0.0,
+        help="add a 'flood' condition: a second stream on the object topic at this rate [Hz]",
+    )
     ap.add_argument("--out", default="benchmarks/results/policy_timing.json")
     args = ap.parse_args(argv)
     if args.block <= args.settle:
@@ -443,6 +475,17 @@ def main(argv: list[str] | None = None) -> int:
         "observer_sim_p99": mv["observer"]["sim"]["p99_ms"] / st["observer"]["sim"]["p99_ms"],
         "node_p99": mv["node"]["p99"] / st["node"]["p99"],
     }
+    if "flood" in res:
+        fl = res["flood"]
+        res["flood_over_static"] = {
+            "rtf": fl["rtf"] / st["rtf"],
+            "observer_sim_p99": fl["observer"]["sim"]["p99_ms"] / st["observer"]["sim"]["p99_ms"],
+            "observer_sim_max": fl["observer"]["sim"]["max_ms"] / st["observer"]["sim"]["max_ms"],
+            "observer_wall_p99": fl["observer"]["wall"]["p99_ms"]
+            / st["observer"]["wall"]["p99_ms"],
+            "policy_cores": fl["cpu_cores"].get("policy", float("nan"))
+            / max(st["cpu_cores"].get("policy", float("nan")), 1e-9),
+        }
 
     def gaps(g: dict) -> str:
         return f"{g['p50_ms']:.2f} / {g['p99_ms']:.2f} / {g['max_ms']:.1f} ({g['over_2_periods']})"
@@ -473,12 +516,16 @@ def main(argv: list[str] | None = None) -> int:
         ("run-queue wait [ms/s]", cpu),
     ]
     w = max(len(r[0]) for r in rows)
-    print(f"{'metric':<{w}}  {'moving (re-morphing)':>36}  {'static (reference)':>36}")
+    conds = [mv, st] + ([res["flood"]] if "flood" in res else [])
+    heads = ["moving (re-morphing)", "static (reference)"] + (
+        [f"flood ({args.flood_hz:g} Hz)"] if "flood" in res else []
+    )
+    print(f"{'metric':<{w}}  " + "  ".join(f"{h:>36}" for h in heads))
     for (name, fmt), key in zip(
         rows, ("wall", "sim", "node", "adapt", "rtf", "cpu", "wait"), strict=True
     ):
         vals = []
-        for c in (mv, st):
+        for c in conds:
             if key in ("wall", "sim"):
                 vals.append(fmt(c["observer"][key]))
             elif key == "node":
@@ -495,10 +542,10 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 vals.append(fmt(c["run_queue_wait_ms_per_s"], digits=0))
         if key in ("cpu", "wait"):
-            print(f"{name:<{w}}  moving: {vals[0]}")
-            print(f"{'':<{w}}  static: {vals[1]}")
+            for label, v in zip(("moving", "static", "flood"), vals, strict=False):
+                print(f"{name if label == 'moving' else '':<{w}}  {label}: {v}")
         else:
-            print(f"{name:<{w}}  {vals[0]:>36}  {vals[1]:>36}")
+            print(f"{name:<{w}}  " + "  ".join(f"{v:>36}" for v in vals))
     la = res["loadavg"]
     print(
         f"policy node: {mv['node']['control_scheduling'] or '?'}, worker "
@@ -508,6 +555,13 @@ def main(argv: list[str] | None = None) -> int:
         f"p99: observer wall {res['moving_over_static']['observer_wall_p99']:.2f}, node "
         f"{res['moving_over_static']['node_p99']:.2f}"
     )
+    if "flood_over_static" in res:
+        r = res["flood_over_static"]
+        print(
+            f"flood/static: RTF {r['rtf']:.3f}, twist stamp gap p99 {r['observer_sim_p99']:.2f} "
+            f"/ max {r['observer_sim_max']:.2f}, arrival gap p99 {r['observer_wall_p99']:.2f}, "
+            f"policy node CPU {r['policy_cores']:.2f}"
+        )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
