@@ -8,9 +8,44 @@ subscribes  ``/ee_pose``                 geometry_msgs/PoseStamped   measured TC
             ``/objects/<name>/pose``     geometry_msgs/PoseStamped   one per object the task names
             ``/obstacles/<name>/pose``   geometry_msgs/PoseStamped   one per tracked obstacle (optional)
 publishes   ``/emp/desired_twist``       geometry_msgs/TwistStamped  base frame, at ``control_rate_hz``
-            ``/emp/status``              diagnostic_msgs/DiagnosticArray
+            ``/emp/status``, ``/diagnostics``  diagnostic_msgs/DiagnosticArray (wall-clock timer)
             ``/emp/markers``             visualization_msgs/MarkerArray (Gaussians, path, attractor)
             ``/gripper/command``         std_msgs/Float64 (multi-step tasks: width at subtask ends)
+
+Inputs (what is refused, and why)
+---------------------------------
+Every pose input -- ``/ee_pose``, the object poses, the tracked obstacles -- is checked the
+same way before it is used, and every refusal is counted (``rejected_by_reason_<reason>`` in
+the status; the status goes WARN while new ones come in) and logged (throttled):
+
+* **frame**: ``header.frame_id`` must be ``base_frame`` or a frame listed in
+  ``frame_transforms`` (YAML ``{frame: [x, y, z, qx, qy, qz, qw]}``, the pose of that frame in
+  the base frame, e.g. camera extrinsics: such poses are transformed into the base frame). An
+  empty ``frame_id`` is refused unless ``accept_empty_frame_id``. A pose in another frame is
+  never used as if it were in the base frame.
+* **stamps** on this node's clock (simulated time with ``use_sim_time``): a stamp more than
+  ``pose_max_future_s`` ahead is refused (another clock: e.g. wall-clock stamps in a sim-time
+  graph); one older than ``pose_max_age_s`` (object and obstacle poses) or
+  ``ee_pose_timeout_s`` (``/ee_pose``) is refused as stale. ``pose_max_age_s <= 0`` switches
+  the stale-stamp rules off (a bag replayed without its clock).
+* **staleness of a stream** is judged by its stamps AND by the wall-clock time since its last
+  accepted message, so a stream that stops is stale after ``pose_max_age_s`` whatever its
+  stamps said, and a dead simulator (sim time frozen) cannot make old data look fresh.
+* NaN/inf, unnormalised quaternions and unconfirmed jumps: see :mod:`emp_core.pose_gate`.
+* **floods**: pose topics are not executor callbacks. ``/ee_pose`` is read at the start of
+  every control tick, the object and obstacle topics every 1 / ``input_rate_hz`` s, newest
+  message wins (keep-last 1: DDS drops the older ones without waking Python). A 1 kHz stream
+  on any of them costs the node what a 100 Hz one does (``benchmarks/policy_timing.py
+  --flood-hz 1000``); consequently a burst of poses on one topic is seen as its newest pose.
+
+Status (``/emp/status`` and ``/diagnostics``, every 1 / ``status_rate_hz`` s of WALL time, so it
+keeps coming when simulated time stops): ERROR when no ``/ee_pose`` arrived for
+``ee_pose_timeout_s`` of wall time after one had (controller or simulator down), when the
+control timer has not ticked for ``control_stall_s`` of wall time (its clock stopped), or after
+``max_consecutive_failures`` failed adaptations in a row (the last certified policy is still
+served); WARN while waiting for the first ``/ee_pose``, with stale object poses, after a failed
+adaptation, with control ticks late (gaps over 2 periods) or poses refused since the previous
+report. The message lists every problem, worst first.
 
 Behaviour
 ---------
