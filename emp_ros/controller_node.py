@@ -56,17 +56,17 @@ private wait set for up to ``lockstep_burst_s`` [s] (0 disables it); timers and 
 services run between bursts.
 
 Status (``emp/status`` and the standard ``/diagnostics``, name ``controller``, every
-``status_period`` of WALL time -- a steady-clock timer, so it keeps reporting when joint states
-or ``/clock`` stop -- and on every watchdog change): level OK (tracking), WARN (hold or
-waiting, or joint states late: stamp gaps over 2 ``control_period`` since the last report),
-ERROR (no ``joint_states`` for ``joint_state_timeout_s`` of wall time -- the simulator or robot
-is gone and no torque is being commanded -- or a fallback since the last report); values
-``watchdog`` (waiting | active | hold), ``compute_us_p50/p99`` (state received -> torque
-ready), ``tick_time_us_p50/p99/max`` (-> torque published), ``tick_cpu_us_p50/p99`` (thread CPU time of the same span), over the
-last 2000 ticks; ``max_torque_ratio`` (max |tau| / limit), ``hold_pose``, ``hold_error_m``,
-``limit_hits`` (= ``saturated_ticks`` + ``rate_limited_ticks``), ``ticks``, ``fallbacks``,
-``twists``, ``rejected_twists``, ``clipped_twists``, ``watchdog_trips``, ``late_states``,
-``joint_state_age_s`` (wall time since the last joint state).
+``status_period`` of WALL time -- a steady-clock timer, so it keeps reporting when joint states or
+``/clock`` stop -- and on every watchdog change): level OK (tracking), WARN (hold or waiting, or
+joint states late: stamp gaps over 2 ``control_period`` since the last report), ERROR (no
+``joint_states`` for ``joint_state_timeout_s`` of wall time -- the simulator or robot is gone and
+no torque is being commanded -- or a fallback since the last report); values ``watchdog`` (waiting,
+active or hold), ``compute_us_p50/p99`` (state received -> torque ready),
+``tick_time_us_p50/p99/max`` (-> torque published), ``tick_cpu_us_p50/p99`` (thread CPU time of the
+same span), over the last 2000 ticks; ``max_torque_ratio`` (max |tau| / limit), ``hold_pose``,
+``hold_error_m``, ``limit_hits`` (= ``saturated_ticks`` + ``rate_limited_ticks``), ``ticks``,
+``fallbacks``, ``twists``, ``rejected_twists``, ``clipped_twists``, ``watchdog_trips``,
+``late_states``, ``joint_state_age_s`` (wall time since the last joint state).
 """
 
 from __future__ import annotations
