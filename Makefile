@@ -12,7 +12,7 @@ export MPLBACKEND ?= Agg
 # single solves up to 100x slower on a loaded 2-core machine).
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: venv demo test test-fast lint bench clean
+.PHONY: venv demo test test-fast lint bench mutation clean
 
 venv: $(STAMP)
 
@@ -37,6 +37,11 @@ lint: venv
 
 bench: venv
 	$(PY) -m benchmarks.lasa_table1 --quick
+
+# Mutation testing of the safety-critical modules (mutants in tools/mutants.yaml): one test
+# run at a time, at low priority; writes benchmarks/results/mutation.json. Not in `make test`.
+mutation: venv
+	nice -n 10 $(PY) tools/mutants.py
 
 clean:
 	rm -rf $(VENV) demo_output .pytest_cache
