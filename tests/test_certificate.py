@@ -145,3 +145,56 @@ def test_indefinite_p_and_non_finite_parameters_are_flagged(policy):
     rep = certify(replace(policy, position=nan), n_samples=64)
     assert not rep.ok and rep.failures == ("non-finite parameters",)
     assert rep.n_samples == 0 and np.isnan(rep.position_vdot_max)
+
+
+def _min_mahalanobis(mixture, X):
+    """(N,) smallest Mahalanobis distance of the rows of X to the mixture's Gaussians."""
+    inv = np.linalg.inv(mixture.covariances)
+    D = X[:, None, :] - mixture.means[None]
+    return np.sqrt(np.einsum("nki,kij,nkj->nk", D, inv, D).min(axis=1))
+
+
+class _WrongAwayFromTheDataDs(LpvDs):
+    """Evaluates the certified DS near the Gaussians, but a diverging field (-f) farther than
+    5.5 sigma from all of them: a defect only the samples at the scale of the whole mixture
+    around the attractor can show (those around the Gaussians lie within 3 sqrt(3) sigma)."""
+
+    def _velocities(self, X):
+        F = super()._velocities(X)
+        far = _min_mahalanobis(self.mixture, X) > 5.5
+        F[far] = -F[far]
+        return F
+
+
+def test_a_defect_away_from_the_gaussians_is_found_by_the_samples_around_the_attractor(policy):
+    pos = policy.position
+    bad = replace(
+        policy, position=_WrongAwayFromTheDataDs(pos.mixture, pos.A, pos.attractor, pos.P)
+    )
+    rep = certify(bad, n_samples=400, seed=0)
+    assert np.all(rep.position_lmi < -1e-6)
+    assert not rep.ok and rep.position_vdot_max > 0.0
+    assert rep.failures[0].startswith("sampled position Vdot not negative")
+
+
+class _UndefinedOutsideTheChartDs(QuaternionDs):
+    """The certified orientation DS, undefined (NaN) outside the chart's domain |z| >= pi/2
+    (where the chart stops being a chart)."""
+
+    def _chart_velocities(self, Z):
+        out = super()._chart_velocities(Z)
+        out[np.linalg.norm(Z, axis=1) >= 0.5 * np.pi] = np.nan
+        return out
+
+
+def test_orientation_samples_stay_inside_the_chart(policy):
+    ori = policy.orientation
+    # the draws reach outside the chart (3 sigma of wide orientation Gaussians, the
+    # attractor samples at the mixture's scale): the certificate pulls them in to |z| = 1.5
+    undefined = _UndefinedOutsideTheChartDs(ori.mixture, ori.A, ori.attractor)
+    wide = replace(ori.mixture, covariances=np.asarray(ori.mixture.covariances) * 50.0)
+    undefined_wide = _UndefinedOutsideTheChartDs(wide, ori.A, ori.attractor)
+    for ds in (undefined, undefined_wide):
+        rep = certify(replace(policy, orientation=ds), n_samples=400, seed=0)
+        assert rep.ok, rep.failures
+        assert np.isfinite(rep.orientation_vdot_max) and rep.orientation_vdot_max < 0.0

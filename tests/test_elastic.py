@@ -623,6 +623,20 @@ def test_solver_and_certificate_failures_never_serve_an_uncertified_policy(synth
     monkeypatch.undo()
     assert emp.adapt(poses).report.ok
 
+    # the rigid baseline: a rigidly moved policy that fails its certificate is not served
+    import emp_core.baseline as baseline_module
+
+    base = RigidObjectCentricPolicy(policy, task)
+    end_only = {"end_object": poses["end_object"]}
+    first = base.adapt(end_only)
+    assert first.report.ok and base.current_policy is first.policy
+    monkeypatch.setattr(baseline_module, "certify", failing_certify)
+    res = base.adapt(end_only)
+    assert not res.report.ok and "injected certificate failure" in res.report.reason
+    assert res.policy is first.policy and base.current_policy is first.policy
+    assert res.report.certificate is None
+    assert base.version == 1
+
 
 def test_constructor_checks(synthetic):
     demo, policy, task = synthetic

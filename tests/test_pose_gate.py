@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from emp_core.pose_gate import PoseGate
 from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
@@ -110,3 +111,24 @@ def test_confirmation_counts_only_consecutive_agreeing_poses():
     seq = [far, far, near, far, far, far]
     got = [g.check(p, 0.1 * i, 0.1 * i).accepted for i, p in enumerate(seq)]
     assert got == [False, False, True, False, False, True]
+
+
+def test_stamps_from_the_future_are_rejected():
+    g = PoseGate(max_future=0.05)
+    d = g.check(P0, stamp=10.2, now=10.0)  # 0.2 s ahead of the receiver's clock
+    assert not d.accepted and d.reason.startswith("future: stamp 0.200 s ahead")
+    assert g.last is None and g.rejected == {"future": 1}
+    assert g.check(P0, stamp=10.04, now=10.0).accepted  # within max_future
+    assert PoseGate(max_future=-1.0).check(P0, stamp=1e6, now=0.0).accepted  # disabled
+
+
+def test_stream_age_is_the_larger_of_stamp_age_and_arrival_age():
+    g = PoseGate(max_age=0.5)
+    assert g.age(0.0) == float("inf") and g.is_stale(0.0)
+    # stamped 0.1 s before it arrived; arrival clock (steady) at 100.0
+    assert g.check(P0, stamp=1.9, now=2.0, received=100.0).accepted
+    assert g.age(2.2, received=100.1) == pytest.approx(0.3, abs=1e-12)  # the stamp's age
+    # the stamps' clock stopped (a dead simulator): the arrival clock still ages the stream
+    assert g.age(2.0, received=100.7) == pytest.approx(0.7, abs=1e-12)
+    assert g.is_stale(2.0, received=100.7) and not g.is_stale(2.0, received=100.3)
+    assert not PoseGate(max_age=0.0).is_stale(1e9)  # disabled

@@ -208,6 +208,38 @@ def test_stale_attractor_does_not_complete_before_the_adaptation(task):
         seq.set_object_poses({"target": np.zeros(7)})
 
 
+def test_a_segment_finished_during_the_adaptation_is_left_alone(task):
+    """The control path completes segment 0 while the adaptation runs: its result is not
+    installed (the robot has moved on), the segments still to come are."""
+    _, objects, segments = task
+    inner = SegmentAdapters([s.make_adapter("emp") for s in segments], segments)
+    holder = {}
+
+    class Racing:
+        n_segments = inner.n_segments
+
+        def adapt(self, object_poses, robot_pose=None, *, first_segment=0):
+            out = inner.adapt(object_poses, robot_pose, first_segment=first_segment)
+            seq = holder["seq"]  # meanwhile, the robot reaches segment 0's (served) goal
+            assert seq.step(np.asarray(seq.policies[0].attractor_pose), 0.0).switched
+            return out
+
+    seq = TaskSequencer(Racing(), segments, position_tol=POS_TOL, orientation_tol=ORI_TOL,
+                        dwell_s=0.0)  # fmt: skip
+    holder["seq"] = seq
+    nominal = seq.policies
+    moved = {k: v.copy() for k, v in objects.items()}
+    moved["cube"][:3] += [0.04, 0.0, 0.0]
+    moved["target"][:3] += [0.0, 0.05, 0.0]
+    res = seq.adapt(moved)
+    assert res.report.ok, res.report.reason
+    assert res.report.active_segment == 0 and seq.active_segment == 1
+    assert res.report.adapted == (1, 2, 3) and res.report.failed == ()
+    assert seq.policies[0] is nominal[0]  # finished: left alone
+    assert all(seq.policies[k] is not nominal[k] for k in (1, 2, 3))
+    assert res.policy is seq.current_policy is seq.policies[1]
+
+
 class _Failing:
     def __init__(self, policy, raise_exc=False):
         self.current_policy = policy
