@@ -29,6 +29,8 @@ from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
 from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
 from emp_ros.policy_node import PARAMETERS as POLICY_PARAMETERS  # noqa: E402
 
+pytestmark = pytest.mark.ros  # sim, controller, policy, recorder and player processes
+
 TOPICS = ["/ee_pose", "/objects/target/pose", "/emp/desired_twist"]
 TWIST_HZ = float(POLICY_PARAMETERS["control_rate_hz"])  # the policy node's default rate
 
@@ -191,22 +193,30 @@ def test_replay_into_fresh_policy_node(recorded):
             got_obj.count,
             len(obj),
         )
-        time.sleep(0.3)
-    # align: the replayed stream's first input arrival <-> the bag's first input
-    t_first_in = min(got_ee.times[0], got_obj.times[0])
-    rec_t = np.array([(t - t0_bag) * 1e-9 for t, _ in tw])
+        # align: the replayed stream's first input arrival <-> the bag's first input
+        t_first_in = min(got_ee.times[0], got_obj.times[0])
+        rec_t = np.array([(t - t0_bag) * 1e-9 for t, _ in tw])
+        # the new node's twists cover the recorded span (it publishes at its control rate)
+        assert wait_until(lambda: got_tw.times[-1] - t_first_in > rec_t[-1], timeout=10.0)
     rec_v = np.array([np.concatenate(twist_from_msg(m)) for _, m in tw])
     new_t = np.array(got_tw.times) - t_first_in
     new_v = np.array([np.concatenate(twist_from_msg(m)) for m in got_tw.snapshot()])
     window = (new_t > 0.2) & (new_t < rec_t[-1] - 0.2)
-    errs = []
+    errs, errs_w = [], []
     cmp_t = new_t[window]
     for t, v in zip(cmp_t, new_v[window], strict=True):
         j = np.searchsorted(rec_t, t)
         cands = [k for k in (j - 2, j - 1, j, j + 1) if 0 <= k < len(rec_t)]
         errs.append(min(np.linalg.norm(rec_v[k, :3] - v[:3]) for k in cands))
-    errs = np.array(errs)
+        errs_w.append(min(np.linalg.norm(rec_v[k, 3:] - v[3:]) for k in cands))
+    errs, errs_w = np.array(errs), np.array(errs_w)
     assert errs.size > 200
+    w_scale = np.percentile(np.linalg.norm(rec_v[:, 3:], axis=1), 90)
+    print(
+        f"\n[replay] angular: median {1e3 * np.median(errs_w):.2f} mrad/s, "
+        f"p90 {1e3 * np.percentile(errs_w, 90):.2f} mrad/s, max {1e3 * errs_w.max():.1f} mrad/s "
+        f"(recorded |w| p90 {1e3 * w_scale:.1f} mrad/s)"
+    )
     # stated tolerance: median below 2 mm/s, 90 % below 10 mm/s. Inputs are identical; what
     # differs between the run and its replay is timing: a few ms of alignment, and when each
     # adaptation swap lands relative to the control ticks (the morph itself is deterministic)
@@ -223,3 +233,15 @@ def test_replay_into_fresh_policy_node(recorded):
     )
     assert np.median(errs) < 2e-3, (np.median(errs), where)
     assert np.percentile(errs, 90) < 1e-2, (np.percentile(errs, 90), where)
+    # angular twists, stated tolerance: median below 5 mrad/s, 90 % below 20 mrad/s (the
+    # recorded |w| reaches ~0.8 rad/s while the object turns; measured: median and p90 0,
+    # max 54 mrad/s at the adaptation swaps, as for the linear part)
+    bad_w = cmp_t[errs_w > 2e-2]
+    where_w = (
+        f"errors > 20 mrad/s at t = {bad_w.min():.2f} .. {bad_w.max():.2f} s ({bad_w.size})"
+        if bad_w.size
+        else ""
+    )
+    assert w_scale > 0.1  # the run really turns the object (and the hand)
+    assert np.median(errs_w) < 5e-3, (np.median(errs_w), where_w)
+    assert np.percentile(errs_w, 90) < 2e-2, (np.percentile(errs_w, 90), where_w)

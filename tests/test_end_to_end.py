@@ -37,6 +37,8 @@ from emp_core.taskfile import save_task_file  # noqa: E402
 from emp_ros.conversions import pose_from_msg, stamp_to_sec  # noqa: E402
 from emp_ros.learn import learn_task  # noqa: E402
 
+pytestmark = pytest.mark.ros  # launches the sim, controller and policy node processes
+
 POS_TOL = 5e-3
 ANG_TOL = np.deg2rad(3.0)
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
-import time
 import warnings
 
 import numpy as np
@@ -11,9 +9,7 @@ import pytest
 
 from emp_core.exceptions import DemonstrationError, InvalidInputError
 from emp_core.gmm import ClusteringResult, fit_damm
-
-HAS_PREPROCESS = importlib.util.find_spec("emp_core.preprocess") is not None
-
+from emp_core.preprocess import preprocess
 
 # ------------------------------------------------------------------------ synthetic data
 
@@ -59,10 +55,6 @@ def _se3_demos(datasets_dir):
 
 def _prepare(demo, mode: str):
     if mode == "preprocessed":
-        if not HAS_PREPROCESS:
-            pytest.skip("emp_core.preprocess not available yet")
-        from emp_core.preprocess import preprocess
-
         demo = preprocess(demo, dt=0.01)
     return np.asarray(demo.positions), demo.velocities()
 
@@ -236,16 +228,13 @@ def test_multiple_trajectories_same_motion_share_components():
         assert len(np.unique(lab)) >= K - 1  # each trajectory visits (almost) every component
 
 
-def test_fit_time_n500():
+def test_fit_n500_finishes_and_is_repeatable():
+    # its time is measured by benchmarks.micro_timing (fit_damm, N = 500), not asserted here
     x, v = _spiral(500)
-    fit_damm(x, v)
-    t = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        fit_damm(x, v)
-        t.append(time.perf_counter() - t0)
-    # measured ~8 ms on the development machine; generous bound against load
-    assert min(t) < 0.25
+    a, b = fit_damm(x, v), fit_damm(x, v)
+    np.testing.assert_array_equal(a.labels, b.labels)
+    np.testing.assert_array_equal(a.mixture.means, b.mixture.means)
+    np.testing.assert_array_equal(a.mixture.covariances, b.mixture.covariances)
 
 
 @pytest.mark.parametrize("mode", ["raw", "preprocessed"])

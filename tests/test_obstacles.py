@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -242,7 +240,7 @@ def test_rollouts_avoid_and_converge(case, ds):
 
 def test_lpvds_rollouts_through_the_wrapper():
     """A (hand-built, nonlinear) LpvDs wrapped in ModulatedDs: no entry, convergence."""
-    lpvds = pytest.importorskip("emp_core.lpvds")
+    from emp_core import lpvds
     from emp_core.mixture import GaussianMixture
 
     mix = GaussianMixture(priors=[0.5, 0.5], means=[[0.2, 0.0, 0.3], [0.5, 0.2, 0.25]],
@@ -389,16 +387,18 @@ def test_bad_inputs_raise():
         s.gamma(np.zeros((2, 2)))
 
 
-def test_modulate_impl_cost():
-    """Per-call cost of the control-rate path (generous bound: 2 cores shared with others)."""
+def test_modulate_impl_agrees_with_the_batch_and_matrix_forms():
+    """The control-rate path (scalar, unchecked) against the batch rows and M (f - v) + v
+    (its per-call cost is measured by benchmarks.micro_timing, not asserted here)."""
     rng = np.random.default_rng(9)
     obstacles = CASES["two"](rng) + [SphereObstacle([0.6, -0.2, 0.3], 0.05, 0.02)]
-    x = np.array([0.30, 0.05, 0.22])
-    f = np.array([0.1, 0.0, 0.0])
     for obs in (tuple(obstacles[:1]), tuple(obstacles)):
-        n = 2000
-        t0 = time.perf_counter()
-        for _ in range(n):
-            modulate_impl(x, f, obs)
-        per_call = (time.perf_counter() - t0) / n
-        assert per_call < 500e-6
+        X = np.array([0.30, 0.05, 0.22]) + rng.normal(scale=0.1, size=(50, 3))
+        F = rng.normal(scale=0.1, size=(50, 3))
+        rows = modulate_batch(X, F, obs)
+        for x, f, row in zip(X, F, rows, strict=True):
+            out = modulate_impl(x, f, obs)
+            np.testing.assert_allclose(out, row, rtol=0, atol=1e-12)
+            if not any(np.any(o.velocity) for o in obs):  # static: v = 0
+                M = modulation_matrix(x, f, obs)
+                np.testing.assert_allclose(out, M @ f, rtol=0, atol=1e-12)

@@ -21,6 +21,8 @@ from emp_core.taskfile import load_task_file, save_task_file  # noqa: E402
 from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
 from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
 
+pytestmark = pytest.mark.ros  # every test starts a policy node process
+
 
 @pytest.fixture(scope="module")
 def task_file(tmp_path_factory):
@@ -97,11 +99,9 @@ def test_zero_twist_without_ee_pose_then_policy_velocity(running, task_file):
     # identity object poses: the adapted policy is (numerically) the nominal one
     assert np.allclose(v, v_ref, atol=1e-4), (v, v_ref)
     assert np.allclose(w, w_ref, atol=1e-3), (w, w_ref)
-    # the stream runs at the control rate
-    n0, t0 = twists.count, time.monotonic()
-    time.sleep(1.0)
-    rate = (twists.count - n0) / (time.monotonic() - t0)
-    assert rate > 120.0, rate
+    # the stream keeps flowing (its rate and gaps are measured by benchmarks.policy_timing)
+    n = twists.count
+    assert twists.wait_for_count(n + 100, timeout=20.0), node.log_tail()
 
 
 def test_moved_object_adapts_and_bad_poses_rejected(running, task_file):

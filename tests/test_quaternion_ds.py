@@ -326,7 +326,8 @@ def test_fit_is_invariant_to_sign_flips(
 def test_fit_with_position_clustering_labels(
     book_demo: tuple[np.ndarray, np.ndarray], datasets_dir: Path
 ) -> None:
-    gmm = pytest.importorskip("emp_core.gmm")
+    from emp_core import gmm
+
     h5py = pytest.importorskip("h5py")
     Q, t = book_demo
     with h5py.File(datasets_dir / DEMO_FILE, "r") as f:
