@@ -29,14 +29,19 @@ Published (all RELIABLE, so reliable and best-effort subscribers both match):
   position = width [m]: what the handheld gripper itself reports); with a scripted
   demonstration also ``sim/demonstrator/state`` (std_msgs/String, transient-local:
   ``waiting`` | ``running`` | ``done``).
-- ``sim/status`` (diagnostic_msgs/DiagnosticArray): every ``status_period_s`` of wall time:
-  steps per wall second, real-time factor, physics step time, torque clamp/reject counts,
-  lockstep timeouts, camera frames; transient-local.
+- ``sim/status`` (diagnostic_msgs/DiagnosticArray, transient-local) and ``/diagnostics``:
+  every ``status_period_s`` of wall (steady) time, also while simulated time stands still:
+  steps per wall second, real-time factor, physics step time, torque command, clamp, reject
+  and stale counts, the brake and command timeouts, lockstep timeouts, camera frames. See
+  *Status* below.
 
 Subscribed:
 
 - ``effort_controller/commands`` (std_msgs/Float64MultiArray): 7 joint torques [N m] (the
-  ros2_control effort-controller convention); reliable, depth 10 (publish it reliable).
+  ros2_control effort-controller convention); reliable (publish it reliable), depth 10 in
+  lockstep (every answer counts), depth 1 in realtime (the newest command wins: one that a
+  newer one replaced before the simulator took it never takes effect). Optionally tagged
+  with the stamp of the joint state it answers (see *Timing modes*).
 - ``gripper/command`` (std_msgs/Float64): gripper width [m], clamped to [0, 0.08].
 - ``sim/ee_wrench`` (geometry_msgs/WrenchStamped): external wrench at the TCP, frame
   ``fr3_link0`` (or empty) or ``fr3_hand_tcp`` (rotated into ``fr3_link0`` on receipt), held
@@ -68,6 +73,19 @@ message naming the parameter).
 - ``camera_enabled`` (true; only if the scene has a camera), ``camera_rate_hz`` (0.0 = the
   scene's), ``camera_worker`` (true)
 - ``ee_wrench_duration_s`` (1.0, runtime), ``status_period_s`` (1.0)
+- ``command_timeout_s`` (0.05): brake when no valid torque command came for this long [s of
+  simulated time]; at least one control period, at most 10 s (see *Command timeout and brake*)
+- ``command_max_age_s`` (0.02, runtime): realtime mode, the oldest tagged command accepted [s
+  of simulated time], in [one physics step, 10 s]
+- ``brake_damping`` ([10, 10, 10, 10, 3, 3, 1]): the brake's joint damping [N m s/rad], 7
+  values >= 0
+- ``joint_armature`` (-1.0 = the mode's default: 0 in lockstep, 0.1 in realtime): reflected
+  motor inertia of every joint [kg m^2] (:class:`sim.robot.FrankaSim`). Lockstep answers
+  every state before stepping, so the plant is the controller's model exactly (benchmarks
+  bit for bit). In realtime a command acts a step or more after the state it answers; with
+  the URDF's bare wrist (~0.007 kg m^2) two steps of delay already destabilise the default
+  impedance controller, while the real arm's motors (~0.1 kg m^2, the value of MuJoCo
+  Menagerie's Panda) tolerate ~10 (measured in-process: held pose, delays of 0-10 steps).
 - ``demonstrator_enabled`` (true): play the scene's scripted demonstration (false: the
   demonstration gripper stays at rest and nothing is carried)
 
@@ -77,21 +95,66 @@ Timing modes (parameter ``mode``)
 t_k = k * dt) the simulator waits for ONE torque message, applies it for
 ``control_decimation`` physics steps, then publishes the state of the next control period.
 Convention: *the next torque message received after the state at t_k was published answers
-t_k.* A message that is rejected (wrong length, non-finite) still answers: the last valid
-command is held for that period. Optional exact matching: a controller may tag its answer
+t_k.* A message that is rejected (wrong length, non-finite) still answers: the brake is applied
+for that period (see below). Optional exact matching: a controller may tag its answer
 with the stamp it answers, ``layout.dim[0] = MultiArrayDimension(label="stamp",
 size=stamp.sec, stride=stamp.nanosec)``; tagged answers to another stamp are dropped as stale
 (counted). Start-up: the initial state is published at construction and again whenever a
 new torque publisher or joint-state subscriber appears before the first answer. If no answer
 arrives within ``lockstep_timeout_s`` (wall) the timeout is counted and, by
 ``lockstep_on_timeout``, the state (and the ground truth) is re-published unchanged
-(``republish``, the clock does not move) or the held torque is applied for one control
-period (``step``). The joint-state/torque exchange is RELIABLE
+(``republish``, the clock does not move) or the held torque -- the brake once it is
+``command_timeout_s`` old -- is applied for one control period (``step``). The joint-state/torque exchange is RELIABLE
 keep-last: a lost state would stall the loop until the timeout.
 
 ``realtime``: a wall-clock timer at the control rate advances the physics to
 ``realtime_factor`` * wall time (at most ``max_catchup_steps`` per tick; a larger backlog is
-dropped and shows up as a real-time factor < 1), holding the latest valid torque.
+dropped and shows up as a real-time factor < 1), applying the latest valid torque (at most
+``command_timeout_s``, see below). Commands are applied when they arrive. An untagged command
+counts as current. A tagged command (the controller node tags every answer) is accepted if
+its tag t_c satisfies ``t - command_max_age_s <= t_c <= t`` at the simulated time t of its
+arrival, i.e. it answers a state already published and not older than
+``command_max_age_s``; otherwise it is dropped (``stale_commands``; a tag from the future,
+e.g. a controller still answering a previous simulator run, also counts in
+``future_commands``) and the previous command or the brake stays. The default 0.02 s (20
+control periods at 1 kHz) covers the answer to the state before the last tick even when the
+simulator catches up ``max_catchup_steps`` = 20 steps in one tick.
+
+Command timeout and brake
+-------------------------
+The simulator brakes the arm as libfranka does when a control loop stops, instead of
+applying a stale torque or none: the brake torque ``clip(g(q) - brake_damping * dq,
+-tau_max, tau_max)`` (gravity compensation by PyBullet's inverse dynamics minus joint damping,
+recomputed every physics step; :class:`sim.robot.FrankaSim`). It is engaged
+
+- at start, until the first valid command (a controller coming up finds the arm held);
+- by a rejected command (wrong length or non-finite; counted in ``torque_rejected_*``), at
+  once: a NaN never leaves an earlier (e.g. saturated) torque in force;
+- by the command timeout: a physics step that starts ``command_timeout_s`` or more of
+  simulated time after the last valid command took effect brakes (``command_timeouts``
+  counts each such silence once; a warning is logged, throttled). In realtime mode that is a
+  controller that stopped or whose answers are all stale. In lockstep mode every answer
+  steps the physics, so simulated time passes without a command only in the timeout steps of
+  ``lockstep_on_timeout: step``: the held torque is applied for at most
+  ``command_timeout_s`` of simulated time, then the brake.
+
+The first valid command releases the brake. Stale (dropped) commands neither release it nor
+restart the timeout.
+
+Status
+------
+``sim/status`` (one DiagnosticStatus, name ``sim``) is published by
+:class:`emp_ros.common.StatusReporter` on the steady clock. Level ERROR in realtime mode when
+no valid torque command came for more than 1 s of wall time (the arm is left to the brake);
+otherwise WARN while braking or when commands were rejected or dropped as stale, or
+lockstep / command timeouts happened, since the previous report; else OK. Values include
+``torque_commands`` (commands that reached the checks), ``torque_clamped``,
+``torque_rejected_length``, ``torque_rejected_nonfinite``, ``stale_commands``,
+``future_commands``, ``lockstep_stale_answers`` (the lockstep part of ``stale_commands``),
+``command_timeouts``, ``braking`` (true/false), ``brake_reason`` (start | timeout | rejected),
+``brakes`` (engagements), ``brake_time_s`` (simulated time braked, total),
+``last_command_age_s`` (simulated time since the last valid command), ``lockstep_answers``,
+``lockstep_timeouts``, ``steps_per_wall_s``, ``real_time_factor``, camera counters.
 
 Camera: rendering (TinyRenderer, 25-80 ms per frame) runs by default in a child process
 (``camera_worker: true``) so the physics loop is not blocked; frames come at the configured
@@ -107,7 +170,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -118,10 +181,10 @@ from std_msgs.msg import Empty, Float64, Float64MultiArray, String
 
 from emp_core.exceptions import InvalidInputError
 from emp_core.rotations import check_pose, matrix_from_quaternion
-from emp_ros.common import command_qos, latched_qos, run_node
+from emp_ros.common import StatusReporter, command_qos, latched_qos, run_node
 from emp_ros.fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, TCP_FRAME
 
-from .robot import GRIPPER_WIDTH_MAX, FrankaSim, TorqueCheck
+from .robot import BRAKE_DAMPING, GRIPPER_WIDTH_MAX, FrankaSim, TorqueCheck
 from .scene import load_scene, resolve_scene_path
 
 __all__ = ["SimNodeConfig", "SimNode", "main", "FINGER_JOINT_NAMES_ROS", "MODES", "TIMEOUT_ACTIONS"]
@@ -130,6 +193,10 @@ MODES = ("lockstep", "realtime")
 TIMEOUT_ACTIONS = ("republish", "step")
 FINGER_JOINT_NAMES_ROS = ("fr3_finger_joint1", "fr3_finger_joint2")
 _STAMP_TAG = "stamp"
+#: Realtime mode: no valid torque command for longer than this [s, wall] -> status ERROR.
+REALTIME_NO_COMMAND_ERROR_S = 1.0
+#: Default reflected motor inertia per joint [kg m^2] in realtime mode (parameter joint_armature).
+REALTIME_JOINT_ARMATURE = 0.1
 
 
 @dataclass(frozen=True)
@@ -157,6 +224,10 @@ class SimNodeConfig:
     ee_wrench_duration_s: float = 1.0
     status_period_s: float = 1.0
     demonstrator_enabled: bool = True
+    command_timeout_s: float = 0.05
+    command_max_age_s: float = 0.02
+    brake_damping: tuple[float, ...] = BRAKE_DAMPING
+    joint_armature: float = -1.0
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> InvalidInputError:
@@ -193,6 +264,25 @@ class SimNodeConfig:
             raise bad("max_catchup_steps", "expected an integer in [1, 100000]")
         if len(self.q_init) != 7 or not all(math.isfinite(v) for v in self.q_init):
             raise bad("q_init", "expected 7 finite joint positions [rad]")
+        period = self.control_decimation / self.step_hz
+        v = self.command_timeout_s
+        if not (math.isfinite(v) and period - 1e-12 <= v <= 10.0):
+            raise bad(
+                "command_timeout_s",
+                f"expected a duration [s] in [one control period = {period:g}, 10]",
+            )
+        v = self.command_max_age_s
+        if not (math.isfinite(v) and 1.0 / self.step_hz - 1e-12 <= v <= 10.0):
+            raise bad(
+                "command_max_age_s",
+                f"expected a duration [s] in [one physics step = {1.0 / self.step_hz:g}, 10]",
+            )
+        if not (math.isfinite(self.joint_armature) and self.joint_armature <= 10.0):
+            raise bad("joint_armature", "expected an inertia [kg m^2] <= 10 (< 0: mode default)")
+        if len(self.brake_damping) != 7 or not all(
+            math.isfinite(v) and v >= 0.0 for v in self.brake_damping
+        ):
+            raise bad("brake_damping", "expected 7 finite joint dampings >= 0 [N m s/rad]")
         if not (
             math.isfinite(self.gripper_width_init)
             and 0.0 <= self.gripper_width_init <= GRIPPER_WIDTH_MAX
@@ -200,7 +290,12 @@ class SimNodeConfig:
             raise bad("gripper_width_init", f"expected a width in [0, {GRIPPER_WIDTH_MAX}] m")
 
 
-_RUNTIME_PARAMS = ("lockstep_timeout_s", "lockstep_on_timeout", "ee_wrench_duration_s")
+_RUNTIME_PARAMS = (
+    "lockstep_timeout_s",
+    "lockstep_on_timeout",
+    "ee_wrench_duration_s",
+    "command_max_age_s",
+)
 
 
 def _stamp(msg_stamp, t_ns: int) -> None:
@@ -271,7 +366,11 @@ class SimNode(Node):
             step_hz=self.cfg.step_hz,
             q_init=self.cfg.q_init,
             gripper_width=self.cfg.gripper_width_init,
+            brake_damping=self.cfg.brake_damping,
+            command_timeout_s=self.cfg.command_timeout_s,
+            joint_armature=self._armature(),
         )
+        self.sim.brake("start")  # held until a controller's first valid command
         self._setup_demo_gripper()
         self._decim = self.cfg.control_decimation
         self._lockstep = self.cfg.mode == "lockstep"
@@ -285,6 +384,15 @@ class SimNode(Node):
         self._pose_rejected = 0
         self._wrench_rejected = 0
         self._stale = 0
+        self._lockstep_stale = 0
+        self._future = 0
+        self._ages_ns = np.zeros(1000, dtype=np.int64)  # realtime: ages of the accepted tags
+        self._n_ages = 0
+        self._max_age_ns = int(round(self.cfg.command_max_age_s * 1e9))
+        self._last_valid_wall = time.monotonic()
+        self._seen_command_timeouts = 0
+        self._was_braking = True
+        self._reported = (0, 0, 0, 0, 0)  # problem counters at the last status report
         self._timeouts = 0
         self._answers = 0
         self._republishes = 0
@@ -301,7 +409,6 @@ class SimNode(Node):
         hz = self.cfg.clock_hz
         self._clock_period_ns = int(round(1e9 / hz)) if hz > 0 else 0
         self._next_clock_ns = 0
-        self._status_pub = self.create_publisher(DiagnosticArray, "sim/status", latched_qos(1))
         gt_hz = self.cfg.ground_truth_hz
         self._gt_every = max(1, int(round(self.cfg.step_hz / gt_hz))) if gt_hz > 0 else 0
         self._next_gt_step = 0
@@ -370,25 +477,25 @@ class SimNode(Node):
 
         # ---- subscriptions ----
         self._torque_sub = self.create_subscription(
-            Float64MultiArray, "effort_controller/commands", self._on_torque, _reliable(10)
+            Float64MultiArray,
+            "effort_controller/commands",
+            self._on_torque,
+            _reliable(10 if self._lockstep else 1),
         )
         self._burst_s = self.cfg.lockstep_burst_s
         self._fast = None
-        if self._lockstep and self._burst_s > 0.0:
+        if self._burst_s > 0.0:
             self._fast = _SubscriptionTaker(self._torque_sub, self.context)
         self.create_subscription(Float64, "gripper/command", self._on_gripper, command_qos(1))
         self.create_subscription(WrenchStamped, "sim/ee_wrench", self._on_wrench, _reliable(10))
 
-        # ---- status ----
-        self._status = DiagnosticArray()
-        st = DiagnosticStatus()
-        st.name = "sim"
-        st.hardware_id = "pybullet"
-        self._status.status = [st]
+        # ---- status (steady clock: also while simulated time stands still) ----
         self._window_wall = time.monotonic()
         self._window_sim_ns = 0
         self._window_steps = 0
-        self.create_timer(self.cfg.status_period_s, self._publish_status)
+        self._status = StatusReporter(
+            self, "sim/status", self.cfg.status_period_s, self._build_status
+        )
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         # ---- loop ----
@@ -408,8 +515,16 @@ class SimNode(Node):
         self.get_logger().info(
             f"sim ready: scene {self.scene.name!r} ({scene_path}), mode {self.cfg.mode}, "
             f"{self.cfg.step_hz:g} Hz physics, control every {self._decim} step(s), objects "
-            f"{list(self.sim.object_names)}, camera: {self._cam_timing}"
+            f"{list(self.sim.object_names)}, camera: {self._cam_timing}, joint armature "
+            f"{float(self.sim.joint_armature[0]):g} kg m^2, command timeout "
+            f"{self.cfg.command_timeout_s:g} s"
         )
+
+    def _armature(self) -> float:
+        a = self.cfg.joint_armature
+        if a >= 0.0:
+            return a
+        return REALTIME_JOINT_ARMATURE if self.cfg.mode == "realtime" else 0.0
 
     # ------------------------------------------------------------ demo gripper
     def _setup_demo_gripper(self) -> None:
@@ -468,6 +583,7 @@ class SimNode(Node):
             desc = rw if name in _RUNTIME_PARAMS else ro
             values[name] = self.declare_parameter(name, default, desc).value
         values["q_init"] = tuple(float(v) for v in values["q_init"])
+        values["brake_damping"] = tuple(float(v) for v in values["brake_damping"])
         return SimNodeConfig(**values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -480,12 +596,13 @@ class SimNode(Node):
         self._timeout_s = cfg.lockstep_timeout_s
         self._on_timeout_step = cfg.lockstep_on_timeout == "step"
         self._wrench_duration = cfg.ee_wrench_duration_s
+        self._max_age_ns = int(round(cfg.command_max_age_s * 1e9))
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ the loop
     def _on_torque(self, msg) -> None:
         self._handle_torque(msg)
-        if self._fast is None:
+        if self._fast is None or not self._lockstep:
             return
         # Lockstep fast path: keep answering states from this callback, waiting on the torque
         # subscription alone (the executor's generic wait costs ~0.3 ms per wake-up), for at
@@ -506,19 +623,47 @@ class SimNode(Node):
         dims = msg.layout.dim
         if dims and dims[0].label == _STAMP_TAG:
             tag_ns = dims[0].size * 1_000_000_000 + dims[0].stride
-            if tag_ns != self._pending_ns:
-                self._stale += 1
-                return
+            if self._lockstep:
+                if tag_ns != self._pending_ns:  # exact matching: answers another state
+                    self._stale += 1
+                    self._lockstep_stale += 1
+                    return
+            else:
+                t_ns = self.sim.time_ns
+                if tag_ns > t_ns or t_ns - tag_ns > self._max_age_ns:
+                    self._stale += 1
+                    if tag_ns > t_ns:
+                        self._future += 1
+                    self.get_logger().warn(
+                        f"torque command tagged t = {tag_ns * 1e-9:.3f} s dropped at sim time "
+                        f"{t_ns * 1e-9:.3f} s ({'from the future' if tag_ns > t_ns else 'stale'}"
+                        f"; accepted: not older than command_max_age_s = "
+                        f"{self._max_age_ns * 1e-9:g} s); {self._stale} dropped so far",
+                        throttle_duration_sec=2.0,
+                    )
+                    return
+                ages = self._ages_ns
+                ages[self._n_ages % ages.size] = t_ns - tag_ns
+                self._n_ages += 1
         code = self.sim.command_torque(
             np.frombuffer(msg.data, dtype=np.float64) if len(msg.data) else np.empty(0)
         )
         if code >= TorqueCheck.REJECTED_LENGTH:
             why = "wrong length" if code == TorqueCheck.REJECTED_LENGTH else "non-finite values"
             self.get_logger().warn(
-                f"torque command rejected ({why}, {len(msg.data)} values); "
-                "holding the last valid command",
+                f"torque command rejected ({why}, {len(msg.data)} values); braking "
+                "(gravity compensation + joint damping) until the next valid command",
                 throttle_duration_sec=2.0,
             )
+            self._was_braking = True
+        else:
+            self._last_valid_wall = time.monotonic()
+            if self._was_braking:
+                self._was_braking = False
+                self.get_logger().info(
+                    f"brake released by a valid torque command at t = {self.sim.time:.3f} s",
+                    throttle_duration_sec=2.0,
+                )
         if self._lockstep:
             self._answers += 1
             self._advance(self._decim)
@@ -534,6 +679,8 @@ class SimNode(Node):
                 self._publish_demo_state()
         self._step_time_s += time.perf_counter() - t0
         self._step_count_window += n
+        if self.sim.braking:
+            self._note_brake()
         self._publish_state()
         if self._gt_every and self.sim.steps >= self._next_gt_step:
             self._publish_ground_truth()
@@ -591,8 +738,10 @@ class SimNode(Node):
             pub.publish(om)
         if sim.demo_gripper is not None:
             tcp, width = sim.demo_gripper_state()
-            for pub, dm, pose in ((self._dg_pub, self._dg_msg, sim.demo_gripper_body_pose()),
-                                  (self._dg_tcp_pub, self._dg_tcp_msg, tcp)):
+            for pub, dm, pose in (
+                (self._dg_pub, self._dg_msg, sim.demo_gripper_body_pose()),
+                (self._dg_tcp_pub, self._dg_tcp_msg, tcp),
+            ):
                 _stamp(dm.header.stamp, t_ns)
                 _fill_pose(dm.pose, pose)
                 pub.publish(dm)
@@ -635,20 +784,47 @@ class SimNode(Node):
         self._publish_ground_truth()
 
     def _on_realtime_tick(self) -> None:
+        if not self._realtime_advance():
+            self._poll_worker()
+        if self._fast is None:
+            return
+        # Realtime fast path: for up to lockstep_burst_s, wait for torque commands on the
+        # torque subscription alone until the next control period is due, then step; the
+        # executor's generic wait (~0.3 ms per wake-up, and a timer that fires late under
+        # load) would add that much to every command's age. Then return so the other
+        # callbacks are served.
+        rate = self.cfg.realtime_factor * self.cfg.step_hz
+        deadline = time.monotonic() + self._burst_s
+        while self.context.ok():
+            due = (
+                self._rt_anchor_wall + (self.sim.steps + self._decim - self._rt_anchor_steps) / rate
+            )
+            now = time.monotonic()
+            if due > deadline:
+                return
+            # a command that came meanwhile first (also when behind: no wait then)
+            msg = self._fast.take(max(due - now, 0.0))
+            if msg is not None:
+                self._handle_torque(msg)
+                continue
+            self._realtime_advance()
+
+    def _realtime_advance(self) -> bool:
+        """Step the physics up to ``realtime_factor`` * wall time; False if nothing was due."""
         now = time.monotonic()
         target = self._rt_anchor_steps + int(
             (now - self._rt_anchor_wall) * self.cfg.realtime_factor * self.cfg.step_hz
         )
         n = target - self.sim.steps
         if n <= 0:
-            self._poll_worker()
-            return
+            return False
         if n > self.cfg.max_catchup_steps:
             self._realtime_dropped += n - self.cfg.max_catchup_steps
             n = self.cfg.max_catchup_steps
             self._rt_anchor_wall = now
             self._rt_anchor_steps = self.sim.steps + n
         self._advance(n)
+        return True
 
     # ------------------------------------------------------------ camera
     def _camera_tick(self) -> None:
@@ -754,8 +930,11 @@ class SimNode(Node):
         n_step = self._step_count_window
         step_us = 1e6 * self._step_time_s / n_step if n_step else float("nan")
         c = self.sim.counters
+        b = self.sim.brake_counters
+        ages = self._ages_ns[: min(self._n_ages, self._ages_ns.size)]
         values = {
             "mode": self.cfg.mode,
+            "joint_armature": f"{float(self.sim.joint_armature[0]):g}",
             "sim_time_s": f"{sim_ns * 1e-9:.6f}",
             "steps": str(steps),
             "steps_per_wall_s": f"{rate:.1f}",
@@ -765,8 +944,18 @@ class SimNode(Node):
             "torque_clamped": str(c.clamped),
             "torque_rejected_length": str(c.rejected_length),
             "torque_rejected_nonfinite": str(c.rejected_nonfinite),
+            "stale_commands": str(self._stale),
+            "future_commands": str(self._future),
+            "command_timeouts": str(b.timeouts),
+            "braking": str(self.sim.braking).lower(),
+            "brake_reason": self.sim.brake_reason if self.sim.braking else "",
+            "brakes": str(b.engaged),
+            "brake_time_s": f"{b.steps * self.sim.dt:.3f}",
+            "last_command_age_s": f"{self.sim.steps_since_command * self.sim.dt:.3f}",
+            "command_age_ms_p50": f"{np.percentile(ages, 50) * 1e-6:.1f}" if ages.size else "nan",
+            "command_age_ms_max": f"{ages.max() * 1e-6:.1f}" if ages.size else "nan",
             "lockstep_answers": str(self._answers),
-            "lockstep_stale_answers": str(self._stale),
+            "lockstep_stale_answers": str(self._lockstep_stale),
             "lockstep_timeouts": str(self._timeouts),
             "lockstep_republishes": str(self._republishes),
             "realtime_dropped_steps": str(self._realtime_dropped),
@@ -788,7 +977,12 @@ class SimNode(Node):
         }
         return values
 
-    def _publish_status(self) -> None:
+    def _build_status(self) -> list[DiagnosticStatus]:
+        """The ``sim`` DiagnosticStatus of one report (for :class:`StatusReporter`).
+
+        Starts a new measurement window (rates, step times) and a new window of problem
+        counts: WARN/ERROR say what happened since the previous report (module docstring).
+        """
         values = self.status_values()
         now = time.monotonic()
         self._window_wall = now
@@ -796,18 +990,59 @@ class SimNode(Node):
         self._window_steps = self.sim.steps
         self._step_time_s = 0.0
         self._step_count_window = 0
-        st = self._status.status[0]
         c = self.sim.counters
-        problems = c.rejected_length + c.rejected_nonfinite + self._timeouts + self._stale
-        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        counts = (
+            c.rejected_length + c.rejected_nonfinite,
+            self._stale,
+            self._timeouts,
+            self.sim.brake_counters.timeouts,
+            self._future,
+        )
+        new = [a - b for a, b in zip(counts, self._reported, strict=True)]
+        self._reported = counts
+        problems = [
+            f"{n} {what}"
+            for n, what in zip(
+                new[:4],
+                ("rejected commands", "stale commands", "lockstep timeouts", "command timeouts"),
+                strict=True,
+            )
+            if n
+        ]
+        if self.sim.braking:
+            problems.insert(0, f"braking ({self.sim.brake_reason})")
+        no_command_s = now - self._last_valid_wall
+        st = DiagnosticStatus(name="sim", hardware_id="pybullet")
+        if not self._lockstep and no_command_s > REALTIME_NO_COMMAND_ERROR_S:
+            st.level = DiagnosticStatus.ERROR
+            problems.insert(0, f"no valid torque command for {no_command_s:.1f} s")
+        elif problems:
+            st.level = DiagnosticStatus.WARN
+        else:
+            st.level = DiagnosticStatus.OK
         st.message = (
             f"{values['mode']}: {values['steps_per_wall_s']} steps/s, "
             f"RTF {values['real_time_factor']}, t = {float(values['sim_time_s']):.3f} s"
         )
+        if problems:
+            st.message += "; " + ", ".join(problems)
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        self._status.header.stamp = self.get_clock().now().to_msg()
-        self._status_pub.publish(self._status)
         self.get_logger().info(st.message, throttle_duration_sec=10.0)
+        return [st]
+
+    def _note_brake(self) -> None:
+        """After physics steps that braked: remember it, log a new command timeout."""
+        self._was_braking = True
+        n = self.sim.brake_counters.timeouts
+        if n > self._seen_command_timeouts:
+            self._seen_command_timeouts = n
+            self.get_logger().warn(
+                f"no valid torque command for command_timeout_s = {self.cfg.command_timeout_s:g} "
+                f"s of simulated time (t = {self.sim.time:.3f} s): braking (gravity "
+                f"compensation + joint damping) until the next valid command; {n} command "
+                "timeouts so far",
+                throttle_duration_sec=2.0,
+            )
 
     # ------------------------------------------------------------ shutdown
     def close(self) -> None:

@@ -18,6 +18,7 @@ from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: E402
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension  # noqa: E402
 
 from emp_ros.fr3 import JOINT_NAMES, Q_HOME, TAU_MAX  # noqa: E402
+from sim.robot import FrankaSim  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -78,7 +79,9 @@ def test_lockstep_waits_for_torques_times_out_and_counts_bad_commands():
         assert tuple(first.name) == JOINT_NAMES
         np.testing.assert_allclose(first.position, Q_HOME, atol=1e-9)
         np.testing.assert_array_equal(first.velocity, np.zeros(7))
-        np.testing.assert_array_equal(first.effort, np.zeros(7))
+        # braked until the first valid command: the effort is the gravity torque at rest
+        with FrankaSim() as model:
+            np.testing.assert_allclose(first.effort, model.gravity_torque(), rtol=0, atol=1e-9)
         assert stamp_ns(first) == 0
 
         # No controller: the simulator re-publishes state 0 every 0.3 s and never steps.
@@ -128,13 +131,17 @@ def test_lockstep_waits_for_torques_times_out_and_counts_bad_commands():
         pub.publish(torque_msg(np.zeros(7), tag_ns=n * 1_000_000))
         assert js.wait_for(lambda m: stamp_ns(m) == (n + 1) * 1_000_000, timeout=T) is not None
 
-        # Bad commands still answer (the last valid torque is held) and are counted.
+        # Bad commands still answer (with the brake, not the last valid torque) and are counted.
         valid = 0.1 * np.arange(7)
         pub.publish(torque_msg(valid))
-        assert js.wait_for(lambda m: stamp_ns(m) == (n + 2) * 1_000_000, timeout=T) is not None
+        applied = js.wait_for(lambda m: stamp_ns(m) == (n + 2) * 1_000_000, timeout=T)
+        np.testing.assert_allclose(applied.effort, valid, rtol=0, atol=0)  # effort = applied
         pub.publish(torque_msg([0.0, 1.0, float("nan"), 0.0, 0.0, 0.0, 0.0]))
-        held = js.wait_for(lambda m: stamp_ns(m) == (n + 3) * 1_000_000, timeout=T)
-        np.testing.assert_allclose(held.effort, valid, rtol=0, atol=0)  # effort = applied
+        braked = js.wait_for(lambda m: stamp_ns(m) == (n + 3) * 1_000_000, timeout=T)
+        assert not np.allclose(braked.effort, valid)  # gravity - damping * dq at that step
+        assert abs(braked.effort[3]) > 1.0  # joint 4 carries the forearm
+        st = wait_status(c, lambda v: int(v["steps"]) == n + 3)  # waits for the next answer
+        assert st["braking"] == "true" and st["brake_reason"] == "rejected", st
         pub.publish(torque_msg(np.zeros(6)))
         assert js.wait_for(lambda m: stamp_ns(m) == (n + 4) * 1_000_000, timeout=T) is not None
         pub.publish(torque_msg(3.0 * TAU_MAX))
@@ -144,7 +151,9 @@ def test_lockstep_waits_for_torques_times_out_and_counts_bad_commands():
         assert st["torque_rejected_nonfinite"] == "1"
         assert st["torque_rejected_length"] == "1"
         assert st["torque_clamped"] == "1"
+        assert st["braking"] == "false"  # the clamped (valid) command released the brake
         assert int(st["torque_commands"]) == n + 5  # the stale one never reached the checks
+        assert st["stale_commands"] == st["lockstep_stale_answers"] == "1", st
 
         # Gripper and wrench inputs are taken (and bad ones rejected).
         c.publish("/gripper/command", Float64(data=0.02))
@@ -170,13 +179,38 @@ def test_lockstep_waits_for_torques_times_out_and_counts_bad_commands():
 
 def test_lockstep_step_on_timeout_advances_without_a_controller():
     dom = unique_domain_id()
-    params = {"lockstep_timeout_s": 0.05, "lockstep_on_timeout": "step", "control_decimation": 2}
+    params = {
+        "lockstep_timeout_s": 0.05,
+        "lockstep_on_timeout": "step",
+        "control_decimation": 2,
+        "command_timeout_s": 0.02,
+        "status_period_s": 0.2,
+    }
     with NodeProcess("sim", domain_id=dom, params=params) as sim, TestClient(dom) as c:
         assert started(sim), sim.log_tail()
         clock = c.subscribe("/clock", Clock)
+        js = c.subscribe("/joint_states", JointState)
         msg = clock.wait_for(lambda m: stamp_ns(m) >= 6_000_000, timeout=T)
         assert msg is not None, sim.log_tail()
         assert all(stamp_ns(m) % 2_000_000 == 0 for m in clock.snapshot())  # 2 steps per period
+        # One valid command, then none: the timeout steps apply it for command_timeout_s of
+        # simulated time, then the brake.
+        pub = c.publisher("/effort_controller/commands", Float64MultiArray)
+        assert c.wait_for_matched("/effort_controller/commands", T)
+        cmd = np.array(js.last.effort)  # the start brake's gravity torque
+        cmd[0] += 0.5
+        pub.publish(torque_msg(cmd))
+        held = js.wait_for(lambda m: np.allclose(m.effort, cmd, rtol=0, atol=0), timeout=T)
+        assert held is not None, sim.log_tail()
+        braked = js.wait_for(
+            lambda m: stamp_ns(m) > stamp_ns(held) and not np.allclose(m.effort, cmd), timeout=T
+        )
+        assert braked is not None, sim.log_tail()
+        # held for [20, 22) ms: the command is applied at the period it answers; the period
+        # that starts 20 ms or more after it brakes
+        assert 20_000_000 <= stamp_ns(braked) - stamp_ns(held) <= 22_000_000
+        st = wait_status(c, lambda v: v["command_timeouts"] == "1")
+        assert st["braking"] == "true" and st["brake_reason"] == "timeout", st
     assert sim.returncode == 0
 
 
@@ -302,3 +336,12 @@ def test_invalid_parameters_exit_with_a_clear_error():
         assert wait_until(lambda: not sim2.running(), START_T)
     assert sim2.returncode == 1
     assert "unknown scene 'no_such_scene'" in sim2.log_text()
+    for params, name in (
+        ({"command_timeout_s": 0.0005}, "command_timeout_s"),  # < one control period
+        ({"command_max_age_s": 0.0}, "command_max_age_s"),
+        ({"brake_damping": [1.0, 1.0]}, "brake_damping"),
+    ):
+        with NodeProcess("sim", domain_id=dom, params=params) as bad:
+            assert wait_until(lambda b=bad: not b.running(), START_T)
+        assert bad.returncode == 1
+        assert f"parameter {name}" in bad.log_text(), bad.log_tail()
