@@ -34,6 +34,17 @@ of the physics step): it is stable while ``dt * max eig(M(q)^-1 D) < 2``; the de
 a joint to rest in ~0.03-0.1 s). Without ``command_timeout_s`` (the default) nothing brakes
 on its own, so an in-process harness that commands every control period is unaffected.
 
+Motor inertia (``joint_armature``, default 0 = off): the reflected inertia A (7,) [kg m^2] of
+each joint's motor and gear, which the URDF does not model. The arm then moves as
+``(M(q) + diag(A)) qdd = tau - h(q, dq)`` (h: Coriolis, centrifugal and gravity terms;
+tau: the applied command): before every physics step the torque handed to PyBullet is
+``h + M (M + diag(A))^-1 (tau - h)`` (PyBullet's mass matrix and inverse dynamics at the
+current state). External wrenches and contacts still act on the links alone (an
+approximation). Without it the wrist's inertia is ~0.007 kg m^2 and a joint impedance
+controller that answers two or more steps late goes unstable; the real arm's motors make it
+~0.1 (the value MuJoCo Menagerie's Panda model uses), which tolerates ~10 steps of delay.
+The measured effort stays the applied command tau (the motor torque).
+
 Gripper: the two fingers are position-controlled to half the commanded width each, with a
 force limit; the width is the sum of the two finger positions, in [0, 0.08] m.
 
@@ -179,6 +190,8 @@ class FrankaSim:
     command_timeout_s : float, optional
         Brake when no valid torque command came for this long [s of simulated time], > 0;
         None (default): never brake on a timeout.
+    joint_armature : (7,) array-like or float, optional
+        Reflected motor inertia of each joint [kg m^2], >= 0 (default None: 0, off).
 
     Notes
     -----
@@ -198,6 +211,7 @@ class FrankaSim:
         tau_max: npt.ArrayLike | None = None,
         brake_damping: npt.ArrayLike | None = None,
         command_timeout_s: float | None = None,
+        joint_armature: npt.ArrayLike | None = None,
     ) -> None:
         import pybullet as pb
 
@@ -234,6 +248,22 @@ class FrankaSim:
             )
         damping.setflags(write=False)
         self.brake_damping = damping
+        armature = np.broadcast_to(
+            np.array(0.0 if joint_armature is None else joint_armature, dtype=float),
+            (7,) if np.ndim(joint_armature) == 0 else np.shape(joint_armature),
+        ).copy()
+        if armature.shape != (7,) or not np.all(np.isfinite(armature)) or np.any(armature < 0):
+            raise InvalidInputError(
+                "Expected joint_armature with shape (7,) (or a scalar), finite and >= 0 "
+                f"[kg m^2], got {joint_armature!r}"
+            )
+        armature.setflags(write=False)
+        self.joint_armature = armature
+        self._armature = np.diag(armature) if np.any(armature > 0) else None
+        if self._armature is not None:
+            from scipy.linalg.lapack import dposv
+
+            self._dposv = dposv
         if command_timeout_s is None:
             self._timeout_steps = 0
         elif (
@@ -354,6 +384,7 @@ class FrankaSim:
         self._n_brake_steps = 0
         self._last_valid_step = 0  # the step from which the last valid command applies
         self._arm_dof = [self.dof_joints.index(j) for j in self.arm_joints]
+        self._arm_dof_leading = self._arm_dof == list(range(7))
         self._damping_list = self.brake_damping.tolist()
         self._tau_max_list = self.tau_max.tolist()
         self._wrench_force = [0.0, 0.0, 0.0]
@@ -605,13 +636,30 @@ class FrankaSim:
             if self._braking:
                 self._n_brake_steps += 1
             # Torque commands (and external forces) last one step in PyBullet: re-send every step.
+            forces = self._tau_list if self._armature is None else self._link_torque()
             pb.setJointMotorControlArray(
-                rid, self.arm_joints, torque_control, forces=self._tau_list, physicsClientId=c
+                rid, self.arm_joints, torque_control, forces=forces, physicsClientId=c
             )
             if self._wrench_steps_left:
                 self._apply_wrench()
             pb.stepSimulation(physicsClientId=c)
         self.steps += n
+
+    def _link_torque(self) -> list[float]:
+        """The torque on the links with the motor inertia: h + M (M + A)^-1 (tau - h)."""
+        pb, c = self._pb, self.client
+        states = pb.getJointStates(self.robot, self.dof_joints, physicsClientId=c)
+        q = [s[0] for s in states]
+        dq = [s[1] for s in states]
+        zeros = [0.0] * len(q)
+        idx = self._arm_dof
+        h = np.array(pb.calculateInverseDynamics(self.robot, q, dq, zeros, physicsClientId=c))[idx]
+        M = np.array(pb.calculateMassMatrix(self.robot, q, physicsClientId=c))
+        M = M[:7, :7] if self._arm_dof_leading else M[np.ix_(idx, idx)]
+        x, info = self._dposv(M + self._armature, self._tau - h)[1:]  # M + A is SPD
+        if info != 0:  # not positive definite (cannot happen for a physical model)
+            x = np.linalg.solve(M + self._armature, self._tau - h)
+        return (h + M @ x).tolist()
 
     def _apply_wrench(self) -> None:
         pb, c = self._pb, self.client

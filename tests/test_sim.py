@@ -157,6 +157,25 @@ def test_command_timeout_brakes_after_command_timeout_s_of_sim_time():
         assert not s.braking and s.brake_counters == BrakeCounters(0, 0, 0)
 
 
+def test_joint_armature_adds_the_motor_inertia_to_the_joint_space_mass_matrix():
+    import pybullet as pb
+
+    A = np.array([0.1, 0.1, 0.1, 0.1, 0.05, 0.05, 0.02])
+    with FrankaSim(joint_armature=A) as s:
+        np.testing.assert_array_equal(s.joint_armature, A)
+        q = s.dof_positions().tolist()
+        M = np.array(pb.calculateMassMatrix(s.robot, q, physicsClientId=s.client))[:7, :7]
+        tau = s.gravity_torque() + np.array([1.0, -1.0, 0.5, 0.5, 0.2, -0.2, 0.1])
+        s.command_torque(tau)
+        s.step(1)
+        qdd = s.read_state()[1] / s.dt  # from rest
+        expected = np.linalg.solve(M + np.diag(A), tau - s.gravity_torque())
+        np.testing.assert_allclose(qdd, expected, rtol=0, atol=2e-3 * np.abs(expected).max())
+        np.testing.assert_array_equal(s.applied_torque, tau)  # effort = the motor command
+        without = np.linalg.solve(M, tau - s.gravity_torque())
+        assert abs(qdd[6]) < 0.5 * abs(without[6])  # the wrist is much heavier with its motor
+
+
 def test_brake_parameters_are_checked():
     with pytest.raises(InvalidInputError, match="brake_damping"):
         FrankaSim(brake_damping=[1.0] * 6)
@@ -166,6 +185,10 @@ def test_brake_parameters_are_checked():
         FrankaSim(command_timeout_s=0.0)
     with pytest.raises(InvalidInputError, match="command_timeout_s"):
         FrankaSim(command_timeout_s=float("nan"))
+    with pytest.raises(InvalidInputError, match="joint_armature"):
+        FrankaSim(joint_armature=[0.1] * 8)
+    with pytest.raises(InvalidInputError, match="joint_armature"):
+        FrankaSim(joint_armature=-0.1)
     with FrankaSim(brake_damping=2.0) as s:
         np.testing.assert_array_equal(s.brake_damping, np.full(7, 2.0))
         with pytest.raises(ValueError):
