@@ -61,8 +61,9 @@ message naming the parameter).
 - ``mode`` ("lockstep" | "realtime"), ``step_hz`` (1000.0), ``control_decimation`` (1:
   physics steps per published state, i.e. per torque answer in lockstep)
 - ``lockstep_timeout_s`` (1.0, runtime), ``lockstep_on_timeout`` ("republish" | "step",
-  runtime), ``lockstep_burst_s`` (0.02: how long the torque callback keeps serving the
-  exchange before yielding to the other callbacks; 0 disables the fast path)
+  runtime), ``lockstep_burst_s`` (0.02: how long the torque callback (lockstep) or the
+  realtime tick keeps serving the exchange before yielding to the other callbacks; 0
+  disables the fast path)
 - ``realtime_factor`` (1.0), ``max_catchup_steps`` (20): realtime mode
 - ``lockstep_max_rtf`` (0.0 = as fast as possible): in lockstep, never run faster than this
   real-time factor. Unpaced lockstep takes every free cycle; pacing at 1.0 leaves CPU to the
@@ -104,8 +105,9 @@ new torque publisher or joint-state subscriber appears before the first answer. 
 arrives within ``lockstep_timeout_s`` (wall) the timeout is counted and, by
 ``lockstep_on_timeout``, the state (and the ground truth) is re-published unchanged
 (``republish``, the clock does not move) or the held torque -- the brake once it is
-``command_timeout_s`` old -- is applied for one control period (``step``). The joint-state/torque exchange is RELIABLE
-keep-last: a lost state would stall the loop until the timeout.
+``command_timeout_s`` old -- is applied for one control period (``step``). The
+joint-state/torque exchange is RELIABLE keep-last: a lost state would stall the loop until
+the timeout.
 
 ``realtime``: a wall-clock timer at the control rate advances the physics to
 ``realtime_factor`` * wall time (at most ``max_catchup_steps`` per tick; a larger backlog is
@@ -118,7 +120,13 @@ arrival, i.e. it answers a state already published and not older than
 e.g. a controller still answering a previous simulator run, also counts in
 ``future_commands``) and the previous command or the brake stays. The default 0.02 s (20
 control periods at 1 kHz) covers the answer to the state before the last tick even when the
-simulator catches up ``max_catchup_steps`` = 20 steps in one tick.
+simulator catches up ``max_catchup_steps`` = 20 steps in one tick. The status reports the
+ages of the accepted tags (``command_age_ms_p50`` / ``_max``, last 1000). Fast path (like
+lockstep's, ``lockstep_burst_s``): each tick keeps stepping on the wall clock and, between
+steps, waits on the torque subscription alone, so a command is applied as soon as it comes
+(through the executor it would wait for the next timer tick: median ages of 6-9 ms were
+measured that way on a busy 2-core machine, ~0-2 ms with the fast path). With the torque
+subscription at depth 1 only the newest command is ever taken.
 
 Command timeout and brake
 -------------------------
