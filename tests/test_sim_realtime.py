@@ -151,6 +151,7 @@ def test_command_timeout_brakes_the_arm_and_is_reported():
     with NodeProcess("sim.sim_node", domain_id=dom, params=params) as sim, TestClient(dom) as c:
         js = c.subscribe("/joint_states", JointState)
         status = c.subscribe("/sim/status", DiagnosticArray, latched_qos(1))
+        diagnostics = c.subscribe("/diagnostics", DiagnosticArray)
         pub = c.publisher("/effort_controller/commands", Float64MultiArray)
         first = js.wait_for(timeout=START_T)
         assert first is not None, sim.log_tail()
@@ -210,6 +211,12 @@ def test_command_timeout_brakes_the_arm_and_is_reported():
         )
         assert msg is not None, status.last.status[0].message
         assert float(_values(msg)["brake_time_s"]) > 0.9, _values(msg)
+        # the same report goes to the standard /diagnostics topic
+        diag = diagnostics.wait_for(
+            lambda m: m.status[0].name == "sim" and m.status[0].level == DiagnosticStatus.ERROR,
+            T,
+        )
+        assert diag is not None
         sim.assert_running()
     assert sim.returncode == 0, sim.log_tail()
 
