@@ -82,11 +82,16 @@ def rigid_transform_policy(policy: Se3Policy, target_pose: npt.ArrayLike) -> Se3
         R[None] @ np.asarray(pos.A) @ RT,
         tgt[:3].copy(),
         R @ np.asarray(pos.P) @ R.T,
+        pos.rate,
     )
+    # the chart rotates with R (z -> R z): V = z^T P z becomes z^T (R P R^T) z, same rate
+    Pq = R @ np.asarray(ori.P) @ R.T
     orientation = QuaternionDs(
         mixture=_rotate_mixture(ori.mixture, R, np.zeros(3)),
         A=R[None] @ np.asarray(ori.A) @ RT,
         attractor=q_t,
+        P=0.5 * (Pq + Pq.T),
+        rate=ori.rate,
     )
     meta = dict(policy.meta)
     meta["rigid_baseline"] = True

@@ -3,11 +3,16 @@
 A policy is certified when
 
 1. every position LMI holds: ``max eig(A_k^T P + P A_k) <= -margin`` for all k,
-2. every orientation LMI holds: ``max eig(A_k + A_k^T) <= -margin`` for all k,
-3. the Lyapunov derivatives are negative at random states sampled around the
-   policy's Gaussians and attractor (a numerical cross-check of 1-2 that also catches
+2. every orientation LMI holds: ``max eig(A_k^T P_q + P_q A_k) <= -margin`` for all k
+   (``P_q`` the orientation DS's P-QLF; the identity for the paper's fixed V),
+3. each part has the exponential rate it claims (``LpvDs.rate``, ``QuaternionDs.rate``):
+   the certified rate ``alpha = min_k -lambda_max(T^-T (A_k^T P + P A_k) T^-1) / 2``
+   (``P = T^T T``; the largest alpha with ``A_k^T P + P A_k <= -2 alpha P``, so the
+   P-norm of the error decays at least as ``exp(-alpha t)``) is at least the claimed one,
+4. the Lyapunov derivatives are negative at random states sampled around the
+   policy's Gaussians and attractor (a numerical cross-check of 1-3 that also catches
    a wrong attractor or non-finite parameters):
-   ``Vdot_x(x) = 2 (x - x*)^T P f(x) < 0`` and ``Vdot_q(z) = 2 z^T zdot(z) < 0``.
+   ``Vdot_x(x) = 2 (x - x*)^T P f(x) < 0`` and ``Vdot_q(z) = 2 z^T P_q zdot(z) < 0``.
 
 The LMIs are the certificate (they imply global asymptotic stability of the position
 DS and asymptotic stability of the orientation DS on the open hemisphere around q*);
@@ -40,11 +45,14 @@ class CertificateReport:
     ok : bool
         True when every check passed.
     position_lmi : (K,) max eigenvalue of ``A_k^T P + P A_k`` per Gaussian (must be < 0).
-    orientation_lmi : (K,) max eigenvalue of ``A_k + A_k^T`` per Gaussian (must be < 0).
+    orientation_lmi : (K,) max eigenvalue of ``A_k^T P_q + P_q A_k`` per Gaussian (< 0).
     position_vdot_max : max over samples of ``Vdot_x / |x - x*|^2`` [1/s] (must be < 0).
     orientation_vdot_max : max over samples of ``Vdot_q / |z|^2`` [1/s] (must be < 0).
     n_samples : number of random states checked per DS.
     failures : human-readable reasons, empty when ``ok``.
+    position_rate, orientation_rate : certified exponential rates [1/s] of the two parts
+        (module docstring, item 3; nan when P is not positive definite).
+    position_rate_required, orientation_rate_required : the rates the DSs claim [1/s].
     """
 
     ok: bool
@@ -54,11 +62,17 @@ class CertificateReport:
     orientation_vdot_max: float
     n_samples: int
     failures: tuple[str, ...] = field(default_factory=tuple)
+    position_rate: float = float("nan")
+    orientation_rate: float = float("nan")
+    position_rate_required: float = 0.0
+    orientation_rate_required: float = 0.0
 
     def summary(self) -> str:
         status = "certified" if self.ok else "NOT certified: " + "; ".join(self.failures)
         return (
             f"{status} (max eig pos {np.max(self.position_lmi):.3g}, ori {np.max(self.orientation_lmi):.3g}; "
+            f"rate pos {self.position_rate:.3g} >= {self.position_rate_required:.3g}, "
+            f"ori {self.orientation_rate:.3g} >= {self.orientation_rate_required:.3g} 1/s; "
             f"sampled Vdot/|e|^2 pos {self.position_vdot_max:.3g}, ori {self.orientation_vdot_max:.3g})"
         )
 
@@ -150,7 +164,9 @@ def certify(
     failures: list[str] = []
     pos = policy.position
     ori = policy.orientation
-    finite = all(np.isfinite(a).all() for a in (pos.A, pos.P, pos.attractor, ori.A, ori.attractor))
+    finite = all(
+        np.isfinite(a).all() for a in (pos.A, pos.P, pos.attractor, ori.A, ori.P, ori.attractor)
+    )
     if not finite:
         nan = np.array([np.nan])
         return CertificateReport(
@@ -167,6 +183,8 @@ def certify(
     # the orientation DS's own max eigenvalues of A_k + A_k^T, computed from its (read-only)
     # A when it was built (lmi_max_eigenvalues(ori.A), bit for bit)
     ori_lmi = np.array(ori.lmi_max_eigenvalues)
+    Pq = np.asarray(ori.P)
+    pos_rate, ori_rate = _certified_rates(A, Pm, np.asarray(ori.A), Pq)
     if p_min <= 0.0:
         failures.append("P is not positive definite")
     if (pos_lmi > -margin).any():
@@ -177,6 +195,12 @@ def certify(
         failures.append(
             f"orientation LMI violated for Gaussian(s) {np.flatnonzero(ori_lmi > -margin).tolist()}"
         )
+    for part, got, need in (
+        ("position", pos_rate, float(pos.rate)),
+        ("orientation", ori_rate, float(ori.rate)),
+    ):
+        if not got >= need * (1.0 - _RATE_RTOL):  # (nan fails too)
+            failures.append(f"{part} rate {got:.4g} 1/s below the claimed {need:.4g} 1/s")
 
     # the draws of default_rng(seed) for the position, then the orientation samples
     draws_x, draws_z = _cached_draws(
@@ -201,7 +225,7 @@ def certify(
     Zdot = ori._chart_velocities(Z)
     z2 = _row_dots(Z, Z)
     keepz = z2 > 1e-12
-    vdot_q = 2.0 * _row_dots(Z, Zdot)
+    vdot_q = 2.0 * _row_dots(Z @ Pq, Zdot)
     ori_vdot = float(np.max(vdot_q[keepz] / z2[keepz])) if keepz.any() else -np.inf
     if not np.isfinite(pos_vdot) or pos_vdot >= 0.0:
         failures.append(f"sampled position Vdot not negative (max Vdot/|e|^2 = {pos_vdot:.3g})")
@@ -215,4 +239,34 @@ def certify(
         orientation_vdot_max=ori_vdot,
         n_samples=n_samples,
         failures=tuple(failures),
+        position_rate=pos_rate,
+        orientation_rate=ori_rate,
+        position_rate_required=float(pos.rate),
+        orientation_rate_required=float(ori.rate),
     )
+
+
+#: Relative slack on the claimed rates (the LMI solver certifies them with eps > 0 to spare).
+_RATE_RTOL = 1e-6
+
+
+def _certified_rates(
+    A_pos: NDArray[np.float64],
+    P_pos: NDArray[np.float64],
+    A_ori: NDArray[np.float64],
+    P_ori: NDArray[np.float64],
+) -> tuple[float, float]:
+    """Certified exponential rates [1/s] (module docstring, item 3) of the position and
+    orientation parts: ``min_k -lambda_max(sym(T A_k T^-1))`` with ``P = T^T T``; nan for a
+    part whose P is not positive definite."""
+    lam, U = np.linalg.eigh(np.stack([P_pos, P_ori]))
+    ok = lam[:, 0] > 0.0
+    s = np.sqrt(np.where(ok[:, None], lam, 1.0))
+    T = s[:, :, None] * np.swapaxes(U, 1, 2)  # (2, 3, 3): T = diag(sqrt(lam)) U^T
+    Ti = U / s[:, None, :]
+    Kp = A_pos.shape[0]
+    B = np.concatenate([T[0] @ A_pos @ Ti[0], T[1] @ A_ori @ Ti[1]])
+    top = np.linalg.eigvalsh(0.5 * (B + np.swapaxes(B, 1, 2)))[:, -1]
+    pos = float(-top[:Kp].max()) if ok[0] else float("nan")
+    ori = float(-top[Kp:].max()) if ok[1] else float("nan")
+    return pos, ori

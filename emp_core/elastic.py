@@ -39,8 +39,10 @@ certified policy for new object poses. Stages (each timed in the report):
    (:func:`emp_core.lyapunov.fit_p_gmm` on the edited means and the mean velocity of each
    Gaussian's edited samples), the position ``A_k`` by
    :func:`emp_core.lmi.fit_lpv_matrices` on the edited samples (with ``P``), the
-   orientation ``A_k`` by the same solver with ``P = I``; same margins, bounds and rate
-   priors (:func:`emp_core.lmi.rate_prior_samples`) as the nominal fits, so identity poses
+   orientation ``P`` likewise from the edited chart means and mean chart velocities (``I``
+   when the nominal uses the paper's fixed ``V = z^T z``) and the orientation ``A_k`` by
+   the same solver; same margins, bounds, certified rates and rate priors
+   (:func:`emp_core.lmi.rate_prior_samples`) as the nominal fits, so identity poses
    reproduce the nominal policy (to solver tolerance).
 5. **certify** (:func:`emp_core.certificate.certify`). A policy that fails is never
    returned: :attr:`ElasticMotionPolicy.current_policy` keeps the last valid one.
@@ -752,8 +754,11 @@ class ElasticMotionPolicy(PolicyAdapter):
         for a in (self._X, self._V, self._Z, self._Zdot, self._labels, self._t, self._Wx, self._Wz):
             a.setflags(write=False)
         self.sample_maps = sample_maps
-        # per-component mean velocities (position P-QLF)
+        # per-component mean velocities (position P-QLF) and chart velocities (orientation
+        # P-QLF; none for a nominal with the fixed V = z^T z, which keeps P = I)
         self._mean_v = np.stack([V[lab == k].mean(axis=0) for k in range(K)])
+        self._mean_zdot = avg @ Zdot
+        self._ori_fixed_v = bool(np.array_equal(policy.orientation.P, _EYE3))
 
         # ---- chains
         self._pos_mixture = policy.position.mixture
@@ -866,8 +871,10 @@ class ElasticMotionPolicy(PolicyAdapter):
         if self.sample_maps == "blend":
             Zn = blend_segment_maps(self._Z, self._Wz, Zold, ori.nodes, So)
             Zdn = self._time_derivative(Zn)
+            mean_zd = self._label_average @ Zdn
         else:
             Zn, Zdn = apply_segment_maps(self._Z, self._labels, Zold, ori.nodes, So, self._Zdot)
+            mean_zd = np.einsum("kij,kj->ki", So, self._mean_zdot)
         stages["orientation_edit"] = clock() - t
 
         # ---- re-learning
@@ -888,10 +895,18 @@ class ElasticMotionPolicy(PolicyAdapter):
             "x_rel": np.vstack([Xn - x_t, Xp]), "xdot": np.vstack([Vn, Vp]),
             "gamma": np.vstack([gamma, Gp]), "P": P,
             "eps": self.position_eps, "max_norm": self.max_norm,
+            "rate": self._nominal.position.rate,
             **_warm(warm, "position", cvx),
         }  # fmt: skip
         stages["position_relearn"] = clock() - t
         t = clock()
+        # orientation P-QLF on the edited chart means and mean chart velocities (as P above)
+        if self._ori_fixed_v:
+            Po = _EYE3
+        elif cvx:
+            Po = fit_p_gmm_cvxpy(ori_mix.means, mean_zd)
+        else:
+            Po = fit_p_gmm(ori_mix.means, mean_zd, tol=_P_QLF_TOL)
         gz = ori_mix._posterior_stacked(Zn)
         # orientation_prior_samples (= rate_prior_samples in 3-D), checked in the constructor
         Zp, Zdp, Gp = _rate_prior_samples_impl(
@@ -899,8 +914,9 @@ class ElasticMotionPolicy(PolicyAdapter):
         )
         ori_problem = {
             "x_rel": np.vstack([Zn, Zp]), "xdot": np.vstack([Zdn, Zdp]),
-            "gamma": np.vstack([gz, Gp]), "P": _EYE3,
+            "gamma": np.vstack([gz, Gp]), "P": Po,
             "eps": self.orientation_eps, "max_norm": self.max_norm,
+            "rate": self._nominal.orientation.rate,
             **_warm(warm, "orientation", cvx),
         }  # fmt: skip
         stages["orientation_relearn"] = clock() - t
@@ -910,8 +926,10 @@ class ElasticMotionPolicy(PolicyAdapter):
             (A, Ao), (_, lmi_o) = fit_batch([pos_problem, ori_problem])
             # the solver verified these (P positive definite, the LMIs from exactly these A):
             # no re-checks, the orientation DS takes its LMI eigenvalues from the solver
-            position_ds = LpvDs._trusted(pos_mix, A, x_t, P)
-            orientation_ds = QuaternionDs._trusted(ori_mix, Ao, q_t, lmi_o)
+            position_ds = LpvDs._trusted(pos_mix, A, x_t, P, self._nominal.position.rate)
+            orientation_ds = QuaternionDs._trusted(
+                ori_mix, Ao, q_t, lmi_o, Po, self._nominal.orientation.rate
+            )
         else:
             if cvx:
                 A = fit_lpv_matrices_cvxpy(**pos_problem)
@@ -919,8 +937,12 @@ class ElasticMotionPolicy(PolicyAdapter):
             else:  # fit_lpv_matrices replaced (e.g. instrumented or failure-injecting tests)
                 A = fit_lpv_matrices(**pos_problem)
                 Ao = fit_lpv_matrices(**ori_problem)
-            position_ds = LpvDs(mixture=pos_mix, A=A, attractor=x_t, P=P)
-            orientation_ds = QuaternionDs(mixture=ori_mix, A=Ao, attractor=q_t)
+            position_ds = LpvDs(
+                mixture=pos_mix, A=A, attractor=x_t, P=P, rate=self._nominal.position.rate
+            )
+            orientation_ds = QuaternionDs(
+                mixture=ori_mix, A=Ao, attractor=q_t, P=Po, rate=self._nominal.orientation.rate
+            )
         stages["lmi_fit"] = clock() - t
 
         # ---- certificate

@@ -5,7 +5,7 @@ Given demonstrated positions relative to the attractor ``x_i`` (N, d), velocitie
 :func:`fit_lpv_matrices` solves
 
     minimise    sum_i || xdot_i - sum_k gamma_ik A_k x_i ||^2
-    subject to  A_k^T P + P A_k <= -eps I           (stability LMI, exact)
+    subject to  A_k^T P + P A_k <= -eps I - 2 rate P   (stability LMI, exact)
                 || T A_k T^{-1} ||_F <= max_norm     (norm bound; T^T T = P)
 
 for k = 1..K. It is used for the position DS (P from :mod:`emp_core.lyapunov`) and for the
@@ -15,8 +15,10 @@ Change of variables
 -------------------
 With ``P = U diag(lam) U^T`` let ``T = diag(sqrt(lam)) U^T`` (so ``T^T T = P``) and
 ``B_k = T A_k T^{-1}``. Then ``A_k^T P + P A_k = T^T (B_k + B_k^T) T``, so the LMI is
-exactly ``sym(B_k) <= -(eps/2) diag(1/lam)`` with ``sym(B) = (B + B^T)/2`` -- no
-conservatism. The norm bound ``||B_k||_F <= max_norm`` is invariant under rotations of
+exactly ``sym(B_k) <= -(eps/2) diag(1/lam) - rate I`` with ``sym(B) = (B + B^T)/2`` -- no
+conservatism. ``rate`` >= 0 [1/s] is a certified exponential rate: ``Vdot <= -2 rate V``
+for ``V = x^T P x``, so ``|x|_P`` decays at least as ``exp(-rate t)`` in every direction
+(default 0: the margin ``eps`` alone). The norm bound ``||B_k||_F <= max_norm`` is invariant under rotations of
 the data and implies ``||A_k||_P <= max_norm`` (the operator norm induced by
 ``|x|_P = sqrt(x^T P x)``), ``||A_k||_2 <= sqrt(cond P) max_norm``, and for ``P = I``
 ``||A_k||_2 <= ||A_k||_F <= max_norm`` [1/s]. (The published fit has no bound; on LASA it
@@ -141,20 +143,26 @@ def _check_inputs(x_rel, xdot, gamma, P):
     return X, V, G, Pm, (lam, U)
 
 
-def _check_bounds(eps: float, max_norm: float, lam_min: float, d: int) -> tuple[float, float]:
+def _check_bounds(
+    eps: float, max_norm: float, lam_min: float, d: int, rate: float = 0.0
+) -> tuple[float, float, float]:
     e = float(eps)
     b = float(max_norm)
+    r = float(rate)
     if not (e > 0.0 and math.isfinite(e)):
         raise InvalidInputError(f"Expected eps > 0, got {eps}")
     if not (b > 0.0 and math.isfinite(b)):
         raise InvalidInputError(f"Expected max_norm > 0, got {max_norm}")
-    # the interior start B_k = -tau I needs eps / (2 lambda_min) * sqrt(d) < max_norm
-    if e * math.sqrt(d) / (2.0 * lam_min) >= b:
+    if not (r >= 0.0 and math.isfinite(r)):
+        raise InvalidInputError(f"Expected a rate >= 0 [1/s], got {rate}")
+    # the interior start B_k = -tau I needs (eps / (2 lambda_min) + rate) sqrt(d) < max_norm
+    need = (e / (2.0 * lam_min) + r) * math.sqrt(d)
+    if need >= b:
         raise InvalidInputError(
-            f"Infeasible bounds: eps sqrt(d) / (2 lambda_min(P)) = "
-            f"{e * math.sqrt(d) / (2 * lam_min):.4g} must be below max_norm = {b:.4g}"
+            f"Infeasible bounds: (eps / (2 lambda_min(P)) + rate) sqrt(d) = "
+            f"{need:.4g} must be below max_norm = {b:.4g}"
         )
-    return e, b
+    return e, b, r
 
 
 # --------------------------------------------------------------------------- helpers
@@ -306,7 +314,7 @@ _CHARPOLY_IDX, _CHARPOLY_SIGNS = _charpoly_tables()
 class _Problem:
     """The LMI least-squares problem in B-coordinates (see the module docstring)."""
 
-    def __init__(self, X, V, G, P, eps, beta, eig=None):
+    def __init__(self, X, V, G, P, eps, beta, eig=None, rate=0.0):
         N, d = X.shape
         K = G.shape[1]
         self.N, self.d, self.K = N, d, K
@@ -342,9 +350,11 @@ class _Problem:
         self.q = q
         self.f0 = 1.0  # sum |xdot|^2 / fs
         e_int = eps * (1.0 + _EPS_INFLATE)
-        self.C_up = -(0.5 * e_int) * np.diag(1.0 / lam)
-        self.e_b = 0.5 * e_int / lam[0]
+        r_int = rate * (1.0 + _EPS_INFLATE)
+        self.C_up = -np.diag((0.5 * e_int) / lam + r_int)
+        self.e_b = 0.5 * e_int / lam[0] + r_int
         self.eps = eps
+        self.rate = rate
         self.beta = beta
 
     def hessian_into(self, out: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -716,6 +726,7 @@ def fit_lpv_matrices(
     max_norm: float = DEFAULT_MAX_NORM,
     A0: npt.ArrayLike | None = None,
     tol: float = DEFAULT_TOL,
+    rate: float = 0.0,
 ) -> NDArray[np.float64]:
     """Fit the LPV-DS matrices A_k by constrained least squares (module docstring).
 
@@ -741,11 +752,14 @@ def fit_lpv_matrices(
     tol : float
         Stop when the duality gap is below ``tol`` times the objective, i.e. the objective
         is within a factor ``1 + tol`` of the optimum (default 1e-3).
+    rate : float
+        Certified exponential rate [1/s], >= 0: ``A_k^T P + P A_k <= -eps I - 2 rate P``
+        (default 0); requires ``(eps / (2 lambda_min(P)) + rate) sqrt(d) < max_norm``.
 
     Returns
     -------
     NDArray, shape (K, d, d)
-        The A_k; ``A_k^T P + P A_k <= -eps I`` and the norm bound hold (checked).
+        The A_k; ``A_k^T P + P A_k <= -eps I - 2 rate P`` and the norm bound hold (checked).
 
     Raises
     ------
@@ -755,7 +769,7 @@ def fit_lpv_matrices(
         The solver failed, or the result fails the LMI check.
     """
     t = _check_tol(tol)
-    pb, phi0, Pm = _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0)
+    pb, phi0, Pm = _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0, rate)
     phi, _, _ = _solve_ipm(pb, t, phi0)
     return _finish(pb, phi, Pm)[0]
 
@@ -774,7 +788,7 @@ def fit_lpv_matrices_batch(
     ----------
     problems : sequence of mappings
         The keyword arguments of :func:`fit_lpv_matrices` per problem: ``x_rel``,
-        ``xdot``, ``gamma``, ``P`` (required) and ``eps``, ``max_norm``, ``A0`` (optional,
+        ``xdot``, ``gamma``, ``P`` (required) and ``eps``, ``max_norm``, ``A0``, ``rate`` (optional,
         same defaults).
     tol : float
         Relative duality-gap tolerance, shared (see :func:`fit_lpv_matrices`).
@@ -819,6 +833,7 @@ def _fit_batch(
                 kw.get("eps", DEFAULT_EPS),
                 kw.get("max_norm", DEFAULT_MAX_NORM),
                 kw.get("A0"),
+                kw.get("rate", 0.0),
             )
         )
     groups: dict[tuple[int, int], list[int]] = {}
@@ -836,7 +851,7 @@ def _fit_batch(
     return out, lmis
 
 
-_BATCH_KEYS = frozenset({"x_rel", "xdot", "gamma", "P", "eps", "max_norm", "A0"})
+_BATCH_KEYS = frozenset({"x_rel", "xdot", "gamma", "P", "eps", "max_norm", "A0", "rate"})
 
 
 def _check_tol(tol: float) -> float:
@@ -846,10 +861,10 @@ def _check_tol(tol: float) -> float:
     return t
 
 
-def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
+def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0, rate=0.0):
     """Checked inputs -> (problem, warm start phi0 or None, P)."""
     X, V, G, Pm, eig = _check_inputs(x_rel, xdot, gamma, P)
-    e, b = _check_bounds(eps, max_norm, float(eig[0][0]), X.shape[1])
+    e, b, r = _check_bounds(eps, max_norm, float(eig[0][0]), X.shape[1], rate)
     K, d = G.shape[1], X.shape[1]
     A0m = None
     if A0 is not None:
@@ -858,7 +873,7 @@ def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
             raise InvalidInputError(
                 f"Expected finite A0 with shape ({K}, {d}, {d}), got {A0m.shape}"
             )
-    pb = _Problem(X, V, G, Pm, e, b, eig)
+    pb = _Problem(X, V, G, Pm, e, b, eig, r)
     phi0 = None if A0m is None else pb.from_A(A0m)
     return pb, phi0, Pm
 
@@ -866,7 +881,7 @@ def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0):
 def _finish(pb: _Problem, phi: NDArray[np.float64], Pm: NDArray[np.float64]):
     """Interior-point solution -> (verified A_k (K, d, d), their (K,) LMI eigenvalues)."""
     A = pb.to_A(_repair(pb, phi))
-    return A, _verify(A, Pm, pb.eps, pb.beta, pb)
+    return A, _verify(A, Pm, pb.eps, pb.beta, pb, pb.rate)
 
 
 def _finish_batch(
@@ -894,11 +909,19 @@ def _finish_batch(
     # _verify's tests, all problems at once (the first failing one raises)
     P = np.stack(Pms)[:, None]
     Q = A.transpose(0, 1, 3, 2) @ P + P @ A
-    lmi = np.linalg.eigvalsh(0.5 * (Q + Q.transpose(0, 1, 3, 2)))[..., -1]  # (R, K)
+    Qs = 0.5 * (Q + Q.transpose(0, 1, 3, 2))
+    rates = np.array([pb.rate for pb in pbs])
+    if (rates > 0.0).any():
+        # the LMIs with their rates (-eps I - 2 rate P), in the same eigenvalue call
+        Qr = Qs + (2.0 * rates)[:, None, None, None] * P
+        ev = np.linalg.eigvalsh(np.concatenate([Qs, Qr]))[..., -1]
+        lmi, lmi_r = ev[:R], ev[R:]
+    else:
+        lmi = lmi_r = np.linalg.eigvalsh(Qs)[..., -1]  # (R, K)
     Bm = (T @ A @ Ti).reshape(R, K, -1)
     nrm = np.sqrt((Bm * Bm).sum(axis=2))
     for r, pb in enumerate(pbs):
-        _check_verified(lmi[r], nrm[r], pb.eps, pb.beta)
+        _check_verified(lmi_r[r], nrm[r], pb.eps, pb.beta)
     return list(A), list(lmi)
 
 
@@ -908,18 +931,26 @@ def _verify(
     eps: float,
     beta: float,
     pb: _Problem | None = None,
+    rate: float = 0.0,
 ) -> NDArray[np.float64]:
-    """LMI and norm bound of A (K, d, d), recomputed from A (the norms with the problem's
-    ``T`` when given: the factor of the same eigendecomposition of P); returns the (K,)
-    LMI eigenvalues."""
+    """LMI (with ``rate``: of ``A_k^T P + P A_k + 2 rate P``) and norm bound of A (K, d, d),
+    recomputed from A (the norms with the problem's ``T`` when given: the factor of the
+    same eigendecomposition of P); returns the (K,) max eigenvalues of ``A_k^T P + P A_k``."""
     lmi = lmi_max_eigenvalues(A, P)
+    lmi_r = lmi if rate == 0.0 else _shifted_lmi_max_eigenvalues(A, P, rate)
     if pb is None:
         nrm = lpv_norms(A, P)
     else:
         Bm = (pb.T @ A @ pb.Ti).reshape(A.shape[0], -1)
         nrm = np.sqrt((Bm * Bm).sum(axis=1))
-    _check_verified(lmi, nrm, eps, beta)
+    _check_verified(lmi_r, nrm, eps, beta)
     return lmi
+
+
+def _shifted_lmi_max_eigenvalues(A, P, rate: float) -> NDArray[np.float64]:
+    """(K,) largest eigenvalue of ``A_k^T P + P A_k + 2 rate P``."""
+    Q = np.swapaxes(A, 1, 2) @ P + P @ A
+    return np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, 1, 2)) + 2.0 * rate * P)[:, -1]
 
 
 def _check_verified(
@@ -944,17 +975,18 @@ def fit_lpv_matrices_cvxpy(
     *,
     eps: float = DEFAULT_EPS,
     max_norm: float = DEFAULT_MAX_NORM,
+    rate: float = 0.0,
 ) -> NDArray[np.float64]:
     """Reference: the problem of :func:`fit_lpv_matrices` in cvxpy, solved by Clarabel.
 
-    Written directly in A_k: ``A_k^T P + P A_k << -eps I`` and
+    Written directly in A_k: ``A_k^T P + P A_k << -eps I - 2 rate P`` and
     ``norm(T A_k T^-1, "fro") <= max_norm``. The result is only as exactly feasible as
     Clarabel's tolerances (not re-checked).
     """
     import cvxpy as cp
 
     X, V, G, Pm, (lam, U) = _check_inputs(x_rel, xdot, gamma, P)
-    e, b = _check_bounds(eps, max_norm, float(lam[0]), X.shape[1])
+    e, b, r = _check_bounds(eps, max_norm, float(lam[0]), X.shape[1], rate)
     T = np.sqrt(lam)[:, None] * U.T
     Ti = U / np.sqrt(lam)[None, :]
     N, d = X.shape
@@ -964,7 +996,7 @@ def fit_lpv_matrices_cvxpy(
     cons = []
     for Ak in As:
         Lk = Ak.T @ Pm + Pm @ Ak
-        cons.append(0.5 * (Lk + Lk.T) << -e * np.eye(d))
+        cons.append(0.5 * (Lk + Lk.T) << -e * np.eye(d) - 2.0 * r * Pm)
         cons.append(cp.norm(T @ Ak @ Ti, "fro") <= b)
     prob = cp.Problem(cp.Minimize(cp.sum_squares(V - pred)), cons)
     try:

@@ -53,6 +53,10 @@ class LpvDs:
         Target x* [m].
     P : NDArray, shape (d, d)
         Symmetric positive definite Lyapunov matrix.
+    rate : float
+        Exponential rate [1/s] the DS claims, >= 0 (default 0): ``A_k^T P + P A_k <=
+        -2 rate P``, so ``|x - x*|_P`` decays at least as ``exp(-rate t)``; checked by
+        :func:`emp_core.certificate.certify`.
 
     Inputs are validated (shapes, finiteness, P symmetric positive definite) and copied;
     stored arrays are read-only. The LMIs are NOT checked here (a loaded file may be
@@ -63,6 +67,7 @@ class LpvDs:
     A: NDArray[np.float64]
     attractor: NDArray[np.float64]
     P: NDArray[np.float64]
+    rate: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.mixture, GaussianMixture):
@@ -87,6 +92,10 @@ class LpvDs:
         P = 0.5 * (P + P.T)
         if np.linalg.eigvalsh(P)[0] <= 0.0:
             raise InvalidInputError("Expected a positive definite P")
+        r = float(self.rate)
+        if not (np.isfinite(r) and r >= 0.0):
+            raise InvalidInputError(f"Expected a rate >= 0 [1/s], got {self.rate}")
+        object.__setattr__(self, "rate", r)
         self._store(A, x_att, P)
 
     @classmethod
@@ -96,6 +105,7 @@ class LpvDs:
         A: NDArray[np.float64],
         attractor: NDArray[np.float64],
         P: NDArray[np.float64],
+        rate: float = 0.0,
     ) -> LpvDs:
         """Internal constructor for a DS whose parts its caller has just computed and
         verified: ``mixture`` a GaussianMixture of dimension d, ``A`` finite float
@@ -106,6 +116,7 @@ class LpvDs:
         """
         self = object.__new__(cls)
         object.__setattr__(self, "mixture", mixture)
+        object.__setattr__(self, "rate", float(rate))
         self._store(np.array(A, dtype=float), np.array(attractor, dtype=float), 0.5 * (P + P.T))
         return self
 
@@ -221,6 +232,7 @@ class LpvDs:
             "A": self.A.tolist(),
             "attractor": self.attractor.tolist(),
             "P": self.P.tolist(),
+            "rate": self.rate,
         }
 
     @classmethod
@@ -231,6 +243,7 @@ class LpvDs:
                 A=np.asarray(d["A"], dtype=float),
                 attractor=np.asarray(d["attractor"], dtype=float),
                 P=np.asarray(d["P"], dtype=float),
+                rate=float(d.get("rate", 0.0)),
             )
         except KeyError as exc:
             raise InvalidInputError(f"LPV-DS dictionary lacks key {exc}") from exc
@@ -271,6 +284,7 @@ def fit_lpvds(
     p_eps: float = DEFAULT_P_EPS,
     prior_rate: float = DEFAULT_PRIOR_RATE,
     prior_scale: float = DEFAULT_PRIOR_SCALE,
+    rate: float = 0.0,
 ) -> LpvDs:
     """Learn a certified position LPV-DS from demonstration samples and a mixture.
 
@@ -310,6 +324,10 @@ def fit_lpvds(
         measured on the table2 pouring segments, A_k eigenvalues -0.02 +- 11.5j 1/s (the
         robot circled the goal); with it the largest imaginary part is 0.2-0.6 and the
         se3_demos' reproduction is unchanged (0.3-0.8 cm).
+    rate : float
+        Certified exponential rate [1/s], >= 0: ``A_k^T P + P A_k <= -eps I - 2 rate P``
+        (default 0; :meth:`emp_core.policy.Se3Policy.fit` chooses it from the
+        demonstration's duration).
 
     Returns
     -------
@@ -363,7 +381,7 @@ def fit_lpvds(
     try:
         A = fit_lpv_matrices(
             np.vstack([x_rel, Xp]), np.vstack([V, Vp]), np.vstack([gamma, Gp]), P,
-            eps=eps, max_norm=max_norm,
+            eps=eps, max_norm=max_norm, rate=rate,
         )
     except OptimizationError as exc:
         if "fails its LMI" in str(exc):
@@ -375,4 +393,4 @@ def fit_lpvds(
         raise CertificateError(
             f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi[k]:.6g} > -{eps:.6g}"
         )
-    return LpvDs(mixture=mixture, A=A, attractor=x_att, P=P)
+    return LpvDs(mixture=mixture, A=A, attractor=x_att, P=P, rate=rate)

@@ -8,6 +8,21 @@ certificate is never returned.
 ``velocity(pose)`` gives the desired linear velocity [m/s] and angular velocity [rad/s],
 both expressed in the base frame (the frame of the demonstration).
 
+Certified rate
+--------------
+Both parts are fitted with a certified minimum exponential rate ``alpha`` (``A_k^T P + P A_k
+<= -eps I - 2 alpha P``, so the P-norm of the position and of the orientation error decay at
+least as ``exp(-alpha t)`` from ANY state, not only along the demonstration). It is chosen
+from the demonstration's time scale: ``alpha = DEFAULT_RATE_PER_DURATION / T`` with T the
+demonstration's duration, i.e. whatever the state, the error (P-norm) shrinks at least by a
+factor e per demonstrated duration. This is a floor, not the speed the policy moves at
+(that follows the data): a demonstration converges from its start to its goal in T, so
+its average contraction ln(e_0 / e_T) / T is several times 1 / T (ln(100) / T = 4.6 / T for
+a 100-fold reduction) and a floor of 1 / T leaves the fit free to follow it; a component
+whose data barely converge (a hand that first turns away from its goal, a pause) is held
+to at least 1 / T instead of the LMI margin eps / 2 = 0.005 1/s, which made the issue-20
+rollouts linger 2.6-4.3 T. ``rate=0`` gives the margin-only fit of the paper.
+
 Files: :meth:`Se3Policy.save` writes a versioned ``.npz`` (plain arrays plus a JSON
 header, loadable with ``numpy.load(path, allow_pickle=False)``); the layout is in
 :data:`FILE_FORMAT`.
@@ -28,18 +43,34 @@ from numpy.typing import NDArray
 
 from .certificate import CertificateReport, certify
 from .demo import Demonstration
-from .exceptions import CertificateError, DemonstrationError, PolicyFileError
+from .exceptions import CertificateError, DemonstrationError, InvalidInputError, PolicyFileError
 from .lpvds import LpvDs, fit_lpvds
 from .mixture import GaussianMixture
 from .quaternion_ds import QuaternionDs, fit_quaternion_ds
 from .rotations import check_pose, quat_multiply, quaternion_distance, quaternion_from_rotvec
 
-__all__ = ["Se3Policy", "RolloutResult", "FILE_FORMAT", "FILE_VERSION"]
+__all__ = [
+    "Se3Policy",
+    "RolloutResult",
+    "FILE_FORMAT",
+    "FILE_VERSION",
+    "DEFAULT_RATE_PER_DURATION",
+    "DEFAULT_POSITION_RATE_PER_DURATION",
+    "certified_rate_for",
+]
 
-FILE_VERSION = 1
+#: ``alpha * T`` of the orientation DS's certified rate for a demonstration of duration T
+#: (module docstring, "Certified rate").
+DEFAULT_RATE_PER_DURATION = 1.0
+#: ``alpha * T`` of the position DS's certified rate (module docstring, "Certified rate").
+DEFAULT_POSITION_RATE_PER_DURATION = 0.25
+
+FILE_VERSION = 2
 FILE_FORMAT = """\
-emp-se3-policy, version 1 (.npz, no pickles):
-  header              () str   JSON: {"format": "emp-se3-policy", "version": 1, "orientation_dt": s, "meta": {...}}
+emp-se3-policy, version 2 (.npz, no pickles; version 1 files, without the rates and ori_P,
+load as rate 0 and ori_P = I):
+  header              () str   JSON: {"format": "emp-se3-policy", "version": 2, "orientation_dt": s,
+                               "position_rate": 1/s, "orientation_rate": 1/s, "meta": {...}}
   pos_priors          (K,)     position mixture priors
   pos_means           (K,3)    [m], base frame
   pos_covariances     (K,3,3)  [m^2]
@@ -50,8 +81,19 @@ emp-se3-policy, version 1 (.npz, no pickles):
   ori_means           (K,3)    chart coordinates at the orientation attractor [rad]
   ori_covariances     (K,3,3)
   ori_A               (K,3,3)  [1/s]
+  ori_P               (3,3)    orientation Lyapunov matrix (chart at the attractor)
   ori_attractor       (4,)     unit quaternion (x, y, z, w), w >= 0
 """
+
+
+def certified_rate_for(
+    demo: Demonstration, rate_per_duration: float = DEFAULT_RATE_PER_DURATION
+) -> float:
+    """The certified rate [1/s] chosen for ``demo``: ``rate_per_duration / duration``."""
+    r = float(rate_per_duration)
+    if not (np.isfinite(r) and r >= 0.0):
+        raise InvalidInputError(f"Expected rate_per_duration >= 0, got {rate_per_duration}")
+    return r / max(float(demo.duration), 1e-9)
 
 
 @dataclass(frozen=True)
@@ -104,6 +146,10 @@ class Se3Policy:
         seed: int = 0,
         orientation_dt: float = 0.01,
         certify_samples: int = 400,
+        orientation_p_method: str = "gmm",
+        rate_per_duration: float = DEFAULT_RATE_PER_DURATION,
+        position_rate_per_duration: float = DEFAULT_POSITION_RATE_PER_DURATION,
+        orientation_prior_scale: float | None = None,
     ) -> Se3Policy:
         """Learn a certified policy from one (preprocessed) demonstration.
 
@@ -118,6 +164,16 @@ class Se3Policy:
             P-QLF formulation of the position DS.
         seed : int
             Seed of the clustering (results are deterministic).
+        orientation_p_method : {"gmm", "convex", "identity"}
+            P-QLF of the orientation DS (:func:`emp_core.quaternion_ds.fit_quaternion_ds`);
+            "identity" is the paper's fixed ``V = z^T z``.
+        rate_per_duration, position_rate_per_duration : float
+            Certified rate of the orientation and of the position DS times the
+            demonstration's duration (module docstring, "Certified rate"; defaults
+            :data:`DEFAULT_RATE_PER_DURATION`, :data:`DEFAULT_POSITION_RATE_PER_DURATION`;
+            0: the margin only).
+        orientation_prior_scale : float or None
+            Weight of the orientation DS's rate prior [rad] (None: its default).
 
         Raises
         ------
@@ -134,6 +190,8 @@ class Se3Policy:
         t0 = time.perf_counter()
         x = np.asarray(demo.positions)
         xdot = demo.velocities()
+        rate = certified_rate_for(demo, rate_per_duration)
+        pos_rate = certified_rate_for(demo, position_rate_per_duration)
         clustering = fit_damm(x, xdot, n_components=n_components, seed=seed)
         timings["clustering_s"] = time.perf_counter() - t0
         t1 = time.perf_counter()
@@ -144,15 +202,27 @@ class Se3Policy:
             attractor=x[-1],
             p_method=p_method,
             labels=clustering.labels,
+            rate=pos_rate,
         )
         timings["position_ds_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
-        ori = fit_quaternion_ds(np.asarray(demo.quaternions), np.asarray(demo.t), clustering.labels)
+        ori_kw = {} if orientation_prior_scale is None else {"prior_scale": orientation_prior_scale}
+        ori = fit_quaternion_ds(
+            np.asarray(demo.quaternions),
+            np.asarray(demo.t),
+            clustering.labels,
+            p_method=orientation_p_method,
+            rate=rate,
+            **ori_kw,
+        )
         timings["orientation_ds_s"] = time.perf_counter() - t2
         meta = {
             "demo": demo.name,
             "n_components": int(clustering.mixture.n_components),
             "p_method": p_method,
+            "orientation_p_method": orientation_p_method,
+            "rate_per_duration": float(rate_per_duration),
+            "position_rate_per_duration": float(position_rate_per_duration),
             "seed": seed,
             "timings": timings,
         }
@@ -259,6 +329,8 @@ class Se3Policy:
             "format": "emp-se3-policy",
             "version": FILE_VERSION,
             "orientation_dt": self.orientation_dt,
+            "position_rate": float(pos.rate),
+            "orientation_rate": float(ori.rate),
             "meta": self.meta,
         }
         return {
@@ -273,6 +345,7 @@ class Se3Policy:
             "ori_means": np.asarray(ori.mixture.means),
             "ori_covariances": np.asarray(ori.mixture.covariances),
             "ori_A": np.asarray(ori.A),
+            "ori_P": np.asarray(ori.P),
             "ori_attractor": np.asarray(ori.attractor),
         }
 
@@ -285,7 +358,8 @@ class Se3Policy:
                 raise PolicyFileError(
                     f"not an emp-se3-policy file (format={header.get('format')!r})"
                 )
-            if int(header.get("version", -1)) != FILE_VERSION:
+            version = int(header.get("version", -1))
+            if version not in (1, FILE_VERSION):
                 raise PolicyFileError(f"unsupported policy file version {header.get('version')}")
             pos = LpvDs(
                 mixture=GaussianMixture(
@@ -294,6 +368,7 @@ class Se3Policy:
                 A=np.asarray(arrays["pos_A"], dtype=float),
                 attractor=np.asarray(arrays["pos_attractor"], dtype=float),
                 P=np.asarray(arrays["pos_P"], dtype=float),
+                rate=float(header.get("position_rate", 0.0)),
             )
             ori = QuaternionDs(
                 mixture=GaussianMixture(
@@ -301,6 +376,8 @@ class Se3Policy:
                 ),
                 A=np.asarray(arrays["ori_A"], dtype=float),
                 attractor=np.asarray(arrays["ori_attractor"], dtype=float),
+                P=np.asarray(arrays["ori_P"], dtype=float) if version >= 2 else None,
+                rate=float(header.get("orientation_rate", 0.0)),
             )
         except KeyError as exc:
             raise PolicyFileError(f"policy file lacks array {exc}") from exc

@@ -9,13 +9,29 @@ chart coordinates at the attractor q* (see :mod:`emp_core.riemannian`):
 
 i.e. half the rotation vector of ``q * q*^-1`` in the world (base) frame. The DS is
 
-    zdot = sum_k gamma_k(z) A_k z,      A_k + A_k^T <= -eps I  (eps > 0, strict),
+    zdot = sum_k gamma_k(z) A_k z,      A_k^T P + P A_k <= -eps I - 2 rate P,
 
 with ``gamma_k`` the posterior of a K-component :class:`~emp_core.mixture.GaussianMixture`
-in the chart. ``V(z) = z^T z`` is a Lyapunov function: ``Vdot = 2 z^T zdot <= -eps V``,
-so every orientation except the exact 180 deg rotation from q* (the chart boundary)
-converges to q*. Both q and -q give the same z: the double cover is handled by the
-hemisphere choice, not by duplicating data.
+in the chart and P (3, 3) symmetric positive definite. ``V(z) = z^T P z`` is a Lyapunov
+function: ``Vdot = 2 z^T P zdot <= -2 rate V`` (and < 0 by the strict margin eps), so every
+orientation except the exact 180 deg rotation from q* (the chart boundary) converges to q*,
+``|z|_P`` at least as fast as ``exp(-rate t)``. Both q and -q give the same z: the double
+cover is handled by the hemisphere choice, not by duplicating data.
+
+Orientation P-QLF
+-----------------
+The paper certifies the orientation DS with the fixed ``V = z^T z`` (``P = I``,
+``A_k + A_k^T < 0``): the distance to q* must fall monotonically. A demonstration whose
+hand first turns away from its final orientation (the angle to q* grows before it falls)
+cannot be followed under that V; the least-squares fit then puts the symmetric part of
+the A_k of those components at the margin (rate ~eps/2 = 0.005 1/s along the data) and the
+rollout lingers near the start orientation. :func:`fit_quaternion_ds` therefore learns P
+from the demonstration as the position DS does (``p_method="gmm"``: the GMM-informed convex
+P-QLF of :func:`emp_core.lyapunov.fit_p_gmm` on the Gaussians' chart means and mean chart
+velocities; ``"convex"``: on all samples), with ``lambda_min(P) >= 0.01`` and trace 1;
+``p_method="identity"`` is the paper's fixed V. The certified rate ``rate`` is a floor on
+the contraction in EVERY direction of the chart (see :mod:`emp_core.policy` for how it is
+chosen from the demonstration's duration), which removes nearly marginal directions.
 
 Prior on the rates (pseudo-observations)
 ----------------------------------------
@@ -58,6 +74,7 @@ from numpy.typing import NDArray
 
 from .exceptions import CertificateError, DemonstrationError, InvalidInputError, OptimizationError
 from .lmi import fit_lpv_matrices, rate_prior_samples
+from .lyapunov import fit_p_convex, fit_p_gmm
 from .mixture import GaussianMixture
 from .riemannian import (
     chart_from_quaternions_impl,
@@ -72,6 +89,7 @@ from .rotations import (
 )
 
 __all__ = [
+    "ORIENTATION_P_METHODS",
     "DEFAULT_PRIOR_RATE",
     "DEFAULT_PRIOR_SCALE",
     "QuaternionDs",
@@ -103,11 +121,47 @@ LMI_CHECK_RTOL = 1e-6
 MAX_CHART_JUMP = 0.25
 
 _SMALL_SIN = 1e-9
+#: Accepted ``p_method`` values of :func:`fit_quaternion_ds`: GMM-informed or convex P-QLF
+#: in the chart, or the paper's fixed ``V = z^T z``.
+ORIENTATION_P_METHODS = ("gmm", "convex", "identity")
+_EYE3 = np.eye(3)
+_EYE3.setflags(write=False)
 
 
-def _lmi_max_eigenvalues(A: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(K,) max eigenvalue of A_k + A_k^T."""
-    return np.asarray(np.linalg.eigvalsh(A + np.swapaxes(A, 1, 2))[:, -1], dtype=np.float64)
+def _lmi_max_eigenvalues(
+    A: NDArray[np.float64], P: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """(K,) max eigenvalue of ``A_k^T P + P A_k`` (``P=None``: ``A_k + A_k^T``)."""
+    if P is None:
+        S = A + np.swapaxes(A, 1, 2)
+    else:
+        PA = P[None] @ A
+        S = PA + np.swapaxes(PA, 1, 2)
+    return np.asarray(np.linalg.eigvalsh(S)[:, -1], dtype=np.float64)
+
+
+def _check_p(P: npt.ArrayLike | None) -> NDArray[np.float64]:
+    """Symmetric positive definite (3, 3) P (None: the identity), symmetrised copy."""
+    if P is None:
+        return np.eye(3)
+    Pm = np.array(P, dtype=float)
+    if Pm.shape != (3, 3):
+        raise InvalidInputError(f"Expected P with shape (3, 3), got array with shape {Pm.shape}")
+    if not np.all(np.isfinite(Pm)):
+        raise InvalidInputError("Expected a finite P")
+    if not np.allclose(Pm, Pm.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(Pm).max()))):
+        raise InvalidInputError("Expected a symmetric P")
+    Pm = 0.5 * (Pm + Pm.T)
+    if np.linalg.eigvalsh(Pm)[0] <= 0.0:
+        raise InvalidInputError("Expected a positive definite P")
+    return Pm
+
+
+def _check_rate(rate: float) -> float:
+    r = float(rate)
+    if not (math.isfinite(r) and r >= 0.0):
+        raise InvalidInputError(f"Expected a rate >= 0 [1/s], got {rate}")
+    return r
 
 
 def _check_dt(dt: float) -> float:
@@ -126,16 +180,24 @@ class QuaternionDs:
     mixture : GaussianMixture
         K Gaussians in the 3-D chart (coordinates z [rad]); scheduling ``gamma_k(z)``.
     A : array-like, shape (K, 3, 3) [1/s]
-        System matrices; each must satisfy ``max eig(A_k + A_k^T) < 0``.
+        System matrices; each must satisfy ``max eig(A_k^T P + P A_k + 2 rate P) < 0``.
     attractor : array-like, shape (4,)
         Target orientation q* (x, y, z, w); normalised and stored with w >= 0.
+    P : array-like, shape (3, 3), optional
+        Symmetric positive definite Lyapunov matrix of ``V = z^T P z`` (default: the
+        identity, the paper's fixed V).
+    rate : float
+        Exponential rate [1/s] the DS claims (``A_k^T P + P A_k <= -2 rate P``), >= 0
+        (default 0); checked here and by :func:`emp_core.certificate.certify`.
 
     Raises
     ------
     InvalidInputError
-        Wrong types/shapes, non-finite values, zero attractor.
+        Wrong types/shapes, non-finite values, zero attractor, P not symmetric positive
+        definite, negative rate.
     CertificateError
-        Some A_k + A_k^T is not negative definite (the DS would not be certified stable).
+        Some ``A_k^T P + P A_k`` is not negative definite, or the claimed rate does not hold
+        (the DS would not be certified stable).
 
     Notes
     -----
@@ -147,6 +209,8 @@ class QuaternionDs:
     mixture: GaussianMixture
     A: NDArray[np.float64]
     attractor: NDArray[np.float64]
+    P: NDArray[np.float64] | None = None
+    rate: float = 0.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.mixture, GaussianMixture):
@@ -168,14 +232,25 @@ class QuaternionDs:
         q_att = check_quaternion(self.attractor, name="attractor quaternion")
         if q_att[3] < 0.0:
             q_att = -q_att
-        lmi = _lmi_max_eigenvalues(A)
+        P = _check_p(self.P)
+        rate = _check_rate(self.rate)
+        lmi = _lmi_max_eigenvalues(A, P)
         if np.any(lmi >= 0.0):
             bad = np.flatnonzero(lmi >= 0.0).tolist()
             raise CertificateError(
-                f"Orientation DS not stable: A_k + A_k^T not negative definite for k = {bad} "
+                f"Orientation DS not stable: A_k^T P + P A_k not negative definite for k = {bad} "
                 f"(max eigenvalues {lmi[bad]})"
             )
-        self._store(A, q_att, lmi)
+        if rate > 0.0:
+            PA = P[None] @ A
+            shifted = np.linalg.eigvalsh(PA + np.swapaxes(PA, 1, 2) + 2.0 * rate * P)[:, -1]
+            if np.any(shifted >= 0.0):
+                bad = np.flatnonzero(shifted >= 0.0).tolist()
+                raise CertificateError(
+                    f"Orientation DS does not have its rate {rate:.4g} 1/s: A_k^T P + P A_k "
+                    f"+ 2 rate P not negative definite for k = {bad}"
+                )
+        self._store(A, q_att, lmi, P, rate)
 
     @classmethod
     def _trusted(
@@ -184,13 +259,17 @@ class QuaternionDs:
         A: NDArray[np.float64],
         attractor: NDArray[np.float64],
         lmi: NDArray[np.float64],
+        P: NDArray[np.float64] | None = None,
+        rate: float = 0.0,
     ) -> QuaternionDs:
         """Internal constructor for matrices the LMI solver has just fitted and verified.
 
         ``mixture`` a 3-D GaussianMixture, ``A`` a finite float (K, 3, 3) array, ``lmi`` the
-        (K,) max eigenvalues of ``A_k + A_k^T`` computed from exactly this A (the solver's
-        final check, see :func:`emp_core.lmi._fit_batch`), ``attractor`` a finite non-zero
-        float (4,) quaternion. The same stored arrays as the public constructor (the
+        (K,) max eigenvalues of ``A_k^T P + P A_k`` computed from exactly this A (the
+        solver's final check, which also verified ``rate``, see
+        :func:`emp_core.lmi._fit_batch`), ``P`` the solver's symmetric positive definite
+        (3, 3) matrix (None: identity), ``attractor`` a finite non-zero float (4,)
+        quaternion. The same stored arrays as the public constructor (the
         attractor normalised and flipped to w >= 0, A copied), without its type and shape
         checks and without recomputing the eigenvalues; a non-negative ``lmi`` still raises
         :class:`~emp_core.exceptions.CertificateError`.
@@ -205,14 +284,21 @@ class QuaternionDs:
         q_att = attractor / math.sqrt(float(attractor.dot(attractor)))
         if q_att[3] < 0.0:
             q_att = -q_att
-        self._store(np.array(A, dtype=float), q_att, lmi)
+        Pm = np.eye(3) if P is None else 0.5 * (P + P.T)
+        self._store(np.array(A, dtype=float), q_att, lmi, Pm, float(rate))
         return self
 
     def _store(
-        self, A: NDArray[np.float64], q_att: NDArray[np.float64], lmi: NDArray[np.float64]
+        self,
+        A: NDArray[np.float64],
+        q_att: NDArray[np.float64],
+        lmi: NDArray[np.float64],
+        P: NDArray[np.float64],
+        rate: float,
     ) -> None:
-        """Set the read-only arrays (A, unit attractor with w >= 0, its LMI eigenvalues:
-        owned by the DS) and the hot-path tables."""
+        """Set the read-only arrays (A, unit attractor with w >= 0, its LMI eigenvalues, P:
+        owned by the DS), the rate and the hot-path tables."""
+        object.__setattr__(self, "rate", rate)
         K = A.shape[0]
         basis = tangent_basis_impl(q_att)
         mix = self.mixture
@@ -222,6 +308,7 @@ class QuaternionDs:
         for nm, a in (
             ("A", A),
             ("attractor", q_att),
+            ("P", P),
             ("_basis", basis),
             ("_basis_T", np.ascontiguousarray(basis.T)),
             ("_A_flat", A.reshape(K, 9)),
@@ -241,12 +328,13 @@ class QuaternionDs:
 
     @property
     def lmi_max_eigenvalues(self) -> NDArray[np.float64]:
-        """(K,) max eigenvalue of ``A_k + A_k^T`` [1/s]; all strictly negative."""
+        """(K,) max eigenvalue of ``A_k^T P + P A_k`` [1/s]; all strictly negative."""
         return self._lmi  # type: ignore[attr-defined]
 
     @property
     def lmi_margin(self) -> float:
-        """Certified margin ``-max_k max eig(A_k + A_k^T)`` [1/s] (> 0): Vdot <= -margin V."""
+        """Certified margin ``-max_k max eig(A_k^T P + P A_k)`` [1/s] (> 0):
+        ``Vdot <= -margin |z|^2``."""
         return float(-np.max(self._lmi))  # type: ignore[attr-defined]
 
     # ------------------------------------------------------------------ chart
@@ -368,23 +456,26 @@ class QuaternionDs:
     # ------------------------------------------------------------------ Lyapunov
 
     def lyapunov(self, q: npt.ArrayLike) -> float:
-        """Lyapunov function V = z^T z [rad^2] at the orientation q (4,) (x, y, z, w)."""
+        """Lyapunov function V = z^T P z [rad^2] at the orientation q (4,) (x, y, z, w)."""
         z = self.chart_coordinates(q)
-        return float(z @ z)
+        return float(z @ self.P @ z)  # type: ignore[operator]
 
     def lyapunov_derivative(self, q: npt.ArrayLike) -> float:
-        """Vdot = 2 z^T zdot [rad^2/s] of the continuous-time DS at q (4,); < 0 unless q = q*."""
+        """Vdot = 2 z^T P zdot [rad^2/s] of the continuous-time DS at q (4,); < 0 unless q = q*."""
         z = self.chart_coordinates(q)
-        return float(2.0 * z @ self._zdot(z))
+        return float(2.0 * z @ self.P @ self._zdot(z))  # type: ignore[operator]
 
     # ------------------------------------------------------------------ files
 
     def to_dict(self) -> dict:
-        """Plain-list representation (YAML/JSON): mixture, A (K,3,3), attractor (xyzw)."""
+        """Plain-list representation (YAML/JSON): mixture, A (K,3,3), attractor (xyzw),
+        P (3,3), rate [1/s]."""
         return {
             "mixture": self.mixture.to_dict(),
             "A": self.A.tolist(),
             "attractor_xyzw": self.attractor.tolist(),
+            "P": self.P.tolist(),  # type: ignore[union-attr]
+            "rate": self.rate,
         }
 
     @classmethod
@@ -395,6 +486,8 @@ class QuaternionDs:
                 mixture=GaussianMixture.from_dict(d["mixture"]),
                 A=np.asarray(d["A"], dtype=float),
                 attractor=np.asarray(d["attractor_xyzw"], dtype=float),
+                P=np.asarray(d["P"], dtype=float) if "P" in d else None,
+                rate=float(d.get("rate", 0.0)),
             )
         except KeyError as exc:
             raise InvalidInputError(f"Orientation DS dictionary lacks key {exc}") from exc
@@ -439,6 +532,8 @@ def fit_quaternion_ds(
     cov_floor: float = DEFAULT_COV_FLOOR,
     prior_rate: float = DEFAULT_PRIOR_RATE,
     prior_scale: float = DEFAULT_PRIOR_SCALE,
+    p_method: str = "gmm",
+    rate: float = 0.0,
 ) -> QuaternionDs:
     """Learn the orientation DS from one demonstration, with Gaussians from given labels.
 
@@ -446,10 +541,10 @@ def fit_quaternion_ds(
     the attractor's hemisphere, so antipodal sign flips in the data are harmless); chart
     velocities by finite differences of z(t) (:func:`numpy.gradient`, second order, non-uniform
     t); one Gaussian per label with prior = share of samples, mean and covariance of that
-    component's z plus ``cov_floor * I``; ``A_k`` by :func:`emp_core.lmi.fit_lpv_matrices`
-    (least squares on zdot with ``A_k + A_k^T <= -eps I``, ``||A_k||_F <= max_norm``,
-    ``P = I``), with the rate prior's pseudo-samples (module docstring); the LMIs are
-    re-checked here.
+    component's z plus ``cov_floor * I``; P by ``p_method`` (module docstring, "Orientation
+    P-QLF"); ``A_k`` by :func:`emp_core.lmi.fit_lpv_matrices` (least squares on zdot with
+    ``A_k^T P + P A_k <= -eps I - 2 rate P``, ``||T A_k T^-1||_F <= max_norm``), with the
+    rate prior's pseudo-samples (module docstring); the LMIs are re-checked here.
 
     Parameters
     ----------
@@ -473,6 +568,11 @@ def fit_quaternion_ds(
         Rate prior [1/s] and its weight as a chart spread [rad] per sample (module
         docstring; defaults :data:`DEFAULT_PRIOR_RATE`, :data:`DEFAULT_PRIOR_SCALE`;
         ``prior_scale=0`` is the plain least-squares fit).
+    p_method : {"gmm", "convex", "identity"}
+        Orientation P-QLF (default "gmm"); "identity" is the paper's fixed ``V = z^T z``.
+    rate : float
+        Certified exponential rate [1/s] of ``|z|_P``, >= 0 (default 0: the margin eps
+        only); :meth:`emp_core.policy.Se3Policy.fit` chooses it from the demonstration.
 
     Returns
     -------
@@ -490,7 +590,7 @@ def fit_quaternion_ds(
     OptimizationError
         The LMI solver failed (or its own LMI/norm check failed).
     CertificateError
-        The fitted matrices do not satisfy ``max eig(A_k + A_k^T) <= -(1 - 1e-6) eps``.
+        The fitted matrices do not satisfy ``max eig(A_k^T P + P A_k) <= -(1 - 1e-6) eps``.
     """
     Q = check_quaternions(quaternions, name="quaternions")
     n = Q.shape[0]
@@ -527,6 +627,9 @@ def fit_quaternion_ds(
     for nm, val in (("eps", eps), ("max_norm", max_norm), ("cov_floor", cov_floor)):
         if not np.isfinite(float(val)) or float(val) <= 0.0:
             raise InvalidInputError(f"Expected {nm} > 0, got {val}")
+    if p_method not in ORIENTATION_P_METHODS:
+        raise InvalidInputError(f"Expected p_method in {ORIENTATION_P_METHODS}, got {p_method!r}")
+    rate_f = _check_rate(rate)
 
     if attractor is None:
         q_att = Q[-1].copy()
@@ -554,25 +657,60 @@ def fit_quaternion_ds(
     mixture = GaussianMixture(priors=priors, means=means, covariances=covs)
     gamma = mixture.posterior(Z)
     Zp, Zdp, Gp = orientation_prior_samples(gamma, prior_rate, prior_scale)
+    P = _orientation_p(Z, Zdot, means, lab, p_method)
 
     A = np.asarray(
         fit_lpv_matrices(
-            np.vstack([Z, Zp]), np.vstack([Zdot, Zdp]), np.vstack([gamma, Gp]), np.eye(3),
-            eps=eps, max_norm=max_norm,
+            np.vstack([Z, Zp]), np.vstack([Zdot, Zdp]), np.vstack([gamma, Gp]), P,
+            eps=eps, max_norm=max_norm, rate=rate_f,
         ),
         dtype=float,
     )
     if A.shape != (K, 3, 3) or not np.all(np.isfinite(A)):
         raise OptimizationError("Orientation LMI fit returned non-finite or mis-shaped matrices")
-    lmi = _lmi_max_eigenvalues(A)
+    lmi = _lmi_max_eigenvalues(A, P)
     limit = -(1.0 - LMI_CHECK_RTOL) * float(eps)
     if np.any(lmi > limit):
         bad = np.flatnonzero(lmi > limit).tolist()
         raise CertificateError(
-            f"Fitted orientation matrices violate A_k + A_k^T <= -eps I (eps={eps}) for k = {bad}: "
-            f"max eigenvalues {lmi[bad]}"
+            f"Fitted orientation matrices violate A_k^T P + P A_k <= -eps I (eps={eps}) for "
+            f"k = {bad}: max eigenvalues {lmi[bad]}"
         )
-    return QuaternionDs(mixture=mixture, A=A, attractor=q_att)
+    return QuaternionDs(mixture=mixture, A=A, attractor=q_att, P=P, rate=rate_f)
+
+
+def _orientation_p(
+    Z: NDArray[np.float64],
+    Zdot: NDArray[np.float64],
+    means: NDArray[np.float64],
+    labels: NDArray[np.int64],
+    p_method: str,
+) -> NDArray[np.float64]:
+    """Orientation P-QLF (module docstring): (3, 3) P for chart samples ``Z``, ``Zdot``.
+
+    ``"gmm"``: :func:`emp_core.lyapunov.fit_p_gmm` on the component means ``means`` (K, 3)
+    and the mean chart velocity of the samples of each label; ``"convex"``:
+    :func:`emp_core.lyapunov.fit_p_convex` on all samples; ``"identity"``: ``I`` (the
+    paper's fixed V, also used when the demonstration does not rotate, so that P is
+    undetermined). Unchecked (internal): finite arrays, labels in 0..K-1, each owned.
+    """
+    if p_method == "identity":
+        return np.eye(3)
+
+    try:
+        if p_method == "convex":
+            return np.asarray(fit_p_convex(Z, Zdot), dtype=float)
+        K = means.shape[0]
+        avg = np.zeros((K, Z.shape[0]))
+        avg[labels, np.arange(Z.shape[0])] = 1.0
+        mean_zdot = (avg @ Zdot) / avg.sum(axis=1, keepdims=True)
+        return np.asarray(fit_p_gmm(means, mean_zdot), dtype=float)
+    except InvalidInputError as exc:
+        if "undetermined" not in str(exc):
+            raise
+        # the demonstration does not rotate (no chart velocity away from q*): nothing to
+        # learn P from, the fixed V
+        return np.eye(3)
 
 
 # ---------------------------------------------------------------------------- rollout

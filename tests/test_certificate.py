@@ -43,10 +43,10 @@ def test_certify_is_repeatable_and_flags_an_unstable_matrix(policy):
     assert a.position_vdot_max == b.position_vdot_max < 0.0
     assert a.orientation_vdot_max == b.orientation_vdot_max < 0.0
     np.testing.assert_array_equal(a.position_lmi, b.position_lmi)
-    # the orientation LMIs are the DS's own, i.e. those of its stored A (bit for bit)
-    Ao = np.asarray(policy.orientation.A)
+    # the orientation LMIs are the DS's own, i.e. those of its stored A and P (bit for bit)
+    PAo = np.asarray(policy.orientation.P)[None] @ np.asarray(policy.orientation.A)
     np.testing.assert_array_equal(
-        a.orientation_lmi, np.linalg.eigvalsh(Ao + np.swapaxes(Ao, 1, 2))[:, -1]
+        a.orientation_lmi, np.linalg.eigvalsh(PAo + np.swapaxes(PAo, 1, 2))[:, -1]
     )
     # an unstable position matrix fails both the LMI and (sampled near it) Vdot
     A = np.array(policy.position.A)

@@ -87,7 +87,7 @@ def test_synthetic_demo_without_the_data_sets(tmp_path):
     # the file is plain arrays + JSON: readable without our classes and without pickles
     with np.load(path, allow_pickle=False) as data:
         header = json.loads(str(data["header"]))
-        assert header["format"] == "emp-se3-policy" and header["version"] == 1
+        assert header["format"] == "emp-se3-policy" and header["version"] == 2
         assert data["pos_A"].shape == (policy.n_components, 3, 3)
 
 

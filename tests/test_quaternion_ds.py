@@ -270,8 +270,9 @@ def test_fit_on_book_placing_demo(
     assert ds.n_components == 4
     assert ds.attractor[3] >= 0.0
     assert quaternion_distance(ds.attractor, Q[-1]) < 1e-12  # default attractor: last sample
-    # strict LMI margin, checked directly on the matrices
-    sym_max = np.linalg.eigvalsh(ds.A + np.swapaxes(ds.A, 1, 2))[:, -1]
+    # strict LMI margin, checked directly on the matrices (with the learned P-QLF)
+    PA = ds.P[None] @ ds.A
+    sym_max = np.linalg.eigvalsh(PA + np.swapaxes(PA, 1, 2))[:, -1]
     assert np.all(sym_max <= -1e-2 * (1 - 1e-6))
     assert np.all(sym_max < 0.0)
     # rollout from the demonstration's start, at the demonstration's rate
@@ -387,12 +388,12 @@ def test_fit_rejects_matrices_that_miss_the_margin(
     Q, t = book_demo
     labels = _time_split_labels(len(t), 3)
 
-    def weak_solver(x_rel, xdot, gamma, P, *, eps, max_norm):  # noqa: ANN001, ANN202
+    def weak_solver(x_rel, xdot, gamma, P, *, eps, max_norm, rate=0.0):  # noqa: ANN001, ANN202
         return np.tile(-0.25 * eps * np.eye(3), (gamma.shape[1], 1, 1))  # A + A^T = -eps/2 I
 
     monkeypatch.setattr(quaternion_ds, "fit_lpv_matrices", weak_solver)
     with pytest.raises(CertificateError, match="violate"):
-        fit_quaternion_ds(Q, t, labels, eps=0.1)
+        fit_quaternion_ds(Q, t, labels, eps=0.1, p_method="identity")
 
 
 def test_fit_infeasible_bounds_raise(book_demo: tuple[np.ndarray, np.ndarray]) -> None:

@@ -56,7 +56,9 @@ def test_no_candidate_passes_gives_the_best_one():
     assert not rep.ok and "NOT within" in rep.summary()
     finite = [d for _, d in rep.tried if np.isfinite(d)]
     assert rep.deviation_m == pytest.approx(min(finite))
-    assert len(rep.tried) == 1 + sum(k > rep.tried[0][0] for k in (6, 8, 10, 12, 14, 16, 20))
+    # every K once with the default fit options, once more with the fallback options
+    n_k = 1 + sum(k > rep.tried[0][0] for k in (6, 8, 10, 12, 14, 16, 20))
+    assert len(rep.tried) == 2 * n_k and not rep.ok and rep.failures
 
 
 def test_a_well_reproduced_demo_keeps_the_automatic_k(datasets_dir):
