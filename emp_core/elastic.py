@@ -39,9 +39,9 @@ certified policy for new object poses. Stages (each timed in the report):
    (:func:`emp_core.lyapunov.fit_p_gmm` on the edited means and the mean velocity of each
    Gaussian's edited samples), the position ``A_k`` by
    :func:`emp_core.lmi.fit_lpv_matrices` on the edited samples (with ``P``), the
-   orientation ``P`` likewise from the edited chart means and mean chart velocities (``I``
-   when the nominal uses the paper's fixed ``V = z^T z``) and the orientation ``A_k`` by
-   the same solver; same margins, bounds, certified rates and rate priors
+   orientation ``P`` the nominal's carried with the chart (``R_e P R_e^T``; ``I`` when the
+   nominal uses the paper's fixed ``V = z^T z``) and the orientation ``A_k`` by the same
+   solver; same margins, bounds, certified rates and rate priors
    (:func:`emp_core.lmi.rate_prior_samples`) as the nominal fits, so identity poses
    reproduce the nominal policy (to solver tolerance).
 5. **certify** (:func:`emp_core.certificate.certify`). A policy that fails is never
@@ -754,10 +754,9 @@ class ElasticMotionPolicy(PolicyAdapter):
         for a in (self._X, self._V, self._Z, self._Zdot, self._labels, self._t, self._Wx, self._Wz):
             a.setflags(write=False)
         self.sample_maps = sample_maps
-        # per-component mean velocities (position P-QLF) and chart velocities (orientation
-        # P-QLF; none for a nominal with the fixed V = z^T z, which keeps P = I)
+        # per-component mean velocities (position P-QLF); a nominal with the fixed
+        # V = z^T z keeps P = I
         self._mean_v = np.stack([V[lab == k].mean(axis=0) for k in range(K)])
-        self._mean_zdot = avg @ Zdot
         self._ori_fixed_v = bool(np.array_equal(policy.orientation.P, _EYE3))
 
         # ---- chains
@@ -871,10 +870,8 @@ class ElasticMotionPolicy(PolicyAdapter):
         if self.sample_maps == "blend":
             Zn = blend_segment_maps(self._Z, self._Wz, Zold, ori.nodes, So)
             Zdn = self._time_derivative(Zn)
-            mean_zd = self._label_average @ Zdn
         else:
             Zn, Zdn = apply_segment_maps(self._Z, self._labels, Zold, ori.nodes, So, self._Zdot)
-            mean_zd = np.einsum("kij,kj->ki", So, self._mean_zdot)
         stages["orientation_edit"] = clock() - t
 
         # ---- re-learning
@@ -900,13 +897,15 @@ class ElasticMotionPolicy(PolicyAdapter):
         }  # fmt: skip
         stages["position_relearn"] = clock() - t
         t = clock()
-        # orientation P-QLF on the edited chart means and mean chart velocities (as P above)
+        # orientation P-QLF: the nominal one carried with the chart, which turns with the
+        # attractor (z -> R_e z; the end block moves rigidly with it): R_e P R_e^T. A
+        # re-fit (fit_p_gmm on the edited chart means) cost 1.5-2 ms per update, as much
+        # as the position P-QLF, for the same certificate (checked below).
         if self._ori_fixed_v:
             Po = _EYE3
-        elif cvx:
-            Po = fit_p_gmm_cvxpy(ori_mix.means, mean_zd)
         else:
-            Po = fit_p_gmm(ori_mix.means, mean_zd, tol=_P_QLF_TOL)
+            Po = R_e @ self._nominal.orientation.P @ R_e.T
+            Po = 0.5 * (Po + Po.T)
         gz = ori_mix._posterior_stacked(Zn)
         # orientation_prior_samples (= rate_prior_samples in 3-D), checked in the constructor
         Zp, Zdp, Gp = _rate_prior_samples_impl(

@@ -20,7 +20,19 @@ of the data sets in ``data/`` (first demo of each ``se3_demos`` file, all LASA m
   the same filter applied to rotation vectors ``log(q_i^* q_j)`` of the window relative
   to each sample's own orientation, mapped back and renormalised.
 * :func:`check_demonstration` -- path length >= 0.01 m or total rotation >= 0.05 rad
-  ("no motion" otherwise), at least 10 samples and 0.2 s.
+  ("no motion" otherwise), at least 10 samples and 0.2 s. Both are noise-robust: the path
+  length counted is at most twice the largest distance from the median position (the
+  rotation likewise from the mean orientation), so a hand held still under 0.5 mm / 0.2 deg
+  of tracking noise (sample-to-sample path 0.7 m over 10 s) is "no motion"; positions or
+  times whose scale is implausible for a robot arm (coordinates beyond
+  :data:`MAX_PLAUSIBLE_POSITION_M`, sample periods over :data:`MAX_PLAUSIBLE_DT_S` with a
+  duration over :data:`MAX_PLAUSIBLE_DURATION_S`) are refused naming the likely unit (mm,
+  ms).
+* noise in :func:`trim_still`: the window speeds of white noise of standard deviation
+  sigma have a floor of about ``4 sqrt(2) sigma / window``; the tracking noise is
+  estimated from the second differences (median absolute deviation) and the window is
+  widened until that floor is below half the threshold, so a still end under 0.5 mm of
+  noise is trimmed as a clean one (with a 0.1 s window it counted as moving).
 
 NaN/inf, too few samples and non-increasing time stamps are already rejected when a
 :class:`~emp_core.demo.Demonstration` is built (``DemonstrationError``).
@@ -76,6 +88,15 @@ DEFAULT_POLYORDER = 3
 DEFAULT_MIN_PATH_LENGTH = 0.01
 DEFAULT_MIN_ROTATION = 0.05
 DEFAULT_MIN_DURATION = 0.2
+#: Largest plausible |coordinate| [m] of an end-effector position (a robot arm's reach is
+#: ~1 m; a recording in millimetres has coordinates of hundreds).
+MAX_PLAUSIBLE_POSITION_M = 20.0
+#: A median sample period above this [s] together with a duration above
+#: MAX_PLAUSIBLE_DURATION_S [s] is a recording in milliseconds.
+MAX_PLAUSIBLE_DT_S = 0.5
+MAX_PLAUSIBLE_DURATION_S = 600.0
+#: Quantile factor of the noise floor of the window speeds (module docstring).
+_NOISE_FLOOR_FACTOR = 4.0 * np.sqrt(2.0)
 
 _UNIFORM_RTOL = 1e-6
 
@@ -193,15 +214,41 @@ def check_demonstration(
             f"Demonstration {demo.name!r} too short: lasts {demo.duration:.3g} s, "
             f"need >= {float(min_duration):.3g} s"
         )
-    length = demo.path_length()
-    rotation = total_rotation(demo)
+    _check_units(demo)
+    x = demo.positions
+    extent = float(np.max(np.linalg.norm(x - np.median(x, axis=0), axis=1)))
+    length = min(demo.path_length(), 2.0 * extent)
+    q = make_sign_continuous(demo.quaternions)
+    q = np.where((q @ q[0] < 0.0)[:, None], -q, q)
+    q_mean = q.mean(axis=0)
+    q_mean /= max(float(np.linalg.norm(q_mean)), 1e-12)
+    rotation = min(total_rotation(demo), 2.0 * float(np.max(quaternion_distance(q, q_mean))))
     if length < float(min_path_length) and rotation < float(min_rotation):
         raise DemonstrationError(
             f"Demonstration {demo.name!r} has no motion: path length {length:.3g} m < "
             f"{float(min_path_length):.3g} m and rotation {rotation:.3g} rad < "
-            f"{float(min_rotation):.3g} rad"
+            f"{float(min_rotation):.3g} rad (noise-robust: at most twice the largest distance "
+            "from the median pose)"
         )
     return demo
+
+
+def _check_units(demo: Demonstration) -> None:
+    """Refuse positions or time stamps whose scale names another unit (module docstring)."""
+    big = float(np.max(np.abs(demo.positions)))
+    if big > MAX_PLAUSIBLE_POSITION_M:
+        raise DemonstrationError(
+            f"Demonstration {demo.name!r}: positions up to {big:.4g} m, implausible for an "
+            f"end-effector (> {MAX_PLAUSIBLE_POSITION_M:g} m); are they in millimetres? "
+            "Positions must be in metres"
+        )
+    dt = float(np.median(np.diff(demo.t)))
+    if dt > MAX_PLAUSIBLE_DT_S and demo.duration > MAX_PLAUSIBLE_DURATION_S:
+        raise DemonstrationError(
+            f"Demonstration {demo.name!r}: median sample period {dt:.4g} s over "
+            f"{demo.duration:.4g} s; are the time stamps in milliseconds? Times must be in "
+            "seconds"
+        )
 
 
 # --------------------------------------------------------------------------- trimming
@@ -285,6 +332,18 @@ def trim_still(
     speed, ang_speed = _window_speeds(demo, win)
     v_lim = min(v_thr, rel * float(np.max(speed)))
     w_lim = min(w_thr, rel * float(np.max(ang_speed)))
+    # tracking noise: widen the window until its noise floor is below half the thresholds
+    sig_x, sig_q = _noise_levels(demo)
+    need = 0.0
+    if v_lim > 0.0:
+        need = max(need, _NOISE_FLOOR_FACTOR * sig_x / (0.5 * v_lim))
+    if w_lim > 0.0:
+        need = max(need, _NOISE_FLOOR_FACTOR * sig_q / (0.5 * w_lim))
+    if need > win:
+        win = min(need, 0.25 * demo.duration)
+        speed, ang_speed = _window_speeds(demo, win)
+        v_lim = min(v_thr, rel * float(np.max(speed)))
+        w_lim = min(w_thr, rel * float(np.max(ang_speed)))
     moving = (speed > v_lim) | (ang_speed > w_lim)
     if not np.any(moving):
         raise DemonstrationError(
@@ -310,6 +369,23 @@ def trim_still(
     meta = _meta_with_step(demo, step, "slice", keep)
     g = None if demo.gripper is None else demo.gripper[keep]
     return _rebuild(demo, demo.t[keep], demo.positions[keep], demo.quaternions[keep], g, meta)
+
+
+def _noise_levels(demo: Demonstration) -> tuple[float, float]:
+    """Per-axis white-noise standard deviations of positions [m] and orientations [rad]:
+    the median absolute deviation of the second differences over sqrt(6) (the largest axis),
+    which smooth motion hardly contributes to at 100 Hz."""
+    if demo.n_samples < 5:
+        return 0.0, 0.0
+    d2 = np.diff(demo.positions, n=2, axis=0)
+    mad = np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0)
+    sig_x = float(np.max(1.4826 * mad / np.sqrt(6.0)))
+    q = demo.quaternions
+    inc = rotvec_from_quaternion(quat_multiply(q[1:], quat_conjugate(q[:-1])))
+    dr = np.diff(inc, axis=0)
+    madq = np.median(np.abs(dr - np.median(dr, axis=0)), axis=0)
+    sig_q = float(np.max(1.4826 * madq / np.sqrt(6.0)))
+    return sig_x, sig_q
 
 
 # --------------------------------------------------------------------------- resampling

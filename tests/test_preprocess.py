@@ -319,3 +319,49 @@ def test_preprocess_defaults_on_lasa(datasets_dir):
         np.testing.assert_allclose(np.diff(out.t), 0.01, atol=1e-9)
         assert 0.95 * raw.path_length() < out.path_length() <= 1.01 * raw.path_length(), name
         assert np.linalg.norm(out.positions[-1]) < 1e-3, name  # within 1 mm of the attractor
+
+
+# ----------------------------------------------------------------------------- issue 20: noise, units
+
+
+def _noisy(x, q, rng, pos_sigma=5e-4, rot_sigma_deg=0.2):
+    from emp_core.rotations import quat_multiply, quaternion_from_rotvec
+
+    x = x + pos_sigma * rng.standard_normal(x.shape)
+    dq = quaternion_from_rotvec(np.deg2rad(rot_sigma_deg) * rng.standard_normal((x.shape[0], 3)))
+    return x, quat_multiply(dq, q)
+
+
+def test_a_hand_held_still_under_tracking_noise_is_no_motion():
+    rng = np.random.default_rng(20)
+    t = np.arange(0.0, 10.0, 0.01)
+    x, q = _noisy(np.tile([0.5, 0.0, 0.3], (len(t), 1)), np.tile([0, 0, 0, 1.0], (len(t), 1)), rng)
+    demo = Demonstration(t=t, positions=x, quaternions=q, name="still")
+    assert demo.path_length() > 0.5  # the sample-to-sample path is mostly noise
+    with pytest.raises(DemonstrationError, match="'still' has no motion"):
+        preprocess(demo)
+
+
+def test_a_still_end_under_noise_is_trimmed_like_a_clean_one():
+    rng = np.random.default_rng(21)
+    t = np.arange(0.0, 5.0, 0.01)
+    s = np.clip(t / 3.0, 0.0, 1.0)
+    mj = 10 * s**3 - 15 * s**4 + 6 * s**5
+    x = np.array([0.4, -0.2, 0.3]) + np.outer(mj, [0.2, 0.3, -0.1])  # still for the last 2 s
+    q = np.tile([0, 0, 0, 1.0], (len(t), 1))
+    clean = trim_still(Demonstration(t=t, positions=x, quaternions=q))
+    xn, _ = _noisy(x, q, rng, rot_sigma_deg=0.0)
+    noisy = trim_still(Demonstration(t=t, positions=xn, quaternions=q))
+    i_clean = clean.meta["preprocessing"][-1]["kept"][1]
+    i_noisy = noisy.meta["preprocessing"][-1]["kept"][1]
+    assert i_clean < 320  # the motion ends at 3 s
+    assert abs(i_noisy - i_clean) <= 30  # within 0.3 s (before: the noisy end was kept whole)
+
+
+def test_implausible_units_are_named():
+    t = np.arange(0.0, 2.0, 0.01)
+    x = np.outer(t, [0.1, 0.0, 0.0]) + [0.4, 0.0, 0.3]
+    with pytest.raises(DemonstrationError, match="millimetres"):
+        check_demonstration(Demonstration.from_arrays(t, 1000.0 * x))
+    with pytest.raises(DemonstrationError, match="milliseconds"):
+        check_demonstration(Demonstration.from_arrays(1000.0 * t, x))
