@@ -1,8 +1,9 @@
 """Mutation testing of the safety-critical code: does a one-line break fail a test?
 
 Reads a list of mutants (``tools/mutants.yaml``: file, original lines, replacement, test
-files, description), copies the working tree (tracked and untracked, not ignored files) to
-a temporary directory once, and for each mutant: applies it to the copy, runs its test files
+files, description), copies the working tree (tracked and untracked, not ignored files; or
+with ``--rev`` the tree of a commit, e.g. ``HEAD``: others' uncommitted edits left out) to a
+temporary directory once, and for each mutant: applies it to the copy, runs its test files
 there with this interpreter's pytest (``-x -q -m "not ros" -p no:cacheprovider``,
 ``PYTHONPATH`` = the copy, so the copy's packages are imported, not the editable install of
 the checkout; checked before the first run), restores the file. A mutant is
@@ -22,6 +23,7 @@ mutant is in error or survives without an ``equivalent:`` explanation in the lis
 Usage::
 
     python tools/mutants.py                 # all mutants (make mutation: nice -n 10)
+    python tools/mutants.py --rev HEAD      # the committed tree, not the working tree
     python tools/mutants.py --check         # only check that every snippet matches once
     python tools/mutants.py --only pose_gate.rotation_jumps_ignored sim.clamp_removed
 """
@@ -174,7 +176,16 @@ def tree_files(repo: Path) -> list[str]:
     return sorted({f for f in out.split("\0") if f and (repo / f).is_file()})
 
 
-def copy_tree(repo: Path, dest: Path) -> int:
+def copy_tree(repo: Path, dest: Path, rev: str | None = None) -> int:
+    """Copy the working tree (``rev`` None) or the tree of commit ``rev`` to ``dest``;
+    returns the number of files."""
+    if rev is not None:
+        dest.mkdir(parents=True)
+        archive = subprocess.run(
+            ["git", "archive", "--format=tar", rev], cwd=repo, check=True, capture_output=True
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+        return sum(1 for p in dest.rglob("*") if p.is_file())
     n = 0
     for rel in tree_files(repo):
         src, dst = repo / rel, dest / rel
@@ -254,13 +265,14 @@ def _first_failure(output: str) -> str:
 
 # ------------------------------------------------------------------------------ the run
 def run(
-    mutants: list[Mutant], *, timeout_factor: float, log=print
+    mutants: list[Mutant], *, timeout_factor: float, rev: str | None = None, log=print
 ) -> tuple[list[Outcome], dict]:
     outcomes: dict[str, Outcome] = {}
     with tempfile.TemporaryDirectory(prefix="emp-mutants-") as tmp:
         copy = Path(tmp) / REPO.name
-        n_files = copy_tree(REPO, copy)
-        log(f"copied {n_files} files of {REPO} to {copy}")
+        n_files = copy_tree(REPO, copy, rev)
+        what = "the working tree" if rev is None else f"commit {rev}"
+        log(f"copied {n_files} files ({what} of {REPO}) to {copy}")
         originals: dict[str, str] = {}
         runnable = []
         for m in mutants:
@@ -315,7 +327,10 @@ def run(
                 o = Outcome(m, "killed", secs, _first_failure(out), line)
             outcomes[m.id] = o
             log(f"[{k}/{len(runnable)}] {o.status:8s} {secs:6.1f} s  {m.id}  {o.detail}")
-    meta = {"baseline": {t: {"exit": c, "seconds": round(s, 2)} for t, (c, s) in baseline.items()}}
+    meta = {
+        "source": "working tree" if rev is None else _git("rev-parse", rev),
+        "baseline": {t: {"exit": c, "seconds": round(s, 2)} for t, (c, s) in baseline.items()},
+    }
     return [outcomes[m.id] for m in mutants], meta
 
 
@@ -409,6 +424,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON report")
     ap.add_argument("--only", nargs="+", metavar="ID", help="run only these mutants")
     ap.add_argument("--check", action="store_true", help="only check the snippets; run nothing")
+    ap.add_argument("--rev", help="mutate the tree of this commit (default: the working tree)")
     ap.add_argument("--timeout-factor", type=float, default=4.0)
     args = ap.parse_args(argv)
 
@@ -422,13 +438,18 @@ def main(argv: list[str] | None = None) -> int:
         bad = 0
         for m in mutants:
             try:
-                apply_mutant((REPO / m.file).read_text(), m)
+                text = (
+                    (REPO / m.file).read_text()
+                    if args.rev is None
+                    else _git("show", f"{args.rev}:{m.file}") + "\n"
+                )
+                apply_mutant(text, m)
             except (MutantListError, OSError) as exc:
                 bad += 1
                 print(f"!!! {m.id}: {exc}")
         print(f"{len(mutants) - bad} of {len(mutants)} mutants match the source")
         return 1 if bad else 0
-    outcomes, meta = run(mutants, timeout_factor=args.timeout_factor)
+    outcomes, meta = run(mutants, timeout_factor=args.timeout_factor, rev=args.rev)
     # a partial run (--only) does not overwrite the full report unless asked to
     out = args.out if not args.only or args.out != DEFAULT_OUT else None
     doc = report(outcomes, meta, out)
