@@ -164,8 +164,9 @@ def certify(
     failures: list[str] = []
     pos = policy.position
     ori = policy.orientation
+    Pq = np.asarray(ori.P, dtype=float)  # always set (identity when built without P)
     finite = all(
-        np.isfinite(a).all() for a in (pos.A, pos.P, pos.attractor, ori.A, ori.P, ori.attractor)
+        np.isfinite(a).all() for a in (pos.A, pos.P, pos.attractor, ori.A, Pq, ori.attractor)
     )
     if not finite:
         nan = np.array([np.nan])
@@ -183,7 +184,6 @@ def certify(
     # the orientation DS's own max eigenvalues of A_k + A_k^T, computed from its (read-only)
     # A when it was built (lmi_max_eigenvalues(ori.A), bit for bit)
     ori_lmi = np.array(ori.lmi_max_eigenvalues)
-    Pq = np.asarray(ori.P)
     pos_rate, ori_rate = _certified_rates(A, Pm, np.asarray(ori.A), Pq)
     if p_min <= 0.0:
         failures.append("P is not positive definite")

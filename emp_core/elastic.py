@@ -757,7 +757,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         # per-component mean velocities (position P-QLF); a nominal with the fixed
         # V = z^T z keeps P = I
         self._mean_v = np.stack([V[lab == k].mean(axis=0) for k in range(K)])
-        self._ori_fixed_v = bool(np.array_equal(policy.orientation.P, _EYE3))
+        self._ori_fixed_v = bool(np.array_equal(np.asarray(policy.orientation.P), _EYE3))
 
         # ---- chains
         self._pos_mixture = policy.position.mixture
