@@ -198,3 +198,76 @@ def test_orientation_samples_stay_inside_the_chart(policy):
         rep = certify(replace(policy, orientation=ds), n_samples=400, seed=0)
         assert rep.ok, rep.failures
         assert np.isfinite(rep.orientation_vdot_max) and rep.orientation_vdot_max < 0.0
+
+
+# ------------------------------------------------------------------ certified rates
+
+
+def _generalized_rate(A, P):
+    """min_k of the largest alpha with A_k^T P + P A_k <= -2 alpha P (scipy's generalized
+    symmetric eigenproblem, independent of the certificate's change of variables)."""
+    from scipy.linalg import eigh
+
+    return min(-0.5 * eigh(Ak.T @ P + P @ Ak, P, eigvals_only=True)[-1] for Ak in A)
+
+
+def test_certified_rates_are_reported_and_equal_the_generalized_eigenvalues(policy):
+    rep = certify(policy, n_samples=64)
+    pos, ori = policy.position, policy.orientation
+    assert rep.ok
+    # Se3Policy.fit claims rates from the demo's duration: both positive and certified
+    assert rep.position_rate_required == pos.rate > 0.0
+    assert rep.orientation_rate_required == ori.rate > 0.0
+    assert rep.position_rate >= pos.rate and rep.orientation_rate >= ori.rate
+    assert rep.position_rate == pytest.approx(
+        _generalized_rate(np.asarray(pos.A), np.asarray(pos.P)), rel=1e-9
+    )
+    assert rep.orientation_rate == pytest.approx(
+        _generalized_rate(np.asarray(ori.A), np.asarray(ori.P)), rel=1e-9
+    )
+    assert "rate pos" in rep.summary()
+
+
+def test_a_policy_claiming_a_rate_it_does_not_have_is_flagged(policy):
+    rep = certify(policy, n_samples=64)
+    pos, ori = policy.position, policy.orientation
+    # the internal constructors take the claimed rate on trust: the certificate checks it
+    for factor, flagged in ((0.99, False), (1.01, True)):
+        claim = factor * rep.position_rate
+        over = LpvDs._trusted(
+            pos.mixture, np.asarray(pos.A), np.asarray(pos.attractor), np.asarray(pos.P), claim
+        )
+        r = certify(replace(policy, position=over), n_samples=64)
+        msg = f"position rate {rep.position_rate:.4g} 1/s below the claimed {claim:.4g} 1/s"
+        assert (msg in r.failures) is flagged and r.ok is not flagged
+        # the LMIs themselves still hold: only the rate is wrong
+        np.testing.assert_array_equal(r.position_lmi, rep.position_lmi)
+
+        claim = factor * rep.orientation_rate
+        over_q = QuaternionDs._trusted(
+            ori.mixture,
+            np.asarray(ori.A),
+            np.asarray(ori.attractor),
+            np.asarray(ori.lmi_max_eigenvalues),
+            np.asarray(ori.P),
+            claim,
+        )
+        r = certify(replace(policy, orientation=over_q), n_samples=64)
+        msg = f"orientation rate {rep.orientation_rate:.4g} 1/s below the claimed {claim:.4g} 1/s"
+        assert (msg in r.failures) is flagged and r.ok is not flagged
+        assert r.failures == ((msg,) if flagged else ())
+
+
+def test_an_indefinite_orientation_p_has_no_certified_rate(policy):
+    ori = policy.orientation
+    neg = QuaternionDs._trusted(
+        ori.mixture,
+        np.asarray(ori.A),
+        np.asarray(ori.attractor),
+        np.asarray(ori.lmi_max_eigenvalues),
+        -np.asarray(ori.P),
+        ori.rate,
+    )
+    rep = certify(replace(policy, orientation=neg), n_samples=64)
+    assert not rep.ok and np.isnan(rep.orientation_rate)
+    assert any(f.startswith("orientation rate nan") for f in rep.failures)
