@@ -5,16 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from emp_core.certificate import certify
 from emp_core.datasets import load_demo
 from emp_core.demo import Demonstration
 from emp_core.exceptions import InvalidInputError
 from emp_core.policy import Se3Policy
 from emp_core.preprocess import preprocess
 from emp_core.reproduction import (
+    DEFAULT_ARRIVAL_FACTOR,
     fit_reproducing,
     reproduction_deviation,
+    reproduction_measures,
     reproduction_tolerance,
 )
+from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
 
 
 def _corner_demo(seed: int) -> Demonstration:
@@ -91,3 +95,99 @@ def test_bad_arguments():
     for bad in (0, 2.5, True):
         with pytest.raises(InvalidInputError, match="min_components"):
             fit_reproducing(demo, min_components=bad)
+
+
+# ------------------------------------------------------------------ turning away first (issue 20)
+
+
+def _min_jerk(u):
+    return 10 * u**3 - 15 * u**4 + 6 * u**5
+
+
+def _turn_away_demo(
+    seed: int = 0,
+    duration: float = 6.0,
+    frac: float = 0.3,
+    angles_deg: tuple[float, float] = (93.0, 99.0),
+    swing_deg: float = 70.0,
+) -> Demonstration:
+    """A 47 cm carry whose hand first turns AWAY from its final orientation (issue 20).
+
+    In the chart at the goal (gripper down), z = angle * direction: over the first ``frac`` of
+    the duration the angle to the goal grows from ``angles_deg[0]`` to ``angles_deg[1]`` while
+    its direction swings by ``swing_deg``, then it falls to 0 (minimum-jerk profiles); the
+    position moves on a minimum-jerk line; 0.3 mm tracker noise, 100 Hz."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration + 1e-9, 0.01)
+    s = t / duration
+    x = np.array([0.45, 0.25, 0.30]) + np.outer(_min_jerk(s), [0.05, -0.45, -0.12])
+    rise = _min_jerk(np.clip(s / frac, 0.0, 1.0))
+    fall = _min_jerk(np.clip((s - frac) / (1.0 - frac), 0.0, 1.0))
+    angle = np.deg2rad(angles_deg[0] + (angles_deg[1] - angles_deg[0]) * rise) * (1.0 - fall)
+    phi = np.deg2rad(swing_deg) * rise
+    axis = np.stack([np.cos(phi), np.sin(phi), 0.3 * np.sin(phi)], axis=1)
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    q_goal = quaternion_from_rotvec([np.pi, 0.0, 0.0])
+    q = np.array(
+        [
+            quat_multiply(quaternion_from_rotvec(a * u), q_goal)
+            for a, u in zip(angle, axis, strict=True)
+        ]
+    )
+    x = x + 3e-4 * rng.normal(size=x.shape)
+    return preprocess(Demonstration(t=t, positions=x, quaternions=q, name="turn_away"))
+
+
+#: (demo options, bound [deg] on the orientation error at the demo's end time; measured
+#: 0.29, 0.61, 0.15 deg). The factor on the convergence time is DEFAULT_ARRIVAL_FACTOR (2):
+#: measured 0.97, 1.69, 0.89 x the demo's duration.
+TURN_AWAY_CASES = [
+    ({}, 2.0),
+    ({"duration": 10.0, "frac": 0.8}, 2.0),
+    ({"angles_deg": (60.0, 80.0), "swing_deg": 80.0}, 2.0),
+]
+
+
+@pytest.mark.parametrize(("options", "bound_deg"), TURN_AWAY_CASES)
+def test_a_demo_that_turns_away_first_is_followed_in_time(options, bound_deg):
+    demo = _turn_away_demo(**options)
+    Q = np.asarray(demo.quaternions)
+    to_goal = np.rad2deg(quaternion_distance(Q, Q[-1]))
+    assert to_goal.max() > to_goal[0] + 4.0  # it does turn away first
+    policy, rep = fit_reproducing(demo)
+    assert rep.ok, rep.summary()
+    # orientation at the demo's end time, rolled out from its start as the check does
+    m = reproduction_measures(policy, demo)
+    assert m.arrival_ratio <= DEFAULT_ARRIVAL_FACTOR
+    roll = policy.rollout(
+        np.asarray(demo.poses[0]), dt=0.01, max_steps=int(3 * demo.duration / 0.01), max_speed=0.25
+    )
+    n_end = min(int(round(demo.duration / 0.01)), roll.poses.shape[0] - 1)
+    err_end = np.rad2deg(quaternion_distance(roll.poses[n_end, 3:], policy.orientation.attractor))
+    assert err_end <= bound_deg
+    # certified, with positive rates from the demo's duration, and the orientation LMI with its
+    # learned P (not the paper's fixed V)
+    cert = certify(policy)
+    assert cert.ok, cert.summary()
+    ori = policy.orientation
+    assert cert.orientation_rate_required == pytest.approx(1.0 / demo.duration)
+    assert cert.position_rate_required == pytest.approx(0.25 / demo.duration)
+    assert cert.orientation_rate >= cert.orientation_rate_required > 0.0
+    assert cert.position_rate >= cert.position_rate_required > 0.0
+    Pq = np.asarray(ori.P)
+    assert np.linalg.eigvalsh(Pq)[0] > 0.0 and not np.allclose(Pq, np.eye(3))
+    PA = Pq[None] @ np.asarray(ori.A)
+    assert np.linalg.eigvalsh(PA + np.swapaxes(PA, 1, 2))[:, -1].max() < 0.0
+
+
+def test_the_timing_check_raises_k_where_the_path_alone_would_pass():
+    # the automatic K (2 on a straight line) follows the path to 1 mm, but its orientation
+    # arrives after 2.1 x the demo's duration (the Gaussians are the position clusters)
+    demo = _turn_away_demo()
+    auto = Se3Policy.fit(demo)
+    m = reproduction_measures(auto, demo)
+    assert m.deviation_m <= reproduction_tolerance(demo)
+    assert m.arrival_ratio > DEFAULT_ARRIVAL_FACTOR
+    policy, rep = fit_reproducing(demo)
+    assert rep.tried[0][0] == auto.n_components < policy.n_components
+    assert rep.ok and rep.arrival_ratio <= DEFAULT_ARRIVAL_FACTOR
