@@ -1,5 +1,6 @@
 # Parameters of the passive DS impedance controller (emp_ros/controller_node.py), with their
-# defaults (the defaults live in emp_ros.controller_node.PARAMETERS; a test keeps this file equal).
+# defaults (the defaults live in emp_ros.controller_node.SPECS; a test keeps this file equal;
+# `emp-controller --help` and `ros2 param describe` give each one's unit and range).
 #
 #   emp-controller --ros-args --params-file config/controller.yaml -p use_sim_time:=true
 #
@@ -31,8 +32,14 @@
     joint_limit_stiffness: 20.0      # [N m/rad] (0 disables it)
     # --- limits ---
     torque_limits: [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]  # [N m], <= FR3 TAU_MAX
-    torque_rate_limit: 1000.0        # [N m/s] on the command above gravity (Franka semantics)
+    torque_rate_limit: 1000.0        # [N m/s] change of the torque above gravity, per command
+                                     # (x control_period); libfranka aborts above 1000
     control_period: 0.001            # [s] nominal tick for the rate limit
+    gravity_compensation: true       # true: command includes g(q) (simulator); false: libfranka
+                                     # adds gravity (config/fr3_franka_ros2.yaml); read-only
+    joint_velocity_limits: [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]  # [rad/s] FR3 dq_max
+    joint_velocity_margin: 0.5       # [rad/s] guard band below dq_max: no torque driving faster
+    joint_velocity_damping: 10.0     # [N m s/rad] guard brake per rad/s inside the band
     # --- inputs / outputs ---
     watchdog_timeout: 0.1            # [s] of the node clock (sim time with use_sim_time)
     max_linear_speed: 1.0            # [m/s] faster desired twists are scaled down

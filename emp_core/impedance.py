@@ -28,9 +28,28 @@ Joint torque::
 
 with N the null-space torque projector (dynamically consistent, ``N = I - J^T Jbar^T`` with
 ``Jbar = M^-1 J^T (J M^-1 J^T)^-1``, or the simple pseudo-inverse one), and ``tau_limits`` a spring
-pushing joints away from ``margin`` of their limits. Limits follow Franka's semantics: the rate
-limit applies to the commanded torque on top of gravity compensation (``tau - g``, what libfranka's
-torque interface receives), the magnitude limit to the total torque.
+pushing joints away from ``margin`` of their limits.
+
+Guards and limits, in this order, on ``u = tau - g``, the torque on top of gravity compensation
+(what libfranka's torque interface takes: ``franka::Torques`` are "desired joint-level torques
+without gravity and friction"):
+
+1. velocity guard: a joint within ``joint_velocity_margin`` of its velocity limit ``dq_max`` gets
+   the part of ``u_i`` that drives it further (``u_i dq_i > 0``) scaled by
+   ``s = (dq_max - |dq_i|) / margin`` (0 at the limit), and a brake
+   ``-joint_velocity_damping (|dq_i| - (dq_max - margin)) sign(dq_i)``;
+2. rate limit: ``|u_k - u_{k-1}| <= torque_rate_limit * control_period`` per joint and command
+   (libfranka's *necessary* condition on the commanded torque rate, ``dtau_max`` = 1000 N m/s);
+3. magnitude limit: ``|g + u| <= torque_limits`` (the joint torque) and, without gravity
+   compensation, also ``|u| <= torque_limits`` (libfranka's recommended ``|tau_d| < tau_max``);
+   where g(q) moved the bounds beyond one rate step from the last command, the rate limit wins.
+
+The command sent is ``g + u`` with ``gravity_compensation`` (a simulator or an effort interface
+that applies what it is given) and ``u`` without it (libfranka / franka_ros2 add gravity
+themselves). Either way the rate limit is on ``u``: without gravity compensation that is exactly the
+command, so consecutive commands never differ by more than the step; with it the command also
+carries the change of g(q) between states (|dg/dq dq|, tens of N m/s), as libfranka's own
+gravity would.
 """
 
 from __future__ import annotations
@@ -493,9 +512,17 @@ class ImpedanceGains:
     q_lower, q_upper : (7,) [rad]
         Joint limits used by the repulsive spring.
     torque_limits : (7,) [N m]
-        Magnitude limit of the total torque.
+        Magnitude limit of the joint torque (and, without gravity compensation, of the command).
     torque_rate_limit : float [N m/s]
-        Rate limit of the commanded torque on top of gravity compensation.
+        Rate limit of the torque on top of gravity compensation, ``u = tau - g``, per command.
+    gravity_compensation : bool
+        True: the command includes g(q) (simulator); False: it excludes it (libfranka adds it).
+    joint_velocity_limits : (7,) [rad/s] or None
+        ``dq_max`` of the velocity guard; None disables it.
+    joint_velocity_margin : float [rad/s]
+        Width of the band below ``dq_max`` where the guard acts (< min dq_max).
+    joint_velocity_damping : float [N m s/rad]
+        Brake of the guard per rad/s inside the band.
     control_period : float [s]
         Nominal tick period used by the rate limit.
     regularization : float
@@ -522,11 +549,16 @@ class ImpedanceGains:
     torque_rate_limit: float = 1000.0
     control_period: float = 0.001
     regularization: float = 1e-6
+    gravity_compensation: bool = True
+    joint_velocity_limits: NDArray[np.float64] | None = None
+    joint_velocity_margin: float = 0.5
+    joint_velocity_damping: float = 10.0
     _lam_t: tuple = field(init=False, repr=False, compare=False)
     _neg_limits: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _hold_D: list = field(init=False, repr=False, compare=False)
     _jl_lo: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _jl_hi: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _dq_soft: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -576,6 +608,29 @@ class ImpedanceGains:
         set_(self, "_jl_hi", _frozen(self.q_upper - self.joint_limit_margin, 7, "q_upper"))
         if self.projector not in _PROJECTORS:
             raise InvalidInputError(f"Expected projector in {_PROJECTORS}, got {self.projector!r}")
+        if not isinstance(self.gravity_compensation, (bool, np.bool_)):
+            raise InvalidInputError(
+                f"Expected gravity_compensation True or False, got {self.gravity_compensation!r}"
+            )
+        set_(self, "gravity_compensation", bool(self.gravity_compensation))
+        margin = _positive(self.joint_velocity_margin, "joint_velocity_margin")
+        set_(self, "joint_velocity_margin", margin)
+        set_(
+            self,
+            "joint_velocity_damping",
+            _positive(self.joint_velocity_damping, "joint_velocity_damping", allow_zero=True),
+        )
+        soft = None
+        if self.joint_velocity_limits is not None:
+            dq_max = _frozen(self.joint_velocity_limits, 7, "joint_velocity_limits")
+            if np.any(dq_max <= margin):
+                raise InvalidInputError(
+                    f"Expected joint_velocity_limits > joint_velocity_margin ({margin} rad/s), "
+                    f"got {dq_max}"
+                )
+            set_(self, "joint_velocity_limits", dq_max)
+            soft = _frozen(dq_max - margin, 7, "joint_velocity_limits")
+        set_(self, "_dq_soft", soft)
 
 
 @dataclass(frozen=True)
@@ -585,19 +640,23 @@ class ImpedanceCommand:
     Attributes
     ----------
     torque : (7,) [N m]
-        Total joint torque to send (gravity included), within the limits.
+        The command to send, within the limits: the joint torque g + u with
+        ``gravity_compensation``, the torque on top of gravity u without it.
     wrench : (6,) [N, N m]
         Task wrench (F, Mw) in the base frame before mapping to joints.
     saturated : int
         Joints clipped by the magnitude limit this tick.
     rate_limited : int
         Joints clipped by the rate limit this tick.
+    velocity_limited : int
+        Joints inside the velocity guard's band this tick.
     """
 
     torque: NDArray[np.float64]
     wrench: NDArray[np.float64]
     saturated: int
     rate_limited: int
+    velocity_limited: int = 0
 
 
 class PassiveDsImpedance:
@@ -633,8 +692,60 @@ class PassiveDsImpedance:
         self._last_cmd = np.zeros(7)
 
     def note_sent(self, torque: npt.ArrayLike, gravity: npt.ArrayLike) -> None:
-        """Tell the rate limiter what was actually sent (e.g. a fallback torque) [N m], (7,)."""
-        self._last_cmd = _vector(torque, 7, "torque") - _vector(gravity, 7, "gravity")
+        """Tell the rate limiter what was actually sent [N m], (7,).
+
+        ``torque`` is the command as sent (gravity included iff ``gains.gravity_compensation``),
+        ``gravity`` g(q) at the state it answered.
+        """
+        t = _vector(torque, 7, "torque")
+        g = _vector(gravity, 7, "gravity")
+        self._last_cmd = t - g if self.gains.gravity_compensation else t
+
+    def fallback(self, gravity: npt.ArrayLike) -> NDArray[np.float64]:
+        """Gravity compensation only (u -> 0), through the rate and magnitude limits.
+
+        For a tick without a usable state or control law: the command moves from the last one
+        towards pure gravity compensation at most one rate-limit step per call (a jump would break
+        libfranka's torque-rate condition). Returns the command (7,) [N m] and remembers it.
+        """
+        g = _vector(gravity, 7, "gravity")
+        return self._limit(np.zeros(7), g)[0]
+
+    def _limit(self, cmd, g):
+        """Rate then magnitude limit of u = cmd (7,) at gravity g: (command, n_rate, n_sat)."""
+        gn = self.gains
+        last = self._last_cmd
+        step = gn.torque_rate_limit * gn.control_period
+        cmd_rl = np.minimum(np.maximum(cmd, last - step), last + step)
+        n_rate = int(np.count_nonzero(cmd_rl != cmd))
+        if gn.gravity_compensation:
+            total = g + cmd_rl
+            out = np.minimum(np.maximum(total, gn._neg_limits), gn.torque_limits)
+            n_sat = int(np.count_nonzero(out != total))
+            u = out - g
+        else:  # libfranka adds g itself: |g + u| and |u| within the limits (|u| first if
+            # |g| alone exceeds a limit, where no command meets both)
+            lim = gn.torque_limits
+            u = np.minimum(np.maximum(cmd_rl, gn._neg_limits - g), lim - g)
+            out = u = np.minimum(np.maximum(u, gn._neg_limits), lim)
+            n_sat = int(np.count_nonzero(out != cmd_rl))
+        # The magnitude bounds move with g; where that put them beyond one step from the last
+        # command the rate wins (libfranka aborts on the rate; |tau_d| < tau_max is advisory).
+        u_rl = np.minimum(np.maximum(u, last - step), last + step)
+        if (u_rl != u).any():
+            u = u_rl
+            out = g + u if gn.gravity_compensation else u
+        self._last_cmd = u
+        return out, n_rate, n_sat
+        # libfranka adds g itself: |u| and |g + u| within the limits, then the rate once more
+        # (the bounds move with g; the rate is the condition libfranka aborts on).
+        lo = np.maximum(gn._neg_limits, gn._neg_limits - g)
+        hi = np.minimum(gn.torque_limits, gn.torque_limits - g)
+        out = np.minimum(np.maximum(cmd_rl, lo), hi)
+        n_sat = int(np.count_nonzero(out != cmd_rl))
+        out = np.minimum(np.maximum(out, last - step), last + step)
+        self._last_cmd = out
+        return out, n_rate, n_sat
 
     def step(
         self,
@@ -739,13 +850,20 @@ class PassiveDsImpedance:
         if gn.joint_limit_stiffness > 0.0:
             # = _joint_limit_impl: distance into the band is clip(q, inner bounds) - q.
             tau += gn.joint_limit_stiffness * (np.minimum(np.maximum(q, gn._jl_lo), gn._jl_hi) - q)
-        # Rate limit on the command above gravity (Franka semantics), then magnitude limit.
+        # Guards and limits on u = tau - g, the torque above gravity (Franka semantics).
         cmd = tau - g
-        step = gn.torque_rate_limit * gn.control_period
-        cmd_rl = np.minimum(np.maximum(cmd, self._last_cmd - step), self._last_cmd + step)
-        n_rate = int(np.count_nonzero(cmd_rl != cmd))
-        total = g + cmd_rl
-        out = np.minimum(np.maximum(total, gn._neg_limits), gn.torque_limits)
-        n_sat = int(np.count_nonzero(out != total))
-        self._last_cmd = out - g
-        return ImpedanceCommand(torque=out, wrench=wrench, saturated=n_sat, rate_limited=n_rate)
+        n_vel = 0
+        soft = gn._dq_soft
+        if soft is not None:
+            over = np.abs(dq) - soft  # > 0: inside the band below dq_max
+            if over.max() > 0.0:
+                inside = over > 0.0
+                n_vel = int(np.count_nonzero(inside))
+                scale = np.clip(1.0 - over / gn.joint_velocity_margin, 0.0, 1.0)
+                driving = inside & (cmd * dq > 0.0)
+                cmd = np.where(driving, cmd * scale, cmd)
+                cmd -= gn.joint_velocity_damping * np.maximum(over, 0.0) * np.sign(dq)
+        out, n_rate, n_sat = self._limit(cmd, g)
+        return ImpedanceCommand(
+            torque=out, wrench=wrench, saturated=n_sat, rate_limited=n_rate, velocity_limited=n_vel
+        )

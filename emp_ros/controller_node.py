@@ -13,11 +13,13 @@ subscribes
   [rad/s] velocity of the TCP, both in the base frame.
 publishes
   ``effort_controller/commands`` (std_msgs/Float64MultiArray): reliable keep-last 1, 7 torques
-  [N m] (gravity included).
+  [N m]: gravity included with ``gravity_compensation`` true (the simulator), excluded with false
+  (libfranka / franka_ros2 add gravity themselves; ``config/fr3_franka_ros2.yaml``,
+  ``docs/real_robot.md``).
   ``ee_pose`` (geometry_msgs/PoseStamped) and ``ee_twist`` (geometry_msgs/TwistStamped):
-  best effort keep-last 1; the TCP ``fr3_hand_tcp`` (URDF ``panda_hand_tcp``) in
-  ``fr3_link0`` from pinocchio FK, and its twist J dq (base frame), every
-  ``publish_divider``-th tick.
+  reliable keep-last 1 (reliable and best-effort readers both match); the TCP
+  ``fr3_hand_tcp`` (URDF ``panda_hand_tcp``) in ``fr3_link0`` from pinocchio FK, and its twist
+  J dq (base frame), every ``publish_divider``-th tick.
   ``emp/status`` (diagnostic_msgs/DiagnosticArray): reliable transient-local keep-last 1.
 
 Behaviour
@@ -38,12 +40,22 @@ Behaviour
   resumes tracking.
 * Non-finite or wrongly framed twists are rejected (counted); twists faster than
   ``max_linear_speed`` / ``max_angular_speed`` are scaled down (counted). A non-finite joint
-  state or torque is answered with gravity compensation only (counted), never a NaN.
-* Torques respect ``torque_limits`` (magnitude, default FR3 ``TAU_MAX``) and
-  ``torque_rate_limit`` (on the command above gravity, Franka semantics); hits are counted.
-* Gains can be changed at run time (validated: a bad set is rejected whole); the model
-  parameters (``urdf_path``, ``finger_position``, ``urdf_tcp_frame``, ``joint_names``) are
-  read-only after start. Defaults: :data:`PARAMETERS` (mirrored by ``config/controller.yaml``).
+  state or torque is answered with gravity compensation only (counted), never a NaN: the
+  torque above gravity goes to 0 at the rate limit, not in one jump.
+* Guards and limits (:mod:`emp_core.impedance`), all on the torque above gravity u = tau - g
+  (what libfranka's torque interface takes): a joint within ``joint_velocity_margin`` of
+  ``joint_velocity_limits`` (FR3 dq_max) gets no torque driving it faster and a brake
+  (``velocity_limited_ticks``); ``torque_rate_limit`` bounds the change of u per command to
+  ``torque_rate_limit * control_period`` (libfranka aborts a command whose rate exceeds
+  1000 N m/s); ``torque_limits`` bound the joint torque (and, without gravity compensation, the
+  command itself); joints within ``joint_limit_margin`` of an FR3 position limit are pushed
+  back. Hits are counted.
+* Every parameter has a descriptor (description with its unit, range, read-only flag;
+  :data:`SPECS`, ``ros2 param describe``); rclpy refuses out-of-range and read-only updates with
+  a reason, :func:`validate_parameters` the rest, and an accepted set is applied whole. Model
+  and wiring parameters (``urdf_path``, ``finger_position``, ``urdf_tcp_frame``,
+  ``joint_names``, ``gravity_compensation``, ``joint_states_reliability``) are read-only after
+  start. Defaults: :data:`SPECS` (mirrored by ``config/controller.yaml``).
 
 Hot path
 --------
@@ -81,11 +93,29 @@ import numpy as np
 from emp_core.exceptions import InvalidInputError
 from emp_core.impedance import ImpedanceGains, PassiveDsImpedance
 
-from .common import StatusReporter, command_qos, run_node, sensor_qos
-from .fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, Q_LOWER, Q_UPPER, TAU_MAX, URDF_TCP_FRAME
+from .common import (
+    ParamSpec,
+    StatusReporter,
+    command_qos,
+    declare_parameters,
+    run_node,
+    sensor_qos,
+    usage_text,
+)
+from .fr3 import (
+    BASE_FRAME,
+    DQ_MAX,
+    JOINT_NAMES,
+    Q_HOME,
+    Q_LOWER,
+    Q_UPPER,
+    TAU_MAX,
+    URDF_TCP_FRAME,
+)
 
 __all__ = [
     "PARAMETERS",
+    "SPECS",
     "READ_ONLY_PARAMETERS",
     "gains_from_parameters",
     "validate_parameters",
@@ -93,44 +123,174 @@ __all__ = [
     "main",
 ]
 
-#: Parameter defaults (the one place they live; ``config/controller.yaml`` mirrors them).
-PARAMETERS: dict[str, Any] = {
-    "urdf_path": "",  # empty: emp_ros.fr3.default_urdf_path() (the simulator's URDF)
-    "finger_position": 0.04,  # [m] per finger, where the sim/gripper holds them
-    "urdf_tcp_frame": URDF_TCP_FRAME,
-    "joint_names": list(JOINT_NAMES),
-    "base_frame": BASE_FRAME,
-    "linear_damping": [100.0, 100.0, 100.0],  # [N s/m] along f, across f
-    "angular_damping": 5.0,  # [N m s/rad]
-    "speed_threshold": 0.01,  # [m/s] below: keep the previous damping basis
-    "hold_damping": 300.0,  # [N s/m] isotropic linear damping while holding (a brake)
-    "hold_linear_stiffness": 300.0,  # [N/m]
-    "hold_angular_stiffness": 10.0,  # [N m/rad]
-    "hold_max_error": 0.05,  # [m]
-    "hold_max_angle": 0.5,  # [rad]
-    "nullspace_stiffness": 10.0,  # [N m/rad]
-    "nullspace_damping": 2.0,  # [N m s/rad]
-    "nullspace_posture": [float(v) for v in Q_HOME],  # [rad]
-    "nullspace_projector": "dynamic",  # dynamic | pseudoinverse
-    "joint_limit_margin": 0.1,  # [rad]
-    "joint_limit_stiffness": 20.0,  # [N m/rad]
-    "torque_limits": [float(v) for v in TAU_MAX],  # [N m]
-    "torque_rate_limit": 1000.0,  # [N m/s]
-    "control_period": 0.001,  # [s] nominal tick, for the rate limit
-    "watchdog_timeout": 0.1,  # [s] of the node clock
-    "max_linear_speed": 1.0,  # [m/s]
-    "max_angular_speed": 2.5,  # [rad/s]
-    "publish_divider": 1,  # ee_pose / ee_twist every n-th tick
-    "status_period": 0.1,  # [s] of wall time (steady clock)
-    "joint_state_timeout_s": 0.5,  # [s] of wall time without joint_states -> status ERROR
-    "lockstep_burst_s": 0.02,  # [s] wall: serve the loop's topics without the executor (0: off)
-    "joint_states_reliability": "reliable",  # reliable | best_effort (QoS of the state reader)
+_INF = 1e9  # "no upper bound" in a parameter range
+
+#: Every parameter: default, description (unit), range, runtime or read-only. The defaults live
+#: here (``config/controller.yaml`` mirrors them); rclpy enforces the ranges and read-only flags,
+#: :func:`validate_parameters` the rules a range cannot say (> 0, array shapes, FR3 limits).
+SPECS: dict[str, ParamSpec] = {
+    "urdf_path": ParamSpec(
+        "", "robot model URDF; empty: emp_ros.fr3.default_urdf_path(), the simulator's URDF"
+    ),
+    "finger_position": ParamSpec(
+        0.04, "opening per finger [m] in the model (the gripper holds them there)", 0.0, 0.04
+    ),
+    "urdf_tcp_frame": ParamSpec(
+        URDF_TCP_FRAME, "URDF frame of the TCP (published as fr3_hand_tcp)"
+    ),
+    "joint_names": ParamSpec(
+        list(JOINT_NAMES), "the 7 arm joints in joint_states, in controller order"
+    ),
+    "base_frame": ParamSpec(
+        BASE_FRAME,
+        "frame of the desired twist (or empty) and of ee_pose / ee_twist",
+        read_only=False,
+    ),
+    "linear_damping": ParamSpec(
+        [100.0, 100.0, 100.0],
+        "DS damping eigenvalues [N s/m], each > 0: along f(x), then across it",
+        read_only=False,
+    ),
+    "angular_damping": ParamSpec(
+        5.0, "damping on (w - w_d) [N m s/rad]", 0.01, 1000.0, read_only=False
+    ),
+    "speed_threshold": ParamSpec(
+        0.01,
+        "below this desired speed [m/s] the damping basis blends to the previous one",
+        1e-4,
+        1.0,
+        read_only=False,
+    ),
+    "hold_damping": ParamSpec(
+        300.0,
+        "isotropic linear damping while holding (a brake) [N s/m]",
+        1.0,
+        10000.0,
+        read_only=False,
+    ),
+    "hold_linear_stiffness": ParamSpec(
+        300.0, "hold spring to the latched position [N/m]", 0.0, 10000.0, read_only=False
+    ),
+    "hold_angular_stiffness": ParamSpec(
+        10.0, "hold spring to the latched orientation [N m/rad]", 0.0, 1000.0, read_only=False
+    ),
+    "hold_max_error": ParamSpec(
+        0.05, "clip of the hold spring's position error [m]", 1e-4, 1.0, read_only=False
+    ),
+    "hold_max_angle": ParamSpec(
+        0.5, "clip of the hold spring's angle error [rad]", 1e-3, math.pi, read_only=False
+    ),
+    "nullspace_stiffness": ParamSpec(
+        10.0, "null-space spring to nullspace_posture [N m/rad]", 0.0, 1000.0, read_only=False
+    ),
+    "nullspace_damping": ParamSpec(
+        2.0, "null-space joint damping [N m s/rad]", 0.0, 1000.0, read_only=False
+    ),
+    "nullspace_posture": ParamSpec(
+        [float(v) for v in Q_HOME], "null-space posture, 7 joint angles [rad]", read_only=False
+    ),
+    "nullspace_projector": ParamSpec(
+        "dynamic",
+        "null-space projector (dynamic: M-consistent)",
+        choices=("dynamic", "pseudoinverse"),
+        read_only=False,
+    ),
+    "joint_limit_margin": ParamSpec(
+        0.1,
+        "repulsive spring inside this band [rad] of an FR3 joint limit (libfranka q_min/q_max)",
+        0.0,
+        0.5,
+        read_only=False,
+    ),
+    "joint_limit_stiffness": ParamSpec(
+        20.0, "joint-limit spring [N m/rad] (0 disables it)", 0.0, 1000.0, read_only=False
+    ),
+    "torque_limits": ParamSpec(
+        [float(v) for v in TAU_MAX],
+        "magnitude limit per joint [N m], in (0, FR3 tau_max = 87 87 87 87 12 12 12]",
+        read_only=False,
+    ),
+    "torque_rate_limit": ParamSpec(
+        1000.0,
+        "limit of the change of the torque above gravity [N m/s] per command "
+        "(x control_period per command; libfranka aborts above 1000)",
+        1.0,
+        1e6,
+        read_only=False,
+    ),
+    "control_period": ParamSpec(
+        0.001, "nominal tick [s]: the rate limit's step per command", 1e-4, 0.1, read_only=False
+    ),
+    "gravity_compensation": ParamSpec(
+        True,
+        "true: the command includes gravity g(q) (simulator); false: it excludes it "
+        "(libfranka / franka_ros2 add gravity themselves)",
+    ),
+    "joint_velocity_limits": ParamSpec(
+        [float(v) for v in DQ_MAX],
+        "velocity guard dq_max per joint [rad/s], in (joint_velocity_margin, FR3 dq_max]",
+        read_only=False,
+    ),
+    "joint_velocity_margin": ParamSpec(
+        0.5,
+        "velocity guard band [rad/s] below dq_max: torque driving a joint faster fades out",
+        0.01,
+        2.0,
+        read_only=False,
+    ),
+    "joint_velocity_damping": ParamSpec(
+        10.0,
+        "velocity guard brake [N m s/rad] per rad/s inside the band",
+        0.0,
+        100.0,
+        read_only=False,
+    ),
+    "watchdog_timeout": ParamSpec(
+        0.1,
+        "hold when the newest desired twist is older than this [s] of the node clock",
+        1e-3,
+        10.0,
+        read_only=False,
+    ),
+    "max_linear_speed": ParamSpec(
+        1.0, "faster desired linear twists are scaled down [m/s]", 1e-3, 3.0, read_only=False
+    ),
+    "max_angular_speed": ParamSpec(
+        2.5, "faster desired angular twists are scaled down [rad/s]", 1e-3, 5.0, read_only=False
+    ),
+    "publish_divider": ParamSpec(
+        1, "ee_pose / ee_twist every n-th tick [ticks]", 1, 1000, read_only=False
+    ),
+    "status_period": ParamSpec(
+        0.1, "emp/status and /diagnostics period [s] of wall time", 1e-3, 10.0, read_only=False
+    ),
+    "joint_state_timeout_s": ParamSpec(
+        0.5,
+        "status ERROR after this long [s] of wall time without joint_states",
+        1e-3,
+        60.0,
+        read_only=False,
+    ),
+    "lockstep_burst_s": ParamSpec(
+        0.02,
+        "after a joint state, serve joint states, /clock and twists without the executor this "
+        "long [s] of wall time (0: off)",
+        0.0,
+        1.0,
+        read_only=False,
+    ),
+    "joint_states_reliability": ParamSpec(
+        "reliable",
+        "QoS reliability of the joint_states reader",
+        choices=("reliable", "best_effort"),
+    ),
 }
-READ_ONLY_PARAMETERS = frozenset(
-    {"urdf_path", "finger_position", "urdf_tcp_frame", "joint_names", "joint_states_reliability"}
-)
+#: Parameter defaults (from :data:`SPECS`).
+PARAMETERS: dict[str, Any] = {name: spec.default for name, spec in SPECS.items()}
+READ_ONLY_PARAMETERS = frozenset(name for name, spec in SPECS.items() if spec.read_only)
 
 _POSITIVE = (
+    "joint_velocity_margin",
     "angular_damping",
     "hold_damping",
     "speed_threshold",
@@ -152,6 +312,7 @@ _NON_NEGATIVE = (
     "nullspace_damping",
     "joint_limit_margin",
     "joint_limit_stiffness",
+    "joint_velocity_damping",
 )
 
 
@@ -172,6 +333,16 @@ def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
     lam = np.array(v["linear_damping"], dtype=float)
     if lam.shape != (3,):
         raise InvalidInputError(f"linear_damping: expected 3 values [N s/m], got {list(lam)}")
+    dq = np.array(v["joint_velocity_limits"], dtype=float)
+    if dq.shape != (7,) or np.any(dq > DQ_MAX) or not np.all(np.isfinite(dq)):
+        raise InvalidInputError(
+            "joint_velocity_limits: expected 7 values in (joint_velocity_margin, "
+            f"DQ_MAX={list(DQ_MAX)}] rad/s, got {list(dq)}"
+        )
+    if not isinstance(v["gravity_compensation"], bool):
+        raise InvalidInputError(
+            f"gravity_compensation: expected true or false, got {v['gravity_compensation']!r}"
+        )
     try:
         return ImpedanceGains(
             linear_damping=lam,
@@ -193,6 +364,10 @@ def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
             joint_limit_stiffness=v["joint_limit_stiffness"],
             torque_rate_limit=v["torque_rate_limit"],
             control_period=v["control_period"],
+            gravity_compensation=v["gravity_compensation"],
+            joint_velocity_limits=dq,
+            joint_velocity_margin=v["joint_velocity_margin"],
+            joint_velocity_damping=v["joint_velocity_damping"],
         )
     except InvalidInputError as exc:
         raise InvalidInputError(f"invalid controller gains: {exc}") from exc
@@ -305,9 +480,7 @@ def make_controller_node_class():
 
         def __init__(self, **kwargs: Any) -> None:
             super().__init__("controller", **kwargs)
-            for name, default in PARAMETERS.items():
-                self.declare_parameter(name, default)
-            values = {n: self.get_parameter(n).value for n in PARAMETERS}
+            values = declare_parameters(self, SPECS)
             validate_parameters(values)
             self._values = values
             self.model = RobotModel(
@@ -324,6 +497,7 @@ def make_controller_node_class():
                 "fallbacks": 0,
                 "saturated_ticks": 0,
                 "rate_limited_ticks": 0,
+                "velocity_limited_ticks": 0,
                 "twists": 0,
                 "rejected_twists": 0,
                 "clipped_twists": 0,
@@ -360,8 +534,10 @@ def make_controller_node_class():
             self._cmd_pub = self.create_publisher(
                 Float64MultiArray, "effort_controller/commands", command_qos(1)
             )
-            self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", sensor_qos(1))
-            self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", sensor_qos(1))
+            # reliable keep-last 1: default-QoS (reliable) readers such as RViz match too, and a
+            # best-effort reader (the policy) still gets every message it can take
+            self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", command_qos(1))
+            self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", command_qos(1))
             # Reliable by default: in lockstep a lost state stalls the loop until the simulator's
             # timeout (best_effort for sensor-data publishers, which a reliable reader rejects).
             js_qos = (
@@ -402,6 +578,11 @@ def make_controller_node_class():
             self._burst_s = float(values["lockstep_burst_s"])
 
         def _on_set_parameters(self, params):
+            """Apply a parameter set whole, or refuse it whole with a reason (never drop one).
+
+            rclpy has already enforced the descriptors (read-only after start, ranges); this
+            checks the rest (:func:`validate_parameters`) and applies every runtime value.
+            """
             result = self._msgs[3]
             new = dict(self._values)
             for p in params:
@@ -582,8 +763,9 @@ def make_controller_node_class():
                 self._warn(
                     "fallback", "non-finite state or torque: sending gravity compensation only"
                 )
-                tau = np.clip(self._last_gravity, -self._torque_limits, self._torque_limits)
-                self.controller.note_sent(tau, self._last_gravity)
+                # u -> 0 at the rate limit: gravity compensation (or, when libfranka adds gravity,
+                # a zero command) without a torque jump
+                tau = self.controller.fallback(self._last_gravity)
             out = self._cmd_enc.encode(tau, sec, nanosec)
             self._compute_times.add(time.perf_counter() - t0)
             self._cmd_pub.publish(out)
@@ -639,6 +821,8 @@ def make_controller_node_class():
                 self.counts["saturated_ticks"] += 1
             if cmd.rate_limited:
                 self.counts["rate_limited_ticks"] += 1
+            if cmd.velocity_limited:
+                self.counts["velocity_limited_ticks"] += 1
             r = float(np.max(np.abs(cmd.torque) * self._inv_torque_limits))
             if r > self.max_torque_ratio:
                 self.max_torque_ratio = r
@@ -735,8 +919,8 @@ def make_controller_node_class():
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-controller``; accepts standard ``--ros-args``."""
-    cls = make_controller_node_class()
-    return run_node(cls, argv)
+    usage = usage_text(__doc__, "emp-controller", SPECS)
+    return run_node(lambda: make_controller_node_class()(), argv, usage=usage)
 
 
 if __name__ == "__main__":

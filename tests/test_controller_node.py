@@ -13,8 +13,13 @@ import pytest
 import yaml
 
 from emp_core.exceptions import InvalidInputError
-from emp_ros.controller_node import PARAMETERS, gains_from_parameters, validate_parameters
-from emp_ros.fr3 import JOINT_NAMES, Q_HOME, TAU_MAX
+from emp_ros.controller_node import (
+    PARAMETERS,
+    READ_ONLY_PARAMETERS,
+    gains_from_parameters,
+    validate_parameters,
+)
+from emp_ros.fr3 import DQ_MAX, JOINT_NAMES, Q_HOME, TAU_MAX
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -430,3 +435,109 @@ def test_process_answers_every_state_once_on_remapped_topics(model):
         stamp = last.header.stamp.sec * 10**9 + last.header.stamp.nanosec
         assert last.header.frame_id == "fr3_link0" and 0 < stamp <= n * 1_000_000
         proc.assert_running()
+
+
+# ---------------------------------------------------------------------------- issue 14: descriptors
+def test_every_parameter_has_a_descriptor(node):
+    from rcl_interfaces.msg import ParameterType
+
+    names = list(PARAMETERS)
+    descriptors = node.describe_parameters(names)
+    assert len(descriptors) == len(names)
+    for name, d in zip(names, descriptors, strict=True):
+        assert d.name == name
+        assert len(d.description) > 10, name
+        assert d.read_only == (name in READ_ONLY_PARAMETERS), name
+        if d.type == ParameterType.PARAMETER_DOUBLE:
+            assert "[" in d.description, f"{name}: no unit"
+            assert len(d.floating_point_range) == 1, name
+            rng = d.floating_point_range[0]
+            assert rng.from_value <= PARAMETERS[name] <= rng.to_value, name
+        elif d.type == ParameterType.PARAMETER_INTEGER:
+            assert len(d.integer_range) == 1, name
+        elif d.type == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            assert "[" in d.description, f"{name}: no unit"
+    for name in ("urdf_path", "joint_names", "gravity_compensation", "joint_states_reliability"):
+        assert name in READ_ONLY_PARAMETERS
+
+
+def test_updates_are_applied_or_refused_with_a_reason(node):
+    before = node.controller.gains
+    for param in (
+        Parameter("torque_rate_limit", value=2e6),  # above the descriptor's range
+        Parameter("angular_damping", value=0.0),  # below it
+        Parameter("publish_divider", value=0),
+        Parameter("gravity_compensation", value=False),  # read-only after start
+        Parameter("joint_velocity_limits", value=[9.0] * 7),  # above FR3 dq_max
+    ):
+        r = node.set_parameters([param])[0]
+        assert not r.successful and r.reason, param.name
+        assert node.controller.gains is before, param.name
+    assert node.get_parameter("torque_rate_limit").value == PARAMETERS["torque_rate_limit"]
+    ok = node.set_parameters(
+        [
+            Parameter("joint_velocity_margin", value=0.3),
+            Parameter("max_linear_speed", value=0.5),
+            Parameter("publish_divider", value=2),
+        ]
+    )[0]
+    assert ok.successful
+    assert node.controller.gains.joint_velocity_margin == 0.3
+    assert node._max_v == 0.5 and node._divider == 2
+
+
+def test_help_prints_the_parameters_without_starting_a_node(capsys):
+    from emp_ros.controller_node import main
+
+    assert main(["emp-controller", "--help"]) == 0
+    out = capsys.readouterr().out
+    for name in PARAMETERS:
+        assert name in out
+
+
+# ---------------------------------------------------------------------------- issue 14: real FR3
+def test_franka_ros2_profile_loads_and_commands_without_gravity(model):
+    """config/fr3_franka_ros2.yaml through rcl's --params-file: libfranka adds gravity, so an
+    idle arm at rest is commanded ~0 (the simulator profile commands g)."""
+    profile = REPO / "config" / "fr3_franka_ros2.yaml"
+    doc = yaml.safe_load(profile.read_text())["/**"]["ros__parameters"]
+    assert set(doc) <= set(PARAMETERS)
+    validate_parameters(doc)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=unique_domain_id())
+    n = make_controller_node_class()(
+        context=ctx,
+        cli_args=[
+            "--ros-args",
+            "--params-file",
+            str(REPO / "config" / "controller.yaml"),
+            "--params-file",
+            str(profile),
+        ],
+    )
+    n._cmd_pub = _Capture()
+    try:
+        for name, value in doc.items():
+            got = n.get_parameter(name).value
+            assert (list(got) if isinstance(value, list) else got) == value, name
+        gains = n.controller.gains
+        assert gains.gravity_compensation is False
+        assert gains.torque_rate_limit == 500.0
+        np.testing.assert_array_equal(gains.joint_velocity_limits, DQ_MAX)
+        n._on_joint_state(joint_state(Q_HOME))
+        tau = n._cmd_pub.data[-1]
+        assert np.max(np.abs(tau)) < 1e-6  # hold at the latched pose, at rest: no torque at all
+        assert np.max(np.abs(model.gravity(Q_HOME))) > 10.0  # ... where gravity is not small
+        # a displaced, moving arm: commands change by at most rate x period per joint state
+        rng = np.random.default_rng(14)
+        prev = tau
+        for _ in range(50):
+            q = Q_HOME + rng.normal(scale=0.05, size=7)
+            n._on_joint_state(joint_state(q, rng.normal(scale=0.5, size=7)))
+            cmd = n._cmd_pub.data[-1]
+            assert np.max(np.abs(cmd - prev)) <= 500.0 * 0.001 + 1e-12
+            assert np.all(np.abs(cmd) <= np.array(doc["torque_limits"]) + 1e-12)
+            prev = cmd
+    finally:
+        n.destroy_node()
+        rclpy.shutdown(context=ctx)

@@ -388,3 +388,139 @@ def test_controller_does_not_mutate_inputs_and_checks_them():
         ctl.step(**bad, desired_twist=tw)
     with pytest.raises(InvalidInputError, match="hold_pose quaternion"):
         ctl.step(**t, desired_twist=tw, hold_pose=np.zeros(7))
+
+
+# ---------------------------------------------------------------- real-robot semantics (issue 14)
+DQ_MAX = np.array([2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26])
+
+
+def test_without_gravity_compensation_the_command_is_the_law_minus_gravity():
+    """libfranka adds g itself: at rest, in hold with zero twist, the command = hold law - g."""
+    rng = np.random.default_rng(21)
+    with_g = PassiveDsImpedance(_gains(torque_rate_limit=1e9))
+    without = PassiveDsImpedance(_gains(torque_rate_limit=1e9, gravity_compensation=False))
+    for _ in range(20):
+        t = _random_terms(rng)
+        t["dq"] = np.zeros(7)
+        t["nonlinear"] = t["gravity"].copy()  # at rest: C dq = 0
+        hold = np.concatenate([t["position"] + rng.normal(scale=0.005, size=3), t["quaternion"]])
+        a = with_g.step(**t, desired_twist=np.zeros(6), hold_pose=hold)
+        b = without.step(**t, desired_twist=np.zeros(6), hold_pose=hold)
+        assert a.saturated == 0 and b.saturated == 0
+        np.testing.assert_allclose(b.torque, a.torque - t["gravity"], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(b.wrench, a.wrench, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("gravity_compensation", [True, False])
+def test_torque_rate_between_commands_never_exceeds_the_limit(gravity_compensation):
+    """The limited quantity is u = tau - g, the torque above gravity: without gravity
+    compensation that is the command itself, so consecutive COMMANDS differ by at most
+    rate * period; with it the command additionally carries g(q)'s own change."""
+    rng = np.random.default_rng(22)
+    rate, period = 1000.0, 0.001
+    ctl = PassiveDsImpedance(
+        _gains(
+            torque_rate_limit=rate,
+            control_period=period,
+            gravity_compensation=gravity_compensation,
+            joint_velocity_limits=DQ_MAX,
+        )
+    )
+    step = rate * period
+    t = _random_terms(rng)
+    prev_u = np.zeros(7)  # libfranka: the first command must start from tau_d = 0
+    for k in range(400):
+        # gravity and the law jump around every tick (much faster than a real arm)
+        t["gravity"] = t["gravity"] + rng.normal(scale=2.0, size=7)
+        t["nonlinear"] = t["gravity"] + rng.normal(scale=1.0, size=7)
+        t["dq"] = rng.normal(scale=1.5, size=7)
+        twist = rng.normal(size=6) * (5.0 if k % 3 else 0.0)
+        if k % 17 == 5:
+            cmd_t = ctl.fallback(t["gravity"])  # a tick without a usable state
+        else:
+            cmd_t = ctl.step(**t, desired_twist=twist).torque
+        u = cmd_t - t["gravity"] if gravity_compensation else cmd_t
+        assert np.max(np.abs(u - prev_u)) <= step + 1e-12, f"tick {k}"
+        prev_u = u
+
+
+def test_without_gravity_compensation_both_command_and_joint_torque_are_bounded():
+    rng = np.random.default_rng(23)
+    ctl = PassiveDsImpedance(_gains(torque_rate_limit=1e9, gravity_compensation=False))
+    for _ in range(50):
+        t = _random_terms(rng)
+        t["jacobian"] = t["jacobian"] * 50.0
+        t["gravity"] = rng.uniform(-0.9, 0.9, size=7) * TAU_MAX  # an arm that can hold itself
+        cmd = ctl.step(**t, desired_twist=rng.normal(size=6))
+        assert np.all(np.abs(cmd.torque) <= TAU_MAX + 1e-9)
+        assert np.all(np.abs(cmd.torque + t["gravity"]) <= TAU_MAX + 1e-9)
+
+
+def test_velocity_guard_engages_near_dq_max_only():
+    rng = np.random.default_rng(24)
+    margin = 0.5
+    kw = dict(torque_rate_limit=1e9, joint_limit_stiffness=0.0, torque_limits=np.full(7, 1e4))
+    guarded = PassiveDsImpedance(
+        _gains(joint_velocity_limits=DQ_MAX, joint_velocity_margin=margin, **kw)
+    )
+    free = PassiveDsImpedance(_gains(**kw))
+    engaged = 0
+    for _ in range(200):
+        t = _random_terms(rng)
+        t["dq"] = rng.uniform(-0.5, 0.5, size=7) * (DQ_MAX - margin)  # outside every band
+        twist = rng.normal(size=6)
+        a = guarded.step(**t, desired_twist=twist)
+        b = free.step(**t, desired_twist=twist)
+        assert a.velocity_limited == 0
+        np.testing.assert_allclose(a.torque, b.torque, rtol=0, atol=1e-12)
+        # one joint near its limit (between dq_max - margin and dq_max), or beyond it
+        i = int(rng.integers(7))
+        sign = rng.choice([-1.0, 1.0])
+        t["dq"][i] = sign * (DQ_MAX[i] - margin * rng.uniform(0.0, 0.99))
+        a = guarded.step(**t, desired_twist=twist)
+        b = free.step(**t, desired_twist=twist)
+        assert a.velocity_limited == 1
+        u_a = (a.torque - t["gravity"])[i]
+        u_b = (b.torque - t["gravity"])[i]
+        if u_b * sign > 0.0:  # the law drives the joint faster: the guard scales that down
+            assert abs(u_a) < abs(u_b) or u_a * sign <= 0.0
+            engaged += 1
+        # never more drive than the unguarded law; always some brake
+        assert u_a * sign < max(u_b * sign, 0.0) + 1e-12
+        t["dq"][i] = sign * (DQ_MAX[i] + 0.01)  # past the limit: no drive at all, only brake
+        a = guarded.step(**t, desired_twist=twist)
+        assert (a.torque - t["gravity"])[i] * sign < 0.0
+    assert engaged > 20
+
+
+def test_real_robot_gains_are_checked():
+    with pytest.raises(InvalidInputError, match="joint_velocity_limits > joint_velocity_margin"):
+        _gains(joint_velocity_limits=np.full(7, 0.4), joint_velocity_margin=0.5)
+    with pytest.raises(InvalidInputError, match=r"joint_velocity_limits with shape \(7,\)"):
+        _gains(joint_velocity_limits=np.ones(6))
+    with pytest.raises(InvalidInputError, match="gravity_compensation True or False"):
+        _gains(gravity_compensation="no")
+    with pytest.raises(InvalidInputError, match="joint_velocity_margin > 0"):
+        _gains(joint_velocity_margin=0.0)
+    with pytest.raises(InvalidInputError, match="joint_velocity_damping >= 0"):
+        _gains(joint_velocity_damping=-1.0)
+
+
+def test_fallback_goes_to_gravity_compensation_at_the_rate_limit():
+    rng = np.random.default_rng(25)
+    for gc in (True, False):
+        ctl = PassiveDsImpedance(_gains(gravity_compensation=gc))
+        t = _random_terms(rng)
+        t["jacobian"] = t["jacobian"] * 50.0
+        for _ in range(30):  # build up a large torque above gravity
+            ctl.step(**t, desired_twist=np.array([1.0, 0, 0, 0, 0, 1.0]))
+        g = t["gravity"]
+        u = ctl._last_cmd.copy()
+        assert np.max(np.abs(u)) > 5.0
+        for _ in range(200):
+            out = ctl.fallback(g)
+            u_new = out - g if gc else out
+            assert np.max(np.abs(u_new - u)) <= 1.0 + 1e-12
+            assert np.max(np.abs(u_new)) <= np.max(np.abs(u)) + 1e-12
+            u = u_new
+        np.testing.assert_allclose(out, np.clip(g, -TAU_MAX, TAU_MAX) if gc else 0.0, atol=1e-12)
