@@ -24,7 +24,7 @@ File format (YAML, version 1; all poses (7,) = (x, y, z, qx, qy, qz, qw), length
     bodies:
       - name: book                  # [A-Za-z][A-Za-z0-9_]*; unique
         role: object                # object | gripper | reference
-        topic: /objects/book/pose   # optional; default by role (see TagBody.default_topic)
+        topic: objects/book/pose    # optional, relative or absolute; default by role
         tags:
           - {id: 0, size: 0.06, tag2body: [0, -0.0155, 0.05, -0.7071068, 0, 0, 0.7071068]}
           - {id: 1, size: 0.06, face: -y, position: [0, -0.0155, -0.05], spin_deg: 0}
@@ -70,6 +70,7 @@ __all__ = [
 TAG_CONFIG_VERSION = 1
 ROLES = ("object", "gripper", "reference")
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+_TOPIC_RE = re.compile(r"^/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
 _MAX_TAG_ID = 586  # tag36h11 has 587 codes
 
 
@@ -185,8 +186,9 @@ class TagBody:
         At least one; ids unique within the body.
     role : {"object", "gripper", "reference"}
     topic : str
-        Pose topic; default ``/objects/<name>/pose`` (object), ``/<name>/pose`` (gripper,
-        reference).
+        Pose topic, a ROS topic name; relative names (the default: ``objects/<name>/pose`` for
+        an object, ``<name>/pose`` for a gripper or reference) resolve in the tracker node's
+        namespace, so ``__ns:=/arm`` moves them with the rest of the graph.
     """
 
     name: str
@@ -212,16 +214,17 @@ class TagBody:
                 f"body {self.name!r}: role must be one of {ROLES}, got {self.role!r}"
             )
         topic = self.topic or self.default_topic(self.name, self.role)
-        if not isinstance(topic, str) or not topic.startswith("/"):
+        if not isinstance(topic, str) or not _TOPIC_RE.match(topic):
             raise TagConfigError(
-                f"body {self.name!r}: topic must be an absolute name, got {topic!r}"
+                f"body {self.name!r}: topic must be a ROS topic name (tokens of letters, digits "
+                f"and '_' separated by '/', optionally starting with '/'), got {topic!r}"
             )
         object.__setattr__(self, "topic", topic)
 
     @staticmethod
     def default_topic(name: str, role: str) -> str:
-        """``/objects/<name>/pose`` for objects, ``/<name>/pose`` otherwise."""
-        return f"/objects/{name}/pose" if role == "object" else f"/{name}/pose"
+        """``objects/<name>/pose`` for objects, ``<name>/pose`` otherwise (relative names)."""
+        return f"objects/{name}/pose" if role == "object" else f"{name}/pose"
 
     @property
     def tag_ids(self) -> tuple[int, ...]:

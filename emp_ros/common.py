@@ -19,6 +19,10 @@ __all__ = [
     "DIAGNOSTICS_TOPIC",
     "StatusReporter",
     "PolledSubscription",
+    "ParamSpec",
+    "declare_parameters",
+    "usage_text",
+    "wants_help",
 ]
 
 #: The standard ROS diagnostics topic (diagnostic_aggregator, rqt_robot_monitor read it).
@@ -66,6 +70,7 @@ def run_node(
     node_factory: Callable[[], object],
     argv: Sequence[str] | None = None,
     multithreaded: bool = False,
+    usage: str | None = None,
 ) -> int:
     """Initialise rclpy with ``argv`` (standard ``--ros-args``), spin the node, shut down cleanly.
 
@@ -78,7 +83,14 @@ def run_node(
     the middle of a callback (it can surface as an unrelated pybind11 error, "Unable to
     convert call argument", and a spurious exit code 1). An exception a callback raises
     because the context was shut down under it counts as part of the shutdown, not a failure.
+
+    ``usage``: printed (exit code 0, no node started) when ``-h`` / ``--help`` comes before
+    any ``--ros-args``.
     """
+    args = list(sys.argv if argv is None else argv)
+    if usage is not None and wants_help(args):
+        print(usage)
+        return 0
     configure_single_host_transport()
     import rclpy
     from rclpy.executors import (
@@ -87,7 +99,6 @@ def run_node(
         SingleThreadedExecutor,
     )
 
-    args = list(sys.argv if argv is None else argv)
     signals_received: list[int] = []
     previous = {
         s: signal.signal(s, lambda signum, _frame: signals_received.append(signum))
@@ -250,3 +261,85 @@ class PolledSubscription:
         if self._handle is not None:
             self._handle.destroy_when_not_in_use()
             self._handle = None
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """``-h`` / ``--help`` among the arguments before ``--ros-args`` (``argv[0]`` = program)."""
+    head = list(argv[1:])
+    if "--ros-args" in head:
+        head = head[: head.index("--ros-args")]
+    return "-h" in head or "--help" in head
+
+
+class ParamSpec:
+    """A node parameter: default, description (with its unit), range, read-only flag.
+
+    ``low``/``high`` give a FloatingPointRange (float default) or IntegerRange (int default)
+    that rclpy enforces on every set; ``read_only`` parameters are refused after start, with
+    rclpy's reason.
+    """
+
+    __slots__ = ("default", "description", "low", "high", "read_only", "choices")
+
+    def __init__(
+        self,
+        default,
+        description: str,
+        low: float | None = None,
+        high: float | None = None,
+        read_only: bool = True,
+        choices: Sequence[str] | None = None,
+    ) -> None:
+        self.default = default
+        self.description = description
+        self.low, self.high = low, high
+        self.read_only = read_only
+        self.choices = tuple(choices) if choices else None
+
+    def descriptor(self):
+        """The ``rcl_interfaces/ParameterDescriptor`` of this parameter."""
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+        text = self.description
+        if self.choices:
+            text += f" (one of: {', '.join(self.choices)})"
+        d = ParameterDescriptor(description=text, read_only=self.read_only)
+        if self.low is not None and self.high is not None:
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high))]
+            elif isinstance(self.default, float):
+                d.floating_point_range = [
+                    FloatingPointRange(from_value=float(self.low), to_value=float(self.high))
+                ]
+        return d
+
+
+def declare_parameters(node, specs: dict[str, ParamSpec]) -> dict:
+    """Declare every parameter of ``specs`` on ``node`` with its descriptor; return the values."""
+    return {
+        name: node.declare_parameter(name, spec.default, spec.descriptor()).value
+        for name, spec in specs.items()
+    }
+
+
+def usage_text(doc: str | None, program: str, specs: dict[str, ParamSpec]) -> str:
+    """``--help`` text: the module docstring's first paragraph, how to run, the parameters."""
+    head = (doc or "").strip().split("\n\n")[0]
+    lines = [
+        head,
+        "",
+        f"usage: {program} [-h] [--ros-args -p NAME:=VALUE ... -r FROM:=TO ... "
+        "--params-file FILE]",
+        "",
+        "parameters (default; range; [runtime] = may be changed while running):",
+    ]
+    for name, sp in specs.items():
+        rng = f"; [{sp.low:g}, {sp.high:g}]" if sp.low is not None and sp.high is not None else ""
+        rt = "" if sp.read_only else " [runtime]"
+        default = repr(sp.default)
+        if len(default) > 40:
+            default = default[:37] + "..."
+        lines.append(f"  {name} ({default}{rng}){rt}: {sp.description}")
+    return "\n".join(lines)

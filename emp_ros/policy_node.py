@@ -2,15 +2,18 @@
 
 Run: ``emp-policy --ros-args -p task_file:=task.npz`` (or ``python -m emp_ros.policy_node``).
 
-Topics (all remappable)
------------------------
-subscribes  ``/ee_pose``                 geometry_msgs/PoseStamped   measured TCP pose (base frame)
-            ``/objects/<name>/pose``     geometry_msgs/PoseStamped   one per object the task names
-            ``/obstacles/<name>/pose``   geometry_msgs/PoseStamped   one per tracked obstacle (optional)
-publishes   ``/emp/desired_twist``       geometry_msgs/TwistStamped  base frame, at ``control_rate_hz``
-            ``/emp/status``, ``/diagnostics``  diagnostic_msgs/DiagnosticArray (wall-clock timer)
-            ``/emp/markers``             visualization_msgs/MarkerArray (Gaussians, path, attractor)
-            ``/gripper/command``         std_msgs/Float64 (multi-step tasks: width at subtask ends)
+Topics (all relative: ``__ns:=/arm`` moves them all; all remappable)
+--------------------------------------------------------------------
+subscribes  ``ee_pose``                  geometry_msgs/PoseStamped   measured TCP pose (base frame)
+            ``objects/<name>/pose``      geometry_msgs/PoseStamped   one per object the task names
+            ``obstacles/<name>/pose``    geometry_msgs/PoseStamped   one per tracked obstacle (optional)
+publishes   ``emp/desired_twist``        geometry_msgs/TwistStamped  base frame, at ``control_rate_hz``
+            ``emp/status``, ``/diagnostics``  diagnostic_msgs/DiagnosticArray (wall-clock timer)
+            ``emp/markers``              visualization_msgs/MarkerArray (Gaussians, path, attractor)
+            ``gripper/command``          std_msgs/Float64 (multi-step tasks: width at subtask ends)
+
+In the root namespace these are ``/ee_pose``, ``/objects/<name>/pose``, ... (the topic map of
+the README); ``/diagnostics`` stays global, as the diagnostics tools expect.
 
 Inputs (what is refused, and why)
 ---------------------------------
@@ -140,55 +143,136 @@ from collections import deque
 import numpy as np
 
 from .common import (
+    ParamSpec,
     PolledSubscription,
     StatusReporter,
     command_qos,
+    declare_parameters,
     latched_qos,
     run_node,
     sensor_qos,
+    usage_text,
 )
 from .conversions import fill_twist_msg, pose_from_msg, stamp_to_sec
 
-__all__ = ["make_policy_node_class", "main", "PARAMETERS"]
+__all__ = ["make_policy_node_class", "main", "PARAMETERS", "SPECS"]
 
-PARAMETERS = {
-    "task_file": "",
-    "method": "emp",  # emp | baseline | nominal
-    "control_rate_hz": 200.0,
-    "status_rate_hz": 5.0,
-    "marker_rate_hz": 1.0,
-    "max_linear_speed": 0.25,  # [m/s]
-    "max_angular_speed": 1.0,  # [rad/s]
-    "ee_pose_timeout_s": 0.25,
-    "pose_max_age_s": 0.5,
-    "pose_max_future_s": 0.05,  # [s] stamps further ahead of this node's clock are rejected
-    "frame_transforms": "",  # YAML {frame: [x, y, z, qx, qy, qz, qw]} (frame2base), accepted frames
-    "accept_empty_frame_id": False,  # an empty header.frame_id counts as the base frame
-    "input_rate_hz": 100.0,  # object / obstacle pose topics are read at this rate (newest wins)
-    "max_consecutive_failures": 3,  # failed adaptations in a row before the status says ERROR
-    "control_stall_s": 0.5,  # [s] wall time without a control tick before the status says ERROR
-    "max_pose_jump_m": 0.15,
-    "max_pose_jump_rad": 0.8,
-    "jump_confirm_count": 5,
-    "min_pose_change_m": 2e-4,
-    "min_pose_change_rad": 1e-3,
-    "object_topic_prefix": "/objects",
-    "base_frame": "fr3_link0",
-    "assume_nominal_objects": True,
-    "adaptation_process": True,  # adapt in a child process (no GIL shared with the control path)
-    "adaptation_niceness": 0,  # nice increment of that child (> 0 yields the CPU to the control path)
-    "control_priority": 10,  # SCHED_FIFO priority of the node's threads (not the worker); 0: normal
-    "adaptation_priority": 5,  # SCHED_FIFO priority of the adaptation process (< control); 0: normal
-    "activation_position_tol": 0.01,  # [m] multi-step: a segment completes within this of its goal
-    "activation_orientation_tol": 0.0872664626,  # [rad] (5 deg)
-    "gripper_dwell_s": 0.5,  # [s] wait after a gripper command before the next segment
-    "object_symmetries": "",  # "cube_a:cube, cube_b:cube" (emp_core.symmetry groups)
-    "symmetry_hysteresis": 0.1745329252,  # [rad] (10 deg) keep the previous equivalent
-    "obstacles": "",  # YAML/JSON list of spheres / ellipsoids (see the module docstring)
-    "obstacle_margin": 0.02,  # [m] default safety margin
-    "obstacle_rho": 1.0,  # reactivity of the modulation
-    "obstacle_topic_prefix": "/obstacles",
+_INF = 1e9  # "no upper bound" in a parameter range
+
+#: Every parameter: default, description (unit), range, runtime or read-only (``--help`` lists them).
+SPECS: dict[str, ParamSpec] = {
+    "task_file": ParamSpec("", "task file (.npz) written by emp-learn / emp-extract; required"),
+    "method": ParamSpec(
+        "emp", "adaptation method", choices=("emp", "baseline", "nominal")
+    ),
+    "control_rate_hz": ParamSpec(200.0, "desired-twist rate [Hz] (node clock)", 1.0, 2000.0),
+    "status_rate_hz": ParamSpec(
+        5.0, "status report rate [Hz] of wall time", 0.1, 100.0, read_only=False
+    ),
+    "marker_rate_hz": ParamSpec(1.0, "marker rate [Hz] (node clock)", 0.01, 30.0),
+    "max_linear_speed": ParamSpec(
+        0.25, "saturation of the linear twist [m/s]", 1e-3, 100.0, read_only=False
+    ),
+    "max_angular_speed": ParamSpec(
+        1.0, "saturation of the angular twist [rad/s]", 1e-3, 100.0, read_only=False
+    ),
+    "ee_pose_timeout_s": ParamSpec(
+        0.25,
+        "/ee_pose older than this [s] (stamp, or arrival on the node clock) gives a zero twist",
+        1e-3,
+        10.0,
+        read_only=False,
+    ),
+    "pose_max_age_s": ParamSpec(
+        0.5,
+        "object / obstacle pose stamps older than this [s] are refused; <= 0: no stamp-age "
+        "check on any pose input (replaying a bag without its clock)",
+        -1.0,
+        3600.0,
+        read_only=False,
+    ),
+    "pose_max_future_s": ParamSpec(
+        0.05,
+        "pose stamps more than this [s] ahead of the node clock are refused (< 0: off)",
+        -1.0,
+        10.0,
+        read_only=False,
+    ),
+    "frame_transforms": ParamSpec(
+        "",
+        "YAML {frame: [x, y, z, qx, qy, qz, qw]}: poses in these frames (frame2base [m]) are "
+        "transformed into base_frame; poses in other frames are refused",
+    ),
+    "accept_empty_frame_id": ParamSpec(
+        False, "treat an empty header.frame_id as base_frame (default: refuse)"
+    ),
+    "input_rate_hz": ParamSpec(
+        100.0, "object / obstacle pose topics are read at this rate [Hz], newest wins", 1.0, 1000.0
+    ),
+    "max_consecutive_failures": ParamSpec(
+        3, "failed adaptations in a row before the status says ERROR", 1, 1000
+    ),
+    "control_stall_s": ParamSpec(
+        0.5, "wall time [s] without a control tick before the status says ERROR", 0.01, 60.0
+    ),
+    "max_pose_jump_m": ParamSpec(
+        0.15, "object pose jump [m] refused until confirmed", 1e-4, 100.0, read_only=False
+    ),
+    "max_pose_jump_rad": ParamSpec(
+        0.8, "object pose jump [rad] refused until confirmed", 1e-4, 4.0, read_only=False
+    ),
+    "jump_confirm_count": ParamSpec(
+        5, "consecutive consistent poses that confirm a jump", 1, 1000, read_only=False
+    ),
+    "min_pose_change_m": ParamSpec(
+        2e-4, "object moves below this [m] (and min_pose_change_rad) do not re-morph",
+        0.0, 1.0, read_only=False,
+    ),
+    "min_pose_change_rad": ParamSpec(
+        1e-3, "object turns below this [rad] do not re-morph", 0.0, 1.0, read_only=False
+    ),
+    "object_topic_prefix": ParamSpec("objects", "object pose topics: <prefix>/<name>/pose"),
+    "base_frame": ParamSpec("fr3_link0", "frame of every pose and twist the node uses"),
+    "assume_nominal_objects": ParamSpec(
+        True, "assume the demonstration's object poses until every object has been seen"
+    ),
+    "adaptation_process": ParamSpec(
+        True, "adapt in a child process (no GIL shared with the control path)"
+    ),
+    "adaptation_niceness": ParamSpec(0, "nice increment of the adaptation process", 0, 19),
+    "control_priority": ParamSpec(
+        10, "SCHED_FIFO priority of the node's threads (0: normal scheduling)", 0, 99
+    ),
+    "adaptation_priority": ParamSpec(
+        5, "SCHED_FIFO priority of the adaptation process (below control_priority; 0: normal)",
+        0, 98,
+    ),
+    "activation_position_tol": ParamSpec(
+        0.01, "multi-step: a segment completes within this distance [m] of its goal", 1e-4, 1.0
+    ),
+    "activation_orientation_tol": ParamSpec(
+        0.0872664626, "multi-step: ... and within this angle [rad] (5 deg)", 1e-4, 3.14159
+    ),
+    "gripper_dwell_s": ParamSpec(
+        0.5, "wait [s] after a gripper command before the next segment", 0.0, 60.0
+    ),
+    "object_symmetries": ParamSpec(
+        "", "objects with a symmetry group, e.g. 'cube_a:cube, cube_b:cube' (emp_core.symmetry)"
+    ),
+    "symmetry_hysteresis": ParamSpec(
+        0.1745329252, "keep the previous symmetric equivalent within this angle [rad]", 0.0, 3.14159
+    ),
+    "obstacles": ParamSpec(
+        "", "YAML/JSON list of spheres / ellipsoids (module docstring, 'Obstacles')"
+    ),
+    "obstacle_margin": ParamSpec(0.02, "default obstacle safety margin [m]", 0.0, 1.0),
+    "obstacle_rho": ParamSpec(1.0, "reactivity of the obstacle modulation (> 0)", 1e-3, 100.0),
+    "obstacle_topic_prefix": ParamSpec(
+        "obstacles", "tracked obstacle topics: <prefix>/<name>/pose"
+    ),
 }
+#: Parameter defaults (``SPECS`` holds their descriptions and ranges).
+PARAMETERS = {name: spec.default for name, spec in SPECS.items()}
 
 
 def parse_obstacles(text: str, default_margin: float):
@@ -300,6 +384,14 @@ def _scheduling_of(pid: int) -> str:
 
 
 _LIVE_PARAMETERS = ("ee_pose_timeout_s", "max_linear_speed", "max_angular_speed")
+# runtime parameters of the pose gates: parameter -> (PoseGate attribute, type)
+_GATE_PARAMETERS = {
+    "pose_max_age_s": ("max_age", float),
+    "pose_max_future_s": ("max_future", float),
+    "max_pose_jump_m": ("max_jump_m", float),
+    "max_pose_jump_rad": ("max_jump_rad", float),
+    "jump_confirm_count": ("confirm_after", int),
+}
 _RECENT_TICKS = 1000  # control ticks behind the status' control_gap_ms_p50/p99/max_recent
 
 
@@ -327,8 +419,7 @@ def make_policy_node_class():
     class _PolicyNode(Node):
         def __init__(self) -> None:
             super().__init__("emp_policy")
-            for name, default in PARAMETERS.items():
-                self.declare_parameter(name, default)
+            declare_parameters(self, SPECS)
             # run-time tunables read on every control tick: cached here, refreshed by the
             # parameter callback (no get_parameter() calls in the control path)
             self._live = {n: float(self.get_parameter(n).value) for n in _LIVE_PARAMETERS}
@@ -513,17 +604,15 @@ def make_policy_node_class():
             self.last_tick_stamp: float | None = None
             self._recent_gaps: deque[float] = deque(maxlen=_RECENT_TICKS)
 
-            self.twist_pub = self.create_publisher(
-                TwistStamped, "/emp/desired_twist", command_qos()
-            )
+            self.twist_pub = self.create_publisher(TwistStamped, "emp/desired_twist", command_qos())
             self.marker_pub = self.create_publisher(
-                MarkerArray, "/emp/markers", latched_qos(depth=1)
+                MarkerArray, "emp/markers", latched_qos(depth=1)
             )
-            self.gripper_pub = self.create_publisher(Float64, "/gripper/command", command_qos())
+            self.gripper_pub = self.create_publisher(Float64, "gripper/command", command_qos())
             # Pose inputs are polled (PolledSubscription): /ee_pose at every control tick, the
             # object and obstacle poses at input_rate_hz -- a flood on any of them is dropped
             # by DDS (keep-last 1) and never reaches Python (module docstring, "Inputs").
-            self._ee_sub = PolledSubscription(self, PoseStamped, "/ee_pose", sensor_qos(1))
+            self._ee_sub = PolledSubscription(self, PoseStamped, "ee_pose", sensor_qos(1))
             prefix = str(g("object_topic_prefix")).rstrip("/")
             oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
             self._pose_inputs = [
@@ -547,7 +636,7 @@ def make_policy_node_class():
             self.create_timer(1.0 / input_rate, self._poll_inputs)
             # status on the steady clock: it keeps reporting when simulated time stops
             self.status = StatusReporter(
-                self, "/emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
+                self, "emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
             )
             self._policy_markers = policy_markers
             # one long-lived marker thread, fed the newest job: starting a thread per job
@@ -588,51 +677,34 @@ def make_policy_node_class():
 
         # -------------------------------------------------------------- parameters
         def _on_set_parameters(self, params):
+            """Apply a runtime parameter at once, or refuse it with a reason (never ignore it).
+
+            rclpy has already enforced the descriptors (read-only, ranges); what is left are
+            the rules ranges cannot say. Read-only parameters are refused by rclpy after start.
+            """
+            result = self._SetParametersResult
             for p in params:
-                if (
-                    p.name in ("control_rate_hz", "status_rate_hz", "marker_rate_hz")
-                    and not p.value > 0
-                ):
-                    return self._SetParametersResult(
-                        successful=False, reason=f"{p.name} must be > 0"
-                    )
-                if (
-                    p.name in ("max_linear_speed", "max_angular_speed", "ee_pose_timeout_s")
-                    and not p.value > 0
-                ):
-                    return self._SetParametersResult(
-                        successful=False, reason=f"{p.name} must be > 0"
-                    )
                 if p.name == "method" and p.value not in ("emp", "baseline", "nominal"):
-                    return self._SetParametersResult(
-                        successful=False, reason="method: emp | baseline | nominal"
-                    )
-                if p.name in (
-                    "task_file",
-                    "method",
-                    "control_rate_hz",
-                    "control_priority",
-                    "adaptation_priority",
-                    "object_topic_prefix",
-                    "object_symmetries",
-                    "symmetry_hysteresis",
-                    "obstacles",
-                    "obstacle_topic_prefix",
-                    "obstacle_margin",
-                    "obstacle_rho",
-                    "activation_position_tol",
-                    "activation_orientation_tol",
-                    "gripper_dwell_s",
-                ) and hasattr(self, "bundle"):
-                    return self._SetParametersResult(
-                        successful=False, reason=f"{p.name} is read-only after start"
-                    )
+                    return result(successful=False, reason="method: emp | baseline | nominal")
+            if not hasattr(self, "bundle"):
+                return result(successful=True)  # declaration time: read in __init__
             for p in params:
                 if p.name in _LIVE_PARAMETERS:
                     self._live[p.name] = float(p.value)
-                    if p.name == "ee_pose_timeout_s" and self._ee_stamp_check:
-                        self.ee_gate.max_age = float(p.value)
-            return self._SetParametersResult(successful=True)
+                if p.name == "ee_pose_timeout_s" and self._ee_stamp_check:
+                    self.ee_gate.max_age = float(p.value)
+                elif p.name == "status_rate_hz":
+                    self.status.timer.timer_period_ns = int(1e9 / float(p.value))
+                elif p.name in _GATE_PARAMETERS:
+                    attr, cast = _GATE_PARAMETERS[p.name]
+                    gates = list(self.gates.values())
+                    if p.name in ("pose_max_age_s", "pose_max_future_s"):
+                        gates += list(self.obstacle_gates.values())
+                    if p.name == "pose_max_future_s":
+                        gates.append(self.ee_gate)
+                    for gate in gates:
+                        setattr(gate, attr, cast(p.value))
+            return result(successful=True)
 
         def _now(self) -> float:
             return self.get_clock().now().nanoseconds * 1e-9
@@ -1032,7 +1104,7 @@ def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-policy``; accepts standard ``--ros-args``."""
     sys.setswitchinterval(5e-4)  # keep the control timer responsive while the worker adapts
     cls = make_policy_node_class()
-    return run_node(cls, argv)
+    return run_node(cls, argv, usage=usage_text(__doc__, "emp-policy", SPECS))
 
 
 if __name__ == "__main__":

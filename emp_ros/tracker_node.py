@@ -3,8 +3,8 @@
 Run: ``emp-tracker`` (or ``python -m emp_ros.tracker_node``), e.g.
 ``emp-tracker --ros-args -p tag_config:=config/tags.yaml``.
 
-Topics (all remappable)
------------------------
+Topics (relative names unless a tag config gives an absolute one; all remappable)
+----------------------------------------------------------------------------------
 subscribes  ``/camera/color/image_raw``    sensor_msgs/Image (rgb8, bgr8, rgba8, bgra8, mono8)
             ``/camera/color/camera_info``  sensor_msgs/CameraInfo (K, D; plumb_bob / rational)
 publishes   ``/objects/<name>/pose``       geometry_msgs/PoseStamped, one per ``object`` body
@@ -47,36 +47,63 @@ import time
 
 import numpy as np
 
-from .common import StatusReporter, command_qos, run_node, sensor_qos
+from .common import (
+    ParamSpec,
+    StatusReporter,
+    command_qos,
+    declare_parameters,
+    run_node,
+    sensor_qos,
+    usage_text,
+)
 from .conversions import fill_pose_msg, stamp_to_sec
 
-__all__ = ["make_tracker_node_class", "main", "PARAMETERS", "image_to_array"]
+__all__ = ["make_tracker_node_class", "main", "PARAMETERS", "SPECS", "image_to_array"]
 
-PARAMETERS = {
-    "tag_config": "",
-    "base_source": "auto",
-    "camera2base": [0.0],  # [0.0] = unset (ROS cannot declare an empty double array by value)
-    "static_camera": True,
-    "image_topic": "/camera/color/image_raw",
-    "camera_info_topic": "/camera/color/camera_info",
-    "image_reliable": False,  # subscribe images RELIABLE (needs a reliable publisher; see docstring)
-    "status_rate_hz": 2.0,
-    "edge_refinement": True,
-    "min_tag_side_px": 8.0,
-    "max_position_std_m": 0.004,
-    "max_rotation_std_deg": 2.0,
-    "max_tag_rms_px": 1.5,
-    "max_body_rms_px": 1.0,
-    "corner_noise_px": 0.25,
-    "max_view_angle_deg": 75.0,
-    "filter": True,
-    "filter_min_cutoff_hz": 2.0,
-    "filter_beta_pos": 40.0,
-    "filter_beta_rot": 4.0,
-    "max_jump_m": 0.05,
-    "max_jump_deg": 20.0,
-    "jump_confirm_count": 3,
+#: Every parameter: default, description (unit), range; all read-only but ``status_rate_hz``.
+SPECS: dict[str, ParamSpec] = {
+    "tag_config": ParamSpec("", "tag-body YAML (empty: the bundled config/tags.yaml)"),
+    "base_source": ParamSpec(
+        "auto",
+        "how poses reach the base frame",
+        choices=("auto", "reference", "extrinsic", "camera"),
+    ),
+    "camera2base": ParamSpec(
+        [0.0], "optical frame in the base frame, 7 values x y z qx qy qz qw [m] ([0.0]: unset)"
+    ),
+    "static_camera": ParamSpec(True, "the camera does not move relative to the base"),
+    "image_topic": ParamSpec("camera/color/image_raw", "image topic (sensor_msgs/Image)"),
+    "camera_info_topic": ParamSpec(
+        "camera/color/camera_info", "camera info topic (sensor_msgs/CameraInfo)"
+    ),
+    "image_reliable": ParamSpec(
+        False, "subscribe images RELIABLE (needs a reliable publisher; module docstring)"
+    ),
+    "status_rate_hz": ParamSpec(
+        2.0, "status report rate [Hz] of wall time", 0.1, 100.0, read_only=False
+    ),
+    "edge_refinement": ParamSpec(True, "AprilTag corner refinement"),
+    "min_tag_side_px": ParamSpec(8.0, "smallest tag side [px] accepted", 1.0, 1000.0),
+    "max_position_std_m": ParamSpec(
+        0.004, "largest fused position std [m] published", 1e-6, 1.0
+    ),
+    "max_rotation_std_deg": ParamSpec(
+        2.0, "largest fused rotation std [deg] published", 1e-3, 90.0
+    ),
+    "max_tag_rms_px": ParamSpec(1.5, "largest reprojection RMS of one tag [px]", 1e-3, 100.0),
+    "max_body_rms_px": ParamSpec(1.0, "largest reprojection RMS of a body [px]", 1e-3, 100.0),
+    "corner_noise_px": ParamSpec(0.25, "assumed corner noise [px]", 1e-3, 10.0),
+    "max_view_angle_deg": ParamSpec(75.0, "most oblique tag view used [deg]", 1.0, 90.0),
+    "filter": ParamSpec(True, "low-pass filter the published poses (one-euro)"),
+    "filter_min_cutoff_hz": ParamSpec(2.0, "filter minimum cutoff [Hz]", 1e-3, 1000.0),
+    "filter_beta_pos": ParamSpec(40.0, "filter speed coefficient, position [1/m]", 0.0, 1e6),
+    "filter_beta_rot": ParamSpec(4.0, "filter speed coefficient, rotation [1/rad]", 0.0, 1e6),
+    "max_jump_m": ParamSpec(0.05, "pose jump [m] refused until confirmed", 1e-4, 100.0),
+    "max_jump_deg": ParamSpec(20.0, "pose jump [deg] refused until confirmed", 1e-3, 180.0),
+    "jump_confirm_count": ParamSpec(3, "consecutive poses that confirm a jump", 1, 1000),
 }
+#: Parameter defaults (``SPECS`` holds their descriptions and ranges).
+PARAMETERS = {name: spec.default for name, spec in SPECS.items()}
 
 _ENCODINGS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8UC1": 1, "8UC3": 3}
 
@@ -124,8 +151,7 @@ def make_tracker_node_class():
     class _TrackerNode(Node):
         def __init__(self) -> None:
             super().__init__("emp_tracker")
-            for name, default in PARAMETERS.items():
-                self.declare_parameter(name, default)
+            declare_parameters(self, SPECS)
             self.add_on_set_parameters_callback(self._on_set_parameters)
             g = lambda n: self.get_parameter(n).value  # noqa: E731
             path = str(g("tag_config")) or str(default_tag_config_path())
@@ -176,7 +202,8 @@ def make_tracker_node_class():
             self.camera_error = ""
             self.last_stamp: float | None = None
             self.pubs = {
-                b.name: self.create_publisher(PoseStamped, b.topic, sensor_qos())
+                # reliable: default-QoS (reliable) readers match too; best-effort readers as well
+                b.name: self.create_publisher(PoseStamped, b.topic, command_qos(5))
                 for b in self.tracker.tracked_bodies
             }
             image_qos = command_qos(1) if g("image_reliable") else sensor_qos(depth=1)
@@ -186,7 +213,7 @@ def make_tracker_node_class():
             )
             # status on the steady clock (keeps reporting when sim time stops), + /diagnostics
             self.status = StatusReporter(
-                self, "/emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
+                self, "emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
             )
             self.counts = {
                 "frames": 0,
@@ -226,25 +253,17 @@ def make_tracker_node_class():
 
         # -------------------------------------------------------------- parameters
         def _on_set_parameters(self, params):
+            # rclpy enforces the descriptors (read-only after start, ranges); apply the rest
             for p in params:
-                if p.name == "status_rate_hz" and not p.value > 0:
-                    return self._SetParametersResult(
-                        successful=False, reason="status_rate_hz must be > 0"
-                    )
-                if p.name == "base_source" and p.value not in (
-                    "auto",
-                    "reference",
-                    "extrinsic",
-                    "camera",
-                ):
+                if p.name == "base_source" and p.value not in SPECS["base_source"].choices:
                     return self._SetParametersResult(
                         successful=False,
                         reason="base_source: auto | reference | extrinsic | camera",
                     )
-                if hasattr(self, "tracker") and p.name != "status_rate_hz":
-                    return self._SetParametersResult(
-                        successful=False, reason=f"{p.name} is read-only after start"
-                    )
+            if hasattr(self, "status"):
+                for p in params:
+                    if p.name == "status_rate_hz":
+                        self.status.timer.timer_period_ns = int(1e9 / float(p.value))
             return self._SetParametersResult(successful=True)
 
         def _warn(self, key: str, text: str, period: float = 5.0) -> None:
@@ -410,7 +429,7 @@ def make_tracker_node_class():
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-tracker``; accepts standard ``--ros-args``."""
     cls = make_tracker_node_class()
-    return run_node(cls, argv)
+    return run_node(cls, argv, usage=usage_text(__doc__, "emp-tracker", SPECS))
 
 
 if __name__ == "__main__":

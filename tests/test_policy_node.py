@@ -235,7 +235,8 @@ def test_control_thread_and_worker_scheduling(running):
 @pytest.mark.parametrize(
     "params, message",
     [
-        ({"control_priority": 100}, "control_priority must be in [0, 99], got 100"),
+        # the parameter's descriptor range (rclpy refuses it at declaration)
+        ({"control_priority": 100}, "control_priority out of range. Min: 0, Max: 99"),
         ({"adaptation_priority": 10}, "adaptation_priority must be 0 or below control_priority"),
         (
             {"control_priority": 0, "adaptation_priority": 5},

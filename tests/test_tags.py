@@ -106,8 +106,9 @@ def _front_view(scene: TagScene, distance: float = 0.6, yaw_deg: float = 20.0):
 def test_bundled_config_has_objects_gripper_and_reference(config):
     assert {"book", "rack", "demo_gripper", "base_ref"} <= set(config.body_names)
     assert config.base_reference is not None and config.base_reference.body == "base_ref"
-    assert config.body("demo_gripper").topic == "/demo_gripper/pose"
-    assert config.body("book").topic == "/objects/book/pose"
+    # relative by default: they resolve in the tracker's namespace
+    assert config.body("demo_gripper").topic == "demo_gripper/pose"
+    assert config.body("book").topic == "objects/book/pose"
     ids = [t.id for b in config.bodies for t in b.tags]
     assert len(ids) == len(set(ids))
 
