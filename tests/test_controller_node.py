@@ -238,7 +238,14 @@ def test_non_finite_torque_is_never_published(node, model, monkeypatch):
         node.controller,
         "step_unchecked",
         lambda *a: type(
-            "C", (), {"torque": np.full(7, np.nan), "saturated": 0, "rate_limited": 0}
+            "C",
+            (),
+            {
+                "torque": np.full(7, np.nan),
+                "saturated": 0,
+                "rate_limited": 0,
+                "velocity_limited": 0,
+            },
         )(),
     )
     node._on_joint_state(joint_state(q))

@@ -230,9 +230,9 @@
   file: emp_core/impedance.py
   description: the torque rate limit is not applied
   original: |
-    cmd_rl = np.minimum(np.maximum(cmd, self._last_cmd - step), self._last_cmd + step)
+    step = gn.torque_rate_limit * gn.control_period
   replacement: |
-    cmd_rl = cmd
+    step = math.inf
   tests: [tests/test_impedance.py]
 
 - id: impedance.torque_not_saturated
@@ -243,6 +243,71 @@
   replacement: |
     out = total
   tests: [tests/test_impedance.py]
+
+- id: impedance.rate_not_final
+  file: emp_core/impedance.py
+  description: where g(q) moved the magnitude bounds, the magnitude clip may break the rate limit
+  original: |
+    if (u_rl != u).any():
+  replacement: |
+    if False:
+  tests: [tests/test_impedance.py]
+
+- id: impedance.gravity_always_added
+  file: emp_core/impedance.py
+  description: gravity_compensation false still commands gravity (libfranka would add it twice)
+  original: |
+    if gn.gravity_compensation:
+        total = g + cmd_rl
+  replacement: |
+    if True:
+        total = g + cmd_rl
+  tests: [tests/test_impedance.py]
+
+- id: impedance.command_magnitude_unchecked
+  file: emp_core/impedance.py
+  description: without gravity compensation only g + u is bounded, not the command u itself
+  original: |
+    out = u = np.minimum(np.maximum(u, gn._neg_limits), lim)
+  replacement: |
+    out = u
+  tests: [tests/test_impedance.py]
+
+- id: impedance.velocity_guard_removed
+  file: emp_core/impedance.py
+  description: the joint velocity guard never acts
+  original: |
+    if over.max() > 0.0:
+  replacement: |
+    if False:
+  tests: [tests/test_impedance.py]
+
+- id: impedance.velocity_guard_keeps_drive
+  file: emp_core/impedance.py
+  description: near dq_max the torque driving the joint faster is not scaled down (brake only)
+  original: |
+    cmd = np.where(driving, cmd * scale, cmd)
+  replacement: ""
+  tests: [tests/test_impedance.py]
+
+- id: impedance.fallback_jumps
+  file: emp_core/impedance.py
+  description: the fallback jumps to gravity compensation instead of going there at the rate limit
+  original: |
+    return self._limit(np.zeros(7), g)[0]
+  replacement: |
+    self._last_cmd = np.zeros(7)
+    return g.copy() if self.gains.gravity_compensation else np.zeros(7)
+  tests: [tests/test_impedance.py]
+
+- id: controller.velocity_guard_not_configured
+  file: emp_ros/controller_node.py
+  description: the node builds its gains without the joint velocity guard
+  original: |
+    joint_velocity_limits=dq,
+  replacement: |
+    joint_velocity_limits=None,
+  tests: [tests/test_controller_node.py]
 
 # ------------------------------------------------------------------ certificate
 - id: certificate.sampled_vdot_ignored
