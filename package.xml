@@ -11,7 +11,9 @@
   <maintainer email="emp-maintainers@example.com">EMP maintainers</maintainer>
   <license>BSD-3-Clause</license>
 
+  <!-- ROS packages imported by emp_ros/, sim/, emp_perception/ (tests/test_package.py checks) -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
@@ -20,13 +22,17 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>pinocchio</exec_depend>
+  <!-- Python dependencies, by their rosdep keys (rosdistro rosdep/python.yaml) -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-h5py</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- From pip (no rosdep keys): cvxpy clarabel osqp pybullet example-robot-data-loaders
-       rosbags opencv-python-headless; see docs/ros2_workspace.md. -->
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-pybullet-pip</exec_depend>
+  <!-- From pip, no rosdep key in rosdistro's python.yaml: cvxpy clarabel osqp rosbags
+       example-robot-data (its ROS package, if installed, also provides the URDF);
+       see docs/ros2_workspace.md. -->
 
   <test_depend>python3-pytest</test_depend>
 
