@@ -1,0 +1,187 @@
+"""Orientation fidelity of the learned policies on the real SE(3) demonstrations (issue 20).
+
+Run: ``python -m benchmarks.orientation_fidelity [--datasets DIR] [--starts 20] [--seed 0]``
+
+For every demonstration of ``se3_demos`` (:mod:`emp_core.datasets`, preprocessed), three
+policies are learned in the same run:
+
+* ``emp``: :meth:`~emp_core.policy.Se3Policy.fit` with its defaults (orientation P-QLF,
+  certified rates 1/T and 0.25/T from the demo's duration T);
+* ``reproducing``: :func:`~emp_core.reproduction.fit_reproducing` (what the CLI learners use:
+  the automatic K, then larger K and the fallback options until path, orientation lag and
+  arrival time pass);
+* ``fixed_v``: the paper's option as the reference, ``orientation_p_method="identity"``
+  (``V = z^T z``) and both rates 0 (the LMI margin only), automatic K.
+
+Per policy: the orientation error [deg] to its goal at the demo's end time of the rollout
+from the demo's start (Euler, dt 0.01 s, speed saturated at 0.25 m/s as the reproduction
+check), the arrival time over the demo's duration
+(:func:`~emp_core.reproduction.reproduction_measures`: within the path tolerance and 5 deg,
+and staying there), the certified rates (:func:`~emp_core.certificate.certify`), and
+``--starts`` perturbed starts (seeded; each axis of the position within +-5 cm, a rotation of
+up to 20 deg about a random axis) rolled out for up to ``HORIZON_S`` (60 s): how many end
+within 1 cm and 5 deg, their largest final orientation error and their arrival times over the
+demo's duration (median, max).
+
+Writes ``benchmarks/results/orientation_fidelity.json`` (``--out``).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy loads
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from emp_core.certificate import certify  # noqa: E402
+from emp_core.datasets import load_demo, require_datasets_dir  # noqa: E402
+from emp_core.policy import Se3Policy  # noqa: E402
+from emp_core.preprocess import preprocess  # noqa: E402
+from emp_core.reproduction import (  # noqa: E402
+    DEFAULT_MAX_SPEED,
+    fit_reproducing,
+    reproduction_measures,
+)
+from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+
+DEMO_FILES = ("book_placing.h5", "umi_traj1.npy", "pouring_clfd.npy", "bottle2shelf.npy")
+DT = 0.01
+#: Rollout horizon [s] of the perturbed starts.
+HORIZON_S = 60.0
+#: Perturbation of the starts: position per axis [m], rotation angle [deg].
+START_POS_M = 0.05
+START_ROT_DEG = 20.0
+#: A perturbed start has converged when its final errors are below these.
+CONVERGED_M = 0.01
+CONVERGED_DEG = 5.0
+FIXED_V = {"orientation_p_method": "identity", "rate_per_duration": 0.0,
+           "position_rate_per_duration": 0.0}  # fmt: skip
+
+
+def perturbed_starts(start: np.ndarray, n: int, seed: int) -> list[np.ndarray]:
+    """``n`` poses (7,) around ``start``: uniform +-START_POS_M per axis, a rotation of
+    uniform 0..START_ROT_DEG about a uniformly random axis (base frame), seeded."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        dq = quaternion_from_rotvec(np.deg2rad(rng.uniform(0.0, START_ROT_DEG)) * axis)
+        q = quat_multiply(dq, start[3:])
+        out.append(np.concatenate([start[:3] + rng.uniform(-START_POS_M, START_POS_M, 3),
+                                   q / np.linalg.norm(q)]))  # fmt: skip
+    return out
+
+
+def _arrival(poses: np.ndarray, x_goal, q_goal) -> tuple[float, float, float]:
+    """(arrival time [s] within CONVERGED_M / CONVERGED_DEG and staying, final position error
+    [m], final orientation error [deg]); inf if not arrived at the end."""
+    pe = np.linalg.norm(poses[:, :3] - x_goal, axis=1)
+    oe = np.rad2deg(quaternion_distance(poses[:, 3:], q_goal))
+    out = np.flatnonzero((pe > CONVERGED_M) | (oe > CONVERGED_DEG))
+    if out.size == 0:
+        t = 0.0
+    elif out[-1] == poses.shape[0] - 1:
+        t = float("inf")
+    else:
+        t = float(out[-1] + 1) * DT
+    return t, float(pe[-1]), float(oe[-1])
+
+
+def measure(policy: Se3Policy, demo, starts: list[np.ndarray]) -> dict:
+    T = float(demo.duration)
+    x_goal = np.asarray(policy.position.attractor)
+    q_goal = np.asarray(policy.orientation.attractor)
+    roll = policy.rollout(np.asarray(demo.poses[0]), dt=DT, max_steps=int(HORIZON_S / DT),
+                          max_speed=DEFAULT_MAX_SPEED)  # fmt: skip
+    n_end = min(int(round(T / DT)), roll.poses.shape[0] - 1)
+    err_end = float(np.rad2deg(quaternion_distance(roll.poses[n_end, 3:], q_goal)))
+    demo_err_end = float(np.rad2deg(quaternion_distance(demo.quaternions[-1], q_goal)))
+    m = reproduction_measures(policy, demo)
+    cert = certify(policy)
+    arr, fin_p, fin_o = [], [], []
+    for s in starts:
+        r = policy.rollout(s, dt=DT, max_steps=int(HORIZON_S / DT), max_speed=DEFAULT_MAX_SPEED)
+        t, p, o = _arrival(np.asarray(r.poses), x_goal, q_goal)
+        arr.append(t / T)
+        fin_p.append(p)
+        fin_o.append(o)
+    arr_a = np.asarray(arr)
+    ok = np.isfinite(arr_a)
+    return {
+        "n_components": policy.n_components,
+        "orientation_error_at_demo_end_deg": err_end,
+        "demo_orientation_error_at_end_deg": demo_err_end,
+        "position_error_at_demo_end_m": float(np.linalg.norm(roll.poses[n_end, :3] - x_goal)),
+        "arrival_over_duration": m.arrival_ratio,
+        "path_deviation_m": m.deviation_m,
+        "orientation_lag_deg": float(np.rad2deg(m.orientation_lag_rad)),
+        "certified": bool(cert.ok),
+        "position_rate": cert.position_rate,
+        "orientation_rate": cert.orientation_rate,
+        "position_rate_required": cert.position_rate_required,
+        "orientation_rate_required": cert.orientation_rate_required,
+        "orientation_lmi_max": float(np.max(cert.orientation_lmi)),
+        "perturbed_converged": int(ok.sum()),
+        "perturbed_n": len(starts),
+        "perturbed_arrival_p50": float(np.median(arr_a)),
+        "perturbed_arrival_max": float(np.max(arr_a)),
+        "perturbed_final_orientation_max_deg": float(np.max(fin_o)),
+        "perturbed_final_position_max_m": float(np.max(fin_p)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--datasets", default=None, help="folder holding se3_demos/")
+    ap.add_argument("--starts", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="benchmarks/results/orientation_fidelity.json")
+    args = ap.parse_args(argv)
+    root = require_datasets_dir(args.datasets) / "se3_demos"
+    results: dict = {"meta": {"horizon_s": HORIZON_S, "starts": args.starts, "seed": args.seed,
+                              "start_pos_m": START_POS_M, "start_rot_deg": START_ROT_DEG,
+                              "load_start": os.getloadavg()[0]}, "demos": {}}  # fmt: skip
+    cols = ("K", "err@T deg", "arrive/T", "rate pos", "rate ori", "lmi ori", "starts ok",
+            "starts arr p50/max", "starts ori max")  # fmt: skip
+    print(f"{'demo':16s} {'policy':12s} " + " ".join(f"{c:>12s}" for c in cols))
+    for fname in DEMO_FILES:
+        demo = preprocess(load_demo(root / fname))
+        starts = perturbed_starts(np.asarray(demo.poses[0]), args.starts, args.seed)
+        t0 = time.perf_counter()
+        variants = {
+            "emp": Se3Policy.fit(demo),
+            "reproducing": fit_reproducing(demo)[0],
+            "fixed_v": Se3Policy.fit(demo, **FIXED_V),
+        }
+        row = {"duration_s": float(demo.duration), "fit_s": time.perf_counter() - t0}
+        for name, pol in variants.items():
+            r = measure(pol, demo, starts)
+            row[name] = r
+            print(
+                f"{fname:16s} {name:12s} {r['n_components']:12d} "
+                f"{r['orientation_error_at_demo_end_deg']:12.2f} {r['arrival_over_duration']:12.2f} "
+                f"{r['position_rate']:12.3f} {r['orientation_rate']:12.3f} "
+                f"{r['orientation_lmi_max']:12.4f} "
+                f"{r['perturbed_converged']:>9d}/{r['perturbed_n']:<2d} "
+                f"{r['perturbed_arrival_p50']:7.2f}/{r['perturbed_arrival_max']:<4.2f} "
+                f"{r['perturbed_final_orientation_max_deg']:12.2f}",
+                flush=True,
+            )
+        results["demos"][fname] = row
+    results["meta"]["load_end"] = os.getloadavg()[0]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(results, indent=1))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
