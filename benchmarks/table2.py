@@ -59,6 +59,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -68,7 +69,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["run_trial", "TrialOutcome", "PAPER", "DmpSequence", "ik", "main", "trial_seed"]
+__all__ = [
+    "run_trial", "TrialOutcome", "PAPER", "DmpSequence", "ik", "main", "trial_seed", "Progress",
+]
 
 PAPER = {  # the paper's Table II (real FR3), OOD successes out of 10
     "book": {"emp": 8, "baseline": 4},
@@ -630,6 +633,45 @@ def _camera_reports(out: Path, tasks) -> dict:
     return reports
 
 
+def _duration(s: float) -> str:
+    """``1h02m``, ``4m05s``, ``12s``."""
+    s = max(0.0, float(s))
+    h, rem = divmod(int(round(s)), 3600)
+    m, sec = divmod(rem, 60)
+    return f"{h}h{m:02d}m" if h else (f"{m}m{sec:02d}s" if m else f"{sec}s")
+
+
+class Progress:
+    """One plain line per finished trial on stderr: ``i/N``, elapsed time and an ETA.
+
+    The ETA is (elapsed / done) x (left), the mean wall time per finished trial so far (with
+    parallel jobs, per trial of the pool). Plain lines, no carriage returns: they stay readable
+    in logs and CI output.
+    """
+
+    def __init__(self, total: int, label: str = "table2", stream=None,
+                 clock=time.perf_counter) -> None:
+        self.total, self.label, self.done = int(total), label, 0
+        self.stream = sys.stderr if stream is None else stream
+        self._clock = clock
+        self._t0 = clock()
+
+    def line(self, what: str = "") -> str:
+        """The progress line after ``self.done`` trials."""
+        elapsed = self._clock() - self._t0
+        left = self.total - self.done
+        eta = elapsed / self.done * left if self.done else float("nan")
+        pct = 100.0 * self.done / self.total if self.total else 100.0
+        eta_s = "?" if eta != eta else _duration(eta)
+        return (f"[{self.label} {self.done}/{self.total} {pct:3.0f}%] elapsed "
+                f"{_duration(elapsed)}, ETA {eta_s}" + (f" -- {what}" if what else ""))
+
+    def step(self, what: str = "") -> None:
+        """Count one finished trial and print the line."""
+        self.done += 1
+        print(self.line(what), file=self.stream, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     from benchmarks.table2_tasks import OOD_RANGES, TASKS
 
@@ -658,9 +700,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.backend == "ros":
         args.jobs = 1  # the ROS graph uses both cores on its own
     rows: list[dict] = []
+    print(f"[table2] {len(jobs)} trials ({len(args.tasks)} tasks x {len(args.cells)} cells x "
+          f"{len(args.methods)} methods x {trials}), {args.jobs} job(s)", file=sys.stderr,
+          flush=True)
 
     def report(r):
         rows.append(r)
+        progress.step(f"{r['task']} {r['cell']} {r['method']} #{r['trial']} "
+                      f"{'ok' if r['success'] else 'FAIL'}")
         print(f"[{r['task']} {r['cell']} {r['method']} #{r['trial']}] "
               f"{'ok' if r['success'] else 'FAIL'} t={r['time_s']} s wall={r['wall_s']} s "
               f"segments {r['segments_done']}/{r['n_segments']} {'; '.join(r['reasons'])}",
@@ -668,6 +715,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.demo_source == "camera":
         _camera_reports(out, args.tasks)  # records + learns once; forked workers inherit it
+    # after the camera recording: the ETA counts trials only
+    progress = Progress(len(jobs), label="table2" if args.backend == "inproc" else "table2 ros")
     if args.jobs > 1:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             for r in pool.map(_job, jobs):
