@@ -189,7 +189,14 @@ from std_msgs.msg import Empty, Float64, Float64MultiArray, String
 
 from emp_core.exceptions import InvalidInputError
 from emp_core.rotations import check_pose, matrix_from_quaternion
-from emp_ros.common import StatusReporter, command_qos, latched_qos, run_node
+from emp_ros.common import (
+    ParamSpec,
+    StatusReporter,
+    command_qos,
+    latched_qos,
+    run_node,
+    usage_text,
+)
 from emp_ros.fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, TCP_FRAME
 
 from .robot import BRAKE_DAMPING, GRIPPER_WIDTH_MAX, FrankaSim, TorqueCheck
@@ -304,6 +311,38 @@ _RUNTIME_PARAMS = (
     "ee_wrench_duration_s",
     "command_max_age_s",
 )
+
+#: Description (with unit) of every parameter, for its ParameterDescriptor and ``--help``; the
+#: ranges and choices are checked by :class:`SimNodeConfig` (a bad value: a clear error).
+DESCRIPTIONS: dict[str, str] = {
+    "urdf_path": "robot URDF ('': the Panda URDF of example-robot-data; $EMP_URDF overrides)",
+    "scene": "bundled scene name (config/scenes/<name>.yaml) or a scene YAML path",
+    "mode": "lockstep (deterministic, waits for each torque answer) | realtime (wall clock)",
+    "step_hz": "physics rate [Hz], 10..100000",
+    "control_decimation": "physics steps per published state (per torque answer), 1..1000",
+    "lockstep_timeout_s": "lockstep: wall time [s] to wait for an answer before acting",
+    "lockstep_on_timeout": "lockstep timeout action: republish | step",
+    "lockstep_burst_s": "wall time [s] the torque callback keeps serving the loop (0: off)",
+    "realtime_factor": "realtime: simulated seconds per wall second",
+    "lockstep_max_rtf": "lockstep: never run faster than this real-time factor (0: unpaced)",
+    "max_catchup_steps": "realtime: most physics steps per timer tick",
+    "q_init": "initial joint positions, 7 values [rad]",
+    "gripper_width_init": "initial gripper opening [m], 0..0.08",
+    "ground_truth_hz": "ground-truth pose rate [Hz] of simulated time (0: only at start)",
+    "clock_hz": "most /clock messages per simulated second [Hz] (0: every state)",
+    "camera_enabled": "render the scene's camera (if it has one)",
+    "camera_rate_hz": "camera rate [Hz] of simulated time (0: the scene's)",
+    "camera_worker": "render in a child process (false: inline, deterministic but stalls)",
+    "ee_wrench_duration_s": "how long [s] of simulated time an ee wrench is held (<= 0: until "
+    "replaced)",
+    "status_period_s": "status report period [s] of wall time",
+    "demonstrator_enabled": "play the scene's scripted demonstration",
+    "command_timeout_s": "brake after this long [s] of simulated time without a valid torque",
+    "command_max_age_s": "realtime: oldest accepted tagged torque command [s] of simulated time",
+    "brake_damping": "joint damping of the brake, 7 values [N m s/rad]",
+    "joint_armature": "reflected motor inertia per joint [kg m^2] (-1: the mode's default, "
+    "0 lockstep, 0.1 realtime)",
+}
 
 
 def _stamp(msg_stamp, t_ns: int) -> None:
@@ -581,14 +620,14 @@ class SimNode(Node):
     # ------------------------------------------------------------ parameters
     def _declare_and_read(self) -> SimNodeConfig:
         d = SimNodeConfig()
-        ro = ParameterDescriptor(read_only=True)
-        rw = ParameterDescriptor(read_only=False)
         values = {}
         for name in SimNodeConfig.__dataclass_fields__:
             default = getattr(d, name)
             if isinstance(default, tuple):
                 default = list(default)
-            desc = rw if name in _RUNTIME_PARAMS else ro
+            desc = ParameterDescriptor(
+                description=DESCRIPTIONS[name], read_only=name not in _RUNTIME_PARAMS
+            )
             values[name] = self.declare_parameter(name, default, desc).value
         values["q_init"] = tuple(float(v) for v in values["q_init"])
         values["brake_damping"] = tuple(float(v) for v in values["brake_damping"])
@@ -1064,11 +1103,21 @@ class SimNode(Node):
         self.sim.close()
 
 
+def usage() -> str:
+    """``emp-sim --help``: what the node is and every parameter with its default."""
+    d = SimNodeConfig()
+    specs = {
+        n: ParamSpec(getattr(d, n), DESCRIPTIONS[n], read_only=n not in _RUNTIME_PARAMS)
+        for n in SimNodeConfig.__dataclass_fields__
+    }
+    return usage_text(__doc__, "emp-sim", specs)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-sim``: run the node with standard ``--ros-args``."""
     import sys
 
-    code = run_node(SimNode, argv)
+    code = run_node(SimNode, argv, usage=usage())
     if argv is None:
         sys.exit(code)
     return code
