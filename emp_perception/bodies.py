@@ -499,10 +499,13 @@ def load_tag_config(path: str | Path) -> TagConfig:
 
 
 def default_tag_config_path() -> Path:
-    """``$EMP_TAG_CONFIG`` or the bundled ``<repo>/config/tags.yaml``."""
+    """``$EMP_TAG_CONFIG`` or the bundled ``tags.yaml`` (:func:`emp_core.config_files.config_dir`:
+    the checkout's ``config/`` or an install's ``share/emp_ros/config``)."""
     import os
+
+    from emp_core.config_files import config_file
 
     env = os.environ.get("EMP_TAG_CONFIG")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1] / "config" / "tags.yaml"
+    return config_file("tags.yaml")

@@ -660,13 +660,17 @@ def load_scene(path: str | Path) -> Scene:
 
 
 def default_scenes_dir() -> Path:
-    """Directory of the bundled scenes: ``$EMP_SCENES_DIR`` or ``<repo>/config/scenes``."""
+    """Directory of the bundled scenes: ``$EMP_SCENES_DIR`` or ``scenes/`` of the bundled
+    configuration (:func:`emp_core.config_files.config_dir`: the checkout's ``config/`` or an
+    install's ``share/emp_ros/config``)."""
     import os
+
+    from emp_core.config_files import config_file
 
     env = os.environ.get("EMP_SCENES_DIR")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1] / "config" / "scenes"
+    return config_file("scenes")
 
 
 def resolve_scene_path(scene: str | Path) -> Path:
