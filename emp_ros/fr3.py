@@ -19,6 +19,7 @@ __all__ = [
     "FINGER_JOINT_NAMES",
     "BASE_FRAME",
     "TCP_FRAME",
+    "fr3_named_urdf",
     "URDF_TCP_FRAME",
     "Q_LOWER",
     "Q_UPPER",
@@ -44,6 +45,19 @@ TAU_MAX = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # [N m]
 Q_HOME = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
 for _a in (Q_LOWER, Q_UPPER, DQ_MAX, TAU_MAX, Q_HOME):
     _a.setflags(write=False)
+
+
+def fr3_named_urdf(urdf_text: str) -> str:
+    """The URDF text with its ``panda_*`` link and joint names renamed ``fr3_*``.
+
+    The Panda URDF stands in for the FR3 (same kinematics); ``/joint_states`` and every frame
+    here use the FR3 names, so the ``robot_description`` published for RViz / Foxglove must
+    too. Only ``name``, ``link``, ``parent``/``child`` and ``joint`` attribute values are
+    renamed; mesh file names (``panda_description/...``) are left as they are.
+    """
+    import re
+
+    return re.sub(r'\b(name|link|joint)="panda_', r'\1="fr3_', urdf_text)
 
 
 def robot_data_share_dir() -> Path:

@@ -176,6 +176,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -536,6 +537,16 @@ class SimNode(Node):
         self.create_subscription(Float64, "gripper/command", self._on_gripper, command_qos(1))
         self.create_subscription(WrenchStamped, "sim/ee_wrench", self._on_wrench, _reliable(10))
 
+        # ---- robot description and TF (for RViz / Foxglove) ----
+        self._publish_robot_description()
+        self._tf_pub = None
+        try:  # tf2_msgs: in a real ROS 2 install (not among the PyPI wheels used here)
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            TFMessage = None
+        if TFMessage is not None:
+            self._setup_tf(TFMessage)
+
         # ---- status (steady clock: also while simulated time stands still) ----
         self._window_wall = time.monotonic()
         self._window_sim_ns = 0
@@ -764,6 +775,44 @@ class SimNode(Node):
         self._pending_ns = t_ns
         self._published_wall = time.monotonic()
 
+    def _publish_robot_description(self) -> None:
+        """``robot_description`` (std_msgs/String, transient local): the simulated URDF with the
+        FR3 link and joint names that ``joint_states`` and the frames use."""
+        from emp_ros.fr3 import fr3_named_urdf
+
+        self._description_pub = self.create_publisher(String, "robot_description", latched_qos(1))
+        text = fr3_named_urdf(Path(self.sim.urdf_path).read_text())
+        self._description_pub.publish(String(data=text))
+
+    def _setup_tf(self, TFMessage) -> None:
+        """With tf2_msgs importable: ``/tf`` (TCP and objects in the base frame, with the ground
+        truth) and ``/tf_static`` (the scene camera's optical frame)."""
+        from geometry_msgs.msg import TransformStamped
+
+        self._tf_pub = self.create_publisher(TFMessage, "/tf", _reliable(100))
+        self._TFMessage, self._TransformStamped = TFMessage, TransformStamped
+        self._tf_children = [TCP_FRAME, *self.sim.object_names]
+        if self.scene.camera is not None:
+            static = self.create_publisher(TFMessage, "/tf_static", latched_qos(1))
+            static.publish(TFMessage(transforms=[self._transform(
+                self.scene.camera.frame_id, self.scene.camera.pose, 0)]))
+
+    def _transform(self, child: str, pose, t_ns: int):
+        tf = self._TransformStamped()
+        _stamp(tf.header.stamp, t_ns)
+        tf.header.frame_id = BASE_FRAME
+        tf.child_frame_id = child
+        tr, q = tf.transform.translation, tf.transform.rotation
+        tr.x, tr.y, tr.z = float(pose[0]), float(pose[1]), float(pose[2])
+        q.x, q.y, q.z, q.w = float(pose[3]), float(pose[4]), float(pose[5]), float(pose[6])
+        return tf
+
+    def _publish_tf(self, t_ns: int) -> None:
+        poses = [self.sim.ee_pose(), *self.sim.object_poses()]
+        self._tf_pub.publish(self._TFMessage(transforms=[
+            self._transform(c, p, t_ns) for c, p in zip(self._tf_children, poses, strict=True)
+        ]))
+
     def _publish_ground_truth(self) -> None:
         sim = self.sim
         if self._gt_every:
@@ -796,6 +845,8 @@ class SimNode(Node):
             _stamp(wm.header.stamp, t_ns)
             wm.position = [width]
             self._dg_width_pub.publish(wm)
+        if self._tf_pub is not None:
+            self._publish_tf(t_ns)
 
     def _on_watchdog(self) -> None:
         self._poll_worker()
