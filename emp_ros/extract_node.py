@@ -109,9 +109,9 @@ def make_extract_node_class():
             for name, default in PARAMETERS.items():
                 self.declare_parameter(name, default)
             self.params = {n: self.get_parameter(n).value for n in PARAMETERS}
-            self.result_pub = self.create_publisher(String, "/emp/extract/result", latched_qos(1))
-            self.status_pub = self.create_publisher(DiagnosticArray, "/emp/status", latched_qos(1))
-            self.create_subscription(String, "/emp/extract/request", self._on_request, 10)
+            self.result_pub = self.create_publisher(String, "emp/extract/result", latched_qos(1))
+            self.status_pub = self.create_publisher(DiagnosticArray, "emp/status", latched_qos(1))
+            self.create_subscription(String, "emp/extract/request", self._on_request, 10)
             self._busy = threading.Lock()
             self._done = 0
             self._failed = 0
