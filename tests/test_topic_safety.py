@@ -137,6 +137,19 @@ def _policy(dom, task_file, **params):
     return NodeProcess("emp_ros.policy_node", domain_id=dom, params={**base, **params})
 
 
+def _publish_until_adapted(client, status, messages, timeout=20.0) -> bool:
+    """Publish ``messages()`` (a list of (topic, msg)) every 50 ms until the policy reports
+    its first adaptation (policy_version >= 1); False on timeout."""
+
+    def adapted() -> bool:
+        for topic, msg in messages():
+            client.publish(topic, msg)
+        m = status.last
+        return m is not None and int(_values(m, "emp_policy")[1]["policy_version"]) >= 1
+
+    return wait_until(adapted, timeout=timeout, period=0.05)
+
+
 def _wait_policy(status, pred, timeout=15.0):
     def ok(m):
         st, v = _values(m, "emp_policy")
@@ -214,18 +227,11 @@ def test_policy_refuses_foreign_frames_and_future_stamps_and_transforms_configur
         # transformed; the served policy's attractor is the moved keypose: zero twist there
         goal = compose_poses(moved, np.asarray(seg.task.end.keypose))
         start = np.asarray(seg.demo.poses[0])  # the task starts at the robot: it needs /ee_pose
-        ok = wait_until(
-            lambda: (
-                client.publish("/ee_pose", _pose_msg(client, start))
-                or client.publish(
-                    "/objects/target/pose", _pose_msg(client, moved_in_cam, CAMERA)
-                )
-                or True
-            )
-            and (m := status.last) is not None
-            and int(_values(m, "emp_policy")[1]["policy_version"]) >= 1,
-            timeout=20.0,
-            period=0.05,
+        ok = _publish_until_adapted(
+            client,
+            status,
+            lambda: [("/ee_pose", _pose_msg(client, start)),
+                     ("/objects/target/pose", _pose_msg(client, moved_in_cam, CAMERA))],
         )
         assert ok, node.log_tail()
 
@@ -274,15 +280,10 @@ def test_stopped_stream_goes_stale_and_failed_adaptations_raise_the_level(task):
         # a first good adaptation, stamped 30 ms ahead (inside pose_max_future_s)
         # the robot's pose streams throughout (so only the object stream's state changes)
         ee = PoseStreamer(client, "/ee_pose", np.asarray(seg.demo.poses[0]), rate_hz=50.0)
-        ok = wait_until(
-            lambda: (
-                client.publish("/objects/target/pose", _pose_msg(client, nominal, ahead_s=0.03))
-                or True
-            )
-            and (m := status.last) is not None
-            and int(_values(m, "emp_policy")[1]["policy_version"]) >= 1,
-            timeout=20.0,
-            period=0.05,
+        ok = _publish_until_adapted(
+            client,
+            status,
+            lambda: [("/objects/target/pose", _pose_msg(client, nominal, ahead_s=0.03))],
         )
         assert ok, node.log_tail()
         # the stream stops: stale within pose_max_age_s (0.5 s) + a report period
