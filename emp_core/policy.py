@@ -13,15 +13,31 @@ Certified rate
 Both parts are fitted with a certified minimum exponential rate ``alpha`` (``A_k^T P + P A_k
 <= -eps I - 2 alpha P``, so the P-norm of the position and of the orientation error decay at
 least as ``exp(-alpha t)`` from ANY state, not only along the demonstration). It is chosen
-from the demonstration's time scale: ``alpha = DEFAULT_RATE_PER_DURATION / T`` with T the
-demonstration's duration, i.e. whatever the state, the error (P-norm) shrinks at least by a
-factor e per demonstrated duration. This is a floor, not the speed the policy moves at
-(that follows the data): a demonstration converges from its start to its goal in T, so
-its average contraction ln(e_0 / e_T) / T is several times 1 / T (ln(100) / T = 4.6 / T for
-a 100-fold reduction) and a floor of 1 / T leaves the fit free to follow it; a component
-whose data barely converge (a hand that first turns away from its goal, a pause) is held
-to at least 1 / T instead of the LMI margin eps / 2 = 0.005 1/s, which made the issue-20
-rollouts linger 2.6-4.3 T. ``rate=0`` gives the margin-only fit of the paper.
+from the demonstration's time scale: ``alpha = DEFAULT_RATE_PER_DURATION / T`` (orientation;
+the position's factor is below) with T the demonstration's duration, i.e. whatever the
+state, the error (P-norm) shrinks at least by a factor e per demonstrated duration. This is
+a floor, not the speed the policy moves at (that follows the data): a demonstration
+converges from its start to its goal in T, so its average contraction ln(e_0 / e_T) / T is
+several times 1 / T (ln(100) / T = 4.6 / T for a 100-fold reduction) and a floor of 1 / T
+leaves the fit free to follow it; a component whose data barely converge (a hand that first
+turns away from its goal, a pause) is held to at least 1 / T instead of the LMI margin eps /
+2 = 0.005 1/s, which made the issue-20 rollouts linger 2.6-4.3 T. ``rate=0`` gives the
+margin-only fit of the paper.
+
+The position floor is lower, ``DEFAULT_POSITION_RATE_PER_DURATION = 0.1`` (alpha = 0.1 / T).
+A position floor constrains every A_k from any state, also far from the data, and bends the
+field an elastic update then carries to new object poses: at 1 / T the elastic acceptance
+test's approach angles got worse (found in the issue-20 work), and at 0.25 / T the Table II book OOD trial #1 (seed
+431347, ``python -m benchmarks.table2 --tasks book --cells OOD --methods emp --trials 2``)
+stalled in segment 1 at 5.9 cm / 37 deg and timed out (40 s; it passed in 16.95 s without
+rates, 14.5 s with no position floor). Measured on that cell (trials #0 / #1): 0.25 / T
+13.7 s / timeout; 0.1 / T 13.2 s / 14.1 s; 0.05 / T 13.3 s / 14.3 s. The elastic
+acceptance test (K = 12) gives the same approach angles at 0.1 / T and 0.05 / T (umi median
+2.64 vs 2.62 deg, 52/60 within 5 deg; book 60/60, bottle2shelf 60/60). 0.1 / T is the
+largest of the factors tried that keeps both, so it is the default: a certified position
+rate > 0 (the P-norm of the position error shrinks at least e-fold in 10 T), without the
+regression. Table II EMP at 0.1 / T, 4 trials per cell (``--methods emp --trials 4``):
+4/4 in all six cells (book, cube_pouring, pick_and_place; ID and OOD), book OOD 13.2-14.1 s.
 
 Files: :meth:`Se3Policy.save` writes a versioned ``.npz`` (plain arrays plus a JSON
 header, loadable with ``numpy.load(path, allow_pickle=False)``); the layout is in
@@ -63,7 +79,7 @@ __all__ = [
 #: (module docstring, "Certified rate").
 DEFAULT_RATE_PER_DURATION = 1.0
 #: ``alpha * T`` of the position DS's certified rate (module docstring, "Certified rate").
-DEFAULT_POSITION_RATE_PER_DURATION = 0.25
+DEFAULT_POSITION_RATE_PER_DURATION = 0.1
 
 FILE_VERSION = 2
 FILE_FORMAT = """\
@@ -147,8 +163,8 @@ class Se3Policy:
         orientation_dt: float = 0.01,
         certify_samples: int = 400,
         orientation_p_method: str = "gmm",
-        rate_per_duration: float = DEFAULT_RATE_PER_DURATION,
-        position_rate_per_duration: float = DEFAULT_POSITION_RATE_PER_DURATION,
+        rate_per_duration: float | None = None,
+        position_rate_per_duration: float | None = None,
         orientation_prior_scale: float | None = None,
     ) -> Se3Policy:
         """Learn a certified policy from one (preprocessed) demonstration.
@@ -167,11 +183,11 @@ class Se3Policy:
         orientation_p_method : {"gmm", "convex", "identity"}
             P-QLF of the orientation DS (:func:`emp_core.quaternion_ds.fit_quaternion_ds`);
             "identity" is the paper's fixed ``V = z^T z``.
-        rate_per_duration, position_rate_per_duration : float
+        rate_per_duration, position_rate_per_duration : float or None
             Certified rate of the orientation and of the position DS times the
-            demonstration's duration (module docstring, "Certified rate"; defaults
-            :data:`DEFAULT_RATE_PER_DURATION`, :data:`DEFAULT_POSITION_RATE_PER_DURATION`;
-            0: the margin only).
+            demonstration's duration (module docstring, "Certified rate"; None: the
+            module's :data:`DEFAULT_RATE_PER_DURATION`, :data:`DEFAULT_POSITION_RATE_PER_DURATION`,
+            read at call time; 0: the margin only).
         orientation_prior_scale : float or None
             Weight of the orientation DS's rate prior [rad] (None: its default).
 
@@ -190,6 +206,10 @@ class Se3Policy:
         t0 = time.perf_counter()
         x = np.asarray(demo.positions)
         xdot = demo.velocities()
+        if rate_per_duration is None:
+            rate_per_duration = DEFAULT_RATE_PER_DURATION
+        if position_rate_per_duration is None:
+            position_rate_per_duration = DEFAULT_POSITION_RATE_PER_DURATION
         rate = certified_rate_for(demo, rate_per_duration)
         pos_rate = certified_rate_for(demo, position_rate_per_duration)
         clustering = fit_damm(x, xdot, n_components=n_components, seed=seed)

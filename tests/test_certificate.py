@@ -219,6 +219,9 @@ def test_certified_rates_are_reported_and_equal_the_generalized_eigenvalues(poli
     assert rep.position_rate_required == pos.rate > 0.0
     assert rep.orientation_rate_required == ori.rate > 0.0
     assert rep.position_rate >= pos.rate and rep.orientation_rate >= ori.rate
+    # the claims are 1/T (orientation) and 0.1/T (position), T the demo's duration
+    T = preprocess(generate_demo("book_placing", seed=0)).duration
+    assert ori.rate == pytest.approx(1.0 / T) and pos.rate == pytest.approx(0.1 / T)
     assert rep.position_rate == pytest.approx(
         _generalized_rate(np.asarray(pos.A), np.asarray(pos.P)), rel=1e-9
     )

@@ -91,6 +91,29 @@ def test_synthetic_demo_without_the_data_sets(tmp_path):
         assert data["pos_A"].shape == (policy.n_components, 3, 3)
 
 
+def test_certified_rates_come_from_the_demo_duration(monkeypatch):
+    import emp_core.policy as policy_module
+
+    demo = generate_demo(kind="book_placing", seed=0)
+    T = demo.duration
+    # defaults: orientation 1/T, position 0.1/T (module docstring, "Certified rate": 0.25/T
+    # timed out a Table II book OOD trial)
+    assert policy_module.DEFAULT_RATE_PER_DURATION == 1.0
+    assert policy_module.DEFAULT_POSITION_RATE_PER_DURATION == 0.1
+    p = Se3Policy.fit(demo, n_components=4)
+    assert p.orientation.rate == pytest.approx(1.0 / T)
+    assert p.position.rate == pytest.approx(0.1 / T)
+    assert p.meta["position_rate_per_duration"] == 0.1 and p.meta["rate_per_duration"] == 1.0
+    cert = certify(p, n_samples=64)
+    assert cert.ok and cert.position_rate >= p.position.rate > 0.0
+    # the keywords override, 0 = the margin only; the module constants are read at call time
+    q = Se3Policy.fit(demo, n_components=4, position_rate_per_duration=0.0, rate_per_duration=0.5)
+    assert q.position.rate == 0.0 and q.orientation.rate == pytest.approx(0.5 / T)
+    monkeypatch.setattr(policy_module, "DEFAULT_POSITION_RATE_PER_DURATION", 0.05)
+    r = Se3Policy.fit(demo, n_components=4)
+    assert r.position.rate == pytest.approx(0.05 / T)
+
+
 def test_forced_component_counts():
     demo = generate_demo(kind="book_placing", seed=1)
     for K in (2, 12):

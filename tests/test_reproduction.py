@@ -171,7 +171,7 @@ def test_a_demo_that_turns_away_first_is_followed_in_time(options, bound_deg):
     assert cert.ok, cert.summary()
     ori = policy.orientation
     assert cert.orientation_rate_required == pytest.approx(1.0 / demo.duration)
-    assert cert.position_rate_required == pytest.approx(0.25 / demo.duration)
+    assert cert.position_rate_required == pytest.approx(0.1 / demo.duration)
     assert cert.orientation_rate >= cert.orientation_rate_required > 0.0
     assert cert.position_rate >= cert.position_rate_required > 0.0
     Pq = np.asarray(ori.P)
