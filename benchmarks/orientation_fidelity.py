@@ -6,7 +6,7 @@ For every demonstration of ``se3_demos`` (:mod:`emp_core.datasets`, preprocessed
 policies are learned in the same run:
 
 * ``emp``: :meth:`~emp_core.policy.Se3Policy.fit` with its defaults (orientation P-QLF,
-  certified rates 1/T and 0.25/T from the demo's duration T);
+  certified rates 1/T and 0.1/T from the demo's duration T);
 * ``reproducing``: :func:`~emp_core.reproduction.fit_reproducing` (what the CLI learners use:
   the automatic K, then larger K and the fallback options until path, orientation lag and
   arrival time pass);
