@@ -243,3 +243,21 @@ def test_traces_of_earlier_runs_are_kept_for_the_plots(tmp_path):
     assert sorted(got) == ["book|ID|emp|0"]
     with np.load(path) as z:
         assert sorted(z.files) == ["book|ID|emp|0"]
+
+
+def test_progress_lines_count_trials_and_estimate_the_time_left():
+    """Long runs (30+ min) say how far they are: i/N, elapsed, ETA (issue 14, point 9)."""
+    import io
+
+    from benchmarks.table2 import Progress
+
+    now = [0.0]
+    out = io.StringIO()
+    p = Progress(4, stream=out, clock=lambda: now[0])
+    assert "ETA ?" in p.line()  # nothing finished yet: no estimate
+    for k in range(2):
+        now[0] += 10.0
+        p.step(f"book ID emp #{k} ok")
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "[table2 1/4  25%] elapsed 10s, ETA 30s -- book ID emp #0 ok"
+    assert lines[1] == "[table2 2/4  50%] elapsed 20s, ETA 20s -- book ID emp #1 ok"
