@@ -21,6 +21,8 @@
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <!-- optional: /tf and /tf_static are published when it is installed -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>pinocchio</exec_depend>
   <!-- Python dependencies, by their rosdep keys (rosdistro rosdep/python.yaml) -->
   <exec_depend>python3-numpy</exec_depend>
