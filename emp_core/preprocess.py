@@ -339,12 +339,30 @@ def trim_still(
         need = max(need, _NOISE_FLOOR_FACTOR * sig_x / (0.5 * v_lim))
     if w_lim > 0.0:
         need = max(need, _NOISE_FLOOR_FACTOR * sig_q / (0.5 * w_lim))
+    widened = 0  # samples the widened centred window reaches beyond the nominal one
+    moving_nominal = (speed > v_lim) | (ang_speed > w_lim)
     if need > win:
+        dt = float(np.median(np.diff(demo.t)))
+        h0 = max(1, int(round(0.5 * win / dt)))
         win = min(need, 0.25 * demo.duration)
+        widened = max(0, max(1, int(round(0.5 * win / dt))) - h0)
         speed, ang_speed = _window_speeds(demo, win)
         v_lim = min(v_thr, rel * float(np.max(speed)))
         w_lim = min(w_thr, rel * float(np.max(ang_speed)))
     moving = (speed > v_lim) | (ang_speed > w_lim)
+    if widened and np.any(moving):
+        # A wide centred window sees the motion up to `widened` samples before it starts and
+        # after it ends. Take that back, but never past where the nominal window already
+        # says "moving" (with strong noise it says so early: then nothing is taken back).
+        idx = np.flatnonzero(moving)
+        a, b = int(idx[0]), int(idx[-1])
+        ahead = np.flatnonzero(moving_nominal[a:])
+        behind = np.flatnonzero(moving_nominal[: b + 1])
+        a2 = min(a + widened, a + int(ahead[0])) if ahead.size else a
+        b2 = max(b - widened, int(behind[-1])) if behind.size else b
+        if b2 - a2 + 1 >= MIN_SAMPLES:
+            moving = np.zeros_like(moving)
+            moving[a2 : b2 + 1] = True
     if not np.any(moving):
         raise DemonstrationError(
             f"Demonstration {demo.name!r} has no motion: speed never exceeds {v_lim:.3g} m/s "
