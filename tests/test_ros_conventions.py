@@ -162,6 +162,19 @@ def test_parameters_have_descriptors_and_updates_are_applied_or_refused(graph):
     rng = by_name["max_linear_speed"].floating_point_range
     assert rng and rng[0].from_value > 0 and not by_name["max_linear_speed"].read_only
 
+    # the other nodes' parameters are described too
+    for other in ("sim", "controller", "emp_tracker"):
+        oc = AsyncParameterClient(node, f"{NS}/{other}")
+        assert oc.wait_for_services(timeout_sec=60.0), other
+        onames = [
+            n
+            for n in call(oc.list_parameters()).result.names
+            if n != "use_sim_time" and not n.startswith("qos_")
+        ]
+        odescs = call(oc.describe_parameters(onames)).descriptors
+        assert len(odescs) >= 10, (other, onames)
+        undescribed = [d.name for d in odescs if not d.description]
+        assert not undescribed, (other, undescribed)
     res = call(pc.set_parameters([Parameter("base_frame", value="world")])).results[0]
     assert not res.successful and res.reason, res  # read-only: refused, with a reason
     res = call(pc.set_parameters([Parameter("max_linear_speed", value=1e6)])).results[0]
