@@ -72,6 +72,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from .certificate import lmi_max_eigenvalues
 from .exceptions import CertificateError, DemonstrationError, InvalidInputError, OptimizationError
 from .lmi import fit_lpv_matrices, rate_prior_samples
 from .lyapunov import fit_p_convex, fit_p_gmm
@@ -126,18 +127,6 @@ _SMALL_SIN = 1e-9
 ORIENTATION_P_METHODS = ("gmm", "convex", "identity")
 _EYE3 = np.eye(3)
 _EYE3.setflags(write=False)
-
-
-def _lmi_max_eigenvalues(
-    A: NDArray[np.float64], P: NDArray[np.float64] | None = None
-) -> NDArray[np.float64]:
-    """(K,) max eigenvalue of ``A_k^T P + P A_k`` (``P=None``: ``A_k + A_k^T``)."""
-    if P is None:
-        S = A + np.swapaxes(A, 1, 2)
-    else:
-        PA = P[None] @ A
-        S = PA + np.swapaxes(PA, 1, 2)
-    return np.asarray(np.linalg.eigvalsh(S)[:, -1], dtype=np.float64)
 
 
 def _check_p(P: npt.ArrayLike | None) -> NDArray[np.float64]:
@@ -234,7 +223,7 @@ class QuaternionDs:
             q_att = -q_att
         P = _check_p(self.P)
         rate = _check_rate(self.rate)
-        lmi = _lmi_max_eigenvalues(A, P)
+        lmi = lmi_max_eigenvalues(A, P)
         if np.any(lmi >= 0.0):
             bad = np.flatnonzero(lmi >= 0.0).tolist()
             raise CertificateError(
@@ -668,7 +657,7 @@ def fit_quaternion_ds(
     )
     if A.shape != (K, 3, 3) or not np.all(np.isfinite(A)):
         raise OptimizationError("Orientation LMI fit returned non-finite or mis-shaped matrices")
-    lmi = _lmi_max_eigenvalues(A, P)
+    lmi = lmi_max_eigenvalues(A, P)
     limit = -(1.0 - LMI_CHECK_RTOL) * float(eps)
     if np.any(lmi > limit):
         bad = np.flatnonzero(lmi > limit).tolist()

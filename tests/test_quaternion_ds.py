@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from emp_core import quaternion_ds
+from emp_core.certificate import lmi_max_eigenvalues
 from emp_core.exceptions import CertificateError, DemonstrationError, InvalidInputError
 from emp_core.mixture import GaussianMixture
 from emp_core.quaternion_ds import QuaternionDs, fit_quaternion_ds, rollout_orientation
@@ -121,7 +122,7 @@ def test_hot_path_tables_and_trusted_constructor(synthetic_ds: QuaternionDs) -> 
     # the internal constructor (solver-verified matrices and eigenvalues) stores the same
     q = -2.0 * np.asarray(ds.attractor)  # not unit, w < 0
     pub = QuaternionDs(mix, np.asarray(ds.A), q)
-    lmi = quaternion_ds._lmi_max_eigenvalues(np.asarray(ds.A))
+    lmi = lmi_max_eigenvalues(np.asarray(ds.A))
     fast = QuaternionDs._trusted(mix, np.array(ds.A), q, lmi)
     for nm in _DS_ARRAYS:
         a, b = getattr(pub, nm), getattr(fast, nm)
