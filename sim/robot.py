@@ -127,6 +127,20 @@ class BrakeCounters:
     steps: int
 
 
+def _per_joint(value: npt.ArrayLike, name: str, unit: str) -> NDArray[np.float64]:
+    """A read-only (7,) array of finite values >= 0 from a scalar or 7 values [``unit``]."""
+    arr = np.array(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(7, float(arr))
+    if arr.shape != (7,) or not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise InvalidInputError(
+            f"Expected {name} with shape (7,) (or a scalar), finite and >= 0 [{unit}], "
+            f"got {value!r}"
+        )
+    arr.setflags(write=False)
+    return arr
+
+
 def opengl_view_matrix(camera2base_pose: NDArray[np.float64]) -> list[float]:
     """PyBullet/OpenGL view matrix (16 floats, column-major) of an optical-frame pose (7,).
 
@@ -237,27 +251,14 @@ class FrankaSim:
                 f"Expected tau_max with shape (7,), positive and finite, got {tau_max!r}"
             )
         self.tau_max.setflags(write=False)
-        damping = np.broadcast_to(
-            np.array(BRAKE_DAMPING if brake_damping is None else brake_damping, dtype=float),
-            (7,) if np.ndim(brake_damping) == 0 else np.shape(brake_damping),
-        ).copy()
-        if damping.shape != (7,) or not np.all(np.isfinite(damping)) or np.any(damping < 0):
-            raise InvalidInputError(
-                "Expected brake_damping with shape (7,) (or a scalar), finite and >= 0 "
-                f"[N m s/rad], got {brake_damping!r}"
-            )
-        damping.setflags(write=False)
-        self.brake_damping = damping
-        armature = np.broadcast_to(
-            np.array(0.0 if joint_armature is None else joint_armature, dtype=float),
-            (7,) if np.ndim(joint_armature) == 0 else np.shape(joint_armature),
-        ).copy()
-        if armature.shape != (7,) or not np.all(np.isfinite(armature)) or np.any(armature < 0):
-            raise InvalidInputError(
-                "Expected joint_armature with shape (7,) (or a scalar), finite and >= 0 "
-                f"[kg m^2], got {joint_armature!r}"
-            )
-        armature.setflags(write=False)
+        self.brake_damping = _per_joint(
+            BRAKE_DAMPING if brake_damping is None else brake_damping,
+            "brake_damping",
+            "N m s/rad",
+        )
+        armature = _per_joint(
+            0.0 if joint_armature is None else joint_armature, "joint_armature", "kg m^2"
+        )
         self.joint_armature = armature
         self._armature = np.diag(armature) if np.any(armature > 0) else None
         if self._armature is not None:
