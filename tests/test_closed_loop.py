@@ -96,6 +96,14 @@ class Rig:
         self.sim_status = self.client.subscribe("/sim/status", DiagnosticArray, latched_qos(1))
         self.ctl_status = self.client.subscribe("/emp/status", DiagnosticArray, latched_qos(1))
         self._wrench_pub = self.client.publisher("/sim/ee_wrench", WrenchStamped)
+        # the controller and this client must see each other before a simulator starts the
+        # clock (discovery can take ~3 s: the arm would sit in hold for that much sim time)
+        assert self.client.wait_for_subscriber("/emp/desired_twist", timeout=DISCOVERY_S), (
+            self.controller.log_tail()
+        )
+        assert self.client.wait_for_publisher("/ee_pose", timeout=DISCOVERY_S), (
+            self.controller.log_tail()
+        )
 
     # ------------------------------------------------------------------ policy side
     def _on_pose(self, msg) -> None:
