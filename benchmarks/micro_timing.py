@@ -28,21 +28,14 @@ import numpy as np  # noqa: E402
 
 from emp_core.gmm import fit_damm  # noqa: E402
 from emp_core.obstacles import EllipsoidObstacle, SphereObstacle, modulate_impl  # noqa: E402
+from emp_core.synthetic import spiral_path  # noqa: E402
 
 #: goals (the bounds the tests used to assert)
 FIT_GOAL_S = 0.25
 MODULATE_GOAL_S = 500e-6
 
 
-def spiral(n: int = 500, dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """(positions (n, 3) [m], finite-difference velocities (n, 3) [m/s]) of a 3-D spiral."""
-    s = np.linspace(0.0, 1.0, n)
-    ease = 3 * s**2 - 2 * s**3  # starts and ends at zero speed
-    th = 1.5 * np.pi * ease
-    r = 0.3 * (1.0 - 0.6 * ease)
-    x = np.c_[r * np.cos(th), r * np.sin(th), 0.1 * ease]
-    x = x - x[-1]
-    return x, np.gradient(x, dt, axis=0)
+spiral = spiral_path  # the data the clustering tests use
 
 
 def time_fit(repeats: int) -> float:

@@ -42,7 +42,7 @@ from .rotations import (
     rotvec_from_quaternion,
 )
 
-__all__ = ["DEMO_KINDS", "generate_demo", "minimum_jerk"]
+__all__ = ["DEMO_KINDS", "generate_demo", "minimum_jerk", "spiral_path"]
 
 DEMO_KINDS = ("book_placing", "pouring")
 
@@ -60,6 +60,21 @@ def minimum_jerk(tau: NDArray[np.float64]) -> NDArray[np.float64]:
     """Minimum-jerk phase ``10 s^3 - 15 s^4 + 6 s^5`` of ``s = clip(tau, 0, 1)`` (same shape)."""
     s = np.clip(np.asarray(tau, dtype=float), 0.0, 1.0)
     return s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+
+
+def spiral_path(n: int = 500, dt: float = 0.01) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A 3-D spiral (0.3 m scale) that starts and ends at rest, ending at the origin.
+
+    Returns positions (n, 3) [m] and their finite-difference velocities (n, 3) [m/s] for a
+    sample period ``dt`` [s] (test and benchmark data for the clustering).
+    """
+    s = np.linspace(0.0, 1.0, n)
+    ease = 3 * s**2 - 2 * s**3  # starts and ends at zero speed
+    th = 1.5 * np.pi * ease
+    r = 0.3 * (1.0 - 0.6 * ease)
+    x = np.c_[r * np.cos(th), r * np.sin(th), 0.1 * ease]
+    x = x - x[-1]
+    return x, np.gradient(x, dt, axis=0)
 
 
 def _bezier(ctrl: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -10,19 +10,12 @@ import pytest
 from emp_core.exceptions import DemonstrationError, InvalidInputError
 from emp_core.gmm import ClusteringResult, fit_damm
 from emp_core.preprocess import preprocess
+from emp_core.synthetic import spiral_path
 
 # ------------------------------------------------------------------------ synthetic data
 
 
-def _spiral(n: int = 500, dt: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
-    """A 3D curve (0.3 m scale) ending at rest, with finite-difference velocities."""
-    s = np.linspace(0.0, 1.0, n)
-    ease = 3 * s**2 - 2 * s**3  # starts and ends at zero speed
-    th = 1.5 * np.pi * ease
-    r = 0.3 * (1.0 - 0.6 * ease)
-    x = np.c_[r * np.cos(th), r * np.sin(th), 0.1 * ease]
-    x = x - x[-1]
-    return x, np.gradient(x, dt, axis=0)
+_spiral = spiral_path  # the clustering tests' 3-D curve (emp_core.synthetic)
 
 
 def _out_and_back(n: int = 200, offset: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
