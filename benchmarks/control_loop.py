@@ -9,7 +9,7 @@ table and writes ``benchmarks/results/control_loop.json`` (``--out`` to change):
 What it measures (each phase on its own fresh ``ROS_DOMAIN_ID``)
 ------------------------------------------------------------------
 1. **Reference**: ``sim.sim_node`` (lockstep, 1 kHz physics) answered by the zero-torque echo
-   peer of ``tests/rosutil.py`` (tagged answers): the loop rate the transport and the simulator
+   peer of ``emp_ros/testing.py`` (tagged answers): the loop rate the transport and the simulator
    allow with a peer that computes nothing.
 2. **Controller**: the same simulator answered by ``emp_ros.controller_node`` (``use_sim_time``,
    default parameters), while this process publishes a zero desired twist at ``--twist-hz``
@@ -48,7 +48,7 @@ import numpy as np
 __all__ = ["main", "run_phase", "parse_command_tag"]
 
 # The node harness lives with the tests (it is also what the node-level tests use).
-from tests.rosutil import NodeProcess, TestClient, unique_domain_id  # noqa: E402
+from emp_ros.testing import NodeProcess, TestClient, unique_domain_id  # noqa: E402
 
 _SIM_PARAMS = {
     "mode": "lockstep",
@@ -101,7 +101,7 @@ def run_phase(
     dom = unique_domain_id()
     if peer == "echo":
         peer_proc = NodeProcess(
-            "tests.rosutil", domain_id=dom, args=["zero-torque-echo", "--tagged"]
+            "emp_ros.testing", domain_id=dom, args=["zero-torque-echo", "--tagged"]
         )
     else:
         peer_proc = NodeProcess(
@@ -241,8 +241,8 @@ def isolated_compute(n_ticks: int = 5000, seed: int = 0) -> dict:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
+    from emp_core.robot.fr3 import JOINT_NAMES, Q_HOME
     from emp_ros.controller_node import make_controller_node_class
-    from emp_ros.fr3 import JOINT_NAMES, Q_HOME
 
     class _Null:
         def publish(self, msg) -> None:
@@ -304,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         "roundtrip_ms": {"p50": ctl["roundtrip_ms"]["p50"], "p99": ctl["roundtrip_ms"]["p99"]},
         "target_lockstep_hz": 900.0,
         "reference": {
-            "peer": "zero-torque echo (tests/rosutil.py)",
+            "peer": "zero-torque echo (emp_ros/testing.py)",
             "lockstep_hz": ref["lockstep_hz"],
             "roundtrip_ms": {"p50": ref["roundtrip_ms"]["p50"], "p99": ref["roundtrip_ms"]["p99"]},
             "controller_over_echo_rate": ctl["lockstep_hz"] / ref["lockstep_hz"],

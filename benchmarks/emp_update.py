@@ -42,13 +42,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from emp_core.datasets import find_datasets_dir, load_demo  # noqa: E402
-from emp_core.elastic import STAGES, ElasticMotionPolicy  # noqa: E402
-from emp_core.policy import Se3Policy  # noqa: E402
-from emp_core.preprocess import preprocess  # noqa: E402
-from emp_core.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
-from emp_core.synthetic import generate_demo  # noqa: E402
-from emp_core.task import task_from_demo  # noqa: E402
+from emp_core.adapt.elastic import STAGES, ElasticMotionPolicy  # noqa: E402
+from emp_core.data.datasets import find_datasets_dir, load_demo  # noqa: E402
+from emp_core.data.preprocess import preprocess  # noqa: E402
+from emp_core.data.synthetic import generate_demo  # noqa: E402
+from emp_core.ds.policy import Se3Policy  # noqa: E402
+from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
+from emp_core.tasks.task import task_from_demo  # noqa: E402
 
 KS = (4, 8, 12, 20)
 
@@ -76,7 +76,7 @@ def load_book_placing(datasets: str | None):
         return preprocess(load_demo(path, demo="demo_001")), f"{path} demo_001"
     return preprocess(
         generate_demo("book_placing", seed=0)
-    ), "generated book_placing (emp_core.synthetic)"
+    ), "generated book_placing (emp_core.data.synthetic)"
 
 
 def make_task(demo, policy):

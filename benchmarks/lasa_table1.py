@@ -3,20 +3,20 @@
 Run: ``python -m benchmarks.lasa_table1 [--quick] [--datasets DIR] [--repeat 3] [--out PATH]``
 
 Protocols (LASA handwriting set, 30 motions x 7 trajectories x 1000 samples, positions
-[m] and velocities [m/s] from :func:`emp_core.datasets.load_lasa`):
+[m] and velocities [m/s] from :func:`emp_core.data.datasets.load_lasa`):
 
 * ``single``: 10 random single trajectories per motion (``numpy.random.default_rng(seed)``
   draws 10 of the 7 indices with replacement, seed 0), 300 runs;
 * ``all``: the 7 trajectories of a motion stacked, 30 runs.
 
 Per run, the attractor is the mean of the last samples (the origin) and the data are the
-run's samples relative to it. Methods (:mod:`emp_core.lyapunov`):
+run's samples relative to it. Methods (:mod:`emp_core.ds.lyapunov`):
 
 * (a) ``baseline``: the non-convex P-QLF (:func:`fit_p_baseline`, SLSQP);
 * (b) ``convex``: :func:`fit_p_convex` with its defaults (normalized hinge, margin 0.05,
   one reweighting, trace P = 1, P >= 0.01 I);
 * (c) ``gmm``: :func:`fit_p_gmm` (normalized hinge, margin 0.1) on the means of the
-  Gaussians of :func:`emp_core.gmm.fit_damm` (clustering not timed) and the mean velocity
+  Gaussians of :func:`emp_core.ds.gmm.fit_damm` (clustering not timed) and the mean velocity
   of the samples each Gaussian owns.
 
 Time = the P optimisation alone (wall clock, best of ``--repeat`` calls per run to
@@ -28,7 +28,7 @@ problems, stated in cvxpy -- as the in-run reference, and also the published con
 formulation (uniform weights, no margin, no reweighting; true eigenvalue bound) with both
 solvers.
 
-Also: the per-call time of :func:`emp_core.lmi.fit_lpv_matrices` for K = 4, 8, 12, 20 on
+Also: the per-call time of :func:`emp_core.ds.lmi.fit_lpv_matrices` for K = 4, 8, 12, 20 on
 the book-placing SE(3) demonstration (200 samples, d = 3, position P and P = I) and the
 learning time of that demonstration split by stage (clustering, P, position A_k,
 orientation DS).
@@ -55,14 +55,13 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from emp_core.datasets import (  # noqa: E402
+from emp_core.data.datasets import (  # noqa: E402
     find_datasets_dir,
     lasa_motion_names,
     load_lasa,
     require_datasets_dir,
 )
-from emp_core.exceptions import PolicyFileError  # noqa: E402
-from emp_core.lyapunov import (  # noqa: E402
+from emp_core.ds.lyapunov import (  # noqa: E402
     fit_p_baseline,
     fit_p_convex,
     fit_p_convex_cvxpy,
@@ -70,6 +69,7 @@ from emp_core.lyapunov import (  # noqa: E402
     fit_p_gmm_cvxpy,
     violation_rate,
 )
+from emp_core.exceptions import PolicyFileError  # noqa: E402
 
 METHODS = ("baseline", "convex", "gmm")
 #: Table I of the EMP paper: (median time [s], violation [%]).
@@ -92,7 +92,7 @@ def timed(fn, repeat: int, *args, **kwargs):
 
 
 def gmm_inputs(X_abs, V, tids, x_att):
-    from emp_core.gmm import fit_damm
+    from emp_core.ds.gmm import fit_damm
 
     cl = fit_damm(X_abs, V, trajectory_ids=tids)
     lab = np.asarray(cl.labels)
@@ -165,17 +165,17 @@ def bench_protocol(names, datasets, protocol: str, repeat: int, seed: int, log) 
 
 def lmi_timing(datasets, Ks=(4, 8, 12, 20), n_calls: int = 40, n_samples: int = 200) -> dict:
     """Per-call time of fit_lpv_matrices on the book-placing demo (position P and P = I)."""
-    from emp_core.datasets import load_demo
-    from emp_core.gmm import fit_damm
-    from emp_core.lmi import fit_lpv_matrices
-    from emp_core.preprocess import preprocess
+    from emp_core.data.datasets import load_demo
+    from emp_core.data.preprocess import preprocess
+    from emp_core.ds.gmm import fit_damm
+    from emp_core.ds.lmi import fit_lpv_matrices
 
     d = find_datasets_dir(datasets)
     path = None if d is None else Path(d) / "se3_demos" / "book_placing.h5"
     if path is not None and path.is_file():
         demo, src = preprocess(load_demo(path, demo="demo_001")), f"{path.name} demo_001"
     else:
-        from emp_core.synthetic import generate_demo
+        from emp_core.data.synthetic import generate_demo
 
         demo, src = preprocess(generate_demo("book_placing", seed=0)), "generated book_placing"
     X = np.asarray(demo.positions)
@@ -220,11 +220,11 @@ def lmi_timing(datasets, Ks=(4, 8, 12, 20), n_calls: int = 40, n_samples: int = 
 
 def se3_stage_times(datasets, repeat: int = 5) -> dict:
     """Learning time of the book-placing demo split by stage (best of ``repeat``)."""
-    from emp_core.datasets import load_demo
-    from emp_core.gmm import fit_damm
-    from emp_core.lmi import fit_lpv_matrices
-    from emp_core.preprocess import preprocess
-    from emp_core.quaternion_ds import fit_quaternion_ds
+    from emp_core.data.datasets import load_demo
+    from emp_core.data.preprocess import preprocess
+    from emp_core.ds.gmm import fit_damm
+    from emp_core.ds.lmi import fit_lpv_matrices
+    from emp_core.ds.quaternion_ds import fit_quaternion_ds
 
     d = find_datasets_dir(datasets)
     path = None if d is None else Path(d) / "se3_demos" / "book_placing.h5"

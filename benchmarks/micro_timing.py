@@ -2,10 +2,10 @@
 
 Run: ``python -m benchmarks.micro_timing [--repeats 5] [--calls 2000]``
 
-* ``fit_damm`` (the directionality-aware clustering, :mod:`emp_core.gmm`) on a 500-sample
+* ``fit_damm`` (the directionality-aware clustering, :mod:`emp_core.ds.gmm`) on a 500-sample
   3-D spiral (0.3 m scale, ending at rest): best of ``--repeats`` fits after one warm-up
   fit. Goal: < 0.25 s (measured ~8 ms on the development machine);
-* ``modulate_impl`` (the obstacle modulation's control-rate path, :mod:`emp_core.obstacles`)
+* ``modulate_impl`` (the obstacle modulation's control-rate path, :mod:`emp_core.control.obstacles`)
   at one position near the obstacles, with 1 and with 3 obstacles: mean over ``--calls``
   calls. Goal: < 500 us per call (a 1 kHz loop has 1000 us for everything).
 
@@ -26,9 +26,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from emp_core.gmm import fit_damm  # noqa: E402
-from emp_core.obstacles import EllipsoidObstacle, SphereObstacle, modulate_impl  # noqa: E402
-from emp_core.synthetic import spiral_path  # noqa: E402
+from emp_core.control.obstacles import EllipsoidObstacle, SphereObstacle, modulate_impl  # noqa: E402
+from emp_core.data.synthetic import spiral_path  # noqa: E402
+from emp_core.ds.gmm import fit_damm  # noqa: E402
 
 #: goals (the bounds the tests used to assert)
 FIT_GOAL_S = 0.25

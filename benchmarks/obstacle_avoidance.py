@@ -8,9 +8,9 @@ start configuration:
 
 * physics: :class:`sim.robot.FrankaSim` (PyBullet, 1 kHz, DIRECT), in-process;
 * controller: the controller node's passive DS impedance law
-  (:class:`emp_core.impedance.PassiveDsImpedance` on the pinocchio terms, default gains);
+  (:class:`emp_core.control.impedance.PassiveDsImpedance` on the pinocchio terms, default gains);
 * policy: evaluated at 200 Hz like the policy node, the linear velocity modulated around
-  the sphere (:func:`emp_core.obstacles.modulate_impl`, safety margin ``MARGIN``),
+  the sphere (:func:`emp_core.control.obstacles.modulate_impl`, safety margin ``MARGIN``),
   saturated at 0.25 m/s / 1 rad/s.
 
 Contact is judged on the TCP point: a trial is contact-free when the TCP never comes
@@ -45,9 +45,9 @@ MAX_ANGULAR = 1.0
 
 def learn_book_placing():
     """(policy, demo, recorded start configuration q0 (7,)) of the first real book-placing demo."""
-    from emp_core.datasets import load_franka_h5, require_datasets_dir
-    from emp_core.preprocess import preprocess
-    from emp_ros.learn import learn_task
+    from emp_core.data.datasets import load_franka_h5, require_datasets_dir
+    from emp_core.data.preprocess import preprocess
+    from emp_core.tasks.learning import learn_task
 
     path = require_datasets_dir() / "se3_demos" / "book_placing.h5"
     raw = load_franka_h5(path, demo="demo_001")
@@ -70,11 +70,11 @@ def sphere_on_path(demo, rng) -> np.ndarray:
 
 def run_trial(policy, q0, obstacles, *, t_max: float = T_MAX):
     """Closed loop from q0; returns (TCP positions (n, 3) at 100 Hz, reached, time [s])."""
-    from emp_core.impedance import PassiveDsImpedance
-    from emp_core.obstacles import modulate_impl
-    from emp_core.rotations import quaternion_distance
+    from emp_core.control.impedance import PassiveDsImpedance
+    from emp_core.control.obstacles import modulate_impl
+    from emp_core.geometry.rotations import quaternion_distance
+    from emp_core.robot.model import RobotModel
     from emp_ros.controller_node import gains_from_parameters
-    from emp_ros.robot_model import RobotModel
     from sim.robot import FrankaSim
 
     model = RobotModel()
@@ -123,7 +123,7 @@ def run_trial(policy, q0, obstacles, *, t_max: float = T_MAX):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from emp_core.obstacles import SphereObstacle
+    from emp_core.control.obstacles import SphereObstacle
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=10)

@@ -2,12 +2,12 @@
 
 Run: ``python -m benchmarks.orientation_fidelity [--datasets DIR] [--starts 20] [--seed 0]``
 
-For every demonstration of ``se3_demos`` (:mod:`emp_core.datasets`, preprocessed), three
+For every demonstration of ``se3_demos`` (:mod:`emp_core.data.datasets`, preprocessed), three
 policies are learned in the same run:
 
-* ``emp``: :meth:`~emp_core.policy.Se3Policy.fit` with its defaults (orientation P-QLF,
+* ``emp``: :meth:`~emp_core.ds.policy.Se3Policy.fit` with its defaults (orientation P-QLF,
   certified rates 1/T and 0.1/T from the demo's duration T);
-* ``reproducing``: :func:`~emp_core.reproduction.fit_reproducing` (what the CLI learners use:
+* ``reproducing``: :func:`~emp_core.ds.reproduction.fit_reproducing` (what the CLI learners use:
   the automatic K, then larger K and the fallback options until path, orientation lag and
   arrival time pass);
 * ``fixed_v``: the paper's option as the reference, ``orientation_p_method="identity"``
@@ -16,8 +16,8 @@ policies are learned in the same run:
 Per policy: the orientation error [deg] to its goal at the demo's end time of the rollout
 from the demo's start (Euler, dt 0.01 s, speed saturated at 0.25 m/s as the reproduction
 check), the arrival time over the demo's duration
-(:func:`~emp_core.reproduction.reproduction_measures`: within the path tolerance and 5 deg,
-and staying there), the certified rates (:func:`~emp_core.certificate.certify`), and
+(:func:`~emp_core.ds.reproduction.reproduction_measures`: within the path tolerance and 5 deg,
+and staying there), the certified rates (:func:`~emp_core.ds.certificate.certify`), and
 ``--starts`` perturbed starts (seeded; each axis of the position within +-5 cm, a rotation of
 up to 20 deg about a random axis) rolled out for up to ``HORIZON_S`` (60 s): how many end
 within 1 cm and 5 deg, their largest final orientation error and their arrival times over the
@@ -39,16 +39,16 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from emp_core.certificate import certify  # noqa: E402
-from emp_core.datasets import load_demo, require_datasets_dir  # noqa: E402
-from emp_core.policy import Se3Policy  # noqa: E402
-from emp_core.preprocess import preprocess  # noqa: E402
-from emp_core.reproduction import (  # noqa: E402
+from emp_core.data.datasets import load_demo, require_datasets_dir  # noqa: E402
+from emp_core.data.preprocess import preprocess  # noqa: E402
+from emp_core.ds.certificate import certify  # noqa: E402
+from emp_core.ds.policy import Se3Policy  # noqa: E402
+from emp_core.ds.reproduction import (  # noqa: E402
     DEFAULT_MAX_SPEED,
     fit_reproducing,
     reproduction_measures,
 )
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
 
 DEMO_FILES = ("book_placing.h5", "umi_traj1.npy", "pouring_clfd.npy", "bottle2shelf.npy")
 DT = 0.01

@@ -31,14 +31,14 @@ trial uses the nominal layout.
 
 Execution, in-process like :mod:`benchmarks.obstacle_avoidance`: :class:`sim.robot.FrankaSim`
 at 1 kHz (DIRECT), the controller node's passive DS impedance law
-(:class:`emp_core.impedance.PassiveDsImpedance`, default gains, pinocchio terms), the
-policy node's loop at 200 Hz: :class:`emp_core.sequencer.TaskSequencer` (one-hot activation,
+(:class:`emp_core.control.impedance.PassiveDsImpedance`, default gains, pinocchio terms), the
+policy node's loop at 200 Hz: :class:`emp_core.tasks.sequencer.TaskSequencer` (one-hot activation,
 1 cm / 5 deg, 0.5 s dwell after gripper events), twist saturated at 0.25 m/s / 1 rad/s,
 the gripper commanded with the segment's ``gripper_after`` width when a segment completes.
 The sequencer adapts all segments to the ground-truth object poses before the start and
 re-adapts the remaining ones at every activation (as the policy node does on
-``/objects/*/pose``). Methods: ``emp`` (elastic, :class:`~emp_core.elastic.ElasticMotionPolicy`)
-and ``baseline`` (rigid object-centric, :class:`~emp_core.baseline.RigidObjectCentricPolicy`).
+``/objects/*/pose``). Methods: ``emp`` (elastic, :class:`~emp_core.adapt.elastic.ElasticMotionPolicy`)
+and ``baseline`` (rigid object-centric, :class:`~emp_core.adapt.baseline.RigidObjectCentricPolicy`).
 Grasping: :class:`sim.grasp.RigidGrasp` (a suction-like rigid grasp triggered by a
 closing gripper around the object; see that module).
 
@@ -97,7 +97,7 @@ def _yaw_of(q: NDArray[np.float64]) -> float:
 
 def tcp_down(position, yaw: float) -> NDArray[np.float64]:
     """(7,) TCP pose pointing down, turned by ``yaw`` [rad] about the vertical."""
-    from emp_core.rotations import quat_multiply
+    from emp_core.geometry.rotations import quat_multiply
 
     return np.concatenate([np.asarray(position, dtype=float), quat_multiply(_yaw_quat(yaw), _DOWN)])
 
@@ -133,13 +133,13 @@ def ood_layout(rng: np.random.Generator, nominal=None) -> dict[str, NDArray[np.f
 
 
 def grasp_pose(cube_pose) -> NDArray[np.float64]:
-    from emp_core.task import compose_poses
+    from emp_core.tasks.task import compose_poses
 
     return compose_poses(cube_pose, tcp_down([0.0, 0.0, GRASP_Z], 0.0))
 
 
 def place_pose(box_pose, spot: int) -> NDArray[np.float64]:
-    from emp_core.task import compose_poses
+    from emp_core.tasks.task import compose_poses
 
     return compose_poses(box_pose, tcp_down(SPOTS[spot], 0.0))
 
@@ -150,7 +150,7 @@ def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift, descent):
     Path: straight up ``lift`` [m] from ``p0``, a cubic Bezier (leaving upwards, arriving
     vertically) to the point ``descent`` [m] above ``p1``, then straight down to ``p1``.
     """
-    from emp_core.synthetic import _along_polyline, _bezier, minimum_jerk
+    from emp_core.data.synthetic import _along_polyline, _bezier, minimum_jerk
 
     up = np.array([0.0, 0.0, 1.0])
     above = p1 + descent * up
@@ -188,8 +188,12 @@ def scripted_demo(objects, start_pose, *, dt: float = 0.01, seed: int = 0, wobbl
     Demonstration
         With the gripper signal (True = closed).
     """
-    from emp_core.demo import Demonstration
-    from emp_core.rotations import make_sign_continuous, quat_multiply, quaternion_from_rotvec
+    from emp_core.data.demonstration import Demonstration
+    from emp_core.geometry.rotations import (
+        make_sign_continuous,
+        quat_multiply,
+        quaternion_from_rotvec,
+    )
 
     rng = np.random.default_rng(seed)
     start = np.asarray(start_pose, dtype=float)
@@ -241,9 +245,9 @@ def scripted_demo(objects, start_pose, *, dt: float = 0.01, seed: int = 0, wobbl
 
 def learn(scene=None, *, seed: int = 0):
     """(segments, demo, nominal objects, start pose): ONE demo -> a multi-step task."""
-    from emp_ros.fr3 import Q_HOME
-    from emp_ros.learn_multistep import learn_multistep_task
-    from emp_ros.robot_model import RobotModel
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.robot.model import RobotModel
+    from emp_core.tasks.multistep import learn_multistep_task
 
     scene = scene if scene is not None else load_pick_and_place_scene()
     objects = nominal_layout(scene)
@@ -268,7 +272,7 @@ class TrialResult:
 
 def in_box(obj_pose, box_pose) -> bool:
     """True when the object's centre is inside the box's inner footprint, below the wall tops."""
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
 
     rel = relative_pose(obj_pose, box_pose)
     return bool(abs(rel[0]) < BOX_INNER[0] / 2 and abs(rel[1]) < BOX_INNER[1] / 2
@@ -277,11 +281,11 @@ def in_box(obj_pose, box_pose) -> bool:
 
 def run_trial(segments, layout, method: str, scene=None, *, t_max: float = T_MAX) -> TrialResult:
     """One closed-loop execution of the multi-step task in ``layout`` (module docstring)."""
-    from emp_core.impedance import PassiveDsImpedance
-    from emp_core.sequencer import TaskSequencer
-    from emp_core.task import relative_pose
+    from emp_core.control.impedance import PassiveDsImpedance
+    from emp_core.robot.model import RobotModel
+    from emp_core.tasks.sequencer import TaskSequencer
+    from emp_core.tasks.task import relative_pose
     from emp_ros.controller_node import gains_from_parameters
-    from emp_ros.robot_model import RobotModel
     from sim.grasp import RigidGrasp
     from sim.robot import FrankaSim
 
@@ -386,7 +390,7 @@ def _plot(path: Path, demo, layouts, results_by_method, nominal):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from emp_core.task import compose_poses
+    from emp_core.tasks.task import compose_poses
 
     methods = list(results_by_method)
     fig, axes = plt.subplots(1, len(methods) + 1, figsize=(5.2 * (len(methods) + 1), 5.4))

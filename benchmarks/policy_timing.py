@@ -9,7 +9,7 @@ table and writes ``benchmarks/results/policy_timing.json`` (``--out`` to change)
 The graph is the end-to-end test's (``tests/test_end_to_end.py``): ``sim.sim_node`` (lockstep,
 1 kHz physics paced at real time, control every 2nd step), ``emp_ros.controller_node`` and
 ``emp_ros.policy_node`` (``use_sim_time``, default control rate 200 Hz), started with
-``emp-launch`` (:func:`tests.rosutil.launch_graph`) on a fresh ``ROS_DOMAIN_ID``, on a task
+``emp-launch`` (:func:`emp_ros.testing.launch_graph`) on a fresh ``ROS_DOMAIN_ID``, on a task
 learned from the built-in book-placing demonstration (``--demo`` for another). This process
 streams the target object's pose at 30 Hz (wall clock) and alternates two conditions in
 blocks of ``--block`` seconds until each had ``--duration`` seconds (the first
@@ -78,7 +78,7 @@ import yaml
 __all__ = ["main", "run"]
 
 # The node harness lives with the tests (the end-to-end test uses the same pieces).
-from tests.rosutil import (  # noqa: E402
+from emp_ros.testing import (  # noqa: E402
     PoseStreamer,
     TestClient,
     closed_loop_graph,
@@ -106,7 +106,7 @@ def _graph(task_file: Path, policy_params: dict, policy_module: str) -> dict:
 
 def _circling(nominal: np.ndarray):
     """Monotonic time [s] -> object pose (7,): a circle in x/y and a yaw swing around ``nominal``."""
-    from emp_core.rotations import quat_multiply, quaternion_from_rotvec
+    from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
 
     t0 = time.monotonic()
 
@@ -258,9 +258,9 @@ def run(args: argparse.Namespace) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistStamped
 
-    from emp_core.taskfile import save_task_file
+    from emp_core.tasks.learning import learn_task, load_any_demo
+    from emp_core.tasks.taskfile import save_task_file
     from emp_ros.common import command_qos
-    from emp_ros.learn import learn_task, load_any_demo
 
     policy_params = {}
     for kv in args.policy_param:

@@ -7,8 +7,8 @@ Each task is learned from ONE scripted demonstration by the normal multi-step pi
 
 Methods (same scenes, same layouts, same seeds):
 
-* ``emp``: :class:`~emp_core.elastic.ElasticMotionPolicy` per segment;
-* ``baseline``: :class:`~emp_core.baseline.RigidObjectCentricPolicy` (the nominal policy
+* ``emp``: :class:`~emp_core.adapt.elastic.ElasticMotionPolicy` per segment;
+* ``baseline``: :class:`~emp_core.adapt.baseline.RigidObjectCentricPolicy` (the nominal policy
   rigidly transformed by the end object's pose change, as in the paper);
 * ``dmp``: one ``movement_primitives`` :class:`CartesianDMP` per segment, imitating the
   segment's demonstration (execution time = its duration, 30 weights per dimension); at
@@ -23,7 +23,7 @@ Backends:
 * ``inproc`` (default): the classes the nodes run, in one process (as
   :mod:`benchmarks.pick_and_place`): :class:`sim.robot.FrankaSim` (1 kHz, DIRECT), the
   controller node's passive DS impedance law (default gains, pinocchio terms), the policy
-  node's loop at 200 Hz (:class:`~emp_core.sequencer.TaskSequencer`, 1 cm / 5 deg, 0.5 s
+  node's loop at 200 Hz (:class:`~emp_core.tasks.sequencer.TaskSequencer`, 1 cm / 5 deg, 0.5 s
   dwell after gripper events, twist saturated at 0.25 m/s / 1 rad/s), re-adaptation to the
   ground-truth object poses at every activation; :class:`sim.grasp.RigidGrasp` grasps.
 * ``ros``: EMP trials through the real ROS nodes (:mod:`benchmarks.table2_ros`).
@@ -153,7 +153,7 @@ def ik(model, target, q_seed, *, reg: float = 1e-3, n_random: int = 12) -> NDArr
     from scipy.optimize import least_squares
 
     from emp_core.exceptions import EmpError
-    from emp_core.rotations import quat_conjugate, quat_multiply, rotvec_from_quaternion
+    from emp_core.geometry.rotations import quat_conjugate, quat_multiply, rotvec_from_quaternion
 
     tgt = np.asarray(target, dtype=float)
     seed = np.asarray(q_seed, dtype=float)
@@ -184,7 +184,7 @@ def ik(model, target, q_seed, *, reg: float = 1e-3, n_random: int = 12) -> NDArr
 class DmpSequence:
     """The ``dmp`` method: one CartesianDMP per segment (module docstring), sequenced.
 
-    Same interface as the part of :class:`~emp_core.sequencer.TaskSequencer` the loop uses:
+    Same interface as the part of :class:`~emp_core.tasks.sequencer.TaskSequencer` the loop uses:
     ``step(pose, t, object_poses)`` -> (twist (6,), events [(width [m])], finished).
     """
 
@@ -207,7 +207,7 @@ class DmpSequence:
         self._wait_until = -np.inf
 
     def _start(self, pose, t, object_poses) -> None:
-        from emp_core.rotations import make_sign_continuous
+        from emp_core.geometry.rotations import make_sign_continuous
 
         seg = self.segments[self.active]
         goal = seg.task.end_pose(object_poses)
@@ -223,7 +223,7 @@ class DmpSequence:
         self._t0 = t
 
     def step(self, pose, t, object_poses):
-        from emp_core.rotations import (
+        from emp_core.geometry.rotations import (
             quat_conjugate,
             quat_multiply,
             quaternion_distance,
@@ -268,7 +268,11 @@ class DmpSequence:
         return np.concatenate([v, w]), events, self.finished
 
     def _hold(self, pose):
-        from emp_core.rotations import quat_conjugate, quat_multiply, rotvec_from_quaternion
+        from emp_core.geometry.rotations import (
+            quat_conjugate,
+            quat_multiply,
+            rotvec_from_quaternion,
+        )
 
         g = getattr(self, "_goal_hold", None)
         if g is None:
@@ -321,14 +325,14 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     """One closed-loop execution of ``task_name`` in ``layout`` with ``method`` (in-process),
     learned from the demonstration of ``demo_source`` (:func:`learned`)."""
     from benchmarks.table2_tasks import _scene, get_task
+    from emp_core.control.impedance import PassiveDsImpedance
     from emp_core.exceptions import EmpError
-    from emp_core.impedance import PassiveDsImpedance
-    from emp_core.sequencer import TaskSequencer
-    from emp_core.symmetry import canonical_poses
-    from emp_core.task import compose_poses
+    from emp_core.geometry.symmetry import canonical_poses
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.robot.model import RobotModel
+    from emp_core.tasks.sequencer import TaskSequencer
+    from emp_core.tasks.task import compose_poses
     from emp_ros.controller_node import gains_from_parameters
-    from emp_ros.fr3 import Q_HOME
-    from emp_ros.robot_model import RobotModel
     from sim.grasp import RigidGrasp
     from sim.judges import RobotContactLog
     from sim.robot import FrankaSim
@@ -342,7 +346,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     q0 = np.asarray(Q_HOME, dtype=float)
     if task.start_in_hand:
         # the TCP at the demonstrated start keypose in the cup's frame
-        from emp_core.task import relative_pose
+        from emp_core.tasks.task import relative_pose
 
         held = task.graspable[0]
         start = compose_poses(layout[held], relative_pose(np.asarray(demo.poses[0]), nominal[held]))

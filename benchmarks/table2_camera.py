@@ -133,7 +133,7 @@ class HandMotion:
     @classmethod
     def from_demonstration(cls, demo, *, open_width: float = OPEN_WIDTH_PP,
                            closed_width: float = CLOSED_WIDTH_PP) -> HandMotion:
-        """From a :class:`~emp_core.demo.Demonstration` with a gripper signal (True = closed)."""
+        """From a :class:`~emp_core.data.demonstration.Demonstration` with a gripper signal (True = closed)."""
         g = np.asarray(demo.gripper, dtype=bool)
         P = np.hstack([np.asarray(demo.positions), np.asarray(demo.quaternions)])
         return cls(np.asarray(demo.t, dtype=float), P, np.where(g, closed_width, open_width))
@@ -243,7 +243,7 @@ def record_demonstration(scene, motion: HandMotion, layout: Mapping[str, npt.Arr
     -------
     CameraRecording
     """
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
     from emp_perception.bodies import load_tag_config
     from emp_perception.extract import DemoRecording, ExtractionSettings, GripperTrack, PoseTrack
     from emp_perception.tags import CameraModel
@@ -342,7 +342,7 @@ def extract(cam: CameraRecording):
 
 def _pose_errors(A, B) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Position [m] and rotation [rad] errors between pose batches (n, 7)."""
-    from emp_core.rotations import quaternion_distance
+    from emp_core.geometry.rotations import quaternion_distance
 
     A, B = np.atleast_2d(A), np.atleast_2d(B)
     dp = np.linalg.norm(A[:, :3] - B[:, :3], axis=1)
@@ -473,7 +473,7 @@ def learn_from_camera(task: str, *, seed: int = 0) -> CameraLearned:
     extracted demonstration's clock.
     """
     from benchmarks import table2_tasks as T
-    from emp_ros.learn_multistep import learn_multistep_task
+    from emp_core.tasks.multistep import learn_multistep_task
 
     motion, nominal, graspable, radius = task_motion(task, seed=seed)
     scene = T._scene(TAGGED_SCENES[task])

@@ -36,7 +36,7 @@ def _world():
     """(FrankaSim of the pouring scene, RobotModel), created once per process."""
     if not _WORLD:
         from benchmarks.table2_tasks import _scene
-        from emp_ros.robot_model import RobotModel
+        from emp_core.robot.model import RobotModel
         from sim.robot import FrankaSim
 
         _WORLD["sim"] = FrankaSim(_scene("table2_pouring"))
@@ -48,7 +48,7 @@ def _keyposes() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(start TCP pose in the cup frame, pour TCP pose in the pot frame), (7,) each, from the
     learned demonstration exactly as the trial uses them."""
     from benchmarks.table2 import learned
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
 
     segments, demo, nominal = learned("cube_pouring", 0)
     start = relative_pose(np.asarray(demo.poses[0]), nominal["cup"])
@@ -61,8 +61,8 @@ def pouring_layout_problem(layout: Mapping[str, NDArray[np.float64]]) -> str | N
     docstring), else why not."""
     from benchmarks.table2 import ik
     from emp_core.exceptions import EmpError
-    from emp_core.task import compose_poses
-    from emp_ros.fr3 import Q_HOME
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.tasks.task import compose_poses
 
     sim, model = _world()
     start_rel, pour_rel = _keyposes()

@@ -63,10 +63,10 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
     )
     from benchmarks.table2_tasks import get_task
     from emp_core.exceptions import InvalidInputError
-    from emp_core.task import compose_poses, relative_pose
-    from emp_core.taskfile import save_task_file
-    from emp_ros.fr3 import Q_HOME
-    from emp_ros.robot_model import RobotModel
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.robot.model import RobotModel
+    from emp_core.tasks.task import compose_poses, relative_pose
+    from emp_core.tasks.taskfile import save_task_file
 
     if method not in ("emp", "baseline"):
         raise InvalidInputError(f"--backend ros runs emp / baseline only, got {method!r}")

@@ -140,7 +140,7 @@ def yaw_of(q) -> float:
 
 def tcp_down(position, yaw: float = 0.0) -> NDArray[np.float64]:
     """(7,) TCP pose pointing down, turned by ``yaw`` [rad] about the vertical."""
-    from emp_core.rotations import quat_multiply
+    from emp_core.geometry.rotations import quat_multiply
 
     return np.concatenate([np.asarray(position, dtype=float), quat_multiply(yaw_quat(yaw), _DOWN)])
 
@@ -151,20 +151,20 @@ def _planar(x, y, z, yaw) -> NDArray[np.float64]:
 
 def home_tcp_pose() -> NDArray[np.float64]:
     """(7,) TCP pose of the robot's home configuration."""
-    from emp_ros.fr3 import Q_HOME
-    from emp_ros.robot_model import RobotModel
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.robot.model import RobotModel
 
     return RobotModel().tcp_pose(np.asarray(Q_HOME, dtype=float))
 
 
 def demo_from_demonstrator(demonstrator, *, dt: float = 0.01, closed_below: float = 0.075,
                            name: str = ""):
-    """:class:`~emp_core.demo.Demonstration` (10 ms) from a ScriptedDemonstrator's trajectory.
+    """:class:`~emp_core.data.demonstration.Demonstration` (10 ms) from a ScriptedDemonstrator's trajectory.
 
     The gripper is closed (True) while the scripted width is below ``closed_below`` [m].
     """
-    from emp_core.demo import Demonstration
-    from emp_core.rotations import make_sign_continuous
+    from emp_core.data.demonstration import Demonstration
+    from emp_core.geometry.rotations import make_sign_continuous
 
     step = max(1, int(round(dt / demonstrator._dt)))
     P = np.asarray(demonstrator.tcp_poses)[::step]
@@ -238,7 +238,7 @@ def _book_setup(sim, layout, grasp):
 
 
 def _book_judge(sim, layout, grasp, monitor):
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
     from sim.judges import book_in_slot, object_speeds
 
     book, rack = sim.object_pose("book"), sim.object_pose("rack")
@@ -254,7 +254,7 @@ def _book_judge(sim, layout, grasp, monitor):
 
 # ============================================================================ pouring
 def _cup_tcp(roll: float = 0.0) -> NDArray[np.float64]:
-    from emp_core.rotations import quat_multiply
+    from emp_core.geometry.rotations import quat_multiply
 
     return np.concatenate([CUP_TCP, quat_multiply(TCP_SIDE, yaw_quat(roll))])
 
@@ -351,7 +351,7 @@ def _pour_layout_ood(rng, nominal):
 @lru_cache(maxsize=1)
 def _cubes_in_cup() -> tuple[tuple[str, tuple[float, ...]], ...]:
     """(name, cube pose in the cup frame) of the scene file's cubes."""
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
 
     scene = _scene("table2_pouring")
     poses = {o.name: np.asarray(o.pose, dtype=float) for o in scene.objects}
@@ -360,7 +360,7 @@ def _cubes_in_cup() -> tuple[tuple[str, tuple[float, ...]], ...]:
 
 
 def _pour_setup(sim, layout, grasp):
-    from emp_core.task import compose_poses
+    from emp_core.tasks.task import compose_poses
 
     for name, rel in _cubes_in_cup():
         sim.set_object_pose(name, compose_poses(layout["cup"], np.asarray(rel)))
@@ -396,7 +396,7 @@ def _pp_layout_ood(rng, nominal):
 
 def _pp_judge(sim, layout, grasp, monitor):
     from benchmarks.pick_and_place import BOX, CUBES, in_box
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
     from sim.judges import object_speeds
 
     box = sim.object_pose(BOX)
@@ -426,7 +426,7 @@ class TaskDef:
     ``start_in_hand``: the cup task starts with ``graspable[0]`` held (IK start);
     ``contact_ok``: objects besides the graspable ones the robot may touch (the cubes in
     the cup), left out of the collision diagnostics; ``symmetries``: object -> symmetry
-    group (:mod:`emp_core.symmetry`), the poses every method is given are the equivalents
+    group (:mod:`emp_core.geometry.symmetry`), the poses every method is given are the equivalents
     nearest the demonstration's (both backends; the policy node's ``object_symmetries``).
     """
 
@@ -465,7 +465,7 @@ def _nominal(scene_name: str, names) -> dict[str, NDArray[np.float64]]:
 
 
 def _learn_book(seed: int = 0):
-    from emp_ros.learn_multistep import learn_multistep_task
+    from emp_core.tasks.multistep import learn_multistep_task
 
     nominal = _nominal("table2_book", ("book", "rack"))
     demo = book_demo(nominal, home_tcp_pose(), seed=seed)
@@ -473,7 +473,7 @@ def _learn_book(seed: int = 0):
 
 
 def _learn_pouring(seed: int = 0):
-    from emp_ros.learn_multistep import learn_multistep_task
+    from emp_core.tasks.multistep import learn_multistep_task
 
     nominal = _nominal("table2_pouring", ("stand", "cup", "pot"))
     demo = pouring_demo(nominal, seed=seed)
@@ -486,7 +486,7 @@ def pouring_segments(demo, objects, tilt_start_s: float):
     ``tilt_start_s`` [s of ``demo.t``] (the end of the pause beside the pot, from the
     script's timing: UVD finds no sub-goal there, the tilt being mostly a rotation), so that
     carrying and tilting are separate segments."""
-    from emp_core.segmentation import Segment, segment_demonstration
+    from emp_core.data.segmentation import Segment, segment_demonstration
 
     segments = segment_demonstration(demo, objects=objects, **SEGMENTATION)
     cut = int(round((tilt_start_s - float(demo.t[0])) / float(demo.t[1] - demo.t[0])))

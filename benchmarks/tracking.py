@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     invert_transform,
     matrix_from_quaternion,
     quaternion_from_matrix,

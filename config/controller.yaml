@@ -8,7 +8,7 @@
 /**:
   ros__parameters:
     # --- model (read-only after start) ---
-    urdf_path: ""                    # empty: emp_ros.fr3.default_urdf_path(), the simulator's URDF
+    urdf_path: ""                    # empty: emp_core.robot.fr3.default_urdf_path(), the simulator's URDF
     finger_position: 0.04            # [m] per finger, the opening the gripper holds (fingers locked)
     urdf_tcp_frame: panda_hand_tcp   # URDF frame of the TCP (published as fr3_hand_tcp)
     joint_names: [fr3_joint1, fr3_joint2, fr3_joint3, fr3_joint4, fr3_joint5, fr3_joint6, fr3_joint7]

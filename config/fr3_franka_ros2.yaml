@@ -22,7 +22,7 @@
     joint_velocity_limits: [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]
     joint_velocity_margin: 0.5
     joint_velocity_damping: 10.0
-    # FR3 q_min/q_max (emp_ros.fr3): repulsive spring within 0.15 rad of a limit.
+    # FR3 q_min/q_max (emp_core.robot.fr3): repulsive spring within 0.15 rad of a limit.
     joint_limit_margin: 0.15
     joint_limit_stiffness: 30.0
     # franka_ros2 names (arm_id fr3); the TCP is published as fr3_hand_tcp in fr3_link0.

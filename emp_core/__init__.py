@@ -11,7 +11,8 @@ A_k     (d, d) system matrices of an LPV-DS, one per Gaussian
 P       (d, d) symmetric positive definite matrix of the Lyapunov function V = e^T P e
 """
 
-from .demo import Demonstration
+from emp_core.data.demonstration import Demonstration
+
 from .exceptions import (
     AdaptationError,
     CertificateError,

@@ -11,9 +11,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .demo import Demonstration
-from .mixture import GaussianMixture
-from .rotations import matrix_from_quaternion, quaternion_distance
+from emp_core.data.demonstration import Demonstration
+from emp_core.ds.mixture import GaussianMixture
+from emp_core.geometry.rotations import matrix_from_quaternion, quaternion_distance
 
 __all__ = [
     "plot_demo_and_rollouts",

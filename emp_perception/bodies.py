@@ -50,7 +50,7 @@ import yaml
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import check_pose, check_transform, transform_from_pose
+from emp_core.geometry.rotations import check_pose, check_transform, transform_from_pose
 
 __all__ = [
     "TagConfigError",

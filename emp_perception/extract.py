@@ -23,7 +23,7 @@ tracked object's poses, each with its own time stamps (a rosbag2 bag is read int
 3. **Cleaned demonstration.** The still windows replaced by their means, and so is every
    pause inside the motion (a still phase of at least ``min_pause_s``: the hand held at a
    grasp, a release, a via-point), the motion samples in between, then
-   :func:`emp_core.preprocess.preprocess` (trim, resample to ``dt``, smooth, sign-continuous
+   :func:`emp_core.data.preprocess.preprocess` (trim, resample to ``dt``, smooth, sign-continuous
    quaternions, attractor at ``w >= 0``); the gripper state (True = closed) at every
    resampled sample, read from the gripper-state track itself (denser than the camera-rate
    poses: events keep their time). The demonstration's last
@@ -40,7 +40,7 @@ tracked object's poses, each with its own time stamps (a rosbag2 bag is read int
 
 :func:`fit_task` then learns the certified policy (:func:`emp_ros.learn.learn_task`: the
 task's end keypose is the policy's attractor in the end object's frame), and
-:func:`write_outputs` writes the task file (:func:`emp_core.taskfile.save_task_file`, format
+:func:`write_outputs` writes the task file (:func:`emp_core.tasks.taskfile.save_task_file`, format
 ``emp-task-file`` version 1), an extraction report (YAML, format ``emp-extraction`` version
 1, documented in :func:`write_outputs`) and a PNG summary (:func:`plot_extraction`).
 
@@ -63,10 +63,10 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
-from emp_core.demo import MIN_SAMPLES, Demonstration
+from emp_core.data.demonstration import MIN_SAMPLES, Demonstration
+from emp_core.data.preprocess import preprocess
 from emp_core.exceptions import DemonstrationError, InvalidInputError
-from emp_core.preprocess import preprocess
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     check_pose,
     make_sign_continuous,
     quat_conjugate,
@@ -74,7 +74,7 @@ from emp_core.rotations import (
     quaternion_distance,
     rotvec_from_quaternion,
 )
-from emp_core.task import relative_pose
+from emp_core.tasks.task import relative_pose
 
 __all__ = [
     "DEFAULT_TCP2GRIPPER",
@@ -312,7 +312,7 @@ class ExtractionSettings:
     end_at_release : bool
         True (default, single-step tasks): the demonstration ends when the gripper starts
         opening for the first time after the motion started. False (multi-step tasks, cut
-        afterwards by :func:`emp_core.segmentation.segment_demonstration`): it runs to the
+        afterwards by :func:`emp_core.data.segmentation.segment_demonstration`): it runs to the
         end of the recording and keeps every gripper event; the end pose is the still phase
         at the end of the recording.
     """
@@ -431,7 +431,7 @@ def _quat_mean(Q: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def _compose_batch(a2b: NDArray[np.float64], c2a: NDArray[np.float64]) -> NDArray[np.float64]:
     """``c2b = a2b * c2a`` for poses a2b (n, 7) and one c2a (7,)."""
-    from emp_core.rotations import matrix_from_quaternion
+    from emp_core.geometry.rotations import matrix_from_quaternion
 
     out = np.empty_like(a2b)
     for i, p in enumerate(a2b):
@@ -923,7 +923,7 @@ def _pin_end(demo: Demonstration, end_pose: NDArray[np.float64], window_s: float
     ramp = np.clip((demo.t - (demo.t[-1] - window_s)) / window_s, 0.0, 1.0)
     ramp = ramp**2 * (3.0 - 2.0 * ramp)  # smoothstep: zero slope where the blend starts
     X += ramp[:, None] * dx[None, :]
-    from emp_core.rotations import quaternion_from_rotvec
+    from emp_core.geometry.rotations import quaternion_from_rotvec
 
     Q = quat_multiply(quaternion_from_rotvec(ramp[:, None] * dr[None, :]), Q)
     Q[-1] = q_end
@@ -953,11 +953,11 @@ def fit_task(extraction: Extraction, *, n_components: int | None = None, seed: i
 
     Returns
     -------
-    emp_core.taskfile.TaskSegment
+    emp_core.tasks.taskfile.TaskSegment
         With the extraction's end object / keypose, start object (or robot start) and
         ``gripper_after`` (the width the gripper opened to at the end, if known).
     """
-    from emp_ros.learn import learn_task
+    from emp_core.tasks.learning import learn_task
 
     ex = extraction
     seg = learn_task(
@@ -1058,7 +1058,7 @@ def write_outputs(
 
     Files (``<stem>`` = ``path`` without its suffix):
 
-    * ``<stem>.npz`` -- the task file (:func:`emp_core.taskfile.save_task_file`, format
+    * ``<stem>.npz`` -- the task file (:func:`emp_core.tasks.taskfile.save_task_file`, format
       ``emp-task-file`` version 1): policy, cleaned demonstration, labels, task (start/end
       constraints with keyposes, nominal object poses), ``gripper_after``;
     * ``<stem>_extraction.yaml`` -- the report, format ``emp-extraction`` version 1: source,
@@ -1072,7 +1072,7 @@ def write_outputs(
     """
     import yaml
 
-    from emp_core.taskfile import save_task_file
+    from emp_core.tasks.taskfile import save_task_file
 
     p = Path(path)
     stem = p.with_suffix("") if p.suffix == ".npz" else p
@@ -1106,7 +1106,7 @@ def write_outputs(
 def _triad(
     ax, pose: NDArray[np.float64], length: float, *, dims=(0, 1, 2), lw: float = 1.5, label=None
 ) -> None:
-    from emp_core.rotations import matrix_from_quaternion
+    from emp_core.geometry.rotations import matrix_from_quaternion
 
     R = matrix_from_quaternion(pose[3:])
     o = pose[:3]

@@ -31,7 +31,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     check_pose,
     quat_conjugate,
     quat_multiply,

@@ -41,7 +41,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import invert_transform, pose_from_transform, transform_from_pose
+from emp_core.geometry.rotations import invert_transform, pose_from_transform, transform_from_pose
 
 from .bodies import TagBody, TagConfig
 from .filters import PoseFilter

@@ -28,8 +28,8 @@ Behaviour
   callback (so a lockstep simulator never waits on a timer). The command carries the stamp of
   the state it answers in ``layout.dim[0]`` (label ``stamp``, size = sec, stride = nanosec),
   the exact-matching convention of ``sim/sim_node.py``. The torque is computed by
-  :class:`emp_core.impedance.PassiveDsImpedance` on the pinocchio terms of
-  :class:`emp_ros.robot_model.RobotModel`; ``ee_pose``/``ee_twist`` are stamped with the joint
+  :class:`emp_core.control.impedance.PassiveDsImpedance` on the pinocchio terms of
+  :class:`emp_core.robot.model.RobotModel`; ``ee_pose``/``ee_twist`` are stamped with the joint
   state's stamp (the measurement they describe).
 * Watchdog: a twist older than ``watchdog_timeout`` [s] of the node clock (sim time with
   ``use_sim_time``) -- or none yet -- switches to *hold*: zero desired velocity plus a weak
@@ -42,7 +42,7 @@ Behaviour
   ``max_linear_speed`` / ``max_angular_speed`` are scaled down (counted). A non-finite joint
   state or torque is answered with gravity compensation only (counted), never a NaN: the
   torque above gravity goes to 0 at the rate limit, not in one jump.
-* Guards and limits (:mod:`emp_core.impedance`), all on the torque above gravity u = tau - g
+* Guards and limits (:mod:`emp_core.control.impedance`), all on the torque above gravity u = tau - g
   (what libfranka's torque interface takes): a joint within ``joint_velocity_margin`` of
   ``joint_velocity_limits`` (FR3 dq_max) gets no torque driving it faster and a brake
   (``velocity_limited_ticks``); ``torque_rate_limit`` bounds the change of u per command to
@@ -61,7 +61,7 @@ Hot path
 --------
 rclpy's message objects and its executor's generic wait each cost a few hundred us per tick
 on a 2-core machine, more than the control law itself. So ``joint_states`` is subscribed raw
-and decoded by :mod:`emp_ros.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
+and decoded by :mod:`emp_core.io.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
 published as pre-serialised bytes, and after answering a state the callback keeps serving
 ``joint_states``, ``/clock`` (``use_sim_time``) and ``emp/desired_twist`` directly from a
 private wait set for up to ``lockstep_burst_s`` [s] (0 disables it); timers and parameter
@@ -90,8 +90,18 @@ from typing import Any
 
 import numpy as np
 
+from emp_core.control.impedance import ImpedanceGains, PassiveDsImpedance
 from emp_core.exceptions import InvalidInputError
-from emp_core.impedance import ImpedanceGains, PassiveDsImpedance
+from emp_core.robot.fr3 import (
+    BASE_FRAME,
+    DQ_MAX,
+    JOINT_NAMES,
+    Q_HOME,
+    Q_LOWER,
+    Q_UPPER,
+    TAU_MAX,
+    URDF_TCP_FRAME,
+)
 
 from .common import (
     ParamSpec,
@@ -101,16 +111,6 @@ from .common import (
     run_node,
     sensor_qos,
     usage_text,
-)
-from .fr3 import (
-    BASE_FRAME,
-    DQ_MAX,
-    JOINT_NAMES,
-    Q_HOME,
-    Q_LOWER,
-    Q_UPPER,
-    TAU_MAX,
-    URDF_TCP_FRAME,
 )
 
 __all__ = [
@@ -130,7 +130,7 @@ _INF = 1e9  # "no upper bound" in a parameter range
 #: :func:`validate_parameters` the rules a range cannot say (> 0, array shapes, FR3 limits).
 SPECS: dict[str, ParamSpec] = {
     "urdf_path": ParamSpec(
-        "", "robot model URDF; empty: emp_ros.fr3.default_urdf_path(), the simulator's URDF"
+        "", "robot model URDF; empty: emp_core.robot.fr3.default_urdf_path(), the simulator's URDF"
     ),
     "finger_position": ParamSpec(
         0.04, "opening per finger [m] in the model (the gripper holds them there)", 0.0, 0.04
@@ -472,8 +472,13 @@ def make_controller_node_class():
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from .cdr import Float64ArrayEncoder, JointStateParser, PoseStampedEncoder, TwistStampedEncoder
-    from .robot_model import RobotModel
+    from emp_core.io.cdr import (
+        Float64ArrayEncoder,
+        JointStateParser,
+        PoseStampedEncoder,
+        TwistStampedEncoder,
+    )
+    from emp_core.robot.model import RobotModel
 
     class ControllerNode(Node):
         """See the module docstring. ``counts`` holds the counters reported on ``emp/status``."""
@@ -524,7 +529,7 @@ def make_controller_node_class():
             self._torque_limits = np.array(values["torque_limits"], dtype=float)
             self._inv_torque_limits = 1.0 / self._torque_limits
 
-            # Hot-path messages are (de)serialised by hand (emp_ros.cdr). The torque command is
+            # Hot-path messages are (de)serialised by hand (emp_core.io.cdr). The torque command is
             # tagged with the stamp it answers (sim/sim_node.py lockstep convention).
             self._parser = JointStateParser()
             self._cmd_enc = Float64ArrayEncoder(7, label="stamp")

@@ -14,9 +14,9 @@ Usage::
    vs the executed path, object poses, errors and adaptation rate.
 
 The demonstration is, in order of preference: ``--demo PATH`` (any file
-:func:`emp_core.datasets.load_demo` reads), the first real book-placing demo
+:func:`emp_core.data.datasets.load_demo` reads), the first real book-placing demo
 (``se3_demos/book_placing.h5``, ``demo_001``) of the data sets that
-:func:`emp_core.datasets.find_datasets_dir` finds (``$EMP_DATASETS``, else the repository's
+:func:`emp_core.data.datasets.find_datasets_dir` finds (``$EMP_DATASETS``, else the repository's
 ``data/``: a clone has it), or the built-in generated demonstration (an installed package
 without the data sets).
 
@@ -39,9 +39,9 @@ __all__ = ["main"]
 
 
 def _load_demonstration(path: str | None):
-    from emp_core.datasets import find_datasets_dir, load_demo
-    from emp_core.preprocess import preprocess
-    from emp_core.synthetic import generate_demo
+    from emp_core.data.datasets import find_datasets_dir, load_demo
+    from emp_core.data.preprocess import preprocess
+    from emp_core.data.synthetic import generate_demo
 
     if path:
         raw = load_demo(path)
@@ -49,7 +49,7 @@ def _load_demonstration(path: str | None):
         return preprocess(raw), f"file {path}", None if q0 is None else np.asarray(q0[0])
     ds = find_datasets_dir()
     if ds is not None and (ds / "se3_demos" / "book_placing.h5").is_file():
-        from emp_core.datasets import load_franka_h5
+        from emp_core.data.datasets import load_franka_h5
 
         raw = load_franka_h5(ds / "se3_demos" / "book_placing.h5")
         # the recorded joint angles of the first sample: the sim starts where the human did
@@ -68,7 +68,7 @@ def _random_starts(
     radius: float = 0.1,
     angle_deg: float = 30.0,
 ) -> list[np.ndarray]:
-    from emp_core.rotations import quat_multiply, quaternion_from_rotvec
+    from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
 
     out = []
     for _ in range(n):
@@ -106,9 +106,8 @@ def main(argv: list[str] | None = None) -> int:
         plot_lyapunov_levels,
         plot_orientation_errors,
     )
-    from emp_core.taskfile import save_task_file
-
-    from .learn import learn_task
+    from emp_core.tasks.learning import learn_task
+    from emp_core.tasks.taskfile import save_task_file
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -104,8 +104,12 @@ def run_closed_loop(
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
-    from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
-    from emp_core.task import compose_poses
+    from emp_core.geometry.rotations import (
+        quat_multiply,
+        quaternion_distance,
+        quaternion_from_rotvec,
+    )
+    from emp_core.tasks.task import compose_poses
 
     from .conversions import fill_pose_msg, pose_from_msg
     from .launch import Launcher
@@ -230,7 +234,7 @@ def plot_closed_loop(res: ClosedLoopResult, demo_positions: np.ndarray, out: Pat
     """Figures: demo vs executed path, object poses and errors over time, adaptation rate."""
     from matplotlib.figure import Figure
 
-    from emp_core.rotations import quaternion_distance
+    from emp_core.geometry.rotations import quaternion_distance
 
     names = []
     ee = np.asarray(res.ee_poses) if res.ee_poses else np.zeros((0, 7))

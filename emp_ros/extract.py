@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from emp_ros.bag import BagError, BagReader, deserialize_message
+from emp_core.io.bag import BagError, BagReader, deserialize_message
 
 __all__ = ["read_demo_bag", "main", "DEFAULT_GRIPPER_TOPIC", "DEFAULT_GRIPPER_STATE_TOPIC"]
 

@@ -49,6 +49,7 @@ def run_extraction(bag: str, output: str, params: dict) -> dict:
     import numpy as np
 
     from emp_core.exceptions import EmpError
+    from emp_core.io.bag import BagError
     from emp_perception.extract import (
         ExtractionSettings,
         extract_demonstration,
@@ -56,7 +57,6 @@ def run_extraction(bag: str, output: str, params: dict) -> dict:
         write_outputs,
     )
 
-    from .bag import BagError
     from .extract import read_demo_bag
 
     out = output or str(Path(bag).with_name(Path(bag).name + "_task.npz"))

@@ -5,208 +5,20 @@ Usage::
     python -m emp_ros.learn_multistep DEMO -o task.npz --object cube x y z qx qy qz qw \\
         --object box x y z qx qy qz qw [--embedding object_relative] [--n-components K]
 
-Steps (:func:`learn_multistep_task`):
-
-1. Segmentation (:func:`emp_core.segmentation.segment_demonstration`): the demonstration
-   is cut at every gripper event, then UVD finds the sub-goals inside each
-   gripper-constant chunk.
-2. One certified :class:`~emp_core.policy.Se3Policy` per segment (its sub-demonstration,
-   attractor = the segment's final pose), with at least one Gaussian per
-   ``max_path_per_component`` (0.1 m) of the segment's path (sampled every 0.1 s): the
-   elastic adaptation bends the policy by moving its Gaussians, so one Gaussian stretched
-   over 15-20 cm of a reach cannot follow a turned target. (The clustering's automatic K follows the changes of the
-   velocity's direction: a smooth, camera-tracked reach gets fewer Gaussians than the same
-   reach with the hand's tremor in it. Measured on Table II book placing from the camera:
-   the carry to the rack, 0.88 m at K = 5, swung the hand to the robot's base in 3 of 10
-   OOD layouts; at the floor's K = 9 none did.)
-3. The segment's *relevant object*: the object nearest (position) to the segment's final
-   end-effector pose, excluding an object held in the hand during the segment (the object
-   nearest the end-effector when the gripper closed, until it opens: its frame moves with
-   the hand, a goal in it would run away with the robot). The keypose is the final pose
-   (the policy's attractor) in that object's frame.
-4. Start constraint: segment 0 starts at the robot (``{"type": "robot"}``); segment i > 0
-   starts at its first demonstrated pose (= the previous segment's goal, the shared
-   boundary frame) expressed in the previous segment's end-object frame, so it moves with
-   the previous goal.
-5. ``gripper_after`` [m]: ``closed_width`` / ``open_width`` at segments that end with a
-   gripper event (the new state), None elsewhere: the sequencer commands the gripper only
-   where the demonstrator did.
-
-Objects are given as name -> ``object2base`` pose (7,) = (x, y, z, qx, qy, qz, qw) at
-demonstration time (static).
+The steps are documented in :mod:`emp_core.tasks.multistep`.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-__all__ = [
-    "learn_multistep_task",
-    "relevant_objects",
-    "main",
-    "OPEN_WIDTH",
-    "CLOSED_WIDTH",
-    "MAX_PATH_PER_COMPONENT",
-]
+from emp_core.tasks.multistep import learn_multistep_task
 
-#: Gripper widths [m] commanded after an "open" / "close" event.
-OPEN_WIDTH = 0.08
-CLOSED_WIDTH = 0.0
-#: [m] of a segment's path per Gaussian at most (the floor on the automatic K; step 2).
-MAX_PATH_PER_COMPONENT = 0.1
-
-
-#: [s] sample spacing of the path length the K floor is computed from (step 2)
-PATH_STEP_S = 0.1
-
-
-def _coarse_path_length(demo) -> float:
-    """Path length [m] of ``demo``'s positions taken every :data:`PATH_STEP_S` (and the last):
-    a hand's tremor or tracking noise at 100 Hz adds 5-50 % to the 10 ms path, not to this."""
-    X = np.asarray(demo.positions)
-    dt = float(np.median(np.diff(np.asarray(demo.t))))
-    n = max(1, int(round(PATH_STEP_S / dt)))
-    Y = np.vstack([X[::n], X[-1:]])
-    return float(np.sum(np.linalg.norm(np.diff(Y, axis=0), axis=1)))
-
-
-def _held_objects(demo, positions: Mapping[str, np.ndarray]) -> list[str | None]:
-    """Per frame: the object held in the hand (None when the gripper is open)."""
-    n = demo.n_samples
-    held: list[str | None] = [None] * n
-    if demo.gripper is None or not positions:
-        return held
-    g = np.asarray(demo.gripper, dtype=bool)
-    current = None
-    for i in range(n):
-        if g[i] and (i == 0 or not g[i - 1]):
-            x = np.asarray(demo.positions[i])
-            current = min(positions, key=lambda k: float(np.linalg.norm(positions[k] - x)))
-        elif not g[i]:
-            current = None
-        held[i] = current
-    return held
-
-
-def relevant_objects(demo, segments, objects: Mapping[str, Any]) -> list[str]:
-    """Name of the relevant object of each segment (see the module docstring, step 3)."""
-    from emp_core.exceptions import InvalidInputError
-    from emp_core.rotations import check_pose
-
-    if not objects:
-        raise InvalidInputError("Expected at least one object (name -> pose (7,))")
-    positions = {
-        str(k): check_pose(v, name=f"pose of object {k!r}")[:3] for k, v in objects.items()
-    }
-    held = _held_objects(demo, positions)
-    out = []
-    for seg in segments:
-        inside = {h for h in held[seg.start + 1 : seg.goal_index + 1] if h is not None}
-        cands = [k for k in positions if k not in inside] or list(positions)
-        x = np.asarray(demo.positions[seg.goal_index])
-        out.append(min(cands, key=lambda k: float(np.linalg.norm(positions[k] - x))))
-    return out
-
-
-def learn_multistep_task(
-    demo,
-    objects: Mapping[str, Any],
-    *,
-    embedding: Any = "object_relative",
-    n_components: int | None = None,
-    seed: int = 0,
-    open_width: float = OPEN_WIDTH,
-    closed_width: float = CLOSED_WIDTH,
-    segments: Any = None,
-    max_path_per_component: float | None = MAX_PATH_PER_COMPONENT,
-    **segment_options: Any,
-):
-    """Segment ``demo`` and learn one :class:`~emp_core.taskfile.TaskSegment` per segment.
-
-    Parameters
-    ----------
-    demo : Demonstration
-        The whole (preprocessed, 10 ms) demonstration, base frame, with a gripper signal
-        (True = closed) for gripper cuts.
-    objects : mapping name -> (7,)
-        Object poses at demonstration time, base frame.
-    embedding : segmentation embedding (default ``"object_relative"``)
-    n_components : Gaussians per segment policy (None: automatic, checked by reproduction:
-        :func:`emp_core.reproduction.fit_reproducing`)
-    seed : clustering seed
-    open_width, closed_width : [m] gripper widths for "open" / "close" events
-    segments : list of Segment, optional
-        Use these segments instead of segmenting ``demo`` (e.g. the result of
-        :func:`emp_core.segmentation.segment_demonstration` with a known sub-goal added).
-    max_path_per_component : float or None
-        [m] with ``n_components=None``, each segment's K is at least
-        ``ceil(path length / max_path_per_component)`` (the path sampled every
-        :data:`PATH_STEP_S`; module docstring, step 2); None: no floor.
-    **segment_options : passed to :func:`emp_core.segmentation.segment_demonstration`
-
-    Returns
-    -------
-    list of TaskSegment
-        In execution order; names ``"<demo>/segment<k>"``.
-    """
-    from emp_core.exceptions import InvalidInputError
-    from emp_core.segmentation import segment_demonstration, split_demonstration
-    from emp_core.task import task_from_demo
-    from emp_core.taskfile import TaskSegment
-
-    from .learn import fit_policy_and_labels
-
-    if max_path_per_component is not None and not (
-        np.isfinite(max_path_per_component) and max_path_per_component > 0.0
-    ):
-        raise InvalidInputError(
-            f"max_path_per_component: expected a positive length [m] or None, got "
-            f"{max_path_per_component!r}"
-        )
-    objs = {str(k): np.asarray(v, dtype=float) for k, v in objects.items()}
-    if segments is None:
-        segments = segment_demonstration(demo, embedding=embedding, objects=objs, **segment_options)
-    parts = split_demonstration(demo, segments)
-    names = relevant_objects(demo, segments, objs)
-    out = []
-    prev_end: str | None = None
-    for seg, sub, obj in zip(segments, parts, names, strict=True):
-        k_min = 1
-        if max_path_per_component is not None:
-            k_min = max(1, int(np.ceil(_coarse_path_length(sub) / float(max_path_per_component))))
-        policy, labels = fit_policy_and_labels(sub, n_components, seed, min_components=k_min)
-        used = {obj: objs[obj]}
-        if prev_end is not None:
-            used[prev_end] = objs[prev_end]
-        task = task_from_demo(
-            sub,
-            used,
-            end_object=obj,
-            start_object=prev_end,
-            end_pose=policy.attractor_pose,
-            name=sub.name,
-        )
-        width = None
-        if seg.reason == "gripper" and seg.gripper_after is not None:
-            width = closed_width if seg.gripper_after else open_width
-        out.append(
-            TaskSegment(
-                policy=policy,
-                demo=sub,
-                task=task,
-                labels=labels,
-                gripper_after=width,
-                name=sub.name,
-            )
-        )
-        prev_end = obj
-    return out
+__all__ = ["main"]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -225,9 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n-components", type=int, default=None)
     args = ap.parse_args(argv)
     from emp_core.exceptions import EmpError
-    from emp_core.taskfile import save_task_file
-
-    from .learn import load_any_demo
+    from emp_core.tasks.learning import load_any_demo
+    from emp_core.tasks.taskfile import save_task_file
 
     try:
         objects = {o[0]: np.array([float(v) for v in o[1:]]) for o in args.object}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from emp_core.rotations import matrix_from_quaternion, quaternion_from_matrix
+from emp_core.geometry.rotations import matrix_from_quaternion, quaternion_from_matrix
 
 from .conversions import fill_pose_msg
 

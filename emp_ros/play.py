@@ -31,9 +31,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from emp_ros.bag import BagError, BagInfo, BagReader, read_bag_info, verify_bag
-from emp_ros.common import configure_single_host_transport
-from emp_ros.record import import_message_class
+from emp_core.io.bag import BagError, BagInfo, BagReader, read_bag_info, verify_bag
+
+from .common import configure_single_host_transport
+from .record import import_message_class
 
 __all__ = ["PlayStats", "main"]
 

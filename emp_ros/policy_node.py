@@ -34,7 +34,7 @@ the status; the status goes WARN while new ones come in) and logged (throttled):
 * **staleness of a stream** is judged by its stamps AND by the wall-clock time since its last
   accepted message, so a stream that stops is stale after ``pose_max_age_s`` whatever its
   stamps said, and a dead simulator (sim time frozen) cannot make old data look fresh.
-* NaN/inf, unnormalised quaternions and unconfirmed jumps: see :mod:`emp_core.pose_gate`.
+* NaN/inf, unnormalised quaternions and unconfirmed jumps: see :mod:`emp_core.control.pose_gate`.
 * **floods**: pose topics are not executor callbacks. ``/ee_pose`` is read at the start of
   every control tick, the object and obstacle topics every 1 / ``input_rate_hz`` s, newest
   message wins (keep-last 1: DDS drops the older ones without waking Python). A 1 kHz stream
@@ -52,13 +52,13 @@ report. The message lists every problem, worst first.
 
 Behaviour
 ---------
-* Object poses pass a :class:`~emp_core.pose_gate.PoseGate` (NaN, unnormalised, stale,
+* Object poses pass a :class:`~emp_core.control.pose_gate.PoseGate` (NaN, unnormalised, stale,
   jumping poses are rejected with a warning and counted); accepted poses that differ from
-  the last adapted ones are submitted to an :class:`~emp_core.runtime.AdaptiveServer`, which
+  the last adapted ones are submitted to an :class:`~emp_core.adapt.runtime.AdaptiveServer`, which
   re-morphs the policy in a worker thread (coalescing bursts to the newest poses) and swaps
   the certified result in atomically. The control timer only reads the current policy.
 * Objects with a symmetry (``object_symmetries``, e.g. ``"cube_a:cube"``; groups of
-  :mod:`emp_core.symmetry`) are adapted to the equivalent pose whose orientation is nearest
+  :mod:`emp_core.geometry.symmetry`) are adapted to the equivalent pose whose orientation is nearest
   their demonstration pose: a cube tipped onto another face is re-grasped top-down, not
   from the side its tipped frame would ask for (``poses_symmetry_mapped`` counts the
   accepted poses that were mapped). Within ``symmetry_hysteresis`` [rad] the equivalent
@@ -95,7 +95,7 @@ Behaviour
 
 Multi-step tasks (task files with several segments)
 ---------------------------------------------------
-A :class:`~emp_core.sequencer.TaskSequencer` holds one certified policy per segment. The
+A :class:`~emp_core.tasks.sequencer.TaskSequencer` holds one certified policy per segment. The
 control timer runs its cheap activation step (segment i is active until the TCP is within
 ``activation_position_tol`` [m] / ``activation_orientation_tol`` [rad] of its attractor AND
 of its goal at the newest object poses -- a robot at the attractor of a policy adapted to
@@ -122,7 +122,7 @@ overrides ``obstacle_margin``). An entry with ``topic: true`` (or without ``cent
 ``<obstacle_topic_prefix>/<name>/pose`` (PoseStamped, base frame); its velocity is the finite
 difference of consecutive poses (low-pass filtered, zeroed when the stream is older than
 ``pose_max_age_s``); it is ignored until its first pose. The control path modulates the
-linear velocity of the active policy (:func:`emp_core.obstacles.modulate_impl`, reactivity
+linear velocity of the active policy (:func:`emp_core.control.obstacles.modulate_impl`, reactivity
 ``obstacle_rho``) before saturation (which keeps its direction). ``/emp/status`` reports
 ``n_obstacles`` and ``min_gamma`` (smallest distance function at the TCP; 1 = on a
 margin-inflated boundary). On the command line quote the value so that rcl reads one YAML
@@ -257,7 +257,7 @@ SPECS: dict[str, ParamSpec] = {
         0.5, "wait [s] after a gripper command before the next segment", 0.0, 60.0
     ),
     "object_symmetries": ParamSpec(
-        "", "objects with a symmetry group, e.g. 'cube_a:cube, cube_b:cube' (emp_core.symmetry)"
+        "", "objects with a symmetry group, e.g. 'cube_a:cube, cube_b:cube' (emp_core.geometry.symmetry)"
     ),
     "symmetry_hysteresis": ParamSpec(
         0.1745329252, "keep the previous symmetric equivalent within this angle [rad]", 0.0, 3.14159
@@ -283,7 +283,7 @@ def parse_obstacles(text: str, default_margin: float):
     """
     import yaml
 
-    from emp_core.obstacles import EllipsoidObstacle, SphereObstacle
+    from emp_core.control.obstacles import EllipsoidObstacle, SphereObstacle
 
     if not text.strip():
         return []
@@ -404,15 +404,19 @@ def make_policy_node_class():
     from std_msgs.msg import Float64
     from visualization_msgs.msg import MarkerArray
 
+    from emp_core.adapt.runtime import AdaptiveServer, ProcessAdapter
+    from emp_core.control.obstacles import EllipsoidObstacle, modulate_impl
+    from emp_core.control.pose_gate import PoseGate
     from emp_core.exceptions import InvalidInputError
-    from emp_core.frames import FrameResolver, parse_frame_transforms
-    from emp_core.obstacles import EllipsoidObstacle, modulate_impl
-    from emp_core.pose_gate import PoseGate
-    from emp_core.rotations import quaternion_distance
-    from emp_core.runtime import AdaptiveServer, ProcessAdapter
-    from emp_core.sequencer import SegmentAdapters, TaskSequencer, segment_adapters_from_task_file
-    from emp_core.symmetry import canonical_pose, parse_symmetries
-    from emp_core.taskfile import adapter_from_task_file, load_task_file
+    from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
+    from emp_core.geometry.rotations import quaternion_distance
+    from emp_core.geometry.symmetry import canonical_pose, parse_symmetries
+    from emp_core.tasks.sequencer import (
+        SegmentAdapters,
+        TaskSequencer,
+        segment_adapters_from_task_file,
+    )
+    from emp_core.tasks.taskfile import adapter_from_task_file, load_task_file
 
     from .markers import policy_markers
 

@@ -37,8 +37,9 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from emp_ros.bag import BagError, BagWriter, QosSpec, is_known_msgtype
-from emp_ros.common import configure_single_host_transport
+from emp_core.io.bag import BagError, BagWriter, QosSpec, is_known_msgtype
+
+from .common import configure_single_host_transport
 
 __all__ = [
     "import_message_class",
@@ -79,7 +80,7 @@ def import_message_class(msgtype: str) -> type:
 
 
 def qos_spec_from_profile(profile: Any) -> QosSpec:
-    """Convert an rclpy ``QoSProfile`` to a :class:`~emp_ros.bag.QosSpec` (unknown -> default)."""
+    """Convert an rclpy ``QoSProfile`` to a :class:`~emp_core.io.bag.QosSpec` (unknown -> default)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
     reliability = (

@@ -45,9 +45,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from emp_ros.bag import BagError, BagWriter
-from emp_ros.common import configure_single_host_transport
-from emp_ros.record import DRAIN_S, RecordOptions, _default_output, make_recorder_node
+from emp_core.io.bag import BagError, BagWriter
+
+from .common import configure_single_host_transport
+from .record import DRAIN_S, RecordOptions, _default_output, make_recorder_node
 
 __all__ = ["DemoRecordOptions", "main", "DEFAULT_GRIPPER_TOPIC", "DEFAULT_GRIPPER_STATE_TOPIC"]
 
@@ -209,7 +210,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from emp_ros.common import latched_qos
+    from .common import latched_qos
 
     stop: dict[str, Any] = {"signal": None}
 

@@ -143,7 +143,7 @@ def make_tracker_node_class():
     from rclpy.node import Node
     from sensor_msgs.msg import CameraInfo, Image
 
-    from emp_core.rotations import transform_from_pose
+    from emp_core.geometry.rotations import transform_from_pose
     from emp_perception.bodies import default_tag_config_path, load_tag_config
     from emp_perception.filters import PoseFilter
     from emp_perception.tags import CameraModel, FusionSettings, TagDetector, TagTracker

@@ -1,6 +1,6 @@
 """``python -m sim``: run the simulator node (same as ``emp-sim``)."""
 
-from sim.sim_node import main
+from .sim_node import main
 
 if __name__ == "__main__":
     main()

@@ -65,14 +65,14 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     check_pose,
     quat_conjugate,
     quat_multiply,
     quaternion_from_rotvec,
     rotvec_from_quaternion,
 )
-from emp_core.task import compose_poses
+from emp_core.tasks.task import compose_poses
 from emp_perception.extract import DEFAULT_TCP2GRIPPER
 
 __all__ = [
@@ -650,7 +650,7 @@ class DemoGripperBody:
         self.client = client
         self.tcp2body = check_pose(tcp2body, name="tcp2body")
         self.tcp2body.setflags(write=False)
-        from emp_core.task import relative_pose
+        from emp_core.tasks.task import relative_pose
 
         self.body2tcp = relative_pose(np.array([0, 0, 0, 0, 0, 0, 1.0]), self.tcp2body)
         # cube half size: tags sit 0.5 mm outside the cube's faces
@@ -791,7 +791,7 @@ class DemonstrationPlayer:
             self.state = "done"
 
     def _grasp(self, tcp_pose: NDArray[np.float64]) -> None:
-        from emp_core.task import relative_pose
+        from emp_core.tasks.task import relative_pose
 
         sim = self.sim
         best, best_d = None, self.demo.spec.grasp_radius

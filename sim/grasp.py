@@ -192,6 +192,6 @@ class RigidGrasp:
         """(7,) pose of the held object in the TCP frame (None when nothing is held)."""
         if self._held is None:
             return None
-        from emp_core.task import relative_pose
+        from emp_core.tasks.task import relative_pose
 
         return relative_pose(self._sim.object_pose(self._held), self._sim.ee_pose())

@@ -4,7 +4,7 @@ ROS-free. One :class:`FrankaSim` owns one PyBullet ``DIRECT`` client (explicit c
 no GUI, real-time simulation off, fixed time step). The world frame of the client is the
 robot base frame ``fr3_link0``. Units: [rad], [rad/s], [N m], [m], [N], [s].
 
-Model: the Panda URDF of example-robot-data (FR3 stand-in, see :mod:`emp_ros.fr3`), or any
+Model: the Panda URDF of example-robot-data (FR3 stand-in, see :mod:`emp_core.robot.fr3`), or any
 URDF with ``panda_joint1..7`` or ``fr3_joint1..7``, finger joints ``*_finger_joint1/2`` and a
 TCP link ``*_hand_tcp``. It is loaded with a fixed base and ``URDF_USE_INERTIA_FROM_FILE``
 (so PyBullet's dynamics match pinocchio's on the same file to ~1e-9 N m). The joint
@@ -70,7 +70,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_ros.fr3 import Q_HOME, TAU_MAX, default_urdf_path
+from emp_core.robot.fr3 import Q_HOME, TAU_MAX, default_urdf_path
 
 from .scene import CameraSpec, Scene, SceneObject, empty_scene
 
@@ -147,7 +147,7 @@ def opengl_view_matrix(camera2base_pose: NDArray[np.float64]) -> list[float]:
     The optical frame has z forward, x right, y down; the OpenGL camera looks along -z with
     y up, i.e. it is the optical frame rotated by pi about x.
     """
-    from emp_core.rotations import matrix_from_quaternion
+    from emp_core.geometry.rotations import matrix_from_quaternion
 
     R = matrix_from_quaternion(camera2base_pose[3:]) @ np.diag(
         [1.0, -1.0, -1.0]
@@ -188,7 +188,7 @@ class FrankaSim:
     scene : Scene, optional
         Table, objects, camera (default: an empty scene, no table).
     urdf_path : path, optional
-        Robot URDF (default :func:`emp_ros.fr3.default_urdf_path`).
+        Robot URDF (default :func:`emp_core.robot.fr3.default_urdf_path`).
     step_hz : float
         Physics rate [Hz]; the time step is ``1 / step_hz`` (rounded to whole nanoseconds).
     q_init : (7,) array-like, optional
@@ -793,7 +793,7 @@ class FrankaSim:
 
     def set_object_pose(self, name: str, pose: npt.ArrayLike) -> None:
         """Teleport object ``name`` to ``pose`` (7,) in ``fr3_link0`` and zero its velocity."""
-        from emp_core.rotations import check_pose
+        from emp_core.geometry.rotations import check_pose
 
         body = self._object_id(name)
         p = check_pose(pose)
@@ -816,12 +816,12 @@ class FrankaSim:
         A held object is teleported along (at rest). Visuals follow at the next render.
         """
         g = self._require_demo_gripper()
-        from emp_core.rotations import check_pose
+        from emp_core.geometry.rotations import check_pose
 
         p = check_pose(tcp_pose, name="demo gripper TCP pose")
         g.set_state(p, float(width))
         if self._held is not None:
-            from emp_core.task import compose_poses
+            from emp_core.tasks.task import compose_poses
 
             body, object2tcp = self._held
             o = compose_poses(p, object2tcp)
@@ -842,7 +842,7 @@ class FrankaSim:
 
     def hold_object(self, name: str, object2tcp: npt.ArrayLike) -> None:
         """Carry object ``name`` with the demonstration gripper at ``object2tcp`` (7,)."""
-        from emp_core.rotations import check_pose
+        from emp_core.geometry.rotations import check_pose
 
         self._require_demo_gripper()
         self._held = (self._object_id(name), check_pose(object2tcp, name="object2tcp"))

@@ -73,7 +73,7 @@ import yaml
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import check_pose, quaternion_from_matrix
+from emp_core.geometry.rotations import check_pose, quaternion_from_matrix
 
 __all__ = [
     "SceneError",
@@ -293,7 +293,7 @@ class CameraSpec:
 
         Points behind the camera give non-finite or meaningless pixels; callers check depth.
         """
-        from emp_core.rotations import matrix_from_quaternion
+        from emp_core.geometry.rotations import matrix_from_quaternion
 
         pts = np.atleast_2d(np.asarray(points_base, dtype=float))
         if pts.ndim != 2 or pts.shape[1] != 3:

@@ -189,7 +189,8 @@ from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Empty, Float64, Float64MultiArray, String
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import check_pose, matrix_from_quaternion
+from emp_core.geometry.rotations import check_pose, matrix_from_quaternion
+from emp_core.robot.fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, TCP_FRAME
 from emp_ros.common import (
     ParamSpec,
     StatusReporter,
@@ -198,7 +199,6 @@ from emp_ros.common import (
     run_node,
     usage_text,
 )
-from emp_ros.fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, TCP_FRAME
 
 from .robot import BRAKE_DAMPING, GRIPPER_WIDTH_MAX, FrankaSim, TorqueCheck
 from .scene import load_scene, resolve_scene_path
@@ -778,7 +778,7 @@ class SimNode(Node):
     def _publish_robot_description(self) -> None:
         """``robot_description`` (std_msgs/String, transient local): the simulated URDF with the
         FR3 link and joint names that ``joint_states`` and the frames use."""
-        from emp_ros.fr3 import fr3_named_urdf
+        from emp_core.robot.fr3 import fr3_named_urdf
 
         self._description_pub = self.create_publisher(String, "robot_description", latched_qos(1))
         text = fr3_named_urdf(Path(self.sim.urdf_path).read_text())

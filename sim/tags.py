@@ -38,7 +38,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     invert_transform,
     matrix_from_quaternion,
     quaternion_from_matrix,

@@ -1,6 +1,6 @@
 """Shared pytest fixtures.
 
-``datasets_dir``: the data sets, found by :func:`emp_core.datasets.require_datasets_dir`
+``datasets_dir``: the data sets, found by :func:`emp_core.data.datasets.require_datasets_dir`
 (``$EMP_DATASETS``, else the repository's ``data/``). They ship with the repository, so a
 test that needs them fails (it does not skip) when they are missing. Every test that uses
 the fixture carries the ``data`` marker (``-m "not data"`` leaves them out).
@@ -28,7 +28,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 @pytest.fixture(scope="session")
 def datasets_dir() -> Path:
-    from emp_core.datasets import require_datasets_dir
+    from emp_core.data.datasets import require_datasets_dir
     from emp_core.exceptions import PolicyFileError
 
     try:

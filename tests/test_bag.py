@@ -1,4 +1,4 @@
-"""Bags: rosbag2 MCAP I/O (emp_ros.bag), and emp-record / emp-play with real processes.
+"""Bags: rosbag2 MCAP I/O (emp_core.io.bag), and emp-record / emp-play with real processes.
 
 ROS-free part: write/read round trip (bytes, counts, QoS, metadata.yaml), input checks,
 truncated and corrupted bags raise BagError, the CLIs fail in one line.
@@ -20,9 +20,8 @@ import numpy as np
 import pytest
 import yaml
 from rosbags.typesys import Stores, get_typestore
-from rosutil import REPO_ROOT, NodeProcess, TestClient, unique_domain_id, wait_until
 
-from emp_ros.bag import (
+from emp_core.io.bag import (
     BagError,
     BagReader,
     BagWriter,
@@ -32,6 +31,7 @@ from emp_ros.bag import (
     serialize_message,
     verify_bag,
 )
+from emp_ros.testing import REPO_ROOT, NodeProcess, TestClient, unique_domain_id, wait_until
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 JOINT_STATE = "sensor_msgs/msg/JointState"

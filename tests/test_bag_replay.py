@@ -20,14 +20,21 @@ import pytest
 pytest.importorskip("rclpy")
 
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import REPO_ROOT, NodeProcess, TestClient, node_env, unique_domain_id, wait_until  # noqa: E402
 
-from emp_core.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
-from emp_core.taskfile import save_task_file  # noqa: E402
-from emp_ros.bag import BagReader, deserialize_message  # noqa: E402
+from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
+from emp_core.io.bag import BagReader, deserialize_message  # noqa: E402
+from emp_core.tasks.learning import learn_task, load_any_demo  # noqa: E402
+from emp_core.tasks.taskfile import save_task_file  # noqa: E402
 from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
-from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
 from emp_ros.policy_node import PARAMETERS as POLICY_PARAMETERS  # noqa: E402
+from emp_ros.testing import (  # noqa: E402
+    REPO_ROOT,
+    NodeProcess,
+    TestClient,
+    node_env,
+    unique_domain_id,
+    wait_until,
+)
 
 pytestmark = pytest.mark.ros  # sim, controller, policy, recorder and player processes
 

@@ -1,4 +1,4 @@
-"""emp_ros.cdr: hand-rolled CDR codecs agree with rclpy's serialisation."""
+"""emp_core.io.cdr: hand-rolled CDR codecs agree with rclpy's serialisation."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from emp_core.exceptions import InvalidInputError  # noqa: E402
-from emp_ros.cdr import (  # noqa: E402
+from emp_core.io.cdr import (  # noqa: E402
     Float64ArrayEncoder,
     JointStateParser,
     PoseStampedEncoder,

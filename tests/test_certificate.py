@@ -1,4 +1,4 @@
-"""Tests of emp_core.certificate (the sampled part; the LMIs are tested with the fits)."""
+"""Tests of emp_core.ds.certificate (the sampled part; the LMIs are tested with the fits)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from emp_core.certificate import _cached_draws, _draws, _row_dots, certify
-from emp_core.lpvds import LpvDs
-from emp_core.policy import Se3Policy
-from emp_core.preprocess import preprocess
-from emp_core.quaternion_ds import QuaternionDs
-from emp_core.synthetic import generate_demo
+from emp_core.data.preprocess import preprocess
+from emp_core.data.synthetic import generate_demo
+from emp_core.ds.certificate import _cached_draws, _draws, _row_dots, certify
+from emp_core.ds.lpvds import LpvDs
+from emp_core.ds.policy import Se3Policy
+from emp_core.ds.quaternion_ds import QuaternionDs
 
 
 def test_cached_draws_are_the_generator_stream():

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 
-from emp_core.taskfile import load_task_file
+from emp_core.tasks.taskfile import load_task_file
 from emp_ros import demo as demo_cli
 from emp_ros import learn as learn_cli
 

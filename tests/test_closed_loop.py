@@ -22,12 +22,12 @@ pytest.importorskip("pinocchio")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
-from rosutil import NodeProcess, TestClient, unique_domain_id  # noqa: E402
 
-from emp_core.impedance import pose_error_wrench  # noqa: E402
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+from emp_core.control.impedance import pose_error_wrench  # noqa: E402
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+from emp_core.robot.fr3 import Q_HOME  # noqa: E402
 from emp_ros.common import command_qos, latched_qos, sensor_qos  # noqa: E402
-from emp_ros.fr3 import Q_HOME  # noqa: E402
+from emp_ros.testing import NodeProcess, TestClient, unique_domain_id  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 

@@ -13,13 +13,13 @@ import pytest
 import yaml
 
 from emp_core.exceptions import InvalidInputError
+from emp_core.robot.fr3 import DQ_MAX, JOINT_NAMES, Q_HOME, TAU_MAX
 from emp_ros.controller_node import (
     PARAMETERS,
     READ_ONLY_PARAMETERS,
     gains_from_parameters,
     validate_parameters,
 )
-from emp_ros.fr3 import DQ_MAX, JOINT_NAMES, Q_HOME, TAU_MAX
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 
@@ -65,14 +65,14 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
-from emp_core.impedance import PassiveDsImpedance  # noqa: E402
+from emp_core.control.impedance import PassiveDsImpedance  # noqa: E402
+from emp_core.robot.model import RobotModel  # noqa: E402
 from emp_ros.common import command_qos, sensor_qos  # noqa: E402
 from emp_ros.controller_node import make_controller_node_class  # noqa: E402
-from emp_ros.robot_model import RobotModel  # noqa: E402
+from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 
 
 class _Capture:

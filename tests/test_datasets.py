@@ -1,4 +1,4 @@
-"""Tests of emp_core.datasets: locating the data sets, the real files in data/, and bad files."""
+"""Tests of emp_core.data.datasets: locating the data sets, the real files in data/, and bad files."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import scipy.io
 
-import emp_core.datasets
-from emp_core.datasets import (
+import emp_core.data.datasets
+from emp_core.data.datasets import (
     CLFD_DT,
     DATASETS_ENV,
     UMI_DT,
@@ -29,7 +29,7 @@ from emp_core.datasets import (
     require_datasets_dir,
 )
 from emp_core.exceptions import DemonstrationError, InvalidInputError, PolicyFileError
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     matrix_from_quaternion,
     quat_xyzw_from_wxyz,
     quaternion_from_rotvec,
@@ -37,7 +37,7 @@ from emp_core.rotations import (
 
 SE3 = "se3_demos"
 #: The checkout emp_core is imported from (the tests run from it).
-CHECKOUT = Path(emp_core.datasets.__file__).resolve().parents[1]
+CHECKOUT = Path(emp_core.data.datasets.__file__).resolve().parents[2]
 
 
 def _assert_sign_continuous(q: np.ndarray) -> None:
@@ -103,7 +103,7 @@ def _lookup(root: Path, cwd: Path) -> str:
     env = {k: v for k, v in os.environ.items() if k != DATASETS_ENV}
     env["PYTHONPATH"] = str(root)
     code = (
-        "import emp_core.datasets as d; "
+        "import emp_core.data.datasets as d; "
         f"assert d.__file__.startswith({str(root)!r}), d.__file__; "
         "print(d.find_datasets_dir())"
     )

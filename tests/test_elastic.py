@@ -37,27 +37,27 @@ import json
 import numpy as np
 import pytest
 
-from emp_core.baseline import RigidObjectCentricPolicy, rigid_transform_policy
-from emp_core.datasets import load_demo
-from emp_core.elastic import AdaptationResult, ElasticMotionPolicy
+from emp_core.adapt.baseline import RigidObjectCentricPolicy, rigid_transform_policy
+from emp_core.adapt.elastic import AdaptationResult, ElasticMotionPolicy
+from emp_core.data.datasets import load_demo
+from emp_core.data.preprocess import preprocess
+from emp_core.data.synthetic import generate_demo
+from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import (
     AdaptationError,
     InvalidInputError,
     OptimizationError,
     PolicyFileError,
 )
-from emp_core.policy import Se3Policy
-from emp_core.preprocess import preprocess
-from emp_core.riemannian import chart_from_quaternions, tangent_basis
-from emp_core.rotations import (
+from emp_core.geometry.riemannian import chart_from_quaternions, tangent_basis
+from emp_core.geometry.rotations import (
     matrix_from_quaternion,
     quat_conjugate,
     quat_multiply,
     quaternion_distance,
     quaternion_from_rotvec,
 )
-from emp_core.synthetic import generate_demo
-from emp_core.task import (
+from emp_core.tasks.task import (
     EndConstraint,
     StartConstraint,
     Task,
@@ -583,9 +583,9 @@ def test_failure_injection_keeps_the_last_valid_policy(synthetic):
 
 def test_solver_and_certificate_failures_never_serve_an_uncertified_policy(synthetic, monkeypatch):
     demo, policy, task = synthetic
-    import emp_core.certificate as certificate_module
-    import emp_core.elastic as elastic_module
-    import emp_core.lmi as lmi_module
+    import emp_core.adapt.elastic as elastic_module
+    import emp_core.ds.certificate as certificate_module
+    import emp_core.ds.lmi as lmi_module
 
     emp = ElasticMotionPolicy(policy, demo, task)
     poses = {
@@ -624,7 +624,7 @@ def test_solver_and_certificate_failures_never_serve_an_uncertified_policy(synth
     assert emp.adapt(poses).report.ok
 
     # the rigid baseline: a rigidly moved policy that fails its certificate is not served
-    import emp_core.baseline as baseline_module
+    import emp_core.adapt.baseline as baseline_module
 
     base = RigidObjectCentricPolicy(policy, task)
     end_only = {"end_object": poses["end_object"]}
@@ -795,9 +795,9 @@ def test_acceptance_on_real_demonstrations(name, real_demos):
 def test_scalar_pose_helpers_equal_the_array_versions():
     # the update's hot path composes single poses on Python floats and differentiates the
     # moved samples with precomputed coefficients: the same as the generic helpers
-    from emp_core.elastic import _compose_pose, _rotation_delta, _TimeDerivative
-    from emp_core.rotations import matrix_from_quaternion, quat_conjugate, quat_multiply
-    from emp_core.task import compose_poses
+    from emp_core.adapt.elastic import _compose_pose, _rotation_delta, _TimeDerivative
+    from emp_core.geometry.rotations import matrix_from_quaternion, quat_conjugate, quat_multiply
+    from emp_core.tasks.task import compose_poses
 
     rng = np.random.default_rng(11)
     for _ in range(20):

@@ -19,7 +19,15 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import (  # noqa: E402
+
+from emp_core.data.datasets import load_franka_h5  # noqa: E402
+from emp_core.data.preprocess import preprocess  # noqa: E402
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+from emp_core.tasks.learning import learn_task  # noqa: E402
+from emp_core.tasks.task import compose_poses  # noqa: E402
+from emp_core.tasks.taskfile import save_task_file  # noqa: E402
+from emp_ros.conversions import pose_from_msg, stamp_to_sec  # noqa: E402
+from emp_ros.testing import (  # noqa: E402
     PoseStreamer,
     TestClient,
     closed_loop_graph,
@@ -28,14 +36,6 @@ from rosutil import (  # noqa: E402
     unique_domain_id,
     wait_until,
 )
-
-from emp_core.datasets import load_franka_h5  # noqa: E402
-from emp_core.preprocess import preprocess  # noqa: E402
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
-from emp_core.task import compose_poses  # noqa: E402
-from emp_core.taskfile import save_task_file  # noqa: E402
-from emp_ros.conversions import pose_from_msg, stamp_to_sec  # noqa: E402
-from emp_ros.learn import learn_task  # noqa: E402
 
 pytestmark = pytest.mark.ros  # launches the sim, controller and policy node processes
 

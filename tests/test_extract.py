@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
-from emp_core.task import compose_poses, relative_pose
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
+from emp_core.tasks.task import compose_poses, relative_pose
 from emp_perception.extract import (
     DEFAULT_TCP2GRIPPER,
     DemoRecording,
@@ -339,7 +339,7 @@ def test_mean_pose_is_robust_and_sign_invariant():
 
 
 def test_fit_task_uses_the_extracted_keyposes_and_writes_documented_files(extraction, tmp_path):
-    from emp_core.taskfile import load_task_file
+    from emp_core.tasks.taskfile import load_task_file
 
     seg = fit_task(extraction)
     assert seg.task.end.object == "rack" and seg.task.start.type == "object"
@@ -381,7 +381,7 @@ def _write_bag(
 ) -> Path:
     from rosbags.typesys import Stores, get_typestore
 
-    from emp_ros.bag import BagWriter, serialize_message
+    from emp_core.io.bag import BagWriter, serialize_message
 
     ts = get_typestore(Stores.ROS2_JAZZY)
     Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
@@ -465,7 +465,7 @@ def test_bool_gripper_state_from_a_bag(synth, tmp_path):
 
 @needs_rosbags
 def test_bad_bags_give_clear_errors(synth, tmp_path):
-    from emp_ros.bag import BagError
+    from emp_core.io.bag import BagError
     from emp_ros.extract import read_demo_bag
 
     with pytest.raises(BagError, match="no such bag"):

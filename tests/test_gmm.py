@@ -1,4 +1,4 @@
-"""Tests of emp_core.gmm: directionality-aware, ordered clustering (fit_damm)."""
+"""Tests of emp_core.ds.gmm: directionality-aware, ordered clustering (fit_damm)."""
 
 from __future__ import annotations
 
@@ -7,15 +7,15 @@ import warnings
 import numpy as np
 import pytest
 
+from emp_core.data.preprocess import preprocess
+from emp_core.data.synthetic import spiral_path
+from emp_core.ds.gmm import ClusteringResult, fit_damm
 from emp_core.exceptions import DemonstrationError, InvalidInputError
-from emp_core.gmm import ClusteringResult, fit_damm
-from emp_core.preprocess import preprocess
-from emp_core.synthetic import spiral_path
 
 # ------------------------------------------------------------------------ synthetic data
 
 
-_spiral = spiral_path  # the clustering tests' 3-D curve (emp_core.synthetic)
+_spiral = spiral_path  # the clustering tests' 3-D curve (emp_core.data.synthetic)
 
 
 def _out_and_back(n: int = 200, offset: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
@@ -35,7 +35,7 @@ def _leg_purity(labels: np.ndarray, leg: np.ndarray) -> np.ndarray:
 
 
 def _se3_demos(datasets_dir):
-    from emp_core.datasets import load_clfd_npy, load_franka_h5, load_umi_npy
+    from emp_core.data.datasets import load_clfd_npy, load_franka_h5, load_umi_npy
 
     d = datasets_dir / "se3_demos"
     return {
@@ -251,7 +251,7 @@ def test_real_demo_forced_k(datasets_dir):
 
 
 def test_lasa_k_bounds_single_and_all(datasets_dir):
-    from emp_core.datasets import lasa_motion_names, load_lasa
+    from emp_core.data.datasets import lasa_motion_names, load_lasa
 
     names = lasa_motion_names(datasets_dir)
     assert len(names) == 30

@@ -1,4 +1,4 @@
-"""emp_core.impedance: passive DS damping, projectors, limits, the composed controller."""
+"""emp_core.control.impedance: passive DS damping, projectors, limits, the composed controller."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from emp_core.exceptions import InvalidInputError
-from emp_core.impedance import (
+from emp_core.control.impedance import (
     ImpedanceCommand,
     ImpedanceGains,
     PassiveDsImpedance,
@@ -22,7 +21,8 @@ from emp_core.impedance import (
     pose_error_wrench,
     saturate_torque,
 )
-from emp_core.rotations import quaternion_from_rotvec
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import quaternion_from_rotvec
 
 LAM = np.array([120.0, 60.0, 30.0])
 Q_HOME = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
@@ -51,7 +51,7 @@ def _random_spd(rng, n: int) -> np.ndarray:
 
 def test_core_module_imports_without_ros_or_pinocchio():
     code = (
-        "import sys; import emp_core.impedance; "
+        "import sys; import emp_core.control.impedance; "
         "bad = [m for m in ('rclpy', 'pinocchio', 'pybullet') if m in sys.modules]; "
         "sys.exit(1 if bad else 0)"
     )

@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 
 import pytest
-from rosutil import node_env, unique_domain_id
+
+from emp_ros.testing import node_env, unique_domain_id
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -1,12 +1,11 @@
-"""Tests of the chain geometry of the elastic policy (emp_core.laplacian)."""
+"""Tests of the chain geometry of the elastic policy (emp_core.adapt.laplacian)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emp_core.exceptions import InvalidInputError
-from emp_core.laplacian import (
+from emp_core.adapt.laplacian import (
     ChainEditor,
     apply_segment_maps,
     arc_length_parameters,
@@ -18,8 +17,9 @@ from emp_core.laplacian import (
     segment_maps,
     transform_mixture,
 )
-from emp_core.mixture import GaussianMixture
-from emp_core.rotations import (
+from emp_core.ds.mixture import GaussianMixture
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import (
     matrix_from_quaternion,
     quat_conjugate,
     quat_multiply,
@@ -123,7 +123,7 @@ def test_rotation_interpolation_and_alignment():
 def test_closed_form_slerp_matches_the_quaternion_helpers():
     """The hot-path slerp (Rodrigues on floats) equals qs * exp(s log(qs^-1 qe)) through
     the rotation helpers, shorter arc included (q and -q, identity, near-identity, pi)."""
-    from emp_core.laplacian import _interpolate_quaternions
+    from emp_core.adapt.laplacian import _interpolate_quaternions
 
     def reference(qs, qe, s):
         r = rotvec_from_quaternion(quat_multiply(quat_conjugate(qs), qe))

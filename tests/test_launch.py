@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-from rosutil import REPO_ROOT, unique_domain_id, wait_until
 
 from emp_ros.launch import GraphError, child_environment, load_graph
+from emp_ros.testing import REPO_ROOT, unique_domain_id, wait_until
 
 START_TIMEOUT_S = 30.0  # two rclpy processes starting on a loaded 2-core machine
 STOP_TIMEOUT_S = 15.0

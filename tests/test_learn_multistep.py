@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from emp_core.demo import Demonstration
+from emp_core.data.demonstration import Demonstration
 from emp_core.exceptions import InvalidInputError
-from emp_ros.learn_multistep import (
+from emp_core.tasks.multistep import (
     MAX_PATH_PER_COMPONENT,
     _coarse_path_length,
     learn_multistep_task,

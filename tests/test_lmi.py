@@ -1,12 +1,11 @@
-"""Tests of emp_core.lmi: certified least-squares fit of the LPV-DS matrices."""
+"""Tests of emp_core.ds.lmi: certified least-squares fit of the LPV-DS matrices."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emp_core.exceptions import InvalidInputError
-from emp_core.lmi import (
+from emp_core.ds.lmi import (
     _fit_batch,
     fit_lpv_matrices,
     fit_lpv_matrices_batch,
@@ -15,6 +14,7 @@ from emp_core.lmi import (
     lpv_norms,
     lpv_objective,
 )
+from emp_core.exceptions import InvalidInputError
 
 
 def random_problem(
@@ -74,9 +74,9 @@ def test_objective_matches_cvxpy(K, d, seed, use_identity):
 
 
 def test_objective_matches_cvxpy_on_lasa(datasets_dir):
-    from emp_core.datasets import load_lasa
-    from emp_core.gmm import fit_damm
-    from emp_core.lyapunov import fit_p_convex
+    from emp_core.data.datasets import load_lasa
+    from emp_core.ds.gmm import fit_damm
+    from emp_core.ds.lyapunov import fit_p_convex
 
     demo = load_lasa("Sshape", datasets_dir)[0]
     X = np.asarray(demo.positions)[::4]
@@ -206,7 +206,7 @@ def test_batch_equals_separate_fits():
 def test_closed_form_step_eigenvalues_and_inverses_match_lapack():
     # the interior point's step length (smallest eigenvalue of M^-1 dM, characteristic
     # polynomial in closed form) and its cofactor inverses, against numpy's LAPACK routines
-    from emp_core.lmi import _inv_sym, _min_gen_eigs
+    from emp_core.ds.lmi import _inv_sym, _min_gen_eigs
 
     rng = np.random.default_rng(7)
     for d in (2, 3):

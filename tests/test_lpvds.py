@@ -1,14 +1,14 @@
-"""Tests of emp_core.lpvds: the LpvDs value object and fit_lpvds."""
+"""Tests of emp_core.ds.lpvds: the LpvDs value object and fit_lpvds."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-import emp_core.lpvds as lpvds_module
+import emp_core.ds.lpvds as lpvds_module
+from emp_core.ds.lpvds import LpvDs, fit_lpvds
+from emp_core.ds.mixture import GaussianMixture
 from emp_core.exceptions import CertificateError, InvalidInputError
-from emp_core.lpvds import LpvDs, fit_lpvds
-from emp_core.mixture import GaussianMixture
 
 
 def spiral_demo_3d(n: int = 400):
@@ -63,8 +63,8 @@ def test_velocity_forms_agree_and_derivative_matches_finite_differences():
 
 
 def test_rollout_from_a_real_lasa_demo_converges(datasets_dir):
-    from emp_core.datasets import load_lasa
-    from emp_core.gmm import fit_damm
+    from emp_core.data.datasets import load_lasa
+    from emp_core.ds.gmm import fit_damm
 
     for name in ("CShape", "Sshape"):
         demo = load_lasa(name, datasets_dir)[2]
@@ -176,7 +176,7 @@ def test_fit_lpvds_does_not_mutate_inputs():
 
 def test_fit_is_equivariant_under_rigid_motions():
     """Rotating and translating the data rotates P and A_k: P' = R P R^T, A_k' = R A_k R^T."""
-    from emp_core.rotations import matrix_from_quaternion
+    from emp_core.geometry.rotations import matrix_from_quaternion
 
     X, V = spiral_demo_3d()
     mix, lab = time_split_mixture(X, 5)

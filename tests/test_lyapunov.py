@@ -1,12 +1,11 @@
-"""Tests of emp_core.lyapunov: P-QLF estimators and the violation rate."""
+"""Tests of emp_core.ds.lyapunov: P-QLF estimators and the violation rate."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emp_core.exceptions import InvalidInputError
-from emp_core.lyapunov import (
+from emp_core.ds.lyapunov import (
     fit_p_baseline,
     fit_p_convex,
     fit_p_convex_cvxpy,
@@ -15,6 +14,7 @@ from emp_core.lyapunov import (
     hinge_objective,
     violation_rate,
 )
+from emp_core.exceptions import InvalidInputError
 
 PLAIN = {"weighting": "uniform", "margin": 0.0, "reweight_iterations": 0}
 
@@ -33,7 +33,7 @@ def spiral(n: int = 300, d: int = 2, seed: int = 0, noise: float = 0.05):
 
 
 def lasa(datasets_dir, name: str, index: int = 0):
-    from emp_core.datasets import load_lasa
+    from emp_core.data.datasets import load_lasa
 
     demo = load_lasa(name, datasets_dir)[index]
     X = np.asarray(demo.positions)
@@ -141,7 +141,7 @@ def test_violation_rate_definition():
 
 def test_violation_rates_on_lasa_are_sane(datasets_dir):
     rates_convex, rates_gmm, rates_identity = [], [], []
-    from emp_core.gmm import fit_damm
+    from emp_core.ds.gmm import fit_damm
 
     for name in ("Angle", "CShape", "Sshape", "Worm", "heee"):
         X, V = lasa(datasets_dir, name)

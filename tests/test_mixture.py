@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from emp_core.ds.mixture import GaussianMixture
 from emp_core.exceptions import InvalidInputError
-from emp_core.mixture import GaussianMixture
 
 
 def random_mixture(rng, K=4, d=3):

@@ -36,7 +36,8 @@ import pytest
 pytest.importorskip("rclpy")
 
 import netns  # noqa: E402
-from rosutil import REPO_ROOT, NodeProcess, unique_domain_id, wait_until  # noqa: E402
+
+from emp_ros.testing import REPO_ROOT, NodeProcess, unique_domain_id, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros  # starts node processes (in network namespaces)
 
@@ -189,9 +190,9 @@ def test_discovery_across_the_link_and_its_latency(tmp_path):
 # ------------------------------------------------------------------------------ closed loop
 @pytest.fixture(scope="module")
 def book_task(tmp_path_factory):
-    from emp_core.task import compose_poses
-    from emp_core.taskfile import save_task_file
-    from emp_ros.learn import learn_task, load_any_demo
+    from emp_core.tasks.learning import learn_task, load_any_demo
+    from emp_core.tasks.task import compose_poses
+    from emp_core.tasks.taskfile import save_task_file
 
     seg = learn_task(load_any_demo("builtin:book_placing"), end_object="target")
     path = save_task_file(tmp_path_factory.mktemp("multi_host") / "book_task.npz", seg)
@@ -363,9 +364,8 @@ def _node_status(collector, name: str) -> dict[str, str]:
 
 def _newest(client, topic: str, msg_type: type):
     """A Collector of ``topic`` with the controller's twist QoS (best effort, keep-last 1)."""
-    from rosutil import Collector
-
     from emp_ros.common import sensor_qos
+    from emp_ros.testing import Collector
 
     col = Collector()
     client.node.create_subscription(msg_type, topic, col._add, sensor_qos(1))  # node keeps it
@@ -392,10 +392,10 @@ def _probe_a(cfg: dict, out: Path) -> int:
     """On host A: stream the target pose on sim time, wait for the keypose, record arrivals."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, TwistStamped
-    from rosutil import PoseStreamer, TestClient
 
-    from emp_core.rotations import quaternion_distance
+    from emp_core.geometry.rotations import quaternion_distance
     from emp_ros.conversions import pose_from_msg, stamp_to_sec
+    from emp_ros.testing import PoseStreamer, TestClient
 
     goal = np.asarray(cfg["goal"])
     result: dict = {"reached": False, "pos_err": float("inf"), "ang_err": float("inf")}
@@ -468,9 +468,9 @@ def _ping_tx(cfg: dict, out: Path) -> int:
     kernel's monotonic clock, so receivers get the one-way latency) and record when the
     policy's twists arrive here, until the stop file appears."""
     from geometry_msgs.msg import TwistStamped
-    from rosutil import TestClient
 
     from emp_ros.common import command_qos
+    from emp_ros.testing import TestClient
 
     # use_sim_time: in the closed loop this probe then carries the same /clock load as probe A,
     # so the difference of their twist arrival times is the link's
@@ -506,7 +506,8 @@ def _ping_tx(cfg: dict, out: Path) -> int:
 def _ping_rx(cfg: dict, out: Path) -> int:
     """Receive the pings until the stop file appears: (sequence, send time, arrival time)."""
     from geometry_msgs.msg import TwistStamped
-    from rosutil import TestClient
+
+    from emp_ros.testing import TestClient
 
     with TestClient(int(_domain()), name="ping_rx") as client:
         pings = _newest(client, PING_TOPIC, TwistStamped)

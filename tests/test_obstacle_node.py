@@ -22,7 +22,13 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import (  # noqa: E402
+
+from emp_core.control.obstacles import SphereObstacle  # noqa: E402
+from emp_core.geometry.rotations import quaternion_distance  # noqa: E402
+from emp_core.tasks.learning import learn_task, load_any_demo  # noqa: E402
+from emp_core.tasks.taskfile import save_task_file  # noqa: E402
+from emp_ros.conversions import fill_pose_msg, pose_from_msg, twist_from_msg  # noqa: E402
+from emp_ros.testing import (  # noqa: E402
     NodeProcess,
     TestClient,
     closed_loop_graph,
@@ -31,12 +37,6 @@ from rosutil import (  # noqa: E402
     unique_domain_id,
     wait_until,
 )
-
-from emp_core.obstacles import SphereObstacle  # noqa: E402
-from emp_core.rotations import quaternion_distance  # noqa: E402
-from emp_core.taskfile import save_task_file  # noqa: E402
-from emp_ros.conversions import fill_pose_msg, pose_from_msg, twist_from_msg  # noqa: E402
-from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
@@ -147,8 +147,8 @@ def test_twists_never_point_into_the_obstacle(tmp_path):
 
 
 def test_closed_loop_sphere_on_book_placing_path(datasets_dir, tmp_path):
-    from emp_core.datasets import load_franka_h5
-    from emp_core.preprocess import preprocess
+    from emp_core.data.datasets import load_franka_h5
+    from emp_core.data.preprocess import preprocess
 
     raw = load_franka_h5(datasets_dir / "se3_demos" / "book_placing.h5", demo="demo_001")
     demo = preprocess(raw)

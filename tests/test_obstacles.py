@@ -1,12 +1,11 @@
-"""Tests of emp_core.obstacles: DS modulation around spheres and ellipsoids."""
+"""Tests of emp_core.control.obstacles: DS modulation around spheres and ellipsoids."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emp_core.exceptions import InvalidInputError
-from emp_core.obstacles import (
+from emp_core.control.obstacles import (
     EllipsoidObstacle,
     ModulatedDs,
     SphereObstacle,
@@ -16,7 +15,8 @@ from emp_core.obstacles import (
     modulate_impl,
     modulation_matrix,
 )
-from emp_core.rotations import matrix_from_quaternion
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import matrix_from_quaternion
 
 ATTRACTOR = np.array([0.55, 0.20, 0.25])
 
@@ -240,8 +240,8 @@ def test_rollouts_avoid_and_converge(case, ds):
 
 def test_lpvds_rollouts_through_the_wrapper():
     """A (hand-built, nonlinear) LpvDs wrapped in ModulatedDs: no entry, convergence."""
-    from emp_core import lpvds
-    from emp_core.mixture import GaussianMixture
+    from emp_core.ds import lpvds
+    from emp_core.ds.mixture import GaussianMixture
 
     mix = GaussianMixture(priors=[0.5, 0.5], means=[[0.2, 0.0, 0.3], [0.5, 0.2, 0.25]],
                           covariances=np.array([np.eye(3), np.eye(3)]) * 0.02)

@@ -5,13 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from emp_core.certificate import certify
-from emp_core.datasets import load_demo
+from emp_core.data.datasets import load_demo
+from emp_core.data.preprocess import preprocess
+from emp_core.data.synthetic import generate_demo
+from emp_core.ds.certificate import certify
+from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import CertificateError, DemonstrationError, PolicyFileError
-from emp_core.policy import Se3Policy
-from emp_core.preprocess import preprocess
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
-from emp_core.synthetic import generate_demo
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
 
 DEMO_FILES = ["book_placing.h5", "umi_traj1.npy", "pouring_clfd.npy", "bottle2shelf.npy"]
 
@@ -92,7 +92,7 @@ def test_synthetic_demo_without_the_data_sets(tmp_path):
 
 
 def test_certified_rates_come_from_the_demo_duration(monkeypatch):
-    import emp_core.policy as policy_module
+    import emp_core.ds.policy as policy_module
 
     demo = generate_demo(kind="book_placing", seed=0)
     T = demo.duration

@@ -15,11 +15,11 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
-from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 
-from emp_core.taskfile import load_task_file, save_task_file  # noqa: E402
+from emp_core.tasks.learning import learn_task, load_any_demo  # noqa: E402
+from emp_core.tasks.taskfile import load_task_file, save_task_file  # noqa: E402
 from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
-from emp_ros.learn import learn_task, load_any_demo  # noqa: E402
+from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros  # every test starts a policy node process
 
@@ -274,8 +274,8 @@ def test_killed_node_leaves_no_worker_behind(task_file):
 def test_symmetric_object_adapted_to_its_nearest_equivalent(task_file):
     """``object_symmetries``: a target tipped 90 deg (a cube symmetry) is adapted to as the
     upright equivalent nearest its demonstration pose, not to its tipped frame."""
-    from emp_core.rotations import quat_multiply, quaternion_from_rotvec
-    from emp_core.symmetry import canonical_pose
+    from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
+    from emp_core.geometry.symmetry import canonical_pose
 
     bundle = load_task_file(task_file)
     seg = bundle.segments[0]

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from emp_core.pose_gate import PoseGate
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
+from emp_core.control.pose_gate import PoseGate
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
 
 P0 = np.array([0.5, 0.0, 0.2, 0, 0, 0, 1.0])
 

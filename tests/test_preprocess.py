@@ -1,14 +1,13 @@
-"""Tests of emp_core.preprocess and the Demonstration helpers it relies on."""
+"""Tests of emp_core.data.preprocess and the Demonstration helpers it relies on."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emp_core.datasets import lasa_motion_names, load_demo, load_franka_h5, load_lasa
-from emp_core.demo import Demonstration
-from emp_core.exceptions import DemonstrationError, InvalidInputError
-from emp_core.preprocess import (
+from emp_core.data.datasets import lasa_motion_names, load_demo, load_franka_h5, load_lasa
+from emp_core.data.demonstration import Demonstration
+from emp_core.data.preprocess import (
     check_demonstration,
     preprocess,
     resample,
@@ -16,7 +15,8 @@ from emp_core.preprocess import (
     total_rotation,
     trim_still,
 )
-from emp_core.rotations import (
+from emp_core.exceptions import DemonstrationError, InvalidInputError
+from emp_core.geometry.rotations import (
     quat_multiply,
     quaternion_distance,
     quaternion_from_rotvec,
@@ -325,7 +325,7 @@ def test_preprocess_defaults_on_lasa(datasets_dir):
 
 
 def _noisy(x, q, rng, pos_sigma=5e-4, rot_sigma_deg=0.2):
-    from emp_core.rotations import quat_multiply, quaternion_from_rotvec
+    from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
 
     x = x + pos_sigma * rng.standard_normal(x.shape)
     dq = quaternion_from_rotvec(np.deg2rad(rot_sigma_deg) * rng.standard_normal((x.shape[0], 3)))

@@ -1,4 +1,4 @@
-"""Tests of emp_core.quaternion_ds: the orientation LPV-DS in the chart at the attractor."""
+"""Tests of emp_core.ds.quaternion_ds: the orientation LPV-DS in the chart at the attractor."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emp_core import quaternion_ds
-from emp_core.certificate import lmi_max_eigenvalues
+from emp_core.ds import quaternion_ds
+from emp_core.ds.certificate import lmi_max_eigenvalues
+from emp_core.ds.mixture import GaussianMixture
+from emp_core.ds.quaternion_ds import QuaternionDs, fit_quaternion_ds, rollout_orientation
 from emp_core.exceptions import CertificateError, DemonstrationError, InvalidInputError
-from emp_core.mixture import GaussianMixture
-from emp_core.quaternion_ds import QuaternionDs, fit_quaternion_ds, rollout_orientation
-from emp_core.riemannian import chart_from_quaternions, quaternions_from_chart
-from emp_core.rotations import (
+from emp_core.geometry.riemannian import chart_from_quaternions, quaternions_from_chart
+from emp_core.geometry.rotations import (
     quat_conjugate,
     quat_multiply,
     quaternion_distance,
@@ -328,7 +328,7 @@ def test_fit_is_invariant_to_sign_flips(
 def test_fit_with_position_clustering_labels(
     book_demo: tuple[np.ndarray, np.ndarray], datasets_dir: Path
 ) -> None:
-    from emp_core import gmm
+    from emp_core.ds import gmm
 
     h5py = pytest.importorskip("h5py")
     Q, t = book_demo

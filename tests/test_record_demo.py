@@ -29,7 +29,14 @@ pytest.importorskip("rclpy")
 pytest.importorskip("cv2")
 pytest.importorskip("pybullet")
 
-from rosutil import (  # noqa: E402
+from emp_core.geometry.rotations import (  # noqa: E402
+    quat_conjugate,
+    quat_multiply,
+    quaternion_distance,
+    rotvec_from_quaternion,
+)
+from emp_core.tasks.task import compose_poses, relative_pose  # noqa: E402
+from emp_ros.testing import (  # noqa: E402
     REPO_ROOT,
     TestClient,
     bag_poses,
@@ -40,14 +47,6 @@ from rosutil import (  # noqa: E402
     unique_domain_id,
     wait_until,
 )
-
-from emp_core.rotations import (  # noqa: E402
-    quat_conjugate,
-    quat_multiply,
-    quaternion_distance,
-    rotvec_from_quaternion,
-)
-from emp_core.task import compose_poses, relative_pose  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -63,7 +62,7 @@ def _at(rows: np.ndarray, t: float) -> np.ndarray:
 
 def _ik(pose: np.ndarray, q_seed: np.ndarray) -> np.ndarray:
     """Joint angles (7,) putting the TCP at ``pose`` (damped least squares, pinocchio model)."""
-    from emp_ros.robot_model import RobotModel
+    from emp_core.robot.model import RobotModel
 
     model = RobotModel()
     q = np.array(q_seed, dtype=float)
@@ -137,7 +136,7 @@ def extracted(bag) -> dict:
 
 
 def test_bag_holds_camera_tracked_poses_and_the_gripper_state(bag):
-    from emp_ros.bag import read_bag_info
+    from emp_core.io.bag import read_bag_info
 
     counts = {t.name: t.message_count for t in read_bag_info(bag).topics}
     # 10 Hz camera over a ~6.6 s demonstration plus the still start: ~70 frames
@@ -182,9 +181,9 @@ def test_extracted_keypose_is_within_5_mm_3_deg_of_the_ground_truth(extracted):
 def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted, tmp_path):
     from geometry_msgs.msg import PoseStamped
 
-    from emp_core.taskfile import load_task_file
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.tasks.taskfile import load_task_file
     from emp_ros.conversions import pose_from_msg
-    from emp_ros.fr3 import Q_HOME
 
     seg = load_task_file(extracted["task"]).segments[0]
     # the robot starts where the demonstration started (holding the book), like the paper's
@@ -245,10 +244,10 @@ def test_task_file_drives_the_policy_node_to_the_ground_truth_keypose(extracted,
 def test_extract_node_gives_the_cli_result_and_reports_bad_requests(bag, extracted, tmp_path):
     import json
 
-    from rosutil import NodeProcess
     from std_msgs.msg import String
 
     from emp_ros.common import latched_qos
+    from emp_ros.testing import NodeProcess
 
     dom = unique_domain_id()
     params = {"bag": str(bag), "output": str(tmp_path / "node_task.npz"), "plot": False}
@@ -291,7 +290,7 @@ def test_recorder_topic_selection():
     assert o.wants("/camera/color/image_raw") and o.wants("/camera/color/camera_info")
     assert o.wants("/sim/objects/book/pose") and o.wants("/sim/demo_gripper/tcp_pose")
     assert o.wants("/sim/demonstrator/state")
-    from emp_ros.bag import BagError
+    from emp_core.io.bag import BagError
 
     with pytest.raises(BagError, match="--objects: 'a/b' is not a valid object name"):
         DemoRecordOptions(Path("unused"), objects=["a/b"])

@@ -5,20 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emp_core.certificate import certify
-from emp_core.datasets import load_demo
-from emp_core.demo import Demonstration
-from emp_core.exceptions import InvalidInputError
-from emp_core.policy import Se3Policy
-from emp_core.preprocess import preprocess
-from emp_core.reproduction import (
+from emp_core.data.datasets import load_demo
+from emp_core.data.demonstration import Demonstration
+from emp_core.data.preprocess import preprocess
+from emp_core.ds.certificate import certify
+from emp_core.ds.policy import Se3Policy
+from emp_core.ds.reproduction import (
     DEFAULT_ARRIVAL_FACTOR,
     fit_reproducing,
     reproduction_deviation,
     reproduction_measures,
     reproduction_tolerance,
 )
-from emp_core.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
 
 
 def _corner_demo(seed: int) -> Demonstration:

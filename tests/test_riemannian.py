@@ -1,4 +1,4 @@
-"""Tests of emp_core.riemannian: log/exp, parallel transport, tangent basis, chart."""
+"""Tests of emp_core.geometry.riemannian: log/exp, parallel transport, tangent basis, chart."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.riemannian import (
+from emp_core.geometry.riemannian import (
     chart_from_quaternions,
     exp_map,
     log_map,
@@ -14,7 +14,7 @@ from emp_core.riemannian import (
     quaternions_from_chart,
     tangent_basis,
 )
-from emp_core.rotations import quat_conjugate, quat_multiply, rotvec_from_quaternion
+from emp_core.geometry.rotations import quat_conjugate, quat_multiply, rotvec_from_quaternion
 
 
 def _unit(rng: np.random.Generator, n: int | None = None) -> np.ndarray:

@@ -7,9 +7,13 @@ import numpy as np
 import pytest
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import quaternion_distance, quaternion_from_matrix, rotvec_from_quaternion
-from emp_ros.fr3 import Q_HOME, default_urdf_path
-from emp_ros.robot_model import DynamicsTerms, RobotModel
+from emp_core.geometry.rotations import (
+    quaternion_distance,
+    quaternion_from_matrix,
+    rotvec_from_quaternion,
+)
+from emp_core.robot.fr3 import Q_HOME, default_urdf_path
+from emp_core.robot.model import DynamicsTerms, RobotModel
 
 FINGER = 0.03  # deliberately not the default, so a mismatch would show
 
@@ -208,7 +212,7 @@ def test_hot_path_quaternion_matches_the_checked_conversion(model):
         ref = quaternion_from_matrix(model.tcp2base(q)[:3, :3])
         np.testing.assert_allclose(t.tcp_quaternion, ref, atol=1e-12)
         assert t.tcp_quaternion[3] >= 0.0
-    from emp_ros.robot_model import _quaternion_from_rotation  # noqa: PLC0415
+    from emp_core.robot.model import _quaternion_from_rotation  # noqa: PLC0415
 
     for R in (
         np.eye(3),

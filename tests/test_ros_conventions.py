@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until
+
+from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until
 
 REPO = Path(__file__).resolve().parents[1]
 NS = "/arm"
@@ -49,8 +50,8 @@ def test_help_prints_usage_without_starting_a_node(module):
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    from emp_core.taskfile import save_task_file
-    from emp_ros.learn import learn_task, load_any_demo
+    from emp_core.tasks.learning import learn_task, load_any_demo
+    from emp_core.tasks.taskfile import save_task_file
 
     seg = learn_task(load_any_demo("builtin:book_placing"), end_object="target")
     task_file = save_task_file(tmp_path_factory.mktemp("conventions") / "task.npz", seg)

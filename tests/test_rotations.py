@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     check_pose,
     check_quaternion,
     check_quaternions,

@@ -3,9 +3,9 @@ import time
 from types import SimpleNamespace
 
 import numpy as np
-from rosutil import wait_until
 
-from emp_core.runtime import AdaptiveServer
+from emp_core.adapt.runtime import AdaptiveServer
+from emp_ros.testing import wait_until
 
 
 class FakeAdapter:

@@ -1,14 +1,12 @@
-"""Tests of emp_core.segmentation: UVD sub-goal segmentation of multi-step demonstrations."""
+"""Tests of emp_core.data.segmentation: UVD sub-goal segmentation of multi-step demonstrations."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from emp_core.demo import Demonstration
-from emp_core.exceptions import DemonstrationError, InvalidInputError
-from emp_core.rotations import quat_multiply, quaternion_from_rotvec
-from emp_core.segmentation import (
+from emp_core.data.demonstration import Demonstration
+from emp_core.data.segmentation import (
     Segment,
     demonstration_embedding,
     embed_object_relative,
@@ -19,7 +17,9 @@ from emp_core.segmentation import (
     segment_uvd,
     split_demonstration,
 )
-from emp_core.synthetic import generate_demo, minimum_jerk
+from emp_core.data.synthetic import generate_demo, minimum_jerk
+from emp_core.exceptions import DemonstrationError, InvalidInputError
+from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
 
 TOL = 0.05  # boundary error allowed: 5 % of the (shorter adjacent) true segment length
 
@@ -332,8 +332,8 @@ def test_generated_demos():
 @pytest.mark.data
 def test_recorded_single_step_demos_are_not_cut(datasets_dir):
     """Real human book-placing demonstrations (one step each): no spurious sub-goals."""
-    from emp_core.datasets import franka_h5_demo_names, load_franka_h5
-    from emp_core.preprocess import preprocess
+    from emp_core.data.datasets import franka_h5_demo_names, load_franka_h5
+    from emp_core.data.preprocess import preprocess
 
     path = datasets_dir / "se3_demos" / "book_placing.h5"
     for name in franka_h5_demo_names(path):

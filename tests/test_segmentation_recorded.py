@@ -8,7 +8,7 @@ gripper and object poses, emp-record-demo writes the bag. Then, without the grou
 
 * :func:`emp_ros.extract.read_demo_bag` + :func:`emp_perception.extract.extract_demonstration`
   with ``end_at_release=False`` (the whole recording, every gripper event kept);
-* :func:`emp_core.segmentation.segment_demonstration` (gripper cuts + UVD inside, the
+* :func:`emp_core.data.segmentation.segment_demonstration` (gripper cuts + UVD inside, the
   ``object_relative`` embedding with the tracked objects' poses at the start, as
   emp-learn-multistep uses it, and the plain ``position`` embedding).
 
@@ -38,7 +38,7 @@ pytest.importorskip("rclpy")
 pytest.importorskip("cv2")
 pytest.importorskip("pybullet")
 
-from rosutil import REPO_ROOT, bag_poses, launch_graph, stop_launched, unique_domain_id  # noqa: E402
+from emp_ros.testing import REPO_ROOT, bag_poses, launch_graph, stop_launched, unique_domain_id  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -182,7 +182,7 @@ def extraction(bag):
 
 
 def test_bag_holds_camera_tracked_poses_and_the_gripper_state(bag):
-    from emp_ros.bag import read_bag_info
+    from emp_core.io.bag import read_bag_info
 
     counts = {t.name: t.message_count for t in read_bag_info(bag).topics}
     # 10 Hz camera over a ~14.5 s demonstration plus the still start: ~145 frames
@@ -211,7 +211,7 @@ def test_the_scene_script_is_what_the_simulator_played(script):
 
 
 def test_multi_step_extraction_keeps_every_gripper_event(bag, extraction, script):
-    from emp_core.segmentation import gripper_events
+    from emp_core.data.segmentation import gripper_events
     from emp_perception.extract import extract_demonstration
     from emp_ros.extract import read_demo_bag
 
@@ -248,7 +248,7 @@ def _boundary_errors(found_s, truth, t_first, t_last):
 
 @pytest.mark.parametrize("embedding", ["object_relative", "position"])
 def test_sub_goal_boundaries_within_5_percent_of_the_segment_length(extraction, script, embedding):
-    from emp_core.segmentation import segment_demonstration, split_demonstration
+    from emp_core.data.segmentation import segment_demonstration, split_demonstration
 
     ex = extraction
     demo = ex.demo

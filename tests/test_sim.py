@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("pybullet")
 
 from emp_core.exceptions import InvalidInputError  # noqa: E402
-from emp_ros.fr3 import Q_HOME, TAU_MAX  # noqa: E402
+from emp_core.robot.fr3 import Q_HOME, TAU_MAX  # noqa: E402
 from sim.render_worker import RenderWorker  # noqa: E402
 from sim.robot import BrakeCounters, FrankaSim, TorqueCheck  # noqa: E402
 from sim.scene import (  # noqa: E402
@@ -394,7 +394,7 @@ def test_scene_validation_of_camera_and_version(tmp_path):
 
 
 def test_look_at_camera_has_an_optical_frame_looking_at_the_target():
-    from emp_core.rotations import matrix_from_quaternion
+    from emp_core.geometry.rotations import matrix_from_quaternion
 
     s = scene_from_dict(
         {

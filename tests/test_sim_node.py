@@ -13,11 +13,11 @@ pytest.importorskip("pybullet")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import PoseStamped, WrenchStamped  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from rosutil import CpuMonitor, NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 from sensor_msgs.msg import CameraInfo, Image, JointState  # noqa: E402
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension  # noqa: E402
 
-from emp_ros.fr3 import JOINT_NAMES, Q_HOME, TAU_MAX  # noqa: E402
+from emp_core.robot.fr3 import JOINT_NAMES, Q_HOME, TAU_MAX  # noqa: E402
+from emp_ros.testing import CpuMonitor, NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 from sim.robot import FrankaSim  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -295,7 +295,7 @@ def test_lockstep_rate_with_a_zero_torque_echo_peer():
     dom = unique_domain_id()
     with (
         NodeProcess("sim", domain_id=dom, params={"status_period_s": 1.0}) as sim,
-        NodeProcess("tests.rosutil", domain_id=dom, args=["zero-torque-echo"]) as echo,
+        NodeProcess("emp_ros.testing", domain_id=dom, args=["zero-torque-echo"]) as echo,
         TestClient(dom) as c,
     ):
         # Only the status topic is watched here: a third process taking every joint state

@@ -26,7 +26,15 @@ pytest.importorskip("pybullet")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
 from geometry_msgs.msg import PoseStamped  # noqa: E402
-from rosutil import (  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+
+from emp_core.geometry.rotations import quaternion_distance  # noqa: E402
+from emp_core.robot.fr3 import TAU_MAX  # noqa: E402
+from emp_core.tasks.task import compose_poses  # noqa: E402
+from emp_ros.common import latched_qos  # noqa: E402
+from emp_ros.conversions import pose_from_msg  # noqa: E402
+from emp_ros.testing import (  # noqa: E402
     CpuMonitor,
     NodeProcess,
     PoseStreamer,
@@ -37,14 +45,6 @@ from rosutil import (  # noqa: E402
     unique_domain_id,
     wait_until,
 )
-from sensor_msgs.msg import JointState  # noqa: E402
-from std_msgs.msg import Float64MultiArray  # noqa: E402
-
-from emp_core.rotations import quaternion_distance  # noqa: E402
-from emp_core.task import compose_poses  # noqa: E402
-from emp_ros.common import latched_qos  # noqa: E402
-from emp_ros.conversions import pose_from_msg  # noqa: E402
-from emp_ros.fr3 import TAU_MAX  # noqa: E402
 from sim.robot import FrankaSim  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
@@ -265,8 +265,8 @@ def test_nan_after_a_saturated_command_brakes_instead_of_holding_it():
 
 @pytest.fixture(scope="module")
 def book_task(tmp_path_factory):
-    from emp_core.taskfile import save_task_file
-    from emp_ros.learn import learn_task, load_any_demo
+    from emp_core.tasks.learning import learn_task, load_any_demo
+    from emp_core.tasks.taskfile import save_task_file
 
     seg = learn_task(load_any_demo("builtin:book_placing"), end_object="target")
     return save_task_file(tmp_path_factory.mktemp("realtime") / "book_task.npz", seg), seg

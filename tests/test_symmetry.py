@@ -7,8 +7,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.rotations import quat_multiply, quaternion_distance
-from emp_core.symmetry import (
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance
+from emp_core.geometry.symmetry import (
     SYMMETRY_GROUPS,
     canonical_pose,
     canonical_poses,

@@ -1,20 +1,20 @@
-"""Tests of emp_core.synthetic: the built-in generated demonstrations."""
+"""Tests of emp_core.data.synthetic: the built-in generated demonstrations."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from emp_core.data.preprocess import preprocess
+from emp_core.data.synthetic import DEMO_KINDS, generate_demo, minimum_jerk
 from emp_core.exceptions import InvalidInputError
-from emp_core.preprocess import preprocess
-from emp_core.rotations import (
+from emp_core.geometry.rotations import (
     matrix_from_quaternion,
     quat_conjugate,
     quat_multiply,
     quaternion_distance,
     rotvec_from_quaternion,
 )
-from emp_core.synthetic import DEMO_KINDS, generate_demo, minimum_jerk
 
 SHOULDER = np.array([0.0, 0.0, 0.333])  # FR3 joint-2 axis height above fr3_link0
 

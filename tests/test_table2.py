@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.task import compose_poses
+from emp_core.tasks.task import compose_poses
 
 pytest.importorskip("pybullet")
 

@@ -85,7 +85,7 @@ def test_camera_derived_book_demo_follows_the_placed_tcp(book):
 
 
 def test_camera_derived_book_demo_keeps_both_gripper_events(book):
-    from emp_core.segmentation import gripper_events
+    from emp_core.data.segmentation import gripper_events
     from emp_perception.extract import ExtractionSettings
 
     motion, _, cam, ex, _ = book
@@ -106,7 +106,7 @@ def test_the_holds_at_the_grasp_and_the_release_are_still_in_the_demo(book):
     both holds are pauses the extraction replaced by their mean pose, so the cleaned
     demonstration does not jitter around the sub-goals there (the jitter left the pouring
     policy a weak final approach that stalled 1.4 cm short, 0/3 ID)."""
-    from emp_core.segmentation import gripper_events
+    from emp_core.data.segmentation import gripper_events
 
     _, _, _, ex, _ = book
     demo = ex.demo

@@ -23,7 +23,7 @@ from benchmarks.tracking import (  # noqa: E402
     pose_error,
     random_view,
 )
-from emp_core.rotations import (  # noqa: E402
+from emp_core.geometry.rotations import (  # noqa: E402
     invert_transform,
     matrix_from_quaternion,
     pose_from_transform,

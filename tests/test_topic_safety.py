@@ -18,7 +18,13 @@ import time
 
 import numpy as np
 import pytest
-from rosutil import (
+
+from emp_core.control.pose_gate import PoseGate
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
+from emp_core.geometry.rotations import quaternion_from_rotvec
+from emp_core.tasks.task import compose_poses
+from emp_ros.testing import (
     NodeProcess,
     PoseStreamer,
     TestClient,
@@ -28,12 +34,6 @@ from rosutil import (
     unique_domain_id,
     wait_until,
 )
-
-from emp_core.exceptions import InvalidInputError
-from emp_core.frames import FrameResolver, parse_frame_transforms
-from emp_core.pose_gate import PoseGate
-from emp_core.rotations import quaternion_from_rotvec
-from emp_core.task import compose_poses
 
 IDENTITY = np.array([0.4, 0.1, 0.3, 0.0, 0.0, 0.0, 1.0])
 CAMERA = "camera_color_optical_frame"
@@ -98,8 +98,8 @@ def test_frame_transforms_parameter_is_validated():
 
 @pytest.fixture(scope="module")
 def task(tmp_path_factory):
-    from emp_core.taskfile import save_task_file
-    from emp_ros.learn import learn_task, load_any_demo
+    from emp_core.tasks.learning import learn_task, load_any_demo
+    from emp_core.tasks.taskfile import save_task_file
 
     seg = learn_task(load_any_demo("builtin:book_placing"), end_object="target")
     path = save_task_file(tmp_path_factory.mktemp("safety") / "task.npz", seg)
@@ -175,7 +175,7 @@ def test_policy_refuses_foreign_frames_and_future_stamps_and_transforms_configur
     moved[:3] += [0.04, -0.06, 0.0]
     # camera2base: the optical frame 1 m above the base, looking down (a rotation about x)
     cam2base = np.concatenate([[0.0, 0.0, 1.0], quaternion_from_rotvec([np.pi, 0.0, 0.0])])
-    from emp_core.task import relative_pose
+    from emp_core.tasks.task import relative_pose
 
     moved_in_cam = relative_pose(moved, cam2base)  # the same physical pose, camera frame
     # quoted, so that rcl hands the node one YAML string (as for the obstacles parameter)
@@ -296,7 +296,7 @@ def test_stopped_stream_goes_stale_and_failed_adaptations_raise_the_level(task):
 
         def far(i):
             p = nominal.copy()
-            p[:3] = [1.6 + 0.01 * i, 0.0, 0.5]  # emp_core.elastic.DEFAULT_WORKSPACE: x <= 1.5
+            p[:3] = [1.6 + 0.01 * i, 0.0, 0.5]  # emp_core.adapt.elastic.DEFAULT_WORKSPACE: x <= 1.5
             return p
 
         levels = []

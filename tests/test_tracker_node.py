@@ -19,12 +19,15 @@ pytest.importorskip("rclpy")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rosutil import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
-
 from benchmarks.tracking import TagScene, default_camera, look_at, pose_error  # noqa: E402
-from emp_core.rotations import matrix_from_quaternion, quaternion_from_rotvec, transform_from_pose  # noqa: E402
+from emp_core.geometry.rotations import (  # noqa: E402
+    matrix_from_quaternion,
+    quaternion_from_rotvec,
+    transform_from_pose,
+)
 from emp_perception.bodies import default_tag_config_path, load_tag_config  # noqa: E402
 from emp_ros.conversions import pose_from_msg  # noqa: E402
+from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

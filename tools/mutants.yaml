@@ -13,7 +13,7 @@
 # ------------------------------------------------------------------ pose gate
 - id: pose_gate.rotation_jumps_ignored
   issue: 18
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: the pose gate ignores rotation jumps
   original: |
     np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
@@ -24,7 +24,7 @@
 
 - id: pose_gate.disagreeing_confirmations
   issue: 18
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: any run of jumps confirms a jump, even when the confirming poses disagree
   original: |
     if self._candidate is not None and not self._is_jump(self._candidate, p):
@@ -33,7 +33,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.rotation_threshold_doubled
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: rotation jump threshold twice max_jump_rad
   original: |
     or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad
@@ -42,7 +42,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.translation_threshold_x10
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: translation jump threshold ten times max_jump_m
   original: |
     np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
@@ -51,7 +51,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.confirm_off_by_one
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: a jump needs confirm_after + 1 poses
   original: |
     if self._candidate_count < self.confirm_after:
@@ -60,7 +60,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.candidate_kept_after_accept
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: an accepted pose does not reset the jump candidate
   original: |
     self._candidate, self._candidate_count = None, 0
@@ -70,7 +70,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.stale_check_removed
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: stale stamps accepted
   original: |
     if self.max_age > 0 and (now - stamp) > self.max_age:
@@ -79,7 +79,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.future_check_removed
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: stamps from the future accepted
   original: |
     if self.max_future >= 0 and (stamp - now) > self.max_future:
@@ -88,7 +88,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.age_ignores_arrival
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: a stream's age is judged by its stamps alone (a stopped clock never goes stale)
   original: |
     return max(now - self.last_time, (now if received is None else received) - self.last_arrival)
@@ -97,7 +97,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.norm_check_removed
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: unnormalised quaternions renormalised instead of rejected
   original: |
     if abs(n - 1.0) > self.quat_norm_tol:
@@ -106,7 +106,7 @@
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.nonfinite_check_removed
-  file: emp_core/pose_gate.py
+  file: emp_core/control/pose_gate.py
   description: NaN poses pass the finiteness check
   original: |
     if p.shape != (7,) or not np.all(np.isfinite(p)):
@@ -205,7 +205,7 @@
   tests: [tests/test_controller_node.py]
 
 - id: impedance.hold_spring_removed
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: hold mode without the spring to the latched pose
   original: |
     if hold_pose is not None:
@@ -216,7 +216,7 @@
   tests: [tests/test_impedance.py, tests/test_controller_node.py]
 
 - id: impedance.hold_uses_ds_damping
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: hold mode keeps the DS damping instead of the isotropic brake
   original: |
     else:  # hold: isotropic brake (the DS basis is kept for when tracking resumes)
@@ -227,7 +227,7 @@
   tests: [tests/test_impedance.py, tests/test_controller_node.py]
 
 - id: impedance.rate_limit_removed
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: the torque rate limit is not applied
   original: |
     step = gn.torque_rate_limit * gn.control_period
@@ -236,7 +236,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.torque_not_saturated
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: the torque magnitude limit is not applied
   original: |
     out = np.minimum(np.maximum(total, gn._neg_limits), gn.torque_limits)
@@ -245,7 +245,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.rate_not_final
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: where g(q) moved the magnitude bounds, the magnitude clip may break the rate limit
   original: |
     if (u_rl != u).any():
@@ -254,7 +254,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.gravity_always_added
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: gravity_compensation false still commands gravity (libfranka would add it twice)
   original: |
     if gn.gravity_compensation:
@@ -265,7 +265,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.command_magnitude_unchecked
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: without gravity compensation only g + u is bounded, not the command u itself
   original: |
     out = u = np.minimum(np.maximum(u, gn._neg_limits), lim)
@@ -274,7 +274,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.velocity_guard_removed
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: the joint velocity guard never acts
   original: |
     if over.max() > 0.0:
@@ -283,7 +283,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.velocity_guard_keeps_drive
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: near dq_max the torque driving the joint faster is not scaled down (brake only)
   original: |
     cmd = np.where(driving, cmd * scale, cmd)
@@ -291,7 +291,7 @@
   tests: [tests/test_impedance.py]
 
 - id: impedance.fallback_jumps
-  file: emp_core/impedance.py
+  file: emp_core/control/impedance.py
   description: the fallback jumps to gravity compensation instead of going there at the rate limit
   original: |
     return self._limit(np.zeros(7), g)[0]
@@ -312,7 +312,7 @@
 # ------------------------------------------------------------------ certificate
 - id: certificate.sampled_vdot_ignored
   issue: 18
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the certificate ignores its sampled (position) Vdot check
   original: |
     if not np.isfinite(pos_vdot) or pos_vdot >= 0.0:
@@ -322,7 +322,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.sampled_orientation_vdot_ignored
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the certificate ignores its sampled orientation Vdot check
   original: |
     if not np.isfinite(ori_vdot) or ori_vdot >= 0.0:
@@ -332,7 +332,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.no_samples_around_attractor
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the sampled check draws around the Gaussians only, none around the attractor
   original: |
     pts[: g.shape[0]] = center + scale * g
@@ -340,7 +340,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.orientation_samples_not_clipped
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: orientation samples outside the chart's domain (|z| > 1.5 rad) are kept
   original: |
     Z = np.where((nz > 1.5)[:, None], Z * (1.5 / np.maximum(nz, 1e-12))[:, None], Z)
@@ -348,7 +348,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.position_lmi_ignored
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the position LMIs are not checked
   original: |
     if (pos_lmi > -margin).any():
@@ -357,7 +357,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.orientation_lmi_ignored
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the orientation LMIs are not checked
   original: |
     if (ori_lmi > -margin).any():
@@ -366,7 +366,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.margin_sign_flipped
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the LMIs are checked against +margin instead of -margin
   original: |
     if (pos_lmi > -margin).any():
@@ -375,7 +375,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.p_definiteness_ignored
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: an indefinite P is not flagged
   original: |
     if p_min <= 0.0:
@@ -384,7 +384,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.nonfinite_not_short_cut
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: non-finite parameters are not reported as such
   original: |
     if not finite:
@@ -393,7 +393,7 @@
   tests: [tests/test_certificate.py]
 
 - id: certificate.ok_always
-  file: emp_core/certificate.py
+  file: emp_core/ds/certificate.py
   description: the report says ok whatever failed
   original: |
     ok=not failures,
@@ -404,7 +404,7 @@
 # ------------------------------------------------------------------ adapters and their failure handling
 - id: runtime.report_ok_ignored
   issue: 18
-  file: emp_core/runtime.py
+  file: emp_core/adapt/runtime.py
   description: AdaptiveServer ignores report.ok
   original: |
     elif report is not None and not getattr(report, "ok", True):
@@ -413,7 +413,7 @@
   tests: [tests/test_runtime.py]
 
 - id: runtime.missing_policy_served
-  file: emp_core/runtime.py
+  file: emp_core/adapt/runtime.py
   description: AdaptiveServer serves a result without a policy (None)
   original: |
     if result is None or getattr(result, "policy", None) is None:
@@ -422,7 +422,7 @@
   tests: [tests/test_runtime.py]
 
 - id: runtime.exception_kills_worker
-  file: emp_core/runtime.py
+  file: emp_core/adapt/runtime.py
   description: an adapter exception other than arithmetic ends the worker thread
   original: |
     except Exception as exc:  # noqa: BLE001 - any failure keeps the last valid policy
@@ -431,7 +431,7 @@
   tests: [tests/test_runtime.py]
 
 - id: runtime.on_swap_after_failure
-  file: emp_core/runtime.py
+  file: emp_core/adapt/runtime.py
   description: on_swap (the node's publish hook) also runs after a failed adaptation
   original: |
     if not error and result is not None and self._on_swap is not None:
@@ -441,7 +441,7 @@
 
 - id: elastic.keypose_offset_not_rotated
   issue: 18
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: the end keypose offset is not rotated with the object (added in the base frame)
   original: |
     target = _compose_pose(poses[task.end.object], task.end.keypose)
@@ -451,7 +451,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.start_keypose_offset_not_rotated
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: the start keypose offset is not rotated with the start object
   original: |
     start = _compose_pose(poses[str(task.start.object)], task.start.keypose)
@@ -461,7 +461,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.target_quaternion_sign_kept
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: the target quaternion is not flipped to w >= 0
   original: |
     if target[6] < 0.0:
@@ -476,7 +476,7 @@
     pose sets, max difference 0)
 
 - id: elastic.certificate_failure_served
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: an adapted policy that fails its certificate is returned (and becomes current)
   original: |
     if not cert.ok:
@@ -486,7 +486,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.failure_reported_ok
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: a failed adaptation is reported with ok=True
   original: |
     ok=False, reason=reason, latency_s=latency, stage_latency_s=dict(stages)
@@ -495,7 +495,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.target_workspace_unchecked
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: the derived target end-effector pose is not checked against the workspace
   original: |
     target = _compose_pose(poses[task.end.object], task.end.keypose)
@@ -505,7 +505,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.workspace_lower_bound_unchecked
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: positions below the workspace box's lower corner are accepted
   original: |
     if (x < lo).any() or (x > hi).any():
@@ -514,7 +514,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.quaternion_norm_unchecked
-  file: emp_core/elastic.py
+  file: emp_core/adapt/elastic.py
   description: object poses with a far-from-unit quaternion are renormalised, not rejected
   original: |
     if abs(n - 1.0) > self.quaternion_tol:
@@ -523,7 +523,7 @@
   tests: [tests/test_elastic.py]
 
 - id: baseline.certificate_failure_served
-  file: emp_core/baseline.py
+  file: emp_core/adapt/baseline.py
   description: the rigid baseline returns a policy that failed its certificate
   original: |
     if not cert.ok:
@@ -533,7 +533,7 @@
   tests: [tests/test_elastic.py]
 
 - id: baseline.dynamics_not_rotated
-  file: emp_core/baseline.py
+  file: emp_core/adapt/baseline.py
   description: the rigid baseline moves the Gaussians but not the position A_k
   original: |
     R[None] @ np.asarray(pos.A) @ RT,
@@ -543,7 +543,7 @@
 
 # ------------------------------------------------------------------ sequencer activation
 - id: sequencer.orientation_ignored
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: a segment completes on its position alone (orientation error ignored)
   original: |
     if dx > self.position_tol or da > self.orientation_tol:
@@ -552,7 +552,7 @@
   tests: [tests/test_sequencer.py]
 
 - id: sequencer.position_tol_x10
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: a segment completes within ten times position_tol
   original: |
     if dx > self.position_tol or da > self.orientation_tol:
@@ -561,7 +561,7 @@
   tests: [tests/test_sequencer.py]
 
 - id: sequencer.stale_attractor_completes
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: completion is not checked against the goal from the newest object poses
   original: |
     if goal is not None and (
@@ -570,7 +570,7 @@
   tests: [tests/test_sequencer.py]
 
 - id: sequencer.no_dwell
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: the next segment activates without waiting dwell_s after a gripper event
   original: |
     if t < self._wait_until:
@@ -579,7 +579,7 @@
   tests: [tests/test_sequencer.py]
 
 - id: sequencer.uncertified_installed
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: a segment result with report.ok False is installed
   original: |
     if pol is None or rep is None or not getattr(rep, "ok", False):
@@ -588,7 +588,7 @@
   tests: [tests/test_sequencer.py]
 
 - id: sequencer.adapter_exception_propagates
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: a segment adapter's exception propagates instead of a failed entry
   original: |
     except Exception as exc:  # noqa: BLE001 - reported, never served
@@ -597,7 +597,7 @@
   tests: [tests/test_sequencer.py]
 
 - id: sequencer.finished_segment_overwritten
-  file: emp_core/sequencer.py
+  file: emp_core/tasks/sequencer.py
   description: a segment finished while the adaptation ran is overwritten by its result
   original: |
     if k < self._active:

@@ -1,0 +1,1 @@
+"""Adaptation: joints and Laplacian editing, the elastic policy, the rigid baseline, the runtime."""

@@ -1,0 +1,1 @@
+"""Control-side logic without ROS: passive impedance control, obstacle modulation, pose gating."""

@@ -1,0 +1,869 @@
+"""Passive DS impedance control (Kronander & Billard, IEEE RA-L 2016), pure numpy.
+
+Notation (all Cartesian quantities in the robot base frame ``fr3_link0``):
+
+* x (3,) [m] TCP position, v = dx/dt (3,) [m/s], w (3,) [rad/s] TCP angular velocity;
+* f(x) (3,) [m/s] and w_d (3,) [rad/s]: the desired twist handed down by a dynamical system;
+* J (6, 7) TCP Jacobian in ``LOCAL_WORLD_ALIGNED`` ([v; w] = J dq), M (7, 7) joint mass matrix,
+  n (7,) = C(q, dq) dq + g(q), g (7,) gravity torque, all from the rigid-body model.
+
+Linear part (the passive DS controller of the paper)::
+
+    F = -D(x) (v - f(x)),   D = Q diag(l1, l2, l3) Q^T,
+
+with the first column of Q along f (damping ``l1`` against errors along the motion, ``l2``, ``l3``
+across it). The basis is undefined when |f| -> 0; :func:`ds_damping_matrix` blends towards the
+previous basis (or isotropic damping ``l1 I`` when there is none) below a speed threshold, so D is
+continuous and never NaN. Angular part: ``Mw = -D_w (w - w_d)``.
+
+The DS impedance only damps velocity errors, so it does not correct position drift by itself; a
+converging DS does. To *hold* a pose (e.g. when the twist stream stops) the controller adds a weak
+Cartesian spring towards a latched pose: ``F = -D_h v + K_x (x_hold - x)``,
+``Mw = -D_w w + K_w rotvec(q_hold q^-1)`` (errors clipped to ``hold_max_error`` /
+``hold_max_angle``), with the isotropic brake ``D_h = hold_damping I`` in place of D(x).
+
+Joint torque::
+
+    tau = n + J^T [F; Mw] + N (K_n (q_posture - q) - D_n dq) + tau_limits(q)
+
+with N the null-space torque projector (dynamically consistent, ``N = I - J^T Jbar^T`` with
+``Jbar = M^-1 J^T (J M^-1 J^T)^-1``, or the simple pseudo-inverse one), and ``tau_limits`` a spring
+pushing joints away from ``margin`` of their limits.
+
+Guards and limits, in this order, on ``u = tau - g``, the torque on top of gravity compensation
+(what libfranka's torque interface takes: ``franka::Torques`` are "desired joint-level torques
+without gravity and friction"):
+
+1. velocity guard: a joint within ``joint_velocity_margin`` of its velocity limit ``dq_max`` gets
+   the part of ``u_i`` that drives it further (``u_i dq_i > 0``) scaled by
+   ``s = (dq_max - |dq_i|) / margin`` (0 at the limit), and a brake
+   ``-joint_velocity_damping (|dq_i| - (dq_max - margin)) sign(dq_i)``;
+2. rate limit: ``|u_k - u_{k-1}| <= torque_rate_limit * control_period`` per joint and command
+   (libfranka's *necessary* condition on the commanded torque rate, ``dtau_max`` = 1000 N m/s);
+3. magnitude limit: ``|g + u| <= torque_limits`` (the joint torque) and, without gravity
+   compensation, also ``|u| <= torque_limits`` (libfranka's recommended ``|tau_d| < tau_max``);
+   where g(q) moved the bounds beyond one rate step from the last command, the rate limit wins.
+
+The command sent is ``g + u`` with ``gravity_compensation`` (a simulator or an effort interface
+that applies what it is given) and ``u`` without it (libfranka / franka_ros2 add gravity
+themselves). Either way the rate limit is on ``u``: without gravity compensation that is exactly the
+command, so consecutive commands never differ by more than the step; with it the command also
+carries the change of g(q) between states (|dg/dq dq|, tens of N m/s), as libfranka's own
+gravity would.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv as _dposv
+
+from emp_core.exceptions import InvalidInputError
+
+__all__ = [
+    "ImpedanceGains",
+    "ImpedanceCommand",
+    "PassiveDsImpedance",
+    "damping_basis",
+    "ds_damping_matrix",
+    "nullspace_projector",
+    "saturate_torque",
+    "limit_torque_rate",
+    "joint_limit_torque",
+    "pose_error_wrench",
+]
+
+_PROJECTORS = ("dynamic", "pseudoinverse")
+
+
+# --------------------------------------------------------------------------- checks
+def _vector(x: npt.ArrayLike, n: int, name: str) -> NDArray[np.float64]:
+    arr = np.array(x, dtype=float)
+    if arr.shape != (n,):
+        raise InvalidInputError(
+            f"Expected {name} with shape ({n},), got array with shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"Expected a finite {name}, got {arr}")
+    return arr
+
+
+def _matrix(x: npt.ArrayLike, shape: tuple[int, int], name: str) -> NDArray[np.float64]:
+    arr = np.array(x, dtype=float)
+    if arr.shape != shape:
+        raise InvalidInputError(
+            f"Expected {name} with shape {shape}, got array with shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise InvalidInputError(f"Expected a finite {name}")
+    return arr
+
+
+def _positive(x: float, name: str, *, allow_zero: bool = False, allow_inf: bool = False) -> float:
+    v = float(x)
+    if (
+        math.isnan(v)
+        or (math.isinf(v) and not allow_inf)
+        or v < 0.0
+        or (v == 0.0 and not allow_zero)
+    ):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise InvalidInputError(f"Expected {name} {bound}, got {x}")
+    return v
+
+
+# --------------------------------------------------------------------------- damping
+def _orthonormal_basis(e1: tuple[float, float, float], hint: tuple[float, float, float] | None):
+    """Columns (e1, e2, e3) as float tuples, right-handed; e2 = hint orthogonalised against e1.
+
+    Plain float arithmetic: for 3-vectors it is several times faster than numpy calls.
+    """
+    x1, y1, z1 = e1
+    n2 = 0.0
+    if hint is not None:
+        d = hint[0] * x1 + hint[1] * y1 + hint[2] * z1
+        x2, y2, z2 = hint[0] - d * x1, hint[1] - d * y1, hint[2] - d * z1
+        n2 = math.sqrt(x2 * x2 + y2 * y2 + z2 * z2)
+    if n2 < 1e-3:
+        # Least-aligned base axis: always at least 1/sqrt(3) away from parallel to e1.
+        ax, ay, az = abs(x1), abs(y1), abs(z1)
+        if ax <= ay and ax <= az:
+            x2, y2, z2 = 1.0 - x1 * x1, -x1 * y1, -x1 * z1
+        elif ay <= az:
+            x2, y2, z2 = -y1 * x1, 1.0 - y1 * y1, -y1 * z1
+        else:
+            x2, y2, z2 = -z1 * x1, -z1 * y1, 1.0 - z1 * z1
+        n2 = math.sqrt(x2 * x2 + y2 * y2 + z2 * z2)
+    x2, y2, z2 = x2 / n2, y2 / n2, z2 / n2
+    e3 = (y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2)
+    return (x1, y1, z1), (x2, y2, z2), e3
+
+
+def _basis_array(cols) -> NDArray[np.float64]:
+    return np.array(cols).T
+
+
+def _damping_from_basis(cols, lam: tuple[float, float, float]) -> list[list[float]]:
+    """Q diag(lam) Q^T as nested lists, Q given by its three column tuples."""
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = cols
+    l1, l2, l3 = lam
+    d00 = l1 * a0 * a0 + l2 * b0 * b0 + l3 * c0 * c0
+    d11 = l1 * a1 * a1 + l2 * b1 * b1 + l3 * c1 * c1
+    d22 = l1 * a2 * a2 + l2 * b2 * b2 + l3 * c2 * c2
+    d01 = l1 * a0 * a1 + l2 * b0 * b1 + l3 * c0 * c1
+    d02 = l1 * a0 * a2 + l2 * b0 * b2 + l3 * c0 * c2
+    d12 = l1 * a1 * a2 + l2 * b1 * b2 + l3 * c1 * c2
+    return [[d00, d01, d02], [d01, d11, d12], [d02, d12, d22]]
+
+
+def damping_basis(
+    desired_velocity: npt.ArrayLike,
+    previous_basis: npt.ArrayLike | None = None,
+    *,
+    speed_threshold: float = 0.01,
+) -> tuple[NDArray[np.float64], float]:
+    """Orthonormal basis Q (3, 3) whose first column is along the desired velocity.
+
+    Parameters
+    ----------
+    desired_velocity : array-like, shape (3,)
+        f(x) [m/s], base frame.
+    previous_basis : array-like, shape (3, 3), optional
+        Basis of the previous tick; its second column seeds the new second column so the basis
+        turns continuously with f.
+    speed_threshold : float
+        [m/s] below which the direction of f is considered unreliable.
+
+    Returns
+    -------
+    basis : ndarray, shape (3, 3)
+        Columns (e1, e2, e3), e1 = f / |f| (any unit vector when f = 0).
+    weight : float
+        min(|f| / speed_threshold, 1): how much the new direction is trusted.
+    """
+    f = _vector(desired_velocity, 3, "desired_velocity")
+    prev = None if previous_basis is None else _matrix(previous_basis, (3, 3), "previous_basis")
+    thr = _positive(speed_threshold, "speed_threshold")
+    return _damping_basis_impl(f, prev, thr)
+
+
+def _damping_basis_impl(
+    f: NDArray[np.float64], prev: NDArray[np.float64] | None, thr: float
+) -> tuple[NDArray[np.float64], float]:
+    cols, w = _basis_cols(
+        f.tolist(), None if prev is None else tuple(map(tuple, prev.T.tolist())), thr
+    )
+    return _basis_array(cols), w
+
+
+def _basis_cols(f, prev_cols, thr: float):
+    """(basis columns, trust weight) for desired velocity f (3 floats); see damping_basis."""
+    fx, fy, fz = f
+    speed = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if speed < 1e-12:
+        return (prev_cols if prev_cols is not None else _IDENTITY_COLS), 0.0
+    hint = prev_cols[1] if prev_cols is not None else None
+    return _orthonormal_basis((fx / speed, fy / speed, fz / speed), hint), min(speed / thr, 1.0)
+
+
+_IDENTITY_COLS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def ds_damping_matrix(
+    desired_velocity: npt.ArrayLike,
+    eigenvalues: npt.ArrayLike,
+    previous_basis: npt.ArrayLike | None = None,
+    *,
+    speed_threshold: float = 0.01,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """State-dependent damping D (3, 3) of the passive DS controller, and the basis to keep.
+
+    ``D = w Q diag(l) Q^T + (1 - w) D_fallback`` with ``w = min(|f| / speed_threshold, 1)``,
+    ``D_fallback`` built from ``previous_basis`` (or ``l1 I`` without one). D is symmetric positive
+    definite and continuous in f, including at f = 0.
+
+    Parameters
+    ----------
+    desired_velocity : array-like, shape (3,)
+        f(x) [m/s], base frame.
+    eigenvalues : array-like, shape (3,)
+        (l1, l2, l3) [N s/m], > 0: damping along f, then across it.
+    previous_basis : array-like, shape (3, 3), optional
+        The basis returned by the previous call.
+    speed_threshold : float
+        [m/s], > 0.
+
+    Returns
+    -------
+    damping : ndarray, shape (3, 3)
+    basis : ndarray, shape (3, 3)
+        The basis to pass as ``previous_basis`` next tick: the new one when |f| >= threshold,
+        else the previous one unchanged (a trickle of tiny f does not rotate it).
+    """
+    f = _vector(desired_velocity, 3, "desired_velocity")
+    lam = _vector(eigenvalues, 3, "eigenvalues")
+    if np.any(lam <= 0.0):
+        raise InvalidInputError(f"Expected positive damping eigenvalues, got {lam}")
+    prev = None if previous_basis is None else _matrix(previous_basis, (3, 3), "previous_basis")
+    if prev is not None and np.max(np.abs(prev.T @ prev - np.eye(3))) > 1e-6:
+        raise InvalidInputError("Expected an orthonormal previous_basis")
+    thr = _positive(speed_threshold, "speed_threshold")
+    return _ds_damping_impl(f, lam, prev, thr)
+
+
+def _ds_damping_impl(
+    f: NDArray[np.float64], lam: NDArray[np.float64], prev: NDArray[np.float64] | None, thr: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    prev_cols = None if prev is None else tuple(map(tuple, prev.T.tolist()))
+    D, cols = _ds_damping_lists(f.tolist(), tuple(lam.tolist()), prev_cols, thr)
+    return np.array(D), _basis_array(cols)
+
+
+def _ds_damping_lists(f, lam, prev_cols, thr: float):
+    """Float-tuple version of ds_damping_matrix: (D as nested lists, basis columns to keep)."""
+    cols, w = _basis_cols(f, prev_cols, thr)
+    if w >= 1.0:
+        return _damping_from_basis(cols, lam), cols
+    keep = prev_cols if prev_cols is not None else _IDENTITY_COLS
+    if prev_cols is not None:
+        fallback = _damping_from_basis(prev_cols, lam)
+    else:
+        l1 = lam[0]
+        fallback = [[l1, 0.0, 0.0], [0.0, l1, 0.0], [0.0, 0.0, l1]]
+    if w <= 0.0:
+        return fallback, keep
+    new = _damping_from_basis(cols, lam)
+    v = 1.0 - w
+    return [[w * new[i][j] + v * fallback[i][j] for j in range(3)] for i in range(3)], keep
+
+
+# --------------------------------------------------------------------------- projector, limits
+def nullspace_projector(
+    jacobian: npt.ArrayLike,
+    mass: npt.ArrayLike | None = None,
+    *,
+    regularization: float = 1e-6,
+) -> NDArray[np.float64]:
+    """Null-space torque projector N (n, n): ``J Jbar^T``-free torques ``tau = N tau0``.
+
+    ``N = I - J^T Jbar^T``. With ``mass`` (dynamically consistent): ``Jbar = M^-1 J^T Lambda``,
+    ``Lambda = (J M^-1 J^T + eps I)^-1``; then N tau0 causes no task-space acceleration. Without
+    ``mass``: ``Jbar = J^T (J J^T + eps I)^-1`` (pseudo-inverse).
+
+    Parameters
+    ----------
+    jacobian : array-like, shape (m, n)
+        Task Jacobian (m <= n).
+    mass : array-like, shape (n, n), optional
+        Joint mass matrix (symmetric positive definite).
+    regularization : float
+        eps >= 0, damped inverse near singular configurations.
+    """
+    J = np.array(jacobian, dtype=float)
+    if J.ndim != 2 or J.shape[0] > J.shape[1] or not np.all(np.isfinite(J)):
+        raise InvalidInputError(
+            f"Expected a finite jacobian with shape (m, n), m <= n, got {J.shape}"
+        )
+    M = None if mass is None else _matrix(mass, (J.shape[1], J.shape[1]), "mass")
+    eps = _positive(regularization, "regularization", allow_zero=True)
+    return _nullspace_impl(J, M, eps)
+
+
+def _nullspace_impl(
+    J: NDArray[np.float64], M: NDArray[np.float64] | None, eps: float
+) -> NDArray[np.float64]:
+    m, n = J.shape
+    if M is None:
+        Jbar = np.linalg.solve(J @ J.T + eps * np.eye(m), J).T
+    else:
+        MinvJt = np.linalg.solve(M, J.T)
+        Jbar = np.linalg.solve(J @ MinvJt + eps * np.eye(m), MinvJt.T).T
+    return np.eye(n) - J.T @ Jbar.T
+
+
+def _nullspace_torque(
+    tau0: NDArray[np.float64], J: NDArray[np.float64], Minv: NDArray[np.float64] | None, eps: float
+) -> NDArray[np.float64]:
+    """N tau0 without forming N: ``tau0 - J^T Lambda J M^-1 tau0`` (or the pseudo-inverse form)."""
+    if Minv is None:
+        A = J @ J.T
+        b = J @ tau0
+    else:
+        MinvJt = Minv @ J.T
+        A = J @ MinvJt
+        b = MinvJt.T @ tau0
+    A.flat[:: A.shape[0] + 1] += eps
+    # A is symmetric positive definite (eps > 0 or J full rank): Cholesky solve straight through
+    # LAPACK (~1 us) instead of np.linalg.solve (~7 us of Python-side checks for a 6x6).
+    _, x, info = _dposv(A, b)
+    if info != 0:
+        x = np.linalg.lstsq(A, b, rcond=None)[0]  # singular without regularisation
+    return tau0 - J.T @ x
+
+
+def saturate_torque(tau: npt.ArrayLike, limits: npt.ArrayLike) -> tuple[NDArray[np.float64], int]:
+    """Clip tau (n,) [N m] to [-limits, limits]; returns (clipped copy, clipped joint count)."""
+    t = _vector(tau, np.size(tau), "tau")
+    lim = _vector(limits, t.shape[0], "limits")
+    if np.any(lim < 0.0):
+        raise InvalidInputError(f"Expected non-negative torque limits, got {lim}")
+    out = np.clip(t, -lim, lim)
+    return out, int(np.count_nonzero(out != t))
+
+
+def limit_torque_rate(
+    tau: npt.ArrayLike, tau_previous: npt.ArrayLike, max_rate: float, dt: float
+) -> tuple[NDArray[np.float64], int]:
+    """Limit |tau - tau_previous| to max_rate * dt per joint.
+
+    Parameters
+    ----------
+    tau, tau_previous : array-like, shape (n,)
+        [N m].
+    max_rate : float
+        [N m / s], > 0.
+    dt : float
+        Control period [s], > 0.
+
+    Returns
+    -------
+    (limited copy (n,), number of limited joints)
+    """
+    t = _vector(tau, np.size(tau), "tau")
+    p = _vector(tau_previous, t.shape[0], "tau_previous")
+    step = _positive(max_rate, "max_rate") * _positive(dt, "dt")
+    out = np.clip(t, p - step, p + step)
+    return out, int(np.count_nonzero(out != t))
+
+
+def joint_limit_torque(
+    q: npt.ArrayLike,
+    q_lower: npt.ArrayLike,
+    q_upper: npt.ArrayLike,
+    *,
+    margin: float,
+    stiffness: float,
+) -> NDArray[np.float64]:
+    """Repulsive spring torque (n,) [N m], zero farther than ``margin`` [rad] from every limit.
+
+    ``tau_i = stiffness * (q_lower_i + margin - q_i)`` inside the lower band, and
+    ``-stiffness * (q_i - q_upper_i + margin)`` inside the upper band ([N m / rad]).
+    """
+    qa = _vector(q, np.size(q), "q")
+    lo = _vector(q_lower, qa.shape[0], "q_lower")
+    hi = _vector(q_upper, qa.shape[0], "q_upper")
+    if np.any(hi <= lo):
+        raise InvalidInputError("Expected q_upper > q_lower")
+    return _joint_limit_impl(
+        qa,
+        lo,
+        hi,
+        _positive(margin, "margin", allow_zero=True),
+        _positive(stiffness, "stiffness", allow_zero=True),
+    )
+
+
+def _joint_limit_impl(q, lo, hi, margin: float, k: float) -> NDArray[np.float64]:
+    below = np.maximum(lo + margin - q, 0.0)
+    above = np.maximum(q - hi + margin, 0.0)
+    return k * (below - above)
+
+
+def pose_error_wrench(
+    position: npt.ArrayLike,
+    quaternion: npt.ArrayLike,
+    position_ref: npt.ArrayLike,
+    quaternion_ref: npt.ArrayLike,
+    *,
+    linear_stiffness: float,
+    angular_stiffness: float,
+    max_error: float = np.inf,
+    max_angle: float = np.inf,
+) -> NDArray[np.float64]:
+    """Spring wrench (6,) = (F [N], M [N m]) in the base frame pulling the pose to the reference.
+
+    ``F = K_x clip(x_ref - x)``, ``M = K_w clip(rotvec(q_ref q^-1))``; quaternions (x, y, z, w)
+    (sign-invariant), errors clipped to ``max_error`` [m] / ``max_angle`` [rad] in norm.
+    """
+    x = _vector(position, 3, "position")
+    xr = _vector(position_ref, 3, "position_ref")
+    qc = _vector(quaternion, 4, "quaternion")
+    qr = _vector(quaternion_ref, 4, "quaternion_ref")
+    if abs(np.linalg.norm(qc) - 1.0) > 1e-6 or abs(np.linalg.norm(qr) - 1.0) > 1e-6:
+        raise InvalidInputError("Expected unit quaternions (x, y, z, w)")
+    return _pose_error_wrench_impl(
+        x,
+        qc,
+        xr,
+        qr,
+        _positive(linear_stiffness, "linear_stiffness", allow_zero=True),
+        _positive(angular_stiffness, "angular_stiffness", allow_zero=True),
+        _positive(max_error, "max_error", allow_inf=True),
+        _positive(max_angle, "max_angle", allow_inf=True),
+    )
+
+
+def _quat_rotvec_error(q: NDArray[np.float64], qr: NDArray[np.float64]) -> NDArray[np.float64]:
+    """rotvec(qr q^-1) (3,) [rad], base frame; xyzw quaternions, shortest rotation."""
+    x1, y1, z1, w1 = qr.tolist()
+    x2, y2, z2, w2 = q.tolist()
+    x2, y2, z2 = -x2, -y2, -z2
+    ex = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    ey = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    ez = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    ew = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    if ew < 0.0:
+        ex, ey, ez, ew = -ex, -ey, -ez, -ew
+    s = math.sqrt(ex * ex + ey * ey + ez * ez)
+    k = 2.0 if s < 1e-9 else 2.0 * math.atan2(s, min(ew, 1.0)) / s
+    return np.array([k * ex, k * ey, k * ez])
+
+
+def _clip_norm(v: NDArray[np.float64], limit: float) -> NDArray[np.float64]:
+    n = float(np.sqrt(v @ v))
+    return v * (limit / n) if n > limit else v
+
+
+def _pose_error_wrench_impl(x, qc, xr, qr, k_lin, k_ang, max_err, max_ang) -> NDArray[np.float64]:
+    out = np.empty(6)
+    out[:3] = k_lin * _clip_norm(xr - x, max_err)
+    out[3:] = k_ang * _clip_norm(_quat_rotvec_error(qc, qr), max_ang)
+    return out
+
+
+# --------------------------------------------------------------------------- controller
+def _frozen(x: npt.ArrayLike, n: int, name: str) -> NDArray[np.float64]:
+    arr = _vector(x, n, name)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class ImpedanceGains:
+    """Gains and limits of :class:`PassiveDsImpedance` (SI units, base frame).
+
+    Attributes
+    ----------
+    linear_damping : (3,) [N s/m]
+        (l1, l2, l3): along the desired velocity, then across it.
+    angular_damping : float [N m s/rad]
+        Isotropic damping on (w - w_d).
+    speed_threshold : float [m/s]
+        Below |f| = speed_threshold the damping basis blends to the previous one.
+    hold_damping : float [N s/m]
+        Isotropic linear damping in hold mode (replaces the DS damping; a brake: an arm
+        moving at v stops within about m v / hold_damping of where the hold began).
+    hold_linear_stiffness, hold_angular_stiffness : float [N/m], [N m/rad]
+        Spring to the latched pose in hold mode.
+    hold_max_error, hold_max_angle : float [m], [rad]
+        Clip of the hold spring's error (bounds the hold wrench).
+    nullspace_stiffness, nullspace_damping : float [N m/rad], [N m s/rad]
+        Joint-space posture spring/damper, projected into the task null space.
+    posture : (7,) [rad]
+        Null-space posture target.
+    projector : {"dynamic", "pseudoinverse"}
+        Null-space projector (dynamically consistent, or J^+ based).
+    joint_limit_margin, joint_limit_stiffness : float [rad], [N m/rad]
+        Repulsive spring inside ``margin`` of a joint limit (0 stiffness disables it).
+    q_lower, q_upper : (7,) [rad]
+        Joint limits used by the repulsive spring.
+    torque_limits : (7,) [N m]
+        Magnitude limit of the joint torque (and, without gravity compensation, of the command).
+    torque_rate_limit : float [N m/s]
+        Rate limit of the torque on top of gravity compensation, ``u = tau - g``, per command.
+    gravity_compensation : bool
+        True: the command includes g(q) (simulator); False: it excludes it (libfranka adds it).
+    joint_velocity_limits : (7,) [rad/s] or None
+        ``dq_max`` of the velocity guard; None disables it.
+    joint_velocity_margin : float [rad/s]
+        Width of the band below ``dq_max`` where the guard acts (< min dq_max).
+    joint_velocity_damping : float [N m s/rad]
+        Brake of the guard per rad/s inside the band.
+    control_period : float [s]
+        Nominal tick period used by the rate limit.
+    regularization : float
+        Damping of the inverses in the null-space projector.
+    """
+
+    linear_damping: NDArray[np.float64]
+    angular_damping: float
+    posture: NDArray[np.float64]
+    q_lower: NDArray[np.float64]
+    q_upper: NDArray[np.float64]
+    torque_limits: NDArray[np.float64]
+    speed_threshold: float = 0.01
+    hold_damping: float = 300.0
+    hold_linear_stiffness: float = 300.0
+    hold_angular_stiffness: float = 10.0
+    hold_max_error: float = 0.05
+    hold_max_angle: float = 0.5
+    nullspace_stiffness: float = 10.0
+    nullspace_damping: float = 2.0
+    projector: str = "dynamic"
+    joint_limit_margin: float = 0.1
+    joint_limit_stiffness: float = 20.0
+    torque_rate_limit: float = 1000.0
+    control_period: float = 0.001
+    regularization: float = 1e-6
+    gravity_compensation: bool = True
+    joint_velocity_limits: NDArray[np.float64] | None = None
+    joint_velocity_margin: float = 0.5
+    joint_velocity_damping: float = 10.0
+    _lam_t: tuple = field(init=False, repr=False, compare=False)
+    _neg_limits: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _hold_D: list = field(init=False, repr=False, compare=False)
+    _jl_lo: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _jl_hi: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _dq_soft: NDArray[np.float64] | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        lam = _frozen(self.linear_damping, 3, "linear_damping")
+        if np.any(lam <= 0.0):
+            raise InvalidInputError(f"Expected positive linear_damping, got {lam}")
+        set_(self, "linear_damping", lam)
+        set_(self, "_lam_t", tuple(lam.tolist()))
+        set_(self, "posture", _frozen(self.posture, 7, "posture"))
+        set_(self, "q_lower", _frozen(self.q_lower, 7, "q_lower"))
+        set_(self, "q_upper", _frozen(self.q_upper, 7, "q_upper"))
+        if np.any(self.q_upper <= self.q_lower):
+            raise InvalidInputError("Expected q_upper > q_lower")
+        tl = _frozen(self.torque_limits, 7, "torque_limits")
+        if np.any(tl <= 0.0):
+            raise InvalidInputError(f"Expected positive torque_limits, got {tl}")
+        set_(self, "torque_limits", tl)
+        set_(self, "_neg_limits", _frozen(-tl, 7, "torque_limits"))
+        set_(self, "angular_damping", _positive(self.angular_damping, "angular_damping"))
+        for name in (
+            "speed_threshold",
+            "hold_damping",
+            "hold_max_error",
+            "hold_max_angle",
+            "torque_rate_limit",
+            "control_period",
+        ):
+            set_(self, name, _positive(getattr(self, name), name))
+        for name in (
+            "hold_linear_stiffness",
+            "hold_angular_stiffness",
+            "nullspace_stiffness",
+            "nullspace_damping",
+            "joint_limit_margin",
+            "joint_limit_stiffness",
+            "regularization",
+        ):
+            set_(self, name, _positive(getattr(self, name), name, allow_zero=True))
+        hd = self.hold_damping
+        set_(self, "_hold_D", [[hd, 0.0, 0.0], [0.0, hd, 0.0], [0.0, 0.0, hd]])
+        if 2.0 * self.joint_limit_margin >= float(np.min(self.q_upper - self.q_lower)):
+            raise InvalidInputError(
+                "Expected joint_limit_margin < half the smallest joint range, "
+                f"got {self.joint_limit_margin}"
+            )
+        set_(self, "_jl_lo", _frozen(self.q_lower + self.joint_limit_margin, 7, "q_lower"))
+        set_(self, "_jl_hi", _frozen(self.q_upper - self.joint_limit_margin, 7, "q_upper"))
+        if self.projector not in _PROJECTORS:
+            raise InvalidInputError(f"Expected projector in {_PROJECTORS}, got {self.projector!r}")
+        if not isinstance(self.gravity_compensation, (bool, np.bool_)):
+            raise InvalidInputError(
+                f"Expected gravity_compensation True or False, got {self.gravity_compensation!r}"
+            )
+        set_(self, "gravity_compensation", bool(self.gravity_compensation))
+        margin = _positive(self.joint_velocity_margin, "joint_velocity_margin")
+        set_(self, "joint_velocity_margin", margin)
+        set_(
+            self,
+            "joint_velocity_damping",
+            _positive(self.joint_velocity_damping, "joint_velocity_damping", allow_zero=True),
+        )
+        soft = None
+        if self.joint_velocity_limits is not None:
+            dq_max = _frozen(self.joint_velocity_limits, 7, "joint_velocity_limits")
+            if np.any(dq_max <= margin):
+                raise InvalidInputError(
+                    f"Expected joint_velocity_limits > joint_velocity_margin ({margin} rad/s), "
+                    f"got {dq_max}"
+                )
+            set_(self, "joint_velocity_limits", dq_max)
+            soft = _frozen(dq_max - margin, 7, "joint_velocity_limits")
+        set_(self, "_dq_soft", soft)
+
+
+@dataclass(frozen=True)
+class ImpedanceCommand:
+    """One tick's output of :class:`PassiveDsImpedance`.
+
+    Attributes
+    ----------
+    torque : (7,) [N m]
+        The command to send, within the limits: the joint torque g + u with
+        ``gravity_compensation``, the torque on top of gravity u without it.
+    wrench : (6,) [N, N m]
+        Task wrench (F, Mw) in the base frame before mapping to joints.
+    saturated : int
+        Joints clipped by the magnitude limit this tick.
+    rate_limited : int
+        Joints clipped by the rate limit this tick.
+    velocity_limited : int
+        Joints inside the velocity guard's band this tick.
+    """
+
+    torque: NDArray[np.float64]
+    wrench: NDArray[np.float64]
+    saturated: int
+    rate_limited: int
+    velocity_limited: int = 0
+
+
+class PassiveDsImpedance:
+    """Stateful passive DS impedance controller (state: damping basis, last command).
+
+    Parameters
+    ----------
+    gains : ImpedanceGains
+
+    Notes
+    -----
+    Call :meth:`step` once per control tick with the model terms at the measured (q, dq). The
+    controller remembers the damping basis (for |f| -> 0) and the last command (rate limit);
+    :meth:`reset` forgets both. Changing gains: assign a new :class:`ImpedanceGains` to
+    :attr:`gains` (the state is kept).
+    """
+
+    def __init__(self, gains: ImpedanceGains) -> None:
+        if not isinstance(gains, ImpedanceGains):
+            raise InvalidInputError(f"Expected ImpedanceGains, got {type(gains).__name__}")
+        self.gains = gains
+        self._basis_cols = None  # damping basis columns as float tuples, None = not yet defined
+        self._last_cmd = np.zeros(7)  # torque on top of gravity sent last tick [N m]
+
+    @property
+    def basis(self) -> NDArray[np.float64] | None:
+        """Current damping basis (3, 3) (columns e1, e2, e3), or None before the first motion."""
+        return None if self._basis_cols is None else _basis_array(self._basis_cols)
+
+    def reset(self) -> None:
+        """Forget the damping basis and the last command (next rate limit starts from 0)."""
+        self._basis_cols = None
+        self._last_cmd = np.zeros(7)
+
+    def note_sent(self, torque: npt.ArrayLike, gravity: npt.ArrayLike) -> None:
+        """Tell the rate limiter what was actually sent [N m], (7,).
+
+        ``torque`` is the command as sent (gravity included iff ``gains.gravity_compensation``),
+        ``gravity`` g(q) at the state it answered.
+        """
+        t = _vector(torque, 7, "torque")
+        g = _vector(gravity, 7, "gravity")
+        self._last_cmd = t - g if self.gains.gravity_compensation else t
+
+    def fallback(self, gravity: npt.ArrayLike) -> NDArray[np.float64]:
+        """Gravity compensation only (u -> 0), through the rate and magnitude limits.
+
+        For a tick without a usable state or control law: the command moves from the last one
+        towards pure gravity compensation at most one rate-limit step per call (a jump would break
+        libfranka's torque-rate condition). Returns the command (7,) [N m] and remembers it.
+        """
+        g = _vector(gravity, 7, "gravity")
+        return self._limit(np.zeros(7), g)[0]
+
+    def _limit(self, cmd, g):
+        """Rate then magnitude limit of u = cmd (7,) at gravity g: (command, n_rate, n_sat)."""
+        gn = self.gains
+        last = self._last_cmd
+        step = gn.torque_rate_limit * gn.control_period
+        cmd_rl = np.minimum(np.maximum(cmd, last - step), last + step)
+        n_rate = int(np.count_nonzero(cmd_rl != cmd))
+        if gn.gravity_compensation:
+            total = g + cmd_rl
+            out = np.minimum(np.maximum(total, gn._neg_limits), gn.torque_limits)
+            n_sat = int(np.count_nonzero(out != total))
+            u = out - g
+        else:  # libfranka adds g itself: |g + u| and |u| within the limits (|u| first if
+            # |g| alone exceeds a limit, where no command meets both)
+            lim = gn.torque_limits
+            u = np.minimum(np.maximum(cmd_rl, gn._neg_limits - g), lim - g)
+            out = u = np.minimum(np.maximum(u, gn._neg_limits), lim)
+            n_sat = int(np.count_nonzero(out != cmd_rl))
+        # The magnitude bounds move with g; where that put them beyond one step from the last
+        # command the rate wins (libfranka aborts on the rate; |tau_d| < tau_max is advisory).
+        u_rl = np.minimum(np.maximum(u, last - step), last + step)
+        if (u_rl != u).any():
+            u = u_rl
+            out = g + u if gn.gravity_compensation else u
+        self._last_cmd = u
+        return out, n_rate, n_sat
+        # libfranka adds g itself: |u| and |g + u| within the limits, then the rate once more
+        # (the bounds move with g; the rate is the condition libfranka aborts on).
+        lo = np.maximum(gn._neg_limits, gn._neg_limits - g)
+        hi = np.minimum(gn.torque_limits, gn.torque_limits - g)
+        out = np.minimum(np.maximum(cmd_rl, lo), hi)
+        n_sat = int(np.count_nonzero(out != cmd_rl))
+        out = np.minimum(np.maximum(out, last - step), last + step)
+        self._last_cmd = out
+        return out, n_rate, n_sat
+
+    def step(
+        self,
+        *,
+        q: npt.ArrayLike,
+        dq: npt.ArrayLike,
+        position: npt.ArrayLike,
+        quaternion: npt.ArrayLike,
+        jacobian: npt.ArrayLike,
+        mass_inverse: npt.ArrayLike,
+        nonlinear: npt.ArrayLike,
+        gravity: npt.ArrayLike,
+        desired_twist: npt.ArrayLike,
+        hold_pose: npt.ArrayLike | None = None,
+    ) -> ImpedanceCommand:
+        """One control tick (checked inputs).
+
+        Parameters
+        ----------
+        q, dq : (7,) [rad], [rad/s]
+            Measured joint state.
+        position : (3,) [m], quaternion : (4,) (x, y, z, w)
+            Measured TCP pose in the base frame.
+        jacobian : (6, 7)
+            TCP Jacobian, ``LOCAL_WORLD_ALIGNED`` (linear rows first).
+        mass_inverse : (7, 7)
+            M(q)^-1 [1 / (kg m^2)].
+        nonlinear, gravity : (7,) [N m]
+            C(q, dq) dq + g(q) and g(q).
+        desired_twist : (6,)
+            (f [m/s], w_d [rad/s]) in the base frame.
+        hold_pose : (7,), optional
+            (x, y, z, qx, qy, qz, qw) to hold with the weak spring (hold mode), base frame.
+
+        Returns
+        -------
+        ImpedanceCommand
+        """
+        x = _vector(position, 3, "position")
+        quat = _vector(quaternion, 4, "quaternion")
+        if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
+            raise InvalidInputError("Expected a unit quaternion (x, y, z, w)")
+        hp = None
+        if hold_pose is not None:
+            hp = _vector(hold_pose, 7, "hold_pose")
+            n = np.linalg.norm(hp[3:])
+            if n < 1e-9:
+                raise InvalidInputError("Expected a non-zero hold_pose quaternion")
+            hp[3:] /= n
+        return self.step_unchecked(
+            _vector(q, 7, "q"),
+            _vector(dq, 7, "dq"),
+            x,
+            quat,
+            _matrix(jacobian, (6, 7), "jacobian"),
+            _matrix(mass_inverse, (7, 7), "mass_inverse"),
+            _vector(nonlinear, 7, "nonlinear"),
+            _vector(gravity, 7, "gravity"),
+            _vector(desired_twist, 6, "desired_twist"),
+            hp,
+        )
+
+    def step_unchecked(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
+        """:meth:`step` without input checks (finite float64 arrays of the documented shapes)."""
+        gn = self.gains
+        err = (twist_des - J @ dq).tolist()  # (f - v, w_d - w)
+        if hold_pose is None:
+            D, self._basis_cols = _ds_damping_lists(
+                twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
+            )
+        else:  # hold: isotropic brake (the DS basis is kept for when tracking resumes)
+            D = gn._hold_D
+        ex, ey, ez = err[0], err[1], err[2]
+        kw = gn.angular_damping
+        wrench = np.array(
+            [
+                D[0][0] * ex + D[0][1] * ey + D[0][2] * ez,
+                D[1][0] * ex + D[1][1] * ey + D[1][2] * ez,
+                D[2][0] * ex + D[2][1] * ey + D[2][2] * ez,
+                kw * err[3],
+                kw * err[4],
+                kw * err[5],
+            ]
+        )
+        if hold_pose is not None:
+            wrench += _pose_error_wrench_impl(
+                position,
+                quaternion,
+                hold_pose[:3],
+                hold_pose[3:],
+                gn.hold_linear_stiffness,
+                gn.hold_angular_stiffness,
+                gn.hold_max_error,
+                gn.hold_max_angle,
+            )
+        tau = nle + J.T @ wrench
+        if gn.nullspace_stiffness > 0.0 or gn.nullspace_damping > 0.0:
+            tau0 = gn.nullspace_stiffness * (gn.posture - q) - gn.nullspace_damping * dq
+            tau += _nullspace_torque(
+                tau0, J, Minv if gn.projector == "dynamic" else None, gn.regularization
+            )
+        if gn.joint_limit_stiffness > 0.0:
+            # = _joint_limit_impl: distance into the band is clip(q, inner bounds) - q.
+            tau += gn.joint_limit_stiffness * (np.minimum(np.maximum(q, gn._jl_lo), gn._jl_hi) - q)
+        # Guards and limits on u = tau - g, the torque above gravity (Franka semantics).
+        cmd = tau - g
+        n_vel = 0
+        soft = gn._dq_soft
+        if soft is not None:
+            over = np.abs(dq) - soft  # > 0: inside the band below dq_max
+            if over.max() > 0.0:
+                inside = over > 0.0
+                n_vel = int(np.count_nonzero(inside))
+                scale = np.clip(1.0 - over / gn.joint_velocity_margin, 0.0, 1.0)
+                driving = inside & (cmd * dq > 0.0)
+                cmd = np.where(driving, cmd * scale, cmd)
+                cmd -= gn.joint_velocity_damping * np.maximum(over, 0.0) * np.sign(dq)
+        out, n_rate, n_sat = self._limit(cmd, g)
+        return ImpedanceCommand(
+            torque=out, wrench=wrench, saturated=n_sat, rate_limited=n_rate, velocity_limited=n_vel
+        )

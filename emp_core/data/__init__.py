@@ -1,0 +1,1 @@
+"""Data: the demonstration value object, data set loaders, preprocessing, segmentation, synthetic demos."""

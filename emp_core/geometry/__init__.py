@@ -1,0 +1,1 @@
+"""Geometry: rotations and quaternions, the sphere's log/exp maps, pose composition, frames, symmetry."""

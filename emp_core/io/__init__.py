@@ -1,0 +1,1 @@
+"""ROS 2 file and wire formats without rclpy: rosbag2 (MCAP) bags and CDR codecs."""

@@ -1,0 +1,1 @@
+"""Tasks: object-relative start/end constraints, task files, the multi-step sequencer, learning."""

@@ -1,0 +1,525 @@
+"""Multi-step tasks: one elastic policy per segment, activated one at a time.
+
+A multi-step task (e.g. pick and place) is a chain of goal-directed segments (see
+:mod:`emp_core.data.segmentation` and :mod:`emp_core.tasks.taskfile`), each with its own certified
+SE(3) policy whose attractor is the segment's sub-goal. As in the EMP paper, the
+activation is one-hot: segment i drives the robot until the end-effector reaches its
+attractor (position error below ``position_tol`` [m] AND orientation error below
+``orientation_tol`` [rad]); then segment i's gripper command (``gripper_after``, a width
+[m]) fires -- only then -- and segment i + 1 becomes active. After the last segment the
+sequencer is *finished* and keeps serving the last policy (which holds the robot at the
+final goal).
+
+Two halves, so that a control loop and an adaptation worker (thread or child process) can
+share the work:
+
+* :class:`SegmentAdapters` (adaptation side, may live in a child process):
+  ``adapt(object_poses, robot_pose, first_segment=i)`` re-morphs segments ``i .. n-1`` to
+  the object poses and returns one :class:`~emp_core.adapt.elastic.AdaptationResult` per
+  segment. Finished segments (``< i``) are left alone.
+* :class:`TaskSequencer` (control side): holds the served policy of every segment (only
+  certified ones are ever installed), the activation state and the hand-over rule.
+  :meth:`TaskSequencer.step` is cheap (two distances) and is meant for the control path;
+  :meth:`TaskSequencer.adapt` has the adapter interface of
+  :class:`~emp_core.adapt.runtime.AdaptiveServer` (``adapt(object_poses, robot_pose=None)``
+  returning an object with ``policy`` and ``report``) and forwards to the adaptation side
+  with the currently active segment, then installs the certified results for the segments
+  still active or to come. The returned ``policy`` is the active segment's.
+
+Start of segment i + 1
+----------------------
+A segment's start is given by its :class:`~emp_core.tasks.task.Task`:
+
+* ``{"type": "object", ...}`` (what :func:`emp_ros.learn_multistep.learn_multistep_task`
+  writes for i > 0: the previous segment's keypose in the previous segment's end-object
+  frame). The start moves with that object, i.e. it is the previous segment's *target*;
+  the robot is within the activation tolerances of it when the segment activates.
+* ``{"type": "robot"}``: for the active segment the robot pose passed to :meth:`adapt` is
+  used -- the node passes the robot pose *at activation* (:attr:`TaskSequencer.activation_pose`;
+  for segment 0 the robot's start pose); for a segment still to come the previous
+  segment's adapted target pose stands in for it (where the robot will be).
+
+Either way the served DS is globally convergent to its attractor, so the start only shapes
+the path; a robot that is off the previous goal (e.g. pushed away) still converges.
+
+Completion against the newest object poses
+------------------------------------------
+A served policy lags the object poses by one adaptation (milliseconds when warm, longer
+while the adaptation worker starts up or the machine is loaded). Its attractor alone must
+therefore not decide that a segment is done: a gripper that opens at the attractor of a
+policy adapted to where the box WAS drops the cube beside it. With
+:meth:`TaskSequencer.set_object_poses` (the node calls it with every accepted pose set)
+a segment completes only when the robot is within the tolerances of BOTH its served
+attractor and its goal computed from the newest poses (``task.end_pose``). A robot that
+reached a stale attractor waits there (still converged, zero velocity) until the
+adaptation to the new poses is installed, then moves on and completes. Without object
+poses (or for the ``nominal`` method, which never adapts) the attractor alone decides.
+
+Gripper events are returned by :meth:`TaskSequencer.step` as :class:`GripperEvent` s
+(segment index, width [m], time); after an event the next segment waits ``dwell_s`` [s]
+(the completed segment keeps the robot at its goal while the gripper moves).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from numpy.typing import NDArray
+
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import check_pose, quaternion_distance
+
+__all__ = [
+    "DEFAULT_POSITION_TOL",
+    "DEFAULT_ORIENTATION_TOL",
+    "DEFAULT_DWELL_S",
+    "GripperEvent",
+    "StepResult",
+    "SequencerReport",
+    "SequencerResult",
+    "SegmentAdapters",
+    "TaskSequencer",
+    "segment_adapters_from_task_file",
+]
+
+#: Default activation tolerances: position [m] and orientation [rad] error to the attractor.
+DEFAULT_POSITION_TOL = 0.01
+DEFAULT_ORIENTATION_TOL = float(np.deg2rad(5.0))
+#: Default wait [s] after a gripper event before the next segment activates.
+DEFAULT_DWELL_S = 0.5
+
+
+@dataclass(frozen=True)
+class GripperEvent:
+    """A gripper command fired when ``segment`` completed: ``width`` [m] at time ``t`` [s]."""
+
+    segment: int
+    width: float
+    t: float
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What :meth:`TaskSequencer.step` did.
+
+    active_segment : index of the segment active after the call
+    switched : True when a segment completed in this call
+    finished : True once the last segment has completed
+    events : gripper commands to send now (in order)
+    position_error, orientation_error : [m], [rad] to the active attractor before the call
+    """
+
+    active_segment: int
+    switched: bool
+    finished: bool
+    events: tuple[GripperEvent, ...] = ()
+    position_error: float = float("nan")
+    orientation_error: float = float("nan")
+
+
+@dataclass(frozen=True)
+class SequencerReport:
+    """Report of one :meth:`TaskSequencer.adapt` call (AdaptiveServer reads ``ok``/``reason``).
+
+    ok : every adapted segment produced a certified policy
+    reason : why not (the first failing segment's reason)
+    active_segment : the active segment when the adaptation started
+    adapted : indices of the segments whose new policy was installed
+    failed : indices of the segments that kept their last valid policy
+    certificate : the active segment's certificate report (None if not adapted)
+    latency_s : wall time of the call [s]
+    segment_reports : index -> the segment adapter's report
+    """
+
+    ok: bool
+    reason: str = ""
+    active_segment: int = 0
+    adapted: tuple[int, ...] = ()
+    failed: tuple[int, ...] = ()
+    certificate: Any = None
+    latency_s: float = 0.0
+    segment_reports: Mapping[int, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class SequencerResult:
+    """``policy``: the active segment's certified policy; ``policies``: every segment's."""
+
+    policy: Any
+    report: SequencerReport
+    policies: tuple[Any, ...] = ()
+
+
+def _check_index(value: Any, n: int, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or not 0 <= value < n:
+        raise InvalidInputError(f"Expected {name} in 0..{n - 1}, got {value!r}")
+    return int(value)
+
+
+class SegmentAdapters:
+    """Adaptation side: one adapter per segment (see the module docstring).
+
+    Parameters
+    ----------
+    adapters : sequence of adapters
+        ``adapt(object_poses, robot_pose=None)`` -> result with ``policy`` and ``report``
+        (:class:`~emp_core.adapt.elastic.ElasticMotionPolicy`, the rigid baseline, ...), one per
+        segment, in order.
+    segments : sequence of TaskSegment, optional
+        Their tasks say which segments start at the robot (``task.start.type == "robot"``);
+        without them every segment is treated as having an object start.
+    """
+
+    def __init__(self, adapters: Sequence[Any], segments: Sequence[Any] | None = None) -> None:
+        ads = tuple(adapters)
+        if not ads:
+            raise InvalidInputError("Expected at least one segment adapter")
+        for k, a in enumerate(ads):
+            if not callable(getattr(a, "adapt", None)):
+                raise InvalidInputError(f"Segment adapter {k} has no adapt() method")
+        if segments is not None and len(segments) != len(ads):
+            raise InvalidInputError(
+                f"Expected one segment per adapter ({len(ads)}), got {len(segments)}"
+            )
+        self._adapters = ads
+        self._robot_start = tuple(
+            False if segments is None else segments[k].task.start.type == "robot"
+            for k in range(len(ads))
+        )
+
+    @property
+    def n_segments(self) -> int:
+        return len(self._adapters)
+
+    @property
+    def adapters(self) -> tuple[Any, ...]:
+        return self._adapters
+
+    def initial_policies(self) -> tuple[Any, ...]:
+        """Each adapter's current (certified) policy."""
+        return tuple(a.current_policy for a in self._adapters)
+
+    def adapt(
+        self,
+        object_poses: Mapping[str, npt.ArrayLike],
+        robot_pose: npt.ArrayLike | None = None,
+        *,
+        first_segment: int = 0,
+    ) -> dict[int, Any]:
+        """Re-morph segments ``first_segment .. n-1``; returns index -> AdaptationResult.
+
+        ``robot_pose`` (7,) is the start of ``first_segment`` if it has a robot start; a
+        later robot-start segment starts at the previous segment's new target (the
+        attractor of its result). An adapter that raises gives a result-less entry
+        (``None`` policy, report with ``ok=False``) instead of propagating.
+        """
+        first = _check_index(first_segment, self.n_segments, "first_segment")
+        out: dict[int, Any] = {}
+        start = None if robot_pose is None else np.array(robot_pose, dtype=float)
+        for k in range(first, self.n_segments):
+            rp = start if self._robot_start[k] else None
+            try:
+                res = self._adapters[k].adapt(object_poses, robot_pose=rp)
+            except Exception as exc:  # noqa: BLE001 - reported, never served
+                from types import SimpleNamespace
+
+                res = SimpleNamespace(
+                    policy=None,
+                    report=SimpleNamespace(
+                        ok=False, reason=f"{type(exc).__name__}: {exc}", certificate=None
+                    ),
+                )
+            out[k] = res
+            pol = getattr(res, "policy", None)
+            start = None if pol is None else np.asarray(pol.attractor_pose, dtype=float)
+        return out
+
+
+def segment_adapters_from_task_file(
+    path: Any, method: str = "emp", **options: Any
+) -> SegmentAdapters:
+    """Load a task file and build its :class:`SegmentAdapters` (picklable worker entry point)."""
+    from .taskfile import load_task_file
+
+    bundle = load_task_file(path)
+    return SegmentAdapters(
+        [s.make_adapter(method, **options) for s in bundle.segments], bundle.segments
+    )
+
+
+class TaskSequencer:
+    """Control side of a multi-step task (see the module docstring).
+
+    Parameters
+    ----------
+    adapters : sequence of per-segment adapters, or a :class:`SegmentAdapters`-like object
+        Either one adapter per segment (wrapped in a :class:`SegmentAdapters` here), or an
+        object whose ``adapt(object_poses, robot_pose=None, first_segment=i)`` returns
+        index -> result (a :class:`SegmentAdapters`, or a
+        :class:`~emp_core.adapt.runtime.ProcessAdapter` running one in a child process).
+    segments : sequence of TaskSegment
+        The segments (nominal policies, tasks, ``gripper_after`` widths [m] or None).
+    position_tol : float
+        [m] activation tolerance on the distance to the active attractor (default 0.01).
+    orientation_tol : float
+        [rad] activation tolerance on the angle to the active attractor (default 5 deg).
+    dwell_s : float
+        [s] wait after a gripper event before the next segment activates (default 0.5).
+    """
+
+    def __init__(
+        self,
+        adapters: Any,
+        segments: Sequence[Any],
+        *,
+        position_tol: float = DEFAULT_POSITION_TOL,
+        orientation_tol: float = DEFAULT_ORIENTATION_TOL,
+        dwell_s: float = DEFAULT_DWELL_S,
+    ) -> None:
+        segs = tuple(segments)
+        if not segs:
+            raise InvalidInputError("Expected at least one segment")
+        if isinstance(adapters, Sequence) and not isinstance(adapters, str | bytes):
+            adapters = SegmentAdapters(adapters, segs)
+        if not callable(getattr(adapters, "adapt", None)):
+            raise InvalidInputError("Expected segment adapters with an adapt() method")
+        n_ad = getattr(adapters, "n_segments", len(segs))
+        if n_ad != len(segs):
+            raise InvalidInputError(f"Expected {len(segs)} segment adapters, got {n_ad}")
+        for name, val in (("position_tol", position_tol), ("orientation_tol", orientation_tol)):
+            if not np.isfinite(float(val)) or float(val) <= 0.0:
+                raise InvalidInputError(f"Expected {name} > 0, got {val}")
+        if not np.isfinite(float(dwell_s)) or float(dwell_s) < 0.0:
+            raise InvalidInputError(f"Expected dwell_s >= 0 [s], got {dwell_s}")
+        self._adapter = adapters
+        self._segments = segs
+        self.position_tol = float(position_tol)
+        self.orientation_tol = float(orientation_tol)
+        self.dwell_s = float(dwell_s)
+        # the served policies: a tuple replaced as a whole (atomic for readers)
+        self._policies: tuple[Any, ...] = tuple(s.policy for s in segs)
+        self._active = 0
+        self._finished = False
+        self._wait_until = -np.inf  # dwell after a gripper event
+        self._activation_pose: NDArray[np.float64] | None = None
+        self._activation_time: float | None = None
+        self._lock = threading.Lock()  # serialises installs against activation changes
+        self._attractors = tuple(self._attractor(p) for p in self._policies)
+        # goals from the newest object poses (None: unknown, the attractor alone decides)
+        self._goals: tuple[tuple[NDArray[np.float64], NDArray[np.float64]] | None, ...]
+        self._goals = (None,) * len(segs)
+
+    @staticmethod
+    def _attractor(policy: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        a = np.asarray(policy.attractor_pose, dtype=float)
+        return a[:3].copy(), a[3:].copy()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def n_segments(self) -> int:
+        return len(self._segments)
+
+    @property
+    def segments(self) -> tuple[Any, ...]:
+        return self._segments
+
+    @property
+    def active_segment(self) -> int:
+        """Index of the active segment (the last one once finished)."""
+        return self._active
+
+    @property
+    def finished(self) -> bool:
+        """True once the last segment has reached its goal."""
+        return self._finished
+
+    @property
+    def waiting(self) -> bool:
+        """True while the next segment waits for a gripper event to complete (dwell)."""
+        return np.isfinite(self._wait_until)
+
+    @property
+    def current_policy(self) -> Any:
+        """The active segment's certified policy (what the control path evaluates)."""
+        return self._policies[self._active]
+
+    @property
+    def policies(self) -> tuple[Any, ...]:
+        """The served policy of every segment (certified; the nominal one until adapted)."""
+        return self._policies
+
+    @property
+    def activation_pose(self) -> NDArray[np.float64] | None:
+        """(7,) robot pose when the active segment activated (None before the first step)."""
+        return None if self._activation_pose is None else self._activation_pose.copy()
+
+    @property
+    def goals(self) -> tuple[NDArray[np.float64] | None, ...]:
+        """Per segment, the (7,) goal from the newest :meth:`set_object_poses` (None: unknown)."""
+        return tuple(None if g is None else np.concatenate(g) for g in self._goals)
+
+    def set_object_poses(self, object_poses: Mapping[str, npt.ArrayLike] | None) -> None:
+        """Newest ``object2base`` poses (name -> (7,)): the goals completion is checked against.
+
+        Each segment's goal is its ``task.end_pose`` at these poses; a segment whose end
+        object is missing keeps no goal (its attractor alone decides). ``None`` clears all
+        goals. Cheap (one pose product per segment); safe to call from any thread.
+        """
+        if object_poses is None:
+            self._goals = (None,) * self.n_segments
+            return
+        poses = {str(k): check_pose(v, name=f"object pose '{k}'") for k, v in object_poses.items()}
+        goals: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = []
+        for seg in self._segments:
+            task = getattr(seg, "task", None)
+            if task is None or task.end.object not in poses:
+                goals.append(None)
+                continue
+            g = task.end_pose(poses)
+            goals.append((g[:3].copy(), g[3:].copy()))
+        self._goals = tuple(goals)
+
+    def reset(self) -> None:
+        """Back to segment 0 (policies kept)."""
+        with self._lock:
+            self._active = 0
+            self._finished = False
+            self._wait_until = -np.inf
+            self._activation_pose = None
+            self._activation_time = None
+
+    # ------------------------------------------------------------------ control path
+    def errors(self, ee_pose: npt.ArrayLike) -> tuple[float, float]:
+        """Position [m] and orientation [rad] error of ``ee_pose`` (7,) to the active attractor."""
+        p = check_pose(ee_pose, name="ee_pose")
+        return self._errors(p)
+
+    def _errors(self, p: NDArray[np.float64]) -> tuple[float, float]:
+        x, q = self._attractors[self._active]
+        return float(np.linalg.norm(p[:3] - x)), float(quaternion_distance(p[3:], q))
+
+    def step(self, ee_pose: npt.ArrayLike, t: float | None = None) -> StepResult:
+        """Advance the activation with the measured end-effector pose (7,) at time ``t`` [s].
+
+        Cheap (for the control path): two distances, at most one hand-over. ``t`` defaults
+        to ``time.monotonic()``; it times the dwell after gripper events. Returns the
+        gripper commands to send now (only when a segment completes).
+        """
+        p = check_pose(ee_pose, name="ee_pose")
+        return self.step_impl(p, time.monotonic() if t is None else float(t))
+
+    def step_impl(self, p: NDArray[np.float64], t: float) -> StepResult:
+        """Unchecked :meth:`step` (p: (7,) float array with unit quaternion)."""
+        if self._activation_pose is None:
+            self._activation_pose = p.copy()
+            self._activation_time = t
+        dx, da = self._errors(p)
+        if self._finished:
+            return StepResult(self._active, False, True, (), dx, da)
+        if np.isfinite(self._wait_until):
+            if t < self._wait_until:
+                return StepResult(self._active, False, False, (), dx, da)
+            with self._lock:
+                self._wait_until = -np.inf
+                self._activate(self._active + 1, p, t)
+            return StepResult(self._active, True, False, (), dx, da)
+        if dx > self.position_tol or da > self.orientation_tol:
+            return StepResult(self._active, False, False, (), dx, da)
+        goal = self._goals[self._active]
+        if goal is not None and (
+            np.linalg.norm(p[:3] - goal[0]) > self.position_tol
+            or quaternion_distance(p[3:], goal[1]) > self.orientation_tol
+        ):
+            # at the served attractor, but the objects moved since it was adapted: wait
+            # for the adaptation to the newest poses (module docstring)
+            return StepResult(self._active, False, False, (), dx, da)
+        # the active segment reached its goal
+        k = self._active
+        width = self._segments[k].gripper_after
+        events = () if width is None else (GripperEvent(k, float(width), t),)
+        with self._lock:
+            if k == self.n_segments - 1:
+                self._finished = True
+            elif events and self.dwell_s > 0.0:
+                self._wait_until = t + self.dwell_s
+            else:
+                self._activate(k + 1, p, t)
+        return StepResult(self._active, True, self._finished, events, dx, da)
+
+    def _activate(self, k: int, p: NDArray[np.float64], t: float) -> None:
+        self._active = k
+        self._activation_pose = p.copy()
+        self._activation_time = t
+
+    # ------------------------------------------------------------------ adaptation
+    def adapt(
+        self, object_poses: Mapping[str, npt.ArrayLike], robot_pose: npt.ArrayLike | None = None
+    ) -> SequencerResult:
+        """Re-morph the active segment and the ones to come to ``object_poses``.
+
+        Parameters
+        ----------
+        object_poses : mapping name -> (7,)
+            ``object2base`` poses of (at least) the objects the remaining segments use.
+        robot_pose : (7,), optional
+            Start of the active segment if it has a robot start (pass
+            :attr:`activation_pose`); default: the activation pose, if known.
+
+        Returns
+        -------
+        SequencerResult
+            ``policy`` = the active segment's (certified) policy after the install;
+            ``report.ok`` False if any adapted segment failed (it keeps its last valid
+            policy; the others are installed anyway).
+        """
+        t0 = time.perf_counter()
+        first = self._active
+        if robot_pose is None:
+            robot_pose = self.activation_pose
+        results = self._adapter.adapt(object_poses, robot_pose, first_segment=first)
+        adapted, failed, reports = [], [], {}
+        reason = ""
+        with self._lock:
+            pols = list(self._policies)
+            for k, res in sorted(results.items()):
+                rep = getattr(res, "report", None)
+                reports[k] = rep
+                pol = getattr(res, "policy", None)
+                if k < self._active:
+                    continue  # finished while we adapted: left alone
+                if pol is None or rep is None or not getattr(rep, "ok", False):
+                    failed.append(k)
+                    if not reason:
+                        why = getattr(rep, "reason", "") or "not certified"
+                        reason = f"segment {k}: {why}"
+                    continue
+                pols[k] = pol
+                adapted.append(k)
+            self._policies = tuple(pols)
+            self._attractors = tuple(self._attractor(p) for p in self._policies)
+            active = self._active
+            policy = self._policies[active]
+        cert = getattr(reports.get(active), "certificate", None) if active in adapted else None
+        report = SequencerReport(
+            ok=not failed,
+            reason=reason,
+            active_segment=first,
+            adapted=tuple(adapted),
+            failed=tuple(failed),
+            certificate=cert,
+            latency_s=time.perf_counter() - t0,
+            segment_reports=reports,
+        )
+        return SequencerResult(policy, report, self._policies)
+
+    def close(self) -> None:
+        """Close the adaptation side if it has a ``close`` (e.g. a ProcessAdapter)."""
+        close = getattr(self._adapter, "close", None)
+        if callable(close):
+            close()
