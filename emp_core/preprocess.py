@@ -1,0 +1,5 @@
+"""Compatibility re-export of :mod:`emp_core.data.preprocess` (this module's home before the layout of
+subpackages); new code imports from there."""
+
+from emp_core.data.preprocess import *  # noqa: F403
+from emp_core.data.preprocess import __all__  # noqa: F401
