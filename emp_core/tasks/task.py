@@ -42,20 +42,14 @@ from numpy.typing import NDArray
 
 from emp_core.data.demonstration import Demonstration
 from emp_core.exceptions import InvalidInputError, PolicyFileError
-from emp_core.geometry.rotations import (
-    check_pose,
-    matrix_from_quaternion,
-    quat_conjugate,
-    quat_multiply,
-)
+from emp_core.geometry.poses import compose_poses, relative_pose
+from emp_core.geometry.rotations import check_pose
 
 __all__ = [
     "StartConstraint",
     "EndConstraint",
     "Task",
     "task_from_demo",
-    "compose_poses",
-    "relative_pose",
     "TASK_FILE_VERSION",
 ]
 
@@ -69,28 +63,6 @@ def _readonly_pose(p: npt.ArrayLike, name: str) -> NDArray[np.float64]:
         arr[3:] = -arr[3:]
     arr.setflags(write=False)
     return arr
-
-
-def compose_poses(a2b: npt.ArrayLike, c2a: npt.ArrayLike) -> NDArray[np.float64]:
-    """Pose ``c2b = a2b * c2a`` (7,) of frame c in frame b; inputs (7,) unit quaternions.
-
-    Unchecked (internal); the quaternion of the result is normalised, sign as computed.
-    """
-    A = np.asarray(a2b, dtype=float)
-    C = np.asarray(c2a, dtype=float)
-    q = quat_multiply(A[3:], C[3:])
-    q = q / np.linalg.norm(q)
-    return np.concatenate([A[:3] + matrix_from_quaternion(A[3:]) @ C[:3], q])
-
-
-def relative_pose(c2b: npt.ArrayLike, a2b: npt.ArrayLike) -> NDArray[np.float64]:
-    """Pose ``c2a = a2b^-1 * c2b`` (7,) of frame c in frame a (inverse of :func:`compose_poses`)."""
-    Cb = np.asarray(c2b, dtype=float)
-    A = np.asarray(a2b, dtype=float)
-    qa_inv = quat_conjugate(A[3:])
-    q = quat_multiply(qa_inv, Cb[3:])
-    q = q / np.linalg.norm(q)
-    return np.concatenate([matrix_from_quaternion(A[3:]).T @ (Cb[:3] - A[:3]), q])
 
 
 @dataclass(frozen=True)
