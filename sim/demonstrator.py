@@ -3,14 +3,9 @@
 The paper records demonstrations with a handheld (UMI-style) gripper carrying a tag cube,
 seen by a camera. This module provides the simulated counterpart (ROS-free):
 
-* :class:`DemoGripperBody` -- the gripper's visual model in a PyBullet client: a tag cube
-  (the tags of a :class:`~emp_perception.bodies.TagBody`, body frame = cube centre), a palm,
-  a pistol grip and two fingers whose opening follows the gripper width. Visual only (no
-  mass, no collision): it never pushes anything; objects it "grasps" are carried
-  kinematically by the simulator (:meth:`sim.robot.FrankaSim.hold_object`).
 * :class:`ScriptedDemonstrator` -- a human-like TCP trajectory through task via-points,
-  precomputed from a :class:`DemonstrationSpec`: minimum-jerk moves (quintic Hermite
-  segments: the hand stops where it holds or works the gripper, and passes through the
+  precomputed from a :class:`~sim.scene_model.DemonstrationSpec`: minimum-jerk moves (quintic
+  Hermite segments: the hand stops where it holds or works the gripper, and passes through the
   other via-points without stopping) with a curved (bulging) path, slow drift while moving,
   physiological tremor all the time, via-point placement and timing errors (all seeded),
   and gripper open/close events (width ramps).
@@ -18,62 +13,47 @@ seen by a camera. This module provides the simulated counterpart (ROS-free):
   waiting -> running -> done; on a closing event it picks up the nearest object within
   ``grasp_radius`` of the TCP, on an opening event it lets go.
 
+The gripper's visual model is :class:`sim.demo_gripper.DemoGripperBody`; the description of a
+demonstration (:class:`DemoNoise`, :class:`ViaPoint`, :class:`DemonstrationSpec`,
+:class:`DemoGripperSpec`) lives in :mod:`sim.scene_model` and is re-exported here; a scene
+file's ``demo_gripper`` entry is parsed by :func:`sim.scene.demo_gripper_from_dict`.
+
 Frames: every pose is (7,) = (x, y, z, qx, qy, qz, qw) [m], scalar-last quaternion, in
 ``fr3_link0`` unless a via-point names an object frame (then its pose is expressed in that
 object's frame at the object's *initial* scene pose). The TCP frame is the Franka hand's
 convention: ``z`` the approach direction (out between the fingertips), ``y`` the finger
-closing axis. ``tcp2body`` is the TCP frame in the tag-cube frame (default
-:data:`emp_perception.extract.DEFAULT_TCP2GRIPPER`: the cube 0.11 m behind the TCP, its
-``+z`` face pointing away from the fingers, turned by 45 deg about the approach axis).
-
-Scene file entry (``demo_gripper`` in a scene YAML, see :mod:`sim.scene`)::
-
-    tags: ../tags.yaml                 # the tag config (required with a demo gripper)
-    demo_gripper:
-      tag_body: demo_gripper           # body of the tag config drawn on the cube
-      tcp2body: [0, 0, -0.11, 0.92388, 0.38268, 0, 0]  # optional (default shown)
-      pose: [0.5, 0.2, 0.3, 1, 0, 0, 0]    # TCP pose at rest (before/without a script)
-      width: 0.08                      # opening at rest [m]
-      demonstration:                   # optional scripted demonstration
-        start: trigger                 # trigger (sim/demonstrator/start) | auto
-        start_delay_s: 0.5             # auto: sim time before the script starts [s]
-        seed: 0
-        gripper_speed: 0.1             # width rate [m/s]
-        grasp_radius: 0.15             # closing picks up the nearest object within [m]
-        noise: {tremor_m: 0.0004, tremor_rad: 0.002, drift_m: 0.002, drift_rad: 0.01,
-                bulge_m: 0.02, placement_m: 0.002, placement_rad: 0.01, timing: 0.1}
-        via_points:                    # the first one is where the script starts
-          - {frame: book, pose: [...], hold_s: 1.0, gripper_width: 0.03, gripper_at_s: 0.3}
-          - {pose: [...], duration_s: 1.2}
-          - {frame: rack, pose: [...], duration_s: 1.5, hold_s: 1.0,
-             gripper_width: 0.08, gripper_at_s: 0.6}
-
-``duration_s`` is the travel time from the previous via-point (ignored for the first),
-``hold_s`` the still time after arriving, ``gripper_width`` a width [m] to move to
-``gripper_at_s`` after arriving (within the hold).
+closing axis.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core.data.synthetic import minimum_jerk
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import compose_poses, relative_pose
 from emp_core.geometry.rotations import (
     check_pose,
-    quat_conjugate,
     quat_multiply,
     quaternion_from_rotvec,
-    rotvec_from_quaternion,
+    slerp,
 )
-from emp_core.tasks.task import compose_poses
-from emp_perception.extract import DEFAULT_TCP2GRIPPER
+from emp_core.robot.fr3 import BASE_FRAME
+
+from .scene_model import (
+    MAX_DEMO_GRIPPER_WIDTH,
+    START_MODES,
+    DemoGripperSpec,
+    DemoNoise,
+    DemonstrationSpec,
+    ViaPoint,
+)
 
 __all__ = [
     "DemoNoise",
@@ -82,278 +62,10 @@ __all__ = [
     "DemoGripperSpec",
     "GripperEvent",
     "ScriptedDemonstrator",
-    "DemoGripperBody",
     "DemonstrationPlayer",
-    "demo_gripper_from_dict",
     "START_MODES",
     "MAX_DEMO_GRIPPER_WIDTH",
 ]
-
-START_MODES = ("trigger", "auto")
-MAX_DEMO_GRIPPER_WIDTH = 0.1  # [m]
-BASE_FRAME = "fr3_link0"
-
-
-def _err(where: str, what: str) -> InvalidInputError:
-    # SceneError is a subclass of InvalidInputError; imported lazily (sim.scene imports us).
-    from .scene import SceneError
-
-    return SceneError(f"{where}: {what}")
-
-
-def _num(value: Any, where: str, lo: float = 0.0, hi: float = math.inf) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise _err(where, f"expected a finite number, got {value!r}")
-    v = float(value)
-    if not lo <= v <= hi:
-        raise _err(where, f"expected a number in [{lo}, {hi}], got {value!r}")
-    return v
-
-
-def _pose(value: Any, where: str) -> NDArray[np.float64]:
-    try:
-        p = check_pose(value, name=where)
-    except InvalidInputError as exc:
-        raise _err(where, str(exc)) from exc
-    p.setflags(write=False)
-    return p
-
-
-@dataclass(frozen=True)
-class DemoNoise:
-    """Human-like deviations of a scripted demonstration (standard deviations unless noted).
-
-    Attributes
-    ----------
-    tremor_m, tremor_rad : float
-        Physiological tremor (6-12 Hz), always on [m], [rad].
-    drift_m, drift_rad : float
-        Slow wander (0.3-1.5 Hz) while moving, vanishing at via-points [m], [rad].
-    bulge_m : float
-        Largest sideways bow of a move's path (a human's curved reach), drawn in
-        [0.3, 1] x ``bulge_m`` [m] for moves of 0.3 m or more, proportionally less for shorter ones.
-    placement_m, placement_rad : float
-        Error of each via-point's actual placement [m], [rad] (part of the truth: the
-        demonstration really ends there).
-    timing : float
-        Relative variation of each move's duration (uniform in ``1 +- timing``).
-    """
-
-    tremor_m: float = 0.0004
-    tremor_rad: float = 0.002
-    drift_m: float = 0.002
-    drift_rad: float = 0.01
-    bulge_m: float = 0.02
-    placement_m: float = 0.002
-    placement_rad: float = 0.01
-    timing: float = 0.1
-
-    def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            object.__setattr__(self, name, _num(getattr(self, name), f"noise {name}", 0.0, 1.0))
-
-    @classmethod
-    def none(cls) -> DemoNoise:
-        """No noise at all (the script's exact via-points and timing)."""
-        return cls(**{name: 0.0 for name in cls.__dataclass_fields__})
-
-
-@dataclass(frozen=True)
-class ViaPoint:
-    """One via-point of a scripted demonstration (see the module docstring).
-
-    Attributes
-    ----------
-    pose : (7,) TCP pose in ``frame``.
-    frame : str
-        ``fr3_link0`` or the name of a scene object (its initial pose).
-    duration_s : float
-        Travel time from the previous via-point [s] (> 0 except for the first).
-    hold_s : float
-        Still time after arriving [s].
-    gripper_width : float or None
-        Width [m] to move the gripper to during the hold.
-    gripper_at_s : float
-        When, after arriving [s].
-    """
-
-    pose: NDArray[np.float64]
-    frame: str = BASE_FRAME
-    duration_s: float = 1.0
-    hold_s: float = 0.0
-    gripper_width: float | None = None
-    gripper_at_s: float = 0.0
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "pose", _pose(self.pose, "via-point pose"))
-        if not isinstance(self.frame, str) or not self.frame:
-            raise _err("via-point frame", f"expected a frame name, got {self.frame!r}")
-        object.__setattr__(
-            self, "duration_s", _num(self.duration_s, "via-point duration_s", 0.0, 600.0)
-        )
-        object.__setattr__(self, "hold_s", _num(self.hold_s, "via-point hold_s", 0.0, 600.0))
-        object.__setattr__(
-            self, "gripper_at_s", _num(self.gripper_at_s, "via-point gripper_at_s", 0.0, 600.0)
-        )
-        if self.gripper_width is not None:
-            object.__setattr__(
-                self,
-                "gripper_width",
-                _num(self.gripper_width, "via-point gripper_width", 0.0, MAX_DEMO_GRIPPER_WIDTH),
-            )
-
-
-@dataclass(frozen=True)
-class DemonstrationSpec:
-    """A scripted demonstration: via-points, noise, start mode (see the module docstring)."""
-
-    via_points: tuple[ViaPoint, ...]
-    noise: DemoNoise = field(default_factory=DemoNoise)
-    seed: int = 0
-    start: str = "trigger"
-    start_delay_s: float = 0.5
-    gripper_speed: float = 0.1
-    grasp_radius: float = 0.15
-    rate_hz: float = 500.0
-
-    def __post_init__(self) -> None:
-        vps = tuple(self.via_points)
-        if len(vps) < 2 or not all(isinstance(v, ViaPoint) for v in vps):
-            raise _err("demonstration", "needs at least two via_points")
-        for i, v in enumerate(vps[1:], start=1):
-            if v.duration_s <= 0.0:
-                raise _err(f"demonstration via_points[{i}]", "duration_s must be > 0")
-        object.__setattr__(self, "via_points", vps)
-        if self.start not in START_MODES:
-            raise _err("demonstration start", f"expected one of {START_MODES}, got {self.start!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int):
-            raise _err("demonstration seed", f"expected an integer, got {self.seed!r}")
-        object.__setattr__(
-            self,
-            "start_delay_s",
-            _num(self.start_delay_s, "demonstration start_delay_s", 0.0, 3600.0),
-        )
-        object.__setattr__(
-            self,
-            "gripper_speed",
-            _num(self.gripper_speed, "demonstration gripper_speed", 1e-3, 10.0),
-        )
-        object.__setattr__(
-            self, "grasp_radius", _num(self.grasp_radius, "demonstration grasp_radius", 0.0, 10.0)
-        )
-        object.__setattr__(
-            self, "rate_hz", _num(self.rate_hz, "demonstration rate_hz", 10.0, 10000.0)
-        )
-
-    @property
-    def frames(self) -> tuple[str, ...]:
-        """Object frames the via-points refer to (without ``fr3_link0``)."""
-        return tuple(dict.fromkeys(v.frame for v in self.via_points if v.frame != BASE_FRAME))
-
-
-@dataclass(frozen=True)
-class DemoGripperSpec:
-    """The demonstration gripper of a scene.
-
-    Attributes
-    ----------
-    tag_body : str
-        Body of the scene's tag config drawn on the cube.
-    tcp2body : (7,)
-        TCP frame in the tag-cube (body) frame.
-    pose : (7,)
-        TCP pose at rest in ``fr3_link0``.
-    width : float
-        Opening at rest [m].
-    demonstration : DemonstrationSpec or None
-    """
-
-    tag_body: str = "demo_gripper"
-    tcp2body: NDArray[np.float64] = field(default_factory=lambda: np.array(DEFAULT_TCP2GRIPPER))
-    pose: NDArray[np.float64] = field(
-        default_factory=lambda: np.array([0.5, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
-    )
-    width: float = 0.08
-    demonstration: DemonstrationSpec | None = None
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.tag_body, str) or not self.tag_body:
-            raise _err("demo_gripper tag_body", f"expected a tag body name, got {self.tag_body!r}")
-        object.__setattr__(self, "tcp2body", _pose(self.tcp2body, "demo_gripper tcp2body"))
-        object.__setattr__(self, "pose", _pose(self.pose, "demo_gripper pose"))
-        object.__setattr__(
-            self, "width", _num(self.width, "demo_gripper width", 0.0, MAX_DEMO_GRIPPER_WIDTH)
-        )
-        if self.demonstration is not None and not isinstance(self.demonstration, DemonstrationSpec):
-            raise _err("demo_gripper demonstration", "expected a DemonstrationSpec")
-
-
-def _check_keys(d: Any, allowed: set[str], where: str) -> None:
-    if not isinstance(d, dict):
-        raise _err(where, f"expected a mapping, got {type(d).__name__}")
-    unknown = sorted(set(d) - allowed)
-    if unknown:
-        raise _err(where, f"unknown keys {unknown}; allowed: {sorted(allowed)}")
-
-
-def demo_gripper_from_dict(d: Any, where: str = "demo_gripper") -> DemoGripperSpec:
-    """Parse the ``demo_gripper`` entry of a scene file (raises SceneError saying where)."""
-    _check_keys(d, {"tag_body", "tcp2body", "pose", "width", "demonstration"}, where)
-    demo = None
-    if d.get("demonstration") is not None:
-        dd = d["demonstration"]
-        w = f"{where} demonstration"
-        _check_keys(
-            dd,
-            {
-                "start",
-                "start_delay_s",
-                "seed",
-                "gripper_speed",
-                "grasp_radius",
-                "rate_hz",
-                "noise",
-                "via_points",
-            },
-            w,
-        )
-        noise_d = dd.get("noise") or {}
-        _check_keys(noise_d, set(DemoNoise.__dataclass_fields__), f"{w} noise")
-        raw = dd.get("via_points")
-        if not isinstance(raw, list):
-            raise _err(w, "needs a list 'via_points'")
-        vps = []
-        for i, v in enumerate(raw):
-            vw = f"{w} via_points[{i}]"
-            _check_keys(
-                v, {"pose", "frame", "duration_s", "hold_s", "gripper_width", "gripper_at_s"}, vw
-            )
-            if "pose" not in v:
-                raise _err(vw, "missing 'pose'")
-            try:
-                vps.append(
-                    ViaPoint(
-                        pose=v["pose"],
-                        frame=v.get("frame", BASE_FRAME),
-                        duration_s=v.get("duration_s", 1.0),
-                        hold_s=v.get("hold_s", 0.0),
-                        gripper_width=v.get("gripper_width"),
-                        gripper_at_s=v.get("gripper_at_s", 0.0),
-                    )
-                )
-            except InvalidInputError as exc:
-                raise _err(vw, str(exc)) from exc
-        kwargs = {
-            k: dd[k]
-            for k in ("start", "start_delay_s", "seed", "gripper_speed", "grasp_radius", "rate_hz")
-            if k in dd
-        }
-        demo = DemonstrationSpec(via_points=tuple(vps), noise=DemoNoise(**noise_d), **kwargs)
-    kwargs = {k: d[k] for k in ("tag_body", "tcp2body", "pose", "width") if k in d}
-    return DemoGripperSpec(demonstration=demo, **kwargs)
-
-
-# ============================================================================ trajectory
 
 
 @dataclass(frozen=True)
@@ -371,10 +83,6 @@ class GripperEvent:
     @property
     def closing(self) -> bool:
         return self.to_width < self.from_width
-
-
-def _min_jerk(tau: NDArray[np.float64]) -> NDArray[np.float64]:
-    return tau**3 * (10.0 - 15.0 * tau + 6.0 * tau**2)
 
 
 def _band_noise(
@@ -448,18 +156,6 @@ def _perpendicular(rng: np.random.Generator, d: NDArray[np.float64]) -> NDArray[
         v = v - np.dot(v, u) * u
     nv = np.linalg.norm(v)
     return v / nv if nv > 1e-12 else np.zeros(3)
-
-
-def _slerp(
-    q0: NDArray[np.float64], q1: NDArray[np.float64], s: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    if np.dot(q0, q1) < 0.0:
-        q1 = -q1
-    rel = rotvec_from_quaternion(quat_multiply(quat_conjugate(q0), q1))
-    return quat_multiply(
-        np.broadcast_to(q0, (s.size, 4)), quaternion_from_rotvec(s[:, None] * rel[None, :])
-    )
-
 
 class ScriptedDemonstrator:
     """A precomputed human-like TCP trajectory and gripper width (see the module docstring).
@@ -543,7 +239,7 @@ class ScriptedDemonstrator:
             t_end = arrivals[i + 1] - durations[i + 1] if i + 1 < len(V) else float(t[-1])
             mv = (t >= t0) & (t < t1)
             tau = (t[mv] - t0) / (t1 - t0)
-            s = _min_jerk(tau)
+            s = minimum_jerk(tau)
             bow = 16.0 * s**2 * (1.0 - s) ** 2
             d = V[i, :3] - V[i - 1, :3]
             # a longer reach bows more: full bulge_m from 0.3 m on
@@ -554,7 +250,7 @@ class ScriptedDemonstrator:
                 _quintic_hermite(V[i - 1, :3], vel[i - 1] * T, V[i, :3], vel[i] * T, tau)
                 + bow[:, None] * bulge[None, :]
             )
-            Q[mv] = _slerp(V[i - 1, 3:], V[i, 3:], s)
+            Q[mv] = slerp(V[i - 1, 3:], V[i, 3:], s)
             env[mv] = bow
             hold = (t >= t1) & (t <= t_end + 0.5 * dt)
             P[hold] = V[i, :3]
@@ -606,129 +302,6 @@ class ScriptedDemonstrator:
         p = (1.0 - a) * self.tcp_poses[i] + a * self.tcp_poses[i + 1]
         p[3:] /= np.linalg.norm(p[3:])
         return p, float((1.0 - a) * self.widths[i] + a * self.widths[i + 1])
-
-
-# ============================================================================ PyBullet body
-
-
-class DemoGripperBody:
-    """Visual model of the demonstration gripper in a PyBullet client (see the module docstring).
-
-    Parameters
-    ----------
-    client : int
-        PyBullet physics client id.
-    tag_body : TagBody
-        Tags on the cube (``tag2body`` about the cube centre).
-    tcp2body : (7,)
-        TCP frame in the cube frame.
-    cube_rgba, grip_rgba : (4,)
-        Colours.
-    tag_kwargs
-        Passed to :func:`sim.tags.attach_tags`.
-    """
-
-    FINGER_LENGTH = 0.05  # [m] along the TCP z, fingertips 5 mm beyond the TCP
-    FINGER_SIZE = (0.018, 0.008)  # [m] along TCP x, along TCP y (thickness)
-    PALM_SIZE = (0.03, 0.11, 0.025)  # [m] TCP x, y, z
-
-    def __init__(
-        self,
-        client: int,
-        tag_body,
-        tcp2body: npt.ArrayLike = DEFAULT_TCP2GRIPPER,
-        *,
-        cube_rgba=(0.25, 0.25, 0.28, 1.0),
-        grip_rgba=(0.15, 0.15, 0.15, 1.0),
-        **tag_kwargs,
-    ) -> None:
-        import pybullet as pb
-
-        from .tags import attach_tags
-
-        self._pb = pb
-        self.client = client
-        self.tcp2body = check_pose(tcp2body, name="tcp2body")
-        self.tcp2body.setflags(write=False)
-        from emp_core.tasks.task import relative_pose
-
-        self.body2tcp = relative_pose(np.array([0, 0, 0, 0, 0, 0, 1.0]), self.tcp2body)
-        # cube half size: tags sit 0.5 mm outside the cube's faces
-        half = min(float(np.max(np.abs(t.tag2body[:3, 3]))) for t in tag_body.tags) - 0.0005
-        if not 0.005 < half < 0.5:
-            raise InvalidInputError(
-                f"tag body {tag_body.name!r}: cannot infer a cube size from its tag offsets"
-            )
-        self.cube_half = half
-        c = client
-        far = [0.0, 0.0, -10.0]
-        # cube + palm + grip in the cube (body) frame; palm and grip placed through body2tcp
-        palm_z_tcp = -self.FINGER_LENGTH + 0.005 - 0.5 * self.PALM_SIZE[2]
-        palm_in_body = compose_poses(self.tcp2body, np.array([0.0, 0.0, palm_z_tcp, 0, 0, 0, 1.0]))
-        grip_in_body = compose_poses(
-            self.tcp2body,
-            np.array([-0.06, 0.0, palm_z_tcp - 0.01, 0.0, math.sin(-0.35), 0.0, math.cos(-0.35)]),
-        )
-        vis = pb.createVisualShapeArray(
-            [pb.GEOM_BOX] * 3,
-            halfExtents=[[half] * 3, [0.5 * v for v in self.PALM_SIZE], [0.06, 0.014, 0.012]],
-            visualFramePositions=[[0, 0, 0], palm_in_body[:3].tolist(), grip_in_body[:3].tolist()],
-            visualFrameOrientations=[
-                [0, 0, 0, 1],
-                palm_in_body[3:].tolist(),
-                grip_in_body[3:].tolist(),
-            ],
-            rgbaColors=[list(cube_rgba), list(grip_rgba), list(grip_rgba)],
-            physicsClientId=c,
-        )
-        self.body_id = pb.createMultiBody(0.0, -1, vis, basePosition=far, physicsClientId=c)
-        fvis = pb.createVisualShape(
-            pb.GEOM_BOX,
-            halfExtents=[
-                0.5 * self.FINGER_SIZE[0],
-                0.5 * self.FINGER_SIZE[1],
-                0.5 * self.FINGER_LENGTH,
-            ],
-            rgbaColor=list(grip_rgba),
-            physicsClientId=c,
-        )
-        self.finger_ids = [
-            pb.createMultiBody(0.0, -1, fvis, basePosition=far, physicsClientId=c) for _ in range(2)
-        ]
-        self.tags = attach_tags(c, self.body_id, tag_body.tags, **tag_kwargs)
-        self.tcp_pose = np.array([0.0, 0.0, -10.0, 0.0, 0.0, 0.0, 1.0])
-        self.width = 0.0
-        self._dirty = True
-
-    def set_state(self, tcp_pose: npt.ArrayLike, width: float) -> None:
-        """Set the TCP pose (7,) in the world and the width [m]; applied lazily by :meth:`apply`."""
-        self.tcp_pose = np.array(tcp_pose, dtype=float)
-        self.width = float(width)
-        self._dirty = True
-
-    def body_pose(self) -> NDArray[np.float64]:
-        """(7,) cube (tag body) frame in the world, for the current state."""
-        return compose_poses(self.tcp_pose, self.body2tcp)
-
-    def apply(self) -> None:
-        """Move the PyBullet bodies and tag plates to the current state (call before rendering)."""
-        if not self._dirty:
-            return
-        pb, c = self._pb, self.client
-        body = self.body_pose()
-        pb.resetBasePositionAndOrientation(
-            self.body_id, body[:3].tolist(), body[3:].tolist(), physicsClientId=c
-        )
-        for sign, fid in zip((1.0, -1.0), self.finger_ids, strict=True):
-            y = sign * (0.5 * self.width + 0.5 * self.FINGER_SIZE[1])
-            f = compose_poses(
-                self.tcp_pose, np.array([0.0, y, 0.005 - 0.5 * self.FINGER_LENGTH, 0, 0, 0, 1.0])
-            )
-            pb.resetBasePositionAndOrientation(
-                fid, f[:3].tolist(), f[3:].tolist(), physicsClientId=c
-            )
-        self.tags.sync()
-        self._dirty = False
 
 
 # ============================================================================ player
@@ -791,8 +364,6 @@ class DemonstrationPlayer:
             self.state = "done"
 
     def _grasp(self, tcp_pose: NDArray[np.float64]) -> None:
-        from emp_core.tasks.task import relative_pose
-
         sim = self.sim
         best, best_d = None, self.demo.spec.grasp_radius
         for name in sim.object_names:

@@ -34,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import relative_pose
 
 __all__ = [
     "RigidGrasp",
@@ -192,6 +193,4 @@ class RigidGrasp:
         """(7,) pose of the held object in the TCP frame (None when nothing is held)."""
         if self._held is None:
             return None
-        from emp_core.tasks.task import relative_pose
-
         return relative_pose(self._sim.object_pose(self._held), self._sim.ee_pose())

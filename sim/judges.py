@@ -31,8 +31,8 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import relative_pose
 from emp_core.geometry.rotations import check_pose, matrix_from_quaternion
-from emp_core.tasks.task import relative_pose
 
 __all__ = [
     "RackGeometry",

@@ -7,7 +7,7 @@ robot base frame ``fr3_link0``. Units: [rad], [rad/s], [N m], [m], [N], [s].
 Model: the Panda URDF of example-robot-data (FR3 stand-in, see :mod:`emp_core.robot.fr3`), or any
 URDF with ``panda_joint1..7`` or ``fr3_joint1..7``, finger joints ``*_finger_joint1/2`` and a
 TCP link ``*_hand_tcp``. It is loaded with a fixed base and ``URDF_USE_INERTIA_FROM_FILE``
-(so PyBullet's dynamics match pinocchio's on the same file to ~1e-9 N m). The joint
+(so PyBullet's dynamics are the URDF's, the model the controllers use). The joint
 position limits are the URDF's (PyBullet enforces them as constraints). Link damping is set
 to 0 (PyBullet's default of 0.04 is not in the URDF and no model-based controller knows it).
 
@@ -29,10 +29,10 @@ inertia, so this is the model a gravity-compensating controller uses) and D =
 by a rejected command, and -- with ``command_timeout_s`` set -- by a command timeout: a physics
 step that starts ``command_timeout_s`` or more of simulated time after the last valid command
 brakes. The next valid command releases it. The damping acts explicitly (semi-implicit Euler
-of the physics step): it is stable while ``dt * max eig(M(q)^-1 D) < 2``; the default
-(10, 10, 10, 10, 3, 3, 1) gives at most 0.70 over random configurations at 1 kHz (and brings
-a joint to rest in ~0.03-0.1 s). Without ``command_timeout_s`` (the default) nothing brakes
-on its own, so an in-process harness that commands every control period is unaffected.
+of the physics step): it is stable while ``dt * max eig(M(q)^-1 D) < 2``, which the default
+:data:`~sim.torque.BRAKE_DAMPING` (10, 10, 10, 10, 3, 3, 1) keeps at 1 kHz. Without
+``command_timeout_s`` (the default) nothing brakes on its own, so an in-process harness that
+commands every control period is unaffected.
 
 Motor inertia (``joint_armature``, default 0 = off): the reflected inertia A (7,) [kg m^2] of
 each joint's motor and gear, which the URDF does not model. The arm then moves as
@@ -40,10 +40,9 @@ each joint's motor and gear, which the URDF does not model. The arm then moves a
 tau: the applied command): before every physics step the torque handed to PyBullet is
 ``h + M (M + diag(A))^-1 (tau - h)`` (PyBullet's mass matrix and inverse dynamics at the
 current state). External wrenches and contacts still act on the links alone (an
-approximation). Without it the wrist's inertia is ~0.007 kg m^2 and a joint impedance
-controller that answers two or more steps late goes unstable; the real arm's motors make it
-~0.1 (the value MuJoCo Menagerie's Panda model uses), which tolerates ~10 steps of delay.
-The measured effort stays the applied command tau (the motor torque).
+approximation). Why: with the URDF's bare wrist a joint impedance controller that answers a
+few steps late goes unstable; the real arm's motors reflect ~0.1 kg m^2 (MuJoCo Menagerie's
+Panda), which tolerates that delay. The measured effort stays the applied command tau (the motor torque).
 
 Gripper: the two fingers are position-controlled to half the commanded width each, with a
 force limit; the width is the sum of the two finger positions, in [0, 0.08] m.
@@ -54,15 +53,18 @@ TCP origin during each following step until cleared or until its duration ends.
 Tags and the demonstration gripper (scene keys ``tags`` and ``demo_gripper``): objects named
 like the tag bodies of the scene's tag config carry textured tag plates (plus the config's
 base reference tag cube, a static box); a scene with a ``demo_gripper`` gets the visual-only
-tagged handheld gripper of :mod:`sim.demonstrator`, placed with :meth:`FrankaSim.set_demo_gripper`.
+tagged handheld gripper of :mod:`sim.demo_gripper`, placed with :meth:`FrankaSim.set_demo_gripper`.
 An object held with :meth:`FrankaSim.hold_object` is carried kinematically with the gripper's
 TCP (teleported at every :meth:`FrankaSim.set_demo_gripper`) until :meth:`FrankaSim.release_object`.
+
+The torque interface's codes and counters are in :mod:`sim.torque`, the camera matrices in
+:mod:`sim.camera` (both re-exported here), the object bodies in :mod:`sim.scene_bodies`, the URDF
+lookup in :mod:`sim.urdf_joints`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -70,9 +72,15 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import compose_poses
+from emp_core.geometry.rotations import check_pose
 from emp_core.robot.fr3 import Q_HOME, TAU_MAX, default_urdf_path
 
-from .scene import CameraSpec, Scene, SceneObject, empty_scene
+from .camera import opengl_projection_matrix, opengl_view_matrix
+from .scene_bodies import create_object_body
+from .scene_model import Scene, empty_scene
+from .torque import BRAKE_DAMPING, BrakeCounters, TorqueCheck, TorqueCounters
+from .urdf_joints import find_arm_joints
 
 __all__ = [
     "FrankaSim",
@@ -86,45 +94,6 @@ __all__ = [
 ]
 
 GRIPPER_WIDTH_MAX = 0.08  # [m] Franka Hand
-_ARM_NAME_SETS = (
-    tuple(f"panda_joint{i}" for i in range(1, 8)),
-    tuple(f"fr3_joint{i}" for i in range(1, 8)),
-)
-_FINGER_NAME_SETS = (
-    ("panda_finger_joint1", "panda_finger_joint2"),
-    ("fr3_finger_joint1", "fr3_finger_joint2"),
-)
-_TCP_LINK_NAMES = ("panda_hand_tcp", "fr3_hand_tcp")
-#: Default joint damping of the brake [N m s/rad] (see the module docstring for its stability).
-BRAKE_DAMPING = (10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 1.0)
-
-
-class TorqueCheck:
-    """Outcome codes of :meth:`FrankaSim.command_torque` (plain ints, cheap to compare)."""
-
-    OK = 0
-    CLAMPED = 1
-    REJECTED_LENGTH = 2
-    REJECTED_NONFINITE = 3
-
-
-@dataclass(frozen=True)
-class TorqueCounters:
-    """Torque commands received, clamped, rejected for length, rejected as non-finite."""
-
-    commands: int
-    clamped: int
-    rejected_length: int
-    rejected_nonfinite: int
-
-
-@dataclass(frozen=True)
-class BrakeCounters:
-    """Brake engagements (all causes), of them by command timeout, and physics steps braked."""
-
-    engaged: int
-    timeouts: int
-    steps: int
 
 
 def _per_joint(value: npt.ArrayLike, name: str, unit: str) -> NDArray[np.float64]:
@@ -139,45 +108,6 @@ def _per_joint(value: npt.ArrayLike, name: str, unit: str) -> NDArray[np.float64
         )
     arr.setflags(write=False)
     return arr
-
-
-def opengl_view_matrix(camera2base_pose: NDArray[np.float64]) -> list[float]:
-    """PyBullet/OpenGL view matrix (16 floats, column-major) of an optical-frame pose (7,).
-
-    The optical frame has z forward, x right, y down; the OpenGL camera looks along -z with
-    y up, i.e. it is the optical frame rotated by pi about x.
-    """
-    from emp_core.geometry.rotations import matrix_from_quaternion
-
-    R = matrix_from_quaternion(camera2base_pose[3:]) @ np.diag(
-        [1.0, -1.0, -1.0]
-    )  # gl camera -> base
-    t = np.asarray(camera2base_pose[:3], dtype=float)
-    base2gl = np.eye(4)
-    base2gl[:3, :3] = R.T
-    base2gl[:3, 3] = -R.T @ t
-    return base2gl.T.reshape(-1).tolist()
-
-
-def opengl_projection_matrix(camera: CameraSpec) -> list[float]:
-    """OpenGL projection (16 floats, column-major) reproducing the pinhole intrinsics.
-
-    Pixel (u, v) of the rendered image (row 0 at the top) shows the point with
-    ``u = fx X / Z + cx``, ``v = fy Y / Z + cy`` (optical frame), pixel centres at integer
-    coordinates (OpenCV convention). TinyRenderer samples column u at NDC ``x = 2 u / w - 1``
-    and, its buffer being flipped vertically, row v at ``y = 1 - 2 (v + 1) / h`` (measured on
-    rendered images; the tests check it to a fraction of a pixel).
-    """
-    w, h, n, f = camera.width, camera.height, camera.near, camera.far
-    P = np.zeros((4, 4))
-    P[0, 0] = 2.0 * camera.fx / w
-    P[0, 2] = 1.0 - 2.0 * camera.cx / w
-    P[1, 1] = 2.0 * camera.fy / h
-    P[1, 2] = 2.0 * (camera.cy + 1.0) / h - 1.0
-    P[2, 2] = -(f + n) / (f - n)
-    P[2, 3] = -2.0 * f * n / (f - n)
-    P[3, 2] = -1.0
-    return P.T.reshape(-1).tolist()
 
 
 class FrankaSim:
@@ -316,46 +246,24 @@ class FrankaSim:
             flags=pb.URDF_USE_INERTIA_FROM_FILE,
             physicsClientId=c,
         )
-        joints: dict[str, int] = {}
-        links: dict[str, int] = {}
-        lower, upper = {}, {}
-        for j in range(pb.getNumJoints(self.robot, physicsClientId=c)):
-            info = pb.getJointInfo(self.robot, j, physicsClientId=c)
-            name = info[1].decode()
-            joints[name] = j
-            links[info[12].decode()] = j
-            lower[name], upper[name] = info[8], info[9]
-        arm_names = next((s for s in _ARM_NAME_SETS if all(n in joints for n in s)), None)
-        finger_names = next((s for s in _FINGER_NAME_SETS if all(n in joints for n in s)), None)
-        tcp = next((links[n] for n in _TCP_LINK_NAMES if n in links), None)
-        if arm_names is None or finger_names is None or tcp is None:
-            raise InvalidInputError(
-                f"URDF {self.urdf_path} lacks the expected joints/links (panda_* or fr3_*: "
-                f"joint1..7, "
-                f"finger_joint1/2, hand_tcp); it has joints {sorted(joints)}"
-            )
-        self.urdf_joint_names = arm_names
-        self.arm_joints = [joints[n] for n in arm_names]
-        self.finger_joints = [joints[n] for n in finger_names]
-        self.tcp_link = tcp
+        found = find_arm_joints(c, self.robot, self.urdf_path)
+        self.urdf_joint_names = found.urdf_joint_names
+        self.arm_joints = list(found.arm)
+        self.finger_joints = list(found.fingers)
+        self.tcp_link = tcp = found.tcp_link
         ls = pb.getLinkState(self.robot, tcp, physicsClientId=c)
         self._tcp_inertial_inv = pb.invertTransform(ls[2], ls[3])
         self._tcp_inertial_is_identity = bool(
             np.allclose(ls[2], 0.0, atol=1e-12) and np.allclose(ls[3], [0, 0, 0, 1], atol=1e-12)
         )
-        self.q_lower = np.array([lower[n] for n in arm_names])
-        self.q_upper = np.array([upper[n] for n in arm_names])
+        self.q_lower = found.q_lower.copy()
+        self.q_upper = found.q_upper.copy()
         if np.any(q0 < self.q_lower) or np.any(q0 > self.q_upper):
             raise InvalidInputError(
                 f"q_init {np.round(q0, 4).tolist()} is outside the URDF limits "
                 f"[{np.round(self.q_lower, 4).tolist()}, {np.round(self.q_upper, 4).tolist()}]"
             )
-        # Movable joints in PyBullet's dof order (for inverse dynamics etc.).
-        self.dof_joints = [
-            j
-            for j in range(pb.getNumJoints(self.robot, physicsClientId=c))
-            if pb.getJointInfo(self.robot, j, physicsClientId=c)[2] != pb.JOINT_FIXED
-        ]
+        self.dof_joints = list(found.dof)
         for link in range(-1, pb.getNumJoints(self.robot, physicsClientId=c)):
             pb.changeDynamics(
                 self.robot, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=c
@@ -395,9 +303,9 @@ class FrankaSim:
 
         self._object_ids: dict[str, int] = {}
         if self.scene.table is not None:
-            self._table_id = self._create_object(self.scene.table)
+            self._table_id = create_object_body(self.client, self.scene.table)
         for obj in self.scene.objects:
-            self._object_ids[obj.name] = self._create_object(obj)
+            self._object_ids[obj.name] = create_object_body(self.client, obj)
         self.tag_attachments: dict = {}
         self.demo_gripper = None
         self._held: tuple[int, NDArray[np.float64]] | None = None
@@ -421,7 +329,7 @@ class FrankaSim:
         self.tag_attachments = attach_config_tags(self.client, self._object_ids, config)
         spec = self.scene.demo_gripper
         if spec is not None:
-            from .demonstrator import DemoGripperBody
+            from .demo_gripper import DemoGripperBody
 
             try:
                 body = config.body(spec.tag_body)
@@ -429,70 +337,6 @@ class FrankaSim:
                 raise InvalidInputError(f"demo_gripper: {exc.args[0]}") from None
             self.demo_gripper = DemoGripperBody(self.client, body, spec.tcp2body)
             self.demo_gripper.set_state(spec.pose, spec.width)
-
-    def _create_object(self, obj: SceneObject) -> int:
-        pb, c = self._pb, self.client
-        rgba = obj.color.tolist()
-        if obj.shape == "box":
-            half = (obj.size / 2.0).tolist()
-            col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
-            vis = pb.createVisualShape(
-                pb.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c
-            )
-        elif obj.shape == "compound":
-            n = len(obj.parts)
-            halves = [(p.size / 2.0).tolist() for p in obj.parts]
-            positions = [p.pose[:3].tolist() for p in obj.parts]
-            orientations = [p.pose[3:].tolist() for p in obj.parts]
-            col = pb.createCollisionShapeArray(
-                [pb.GEOM_BOX] * n,
-                halfExtents=halves,
-                collisionFramePositions=positions,
-                collisionFrameOrientations=orientations,
-                physicsClientId=c,
-            )
-            vis = pb.createVisualShapeArray(
-                [pb.GEOM_BOX] * n,
-                halfExtents=halves,
-                visualFramePositions=positions,
-                visualFrameOrientations=orientations,
-                rgbaColors=[rgba] * n,
-                physicsClientId=c,
-            )
-        else:  # mesh
-            scale = obj.mesh_scale.tolist()
-            flags = pb.GEOM_FORCE_CONCAVE_TRIMESH if obj.is_static else 0
-            col = pb.createCollisionShape(
-                pb.GEOM_MESH,
-                fileName=str(obj.mesh_path),
-                meshScale=scale,
-                flags=flags,
-                physicsClientId=c,
-            )
-            vis = pb.createVisualShape(
-                pb.GEOM_MESH,
-                fileName=str(obj.mesh_path),
-                meshScale=scale,
-                rgbaColor=rgba,
-                physicsClientId=c,
-            )
-        if col < 0 or vis < 0:
-            raise InvalidInputError(f"PyBullet could not create the shape of object {obj.name!r}")
-        body = pb.createMultiBody(
-            baseMass=obj.mass,
-            baseCollisionShapeIndex=col,
-            baseVisualShapeIndex=vis,
-            basePosition=obj.pose[:3].tolist(),
-            baseOrientation=obj.pose[3:].tolist(),
-            physicsClientId=c,
-        )
-        pb.changeDynamics(body, -1, lateralFriction=obj.friction, physicsClientId=c)
-        if obj.texture_path is not None:
-            tex = pb.loadTexture(str(obj.texture_path), physicsClientId=c)
-            pb.changeVisualShape(
-                body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c
-            )
-        return body
 
     # ------------------------------------------------------------------ commands
     def command_torque(self, tau: npt.ArrayLike) -> int:
@@ -793,8 +637,6 @@ class FrankaSim:
 
     def set_object_pose(self, name: str, pose: npt.ArrayLike) -> None:
         """Teleport object ``name`` to ``pose`` (7,) in ``fr3_link0`` and zero its velocity."""
-        from emp_core.geometry.rotations import check_pose
-
         body = self._object_id(name)
         p = check_pose(pose)
         self._pb.resetBasePositionAndOrientation(
@@ -816,13 +658,9 @@ class FrankaSim:
         A held object is teleported along (at rest). Visuals follow at the next render.
         """
         g = self._require_demo_gripper()
-        from emp_core.geometry.rotations import check_pose
-
         p = check_pose(tcp_pose, name="demo gripper TCP pose")
         g.set_state(p, float(width))
         if self._held is not None:
-            from emp_core.tasks.task import compose_poses
-
             body, object2tcp = self._held
             o = compose_poses(p, object2tcp)
             self._pb.resetBasePositionAndOrientation(
@@ -842,8 +680,6 @@ class FrankaSim:
 
     def hold_object(self, name: str, object2tcp: npt.ArrayLike) -> None:
         """Carry object ``name`` with the demonstration gripper at ``object2tcp`` (7,)."""
-        from emp_core.geometry.rotations import check_pose
-
         self._require_demo_gripper()
         self._held = (self._object_id(name), check_pose(object2tcp, name="object2tcp"))
         self._held_name = name

@@ -1,4 +1,4 @@
-"""Simulation scenes: typed, validated description of a table, objects and a camera.
+"""Scene files: YAML -> the validated :class:`~sim.scene_model.Scene` (its one parser).
 
 A scene file is YAML (``config/scenes/*.yaml``). Every pose and position is expressed in
 the robot base frame ``fr3_link0``, which is also the PyBullet world frame of the simulator
@@ -53,27 +53,68 @@ File format (version 1)::
     tags: ../tags.yaml                   # optional tag config (emp_perception.bodies): every
                                          # object named like one of its tag bodies gets those
                                          # tags drawn on it, plus the base reference tag cube
-    demo_gripper: {...}                  # optional tagged handheld demonstration gripper and
-                                         # its scripted demonstration: see sim.demonstrator
+    demo_gripper: {...}                  # optional tagged handheld demonstration gripper
+                                         # and its scripted demonstration (below)
 
 The camera pose is that of ``camera_color_optical_frame`` (z forward, x right, y down).
+
+The ``demo_gripper`` entry (the gripper and script of :mod:`sim.demonstrator`; needs ``tags``)::
+
+    demo_gripper:
+      tag_body: demo_gripper           # body of the tag config drawn on the cube
+      tcp2body: [0, 0, -0.11, 0.92388, 0.38268, 0, 0]  # optional (default shown)
+      pose: [0.5, 0.2, 0.3, 1, 0, 0, 0]    # TCP pose at rest (before/without a script)
+      width: 0.08                      # opening at rest [m]
+      demonstration:                   # optional scripted demonstration
+        start: trigger                 # trigger (sim/demonstrator/start) | auto
+        start_delay_s: 0.5             # auto: sim time before the script starts [s]
+        seed: 0
+        gripper_speed: 0.1             # width rate [m/s]
+        grasp_radius: 0.15             # closing picks up the nearest object within [m]
+        noise: {tremor_m: 0.0004, tremor_rad: 0.002, drift_m: 0.002, drift_rad: 0.01,
+                bulge_m: 0.02, placement_m: 0.002, placement_rad: 0.01, timing: 0.1}
+        via_points:                    # the first one is where the script starts
+          - {frame: book, pose: [...], hold_s: 1.0, gripper_width: 0.03, gripper_at_s: 0.3}
+          - {pose: [...], duration_s: 1.2}
+          - {frame: rack, pose: [...], duration_s: 1.5, hold_s: 1.0,
+             gripper_width: 0.08, gripper_at_s: 0.6}
+
+``duration_s`` is the travel time from the previous via-point (ignored for the first),
+``hold_s`` the still time after arriving, ``gripper_width`` a width [m] to move to
+``gripper_at_s`` after arriving (within the hold).
 """
 
 from __future__ import annotations
 
 import math
-import re
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import numpy.typing as npt
 import yaml
 from numpy.typing import NDArray
 
+from emp_core._validate import check_keys
 from emp_core.exceptions import InvalidInputError
-from emp_core.geometry.rotations import check_pose, quaternion_from_matrix
+from emp_core.geometry.rotations import quaternion_from_matrix
+from emp_core.robot.fr3 import BASE_FRAME
+
+from .scene_model import (
+    DEFAULT_COLOR,
+    BoxPart,
+    CameraSpec,
+    DemoGripperSpec,
+    DemoNoise,
+    DemonstrationSpec,
+    Scene,
+    SceneError,
+    SceneObject,
+    ViaPoint,
+    empty_scene,
+    scene_number,
+    scene_pose,
+    scene_vector,
+)
 
 __all__ = [
     "SceneError",
@@ -84,286 +125,17 @@ __all__ = [
     "SCENE_FILE_VERSION",
     "load_scene",
     "scene_from_dict",
+    "demo_gripper_from_dict",
     "default_scenes_dir",
     "resolve_scene_path",
     "empty_scene",
 ]
 
 SCENE_FILE_VERSION = 1
-_NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
-_SHAPES = ("box", "mesh", "compound")
-_DEFAULT_COLOR = (0.7, 0.7, 0.7, 1.0)
 
 
-class SceneError(InvalidInputError):
-    """A scene file or scene description is malformed (the message says where)."""
-
-
-def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a.setflags(write=False)
-    return a
-
-
-def _vec(value: Any, n: int, where: str, *, positive: bool = False) -> NDArray[np.float64]:
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise SceneError(f"{where}: expected {n} numbers, got {value!r}") from exc
-    if arr.shape != (n,):
-        raise SceneError(f"{where}: expected {n} numbers, got {value!r}")
-    if not np.all(np.isfinite(arr)):
-        raise SceneError(f"{where}: expected finite numbers, got {value!r}")
-    if positive and np.any(arr <= 0.0):
-        raise SceneError(f"{where}: expected positive numbers, got {value!r}")
-    return _readonly(arr)
-
-
-def _pose(value: Any, where: str) -> NDArray[np.float64]:
-    try:
-        return _readonly(check_pose(value, name=where))
-    except InvalidInputError as exc:
-        raise SceneError(f"{where}: {exc}") from exc
-
-
-def _color(value: Any, where: str) -> NDArray[np.float64]:
-    c = _vec(value, 4, where)
-    if np.any(c < 0.0) or np.any(c > 1.0):
-        raise SceneError(f"{where}: RGBA components must lie in [0, 1], got {value!r}")
-    return c
-
-
-def _number(value: Any, where: str, *, minimum: float | None = None, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SceneError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise SceneError(f"{where}: expected a finite number, got {value!r}")
-    if minimum is not None and (v < minimum or (strict and v == minimum)):
-        op = ">" if strict else ">="
-        raise SceneError(f"{where}: expected a number {op} {minimum}, got {value!r}")
-    return v
-
-
-@dataclass(frozen=True)
-class BoxPart:
-    """One box of a compound object.
-
-    Attributes
-    ----------
-    size : (3,) full extents [m] along the part's own axes.
-    pose : (7,) part frame in the object frame.
-    """
-
-    size: NDArray[np.float64]
-    pose: NDArray[np.float64]
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "size", _vec(self.size, 3, "part size", positive=True))
-        object.__setattr__(self, "pose", _pose(self.pose, "part pose"))
-
-
-@dataclass(frozen=True)
-class SceneObject:
-    """A rigid object of the scene (also used for the table).
-
-    Attributes
-    ----------
-    name : str
-        Unique; a valid ROS name token (used in ``/sim/objects/<name>/pose``).
-    shape : {"box", "mesh", "compound"}
-    pose : (7,) initial object frame in ``fr3_link0``.
-    mass : float
-        [kg]; 0 makes the object static (it never moves unless set).
-    size : (3,) full extents [m] (box only; zeros otherwise).
-    color : (4,) RGBA in [0, 1].
-    friction : float
-        Lateral friction coefficient.
-    parts : tuple of BoxPart (compound only).
-    mesh_path, texture_path : Path or None (mesh only); mesh_scale : (3,).
-    """
-
-    name: str
-    shape: str
-    pose: NDArray[np.float64]
-    mass: float = 0.0
-    size: NDArray[np.float64] = field(default_factory=lambda: np.zeros(3))
-    color: NDArray[np.float64] = field(default_factory=lambda: np.array(_DEFAULT_COLOR))
-    friction: float = 0.8
-    parts: tuple[BoxPart, ...] = ()
-    mesh_path: Path | None = None
-    mesh_scale: NDArray[np.float64] = field(default_factory=lambda: np.ones(3))
-    texture_path: Path | None = None
-
-    def __post_init__(self) -> None:
-        where = f"object {self.name!r}"
-        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
-            raise SceneError(
-                f"object name {self.name!r} is invalid: use letters, digits and '_', "
-                "starting with a letter"
-            )
-        if self.shape not in _SHAPES:
-            raise SceneError(f"{where}: shape must be one of {_SHAPES}, got {self.shape!r}")
-        object.__setattr__(self, "pose", _pose(self.pose, f"{where} pose"))
-        object.__setattr__(self, "mass", _number(self.mass, f"{where} mass", minimum=0.0))
-        object.__setattr__(
-            self, "friction", _number(self.friction, f"{where} friction", minimum=0.0)
-        )
-        object.__setattr__(self, "color", _color(self.color, f"{where} color"))
-        object.__setattr__(
-            self, "mesh_scale", _vec(self.mesh_scale, 3, f"{where} mesh_scale", positive=True)
-        )
-        if self.shape == "box":
-            object.__setattr__(self, "size", _vec(self.size, 3, f"{where} size", positive=True))
-        else:
-            object.__setattr__(self, "size", _vec(self.size, 3, f"{where} size"))
-        if self.shape == "compound":
-            if not self.parts or not all(isinstance(p, BoxPart) for p in self.parts):
-                raise SceneError(f"{where}: a compound object needs a non-empty list of box parts")
-            object.__setattr__(self, "parts", tuple(self.parts))
-        if self.shape == "mesh":
-            if self.mesh_path is None:
-                raise SceneError(f"{where}: a mesh object needs 'mesh' (path to an .obj file)")
-            path = Path(self.mesh_path)
-            if not path.is_file():
-                raise SceneError(f"{where}: mesh file not found: {path}")
-            object.__setattr__(self, "mesh_path", path)
-        if self.texture_path is not None:
-            tex = Path(self.texture_path)
-            if not tex.is_file():
-                raise SceneError(f"{where}: texture file not found: {tex}")
-            object.__setattr__(self, "texture_path", tex)
-
-    @property
-    def is_static(self) -> bool:
-        """True if the object has zero mass (fixed in the world)."""
-        return self.mass == 0.0
-
-
-@dataclass(frozen=True)
-class CameraSpec:
-    """A pinhole RGB camera fixed in ``fr3_link0``.
-
-    Attributes
-    ----------
-    width, height : int [px]
-    fx, fy, cx, cy : float [px]
-        Intrinsics, OpenCV convention: pixel (u, v) of a point (X, Y, Z) in the optical
-        frame is (fx X / Z + cx, fy Y / Z + cy), pixel centres at integer coordinates.
-    pose : (7,) ``camera_color_optical_frame`` in ``fr3_link0`` (z forward, x right, y down).
-    near, far : float [m] clipping planes.
-    rate_hz : float [Hz] of simulated time.
-    frame_id : str
-    """
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    pose: NDArray[np.float64]
-    near: float = 0.05
-    far: float = 4.0
-    rate_hz: float = 10.0
-    frame_id: str = "camera_color_optical_frame"
-
-    def __post_init__(self) -> None:
-        for name in ("width", "height"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not 8 <= v <= 4096:
-                raise SceneError(f"camera {name}: expected an integer in [8, 4096] px, got {v!r}")
-        for name in ("fx", "fy", "rate_hz", "near"):
-            object.__setattr__(
-                self, name, _number(getattr(self, name), f"camera {name}", minimum=0.0, strict=True)
-            )
-        for name in ("cx", "cy"):
-            object.__setattr__(self, name, _number(getattr(self, name), f"camera {name}"))
-        object.__setattr__(
-            self, "far", _number(self.far, "camera far", minimum=self.near, strict=True)
-        )
-        object.__setattr__(self, "pose", _pose(self.pose, "camera pose"))
-
-    @property
-    def K(self) -> NDArray[np.float64]:  # noqa: N802 - the standard name
-        """(3, 3) intrinsic matrix [px]."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def project(self, points_base: npt.ArrayLike) -> NDArray[np.float64]:
-        """Pixel coordinates (n, 2) of points (n, 3) given in ``fr3_link0`` [m].
-
-        Points behind the camera give non-finite or meaningless pixels; callers check depth.
-        """
-        from emp_core.geometry.rotations import matrix_from_quaternion
-
-        pts = np.atleast_2d(np.asarray(points_base, dtype=float))
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise InvalidInputError(f"Expected points with shape (n, 3), got {pts.shape}")
-        camera2base_R = matrix_from_quaternion(self.pose[3:])
-        p_cam = (pts - self.pose[:3]) @ camera2base_R  # rows: R^T (p - t)
-        uv = np.empty((pts.shape[0], 2))
-        uv[:, 0] = self.fx * p_cam[:, 0] / p_cam[:, 2] + self.cx
-        uv[:, 1] = self.fy * p_cam[:, 1] / p_cam[:, 2] + self.cy
-        return uv
-
-
-@dataclass(frozen=True)
-class Scene:
-    """A whole scene: gravity, optional table, objects (unique names), optional camera."""
-
-    name: str = "empty"
-    gravity: NDArray[np.float64] = field(default_factory=lambda: np.array([0.0, 0.0, -9.81]))
-    table: SceneObject | None = None
-    objects: tuple[SceneObject, ...] = ()
-    camera: CameraSpec | None = None
-    source: Path | None = None
-    tags: Path | None = None
-    demo_gripper: Any = None  # sim.demonstrator.DemoGripperSpec
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "gravity", _vec(self.gravity, 3, "gravity"))
-        if self.tags is not None:
-            tags = Path(self.tags)
-            if not tags.is_file():
-                raise SceneError(f"tag config file not found: {tags}")
-            object.__setattr__(self, "tags", tags)
-        if self.demo_gripper is not None:
-            from .demonstrator import DemoGripperSpec
-
-            if not isinstance(self.demo_gripper, DemoGripperSpec):
-                raise SceneError("demo_gripper: expected a DemoGripperSpec")
-            if self.tags is None:
-                raise SceneError("demo_gripper: needs a tag config ('tags') for the cube's tags")
-            names = {o.name for o in self.objects} | {"fr3_link0"}
-            demo = self.demo_gripper.demonstration
-            unknown = [] if demo is None else [f for f in demo.frames if f not in names]
-            if unknown:
-                raise SceneError(
-                    f"demo_gripper demonstration: via-point frames {unknown} are not scene "
-                    f"objects (objects: {sorted(names - {'fr3_link0'})})"
-                )
-        object.__setattr__(self, "objects", tuple(self.objects))
-        names = [o.name for o in self.objects]
-        dupes = sorted({n for n in names if names.count(n) > 1})
-        if dupes:
-            raise SceneError(f"duplicate object names: {dupes}")
-
-    @property
-    def object_names(self) -> tuple[str, ...]:
-        return tuple(o.name for o in self.objects)
-
-    def object(self, name: str) -> SceneObject:
-        """The object called ``name`` (``KeyError`` with the known names otherwise)."""
-        for o in self.objects:
-            if o.name == name:
-                return o
-        raise KeyError(
-            f"no object {name!r} in scene {self.name!r}; objects: {list(self.object_names)}"
-        )
-
-
-def empty_scene() -> Scene:
-    """A scene with nothing in it but gravity (no table)."""
-    return Scene()
+def _check_keys(d: Any, allowed: set[str], where: str) -> None:
+    check_keys(d, allowed, where, error=SceneError)
 
 
 def _optical_quaternion_look_at(
@@ -382,11 +154,6 @@ def _optical_quaternion_look_at(
     y = np.cross(z, x)
     return quaternion_from_matrix(np.column_stack([x, y, z]))
 
-
-def _check_keys(d: dict, allowed: set[str], where: str) -> None:
-    unknown = sorted(set(d) - allowed)
-    if unknown:
-        raise SceneError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
 
 
 def _camera_from_dict(d: Any) -> CameraSpec:
@@ -427,7 +194,7 @@ def _camera_from_dict(d: Any) -> CameraSpec:
     if "fov_y_deg" in d:
         if any(k in d for k in ("fx", "fy", "cx", "cy")):
             raise SceneError("camera: give either fov_y_deg or fx/fy/cx/cy, not both")
-        fov = _number(d["fov_y_deg"], "camera fov_y_deg", minimum=0.0, strict=True)
+        fov = scene_number(d["fov_y_deg"], "camera fov_y_deg", minimum=0.0, strict=True)
         if fov >= 179.0:
             raise SceneError(f"camera fov_y_deg: expected < 179, got {fov}")
         fy = 0.5 * height / math.tan(math.radians(fov) / 2.0)
@@ -440,13 +207,13 @@ def _camera_from_dict(d: Any) -> CameraSpec:
     if "pose" in d:
         if "position" in d or "look_at" in d:
             raise SceneError("camera: give either pose or position + look_at, not both")
-        pose = _pose(d["pose"], "camera pose")
+        pose = scene_pose(d["pose"], "camera pose")
     else:
         if "position" not in d or "look_at" not in d:
             raise SceneError("camera: needs 'pose' or both 'position' and 'look_at'")
-        position = _vec(d["position"], 3, "camera position")
-        target = _vec(d["look_at"], 3, "camera look_at")
-        up = _vec(d.get("up", [0.0, 0.0, 1.0]), 3, "camera up")
+        position = scene_vector(d["position"], 3, "camera position")
+        target = scene_vector(d["look_at"], 3, "camera look_at")
+        up = scene_vector(d.get("up", [0.0, 0.0, 1.0]), 3, "camera up")
         pose = np.concatenate([position, _optical_quaternion_look_at(position, target, up)])
     frame_id = d.get("frame_id", "camera_color_optical_frame")
     if not isinstance(frame_id, str) or not frame_id:
@@ -500,7 +267,7 @@ def _object_from_dict(
     if "pose" in d:
         pose = d["pose"]
     elif "position" in d:
-        pose = list(_vec(d["position"], 3, f"{where} position")) + [0.0, 0.0, 0.0, 1.0]
+        pose = list(scene_vector(d["position"], 3, f"{where} position")) + [0.0, 0.0, 0.0, 1.0]
     else:
         raise SceneError(f"{where}: missing 'pose'")
     parts: list[BoxPart] = []
@@ -517,12 +284,8 @@ def _object_from_dict(
                 raise SceneError(f"{pw}: missing 'size'")
             ppose = part.get("pose")
             if ppose is None:
-                ppose = list(_vec(part.get("position", [0.0, 0.0, 0.0]), 3, f"{pw} position")) + [
-                    0,
-                    0,
-                    0,
-                    1,
-                ]
+                position = scene_vector(part.get("position", [0.0, 0.0, 0.0]), 3, f"{pw} position")
+                ppose = list(position) + [0, 0, 0, 1]
             try:
                 parts.append(BoxPart(size=part["size"], pose=ppose))
             except SceneError as exc:
@@ -537,7 +300,7 @@ def _object_from_dict(
         pose=pose,
         mass=d.get("mass", 0.0),
         size=d.get("size", [0.0, 0.0, 0.0]) if shape == "box" else [0.0, 0.0, 0.0],
-        color=d.get("color", list(_DEFAULT_COLOR)),
+        color=d.get("color", list(DEFAULT_COLOR)),
         friction=d.get("friction", 0.8),
         parts=tuple(parts),
         mesh_path=(base_dir / mesh) if mesh is not None else None,
@@ -590,7 +353,7 @@ def scene_from_dict(data: Any, base_dir: str | Path = ".", *, name: str | None =
             name="table",
             shape="box",
             size=t["size"],
-            pose=list(_vec(t["position"], 3, "table position")) + [0.0, 0.0, 0.0, 1.0],
+            pose=list(scene_vector(t["position"], 3, "table position")) + [0.0, 0.0, 0.0, 1.0],
             mass=0.0,
             color=t.get("color", [0.55, 0.42, 0.3, 1.0]),
             friction=t.get("friction", 0.8),
@@ -610,8 +373,6 @@ def scene_from_dict(data: Any, base_dir: str | Path = ".", *, name: str | None =
         raise SceneError(f"tags: expected a path to a tag config file, got {tags!r}")
     demo_gripper = None
     if data.get("demo_gripper") is not None:
-        from .demonstrator import demo_gripper_from_dict
-
         demo_gripper = demo_gripper_from_dict(data["demo_gripper"])
     return Scene(
         name=scene_name,
@@ -622,6 +383,63 @@ def scene_from_dict(data: Any, base_dir: str | Path = ".", *, name: str | None =
         tags=(base / tags) if tags is not None else None,
         demo_gripper=demo_gripper,
     )
+
+
+def demo_gripper_from_dict(d: Any, where: str = "demo_gripper") -> DemoGripperSpec:
+    """Parse the ``demo_gripper`` entry of a scene file (raises SceneError saying where)."""
+    _check_keys(d, {"tag_body", "tcp2body", "pose", "width", "demonstration"}, where)
+    demo = None
+    if d.get("demonstration") is not None:
+        dd = d["demonstration"]
+        w = f"{where} demonstration"
+        _check_keys(
+            dd,
+            {
+                "start",
+                "start_delay_s",
+                "seed",
+                "gripper_speed",
+                "grasp_radius",
+                "rate_hz",
+                "noise",
+                "via_points",
+            },
+            w,
+        )
+        noise_d = dd.get("noise") or {}
+        _check_keys(noise_d, set(DemoNoise.__dataclass_fields__), f"{w} noise")
+        raw = dd.get("via_points")
+        if not isinstance(raw, list):
+            raise SceneError(f"{w}: needs a list 'via_points'")
+        vps = []
+        for i, v in enumerate(raw):
+            vw = f"{w} via_points[{i}]"
+            _check_keys(
+                v, {"pose", "frame", "duration_s", "hold_s", "gripper_width", "gripper_at_s"}, vw
+            )
+            if "pose" not in v:
+                raise SceneError(f"{vw}: missing 'pose'")
+            try:
+                vps.append(
+                    ViaPoint(
+                        pose=v["pose"],
+                        frame=v.get("frame", BASE_FRAME),
+                        duration_s=v.get("duration_s", 1.0),
+                        hold_s=v.get("hold_s", 0.0),
+                        gripper_width=v.get("gripper_width"),
+                        gripper_at_s=v.get("gripper_at_s", 0.0),
+                    )
+                )
+            except InvalidInputError as exc:
+                raise SceneError(f"{vw}: {exc}") from exc
+        kwargs = {
+            k: dd[k]
+            for k in ("start", "start_delay_s", "seed", "gripper_speed", "grasp_radius", "rate_hz")
+            if k in dd
+        }
+        demo = DemonstrationSpec(via_points=tuple(vps), noise=DemoNoise(**noise_d), **kwargs)
+    kwargs = {k: d[k] for k in ("tag_body", "tcp2body", "pose", "width") if k in d}
+    return DemoGripperSpec(demonstration=demo, **kwargs)
 
 
 def load_scene(path: str | Path) -> Scene:
