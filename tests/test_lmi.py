@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from emp_core.ds.lmi import (
-    _fit_batch,
     fit_lpv_matrices,
     fit_lpv_matrices_batch,
     fit_lpv_matrices_cvxpy,
@@ -14,6 +13,7 @@ from emp_core.ds.lmi import (
     lpv_norms,
     lpv_objective,
 )
+from emp_core.ds.lmi import fit_lpv_matrices_batch_with_lmi as _fit_batch
 from emp_core.exceptions import InvalidInputError
 
 
@@ -206,7 +206,8 @@ def test_batch_equals_separate_fits():
 def test_closed_form_step_eigenvalues_and_inverses_match_lapack():
     # the interior point's step length (smallest eigenvalue of M^-1 dM, characteristic
     # polynomial in closed form) and its cofactor inverses, against numpy's LAPACK routines
-    from emp_core.ds.lmi import _inv_sym, _min_gen_eigs
+    from emp_core.ds.linalg import min_generalized_eigenvalues as _min_gen_eigs
+    from emp_core.ds.linalg import spd_inverses as _inv_sym
 
     rng = np.random.default_rng(7)
     for d in (2, 3):

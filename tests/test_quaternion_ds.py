@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from emp_core.ds import quaternion_ds
-from emp_core.ds.certificate import lmi_max_eigenvalues
+from emp_core.ds.linalg import lmi_max_eigenvalues
 from emp_core.ds.mixture import GaussianMixture
 from emp_core.ds.quaternion_ds import QuaternionDs, fit_quaternion_ds, rollout_orientation
 from emp_core.exceptions import CertificateError, DemonstrationError, InvalidInputError

@@ -76,8 +76,8 @@ from emp_core.ds import lyapunov as _lyapunov_module
 from emp_core.ds.certificate import CertificateReport, certify
 from emp_core.ds.lmi import DEFAULT_EPS as LMI_DEFAULT_EPS
 from emp_core.ds.lmi import DEFAULT_MAX_NORM as LMI_DEFAULT_MAX_NORM
-from emp_core.ds.lmi import _rate_prior_samples_impl, rate_prior_samples
 from emp_core.ds.lmi import fit_lpv_matrices as _FIT_LPV_MATRICES
+from emp_core.ds.lmi import rate_prior_samples, rate_prior_samples_impl
 from emp_core.ds.lpvds import DEFAULT_PRIOR_RATE as POS_PRIOR_RATE
 from emp_core.ds.lpvds import DEFAULT_PRIOR_SCALE as POS_PRIOR_SCALE
 from emp_core.ds.lpvds import LpvDs
@@ -824,7 +824,7 @@ class ElasticMotionPolicy(PolicyAdapter):
     def _adapt(self, object_poses, robot_pose, stages):
         # looked up at call time (tests inject failures by patching these modules)
         fit_lpv_matrices = _lmi_module.fit_lpv_matrices
-        fit_batch = _lmi_module._fit_batch
+        fit_batch = _lmi_module.fit_lpv_matrices_batch_with_lmi
         fit_lpv_matrices_cvxpy = _lmi_module.fit_lpv_matrices_cvxpy
         fit_p_gmm = _lyapunov_module.fit_p_gmm
         fit_p_gmm_cvxpy = _lyapunov_module.fit_p_gmm_cvxpy
@@ -886,7 +886,7 @@ class ElasticMotionPolicy(PolicyAdapter):
             P = fit_p_gmm(means_rel, mean_v, tol=_P_QLF_TOL)
         gamma = pos_mix._posterior_stacked(Xn)
         # (rate_prior_samples with the rate and scale checked in the constructor)
-        Xp, Vp, Gp = _rate_prior_samples_impl(
+        Xp, Vp, Gp = rate_prior_samples_impl(
             gamma, self.position_prior_rate, self.position_prior_scale, 3
         )
         pos_problem = {
@@ -909,7 +909,7 @@ class ElasticMotionPolicy(PolicyAdapter):
             Po = 0.5 * (Po + Po.T)
         gz = ori_mix._posterior_stacked(Zn)
         # orientation_prior_samples (= rate_prior_samples in 3-D), checked in the constructor
-        Zp, Zdp, Gp = _rate_prior_samples_impl(
+        Zp, Zdp, Gp = rate_prior_samples_impl(
             gz, self.orientation_prior_rate, self.orientation_prior_scale, 3
         )
         ori_problem = {

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 if TYPE_CHECKING:  # pragma: no cover
     from .policy import Se3Policy
 
-__all__ = ["CertificateReport", "certify", "lmi_max_eigenvalues"]
+__all__ = ["CertificateReport", "certify"]
 
 DEFAULT_MARGIN = 1e-6
 
@@ -75,18 +75,6 @@ class CertificateReport:
             f"ori {self.orientation_rate:.3g} >= {self.orientation_rate_required:.3g} 1/s; "
             f"sampled Vdot/|e|^2 pos {self.position_vdot_max:.3g}, ori {self.orientation_vdot_max:.3g})"
         )
-
-
-def lmi_max_eigenvalues(
-    A: NDArray[np.float64], P: NDArray[np.float64] | None = None
-) -> NDArray[np.float64]:
-    """(K,) max eigenvalue of ``A_k^T P + P A_k`` (``P=None``: ``A_k + A_k^T``) for A (K, d, d)."""
-    if P is None:
-        S = A + np.swapaxes(A, 1, 2)
-    else:
-        PA = P[None] @ A
-        S = PA + np.swapaxes(PA, 1, 2)
-    return np.asarray(np.linalg.eigvalsh(S)[:, -1], dtype=np.float64)
 
 
 def _draws(
@@ -175,14 +163,14 @@ def certify(
         )
     A = np.asarray(pos.A)
     Pm = np.asarray(pos.P)
-    # eigenvalues of P and of every position LMI in one call (as lmi_max_eigenvalues, per
-    # matrix)
+    # eigenvalues of P and of every position LMI in one call (as
+    # emp_core.ds.linalg.lmi_max_eigenvalues, per matrix)
     PA = Pm[None] @ A
     ev = np.linalg.eigvalsh(np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1)]))
     p_min = ev[0, 0]
     pos_lmi = ev[1:, -1]
     # the orientation DS's own max eigenvalues of A_k + A_k^T, computed from its (read-only)
-    # A when it was built (lmi_max_eigenvalues(ori.A), bit for bit)
+    # A when it was built (emp_core.ds.linalg.lmi_max_eigenvalues(ori.A, ori.P), bit for bit)
     ori_lmi = np.array(ori.lmi_max_eigenvalues)
     pos_rate, ori_rate = _certified_rates(A, Pm, np.asarray(ori.A), Pq)
     if p_min <= 0.0:

@@ -23,13 +23,8 @@ from numpy.typing import NDArray
 
 from emp_core.exceptions import CertificateError, InvalidInputError, OptimizationError
 
-from .lmi import (
-    DEFAULT_EPS,
-    DEFAULT_MAX_NORM,
-    fit_lpv_matrices,
-    lmi_max_eigenvalues,
-    rate_prior_samples,
-)
+from .linalg import lmi_max_eigenvalues
+from .lmi import DEFAULT_EPS, DEFAULT_MAX_NORM, fit_lpv_matrices, rate_prior_samples
 from .lyapunov import DEFAULT_EPS as DEFAULT_P_EPS
 from .lyapunov import fit_p_baseline, fit_p_convex, fit_p_gmm
 from .mixture import GaussianMixture

@@ -90,7 +90,7 @@ from emp_core.geometry.rotations import (
     quaternion_from_rotvec,
 )
 
-from .certificate import lmi_max_eigenvalues
+from .linalg import lmi_max_eigenvalues
 from .lmi import fit_lpv_matrices, rate_prior_samples
 from .lyapunov import fit_p_convex, fit_p_gmm
 from .mixture import GaussianMixture
@@ -237,8 +237,7 @@ class QuaternionDs:
                 f"(max eigenvalues {lmi[bad]})"
             )
         if rate > 0.0:
-            PA = P[None] @ A
-            shifted = np.linalg.eigvalsh(PA + np.swapaxes(PA, 1, 2) + 2.0 * rate * P)[:, -1]
+            shifted = lmi_max_eigenvalues(A, P, rate)
             if np.any(shifted >= 0.0):
                 bad = np.flatnonzero(shifted >= 0.0).tolist()
                 raise CertificateError(
@@ -262,7 +261,7 @@ class QuaternionDs:
         ``mixture`` a 3-D GaussianMixture, ``A`` a finite float (K, 3, 3) array, ``lmi`` the
         (K,) max eigenvalues of ``A_k^T P + P A_k`` computed from exactly this A (the
         solver's final check, which also verified ``rate``, see
-        :func:`emp_core.ds.lmi._fit_batch`), ``P`` the solver's symmetric positive definite
+        :func:`emp_core.ds.lmi.fit_lpv_matrices_batch_with_lmi`), ``P`` the solver's symmetric positive definite
         (3, 3) matrix (None: identity), ``attractor`` a finite non-zero float (4,)
         quaternion. The same stored arrays as the public constructor (the
         attractor normalised and flipped to w >= 0, A copied), without its type and shape
