@@ -17,7 +17,7 @@ place (the event in the middle of the stop). The demonstrated grasps are top-dow
 with the cube's yaw; the places are aligned with the box (spots at -/+ 4.5 cm along the
 box's x axis).
 
-Learning: :func:`emp_ros.learn_multistep.learn_multistep_task` (gripper cuts + UVD inside,
+Learning: :func:`emp_core.tasks.multistep.learn_multistep_task` (gripper cuts + UVD inside,
 one certified SE(3) policy per segment, relevant object per segment) with the nominal object
 poses of the scene. It finds 6 segments: grasp ``cube_a`` [close] -> place in box [open] ->
 lift (UVD cut: the 5 cm lift heads away from ``cube_b``'s lower grasp height; box frame) ->
@@ -150,7 +150,7 @@ def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift, descent):
     Path: straight up ``lift`` [m] from ``p0``, a cubic Bezier (leaving upwards, arriving
     vertically) to the point ``descent`` [m] above ``p1``, then straight down to ``p1``.
     """
-    from emp_core.data.synthetic import _along_polyline, _bezier, minimum_jerk
+    from emp_core.data.synthetic import along_polyline, bezier, minimum_jerk
 
     up = np.array([0.0, 0.0, 1.0])
     above = p1 + descent * up
@@ -158,7 +158,7 @@ def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift, descent):
     top = p0 + lift * up
     lift_h = ARC_LIFT_H if lift > 0.0 else 0.0
     ctrl = np.stack([top, top + lift_h * up, above + arc_h * up, above])
-    dense = _bezier(ctrl, np.linspace(0.0, 1.0, 2001))
+    dense = bezier(ctrl, np.linspace(0.0, 1.0, 2001))
     if lift > 0.0:
         dense = np.vstack([p0 + np.linspace(0.0, 1.0, 101)[:-1, None] * (top - p0), dense])
     if descent > 0.0:
@@ -166,7 +166,7 @@ def _leg(p0, p1, yaw0, yaw1, t_move, dt, lift, descent):
     length = float(np.sum(np.linalg.norm(np.diff(dense, axis=0), axis=1)))
     n = int(round(t_move / dt))
     tau = np.arange(1, n + 1) / n
-    x = _along_polyline(dense, minimum_jerk(tau) * length)
+    x = along_polyline(dense, minimum_jerk(tau) * length)
     yaw = yaw0 + minimum_jerk(np.clip(tau / 0.8, 0.0, 1.0)) * (yaw1 - yaw0)  # done before set-down
     return x, yaw
 

@@ -98,6 +98,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core._validate import readonly
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import check_quaternion, matrix_from_quaternion
 
@@ -121,12 +122,6 @@ _GAMMA_FLOOR = 1e-12  # Gamma is clipped here before 1 / Gamma (obstacle centre)
 _NORMAL_EPS = 1e-15  # |grad Gamma| below this: normal undefined (obstacle centre)
 _X_AXIS = np.array([1.0, 0.0, 0.0])
 _X_AXIS.setflags(write=False)
-
-
-def _readonly(a: NDArray) -> NDArray:
-    a = np.array(a, dtype=float, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 def _vec3(value: Any, name: str) -> NDArray[np.float64]:
@@ -174,11 +169,11 @@ class SphereObstacle:
         r = _length(self.radius, "sphere radius", positive=True)
         m = _length(self.margin, "sphere margin", positive=False)
         v = _vec3(self.velocity, "sphere velocity")
-        object.__setattr__(self, "center", _readonly(c))
+        object.__setattr__(self, "center", readonly(c, float))
         object.__setattr__(self, "radius", r)
         object.__setattr__(self, "margin", m)
-        object.__setattr__(self, "velocity", _readonly(v))
-        object.__setattr__(self, "_inv_axes2", _readonly(np.full(3, 1.0 / (r + m) ** 2)))
+        object.__setattr__(self, "velocity", readonly(v, float))
+        object.__setattr__(self, "_inv_axes2", readonly(np.full(3, 1.0 / (r + m) ** 2), float))
         object.__setattr__(self, "_moving", bool(np.any(v != 0.0)))
 
     @property
@@ -251,13 +246,13 @@ class EllipsoidObstacle:
         q = check_quaternion(self.orientation, name="ellipsoid orientation")
         m = _length(self.margin, "ellipsoid margin", positive=False)
         v = _vec3(self.velocity, "ellipsoid velocity")
-        object.__setattr__(self, "center", _readonly(c))
-        object.__setattr__(self, "axes", _readonly(a))
-        object.__setattr__(self, "orientation", _readonly(q))
+        object.__setattr__(self, "center", readonly(c, float))
+        object.__setattr__(self, "axes", readonly(a, float))
+        object.__setattr__(self, "orientation", readonly(q, float))
         object.__setattr__(self, "margin", m)
-        object.__setattr__(self, "velocity", _readonly(v))
-        object.__setattr__(self, "_rotation", _readonly(matrix_from_quaternion(q)))
-        object.__setattr__(self, "_inv_axes2", _readonly(1.0 / (a + m) ** 2))
+        object.__setattr__(self, "velocity", readonly(v, float))
+        object.__setattr__(self, "_rotation", readonly(matrix_from_quaternion(q), float))
+        object.__setattr__(self, "_inv_axes2", readonly(1.0 / (a + m) ** 2, float))
         object.__setattr__(self, "_moving", bool(np.any(v != 0.0)))
 
     @property

@@ -74,6 +74,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core._validate import readonly
 from emp_core.exceptions import DemonstrationError, InvalidInputError, PolicyFileError
 from emp_core.geometry.rotations import (
     make_sign_continuous,
@@ -121,12 +122,6 @@ _MAT5_MAGIC = b"MATLAB 5.0"
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _readonly(a: Any) -> NDArray:
-    arr = np.array(a, copy=True)
-    arr.setflags(write=False)
-    return arr
 
 
 def _existing_file(path: str | os.PathLike) -> Path:
@@ -347,7 +342,7 @@ def load_lasa(
         meta: dict[str, Any] = {"index": i, "source": str(p), "dataset": "lasa"}
         for key, out_key in (("vel", "velocities"), ("acc", "accelerations")):
             if key in d and np.shape(d[key]) == pos.shape:
-                meta[out_key] = _readonly(np.asarray(d[key], dtype=float).T * _MM)
+                meta[out_key] = readonly(np.asarray(d[key], dtype=float).T * _MM)
         n = t.shape[0]
         out.append(
             _build(
@@ -479,11 +474,11 @@ def load_franka_h5(path: str | os.PathLike, demo: str = "demo_001") -> Demonstra
                 f"{path}:{demo} ee_quat_xyzw disagrees with the rotation of O_T_EE "
                 f"by {ang_err:.3g} rad"
             )
-        meta["ee2base"] = _readonly(ee2base)
+        meta["ee2base"] = readonly(ee2base)
         meta["o_t_ee_quat_error_rad"] = ang_err
     for key in ("q", "dq", "tau_J", "tau_ext", "t_wall"):
         if key in data:
-            meta[key] = _readonly(data[key])
+            meta[key] = readonly(data[key])
     try:
         q = _orient_quaternions(quat)
     except InvalidInputError as exc:

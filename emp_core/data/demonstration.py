@@ -18,6 +18,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core._validate import readonly
 from emp_core.exceptions import DemonstrationError
 from emp_core.geometry.rotations import (
     check_quaternions,
@@ -30,12 +31,6 @@ from emp_core.geometry.rotations import (
 __all__ = ["Demonstration"]
 
 MIN_SAMPLES = 10
-
-
-def _readonly(a: NDArray) -> NDArray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 @dataclass(frozen=True)
@@ -86,10 +81,10 @@ class Demonstration:
             g = np.asarray(self.gripper).astype(bool)
             if g.shape != (n,):
                 raise DemonstrationError(f"Expected gripper with shape ({n},), got {g.shape}")
-        object.__setattr__(self, "t", _readonly(t))
-        object.__setattr__(self, "positions", _readonly(x))
-        object.__setattr__(self, "quaternions", _readonly(q))
-        object.__setattr__(self, "gripper", None if g is None else _readonly(g))
+        object.__setattr__(self, "t", readonly(t))
+        object.__setattr__(self, "positions", readonly(x))
+        object.__setattr__(self, "quaternions", readonly(q))
+        object.__setattr__(self, "gripper", None if g is None else readonly(g))
 
     @property
     def n_samples(self) -> int:

@@ -32,7 +32,7 @@ of the data sets in ``data/`` (first demo of each ``se3_demos`` file, all LASA m
   sigma have a floor of about ``4 sqrt(2) sigma / window``; the tracking noise is
   estimated from the second differences (median absolute deviation) and the window is
   widened until that floor is below half the threshold, so a still end under 0.5 mm of
-  noise is trimmed as a clean one (with a 0.1 s window it counted as moving).
+  noise is trimmed as a clean one.
 
 NaN/inf, too few samples and non-increasing time stamps are already rejected when a
 :class:`~emp_core.data.demonstration.Demonstration` is built (``DemonstrationError``).
@@ -59,6 +59,7 @@ from emp_core.geometry.rotations import (
     quaternion_distance,
     quaternion_from_rotvec,
     rotvec_from_quaternion,
+    slerp,
 )
 
 from .demonstration import MIN_SAMPLES, Demonstration
@@ -421,13 +422,8 @@ def _slerp_sequence(
     q = quaternions
     j = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, len(t) - 2)
     s = np.clip((t_new - t[j]) / (t[j + 1] - t[j]), 0.0, 1.0)
-    q0 = q[j]
-    q1 = q[j + 1]
-    q1 = np.where(np.sum(q0 * q1, axis=1, keepdims=True) < 0.0, -q1, q1)
-    rel = quat_multiply(quat_conjugate(q0), q1)
-    out = quat_multiply(q0, quaternion_from_rotvec(s[:, None] * rotvec_from_quaternion(rel)))
-    # rotvec_from_quaternion picks the w >= 0 representative of rel, which keeps the result
-    # in q0's hemisphere: the output follows the (sign-continuous) input's signs.
+    # slerp stays in q0's hemisphere: the output follows the (sign-continuous) input's signs
+    out = slerp(q[j], q[j + 1], s)
     return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 

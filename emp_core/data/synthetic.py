@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
@@ -40,10 +41,13 @@ from emp_core.geometry.rotations import (
     quaternion_from_rotvec,
     rotvec_from_quaternion,
 )
+from emp_core.robot.fr3 import BASE_FRAME
 
 from .demonstration import Demonstration
 
-__all__ = ["DEMO_KINDS", "generate_demo", "minimum_jerk", "spiral_path"]
+__all__ = [
+    "DEMO_KINDS", "along_polyline", "bezier", "generate_demo", "minimum_jerk", "spiral_path",
+]
 
 DEMO_KINDS = ("book_placing", "pouring")
 
@@ -78,8 +82,11 @@ def spiral_path(n: int = 500, dt: float = 0.01) -> tuple[NDArray[np.float64], ND
     return x, np.gradient(x, dt, axis=0)
 
 
-def _bezier(ctrl: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Bezier curve (len(u), 3) of degree len(ctrl) - 1 through control points (m, 3)."""
+def bezier(ctrl: npt.ArrayLike, u: npt.ArrayLike) -> NDArray[np.float64]:
+    """Bezier curve (n, 3) at parameters ``u`` (n,) in [0, 1], of degree m - 1, from the
+    control points ``ctrl`` (m, 3) [m] (Bernstein form)."""
+    ctrl = np.asarray(ctrl, dtype=float)
+    u = np.asarray(u, dtype=float)
     deg = ctrl.shape[0] - 1
     k = np.arange(deg + 1)
     binom = np.array([math.comb(deg, int(i)) for i in k], dtype=float)
@@ -87,14 +94,20 @@ def _bezier(ctrl: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.flo
     return basis @ ctrl
 
 
-def _along_polyline(points: NDArray[np.float64], s: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Points at arc lengths ``s`` [m] along a densely sampled polyline (M, 3)."""
+def along_polyline(points: npt.ArrayLike, s: npt.ArrayLike) -> NDArray[np.float64]:
+    """Points (n, 3) at arc lengths ``s`` (n,) [m] along a densely sampled polyline (M, 3) [m]
+    (linear interpolation; ``s`` outside [0, length] clamps to the ends)."""
+    points = np.asarray(points, dtype=float)
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     return np.stack([np.interp(s, cum, points[:, k]) for k in range(3)], axis=1)
 
 
 def _slerp_profile(q0: NDArray, q1: NDArray, phase: NDArray) -> NDArray[np.float64]:
-    """Geodesic q0 -> q1 (xyzw) at phases (n,) in [0, 1]; world-frame rotation axis."""
+    """Geodesic q0 -> q1 (xyzw) at phases (n,) in [0, 1]; world-frame rotation axis.
+
+    The same curve as :func:`emp_core.geometry.rotations.slerp` (body frame), kept in this form:
+    the generated demonstrations, and the policies learned from them, depend on its last bits.
+    """
     rv = rotvec_from_quaternion(quat_multiply(q1, quat_conjugate(q0)))
     return quat_multiply(quaternion_from_rotvec(phase[:, None] * rv[None, :]), q0)
 
@@ -131,7 +144,7 @@ def _book_placing(t: NDArray, rng: np.random.Generator, noise: float):
             pre,
         ]
     )
-    curve = _bezier(ctrl, np.linspace(0.0, 1.0, 4001))
+    curve = bezier(ctrl, np.linspace(0.0, 1.0, 4001))
     straight = pre + np.linspace(0.0, 0.08, 161)[1:, None] * approach_dir
     path = np.vstack([curve, straight])
     curve_len = float(np.sum(np.linalg.norm(np.diff(curve, axis=0), axis=1)))
@@ -139,7 +152,7 @@ def _book_placing(t: NDArray, rng: np.random.Generator, noise: float):
     t_move = _BOOK_T_MOVE
     tau = (t - _HOLD_S) / t_move
     s = total_len * minimum_jerk(tau)
-    x = _along_polyline(path, s)
+    x = along_polyline(path, s)
     # time at which the straight approach begins (s = curve_len), found on a fine grid
     fine = np.linspace(0.0, 1.0, 20001)
     tau_a = float(fine[np.searchsorted(total_len * minimum_jerk(fine), curve_len)])
@@ -169,10 +182,10 @@ def _pouring(t: NDArray, rng: np.random.Generator, noise: float):
     pour = np.array([0.55, 0.10, 0.32])
     t_carry, t_tilt0, t_tilt1, t_back0, t_back1 = 2.6, 2.2, 4.0, 4.5, _POUR_T_END
     ctrl = np.array([start, start + [0.02, 0.12, 0.14], pour + [-0.02, -0.12, 0.08], pour])
-    curve = _bezier(ctrl, np.linspace(0.0, 1.0, 4001))
+    curve = bezier(ctrl, np.linspace(0.0, 1.0, 4001))
     curve_len = float(np.sum(np.linalg.norm(np.diff(curve, axis=0), axis=1)))
     tt = t - _HOLD_S
-    x = _along_polyline(curve, curve_len * minimum_jerk(tt / t_carry))
+    x = along_polyline(curve, curve_len * minimum_jerk(tt / t_carry))
     # ease down 2 cm while tilting, then up 2 cm and back 2 cm while turning upright
     x = x + minimum_jerk((tt - t_tilt0) / (t_tilt1 - t_tilt0))[:, None] * [0.0, 0.0, -0.02]
     x = x + minimum_jerk((tt - t_back0) / (t_back1 - t_back0))[:, None] * [0.0, -0.02, 0.02]
@@ -244,7 +257,7 @@ def generate_demo(
     if q[-1, 3] < 0.0:
         q = -q
     meta.update(
-        {"kind": kind, "seed": seed, "generator": "emp_core.data.synthetic", "frame": "fr3_link0"}
+        {"kind": kind, "seed": seed, "generator": "emp_core.data.synthetic", "frame": BASE_FRAME}
     )
     for value in meta.values():
         if isinstance(value, np.ndarray):

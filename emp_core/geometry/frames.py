@@ -25,8 +25,8 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.tasks.task import compose_poses
 
+from .poses import compose_poses
 from .rotations import check_pose
 
 __all__ = ["FrameResolver", "parse_frame_transforms"]
