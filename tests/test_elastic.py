@@ -49,6 +49,7 @@ from emp_core.exceptions import (
     OptimizationError,
     PolicyFileError,
 )
+from emp_core.geometry.poses import compose_poses, relative_pose
 from emp_core.geometry.riemannian import chart_from_quaternions, tangent_basis
 from emp_core.geometry.rotations import (
     matrix_from_quaternion,
@@ -61,8 +62,6 @@ from emp_core.tasks.task import (
     EndConstraint,
     StartConstraint,
     Task,
-    compose_poses,
-    relative_pose,
     task_from_demo,
 )
 
@@ -795,10 +794,10 @@ def test_acceptance_on_real_demonstrations(name, real_demos):
 def test_scalar_pose_helpers_equal_the_array_versions():
     # the update's hot path composes single poses on Python floats and differentiates the
     # moved samples with precomputed coefficients: the same as the generic helpers
-    from emp_core.adapt.elastic import _compose_pose, _rotation_delta, _TimeDerivative
+    from emp_core.adapt.samples import TimeDerivative as _TimeDerivative
+    from emp_core.geometry.poses import compose_poses_floats as _compose_pose
+    from emp_core.geometry.poses import rotation_delta as _rotation_delta
     from emp_core.geometry.rotations import matrix_from_quaternion, quat_conjugate, quat_multiply
-    from emp_core.tasks.task import compose_poses
-
     rng = np.random.default_rng(11)
     for _ in range(20):
         qa, qb = rng.normal(size=(2, 4))

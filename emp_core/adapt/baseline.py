@@ -32,20 +32,19 @@ from emp_core.ds.mixture import GaussianMixture
 from emp_core.ds.policy import Se3Policy
 from emp_core.ds.quaternion_ds import QuaternionDs
 from emp_core.exceptions import AdaptationError, InvalidInputError
+from emp_core.geometry.poses import rotation_delta
 from emp_core.geometry.rotations import quaternion_distance
 from emp_core.tasks.task import Task
 
-from .elastic import (
-    DEFAULT_CERTIFY_SAMPLES,
+from .adapter import DEFAULT_CERTIFY_SAMPLES, PolicyAdapter
+from .laplacian import joints_from_mixture
+from .validation import (
     DEFAULT_CONSISTENCY_TOL,
     DEFAULT_QUATERNION_TOL,
     DEFAULT_WORKSPACE,
-    PolicyAdapter,
     PoseValidator,
-    _check_consistency,
-    _rotation_delta,
+    check_consistency,
 )
-from .laplacian import joints_from_mixture
 
 __all__ = ["RigidObjectCentricPolicy", "rigid_transform_policy"]
 
@@ -72,7 +71,7 @@ def rigid_transform_policy(policy: Se3Policy, target_pose: npt.ArrayLike) -> Se3
     if q_t[3] < 0.0:
         q_t = -q_t
     x_att = np.asarray(policy.position.attractor)
-    _, R = _rotation_delta(q_t, np.asarray(policy.orientation.attractor))
+    _, R = rotation_delta(q_t, np.asarray(policy.orientation.attractor))
     t = tgt[:3] - R @ x_att
     pos, ori = policy.position, policy.orientation
     RT = R.T[None]
@@ -138,7 +137,7 @@ class RigidObjectCentricPolicy(PolicyAdapter):
         self._current = policy
         self._version = 0
         self._att_pose = np.asarray(policy.attractor_pose, dtype=float)
-        _check_consistency("end", task.nominal_end_pose(), self._att_pose, consistency_tol)
+        check_consistency("end", task.nominal_end_pose(), self._att_pose, consistency_tol)
         self._joints = joints_from_mixture(policy.position.mixture)
 
     def _adapt(self, object_poses, robot_pose, stages):
@@ -156,7 +155,7 @@ class RigidObjectCentricPolicy(PolicyAdapter):
         stages["certify"] = time.perf_counter() - t2
         if not cert.ok:
             raise AdaptationError("rigidly moved policy failed its certificate: " + cert.summary())
-        _, R = _rotation_delta(target[3:], self._att_pose[3:])
+        _, R = rotation_delta(target[3:], self._att_pose[3:])
         moved = (self._joints - self._att_pose[:3]) @ R.T + target[:3]
         zeros = np.zeros(self._joints.shape[0])
         return policy, {

@@ -56,6 +56,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core._validate import readonly
 from emp_core.ds.mixture import GaussianMixture
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import (
@@ -73,6 +74,7 @@ __all__ = [
     "apply_segment_maps",
     "blend_segment_maps",
     "transform_mixture",
+    "transform_mixture_impl",
     "ChainEdit",
     "ChainEditor",
 ]
@@ -91,12 +93,6 @@ _CROSS = np.array(
 # Weight of the interpolated rotation in the ARAP-style local step (relative to the
 # squared edge lengths of the node, see ChainEditor).
 _ARAP_PRIOR = 0.5
-
-
-def _readonly(a: npt.ArrayLike) -> NDArray[np.float64]:
-    arr = np.array(a, dtype=float, copy=True)
-    arr.setflags(write=False)
-    return arr
 
 
 # ----------------------------------------------------------------------------- chain
@@ -359,7 +355,7 @@ def _moved_gaussians(mixture, P0, P1, S):
     return mu, S @ mixture.covariances @ np.swapaxes(S, 1, 2)
 
 
-def _transform_mixture(
+def transform_mixture_impl(
     mixture: GaussianMixture,
     old_nodes: NDArray[np.float64],
     new_nodes: NDArray[np.float64],
@@ -440,12 +436,12 @@ class ChainEditor:
         sseg = min(int(start_segments), K - e)  # the end wins where they overlap
         self.n_segments = K
         self.refine_iterations = int(refine_iterations)
-        self.nodes = _readonly(X)
+        self.nodes = readonly(X, dtype=float)
         L = path_laplacian(n)
-        self._L = _readonly(L)
-        self.delta = _readonly(L @ X)
+        self._L = readonly(L, dtype=float)
+        self.delta = readonly(L @ X, dtype=float)
         self._delta_norm = max(float(np.linalg.norm(self.delta)), 1e-12)
-        self.arc_length = _readonly(arc_length_parameters(X))
+        self.arc_length = readonly(arc_length_parameters(X), dtype=float)
         self.end_fixed = np.arange(K - e, K + 1)
         self.start_fixed = np.arange(0, sseg + 1) if sseg >= 1 else np.zeros(1, dtype=int)
         self.start_fixed = self.start_fixed[self.start_fixed < K - e]
@@ -458,23 +454,23 @@ class ChainEditor:
         if self.start_fixed.size:
             mid[k + 1 <= self.start_fixed[-1]] = 0.0
         mid[k >= K - e] = 1.0
-        self._segment_s = _readonly(mid)
+        self._segment_s = readonly(mid, dtype=float)
         # slerp parameters of the node rotations, then of the segment rotations
-        self._interp_params = _readonly(np.concatenate([self.arc_length, mid]))
+        self._interp_params = readonly(np.concatenate([self.arc_length, mid]), dtype=float)
         fixed = np.concatenate([self.start_fixed, self.end_fixed])
         self._fixed = fixed
         self._free = np.array([i for i in range(n) if i not in set(fixed.tolist())], dtype=int)
-        self._L_fixed = _readonly(L[:, fixed])
+        self._L_fixed = readonly(L[:, fixed], dtype=float)
         if self._free.size:
             Lf = L[:, self._free]
             # L_f has full column rank (every free node has two neighbours), so the
             # normal matrix is SPD.
-            self._M = _readonly(np.linalg.solve(Lf.T @ Lf, Lf.T))
+            self._M = readonly(np.linalg.solve(Lf.T @ Lf, Lf.T), dtype=float)
         else:
             self._M = np.zeros((0, n))
         self._old_chain = _OldChain(X)
         # edges (for the ARAP local step)
-        self._edges = _readonly(np.diff(X, axis=0))
+        self._edges = readonly(np.diff(X, axis=0), dtype=float)
 
     # ------------------------------------------------------------------ solving
     def _solve(
