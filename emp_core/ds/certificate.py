@@ -23,17 +23,29 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .policy import Se3Policy
+from .lpvds import LpvDs
+from .quaternion_ds import QuaternionDs
 
-__all__ = ["CertificateReport", "certify"]
+__all__ = ["CertifiablePolicy", "CertificateReport", "certify"]
 
 DEFAULT_MARGIN = 1e-6
+
+
+class CertifiablePolicy(Protocol):
+    """What :func:`certify` reads of a policy: its two parts (an
+    :class:`~emp_core.ds.policy.Se3Policy` is one; typed structurally so that the certificate
+    does not depend on the policy module, which depends on it)."""
+
+    @property
+    def position(self) -> LpvDs: ...
+
+    @property
+    def orientation(self) -> QuaternionDs: ...
 
 
 @dataclass(frozen=True)
@@ -136,13 +148,19 @@ def _row_dots(A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.floa
 
 
 def certify(
-    policy: Se3Policy, *, n_samples: int = 400, margin: float = DEFAULT_MARGIN, seed: int = 0
+    policy: CertifiablePolicy,
+    *,
+    n_samples: int = 400,
+    margin: float = DEFAULT_MARGIN,
+    seed: int = 0,
 ) -> CertificateReport:
     """Check every LMI of ``policy`` and sample the Lyapunov derivatives; see module docstring.
 
     Parameters
     ----------
-    policy : Se3Policy
+    policy : CertifiablePolicy
+        An :class:`~emp_core.ds.policy.Se3Policy` (anything with its ``position`` LpvDs and
+        ``orientation`` QuaternionDs).
     n_samples : int
         Random states per DS (seeded, reproducible).
     margin : float
