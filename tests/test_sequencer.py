@@ -11,15 +11,11 @@ from test_segmentation import _pick_and_place
 
 from emp_core.adapt.runtime import AdaptiveServer, ProcessAdapter
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import compose_poses
 from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
 from emp_core.tasks.multistep import learn_multistep_task, relevant_objects
-from emp_core.tasks.sequencer import (
-    SegmentAdapters,
-    TaskSequencer,
-    segment_adapters_from_task_file,
-)
-from emp_core.tasks.task import compose_poses
-from emp_core.tasks.taskfile import TaskBundle, save_task_file
+from emp_core.tasks.sequencer import SegmentAdapters, TaskSequencer
+from emp_core.tasks.taskfile import TaskBundle, save_task_file, segment_adapters_from_task_file
 
 DT = 0.01
 POS_TOL = 0.01

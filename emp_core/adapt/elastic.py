@@ -498,8 +498,9 @@ class ElasticMotionPolicy(PolicyAdapter):
             target[3:] = -target[3:]
         return start, target
 
-    def _edit_positions(self, start, target, R_s, R_e, dq_s, dq_e) -> _EditedPart:
-        """Stage 2: the edited position chain, mixture, samples and velocities."""
+    def _edit_positions(self, start, target, R_s, R_e, dq_s, dq_e):
+        """Stage 2 (an :class:`_EditedPart`): the edited position chain, mixture, samples and
+        velocities."""
         s = self._samples
         ped = self._pos_editor
         pos = ped.edit_rigid_ends(start[:3], R_s, target[:3], R_e, dq_s, dq_e)
@@ -514,9 +515,9 @@ class ElasticMotionPolicy(PolicyAdapter):
             mean_v = np.einsum("kij,kj->ki", S, s.mean_v)
         return _EditedPart(pos, pos_mix, Xn, Vn, mean_v)
 
-    def _edit_orientations(self, start, target, R_s, R_e, dq_s, dq_e) -> _EditedPart:
-        """Stage 3: the edited orientation chain (chart at the new attractor, canonical
-        basis), its mixture, chart samples and their time derivatives."""
+    def _edit_orientations(self, start, target, R_s, R_e, dq_s, dq_e):
+        """Stage 3 (an :class:`_EditedPart`): the edited orientation chain (chart at the new
+        attractor, canonical basis), its mixture, chart samples and their time derivatives."""
         s = self._samples
         oed = self._ori_editor
         Zold = oed.nodes

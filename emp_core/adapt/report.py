@@ -82,7 +82,12 @@ class AdaptationReport:
 
 @dataclass(frozen=True, eq=False)
 class AdaptationResult:
-    """``policy``: the certified policy to serve (the last valid one if ``report.ok`` is False)."""
+    """``policy``: the certified policy to serve (the last valid one if ``report.ok`` is False).
 
-    policy: Se3Policy
+    ``policy`` is None only in an entry of
+    :meth:`emp_core.tasks.sequencer.SegmentAdapters.adapt` whose adapter raised instead of
+    reporting: nothing to serve.
+    """
+
+    policy: Se3Policy | None
     report: AdaptationReport

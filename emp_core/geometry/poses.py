@@ -119,13 +119,15 @@ def matrix_from_quaternion_floats(q: Sequence[float]) -> list[list[float]]:
     ]
 
 
-def compose_poses_floats(a2b: NDArray[np.float64], c2a: npt.ArrayLike) -> NDArray[np.float64]:
+def compose_poses_floats(
+    a2b: NDArray[np.float64], c2a: NDArray[np.float64] | Sequence[float]
+) -> NDArray[np.float64]:
     """:func:`compose_poses` (``c2b = a2b * c2a``, (7,) poses) computed on Python floats.
 
     The scalar fast path for single poses on the control-rate path; unchecked.
     """
     a = a2b.tolist()
-    c = c2a.tolist() if isinstance(c2a, np.ndarray) else list(c2a)  # type: ignore[arg-type]
+    c = c2a.tolist() if isinstance(c2a, np.ndarray) else list(c2a)
     q = quat_normalize_floats(quat_multiply_floats(a[3:], c[3:]))
     Ra = matrix_from_quaternion_floats(a[3:])
     cx, cy, cz = c[:3]

@@ -15,7 +15,7 @@ share the work:
 
 * :class:`SegmentAdapters` (adaptation side, may live in a child process):
   ``adapt(object_poses, robot_pose, first_segment=i)`` re-morphs segments ``i .. n-1`` to
-  the object poses and returns one :class:`~emp_core.adapt.elastic.AdaptationResult` per
+  the object poses and returns one :class:`~emp_core.adapt.report.AdaptationResult` per
   segment. Finished segments (``< i``) are left alone.
 * :class:`TaskSequencer` (control side): holds the served policy of every segment (only
   certified ones are ever installed), the activation state and the hand-over rule.
@@ -30,7 +30,7 @@ Start of segment i + 1
 ----------------------
 A segment's start is given by its :class:`~emp_core.tasks.task.Task`:
 
-* ``{"type": "object", ...}`` (what :func:`emp_ros.learn_multistep.learn_multistep_task`
+* ``{"type": "object", ...}`` (what :func:`emp_core.tasks.multistep.learn_multistep_task`
   writes for i > 0: the previous segment's keypose in the previous segment's end-object
   frame). The start moves with that object, i.e. it is the previous segment's *target*;
   the robot is within the activation tolerances of it when the segment activates.
@@ -72,6 +72,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core.adapt.report import AdaptationReport, AdaptationResult
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import check_pose, quaternion_distance
 
@@ -85,7 +86,6 @@ __all__ = [
     "SequencerResult",
     "SegmentAdapters",
     "TaskSequencer",
-    "segment_adapters_from_task_file",
 ]
 
 #: Default activation tolerances: position [m] and orientation [rad] error to the attractor.
@@ -227,30 +227,13 @@ class SegmentAdapters:
             try:
                 res = self._adapters[k].adapt(object_poses, robot_pose=rp)
             except Exception as exc:  # noqa: BLE001 - reported, never served
-                from types import SimpleNamespace
-
-                res = SimpleNamespace(
-                    policy=None,
-                    report=SimpleNamespace(
-                        ok=False, reason=f"{type(exc).__name__}: {exc}", certificate=None
-                    ),
+                res = AdaptationResult(
+                    None, AdaptationReport(ok=False, reason=f"{type(exc).__name__}: {exc}")
                 )
             out[k] = res
             pol = getattr(res, "policy", None)
             start = None if pol is None else np.asarray(pol.attractor_pose, dtype=float)
         return out
-
-
-def segment_adapters_from_task_file(
-    path: Any, method: str = "emp", **options: Any
-) -> SegmentAdapters:
-    """Load a task file and build its :class:`SegmentAdapters` (picklable worker entry point)."""
-    from .taskfile import load_task_file
-
-    bundle = load_task_file(path)
-    return SegmentAdapters(
-        [s.make_adapter(method, **options) for s in bundle.segments], bundle.segments
-    )
 
 
 class TaskSequencer:

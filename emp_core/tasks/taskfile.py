@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import json
 import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +39,8 @@ from emp_core.data.demonstration import Demonstration
 from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import CertificateError, InvalidInputError, PolicyFileError
 
+from .factory import make_adapter
+from .sequencer import SegmentAdapters, TaskSequencer
 from .task import Task
 
 __all__ = [
@@ -46,8 +48,8 @@ __all__ = [
     "TaskBundle",
     "save_task_file",
     "load_task_file",
-    "NominalAdapter",
     "adapter_from_task_file",
+    "segment_adapters_from_task_file",
     "TASK_FILE_FORMAT_VERSION",
 ]
 
@@ -89,42 +91,11 @@ class TaskSegment:
                 )
             object.__setattr__(self, "gripper_after", g)
 
-    def make_adapter(self, method: str = "emp", **options: Any):
-        """An adapter for this segment: "emp" (elastic), "baseline" (rigid) or "nominal"."""
-        if method == "emp":
-            from emp_core.adapt.elastic import ElasticMotionPolicy
-
-            return ElasticMotionPolicy(
-                self.policy, self.demo, self.task, labels=self.labels, **options
-            )
-        if method == "baseline":
-            from emp_core.adapt.baseline import RigidObjectCentricPolicy
-
-            return RigidObjectCentricPolicy(self.policy, self.task, **options)
-        if method == "nominal":
-            return NominalAdapter(self.policy)
-        raise InvalidInputError(f"Unknown adaptation method {method!r} (emp | baseline | nominal)")
-
-
-class NominalAdapter:
-    """Adapter that ignores object poses and always serves the nominal policy (a control arm)."""
-
-    def __init__(self, policy: Se3Policy) -> None:
-        self._policy = policy
-
-    @property
-    def current_policy(self) -> Se3Policy:
-        return self._policy
-
-    @property
-    def nominal_policy(self) -> Se3Policy:
-        return self._policy
-
-    def adapt(self, object_poses: Mapping[str, Any], robot_pose: Any = None):
-        from types import SimpleNamespace
-
-        return SimpleNamespace(
-            policy=self._policy, report=SimpleNamespace(ok=True, reason="", certificate=None)
+    def make_adapter(self, method: str = "emp", **options: Any) -> Any:
+        """An adapter for this segment: "emp" (elastic), "baseline" (rigid) or "nominal"
+        (:func:`emp_core.tasks.factory.make_adapter`)."""
+        return make_adapter(
+            self.policy, self.demo, self.task, labels=self.labels, method=method, **options
         )
 
 
@@ -168,12 +139,10 @@ class TaskBundle:
         """True when the first segment starts wherever the robot is."""
         return self.segments[0].task.start.type == "robot"
 
-    def make_adapter(self, method: str = "emp", **options: Any):
+    def make_adapter(self, method: str = "emp", **options: Any) -> Any:
         """Adapter for the whole task: the segment's own for one segment, else a sequencer."""
         if self.n_segments == 1:
             return self.segments[0].make_adapter(method, **options)
-        from .sequencer import TaskSequencer
-
         return TaskSequencer(
             [s.make_adapter(method, **options) for s in self.segments], self.segments
         )
@@ -280,6 +249,17 @@ def load_task_file(path: str | Path, *, verify: bool = True) -> TaskBundle:
     return TaskBundle(tuple(segments), name=str(header.get("name", "")))
 
 
-def adapter_from_task_file(path: str | Path, method: str = "emp", **options: Any):
+def adapter_from_task_file(path: str | Path, method: str = "emp", **options: Any) -> Any:
     """Load a task file and build its adapter (picklable entry point for worker processes)."""
     return load_task_file(path).make_adapter(method, **options)
+
+
+def segment_adapters_from_task_file(
+    path: str | Path, method: str = "emp", **options: Any
+) -> SegmentAdapters:
+    """Load a task file and build its :class:`~emp_core.tasks.sequencer.SegmentAdapters`
+    (picklable entry point for worker processes)."""
+    bundle = load_task_file(path)
+    return SegmentAdapters(
+        [s.make_adapter(method, **options) for s in bundle.segments], bundle.segments
+    )
