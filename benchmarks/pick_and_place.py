@@ -133,13 +133,13 @@ def ood_layout(rng: np.random.Generator, nominal=None) -> dict[str, NDArray[np.f
 
 
 def grasp_pose(cube_pose) -> NDArray[np.float64]:
-    from emp_core.tasks.task import compose_poses
+    from emp_core.geometry.poses import compose_poses
 
     return compose_poses(cube_pose, tcp_down([0.0, 0.0, GRASP_Z], 0.0))
 
 
 def place_pose(box_pose, spot: int) -> NDArray[np.float64]:
-    from emp_core.tasks.task import compose_poses
+    from emp_core.geometry.poses import compose_poses
 
     return compose_poses(box_pose, tcp_down(SPOTS[spot], 0.0))
 
@@ -272,7 +272,7 @@ class TrialResult:
 
 def in_box(obj_pose, box_pose) -> bool:
     """True when the object's centre is inside the box's inner footprint, below the wall tops."""
-    from emp_core.tasks.task import relative_pose
+    from emp_core.geometry.poses import relative_pose
 
     rel = relative_pose(obj_pose, box_pose)
     return bool(abs(rel[0]) < BOX_INNER[0] / 2 and abs(rel[1]) < BOX_INNER[1] / 2
@@ -282,9 +282,9 @@ def in_box(obj_pose, box_pose) -> bool:
 def run_trial(segments, layout, method: str, scene=None, *, t_max: float = T_MAX) -> TrialResult:
     """One closed-loop execution of the multi-step task in ``layout`` (module docstring)."""
     from emp_core.control.impedance import PassiveDsImpedance
+    from emp_core.geometry.poses import relative_pose
     from emp_core.robot.model import RobotModel
     from emp_core.tasks.sequencer import TaskSequencer
-    from emp_core.tasks.task import relative_pose
     from emp_ros.controller_node import gains_from_parameters
     from sim.grasp import RigidGrasp
     from sim.robot import FrankaSim
@@ -390,7 +390,7 @@ def _plot(path: Path, demo, layouts, results_by_method, nominal):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from emp_core.tasks.task import compose_poses
+    from emp_core.geometry.poses import compose_poses
 
     methods = list(results_by_method)
     fig, axes = plt.subplots(1, len(methods) + 1, figsize=(5.2 * (len(methods) + 1), 5.4))

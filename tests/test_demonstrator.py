@@ -12,8 +12,8 @@ import pytest
 import yaml
 
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import compose_poses, relative_pose
 from emp_core.geometry.rotations import quaternion_distance
-from emp_core.tasks.task import compose_poses, relative_pose
 from sim.demonstrator import DemoNoise, ScriptedDemonstrator, ViaPoint
 from sim.scene import SceneError, load_scene, scene_from_dict
 

@@ -22,9 +22,9 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 
 from emp_core.data.datasets import load_franka_h5  # noqa: E402
 from emp_core.data.preprocess import preprocess  # noqa: E402
+from emp_core.geometry.poses import compose_poses  # noqa: E402
 from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
 from emp_core.tasks.learning import learn_task  # noqa: E402
-from emp_core.tasks.task import compose_poses  # noqa: E402
 from emp_core.tasks.taskfile import save_task_file  # noqa: E402
 from emp_ros.conversions import pose_from_msg, stamp_to_sec  # noqa: E402
 from emp_ros.testing import (  # noqa: E402

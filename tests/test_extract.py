@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.poses import compose_poses, relative_pose
 from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
-from emp_core.tasks.task import compose_poses, relative_pose
 from emp_perception.extract import (
     DEFAULT_TCP2GRIPPER,
     DemoRecording,

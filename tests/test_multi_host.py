@@ -190,8 +190,8 @@ def test_discovery_across_the_link_and_its_latency(tmp_path):
 # ------------------------------------------------------------------------------ closed loop
 @pytest.fixture(scope="module")
 def book_task(tmp_path_factory):
+    from emp_core.geometry.poses import compose_poses
     from emp_core.tasks.learning import learn_task, load_any_demo
-    from emp_core.tasks.task import compose_poses
     from emp_core.tasks.taskfile import save_task_file
 
     seg = learn_task(load_any_demo("builtin:book_placing"), end_object="target")

@@ -20,9 +20,9 @@ from geometry_msgs.msg import PoseStamped, TwistStamped  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from test_segmentation import _pick_and_place  # noqa: E402
 
+from emp_core.geometry.poses import compose_poses, relative_pose  # noqa: E402
 from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
 from emp_core.tasks.multistep import learn_multistep_task  # noqa: E402
-from emp_core.tasks.task import compose_poses, relative_pose  # noqa: E402
 from emp_core.tasks.taskfile import save_task_file  # noqa: E402
 from emp_ros.conversions import fill_pose_msg, twist_from_msg  # noqa: E402
 from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until  # noqa: E402

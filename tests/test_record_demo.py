@@ -29,13 +29,13 @@ pytest.importorskip("rclpy")
 pytest.importorskip("cv2")
 pytest.importorskip("pybullet")
 
+from emp_core.geometry.poses import compose_poses, relative_pose  # noqa: E402
 from emp_core.geometry.rotations import (  # noqa: E402
     quat_conjugate,
     quat_multiply,
     quaternion_distance,
     rotvec_from_quaternion,
 )
-from emp_core.tasks.task import compose_poses, relative_pose  # noqa: E402
 from emp_ros.testing import (  # noqa: E402
     REPO_ROOT,
     TestClient,

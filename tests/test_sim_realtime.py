@@ -29,9 +29,9 @@ from geometry_msgs.msg import PoseStamped  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray  # noqa: E402
 
+from emp_core.geometry.poses import compose_poses  # noqa: E402
 from emp_core.geometry.rotations import quaternion_distance  # noqa: E402
 from emp_core.robot.fr3 import TAU_MAX  # noqa: E402
-from emp_core.tasks.task import compose_poses  # noqa: E402
 from emp_ros.common import latched_qos  # noqa: E402
 from emp_ros.conversions import pose_from_msg  # noqa: E402
 from emp_ros.testing import (  # noqa: E402

@@ -22,8 +22,8 @@ import pytest
 from emp_core.control.pose_gate import PoseGate
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
+from emp_core.geometry.poses import compose_poses
 from emp_core.geometry.rotations import quaternion_from_rotvec
-from emp_core.tasks.task import compose_poses
 from emp_ros.testing import (
     NodeProcess,
     PoseStreamer,
@@ -175,7 +175,7 @@ def test_policy_refuses_foreign_frames_and_future_stamps_and_transforms_configur
     moved[:3] += [0.04, -0.06, 0.0]
     # camera2base: the optical frame 1 m above the base, looking down (a rotation about x)
     cam2base = np.concatenate([[0.0, 0.0, 1.0], quaternion_from_rotvec([np.pi, 0.0, 0.0])])
-    from emp_core.tasks.task import relative_pose
+    from emp_core.geometry.poses import relative_pose
 
     moved_in_cam = relative_pose(moved, cam2base)  # the same physical pose, camera frame
     # quoted, so that rcl hands the node one YAML string (as for the obstacles parameter)
