@@ -49,8 +49,10 @@ import numpy.typing as npt
 import yaml
 from numpy.typing import NDArray
 
+from emp_core._validate import check_keys, readonly
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import check_pose, check_transform, transform_from_pose
+from emp_core.robot.fr3 import BASE_FRAME
 
 __all__ = [
     "TagConfigError",
@@ -76,12 +78,6 @@ _MAX_TAG_ID = 586  # tag36h11 has 587 codes
 
 class TagConfigError(InvalidInputError):
     """A tag configuration (file or value) is malformed; the message says where."""
-
-
-def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 # Rotation columns (tag x, tag y, tag z) expressed in the body frame, per face.
@@ -160,7 +156,7 @@ class TagSpec:
             T = check_transform(self.tag2body, name=f"tag {self.id} tag2body")
         except InvalidInputError as exc:
             raise TagConfigError(str(exc)) from exc
-        object.__setattr__(self, "tag2body", _readonly(T))
+        object.__setattr__(self, "tag2body", readonly(T, float))
 
     @property
     def corners_tag(self) -> NDArray[np.float64]:
@@ -258,7 +254,7 @@ class BaseReference:
             T = check_transform(self.body2base, name="base_reference body2base")
         except InvalidInputError as exc:
             raise TagConfigError(str(exc)) from exc
-        object.__setattr__(self, "body2base", _readonly(T))
+        object.__setattr__(self, "body2base", readonly(T, float))
 
 
 @dataclass(frozen=True)
@@ -284,7 +280,7 @@ class TagConfig:
 
     bodies: tuple[TagBody, ...]
     family: str = "tag36h11"
-    base_frame: str = "fr3_link0"
+    base_frame: str = BASE_FRAME
     base_reference: BaseReference | None = None
     camera2base: NDArray[np.float64] | None = None
     source: Path | None = None
@@ -330,7 +326,7 @@ class TagConfig:
                 T = check_transform(self.camera2base, name="camera2base")
             except InvalidInputError as exc:
                 raise TagConfigError(str(exc)) from exc
-            object.__setattr__(self, "camera2base", _readonly(T))
+            object.__setattr__(self, "camera2base", readonly(T, float))
 
     @property
     def body_names(self) -> tuple[str, ...]:
@@ -354,12 +350,6 @@ class TagConfig:
 # ---------------------------------------------------------------------------- loading
 
 
-def _check_keys(d: dict, allowed: set[str], where: str) -> None:
-    unknown = sorted(set(d) - allowed)
-    if unknown:
-        raise TagConfigError(f"{where}: unknown keys {unknown}; allowed: {sorted(allowed)}")
-
-
 def _pose_T(value: Any, where: str) -> NDArray[np.float64]:
     try:
         return transform_from_pose(check_pose(value, name=where))
@@ -370,7 +360,12 @@ def _pose_T(value: Any, where: str) -> NDArray[np.float64]:
 def _tag_from_dict(d: Any, where: str) -> TagSpec:
     if not isinstance(d, dict):
         raise TagConfigError(f"{where}: expected a mapping, got {type(d).__name__}")
-    _check_keys(d, {"id", "size", "tag2body", "face", "position", "spin_deg"}, where)
+    check_keys(
+        d,
+        {"id", "size", "tag2body", "face", "position", "spin_deg"},
+        where,
+        error=TagConfigError,
+    )
     for key in ("id", "size"):
         if key not in d:
             raise TagConfigError(f"{where}: missing {key!r}")
@@ -405,10 +400,11 @@ def tag_config_from_dict(data: Any) -> TagConfig:
         raise TagConfigError(
             f"tag config: expected a mapping at the top level, got {type(data).__name__}"
         )
-    _check_keys(
+    check_keys(
         data,
         {"version", "family", "base_frame", "base_reference", "camera2base", "bodies"},
         "tag config",
+        error=TagConfigError,
     )
     version = data.get("version", TAG_CONFIG_VERSION)
     if version != TAG_CONFIG_VERSION:
@@ -423,7 +419,7 @@ def tag_config_from_dict(data: Any) -> TagConfig:
         where = f"bodies[{i}]"
         if not isinstance(b, dict):
             raise TagConfigError(f"{where}: expected a mapping")
-        _check_keys(b, {"name", "role", "topic", "tags"}, where)
+        check_keys(b, {"name", "role", "topic", "tags"}, where, error=TagConfigError)
         if "name" not in b:
             raise TagConfigError(f"{where}: missing 'name'")
         where = f"{where} ({b['name']})"
@@ -447,7 +443,7 @@ def tag_config_from_dict(data: Any) -> TagConfig:
         r = data["base_reference"]
         if not isinstance(r, dict):
             raise TagConfigError("base_reference: expected a mapping")
-        _check_keys(r, {"body", "body2base"}, "base_reference")
+        check_keys(r, {"body", "body2base"}, "base_reference", error=TagConfigError)
         if "body" not in r or "body2base" not in r:
             raise TagConfigError("base_reference: needs 'body' and 'body2base'")
         ref = BaseReference(
@@ -459,7 +455,7 @@ def tag_config_from_dict(data: Any) -> TagConfig:
     return TagConfig(
         bodies=tuple(bodies),
         family=data.get("family", "tag36h11"),
-        base_frame=data.get("base_frame", "fr3_link0"),
+        base_frame=data.get("base_frame", BASE_FRAME),
         base_reference=ref,
         camera2base=cam,
     )

@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core._validate import positive
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import (
     check_pose,
@@ -61,16 +62,6 @@ class FilterDecision:
     accepted: bool
     pose: NDArray[np.float64] | None = None
     reason: str = ""
-
-
-def _positive(name: str, value: float, *, allow_zero: bool = False) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v < 0.0 or (v == 0.0 and not allow_zero):
-        raise InvalidInputError(
-            f"{name}: expected a {'non-negative' if allow_zero else 'positive'} "
-            f"finite number, got {value!r}"
-        )
-    return v
 
 
 @dataclass
@@ -115,13 +106,13 @@ class PoseFilter:
     rejected: int = field(default=0, init=False)
 
     def __post_init__(self) -> None:
-        self.min_cutoff_hz = _positive("min_cutoff_hz", self.min_cutoff_hz)
-        self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", self.derivative_cutoff_hz)
-        self.beta_pos = _positive("beta_pos", self.beta_pos, allow_zero=True)
-        self.beta_rot = _positive("beta_rot", self.beta_rot, allow_zero=True)
-        self.max_jump_m = _positive("max_jump_m", self.max_jump_m)
-        self.max_jump_rad = _positive("max_jump_rad", self.max_jump_rad)
-        self.reset_after_s = _positive("reset_after_s", self.reset_after_s)
+        self.min_cutoff_hz = positive(self.min_cutoff_hz, "min_cutoff_hz")
+        self.derivative_cutoff_hz = positive(self.derivative_cutoff_hz, "derivative_cutoff_hz")
+        self.beta_pos = positive(self.beta_pos, "beta_pos", allow_zero=True)
+        self.beta_rot = positive(self.beta_rot, "beta_rot", allow_zero=True)
+        self.max_jump_m = positive(self.max_jump_m, "max_jump_m")
+        self.max_jump_rad = positive(self.max_jump_rad, "max_jump_rad")
+        self.reset_after_s = positive(self.reset_after_s, "reset_after_s")
         if (
             isinstance(self.confirm_after, bool)
             or not isinstance(self.confirm_after, int)
