@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core._validate import readonly
 from emp_core.data.demonstration import Demonstration
 from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import CertificateError, InvalidInputError, PolicyFileError
@@ -76,12 +77,11 @@ class TaskSegment:
         if not isinstance(self.task, Task):
             raise InvalidInputError("TaskSegment.task must be a Task")
         if self.labels is not None:
-            lab = np.array(self.labels, dtype=np.int64)
+            lab = readonly(self.labels, dtype=np.int64)
             if lab.shape != (self.demo.n_samples,):
                 raise InvalidInputError(
                     f"Expected labels with shape ({self.demo.n_samples},), got {lab.shape}"
                 )
-            lab.setflags(write=False)
             object.__setattr__(self, "labels", lab)
         if self.gripper_after is not None:
             g = float(self.gripper_after)
