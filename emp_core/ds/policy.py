@@ -164,7 +164,16 @@ class Se3Policy:
 
     # ------------------------------------------------------------------ learning
     @classmethod
-    def fit(
+    def fit(cls, demo: Demonstration, **options: Any) -> Se3Policy:
+        """Learn a certified policy from one (preprocessed) demonstration.
+
+        :meth:`fit_with_labels` without the labels: the same keyword arguments (documented
+        there, with their defaults), result and errors.
+        """
+        return cls.fit_with_labels(demo, **options)[0]
+
+    @classmethod
+    def fit_with_labels(
         cls,
         demo: Demonstration,
         *,
@@ -177,8 +186,12 @@ class Se3Policy:
         rate_per_duration: float | None = None,
         position_rate_per_duration: float | None = None,
         orientation_prior_scale: float | None = None,
-    ) -> Se3Policy:
-        """Learn a certified policy from one (preprocessed) demonstration.
+    ) -> tuple[Se3Policy, NDArray[np.int64]]:
+        """Learn a certified policy from one (preprocessed) demonstration, with its labels.
+
+        The labels are the clustering's (:func:`emp_core.ds.gmm.fit_damm`): the component
+        (0 .. K-1, ordered along the demonstration) of each demonstration sample, from which
+        both mixtures and DSs were built -- what the elastic step edits.
 
         Parameters
         ----------
@@ -201,6 +214,11 @@ class Se3Policy:
             read at call time; 0: the margin only).
         orientation_prior_scale : float or None
             Weight of the orientation DS's rate prior [rad] (None: its default).
+
+        Returns
+        -------
+        (Se3Policy, NDArray of shape (N,))
+            The certified policy and the labels (read-only).
 
         Raises
         ------
@@ -261,7 +279,7 @@ class Se3Policy:
         report = policy.certify(n_samples=certify_samples)
         if not report.ok:
             raise CertificateError("learned policy failed its certificate: " + report.summary())
-        return policy
+        return policy, clustering.labels
 
     def certify(self, **kwargs: Any) -> CertificateReport:
         """Stability certificate of this policy (see :func:`emp_core.ds.certificate.certify`)."""

@@ -53,7 +53,7 @@ the smallest path deviation) is returned and the report names what failed.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -145,6 +145,8 @@ class ReproductionReport:
     arrival_ratio, arrival_factor : arrival time over the demo's duration, and its limit.
     failures : what the returned policy fails, empty when ``ok``.
     fallback : the returned policy was fitted with :data:`FALLBACK_FIT_OPTIONS`.
+    labels : (N,) the clustering labels of the returned policy's fit
+        (:meth:`~emp_core.ds.policy.Se3Policy.fit_with_labels`; what the elastic step edits).
     """
 
     n_components: int
@@ -159,6 +161,9 @@ class ReproductionReport:
     arrival_factor: float = DEFAULT_ARRIVAL_FACTOR
     failures: tuple[str, ...] = ()
     fallback: bool = False
+    labels: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros(0, dtype=np.int64), compare=False, repr=False
+    )
 
     def summary(self) -> str:
         steps = ", ".join(f"K={k}: {d * 100:.1f} cm" for k, d in self.tried)
@@ -316,7 +321,8 @@ def fit_reproducing(
     (Se3Policy, ReproductionReport)
         The first policy that passes every check, else the best attempt (fewest failed
         checks, then smallest path deviation). Its ``meta`` records
-        ``reproduction_deviation_m`` and the report's ``failures``.
+        ``reproduction_deviation_m`` and the report's ``failures``; the report's ``labels``
+        are the clustering labels of its fit.
 
     Raises
     ------
@@ -347,31 +353,32 @@ def fit_reproducing(
             f"{arrival_factor}"
         )
     tried: list[tuple[int, float]] = []
-    best = None  # (n failures, deviation, policy, measures, failures, fallback)
+    best = None  # (n failures, deviation, policy, measures, failures, fallback, labels)
 
-    def consider(pol, fallback):
+    def consider(fitted, fallback):
         nonlocal best
+        pol, labels = fitted
         m = reproduction_measures(pol, demo)
         fails = _failures(m, tolerance, tol_ori, factor)
         tried.append((pol.n_components, m.deviation_m))
         key = (len(fails), m.deviation_m)
         if best is None or key < (len(best[4]), best[1]):
-            best = (len(fails), m.deviation_m, pol, m, fails, fallback)
+            best = (len(fails), m.deviation_m, pol, m, fails, fallback, labels)
         return not fails
 
     for fallback, extra in ((False, {}), (True, FALLBACK_FIT_OPTIONS)):
         opts = {**fit_options, **extra}
         try:
-            first = Se3Policy.fit(demo, n_components=None, seed=seed, **opts)
-            if first.n_components < min_components:
-                first = Se3Policy.fit(
+            first = Se3Policy.fit_with_labels(demo, n_components=None, seed=seed, **opts)
+            if first[0].n_components < min_components:
+                first = Se3Policy.fit_with_labels(
                     demo, n_components=int(min_components), seed=seed, **opts
                 )
         except EmpError:
             if not fallback:
                 raise
             break
-        k_first = first.n_components
+        k_first = first[0].n_components
         if consider(first, fallback):
             break
         done = False
@@ -379,7 +386,7 @@ def fit_reproducing(
             if k <= k_first:
                 continue
             try:
-                cand = Se3Policy.fit(demo, n_components=k, seed=seed, **opts)
+                cand = Se3Policy.fit_with_labels(demo, n_components=k, seed=seed, **opts)
             except EmpError:
                 tried.append((k, float("nan")))
                 continue
@@ -389,7 +396,7 @@ def fit_reproducing(
         if done:
             break
     assert best is not None
-    _, dev, policy, m, fails, fallback = best
+    _, dev, policy, m, fails, fallback, labels = best
     policy.meta["reproduction_deviation_m"] = dev
     policy.meta["reproduction_failures"] = list(fails)
     report = ReproductionReport(
@@ -405,5 +412,6 @@ def fit_reproducing(
         arrival_factor=factor,
         failures=tuple(fails),
         fallback=fallback,
+        labels=labels,
     )
     return policy, report

@@ -21,21 +21,17 @@ def fit_policy_and_labels(
     ``n_components=None`` picks K by reproduction
     (:func:`emp_core.ds.reproduction.fit_reproducing`: the automatic K, at least
     ``min_components``, unless its rollout strays from the demonstrated path, then the first
-    larger K that follows it). The labels are the clustering's at that K (what the elastic
-    policy edits).
+    larger K that follows it). The labels are those of the clustering the returned policy was
+    built from (:meth:`~emp_core.ds.policy.Se3Policy.fit_with_labels`; what the elastic policy
+    edits).
     """
-    from emp_core.ds.gmm import fit_damm
     from emp_core.ds.policy import Se3Policy
     from emp_core.ds.reproduction import fit_reproducing
 
     if n_components is None:
-        policy, _ = fit_reproducing(demo, seed=seed, min_components=min_components)
-    else:
-        policy = Se3Policy.fit(demo, n_components=n_components, seed=seed)
-    labels = fit_damm(
-        np.asarray(demo.positions), demo.velocities(), n_components=policy.n_components, seed=seed
-    ).labels
-    return policy, labels
+        policy, report = fit_reproducing(demo, seed=seed, min_components=min_components)
+        return policy, report.labels
+    return Se3Policy.fit_with_labels(demo, n_components=n_components, seed=seed)
 
 
 def learn_task(
