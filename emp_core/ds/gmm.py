@@ -60,6 +60,7 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 from scipy.special import gammaln, ive
 
+from emp_core._validate import positive, readonly
 from emp_core.exceptions import DemonstrationError, InvalidInputError
 
 from .mixture import GaussianMixture
@@ -119,9 +120,7 @@ class ClusteringResult:
             if np.shape(arr) != shape:
                 raise InvalidInputError(f"Expected {nm} with shape {shape}, got {np.shape(arr)}")
         for nm in ("labels", "directions", "concentrations", "phases", "spans", "criterion"):
-            arr = np.array(getattr(self, nm), copy=True)
-            arr.setflags(write=False)
-            object.__setattr__(self, nm, arr)
+            object.__setattr__(self, nm, readonly(getattr(self, nm)))
 
     @property
     def n_components(self) -> int:
@@ -211,13 +210,6 @@ def _check_inputs(positions, velocities, trajectory_ids):
         raise InvalidInputError("Expected the samples of each trajectory to be consecutive rows")
     ends = np.concatenate([change, [N]])
     return x, v, list(zip(starts.tolist(), ends.tolist(), strict=True))
-
-
-def _check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
-    val = float(value)
-    if not np.isfinite(val) or val < 0.0 or (val == 0.0 and not allow_zero):
-        raise InvalidInputError(f"Expected {name} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-    return val
 
 
 def _check_count(name: str, value: object, minimum: int) -> int:
@@ -363,11 +355,11 @@ def fit_damm(
     if n_components is not None:
         n_components = _check_count("n_components", n_components, 1)
         n_init_segments = max(n_init_segments, 2 * n_components)
-    cov_floor = _check_positive("cov_floor", cov_floor)
-    direction_weight = _check_positive("direction_weight", direction_weight, allow_zero=True)
-    kappa_max = _check_positive("kappa_max", kappa_max)
-    min_speed = _check_positive("min_speed", min_speed, allow_zero=True)
-    effective_samples = _check_positive("effective_samples", effective_samples)
+    cov_floor = positive(cov_floor, "cov_floor")
+    direction_weight = positive(direction_weight, "direction_weight", allow_zero=True)
+    kappa_max = positive(kappa_max, "kappa_max")
+    min_speed = positive(min_speed, "min_speed", allow_zero=True)
+    effective_samples = positive(effective_samples, "effective_samples")
 
     N, d = x.shape
     scale = float(np.sqrt(np.mean(np.sum((x - x.mean(axis=0)) ** 2, axis=1))))

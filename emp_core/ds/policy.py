@@ -21,23 +21,15 @@ converges from its start to its goal in T, so its average contraction ln(e_0 / e
 several times 1 / T (ln(100) / T = 4.6 / T for a 100-fold reduction) and a floor of 1 / T
 leaves the fit free to follow it; a component whose data barely converge (a hand that first
 turns away from its goal, a pause) is held to at least 1 / T instead of the LMI margin eps /
-2 = 0.005 1/s, which made the issue-20 rollouts linger 2.6-4.3 T. ``rate=0`` gives the
-margin-only fit of the paper.
+2 = 0.005 1/s, at which a rollout lingers for several T. ``rate=0`` gives the margin-only fit
+of the paper.
 
 The position floor is lower, ``DEFAULT_POSITION_RATE_PER_DURATION = 0.1`` (alpha = 0.1 / T).
 A position floor constrains every A_k from any state, also far from the data, and bends the
-field an elastic update then carries to new object poses: at 1 / T the elastic acceptance
-test's approach angles got worse (found in the issue-20 work), and at 0.25 / T the Table II book OOD trial #1 (seed
-431347, ``python -m benchmarks.table2 --tasks book --cells OOD --methods emp --trials 2``)
-stalled in segment 1 at 5.9 cm / 37 deg and timed out (40 s; it passed in 16.95 s without
-rates, 14.5 s with no position floor). Measured on that cell (trials #0 / #1): 0.25 / T
-13.7 s / timeout; 0.1 / T 13.2 s / 14.1 s; 0.05 / T 13.3 s / 14.3 s. The elastic
-acceptance test (K = 12) gives the same approach angles at 0.1 / T and 0.05 / T (umi median
-2.64 vs 2.62 deg, 52/60 within 5 deg; book 60/60, bottle2shelf 60/60). 0.1 / T is the
-largest of the factors tried that keeps both, so it is the default: a certified position
-rate > 0 (the P-norm of the position error shrinks at least e-fold in 10 T), without the
-regression. Table II EMP at 0.1 / T, 4 trials per cell (``--methods emp --trials 4``):
-4/4 in all six cells (book, cube_pouring, pick_and_place; ID and OOD), book OOD 13.2-14.1 s.
+field an elastic update then carries to new object poses: larger factors worsened the elastic
+acceptance test's approach angles and stalled a Table II run, 0.05 / T gave the same results.
+0.1 / T keeps a certified position rate (the P-norm of the position error shrinks at least
+e-fold in 10 T) without that regression.
 
 Files: :meth:`Se3Policy.save` writes a versioned ``.npz`` (plain arrays plus a JSON
 header, loadable with ``numpy.load(path, allow_pickle=False)``); the layout is in

@@ -38,10 +38,9 @@ Prior on the rates (pseudo-observations)
 Least squares on ``zdot`` alone is ill-posed when a component sees little rotation: with a
 demonstration that turns by half a degree (book placing: the hand keeps its orientation)
 the samples span a fraction of a degree in the chart and the tracker's noise in ``zdot``
-dominates. The unregularised fit then returns A_k with skew parts near the norm bound --
-eigenvalues ``-0.02 +- 14j`` [1/s] on a camera-recorded demonstration: a certified but
-barely damped spiral around the attractor, which a compliant robot tracks so slowly that
-it stalls degrees away from the goal. The fit therefore adds, per component k, three
+dominates. The unregularised fit then returns A_k with skew parts near the norm bound: a
+certified but barely damped spiral around the attractor, which a compliant robot tracks so
+slowly that it stalls degrees away from the goal. The fit therefore adds, per component k, three
 pseudo-samples ``z = a_k e_i`` with one-hot scheduling and ``zdot = -prior_rate z``; their
 squared residual is ``a_k^2 ||A_k + prior_rate I||_F^2``, a ridge towards the isotropic DS
 ``zdot = -prior_rate z``, with ``a_k^2 = prior_scale^2 N_k`` (``N_k = sum_n gamma_nk``, the
@@ -49,12 +48,8 @@ component's share of the samples). This is "N_k samples spread over prior_scale"
 demonstrated rotation spans much more than ``prior_scale`` (default 0.01 rad of chart, ~1.1
 deg of rotation) the data decide and the bias is of order ``(prior_scale / spread)^2``;
 where it spans less, the component converges isotropically at ``prior_rate`` (default 1/s).
-Measured on ``data/se3_demos`` (policy rollout from the demo start, orientation
-error to the demo at the nearest demo position, median / max): book_placing 1.1/2.0 deg
-without the prior vs 1.0/2.0 with it, bottle2shelf 1.1/2.7 vs 1.5/3.2, pouring_clfd
-5.4/24.3 vs 3.9/21.7, umi_traj1 0.8/1.9 vs 0.9/2.2, while the largest imaginary part of
-an eigenvalue of the A_k drops from 13.7-14.0 to 0.4-1.4 [1/s]; on the camera-recorded
-sim demonstration above the slowest rate goes from 0.005 to 0.53 [1/s].
+On the se3_demos the prior leaves the orientation errors of the rollouts about as they were
+and removes the fast spirals (largest imaginary eigenvalue parts from ~14 to ~1 1/s).
 :func:`orientation_prior_samples` builds the pseudo-samples; the elastic re-learning
 (:mod:`emp_core.adapt.elastic`) uses the same ones.
 

@@ -1,12 +1,10 @@
 """Choosing the number of Gaussians K by how well the learned policy reproduces the demo.
 
 The clustering (:func:`emp_core.ds.gmm.fit_damm`) picks K from the demonstration's geometry
-alone. On the se3_demos that K reproduces the demonstrated path to 3-7 mm, but on a
-demonstration with a sharp corner -- the camera-recorded sim book placing: up, across,
-then 15 cm straight down into a rack slot -- it merges the corner away (K = 4): the
-policy rolled out from the demo's start cuts the corner and dives 10-12 cm below the
-goal through the rack before it comes back up to the attractor. Certified convergent,
-and wrong. A robot following it pushes its fingers onto the rack's dividers and stalls.
+alone. On a demonstration with a sharp corner (up, across, then straight down into a rack
+slot) that K can merge the corner away: the policy rolled out from the demo's start cuts the
+corner and dives below the goal through the rack before it comes back up to the attractor.
+Certified convergent, and wrong.
 
 :func:`fit_reproducing` therefore checks the policy the way it will be used: roll it
 out from the demonstration's start (:meth:`~emp_core.ds.policy.Se3Policy.rollout`, Euler
@@ -15,18 +13,13 @@ distance of the rollout to the demonstrated path (nearest demonstration sample).
 exceeds ``tol`` (default ``max(1 cm, 2 % of the path length)``) it tries the larger
 candidate K in order and keeps the first that reproduces the path; if none does, the
 one with the smallest deviation (the report says so). The extra fits cost tens of
-milliseconds each (a K = 16 fit of a 4 s demo: ~30 ms).
+milliseconds each. The deviation is not monotone in K, hence "first candidate that passes"
+rather than "more is better".
 
-Measured (max deviation, automatic K -> chosen K): sim book placing (camera-recorded,
-0.73 m path) 10.0 cm at K = 4 -> 0.8 cm at K = 14; se3_demos book_placing 0.4 cm,
-bottle2shelf 0.7 cm, pouring_clfd 0.7 cm, umi_traj1 0.3 cm, all at the automatic K
-(unchanged). The deviation is not monotone in K (pouring_clfd: 0.6 cm at K = 12,
-15 cm at K = 14), hence "first candidate that passes" rather than "more is better".
-
-Orientation and timing (issue 20). A path check alone passes policies whose orientation
-lags: on demonstrations where the hand first turns away from its final orientation the
-position arrived on time while the orientation was still 81-87 deg off at the demo's end
-time. The same rollout is therefore also held to
+Orientation and timing. A path check alone passes policies whose orientation lags: on
+demonstrations where the hand first turns away from its final orientation the position can
+arrive on time while the orientation is still far off at the demo's end time. The same
+rollout is therefore also held to
 
 * the orientation lag: the largest excess of the rollout's angle to its goal orientation
   over the demonstration's angle to its goal at the nearest demonstrated position, within
@@ -40,8 +33,7 @@ time. The same rollout is therefore also held to
   goal position and within DEFAULT_ARRIVAL_ORI_DEG (5 deg) of the goal orientation, at most
   DEFAULT_ARRIVAL_FACTOR (2) times the demonstration's duration. The factor allows for the
   check's speed limit (0.25 m/s, the policy node's default, while the se3_demos peak at
-  0.27-0.31 m/s) and for the exponential tail of a DS where a demonstration simply stops;
-  measured ratios on the se3_demos are 0.7-0.9, the lagging policies of issue 20 took 2.6-4.3.
+  0.27-0.31 m/s) and for the exponential tail of a DS where a demonstration simply stops.
 
 When no K passes every check, the K sequence is tried once more with the fallback fit
 options :data:`FALLBACK_FIT_OPTIONS` (position DS at the LMI margin only, as the paper,
