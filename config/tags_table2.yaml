@@ -1,6 +1,6 @@
 # AprilTag bodies of the tagged Table II scenes (config/scenes/table2_book_tagged.yaml,
-# table2_pouring_tagged.yaml, table2_pick_and_place_tagged.yaml): the demonstrations of benchmarks/table2.py --demo-source camera
-# are recorded through the simulated camera with these tags (benchmarks/table2_camera.py).
+# table2_pouring_tagged.yaml, table2_pick_and_place_tagged.yaml): the demonstrations of python -m benchmarks.table2 --demo-source camera
+# are recorded through the simulated camera with these tags (benchmarks/table2/camera.py).
 # Format: emp_perception/bodies.py; family tag36h11; sizes are the black square's edge [m] (the
 # printed plate with its quiet zone is 1.5 x that); poses (x, y, z, qx, qy, qz, qw) [m]. Every
 # tag sits 0.5 mm outside the body's surface (visual-only plates: the geometry is that of the

@@ -2,7 +2,7 @@
 
 A smooth 0.78 m reach (minimum jerk along a gentle arc, 0.3 mm noise), the gripper closing,
 a 12 cm lift: the clustering's automatic K for the reach is 4 (19 cm of path per Gaussian,
-too coarse for the elastic adaptation to bend it: benchmarks/table2_camera.py's book carry);
+too coarse for the elastic adaptation to bend it: benchmarks/table2/camera.py's book carry);
 with the default floor (one Gaussian per ``MAX_PATH_PER_COMPONENT`` = 0.1 m of the path
 sampled every 0.1 s) it is 8; the short lift keeps its automatic K.
 """

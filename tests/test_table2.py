@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.tasks.task import compose_poses
+from emp_core.geometry.poses import compose_poses
 
 pytest.importorskip("pybullet")
 
 
 def _sim(scene_name: str):
-    from benchmarks.table2_tasks import _scene
+    from benchmarks.table2.common import load_task_scene as _scene
     from sim.robot import FrankaSim
 
     return FrankaSim(_scene(scene_name))
@@ -88,7 +88,7 @@ def test_book_entry_monitor_accepts_the_front_path_and_rejects_the_top():
 
 # ---------------------------------------------------------------- pouring judge
 def test_cubes_teleported_into_the_pot_count_and_a_tilted_cup_fails():
-    from benchmarks.table2_tasks import STAND_H, _cubes_in_cup
+    from benchmarks.table2.tasks import STAND_H, _cubes_in_cup
     from sim.judges import count_in_pot, cup_at_start, object_speeds
 
     cubes = [n for n, _ in _cubes_in_cup()]
@@ -125,7 +125,8 @@ def test_cubes_teleported_into_the_pot_count_and_a_tilted_cup_fails():
 # ---------------------------------------------------------------- layouts, table
 def test_layouts_are_deterministic_and_ood_ranges_hold():
     from benchmarks.table2 import learned, trial_seed
-    from benchmarks.table2_tasks import get_task, yaw_of
+    from benchmarks.table2.common import yaw_of
+    from benchmarks.table2.tasks import get_task
 
     _, _, nominal = learned("book")
     task = get_task("book")
@@ -143,12 +144,12 @@ def test_layouts_are_deterministic_and_ood_ranges_hold():
 
 def test_pouring_ood_layouts_keep_the_stand_clear_of_the_pot():
     from benchmarks.table2 import learned
-    from benchmarks.table2_feasibility import pouring_layout_problem
-    from benchmarks.table2_tasks import (
+    from benchmarks.table2.common import planar_pose as _planar
+    from benchmarks.table2.feasibility import pouring_layout_problem
+    from benchmarks.table2.tasks import (
         POT_HALF,
         POUR_CLEARANCE,
         STAND_HALF,
-        _planar,
         get_task,
         squares_clear,
     )
@@ -207,7 +208,7 @@ def test_format_table_puts_the_paper_beside():
 @pytest.mark.parametrize("task", ["book", "cube_pouring", "pick_and_place"])
 def test_one_id_trial_with_emp_succeeds(task):
     from benchmarks.table2 import learned, run_trial, trial_seed
-    from benchmarks.table2_tasks import get_task
+    from benchmarks.table2.tasks import get_task
 
     _, _, nominal = learned(task)
     s = trial_seed(0, task, "ID", 0)
@@ -220,7 +221,7 @@ def test_one_id_trial_with_emp_succeeds(task):
 
 def test_traces_of_earlier_runs_are_kept_for_the_plots(tmp_path):
     """A run of one method merges its traces with those on record (the figure shows all)."""
-    from benchmarks.table2 import TRACE_STORE_EVERY, _update_traces
+    from benchmarks.table2.table import TRACE_STORE_EVERY, _update_traces
 
     path = tmp_path / "t_traces.npz"
     tr = np.column_stack([np.linspace(0, 1, 101), np.zeros(101), np.ones(101)])

@@ -1,4 +1,4 @@
-"""Table II demonstrations through the simulated camera (benchmarks/table2_camera.py, issue 8).
+"""Table II demonstrations through the simulated camera (benchmarks/table2/camera.py, issue 8).
 
 * The tagged scenes hold exactly the objects of the untagged scenes the trials run in.
 * ONE task's scripted demonstration (book placing), played with the tagged handheld gripper,
@@ -40,7 +40,7 @@ def _objects(scene):
                                             ("cube_pouring", "table2_pouring"),
                                             ("pick_and_place", "pick_and_place")])
 def test_tagged_scenes_hold_the_untagged_objects(task, untagged):
-    from benchmarks.table2_camera import TAGGED_SCENES
+    from benchmarks.table2.camera import TAGGED_SCENES
     from sim.scene import load_scene, resolve_scene_path
 
     tagged = load_scene(resolve_scene_path(TAGGED_SCENES[task]))
@@ -52,12 +52,12 @@ def test_tagged_scenes_hold_the_untagged_objects(task, untagged):
 
 @pytest.fixture(scope="module")
 def book():
-    from benchmarks import table2_tasks as T
-    from benchmarks.table2_camera import TAGGED_SCENES, extract, record_demonstration, task_motion
+    from benchmarks.table2 import common as T
+    from benchmarks.table2.camera import TAGGED_SCENES, extract, record_demonstration, task_motion
 
     motion, nominal, graspable, radius = task_motion("book")
     t0 = time.perf_counter()
-    cam = record_demonstration(T._scene(TAGGED_SCENES["book"]), motion, nominal,
+    cam = record_demonstration(T.load_task_scene(TAGGED_SCENES["book"]), motion, nominal,
                                graspable=graspable, grasp_radius=radius,
                                camera_rate_hz=CAMERA_RATE_HZ)
     ex, objects = extract(cam)
@@ -66,7 +66,7 @@ def book():
 
 
 def test_camera_derived_book_demo_follows_the_placed_tcp(book):
-    from benchmarks.table2_camera import compare_with_script
+    from benchmarks.table2.camera import compare_with_script
 
     motion, nominal, cam, ex, objects = book
     r = compare_with_script(cam, ex, [])
@@ -122,7 +122,7 @@ def test_the_holds_at_the_grasp_and_the_release_are_still_in_the_demo(book):
 
 
 def test_tracked_objects_are_where_the_scene_put_them(book):
-    from benchmarks.table2_camera import _pose_errors
+    from benchmarks.table2.camera import _pose_errors
 
     _, nominal, _, ex, objects = book
     assert set(objects) == {"book", "rack"}
@@ -133,7 +133,7 @@ def test_tracked_objects_are_where_the_scene_put_them(book):
 
 
 def test_hand_motion_checks_its_input():
-    from benchmarks.table2_camera import HandMotion
+    from benchmarks.table2.camera import HandMotion
     from emp_core.exceptions import InvalidInputError
 
     P = np.tile([0.4, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0], (3, 1))
@@ -147,11 +147,11 @@ def test_hand_motion_checks_its_input():
 
 
 def test_recording_needs_a_camera_and_a_demo_gripper():
-    from benchmarks import table2_tasks as T
-    from benchmarks.table2_camera import HandMotion, record_demonstration
+    from benchmarks.table2 import common as T
+    from benchmarks.table2.camera import HandMotion, record_demonstration
     from emp_core.exceptions import InvalidInputError
 
     P = np.tile([0.4, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0], (2, 1))
     with pytest.raises(InvalidInputError, match="needs tags, a camera and a demo_gripper"):
-        record_demonstration(T._scene("table2_book"), HandMotion([0.0, 1.0], P, [0.08] * 2), {},
+        record_demonstration(T.load_task_scene("table2_book"), HandMotion([0.0, 1.0], P, [0.08] * 2), {},
                              graspable=("book",))

@@ -1,28 +1,28 @@
 """Physical validity of a cube-pouring layout: the robot can start there and reach the pot.
 
 A pouring trial starts with the cup in the hand on its stand, the arm at the inverse
-kinematics solution of that start pose (:func:`benchmarks.table2.ik`, exactly the call the
-trial makes), the hand on the cup's -y side. With the pot on the robot's -y side of the cup
-(the OOD cell), that start configuration can put the forearm INTO the pot's wall: measured
-on the first OOD range (pot x 0.45..0.55, y -0.35..-0.25 m), every one of the 10 trial
-layouts started with links 5 / 6 1.5 cm inside the wall -- not a scene a real experiment can
-start from, and every failure of every method there was that contact. A layout is valid when
+kinematics solution of that start pose (:func:`benchmarks.table2.common.ik`, exactly the call
+the trial makes), the hand on the cup's -y side. With the pot on the robot's -y side of the
+cup (the OOD cell), that start configuration can put the forearm INTO the pot's wall -- not a
+scene a real experiment can start from. A layout is valid when
 
 * the start configuration keeps every robot link at least :data:`START_CLEARANCE` [m] from
   the pot (PyBullet closest points, the objects placed, the arm at the IK solution), and
 * the pour keypose (the demonstration's tilt pose in the pot frame) has an IK solution
-  within the joint limits (the reachability narrowing the OOD range already documented).
+  within the joint limits.
 
 :func:`pouring_layout_problem` returns ``None`` for a valid layout, else the reason; the OOD
 generator redraws until valid. One PyBullet (DIRECT) world per process is reused.
 """
-
 from __future__ import annotations
 
 from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
+
+from benchmarks.table2.common import ik, load_task_scene
+from benchmarks.table2.demos import learn_pouring
 
 __all__ = ["START_CLEARANCE", "pouring_layout_problem"]
 
@@ -35,11 +35,10 @@ _WORLD: dict = {}
 def _world():
     """(FrankaSim of the pouring scene, RobotModel), created once per process."""
     if not _WORLD:
-        from benchmarks.table2_tasks import _scene
         from emp_core.robot.model import RobotModel
         from sim.robot import FrankaSim
 
-        _WORLD["sim"] = FrankaSim(_scene("table2_pouring"))
+        _WORLD["sim"] = FrankaSim(load_task_scene("table2_pouring"))
         _WORLD["model"] = RobotModel()
     return _WORLD["sim"], _WORLD["model"]
 
@@ -47,10 +46,9 @@ def _world():
 def _keyposes() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """(start TCP pose in the cup frame, pour TCP pose in the pot frame), (7,) each, from the
     learned demonstration exactly as the trial uses them."""
-    from benchmarks.table2 import learned
-    from emp_core.tasks.task import relative_pose
+    from emp_core.geometry.poses import relative_pose
 
-    segments, demo, nominal = learned("cube_pouring", 0)
+    segments, demo, nominal = learn_pouring(0)
     start = relative_pose(np.asarray(demo.poses[0]), nominal["cup"])
     pour = np.asarray(segments[1].task.end.keypose, dtype=float)  # the tilt segment's end
     return start, pour
@@ -59,10 +57,9 @@ def _keyposes() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
 def pouring_layout_problem(layout: Mapping[str, NDArray[np.float64]]) -> str | None:
     """``None`` when ``layout`` (name -> (7,) pose, base frame) is physically valid (module
     docstring), else why not."""
-    from benchmarks.table2 import ik
     from emp_core.exceptions import EmpError
+    from emp_core.geometry.poses import compose_poses
     from emp_core.robot.fr3 import Q_HOME
-    from emp_core.tasks.task import compose_poses
 
     sim, model = _world()
     start_rel, pour_rel = _keyposes()

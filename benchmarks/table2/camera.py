@@ -29,7 +29,7 @@ DDS; deterministic):
    over the recording (``pose_end``: the stand is hidden behind the hand at the start).
 
 Ground truth for the report (:func:`compare_with_script`): the TCP the hand was placed at
-(100 Hz, simulated time) and the script-derived learning of :mod:`benchmarks.table2_tasks`.
+(100 Hz, simulated time) and the script-derived learning of :mod:`benchmarks.table2.demos`.
 
 Poses are (7,) = (x, y, z, qx, qy, qz, qw) [m] in ``fr3_link0``; times [s] of simulated time.
 """
@@ -44,6 +44,8 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from benchmarks.table2 import demos
+from benchmarks.table2.common import home_tcp_pose, load_task_scene, nominal_poses
 from emp_core.exceptions import InvalidInputError
 
 __all__ = [
@@ -57,6 +59,10 @@ __all__ = [
     "TRACKER_PARAMETERS",
     "Q_PARK",
     "GRASP_BELOW",
+    "CameraLearned",
+    "camera_report",
+    "learn_from_camera",
+    "task_motion",
 ]
 
 #: Tagged scene of each task (objects identical to the task's untagged scene).
@@ -243,7 +249,7 @@ def record_demonstration(scene, motion: HandMotion, layout: Mapping[str, npt.Arr
     -------
     CameraRecording
     """
-    from emp_core.tasks.task import relative_pose
+    from emp_core.geometry.poses import relative_pose
     from emp_perception.bodies import load_tag_config
     from emp_perception.extract import DemoRecording, ExtractionSettings, GripperTrack, PoseTrack
     from emp_perception.tags import CameraModel
@@ -362,7 +368,7 @@ def compare_with_script(cam: CameraRecording, extraction, camera_segments,
     width after) of both, and the keypose errors (end keypose in its object's frame, [mm] and
     [deg]) where the relevant objects agree.
     """
-    from emp_perception.extract import _compose_batch
+    from emp_core.geometry.poses import compose_poses_batch
 
     def stats(x, scale):
         x = np.asarray(x) * scale
@@ -374,7 +380,7 @@ def compare_with_script(cam: CameraRecording, extraction, camera_segments,
         return cam.truth_tcp[idx]
 
     g = cam.recording.gripper
-    tcp = _compose_batch(np.asarray(g.poses), cam.tcp2body)
+    tcp = compose_poses_batch(np.asarray(g.poses), cam.tcp2body)
     dp, dr = _pose_errors(tcp, truth_at(g.t))
     demo = extraction.demo
     t_rec = np.asarray(demo.t) + float(demo.meta["t0"])
@@ -414,16 +420,14 @@ def compare_with_script(cam: CameraRecording, extraction, camera_segments,
 # ============================================================================ the tasks
 def task_motion(task: str, *, seed: int = 0):
     """(HandMotion, nominal layout name -> (7,), graspable names, grasp radius [m]) of a
-    Table II task's ONE scripted demonstration (the script of :mod:`benchmarks.table2_tasks`)."""
-    from benchmarks import table2_tasks as T
-
+    Table II task's ONE scripted demonstration (the script of :mod:`benchmarks.table2.demos`)."""
     if task == "book":
-        nominal = T._nominal("table2_book", ("book", "rack"))
-        d = T.book_demonstrator(nominal, T.home_tcp_pose(), seed=seed)
+        nominal = nominal_poses("table2_book", ("book", "rack"))
+        d = demos.book_demonstrator(nominal, home_tcp_pose(), seed=seed)
         return HandMotion.from_demonstrator(d), nominal, ("book",), 0.15
     if task == "cube_pouring":
-        nominal = T._nominal("table2_pouring", ("stand", "cup", "pot"))
-        d, tilt = T.pouring_demonstrator(nominal, seed=seed)
+        nominal = nominal_poses("table2_pouring", ("stand", "cup", "pot"))
+        d, tilt = demos.pouring_demonstrator(nominal, seed=seed)
         return HandMotion.from_demonstrator(d, {"tilt_start_s": tilt}), nominal, ("cup",), 0.15
     if task == "pick_and_place":
         from benchmarks.pick_and_place import (
@@ -433,7 +437,7 @@ def task_motion(task: str, *, seed: int = 0):
         )
 
         nominal = nominal_layout(load_pick_and_place_scene())
-        demo = scripted_demo(nominal, T.home_tcp_pose(), seed=seed)
+        demo = scripted_demo(nominal, home_tcp_pose(), seed=seed)
         return HandMotion.from_demonstration(demo), nominal, ("cube_a", "cube_b"), 0.05
     raise InvalidInputError(f"Unknown task {task!r}; tasks: {list(TAGGED_SCENES)}")
 
@@ -467,16 +471,15 @@ class CameraLearned:
 def learn_from_camera(task: str, *, seed: int = 0) -> CameraLearned:
     """Record ``task``'s ONE demonstration through the camera, extract it, learn it.
 
-    Learning as for the script-derived demonstration (:mod:`benchmarks.table2_tasks`):
-    :func:`emp_ros.learn_multistep.learn_multistep_task` with the task's segmentation
+    Learning as for the script-derived demonstration (:mod:`benchmarks.table2.demos`):
+    :func:`emp_core.tasks.multistep.learn_multistep_task` with the task's segmentation
     options; pouring keeps its extra tilt cut, at the script's tilt start mapped onto the
     extracted demonstration's clock.
     """
-    from benchmarks import table2_tasks as T
     from emp_core.tasks.multistep import learn_multistep_task
 
     motion, nominal, graspable, radius = task_motion(task, seed=seed)
-    scene = T._scene(TAGGED_SCENES[task])
+    scene = load_task_scene(TAGGED_SCENES[task])
     cam = record_demonstration(scene, motion, nominal, graspable=graspable, grasp_radius=radius)
     ex, tracked = extract(cam)
     missing = [n for n in nominal if n not in tracked]
@@ -487,10 +490,10 @@ def learn_from_camera(task: str, *, seed: int = 0) -> CameraLearned:
     objects = {n: tracked[n] for n in nominal}
     demo = ex.demo
     if task == "book":
-        segments = learn_multistep_task(demo, objects, seed=seed, **T.BOOK_SEGMENTATION)
+        segments = learn_multistep_task(demo, objects, seed=seed, **demos.BOOK_SEGMENTATION)
     elif task == "cube_pouring":
         tilt = cam.script_start_s + motion.meta["tilt_start_s"] - float(demo.meta["t0"])
-        cuts = T.pouring_segments(demo, objects, tilt)
+        cuts = demos.pouring_segments(demo, objects, tilt)
         segments = learn_multistep_task(demo, objects, seed=seed, segments=cuts)
     else:
         segments = learn_multistep_task(demo, objects, seed=seed)

@@ -15,8 +15,8 @@ Graph per trial (its own ``ROS_DOMAIN_ID``, ``FASTDDS_BUILTIN_TRANSPORTS=SHM``):
   an object held in the gripper frozen at its grasp pose while it is held. Why: the segment
   after a grasp starts at the grasp pose in the grasped object's frame (the multi-step
   learner's start constraint); a stream that follows the carried object drags that start
-  along with the hand and the node re-morphs the active segment continuously -- observed
-  with the live stream: the robot stalls right after the grasp (timeout in segment 1).
+  along with the hand and the node re-morphs the active segment continuously (the robot
+  stalls right after the grasp).
 
 The trial ends when the policy node reports ``task_finished`` on ``/emp/status`` (then
 ``SETTLE_S`` of simulated settling) or at the task's ``t_max`` of simulated time; the
@@ -38,6 +38,16 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.table2.common import (
+    CONTROLLER_PARAMETERS,
+    SETTLE_S,
+    TrialOutcome,
+    ik,
+    round_layout,
+)
+from benchmarks.table2.tasks import get_task
+from benchmarks.table2.trial import learned
+
 __all__ = ["run_trial_ros"]
 
 POSE_RATE_HZ = 30.0  # [Hz] of simulated time: the object pose stream (as a tracker's)
@@ -52,20 +62,11 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
                   trial: int = 0, demo_source: str = "script"):
     """One trial of ``task_name`` in ``layout`` through the ROS nodes (module docstring),
     the task file learned from the demonstration of ``demo_source``
-    (:func:`benchmarks.table2.learned`)."""
-    from benchmarks.table2 import (
-        CONTROLLER_PARAMETERS,
-        SETTLE_S,
-        TrialOutcome,
-        _round_layout,
-        ik,
-        learned,
-    )
-    from benchmarks.table2_tasks import get_task
+    (:func:`benchmarks.table2.trial.learned`)."""
     from emp_core.exceptions import InvalidInputError
-    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.geometry.poses import compose_poses, relative_pose
+    from emp_core.robot.fr3 import BASE_FRAME, Q_HOME
     from emp_core.robot.model import RobotModel
-    from emp_core.tasks.task import compose_poses, relative_pose
     from emp_core.tasks.taskfile import save_task_file
 
     if method not in ("emp", "baseline"):
@@ -168,7 +169,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
                 frozen.pop(n, None)
                 pose = sim.object_pose(n)
             m = PoseStamped()
-            m.header.frame_id = "fr3_link0"
+            m.header.frame_id = BASE_FRAME
             m.header.stamp.sec = int(t_ns // 1_000_000_000)
             m.header.stamp.nanosec = int(t_ns % 1_000_000_000)
             fill_pose_msg(m.pose, pose)
@@ -227,7 +228,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
         task=task_name, cell=cell, method=method, trial=trial, seed=seed, success=bool(ok),
         reasons=reasons, time_s=round(float(t_end), 3),
         segments_done=state["n"] if state["finished_at"] is not None else state["segment"],
-        n_segments=state["n"], layout=_round_layout(layout), final=final,
+        n_segments=state["n"], layout=round_layout(layout), final=final,
         grasps=[(e.kind, e.object, round(e.t, 3)) for e in grasp.events],
         wall_s=round(time.perf_counter() - t_wall, 1), backend="ros", demo_source=demo_source,
         trace=trace)
