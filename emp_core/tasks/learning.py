@@ -8,14 +8,21 @@ and the :class:`~emp_core.tasks.task.Task` that says which object frame holds th
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from emp_core.data.demonstration import Demonstration
+    from emp_core.ds.policy import Se3Policy
 
 __all__ = ["fit_policy_and_labels", "learn_task", "load_any_demo"]
 
 
 def fit_policy_and_labels(
-    demo, n_components: int | None = None, seed: int = 0, min_components: int = 1
-):
+    demo: Demonstration, n_components: int | None = None, seed: int = 0, min_components: int = 1
+) -> tuple[Se3Policy, NDArray[np.int64]]:
     """A certified :class:`~emp_core.ds.policy.Se3Policy` for ``demo`` and its sample labels (N,).
 
     ``n_components=None`` picks K by reproduction
