@@ -59,9 +59,8 @@ from numpy.typing import NDArray
 from emp_core._validate import readonly
 from emp_core.ds.mixture import GaussianMixture
 from emp_core.exceptions import InvalidInputError
-from emp_core.geometry.rotations import (
-    quaternion_from_matrix,
-)
+from emp_core.geometry.poses import matrix_from_quaternion_floats, quat_multiply_floats
+from emp_core.geometry.rotations import quaternion_from_matrix
 
 __all__ = [
     "joints_from_mixture",
@@ -178,25 +177,13 @@ def _interpolate_quaternions(
     per elastic update).
     """
     x1, y1, z1, w1 = (float(v) for v in qs)
-    x2, y2, z2, w2 = (float(v) for v in qe)
-    # relative rotation conj(qs) * qe (Hamilton product, xyzw), shorter arc (w >= 0)
-    rx = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
-    ry = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
-    rz = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
-    rw = w1 * w2 + x1 * x2 + y1 * y2 + z1 * z2
+    q2 = [float(v) for v in qe]
+    # relative rotation conj(qs) * qe, shorter arc (w >= 0)
+    rx, ry, rz, rw = quat_multiply_floats((-x1, -y1, -z1, w1), q2)
     if rw < 0.0:
         rx, ry, rz, rw = -rx, -ry, -rz, -rw
     sv = math.sqrt(rx * rx + ry * ry + rz * rz)
-    xx, yy, zz = x1 * x1, y1 * y1, z1 * z1
-    xy, xz, yz = x1 * y1, x1 * z1, y1 * z1
-    wx, wy, wz = w1 * x1, w1 * y1, w1 * z1
-    R0 = np.array(
-        [
-            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)],
-            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)],
-            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)],
-        ]
-    )
+    R0 = np.array(matrix_from_quaternion_floats((x1, y1, z1, w1)))
     ss = np.asarray(s, dtype=float)
     if sv == 0.0:
         return np.broadcast_to(R0, (ss.shape[0], 3, 3)).copy()
