@@ -96,6 +96,7 @@ def run_phase(
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    from emp_core.robot.fr3 import BASE_FRAME
     from emp_ros.common import command_qos, latched_qos
 
     dom = unique_domain_id()
@@ -122,7 +123,7 @@ def run_phase(
 
             def publish_twists() -> None:
                 msg = TwistStamped()
-                msg.header.frame_id = "fr3_link0"
+                msg.header.frame_id = BASE_FRAME
                 while not stop.wait(1.0 / twist_hz):
                     pub.publish(msg)
 
@@ -241,7 +242,7 @@ def isolated_compute(n_ticks: int = 5000, seed: int = 0) -> dict:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
-    from emp_core.robot.fr3 import JOINT_NAMES, Q_HOME
+    from emp_core.robot.fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME
     from emp_ros.controller_node import make_controller_node_class
 
     class _Null:
@@ -260,7 +261,7 @@ def isolated_compute(n_ticks: int = 5000, seed: int = 0) -> dict:
             js.name = list(JOINT_NAMES)
             q = Q_HOME.copy()
             tw = TwistStamped()
-            tw.header.frame_id = "fr3_link0"
+            tw.header.frame_id = BASE_FRAME
             tw.twist.linear.x = 0.05
             for k in range(n_ticks):
                 dq = rng.normal(scale=0.05, size=7)

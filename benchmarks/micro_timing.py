@@ -4,7 +4,7 @@ Run: ``python -m benchmarks.micro_timing [--repeats 5] [--calls 2000]``
 
 * ``fit_damm`` (the directionality-aware clustering, :mod:`emp_core.ds.gmm`) on a 500-sample
   3-D spiral (0.3 m scale, ending at rest): best of ``--repeats`` fits after one warm-up
-  fit. Goal: < 0.25 s (measured ~8 ms on the development machine);
+  fit. Goal: < 0.25 s;
 * ``modulate_impl`` (the obstacle modulation's control-rate path, :mod:`emp_core.control.obstacles`)
   at one position near the obstacles, with 1 and with 3 obstacles: mean over ``--calls``
   calls. Goal: < 500 us per call (a 1 kHz loop has 1000 us for everything).

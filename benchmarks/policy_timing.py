@@ -24,7 +24,7 @@ blocks of ``--block`` seconds until each had ``--duration`` seconds (the first
   the same pose on the same topic at F Hz (a misconfigured tracker, a bag played too fast):
   the flood/static ratios of the real-time factor and the twist gaps say whether an input
   flood reaches the control path (the policy node reads pose topics at ``input_rate_hz``,
-  newest wins; before that, every message was a callback: RTF 0.58 -> 0.10 at 1 kHz).
+  newest wins).
   Generating 1000 messages per second costs this process ~0.1 core, which on 2 cores slows
   the lockstep loop by itself; so with ``--flood-hz`` the other conditions carry the same
   generator too, publishing on a topic nobody subscribes to (``/benchmark/decoy/pose``):
