@@ -62,6 +62,13 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv as _dposv
 
+from emp_core.control._arrays import check_bound, check_matrix, check_vector
+from emp_core.control.damping import (
+    basis_from_columns,
+    damping_basis,
+    ds_damping_lists,
+    ds_damping_matrix,
+)
 from emp_core.exceptions import InvalidInputError
 
 __all__ = [
@@ -78,207 +85,6 @@ __all__ = [
 ]
 
 _PROJECTORS = ("dynamic", "pseudoinverse")
-
-
-# --------------------------------------------------------------------------- checks
-def _vector(x: npt.ArrayLike, n: int, name: str) -> NDArray[np.float64]:
-    arr = np.array(x, dtype=float)
-    if arr.shape != (n,):
-        raise InvalidInputError(
-            f"Expected {name} with shape ({n},), got array with shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"Expected a finite {name}, got {arr}")
-    return arr
-
-
-def _matrix(x: npt.ArrayLike, shape: tuple[int, int], name: str) -> NDArray[np.float64]:
-    arr = np.array(x, dtype=float)
-    if arr.shape != shape:
-        raise InvalidInputError(
-            f"Expected {name} with shape {shape}, got array with shape {arr.shape}"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise InvalidInputError(f"Expected a finite {name}")
-    return arr
-
-
-def _positive(x: float, name: str, *, allow_zero: bool = False, allow_inf: bool = False) -> float:
-    v = float(x)
-    if (
-        math.isnan(v)
-        or (math.isinf(v) and not allow_inf)
-        or v < 0.0
-        or (v == 0.0 and not allow_zero)
-    ):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise InvalidInputError(f"Expected {name} {bound}, got {x}")
-    return v
-
-
-# --------------------------------------------------------------------------- damping
-def _orthonormal_basis(e1: tuple[float, float, float], hint: tuple[float, float, float] | None):
-    """Columns (e1, e2, e3) as float tuples, right-handed; e2 = hint orthogonalised against e1.
-
-    Plain float arithmetic: for 3-vectors it is several times faster than numpy calls.
-    """
-    x1, y1, z1 = e1
-    n2 = 0.0
-    if hint is not None:
-        d = hint[0] * x1 + hint[1] * y1 + hint[2] * z1
-        x2, y2, z2 = hint[0] - d * x1, hint[1] - d * y1, hint[2] - d * z1
-        n2 = math.sqrt(x2 * x2 + y2 * y2 + z2 * z2)
-    if n2 < 1e-3:
-        # Least-aligned base axis: always at least 1/sqrt(3) away from parallel to e1.
-        ax, ay, az = abs(x1), abs(y1), abs(z1)
-        if ax <= ay and ax <= az:
-            x2, y2, z2 = 1.0 - x1 * x1, -x1 * y1, -x1 * z1
-        elif ay <= az:
-            x2, y2, z2 = -y1 * x1, 1.0 - y1 * y1, -y1 * z1
-        else:
-            x2, y2, z2 = -z1 * x1, -z1 * y1, 1.0 - z1 * z1
-        n2 = math.sqrt(x2 * x2 + y2 * y2 + z2 * z2)
-    x2, y2, z2 = x2 / n2, y2 / n2, z2 / n2
-    e3 = (y1 * z2 - z1 * y2, z1 * x2 - x1 * z2, x1 * y2 - y1 * x2)
-    return (x1, y1, z1), (x2, y2, z2), e3
-
-
-def _basis_array(cols) -> NDArray[np.float64]:
-    return np.array(cols).T
-
-
-def _damping_from_basis(cols, lam: tuple[float, float, float]) -> list[list[float]]:
-    """Q diag(lam) Q^T as nested lists, Q given by its three column tuples."""
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = cols
-    l1, l2, l3 = lam
-    d00 = l1 * a0 * a0 + l2 * b0 * b0 + l3 * c0 * c0
-    d11 = l1 * a1 * a1 + l2 * b1 * b1 + l3 * c1 * c1
-    d22 = l1 * a2 * a2 + l2 * b2 * b2 + l3 * c2 * c2
-    d01 = l1 * a0 * a1 + l2 * b0 * b1 + l3 * c0 * c1
-    d02 = l1 * a0 * a2 + l2 * b0 * b2 + l3 * c0 * c2
-    d12 = l1 * a1 * a2 + l2 * b1 * b2 + l3 * c1 * c2
-    return [[d00, d01, d02], [d01, d11, d12], [d02, d12, d22]]
-
-
-def damping_basis(
-    desired_velocity: npt.ArrayLike,
-    previous_basis: npt.ArrayLike | None = None,
-    *,
-    speed_threshold: float = 0.01,
-) -> tuple[NDArray[np.float64], float]:
-    """Orthonormal basis Q (3, 3) whose first column is along the desired velocity.
-
-    Parameters
-    ----------
-    desired_velocity : array-like, shape (3,)
-        f(x) [m/s], base frame.
-    previous_basis : array-like, shape (3, 3), optional
-        Basis of the previous tick; its second column seeds the new second column so the basis
-        turns continuously with f.
-    speed_threshold : float
-        [m/s] below which the direction of f is considered unreliable.
-
-    Returns
-    -------
-    basis : ndarray, shape (3, 3)
-        Columns (e1, e2, e3), e1 = f / |f| (any unit vector when f = 0).
-    weight : float
-        min(|f| / speed_threshold, 1): how much the new direction is trusted.
-    """
-    f = _vector(desired_velocity, 3, "desired_velocity")
-    prev = None if previous_basis is None else _matrix(previous_basis, (3, 3), "previous_basis")
-    thr = _positive(speed_threshold, "speed_threshold")
-    return _damping_basis_impl(f, prev, thr)
-
-
-def _damping_basis_impl(
-    f: NDArray[np.float64], prev: NDArray[np.float64] | None, thr: float
-) -> tuple[NDArray[np.float64], float]:
-    cols, w = _basis_cols(
-        f.tolist(), None if prev is None else tuple(map(tuple, prev.T.tolist())), thr
-    )
-    return _basis_array(cols), w
-
-
-def _basis_cols(f, prev_cols, thr: float):
-    """(basis columns, trust weight) for desired velocity f (3 floats); see damping_basis."""
-    fx, fy, fz = f
-    speed = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if speed < 1e-12:
-        return (prev_cols if prev_cols is not None else _IDENTITY_COLS), 0.0
-    hint = prev_cols[1] if prev_cols is not None else None
-    return _orthonormal_basis((fx / speed, fy / speed, fz / speed), hint), min(speed / thr, 1.0)
-
-
-_IDENTITY_COLS = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-
-
-def ds_damping_matrix(
-    desired_velocity: npt.ArrayLike,
-    eigenvalues: npt.ArrayLike,
-    previous_basis: npt.ArrayLike | None = None,
-    *,
-    speed_threshold: float = 0.01,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """State-dependent damping D (3, 3) of the passive DS controller, and the basis to keep.
-
-    ``D = w Q diag(l) Q^T + (1 - w) D_fallback`` with ``w = min(|f| / speed_threshold, 1)``,
-    ``D_fallback`` built from ``previous_basis`` (or ``l1 I`` without one). D is symmetric positive
-    definite and continuous in f, including at f = 0.
-
-    Parameters
-    ----------
-    desired_velocity : array-like, shape (3,)
-        f(x) [m/s], base frame.
-    eigenvalues : array-like, shape (3,)
-        (l1, l2, l3) [N s/m], > 0: damping along f, then across it.
-    previous_basis : array-like, shape (3, 3), optional
-        The basis returned by the previous call.
-    speed_threshold : float
-        [m/s], > 0.
-
-    Returns
-    -------
-    damping : ndarray, shape (3, 3)
-    basis : ndarray, shape (3, 3)
-        The basis to pass as ``previous_basis`` next tick: the new one when |f| >= threshold,
-        else the previous one unchanged (a trickle of tiny f does not rotate it).
-    """
-    f = _vector(desired_velocity, 3, "desired_velocity")
-    lam = _vector(eigenvalues, 3, "eigenvalues")
-    if np.any(lam <= 0.0):
-        raise InvalidInputError(f"Expected positive damping eigenvalues, got {lam}")
-    prev = None if previous_basis is None else _matrix(previous_basis, (3, 3), "previous_basis")
-    if prev is not None and np.max(np.abs(prev.T @ prev - np.eye(3))) > 1e-6:
-        raise InvalidInputError("Expected an orthonormal previous_basis")
-    thr = _positive(speed_threshold, "speed_threshold")
-    return _ds_damping_impl(f, lam, prev, thr)
-
-
-def _ds_damping_impl(
-    f: NDArray[np.float64], lam: NDArray[np.float64], prev: NDArray[np.float64] | None, thr: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    prev_cols = None if prev is None else tuple(map(tuple, prev.T.tolist()))
-    D, cols = _ds_damping_lists(f.tolist(), tuple(lam.tolist()), prev_cols, thr)
-    return np.array(D), _basis_array(cols)
-
-
-def _ds_damping_lists(f, lam, prev_cols, thr: float):
-    """Float-tuple version of ds_damping_matrix: (D as nested lists, basis columns to keep)."""
-    cols, w = _basis_cols(f, prev_cols, thr)
-    if w >= 1.0:
-        return _damping_from_basis(cols, lam), cols
-    keep = prev_cols if prev_cols is not None else _IDENTITY_COLS
-    if prev_cols is not None:
-        fallback = _damping_from_basis(prev_cols, lam)
-    else:
-        l1 = lam[0]
-        fallback = [[l1, 0.0, 0.0], [0.0, l1, 0.0], [0.0, 0.0, l1]]
-    if w <= 0.0:
-        return fallback, keep
-    new = _damping_from_basis(cols, lam)
-    v = 1.0 - w
-    return [[w * new[i][j] + v * fallback[i][j] for j in range(3)] for i in range(3)], keep
 
 
 # --------------------------------------------------------------------------- projector, limits
@@ -308,8 +114,8 @@ def nullspace_projector(
         raise InvalidInputError(
             f"Expected a finite jacobian with shape (m, n), m <= n, got {J.shape}"
         )
-    M = None if mass is None else _matrix(mass, (J.shape[1], J.shape[1]), "mass")
-    eps = _positive(regularization, "regularization", allow_zero=True)
+    M = None if mass is None else check_matrix(mass, (J.shape[1], J.shape[1]), "mass")
+    eps = check_bound(regularization, "regularization", allow_zero=True)
     return _nullspace_impl(J, M, eps)
 
 
@@ -347,8 +153,8 @@ def _nullspace_torque(
 
 def saturate_torque(tau: npt.ArrayLike, limits: npt.ArrayLike) -> tuple[NDArray[np.float64], int]:
     """Clip tau (n,) [N m] to [-limits, limits]; returns (clipped copy, clipped joint count)."""
-    t = _vector(tau, np.size(tau), "tau")
-    lim = _vector(limits, t.shape[0], "limits")
+    t = check_vector(tau, np.size(tau), "tau")
+    lim = check_vector(limits, t.shape[0], "limits")
     if np.any(lim < 0.0):
         raise InvalidInputError(f"Expected non-negative torque limits, got {lim}")
     out = np.clip(t, -lim, lim)
@@ -373,9 +179,9 @@ def limit_torque_rate(
     -------
     (limited copy (n,), number of limited joints)
     """
-    t = _vector(tau, np.size(tau), "tau")
-    p = _vector(tau_previous, t.shape[0], "tau_previous")
-    step = _positive(max_rate, "max_rate") * _positive(dt, "dt")
+    t = check_vector(tau, np.size(tau), "tau")
+    p = check_vector(tau_previous, t.shape[0], "tau_previous")
+    step = check_bound(max_rate, "max_rate") * check_bound(dt, "dt")
     out = np.clip(t, p - step, p + step)
     return out, int(np.count_nonzero(out != t))
 
@@ -393,17 +199,17 @@ def joint_limit_torque(
     ``tau_i = stiffness * (q_lower_i + margin - q_i)`` inside the lower band, and
     ``-stiffness * (q_i - q_upper_i + margin)`` inside the upper band ([N m / rad]).
     """
-    qa = _vector(q, np.size(q), "q")
-    lo = _vector(q_lower, qa.shape[0], "q_lower")
-    hi = _vector(q_upper, qa.shape[0], "q_upper")
+    qa = check_vector(q, np.size(q), "q")
+    lo = check_vector(q_lower, qa.shape[0], "q_lower")
+    hi = check_vector(q_upper, qa.shape[0], "q_upper")
     if np.any(hi <= lo):
         raise InvalidInputError("Expected q_upper > q_lower")
     return _joint_limit_impl(
         qa,
         lo,
         hi,
-        _positive(margin, "margin", allow_zero=True),
-        _positive(stiffness, "stiffness", allow_zero=True),
+        check_bound(margin, "margin", allow_zero=True),
+        check_bound(stiffness, "stiffness", allow_zero=True),
     )
 
 
@@ -429,10 +235,10 @@ def pose_error_wrench(
     ``F = K_x clip(x_ref - x)``, ``M = K_w clip(rotvec(q_ref q^-1))``; quaternions (x, y, z, w)
     (sign-invariant), errors clipped to ``max_error`` [m] / ``max_angle`` [rad] in norm.
     """
-    x = _vector(position, 3, "position")
-    xr = _vector(position_ref, 3, "position_ref")
-    qc = _vector(quaternion, 4, "quaternion")
-    qr = _vector(quaternion_ref, 4, "quaternion_ref")
+    x = check_vector(position, 3, "position")
+    xr = check_vector(position_ref, 3, "position_ref")
+    qc = check_vector(quaternion, 4, "quaternion")
+    qr = check_vector(quaternion_ref, 4, "quaternion_ref")
     if abs(np.linalg.norm(qc) - 1.0) > 1e-6 or abs(np.linalg.norm(qr) - 1.0) > 1e-6:
         raise InvalidInputError("Expected unit quaternions (x, y, z, w)")
     return _pose_error_wrench_impl(
@@ -440,10 +246,10 @@ def pose_error_wrench(
         qc,
         xr,
         qr,
-        _positive(linear_stiffness, "linear_stiffness", allow_zero=True),
-        _positive(angular_stiffness, "angular_stiffness", allow_zero=True),
-        _positive(max_error, "max_error", allow_inf=True),
-        _positive(max_angle, "max_angle", allow_inf=True),
+        check_bound(linear_stiffness, "linear_stiffness", allow_zero=True),
+        check_bound(angular_stiffness, "angular_stiffness", allow_zero=True),
+        check_bound(max_error, "max_error", allow_inf=True),
+        check_bound(max_angle, "max_angle", allow_inf=True),
     )
 
 
@@ -477,7 +283,7 @@ def _pose_error_wrench_impl(x, qc, xr, qr, k_lin, k_ang, max_err, max_ang) -> ND
 
 # --------------------------------------------------------------------------- controller
 def _frozen(x: npt.ArrayLike, n: int, name: str) -> NDArray[np.float64]:
-    arr = _vector(x, n, name)
+    arr = check_vector(x, n, name)
     arr.setflags(write=False)
     return arr
 
@@ -577,7 +383,7 @@ class ImpedanceGains:
             raise InvalidInputError(f"Expected positive torque_limits, got {tl}")
         set_(self, "torque_limits", tl)
         set_(self, "_neg_limits", _frozen(-tl, 7, "torque_limits"))
-        set_(self, "angular_damping", _positive(self.angular_damping, "angular_damping"))
+        set_(self, "angular_damping", check_bound(self.angular_damping, "angular_damping"))
         for name in (
             "speed_threshold",
             "hold_damping",
@@ -586,7 +392,7 @@ class ImpedanceGains:
             "torque_rate_limit",
             "control_period",
         ):
-            set_(self, name, _positive(getattr(self, name), name))
+            set_(self, name, check_bound(getattr(self, name), name))
         for name in (
             "hold_linear_stiffness",
             "hold_angular_stiffness",
@@ -596,7 +402,7 @@ class ImpedanceGains:
             "joint_limit_stiffness",
             "regularization",
         ):
-            set_(self, name, _positive(getattr(self, name), name, allow_zero=True))
+            set_(self, name, check_bound(getattr(self, name), name, allow_zero=True))
         hd = self.hold_damping
         set_(self, "_hold_D", [[hd, 0.0, 0.0], [0.0, hd, 0.0], [0.0, 0.0, hd]])
         if 2.0 * self.joint_limit_margin >= float(np.min(self.q_upper - self.q_lower)):
@@ -613,12 +419,12 @@ class ImpedanceGains:
                 f"Expected gravity_compensation True or False, got {self.gravity_compensation!r}"
             )
         set_(self, "gravity_compensation", bool(self.gravity_compensation))
-        margin = _positive(self.joint_velocity_margin, "joint_velocity_margin")
+        margin = check_bound(self.joint_velocity_margin, "joint_velocity_margin")
         set_(self, "joint_velocity_margin", margin)
         set_(
             self,
             "joint_velocity_damping",
-            _positive(self.joint_velocity_damping, "joint_velocity_damping", allow_zero=True),
+            check_bound(self.joint_velocity_damping, "joint_velocity_damping", allow_zero=True),
         )
         soft = None
         if self.joint_velocity_limits is not None:
@@ -684,7 +490,7 @@ class PassiveDsImpedance:
     @property
     def basis(self) -> NDArray[np.float64] | None:
         """Current damping basis (3, 3) (columns e1, e2, e3), or None before the first motion."""
-        return None if self._basis_cols is None else _basis_array(self._basis_cols)
+        return None if self._basis_cols is None else basis_from_columns(self._basis_cols)
 
     def reset(self) -> None:
         """Forget the damping basis and the last command (next rate limit starts from 0)."""
@@ -697,8 +503,8 @@ class PassiveDsImpedance:
         ``torque`` is the command as sent (gravity included iff ``gains.gravity_compensation``),
         ``gravity`` g(q) at the state it answered.
         """
-        t = _vector(torque, 7, "torque")
-        g = _vector(gravity, 7, "gravity")
+        t = check_vector(torque, 7, "torque")
+        g = check_vector(gravity, 7, "gravity")
         self._last_cmd = t - g if self.gains.gravity_compensation else t
 
     def fallback(self, gravity: npt.ArrayLike) -> NDArray[np.float64]:
@@ -708,7 +514,7 @@ class PassiveDsImpedance:
         towards pure gravity compensation at most one rate-limit step per call (a jump would break
         libfranka's torque-rate condition). Returns the command (7,) [N m] and remembers it.
         """
-        g = _vector(gravity, 7, "gravity")
+        g = check_vector(gravity, 7, "gravity")
         return self._limit(np.zeros(7), g)[0]
 
     def _limit(self, cmd, g):
@@ -784,27 +590,27 @@ class PassiveDsImpedance:
         -------
         ImpedanceCommand
         """
-        x = _vector(position, 3, "position")
-        quat = _vector(quaternion, 4, "quaternion")
+        x = check_vector(position, 3, "position")
+        quat = check_vector(quaternion, 4, "quaternion")
         if abs(np.linalg.norm(quat) - 1.0) > 1e-6:
             raise InvalidInputError("Expected a unit quaternion (x, y, z, w)")
         hp = None
         if hold_pose is not None:
-            hp = _vector(hold_pose, 7, "hold_pose")
+            hp = check_vector(hold_pose, 7, "hold_pose")
             n = np.linalg.norm(hp[3:])
             if n < 1e-9:
                 raise InvalidInputError("Expected a non-zero hold_pose quaternion")
             hp[3:] /= n
         return self.step_unchecked(
-            _vector(q, 7, "q"),
-            _vector(dq, 7, "dq"),
+            check_vector(q, 7, "q"),
+            check_vector(dq, 7, "dq"),
             x,
             quat,
-            _matrix(jacobian, (6, 7), "jacobian"),
-            _matrix(mass_inverse, (7, 7), "mass_inverse"),
-            _vector(nonlinear, 7, "nonlinear"),
-            _vector(gravity, 7, "gravity"),
-            _vector(desired_twist, 6, "desired_twist"),
+            check_matrix(jacobian, (6, 7), "jacobian"),
+            check_matrix(mass_inverse, (7, 7), "mass_inverse"),
+            check_vector(nonlinear, 7, "nonlinear"),
+            check_vector(gravity, 7, "gravity"),
+            check_vector(desired_twist, 6, "desired_twist"),
             hp,
         )
 
@@ -813,7 +619,7 @@ class PassiveDsImpedance:
         gn = self.gains
         err = (twist_des - J @ dq).tolist()  # (f - v, w_d - w)
         if hold_pose is None:
-            D, self._basis_cols = _ds_damping_lists(
+            D, self._basis_cols = ds_damping_lists(
                 twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
             )
         else:  # hold: isotropic brake (the DS basis is kept for when tracking resumes)
