@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 __all__ = [
@@ -19,6 +20,8 @@ __all__ = [
     "DIAGNOSTICS_TOPIC",
     "StatusReporter",
     "PolledSubscription",
+    "SubscriptionWaitSet",
+    "NewestJobThread",
     "ParamSpec",
     "declare_parameters",
     "usage_text",
@@ -261,6 +264,121 @@ class PolledSubscription:
         if self._handle is not None:
             self._handle.destroy_when_not_in_use()
             self._handle = None
+
+
+class SubscriptionWaitSet:
+    """Take messages from a few subscriptions, waiting on a wait set that holds only them.
+
+    The executors' generic wait over every entity of a node costs a few hundred us per wake-up
+    on a small machine; a lockstep loop (the controller answering joint states, the simulator
+    waiting for the torque that answers its state) waits on its hot subscriptions directly with
+    this rclpy C-extension wait set, the device the executors use internally. Timers and
+    services still run through the executor between such waits.
+
+    Parameters
+    ----------
+    context : rclpy.context.Context
+        The nodes' context.
+    capacity : int
+        The most subscriptions waited on at once.
+    """
+
+    def __init__(self, context, capacity: int) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        self._ctx = context
+        with context.handle:
+            self._ws = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, context.handle)
+
+    def _wait(self, subscriptions, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` [s] for one of ``subscriptions``; False if none got data."""
+        ws = self._ws
+        with self._ctx.handle:
+            ws.clear_entities()
+            for sub in subscriptions:
+                with sub.handle:
+                    ws.add_subscription(sub.handle)
+            ws.wait(int(timeout_s * 1e9))
+            return bool(ws.get_ready_entities("subscription"))
+
+    def take(self, sub, timeout_s: float):
+        """The next message of ``sub``, waiting up to ``timeout_s`` [s]; None if none came."""
+        with sub.handle, self._ctx.handle:
+            info = sub.handle.take_message(sub.msg_type, sub.raw)
+        if info is None:
+            if not self._wait((sub,), timeout_s):
+                return None
+            with sub.handle, self._ctx.handle:
+                info = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if info is None else info[0]
+
+    def serve(self, entries, timeout_s: float) -> bool:
+        """Dispatch every message ready on ``entries`` ((subscription, handler) pairs, in priority
+        order); wait up to ``timeout_s`` [s] if none is. False if nothing came."""
+        for attempt in (0, 1):
+            took = False
+            for sub, handler in entries:
+                with sub.handle, self._ctx.handle:
+                    info = sub.handle.take_message(sub.msg_type, sub.raw)
+                if info is not None:
+                    handler(info[0])
+                    took = True
+            if took or attempt:
+                return took
+            if not self._wait([sub for sub, _ in entries], timeout_s):
+                return False
+        return False
+
+
+class NewestJobThread:
+    """One long-lived thread that runs ``work(job)`` on the newest job submitted.
+
+    For slow side work of a node (building markers) that must never hold up its timers: a job
+    not started yet is replaced by a newer one, and the thread exists once -- starting a thread
+    per job would block the submitting thread in ``Thread.start()`` until the new one runs.
+    An exception of ``work`` goes to ``on_error(exc)`` and the thread carries on.
+    """
+
+    def __init__(
+        self,
+        work: Callable[[object], None],
+        name: str,
+        on_error: Callable[[Exception], None] | None = None,
+    ) -> None:
+        self._work = work
+        self._on_error = on_error
+        self._cv = threading.Condition()
+        self._job: object | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job: object) -> None:
+        """Hand over ``job`` (replacing one not started yet)."""
+        with self._cv:
+            self._job = job
+            self._cv.notify()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop the thread (a job running is finished first; waits up to ``timeout_s`` [s])."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout_s)
+
+    def _loop(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                job, self._job = self._job, None
+            try:
+                self._work(job)
+            except Exception as exc:  # noqa: BLE001 - side work never ends the thread
+                if self._on_error is not None:
+                    self._on_error(exc)
 
 
 def wants_help(argv: Sequence[str]) -> bool:

@@ -34,10 +34,9 @@ Behaviour
 * Watchdog: a twist older than ``watchdog_timeout`` [s] of the node clock (sim time with
   ``use_sim_time``) -- or none yet -- switches to *hold*: zero desired velocity plus a weak
   Cartesian spring (``hold_linear_stiffness``, ``hold_angular_stiffness``) to the pose latched at
-  the switch, and the linear damping raised to ``hold_damping`` (brakes a moving arm: from
-  0.2 m/s it stops within ~7 mm of the latch). The DS impedance alone only damps, so without
-  that spring the arm would not hold a pose against model errors or pushes. A fresh twist
-  resumes tracking.
+  the switch, and the linear damping raised to ``hold_damping`` (a brake for a moving arm).
+  The DS impedance alone only damps, so without that spring the arm would not hold a pose
+  against model errors or pushes. A fresh twist resumes tracking.
 * Non-finite or wrongly framed twists are rejected (counted); twists faster than
   ``max_linear_speed`` / ``max_angular_speed`` are scaled down (counted). A non-finite joint
   state or torque is answered with gravity compensation only (counted), never a NaN: the
@@ -89,23 +88,37 @@ import time
 from typing import Any
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from emp_core.control.impedance import ImpedanceGains, PassiveDsImpedance
-from emp_core.exceptions import InvalidInputError
-from emp_core.robot.fr3 import (
-    BASE_FRAME,
-    DQ_MAX,
-    JOINT_NAMES,
-    Q_HOME,
-    Q_LOWER,
-    Q_UPPER,
-    TAU_MAX,
-    URDF_TCP_FRAME,
+from emp_core.control.torque_loop import (
+    HoldWatchdog,
+    JointOrder,
+    TickTimes,
+    controller_health,
+    gains_from_values,
+    guard_twist,
+    validate_values,
 )
+from emp_core.exceptions import InvalidInputError
+from emp_core.io.cdr import (
+    Float64ArrayEncoder,
+    JointStateParser,
+    PoseStampedEncoder,
+    TwistStampedEncoder,
+)
+from emp_core.robot.fr3 import BASE_FRAME, DQ_MAX, JOINT_NAMES, Q_HOME, TAU_MAX, URDF_TCP_FRAME
+from emp_core.robot.model import RobotModel
 
 from .common import (
     ParamSpec,
     StatusReporter,
+    SubscriptionWaitSet,
     command_qos,
     declare_parameters,
     run_node,
@@ -117,6 +130,7 @@ __all__ = [
     "PARAMETERS",
     "SPECS",
     "READ_ONLY_PARAMETERS",
+    "ControllerNode",
     "gains_from_parameters",
     "validate_parameters",
     "make_controller_node_class",
@@ -289,32 +303,6 @@ SPECS: dict[str, ParamSpec] = {
 PARAMETERS: dict[str, Any] = {name: spec.default for name, spec in SPECS.items()}
 READ_ONLY_PARAMETERS = frozenset(name for name, spec in SPECS.items() if spec.read_only)
 
-_POSITIVE = (
-    "joint_velocity_margin",
-    "angular_damping",
-    "hold_damping",
-    "speed_threshold",
-    "hold_max_error",
-    "hold_max_angle",
-    "torque_rate_limit",
-    "control_period",
-    "watchdog_timeout",
-    "max_linear_speed",
-    "max_angular_speed",
-    "status_period",
-    "joint_state_timeout_s",
-)
-_NON_NEGATIVE = (
-    "lockstep_burst_s",
-    "hold_linear_stiffness",
-    "hold_angular_stiffness",
-    "nullspace_stiffness",
-    "nullspace_damping",
-    "joint_limit_margin",
-    "joint_limit_stiffness",
-    "joint_velocity_damping",
-)
-
 
 def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
     """:class:`ImpedanceGains` from a parameter mapping (missing keys take :data:`PARAMETERS`).
@@ -324,608 +312,415 @@ def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
     InvalidInputError
         A value is out of range (the message names the parameter).
     """
-    v = {**PARAMETERS, **values}
-    tl = np.array(v["torque_limits"], dtype=float)
-    if tl.shape != (7,) or np.any(tl > TAU_MAX) or np.any(tl <= 0.0):
-        raise InvalidInputError(
-            f"torque_limits: expected 7 values in (0, TAU_MAX={list(TAU_MAX)}], got {list(tl)}"
-        )
-    lam = np.array(v["linear_damping"], dtype=float)
-    if lam.shape != (3,):
-        raise InvalidInputError(f"linear_damping: expected 3 values [N s/m], got {list(lam)}")
-    dq = np.array(v["joint_velocity_limits"], dtype=float)
-    if dq.shape != (7,) or np.any(dq > DQ_MAX) or not np.all(np.isfinite(dq)):
-        raise InvalidInputError(
-            "joint_velocity_limits: expected 7 values in (joint_velocity_margin, "
-            f"DQ_MAX={list(DQ_MAX)}] rad/s, got {list(dq)}"
-        )
-    if not isinstance(v["gravity_compensation"], bool):
-        raise InvalidInputError(
-            f"gravity_compensation: expected true or false, got {v['gravity_compensation']!r}"
-        )
-    try:
-        return ImpedanceGains(
-            linear_damping=lam,
-            angular_damping=v["angular_damping"],
-            posture=v["nullspace_posture"],
-            q_lower=Q_LOWER,
-            q_upper=Q_UPPER,
-            torque_limits=tl,
-            speed_threshold=v["speed_threshold"],
-            hold_damping=v["hold_damping"],
-            hold_linear_stiffness=v["hold_linear_stiffness"],
-            hold_angular_stiffness=v["hold_angular_stiffness"],
-            hold_max_error=v["hold_max_error"],
-            hold_max_angle=v["hold_max_angle"],
-            nullspace_stiffness=v["nullspace_stiffness"],
-            nullspace_damping=v["nullspace_damping"],
-            projector=v["nullspace_projector"],
-            joint_limit_margin=v["joint_limit_margin"],
-            joint_limit_stiffness=v["joint_limit_stiffness"],
-            torque_rate_limit=v["torque_rate_limit"],
-            control_period=v["control_period"],
-            gravity_compensation=v["gravity_compensation"],
-            joint_velocity_limits=dq,
-            joint_velocity_margin=v["joint_velocity_margin"],
-            joint_velocity_damping=v["joint_velocity_damping"],
-        )
-    except InvalidInputError as exc:
-        raise InvalidInputError(f"invalid controller gains: {exc}") from exc
+    return gains_from_values({**PARAMETERS, **values})
 
 
 def validate_parameters(values: dict[str, Any]) -> None:
     """Check a full or partial parameter mapping; raise :class:`InvalidInputError` if unusable."""
-    v = {**PARAMETERS, **values}
-    for name in _POSITIVE:
-        x = float(v[name])
-        if not (math.isfinite(x) and x > 0.0):
-            raise InvalidInputError(f"{name}: expected > 0, got {v[name]}")
-    for name in _NON_NEGATIVE:
-        x = float(v[name])
-        if not (math.isfinite(x) and x >= 0.0):
-            raise InvalidInputError(f"{name}: expected >= 0, got {v[name]}")
-    if int(v["publish_divider"]) < 1:
-        raise InvalidInputError(f"publish_divider: expected >= 1, got {v['publish_divider']}")
-    fp = float(v["finger_position"])
-    if not 0.0 <= fp <= 0.04:
-        raise InvalidInputError(f"finger_position: expected in [0, 0.04] m, got {fp}")
-    if len(v["joint_names"]) != 7 or len(set(v["joint_names"])) != 7:
-        raise InvalidInputError(
-            f"joint_names: expected 7 distinct names, got {list(v['joint_names'])}"
+    validate_values({**PARAMETERS, **values})
+
+
+class ControllerNode(Node):
+    """See the module docstring. ``counts`` holds the counters reported on ``emp/status``."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("controller", **kwargs)
+        values = declare_parameters(self, SPECS)
+        validate_parameters(values)
+        self._values = values
+        self.model = RobotModel(
+            values["urdf_path"] or None,
+            finger_position=values["finger_position"],
+            tcp_frame=values["urdf_tcp_frame"],
         )
-    if v["joint_states_reliability"] not in ("reliable", "best_effort"):
-        raise InvalidInputError(
-            "joint_states_reliability: expected reliable | best_effort, "
-            f"got {v['joint_states_reliability']!r}"
+        self.controller = PassiveDsImpedance(gains_from_parameters(values))
+        self._apply_runtime(values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.counts = {
+            "ticks": 0,
+            "fallbacks": 0,
+            "saturated_ticks": 0,
+            "rate_limited_ticks": 0,
+            "velocity_limited_ticks": 0,
+            "twists": 0,
+            "rejected_twists": 0,
+            "clipped_twists": 0,
+            "watchdog_trips": 0,
+            "late_states": 0,
+        }
+        self.watchdog = HoldWatchdog()
+        self.max_torque_ratio = 0.0
+        self._twist = np.zeros(6)
+        self._zero_twist = np.zeros(6)
+        self._twist_ns: int | None = None
+        self._joints = JointOrder(
+            values["joint_names"],
+            on_missing=lambda missing: self._warn("names", f"joint_states lacks joints {missing}"),
         )
-    if not v["base_frame"]:
-        raise InvalidInputError("base_frame: expected a non-empty frame name")
-    if len(v["nullspace_posture"]) != 7:
-        raise InvalidInputError("nullspace_posture: expected 7 joint angles [rad]")
-    gains_from_parameters(v)
+        self._last_gravity = np.zeros(7)
+        self._last_pose = np.full(7, math.nan)
+        self._js_wall: float | None = None  # perf_counter time of the last joint state
+        self._last_state_ns: int | None = None
+        self._late_reported = 0
+        self._last_warn: dict[str, float] = {}
+        self._compute_times = TickTimes()  # wall time, state received -> torque ready (no DDS)
+        self._times = TickTimes()  # wall time, state received -> torque published
+        self._cpu_times = TickTimes()  # CPU time of the same span (robust to a busy machine)
+        self._torque_limits = np.array(values["torque_limits"], dtype=float)
+        self._inv_torque_limits = 1.0 / self._torque_limits
 
+        # Hot-path messages are (de)serialised by hand (emp_core.io.cdr). The torque command is
+        # tagged with the stamp it answers (sim/sim_node.py lockstep convention).
+        self._parser = JointStateParser()
+        self._cmd_enc = Float64ArrayEncoder(7, label="stamp")
+        self._make_encoders()
+        self._ee_valid = False
+        self._ee_vel = np.zeros(6)
+        self._cmd_pub = self.create_publisher(
+            Float64MultiArray, "effort_controller/commands", command_qos(1)
+        )
+        # reliable keep-last 1: default-QoS (reliable) readers such as RViz match too, and a
+        # best-effort reader (the policy) still gets every message it can take
+        self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", command_qos(1))
+        self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", command_qos(1))
+        # Reliable by default: in lockstep a lost state stalls the loop until the simulator's
+        # timeout (best_effort for sensor-data publishers, which a reliable reader rejects).
+        js_qos = (
+            command_qos(1)
+            if values["joint_states_reliability"] == "reliable"
+            else sensor_qos(1)
+        )
+        self._js_sub = self.create_subscription(
+            JointState, "joint_states", self._on_joint_state_sub, js_qos, raw=True
+        )
+        self._twist_sub = self.create_subscription(
+            TwistStamped, "emp/desired_twist", self._on_twist, sensor_qos(1)
+        )
+        self._fast = SubscriptionWaitSet(self.context, 3)
+        self._clock_handle = self.get_clock().handle
+        # Status on the steady clock: it keeps flowing when joint states or /clock stop.
+        self.status = StatusReporter(
+            self, "emp/status", float(values["status_period"]), self._status_report
+        )
+        self.get_logger().info(
+            f"controller ready: URDF {self.model.urdf_path.name}, fingers at "
+            f"{self.model.finger_position} m, watchdog {self._watchdog_ns * 1e-9:.3f} s, "
+            f"use_sim_time={self.get_parameter('use_sim_time').value}"
+        )
 
-class _FastPath:
-    """Take messages from a few subscriptions, waiting on a wait set that holds only them.
+    @property
+    def mode(self) -> str:
+        """``"waiting"`` (no twist yet), ``"active"`` (tracking) or ``"hold"``."""
+        return self.watchdog.mode
 
-    Uses the rclpy C-extension wait set, as the executors do internally (the same device as the
-    simulator node's lockstep fast path).
-    """
+    @property
+    def hold_pose(self) -> np.ndarray | None:
+        """The latched TCP pose (7,) while not tracking, else None."""
+        return self.watchdog.hold_pose
 
-    def __init__(self, context, capacity: int) -> None:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    @hold_pose.setter
+    def hold_pose(self, pose: np.ndarray | None) -> None:
+        self.watchdog.hold_pose = pose
 
-        self._ctx = context
-        with context.handle:
-            self._ws = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, context.handle)
+    # ------------------------------------------------------------------ parameters
+    def _apply_runtime(self, values: dict[str, Any]) -> None:
+        self._watchdog_ns = int(float(values["watchdog_timeout"]) * 1e9)
+        self._js_timeout_s = float(values["joint_state_timeout_s"])
+        self._control_period_ns = int(float(values["control_period"]) * 1e9)
+        if hasattr(self, "status"):
+            self.status.timer.timer_period_ns = int(float(values["status_period"]) * 1e9)
+        self._max_v = float(values["max_linear_speed"])
+        self._max_w = float(values["max_angular_speed"])
+        self._divider = int(values["publish_divider"])
+        self._base_frame = str(values["base_frame"])
+        self._burst_s = float(values["lockstep_burst_s"])
 
-    def serve(self, entries, timeout_s: float) -> bool:
-        """Dispatch every message ready on ``entries`` ((subscription, handler) pairs, in priority
-        order); wait up to ``timeout_s`` [s] if none is. False if nothing came."""
-        for attempt in (0, 1):
-            took = False
-            for sub, handler in entries:
-                with sub.handle, self._ctx.handle:
-                    info = sub.handle.take_message(sub.msg_type, sub.raw)
-                if info is not None:
-                    handler(info[0])
-                    took = True
-            if took or attempt:
-                return took
-            ws = self._ws
-            with self._ctx.handle:
-                ws.clear_entities()
-                for sub, _ in entries:
-                    with sub.handle:
-                        ws.add_subscription(sub.handle)
-                ws.wait(int(timeout_s * 1e9))
-                if not ws.get_ready_entities("subscription"):
-                    return False
-        return False
+    def _on_set_parameters(self, params):
+        """Apply a parameter set whole, or refuse it whole with a reason (never drop one).
 
+        rclpy has already enforced the descriptors (read-only after start, ranges); this
+        checks the rest (:func:`validate_parameters`) and applies every runtime value.
+        """
+        result = SetParametersResult
+        new = dict(self._values)
+        for p in params:
+            if p.name not in PARAMETERS:
+                continue  # use_sim_time and friends: rclpy handles them
+            if p.name in READ_ONLY_PARAMETERS and p.value != self._values[p.name]:
+                return result(successful=False, reason=f"{p.name} is read-only after start")
+            new[p.name] = p.value
+        try:
+            validate_parameters(new)
+            gains = gains_from_parameters(new)
+        except (InvalidInputError, TypeError, ValueError) as exc:
+            return result(successful=False, reason=str(exc))
+        self._values = new
+        self.controller.gains = gains
+        self._torque_limits = np.array(new["torque_limits"], dtype=float)
+        self._inv_torque_limits = 1.0 / self._torque_limits
+        self._apply_runtime(new)
+        self._make_encoders()
+        return result(successful=True)
 
-class _TickTimes:
-    """Ring buffer of per-tick compute times [s] (the last ``size`` ticks)."""
+    def _make_encoders(self) -> None:
+        self._pose_enc = PoseStampedEncoder(self._base_frame)
+        self._twist_enc = TwistStampedEncoder(self._base_frame)
 
-    def __init__(self, size: int = 2000) -> None:
-        self.buf = np.zeros(size)
-        self.n = 0
+    def _warn(self, key: str, text: str, period: float = 2.0) -> None:
+        t = time.monotonic()
+        if t - self._last_warn.get(key, -math.inf) > period:
+            self._last_warn[key] = t
+            self.get_logger().warning(text)
 
-    def add(self, dt: float) -> None:
-        self.buf[self.n % self.buf.shape[0]] = dt
-        self.n += 1
-
-    def percentiles_us(self) -> tuple[float, float, float]:
-        k = min(self.n, self.buf.shape[0])
-        if k == 0:
-            return (math.nan, math.nan, math.nan)
-        p50, p99 = np.percentile(self.buf[:k], [50.0, 99.0])
-        return float(p50 * 1e6), float(p99 * 1e6), float(self.buf[:k].max() * 1e6)
-
-
-def make_controller_node_class():
-    """The rclpy node class (built lazily so importing this module does not need rclpy)."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from geometry_msgs.msg import PoseStamped, TwistStamped
-    from rcl_interfaces.msg import SetParametersResult
-    from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from emp_core.io.cdr import (
-        Float64ArrayEncoder,
-        JointStateParser,
-        PoseStampedEncoder,
-        TwistStampedEncoder,
-    )
-    from emp_core.robot.model import RobotModel
-
-    class ControllerNode(Node):
-        """See the module docstring. ``counts`` holds the counters reported on ``emp/status``."""
-
-        def __init__(self, **kwargs: Any) -> None:
-            super().__init__("controller", **kwargs)
-            values = declare_parameters(self, SPECS)
-            validate_parameters(values)
-            self._values = values
-            self.model = RobotModel(
-                values["urdf_path"] or None,
-                finger_position=values["finger_position"],
-                tcp_frame=values["urdf_tcp_frame"],
+    # ------------------------------------------------------------------ inputs
+    def _on_twist(self, msg) -> None:
+        t = msg.twist
+        tw = np.array([t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z])
+        frame = msg.header.frame_id
+        verdict = guard_twist(tw, frame, self._base_frame, self._max_v, self._max_w)
+        if verdict == "frame":
+            self.counts["rejected_twists"] += 1
+            self._warn(
+                "frame", f"rejected desired twist in frame {frame!r} (expected {self._base_frame!r})"
             )
-            self.controller = PassiveDsImpedance(gains_from_parameters(values))
-            self._apply_runtime(values)
-            self.add_on_set_parameters_callback(self._on_set_parameters)
+            return
+        if verdict == "non-finite":
+            self.counts["rejected_twists"] += 1
+            self._warn("nan", "rejected a non-finite desired twist")
+            return
+        if verdict == "clipped":
+            self.counts["clipped_twists"] += 1
+        self._twist = tw
+        self._twist_ns = self.get_clock().now().nanoseconds
+        self.counts["twists"] += 1
 
-            self.counts = {
-                "ticks": 0,
-                "fallbacks": 0,
-                "saturated_ticks": 0,
-                "rate_limited_ticks": 0,
-                "velocity_limited_ticks": 0,
-                "twists": 0,
-                "rejected_twists": 0,
-                "clipped_twists": 0,
-                "watchdog_trips": 0,
-                "late_states": 0,
-            }
-            self.mode = "waiting"  # waiting (no twist yet) | active | hold
-            self.hold_pose: np.ndarray | None = None
-            self.max_torque_ratio = 0.0
-            self._twist = np.zeros(6)
-            self._zero_twist = np.zeros(6)
-            self._twist_ns: int | None = None
-            self._index: np.ndarray | None = None
-            self._names_seen: tuple[str, ...] | None = None
-            self._last_gravity = np.zeros(7)
-            self._last_pose = np.full(7, math.nan)
-            self._js_wall: float | None = None  # perf_counter time of the last joint state
-            self._last_state_ns: int | None = None
-            self._late_reported = 0
-            self._last_warn: dict[str, float] = {}
-            self._compute_times = _TickTimes()  # wall time, state received -> torque ready (no DDS)
-            self._times = _TickTimes()  # wall time, state received -> torque published
-            self._cpu_times = _TickTimes()  # CPU time of the same span (robust to a busy machine)
-            self._torque_limits = np.array(values["torque_limits"], dtype=float)
-            self._inv_torque_limits = 1.0 / self._torque_limits
+    # ------------------------------------------------------------------ control path
+    def _on_joint_state_sub(self, raw: bytes) -> None:
+        """Subscription callback: answer, then serve the loop's topics for a short burst."""
+        self._on_joint_state_raw(raw)
+        if self._burst_s > 0.0:
+            self._serve_burst()
 
-            # Hot-path messages are (de)serialised by hand (emp_core.io.cdr). The torque command is
-            # tagged with the stamp it answers (sim/sim_node.py lockstep convention).
-            self._parser = JointStateParser()
-            self._cmd_enc = Float64ArrayEncoder(7, label="stamp")
-            self._make_encoders()
-            self._ee_valid = False
-            self._ee_vel = np.zeros(6)
-            self._cmd_pub = self.create_publisher(
-                Float64MultiArray, "effort_controller/commands", command_qos(1)
-            )
-            # reliable keep-last 1: default-QoS (reliable) readers such as RViz match too, and a
-            # best-effort reader (the policy) still gets every message it can take
-            self._pose_pub = self.create_publisher(PoseStamped, "ee_pose", command_qos(1))
-            self._ee_twist_pub = self.create_publisher(TwistStamped, "ee_twist", command_qos(1))
-            # Reliable by default: in lockstep a lost state stalls the loop until the simulator's
-            # timeout (best_effort for sensor-data publishers, which a reliable reader rejects).
-            js_qos = (
-                command_qos(1)
-                if values["joint_states_reliability"] == "reliable"
-                else sensor_qos(1)
-            )
-            self._js_sub = self.create_subscription(
-                JointState, "joint_states", self._on_joint_state_sub, js_qos, raw=True
-            )
-            self._twist_sub = self.create_subscription(
-                TwistStamped, "emp/desired_twist", self._on_twist, sensor_qos(1)
-            )
-            self._fast = _FastPath(self.context, 3)
-            self._clock_handle = self.get_clock().handle
-            self._msgs = (DiagnosticArray, DiagnosticStatus, KeyValue, SetParametersResult)
-            # Status on the steady clock: it keeps flowing when joint states or /clock stop.
-            self.status = StatusReporter(
-                self, "emp/status", float(values["status_period"]), self._status_report
-            )
-            self.get_logger().info(
-                f"controller ready: URDF {self.model.urdf_path.name}, fingers at "
-                f"{self.model.finger_position} m, watchdog {self._watchdog_ns * 1e-9:.3f} s, "
-                f"use_sim_time={self.get_parameter('use_sim_time').value}"
-            )
+    def _serve_burst(self) -> None:
+        """Keep serving joint states, /clock and twists without the executor.
 
-        # ------------------------------------------------------------------ parameters
-        def _apply_runtime(self, values: dict[str, Any]) -> None:
-            self._watchdog_ns = int(float(values["watchdog_timeout"]) * 1e9)
-            self._js_timeout_s = float(values["joint_state_timeout_s"])
-            self._control_period_ns = int(float(values["control_period"]) * 1e9)
-            if hasattr(self, "status"):
-                self.status.timer.timer_period_ns = int(float(values["status_period"]) * 1e9)
-            self._max_v = float(values["max_linear_speed"])
-            self._max_w = float(values["max_angular_speed"])
-            self._divider = int(values["publish_divider"])
-            self._base_frame = str(values["base_frame"])
-            self._burst_s = float(values["lockstep_burst_s"])
-
-        def _on_set_parameters(self, params):
-            """Apply a parameter set whole, or refuse it whole with a reason (never drop one).
-
-            rclpy has already enforced the descriptors (read-only after start, ranges); this
-            checks the rest (:func:`validate_parameters`) and applies every runtime value.
-            """
-            result = self._msgs[3]
-            new = dict(self._values)
-            for p in params:
-                if p.name not in PARAMETERS:
-                    continue  # use_sim_time and friends: rclpy handles them
-                if p.name in READ_ONLY_PARAMETERS and p.value != self._values[p.name]:
-                    return result(successful=False, reason=f"{p.name} is read-only after start")
-                new[p.name] = p.value
-            try:
-                validate_parameters(new)
-                gains = gains_from_parameters(new)
-            except (InvalidInputError, TypeError, ValueError) as exc:
-                return result(successful=False, reason=str(exc))
-            self._values = new
-            self.controller.gains = gains
-            self._torque_limits = np.array(new["torque_limits"], dtype=float)
-            self._inv_torque_limits = 1.0 / self._torque_limits
-            self._apply_runtime(new)
-            self._make_encoders()
-            return result(successful=True)
-
-        def _make_encoders(self) -> None:
-            self._pose_enc = PoseStampedEncoder(self._base_frame)
-            self._twist_enc = TwistStampedEncoder(self._base_frame)
-
-        def _warn(self, key: str, text: str, period: float = 2.0) -> None:
-            t = time.monotonic()
-            if t - self._last_warn.get(key, -math.inf) > period:
-                self._last_warn[key] = t
-                self.get_logger().warning(text)
-
-        # ------------------------------------------------------------------ inputs
-        def _on_twist(self, msg) -> None:
-            frame = msg.header.frame_id
-            if frame and frame != self._base_frame:
-                self.counts["rejected_twists"] += 1
-                self._warn(
-                    "frame",
-                    f"rejected desired twist in frame {frame!r} (expected {self._base_frame!r})",
-                )
+        The executor's generic wait over every entity of the node costs a few hundred us per
+        wake-up on a 2-core machine; in a 1 kHz loop that is most of the budget. For at most
+        ``lockstep_burst_s`` [s] the three hot subscriptions are waited on directly; timers
+        and parameter services run in between bursts.
+        """
+        ts = self._time_source
+        clock_sub = getattr(ts, "_clock_sub", None)  # rclpy's /clock reader (use_sim_time)
+        entries = [(self._js_sub, self._on_joint_state_raw), (self._twist_sub, self._on_twist)]
+        if clock_sub is not None:
+            entries.insert(0, (clock_sub, ts.clock_callback))
+        deadline = time.perf_counter() + self._burst_s
+        while self.context.ok():
+            remaining = deadline - time.perf_counter()
+            if remaining <= 0.0 or not self._fast.serve(entries, remaining):
                 return
-            t = msg.twist
-            tw = np.array(
-                [t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z]
-            )
-            if not np.all(np.isfinite(tw)):
-                self.counts["rejected_twists"] += 1
-                self._warn("nan", "rejected a non-finite desired twist")
-                return
-            sv = math.sqrt(tw[0] ** 2 + tw[1] ** 2 + tw[2] ** 2)
-            sw = math.sqrt(tw[3] ** 2 + tw[4] ** 2 + tw[5] ** 2)
-            if sv > self._max_v or sw > self._max_w:
-                self.counts["clipped_twists"] += 1
-                if sv > self._max_v:
-                    tw[:3] *= self._max_v / sv
-                if sw > self._max_w:
-                    tw[3:] *= self._max_w / sw
-            self._twist = tw
-            self._twist_ns = self.get_clock().now().nanoseconds
-            self.counts["twists"] += 1
 
-        def _joint_vectors(self, names, pos, vel):
-            """(q, dq) (7,) in ``joint_names`` order, or None if the state lacks or garbles them.
+    def _on_joint_state_raw(self, raw: bytes) -> None:
+        """The subscription callback: raw CDR bytes (rclpy's message objects cost ~30 us)."""
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
+        try:
+            js = self._parser.parse(raw)
+        except InvalidInputError as exc:
+            self._warn("cdr", f"undecodable joint state: {exc}")
+            return  # no stamp to answer
+        self._tick(t0, c0, js.sec, js.nanosec, js.names, js.position, js.velocity)
 
-            ``names`` is a tuple; the raw path hands the same object while names do not change.
-            """
-            if names is not self._names_seen and names != self._names_seen:
-                self._names_seen = names
-                want = self._values["joint_names"]
-                self._n_expected = len(names) if names else 7
-                if not names:
-                    self._index = np.arange(7)  # unnamed: assume controller order
-                elif all(n in names for n in want):
-                    self._index = np.array([names.index(n) for n in want])
-                else:
-                    self._index = None
-                    self._warn(
-                        "names", f"joint_states lacks joints {[n for n in want if n not in names]}"
-                    )
-                self._identity = (
-                    self._index is not None
-                    and self._n_expected == 7
-                    and bool(np.all(self._index == np.arange(7)))
-                )
-            if self._index is None or len(pos) != self._n_expected or len(vel) != self._n_expected:
-                return None
-            q, dq = (pos, vel) if self._identity else (pos[self._index], vel[self._index])
-            # one reduction: NaN/inf anywhere makes the sum non-finite
-            if not math.isfinite(float(q @ q + dq @ dq)):
-                return None
-            return q, dq
+    def _on_joint_state(self, msg) -> None:
+        """Same as the raw callback, for a sensor_msgs/JointState object."""
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
+        st = msg.header.stamp
+        self._tick(
+            t0,
+            c0,
+            st.sec,
+            st.nanosec,
+            tuple(msg.name),
+            np.array(msg.position, dtype=float),
+            np.array(msg.velocity, dtype=float),
+        )
 
-        # ------------------------------------------------------------------ control path
-        def _on_joint_state_sub(self, raw: bytes) -> None:
-            """Subscription callback: answer, then serve the loop's topics for a short burst."""
-            self._on_joint_state_raw(raw)
-            if self._burst_s > 0.0:
-                self._serve_burst()
-
-        def _serve_burst(self) -> None:
-            """Keep serving joint states, /clock and twists without the executor.
-
-            The executor's generic wait over every entity of the node costs a few hundred us per
-            wake-up on a 2-core machine; in a 1 kHz loop that is most of the budget. For at most
-            ``lockstep_burst_s`` [s] the three hot subscriptions are waited on directly; timers
-            and parameter services run in between bursts.
-            """
-            ts = self._time_source
-            clock_sub = getattr(ts, "_clock_sub", None)  # rclpy's /clock reader (use_sim_time)
-            entries = [(self._js_sub, self._on_joint_state_raw), (self._twist_sub, self._on_twist)]
-            if clock_sub is not None:
-                entries.insert(0, (clock_sub, ts.clock_callback))
-            deadline = time.perf_counter() + self._burst_s
-            while self.context.ok():
-                remaining = deadline - time.perf_counter()
-                if remaining <= 0.0 or not self._fast.serve(entries, remaining):
-                    return
-
-        def _on_joint_state_raw(self, raw: bytes) -> None:
-            """The subscription callback: raw CDR bytes (rclpy's message objects cost ~30 us)."""
-            t0 = time.perf_counter()
-            c0 = time.thread_time()
+    def _tick(self, t0: float, c0: float, sec: int, nanosec: int, names, pos, vel) -> None:
+        """Answer one joint state with exactly one torque command (never a non-finite one)."""
+        with self._clock_handle:  # = get_clock().now(), without building a Time object
+            now_ns = self._clock_handle.get_now().nanoseconds
+        self.counts["ticks"] += 1
+        self._js_wall = t0
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        last = self._last_state_ns
+        if last is not None and stamp_ns - last > 2 * self._control_period_ns:
+            self.counts["late_states"] += 1  # a state (and so its torque) came late
+        self._last_state_ns = stamp_ns
+        self._ee_valid = False
+        state = self._joints.select(names, pos, vel)
+        tau = None
+        if state is not None:
+            q, dq = state
             try:
-                js = self._parser.parse(raw)
-            except InvalidInputError as exc:
-                self._warn("cdr", f"undecodable joint state: {exc}")
-                return  # no stamp to answer
-            self._tick(t0, c0, js.sec, js.nanosec, js.names, js.position, js.velocity)
-
-        def _on_joint_state(self, msg) -> None:
-            """Same as the raw callback, for a sensor_msgs/JointState object."""
-            t0 = time.perf_counter()
-            c0 = time.thread_time()
-            st = msg.header.stamp
-            self._tick(
-                t0,
-                c0,
-                st.sec,
-                st.nanosec,
-                tuple(msg.name),
-                np.array(msg.position, dtype=float),
-                np.array(msg.velocity, dtype=float),
-            )
-
-        def _tick(self, t0: float, c0: float, sec: int, nanosec: int, names, pos, vel) -> None:
-            """Answer one joint state with exactly one torque command (never a non-finite one)."""
-            with self._clock_handle:  # = get_clock().now(), without building a Time object
-                now_ns = self._clock_handle.get_now().nanoseconds
-            self.counts["ticks"] += 1
-            self._js_wall = t0
-            stamp_ns = sec * 1_000_000_000 + nanosec
-            last = self._last_state_ns
-            if last is not None and stamp_ns - last > 2 * self._control_period_ns:
-                self.counts["late_states"] += 1  # a state (and so its torque) came late
-            self._last_state_ns = stamp_ns
-            self._ee_valid = False
-            state = self._joint_vectors(names, pos, vel)
-            tau = None
-            if state is not None:
-                q, dq = state
-                try:
-                    tau = self._compute(q, dq, now_ns)
-                except Exception as exc:  # noqa: BLE001 - the answer must go out
-                    self._warn("compute", f"controller step failed: {type(exc).__name__}: {exc}")
-                    tau = None
-                if tau is not None and not math.isfinite(float(tau @ tau)):
-                    tau = None
-                if tau is None:
-                    self._ee_valid = False
-                    try:
-                        g = self.model.gravity_unchecked(q)
-                        if np.all(np.isfinite(g)):
-                            self._last_gravity = g
-                    except Exception:  # noqa: BLE001
-                        pass
+                tau = self._compute(q, dq, now_ns)
+            except Exception as exc:  # noqa: BLE001 - the answer must go out
+                self._warn("compute", f"controller step failed: {type(exc).__name__}: {exc}")
+                tau = None
+            if tau is not None and not math.isfinite(float(tau @ tau)):
+                tau = None
             if tau is None:
-                self.counts["fallbacks"] += 1
-                self._warn(
-                    "fallback", "non-finite state or torque: sending gravity compensation only"
-                )
-                # u -> 0 at the rate limit: gravity compensation (or, when libfranka adds gravity,
-                # a zero command) without a torque jump
-                tau = self.controller.fallback(self._last_gravity)
-            out = self._cmd_enc.encode(tau, sec, nanosec)
-            self._compute_times.add(time.perf_counter() - t0)
-            self._cmd_pub.publish(out)
-            self._times.add(time.perf_counter() - t0)
-            self._cpu_times.add(time.thread_time() - c0)
-            if self._ee_valid and self.counts["ticks"] % self._divider == 0:
-                self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
-                self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
-
-        def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
-            terms = self.model.terms_unchecked(q, dq)
-            self._last_gravity = terms.gravity
-            pose = self._last_pose
-            pose[:3] = terms.tcp_position
-            pose[3:] = terms.tcp_quaternion
-            # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
-            fresh = (
-                self._twist_ns is not None
-                and now_ns > 0
-                and now_ns - self._twist_ns <= self._watchdog_ns
+                self._ee_valid = False
+                try:
+                    g = self.model.gravity_unchecked(q)
+                    if np.all(np.isfinite(g)):
+                        self._last_gravity = g
+                except Exception:  # noqa: BLE001
+                    pass
+        if tau is None:
+            self.counts["fallbacks"] += 1
+            self._warn(
+                "fallback", "non-finite state or torque: sending gravity compensation only"
             )
-            if fresh:
-                if self.mode != "active":
-                    self.mode = "active"
-                    self.hold_pose = None
-                    self._log_mode("tracking the desired twist")
-                twist, hold = self._twist, None
-            else:
-                if self.mode == "active":
-                    self.counts["watchdog_trips"] += 1
-                    self.mode = "hold"
-                    self.hold_pose = None
-                    self._log_mode(
-                        f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
-                        warn=True,
-                    )
-                if self.hold_pose is None:
-                    self.hold_pose = pose.copy()
-                twist, hold = self._zero_twist, self.hold_pose
-            cmd = self.controller.step_unchecked(
-                q,
-                dq,
-                terms.tcp_position,
-                terms.tcp_quaternion,
-                terms.jacobian,
-                terms.mass_inverse,
-                terms.nonlinear,
-                terms.gravity,
-                twist,
-                hold,
+            # u -> 0 at the rate limit: gravity compensation (or, when libfranka adds gravity,
+            # a zero command) without a torque jump
+            tau = self.controller.fallback(self._last_gravity)
+        out = self._cmd_enc.encode(tau, sec, nanosec)
+        self._compute_times.add(time.perf_counter() - t0)
+        self._cmd_pub.publish(out)
+        self._times.add(time.perf_counter() - t0)
+        self._cpu_times.add(time.thread_time() - c0)
+        if self._ee_valid and self.counts["ticks"] % self._divider == 0:
+            self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
+            self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
+
+    def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
+        terms = self.model.terms_unchecked(q, dq)
+        self._last_gravity = terms.gravity
+        pose = self._last_pose
+        pose[:3] = terms.tcp_position
+        pose[3:] = terms.tcp_quaternion
+        # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
+        fresh = (
+            self._twist_ns is not None
+            and now_ns > 0
+            and now_ns - self._twist_ns <= self._watchdog_ns
+        )
+        event = self.watchdog.update(fresh)
+        if event == "resumed":
+            self._log_mode("tracking the desired twist")
+        elif event == "tripped":
+            self.counts["watchdog_trips"] += 1
+            self._log_mode(
+                f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
+                warn=True,
             )
-            if cmd.saturated:
-                self.counts["saturated_ticks"] += 1
-            if cmd.rate_limited:
-                self.counts["rate_limited_ticks"] += 1
-            if cmd.velocity_limited:
-                self.counts["velocity_limited_ticks"] += 1
-            r = float(np.max(np.abs(cmd.torque) * self._inv_torque_limits))
-            if r > self.max_torque_ratio:
-                self.max_torque_ratio = r
-            self._ee_vel = terms.jacobian @ dq
-            self._ee_valid = True
-            return cmd.torque
+        if fresh:
+            twist, hold = self._twist, None
+        else:
+            twist, hold = self._zero_twist, self.watchdog.latch(pose)
+        cmd = self.controller.step_unchecked(
+            q,
+            dq,
+            terms.tcp_position,
+            terms.tcp_quaternion,
+            terms.jacobian,
+            terms.mass_inverse,
+            terms.nonlinear,
+            terms.gravity,
+            twist,
+            hold,
+        )
+        if cmd.saturated:
+            self.counts["saturated_ticks"] += 1
+        if cmd.rate_limited:
+            self.counts["rate_limited_ticks"] += 1
+        if cmd.velocity_limited:
+            self.counts["velocity_limited_ticks"] += 1
+        r = float(np.max(np.abs(cmd.torque) * self._inv_torque_limits))
+        if r > self.max_torque_ratio:
+            self.max_torque_ratio = r
+        self._ee_vel = terms.jacobian @ dq
+        self._ee_valid = True
+        return cmd.torque
 
-        def _log_mode(self, text: str, warn: bool = False) -> None:
-            # rclpy loggers pin the severity per call site: one call site per severity.
-            if warn:
-                self.get_logger().warning(text)
-            else:
-                self.get_logger().info(text)
-            self.status.publish()  # report the change right away
+    def _log_mode(self, text: str, warn: bool = False) -> None:
+        # rclpy loggers pin the severity per call site: one call site per severity.
+        if warn:
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
+        self.status.publish()  # report the change right away
 
-        # ------------------------------------------------------------------ status
-        def status_values(self) -> dict[str, str]:
-            """The key/values reported on ``emp/status`` (strings)."""
-            p50, p99, pmax = self._times.percentiles_us()
-            k50, k99, _ = self._compute_times.percentiles_us()
-            c50, c99, _ = self._cpu_times.percentiles_us()
-            hold_err = math.nan
-            if self.hold_pose is not None and np.all(np.isfinite(self._last_pose)):
-                hold_err = float(np.linalg.norm(self._last_pose[:3] - self.hold_pose[:3]))
-            vals = {
-                "watchdog": self.mode,
-                "compute_us_p50": f"{k50:.1f}",
-                "compute_us_p99": f"{k99:.1f}",
-                "tick_time_us_p50": f"{p50:.1f}",
-                "tick_time_us_p99": f"{p99:.1f}",
-                "tick_time_us_max": f"{pmax:.1f}",
-                "tick_cpu_us_p50": f"{c50:.1f}",
-                "tick_cpu_us_p99": f"{c99:.1f}",
-                "max_torque_ratio": f"{self.max_torque_ratio:.4f}",
-                "hold_error_m": f"{hold_err:.5f}",
-                "hold_pose": ""
-                if self.hold_pose is None
-                else " ".join(f"{x:.6f}" for x in self.hold_pose),
-                "limit_hits": str(
-                    self.counts["saturated_ticks"] + self.counts["rate_limited_ticks"]
-                ),
-                "joint_state_age_s": ""
-                if self._js_wall is None
-                else f"{time.perf_counter() - self._js_wall:.3f}",
-            }
-            vals.update({k: str(v) for k, v in self.counts.items()})
-            return vals
+    # ------------------------------------------------------------------ status
+    def status_values(self) -> dict[str, str]:
+        """The key/values reported on ``emp/status`` (strings)."""
+        p50, p99, pmax = self._times.percentiles_us()
+        k50, k99, _ = self._compute_times.percentiles_us()
+        c50, c99, _ = self._cpu_times.percentiles_us()
+        hold_err = math.nan
+        if self.hold_pose is not None and np.all(np.isfinite(self._last_pose)):
+            hold_err = float(np.linalg.norm(self._last_pose[:3] - self.hold_pose[:3]))
+        vals = {
+            "watchdog": self.mode,
+            "compute_us_p50": f"{k50:.1f}",
+            "compute_us_p99": f"{k99:.1f}",
+            "tick_time_us_p50": f"{p50:.1f}",
+            "tick_time_us_p99": f"{p99:.1f}",
+            "tick_time_us_max": f"{pmax:.1f}",
+            "tick_cpu_us_p50": f"{c50:.1f}",
+            "tick_cpu_us_p99": f"{c99:.1f}",
+            "max_torque_ratio": f"{self.max_torque_ratio:.4f}",
+            "hold_error_m": f"{hold_err:.5f}",
+            "hold_pose": ""
+            if self.hold_pose is None
+            else " ".join(f"{x:.6f}" for x in self.hold_pose),
+            "limit_hits": str(
+                self.counts["saturated_ticks"] + self.counts["rate_limited_ticks"]
+            ),
+            "joint_state_age_s": ""
+            if self._js_wall is None
+            else f"{time.perf_counter() - self._js_wall:.3f}",
+        }
+        vals.update({k: str(v) for k, v in self.counts.items()})
+        return vals
 
-        def _status_report(self) -> list:
-            """One DiagnosticStatus: ERROR without joint states for ``joint_state_timeout_s``
-            (wall) -- no torque is being commanded, whatever the last mode was -- or after a
-            fallback since the last report; WARN in hold / waiting, or when states came late
-            (stamp gaps over 2 control periods) since the last report; OK while tracking."""
-            _, DiagnosticStatus, KeyValue, _ = self._msgs
-            js_age = None if self._js_wall is None else time.perf_counter() - self._js_wall
-            late = self.counts["late_states"] - self._late_reported
-            self._late_reported = self.counts["late_states"]
-            if js_age is None:
-                level, message = DiagnosticStatus.WARN, "waiting for joint_states"
-            elif js_age > self._js_timeout_s:
-                level, message = (
-                    DiagnosticStatus.ERROR,
-                    f"no joint_states for {js_age:.2f} s (simulator or robot down?): "
-                    f"no torque commanded; last mode {self.mode}",
-                )
-            elif (
-                self.counts["fallbacks"]
-                and self._last_fallbacks_reported != self.counts["fallbacks"]
-            ):
-                level, message = (
-                    DiagnosticStatus.ERROR,
-                    "non-finite input or torque: gravity compensation sent",
-                )
-            elif self.mode == "active":
-                level, message = DiagnosticStatus.OK, "tracking the desired twist"
-            elif self.mode == "hold":
-                level, message = DiagnosticStatus.WARN, "watchdog: no desired twist, holding pose"
-            else:
-                level, message = DiagnosticStatus.WARN, "waiting for a desired twist (holding pose)"
-            if late > 0 and level == DiagnosticStatus.OK:
-                level = DiagnosticStatus.WARN
-                message += f"; {late} joint state(s) late (gap over 2 control periods)"
-            self._last_fallbacks_reported = self.counts["fallbacks"]
-            st = DiagnosticStatus(
-                level=level, name="controller", message=message, hardware_id="fr3"
-            )
-            st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
-            return [st]
+    def _status_report(self) -> list:
+        """One DiagnosticStatus: ERROR without joint states for ``joint_state_timeout_s``
+        (wall) -- no torque is being commanded, whatever the last mode was -- or after a
+        fallback since the last report; WARN in hold / waiting, or when states came late
+        (stamp gaps over 2 control periods) since the last report; OK while tracking."""
+        js_age = None if self._js_wall is None else time.perf_counter() - self._js_wall
+        late = self.counts["late_states"] - self._late_reported
+        self._late_reported = self.counts["late_states"]
+        fallbacks = self.counts["fallbacks"]
+        level, message = controller_health(
+            js_age,
+            self._js_timeout_s,
+            bool(fallbacks and self._last_fallbacks_reported != fallbacks),
+            self.mode,
+            late,
+        )
+        self._last_fallbacks_reported = fallbacks
+        st = DiagnosticStatus(
+            level=bytes([level]), name="controller", message=message, hardware_id="fr3"
+        )
+        st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
+        return [st]
 
-        _last_fallbacks_reported = 0
+    _last_fallbacks_reported = 0
 
+
+def make_controller_node_class() -> type[ControllerNode]:
+    """:class:`ControllerNode` (the factory of the time its rclpy imports were deferred)."""
     return ControllerNode
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-controller``; accepts standard ``--ros-args``."""
     usage = usage_text(__doc__, "emp-controller", SPECS)
-    return run_node(lambda: make_controller_node_class()(), argv, usage=usage)
+    return run_node(ControllerNode, argv, usage=usage)
 
 
 if __name__ == "__main__":

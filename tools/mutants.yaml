@@ -120,13 +120,13 @@
   file: emp_ros/controller_node.py
   description: the controller's watchdog hold keeps sending the stale twist
   original: |
-    twist, hold = self._zero_twist, self.hold_pose
+    twist, hold = self._zero_twist, self.watchdog.latch(pose)
   replacement: |
-    twist, hold = self._twist, self.hold_pose
+    twist, hold = self._twist, self.watchdog.latch(pose)
   tests: [tests/test_controller_node.py]
 
 - id: controller.hold_pose_kept_when_tracking
-  file: emp_ros/controller_node.py
+  file: emp_core/control/torque_loop.py
   description: resuming tracking keeps the old hold pose (re-used at the next trip)
   original: |
     self.mode = "active"
@@ -155,15 +155,15 @@
   tests: [tests/test_controller_node.py]
 
 - id: controller.hold_pose_relatched
-  file: emp_ros/controller_node.py
+  file: emp_core/control/torque_loop.py
   description: the hold pose is re-latched every tick (the arm drifts with any push)
   original: |
     if self.hold_pose is None:
         self.hold_pose = pose.copy()
-    twist, hold = self._zero_twist, self.hold_pose
+    return self.hold_pose
   replacement: |
     self.hold_pose = pose.copy()
-    twist, hold = self._zero_twist, self.hold_pose
+    return self.hold_pose
   tests: [tests/test_controller_node.py]
 
 - id: controller.nonfinite_torque_published
@@ -177,29 +177,29 @@
   tests: [tests/test_controller_node.py]
 
 - id: controller.nan_twist_accepted
-  file: emp_ros/controller_node.py
+  file: emp_core/control/torque_loop.py
   description: a non-finite desired twist is accepted
   original: |
-    if not np.all(np.isfinite(tw)):
+    if not np.all(np.isfinite(twist)):
   replacement: |
     if False:
   tests: [tests/test_controller_node.py]
 
 - id: controller.twist_frame_unchecked
-  file: emp_ros/controller_node.py
+  file: emp_core/control/torque_loop.py
   description: a desired twist in another frame is accepted
   original: |
-    if frame and frame != self._base_frame:
+    if frame and frame != base_frame:
   replacement: |
     if False:
   tests: [tests/test_controller_node.py]
 
 - id: controller.twist_not_clipped
-  file: emp_ros/controller_node.py
+  file: emp_core/control/torque_loop.py
   description: desired twists above max_linear_speed / max_angular_speed are not clipped
   original: |
-    if sv > self._max_v:
-        tw[:3] *= self._max_v / sv
+    if sv > max_linear_speed:
+        twist[:3] *= max_linear_speed / sv
   replacement: |
     pass
   tests: [tests/test_controller_node.py]
@@ -223,7 +223,7 @@
         D = gn._hold_D
   replacement: |
     else:  # hold: isotropic brake (the DS basis is kept for when tracking resumes)
-        D, _ = _ds_damping_lists([0.0, 0.0, 0.0], gn._lam_t, self._basis_cols, gn.speed_threshold)
+        D, _ = ds_damping_lists([0.0, 0.0, 0.0], gn._lam_t, self._basis_cols, gn.speed_threshold)
   tests: [tests/test_impedance.py, tests/test_controller_node.py]
 
 - id: impedance.rate_limit_removed
@@ -301,7 +301,7 @@
   tests: [tests/test_impedance.py]
 
 - id: controller.velocity_guard_not_configured
-  file: emp_ros/controller_node.py
+  file: emp_core/control/torque_loop.py
   description: the node builds its gains without the joint velocity guard
   original: |
     joint_velocity_limits=dq,
