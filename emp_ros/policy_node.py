@@ -37,9 +37,9 @@ the status; the status goes WARN while new ones come in) and logged (throttled):
 * NaN/inf, unnormalised quaternions and unconfirmed jumps: see :mod:`emp_core.control.pose_gate`.
 * **floods**: pose topics are not executor callbacks. ``/ee_pose`` is read at the start of
   every control tick, the object and obstacle topics every 1 / ``input_rate_hz`` s, newest
-  message wins (keep-last 1: DDS drops the older ones without waking Python). A 1 kHz stream
-  on any of them costs the node what a 100 Hz one does (``benchmarks/policy_timing.py
-  --flood-hz 1000``); consequently a burst of poses on one topic is seen as its newest pose.
+  message wins (keep-last 1: DDS drops the older ones without waking Python), so a 1 kHz
+  stream on any of them costs the node what a 100 Hz one does; a burst of poses on one topic
+  is seen as its newest pose.
 
 Status (``/emp/status`` and ``/diagnostics``, every 1 / ``status_rate_hz`` s of WALL time, so it
 keeps coming when simulated time stops): ERROR when no ``/ee_pose`` arrived for
@@ -57,13 +57,10 @@ Behaviour
   the last adapted ones are submitted to an :class:`~emp_core.adapt.runtime.AdaptiveServer`, which
   re-morphs the policy in a worker thread (coalescing bursts to the newest poses) and swaps
   the certified result in atomically. The control timer only reads the current policy.
-* Objects with a symmetry (``object_symmetries``, e.g. ``"cube_a:cube"``; groups of
-  :mod:`emp_core.geometry.symmetry`) are adapted to the equivalent pose whose orientation is nearest
-  their demonstration pose: a cube tipped onto another face is re-grasped top-down, not
-  from the side its tipped frame would ask for (``poses_symmetry_mapped`` counts the
-  accepted poses that were mapped). Within ``symmetry_hysteresis`` [rad] the equivalent
-  chosen for the previous pose is kept, so a cube turned ~45 deg (half-way between two
-  equivalents) does not flip between them -- and re-morph -- at every measurement.
+* Objects with a symmetry (``object_symmetries``, e.g. ``"cube_a:cube"``) are adapted to the
+  equivalent pose whose orientation is nearest their demonstration pose, with
+  ``symmetry_hysteresis`` [rad] (:class:`~emp_core.control.policy_serving.ObjectSymmetries`;
+  ``poses_symmetry_mapped`` counts the accepted poses that were mapped).
 * Until every object the task names has been seen, the nominal (demonstration) object
   poses are assumed (``assume_nominal_objects``, default true) or nothing is adapted. A
   zero twist is sent until the first certified adaptation is in whenever the task starts at
@@ -78,14 +75,10 @@ Behaviour
   ``SCHED_FIFO`` at ``control_priority`` (default 10), the adaptation worker process below
   it at ``adaptation_priority`` (default 5): the worker never delays a twist, and both run
   ahead of the simulator, the controller and other jobs (0 = normal scheduling;
-  ``control_scheduling``, ``adaptation_scheduling`` in the status). Why
-  (``benchmarks/policy_timing.py``, 2 cores shared with the simulator, the controller, the
-  worker and other jobs): the adaptation's cost to this process is small (it runs in its
-  own process and hands back ~7 kB, ~0.1 ms to unpickle); the twist gaps came from the CPU
-  run queue -- the node's threads waited, runnable, 0.2-0.45 s per second -- and from
-  normal-priority threads holding the GIL while preempted (a marker thread started per job:
-  ``Thread.start()`` blocked the timer until the new thread ran, 15-90 ms on a loaded
-  machine). Markers are built by one long-lived thread, fed the newest job.
+  ``control_scheduling``, ``adaptation_scheduling`` in the status;
+  :mod:`emp_core.control.scheduling`). The adaptation runs in its own process
+  (``adaptation_process``), so it shares no GIL with the control path; markers are built by
+  one long-lived thread, off the control path.
 * ``/emp/status`` reports the gaps between control ticks: ``max_control_gap_ms`` (wall
   clock, since start), and on the timer's own clock -- simulated time with
   ``use_sim_time``, the time base of the control period and of the twists' stamps --
@@ -121,28 +114,51 @@ Obstacles
 overrides ``obstacle_margin``). An entry with ``topic: true`` (or without ``center``) follows
 ``<obstacle_topic_prefix>/<name>/pose`` (PoseStamped, base frame); its velocity is the finite
 difference of consecutive poses (low-pass filtered, zeroed when the stream is older than
-``pose_max_age_s``); it is ignored until its first pose. The control path modulates the
-linear velocity of the active policy (:func:`emp_core.control.obstacles.modulate_impl`, reactivity
-``obstacle_rho``) before saturation (which keeps its direction). ``/emp/status`` reports
-``n_obstacles`` and ``min_gamma`` (smallest distance function at the TCP; 1 = on a
-margin-inflated boundary). On the command line quote the value so that rcl reads one YAML
-string: ``-p obstacles:="'[{name: ball, center: [0.5, 0.0, 0.3], radius: 0.09}]'"``;
-in a parameter file it is a plain string.
+``pose_max_age_s``; :mod:`emp_core.control.obstacle_tracking`); it is ignored until its first
+pose. The control path modulates the linear velocity of the active policy
+(:func:`emp_core.control.obstacles.modulate_impl`, reactivity ``obstacle_rho``) before
+saturation (which keeps its direction). ``/emp/status`` reports ``n_obstacles`` and
+``min_gamma`` (smallest distance function at the TCP; 1 = on a margin-inflated boundary).
+On the command line quote the value so that rcl reads one YAML string:
+``-p obstacles:="'[{name: ball, center: [0.5, 0.0, 0.3], radius: 0.09}]'"``; in a parameter
+file it is a plain string.
 """
 
 from __future__ import annotations
 
 import functools
 import multiprocessing
-import os
 import sys
-import threading
 import time
-from collections import deque
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_msgs.msg import Float64
+from visualization_msgs.msg import MarkerArray
+
+from emp_core.adapt.runtime import AdaptiveServer
+from emp_core.control.obstacle_tracking import ObstacleSet, parse_obstacles
+from emp_core.control.obstacles import modulate_impl
+from emp_core.control.policy_serving import (
+    ObjectSymmetries,
+    PolicyHealth,
+    TickGaps,
+    poses_moved,
+    saturate_twist,
+)
+from emp_core.control.pose_gate import PoseInputGates
+from emp_core.control.scheduling import check_priorities, scheduling_of, set_control_priority
+from emp_core.control.task_adapter import make_task_adapter
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
+from emp_core.robot.fr3 import BASE_FRAME
+from emp_core.tasks.taskfile import load_task_file
 
 from .common import (
+    NewestJobThread,
     ParamSpec,
     PolledSubscription,
     StatusReporter,
@@ -154,8 +170,9 @@ from .common import (
     usage_text,
 )
 from .conversions import fill_twist_msg, pose_from_msg, stamp_to_sec
+from .markers import policy_markers
 
-__all__ = ["make_policy_node_class", "main", "PARAMETERS", "SPECS"]
+__all__ = ["PolicyNode", "make_policy_node_class", "main", "PARAMETERS", "SPECS"]
 
 _INF = 1e9  # "no upper bound" in a parameter range
 
@@ -232,7 +249,7 @@ SPECS: dict[str, ParamSpec] = {
         1e-3, "object turns below this [rad] do not re-morph", 0.0, 1.0, read_only=False
     ),
     "object_topic_prefix": ParamSpec("objects", "object pose topics: <prefix>/<name>/pose"),
-    "base_frame": ParamSpec("fr3_link0", "frame of every pose and twist the node uses"),
+    "base_frame": ParamSpec(BASE_FRAME, "frame of every pose and twist the node uses"),
     "assume_nominal_objects": ParamSpec(
         True, "assume the demonstration's object poses until every object has been seen"
     ),
@@ -275,840 +292,461 @@ SPECS: dict[str, ParamSpec] = {
 PARAMETERS = {name: spec.default for name, spec in SPECS.items()}
 
 
-def parse_obstacles(text: str, default_margin: float):
-    """Obstacle specs from the ``obstacles`` parameter -> list of (name, obstacle or None, tracked).
-
-    ``obstacle`` is None for a tracked obstacle that has no pose yet (its shape is kept in a
-    template built at the origin). Raises ValueError with a clear message on a bad entry.
-    """
-    import yaml
-
-    from emp_core.control.obstacles import EllipsoidObstacle, SphereObstacle
-
-    if not text.strip():
-        return []
-    try:
-        spec = yaml.safe_load(text)  # JSON is YAML
-    except yaml.YAMLError as exc:
-        raise ValueError(f"parameter obstacles: not YAML/JSON: {exc}") from exc
-    if isinstance(spec, dict):
-        spec = [{"name": k, **v} for k, v in spec.items()]
-    if not isinstance(spec, list):
-        raise ValueError(
-            "parameter obstacles: expected a list of obstacles (or a mapping name -> spec)"
-        )
-    out = []
-    for i, e in enumerate(spec):
-        if not isinstance(e, dict):
-            raise ValueError(f"parameter obstacles: entry {i} is not a mapping")
-        name = str(e.get("name", f"obstacle{i}"))
-        tracked = bool(e.get("topic", "center" not in e))
-        center = e.get("center", [0.0, 0.0, 0.0])
-        margin = float(e.get("margin", default_margin))
-        try:
-            if "radius" in e:
-                template = SphereObstacle(center, float(e["radius"]), margin)
-            elif "axes" in e:
-                template = EllipsoidObstacle(
-                    center, e["axes"], e.get("orientation", [0.0, 0.0, 0.0, 1.0]), margin
-                )
-            else:
-                raise ValueError("needs a radius (sphere) or axes (ellipsoid)")
-        except (ValueError, TypeError) as exc:
-            raise ValueError(f"parameter obstacles: entry {i} ({name!r}): {exc}") from exc
-        out.append((name, template, tracked))
-    return out
-
-
-def set_control_priority(priority: int) -> str:
-    """Run the threads this process has now under ``SCHED_FIFO`` at ``priority`` (1..99).
-
-    Called by the node at the end of its construction: the thread that will spin it
-    (control timer, input callbacks), the DDS threads that deliver ``/clock`` and the poses,
-    the adaptation server's result thread and the marker thread (at normal priority, a
-    thread holding the GIL while preempted would stall the control timer) -- but not the
-    adaptation worker process, started before. With ``SCHED_RESET_ON_FORK``: threads and
-    processes started later get normal scheduling. ``0`` leaves everything alone. Needs
-    ``CAP_SYS_NICE`` or an ``RLIMIT_RTPRIO`` >= ``priority``; without it the threads keep
-    normal scheduling. Returns what was applied, for the status (``"SCHED_FIFO 10"``,
-    ``"normal"``, ``"normal (SCHED_FIFO not permitted: ...)"``).
-    """
-    if priority <= 0:
-        return "normal"
-    if not hasattr(os, "sched_setscheduler"):
-        return "normal (no SCHED_FIFO on this platform)"
-    try:
-        tids = sorted(int(t) for t in os.listdir("/proc/self/task"))
-    except OSError:
-        tids = [0]  # no /proc: the calling thread only
-    policy, param = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
-    try:
-        os.sched_setscheduler(0, policy, param)  # the calling (spinning) thread first
-    except OSError as exc:
-        return f"normal (SCHED_FIFO not permitted: {exc.strerror})"
-    for tid in tids:
-        try:
-            os.sched_setscheduler(tid, policy, param)
-        except ProcessLookupError:
-            pass  # the thread ended meanwhile
-    return f"SCHED_FIFO {priority}"
-
-
-def build_adapter_at_priority(priority: int, factory):
-    """In the adaptation worker process: ``SCHED_FIFO`` at ``priority`` (if permitted), then
-    ``factory()``.
-
-    Below the control thread's priority, the worker never delays a twist, and it runs ahead
-    of the simulator, the controller and other jobs -- its latency (and so the adaptation
-    rate, and where a bag replay's swaps land) does not depend on the machine's load.
-    ``0`` (or no permission) leaves the worker at normal scheduling.
-    """
-    if priority > 0 and hasattr(os, "sched_setscheduler"):
-        try:
-            os.sched_setscheduler(
-                0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
-            )
-        except OSError:
-            pass  # reported by the node (adaptation_scheduling)
-    return factory()
-
-
-def _scheduling_of(pid: int) -> str:
-    """``"SCHED_FIFO <priority>"`` or ``"normal"`` for a process (``"?"`` if unknown)."""
-    try:
-        if os.sched_getscheduler(pid) & ~os.SCHED_RESET_ON_FORK == os.SCHED_FIFO:
-            return f"SCHED_FIFO {os.sched_getparam(pid).sched_priority}"
-        return "normal"
-    except (OSError, AttributeError):
-        return "?"
-
-
 _LIVE_PARAMETERS = ("ee_pose_timeout_s", "max_linear_speed", "max_angular_speed")
-# runtime parameters of the pose gates: parameter -> (PoseGate attribute, type)
-_GATE_PARAMETERS = {
-    "pose_max_age_s": ("max_age", float),
-    "pose_max_future_s": ("max_future", float),
-    "max_pose_jump_m": ("max_jump_m", float),
-    "max_pose_jump_rad": ("max_jump_rad", float),
-    "jump_confirm_count": ("confirm_after", int),
+_GATE_PARAMETERS = {  # runtime parameters of the pose gates -> PoseInputGates.configure keyword
+    "pose_max_age_s": "max_age",
+    "pose_max_future_s": "max_future",
+    "max_pose_jump_m": "max_jump_m",
+    "max_pose_jump_rad": "max_jump_rad",
+    "jump_confirm_count": "confirm_after",
+    "ee_pose_timeout_s": "ee_timeout",
 }
 _RECENT_TICKS = 1000  # control ticks behind the status' control_gap_ms_p50/p99/max_recent
 
 
-def make_policy_node_class():
-    """The rclpy node class (built lazily so importing this module does not need rclpy)."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from geometry_msgs.msg import PoseStamped, TwistStamped
-    from rcl_interfaces.msg import SetParametersResult
-    from rclpy.node import Node
-    from std_msgs.msg import Float64
-    from visualization_msgs.msg import MarkerArray
+class PolicyNode(Node):
+    """See the module docstring. ``counts`` holds the counters reported on ``emp/status``."""
 
-    from emp_core.adapt.runtime import AdaptiveServer, ProcessAdapter
-    from emp_core.control.obstacles import EllipsoidObstacle, modulate_impl
-    from emp_core.control.pose_gate import PoseGate
-    from emp_core.exceptions import InvalidInputError
-    from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
-    from emp_core.geometry.rotations import quaternion_distance
-    from emp_core.geometry.symmetry import canonical_pose, parse_symmetries
-    from emp_core.tasks.sequencer import (
-        SegmentAdapters,
-        TaskSequencer,
-        segment_adapters_from_task_file,
-    )
-    from emp_core.tasks.taskfile import adapter_from_task_file, load_task_file
+    def __init__(self) -> None:
+        super().__init__("emp_policy")
+        declare_parameters(self, SPECS)
+        # run-time tunables read on every control tick: cached here, refreshed by the
+        # parameter callback (no get_parameter() calls in the control path)
+        self._live = {n: float(self.get_parameter(n).value) for n in _LIVE_PARAMETERS}
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        task_file = str(g("task_file"))
+        if not task_file:
+            raise ValueError(
+                "parameter task_file is required (a task file written by emp-extract / emp_core)"
+            )
+        priority = int(g("control_priority"))
+        adaptation_priority = int(g("adaptation_priority"))
+        check_priorities(priority, adaptation_priority)
+        self.bundle = load_task_file(task_file)
+        self.method = str(g("method"))
+        served = make_task_adapter(
+            task_file,
+            self.bundle,
+            self.method,
+            in_process=not g("adaptation_process"),
+            priority=adaptation_priority,
+            niceness=int(g("adaptation_niceness")),
+            position_tol=float(g("activation_position_tol")),
+            orientation_tol=float(g("activation_orientation_tol")),
+            dwell_s=float(g("gripper_dwell_s")),
+        )
+        self.adapter, self.sequencer, initial = served.adapter, served.sequencer, served.initial
+        self.obstacle_margin = float(g("obstacle_margin"))
+        self.obstacle_rho = float(g("obstacle_rho"))
+        if not self.obstacle_rho > 0:
+            raise ValueError("parameter obstacle_rho must be > 0")
+        self.obstacles = ObstacleSet(parse_obstacles(str(g("obstacles")), self.obstacle_margin))
+        self.object_names = list(self.bundle.object_names)
+        self.symmetries = ObjectSymmetries(
+            str(g("object_symmetries")),
+            self.object_names,
+            self.bundle.nominal_object_poses,
+            float(g("symmetry_hysteresis")),
+        )
+        self.server = AdaptiveServer(self.adapter, initial)
+        self._initial_policy = initial
+        self._await_first_adaptation = bool(
+            self.bundle.needs_robot_start or not g("assume_nominal_objects")
+        )
+        base_frame = str(g("base_frame"))
+        self.frames = FrameResolver(
+            base_frame,
+            parse_frame_transforms(str(g("frame_transforms")), base_frame),
+            accept_empty=bool(g("accept_empty_frame_id")),
+        )
+        # /ee_pose: frame and stamp rules; its stamp may be ee_pose_timeout_s old (off with
+        # pose_max_age_s <= 0, as for the object poses: replaying a bag on another clock)
+        self.inputs = PoseInputGates(
+            self.object_names,
+            self.obstacles.tracked_names,
+            max_age=g("pose_max_age_s"),
+            max_future=float(g("pose_max_future_s")),
+            max_jump_m=g("max_pose_jump_m"),
+            max_jump_rad=g("max_pose_jump_rad"),
+            confirm_after=int(g("jump_confirm_count")),
+            ee_timeout=float(g("ee_pose_timeout_s")),
+        )
+        self.gates, self.obstacle_gates = self.inputs.objects, self.inputs.obstacles
+        self.health = PolicyHealth(int(g("max_consecutive_failures")), float(g("control_stall_s")))
+        self.object_poses: dict[str, np.ndarray] = {}
+        # multi-step: the object in the gripper (its pose frozen while held)
+        self.held_object: str | None = None
+        widths = [s.gripper_after for s in self.bundle.segments if s.gripper_after is not None]
+        self._closed_below = 0.5 * max(widths) if widths else 0.0
+        if g("assume_nominal_objects"):
+            self.object_poses = {
+                n: np.array(p) for n, p in self.bundle.nominal_object_poses.items()
+            }
+        self.last_submitted: dict[str, np.ndarray] | None = None
+        self.ee_pose: np.ndarray | None = None
+        self.ee_time = -np.inf
+        self.ee_wall: float | None = None  # steady-clock arrival of the last /ee_pose
+        self.robot_start_pose: np.ndarray | None = None
+        self.counts = {
+            "twists": 0,
+            "zero_twist_no_pose": 0,
+            "non_finite": 0,
+            "saturated": 0,
+            "poses_accepted": 0,
+            "poses_rejected": 0,
+            "zero_twist_waiting": 0,
+            "gripper_commands": 0,
+            "held_poses_frozen": 0,
+            "obstacle_poses": 0,
+            "control_gaps_over_2_periods": 0,
+            "poses_symmetry_mapped": 0,
+            "ee_poses_rejected": 0,
+            "obstacle_poses_rejected": 0,
+        }
+        self.last_warn: dict[str, float] = {}
+        self.control_period = 1.0 / float(g("control_rate_hz"))
+        self.gaps = TickGaps(self.control_period, _RECENT_TICKS)
 
-    from .markers import policy_markers
+        self.twist_pub = self.create_publisher(TwistStamped, "emp/desired_twist", command_qos())
+        self.marker_pub = self.create_publisher(
+            MarkerArray, "emp/markers", latched_qos(depth=1)
+        )
+        self.gripper_pub = self.create_publisher(Float64, "gripper/command", command_qos())
+        # Pose inputs are polled (PolledSubscription): /ee_pose at every control tick, the
+        # object and obstacle poses at input_rate_hz -- a flood on any of them is dropped
+        # by DDS (keep-last 1) and never reaches Python (module docstring, "Inputs").
+        self._ee_sub = PolledSubscription(self, PoseStamped, "ee_pose", sensor_qos(1))
+        prefix = str(g("object_topic_prefix")).rstrip("/")
+        oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
+        self._pose_inputs = [
+            (PolledSubscription(self, PoseStamped, f"{prefix}/{n}/pose", sensor_qos(1)),
+             functools.partial(self._on_object_pose, n))
+            for n in self.object_names
+        ] + [
+            (PolledSubscription(self, PoseStamped, f"{oprefix}/{n}/pose", sensor_qos(1)),
+             functools.partial(self._on_obstacle_pose, n))
+            for n in self.obstacles.tracked_names
+        ]
+        input_rate = float(g("input_rate_hz"))
+        if not input_rate > 0:
+            raise InvalidInputError(f"input_rate_hz must be > 0, got {input_rate}")
+        self._twist_msg = TwistStamped()
+        self._twist_msg.header.frame_id = str(g("base_frame"))
+        self.create_timer(self.control_period, self._on_control)
+        self.create_timer(1.0 / input_rate, self._poll_inputs)
+        # status on the steady clock: it keeps reporting when simulated time stops
+        self.status = StatusReporter(
+            self, "emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
+        )
+        # markers are built off the control path, by one long-lived thread
+        self._markers = NewestJobThread(
+            lambda job: self.marker_pub.publish(policy_markers(*job)),
+            "emp-markers",
+            lambda exc: self._warn("markers", f"marker generation failed: {exc}", 10.0),
+        )
+        self.create_timer(1.0 / float(g("marker_rate_hz")), self._publish_markers)
+        if self.object_poses and not self.bundle.needs_robot_start:
+            self._maybe_submit(force=True)
+        # run_node spins this node in the constructing thread; the workers exist by now
+        self.control_scheduling = set_control_priority(priority)
+        workers = [p for p in multiprocessing.active_children() if p.name == "emp-adapt-worker"]
+        self.adaptation_scheduling = (
+            ",".join(scheduling_of(p.pid) for p in workers) if workers else "in-process"
+        )
+        self.get_logger().info(
+            f"control thread scheduling: {self.control_scheduling}; adaptation worker: "
+            f"{self.adaptation_scheduling}"
+        )
+        self.get_logger().info(
+            f"loaded task {task_file}: objects {self.object_names}, method {g('method')}, "
+            f"{self.bundle.n_segments} segment(s), K={initial.n_components}, "
+            f"{len(self.obstacles)} obstacle(s)"
+        )
 
-    class _PolicyNode(Node):
-        def __init__(self) -> None:
-            super().__init__("emp_policy")
-            declare_parameters(self, SPECS)
-            # run-time tunables read on every control tick: cached here, refreshed by the
-            # parameter callback (no get_parameter() calls in the control path)
-            self._live = {n: float(self.get_parameter(n).value) for n in _LIVE_PARAMETERS}
-            self.add_on_set_parameters_callback(self._on_set_parameters)
-            g = lambda n: self.get_parameter(n).value  # noqa: E731
-            task_file = str(g("task_file"))
-            if not task_file:
-                raise ValueError(
-                    "parameter task_file is required (a task file written by emp-extract / emp_core)"
-                )
-            priority = int(g("control_priority"))
-            adaptation_priority = int(g("adaptation_priority"))
-            max_priority = (
-                os.sched_get_priority_max(os.SCHED_FIFO) if hasattr(os, "SCHED_FIFO") else 99
-            )
-            if not 0 <= priority <= max_priority:
-                raise ValueError(
-                    f"parameter control_priority must be in [0, {max_priority}], got {priority}"
-                )
-            if not (adaptation_priority == 0 or 0 < adaptation_priority < priority):
-                raise ValueError(
-                    "parameter adaptation_priority must be 0 or below control_priority "
-                    f"({priority}), got {adaptation_priority}"
-                )
-            self.bundle = load_task_file(task_file)
-            method = self.method = str(g("method"))
-            self.sequencer = None
-            if self.bundle.n_segments > 1:
-                segs = self.bundle.segments
-                if g("adaptation_process"):
-                    inner = ProcessAdapter(
-                        functools.partial(
-                            build_adapter_at_priority,
-                            adaptation_priority,
-                            functools.partial(segment_adapters_from_task_file, task_file, method),
-                        ),
-                        niceness=int(g("adaptation_niceness")),
-                    )
-                else:
-                    inner = SegmentAdapters([s.make_adapter(method) for s in segs], segs)
-                self.sequencer = TaskSequencer(
-                    inner,
-                    segs,
-                    position_tol=float(g("activation_position_tol")),
-                    orientation_tol=float(g("activation_orientation_tol")),
-                    dwell_s=float(g("gripper_dwell_s")),
-                )
-                self.adapter = self.sequencer
-                initial = self.sequencer.current_policy
-            elif g("adaptation_process"):
-                self.adapter = ProcessAdapter(
-                    functools.partial(
-                        build_adapter_at_priority,
-                        adaptation_priority,
-                        functools.partial(adapter_from_task_file, task_file, method),
-                    ),
-                    niceness=int(g("adaptation_niceness")),
-                )
-                initial = self.bundle.segments[0].policy
-            else:
-                self.adapter = self.bundle.make_adapter(method)
-                initial = self.adapter.current_policy
-            # obstacles: name -> [obstacle or None, tracked, last stamp, filtered velocity]
-            self.obstacle_margin = float(g("obstacle_margin"))
-            self.obstacle_rho = float(g("obstacle_rho"))
-            if not self.obstacle_rho > 0:
-                raise ValueError("parameter obstacle_rho must be > 0")
-            self.obstacle_state: dict[str, list] = {}
-            for name, template, tracked in parse_obstacles(
-                str(g("obstacles")), self.obstacle_margin
-            ):
-                self.obstacle_state[name] = [
-                    None if tracked else template,
-                    tracked,
-                    None,
-                    np.zeros(3),
-                    template,
-                ]
-            self.obstacles: tuple = ()
-            self._rebuild_obstacles()
-            self.object_names = list(self.bundle.object_names)
-            self.symmetries = parse_symmetries(str(g("object_symmetries")))
-            unknown = sorted(n for n in self.symmetries if n not in self.object_names)
-            if unknown:
-                raise InvalidInputError(
-                    f"object_symmetries names {unknown}, which the task does not use; "
-                    f"its objects: {self.object_names}"
-                )
-            # the equivalent pose nearest the demonstration's is the one adapted to
-            self._symmetry_refs = {
-                n: np.array(self.bundle.nominal_object_poses[n]) for n in self.symmetries
-            }
-            self._symmetry_hysteresis = float(g("symmetry_hysteresis"))
-            if not (np.isfinite(self._symmetry_hysteresis) and self._symmetry_hysteresis >= 0):
-                raise InvalidInputError(
-                    f"symmetry_hysteresis must be >= 0 [rad], got {self._symmetry_hysteresis}"
-                )
-            self._symmetry_last: dict[str, np.ndarray] = {}
-            self.server = AdaptiveServer(self.adapter, initial)
-            self._initial_policy = initial
-            self._await_first_adaptation = bool(
-                self.bundle.needs_robot_start or not g("assume_nominal_objects")
-            )
-            base_frame = str(g("base_frame"))
-            self.frames = FrameResolver(
-                base_frame,
-                parse_frame_transforms(str(g("frame_transforms")), base_frame),
-                accept_empty=bool(g("accept_empty_frame_id")),
-            )
-            max_future = float(g("pose_max_future_s"))
-            self.gates = {
-                n: PoseGate(
-                    max_age=g("pose_max_age_s"),
-                    max_future=max_future,
-                    max_jump_m=g("max_pose_jump_m"),
-                    max_jump_rad=g("max_pose_jump_rad"),
-                    confirm_after=int(g("jump_confirm_count")),
-                )
-                for n in self.object_names
-            }
-            # obstacles may move fast: no jump gating, the other rules alike
-            self.obstacle_gates = {
-                n: PoseGate(
-                    max_age=g("pose_max_age_s"),
-                    max_future=max_future,
-                    max_jump_m=np.inf,
-                    max_jump_rad=np.inf,
-                )
-                for n, st in self.obstacle_state.items()
-                if st[1]
-            }
-            # /ee_pose: frame and stamp rules; its stamp may be ee_pose_timeout_s old (off with
-            # pose_max_age_s <= 0, as for the object poses: replaying a bag on another clock)
-            self._ee_stamp_check = float(g("pose_max_age_s")) > 0
-            self.ee_gate = PoseGate(
-                max_age=float(g("ee_pose_timeout_s")) if self._ee_stamp_check else 0.0,
-                max_future=max_future,
-                max_jump_m=np.inf,
-                max_jump_rad=np.inf,
-            )
-            self.max_consecutive_failures = int(g("max_consecutive_failures"))
-            self.control_stall_s = float(g("control_stall_s"))
-            if self.max_consecutive_failures < 1 or not self.control_stall_s > 0:
-                raise InvalidInputError(
-                    "max_consecutive_failures must be >= 1 and control_stall_s > 0 [s]"
-                )
-            self.object_poses: dict[str, np.ndarray] = {}
-            # multi-step: the object in the gripper (its pose frozen while held)
-            self.held_object: str | None = None
-            widths = [s.gripper_after for s in self.bundle.segments if s.gripper_after is not None]
-            self._closed_below = 0.5 * max(widths) if widths else 0.0
-            if g("assume_nominal_objects"):
-                self.object_poses = {
-                    n: np.array(p) for n, p in self.bundle.nominal_object_poses.items()
-                }
-            self.last_submitted: dict[str, np.ndarray] | None = None
-            self.ee_pose: np.ndarray | None = None
-            self.ee_time = -np.inf
-            self.ee_wall: float | None = None  # steady-clock arrival of the last /ee_pose
-            self.robot_start_pose: np.ndarray | None = None
-            self.counts = {
-                "twists": 0,
-                "zero_twist_no_pose": 0,
-                "non_finite": 0,
-                "saturated": 0,
-                "poses_accepted": 0,
-                "poses_rejected": 0,
-                "zero_twist_waiting": 0,
-                "gripper_commands": 0,
-                "held_poses_frozen": 0,
-                "obstacle_poses": 0,
-                "control_gaps_over_2_periods": 0,
-                "poses_symmetry_mapped": 0,
-                "ee_poses_rejected": 0,
-                "obstacle_poses_rejected": 0,
-            }
-            self._reported = {"gaps": 0, "rejections": 0}
-            self.last_warn: dict[str, float] = {}
-            self.control_period = 1.0 / float(g("control_rate_hz"))
-            self.max_dt_seen = 0.0
-            self.last_tick_wall: float | None = None
-            self.last_tick_stamp: float | None = None
-            self._recent_gaps: deque[float] = deque(maxlen=_RECENT_TICKS)
+    # -------------------------------------------------------------- parameters
+    def _on_set_parameters(self, params):
+        """Apply a runtime parameter at once, or refuse it with a reason (never ignore it).
 
-            self.twist_pub = self.create_publisher(TwistStamped, "emp/desired_twist", command_qos())
-            self.marker_pub = self.create_publisher(
-                MarkerArray, "emp/markers", latched_qos(depth=1)
-            )
-            self.gripper_pub = self.create_publisher(Float64, "gripper/command", command_qos())
-            # Pose inputs are polled (PolledSubscription): /ee_pose at every control tick, the
-            # object and obstacle poses at input_rate_hz -- a flood on any of them is dropped
-            # by DDS (keep-last 1) and never reaches Python (module docstring, "Inputs").
-            self._ee_sub = PolledSubscription(self, PoseStamped, "ee_pose", sensor_qos(1))
-            prefix = str(g("object_topic_prefix")).rstrip("/")
-            oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
-            self._pose_inputs = [
-                (PolledSubscription(self, PoseStamped, f"{prefix}/{n}/pose", sensor_qos(1)),
-                 functools.partial(self._on_object_pose, n))
-                for n in self.object_names
-            ] + [
-                (PolledSubscription(self, PoseStamped, f"{oprefix}/{n}/pose", sensor_qos(1)),
-                 functools.partial(self._on_obstacle_pose, n))
-                for n, st in self.obstacle_state.items()
-                if st[1]
-            ]
-            input_rate = float(g("input_rate_hz"))
-            if not input_rate > 0:
-                raise InvalidInputError(f"input_rate_hz must be > 0, got {input_rate}")
-            self._modulate = modulate_impl
-            self._Ellipsoid = EllipsoidObstacle
-            self._twist_msg = TwistStamped()
-            self._twist_msg.header.frame_id = str(g("base_frame"))
-            self.create_timer(self.control_period, self._on_control)
-            self.create_timer(1.0 / input_rate, self._poll_inputs)
-            # status on the steady clock: it keeps reporting when simulated time stops
-            self.status = StatusReporter(
-                self, "emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
-            )
-            self._policy_markers = policy_markers
-            # one long-lived marker thread, fed the newest job: starting a thread per job
-            # would block the spinning thread in Thread.start() until the new thread runs
-            self._marker_cv = threading.Condition()
-            self._marker_job: tuple | None = None
-            self._marker_stop = False
-            self._marker_thread = threading.Thread(
-                target=self._marker_loop, name="emp-markers", daemon=True
-            )
-            self._marker_thread.start()
-            self.create_timer(1.0 / float(g("marker_rate_hz")), self._publish_markers)
-            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = (
-                DiagnosticArray,
-                DiagnosticStatus,
-                KeyValue,
-            )
-            self._MarkerArray, self._Float64 = MarkerArray, Float64
-            self._qdist = quaternion_distance
-            self._SetParametersResult = SetParametersResult
-            if self.object_poses and not self.bundle.needs_robot_start:
+        rclpy has already enforced the descriptors (read-only, ranges); what is left are
+        the rules ranges cannot say. Read-only parameters are refused by rclpy after start.
+        """
+        result = SetParametersResult
+        for p in params:
+            if p.name == "method" and p.value not in ("emp", "baseline", "nominal"):
+                return result(successful=False, reason="method: emp | baseline | nominal")
+        if not hasattr(self, "bundle"):
+            return result(successful=True)  # declaration time: read in __init__
+        for p in params:
+            if p.name in _LIVE_PARAMETERS:
+                self._live[p.name] = float(p.value)
+            if p.name == "status_rate_hz":
+                self.status.timer.timer_period_ns = int(1e9 / float(p.value))
+            elif p.name in _GATE_PARAMETERS:
+                self.inputs.configure(**{_GATE_PARAMETERS[p.name]: p.value})
+        return result(successful=True)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _warn(self, key: str, text: str, period: float = 2.0) -> None:
+        t = time.monotonic()
+        if t - self.last_warn.get(key, -np.inf) > period:
+            self.last_warn[key] = t
+            self.get_logger().warning(text)
+
+    # -------------------------------------------------------------- inputs
+    def _gate_pose(self, gate, msg, what: str):
+        """Frame, then the gate's rules; the accepted pose (7,) in the base frame, or None."""
+        frame = msg.header.frame_id
+        why = self.frames.refusal(frame)
+        if why:
+            gate.reject(why)
+            self._warn(f"frame-{what}", f"{what}: pose rejected ({why})", 5.0)
+            return None
+        pose = self.frames.to_base(pose_from_msg(msg), frame)
+        d = gate.check(pose, stamp_to_sec(msg.header.stamp), self._now(), time.monotonic())
+        if not d.accepted:
+            self._warn(f"pose-{what}", f"{what}: pose rejected ({d.reason})")
+            return None
+        return d.pose
+
+    def _poll_inputs(self) -> None:
+        for sub, handle in self._pose_inputs:
+            msg = sub.take_latest()
+            if msg is not None:
+                handle(msg)
+
+    def _on_ee_pose(self, msg) -> None:
+        p = self._gate_pose(self.inputs.ee, msg, "/ee_pose")
+        if p is None:
+            self.counts["ee_poses_rejected"] += 1
+            return
+        self.ee_pose = p
+        self.ee_time = self._now()
+        self.ee_wall = time.monotonic()
+        if self.robot_start_pose is None:
+            self.robot_start_pose = p.copy()
+            if self.bundle.needs_robot_start:
                 self._maybe_submit(force=True)
-            # run_node spins this node in the constructing thread; the workers exist by now
-            self.control_scheduling = set_control_priority(priority)
-            workers = [p for p in multiprocessing.active_children() if p.name == "emp-adapt-worker"]
-            self.adaptation_scheduling = (
-                ",".join(_scheduling_of(p.pid) for p in workers) if workers else "in-process"
+
+    def _on_object_pose(self, name: str, msg) -> None:
+        accepted = self._gate_pose(self.gates[name], msg, f"object '{name}'")
+        if accepted is None:
+            self.counts["poses_rejected"] += 1
+            return
+        self.counts["poses_accepted"] += 1
+        if name == self.held_object:
+            self.counts["held_poses_frozen"] += 1
+            return  # in the hand: frozen at its grasp pose (module docstring)
+        pose, mapped = self.symmetries.map(name, accepted)
+        if mapped:
+            self.counts["poses_symmetry_mapped"] += 1
+        self.object_poses[name] = pose
+        self._maybe_submit()
+
+    def _maybe_submit(self, force: bool = False) -> None:
+        if any(n not in self.object_poses for n in self.object_names):
+            return
+        if self.bundle.needs_robot_start and self.robot_start_pose is None:
+            return
+        if not force and self.last_submitted is not None:
+            g = self.get_parameter
+            dm, dr = g("min_pose_change_m").value, g("min_pose_change_rad").value
+            if not poses_moved(self.object_poses, self.last_submitted, self.object_names, dm, dr):
+                return
+        self.last_submitted = {n: p.copy() for n, p in self.object_poses.items()}
+        if self.sequencer is not None and self.method != "nominal":
+            # a segment completes only at its goal for these poses (not at a stale attractor)
+            self.sequencer.set_object_poses(self.last_submitted)
+        robot_pose = self.robot_start_pose
+        if self.sequencer is not None and self.sequencer.activation_pose is not None:
+            robot_pose = self.sequencer.activation_pose  # start of the active segment
+        self.server.submit(self.last_submitted, robot_pose=robot_pose)
+
+    # -------------------------------------------------------------- obstacles
+    def _on_obstacle_pose(self, name: str, msg) -> None:
+        p = self._gate_pose(self.obstacle_gates[name], msg, f"obstacle '{name}'")
+        if p is None:
+            self.counts["obstacle_poses_rejected"] += 1
+            return
+        # the gate normalised the quaternion
+        self.obstacles.update(name, p, self.obstacle_gates[name].last_time)
+        self.counts["obstacle_poses"] += 1
+
+    # -------------------------------------------------------------- control path
+    def _on_control(self) -> None:
+        now = self.get_clock().now()
+        # gaps on the wall clock and on the timer's own clock (simulated time with
+        # use_sim_time): the stamps' time base
+        if self.gaps.tick(time.perf_counter(), now.nanoseconds * 1e-9):
+            self.counts["control_gaps_over_2_periods"] += 1
+        ee_msg = self._ee_sub.take_latest()
+        if ee_msg is not None:
+            self._on_ee_pose(ee_msg)
+        msg = self._twist_msg
+        msg.header.stamp = now.to_msg()
+        v = w = None
+        if (
+            self.sequencer is None
+            and self._await_first_adaptation
+            and self.server.policy is self._initial_policy
+        ):
+            # the nominal policy neither starts at the robot nor knows the objects yet:
+            # hold still until the first certified adaptation is in
+            self.counts["zero_twist_waiting"] += 1
+        elif (
+            self.ee_pose is not None
+            and self._now() - self.ee_time <= self._live["ee_pose_timeout_s"]
+        ):
+            try:
+                policy = self.server.policy if self.sequencer is None else self._sequence_step()
+                v, w = policy._velocity(self.ee_pose)
+                obstacles = self.obstacles.active
+                if obstacles:
+                    v = modulate_impl(self.ee_pose[:3], v, obstacles, self.obstacle_rho)
+            except Exception as exc:  # noqa: BLE001 - never let the control path die
+                self._warn("vel", f"policy evaluation failed: {exc}")
+            if v is not None and not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+                self.counts["non_finite"] += 1
+                v = w = None
+        else:
+            self.counts["zero_twist_no_pose"] += 1
+        if v is None:
+            v = w = np.zeros(3)
+        else:
+            v, w, saturated = saturate_twist(
+                v, w, self._live["max_linear_speed"], self._live["max_angular_speed"]
             )
-            self.get_logger().info(
-                f"control thread scheduling: {self.control_scheduling}; adaptation worker: "
-                f"{self.adaptation_scheduling}"
-            )
-            self.get_logger().info(
-                f"loaded task {task_file}: objects {self.object_names}, method {g('method')}, "
-                f"{self.bundle.n_segments} segment(s), K={initial.n_components}, "
-                f"{len(self.obstacle_state)} obstacle(s)"
-            )
+            if saturated:
+                self.counts["saturated"] += 1
+        fill_twist_msg(msg.twist, v, w)
+        self.twist_pub.publish(msg)
+        self.counts["twists"] += 1
 
-        # -------------------------------------------------------------- parameters
-        def _on_set_parameters(self, params):
-            """Apply a runtime parameter at once, or refuse it with a reason (never ignore it).
-
-            rclpy has already enforced the descriptors (read-only, ranges); what is left are
-            the rules ranges cannot say. Read-only parameters are refused by rclpy after start.
-            """
-            result = self._SetParametersResult
-            for p in params:
-                if p.name == "method" and p.value not in ("emp", "baseline", "nominal"):
-                    return result(successful=False, reason="method: emp | baseline | nominal")
-            if not hasattr(self, "bundle"):
-                return result(successful=True)  # declaration time: read in __init__
-            for p in params:
-                if p.name in _LIVE_PARAMETERS:
-                    self._live[p.name] = float(p.value)
-                if p.name == "ee_pose_timeout_s" and self._ee_stamp_check:
-                    self.ee_gate.max_age = float(p.value)
-                elif p.name == "status_rate_hz":
-                    self.status.timer.timer_period_ns = int(1e9 / float(p.value))
-                elif p.name in _GATE_PARAMETERS:
-                    attr, cast = _GATE_PARAMETERS[p.name]
-                    gates = list(self.gates.values())
-                    if p.name in ("pose_max_age_s", "pose_max_future_s"):
-                        gates += list(self.obstacle_gates.values())
-                    if p.name == "pose_max_future_s":
-                        gates.append(self.ee_gate)
-                    for gate in gates:
-                        setattr(gate, attr, cast(p.value))
-            return result(successful=True)
-
-        def _now(self) -> float:
-            return self.get_clock().now().nanoseconds * 1e-9
-
-        def _warn(self, key: str, text: str, period: float = 2.0) -> None:
-            t = time.monotonic()
-            if t - self.last_warn.get(key, -np.inf) > period:
-                self.last_warn[key] = t
-                self.get_logger().warning(text)
-
-        # -------------------------------------------------------------- inputs
-        def _gate_pose(self, gate, msg, what: str):
-            """Frame, then the gate's rules; the accepted pose (7,) in the base frame, or None."""
-            frame = msg.header.frame_id
-            why = self.frames.refusal(frame)
-            if why:
-                gate.reject(why)
-                self._warn(f"frame-{what}", f"{what}: pose rejected ({why})", 5.0)
-                return None
-            pose = self.frames.to_base(pose_from_msg(msg), frame)
-            d = gate.check(pose, stamp_to_sec(msg.header.stamp), self._now(), time.monotonic())
-            if not d.accepted:
-                self._warn(f"pose-{what}", f"{what}: pose rejected ({d.reason})")
-                return None
-            return d.pose
-
-        def _poll_inputs(self) -> None:
-            for sub, handle in self._pose_inputs:
-                msg = sub.take_latest()
-                if msg is not None:
-                    handle(msg)
-
-        def _on_ee_pose(self, msg) -> None:
-            p = self._gate_pose(self.ee_gate, msg, "/ee_pose")
-            if p is None:
-                self.counts["ee_poses_rejected"] += 1
-                return
-            self.ee_pose = p
-            self.ee_time = self._now()
-            self.ee_wall = time.monotonic()
-            if self.robot_start_pose is None:
-                self.robot_start_pose = p.copy()
-                if self.bundle.needs_robot_start:
-                    self._maybe_submit(force=True)
-
-        def _on_object_pose(self, name: str, msg) -> None:
-            accepted = self._gate_pose(self.gates[name], msg, f"object '{name}'")
-            if accepted is None:
-                self.counts["poses_rejected"] += 1
-                return
-            self.counts["poses_accepted"] += 1
-            if name == self.held_object:
-                self.counts["held_poses_frozen"] += 1
-                return  # in the hand: frozen at its grasp pose (module docstring)
-            pose = accepted
-            group = self.symmetries.get(name)
-            if group is not None:
-                pose = canonical_pose(
-                    pose,
-                    self._symmetry_refs[name],
-                    group,
-                    previous=self._symmetry_last.get(name),
-                    hysteresis=self._symmetry_hysteresis,
-                )
-                self._symmetry_last[name] = pose
-                if quaternion_distance(pose[3:], accepted[3:]) > 1e-6:
-                    self.counts["poses_symmetry_mapped"] += 1
-            self.object_poses[name] = pose
-            self._maybe_submit()
-
-        def _maybe_submit(self, force: bool = False) -> None:
-            if any(n not in self.object_poses for n in self.object_names):
-                return
-            if self.bundle.needs_robot_start and self.robot_start_pose is None:
-                return
-            if not force and self.last_submitted is not None:
-                g = self.get_parameter
-                dm, dr = g("min_pose_change_m").value, g("min_pose_change_rad").value
-                if all(
-                    np.linalg.norm(self.object_poses[n][:3] - self.last_submitted[n][:3]) < dm
-                    and self._qdist(self.object_poses[n][3:], self.last_submitted[n][3:]) < dr
-                    for n in self.object_names
-                ):
-                    return
-            self.last_submitted = {n: p.copy() for n, p in self.object_poses.items()}
-            if self.sequencer is not None and self.method != "nominal":
-                # a segment completes only at its goal for these poses (not at a stale attractor)
-                self.sequencer.set_object_poses(self.last_submitted)
-            robot_pose = self.robot_start_pose
-            if self.sequencer is not None and self.sequencer.activation_pose is not None:
-                robot_pose = self.sequencer.activation_pose  # start of the active segment
-            self.server.submit(self.last_submitted, robot_pose=robot_pose)
-
-        # -------------------------------------------------------------- obstacles
-        def _rebuild_obstacles(self) -> None:
-            self.obstacles = tuple(
-                st[0] for st in self.obstacle_state.values() if st[0] is not None
-            )
-
-        def _on_obstacle_pose(self, name: str, msg) -> None:
-            p = self._gate_pose(self.obstacle_gates[name], msg, f"obstacle '{name}'")
-            if p is None:
-                self.counts["obstacle_poses_rejected"] += 1
-                return
-            n = 1.0  # the gate normalised the quaternion
-            st = self.obstacle_state[name]
-            stamp = self.obstacle_gates[name].last_time
-            old, last = st[0], st[2]
-            vel = st[3]
-            if old is not None and last is not None and stamp - last > 1e-4:
-                raw = (p[:3] - old.center) / (stamp - last)
-                vel = 0.5 * vel + 0.5 * raw if np.all(np.isfinite(raw)) else vel
-            template = st[4]
-            if isinstance(template, self._Ellipsoid):
-                obs = self._Ellipsoid(p[:3], template.axes, p[3:] / n, template.margin, vel)
+    def _sequence_step(self):
+        """Activation step of a multi-step task; returns the active segment's policy."""
+        seq = self.sequencer
+        res = seq.step_impl(self.ee_pose, self._now())
+        for e in res.events:
+            m = Float64()
+            m.data = float(e.width)
+            self.gripper_pub.publish(m)
+            self.counts["gripper_commands"] += 1
+            self.get_logger().info(f"segment {e.segment} done: gripper -> {e.width:.3f} m")
+            if float(e.width) < self._closed_below:
+                self.held_object = self.bundle.segments[e.segment].task.end.object
+                self.get_logger().info(f"holding '{self.held_object}': its pose is frozen")
             else:
-                obs = template.translated(p[:3], vel)
-            st[0], st[2], st[3] = obs, stamp, vel
-            self.counts["obstacle_poses"] += 1
-            self._rebuild_obstacles()
+                self.held_object = None
+        if res.switched and not res.finished and not seq.waiting:
+            self.get_logger().info(f"segment {res.active_segment} active")
+            self._maybe_submit(force=True)
+        return seq.current_policy
 
-        def _expire_obstacle_velocities(self) -> None:
-            now, max_age = self._now(), float(self.get_parameter("pose_max_age_s").value)
-            changed = False
-            for st in self.obstacle_state.values():
-                if (
-                    st[0] is not None
-                    and st[2] is not None
-                    and max_age > 0
-                    and now - st[2] > max_age
-                    and np.any(st[3] != 0.0)
-                ):
-                    st[3] = np.zeros(3)
-                    st[0] = st[0].translated(st[0].center, st[3])
-                    changed = True
-            if changed:
-                self._rebuild_obstacles()
+    # -------------------------------------------------------------- reporting
+    def _min_gamma(self) -> str:
+        gamma = None if self.ee_pose is None else self.obstacles.min_gamma(self.ee_pose[:3])
+        return "" if gamma is None else f"{gamma:.4f}"
 
-        # -------------------------------------------------------------- control path
-        def _on_control(self) -> None:
-            wall = time.perf_counter()
-            if self.last_tick_wall is not None:
-                self.max_dt_seen = max(self.max_dt_seen, wall - self.last_tick_wall)
-            self.last_tick_wall = wall
-            now = self.get_clock().now()
-            # gaps on the timer's own clock (simulated time with use_sim_time): the stamps
-            t = now.nanoseconds * 1e-9
-            if self.last_tick_stamp is not None:
-                gap = t - self.last_tick_stamp
-                self._recent_gaps.append(gap)
-                if gap > 2.0 * self.control_period + 1e-6:
-                    self.counts["control_gaps_over_2_periods"] += 1
-            self.last_tick_stamp = t
-            ee_msg = self._ee_sub.take_latest()
-            if ee_msg is not None:
-                self._on_ee_pose(ee_msg)
-            msg = self._twist_msg
-            msg.header.stamp = now.to_msg()
-            v = w = None
-            if (
-                self.sequencer is None
-                and self._await_first_adaptation
-                and self.server.policy is self._initial_policy
-            ):
-                # the nominal policy neither starts at the robot nor knows the objects yet:
-                # hold still until the first certified adaptation is in
-                self.counts["zero_twist_waiting"] += 1
-            elif (
-                self.ee_pose is not None
-                and self._now() - self.ee_time <= self._live["ee_pose_timeout_s"]
-            ):
-                try:
-                    policy = self.server.policy if self.sequencer is None else self._sequence_step()
-                    v, w = policy._velocity(self.ee_pose)
-                    if self.obstacles:
-                        v = self._modulate(self.ee_pose[:3], v, self.obstacles, self.obstacle_rho)
-                except Exception as exc:  # noqa: BLE001 - never let the control path die
-                    self._warn("vel", f"policy evaluation failed: {exc}")
-                if v is not None and not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
-                    self.counts["non_finite"] += 1
-                    v = w = None
-            else:
-                self.counts["zero_twist_no_pose"] += 1
-            if v is None:
-                v = w = np.zeros(3)
-            else:
-                vmax = self._live["max_linear_speed"]
-                wmax = self._live["max_angular_speed"]
-                sv, sw = np.linalg.norm(v), np.linalg.norm(w)
-                if sv > vmax or sw > wmax:
-                    self.counts["saturated"] += 1
-                if sv > vmax:
-                    v = v * (vmax / sv)
-                if sw > wmax:
-                    w = w * (wmax / sw)
-            fill_twist_msg(msg.twist, v, w)
-            self.twist_pub.publish(msg)
-            self.counts["twists"] += 1
+    def _health(self, st, stale: list[str]) -> tuple[int, str, dict[str, str]]:
+        """(level, message, extra values) of the status (:class:`PolicyHealth`)."""
+        ee_age = None if self.ee_wall is None else time.monotonic() - self.ee_wall
+        last_tick = self.gaps.last_wall
+        tick_age = None if last_tick is None else time.perf_counter() - last_tick
+        rejections = self.inputs.rejections()
+        level, message = self.health.assess(
+            ee_age=ee_age,
+            ee_timeout_s=self._live["ee_pose_timeout_s"],
+            tick_age=tick_age,
+            consecutive_failures=st.consecutive_failures,
+            last_error=st.last_error,
+            stale=stale,
+            late_ticks=self.counts["control_gaps_over_2_periods"],
+            rejections=rejections,
+        )
+        extra = {
+            "ee_pose_age_s": "" if ee_age is None else f"{ee_age:.3f}",
+            "control_tick_age_s": "" if tick_age is None else f"{tick_age:.3f}",
+            "consecutive_failures": str(st.consecutive_failures),
+            **{f"rejected_by_reason_{k}": str(v) for k, v in rejections.items()},
+            "input_messages_dropped": str(
+                self._ee_sub.dropped + sum(sub.dropped for sub, _ in self._pose_inputs)
+            ),
+        }
+        return level, message, extra
 
-        def _sequence_step(self):
-            """Activation step of a multi-step task; returns the active segment's policy."""
-            seq = self.sequencer
-            res = seq.step_impl(self.ee_pose, self._now())
-            for e in res.events:
-                m = self._Float64()
-                m.data = float(e.width)
-                self.gripper_pub.publish(m)
-                self.counts["gripper_commands"] += 1
-                self.get_logger().info(f"segment {e.segment} done: gripper -> {e.width:.3f} m")
-                if float(e.width) < self._closed_below:
-                    self.held_object = self.bundle.segments[e.segment].task.end.object
-                    self.get_logger().info(f"holding '{self.held_object}': its pose is frozen")
-                else:
-                    self.held_object = None
-            if res.switched and not res.finished and not seq.waiting:
-                self.get_logger().info(f"segment {res.active_segment} active")
-                self._maybe_submit(force=True)
-            return seq.current_policy
+    def _status_report(self) -> list:
+        self.obstacles.expire(self._now(), float(self.get_parameter("pose_max_age_s").value))
+        st = self.server.stats()
+        now = self._now()
+        wall = time.monotonic()
+        stale = [n for n in self.object_names if self.gates[n].is_stale(now, wall)]
+        level, message, extra = self._health(st, stale)
+        report = getattr(self.server.last_result, "report", None)
+        cert = getattr(report, "certificate", None)
+        values = {
+            "policy_version": st.version,
+            "adaptations": st.adaptations,
+            "adaptation_failures": st.failures,
+            "coalesced": st.coalesced,
+            "adaptation_rate_hz": f"{st.rate_hz:.2f}",
+            "adaptation_latency_ms": f"{st.last_latency_s * 1e3:.2f}",
+            "max_adaptation_latency_ms": f"{st.max_latency_s * 1e3:.2f}",
+            "last_error": st.last_error,
+            "certified": "" if cert is None else str(bool(getattr(cert, "ok", False))),
+            "stale_objects": ",".join(stale),
+            "held_object": self.held_object or "",
+            "max_control_gap_ms": f"{self.gaps.max_wall_gap * 1e3:.2f}",
+            **self.gaps.recent_values(),
+            "control_scheduling": self.control_scheduling,
+            "adaptation_scheduling": self.adaptation_scheduling,
+            "active_segment": str(getattr(self.adapter, "active_segment", 0)),
+            "n_segments": self.bundle.n_segments,
+            "task_finished": "" if self.sequencer is None else str(self.sequencer.finished),
+            "n_obstacles": len(self.obstacles.active),
+            "min_gamma": self._min_gamma(),
+            **{k: v for k, v in self.counts.items()},
+            **{
+                f"rejected_{n}": sum(self.gates[n].rejected.values()) for n in self.object_names
+            },
+            **extra,
+        }
+        s = DiagnosticStatus(
+            level=bytes([level]), name="emp_policy", message=message, hardware_id="emp"
+        )
+        s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        return [s]
 
-        # -------------------------------------------------------------- reporting
-        def _min_gamma(self) -> str:
-            if not self.obstacles or self.ee_pose is None:
-                return ""
-            x = self.ee_pose[:3]
-            return f"{min(float(o._gamma_grad(x)[0]) for o in self.obstacles):.4f}"
+    def _publish_markers(self) -> None:
+        # The predicted path is a rollout (~10 ms of Python): the marker thread builds and
+        # publishes it, so the control timer is never held up by it (the GIL switch
+        # interval is 0.5 ms, see main()). A job not started yet is replaced by the newest.
+        policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
+        pose = None if self.ee_pose is None else self.ee_pose.copy()
+        frame = self.get_parameter("base_frame").value
+        stamp = self.get_clock().now().to_msg()
+        self._markers.submit((policy, pose, frame, stamp))
 
-        def _recent_gap_values(self) -> dict[str, str]:
-            gaps = np.array(self._recent_gaps) * 1e3
-            if gaps.size == 0:
-                return {f"control_gap_ms_{k}": "" for k in ("p50", "p99", "max_recent")}
-            p50, p99 = np.percentile(gaps, [50.0, 99.0])
-            return {
-                "control_gap_ms_p50": f"{p50:.2f}",
-                "control_gap_ms_p99": f"{p99:.2f}",
-                "control_gap_ms_max_recent": f"{gaps.max():.2f}",
-            }
+    def close(self) -> None:
+        for sub in [self._ee_sub, *(sub for sub, _ in self._pose_inputs)]:
+            sub.destroy()
+        self._markers.close(2.0)
+        self.server.close()
+        close = getattr(self.adapter, "close", None)
+        if callable(close):
+            close()
 
-        def _health(self, st, stale: list[str]) -> tuple[int, str, dict[str, str]]:
-            """(level, message, extra values) of the status: every problem found, worst first.
 
-            ERROR: no /ee_pose for ``ee_pose_timeout_s`` of wall time after one was received
-            (controller or simulator down), no control tick for ``control_stall_s`` of wall
-            time (its clock stopped: a dead simulator with ``use_sim_time``), or
-            ``max_consecutive_failures`` failed adaptations in a row. WARN: waiting for the
-            first /ee_pose, stale object poses, a failed last adaptation, control ticks late
-            (gaps over 2 periods) or pose messages rejected since the previous report.
-            """
-            DS = self._DiagnosticStatus
-            wall = time.monotonic()
-            problems: list[tuple[int, str]] = []
-            ee_age = None if self.ee_wall is None else wall - self.ee_wall
-            if ee_age is None:
-                problems.append((DS.WARN, "waiting for /ee_pose"))
-            elif ee_age > self._live["ee_pose_timeout_s"]:
-                problems.append(
-                    (DS.ERROR, f"no /ee_pose for {ee_age:.2f} s (controller or simulator down?)")
-                )
-            tick_age = None
-            if self.last_tick_wall is not None:
-                tick_age = time.perf_counter() - self.last_tick_wall
-                if tick_age > self.control_stall_s:
-                    problems.append(
-                        (DS.ERROR, f"control loop stalled: no tick for {tick_age:.2f} s "
-                                   "(its clock stopped?)")
-                    )
-            if st.consecutive_failures >= self.max_consecutive_failures:
-                problems.append(
-                    (DS.ERROR, f"{st.consecutive_failures} adaptations failed in a row "
-                               f"(serving the last certified policy): {st.last_error}")
-                )
-            elif st.consecutive_failures > 0:
-                problems.append((DS.WARN, f"last adaptation failed: {st.last_error}"))
-            if stale:
-                problems.append(
-                    (DS.WARN, f"stale object poses: {stale} (holding the last adaptation)")
-                )
-            gaps = self.counts["control_gaps_over_2_periods"]
-            if gaps > self._reported["gaps"]:
-                problems.append(
-                    (DS.WARN, f"control loop late: {gaps - self._reported['gaps']} tick gap(s) "
-                              "over 2 periods since the last report")
-                )
-            rejections = self._rejections()
-            new = {k: v - self._reported.get(f"rej-{k}", 0) for k, v in rejections.items()}
-            new = {k: v for k, v in new.items() if v > 0}
-            if new:
-                problems.append((DS.WARN, f"pose messages rejected since the last report: {new}"))
-            self._reported["gaps"] = gaps
-            for k, v in rejections.items():
-                self._reported[f"rej-{k}"] = v
-            problems.sort(key=lambda x: -ord(x[0]))  # levels are single bytes: worst first
-            level = problems[0][0] if problems else DS.OK
-            message = "; ".join(m for _, m in problems) if problems else "tracking"
-            extra = {
-                "ee_pose_age_s": "" if ee_age is None else f"{ee_age:.3f}",
-                "control_tick_age_s": "" if tick_age is None else f"{tick_age:.3f}",
-                "consecutive_failures": str(st.consecutive_failures),
-                **{f"rejected_by_reason_{k}": str(v) for k, v in rejections.items()},
-                "input_messages_dropped": str(
-                    self._ee_sub.dropped + sum(sub.dropped for sub, _ in self._pose_inputs)
-                ),
-            }
-            return level, message, extra
-
-        def _rejections(self) -> dict[str, int]:
-            """Rejected pose messages by reason (frame, future, stale, jump, ...), all inputs."""
-            out: dict[str, int] = {}
-            gates = [*self.gates.values(), *self.obstacle_gates.values(), self.ee_gate]
-            for gate in gates:
-                for k, v in gate.rejected.items():
-                    out[k] = out.get(k, 0) + v
-            return out
-
-        def _status_report(self) -> list:
-            self._expire_obstacle_velocities()
-            st = self.server.stats()
-            now = self._now()
-            wall = time.monotonic()
-            stale = [n for n in self.object_names if self.gates[n].is_stale(now, wall)]
-            level, message, extra = self._health(st, stale)
-            report = getattr(self.server.last_result, "report", None)
-            cert = getattr(report, "certificate", None)
-            values = {
-                "policy_version": st.version,
-                "adaptations": st.adaptations,
-                "adaptation_failures": st.failures,
-                "coalesced": st.coalesced,
-                "adaptation_rate_hz": f"{st.rate_hz:.2f}",
-                "adaptation_latency_ms": f"{st.last_latency_s * 1e3:.2f}",
-                "max_adaptation_latency_ms": f"{st.max_latency_s * 1e3:.2f}",
-                "last_error": st.last_error,
-                "certified": "" if cert is None else str(bool(getattr(cert, "ok", False))),
-                "stale_objects": ",".join(stale),
-                "held_object": self.held_object or "",
-                "max_control_gap_ms": f"{self.max_dt_seen * 1e3:.2f}",
-                **self._recent_gap_values(),
-                "control_scheduling": self.control_scheduling,
-                "adaptation_scheduling": self.adaptation_scheduling,
-                "active_segment": str(getattr(self.adapter, "active_segment", 0)),
-                "n_segments": self.bundle.n_segments,
-                "task_finished": "" if self.sequencer is None else str(self.sequencer.finished),
-                "n_obstacles": len(self.obstacles),
-                "min_gamma": self._min_gamma(),
-                **{k: v for k, v in self.counts.items()},
-                **{
-                    f"rejected_{n}": sum(self.gates[n].rejected.values()) for n in self.object_names
-                },
-                **extra,
-            }
-            s = self._DiagnosticStatus(
-                level=level, name="emp_policy", message=message, hardware_id="emp"
-            )
-            s.values = [self._KeyValue(key=k, value=str(v)) for k, v in values.items()]
-            return [s]
-
-        def _publish_markers(self) -> None:
-            # The predicted path is a rollout (~10 ms of Python): the marker thread builds and
-            # publishes it, so the control timer is never held up by it (the GIL switch
-            # interval is 0.5 ms, see main()). A job not started yet is replaced by the newest.
-            policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
-            pose = None if self.ee_pose is None else self.ee_pose.copy()
-            frame = self.get_parameter("base_frame").value
-            stamp = self.get_clock().now().to_msg()
-            with self._marker_cv:
-                self._marker_job = (policy, pose, frame, stamp)
-                self._marker_cv.notify()
-
-        def _marker_loop(self) -> None:
-            while True:
-                with self._marker_cv:
-                    while self._marker_job is None and not self._marker_stop:
-                        self._marker_cv.wait()
-                    if self._marker_stop:
-                        return
-                    job, self._marker_job = self._marker_job, None
-                try:
-                    self.marker_pub.publish(self._policy_markers(*job))
-                except Exception as exc:  # noqa: BLE001
-                    self._warn("markers", f"marker generation failed: {exc}", 10.0)
-
-        def close(self) -> None:
-            for sub in [self._ee_sub, *(sub for sub, _ in self._pose_inputs)]:
-                sub.destroy()
-            with self._marker_cv:
-                self._marker_stop = True
-                self._marker_cv.notify()
-            self._marker_thread.join(2.0)
-            self.server.close()
-            close = getattr(self.adapter, "close", None)
-            if callable(close):
-                close()
-
-    return _PolicyNode
+def make_policy_node_class() -> type[PolicyNode]:
+    """:class:`PolicyNode` (the factory of the time its rclpy imports were deferred)."""
+    return PolicyNode
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-policy``; accepts standard ``--ros-args``."""
     sys.setswitchinterval(5e-4)  # keep the control timer responsive while the worker adapts
-    cls = make_policy_node_class()
-    return run_node(cls, argv, usage=usage_text(__doc__, "emp-policy", SPECS))
+    return run_node(PolicyNode, argv, usage=usage_text(__doc__, "emp-policy", SPECS))
 
 
 if __name__ == "__main__":

@@ -20,10 +20,15 @@ Rules (all thresholds are constructor arguments):
 Staleness of a *stream* (:meth:`PoseGate.age`) is judged by both clocks: the age of the last
 accepted stamp and the time since it arrived, whichever is larger. A stream that stops is
 stale after ``max_age`` whatever its stamps said.
+
+:class:`PoseInputGates` holds the gates of every pose input of a policy: the objects' (jump
+gated), the tracked obstacles' (they may move fast: no jump gating) and the measured TCP's
+(its stamp may be as old as the twist timeout).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,7 +36,7 @@ from numpy.typing import NDArray
 
 from emp_core.geometry.rotations import quaternion_distance
 
-__all__ = ["PoseGate", "GateDecision"]
+__all__ = ["PoseGate", "GateDecision", "PoseInputGates"]
 
 
 @dataclass(frozen=True)
@@ -145,3 +150,97 @@ class PoseGate:
     def is_stale(self, now: float, received: float | None = None) -> bool:
         """True when :meth:`age` exceeds ``max_age`` (never, if ``max_age <= 0``)."""
         return self.max_age > 0 and self.age(now, received) > self.max_age
+
+
+class PoseInputGates:
+    """One :class:`PoseGate` per pose input: objects, tracked obstacles, the TCP.
+
+    Parameters
+    ----------
+    objects, obstacles : sequence of str
+        Names of the object and of the tracked obstacle streams.
+    max_age, max_future : float
+        [s] as :class:`PoseGate`, for the object and obstacle streams; ``max_age <= 0``
+        switches the stale-stamp rule off for the TCP stream too (a bag replayed without its
+        clock). ``max_future`` applies to every stream.
+    max_jump_m, max_jump_rad, confirm_after
+        Jump gating of the object streams.
+    ee_timeout : float
+        [s] the largest stamp age of the TCP stream.
+    """
+
+    def __init__(
+        self,
+        objects: Sequence[str],
+        obstacles: Sequence[str],
+        *,
+        max_age: float,
+        max_future: float,
+        max_jump_m: float,
+        max_jump_rad: float,
+        confirm_after: int,
+        ee_timeout: float,
+    ) -> None:
+        self.objects = {
+            n: PoseGate(
+                max_age=max_age,
+                max_future=max_future,
+                max_jump_m=max_jump_m,
+                max_jump_rad=max_jump_rad,
+                confirm_after=int(confirm_after),
+            )
+            for n in objects
+        }
+        self.obstacles = {
+            n: PoseGate(max_age=max_age, max_future=max_future, max_jump_m=np.inf,
+                        max_jump_rad=np.inf)
+            for n in obstacles
+        }
+        self.ee_stamp_check = float(max_age) > 0
+        self.ee = PoseGate(
+            max_age=float(ee_timeout) if self.ee_stamp_check else 0.0,
+            max_future=max_future,
+            max_jump_m=np.inf,
+            max_jump_rad=np.inf,
+        )
+
+    def configure(
+        self,
+        *,
+        max_age: float | None = None,
+        max_future: float | None = None,
+        max_jump_m: float | None = None,
+        max_jump_rad: float | None = None,
+        confirm_after: int | None = None,
+        ee_timeout: float | None = None,
+    ) -> None:
+        """Change thresholds while running (None: unchanged), on the streams they apply to.
+
+        ``max_age`` changes the object and obstacle streams (the TCP stream keeps whether its
+        stamp age is checked), ``ee_timeout`` the TCP stream (if its stamp age is checked).
+        """
+        streams = [*self.objects.values(), *self.obstacles.values()]
+        if max_age is not None:
+            for gate in streams:
+                gate.max_age = float(max_age)
+        if max_future is not None:
+            for gate in [*streams, self.ee]:
+                gate.max_future = float(max_future)
+        for attr, value, cast in (
+            ("max_jump_m", max_jump_m, float),
+            ("max_jump_rad", max_jump_rad, float),
+            ("confirm_after", confirm_after, int),
+        ):
+            if value is not None:
+                for gate in self.objects.values():
+                    setattr(gate, attr, cast(value))
+        if ee_timeout is not None and self.ee_stamp_check:
+            self.ee.max_age = float(ee_timeout)
+
+    def rejections(self) -> dict[str, int]:
+        """Rejected pose messages by reason (frame, future, stale, jump, ...), all streams."""
+        out: dict[str, int] = {}
+        for gate in [*self.objects.values(), *self.obstacles.values(), self.ee]:
+            for k, v in gate.rejected.items():
+                out[k] = out.get(k, 0) + v
+        return out

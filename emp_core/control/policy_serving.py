@@ -1,0 +1,245 @@
+"""The policy node's serving rules without ROS: twist saturation, tick gaps, health, re-morphs.
+
+Used by ``emp_ros.policy_node``, each rule testable without rclpy:
+
+* :func:`saturate_twist`: the desired twist scaled down to the speed limits, direction kept;
+* :class:`TickGaps`: the gaps between control ticks, on the wall clock (largest since start)
+  and on the timer's own clock (simulated time with ``use_sim_time``: recent percentiles, and
+  gaps over 2 control periods);
+* :class:`PolicyHealth`: the status level and message, every problem found, worst first;
+* :func:`poses_moved`: whether the object poses moved enough since the last adaptation to
+  re-morph the policy;
+* :class:`ObjectSymmetries`: objects with a symmetry are adapted to the equivalent pose whose
+  orientation is nearest their demonstration pose.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from emp_core.control.status import ERROR, OK, WARN
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import quaternion_distance
+from emp_core.geometry.symmetry import canonical_pose, parse_symmetries
+
+__all__ = ["saturate_twist", "TickGaps", "PolicyHealth", "poses_moved", "ObjectSymmetries"]
+
+
+def saturate_twist(
+    v: NDArray[np.float64], w: NDArray[np.float64], max_linear: float, max_angular: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+    """(v, w, saturated): v (3,) [m/s] and w (3,) [rad/s] scaled down to ``max_linear`` /
+    ``max_angular`` where faster (each keeps its direction); ``saturated`` if either was."""
+    sv, sw = np.linalg.norm(v), np.linalg.norm(w)
+    saturated = bool(sv > max_linear or sw > max_angular)
+    if sv > max_linear:
+        v = v * (max_linear / sv)
+    if sw > max_angular:
+        w = w * (max_angular / sw)
+    return v, w, saturated
+
+
+class TickGaps:
+    """Gaps between control ticks.
+
+    Parameters
+    ----------
+    period : float
+        The control period [s]; a gap over 2 periods (on the timer's clock) is *late*.
+    recent : int
+        Ticks behind the recent percentiles.
+    """
+
+    def __init__(self, period: float, recent: int = 1000) -> None:
+        self.period = float(period)
+        self.max_wall_gap = 0.0  # [s], since start
+        self.last_wall: float | None = None  # wall time [s] of the last tick
+        self._last_stamp: float | None = None
+        self._recent: deque[float] = deque(maxlen=recent)
+
+    def tick(self, wall: float, stamp: float) -> bool:
+        """Record a tick at ``wall`` [s] (steady clock) and ``stamp`` [s] (the timer's clock);
+        True if it came more than 2 periods after the previous one on the timer's clock."""
+        if self.last_wall is not None:
+            self.max_wall_gap = max(self.max_wall_gap, wall - self.last_wall)
+        self.last_wall = wall
+        late = False
+        if self._last_stamp is not None:
+            gap = stamp - self._last_stamp
+            self._recent.append(gap)
+            late = gap > 2.0 * self.period + 1e-6
+        self._last_stamp = stamp
+        return late
+
+    def recent_values(self) -> dict[str, str]:
+        """``control_gap_ms_p50`` / ``_p99`` / ``_max_recent`` [ms] of the recent gaps (empty
+        strings before two ticks)."""
+        gaps = np.array(self._recent) * 1e3
+        if gaps.size == 0:
+            return {f"control_gap_ms_{k}": "" for k in ("p50", "p99", "max_recent")}
+        p50, p99 = np.percentile(gaps, [50.0, 99.0])
+        return {
+            "control_gap_ms_p50": f"{p50:.2f}",
+            "control_gap_ms_p99": f"{p99:.2f}",
+            "control_gap_ms_max_recent": f"{gaps.max():.2f}",
+        }
+
+
+class PolicyHealth:
+    """The policy node's status: every problem found, worst first.
+
+    ERROR: no ``/ee_pose`` for ``ee_pose_timeout_s`` of wall time after one was received
+    (controller or simulator down), no control tick for ``control_stall_s`` of wall time (its
+    clock stopped: a dead simulator with ``use_sim_time``), or ``max_consecutive_failures``
+    failed adaptations in a row. WARN: waiting for the first ``/ee_pose``, stale object poses,
+    a failed last adaptation, control ticks late (gaps over 2 periods) or pose messages
+    rejected since the previous report.
+
+    Parameters
+    ----------
+    max_consecutive_failures : int
+        >= 1.
+    control_stall_s : float
+        > 0 [s].
+    """
+
+    def __init__(self, max_consecutive_failures: int, control_stall_s: float) -> None:
+        self.max_consecutive_failures = int(max_consecutive_failures)
+        self.control_stall_s = float(control_stall_s)
+        if self.max_consecutive_failures < 1 or not self.control_stall_s > 0:
+            raise InvalidInputError(
+                "max_consecutive_failures must be >= 1 and control_stall_s > 0 [s]"
+            )
+        self._gaps_reported = 0
+        self._rejections_reported: dict[str, int] = {}
+
+    def assess(
+        self,
+        *,
+        ee_age: float | None,
+        ee_timeout_s: float,
+        tick_age: float | None,
+        consecutive_failures: int,
+        last_error: str,
+        stale: Sequence[str],
+        late_ticks: int,
+        rejections: Mapping[str, int],
+    ) -> tuple[int, str]:
+        """(level, message) of one report; counts (``late_ticks``, ``rejections`` by reason)
+        are totals since start, compared with those of the previous report.
+
+        ``ee_age`` / ``tick_age``: wall time [s] since the last ``/ee_pose`` / control tick
+        (None before the first).
+        """
+        problems: list[tuple[int, str]] = []
+        if ee_age is None:
+            problems.append((WARN, "waiting for /ee_pose"))
+        elif ee_age > ee_timeout_s:
+            problems.append(
+                (ERROR, f"no /ee_pose for {ee_age:.2f} s (controller or simulator down?)")
+            )
+        if tick_age is not None and tick_age > self.control_stall_s:
+            problems.append(
+                (ERROR, f"control loop stalled: no tick for {tick_age:.2f} s (its clock stopped?)")
+            )
+        if consecutive_failures >= self.max_consecutive_failures:
+            problems.append(
+                (ERROR, f"{consecutive_failures} adaptations failed in a row "
+                        f"(serving the last certified policy): {last_error}")
+            )
+        elif consecutive_failures > 0:
+            problems.append((WARN, f"last adaptation failed: {last_error}"))
+        if stale:
+            problems.append((WARN, f"stale object poses: {stale} (holding the last adaptation)"))
+        if late_ticks > self._gaps_reported:
+            problems.append(
+                (WARN, f"control loop late: {late_ticks - self._gaps_reported} tick gap(s) "
+                       "over 2 periods since the last report")
+            )
+        new = {k: v - self._rejections_reported.get(k, 0) for k, v in rejections.items()}
+        new = {k: v for k, v in new.items() if v > 0}
+        if new:
+            problems.append((WARN, f"pose messages rejected since the last report: {new}"))
+        self._gaps_reported = late_ticks
+        self._rejections_reported.update(rejections)
+        problems.sort(key=lambda x: -x[0])  # worst first (a stable sort: in order found)
+        level = problems[0][0] if problems else OK
+        message = "; ".join(m for _, m in problems) if problems else "tracking"
+        return level, message
+
+
+def poses_moved(
+    poses: Mapping[str, NDArray[np.float64]],
+    previous: Mapping[str, NDArray[np.float64]],
+    names: Sequence[str],
+    min_change_m: float,
+    min_change_rad: float,
+) -> bool:
+    """True if one of the objects ``names`` moved at least ``min_change_m`` [m] or turned at
+    least ``min_change_rad`` [rad] from its ``previous`` pose (7,); below both, a re-morph would
+    only chase measurement noise."""
+    return not all(
+        np.linalg.norm(poses[n][:3] - previous[n][:3]) < min_change_m
+        and quaternion_distance(poses[n][3:], previous[n][3:]) < min_change_rad
+        for n in names
+    )
+
+
+
+
+class ObjectSymmetries:
+    """The symmetric equivalent of an object's measured pose that the policy is adapted to.
+
+    A cube tipped onto another face is re-grasped top-down, not from the side its tipped frame
+    would ask for: the equivalent whose orientation is nearest the demonstration's is used
+    (:func:`emp_core.geometry.symmetry.canonical_pose`). Within ``hysteresis`` [rad] the
+    equivalent chosen for the previous pose is kept, so an object half-way between two
+    equivalents does not flip between them -- and re-morph -- at every measurement.
+
+    Parameters
+    ----------
+    spec : str
+        ``"name:group, ..."`` (e.g. ``"cube_a:cube"``; groups of :mod:`emp_core.geometry.symmetry`).
+    object_names : sequence of str
+        The task's objects; ``spec`` may name only these.
+    references : mapping str -> (7,)
+        The demonstration's object poses (of every object of ``spec``).
+    hysteresis : float
+        [rad], >= 0.
+    """
+
+    def __init__(
+        self,
+        spec: str,
+        object_names: Sequence[str],
+        references: Mapping[str, NDArray[np.float64]],
+        hysteresis: float,
+    ) -> None:
+        self.groups = parse_symmetries(spec)
+        names = list(object_names)
+        unknown = sorted(n for n in self.groups if n not in names)
+        if unknown:
+            raise InvalidInputError(
+                f"object_symmetries names {unknown}, which the task does not use; "
+                f"its objects: {names}"
+            )
+        self._refs = {n: np.array(references[n]) for n in self.groups}
+        self.hysteresis = float(hysteresis)
+        if not (np.isfinite(self.hysteresis) and self.hysteresis >= 0):
+            raise InvalidInputError(f"symmetry_hysteresis must be >= 0 [rad], got {self.hysteresis}")
+        self._last: dict[str, NDArray[np.float64]] = {}
+
+    def map(self, name: str, pose: NDArray[np.float64]) -> tuple[NDArray[np.float64], bool]:
+        """(pose to adapt to (7,), whether it differs from ``pose``) for object ``name``."""
+        group = self.groups.get(name)
+        if group is None:
+            return pose, False
+        out = canonical_pose(
+            pose, self._refs[name], group, previous=self._last.get(name), hysteresis=self.hysteresis
+        )
+        self._last[name] = out
+        return out, bool(quaternion_distance(out[3:], pose[3:]) > 1e-6)
