@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from emp_core.robot.fr3 import BASE_FRAME
+
 __all__ = ["ClosedLoopResult", "run_closed_loop", "plot_closed_loop"]
 
 POSE_RATE_HZ = 30.0
@@ -104,12 +106,12 @@ def run_closed_loop(
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
+    from emp_core.geometry.poses import compose_poses
     from emp_core.geometry.rotations import (
         quat_multiply,
         quaternion_distance,
         quaternion_from_rotvec,
     )
-    from emp_core.tasks.task import compose_poses
 
     from .conversions import fill_pose_msg, pose_from_msg
     from .launch import Launcher
@@ -157,7 +159,7 @@ def run_closed_loop(
         nxt = time.monotonic()
         while not stop.is_set():
             m = PoseStamped()
-            m.header.frame_id = "fr3_link0"
+            m.header.frame_id = BASE_FRAME
             m.header.stamp = node.get_clock().now().to_msg()
             p = current["pose"].copy()
             fill_pose_msg(m.pose, p)

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from emp_core.io.bag import BagError, BagReader, deserialize_message
+from emp_core.robot.fr3 import BASE_FRAME
 
 __all__ = ["read_demo_bag", "main", "DEFAULT_GRIPPER_TOPIC", "DEFAULT_GRIPPER_STATE_TOPIC"]
 
@@ -57,7 +58,7 @@ def read_demo_bag(
     gripper_topic: str = DEFAULT_GRIPPER_TOPIC,
     gripper_state_topic: str | None = DEFAULT_GRIPPER_STATE_TOPIC,
     object_prefix: str = "/objects",
-    base_frame: str = "fr3_link0",
+    base_frame: str = BASE_FRAME,
     closed_below: float = 0.06,
 ):
     """Read a demonstration bag into a :class:`~emp_perception.extract.DemoRecording`.
@@ -182,7 +183,7 @@ def _parser() -> argparse.ArgumentParser:
         "--gripper-state-topic", default=DEFAULT_GRIPPER_STATE_TOPIC, help="'' for none"
     )
     ap.add_argument("--object-prefix", default="/objects")
-    ap.add_argument("--base-frame", default="fr3_link0")
+    ap.add_argument("--base-frame", default=BASE_FRAME)
     ap.add_argument(
         "--tcp2gripper",
         type=float,

@@ -26,9 +26,15 @@ import threading
 import time
 from pathlib import Path
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from emp_core.robot.fr3 import BASE_FRAME
+
 from .common import latched_qos, run_node
 
-__all__ = ["make_extract_node_class", "main", "PARAMETERS", "run_extraction"]
+__all__ = ["ExtractNode", "make_extract_node_class", "main", "PARAMETERS", "run_extraction"]
 
 PARAMETERS = {
     "bag": "",
@@ -36,7 +42,7 @@ PARAMETERS = {
     "gripper_topic": "/demo_gripper/pose",
     "gripper_state_topic": "/demo_gripper/joint_states",
     "object_prefix": "/objects",
-    "base_frame": "fr3_link0",
+    "base_frame": BASE_FRAME,
     "end_object": "",
     "start_object": "",
     "n_components": 0,
@@ -97,99 +103,91 @@ def run_extraction(bag: str, output: str, params: dict) -> dict:
     return result
 
 
-def make_extract_node_class():
-    """The rclpy node class (built lazily so importing this module does not need rclpy)."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-    from rclpy.node import Node
-    from std_msgs.msg import String
+class ExtractNode(Node):
+    """See the module docstring: extracts task files from demonstration bags on request."""
 
-    class _ExtractNode(Node):
-        def __init__(self) -> None:
-            super().__init__("emp_extract")
-            for name, default in PARAMETERS.items():
-                self.declare_parameter(name, default)
-            self.params = {n: self.get_parameter(n).value for n in PARAMETERS}
-            self.result_pub = self.create_publisher(String, "emp/extract/result", latched_qos(1))
-            self.status_pub = self.create_publisher(DiagnosticArray, "emp/status", latched_qos(1))
-            self.create_subscription(String, "emp/extract/request", self._on_request, 10)
-            self._busy = threading.Lock()
-            self._done = 0
-            self._failed = 0
-            self._String = String
-            self._DiagnosticArray, self._DiagnosticStatus, self._KeyValue = (
-                DiagnosticArray,
-                DiagnosticStatus,
-                KeyValue,
-            )
-            self._status(DiagnosticStatus.OK, "idle")
-            if self.params["bag"]:
-                self._start(str(self.params["bag"]), str(self.params["output"]))
+    def __init__(self) -> None:
+        super().__init__("emp_extract")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        self.params = {n: self.get_parameter(n).value for n in PARAMETERS}
+        self.result_pub = self.create_publisher(String, "emp/extract/result", latched_qos(1))
+        self.status_pub = self.create_publisher(DiagnosticArray, "emp/status", latched_qos(1))
+        self.create_subscription(String, "emp/extract/request", self._on_request, 10)
+        self._busy = threading.Lock()
+        self._done = 0
+        self._failed = 0
+        self._status(DiagnosticStatus.OK, "idle")
+        if self.params["bag"]:
+            self._start(str(self.params["bag"]), str(self.params["output"]))
 
-        def _on_request(self, msg) -> None:
-            text = msg.data.strip()
-            bag, output = text, ""
-            if text.startswith("{"):
-                try:
-                    d = json.loads(text)
-                    bag, output = str(d["bag"]), str(d.get("output", ""))
-                except (ValueError, KeyError, TypeError) as exc:
-                    self._publish({"ok": False, "bag": text, "error": f"bad request: {exc}"})
-                    return
-            self._start(bag, output)
-
-        def _start(self, bag: str, output: str) -> None:
-            if not self._busy.acquire(blocking=False):
-                self._publish({"ok": False, "bag": bag, "error": "busy: an extraction is running"})
-                return
-            self._status(self._DiagnosticStatus.OK, f"extracting {bag}")
-            threading.Thread(target=self._work, args=(bag, output), daemon=True).start()
-
-        def _work(self, bag: str, output: str) -> None:
+    def _on_request(self, msg) -> None:
+        text = msg.data.strip()
+        bag, output = text, ""
+        if text.startswith("{"):
             try:
-                res = run_extraction(bag, output, self.params)
-            finally:
-                self._busy.release()
-            self._publish(res)
+                d = json.loads(text)
+                bag, output = str(d["bag"]), str(d.get("output", ""))
+            except (ValueError, KeyError, TypeError) as exc:
+                self._publish({"ok": False, "bag": text, "error": f"bad request: {exc}"})
+                return
+        self._start(bag, output)
 
-        def _publish(self, res: dict) -> None:
-            S = self._DiagnosticStatus
-            if res.get("ok"):
-                self._done += 1
-                self.get_logger().info(
-                    f"{res['bag']} -> {res['task_file']} (end object {res['end_object']})"
-                )
-                self._status(S.OK, f"wrote {res['task_file']}", res)
-            else:
-                self._failed += 1
-                self.get_logger().error(f"{res.get('bag')}: {res.get('error')}")
-                self._status(S.ERROR, f"{res.get('bag')}: {res.get('error')}", res)
-            self.result_pub.publish(self._String(data=json.dumps(res)))
+    def _start(self, bag: str, output: str) -> None:
+        if not self._busy.acquire(blocking=False):
+            self._publish({"ok": False, "bag": bag, "error": "busy: an extraction is running"})
+            return
+        self._status(DiagnosticStatus.OK, f"extracting {bag}")
+        threading.Thread(target=self._work, args=(bag, output), daemon=True).start()
 
-        def _status(self, level, message: str, res: dict | None = None) -> None:
-            values = {"extractions": str(self._done), "failures": str(self._failed)}
-            if res:
-                values.update(
-                    {
-                        k: json.dumps(v) if not isinstance(v, str) else v
-                        for k, v in res.items()
-                        if k in ("bag", "task_file", "end_object", "start", "error")
-                    }
-                )
-            s = self._DiagnosticStatus(
-                level=level, name="emp_extract", message=message, hardware_id="emp"
+    def _work(self, bag: str, output: str) -> None:
+        try:
+            res = run_extraction(bag, output, self.params)
+        finally:
+            self._busy.release()
+        self._publish(res)
+
+    def _publish(self, res: dict) -> None:
+        if res.get("ok"):
+            self._done += 1
+            self.get_logger().info(
+                f"{res['bag']} -> {res['task_file']} (end object {res['end_object']})"
             )
-            s.values = [self._KeyValue(key=k, value=v) for k, v in values.items()]
-            arr = self._DiagnosticArray()
-            arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status = [s]
-            self.status_pub.publish(arr)
+            self._status(DiagnosticStatus.OK, f"wrote {res['task_file']}", res)
+        else:
+            self._failed += 1
+            self.get_logger().error(f"{res.get('bag')}: {res.get('error')}")
+            self._status(DiagnosticStatus.ERROR, f"{res.get('bag')}: {res.get('error')}", res)
+        self.result_pub.publish(String(data=json.dumps(res)))
 
-    return _ExtractNode
+    def _status(self, level, message: str, res: dict | None = None) -> None:
+        values = {"extractions": str(self._done), "failures": str(self._failed)}
+        if res:
+            values.update(
+                {
+                    k: json.dumps(v) if not isinstance(v, str) else v
+                    for k, v in res.items()
+                    if k in ("bag", "task_file", "end_object", "start", "error")
+                }
+            )
+        s = DiagnosticStatus(
+            level=level, name="emp_extract", message=message, hardware_id="emp"
+        )
+        s.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [s]
+        self.status_pub.publish(arr)
+
+
+def make_extract_node_class() -> type[ExtractNode]:
+    """:class:`ExtractNode` (the factory of the time its rclpy imports were deferred)."""
+    return ExtractNode
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-extract-node``; accepts standard ``--ros-args``."""
-    return run_node(make_extract_node_class(), argv)
+    return run_node(ExtractNode, argv)
 
 
 if __name__ == "__main__":

@@ -46,6 +46,7 @@ __all__ = [
     "qos_spec_from_profile",
     "qos_profile_for_publishers",
     "RecordOptions",
+    "default_output",
     "make_recorder_node",
     "main",
 ]
@@ -231,7 +232,8 @@ def make_recorder_node(options: RecordOptions, writer: BagWriter) -> Any:
     return RecorderNode()
 
 
-def _default_output() -> Path:
+def default_output() -> Path:
+    """A bag directory named after the local time now, as ``ros2 bag record`` names it."""
     return Path(datetime.now().strftime("rosbag2_%Y_%m_%d-%H_%M_%S"))
 
 
@@ -261,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv[1:ros_args_at])
     try:
         options = RecordOptions(
-            output=args.output or _default_output(), topics=args.topics, all_topics=args.all,
+            output=args.output or default_output(), topics=args.topics, all_topics=args.all,
             exclude=args.exclude, duration=args.duration, depth=args.depth,
         )
         writer = BagWriter(options.output)

@@ -48,7 +48,7 @@ from typing import Any
 from emp_core.io.bag import BagError, BagWriter
 
 from .common import configure_single_host_transport
-from .record import DRAIN_S, RecordOptions, _default_output, make_recorder_node
+from .record import DRAIN_S, RecordOptions, default_output, make_recorder_node
 
 __all__ = ["DemoRecordOptions", "main", "DEFAULT_GRIPPER_TOPIC", "DEFAULT_GRIPPER_STATE_TOPIC"]
 
@@ -186,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     prog = "emp-record-demo"
     try:
         opts = DemoRecordOptions(
-            args.output or _default_output(),
+            args.output or default_output(),
             gripper_topic=args.gripper_topic,
             gripper_state_topic=args.gripper_state_topic or None,
             object_prefix=args.object_prefix,

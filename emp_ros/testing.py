@@ -50,6 +50,8 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from emp_core.robot.fr3 import BASE_FRAME
+
 __all__ = [
     "REPO_ROOT",
     "DISCOVERY_TIMEOUT_S",
@@ -701,7 +703,7 @@ class PoseStreamer:
         topic: str,
         pose: Any,
         rate_hz: float = 30.0,
-        frame_id: str = "fr3_link0",
+        frame_id: str = BASE_FRAME,
     ) -> None:
         import numpy as np
 
