@@ -62,6 +62,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from benchmarks.table2.common import tcp_down, yaw_of, yaw_quat
+
 CUBES = ("cube_a", "cube_b")
 BOX = "box"
 BOX_INNER = (0.20, 0.14)  # [m] inner footprint (x, y) in the box frame
@@ -86,22 +88,6 @@ YAW_RANGE_DEG = {"cube_a": 20.0, "cube_b": 20.0, BOX: 15.0}  # test-time yaw +- 
 _DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # TCP z pointing down (x, y, z, w)
 
 
-def _yaw_quat(yaw: float) -> NDArray[np.float64]:
-    return np.array([0.0, 0.0, np.sin(yaw / 2.0), np.cos(yaw / 2.0)])
-
-
-def _yaw_of(q: NDArray[np.float64]) -> float:
-    """Yaw [rad] of a quaternion (x, y, z, w) that rotates about z only (objects on the table)."""
-    return float(2.0 * np.arctan2(q[2], q[3]))
-
-
-def tcp_down(position, yaw: float) -> NDArray[np.float64]:
-    """(7,) TCP pose pointing down, turned by ``yaw`` [rad] about the vertical."""
-    from emp_core.geometry.rotations import quat_multiply
-
-    return np.concatenate([np.asarray(position, dtype=float), quat_multiply(_yaw_quat(yaw), _DOWN)])
-
-
 def load_pick_and_place_scene():
     from sim.scene import load_scene, resolve_scene_path
 
@@ -122,8 +108,8 @@ def ood_layout(rng: np.random.Generator, nominal=None) -> dict[str, NDArray[np.f
 
     def pose(name, x, y, dxy, z):
         p = np.array([x, y, z]) + np.r_[rng.uniform(-dxy, dxy, 2), 0.0]
-        yaw = _yaw_of(nominal[name][3:]) + np.deg2rad(rng.uniform(-1.0, 1.0) * YAW_RANGE_DEG[name])
-        return np.concatenate([p, _yaw_quat(yaw)])
+        yaw = yaw_of(nominal[name][3:]) + np.deg2rad(rng.uniform(-1.0, 1.0) * YAW_RANGE_DEG[name])
+        return np.concatenate([p, yaw_quat(yaw)])
 
     return {
         "cube_a": pose("cube_a", 0.45, -0.24, 0.03, 0.02),
@@ -208,12 +194,12 @@ def scripted_demo(objects, start_pose, *, dt: float = 0.01, seed: int = 0, wobbl
     targets.append((retreat, 1.0, 0.3, None))
     hold0 = 0.3
     xs = [np.tile(start[:3], (int(round(hold0 / dt)), 1))]
-    yaw0 = _yaw_of(quat_multiply(start[3:], [-1.0, 0.0, 0.0, 0.0]))  # start = yaw * DOWN
+    yaw0 = yaw_of(quat_multiply(start[3:], [-1.0, 0.0, 0.0, 0.0]))  # start = yaw * DOWN
     yaws = [np.full(len(xs[0]), yaw0)]
     closed = [np.zeros(len(xs[0]), dtype=bool)]
     state, p0 = False, start[:3]
     for k, (goal, t_move, stop, event) in enumerate(targets):
-        yaw1 = _yaw_of(quat_multiply(goal[3:], [-1.0, 0.0, 0.0, 0.0]))
+        yaw1 = yaw_of(quat_multiply(goal[3:], [-1.0, 0.0, 0.0, 0.0]))
         yaw1 = yaw0 + (yaw1 - yaw0 + np.pi) % (2 * np.pi) - np.pi
         lift = 0.0 if k == 0 or event is None else LIFT_H
         descent = DESCENT_H if event is not None else 0.0
