@@ -145,7 +145,6 @@ def book_demonstrator(objects: Mapping[str, NDArray[np.float64]], start_pose, *,
     return ScriptedDemonstrator(spec, frames=dict(objects), initial_width=0.08)
 
 
-
 # ============================================================================ pouring
 def _cup_tcp(roll: float = 0.0) -> NDArray[np.float64]:
     from emp_core.geometry.rotations import quat_multiply
@@ -192,7 +191,6 @@ def pouring_demonstrator(objects: Mapping[str, NDArray[np.float64]], *, seed: in
     return d, float(d.arrival_times[2] + vps[2].hold_s)
 
 
-
 def pouring_segments(demo, objects, tilt_start_s: float):
     """The pouring demonstration's segments: UVD (:data:`SEGMENTATION`) plus a cut at
     ``tilt_start_s`` [s of ``demo.t``] (the end of the pause beside the pot, from the
@@ -210,8 +208,6 @@ def pouring_segments(demo, objects, tilt_start_s: float):
         else:
             out.append(sg)
     return out
-
-
 
 
 # ============================================================================ learning

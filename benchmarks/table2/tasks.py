@@ -112,7 +112,6 @@ def _book_judge(sim, layout, grasp, monitor):
                                           relative_pose(book, rack).round(4).tolist()}
 
 
-
 # ============================================================================ pouring
 def _pour_layout_id(rng, nominal):
     out = _book_layout_id(rng, {"stand": nominal["stand"], "pot": nominal["pot"]})
