@@ -1,4 +1,5 @@
-"""The scene camera as OpenGL matrices for PyBullet's renderer (pinhole intrinsics kept exact).
+"""The scene camera as matrices: OpenGL ones for PyBullet's renderer (pinhole intrinsics kept
+exact), and the calibration a camera_info message carries.
 
 Frames: the camera pose is ``camera_color_optical_frame`` in ``fr3_link0`` (z forward, x right,
 y down), (7,) = (x, y, z, qx, qy, qz, qw); matrices are 16 floats, column-major, as
@@ -14,7 +15,7 @@ from emp_core.geometry.rotations import matrix_from_quaternion
 
 from .scene_model import CameraSpec
 
-__all__ = ["opengl_view_matrix", "opengl_projection_matrix"]
+__all__ = ["opengl_view_matrix", "opengl_projection_matrix", "camera_info_matrices"]
 
 
 def opengl_view_matrix(camera2base_pose: NDArray[np.float64]) -> list[float]:
@@ -52,3 +53,16 @@ def opengl_projection_matrix(camera: CameraSpec) -> list[float]:
     P[2, 3] = -2.0 * f * n / (f - n)
     P[3, 2] = -1.0
     return P.T.reshape(-1).tolist()
+
+
+def camera_info_matrices(
+    camera: CameraSpec,
+) -> tuple[list[float], list[float], list[float], list[float]]:
+    """(D (5,), K (9,), R (9,), P (12,)), row-major, as a ``sensor_msgs/CameraInfo`` carries
+    them: ``plumb_bob`` with zero distortion, the intrinsics K [px], R = identity (no
+    rectification), P = [K | 0]."""
+    K = camera.K
+    P = np.zeros((3, 4))
+    P[:, :3] = K
+    D = [0.0] * 5
+    return D, K.reshape(-1).tolist(), np.eye(3).reshape(-1).tolist(), P.reshape(-1).tolist()

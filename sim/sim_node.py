@@ -30,10 +30,8 @@ Published (all RELIABLE, so reliable and best-effort subscribers both match):
   demonstration also ``sim/demonstrator/state`` (std_msgs/String, transient-local:
   ``waiting`` | ``running`` | ``done``).
 - ``sim/status`` (diagnostic_msgs/DiagnosticArray, transient-local) and ``/diagnostics``:
-  every ``status_period_s`` of wall (steady) time, also while simulated time stands still:
-  steps per wall second, real-time factor, physics step time, torque command, clamp, reject
-  and stale counts, the brake and command timeouts, lockstep timeouts, camera frames. See
-  *Status* below.
+  every ``status_period_s`` of wall (steady) time, also while simulated time stands still
+  (*Status* below).
 
 Subscribed:
 
@@ -41,7 +39,7 @@ Subscribed:
   ros2_control effort-controller convention); reliable (publish it reliable), depth 10 in
   lockstep (every answer counts), depth 1 in realtime (the newest command wins: one that a
   newer one replaced before the simulator took it never takes effect). Optionally tagged
-  with the stamp of the joint state it answers (see *Timing modes*).
+  with the stamp of the joint state it answers (*Timing and the brake* below).
 - ``gripper/command`` (std_msgs/Float64): gripper width [m], clamped to [0, 0.08].
 - ``sim/ee_wrench`` (geometry_msgs/WrenchStamped): external wrench at the TCP, frame
   ``fr3_link0`` (or empty) or ``fr3_hand_tcp`` (rotated into ``fr3_link0`` on receipt), held
@@ -53,129 +51,34 @@ Subscribed:
 
 Parameters
 ----------
-Read-only unless marked (runtime); validated at start (a bad value ends the node with a
-message naming the parameter).
+Declared with their descriptions (``emp-sim --help`` lists them with defaults); what each one
+means and its range: :mod:`sim.node.config`. Read-only unless marked runtime; validated at
+start (a bad value ends the node with a message naming the parameter).
 
-- ``urdf_path`` ("": the Panda URDF of example-robot-data, ``$EMP_URDF`` overrides)
-- ``scene`` ("empty"): a bundled scene name (``config/scenes/<name>.yaml``) or a YAML path
-- ``mode`` ("lockstep" | "realtime"), ``step_hz`` (1000.0), ``control_decimation`` (1:
-  physics steps per published state, i.e. per torque answer in lockstep)
-- ``lockstep_timeout_s`` (1.0, runtime), ``lockstep_on_timeout`` ("republish" | "step",
-  runtime), ``lockstep_burst_s`` (0.02: how long the torque callback (lockstep) or the
-  realtime tick keeps serving the exchange before yielding to the other callbacks; 0
-  disables the fast path)
-- ``realtime_factor`` (1.0), ``max_catchup_steps`` (20): realtime mode
-- ``lockstep_max_rtf`` (0.0 = as fast as possible): in lockstep, never run faster than this
-  real-time factor. Unpaced lockstep takes every free cycle; pacing at 1.0 leaves CPU to the
-  other nodes of a closed loop on a small machine, and makes their wall-clock rates (pose
-  streams, adaptation rates) mean the same as in sim time.
-- ``q_init`` (Q_HOME, 7 values [rad]), ``gripper_width_init`` (0.08 m)
-- ``ground_truth_hz`` (100.0; 0 = only at start), ``clock_hz`` (1000.0; 0 = every state)
-- ``camera_enabled`` (true; only if the scene has a camera), ``camera_rate_hz`` (0.0 = the
-  scene's), ``camera_worker`` (true)
-- ``ee_wrench_duration_s`` (1.0, runtime), ``status_period_s`` (1.0)
-- ``command_timeout_s`` (0.05): brake when no valid torque command came for this long [s of
-  simulated time]; at least one control period, at most 10 s (see *Command timeout and brake*)
-- ``command_max_age_s`` (0.02, runtime): realtime mode, the oldest tagged command accepted [s
-  of simulated time], in [one physics step, 10 s]
-- ``brake_damping`` ([10, 10, 10, 10, 3, 3, 1]): the brake's joint damping [N m s/rad], 7
-  values >= 0
-- ``joint_armature`` (-1.0 = the mode's default: 0 in lockstep, 0.1 in realtime): reflected
-  motor inertia of every joint [kg m^2] (:class:`sim.robot.FrankaSim`). Lockstep answers
-  every state before stepping, so the plant is the controller's model exactly (benchmarks
-  bit for bit). In realtime a command acts a step or more after the state it answers; with
-  the URDF's bare wrist (~0.007 kg m^2) two steps of delay already destabilise the default
-  impedance controller, while the real arm's motors (~0.1 kg m^2, the value of MuJoCo
-  Menagerie's Panda) tolerate ~10 (measured in-process: held pose, delays of 0-10 steps).
-- ``demonstrator_enabled`` (true): play the scene's scripted demonstration (false: the
-  demonstration gripper stays at rest and nothing is carried)
-
-Timing modes (parameter ``mode``)
----------------------------------
-``lockstep`` (default; deterministic): after publishing the state of step k (stamp
-t_k = k * dt) the simulator waits for ONE torque message, applies it for
-``control_decimation`` physics steps, then publishes the state of the next control period.
-Convention: *the next torque message received after the state at t_k was published answers
-t_k.* A message that is rejected (wrong length, non-finite) still answers: the brake is applied
-for that period (see below). Optional exact matching: a controller may tag its answer
-with the stamp it answers, ``layout.dim[0] = MultiArrayDimension(label="stamp",
-size=stamp.sec, stride=stamp.nanosec)``; tagged answers to another stamp are dropped as stale
-(counted). Start-up: the initial state is published at construction and again whenever a
-new torque publisher or joint-state subscriber appears before the first answer. If no answer
-arrives within ``lockstep_timeout_s`` (wall) the timeout is counted and, by
-``lockstep_on_timeout``, the state (and the ground truth) is re-published unchanged
-(``republish``, the clock does not move) or the held torque -- the brake once it is
-``command_timeout_s`` old -- is applied for one control period (``step``). The
-joint-state/torque exchange is RELIABLE keep-last: a lost state would stall the loop until
-the timeout.
-
-``realtime``: a wall-clock timer at the control rate advances the physics to
-``realtime_factor`` * wall time (at most ``max_catchup_steps`` per tick; a larger backlog is
-dropped and shows up as a real-time factor < 1), applying the latest valid torque (at most
-``command_timeout_s``, see below). Commands are applied when they arrive. An untagged command
-counts as current. A tagged command (the controller node tags every answer) is accepted if
-its tag t_c satisfies ``t - command_max_age_s <= t_c <= t`` at the simulated time t of its
-arrival, i.e. it answers a state already published and not older than
-``command_max_age_s``; otherwise it is dropped (``stale_commands``; a tag from the future,
-e.g. a controller still answering a previous simulator run, also counts in
-``future_commands``) and the previous command or the brake stays. The default 0.02 s (20
-control periods at 1 kHz) covers the answer to the state before the last tick even when the
-simulator catches up ``max_catchup_steps`` = 20 steps in one tick. The status reports the
-ages of the accepted tags (``command_age_ms_p50`` / ``_max``, last 1000). Fast path (like
-lockstep's, ``lockstep_burst_s``): each tick keeps stepping on the wall clock and, between
-steps, waits on the torque subscription alone, so a command is applied as soon as it comes
-(through the executor it would wait for the next timer tick: median ages of 6-9 ms were
-measured that way on a busy 2-core machine, ~0-2 ms with the fast path). With the torque
-subscription at depth 1 only the newest command is ever taken.
-
-Command timeout and brake
--------------------------
-The simulator brakes the arm as libfranka does when a control loop stops, instead of
-applying a stale torque or none: the brake torque ``clip(g(q) - brake_damping * dq,
--tau_max, tau_max)`` (gravity compensation by PyBullet's inverse dynamics minus joint damping,
-recomputed every physics step; :class:`sim.robot.FrankaSim`). It is engaged
-
-- at start, until the first valid command (a controller coming up finds the arm held);
-- by a rejected command (wrong length or non-finite; counted in ``torque_rejected_*``), at
-  once: a NaN never leaves an earlier (e.g. saturated) torque in force;
-- by the command timeout: a physics step that starts ``command_timeout_s`` or more of
-  simulated time after the last valid command took effect brakes (``command_timeouts``
-  counts each such silence once; a warning is logged, throttled). In realtime mode that is a
-  controller that stopped or whose answers are all stale. In lockstep mode every answer
-  steps the physics, so simulated time passes without a command only in the timeout steps of
-  ``lockstep_on_timeout: step``: the held torque is applied for at most
-  ``command_timeout_s`` of simulated time, then the brake.
-
-The first valid command releases the brake. Stale (dropped) commands neither release it nor
-restart the timeout.
+Timing and the brake
+--------------------
+``mode: lockstep`` (default; deterministic): after publishing the state stamped t_k the
+simulator waits for ONE torque message, the answer to t_k, and applies it for
+``control_decimation`` physics steps. ``mode: realtime``: the physics follows
+``realtime_factor`` * wall time, applying the latest valid torque when it arrives. Torque
+commands may be tagged with the stamp they answer (stale ones are dropped); without a valid
+command the arm brakes (as libfranka does). The rules, in full: :mod:`sim.node`.
 
 Status
 ------
-``sim/status`` (one DiagnosticStatus, name ``sim``) is published by
-:class:`emp_ros.common.StatusReporter` on the steady clock. Level ERROR in realtime mode when
-no valid torque command came for more than 1 s of wall time (the arm is left to the brake);
-otherwise WARN while braking or when commands were rejected or dropped as stale, or
-lockstep / command timeouts happened, since the previous report; else OK. Values include
-``torque_commands`` (commands that reached the checks), ``torque_clamped``,
-``torque_rejected_length``, ``torque_rejected_nonfinite``, ``stale_commands``,
-``future_commands``, ``lockstep_stale_answers`` (the lockstep part of ``stale_commands``),
-``command_timeouts``, ``braking`` (true/false), ``brake_reason`` (start | timeout | rejected),
-``brakes`` (engagements), ``brake_time_s`` (simulated time braked, total),
-``last_command_age_s`` (simulated time since the last valid command), ``lockstep_answers``,
-``lockstep_timeouts``, ``steps_per_wall_s``, ``real_time_factor``, camera counters.
+``sim/status`` (one DiagnosticStatus, name ``sim``; :class:`emp_ros.common.StatusReporter`, on
+the steady clock): the values and levels of :mod:`sim.node.status` -- ERROR in realtime when
+no valid torque command came for more than 1 s of wall time, WARN while braking or after
+rejected, stale or timed-out commands since the previous report, else OK.
 
-Camera: rendering (TinyRenderer, 25-80 ms per frame) runs by default in a child process
-(``camera_worker: true``) so the physics loop is not blocked; frames come at the configured
-simulated-time rate, are stamped with the simulated time of the snapshot they show, and are
-skipped while the previous one is still rendering (counted). ``camera_worker: false`` renders
-inline: deterministic, but each frame stalls the loop for the render time.
+Camera: frames at the camera rate of simulated time, stamped with the simulated time they
+show, rendered in a child process (``camera_worker: true``; a frame due while one is still
+rendering is skipped) or inline (deterministic, but it stalls the loop): :mod:`sim.node.camera`.
 """
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -183,14 +86,12 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Empty, Float64, Float64MultiArray, String
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.geometry.rotations import check_pose, matrix_from_quaternion
-from emp_core.robot.fr3 import BASE_FRAME, JOINT_NAMES, Q_HOME, TCP_FRAME
+from emp_core.robot.fr3 import BASE_FRAME, JOINT_NAMES, TCP_FRAME
 from emp_ros.common import (
     ParamSpec,
     StatusReporter,
@@ -200,150 +101,40 @@ from emp_ros.common import (
     usage_text,
 )
 
-from .robot import BRAKE_DAMPING, GRIPPER_WIDTH_MAX, FrankaSim, TorqueCheck
+from .camera import camera_info_matrices
+from .node.camera import CameraStream
+from .node.commands import (
+    STAMP_TAG,
+    WRENCH_FRAMES,
+    BrakeWatch,
+    CommandGate,
+    gripper_width_command,
+    set_pose_in_base,
+    wrench_in_base,
+)
+from .node.config import DESCRIPTIONS, MODES, RUNTIME_PARAMS, TIMEOUT_ACTIONS, SimNodeConfig
+from .node.status import (
+    NodeCounters,
+    ProblemTracker,
+    StatusWindow,
+    report_message,
+    status_values,
+)
+from .node.timing import (
+    ClockSchedule,
+    LockstepPacer,
+    LockstepWatchdog,
+    RealtimeClock,
+    StepSchedule,
+)
+from .robot import FrankaSim, TorqueCheck
 from .scene import load_scene, resolve_scene_path
 
 __all__ = ["SimNodeConfig", "SimNode", "main", "FINGER_JOINT_NAMES_ROS", "MODES", "TIMEOUT_ACTIONS"]
 
-MODES = ("lockstep", "realtime")
-TIMEOUT_ACTIONS = ("republish", "step")
 FINGER_JOINT_NAMES_ROS = ("fr3_finger_joint1", "fr3_finger_joint2")
-_STAMP_TAG = "stamp"
-#: Realtime mode: no valid torque command for longer than this [s, wall] -> status ERROR.
-REALTIME_NO_COMMAND_ERROR_S = 1.0
-#: Default reflected motor inertia per joint [kg m^2] in realtime mode (parameter joint_armature).
-REALTIME_JOINT_ARMATURE = 0.1
-
-
-@dataclass(frozen=True)
-class SimNodeConfig:
-    """Validated node parameters (defaults = the declared ROS parameter defaults)."""
-
-    urdf_path: str = ""
-    scene: str = "empty"
-    mode: str = "lockstep"
-    step_hz: float = 1000.0
-    control_decimation: int = 1
-    lockstep_timeout_s: float = 1.0
-    lockstep_on_timeout: str = "republish"
-    lockstep_burst_s: float = 0.02
-    realtime_factor: float = 1.0
-    lockstep_max_rtf: float = 0.0
-    max_catchup_steps: int = 20
-    q_init: tuple[float, ...] = tuple(float(v) for v in Q_HOME)
-    gripper_width_init: float = GRIPPER_WIDTH_MAX
-    ground_truth_hz: float = 100.0
-    clock_hz: float = 1000.0
-    camera_enabled: bool = True
-    camera_rate_hz: float = 0.0
-    camera_worker: bool = True
-    ee_wrench_duration_s: float = 1.0
-    status_period_s: float = 1.0
-    demonstrator_enabled: bool = True
-    command_timeout_s: float = 0.05
-    command_max_age_s: float = 0.02
-    brake_damping: tuple[float, ...] = BRAKE_DAMPING
-    joint_armature: float = -1.0
-
-    def __post_init__(self) -> None:
-        def bad(name: str, why: str) -> InvalidInputError:
-            return InvalidInputError(f"parameter {name}: {why}, got {getattr(self, name)!r}")
-
-        if self.mode not in MODES:
-            raise bad("mode", f"expected one of {MODES}")
-        if self.lockstep_on_timeout not in TIMEOUT_ACTIONS:
-            raise bad("lockstep_on_timeout", f"expected one of {TIMEOUT_ACTIONS}")
-        for name, lo, hi in (
-            ("step_hz", 10.0, 100000.0),
-            ("lockstep_timeout_s", 1e-3, 3600.0),
-            ("realtime_factor", 1e-3, 1000.0),
-            ("status_period_s", 0.01, 3600.0),
-            ("lockstep_burst_s", 0.0, 1.0),
-            ("lockstep_max_rtf", 0.0, 1000.0),
-        ):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise bad(name, f"expected a number in [{lo}, {hi}]")
-        for name in ("ground_truth_hz", "camera_rate_hz", "clock_hz"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 <= v <= self.step_hz):
-                raise bad(
-                    name, f"expected a rate in [0, step_hz = {self.step_hz}] Hz (0: default/off)"
-                )
-        if not math.isfinite(self.ee_wrench_duration_s):
-            raise bad(
-                "ee_wrench_duration_s", "expected a finite duration [s] (<= 0: until cleared)"
-            )
-        if not 1 <= self.control_decimation <= 1000:
-            raise bad("control_decimation", "expected an integer in [1, 1000]")
-        if not 1 <= self.max_catchup_steps <= 100000:
-            raise bad("max_catchup_steps", "expected an integer in [1, 100000]")
-        if len(self.q_init) != 7 or not all(math.isfinite(v) for v in self.q_init):
-            raise bad("q_init", "expected 7 finite joint positions [rad]")
-        period = self.control_decimation / self.step_hz
-        v = self.command_timeout_s
-        if not (math.isfinite(v) and period - 1e-12 <= v <= 10.0):
-            raise bad(
-                "command_timeout_s",
-                f"expected a duration [s] in [one control period = {period:g}, 10]",
-            )
-        v = self.command_max_age_s
-        if not (math.isfinite(v) and 1.0 / self.step_hz - 1e-12 <= v <= 10.0):
-            raise bad(
-                "command_max_age_s",
-                f"expected a duration [s] in [one physics step = {1.0 / self.step_hz:g}, 10]",
-            )
-        if not (math.isfinite(self.joint_armature) and self.joint_armature <= 10.0):
-            raise bad("joint_armature", "expected an inertia [kg m^2] <= 10 (< 0: mode default)")
-        if len(self.brake_damping) != 7 or not all(
-            math.isfinite(v) and v >= 0.0 for v in self.brake_damping
-        ):
-            raise bad("brake_damping", "expected 7 finite joint dampings >= 0 [N m s/rad]")
-        if not (
-            math.isfinite(self.gripper_width_init)
-            and 0.0 <= self.gripper_width_init <= GRIPPER_WIDTH_MAX
-        ):
-            raise bad("gripper_width_init", f"expected a width in [0, {GRIPPER_WIDTH_MAX}] m")
-
-
-_RUNTIME_PARAMS = (
-    "lockstep_timeout_s",
-    "lockstep_on_timeout",
-    "ee_wrench_duration_s",
-    "command_max_age_s",
-)
-
-#: Description (with unit) of every parameter, for its ParameterDescriptor and ``--help``; the
-#: ranges and choices are checked by :class:`SimNodeConfig` (a bad value: a clear error).
-DESCRIPTIONS: dict[str, str] = {
-    "urdf_path": "robot URDF ('': the Panda URDF of example-robot-data; $EMP_URDF overrides)",
-    "scene": "bundled scene name (config/scenes/<name>.yaml) or a scene YAML path",
-    "mode": "lockstep (deterministic, waits for each torque answer) | realtime (wall clock)",
-    "step_hz": "physics rate [Hz], 10..100000",
-    "control_decimation": "physics steps per published state (per torque answer), 1..1000",
-    "lockstep_timeout_s": "lockstep: wall time [s] to wait for an answer before acting",
-    "lockstep_on_timeout": "lockstep timeout action: republish | step",
-    "lockstep_burst_s": "wall time [s] the torque callback keeps serving the loop (0: off)",
-    "realtime_factor": "realtime: simulated seconds per wall second",
-    "lockstep_max_rtf": "lockstep: never run faster than this real-time factor (0: unpaced)",
-    "max_catchup_steps": "realtime: most physics steps per timer tick",
-    "q_init": "initial joint positions, 7 values [rad]",
-    "gripper_width_init": "initial gripper opening [m], 0..0.08",
-    "ground_truth_hz": "ground-truth pose rate [Hz] of simulated time (0: only at start)",
-    "clock_hz": "most /clock messages per simulated second [Hz] (0: every state)",
-    "camera_enabled": "render the scene's camera (if it has one)",
-    "camera_rate_hz": "camera rate [Hz] of simulated time (0: the scene's)",
-    "camera_worker": "render in a child process (false: inline, deterministic but stalls)",
-    "ee_wrench_duration_s": "how long [s] of simulated time an ee wrench is held (<= 0: until "
-    "replaced)",
-    "status_period_s": "status report period [s] of wall time",
-    "demonstrator_enabled": "play the scene's scripted demonstration",
-    "command_timeout_s": "brake after this long [s] of simulated time without a valid torque",
-    "command_max_age_s": "realtime: oldest accepted tagged torque command [s] of simulated time",
-    "brake_damping": "joint damping of the brake, 7 values [N m s/rad]",
-    "joint_armature": "reflected motor inertia per joint [kg m^2] (-1: the mode's default, "
-    "0 lockstep, 0.1 realtime)",
-}
+#: Report levels of sim.node.status -> DiagnosticStatus levels.
+_LEVELS = {"OK": DiagnosticStatus.OK, "WARN": DiagnosticStatus.WARN, "ERROR": DiagnosticStatus.ERROR}
 
 
 def _stamp(msg_stamp, t_ns: int) -> None:
@@ -357,13 +148,24 @@ def _fill_pose(pose_msg, pose) -> None:
     o.x, o.y, o.z, o.w = float(pose[3]), float(pose[4]), float(pose[5]), float(pose[6])
 
 
-def _reliable(depth: int) -> QoSProfile:
-    return QoSProfile(
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        durability=DurabilityPolicy.VOLATILE,
-    )
+def _reliable(depth: int):
+    """Reliable keep-last, volatile (:func:`emp_ros.common.command_qos`): every topic here."""
+    return command_qos(depth)
+
+
+class _PoseOut:
+    """A PoseStamped publisher (frame ``fr3_link0``) with its message, reused every time."""
+
+    def __init__(self, node: Node, topic: str, qos) -> None:
+        self.pub = node.create_publisher(PoseStamped, topic, qos)
+        self.msg = PoseStamped()
+        self.msg.header.frame_id = BASE_FRAME
+
+    def publish(self, t_ns: int, pose) -> None:
+        m = self.msg
+        _stamp(m.header.stamp, t_ns)
+        _fill_pose(m.pose, pose)
+        self.pub.publish(m)
 
 
 class _SubscriptionTaker:
@@ -405,7 +207,7 @@ class SimNode(Node):
         super().__init__(node_name, **kwargs)
         self.cfg = self._declare_and_read()
         self._closed = False
-        self._worker = None
+        self._camera = None
         scene_path = resolve_scene_path(self.cfg.scene)
         self.scene = load_scene(scene_path)
         self.sim = FrankaSim(
@@ -416,37 +218,20 @@ class SimNode(Node):
             gripper_width=self.cfg.gripper_width_init,
             brake_damping=self.cfg.brake_damping,
             command_timeout_s=self.cfg.command_timeout_s,
-            joint_armature=self._armature(),
+            joint_armature=self.cfg.effective_joint_armature,
         )
         self.sim.brake("start")  # held until a controller's first valid command
         self._setup_demo_gripper()
         self._decim = self.cfg.control_decimation
         self._lockstep = self.cfg.mode == "lockstep"
-        self._max_rtf = float(self.cfg.lockstep_max_rtf)
-        self._pace_anchor: tuple[float, int] | None = None
-        self._timeout_s = self.cfg.lockstep_timeout_s
-        self._on_timeout_step = self.cfg.lockstep_on_timeout == "step"
-        self._wrench_duration = self.cfg.ee_wrench_duration_s
-        self._wrench_msgs = 0
-        self._gripper_rejected = 0
-        self._pose_rejected = 0
-        self._wrench_rejected = 0
-        self._stale = 0
-        self._lockstep_stale = 0
-        self._future = 0
-        self._ages_ns = np.zeros(1000, dtype=np.int64)  # realtime: ages of the accepted tags
-        self._n_ages = 0
-        self._max_age_ns = int(round(self.cfg.command_max_age_s * 1e9))
-        self._last_valid_wall = time.monotonic()
-        self._seen_command_timeouts = 0
-        self._was_braking = True
-        self._reported = (0, 0, 0, 0, 0)  # problem counters at the last status report
-        self._timeouts = 0
-        self._answers = 0
-        self._republishes = 0
-        self._step_time_s = 0.0
-        self._step_count_window = 0
-        self._realtime_dropped = 0
+        self._pacer = (
+            LockstepPacer(self.cfg.lockstep_max_rtf) if self.cfg.lockstep_max_rtf > 0.0 else None
+        )
+        self._gate = CommandGate(self._lockstep, self.cfg.command_max_age_s)
+        self._counts = NodeCounters()
+        self._problems = ProblemTracker()
+        self._brake_watch = BrakeWatch(time.monotonic())
+        self._rt_clock: RealtimeClock | None = None
 
         # ---- publishers (pre-built messages, reused every step) ----
         self._js_pub = self.create_publisher(JointState, "joint_states", _reliable(10))
@@ -454,27 +239,15 @@ class SimNode(Node):
         self._js = JointState()
         self._js.name = list(JOINT_NAMES)
         self._clock_msg = Clock()
-        hz = self.cfg.clock_hz
-        self._clock_period_ns = int(round(1e9 / hz)) if hz > 0 else 0
-        self._next_clock_ns = 0
-        gt_hz = self.cfg.ground_truth_hz
-        self._gt_every = max(1, int(round(self.cfg.step_hz / gt_hz))) if gt_hz > 0 else 0
-        self._next_gt_step = 0
-        self._ee_pub = self.create_publisher(PoseStamped, "sim/ee_pose", _reliable(10))
-        self._ee_msg = PoseStamped()
-        self._ee_msg.header.frame_id = BASE_FRAME
+        self._clock_schedule = ClockSchedule(self.cfg.clock_hz)
+        self._gt_schedule = StepSchedule(self.cfg.ground_truth_hz, self.cfg.step_hz)
+        self._ee_out = _PoseOut(self, "sim/ee_pose", _reliable(10))
         self._finger_pub = self.create_publisher(JointState, "gripper/joint_states", _reliable(10))
         self._finger_msg = JointState()
         self._finger_msg.name = list(FINGER_JOINT_NAMES_ROS)
-        self._obj_pubs = []
-        self._obj_msgs = []
+        self._obj_outs = []
         for name in self.sim.object_names:
-            self._obj_pubs.append(
-                self.create_publisher(PoseStamped, f"sim/objects/{name}/pose", latched_qos(1))
-            )
-            m = PoseStamped()
-            m.header.frame_id = BASE_FRAME
-            self._obj_msgs.append(m)
+            self._obj_outs.append(_PoseOut(self, f"sim/objects/{name}/pose", latched_qos(1)))
             self.create_subscription(
                 PoseStamped,
                 f"sim/objects/{name}/set_pose",
@@ -484,13 +257,7 @@ class SimNode(Node):
 
         # ---- camera ----
         self._cam = self.scene.camera if self.cfg.camera_enabled else None
-        self._frames = 0
-        self._frames_skipped = 0
-        self._render_time_s = 0.0
         if self._cam is not None:
-            rate = self.cfg.camera_rate_hz or self._cam.rate_hz
-            self._cam_period_ns = max(self.sim.step_ns, int(round(1e9 / rate)))
-            self._next_frame_ns = 0
             self._img_pub = self.create_publisher(Image, "camera/color/image_raw", _reliable(2))
             self._info_pub = self.create_publisher(
                 CameraInfo, "camera/color/camera_info", _reliable(2)
@@ -505,19 +272,13 @@ class SimNode(Node):
             self._info.header.frame_id = self._cam.frame_id
             self._info.height, self._info.width = self._cam.height, self._cam.width
             self._info.distortion_model = "plumb_bob"
-            self._info.d = [0.0] * 5
-            self._info.k = self._cam.K.reshape(-1).tolist()
-            self._info.r = np.eye(3).reshape(-1).tolist()
-            P = np.zeros((3, 4))
-            P[:, :3] = self._cam.K
-            self._info.p = P.reshape(-1).tolist()
-            if self.cfg.camera_worker:
-                from .render_worker import RenderWorker
-
-                self._worker = RenderWorker(self.scene, self.sim.urdf_path)
-            self._cam_timing = (
-                f"{rate:g} Hz sim time, {'worker process' if self._worker else 'inline'}"
+            info = self._info
+            info.d, info.k, info.r, info.p = camera_info_matrices(self._cam)
+            rate = self.cfg.camera_rate_hz or self._cam.rate_hz
+            self._camera = CameraStream(
+                self.sim, self.scene, rate, self.cfg.camera_worker, self._counts
             )
+            self._cam_timing = self._camera.timing
         elif self.scene.camera is not None:
             self._cam_timing = "disabled"
         else:
@@ -548,9 +309,7 @@ class SimNode(Node):
             self._setup_tf(TFMessage)
 
         # ---- status (steady clock: also while simulated time stands still) ----
-        self._window_wall = time.monotonic()
-        self._window_sim_ns = 0
-        self._window_steps = 0
+        self._window = StatusWindow(time.monotonic())
         self._status = StatusReporter(
             self, "sim/status", self.cfg.status_period_s, self._build_status
         )
@@ -559,16 +318,19 @@ class SimNode(Node):
         # ---- loop ----
         self._pending_ns = 0
         self._published_wall = time.monotonic()
-        self._torque_publishers_seen = 0
-        self._js_subscribers_seen = 0
+        self._watchdog_state = LockstepWatchdog()
         self._publish_state()
         self._publish_ground_truth()
         if self._lockstep:
-            period = min(0.02, self._timeout_s / 4.0)
+            period = min(0.02, self.cfg.lockstep_timeout_s / 4.0)
             self._watchdog = self.create_timer(period, self._on_watchdog)
         else:
-            self._rt_anchor_wall = time.monotonic()
-            self._rt_anchor_steps = 0
+            self._rt_clock = RealtimeClock(
+                self.cfg.realtime_factor,
+                self.cfg.step_hz,
+                self.cfg.max_catchup_steps,
+                time.monotonic(),
+            )
             self.create_timer(self._decim / self.cfg.step_hz, self._on_realtime_tick)
         self.get_logger().info(
             f"sim ready: scene {self.scene.name!r} ({scene_path}), mode {self.cfg.mode}, "
@@ -578,12 +340,6 @@ class SimNode(Node):
             f"{self.cfg.command_timeout_s:g} s"
         )
 
-    def _armature(self) -> float:
-        a = self.cfg.joint_armature
-        if a >= 0.0:
-            return a
-        return REALTIME_JOINT_ARMATURE if self.cfg.mode == "realtime" else 0.0
-
     # ------------------------------------------------------------ demo gripper
     def _setup_demo_gripper(self) -> None:
         self._player = None
@@ -592,13 +348,9 @@ class SimNode(Node):
         if spec is None:
             return
         pub = self.create_publisher
-        self._dg_pub = pub(PoseStamped, "sim/demo_gripper/pose", _reliable(10))
-        self._dg_tcp_pub = pub(PoseStamped, "sim/demo_gripper/tcp_pose", _reliable(10))
+        self._dg_out = _PoseOut(self, "sim/demo_gripper/pose", _reliable(10))
+        self._dg_tcp_out = _PoseOut(self, "sim/demo_gripper/tcp_pose", _reliable(10))
         self._dg_width_pub = pub(JointState, "demo_gripper/joint_states", _reliable(10))
-        self._dg_msg = PoseStamped()
-        self._dg_msg.header.frame_id = BASE_FRAME
-        self._dg_tcp_msg = PoseStamped()
-        self._dg_tcp_msg.header.frame_id = BASE_FRAME
         self._dg_width_msg = JointState()
         self._dg_width_msg.name = ["demo_gripper_width"]
         if spec.demonstration is None or not self.cfg.demonstrator_enabled:
@@ -633,28 +385,20 @@ class SimNode(Node):
         d = SimNodeConfig()
         values = {}
         for name in SimNodeConfig.__dataclass_fields__:
-            default = getattr(d, name)
-            if isinstance(default, tuple):
-                default = list(default)
             desc = ParameterDescriptor(
-                description=DESCRIPTIONS[name], read_only=name not in _RUNTIME_PARAMS
+                description=DESCRIPTIONS[name], read_only=name not in RUNTIME_PARAMS
             )
-            values[name] = self.declare_parameter(name, default, desc).value
-        values["q_init"] = tuple(float(v) for v in values["q_init"])
-        values["brake_damping"] = tuple(float(v) for v in values["brake_damping"])
-        return SimNodeConfig(**values)
+            values[name] = self.declare_parameter(name, d.parameter_value(name), desc).value
+        return SimNodeConfig.from_parameters(values)
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in _RUNTIME_PARAMS}
+        changes = {p.name: p.value for p in params if p.name in RUNTIME_PARAMS}
         try:
             cfg = SimNodeConfig(**{**self.cfg.__dict__, **changes})
         except (InvalidInputError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         self.cfg = cfg
-        self._timeout_s = cfg.lockstep_timeout_s
-        self._on_timeout_step = cfg.lockstep_on_timeout == "step"
-        self._wrench_duration = cfg.ee_wrench_duration_s
-        self._max_age_ns = int(round(cfg.command_max_age_s * 1e9))
+        self._gate.set_max_age(cfg.command_max_age_s)
         return SetParametersResult(successful=True)
 
     # ------------------------------------------------------------ the loop
@@ -679,30 +423,19 @@ class SimNode(Node):
 
     def _handle_torque(self, msg) -> None:
         dims = msg.layout.dim
-        if dims and dims[0].label == _STAMP_TAG:
+        if dims and dims[0].label == STAMP_TAG:
             tag_ns = dims[0].size * 1_000_000_000 + dims[0].stride
-            if self._lockstep:
-                if tag_ns != self._pending_ns:  # exact matching: answers another state
-                    self._stale += 1
-                    self._lockstep_stale += 1
-                    return
-            else:
-                t_ns = self.sim.time_ns
-                if tag_ns > t_ns or t_ns - tag_ns > self._max_age_ns:
-                    self._stale += 1
-                    if tag_ns > t_ns:
-                        self._future += 1
+            t_ns = self.sim.time_ns
+            if not self._gate.accept(tag_ns, self._pending_ns, t_ns):
+                if not self._lockstep:
                     self.get_logger().warn(
                         f"torque command tagged t = {tag_ns * 1e-9:.3f} s dropped at sim time "
                         f"{t_ns * 1e-9:.3f} s ({'from the future' if tag_ns > t_ns else 'stale'}"
                         f"; accepted: not older than command_max_age_s = "
-                        f"{self._max_age_ns * 1e-9:g} s); {self._stale} dropped so far",
+                        f"{self._gate.max_age_ns * 1e-9:g} s); {self._gate.stale} dropped so far",
                         throttle_duration_sec=2.0,
                     )
-                    return
-                ages = self._ages_ns
-                ages[self._n_ages % ages.size] = t_ns - tag_ns
-                self._n_ages += 1
+                return
         code = self.sim.command_torque(
             np.frombuffer(msg.data, dtype=np.float64) if len(msg.data) else np.empty(0)
         )
@@ -713,21 +446,18 @@ class SimNode(Node):
                 "(gravity compensation + joint damping) until the next valid command",
                 throttle_duration_sec=2.0,
             )
-            self._was_braking = True
-        else:
-            self._last_valid_wall = time.monotonic()
-            if self._was_braking:
-                self._was_braking = False
-                self.get_logger().info(
-                    f"brake released by a valid torque command at t = {self.sim.time:.3f} s",
-                    throttle_duration_sec=2.0,
-                )
+            self._brake_watch.rejected()
+        elif self._brake_watch.valid(time.monotonic()):
+            self.get_logger().info(
+                f"brake released by a valid torque command at t = {self.sim.time:.3f} s",
+                throttle_duration_sec=2.0,
+            )
         if self._lockstep:
-            self._answers += 1
+            self._counts.lockstep_answers += 1
             self._advance(self._decim)
 
     def _advance(self, n: int) -> None:
-        if self._max_rtf > 0.0:
+        if self._pacer is not None:
             self._pace()
         t0 = time.perf_counter()
         self.sim.step(n)
@@ -735,28 +465,21 @@ class SimNode(Node):
             self._player.update(self.sim.time)
             if self._player.state != self._demo_state:
                 self._publish_demo_state()
-        self._step_time_s += time.perf_counter() - t0
-        self._step_count_window += n
+        self._window.add_steps(n, time.perf_counter() - t0)
         if self.sim.braking:
             self._note_brake()
         self._publish_state()
-        if self._gt_every and self.sim.steps >= self._next_gt_step:
+        if self._gt_schedule.due(self.sim.steps):
             self._publish_ground_truth()
-        if self._cam is not None:
-            self._camera_tick()
+        if self._camera is not None:
+            for frame in self._camera.tick():
+                self._publish_image(*frame)
 
     def _pace(self) -> None:
         """Sleep while simulated time is ahead of ``lockstep_max_rtf`` * wall time."""
-        now = time.perf_counter()
-        if self._pace_anchor is None:
-            self._pace_anchor = (now, self.sim.time_ns)
-            return
-        wall0, sim0 = self._pace_anchor
-        ahead = (self.sim.time_ns - sim0) * 1e-9 / self._max_rtf - (now - wall0)
-        if ahead > 1e-3:
-            time.sleep(ahead)
-        elif ahead < -0.1:  # fell far behind (a stall): re-anchor instead of racing to catch up
-            self._pace_anchor = (now, self.sim.time_ns)
+        delay = self._pacer.delay(time.perf_counter(), self.sim.time_ns)
+        if delay > 0.0:
+            time.sleep(delay)
 
     def _publish_state(self, force_clock: bool = False) -> None:
         q, dq, tau = self.sim.read_state_lists()
@@ -767,11 +490,9 @@ class SimNode(Node):
         js.velocity = dq
         js.effort = tau
         self._js_pub.publish(js)
-        if force_clock or t_ns >= self._next_clock_ns:
+        if self._clock_schedule.due(t_ns, force_clock):
             _stamp(self._clock_msg.clock, t_ns)
             self._clock_pub.publish(self._clock_msg)
-            if self._clock_period_ns:
-                self._next_clock_ns = (t_ns // self._clock_period_ns + 1) * self._clock_period_ns
         self._pending_ns = t_ns
         self._published_wall = time.monotonic()
 
@@ -815,32 +536,21 @@ class SimNode(Node):
 
     def _publish_ground_truth(self) -> None:
         sim = self.sim
-        if self._gt_every:
-            self._next_gt_step = sim.steps + self._gt_every
+        self._gt_schedule.published(sim.steps)
         t_ns = sim.time_ns
-        m = self._ee_msg
-        _stamp(m.header.stamp, t_ns)
-        _fill_pose(m.pose, sim.ee_pose())
-        self._ee_pub.publish(m)
+        self._ee_out.publish(t_ns, sim.ee_pose())
         pos, vel = sim.finger_state()
         f = self._finger_msg
         _stamp(f.header.stamp, t_ns)
         f.position = pos.tolist()
         f.velocity = vel.tolist()
         self._finger_pub.publish(f)
-        for pub, om, pose in zip(self._obj_pubs, self._obj_msgs, sim.object_poses(), strict=True):
-            _stamp(om.header.stamp, t_ns)
-            _fill_pose(om.pose, pose)
-            pub.publish(om)
+        for out, pose in zip(self._obj_outs, sim.object_poses(), strict=True):
+            out.publish(t_ns, pose)
         if sim.demo_gripper is not None:
             tcp, width = sim.demo_gripper_state()
-            for pub, dm, pose in (
-                (self._dg_pub, self._dg_msg, sim.demo_gripper_body_pose()),
-                (self._dg_tcp_pub, self._dg_tcp_msg, tcp),
-            ):
-                _stamp(dm.header.stamp, t_ns)
-                _fill_pose(dm.pose, pose)
-                pub.publish(dm)
+            self._dg_out.publish(t_ns, sim.demo_gripper_body_pose())
+            self._dg_tcp_out.publish(t_ns, tcp)
             wm = self._dg_width_msg
             _stamp(wm.header.stamp, t_ns)
             wm.position = [width]
@@ -850,34 +560,35 @@ class SimNode(Node):
 
     def _on_watchdog(self) -> None:
         self._poll_worker()
-        if self._answers == 0:
-            # Start-up: a new torque publisher or joint-state subscriber (a controller coming
-            # up) cannot have seen the states published before it matched: send it again.
-            n_pub = self._torque_sub.get_publisher_count()
-            n_sub = self._js_pub.get_subscription_count()
-            new_peer = n_pub > self._torque_publishers_seen or n_sub > self._js_subscribers_seen
-            self._torque_publishers_seen, self._js_subscribers_seen = n_pub, n_sub
-            if new_peer and n_pub > 0:
-                self._republish()
-                return
-        if time.monotonic() - self._published_wall < self._timeout_s:
-            return
-        self._timeouts += 1
-        action = (
-            "applying the held torque for one period" if self._on_timeout_step else "re-publishing"
+        answers = self._counts.lockstep_answers
+        action = self._watchdog_state.check(
+            answers=answers,
+            publishers=self._torque_sub.get_publisher_count() if answers == 0 else 0,
+            subscribers=self._js_pub.get_subscription_count() if answers == 0 else 0,
+            waited_s=time.monotonic() - self._published_wall,
+            timeout_s=self.cfg.lockstep_timeout_s,
         )
+        if action == "republish":  # a controller coming up: it missed the earlier states
+            self._republish()
+            return
+        if action is None:
+            return
+        self._counts.lockstep_timeouts += 1
+        step = self.cfg.lockstep_on_timeout == "step"
+        what = "applying the held torque for one period" if step else "re-publishing"
         self.get_logger().warn(
             f"lockstep: no torque answer to t = {self._pending_ns * 1e-9:.3f} s within "
-            f"{self._timeout_s:g} s ({self._timeouts} timeouts); {action}",
+            f"{self.cfg.lockstep_timeout_s:g} s ({self._counts.lockstep_timeouts} timeouts); "
+            f"{what}",
             throttle_duration_sec=5.0,
         )
-        if self._on_timeout_step:
+        if step:
             self._advance(self._decim)
         else:
             self._republish()
 
     def _republish(self) -> None:
-        self._republishes += 1
+        self._counts.lockstep_republishes += 1
         self._publish_state(force_clock=True)
         self._publish_ground_truth()
 
@@ -891,12 +602,9 @@ class SimNode(Node):
         # executor's generic wait (~0.3 ms per wake-up, and a timer that fires late under
         # load) would add that much to every command's age. Then return so the other
         # callbacks are served.
-        rate = self.cfg.realtime_factor * self.cfg.step_hz
         deadline = time.monotonic() + self._burst_s
         while self.context.ok():
-            due = (
-                self._rt_anchor_wall + (self.sim.steps + self._decim - self._rt_anchor_steps) / rate
-            )
+            due = self._rt_clock.due_time(self.sim.steps + self._decim)
             now = time.monotonic()
             if due > deadline:
                 return
@@ -909,50 +617,17 @@ class SimNode(Node):
 
     def _realtime_advance(self) -> bool:
         """Step the physics up to ``realtime_factor`` * wall time; False if nothing was due."""
-        now = time.monotonic()
-        target = self._rt_anchor_steps + int(
-            (now - self._rt_anchor_wall) * self.cfg.realtime_factor * self.cfg.step_hz
-        )
-        n = target - self.sim.steps
+        n = self._rt_clock.steps_due(time.monotonic(), self.sim.steps)
         if n <= 0:
             return False
-        if n > self.cfg.max_catchup_steps:
-            self._realtime_dropped += n - self.cfg.max_catchup_steps
-            n = self.cfg.max_catchup_steps
-            self._rt_anchor_wall = now
-            self._rt_anchor_steps = self.sim.steps + n
         self._advance(n)
         return True
 
     # ------------------------------------------------------------ camera
-    def _camera_tick(self) -> None:
-        sim = self.sim
-        t_ns = sim.time_ns
-        if self._worker is not None:
-            self._poll_worker()
-        if t_ns < self._next_frame_ns:
-            return
-        self._next_frame_ns += self._cam_period_ns
-        if self._next_frame_ns <= t_ns:  # fell behind (e.g. a big decimation): skip ahead
-            self._next_frame_ns = t_ns + self._cam_period_ns
-        if self._worker is not None:
-            if not self._worker.request(
-                t_ns, sim.dof_positions(), sim.object_poses(), sim.demo_gripper_state()
-            ):
-                self._frames_skipped += 1
-        else:
-            t0 = time.perf_counter()
-            rgb = sim.render_camera()
-            self._render_time_s += time.perf_counter() - t0
-            self._publish_image(t_ns, rgb.tobytes())
-
     def _poll_worker(self) -> None:
-        if self._worker is None:
-            return
-        res = self._worker.poll()
-        if res is not None:
-            self._render_time_s += res.render_s
-            self._publish_image(res.stamp_ns, res.rgb)
+        frame = self._camera.poll() if self._camera is not None else None
+        if frame is not None:
+            self._publish_image(*frame)
 
     def _publish_image(self, t_ns: int, rgb: bytes) -> None:
         _stamp(self._img.header.stamp, t_ns)
@@ -960,18 +635,17 @@ class SimNode(Node):
         _stamp(self._info.header.stamp, t_ns)
         self._img_pub.publish(self._img)
         self._info_pub.publish(self._info)
-        self._frames += 1
 
     # ------------------------------------------------------------ inputs
     def _on_gripper(self, msg) -> None:
         w = float(msg.data)
-        if not math.isfinite(w):
-            self._gripper_rejected += 1
+        clamped = gripper_width_command(w)
+        if clamped is None:
+            self._counts.gripper_rejected += 1
             self.get_logger().warn(
                 "gripper command rejected (non-finite)", throttle_duration_sec=2.0
             )
             return
-        clamped = min(max(w, 0.0), GRIPPER_WIDTH_MAX)
         if clamped != w:
             self.get_logger().warn(
                 f"gripper width {w} m clamped to {clamped} m", throttle_duration_sec=2.0
@@ -980,160 +654,86 @@ class SimNode(Node):
 
     def _on_wrench(self, msg) -> None:
         f, t = msg.wrench.force, msg.wrench.torque
-        w = np.array([f.x, f.y, f.z, t.x, t.y, t.z])
         frame = msg.header.frame_id
-        if not np.all(np.isfinite(w)) or frame not in ("", BASE_FRAME, TCP_FRAME):
-            self._wrench_rejected += 1
+        tcp_quat = self.sim.ee_pose()[3:] if frame == TCP_FRAME else None
+        w = wrench_in_base([f.x, f.y, f.z, t.x, t.y, t.z], frame, tcp_quat)
+        if w is None:
+            self._counts.ee_wrench_rejected += 1
             self.get_logger().warn(
                 f"ee wrench rejected (non-finite or frame {frame!r} not in "
-                f"['', {BASE_FRAME!r}, {TCP_FRAME!r}])",
+                f"{list(WRENCH_FRAMES)})",
                 throttle_duration_sec=2.0,
             )
             return
-        if frame == TCP_FRAME:
-            R = matrix_from_quaternion(self.sim.ee_pose()[3:])
-            w = np.concatenate([R @ w[:3], R @ w[3:]])
-        self._wrench_msgs += 1
-        self.sim.set_ee_wrench(w, self._wrench_duration)
+        self._counts.ee_wrench_messages += 1
+        self.sim.set_ee_wrench(w, self.cfg.ee_wrench_duration_s)
 
     def _on_set_pose(self, name: str, msg) -> None:
         p, o = msg.pose.position, msg.pose.orientation
         frame = msg.header.frame_id
         try:
-            if frame not in ("", BASE_FRAME):
-                raise InvalidInputError(f"frame {frame!r} is not {BASE_FRAME!r}")
-            pose = check_pose([p.x, p.y, p.z, o.x, o.y, o.z, o.w])
+            pose = set_pose_in_base([p.x, p.y, p.z, o.x, o.y, o.z, o.w], frame)
         except InvalidInputError as exc:
-            self._pose_rejected += 1
+            self._counts.set_pose_rejected += 1
             self.get_logger().warn(
                 f"set_pose for {name!r} rejected: {exc}", throttle_duration_sec=2.0
             )
             return
         self.sim.set_object_pose(name, pose)
         i = self.sim.object_names.index(name)
-        om = self._obj_msgs[i]
-        _stamp(om.header.stamp, self.sim.time_ns)
-        _fill_pose(om.pose, self.sim.object_pose(name))
-        self._obj_pubs[i].publish(om)
+        self._obj_outs[i].publish(self.sim.time_ns, self.sim.object_pose(name))
 
     # ------------------------------------------------------------ status
     def status_values(self) -> dict[str, str]:
         """The current status key/values (also published on ``sim/status``)."""
-        now = time.monotonic()
-        wall = max(now - self._window_wall, 1e-9)
-        sim_ns = self.sim.time_ns
-        steps = self.sim.steps
-        rate = (steps - self._window_steps) / wall
-        rtf = (sim_ns - self._window_sim_ns) * 1e-9 / wall
-        n_step = self._step_count_window
-        step_us = 1e6 * self._step_time_s / n_step if n_step else float("nan")
-        c = self.sim.counters
-        b = self.sim.brake_counters
-        ages = self._ages_ns[: min(self._n_ages, self._ages_ns.size)]
-        values = {
-            "mode": self.cfg.mode,
-            "joint_armature": f"{float(self.sim.joint_armature[0]):g}",
-            "sim_time_s": f"{sim_ns * 1e-9:.6f}",
-            "steps": str(steps),
-            "steps_per_wall_s": f"{rate:.1f}",
-            "real_time_factor": f"{rtf:.4f}",
-            "physics_step_us": f"{step_us:.1f}",
-            "torque_commands": str(c.commands),
-            "torque_clamped": str(c.clamped),
-            "torque_rejected_length": str(c.rejected_length),
-            "torque_rejected_nonfinite": str(c.rejected_nonfinite),
-            "stale_commands": str(self._stale),
-            "future_commands": str(self._future),
-            "command_timeouts": str(b.timeouts),
-            "braking": str(self.sim.braking).lower(),
-            "brake_reason": self.sim.brake_reason if self.sim.braking else "",
-            "brakes": str(b.engaged),
-            "brake_time_s": f"{b.steps * self.sim.dt:.3f}",
-            "last_command_age_s": f"{self.sim.steps_since_command * self.sim.dt:.3f}",
-            "command_age_ms_p50": f"{np.percentile(ages, 50) * 1e-6:.1f}" if ages.size else "nan",
-            "command_age_ms_max": f"{ages.max() * 1e-6:.1f}" if ages.size else "nan",
-            "lockstep_answers": str(self._answers),
-            "lockstep_stale_answers": str(self._lockstep_stale),
-            "lockstep_timeouts": str(self._timeouts),
-            "lockstep_republishes": str(self._republishes),
-            "realtime_dropped_steps": str(self._realtime_dropped),
-            "gripper_width_m": f"{self.sim.gripper_width:.5f}",
-            "gripper_command_m": f"{self.sim.gripper_command:.5f}",
-            "gripper_rejected": str(self._gripper_rejected),
-            "ee_wrench_active": str(self.sim.ee_wrench_active).lower(),
-            "ee_wrench_messages": str(self._wrench_msgs),
-            "ee_wrench_rejected": str(self._wrench_rejected),
-            "set_pose_rejected": str(self._pose_rejected),
-            "camera": self._cam_timing,
-            "camera_frames": str(self._frames),
-            "camera_frames_skipped": str(self._frames_skipped),
-            "camera_render_ms": (
-                f"{1e3 * self._render_time_s / self._frames:.1f}" if self._frames else "nan"
-            ),
-            "demonstrator": self._demo_state,
-            "held_object": self.sim.held_object or "",
-        }
-        return values
+        sim = self.sim
+        return status_values(
+            sim,
+            mode=self.cfg.mode,
+            rates=self._window.rates(time.monotonic(), sim.time_ns, sim.steps),
+            gate=self._gate,
+            counters=self._counts,
+            realtime_dropped=self._rt_clock.dropped if self._rt_clock is not None else 0,
+            camera=self._cam_timing,
+            demonstrator=self._demo_state,
+        )
 
     def _build_status(self) -> list[DiagnosticStatus]:
         """The ``sim`` DiagnosticStatus of one report (for :class:`StatusReporter`).
 
         Starts a new measurement window (rates, step times) and a new window of problem
-        counts: WARN/ERROR say what happened since the previous report (module docstring).
+        counts: WARN/ERROR say what happened since the previous report (:mod:`sim.node.status`).
         """
         values = self.status_values()
         now = time.monotonic()
-        self._window_wall = now
-        self._window_sim_ns = self.sim.time_ns
-        self._window_steps = self.sim.steps
-        self._step_time_s = 0.0
-        self._step_count_window = 0
-        c = self.sim.counters
-        counts = (
-            c.rejected_length + c.rejected_nonfinite,
-            self._stale,
-            self._timeouts,
-            self.sim.brake_counters.timeouts,
-            self._future,
+        sim = self.sim
+        self._window.restart(now, sim.time_ns, sim.steps)
+        c = sim.counters
+        gate = self._gate
+        level, problems = self._problems.assess(
+            (
+                c.rejected_length + c.rejected_nonfinite,
+                gate.stale,
+                self._counts.lockstep_timeouts,
+                sim.brake_counters.timeouts,
+                gate.future,
+            ),
+            braking=sim.braking,
+            brake_reason=sim.brake_reason,
+            realtime=not self._lockstep,
+            no_command_s=now - self._brake_watch.last_valid_wall,
         )
-        new = [a - b for a, b in zip(counts, self._reported, strict=True)]
-        self._reported = counts
-        problems = [
-            f"{n} {what}"
-            for n, what in zip(
-                new[:4],
-                ("rejected commands", "stale commands", "lockstep timeouts", "command timeouts"),
-                strict=True,
-            )
-            if n
-        ]
-        if self.sim.braking:
-            problems.insert(0, f"braking ({self.sim.brake_reason})")
-        no_command_s = now - self._last_valid_wall
         st = DiagnosticStatus(name="sim", hardware_id="pybullet")
-        if not self._lockstep and no_command_s > REALTIME_NO_COMMAND_ERROR_S:
-            st.level = DiagnosticStatus.ERROR
-            problems.insert(0, f"no valid torque command for {no_command_s:.1f} s")
-        elif problems:
-            st.level = DiagnosticStatus.WARN
-        else:
-            st.level = DiagnosticStatus.OK
-        st.message = (
-            f"{values['mode']}: {values['steps_per_wall_s']} steps/s, "
-            f"RTF {values['real_time_factor']}, t = {float(values['sim_time_s']):.3f} s"
-        )
-        if problems:
-            st.message += "; " + ", ".join(problems)
+        st.level = _LEVELS[level]
+        st.message = report_message(values, problems)
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         self.get_logger().info(st.message, throttle_duration_sec=10.0)
         return [st]
 
     def _note_brake(self) -> None:
         """After physics steps that braked: remember it, log a new command timeout."""
-        self._was_braking = True
         n = self.sim.brake_counters.timeouts
-        if n > self._seen_command_timeouts:
-            self._seen_command_timeouts = n
+        if self._brake_watch.braked(n):
             self.get_logger().warn(
                 f"no valid torque command for command_timeout_s = {self.cfg.command_timeout_s:g} "
                 f"s of simulated time (t = {self.sim.time:.3f} s): braking (gravity "
@@ -1148,9 +748,8 @@ class SimNode(Node):
         if self._closed:
             return
         self._closed = True
-        if self._worker is not None:
-            self._worker.close()
-            self._worker = None
+        if self._camera is not None:
+            self._camera.close()
         self.sim.close()
 
 
@@ -1158,7 +757,7 @@ def usage() -> str:
     """``emp-sim --help``: what the node is and every parameter with its default."""
     d = SimNodeConfig()
     specs = {
-        n: ParamSpec(getattr(d, n), DESCRIPTIONS[n], read_only=n not in _RUNTIME_PARAMS)
+        n: ParamSpec(getattr(d, n), DESCRIPTIONS[n], read_only=n not in RUNTIME_PARAMS)
         for n in SimNodeConfig.__dataclass_fields__
     }
     return usage_text(__doc__, "emp-sim", specs)
