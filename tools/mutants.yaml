@@ -444,9 +444,9 @@
   file: emp_core/adapt/elastic.py
   description: the end keypose offset is not rotated with the object (added in the base frame)
   original: |
-    target = _compose_pose(poses[task.end.object], task.end.keypose)
+    target = compose_poses_floats(poses[task.end.object], task.end.keypose)
   replacement: |
-    target = _compose_pose(poses[task.end.object], task.end.keypose)
+    target = compose_poses_floats(poses[task.end.object], task.end.keypose)
     target[:3] = poses[task.end.object][:3] + task.end.keypose[:3]
   tests: [tests/test_elastic.py]
 
@@ -454,9 +454,9 @@
   file: emp_core/adapt/elastic.py
   description: the start keypose offset is not rotated with the start object
   original: |
-    start = _compose_pose(poses[str(task.start.object)], task.start.keypose)
+    start = compose_poses_floats(poses[str(task.start.object)], task.start.keypose)
   replacement: |
-    start = _compose_pose(poses[str(task.start.object)], task.start.keypose)
+    start = compose_poses_floats(poses[str(task.start.object)], task.start.keypose)
     start[:3] = poses[str(task.start.object)][:3] + task.start.keypose[:3]
   tests: [tests/test_elastic.py]
 
@@ -486,7 +486,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.failure_reported_ok
-  file: emp_core/adapt/elastic.py
+  file: emp_core/adapt/adapter.py
   description: a failed adaptation is reported with ok=True
   original: |
     ok=False, reason=reason, latency_s=latency, stage_latency_s=dict(stages)
@@ -498,14 +498,14 @@
   file: emp_core/adapt/elastic.py
   description: the derived target end-effector pose is not checked against the workspace
   original: |
-    target = _compose_pose(poses[task.end.object], task.end.keypose)
+    target = compose_poses_floats(poses[task.end.object], task.end.keypose)
     self.validator.position(target[:3], "target end-effector pose")
   replacement: |
-    target = _compose_pose(poses[task.end.object], task.end.keypose)
+    target = compose_poses_floats(poses[task.end.object], task.end.keypose)
   tests: [tests/test_elastic.py]
 
 - id: elastic.workspace_lower_bound_unchecked
-  file: emp_core/adapt/elastic.py
+  file: emp_core/adapt/validation.py
   description: positions below the workspace box's lower corner are accepted
   original: |
     if (x < lo).any() or (x > hi).any():
@@ -514,7 +514,7 @@
   tests: [tests/test_elastic.py]
 
 - id: elastic.quaternion_norm_unchecked
-  file: emp_core/adapt/elastic.py
+  file: emp_core/adapt/validation.py
   description: object poses with a far-from-unit quaternion are renormalised, not rejected
   original: |
     if abs(n - 1.0) > self.quaternion_tol:
