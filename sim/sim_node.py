@@ -95,6 +95,7 @@ from emp_core.robot.fr3 import BASE_FRAME, JOINT_NAMES, TCP_FRAME
 from emp_ros.common import (
     ParamSpec,
     StatusReporter,
+    SubscriptionWaitSet,
     command_qos,
     latched_qos,
     run_node,
@@ -166,38 +167,6 @@ class _PoseOut:
         _stamp(m.header.stamp, t_ns)
         _fill_pose(m.pose, pose)
         self.pub.publish(m)
-
-
-class _SubscriptionTaker:
-    """Take messages from ONE subscription, waiting on a wait set that holds only it.
-
-    Uses the rclpy C-extension wait set (what the executors use internally): far cheaper per
-    wake-up than a full executor spin over every entity of the node.
-    """
-
-    def __init__(self, subscription, context) -> None:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-
-        self._sub = subscription
-        self._ctx = context
-        with context.handle:
-            self._ws = _rclpy.WaitSet(1, 0, 0, 0, 0, 0, context.handle)
-
-    def take(self, timeout_s: float):
-        """The next message, waiting up to ``timeout_s`` [s]; None if none came."""
-        sub = self._sub
-        with sub.handle, self._ctx.handle:
-            info = sub.handle.take_message(sub.msg_type, False)
-            if info is not None:
-                return info[0]
-            ws = self._ws
-            ws.clear_entities()
-            ws.add_subscription(sub.handle)
-            ws.wait(int(timeout_s * 1e9))
-            if not ws.get_ready_entities("subscription"):
-                return None
-            info = sub.handle.take_message(sub.msg_type, False)
-            return None if info is None else info[0]
 
 
 class SimNode(Node):
@@ -294,7 +263,7 @@ class SimNode(Node):
         self._burst_s = self.cfg.lockstep_burst_s
         self._fast = None
         if self._burst_s > 0.0:
-            self._fast = _SubscriptionTaker(self._torque_sub, self.context)
+            self._fast = SubscriptionWaitSet(self.context, 1)
         self.create_subscription(Float64, "gripper/command", self._on_gripper, command_qos(1))
         self.create_subscription(WrenchStamped, "sim/ee_wrench", self._on_wrench, _reliable(10))
 
@@ -416,7 +385,7 @@ class SimNode(Node):
                 return
             if not self.context.ok():  # shutting down
                 return
-            nxt = self._fast.take(remaining)
+            nxt = self._fast.take(self._torque_sub, remaining)
             if nxt is None:
                 return
             self._handle_torque(nxt)
@@ -609,7 +578,7 @@ class SimNode(Node):
             if due > deadline:
                 return
             # a command that came meanwhile first (also when behind: no wait then)
-            msg = self._fast.take(max(due - now, 0.0))
+            msg = self._fast.take(self._torque_sub, max(due - now, 0.0))
             if msg is not None:
                 self._handle_torque(msg)
                 continue
