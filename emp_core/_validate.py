@@ -40,7 +40,8 @@ def positive(
 ) -> float:
     """``value`` as a float if it is > 0 (>= 0 with ``allow_zero``; +inf only with ``allow_inf``).
 
-    Raises ``error`` naming the parameter, its unit and the bad value otherwise (NaN included).
+    Raises ``error`` naming the parameter, its unit, the bound and the bad value otherwise (NaN
+    included), e.g. ``Expected a positive dt [s] (dt > 0, finite), got 0.0``.
     """
     try:
         v = float(value)
@@ -50,10 +51,10 @@ def positive(
     if ok and math.isinf(v) and not allow_inf:
         ok = False
     if not ok:
-        kind = "non-negative" if allow_zero else "positive"
-        finite = "" if allow_inf else " finite"
+        kind, bound = ("non-negative", ">= 0") if allow_zero else ("positive", "> 0")
         unit_text = f" [{unit}]" if unit else ""
-        raise error(f"{name}: expected a {kind}{finite} number{unit_text}, got {value!r}")
+        finite = "" if allow_inf else ", finite"
+        raise error(f"Expected a {kind} {name}{unit_text} ({name} {bound}{finite}), got {value!r}")
     return v
 
 

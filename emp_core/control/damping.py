@@ -20,7 +20,8 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
-from emp_core.control._arrays import check_bound, check_matrix, check_vector
+from emp_core._validate import positive
+from emp_core.control._arrays import check_matrix, check_vector
 from emp_core.exceptions import InvalidInputError
 
 __all__ = ["damping_basis", "ds_damping_matrix", "ds_damping_lists", "basis_from_columns"]
@@ -97,7 +98,7 @@ def damping_basis(
     """
     f = check_vector(desired_velocity, 3, "desired_velocity")
     prev = None if previous_basis is None else check_matrix(previous_basis, (3, 3), "previous_basis")
-    thr = check_bound(speed_threshold, "speed_threshold")
+    thr = positive(speed_threshold, "speed_threshold")
     return _damping_basis_impl(f, prev, thr)
 
 
@@ -161,7 +162,7 @@ def ds_damping_matrix(
     prev = None if previous_basis is None else check_matrix(previous_basis, (3, 3), "previous_basis")
     if prev is not None and np.max(np.abs(prev.T @ prev - np.eye(3))) > 1e-6:
         raise InvalidInputError("Expected an orthonormal previous_basis")
-    thr = check_bound(speed_threshold, "speed_threshold")
+    thr = positive(speed_threshold, "speed_threshold")
     return _ds_damping_impl(f, lam, prev, thr)
 
 

@@ -62,7 +62,8 @@ import numpy.typing as npt
 from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv as _dposv
 
-from emp_core.control._arrays import check_bound, check_matrix, check_vector
+from emp_core._validate import positive
+from emp_core.control._arrays import check_matrix, check_vector
 from emp_core.control.damping import (
     basis_from_columns,
     damping_basis,
@@ -115,7 +116,7 @@ def nullspace_projector(
             f"Expected a finite jacobian with shape (m, n), m <= n, got {J.shape}"
         )
     M = None if mass is None else check_matrix(mass, (J.shape[1], J.shape[1]), "mass")
-    eps = check_bound(regularization, "regularization", allow_zero=True)
+    eps = positive(regularization, "regularization", allow_zero=True)
     return _nullspace_impl(J, M, eps)
 
 
@@ -181,7 +182,7 @@ def limit_torque_rate(
     """
     t = check_vector(tau, np.size(tau), "tau")
     p = check_vector(tau_previous, t.shape[0], "tau_previous")
-    step = check_bound(max_rate, "max_rate") * check_bound(dt, "dt")
+    step = positive(max_rate, "max_rate") * positive(dt, "dt")
     out = np.clip(t, p - step, p + step)
     return out, int(np.count_nonzero(out != t))
 
@@ -208,8 +209,8 @@ def joint_limit_torque(
         qa,
         lo,
         hi,
-        check_bound(margin, "margin", allow_zero=True),
-        check_bound(stiffness, "stiffness", allow_zero=True),
+        positive(margin, "margin", allow_zero=True),
+        positive(stiffness, "stiffness", allow_zero=True),
     )
 
 
@@ -246,10 +247,10 @@ def pose_error_wrench(
         qc,
         xr,
         qr,
-        check_bound(linear_stiffness, "linear_stiffness", allow_zero=True),
-        check_bound(angular_stiffness, "angular_stiffness", allow_zero=True),
-        check_bound(max_error, "max_error", allow_inf=True),
-        check_bound(max_angle, "max_angle", allow_inf=True),
+        positive(linear_stiffness, "linear_stiffness", allow_zero=True),
+        positive(angular_stiffness, "angular_stiffness", allow_zero=True),
+        positive(max_error, "max_error", allow_inf=True),
+        positive(max_angle, "max_angle", allow_inf=True),
     )
 
 
@@ -383,7 +384,7 @@ class ImpedanceGains:
             raise InvalidInputError(f"Expected positive torque_limits, got {tl}")
         set_(self, "torque_limits", tl)
         set_(self, "_neg_limits", _frozen(-tl, 7, "torque_limits"))
-        set_(self, "angular_damping", check_bound(self.angular_damping, "angular_damping"))
+        set_(self, "angular_damping", positive(self.angular_damping, "angular_damping"))
         for name in (
             "speed_threshold",
             "hold_damping",
@@ -392,7 +393,7 @@ class ImpedanceGains:
             "torque_rate_limit",
             "control_period",
         ):
-            set_(self, name, check_bound(getattr(self, name), name))
+            set_(self, name, positive(getattr(self, name), name))
         for name in (
             "hold_linear_stiffness",
             "hold_angular_stiffness",
@@ -402,7 +403,7 @@ class ImpedanceGains:
             "joint_limit_stiffness",
             "regularization",
         ):
-            set_(self, name, check_bound(getattr(self, name), name, allow_zero=True))
+            set_(self, name, positive(getattr(self, name), name, allow_zero=True))
         hd = self.hold_damping
         set_(self, "_hold_D", [[hd, 0.0, 0.0], [0.0, hd, 0.0], [0.0, 0.0, hd]])
         if 2.0 * self.joint_limit_margin >= float(np.min(self.q_upper - self.q_lower)):
@@ -419,12 +420,12 @@ class ImpedanceGains:
                 f"Expected gravity_compensation True or False, got {self.gravity_compensation!r}"
             )
         set_(self, "gravity_compensation", bool(self.gravity_compensation))
-        margin = check_bound(self.joint_velocity_margin, "joint_velocity_margin")
+        margin = positive(self.joint_velocity_margin, "joint_velocity_margin")
         set_(self, "joint_velocity_margin", margin)
         set_(
             self,
             "joint_velocity_damping",
-            check_bound(self.joint_velocity_damping, "joint_velocity_damping", allow_zero=True),
+            positive(self.joint_velocity_damping, "joint_velocity_damping", allow_zero=True),
         )
         soft = None
         if self.joint_velocity_limits is not None:

@@ -74,7 +74,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from emp_core._validate import readonly
+from emp_core._validate import positive, readonly
 from emp_core.exceptions import DemonstrationError, InvalidInputError, PolicyFileError
 from emp_core.geometry.rotations import (
     make_sign_continuous,
@@ -521,13 +521,6 @@ def _umi_from_array(arr: NDArray[np.float64], dt: float, source: str) -> Demonst
     )
 
 
-def _check_dt(dt: float) -> float:
-    dt = float(dt)
-    if not np.isfinite(dt) or dt <= 0.0:
-        raise InvalidInputError(f"Expected a positive sample period dt [s], got {dt}")
-    return dt
-
-
 def load_umi_npy(path: str | os.PathLike, dt: float = UMI_DT) -> Demonstration:
     """Load a UMI-style (N, 4, 4) array of ee2world homogeneous poses [m].
 
@@ -552,7 +545,7 @@ def load_umi_npy(path: str | os.PathLike, dt: float = UMI_DT) -> Demonstration:
     DemonstrationError
         NaN, or rotation blocks too far from orthonormal (> 0.05) to be repaired.
     """
-    dt = _check_dt(dt)
+    dt = positive(dt, "sample period dt", unit="s")
     p = _existing_file(path)
     return _umi_from_array(_load_npy(p), dt, str(p))
 
@@ -616,7 +609,7 @@ def load_clfd_npy(
     DemonstrationError
         NaN or zero quaternions.
     """
-    dt = _check_dt(dt)
+    dt = positive(dt, "sample period dt", unit="s")
     p = _existing_file(path)
     return _clfd_from_array(_load_npy(p), demo_index, dt, str(p))
 
@@ -663,12 +656,12 @@ def load_demo(path: str | os.PathLike, **kwargs: Any) -> Demonstration:
         arr = _load_npy(p)
         if arr.ndim == 3 and arr.shape[1:] == (4, 4):
             kw = take({"dt"})
-            return _umi_from_array(arr, _check_dt(kw.get("dt", UMI_DT)), str(p))
+            dt = positive(kw.get("dt", UMI_DT), "sample period dt", unit="s")
+            return _umi_from_array(arr, dt, str(p))
         if arr.ndim == 3 and arr.shape[2] == 7:
             kw = take({"demo_index", "dt"})
-            return _clfd_from_array(
-                arr, kw.get("demo_index", 0), _check_dt(kw.get("dt", CLFD_DT)), str(p)
-            )
+            dt = positive(kw.get("dt", CLFD_DT), "sample period dt", unit="s")
+            return _clfd_from_array(arr, kw.get("demo_index", 0), dt, str(p))
         raise PolicyFileError(
             f"Unsupported array shape {arr.shape} in {p}: "
             "expected (N, 4, 4) poses or (D, N, 7) CLFD demos"

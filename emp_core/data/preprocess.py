@@ -51,6 +51,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline, PchipInterpolator
 from scipy.signal import savgol_coeffs, savgol_filter
 
+from emp_core._validate import positive
 from emp_core.exceptions import DemonstrationError, InvalidInputError
 from emp_core.geometry.rotations import (
     make_sign_continuous,
@@ -110,20 +111,6 @@ def _check_demo(demo: Any) -> Demonstration:
     if not isinstance(demo, Demonstration):
         raise InvalidInputError(f"Expected a Demonstration, got {type(demo).__name__}")
     return demo
-
-
-def _positive(value: float, name: str, unit: str) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v <= 0.0:
-        raise InvalidInputError(f"Expected a positive {name} [{unit}], got {value}")
-    return v
-
-
-def _non_negative(value: float, name: str, unit: str) -> float:
-    v = float(value)
-    if not np.isfinite(v) or v < 0.0:
-        raise InvalidInputError(f"Expected a non-negative {name} [{unit}], got {value}")
-    return v
 
 
 def _meta_with_step(
@@ -324,10 +311,12 @@ def trim_still(
         Nothing moves, or fewer than 10 samples remain.
     """
     demo = _check_demo(demo)
-    v_thr = _non_negative(speed_threshold, "speed_threshold", "m/s")
-    w_thr = _non_negative(angular_speed_threshold, "angular_speed_threshold", "rad/s")
-    rel = _non_negative(relative_threshold, "relative_threshold", "1")
-    win = _non_negative(filter_window_s, "filter_window_s", "s")
+    v_thr = positive(speed_threshold, "speed_threshold", unit="m/s", allow_zero=True)
+    w_thr = positive(
+        angular_speed_threshold, "angular_speed_threshold", unit="rad/s", allow_zero=True
+    )
+    rel = positive(relative_threshold, "relative_threshold", unit="1", allow_zero=True)
+    win = positive(filter_window_s, "filter_window_s", unit="s", allow_zero=True)
     margin = int(margin_samples)
     if margin < 0:
         raise InvalidInputError(f"Expected margin_samples >= 0, got {margin_samples}")
@@ -454,7 +443,7 @@ def resample(demo: Demonstration, dt: float = DEFAULT_DT, method: str = "cubic")
         Fewer than 10 samples at this ``dt``.
     """
     demo = _check_demo(demo)
-    dt = _positive(dt, "dt", "s")
+    dt = positive(dt, "dt", unit="s")
     if method not in ("cubic", "pchip", "linear"):
         raise InvalidInputError(f"Expected method 'cubic', 'pchip' or 'linear', got {method!r}")
     t = demo.t
@@ -541,7 +530,7 @@ def smooth(
         Non-uniform time stamps, bad window or order.
     """
     demo = _check_demo(demo)
-    window_s = _positive(window_s, "window_s", "s")
+    window_s = positive(window_s, "window_s", unit="s")
     polyorder = int(polyorder)
     if polyorder < 1:
         raise InvalidInputError(f"Expected polyorder >= 1, got {polyorder}")
