@@ -36,10 +36,9 @@ from numpy.typing import NDArray
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import (
     make_sign_continuous,
-    quat_conjugate,
     quat_multiply,
     quaternion_from_rotvec,
-    rotvec_from_quaternion,
+    slerp,
 )
 from emp_core.robot.fr3 import BASE_FRAME
 
@@ -102,16 +101,6 @@ def along_polyline(points: npt.ArrayLike, s: npt.ArrayLike) -> NDArray[np.float6
     return np.stack([np.interp(s, cum, points[:, k]) for k in range(3)], axis=1)
 
 
-def _slerp_profile(q0: NDArray, q1: NDArray, phase: NDArray) -> NDArray[np.float64]:
-    """Geodesic q0 -> q1 (xyzw) at phases (n,) in [0, 1]; world-frame rotation axis.
-
-    The same curve as :func:`emp_core.geometry.rotations.slerp` (body frame), kept in this form:
-    the generated demonstrations, and the policies learned from them, depend on its last bits.
-    """
-    rv = rotvec_from_quaternion(quat_multiply(q1, quat_conjugate(q0)))
-    return quat_multiply(quaternion_from_rotvec(phase[:, None] * rv[None, :]), q0)
-
-
 def _wobble(
     rng: np.random.Generator, t: NDArray, dim: int, amplitude: float
 ) -> NDArray[np.float64]:
@@ -160,7 +149,7 @@ def _book_placing(t: NDArray, rng: np.random.Generator, noise: float):
     q_goal = quat_multiply(
         _rot((1.0, 0.0, 0.0), 25.0), quat_multiply(_rot((0.0, 0.0, 1.0), 75.0), q_start)
     )
-    q = _slerp_profile(q_start, q_goal, minimum_jerk(tau / tau_a))
+    q = slerp(q_start, q_goal, minimum_jerk(tau / tau_a), frame="world")
     # wobble only during transport, fading in and out, zero on the straight approach
     env = np.sin(np.pi * np.clip(tau / tau_a, 0.0, 1.0)) ** 2
     x = x + noise * env[:, None] * _wobble(rng, t, 3, _WOBBLE_POS_M)

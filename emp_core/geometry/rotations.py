@@ -283,21 +283,33 @@ def rotvec_from_quaternion(q: npt.ArrayLike) -> NDArray[np.float64]:
     return v * k
 
 
-def slerp(q0: npt.ArrayLike, q1: npt.ArrayLike, s: npt.ArrayLike) -> NDArray[np.float64]:
-    """Geodesic from q0 to q1 at fractions ``s`` (n,) in [0, 1]: ``q0 * exp(s log(q0^-1 q1))``.
+def slerp(
+    q0: npt.ArrayLike, q1: npt.ArrayLike, s: npt.ArrayLike, *, frame: str = "body"
+) -> NDArray[np.float64]:
+    """Geodesic from q0 to q1 at fractions ``s`` (n,) in [0, 1].
 
     ``q0``, ``q1`` are unit xyzw quaternions, (4,) or (n, 4) pairwise. The short way round: q1's
     sign is flipped where ``q0 . q1 < 0``. Returns (n, 4), in q0's hemisphere (the rotation
     vector of the relative rotation is taken with ``w >= 0``); unchecked, not renormalised.
+
+    ``frame`` picks the arithmetic of the same curve: ``"body"`` ``q0 * exp(s log(q0^-1 q1))``
+    (the relative rotation's axis in q0's frame), ``"world"`` ``exp(s log(q1 q0^-1)) * q0``
+    (its axis in the base frame). They agree to rounding; data generated with one form keeps its
+    last bits only with that form.
     """
     a = np.asarray(q0, dtype=float)
     b = np.asarray(q1, dtype=float)
     frac = np.asarray(s, dtype=float)
     b = np.where(np.sum(a * b, axis=-1, keepdims=True) < 0.0, -b, b)
-    rel = rotvec_from_quaternion(quat_multiply(quat_conjugate(a), b))
-    step = quaternion_from_rotvec(frac[:, None] * rel)
-    return quat_multiply(np.broadcast_to(a, step.shape[:-1] + (4,)), step)
-
+    if frame == "body":
+        rel = rotvec_from_quaternion(quat_multiply(quat_conjugate(a), b))
+        step = quaternion_from_rotvec(frac[:, None] * rel)
+        return quat_multiply(np.broadcast_to(a, step.shape[:-1] + (4,)), step)
+    if frame == "world":
+        rel = rotvec_from_quaternion(quat_multiply(b, quat_conjugate(a)))
+        step = quaternion_from_rotvec(frac[:, None] * rel)
+        return quat_multiply(step, np.broadcast_to(a, step.shape[:-1] + (4,)))
+    raise InvalidInputError(f"Expected frame 'body' or 'world', got {frame!r}")
 
 def make_sign_continuous(Q: npt.ArrayLike) -> NDArray[np.float64]:
     """Flip quaternion signs along a sequence (n, 4) so consecutive rows have q_i . q_{i+1} >= 0.
