@@ -65,6 +65,9 @@ from numpy.typing import NDArray
 from benchmarks.table2.common import tcp_down, yaw_of, yaw_quat
 
 CUBES = ("cube_a", "cube_b")
+#: the cubes' symmetry group, recorded in the learned task (a cube tipped onto another face is
+#: grasped top-down as the demonstration did)
+SYMMETRIES = {name: "cube" for name in CUBES}
 BOX = "box"
 BOX_INNER = (0.20, 0.14)  # [m] inner footprint (x, y) in the box frame
 BOX_WALL_TOP = 0.05  # [m] above the box frame
@@ -240,7 +243,7 @@ def learn(scene=None, *, seed: int = 0):
     terms = RobotModel().terms_unchecked(np.asarray(Q_HOME, dtype=float), np.zeros(7))
     start = np.concatenate([terms.tcp_position, terms.tcp_quaternion])
     demo = scripted_demo(objects, start, seed=seed)
-    segments = learn_multistep_task(demo, objects, seed=seed)
+    segments = learn_multistep_task(demo, objects, seed=seed, symmetries=SYMMETRIES)
     return segments, demo, objects, start
 
 

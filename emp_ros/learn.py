@@ -4,6 +4,7 @@ Usage::
 
     emp-learn DEMO -o task.npz [--end-object target] [--end-object-pose x y z qx qy qz qw]
               [--start-object NAME --start-object-pose ...] [--n-components K]
+              [--symmetry NAME:GROUP ...]
 
 ``DEMO`` is any file :func:`emp_core.data.datasets.load_demo` reads, or ``builtin:book_placing``
 / ``builtin:pouring`` for the generated demonstrations. The demonstration is preprocessed
@@ -34,6 +35,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-object", default=None)
     ap.add_argument("--start-object-pose", type=float, nargs=7, default=None, metavar="V")
     ap.add_argument("--n-components", type=int, default=None)
+    ap.add_argument(
+        "--symmetry",
+        action="append",
+        default=[],
+        metavar="NAME:GROUP",
+        help="an object's symmetry group, recorded in the task (repeatable; e.g. cube:cube)",
+    )
     args = ap.parse_args(argv)
     from emp_core.exceptions import EmpError
     from emp_core.tasks.taskfile import save_task_file
@@ -47,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             start_object=args.start_object,
             start_object_pose=args.start_object_pose,
             n_components=args.n_components,
+            symmetries=",".join(args.symmetry),
         )
         out = save_task_file(Path(args.output), seg, name=demo.name)
     except (EmpError, OSError, ValueError) as exc:

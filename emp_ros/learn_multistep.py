@@ -3,7 +3,8 @@
 Usage::
 
     python -m emp_ros.learn_multistep DEMO -o task.npz --object cube x y z qx qy qz qw \\
-        --object box x y z qx qy qz qw [--embedding object_relative] [--n-components K]
+        --object box x y z qx qy qz qw [--embedding object_relative] [--n-components K] \\
+        [--symmetry cube:cube ...]
 
 The steps are documented in :mod:`emp_core.tasks.multistep`.
 """
@@ -35,6 +36,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--embedding", default="object_relative")
     ap.add_argument("--n-components", type=int, default=None)
+    ap.add_argument(
+        "--symmetry",
+        action="append",
+        default=[],
+        metavar="NAME:GROUP",
+        help="an object's symmetry group, recorded in the task (repeatable; e.g. cube:cube)",
+    )
     args = ap.parse_args(argv)
     from emp_core.exceptions import EmpError
     from emp_core.tasks.learning import load_any_demo
@@ -44,7 +52,11 @@ def main(argv: list[str] | None = None) -> int:
         objects = {o[0]: np.array([float(v) for v in o[1:]]) for o in args.object}
         demo = load_any_demo(args.demo)
         segs = learn_multistep_task(
-            demo, objects, embedding=args.embedding, n_components=args.n_components
+            demo,
+            objects,
+            embedding=args.embedding,
+            n_components=args.n_components,
+            symmetries=",".join(args.symmetry),
         )
         out = save_task_file(Path(args.output), segs, name=demo.name)
     except (EmpError, OSError, ValueError) as exc:

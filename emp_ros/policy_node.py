@@ -57,7 +57,8 @@ Behaviour
   the last adapted ones are submitted to an :class:`~emp_core.adapt.runtime.AdaptiveServer`, which
   re-morphs the policy in a worker thread (coalescing bursts to the newest poses) and swaps
   the certified result in atomically. The control timer only reads the current policy.
-* Objects with a symmetry (``object_symmetries``, e.g. ``"cube_a:cube"``) are adapted to the
+* Objects with a symmetry (the task file's, :attr:`~emp_core.tasks.task.Task.symmetries`,
+  overridden per object by ``object_symmetries``, e.g. ``"cube_a:cube"``) are adapted to the
   equivalent pose whose orientation is nearest their demonstration pose, with
   ``symmetry_hysteresis`` [rad] (:class:`~emp_core.control.policy_serving.ObjectSymmetries`;
   ``poses_symmetry_mapped`` counts the accepted poses that were mapped).
@@ -274,7 +275,9 @@ SPECS: dict[str, ParamSpec] = {
         0.5, "wait [s] after a gripper command before the next segment", 0.0, 60.0
     ),
     "object_symmetries": ParamSpec(
-        "", "objects with a symmetry group, e.g. 'cube_a:cube, cube_b:cube' (emp_core.geometry.symmetry)"
+        "",
+        "override of the task file's object symmetry groups, e.g. 'cube_a:cube, cube_b:none' "
+        "(groups of emp_core.geometry.symmetry; 'none' turns one off)"
     ),
     "symmetry_hysteresis": ParamSpec(
         0.1745329252, "keep the previous symmetric equivalent within this angle [rad]", 0.0, 3.14159
@@ -348,6 +351,7 @@ class PolicyNode(Node):
             self.object_names,
             self.bundle.nominal_object_poses,
             float(g("symmetry_hysteresis")),
+            task_groups=self.bundle.symmetries,
         )
         self.server = AdaptiveServer(self.adapter, initial)
         self._initial_policy = initial

@@ -274,6 +274,60 @@ def test_killed_node_leaves_no_worker_behind(task_file):
 def test_symmetric_object_adapted_to_its_nearest_equivalent(task_file):
     """``object_symmetries``: a target tipped 90 deg (a cube symmetry) is adapted to as the
     upright equivalent nearest its demonstration pose, not to its tipped frame."""
+    _check_symmetric_adaptation(task_file, {"object_symmetries": "target:cube"})
+
+
+@pytest.fixture(scope="module")
+def symmetric_task_file(task_file, tmp_path_factory):
+    """The task file with the target's cube symmetry recorded in its task."""
+    import dataclasses
+
+    from emp_core.tasks.taskfile import save_task_file
+
+    seg = load_task_file(task_file).segments[0]
+    task = dataclasses.replace(seg.task, symmetries={"target": "cube"})
+    out = tmp_path_factory.mktemp("symmetric") / "task.npz"
+    return save_task_file(out, [dataclasses.replace(seg, task=task)], name="symmetric")
+
+
+def test_task_file_symmetries_used_without_the_parameter(symmetric_task_file):
+    """The symmetry recorded in the task file applies with ``object_symmetries`` unset."""
+    assert load_task_file(symmetric_task_file).symmetries == {"target": "cube"}
+    _check_symmetric_adaptation(symmetric_task_file, {})
+
+
+def test_parameter_overrides_task_file_symmetries(symmetric_task_file):
+    """``object_symmetries: "target:none"`` turns the task's symmetry off: no accepted pose of
+    the tipped target is mapped to another equivalent."""
+    from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
+
+    bundle = load_task_file(symmetric_task_file)
+    nominal = np.array(bundle.nominal_object_poses["target"])
+    tipped = nominal.copy()
+    tipped[3:] = quat_multiply(nominal[3:], quaternion_from_rotvec([np.pi / 2, 0.0, 0.0]))
+    ee = np.asarray(bundle.segments[0].demo.poses[0])
+    dom = unique_domain_id()
+    params = {"task_file": str(symmetric_task_file), "object_symmetries": "target:none"}
+    with (
+        NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node,
+        TestClient(dom) as client,
+    ):
+        assert client.wait_for_subscriber("/objects/target/pose", timeout=30.0), node.log_tail()
+        status = client.subscribe("/emp/status", DiagnosticArray)
+
+        def adapted():
+            client.publish("/ee_pose", _pose_msg(client, ee))
+            client.publish("/objects/target/pose", _pose_msg(client, tipped))
+            st = _status(status.last) if status.last is not None else {}
+            return int(st.get("poses_accepted", 0)) >= 5
+
+        assert wait_until(adapted, timeout=30.0, period=0.05), node.log_tail()
+        assert int(_status(status.last)["poses_symmetry_mapped"]) == 0
+
+
+def _check_symmetric_adaptation(task_file, symmetry_params):
+    """The node, fed a target tipped 90 deg, serves the twist of the policy adapted to the
+    upright equivalent (``symmetry_params``: how the node learns of the symmetry)."""
     from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
     from emp_core.geometry.symmetry import canonical_pose
 
@@ -293,7 +347,7 @@ def test_symmetric_object_adapted_to_its_nearest_equivalent(task_file):
     v_ref = v_ref * min(1.0, 0.25 / s)
     w_ref = w_ref * min(1.0, 1.0 / np.linalg.norm(w_ref))
     dom = unique_domain_id()
-    params = {"task_file": str(task_file), "object_symmetries": "target:cube",
+    params = {"task_file": str(task_file), **symmetry_params,
               "max_linear_speed": 0.25, "max_angular_speed": 1.0}
     with (
         NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node,

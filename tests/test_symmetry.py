@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from emp_core.exceptions import InvalidInputError
-from emp_core.geometry.rotations import quat_multiply, quaternion_distance
+from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
 from emp_core.geometry.symmetry import (
     SYMMETRY_GROUPS,
     canonical_pose,
@@ -170,3 +170,113 @@ def test_hysteresis_keeps_the_previous_equivalent_near_the_half_way_angle():
     assert chosen == [40, 44, 46, 45, 47, 46, -38, -34, -46]
     with pytest.raises(InvalidInputError, match="hysteresis"):
         canonical_pose(reference, reference, "cube", previous=reference, hysteresis=-1.0)
+
+
+# --------------------------------------------------------------------------- in the task
+
+
+def _cube_task(**symmetries):
+    from emp_core.tasks.task import EndConstraint, StartConstraint, Task
+
+    pose = np.array([0.5, 0.0, 0.1, 0.0, 0.0, 0.0, 1.0])
+    return Task(
+        start=StartConstraint("robot"),
+        end=EndConstraint("cube", pose),
+        nominal_object_poses={"cube": pose},
+        symmetries=symmetries,
+    )
+
+
+def test_task_records_symmetries_and_files_keep_them(tmp_path):
+    from emp_core.tasks.task import Task
+
+    task = _cube_task(cube="cube")
+    assert dict(task.symmetries) == {"cube": "cube"}
+    again = Task.from_dict(task.to_dict())
+    assert dict(again.symmetries) == {"cube": "cube"}
+    assert dict(Task.load(task.save(tmp_path / "t.yaml")).symmetries) == {"cube": "cube"}
+    # without symmetries the file content is what it was before the field existed
+    plain = _cube_task()
+    assert "symmetries" not in plain.to_dict() and dict(plain.symmetries) == {}
+    assert dict(_cube_task(cube="none").symmetries) == {}
+
+
+@pytest.mark.parametrize(
+    "symmetries, message",
+    [({"shelf": "cube"}, r"symmetries name \['shelf'\]"), ({"cube": "ball"}, "Unknown symmetry")],
+)
+def test_task_symmetries_checked(symmetries, message):
+    with pytest.raises(InvalidInputError, match=message):
+        _cube_task(**symmetries)
+
+
+def _reach_grasp_and_carry():
+    """A 2-segment demonstration: reach the cube (gripper closes), carry it to the box."""
+    from emp_core.data.demonstration import Demonstration
+    from emp_core.data.synthetic import minimum_jerk
+
+    objects = {
+        "cube": np.array([0.5, -0.2, 0.1, 0.0, 0.0, 0.0, 1.0]),
+        "box": np.array([0.4, 0.3, 0.1, 0.0, 0.0, 0.0, 1.0]),
+    }
+    start = np.array([0.3, 0.0, 0.4])
+    t = np.arange(0.0, 6.0, 0.01)
+    s1 = minimum_jerk(t / 3.0)[:, None]
+    s2 = minimum_jerk((t - 3.0) / 3.0)[:, None]
+    x = start + s1 * (objects["cube"][:3] - start) + s2 * (objects["box"][:3] - objects["cube"][:3])
+    q = np.tile([1.0, 0.0, 0.0, 0.0], (t.size, 1))
+    demo = Demonstration(t=t, positions=x, quaternions=q, gripper=t >= 3.0, name="carry")
+    return demo, objects
+
+
+@pytest.fixture(scope="module")
+def carry_segments():
+    from emp_core.tasks.multistep import learn_multistep_task
+
+    demo, objects = _reach_grasp_and_carry()
+    return learn_multistep_task(demo, objects, symmetries={"cube": "cube"}), demo, objects
+
+
+def test_learned_multistep_task_records_each_segments_own_symmetries(carry_segments, tmp_path):
+    from emp_core.tasks.multistep import learn_multistep_task
+    from emp_core.tasks.taskfile import TaskBundle, load_task_file, save_task_file
+
+    segments, demo, objects = carry_segments
+    assert len(segments) >= 2
+    for seg in segments:
+        expected = {"cube": "cube"} if "cube" in seg.task.objects else {}
+        assert dict(seg.task.symmetries) == expected
+    assert not segments[-1].task.symmetries or "cube" in segments[-1].task.objects
+    bundle = load_task_file(save_task_file(tmp_path / "t.npz", segments))
+    assert bundle.symmetries == {"cube": "cube"} == TaskBundle(tuple(segments)).symmetries
+    with pytest.raises(InvalidInputError, match=r"symmetries name \['shelf'\]"):
+        learn_multistep_task(demo, objects, symmetries={"shelf": "cube"})
+
+
+def test_segments_that_disagree_on_a_symmetry_are_refused(carry_segments):
+    import dataclasses
+
+    from emp_core.tasks.taskfile import TaskBundle
+
+    segments = carry_segments[0]
+    first = segments[0]
+    assert "cube" in first.task.objects
+    other = dataclasses.replace(
+        first, task=dataclasses.replace(first.task, symmetries={"cube": "z4"})
+    )
+    with pytest.raises(InvalidInputError, match="disagree on the symmetry of object 'cube'"):
+        TaskBundle((first, other))
+
+
+def test_object_symmetries_take_the_task_groups_and_the_override():
+    from emp_core.control.policy_serving import ObjectSymmetries
+
+    nominal = {"cube": np.array([0.5, 0.0, 0.1, 0.0, 0.0, 0.0, 1.0])}
+    tipped = nominal["cube"].copy()
+    tipped[3:] = quaternion_from_rotvec([np.pi / 2, 0.0, 0.0])
+    from_task = ObjectSymmetries("", ["cube"], nominal, 0.0, task_groups={"cube": "cube"})
+    pose, mapped = from_task.map("cube", tipped)
+    assert mapped and quaternion_distance(pose[3:], nominal["cube"][3:]) < 1e-9
+    off = ObjectSymmetries("cube:none", ["cube"], nominal, 0.0, task_groups={"cube": "cube"})
+    assert off.map("cube", tipped) == (tipped, False)
+    assert ObjectSymmetries("", ["cube"], nominal, 0.0).groups == {}

@@ -496,7 +496,9 @@ def learn_from_camera(task: str, *, seed: int = 0) -> CameraLearned:
         cuts = demos.pouring_segments(demo, objects, tilt)
         segments = learn_multistep_task(demo, objects, seed=seed, segments=cuts)
     else:
-        segments = learn_multistep_task(demo, objects, seed=seed)
+        from benchmarks.pick_and_place import SYMMETRIES
+
+        segments = learn_multistep_task(demo, objects, seed=seed, symmetries=SYMMETRIES)
     return CameraLearned(segments, demo, dict(nominal), objects, cam, ex)
 
 

@@ -108,9 +108,7 @@ def run_trial_ros(task_name: str, layout: dict, method: str, *, seed: int = 0, c
             {"name": "policy", "module": "emp_ros.policy_node",
              "parameters": [{"task_file": str(task_file), "use_sim_time": True,
                              "method": method, "object_topic_prefix": "/objects",
-                             "assume_nominal_objects": False,
-                             "object_symmetries": ",".join(
-                                 f"{k}:{v}" for k, v in task.symmetries.items())}]},
+                             "assume_nominal_objects": False}]},
         ],
     }, Path.cwd(), "<table2 graph>")
     log = open(tmp / "graph.log", "w")  # noqa: SIM115

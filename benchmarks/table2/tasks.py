@@ -238,9 +238,9 @@ class TaskDef:
     placed); ``judge(sim, layout, grasp, monitor)`` -> (ok, reasons, final state dict);
     ``start_in_hand``: the cup task starts with ``graspable[0]`` held (IK start);
     ``contact_ok``: objects besides the graspable ones the robot may touch (the cubes in
-    the cup), left out of the collision diagnostics; ``symmetries``: object -> symmetry
-    group (:mod:`emp_core.geometry.symmetry`), the poses every method is given are the equivalents
-    nearest the demonstration's (both backends; the policy node's ``object_symmetries``).
+    the cup), left out of the collision diagnostics. Object symmetries are the learned
+    task's (:attr:`emp_core.tasks.task.Task.symmetries`): the poses every method is given are
+    the equivalents nearest the demonstration's (both backends).
     """
 
     name: str
@@ -257,7 +257,6 @@ class TaskDef:
     t_max: float = 45.0
     monitor_every: int = 10
     contact_ok: tuple[str, ...] = ()
-    symmetries: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
     def layout(self, kind: str, rng, nominal):
@@ -277,8 +276,7 @@ TASKS: dict[str, TaskDef] = {
     "pick_and_place": TaskDef(
         name="pick_and_place", scene="pick_and_place", graspable=("cube_a", "cube_b"),
         capture_radius=0.03, policy_objects=("cube_a", "cube_b", "box"),
-        learn=learn_pick_and_place, id_layout=_pp_layout_id, ood_layout=_pp_layout_ood, judge=_pp_judge, t_max=45.0,
-        symmetries={"cube_a": "cube", "cube_b": "cube"}),
+        learn=learn_pick_and_place, id_layout=_pp_layout_id, ood_layout=_pp_layout_ood, judge=_pp_judge, t_max=45.0),
 }
 
 

@@ -90,6 +90,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     from emp_core.robot.fr3 import Q_HOME
     from emp_core.robot.model import RobotModel
     from emp_core.tasks.sequencer import TaskSequencer
+    from emp_core.tasks.taskfile import TaskBundle
     from emp_ros.controller_node import gains_from_parameters
     from sim.grasp import RigidGrasp
     from sim.judges import RobotContactLog
@@ -98,6 +99,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     t_wall = time.perf_counter()
     task = get_task(task_name)
     segments, demo, nominal = learned(task_name, 0, demo_source)
+    symmetries = TaskBundle(tuple(segments)).symmetries
     model = RobotModel()
     ctrl = PassiveDsImpedance(gains_from_parameters(CONTROLLER_PARAMETERS))
     reasons: list[str] = []
@@ -148,7 +150,7 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
 
         def poses_now():
             raw = {n: sim.object_pose(n) for n in task.policy_objects}
-            return canonical_poses(raw, nominal, task.symmetries)
+            return canonical_poses(raw, nominal, symmetries)
 
         def adapt(robot_pose):
             t0 = time.perf_counter()

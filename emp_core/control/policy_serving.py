@@ -200,6 +200,10 @@ class ObjectSymmetries:
     equivalent chosen for the previous pose is kept, so an object half-way between two
     equivalents does not flip between them -- and re-morph -- at every measurement.
 
+    The groups are the task's (:attr:`emp_core.tasks.task.Task.symmetries`, recorded by the
+    learner), overridden per object by ``spec`` (the policy node's ``object_symmetries``):
+    ``"cube_a:z4"`` replaces the task's group, ``"cube_a:none"`` turns the mapping off.
+
     Parameters
     ----------
     spec : str
@@ -207,9 +211,11 @@ class ObjectSymmetries:
     object_names : sequence of str
         The task's objects; ``spec`` may name only these.
     references : mapping str -> (7,)
-        The demonstration's object poses (of every object of ``spec``).
+        The demonstration's object poses (of every object with a group).
     hysteresis : float
         [rad], >= 0.
+    task_groups : mapping str -> str, optional
+        The task's symmetry groups (default: none).
     """
 
     def __init__(
@@ -218,15 +224,18 @@ class ObjectSymmetries:
         object_names: Sequence[str],
         references: Mapping[str, NDArray[np.float64]],
         hysteresis: float,
+        task_groups: Mapping[str, str] | None = None,
     ) -> None:
-        self.groups = parse_symmetries(spec)
+        override = parse_symmetries(spec)
         names = list(object_names)
-        unknown = sorted(n for n in self.groups if n not in names)
+        unknown = sorted(n for n in override if n not in names)
         if unknown:
             raise InvalidInputError(
                 f"object_symmetries names {unknown}, which the task does not use; "
                 f"its objects: {names}"
             )
+        groups = {**parse_symmetries(task_groups), **override}
+        self.groups = {n: g for n, g in groups.items() if g != "none"}
         self._refs = {n: np.array(references[n]) for n in self.groups}
         self.hysteresis = float(hysteresis)
         if not (np.isfinite(self.hysteresis) and self.hysteresis >= 0):

@@ -50,11 +50,17 @@ def learn_task(
     start_object_pose=None,
     n_components: int | None = None,
     seed: int = 0,
+    symmetries=None,
 ):
     """Learn a single-segment :class:`~emp_core.tasks.taskfile.TaskSegment` from a preprocessed demo.
 
     ``n_components=None`` picks K by reproduction (:func:`fit_policy_and_labels`).
+    ``symmetries`` (object -> group, or ``"name:group, ..."``) are recorded in the task
+    (:attr:`~emp_core.tasks.task.Task.symmetries`); they may name only the end and start objects.
     """
+    from emp_core.exceptions import InvalidInputError
+    from emp_core.geometry.symmetry import parse_symmetries
+
     from .task import task_from_demo
     from .taskfile import TaskSegment
 
@@ -68,6 +74,9 @@ def learn_task(
                 [np.asarray(demo.positions[0]), [0.0, 0.0, 0.0, 1.0]]
             )
         poses[start_object] = np.asarray(start_object_pose, dtype=float)
+    groups = parse_symmetries(symmetries)
+    if unknown := sorted(k for k in groups if k not in poses):
+        raise InvalidInputError(f"symmetries name {unknown}, which the task does not use")
     task = task_from_demo(
         demo,
         poses,
@@ -75,6 +84,7 @@ def learn_task(
         start_object=start_object,
         end_pose=policy.attractor_pose,
         name=demo.name,
+        symmetries=groups,
     )
     return TaskSegment(policy=policy, demo=demo, task=task, labels=labels, name=demo.name)
 

@@ -118,6 +118,7 @@ def learn_multistep_task(
     closed_width: float = CLOSED_WIDTH,
     segments: Any = None,
     max_path_per_component: float | None = MAX_PATH_PER_COMPONENT,
+    symmetries: Mapping[str, str] | None = None,
     **segment_options: Any,
 ):
     """Segment ``demo`` and learn one :class:`~emp_core.tasks.taskfile.TaskSegment` per segment.
@@ -141,6 +142,10 @@ def learn_multistep_task(
         [m] with ``n_components=None``, each segment's K is at least
         ``ceil(path length / max_path_per_component)`` (the path sampled every
         :data:`PATH_STEP_S`; module docstring, step 2); None: no floor.
+    symmetries : mapping name -> group, optional
+        Symmetry groups of objects (e.g. ``{"cube_b": "cube"}``); each segment's task records
+        those of its own objects (:attr:`~emp_core.tasks.task.Task.symmetries`). Names that are
+        not in ``objects`` raise InvalidInputError.
     **segment_options : passed to :func:`emp_core.data.segmentation.segment_demonstration`
 
     Returns
@@ -150,11 +155,15 @@ def learn_multistep_task(
     """
     from emp_core.data.segmentation import segment_demonstration, split_demonstration
     from emp_core.exceptions import InvalidInputError
+    from emp_core.geometry.symmetry import parse_symmetries
 
     from .learning import fit_policy_and_labels
     from .task import task_from_demo
     from .taskfile import TaskSegment
 
+    groups = parse_symmetries(symmetries)
+    if unknown := sorted(k for k in groups if k not in objects):
+        raise InvalidInputError(f"symmetries name {unknown}, which are not among the objects")
     if max_path_per_component is not None and not (
         np.isfinite(max_path_per_component) and max_path_per_component > 0.0
     ):
@@ -184,6 +193,7 @@ def learn_multistep_task(
             start_object=prev_end,
             end_pose=policy.attractor_pose,
             name=sub.name,
+            symmetries=groups,
         )
         width = None
         if seg.reason == "gripper" and seg.gripper_after is not None:

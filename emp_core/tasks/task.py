@@ -44,6 +44,7 @@ from emp_core.data.demonstration import Demonstration
 from emp_core.exceptions import InvalidInputError, PolicyFileError
 from emp_core.geometry.poses import compose_poses, relative_pose
 from emp_core.geometry.rotations import check_pose
+from emp_core.geometry.symmetry import parse_symmetries
 
 __all__ = [
     "StartConstraint",
@@ -130,12 +131,20 @@ class Task:
         ``object2base`` of every constraining object at demonstration time. Stored as a
         read-only mapping of read-only arrays.
     name : str
+    symmetries : mapping name -> group, optional
+        Objects of the task whose shape has a symmetry (groups of
+        :mod:`emp_core.geometry.symmetry`, e.g. ``{"cube_b": "cube"}``): a pose of such an object
+        stands for every symmetric equivalent, and whoever feeds poses to the task's adapter
+        maps them to the equivalent nearest the demonstration's
+        (:class:`emp_core.control.policy_serving.ObjectSymmetries`). Groups ``"none"`` are
+        dropped; a name the task does not use raises InvalidInputError.
     """
 
     start: StartConstraint
     end: EndConstraint
     nominal_object_poses: Mapping[str, NDArray[np.float64]]
     name: str = ""
+    symmetries: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not isinstance(self.start, StartConstraint):
@@ -158,6 +167,14 @@ class Task:
             if nm not in poses:
                 raise InvalidInputError(f"Task uses object {nm!r} but gives no nominal pose for it")
         object.__setattr__(self, "nominal_object_poses", MappingProxyType(poses))
+        groups = {k: g for k, g in parse_symmetries(dict(self.symmetries)).items() if g != "none"}
+        unknown = sorted(k for k in groups if k not in self.objects)
+        if unknown:
+            raise InvalidInputError(
+                f"Task symmetries name {unknown}, which the task does not use; "
+                f"its objects: {list(self.objects)}"
+            )
+        object.__setattr__(self, "symmetries", MappingProxyType(groups))
 
     # ------------------------------------------------------------------ queries
     @property
@@ -195,7 +212,7 @@ class Task:
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out = {
             "format": _FORMAT,
             "version": TASK_FILE_VERSION,
             "name": self.name,
@@ -203,6 +220,9 @@ class Task:
             "end": self.end.to_dict(),
             "nominal_object_poses": {k: v.tolist() for k, v in self.nominal_object_poses.items()},
         }
+        if self.symmetries:  # optional key: files of tasks without symmetries are unchanged
+            out["symmetries"] = dict(self.symmetries)
+        return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> Task:
@@ -229,6 +249,7 @@ class Task:
                 end=end,
                 nominal_object_poses=dict(d["nominal_object_poses"]),
                 name=str(d.get("name", "")),
+                symmetries=dict(d.get("symmetries") or {}),
             )
         except (KeyError, AttributeError, TypeError) as exc:
             raise PolicyFileError(f"malformed task file: {type(exc).__name__}: {exc}") from exc
@@ -267,6 +288,7 @@ def task_from_demo(
     start_object: str | None = None,
     end_pose: npt.ArrayLike | None = None,
     name: str = "",
+    symmetries: Mapping[str, str] | None = None,
 ) -> Task:
     """Build a :class:`Task` from a demonstration and the object poses at demonstration time.
 
@@ -286,6 +308,9 @@ def task_from_demo(
         policy fitted to the demo, when that differs from the last sample).
     name : str
         Task name (default: the demo's name).
+    symmetries : mapping name -> group, optional
+        Symmetry groups of objects (:attr:`Task.symmetries`); entries of objects this task
+        does not use are left out (one mapping can serve every segment of a task).
     """
     if not isinstance(demo, Demonstration):
         raise InvalidInputError(f"Expected a Demonstration, got {type(demo).__name__}")
@@ -310,4 +335,5 @@ def task_from_demo(
         # a tuple, not a set: a set of strings iterates in a per-process (hash-seeded) order
         nominal_object_poses={k: poses[k] for k in dict.fromkeys(used)},
         name=name or demo.name,
+        symmetries={k: g for k, g in parse_symmetries(symmetries).items() if k in used},
     )

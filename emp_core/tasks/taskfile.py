@@ -111,6 +111,22 @@ class TaskBundle:
         if not segs:
             raise InvalidInputError("A task file needs at least one segment")
         object.__setattr__(self, "segments", segs)
+        self.symmetries  # noqa: B018 - raises on segments that disagree
+
+    @property
+    def symmetries(self) -> dict[str, str]:
+        """Object -> symmetry group over every segment's task (:attr:`Task.symmetries`).
+
+        Raises InvalidInputError when two segments give one object different groups.
+        """
+        out: dict[str, str] = {}
+        for s in self.segments:
+            for n, g in s.task.symmetries.items():
+                if out.setdefault(n, g) != g:
+                    raise InvalidInputError(
+                        f"Segments disagree on the symmetry of object {n!r}: {out[n]!r} and {g!r}"
+                    )
+        return out
 
     @property
     def n_segments(self) -> int:
