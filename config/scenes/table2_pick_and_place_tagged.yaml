@@ -1,5 +1,5 @@
 # Table II pick and place (config/scenes/pick_and_place.yaml) with tags, a camera and the tagged
-# handheld demonstration gripper: the scene benchmarks/table2_camera.py records the ONE
+# handheld demonstration gripper: the scene benchmarks/table2/camera.py records the ONE
 # pick-and-place demonstration in (python -m benchmarks.table2 --demo-source camera). The objects
 # below are those of pick_and_place.yaml, verbatim (tests/test_table2_camera.py checks it); the
 # camera sees the robot's home pose, where this script starts (demo_pick_and_place.yaml's does
@@ -57,7 +57,7 @@ camera:
   look_at: [0.42, 0.0, 0.28]
   up: [0.0, 0.0, 1.0]
   rate_hz: 10.0
-demo_gripper:                    # moved by benchmarks/table2_camera.py (no scripted demonstration here)
+demo_gripper:                    # moved by benchmarks/table2/camera.py (no scripted demonstration here)
   tag_body: demo_gripper
   tcp2body: [0.0, 0.0, -0.11, 0.9238795, 0.3826834, 0.0, 0.0]   # TCP in the tag-cube frame
   pose: [0.40, 0.0, 0.40, 1.0, 0.0, 0.0, 0.0]       # at rest

@@ -1,5 +1,5 @@
 # Table II cube pouring (config/scenes/table2_pouring.yaml) with tags, a camera and the tagged
-# handheld demonstration gripper: the scene benchmarks/table2_camera.py records the ONE pouring
+# handheld demonstration gripper: the scene benchmarks/table2/camera.py records the ONE pouring
 # demonstration in (python -m benchmarks.table2 --demo-source camera). The objects below are those
 # of table2_pouring.yaml, verbatim (tests/test_table2_camera.py checks it): the tag plates, the
 # base reference tag cube (config/tags_table2.yaml) and the demonstration gripper exist only here;
@@ -120,7 +120,7 @@ camera:
   look_at: [0.47, 0.0, 0.12]
   up: [0.0, 0.0, 1.0]
   rate_hz: 10.0
-demo_gripper:                    # moved by benchmarks/table2_camera.py (no scripted demonstration here)
+demo_gripper:                    # moved by benchmarks/table2/camera.py (no scripted demonstration here)
   tag_body: demo_gripper
   tcp2body: [0.0, 0.0, -0.11, 0.9238795, 0.3826834, 0.0, 0.0]   # TCP in the tag-cube frame
   pose: [0.40, 0.0, 0.40, 1.0, 0.0, 0.0, 0.0]       # at rest
