@@ -187,7 +187,7 @@ def make_extract_node_class() -> type[ExtractNode]:
 
 def main(argv: list[str] | None = None) -> int:
     """Console entry point ``emp-extract-node``; accepts standard ``--ros-args``."""
-    return run_node(ExtractNode, argv)
+    return run_node(ExtractNode, argv, usage=__doc__.strip())
 
 
 if __name__ == "__main__":
