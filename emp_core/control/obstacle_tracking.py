@@ -54,7 +54,7 @@ def parse_obstacles(text: str, default_margin: float) -> list[tuple[str, Obstacl
         raise ValueError(
             "parameter obstacles: expected a list of obstacles (or a mapping name -> spec)"
         )
-    out = []
+    out: list[tuple[str, Obstacle, bool]] = []
     for i, e in enumerate(spec):
         if not isinstance(e, dict):
             raise ValueError(f"parameter obstacles: entry {i} is not a mapping")
@@ -63,6 +63,7 @@ def parse_obstacles(text: str, default_margin: float) -> list[tuple[str, Obstacl
         center = e.get("center", [0.0, 0.0, 0.0])
         margin = float(e.get("margin", default_margin))
         try:
+            template: Obstacle
             if "radius" in e:
                 template = SphereObstacle(center, float(e["radius"]), margin)
             elif "axes" in e:
@@ -134,6 +135,7 @@ class ObstacleSet:
             raw = (pose[:3] - old.center) / (stamp - last)
             vel = 0.5 * vel + 0.5 * raw if np.all(np.isfinite(raw)) else vel
         template = e.template
+        obs: Obstacle
         if isinstance(template, EllipsoidObstacle):
             obs = EllipsoidObstacle(pose[:3], template.axes, pose[3:].copy(), template.margin, vel)
         else:

@@ -61,6 +61,7 @@ def make_task_adapter(
     task_file = str(task_file)
     if bundle.n_segments > 1:
         segs = bundle.segments
+        inner: ProcessAdapter | SegmentAdapters
         if not in_process:
             inner = ProcessAdapter(
                 functools.partial(

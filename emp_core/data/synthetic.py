@@ -97,6 +97,7 @@ def along_polyline(points: npt.ArrayLike, s: npt.ArrayLike) -> NDArray[np.float6
     """Points (n, 3) at arc lengths ``s`` (n,) [m] along a densely sampled polyline (M, 3) [m]
     (linear interpolation; ``s`` outside [0, length] clamps to the ends)."""
     points = np.asarray(points, dtype=float)
+    s = np.asarray(s, dtype=float)
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
     return np.stack([np.interp(s, cum, points[:, k]) for k in range(3)], axis=1)
 
