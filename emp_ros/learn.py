@@ -23,7 +23,18 @@ from pathlib import Path
 
 from emp_core.tasks.learning import learn_task, load_any_demo
 
-__all__ = ["main"]
+__all__ = ["add_symmetry_argument", "main"]
+
+
+def add_symmetry_argument(ap: argparse.ArgumentParser) -> None:
+    """``--symmetry NAME:GROUP`` (repeatable): an object's symmetry group, kept in the task."""
+    ap.add_argument(
+        "--symmetry",
+        action="append",
+        default=[],
+        metavar="NAME:GROUP",
+        help="an object's symmetry group, recorded in the task (repeatable; e.g. cube:cube)",
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,13 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-object", default=None)
     ap.add_argument("--start-object-pose", type=float, nargs=7, default=None, metavar="V")
     ap.add_argument("--n-components", type=int, default=None)
-    ap.add_argument(
-        "--symmetry",
-        action="append",
-        default=[],
-        metavar="NAME:GROUP",
-        help="an object's symmetry group, recorded in the task (repeatable; e.g. cube:cube)",
-    )
+    add_symmetry_argument(ap)
     args = ap.parse_args(argv)
     from emp_core.exceptions import EmpError
     from emp_core.tasks.taskfile import save_task_file

@@ -19,6 +19,8 @@ import numpy as np
 
 from emp_core.tasks.multistep import learn_multistep_task
 
+from .learn import add_symmetry_argument
+
 __all__ = ["main"]
 
 
@@ -36,13 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--embedding", default="object_relative")
     ap.add_argument("--n-components", type=int, default=None)
-    ap.add_argument(
-        "--symmetry",
-        action="append",
-        default=[],
-        metavar="NAME:GROUP",
-        help="an object's symmetry group, recorded in the task (repeatable; e.g. cube:cube)",
-    )
+    add_symmetry_argument(ap)
     args = ap.parse_args(argv)
     from emp_core.exceptions import EmpError
     from emp_core.tasks.learning import load_any_demo

@@ -41,3 +41,12 @@ def test_emp_learn_builtin_and_errors(tmp_path, capsys):
     np.save(bad, np.zeros((3, 5)))
     assert learn_cli.main([str(bad), "-o", str(tmp_path / "x.npz")]) == 1
     assert "emp-learn: error:" in capsys.readouterr().err
+
+
+def test_emp_learn_records_symmetries(tmp_path, capsys):
+    out = tmp_path / "task.npz"
+    args = ["builtin:book_placing", "-o", str(out), "--end-object", "rack"]
+    assert learn_cli.main([*args, "--symmetry", "rack:z2"]) == 0
+    assert load_task_file(out).symmetries == {"rack": "z2"}
+    assert learn_cli.main([*args, "--symmetry", "shelf:z2"]) == 1
+    assert "symmetries name ['shelf']" in capsys.readouterr().err
