@@ -11,11 +11,10 @@ Steps (:func:`learn_multistep_task`):
    attractor = the segment's final pose), with at least one Gaussian per
    ``max_path_per_component`` (0.1 m) of the segment's path (sampled every 0.1 s): the
    elastic adaptation bends the policy by moving its Gaussians, so one Gaussian stretched
-   over 15-20 cm of a reach cannot follow a turned target. (The clustering's automatic K follows the changes of the
-   velocity's direction: a smooth, camera-tracked reach gets fewer Gaussians than the same
-   reach with the hand's tremor in it. Measured on Table II book placing from the camera:
-   the carry to the rack, 0.88 m at K = 5, swung the hand to the robot's base in 3 of 10
-   OOD layouts; at the floor's K = 9 none did.)
+   over 15-20 cm of a reach cannot follow a turned target. (The clustering's automatic K
+   follows the changes of the velocity's direction, so a smooth, camera-tracked reach gets
+   fewer Gaussians than the same reach with the hand's tremor in it; the floor makes K a
+   matter of path length.)
 3. The segment's *relevant object*: the object nearest (position) to the segment's final
    end-effector pose, excluding an object held in the hand during the segment (the object
    nearest the end-effector when the gripper closed, until it opens: its frame moves with
