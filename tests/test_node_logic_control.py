@@ -711,22 +711,11 @@ def test_parse_obstacles_errors_name_the_entry(text, match):
         parse_obstacles(text, 0.05)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=TypeError,
-    reason="BUG: a non-mapping spec in the mapping form raises a bare TypeError, not the "
-    "documented ValueError naming the entry",
-)
 def test_parse_obstacles_mapping_with_a_non_mapping_spec_raises_value_error():
     with pytest.raises(ValueError, match="box"):
         parse_obstacles("box: 3", 0.05)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="BUG: margin is converted outside the per-entry try: a bad margin raises "
-    "without naming the entry (ValueError 'could not convert', or a bare TypeError)",
-)
 @pytest.mark.parametrize("margin", ["abc", "[1]"])
 def test_parse_obstacles_bad_margin_names_the_entry(margin):
     with pytest.raises(ValueError, match=r"entry 0 \('s'\)"):

@@ -49,6 +49,9 @@ def parse_obstacles(text: str, default_margin: float) -> list[tuple[str, Obstacl
     except yaml.YAMLError as exc:
         raise ValueError(f"parameter obstacles: not YAML/JSON: {exc}") from exc
     if isinstance(spec, dict):
+        bad = [k for k, v in spec.items() if not isinstance(v, dict)]
+        if bad:
+            raise ValueError(f"parameter obstacles: the spec of {bad[0]!r} is not a mapping")
         spec = [{"name": k, **v} for k, v in spec.items()]
     if not isinstance(spec, list):
         raise ValueError(
@@ -61,8 +64,8 @@ def parse_obstacles(text: str, default_margin: float) -> list[tuple[str, Obstacl
         name = str(e.get("name", f"obstacle{i}"))
         tracked = bool(e.get("topic", "center" not in e))
         center = e.get("center", [0.0, 0.0, 0.0])
-        margin = float(e.get("margin", default_margin))
         try:
+            margin = float(e.get("margin", default_margin))
             template: Obstacle
             if "radius" in e:
                 template = SphereObstacle(center, float(e["radius"]), margin)
