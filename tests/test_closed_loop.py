@@ -107,17 +107,20 @@ class Rig:
 
     # ------------------------------------------------------------------ policy side
     def _on_pose(self, msg) -> None:
+        # under the lock: kill_twist_publisher must not destroy the publisher while this
+        # callback publishes on it (the exception would end the client's executor thread, and
+        # every later test of the rig would wait for messages that are no longer taken)
         with self._lock:
             law, pub = self._law, self._twist_pub
-        if law is None or pub is None:
-            return
-        tw = law(_pose(msg))
-        m = self._twist_msg
-        m.header = msg.header
-        lin, ang = m.twist.linear, m.twist.angular
-        lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = (float(v) for v in tw)
-        pub.publish(m)
-        self.last_twist_stamp = _stamp(msg)
+            if law is None or pub is None:
+                return
+            tw = law(_pose(msg))
+            m = self._twist_msg
+            m.header = msg.header
+            lin, ang = m.twist.linear, m.twist.angular
+            lin.x, lin.y, lin.z, ang.x, ang.y, ang.z = (float(v) for v in tw)
+            pub.publish(m)
+            self.last_twist_stamp = _stamp(msg)
 
     def set_law(self, law) -> None:
         with self._lock:
@@ -127,8 +130,8 @@ class Rig:
         """Destroy the twist publisher (as if the policy died); returns the last twist's stamp."""
         with self._lock:
             pub, self._twist_pub = self._twist_pub, None
-        self.client.node.destroy_publisher(pub)
-        return self.last_twist_stamp
+            self.client.node.destroy_publisher(pub)
+            return self.last_twist_stamp
 
     def revive_twist_publisher(self) -> None:
         with self._lock:
