@@ -1,4 +1,4 @@
-# Table II, book placing (benchmarks/table2.py): a book standing on the table and a static
+# Table II, book placing (benchmarks/table2/): a book standing on the table and a static
 # rack of three slots entered from the FRONT opening (like a shelf seen from the side).
 # Rack frame: origin at the centre of the base plate's bottom face, x = into the rack (the
 # front opening at x = -0.10, the back wall at x = +0.10), y = across the slots, z = up.

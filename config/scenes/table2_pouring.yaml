@@ -1,4 +1,4 @@
-# Table II, cube pouring (benchmarks/table2.py): a cup (compound, open top) holding 8 cubes of
+# Table II, cube pouring (benchmarks/table2/): a cup (compound, open top) holding 8 cubes of
 # 1.5 cm stands on a static stand ("stand", its start place); the robot starts holding the cup
 # from the side (hand on the cup's -y side), carries it to the open pot, tilts it, brings it back upright and sets it down
 # on the stand (the paper's start constraint).
