@@ -14,8 +14,8 @@ What is pinned (the rules ``emp_ros.controller_node`` and ``emp_ros.policy_node`
 * :mod:`emp_core.control.obstacle_tracking` -- :func:`parse_obstacles` (forms, tracked entries,
   margins, clear errors) and :class:`ObstacleSet` (activation, the filtered velocity, expiry).
 
-The controller parameter defaults are mirrored in :data:`DEFAULTS` (those of the node's
-``SPECS``; the node module itself needs rclpy, which these tests do not import).
+The controller parameter defaults are the node's own (``emp_ros.controller_node.PARAMETERS``;
+importing the node module needs rclpy, which the project's test environment has).
 """
 
 from __future__ import annotations
@@ -42,47 +42,13 @@ from emp_core.control.torque_loop import (
     validate_values,
 )
 from emp_core.exceptions import InvalidInputError
-from emp_core.robot.fr3 import BASE_FRAME, DQ_MAX, Q_HOME, TAU_MAX
+from emp_core.robot.fr3 import BASE_FRAME, DQ_MAX, TAU_MAX
+from emp_ros.controller_node import PARAMETERS
 
 ARM = [f"fr3_joint{i}" for i in range(1, 8)]
 
-#: The controller node's parameter defaults (``emp_ros.controller_node.SPECS``).
-DEFAULTS = {
-    "urdf_path": "",
-    "finger_position": 0.04,
-    "urdf_tcp_frame": "panda_hand_tcp",
-    "joint_names": list(ARM),
-    "base_frame": BASE_FRAME,
-    "linear_damping": [100.0, 100.0, 100.0],
-    "angular_damping": 5.0,
-    "speed_threshold": 0.01,
-    "hold_damping": 300.0,
-    "hold_linear_stiffness": 300.0,
-    "hold_angular_stiffness": 10.0,
-    "hold_max_error": 0.05,
-    "hold_max_angle": 0.5,
-    "nullspace_stiffness": 10.0,
-    "nullspace_damping": 2.0,
-    "nullspace_posture": [float(v) for v in Q_HOME],
-    "nullspace_projector": "dynamic",
-    "joint_limit_margin": 0.1,
-    "joint_limit_stiffness": 20.0,
-    "torque_limits": [float(v) for v in TAU_MAX],
-    "torque_rate_limit": 1000.0,
-    "control_period": 0.001,
-    "gravity_compensation": True,
-    "joint_velocity_limits": [float(v) for v in DQ_MAX],
-    "joint_velocity_margin": 0.5,
-    "joint_velocity_damping": 10.0,
-    "watchdog_timeout": 0.1,
-    "max_linear_speed": 1.0,
-    "max_angular_speed": 2.5,
-    "publish_divider": 1,
-    "status_period": 0.1,
-    "joint_state_timeout_s": 0.5,
-    "lockstep_burst_s": 0.02,
-    "joint_states_reliability": "reliable",
-}
+#: The controller node's parameter defaults (its ``SPECS``).
+DEFAULTS = PARAMETERS
 
 
 def _with(**changes):
@@ -90,20 +56,6 @@ def _with(**changes):
 
 
 # ---------------------------------------------------------------- parameters
-
-
-def test_defaults_mirror_the_controller_node_specs():
-    import ast
-    from pathlib import Path
-
-    src = Path(__file__).resolve().parents[1] / "emp_ros" / "controller_node.py"
-    tree = ast.parse(src.read_text())
-    specs = next(
-        node.value
-        for node in tree.body
-        if isinstance(node, ast.AnnAssign) and getattr(node.target, "id", "") == "SPECS"
-    )
-    assert [k.value for k in specs.keys] == list(DEFAULTS)
 
 
 def test_defaults_validate_and_give_the_gains():
