@@ -102,7 +102,7 @@ def run_phase(
     dom = unique_domain_id()
     if peer == "echo":
         peer_proc = NodeProcess(
-            "emp_ros.testing", domain_id=dom, args=["zero-torque-echo", "--tagged"]
+            "emp_ros.zero_torque_echo", domain_id=dom, args=["--tagged"]
         )
     else:
         peer_proc = NodeProcess(

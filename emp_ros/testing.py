@@ -16,12 +16,7 @@ Used by every test that starts real nodes over real DDS (shared-memory transport
 
 Discovery is waited for with timeouts (default 15 s), never with fixed sleeps.
 
-Also a runnable zero-torque echo peer for the simulator's lockstep loop::
-
-    python -m emp_ros.testing zero-torque-echo [--tagged] --ros-args ...
-
-answers every ``joint_states`` message with seven zero torques on
-``effort_controller/commands`` (tagged with the answered stamp if ``--tagged``).
+The zero-torque echo peer of the simulator's lockstep loop is :mod:`emp_ros.zero_torque_echo`.
 
 Example::
 
@@ -452,6 +447,8 @@ class Collector:
     """Messages of one subscription, with their arrival times (``time.monotonic``).
 
     ``messages`` and ``times`` are bounded deques (``maxlen``); ``count`` counts all.
+    Waiting raises RuntimeError once the client that feeds it has stopped taking messages
+    (:meth:`fail`): a wait would otherwise time out and blame the node under test.
     """
 
     def __init__(self, maxlen: int = 100000) -> None:
@@ -459,6 +456,17 @@ class Collector:
         self.times: deque = deque(maxlen=maxlen)
         self.count = 0
         self._cond = threading.Condition()
+        self._failure: str | None = None
+
+    def fail(self, reason: str) -> None:
+        """No more messages will come (``reason``): wake and fail every wait."""
+        with self._cond:
+            self._failure = reason
+            self._cond.notify_all()
+
+    def _check(self) -> None:
+        if self._failure is not None:
+            raise RuntimeError(f"the test client stopped taking messages: {self._failure}")
 
     def _add(self, msg: Any) -> None:
         with self._cond:
@@ -495,6 +503,7 @@ class Collector:
                 for msg in itertools.islice(self.messages, first_new, None):
                     if predicate is None or predicate(msg):
                         return msg
+                self._check()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return None
@@ -505,6 +514,7 @@ class Collector:
         deadline = time.monotonic() + timeout
         with self._cond:
             while self.count < n:
+                self._check()
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     return False
@@ -565,8 +575,13 @@ class TestClient:
             self.executor.spin()
         except (ExternalShutdownException, KeyboardInterrupt):
             pass
-        except Exception:  # noqa: BLE001 - shutting down under the executor's feet
+        except Exception as exc:  # noqa: BLE001 - shutting down under the executor's feet
             if not self._closed:
+                # e.g. a test's callback raised: every collector's wait fails with the cause
+                with self._lock:
+                    collectors = list(self.collectors.values())
+                for col in collectors:
+                    col.fail(f"its executor thread ended with {type(exc).__name__}: {exc}")
                 raise
 
     @staticmethod
@@ -738,56 +753,3 @@ class PoseStreamer:
         """Stop publishing (idempotent)."""
         self._stop.set()
         self._thread.join(2.0)
-
-
-# ------------------------------------------------------------------------ echo peer
-def _zero_torque_echo(argv: list[str]) -> int:
-    """Answer every joint state with zero torques (for measuring the raw lockstep loop rate)."""
-    tagged = "--tagged" in argv
-
-    from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-    from .common import run_node
-
-    qos = QoSProfile(
-        depth=10,
-        reliability=ReliabilityPolicy.RELIABLE,
-        history=HistoryPolicy.KEEP_LAST,
-        durability=DurabilityPolicy.VOLATILE,
-    )
-
-    class ZeroTorqueEcho(Node):
-        def __init__(self) -> None:
-            super().__init__("zero_torque_echo")
-            self._msg = Float64MultiArray()
-            self._msg.data = [0.0] * 7
-            self._dim = MultiArrayDimension(label="stamp", size=0, stride=0)
-            if tagged:
-                self._msg.layout.dim = [self._dim]
-            self._pub = self.create_publisher(Float64MultiArray, "effort_controller/commands", qos)
-            self.create_subscription(JointState, "joint_states", self._on_state, qos)
-
-        def _on_state(self, msg: JointState) -> None:
-            if tagged:
-                self._dim.size = msg.header.stamp.sec
-                self._dim.stride = msg.header.stamp.nanosec
-                self._msg.layout.dim = [self._dim]
-            self._pub.publish(self._msg)
-
-    return run_node(ZeroTorqueEcho, argv)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m emp_ros.testing zero-torque-echo [--tagged] --ros-args ...``"""
-    argv = list(sys.argv if argv is None else argv)
-    if len(argv) < 2 or argv[1] != "zero-torque-echo":
-        print(__doc__)
-        return 2
-    return _zero_torque_echo(argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

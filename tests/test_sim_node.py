@@ -295,7 +295,7 @@ def test_lockstep_rate_with_a_zero_torque_echo_peer():
     dom = unique_domain_id()
     with (
         NodeProcess("sim", domain_id=dom, params={"status_period_s": 1.0}) as sim,
-        NodeProcess("emp_ros.testing", domain_id=dom, args=["zero-torque-echo"]) as echo,
+        NodeProcess("emp_ros.zero_torque_echo", domain_id=dom) as echo,
         TestClient(dom) as c,
     ):
         # Only the status topic is watched here: a third process taking every joint state
