@@ -50,10 +50,15 @@ maximum absolute and relative differences and the keys missing on either side. E
 0 when every array is within 1e-12 (absolute or relative, per element) and no key is
 missing ("bit-identical" when all are), 1 otherwise. ``--rename REGEX=REPLACEMENT`` compares a
 private attribute that moved under its new key; ``--new-ok REGEX`` accepts keys that exist only
-in the new snapshot (a new field). The redesign of issue 13 was checked against the snapshot of
-dc5ff1e with::
+in the new snapshot (a new field). The tool also runs in a checkout from before the subpackages
+(it falls back to the old module names), so the baseline is made by copying it there. The
+redesign of issue 13 was checked against dc5ff1e with::
 
-    python tools/behaviour_snapshot.py compare base.npz new.npz \\
+    git worktree add /tmp/base dc5ff1e && cp tools/behaviour_snapshot.py /tmp/base/tools/
+    (cd /tmp/base && python tools/behaviour_snapshot.py dump /tmp/base.npz)
+    python tools/behaviour_snapshot.py dump /tmp/new.npz
+
+    python tools/behaviour_snapshot.py compare /tmp/base.npz /tmp/new.npz \\
         --rename 'elastic_policy/_time_derivative/=elastic_policy/_samples/time_derivative/' \\
         --rename 'elastic_policy/_(V|Wx|Wz|X|Z|Zdot|label_average|labels|mean_v|t)$=elastic_policy/_samples/\\1' \\
         --new-ok 'elastic_policy/_samples/z_start$' --new-ok '/task/symmetries/'
@@ -93,17 +98,31 @@ sys.path.insert(0, str(ROOT))  # the checkout this file lives in, ahead of an in
 from benchmarks import emp_update  # noqa: E402
 from benchmarks import lasa_table1  # noqa: E402
 from benchmarks.table2 import learned  # noqa: E402
-from emp_core.ds import gmm  # noqa: E402
-from emp_core.ds import lmi  # noqa: E402
-from emp_core.data.datasets import lasa_motion_names  # noqa: E402
-from emp_core.data.datasets import require_datasets_dir  # noqa: E402
-from emp_core.adapt.elastic import ElasticMotionPolicy  # noqa: E402
-from emp_core.ds.lyapunov import violation_rate  # noqa: E402
-from emp_core.ds.policy import Se3Policy  # noqa: E402
-from emp_core.data.preprocess import preprocess  # noqa: E402
-from emp_core.geometry.rotations import quat_multiply  # noqa: E402
-from emp_core.geometry.rotations import quaternion_from_rotvec  # noqa: E402
-from emp_core.data.synthetic import generate_demo  # noqa: E402
+
+if (ROOT / "emp_core" / "ds").is_dir():
+    from emp_core.ds import gmm  # noqa: E402
+    from emp_core.ds import lmi  # noqa: E402
+    from emp_core.data.datasets import lasa_motion_names  # noqa: E402
+    from emp_core.data.datasets import require_datasets_dir  # noqa: E402
+    from emp_core.adapt.elastic import ElasticMotionPolicy  # noqa: E402
+    from emp_core.ds.lyapunov import violation_rate  # noqa: E402
+    from emp_core.ds.policy import Se3Policy  # noqa: E402
+    from emp_core.data.preprocess import preprocess  # noqa: E402
+    from emp_core.geometry.rotations import quat_multiply  # noqa: E402
+    from emp_core.geometry.rotations import quaternion_from_rotvec  # noqa: E402
+    from emp_core.data.synthetic import generate_demo  # noqa: E402
+else:  # a checkout from before the subpackages (dc5ff1e and older): the baseline
+    from emp_core import gmm  # type: ignore[no-redef]  # noqa: E402
+    from emp_core import lmi  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.datasets import lasa_motion_names  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.datasets import require_datasets_dir  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.elastic import ElasticMotionPolicy  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.lyapunov import violation_rate  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.policy import Se3Policy  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.preprocess import preprocess  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.rotations import quat_multiply  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.rotations import quaternion_from_rotvec  # type: ignore[no-redef]  # noqa: E402
+    from emp_core.synthetic import generate_demo  # type: ignore[no-redef]  # noqa: E402
 # isort: on
 # ---- end of the project imports
 
