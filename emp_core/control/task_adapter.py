@@ -17,6 +17,7 @@ from typing import Any
 
 from emp_core.adapt.runtime import ProcessAdapter
 from emp_core.control.scheduling import build_adapter_at_priority
+from emp_core.tasks.remorph import DEFAULT_MIN_CHANGE
 from emp_core.tasks.sequencer import SegmentAdapters, TaskSequencer
 from emp_core.tasks.taskfile import (
     TaskBundle,
@@ -49,6 +50,7 @@ def make_task_adapter(
     position_tol: float,
     orientation_tol: float,
     dwell_s: float,
+    min_change: tuple[float, float] | None = DEFAULT_MIN_CHANGE,
 ) -> TaskAdapter:
     """The adapter of ``bundle`` (loaded from ``task_file``) for ``method`` (emp | baseline |
     nominal).
@@ -56,7 +58,9 @@ def make_task_adapter(
     ``in_process``: adapt in this process, else in a child process at SCHED_FIFO ``priority``
     (0: normal) and ``niceness``. ``position_tol`` [m], ``orientation_tol`` [rad], ``dwell_s``
     [s]: a multi-step task's activation tolerances and gripper dwell
-    (:class:`~emp_core.tasks.sequencer.TaskSequencer`).
+    (:class:`~emp_core.tasks.sequencer.TaskSequencer`); ``min_change`` ([m], [rad] or None):
+    its segments are re-morphed only when their inputs moved this much
+    (:mod:`emp_core.tasks.remorph`; None: every remaining segment at every update).
     """
     task_file = str(task_file)
     if bundle.n_segments > 1:
@@ -67,12 +71,16 @@ def make_task_adapter(
                 functools.partial(
                     build_adapter_at_priority,
                     priority,
-                    functools.partial(segment_adapters_from_task_file, task_file, method),
+                    functools.partial(
+                        segment_adapters_from_task_file, task_file, method, min_change=min_change
+                    ),
                 ),
                 niceness=niceness,
             )
         else:
-            inner = SegmentAdapters([s.make_adapter(method) for s in segs], segs)
+            inner = SegmentAdapters(
+                [s.make_adapter(method) for s in segs], segs, min_change=min_change
+            )
         sequencer = TaskSequencer(
             inner,
             segs,

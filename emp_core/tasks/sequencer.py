@@ -14,9 +14,10 @@ Two halves, so that a control loop and an adaptation worker (thread or child pro
 share the work:
 
 * :class:`SegmentAdapters` (adaptation side, may live in a child process):
-  ``adapt(object_poses, robot_pose, first_segment=i)`` re-morphs segments ``i .. n-1`` to
-  the object poses and returns one :class:`~emp_core.adapt.report.AdaptationResult` per
-  segment. Finished segments (``< i``) are left alone.
+  ``adapt(object_poses, robot_pose, first_segment=i)`` brings segments ``i .. n-1`` up to
+  date with the object poses and returns one :class:`SegmentResult` per segment: re-morphed
+  if the segment's inputs changed, else its served policy reused (see "Re-morphing only what
+  changed" below). Finished segments (``< i``) are left alone.
 * :class:`TaskSequencer` (control side): holds the served policy of every segment (only
   certified ones are ever installed), the activation state and the hand-over rule.
   :meth:`TaskSequencer.step` is cheap (two distances) and is meant for the control path;
@@ -55,6 +56,21 @@ reached a stale attractor waits there (still converged, zero velocity) until the
 adaptation to the new poses is installed, then moves on and completes. Without object
 poses (or for the ``nominal`` method, which never adapts) the attractor alone decides.
 
+Re-morphing only what changed
+-----------------------------
+A segment's morph depends only on the poses of the objects its task names and, for a robot
+start, its start pose. :class:`SegmentAdapters` keeps every pose at the value of its last
+change of at least ``min_change`` (default 1 mm / 0.5 deg, :data:`DEFAULT_MIN_CHANGE`) and
+re-morphs a segment only when these inputs differ from those of the morph it serves; the
+others keep their policy (``SegmentResult.reused``; :attr:`SequencerReport.reused`). In the
+6-segment pick and place (robot -> cube_a -> box -> box -> cube_b -> box -> box) a move of
+``cube_a`` re-morphs segments 0 and 1, of ``cube_b`` 3 and 4, of the box 1-5, a new robot
+start segment 0 only. Every segment reads the same kept pose of an object, so a segment's
+start (in the previous segment's end frame) and the previous segment's end stay computed from
+one pose of that object. When every input moved, every segment is re-morphed with exactly the
+inputs of an unconditional re-morph (``min_change=None``): the same policies. The rules, the
+first call, failures and object symmetries: :mod:`emp_core.tasks.remorph`.
+
 Gripper events are returned by :meth:`TaskSequencer.step` as :class:`GripperEvent` s
 (segment index, width [m], time); after an event the next segment waits ``dwell_s`` [s]
 (the completed segment keeps the robot at its goal while the gripper moves).
@@ -72,18 +88,22 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
-from emp_core.adapt.report import AdaptationReport, AdaptationResult
+from emp_core.adapt.report import AdaptationReport
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import check_pose, quaternion_distance
+
+from .remorph import DEFAULT_MIN_CHANGE, PoseSnapper, check_min_change, same_inputs
 
 __all__ = [
     "DEFAULT_POSITION_TOL",
     "DEFAULT_ORIENTATION_TOL",
     "DEFAULT_DWELL_S",
+    "DEFAULT_MIN_CHANGE",
     "GripperEvent",
     "StepResult",
     "SequencerReport",
     "SequencerResult",
+    "SegmentResult",
     "SegmentAdapters",
     "TaskSequencer",
 ]
@@ -127,14 +147,20 @@ class StepResult:
 class SequencerReport:
     """Report of one :meth:`TaskSequencer.adapt` call (AdaptiveServer reads ``ok``/``reason``).
 
-    ok : every adapted segment produced a certified policy
+    ok : every re-morphed segment produced a certified policy
     reason : why not (the first failing segment's reason)
     active_segment : the active segment when the adaptation started
-    adapted : indices of the segments whose new policy was installed
-    failed : indices of the segments that kept their last valid policy
-    certificate : the active segment's certificate report (None if not adapted)
+    adapted : indices of the segments re-morphed, whose new policy was installed
+    reused : indices of the segments whose inputs had not changed: their served policy stays
+    failed : indices of the segments re-morphed without success: they keep their last valid
+        policy
+    certificate : the active segment's certificate report (None if it failed or was finished)
     latency_s : wall time of the call [s]
-    segment_reports : index -> the segment adapter's report
+    segment_reports : index -> the segment adapter's report (for a reused segment: that of the
+        morph it serves)
+
+    Every segment still active or to come is in exactly one of ``adapted``, ``reused`` and
+    ``failed``.
     """
 
     ok: bool
@@ -145,6 +171,7 @@ class SequencerReport:
     certificate: Any = None
     latency_s: float = 0.0
     segment_reports: Mapping[int, Any] = field(default_factory=dict)
+    reused: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -154,6 +181,23 @@ class SequencerResult:
     policy: Any
     report: SequencerReport
     policies: tuple[Any, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class SegmentResult:
+    """One segment's entry of :meth:`SegmentAdapters.adapt`.
+
+    policy : the policy to serve -- the adapter's result (the last valid policy if the morph
+        failed), or for a reused segment the policy it serves; None only when the adapter
+        raised (nothing to serve)
+    report : the adapter's report (``ok``, ``reason``, ``certificate``, ``latency_s``); for a
+        reused segment that of the morph that made ``policy``
+    reused : True when the segment was not re-morphed (its inputs had not changed)
+    """
+
+    policy: Any
+    report: Any
+    reused: bool = False
 
 
 def _check_index(value: Any, n: int, name: str) -> int:
@@ -172,11 +216,23 @@ class SegmentAdapters:
         (:class:`~emp_core.adapt.elastic.ElasticMotionPolicy`, the rigid baseline, ...), one per
         segment, in order.
     segments : sequence of TaskSegment, optional
-        Their tasks say which segments start at the robot (``task.start.type == "robot"``);
-        without them every segment is treated as having an object start.
+        Their tasks say which segments start at the robot (``task.start.type == "robot"``) and
+        which objects each segment depends on (``task.objects``); without them every segment
+        is treated as having an object start and depending on every object passed.
+    min_change : (float, float) or None
+        [m], [rad]: a segment is re-morphed only when one of its inputs moved at least this far
+        or turned at least this much since the morph it serves (default
+        :data:`DEFAULT_MIN_CHANGE`, 1 mm / 0.5 deg; :mod:`emp_core.tasks.remorph`). None:
+        every segment is re-morphed at every call.
     """
 
-    def __init__(self, adapters: Sequence[Any], segments: Sequence[Any] | None = None) -> None:
+    def __init__(
+        self,
+        adapters: Sequence[Any],
+        segments: Sequence[Any] | None = None,
+        *,
+        min_change: tuple[float, float] | None = DEFAULT_MIN_CHANGE,
+    ) -> None:
         ads = tuple(adapters)
         if not ads:
             raise InvalidInputError("Expected at least one segment adapter")
@@ -192,6 +248,16 @@ class SegmentAdapters:
             False if segments is None else segments[k].task.start.type == "robot"
             for k in range(len(ads))
         )
+        # the objects each segment's morph depends on (None: every object passed)
+        self._objects: tuple[tuple[str, ...] | None, ...] = tuple(
+            None if segments is None else tuple(segments[k].task.objects)
+            for k in range(len(ads))
+        )
+        self.min_change = check_min_change(min_change)
+        self._objects_kept = None if self.min_change is None else PoseSnapper(self.min_change)
+        self._robot_kept = None if self.min_change is None else PoseSnapper(self.min_change)
+        # per segment: (inputs, result) of the morph whose policy it serves
+        self._served: list[tuple[tuple[Any, ...], SegmentResult] | None] = [None] * len(ads)
 
     @property
     def n_segments(self) -> int:
@@ -205,35 +271,77 @@ class SegmentAdapters:
         """Each adapter's current (certified) policy."""
         return tuple(a.current_policy for a in self._adapters)
 
+    def forget(self) -> None:
+        """Forget the served morphs and kept poses: the next call re-morphs every segment."""
+        self._served = [None] * self.n_segments
+        for kept in (self._objects_kept, self._robot_kept):
+            if kept is not None:
+                kept.clear()
+
+    def _inputs(self, k: int, poses: Mapping[str, Any], start: Any) -> tuple[Any, ...]:
+        """Segment ``k``'s inputs: its objects' poses (task order; without tasks the names
+        passed, then their poses), then its start pose for a robot start; a missing object is
+        ``()`` (never equal: re-morphed, its adapter reports it)."""
+        names = self._objects[k]
+        vals: list[Any]
+        if names is None:
+            names = tuple(sorted(poses))
+            vals = [",".join(names), *(poses[n] for n in names)]
+        else:
+            vals = [poses.get(n, ()) for n in names]
+        if self._robot_start[k]:
+            vals.append(start)
+        return tuple(vals)
+
     def adapt(
         self,
         object_poses: Mapping[str, npt.ArrayLike],
         robot_pose: npt.ArrayLike | None = None,
         *,
         first_segment: int = 0,
-    ) -> dict[int, Any]:
-        """Re-morph segments ``first_segment .. n-1``; returns index -> AdaptationResult.
+    ) -> dict[int, SegmentResult]:
+        """Bring segments ``first_segment .. n-1`` up to date; returns index -> SegmentResult.
 
         ``robot_pose`` (7,) is the start of ``first_segment`` if it has a robot start; a
-        later robot-start segment starts at the previous segment's new target (the
-        attractor of its result). An adapter that raises gives a result-less entry
-        (``None`` policy, report with ``ok=False``) instead of propagating.
+        later robot-start segment starts at the previous segment's served target (the
+        attractor of its result). A segment whose inputs have not changed since the morph it
+        serves is not re-morphed (``reused``; see ``min_change``). An adapter that raises gives
+        a result-less entry (``None`` policy, report with ``ok=False``) instead of
+        propagating; a failed morph is tried again at the next call.
         """
         first = _check_index(first_segment, self.n_segments, "first_segment")
-        out: dict[int, Any] = {}
-        start = None if robot_pose is None else np.array(robot_pose, dtype=float)
+        out: dict[int, SegmentResult] = {}
+        poses: Mapping[str, Any] = object_poses
+        start: Any = None if robot_pose is None else np.array(robot_pose, dtype=float)
+        if self._objects_kept is not None and self._robot_kept is not None:
+            kept = self._objects_kept
+            poses = {str(n): kept.snap(str(n), v) for n, v in object_poses.items()}
+            if start is not None:
+                start = self._robot_kept.snap("robot", start)
         for k in range(first, self.n_segments):
             rp = start if self._robot_start[k] else None
-            try:
-                res = self._adapters[k].adapt(object_poses, robot_pose=rp)
-            except Exception as exc:  # noqa: BLE001 - reported, never served
-                res = AdaptationResult(
-                    None, AdaptationReport(ok=False, reason=f"{type(exc).__name__}: {exc}")
-                )
+            served = self._served[k]
+            inputs = self._inputs(k, poses, rp) if self.min_change is not None else ()
+            if served is not None and same_inputs(served[0], inputs):
+                res = SegmentResult(served[1].policy, served[1].report, reused=True)
+            else:
+                res = self._morph(k, poses, rp)
+                rep = res.report
+                if res.policy is not None and rep is not None and getattr(rep, "ok", False):
+                    if self.min_change is not None:
+                        self._served[k] = (inputs, res)
             out[k] = res
-            pol = getattr(res, "policy", None)
+            pol = res.policy
             start = None if pol is None else np.asarray(pol.attractor_pose, dtype=float)
         return out
+
+    def _morph(self, k: int, poses: Mapping[str, Any], rp: Any) -> SegmentResult:
+        try:
+            res = self._adapters[k].adapt(poses, robot_pose=rp)
+        except Exception as exc:  # noqa: BLE001 - reported, never served
+            rep = AdaptationReport(ok=False, reason=f"{type(exc).__name__}: {exc}")
+            return SegmentResult(None, rep)
+        return SegmentResult(getattr(res, "policy", None), getattr(res, "report", None))
 
 
 class TaskSequencer:
@@ -254,6 +362,11 @@ class TaskSequencer:
         [rad] activation tolerance on the angle to the active attractor (default 5 deg).
     dwell_s : float
         [s] wait after a gripper event before the next segment activates (default 0.5).
+    min_change : (float, float) or None
+        [m], [rad]: the re-morph threshold of the :class:`SegmentAdapters` built here from a
+        sequence of adapters (default :data:`DEFAULT_MIN_CHANGE`; None: re-morph every
+        remaining segment at every call). A :class:`SegmentAdapters`-like ``adapters`` has its
+        own.
     """
 
     def __init__(
@@ -264,12 +377,13 @@ class TaskSequencer:
         position_tol: float = DEFAULT_POSITION_TOL,
         orientation_tol: float = DEFAULT_ORIENTATION_TOL,
         dwell_s: float = DEFAULT_DWELL_S,
+        min_change: tuple[float, float] | None = DEFAULT_MIN_CHANGE,
     ) -> None:
         segs = tuple(segments)
         if not segs:
             raise InvalidInputError("Expected at least one segment")
         if isinstance(adapters, Sequence) and not isinstance(adapters, str | bytes):
-            adapters = SegmentAdapters(adapters, segs)
+            adapters = SegmentAdapters(adapters, segs, min_change=min_change)
         if not callable(getattr(adapters, "adapt", None)):
             raise InvalidInputError("Expected segment adapters with an adapt() method")
         n_ad = getattr(adapters, "n_segments", len(segs))
@@ -444,7 +558,10 @@ class TaskSequencer:
     def adapt(
         self, object_poses: Mapping[str, npt.ArrayLike], robot_pose: npt.ArrayLike | None = None
     ) -> SequencerResult:
-        """Re-morph the active segment and the ones to come to ``object_poses``.
+        """Bring the active segment and the ones to come up to date with ``object_poses``.
+
+        Segments whose inputs changed are re-morphed, the others keep their policy
+        (:class:`SegmentAdapters`, ``min_change``).
 
         Parameters
         ----------
@@ -458,15 +575,19 @@ class TaskSequencer:
         -------
         SequencerResult
             ``policy`` = the active segment's (certified) policy after the install;
-            ``report.ok`` False if any adapted segment failed (it keeps its last valid
-            policy; the others are installed anyway).
+            ``report.ok`` False if any re-morphed segment failed (it keeps its last valid
+            policy; the others are installed anyway); ``report.adapted`` / ``reused`` /
+            ``failed``: which segment was re-morphed, kept or failed.
         """
         t0 = time.perf_counter()
         first = self._active
         if robot_pose is None:
             robot_pose = self.activation_pose
         results = self._adapter.adapt(object_poses, robot_pose, first_segment=first)
-        adapted, failed, reports = [], [], {}
+        adapted: list[int] = []
+        reused: list[int] = []
+        failed: list[int] = []
+        reports: dict[int, Any] = {}
         reason = ""
         with self._lock:
             pols = list(self._policies)
@@ -482,13 +603,15 @@ class TaskSequencer:
                         why = getattr(rep, "reason", "") or "not certified"
                         reason = f"segment {k}: {why}"
                     continue
+                # a reused policy is the one served (in this process, the same object)
                 pols[k] = pol
-                adapted.append(k)
+                (reused if getattr(res, "reused", False) else adapted).append(k)
             self._policies = tuple(pols)
             self._attractors = tuple(self._attractor(p) for p in self._policies)
             active = self._active
             policy = self._policies[active]
-        cert = getattr(reports.get(active), "certificate", None) if active in adapted else None
+        installed = active in adapted or active in reused
+        cert = getattr(reports.get(active), "certificate", None) if installed else None
         report = SequencerReport(
             ok=not failed,
             reason=reason,
@@ -498,6 +621,7 @@ class TaskSequencer:
             certificate=cert,
             latency_s=time.perf_counter() - t0,
             segment_reports=reports,
+            reused=tuple(reused),
         )
         return SequencerResult(policy, report, self._policies)
 

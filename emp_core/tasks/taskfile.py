@@ -41,6 +41,7 @@ from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import CertificateError, InvalidInputError, PolicyFileError
 
 from .factory import make_adapter
+from .remorph import DEFAULT_MIN_CHANGE
 from .sequencer import SegmentAdapters, TaskSequencer
 from .task import Task
 
@@ -271,11 +272,21 @@ def adapter_from_task_file(path: str | Path, method: str = "emp", **options: Any
 
 
 def segment_adapters_from_task_file(
-    path: str | Path, method: str = "emp", **options: Any
+    path: str | Path,
+    method: str = "emp",
+    *,
+    min_change: tuple[float, float] | None = DEFAULT_MIN_CHANGE,
+    **options: Any,
 ) -> SegmentAdapters:
     """Load a task file and build its :class:`~emp_core.tasks.sequencer.SegmentAdapters`
-    (picklable entry point for worker processes)."""
+    (picklable entry point for worker processes).
+
+    ``min_change`` ([m], [rad] or None): the segments' re-morph threshold
+    (:mod:`emp_core.tasks.remorph`); ``options`` go to each segment's adapter.
+    """
     bundle = load_task_file(path)
     return SegmentAdapters(
-        [s.make_adapter(method, **options) for s in bundle.segments], bundle.segments
+        [s.make_adapter(method, **options) for s in bundle.segments],
+        bundle.segments,
+        min_change=min_change,
     )

@@ -1,0 +1,164 @@
+"""Which segments of a multi-step task a pose update re-morphs (logic of
+:class:`~emp_core.tasks.sequencer.SegmentAdapters`).
+
+A segment's morph is a function of its *inputs* alone (the elastic and rigid adapters are
+deterministic; ``warm_start`` is off by default): the ``object2base`` poses (7,) of the objects
+its task names (:attr:`emp_core.tasks.task.Task.objects`: the end object, and the start object
+of an object start) and, for a robot start, the start pose (7,) passed to the adapter (the
+robot pose for the active segment, the previous segment's served attractor for one to come).
+A segment whose inputs did not change keeps the policy it serves instead of being solved
+again for the same answer.
+
+Snapping
+--------
+Each object pose (and the robot pose) is kept at the value of its last *change*
+(:class:`PoseSnapper`): a new measurement replaces it only when it moved at least
+``min_change = (metres, radians)`` from it (position distance, or rotation angle; the rule of
+:func:`emp_core.control.policy_serving.poses_moved`). Every segment reads the one snapped
+pose of an object, so the chain stays exact: segment i starts in the frame of segment i-1's
+end object, and both are computed from the same pose of it, whichever of the two was
+re-morphed. A segment is re-morphed when its snapped inputs differ, bit for bit, from those of
+the morph it serves (:func:`same_inputs`); otherwise that policy is reused. Hence:
+
+* the first call has no morph to compare with: every segment morphs;
+* when every input moved, every snapped value is the new measurement and every segment morphs
+  with exactly the inputs of an unconditional re-morph: the results are identical;
+* a failed morph leaves the segment's record alone: it serves its last certified policy and is
+  morphed again at the next update (its inputs still differ from the served morph's);
+* ``min_change=None``: no snapping and no reuse (every segment morphs at every update, the
+  behaviour before reuse existed); ``(0, 0)``: reuse only for bit-identical inputs.
+
+The default, :data:`DEFAULT_MIN_CHANGE` = 1 mm / 0.5 deg
+-------------------------------------------------------
+* Below the tracker's accuracy (``benchmarks.tracking``: published tag poses within
+  1.4-1.9 mm / 0.6 deg of the truth at 0.5-1.0 m): a smaller move cannot be told from the
+  measurement error, and re-morphing for it chases noise.
+* A reused segment's goal is off the goal at the newest poses by at most
+  ``1 mm + r * 8.7e-3`` (r: the keypose's distance from its object's origin; at most 0.13 m in
+  the pick and place, the retreat above the box: 2.1 mm), a fifth of the sequencer's 1 cm
+  completion tolerance and far inside its 5 deg: a robot at a reused attractor still completes
+  at the newest goal (:meth:`~emp_core.tasks.sequencer.TaskSequencer.set_object_poses`).
+* The pose gate (:class:`emp_core.control.pose_gate.PoseGate`) lets single steps of up to
+  0.15 m / 0.8 rad through (and confirmed jumps beyond): every such step is 150x / 90x this
+  threshold and re-morphs. The policy node's ``min_pose_change_m`` / ``_rad``
+  (0.2 mm / 1e-3 rad) decide whether a pose set is submitted at all; a submitted set whose
+  moves are all below this threshold re-morphs nothing (microseconds).
+
+Object symmetries: the poses compared are those the policy is adapted to -- for an object with
+a symmetry group, the equivalent chosen by the caller
+(:class:`emp_core.control.policy_serving.ObjectSymmetries`, with its hysteresis). A measurement
+turned by a symmetry of the object maps to the same canonical pose and re-morphs nothing; a
+switch to another equivalent changes the grasp and re-morphs the segments that use the object.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import quaternion_distance
+
+__all__ = ["DEFAULT_MIN_CHANGE", "check_min_change", "PoseSnapper", "same_inputs"]
+
+#: Default re-morph threshold ([m], [rad]) of a segment's inputs (module docstring).
+DEFAULT_MIN_CHANGE = (1e-3, float(np.deg2rad(0.5)))
+
+
+def check_min_change(value: Any) -> tuple[float, float] | None:
+    """``min_change`` as (metres >= 0, radians >= 0), or None (no reuse).
+
+    Raises InvalidInputError for anything else.
+    """
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float) if not isinstance(value, str) else np.zeros(0)
+    if arr.shape != (2,) or not np.all(np.isfinite(arr)) or np.any(arr < 0.0):
+        raise InvalidInputError(
+            f"Expected min_change = (metres >= 0, radians >= 0) or None, got {value!r}"
+        )
+    return float(arr[0]), float(arr[1])
+
+
+def _valid_pose(value: Any) -> NDArray[np.float64] | None:
+    """``value`` as a float (7,) array if finite with a non-zero quaternion, else None."""
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    if arr.shape != (7,) or not np.all(np.isfinite(arr)) or not np.linalg.norm(arr[3:]) > 0.0:
+        return None
+    return arr
+
+
+class PoseSnapper:
+    """Poses kept at the value of their last change of at least ``min_change`` (module docstring).
+
+    Parameters
+    ----------
+    min_change : (float, float)
+        [m], [rad]: a pose replaces the kept one when it moved at least this far or turned at
+        least this much from it.
+    """
+
+    def __init__(self, min_change: tuple[float, float]) -> None:
+        self.min_change = min_change
+        self._kept: dict[str, NDArray[np.float64]] = {}
+
+    def snap(self, name: str, value: Any) -> Any:
+        """The pose to use for ``name`` given the measurement ``value`` (7,).
+
+        The kept pose (a read-only (7,) array) when ``value`` is within ``min_change`` of it,
+        else ``value`` itself (a read-only copy, kept from now on). A malformed ``value``
+        (wrong shape, non-finite, zero quaternion) is returned as given and forgets the kept
+        pose: the adapter reports it, and the next valid pose counts as a change.
+        """
+        pose = _valid_pose(value)
+        if pose is None:
+            self._kept.pop(name, None)
+            return value
+        kept = self._kept.get(name)
+        if kept is not None and not self._moved(pose, kept):
+            return kept
+        pose.setflags(write=False)
+        self._kept[name] = pose
+        return pose
+
+    def _moved(self, pose: NDArray[np.float64], kept: NDArray[np.float64]) -> bool:
+        dm, dr = self.min_change
+        if float(np.linalg.norm(pose[:3] - kept[:3])) >= dm:
+            return True
+        qa = pose[3:] / np.linalg.norm(pose[3:])
+        qb = kept[3:] / np.linalg.norm(kept[3:])
+        return float(quaternion_distance(qa, qb)) >= dr
+
+    def clear(self) -> None:
+        """Forget every kept pose (the next measurement of each counts as a change)."""
+        self._kept.clear()
+
+
+def same_inputs(a: Sequence[Any] | None, b: Sequence[Any] | None) -> bool:
+    """True when two segments' input tuples are equal bit for bit.
+
+    Entries are (7,) float arrays, None (no robot start pose) or strings (names); anything
+    else (a missing object, a malformed pose) never compares equal, so such a segment is
+    always re-morphed (and its adapter reports the problem).
+    """
+    if a is None or b is None or len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        if (x is None and y is None) or (isinstance(x, str) and isinstance(y, str) and x == y):
+            continue
+        if not (
+            isinstance(x, np.ndarray)
+            and isinstance(y, np.ndarray)
+            and x.dtype == np.float64
+            and y.dtype == np.float64
+            and x.shape == y.shape == (7,)
+            and np.array_equal(x, y)
+        ):
+            return False
+    return True
