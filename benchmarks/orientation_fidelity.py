@@ -23,6 +23,18 @@ up to 20 deg about a random axis) rolled out for up to ``HORIZON_S`` (60 s): how
 within 1 cm and 5 deg, their largest final orientation error and their arrival times over the
 demo's duration (median, max).
 
+Besides the real demonstrations, ``turn_away`` is the issue's plate-like case, generated
+(:func:`emp_core.data.synthetic.turn_away_carry`: the angle to the goal grows from 93 to 99 deg
+before it falls; 6 s); it runs without the data sets.
+
+Morphs at object yaws. For the ``reproducing`` policy of each demonstration, the elastic
+policy (:class:`~emp_core.adapt.elastic.ElasticMotionPolicy`; the start object at the demo's
+start, the end object at its goal) is adapted to the end object turned by each of
+:data:`MORPH_YAWS_DEG` about the vertical through the goal (the start unchanged), and the
+adapted policy is rolled out from the demo's start as above: its orientation error to the
+moved goal at the demo's end time and its arrival time over the demo's duration (within
+1 cm and 5 deg, staying; the rollout runs up to ``HORIZON_S``).
+
 Writes ``benchmarks/results/orientation_fidelity.json`` (``--out``).
 """
 
@@ -39,8 +51,10 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from emp_core.data.datasets import load_demo, require_datasets_dir  # noqa: E402
+from emp_core.adapt.elastic import ElasticMotionPolicy  # noqa: E402
+from emp_core.data.datasets import find_datasets_dir, load_demo  # noqa: E402
 from emp_core.data.preprocess import preprocess  # noqa: E402
+from emp_core.data.synthetic import turn_away_carry  # noqa: E402
 from emp_core.ds.certificate import certify  # noqa: E402
 from emp_core.ds.policy import Se3Policy  # noqa: E402
 from emp_core.ds.reproduction import (  # noqa: E402
@@ -49,6 +63,7 @@ from emp_core.ds.reproduction import (  # noqa: E402
     reproduction_measures,
 )
 from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
+from emp_core.tasks.task import task_from_demo  # noqa: E402
 
 DEMO_FILES = ("book_placing.h5", "umi_traj1.npy", "pouring_clfd.npy", "bottle2shelf.npy")
 DT = 0.01
@@ -60,6 +75,8 @@ START_ROT_DEG = 20.0
 #: A perturbed start has converged when its final errors are below these.
 CONVERGED_M = 0.01
 CONVERGED_DEG = 5.0
+#: Yaws [deg] of the end object in the morph measurement (the issue's slow cases: -20 to -45).
+MORPH_YAWS_DEG = (-45.0, -35.0, -30.0, -25.0, -20.0, -10.0, 10.0, 20.0, 30.0, 45.0)
 FIXED_V = {"orientation_p_method": "identity", "rate_per_duration": 0.0,
            "position_rate_per_duration": 0.0}  # fmt: skip
 
@@ -137,6 +154,57 @@ def measure(policy: Se3Policy, demo, starts: list[np.ndarray]) -> dict:
     }
 
 
+def morph_at_yaws(policy: Se3Policy, demo, yaws_deg=MORPH_YAWS_DEG) -> dict:
+    """The elastic policy of ``policy`` adapted to the end object turned by each yaw [deg]
+    about the vertical through the goal: per yaw, the adaptation's outcome and the adapted
+    rollout's orientation error at the demo's end time [deg] and arrival over the duration."""
+    T = float(demo.duration)
+    goal = np.asarray(policy.attractor_pose, dtype=float)
+    poses = {"start_object": np.asarray(demo.poses[0], dtype=float), "end_object": goal}
+    task = task_from_demo(demo, poses, end_object="end_object", start_object="start_object",
+                          end_pose=goal)  # fmt: skip
+    emp = ElasticMotionPolicy(policy, demo, task)
+    out = {}
+    for yaw in yaws_deg:
+        q = quat_multiply(quaternion_from_rotvec([0.0, 0.0, np.deg2rad(yaw)]), goal[3:])
+        moved = dict(poses, end_object=np.concatenate([goal[:3], q / np.linalg.norm(q)]))
+        res = emp.adapt(moved)
+        row: dict = {"ok": bool(res.report.ok)}
+        if res.report.ok:
+            pol = res.policy
+            roll = pol.rollout(np.asarray(demo.poses[0]), dt=DT, max_steps=int(HORIZON_S / DT),
+                               max_speed=DEFAULT_MAX_SPEED)  # fmt: skip
+            q_goal = np.asarray(pol.orientation.attractor)
+            n_end = min(int(round(T / DT)), roll.poses.shape[0] - 1)
+            t, _, o = _arrival(np.asarray(roll.poses), np.asarray(pol.position.attractor), q_goal)
+            row.update({
+                "orientation_error_at_demo_end_deg":
+                    float(np.rad2deg(quaternion_distance(roll.poses[n_end, 3:], q_goal))),
+                "arrival_over_duration": t / T,
+                "final_orientation_deg": o,
+            })  # fmt: skip
+        else:
+            row["reason"] = str(getattr(res.report, "reason", ""))
+        out[f"{yaw:g}"] = row
+    return out
+
+
+def load_demos(datasets: str | None) -> list[tuple[str, object]]:
+    """(name, preprocessed demo): the real se3_demos when the data sets are found (else a
+    note on stderr), then the generated turn-away demo."""
+    import sys
+
+    root = find_datasets_dir(datasets)
+    out = []
+    if root is None:
+        print("se3_demos not found (../shared/datasets): the real demonstrations are skipped",
+              file=sys.stderr)  # fmt: skip
+    else:
+        out = [(f, preprocess(load_demo(Path(root) / "se3_demos" / f))) for f in DEMO_FILES]
+    out.append(("turn_away", preprocess(turn_away_carry())))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--datasets", default=None, help="folder holding se3_demos/")
@@ -144,15 +212,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="benchmarks/results/orientation_fidelity.json")
     args = ap.parse_args(argv)
-    root = require_datasets_dir(args.datasets) / "se3_demos"
     results: dict = {"meta": {"horizon_s": HORIZON_S, "starts": args.starts, "seed": args.seed,
                               "start_pos_m": START_POS_M, "start_rot_deg": START_ROT_DEG,
                               "load_start": os.getloadavg()[0]}, "demos": {}}  # fmt: skip
     cols = ("K", "err@T deg", "arrive/T", "rate pos", "rate ori", "lmi ori", "starts ok",
             "starts arr p50/max", "starts ori max")  # fmt: skip
     print(f"{'demo':16s} {'policy':12s} " + " ".join(f"{c:>12s}" for c in cols))
-    for fname in DEMO_FILES:
-        demo = preprocess(load_demo(root / fname))
+    morph_rows = []
+    for fname, demo in load_demos(args.datasets):
         starts = perturbed_starts(np.asarray(demo.poses[0]), args.starts, args.seed)
         t0 = time.perf_counter()
         variants = {
@@ -174,7 +241,19 @@ def main(argv: list[str] | None = None) -> int:
                 f"{r['perturbed_final_orientation_max_deg']:12.2f}",
                 flush=True,
             )
+        row["morph_yaws"] = morph_at_yaws(variants["reproducing"], demo)
+        morph_rows.append((fname, row["morph_yaws"]))
         results["demos"][fname] = row
+    print("\nmorphs: end object turned by yaw [deg]; adapted rollout's orientation error at the "
+          "demo's end time [deg] / arrival over the duration")  # fmt: skip
+    print(f"{'demo':16s} " + " ".join(f"{y:>11g}" for y in MORPH_YAWS_DEG))
+    for fname, m in morph_rows:
+        cells = []
+        for y in MORPH_YAWS_DEG:
+            r = m[f"{y:g}"]
+            cells.append(f"{r['orientation_error_at_demo_end_deg']:5.1f}/{r['arrival_over_duration']:<5.2f}"
+                         if r["ok"] else f"{'refused':>11s}")  # fmt: skip
+        print(f"{fname:16s} " + " ".join(f"{c:>11s}" for c in cells))
     results["meta"]["load_end"] = os.getloadavg()[0]
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -46,6 +46,7 @@ from .demonstration import Demonstration
 
 __all__ = [
     "DEMO_KINDS", "along_polyline", "bezier", "generate_demo", "minimum_jerk", "spiral_path",
+    "turn_away_carry",
 ]
 
 DEMO_KINDS = ("book_placing", "pouring")
@@ -256,3 +257,41 @@ def generate_demo(
         t=np.asarray(t, dtype=np.float64), positions=x, quaternions=q, name=f"synthetic/{kind}",
         meta=meta,
     )
+
+
+def turn_away_carry(
+    seed: int = 0,
+    duration: float = 6.0,
+    frac: float = 0.3,
+    angles_deg: tuple[float, float] = (93.0, 99.0),
+    swing_deg: float = 70.0,
+    noise_m: float = 3e-4,
+    dt: float = 0.01,
+) -> Demonstration:
+    """A 47 cm carry whose hand first turns AWAY from its final orientation (raw, 100 Hz).
+
+    The shape of a plate turned from standing to lying: in the chart at the goal orientation
+    (gripper pointing down, a half turn about x), the orientation is ``angle * direction``;
+    over the first ``frac`` of ``duration`` [s] the angle to the goal grows from
+    ``angles_deg[0]`` to ``angles_deg[1]`` while its direction swings by ``swing_deg``, then it
+    falls to 0 (minimum-jerk profiles). The position moves from (0.45, 0.25, 0.30) by
+    (0.05, -0.45, -0.12) m on a minimum-jerk line, with ``noise_m`` [m] of white tracking noise
+    (seeded). Not preprocessed; frame ``fr3_link0``.
+    """
+    rng = np.random.default_rng(seed)
+    t = np.arange(0.0, duration + 1e-9, dt)
+    s = t / duration
+    x = np.array([0.45, 0.25, 0.30]) + np.outer(minimum_jerk(s), [0.05, -0.45, -0.12])
+    rise = minimum_jerk(s / frac)
+    fall = minimum_jerk((s - frac) / (1.0 - frac))
+    angle = np.deg2rad(angles_deg[0] + (angles_deg[1] - angles_deg[0]) * rise) * (1.0 - fall)
+    phi = np.deg2rad(swing_deg) * rise
+    axis = np.stack([np.cos(phi), np.sin(phi), 0.3 * np.sin(phi)], axis=1)
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    q_goal = quaternion_from_rotvec([np.pi, 0.0, 0.0])
+    q = np.array([quat_multiply(quaternion_from_rotvec(a * u), q_goal)
+                  for a, u in zip(angle, axis, strict=True)])  # fmt: skip
+    x = x + noise_m * rng.normal(size=x.shape)
+    meta = {"kind": "turn_away", "seed": seed, "generator": "emp_core.data.synthetic",
+            "frame": BASE_FRAME}  # fmt: skip
+    return Demonstration(t=t, positions=x, quaternions=q, name="synthetic/turn_away", meta=meta)
