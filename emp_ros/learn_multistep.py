@@ -1,12 +1,14 @@
-"""``emp-learn-multistep``: ONE long demonstration -> a multi-segment task file.
+"""``emp-learn-multistep``: one long demonstration (or a few) -> a multi-segment task file.
 
 Usage::
 
-    python -m emp_ros.learn_multistep DEMO -o task.npz --object cube x y z qx qy qz qw \\
-        --object box x y z qx qy qz qw [--embedding object_relative] [--n-components K] \\
-        [--symmetry cube:cube ...]
+    python -m emp_ros.learn_multistep DEMO [DEMO ...] -o task.npz [--demos 1,3] \\
+        --object cube x y z qx qy qz qw --object box x y z qx qy qz qw \\
+        [--embedding object_relative] [--n-components K] [--symmetry cube:cube ...]
 
-The steps are documented in :mod:`emp_core.tasks.multistep`.
+Several demonstrations of the task (several files, or ``--demos 1,3`` of each file, 1-based
+as for ``emp-learn``), recorded with the objects at the given poses: every segment is
+learned from all of them. The steps are documented in :mod:`emp_core.tasks.multistep`.
 """
 
 from __future__ import annotations
@@ -26,7 +28,10 @@ __all__ = ["main"]
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="emp-learn-multistep", description=__doc__.split("\n\n")[0])
-    ap.add_argument("demo", help="demonstration file (with a gripper signal)")
+    ap.add_argument("demo", nargs="+", help="demonstration file(s) (with a gripper signal)")
+    ap.add_argument(
+        "--demos", default=None, metavar="I,J", help="demonstrations of each file, 1-based"
+    )
     ap.add_argument("-o", "--output", required=True, help="task file to write (.npz)")
     ap.add_argument(
         "--object",
@@ -41,14 +46,17 @@ def main(argv: list[str] | None = None) -> int:
     add_symmetry_argument(ap)
     args = ap.parse_args(argv)
     from emp_core.exceptions import EmpError
-    from emp_core.tasks.learning import load_any_demo
+    from emp_core.tasks.learning import load_demos
     from emp_core.tasks.taskfile import save_task_file
+
+    from .learn import parse_demo_numbers
 
     try:
         objects = {o[0]: np.array([float(v) for v in o[1:]]) for o in args.object}
-        demo = load_any_demo(args.demo)
+        demos = load_demos(args.demo, parse_demo_numbers(args.demos))
+        demo = demos[0]
         segs = learn_multistep_task(
-            demo,
+            demos if len(demos) > 1 else demo,
             objects,
             embedding=args.embedding,
             n_components=args.n_components,

@@ -620,7 +620,8 @@ def load_clfd_npy(
 def load_demo(path: str | os.PathLike, **kwargs: Any) -> Demonstration:
     """Load one demonstration from any supported file, chosen by content (magic bytes).
 
-    * HDF5 -> :func:`load_franka_h5` (keyword ``demo``, default ``"demo_001"``),
+    * HDF5 -> :func:`load_franka_h5` (keyword ``demo``, default ``"demo_001"``, or
+      ``demo_index``: the position in :func:`franka_h5_demo_names`),
     * ``.npy`` of shape (N, 4, 4) -> :func:`load_umi_npy` (keyword ``dt``),
     * ``.npy`` of shape (D, N, 7) -> :func:`load_clfd_npy` (keywords ``demo_index``, ``dt``),
     * MATLAB ``.mat`` -> one LASA demo, :func:`load_lasa` (keyword ``demo_index``, default 0).
@@ -644,7 +645,18 @@ def load_demo(path: str | os.PathLike, **kwargs: Any) -> Demonstration:
         return dict(kwargs)
 
     if kind == "hdf5":
-        return load_franka_h5(p, **take({"demo"}))
+        kw = take({"demo", "demo_index"})
+        if "demo_index" in kw:
+            if "demo" in kw:
+                raise InvalidInputError("Give the HDF5 group as demo or demo_index, not both")
+            names = franka_h5_demo_names(p)
+            i = int(kw.pop("demo_index"))
+            if not -len(names) <= i < len(names):
+                raise InvalidInputError(
+                    f"demo_index {i} out of range for {len(names)} demos in {p}"
+                )
+            kw["demo"] = names[i]
+        return load_franka_h5(p, **kw)
     if kind == "mat":
         kw = take({"demo_index"})
         demos = load_lasa(p)

@@ -1,9 +1,21 @@
-"""SE(3) LPV-DS policy: a position LPV-DS and a quaternion DS, learned from ONE demonstration.
+"""SE(3) LPV-DS policy: a position LPV-DS and a quaternion DS, learned from a few demonstrations.
 
-``Se3Policy.fit(demo)`` clusters the demonstration (ordered, directionality-aware
+``Se3Policy.fit(demos)`` clusters the demonstrations (ordered, directionality-aware
 mixture), learns the position DS (P-QLF + A_k) and the orientation DS (tangent-space
 mixture at the attractor + A_k), and certifies both; a policy that fails its own
 certificate is never returned.
+
+Several demonstrations. ``demos`` is one :class:`~emp_core.data.demonstration.Demonstration`
+or a sequence of them (the paper's "very few (1-2)"), of the same task: they are brought
+to one goal first (:func:`emp_core.data.demo_set.make_demo_set`: the final poses must
+agree within 5 cm and 25 deg, each is warped to end exactly at their mean; demonstrations
+recorded in different object layouts are moved to one by ``make_demo_set(...,
+object_poses=...)`` and the :class:`~emp_core.data.demo_set.DemoSet` is passed here). The
+clustering sees every demonstration as its own trajectory (``trajectory_ids``), and the
+position P-QLF, the orientation P-QLF and both sets of A_k are fitted to the samples of
+all of them; the certificate is global (the LMIs), so it covers the union. The certified
+rates use the LONGEST demonstration's duration. One demonstration gives exactly the
+single-demonstration fit.
 
 ``velocity(pose)`` gives the desired linear velocity [m/s] and angular velocity [rad/s],
 both expressed in the base frame (the frame of the demonstration).
@@ -41,6 +53,7 @@ from __future__ import annotations
 import json
 import time
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +62,7 @@ import numpy as np
 import numpy.typing as npt
 from numpy.typing import NDArray
 
+from emp_core.data.demo_set import DemoSet, make_demo_set
 from emp_core.data.demonstration import Demonstration
 from emp_core.exceptions import (
     CertificateError,
@@ -106,13 +120,19 @@ load as rate 0 and ori_P = I):
 
 
 def certified_rate_for(
-    demo: Demonstration, rate_per_duration: float = DEFAULT_RATE_PER_DURATION
+    demo: Demonstration | DemoSet, rate_per_duration: float = DEFAULT_RATE_PER_DURATION
 ) -> float:
-    """The certified rate [1/s] chosen for ``demo``: ``rate_per_duration / duration``."""
+    """The certified rate [1/s] chosen for ``demo``: ``rate_per_duration / duration``.
+
+    For a :class:`~emp_core.data.demo_set.DemoSet` the duration of its longest demonstration.
+    """
     r = float(rate_per_duration)
     if not (np.isfinite(r) and r >= 0.0):
         raise InvalidInputError(f"Expected rate_per_duration >= 0, got {rate_per_duration}")
-    return r / max(float(demo.duration), 1e-9)
+    duration = (
+        float(np.max(demo.durations)) if isinstance(demo, DemoSet) else float(demo.duration)
+    )
+    return r / max(duration, 1e-9)
 
 
 @dataclass(frozen=True)
@@ -156,8 +176,10 @@ class Se3Policy:
 
     # ------------------------------------------------------------------ learning
     @classmethod
-    def fit(cls, demo: Demonstration, **options: Any) -> Se3Policy:
-        """Learn a certified policy from one (preprocessed) demonstration.
+    def fit(
+        cls, demo: Demonstration | Sequence[Demonstration] | DemoSet, **options: Any
+    ) -> Se3Policy:
+        """Learn a certified policy from one or a few (preprocessed) demonstrations.
 
         :meth:`fit_with_labels` without the labels: the same keyword arguments (documented
         there, with their defaults), result and errors.
@@ -167,7 +189,7 @@ class Se3Policy:
     @classmethod
     def fit_with_labels(
         cls,
-        demo: Demonstration,
+        demo: Demonstration | Sequence[Demonstration] | DemoSet,
         *,
         n_components: int | None = None,
         p_method: str = "gmm",
@@ -179,17 +201,21 @@ class Se3Policy:
         position_rate_per_duration: float | None = None,
         orientation_prior_scale: float | None = None,
     ) -> tuple[Se3Policy, NDArray[np.int64]]:
-        """Learn a certified policy from one (preprocessed) demonstration, with its labels.
+        """Learn a certified policy from one or a few demonstrations, with its labels.
 
         The labels are the clustering's (:func:`emp_core.ds.gmm.fit_damm`): the component
-        (0 .. K-1, ordered along the demonstration) of each demonstration sample, from which
-        both mixtures and DSs were built -- what the elastic step edits.
+        (0 .. K-1, ordered along the demonstrations) of each demonstration sample, from which
+        both mixtures and DSs were built -- what the elastic step edits. With several
+        demonstrations they are the labels of the stacked samples
+        (:meth:`~emp_core.data.demo_set.DemoSet.stacked`, in the order given).
 
         Parameters
         ----------
-        demo : Demonstration
-            3D demonstration in the base frame; use :func:`emp_core.data.preprocess.preprocess`
-            first for raw recordings.
+        demo : Demonstration, sequence of Demonstration, or DemoSet
+            3D demonstration(s) in the base frame; use
+            :func:`emp_core.data.preprocess.preprocess` first for raw recordings. Several
+            must share their goal (module docstring; DemonstrationError naming those that
+            do not).
         n_components : int or None
             Number of Gaussians; None picks it automatically.
         p_method : {"gmm", "convex", "baseline"}
@@ -215,50 +241,60 @@ class Se3Policy:
         Raises
         ------
         DemonstrationError
-            Planar demonstrations (use :mod:`emp_core.ds.lpvds` directly for 2D data).
+            Planar demonstrations (use :mod:`emp_core.ds.lpvds` directly for 2D data), or
+            demonstrations whose goals disagree.
         CertificateError
             The learned policy fails its own certificate (never returned).
         """
         from .gmm import fit_damm
 
-        if demo.dim != 3:
+        if isinstance(demo, Demonstration) and demo.dim != 3:
             raise DemonstrationError("Se3Policy needs a 3D demonstration")
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        x = np.asarray(demo.positions)
-        xdot = demo.velocities()
+        dset = make_demo_set(demo)
+        single = dset.n_demos == 1
+        one = dset.reference
+        x = np.asarray(one.positions) if single else dset.positions
+        xdot = one.velocities() if single else dset.velocities()
+        tids = None if single else dset.trajectory_ids
         if rate_per_duration is None:
             rate_per_duration = DEFAULT_RATE_PER_DURATION
         if position_rate_per_duration is None:
             position_rate_per_duration = DEFAULT_POSITION_RATE_PER_DURATION
-        rate = certified_rate_for(demo, rate_per_duration)
-        pos_rate = certified_rate_for(demo, position_rate_per_duration)
-        clustering = fit_damm(x, xdot, n_components=n_components, seed=seed)
+        rate = certified_rate_for(dset, rate_per_duration)
+        pos_rate = certified_rate_for(dset, position_rate_per_duration)
+        clustering = fit_damm(x, xdot, n_components=n_components, seed=seed, trajectory_ids=tids)
         timings["clustering_s"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         pos = fit_lpvds(
             x,
             xdot,
             clustering.mixture,
-            attractor=x[-1],
+            attractor=dset.goal[:3] if not single else x[-1],
             p_method=p_method,
             labels=clustering.labels,
             rate=pos_rate,
         )
         timings["position_ds_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
-        ori_kw = {} if orientation_prior_scale is None else {"prior_scale": orientation_prior_scale}
+        ori_kw: dict[str, Any] = (
+            {} if orientation_prior_scale is None else {"prior_scale": orientation_prior_scale}
+        )
+        if not single:
+            ori_kw["trajectory_ids"] = tids
+            ori_kw["attractor"] = dset.goal[3:]
         ori = fit_quaternion_ds(
-            np.asarray(demo.quaternions),
-            np.asarray(demo.t),
+            dset.quaternions if not single else np.asarray(one.quaternions),
+            np.concatenate([np.asarray(d.t) for d in dset.demos]),
             clustering.labels,
             p_method=orientation_p_method,
             rate=rate,
             **ori_kw,
         )
         timings["orientation_ds_s"] = time.perf_counter() - t2
-        meta = {
-            "demo": demo.name,
+        meta: dict[str, Any] = {
+            "demo": one.name if single else " + ".join(dset.source_names),
             "n_components": int(clustering.mixture.n_components),
             "p_method": p_method,
             "orientation_p_method": orientation_p_method,
@@ -267,6 +303,9 @@ class Se3Policy:
             "seed": seed,
             "timings": timings,
         }
+        if not single:
+            meta["demos"] = dset.provenance()
+            meta["demo_ranges"] = [list(r) for r in dset.ranges]
         policy = cls(position=pos, orientation=ori, orientation_dt=orientation_dt, meta=meta)
         report = policy.certify(n_samples=certify_samples)
         if not report.ok:

@@ -523,8 +523,9 @@ def fit_quaternion_ds(
     prior_scale: float = DEFAULT_PRIOR_SCALE,
     p_method: str = "gmm",
     rate: float = 0.0,
+    trajectory_ids: npt.ArrayLike | None = None,
 ) -> QuaternionDs:
-    """Learn the orientation DS from one demonstration, with Gaussians from given labels.
+    """Learn the orientation DS from one or several demonstrations, with Gaussians from labels.
 
     Steps: chart coordinates ``z_n`` of the samples at the attractor (each sample flipped to
     the attractor's hemisphere, so antipodal sign flips in the data are harmless); chart
@@ -538,9 +539,10 @@ def fit_quaternion_ds(
     Parameters
     ----------
     quaternions : array-like, shape (N, 4)
-        Demonstrated orientations (x, y, z, w), base frame, any signs; normalised.
+        Demonstrated orientations (x, y, z, w), base frame, any signs; normalised. Several
+        demonstrations are stacked (see ``trajectory_ids``).
     t : array-like, shape (N,)
-        Time stamps [s], strictly increasing.
+        Time stamps [s], strictly increasing within each demonstration.
     labels : array-like of int, shape (N,)
         Component index per sample (e.g. from the position clustering); K = max + 1 and
         every component 0..K-1 must own at least one sample.
@@ -562,6 +564,10 @@ def fit_quaternion_ds(
     rate : float
         Certified exponential rate [1/s] of ``|z|_P``, >= 0 (default 0: the margin eps
         only); :meth:`emp_core.ds.policy.Se3Policy.fit` chooses it from the demonstration.
+    trajectory_ids : array-like of int, shape (N,), optional
+        Demonstration of each sample when several are stacked (the samples of one are
+        consecutive rows); the chart velocities and the jump check are per demonstration.
+        Default: one demonstration. ``attractor`` then defaults to the last sample too.
 
     Returns
     -------
@@ -590,11 +596,15 @@ def fit_quaternion_ds(
         raise InvalidInputError("Expected finite time stamps t")
     if n < 3:
         raise DemonstrationError(f"Expected at least 3 samples, got {n}")
-    if np.any(np.diff(tt) <= 0.0):
-        i = int(np.argmax(np.diff(tt) <= 0.0))
-        raise DemonstrationError(
-            f"Time stamps must be strictly increasing (violated at sample {i + 1})"
-        )
+    runs = _trajectory_runs(trajectory_ids, n)
+    for a, b in runs:
+        if b - a < 3:
+            raise DemonstrationError(f"Expected at least 3 samples per demonstration, got {b - a}")
+        if np.any(np.diff(tt[a:b]) <= 0.0):
+            i = a + int(np.argmax(np.diff(tt[a:b]) <= 0.0))
+            raise DemonstrationError(
+                f"Time stamps must be strictly increasing (violated at sample {i + 1})"
+            )
     lab_raw = np.asarray(labels)
     if lab_raw.shape != (n,):
         raise InvalidInputError(
@@ -629,13 +639,18 @@ def fit_quaternion_ds(
 
     Z = chart_from_quaternions_impl(q_att, Q)
     jumps = np.linalg.norm(np.diff(Z, axis=0), axis=1)
+    for _, b in runs[:-1]:
+        jumps[b - 1] = 0.0  # between two demonstrations
     if np.max(jumps) > MAX_CHART_JUMP:
         i = int(np.argmax(jumps))
         raise DemonstrationError(
             f"Orientation jumps by {jumps[i]:.3g} rad in the chart between samples {i} and {i + 1} "
             "(the demonstration passes 180 deg away from the attractor, or has a glitch)"
         )
-    Zdot = np.gradient(Z, tt, axis=0)
+    if len(runs) == 1:
+        Zdot = np.gradient(Z, tt, axis=0)
+    else:
+        Zdot = np.vstack([np.gradient(Z[a:b], tt[a:b], axis=0) for a, b in runs])
 
     priors = counts / n
     means = np.stack([Z[lab == k].mean(axis=0) for k in range(K)])
@@ -666,6 +681,20 @@ def fit_quaternion_ds(
             f"k = {bad}: max eigenvalues {lmi[bad]}"
         )
     return QuaternionDs(mixture=mixture, A=A, attractor=q_att, P=P, rate=rate_f)
+
+
+def _trajectory_runs(trajectory_ids: npt.ArrayLike | None, n: int) -> list[tuple[int, int]]:
+    """``(first, stop)`` rows of each demonstration (InvalidInputError on bad ids)."""
+    if trajectory_ids is None:
+        return [(0, n)]
+    tid = np.asarray(trajectory_ids)
+    if tid.shape != (n,) or not np.issubdtype(tid.dtype, np.integer):
+        raise InvalidInputError(f"Expected integer trajectory_ids with shape ({n},)")
+    cuts = np.flatnonzero(np.diff(tid) != 0) + 1
+    if len(np.unique(tid)) != cuts.size + 1:
+        raise InvalidInputError("Expected the samples of each trajectory to be consecutive rows")
+    edges = [0, *cuts.tolist(), n]
+    return list(zip(edges[:-1], edges[1:], strict=True))
 
 
 def _orientation_p(

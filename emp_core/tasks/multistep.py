@@ -1,4 +1,4 @@
-"""Learning a multi-segment task from ONE long demonstration.
+"""Learning a multi-segment task from one long demonstration (or a few of the same task).
 
 The command line is :mod:`emp_ros.learn_multistep`.
 
@@ -30,11 +30,21 @@ Steps (:func:`learn_multistep_task`):
 
 Objects are given as name -> ``object2base`` pose (7,) = (x, y, z, qx, qy, qz, qw) at
 demonstration time (static).
+
+Several demonstrations of the task: each is segmented on its own (steps 1 and 3); they must
+give the same number of segments with the same relevant objects (else InvalidInputError
+naming the demonstration). Segment k is then learned from the k-th segments of all of them
+(:func:`emp_core.tasks.learning.fit_policy_and_labels` on their
+:func:`~emp_core.data.demo_set.make_demo_set`: each expressed in the first demonstration's
+layout through its own pose of the segment's end object, goals within 5 cm / 25 deg), and
+the task's nominal object poses, start keyposes and gripper events are the first
+demonstration's. ``objects`` is then one mapping (all recorded in one layout) or one per
+demonstration.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -108,7 +118,7 @@ def relevant_objects(demo, segments, objects: Mapping[str, Any]) -> list[str]:
 
 def learn_multistep_task(
     demo,
-    objects: Mapping[str, Any],
+    objects: Mapping[str, Any] | Sequence[Mapping[str, Any]],
     *,
     embedding: Any = "object_relative",
     n_components: int | None = None,
@@ -124,10 +134,10 @@ def learn_multistep_task(
 
     Parameters
     ----------
-    demo : Demonstration
+    demo : Demonstration or sequence of Demonstration
         The whole (preprocessed, 10 ms) demonstration, base frame, with a gripper signal
-        (True = closed) for gripper cuts.
-    objects : mapping name -> (7,)
+        (True = closed) for gripper cuts; or several of the same task (module docstring).
+    objects : mapping name -> (7,), or a sequence of them (one per demonstration)
         Object poses at demonstration time, base frame.
     embedding : segmentation embedding (default ``"object_relative"``)
     n_components : Gaussians per segment policy (None: automatic, checked by reproduction:
@@ -136,7 +146,8 @@ def learn_multistep_task(
     open_width, closed_width : [m] gripper widths for "open" / "close" events
     segments : list of Segment, optional
         Use these segments instead of segmenting ``demo`` (e.g. the result of
-        :func:`emp_core.data.segmentation.segment_demonstration` with a known sub-goal added).
+        :func:`emp_core.data.segmentation.segment_demonstration` with a known sub-goal added);
+        with several demonstrations, a list of such lists (one per demonstration).
     max_path_per_component : float or None
         [m] with ``n_components=None``, each segment's K is at least
         ``ceil(path length / max_path_per_component)`` (the path sampled every
@@ -150,8 +161,9 @@ def learn_multistep_task(
     Returns
     -------
     list of TaskSegment
-        In execution order; names ``"<demo>/segment<k>"``.
+        In execution order; names ``"<demo>/segment<k>"`` (the first demonstration's).
     """
+    from emp_core.data.demo_set import as_demonstrations, make_demo_set
     from emp_core.data.segmentation import segment_demonstration, split_demonstration
     from emp_core.exceptions import InvalidInputError
     from emp_core.geometry.symmetry import parse_symmetries
@@ -160,8 +172,15 @@ def learn_multistep_task(
     from .task import task_from_demo
     from .taskfile import TaskSegment
 
+    demos = as_demonstrations(demo)
+    layouts = [objects] * len(demos) if isinstance(objects, Mapping) else list(objects)
+    if len(layouts) != len(demos) or not all(isinstance(o, Mapping) for o in layouts):
+        raise InvalidInputError(
+            f"Expected objects as one mapping name -> pose (7,) or one per demonstration "
+            f"({len(demos)})"
+        )
     groups = parse_symmetries(symmetries)
-    if unknown := sorted(k for k in groups if k not in objects):
+    if unknown := sorted(k for k in groups if k not in layouts[0]):
         raise InvalidInputError(f"symmetries name {unknown}, which are not among the objects")
     if max_path_per_component is not None and not (
         np.isfinite(max_path_per_component) and max_path_per_component > 0.0
@@ -170,23 +189,52 @@ def learn_multistep_task(
             f"max_path_per_component: expected a positive length [m] or None, got "
             f"{max_path_per_component!r}"
         )
-    objs = {str(k): np.asarray(v, dtype=float) for k, v in objects.items()}
-    if segments is None:
-        segments = segment_demonstration(demo, embedding=embedding, objects=objs, **segment_options)
-    parts = split_demonstration(demo, segments)
-    names = relevant_objects(demo, segments, objs)
+    objs_all = [{str(k): np.asarray(v, dtype=float) for k, v in o.items()} for o in layouts]
+    objs = objs_all[0]
+    if segments is not None and len(demos) > 1:
+        segs_all = [list(sg) for sg in segments]
+        if len(segs_all) != len(demos):
+            raise InvalidInputError("Expected one list of segments per demonstration")
+    elif segments is not None:
+        segs_all = [list(segments)]
+    else:
+        segs_all = [
+            segment_demonstration(d, embedding=embedding, objects=o, **segment_options)
+            for d, o in zip(demos, objs_all, strict=True)
+        ]
+    parts_all = [split_demonstration(d, sg) for d, sg in zip(demos, segs_all, strict=True)]
+    names_all = [
+        relevant_objects(d, sg, o) for d, sg, o in zip(demos, segs_all, objs_all, strict=True)
+    ]
+    for j in range(1, len(demos)):
+        if names_all[j] != names_all[0]:
+            raise InvalidInputError(
+                f"Demonstration {j} ({demos[j].name!r}) segments into {names_all[j]} (end objects), "
+                f"demonstration 0 ({demos[0].name!r}) into {names_all[0]}: not the same task steps"
+            )
+    segments = segs_all[0]
+    names = names_all[0]
     out = []
     prev_end: str | None = None
-    for seg, sub, obj in zip(segments, parts, names, strict=True):
+    for k, (seg, obj) in enumerate(zip(segments, names, strict=True)):
+        sub = parts_all[0][k]
         k_min = 1
         if max_path_per_component is not None:
             k_min = max(1, int(np.ceil(_coarse_path_length(sub) / float(max_path_per_component))))
-        policy, labels = fit_policy_and_labels(sub, n_components, seed, min_components=k_min)
+        if len(demos) == 1:
+            data: Any = sub
+            stacked = sub
+        else:
+            data = make_demo_set(
+                [p[k] for p in parts_all], object_poses=[o[obj] for o in objs_all]
+            )
+            stacked = data.stacked()
+        policy, labels = fit_policy_and_labels(data, n_components, seed, min_components=k_min)
         used = {obj: objs[obj]}
         if prev_end is not None:
             used[prev_end] = objs[prev_end]
         task = task_from_demo(
-            sub,
+            stacked,
             used,
             end_object=obj,
             start_object=prev_end,
@@ -200,7 +248,7 @@ def learn_multistep_task(
         out.append(
             TaskSegment(
                 policy=policy,
-                demo=sub,
+                demo=stacked,
                 task=task,
                 labels=labels,
                 gripper_after=width,
