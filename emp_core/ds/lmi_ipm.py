@@ -40,6 +40,7 @@ from scipy.linalg import lapack
 
 from emp_core.exceptions import OptimizationError
 
+from . import ipm_kernels
 from .linalg import min_generalized_eigenvalues, spd_inverses
 
 __all__ = ["LmiProblem", "repair", "solve_ipm", "solve_ipm_batch"]
@@ -150,16 +151,60 @@ class LmiProblem:
 
 
 def solve_ipm(
-    pb: LmiProblem, tol: float, phi0: NDArray[np.float64] | None
+    pb: LmiProblem, tol: float, phi0: NDArray[np.float64] | None, *, backend: str | None = None
 ) -> tuple[NDArray[np.float64], int, float]:
     """Interior-point method on one problem; returns (phi, iterations, normalised objective)."""
-    return solve_ipm_batch([pb], tol, [phi0])[0]
+    return solve_ipm_batch([pb], tol, [phi0], backend=backend)[0]
+
+
+def _start(pb: LmiProblem, phi0: NDArray[np.float64] | None) -> NDArray[np.float64]:
+    """The strictly feasible start: ``B_k = -tau I``, or the warm start blended with it
+    (0.9 / 0.1) when that blend is strictly feasible."""
+    K, d = pb.K, pb.d
+    tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
+    phi = np.empty(pb.n)
+    phi.reshape(K, d * d)[...] = -tau * np.eye(d).ravel()
+    if phi0 is not None:
+        blend = 0.9 * phi0 + 0.1 * phi
+        if _strictly_feasible(pb, blend):
+            return blend
+    return phi
+
+
+def _solve_kernel(
+    pb: LmiProblem, tol: float, phi0: NDArray[np.float64] | None
+) -> tuple[NDArray[np.float64], int, float]:
+    """One problem by the compiled kernel (the method of :func:`solve_ipm_batch`)."""
+    K, d = pb.K, pb.d
+    tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
+    q = np.ascontiguousarray(pb.q, dtype=float)
+    out = np.empty(pb.n)
+    status, it, val, _ = ipm_kernels.lmi_ipm_kernel(
+        pb.H, q, np.ascontiguousarray(pb.C_up), 0.5 * pb.beta * pb.beta, float(pb.f0),
+        _start(pb, phi0), float(tol), 1.0 + float(np.abs(q).max()), K, d, tau,
+        float(pb.beta), _MAX_ITER, _MU0_REL, out,
+    )  # fmt: skip
+    if status == ipm_kernels.SCHUR_FAILED:
+        raise OptimizationError("LMI interior point: Schur complement not positive definite")
+    if status == ipm_kernels.NOT_CONVERGED:
+        raise OptimizationError(
+            f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
+        )
+    return out, it, val
 
 
 def solve_ipm_batch(
-    pbs: list[LmiProblem], tol: float, phi0s: list[NDArray[np.float64] | None]
+    pbs: list[LmiProblem],
+    tol: float,
+    phi0s: list[NDArray[np.float64] | None],
+    *,
+    backend: str | None = None,
 ) -> list[tuple[NDArray[np.float64], int, float]]:
     """Primal-dual interior-point method on R independent problems of the same (K, d).
+
+    ``backend``: None (the compiled kernel of :mod:`emp_core.ds.ipm_kernels` when numba
+    is available, else numpy), ``"numba"`` or ``"numpy"`` (the array implementation below:
+    the reference, the same iterates up to rounding).
 
     Constraints: K PSD blocks ``S_k = C_up - sym(B_k) >= 0`` (dual Z_k, HKM direction)
     and K norm bounds ``g_k(phi) = (beta^2 - |vec B_k|^2) / 2 = t_k``, ``t_k >= 0`` (slack
@@ -171,6 +216,8 @@ def solve_ipm_batch(
     has its own Schur complement and factorisation. Returns, per problem, (phi,
     iterations, normalised objective).
     """
+    if ipm_kernels.use_kernel(backend):
+        return [_solve_kernel(pb, tol, phi0) for pb, phi0 in zip(pbs, phi0s, strict=True)]
     R = len(pbs)
     K, d, n = pbs[0].K, pbs[0].d, pbs[0].n
     RK = R * K

@@ -29,6 +29,7 @@ from scipy.linalg.lapack import dsyev as _dsyev
 
 from emp_core.exceptions import OptimizationError
 
+from . import ipm_kernels
 from .linalg import min_generalized_eigenvalue, spd_inverses
 
 __all__ = ["hinge_coefficients", "solve_hinge", "trace_free_basis"]
@@ -355,14 +356,34 @@ def _small(d: int) -> _Small:
 
 
 def solve_hinge(
-    G: NDArray[np.float64], c: NDArray[np.float64], d: int, eps: float, tol: float
+    G: NDArray[np.float64],
+    c: NDArray[np.float64],
+    d: int,
+    eps: float,
+    tol: float,
+    *,
+    backend: str | None = None,
 ) -> tuple[NDArray[np.float64], float, int]:
     """Minimise ``sum_i ReLU(c_i + G_i p)`` over ``{p : I/d + E(p) >= eps I}``.
 
     Primal: ``min 1^T t`` s.t. ``u = t - G p - c >= 0``, ``t >= 0``, ``S = (1/d - eps) I +
     E(p) >= 0``. Dual: ``y + z = 1``, ``G^T y = E*(Z)``, ``y, z >= 0``, ``Z >= 0``. The LP
     pairs are stacked as ``x = [u; t]``, ``w = [y; z]``. Returns (P, objective, iterations).
+    ``backend``: None (the compiled kernel of :mod:`emp_core.ds.ipm_kernels` when numba is
+    available, else numpy), ``"numba"`` or ``"numpy"`` (the same iterates up to rounding).
     """
+    if ipm_kernels.use_kernel(backend):
+        P = np.empty((d, d))
+        status, val, n_it, gap_k = ipm_kernels.hinge_ipm_kernel(
+            np.ascontiguousarray(G, dtype=float), np.ascontiguousarray(c, dtype=float),
+            np.asarray(trace_free_basis(d)), float(eps), float(tol), _MAX_ITER, P,
+        )  # fmt: skip
+        if status != ipm_kernels.CONVERGED:
+            raise OptimizationError(
+                f"P-QLF interior point did not converge in {n_it + 1} iterations "
+                f"(gap {gap_k:.3g})"
+            )
+        return P, val, n_it
     N, m = G.shape
     sm = _small(d)
     GT = np.ascontiguousarray(G.T)

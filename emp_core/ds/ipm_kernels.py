@@ -1,0 +1,655 @@
+"""Compiled kernels of the interior-point methods (optional: numba).
+
+The LMI interior point of :mod:`emp_core.ds.lmi_ipm` works on K blocks of d x d matrices
+(d in {2, 3}, K up to ~20) and one (K d^2) x (K d^2) Newton system per iteration. Written
+with numpy array operations (:func:`emp_core.ds.lmi_ipm.solve_ipm_batch`, the reference
+implementation) an elastic update spends most of its time in the per-call overhead of
+~5000 small numpy calls, not in arithmetic. :func:`lmi_ipm_kernel` is the same method, the
+same iterates (equal up to rounding: sums are taken in another order), as one compiled
+loop: the Cholesky factorisation of the Newton matrix is LAPACK's (``potrf`` through
+numba's ``np.linalg.cholesky``), everything else is written out on scalars.
+:func:`hinge_ipm_kernel` does the same for the P-QLF interior point of
+:mod:`emp_core.ds.lyapunov_ipm` (:func:`~emp_core.ds.lyapunov_ipm.solve_hinge`). The small
+d x d blocks both use are in :mod:`emp_core.ds.kernel_blocks`.
+
+numba is an optional dependency (the ``fast`` extra): when it cannot be imported,
+:data:`AVAILABLE` is False and the solvers use their numpy implementations. Compilation
+is eager (explicit signatures, at the import of this module) and cached on disk
+(``cache=True``), so no real-time call pays for the JIT. Setting the environment variable
+``EMP_NUMBA=0`` before the import disables the kernels (the numpy paths run).
+
+Status codes of :func:`lmi_ipm_kernel`: :data:`CONVERGED`, :data:`NOT_CONVERGED` (the
+iteration limit with a duality gap above 1 % of the objective) and :data:`SCHUR_FAILED`
+(the Newton matrix was not positive definite, even regularised).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from emp_core.exceptions import InvalidInputError
+
+from .kernel_blocks import (
+    JIT_OPTIONS,
+    NUMBA,
+    cho_solve,
+    hinge_step_eig,
+    lu_solve_small,
+    min_gen_eig,
+    objective,
+    pull_into_balls,
+    spd_inverse,
+    sym_min_eig,
+)
+
+__all__ = [
+    "AVAILABLE",
+    "CONVERGED",
+    "NOT_CONVERGED",
+    "SCHUR_FAILED",
+    "hinge_ipm_kernel",
+    "lmi_ipm_kernel",
+    "use_kernel",
+]
+
+CONVERGED = 0
+NOT_CONVERGED = 1
+SCHUR_FAILED = 2
+
+
+def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter, mu0_rel, out):
+    """The interior-point method of :func:`emp_core.ds.lmi_ipm.solve_ipm_batch` on one
+    problem (see there; the same steps in the same order). ``H`` (n, n) the Hessian,
+    ``q`` (n,), ``Cup`` (d, d) the LMI bound, ``half_b2`` = beta^2 / 2, ``phi0`` (n,) the
+    strictly feasible start; the solution goes into ``out`` (n,). Returns (status,
+    iterations, normalised objective, LAPACK-style failure flag)."""
+    d2 = d * d
+    n = K * d2
+    phi = phi0.copy()
+    S = np.empty((K, d, d))
+    Z = np.empty((K, d, d))
+    Si = np.empty((K, d, d))
+    Zi = np.empty((K, d, d))
+    dS = np.empty((K, d, d))
+    dZ = np.empty((K, d, d))
+    Zt = np.empty((K, d, d))
+    W1 = np.empty((d, d))
+    W2 = np.empty((d, d))
+    g = np.empty(K)
+    t = np.empty(K)
+    y = np.empty(K)
+    rg = np.empty(K)
+    rg2 = np.empty(K)
+    yt = np.empty(K)
+    yt_ = np.empty(K)
+    pd = np.empty(K)
+    dt = np.empty(K)
+    dy = np.empty(K)
+    wk = np.empty(K)
+    Hphi = np.empty(n)
+    gq = np.empty(n)
+    rd = np.empty(n)
+    rhs = np.empty(n)
+    dphi = np.empty(n)
+    HKM = np.empty((K, d2, d2))
+    Sch = np.empty((n, n))
+    for k in range(K):
+        o = k * d2
+        nn = 0.0
+        for a in range(d):
+            for b in range(d):
+                S[k, a, b] = Cup[a, b] - 0.5 * (phi[o + a * d + b] + phi[o + b * d + a])
+        for j in range(d2):
+            nn += phi[o + j] * phi[o + j]
+        g[k] = half_b2 - 0.5 * nn
+        t[k] = g[k]
+    nu = float(K * d + K)
+    obj0 = objective(H, q, f0, phi)
+    mu0 = mu0_rel * max(obj0, 1e-12) / nu
+    for k in range(K):
+        spd_inverse(S[k], Si[k])
+        for a in range(d):
+            for b in range(d):
+                Z[k, a, b] = mu0 * Si[k, a, b]
+        y[k] = mu0 / t[k]
+    a_prev = 1.0
+    gap = math.inf
+    fval = math.nan
+    for it in range(max_iter):
+        for k in range(K):
+            rg[k] = g[k] - t[k]
+            spd_inverse(S[k], Si[k])
+            spd_inverse(Z[k], Zi[k])
+            yt_[k] = y[k] * t[k]
+        zs = 0.0
+        for k in range(K):
+            for a in range(d):
+                for b in range(d):
+                    zs += Z[k, a, b] * S[k, a, b]
+        sy = 0.0
+        for k in range(K):
+            sy += yt_[k]
+        gap = zs + sy
+        rmax = 0.0
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += H[i, j] * phi[j]
+            Hphi[i] = s
+            gq[i] = s + q[i]
+        for k in range(K):
+            o = k * d2
+            for a in range(d):
+                for b in range(d):
+                    j = o + a * d + b
+                    rd[j] = gq[j] + (Z[k, a, b] + y[k] * phi[j])
+                    rmax = max(rmax, abs(rd[j]))
+        have_f = False
+        if rmax <= 1e-6 * qmax:
+            fval = 0.0
+            for i in range(n):
+                fval += phi[i] * (0.5 * Hphi[i] + q[i])
+            fval += f0
+            have_f = True
+            gmin = math.inf
+            gap_true = zs
+            for k in range(K):
+                gmin = min(gmin, g[k])
+                gap_true += y[k] * g[k]
+            if gap_true <= tol * fval + 1e-12:
+                if gmin >= 0.0:
+                    out[:] = phi
+                    return CONVERGED, it, fval, 0
+                if pull_into_balls(Cup, beta, tau, phi, K, d, rhs):
+                    f2 = objective(H, q, f0, rhs)
+                    if f2 - (fval - gap_true) <= tol * f2 + 1e-12:
+                        out[:] = rhs
+                        return CONVERGED, it, f2, 0
+        if it == max_iter - 1 and not have_f:
+            fval = 0.0
+            for i in range(n):
+                fval += phi[i] * (0.5 * Hphi[i] + q[i])
+            fval += f0
+            have_f = True
+        for k in range(K):
+            yt[k] = y[k] / t[k]
+        # the HKM operator per block: vec(X) -> vec(sym(Z X Si)) on symmetric X, i.e.
+        # Fs (Z kron Si) Fs with Fs = vec(B) -> vec(sym B)
+        for k in range(K):
+            for a in range(d):
+                for b in range(d):
+                    r = a * d + b
+                    for c in range(d):
+                        for e in range(d):
+                            HKM[k, r, c * d + e] = 0.25 * (
+                                Z[k, a, c] * Si[k, b, e] + Z[k, b, c] * Si[k, a, e]
+                                + Z[k, a, e] * Si[k, b, c] + Z[k, b, e] * Si[k, a, c]
+                            )  # fmt: skip
+        for i in range(n):
+            for j in range(n):
+                Sch[i, j] = H[i, j]
+        for k in range(K):
+            o = k * d2
+            for r in range(d2):
+                for c in range(d2):
+                    Sch[o + r, o + c] += HKM[k, r, c] + (phi[o + r] * yt[k]) * phi[o + c]
+                Sch[o + r, o + r] += y[k]
+        ok = True
+        try:
+            L = np.linalg.cholesky(Sch)
+        except Exception:  # noqa: BLE001 (numba: np.linalg.LinAlgError)
+            ok = False
+            L = Sch
+        if not ok:
+            if not have_f:
+                fval = 0.0
+                for i in range(n):
+                    fval += phi[i] * (0.5 * Hphi[i] + q[i])
+                fval += f0
+                have_f = True
+            if gap <= 1e-2 * fval + 1e-9 and rmax <= 1e-4 * qmax:
+                out[:] = phi
+                return CONVERGED, it, fval, 0
+            dmax = 0.0
+            for i in range(n):
+                dmax = max(dmax, abs(Sch[i, i]))
+            for i in range(n):
+                Sch[i, i] += 1e-12 * dmax
+            try:
+                L = np.linalg.cholesky(Sch)
+                ok = True
+            except Exception:  # noqa: BLE001
+                ok = False
+            if not ok:
+                out[:] = phi
+                return SCHUR_FAILED, it, fval, 1
+        # predictor (affine direction)
+        for k in range(K):
+            o = k * d2
+            c = yt[k] * rg[k]
+            for j in range(d2):
+                rhs[o + j] = c * phi[o + j] - gq[o + j]
+        cho_solve(L, rhs, dphi)
+        for k in range(K):
+            o = k * d2
+            for a in range(d):
+                for b in range(d):
+                    dS[k, a, b] = -0.5 * (dphi[o + a * d + b] + dphi[o + b * d + a])
+            s = 0.0
+            for j in range(d2):
+                s += phi[o + j] * dphi[o + j]
+            pd[k] = s
+            for r in range(d2):
+                s = 0.0
+                for c in range(d2):
+                    s += HKM[k, r, c] * dphi[o + c]
+                dZ[k, r // d, r % d] = s - Z[k, r // d, r % d]
+            dt[k] = rg[k] - pd[k]
+            dy[k] = (pd[k] - g[k]) * yt[k]
+        coef = 0.1 if a_prev > 0.5 else (0.3 if a_prev > 0.1 else 0.6)
+        smu = coef * gap / nu
+        # corrector: Mehrotra's second-order terms
+        for k in range(K):
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for j in range(d):
+                        s += dZ[k, a, j] * dS[k, j, b]
+                    W1[a, b] = s
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for j in range(d):
+                        s += W1[a, j] * Si[k, j, b]
+                    W2[a, b] = s
+            for a in range(d):
+                for b in range(d):
+                    Zt[k, a, b] = smu * Si[k, a, b] - Z[k, a, b] - 0.5 * (W2[a, b] + W2[b, a])
+            o = k * d2
+            s = 0.0
+            for j in range(d2):
+                s += dphi[o + j] * dphi[o + j]
+            rg2[k] = rg[k] - 0.5 * s
+            rc = smu - yt_[k] - dy[k] * dt[k]
+            wk[k] = (rc - y[k] * rg2[k]) / t[k]
+            for a in range(d):
+                for b in range(d):
+                    j = o + a * d + b
+                    rhs[j] = -rd[j] - (Zt[k, a, b] + wk[k] * phi[j])
+        cho_solve(L, rhs, dphi)
+        worst = math.inf
+        for k in range(K):
+            o = k * d2
+            for a in range(d):
+                for b in range(d):
+                    dS[k, a, b] = -0.5 * (dphi[o + a * d + b] + dphi[o + b * d + a])
+            s = 0.0
+            for j in range(d2):
+                s += phi[o + j] * dphi[o + j]
+            pd[k] = s
+            for r in range(d2):
+                s = 0.0
+                for c in range(d2):
+                    s += HKM[k, r, c] * dphi[o + c]
+                dZ[k, r // d, r % d] = s + Zt[k, r // d, r % d]
+            dt[k] = rg2[k] - pd[k]
+            dy[k] = yt[k] * pd[k] + wk[k]
+            # largest step keeping t, y > 0 and S, Z > 0
+            worst = min(worst, min_gen_eig(Si[k], dS[k], W1))
+            worst = min(worst, min_gen_eig(Zi[k], dZ[k], W1))
+            worst = min(worst, dt[k] / t[k])
+            worst = min(worst, dy[k] / y[k])
+        mx = -worst
+        alpha = min(1.0, 0.99 / mx) if mx > 0.0 else 1.0
+        a_prev = alpha
+        for i in range(n):
+            phi[i] += alpha * dphi[i]
+        for k in range(K):
+            for a in range(d):
+                for b in range(d):
+                    S[k, a, b] += alpha * dS[k, a, b]
+                    Z[k, a, b] += alpha * dZ[k, a, b]
+            t[k] += alpha * dt[k]
+            y[k] += alpha * dy[k]
+            o = k * d2
+            s = 0.0
+            for j in range(d2):
+                s += phi[o + j] * phi[o + j]
+            g[k] = half_b2 - 0.5 * s
+            t[k] = max(t[k], g[k])
+    out[:] = phi
+    if not gap <= 1e-2 * fval + 1e-9:
+        return NOT_CONVERGED, max_iter - 1, gap, 0
+    return CONVERGED, max_iter - 1, fval, 0
+
+
+def _hinge_ipm(G, c, E, eps, tol, max_iter, P_out):
+    """The interior point of :func:`emp_core.ds.lyapunov_ipm.solve_hinge` (see there; the
+    same steps): ``G`` (N, m), ``c`` (N,), ``E`` (m, d, d) the trace-free basis. Writes P
+    (d, d) into ``P_out``; returns (status, objective at P, iterations, duality gap)."""
+    N, m = G.shape
+    d = E.shape[1]
+    p = np.zeros(m)
+    x = np.empty(2 * N)  # [u; t]
+    w = np.full(2 * N, 0.5)  # [y; z]
+    for i in range(N):
+        t0 = max(c[i], 0.0) + 1.0
+        x[i] = t0 - c[i]
+        x[N + i] = t0
+    dx = np.empty(2 * N)
+    dw = np.empty(2 * N)
+    xw = np.empty(2 * N)
+    R = np.empty(2 * N)
+    rw = np.empty(2 * N)
+    Wv = np.empty(N)
+    qv = np.empty(N)
+    dyv = np.empty(N)
+    rhs = np.empty(m)
+    dp = np.empty(m)
+    H = np.empty((m, m))
+    S = np.empty((d, d))
+    Z = np.empty((d, d))
+    Si = np.empty((d, d))
+    Zi = np.empty((d, d))
+    dS = np.empty((d, d))
+    dZ = np.empty((d, d))
+    Zt = np.empty((d, d))
+    T1 = np.empty((d, d))
+    T2 = np.empty((d, d))
+    Wk = np.empty((d, d))
+    EZ = np.empty((m, d, d))
+    ES = np.empty((m, d, d))
+    # dual start: Z = zeta I + E(G^T y)
+    for a in range(d):
+        for b in range(d):
+            Z[a, b] = 0.0
+            S[a, b] = 0.0
+    for j in range(m):
+        gy = 0.0
+        for i in range(N):
+            gy += G[i, j] * w[i]
+        for a in range(d):
+            for b in range(d):
+                Z[a, b] += gy * E[j, a, b]
+    zeta = max(1.0, 1.0 - sym_min_eig(Z))
+    for a in range(d):
+        Z[a, a] += zeta
+        S[a, a] = 1.0 / d - eps
+    nu = 2.0 * N + d
+    obj = 0.0
+    for i in range(N):
+        obj += x[N + i]
+    p_ok = p.copy()
+    S_ok = S.copy()
+    gap_ok = math.inf
+    obj_ok = obj
+    n_iter = 0
+    for it in range(max_iter):
+        n_iter = it
+        gap = 0.0
+        for i in range(2 * N):
+            xw[i] = x[i] * w[i]
+            gap += xw[i]
+        for a in range(d):
+            for b in range(d):
+                gap += Z[a, b] * S[a, b]
+        obj = 0.0
+        for i in range(N):
+            obj += x[N + i]
+        if not (math.isfinite(gap) and sym_min_eig(S) > 0.0):
+            break
+        p_ok[:] = p
+        S_ok[:, :] = S
+        gap_ok = gap
+        obj_ok = obj
+        if gap <= tol * (1.0 + abs(obj)):
+            break
+        mu = gap / nu
+        if d == 2:
+            spd_inverse(S, Si)
+        else:
+            try:
+                Si[:, :] = np.linalg.inv(S)
+            except Exception:  # noqa: BLE001 (numba: np.linalg.LinAlgError)
+                break
+        spd_inverse(Z, Zi)
+        for i in range(2 * N):
+            R[i] = x[i] / w[i]
+        for i in range(N):
+            Wv[i] = 1.0 / (R[i] + R[N + i])
+        # H = G^T diag(W) G + Hs, Hs_jk = tr(E_j Z E_k Si)
+        for j in range(m):
+            for a in range(d):
+                for b in range(d):
+                    s1 = 0.0
+                    s2 = 0.0
+                    for e in range(d):
+                        s1 += E[j, a, e] * Z[e, b]
+                        s2 += E[j, a, e] * Si[e, b]
+                    EZ[j, a, b] = s1
+                    ES[j, a, b] = s2
+        for j in range(m):
+            for k in range(m):
+                s = 0.0
+                for i in range(N):
+                    s += G[i, j] * Wv[i] * G[i, k]
+                h = 0.0
+                for a in range(d):
+                    for b in range(d):
+                        h += EZ[j, a, b] * ES[k, b, a]
+                H[j, k] = s + h
+        for i in range(2 * N):
+            rw[i] = -x[i]
+        for a in range(d):
+            for b in range(d):
+                Zt[a, b] = -Z[a, b]
+        alpha = 0.0
+        broke = False
+        for corrector in range(2):
+            for i in range(N):
+                qv[i] = rw[i] - rw[N + i]
+            for j in range(m):
+                s = 0.0
+                for a in range(d):
+                    for b in range(d):
+                        s += E[j, a, b] * Zt[a, b]
+                s2 = 0.0
+                for i in range(N):
+                    s2 += G[i, j] * (Wv[i] * qv[i])
+                rhs[j] = s - s2
+            if not lu_solve_small(H, rhs, dp):
+                broke = True
+                break
+            for i in range(N):
+                s = 0.0
+                for j in range(m):
+                    s += G[i, j] * dp[j]
+                dyv[i] = Wv[i] * (s + qv[i])
+                dw[i] = dyv[i]
+                dw[N + i] = -dyv[i]
+            for i in range(2 * N):
+                dx[i] = rw[i] - R[i] * dw[i]
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for j in range(m):
+                        s += dp[j] * E[j, a, b]
+                    dS[a, b] = s
+            # dZ = Zt - sym(Z dS Si)
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for e in range(d):
+                        s += Z[a, e] * dS[e, b]
+                    T1[a, b] = s
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for e in range(d):
+                        s += T1[a, e] * Si[e, b]
+                    T2[a, b] = s
+            for a in range(d):
+                for b in range(d):
+                    dZ[a, b] = Zt[a, b] - 0.5 * (T2[a, b] + T2[b, a])
+            rmin = math.inf
+            for i in range(2 * N):
+                rmin = min(rmin, dx[i] / x[i], dw[i] / w[i])
+            mx = max(
+                -rmin, -hinge_step_eig(S, Si, dS, Wk), -hinge_step_eig(Z, Zi, dZ, Wk)
+            )
+            alpha = 1.0 / mx if mx > 0.0 else math.inf
+            if corrector == 0:
+                alpha = min(1.0, alpha)
+                xa = 0.0
+                for i in range(2 * N):
+                    xa += (x[i] + alpha * dx[i]) * (w[i] + alpha * dw[i])
+                for a in range(d):
+                    for b in range(d):
+                        xa += (Z[a, b] + alpha * dZ[a, b]) * (S[a, b] + alpha * dS[a, b])
+                mu_aff = xa / nu
+                smu = (mu_aff / mu) ** 3 * mu
+                for i in range(2 * N):
+                    rw[i] = (smu - xw[i] - dx[i] * dw[i]) / w[i]
+                # C = sym(dZ dS Si); Zt = smu Si - Z - C
+                for a in range(d):
+                    for b in range(d):
+                        s = 0.0
+                        for e in range(d):
+                            s += dZ[a, e] * dS[e, b]
+                        T1[a, b] = s
+                for a in range(d):
+                    for b in range(d):
+                        s = 0.0
+                        for e in range(d):
+                            s += T1[a, e] * Si[e, b]
+                        T2[a, b] = s
+                for a in range(d):
+                    for b in range(d):
+                        Zt[a, b] = (smu * Si[a, b] - Z[a, b]) - 0.5 * (T2[a, b] + T2[b, a])
+            else:
+                alpha = min(1.0, 0.99 * alpha)
+        if broke or not math.isfinite(alpha):
+            break
+        for j in range(m):
+            p[j] += alpha * dp[j]
+        for i in range(2 * N):
+            x[i] += alpha * dx[i]
+            w[i] += alpha * dw[i]
+        for a in range(d):
+            for b in range(d):
+                S[a, b] += alpha * dS[a, b]
+                Z[a, b] += alpha * dZ[a, b]
+    for a in range(d):
+        for b in range(d):
+            P_out[a, b] = S_ok[a, b] + (eps if a == b else 0.0)
+    for a in range(d):
+        for b in range(a + 1, d):
+            v = 0.5 * (P_out[a, b] + P_out[b, a])
+            P_out[a, b] = v
+            P_out[b, a] = v
+    val = 0.0
+    for i in range(N):
+        s = c[i]
+        for j in range(m):
+            s += G[i, j] * p_ok[j]
+        val += max(s, 0.0)
+    if not gap_ok <= 1e-6 * (1.0 + abs(obj_ok)):
+        return NOT_CONVERGED, val, n_iter, gap_ok
+    return CONVERGED, val, n_iter, gap_ok
+
+
+def _compile() -> tuple[Callable[..., Any], Callable[..., Any]] | None:
+    """The two solvers compiled for their signatures (at import; loaded from numba's cache
+    after the first time), or None without numba."""
+    if NUMBA is None:
+        return None
+    f8, i8 = NUMBA.float64, NUMBA.int64
+    v, m, m3 = f8[::1], f8[:, ::1], f8[:, :, ::1]
+    lmi_sig = NUMBA.types.Tuple((i8, i8, f8, i8))(
+        m, v, m, f8, f8, v, f8, f8, i8, i8, f8, f8, i8, f8, v
+    )
+    hinge_sig = NUMBA.types.Tuple((i8, f8, i8, f8))(m, v, m3, f8, f8, i8, m)
+    return (
+        NUMBA.njit(lmi_sig, **JIT_OPTIONS)(_lmi_ipm),
+        NUMBA.njit(hinge_sig, **JIT_OPTIONS)(_hinge_ipm),
+    )
+
+
+_KERNELS = _compile()
+#: True when the compiled kernels are in use (numba importable and not disabled).
+AVAILABLE = _KERNELS is not None
+
+
+def lmi_ipm_kernel(
+    H: np.ndarray,
+    q: np.ndarray,
+    Cup: np.ndarray,
+    half_b2: float,
+    f0: float,
+    phi0: np.ndarray,
+    tol: float,
+    qmax: float,
+    K: int,
+    d: int,
+    tau: float,
+    beta: float,
+    max_iter: int,
+    mu0_rel: float,
+    out: np.ndarray,
+) -> tuple[int, int, float, int]:
+    """The compiled LMI interior point on one problem (see :func:`_lmi_ipm`); requires
+    :data:`AVAILABLE`. Arrays float64 C-contiguous: ``H`` (n, n), ``q`` (n,), ``Cup``
+    (d, d), ``phi0`` (n,), ``out`` (n,) (written), n = K d^2."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    return _KERNELS[0](
+        _arg(H), _arg(q), _arg(Cup), half_b2, f0, _arg(phi0), tol, qmax, K, d, tau, beta,
+        max_iter, mu0_rel, out,
+    )  # fmt: skip
+
+
+def hinge_ipm_kernel(
+    G: np.ndarray,
+    c: np.ndarray,
+    E: np.ndarray,
+    eps: float,
+    tol: float,
+    max_iter: int,
+    P_out: np.ndarray,
+) -> tuple[int, float, int, float]:
+    """The compiled P-QLF hinge interior point (see :func:`_hinge_ipm`); requires
+    :data:`AVAILABLE`. Arrays float64 C-contiguous: ``G`` (N, m), ``c`` (N,), ``E``
+    (m, d, d), ``P_out`` (d, d) (written). Returns (status, objective, iterations, gap)."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    return _KERNELS[1](
+        _arg(G), _arg(c), _arg(E), eps, tol, max_iter, P_out
+    )
+
+
+def _arg(a: np.ndarray) -> np.ndarray:
+    """``a`` as the kernels' signatures take it: float64, C-contiguous, writeable (numba
+    types read-only arrays apart; a copy only when needed)."""
+    return np.require(a, dtype=np.float64, requirements=("C", "W"))
+
+
+def use_kernel(backend: str | None) -> bool:
+    """Whether a solver runs its compiled kernel: ``backend`` None (the default: the kernel
+    when :data:`AVAILABLE`), ``"numba"`` (required: InvalidInputError without numba) or
+    ``"numpy"`` (the numpy implementation)."""
+    if backend is None:
+        return AVAILABLE
+    if backend == "numpy":
+        return False
+    if backend == "numba":
+        if not AVAILABLE:
+            raise InvalidInputError("backend 'numba' requested, but numba is not available")
+        return True
+    raise InvalidInputError(f"Expected backend None, 'numba' or 'numpy', got {backend!r}")
+
+
+_MISSING = "the compiled kernels are not available (numba missing or EMP_NUMBA=0)"

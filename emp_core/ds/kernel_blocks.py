@@ -1,0 +1,291 @@
+"""Small d x d building blocks of the compiled interior-point kernels (optional: numba).
+
+The helpers :mod:`emp_core.ds.ipm_kernels` compiles into its two solvers, on scalars
+(d in {2, 3}): inverses of SPD blocks, the smallest generalised eigenvalue of a step-length
+test, triangular and small dense solves, the feasibility tests of the LMI problem. Each is
+a numba function (``njit``, cached on disk) when numba can be imported and the environment
+variable ``EMP_NUMBA`` is not ``0``; otherwise the plain Python function (then unused: the
+solvers run their numpy implementations). :data:`NUMBA` is the numba module or None.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "JIT_OPTIONS",
+    "NUMBA",
+    "cho_solve",
+    "hinge_step_eig",
+    "jit",
+    "lu_solve_small",
+    "min_gen_eig",
+    "min_root3",
+    "objective",
+    "pull_into_balls",
+    "spd_inverse",
+    "strictly_feasible",
+    "sym_min_eig",
+]
+
+
+def _import_numba() -> ModuleType | None:
+    if os.environ.get("EMP_NUMBA", "1") == "0":
+        return None
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba
+
+
+#: The numba module when the kernels are compiled, else None.
+NUMBA = _import_numba()
+
+#: Options of every compiled function: cached on disk, releases the GIL, IEEE division
+#: (a zero divisor gives inf / nan as in numpy, no exception).
+JIT_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+def jit(f: Callable[..., Any]) -> Callable[..., Any]:
+    """``numba.njit(**JIT_OPTIONS)(f)``, or ``f`` itself without numba."""
+    return f if NUMBA is None else NUMBA.njit(**JIT_OPTIONS)(f)
+
+
+_TWO_PI_3 = 2.0 * math.pi / 3.0
+
+
+@jit
+def spd_inverse(M, out):
+    """Inverse of a symmetric positive definite d x d matrix, d in {2, 3} (cofactors)."""
+    d = M.shape[0]
+    if d == 2:
+        det = M[0, 0] * M[1, 1] - M[0, 1] * M[0, 1]
+        out[0, 0] = M[1, 1] / det
+        out[0, 1] = -M[0, 1] / det
+        out[1, 0] = -M[1, 0] / det
+        out[1, 1] = M[0, 0] / det
+        return
+    a, b, c = M[0, 0], M[0, 1], M[0, 2]
+    e, f = M[1, 1], M[1, 2]
+    i = M[2, 2]
+    c00 = e * i - f * f
+    c01 = c * f - b * i
+    c02 = b * f - c * e
+    det = a * c00 + b * c01 + c * c02
+    out[0, 0] = c00 / det
+    out[0, 1] = c01 / det
+    out[0, 2] = c02 / det
+    out[1, 0] = c01 / det
+    out[1, 1] = (a * i - c * c) / det
+    out[1, 2] = (c * b - a * f) / det
+    out[2, 0] = c02 / det
+    out[2, 1] = (c * b - a * f) / det
+    out[2, 2] = (a * e - b * b) / det
+
+
+@jit
+def min_gen_eig(Minv, dM, A):
+    """Smallest eigenvalue of ``Minv dM`` (Minv the inverse of an SPD matrix, dM symmetric:
+    a real spectrum), closed form (``A`` a d x d work array)."""
+    d = Minv.shape[0]
+    for r in range(d):
+        for c in range(d):
+            s = 0.0
+            for j in range(d):
+                s += Minv[r, j] * dM[j, c]
+            A[r, c] = s
+    if d == 2:
+        tr = A[0, 0] + A[1, 1]
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        return 0.5 * tr - math.sqrt(max(0.25 * tr * tr - det, 0.0))
+    tr = A[0, 0] + A[1, 1] + A[2, 2]
+    c1 = (
+        A[0, 0] * A[1, 1] + A[0, 0] * A[2, 2] + A[1, 1] * A[2, 2]
+        - A[0, 1] * A[1, 0] - A[0, 2] * A[2, 0] - A[1, 2] * A[2, 1]
+    )  # fmt: skip
+    det = (
+        A[0, 0] * A[1, 1] * A[2, 2] + A[0, 1] * A[1, 2] * A[2, 0] + A[0, 2] * A[1, 0] * A[2, 1]
+        - A[0, 0] * A[1, 2] * A[2, 1] - A[0, 1] * A[1, 0] * A[2, 2] - A[0, 2] * A[1, 1] * A[2, 0]
+    )  # fmt: skip
+    q = tr * (1.0 / 3.0)
+    qq = q * q
+    p3 = max(qq - c1 * (1.0 / 3.0), 0.0)
+    s = math.sqrt(p3)
+    arg = (det - q * (c1 - 2.0 * qq)) / max(2.0 * s * p3, 1e-300)
+    arg = min(max(arg, -1.0), 1.0)
+    return q + 2.0 * s * math.cos(math.acos(arg) * (1.0 / 3.0) + _TWO_PI_3)
+
+
+@jit
+def cho_solve(L, b, x):
+    """x = (L L^T)^{-1} b for a lower triangular L (forward and back substitution)."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        for j in range(i):
+            s -= L[i, j] * x[j]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for j in range(i + 1, n):
+            s -= L[j, i] * x[j]
+        x[i] = s / L[i, i]
+
+
+@jit
+def objective(H, q, f0, phi):
+    n = phi.shape[0]
+    acc = 0.0
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += H[i, j] * phi[j]
+        acc += phi[i] * (0.5 * s + q[i])
+    return f0 + acc
+
+
+@jit
+def strictly_feasible(Cup, beta, phi, K, d):
+    d2 = d * d
+    Sy = np.empty((d, d))
+    for k in range(K):
+        o = k * d2
+        nrm = 0.0
+        for j in range(d2):
+            nrm += phi[o + j] * phi[o + j]
+        if not math.sqrt(nrm) < beta:
+            return False
+        for a in range(d):
+            for b in range(d):
+                Sy[a, b] = Cup[a, b] - 0.5 * (phi[o + a * d + b] + phi[o + b * d + a])
+        if not np.linalg.eigvalsh(Sy)[0] > 0.0:
+            return False
+    return True
+
+
+@jit
+def pull_into_balls(Cup, beta, tau, phi, K, d, out):
+    """:func:`emp_core.ds.lmi_ipm._pull_into_balls` into ``out``; False if it fails."""
+    d2 = d * d
+    target = beta * beta * (1.0 - 2e-10)
+    for i in range(phi.shape[0]):
+        out[i] = phi[i]
+    for k in range(K):
+        o = k * d2
+        n2 = 0.0
+        for j in range(d2):
+            n2 += phi[o + j] * phi[o + j]
+        if n2 < target:
+            continue
+        a = 0.0
+        b = 0.0
+        for j in range(d2):
+            cj = -tau if j % (d + 1) == 0 else 0.0
+            D = cj - phi[o + j]
+            a += D * D
+            b += 2.0 * phi[o + j] * D
+        c0 = n2 - target
+        disc = b * b - 4.0 * a * c0
+        if a <= 0.0 or disc < 0.0:
+            return False
+        theta = (-b - math.sqrt(disc)) / (2.0 * a)
+        if not (theta >= 0.0 and theta <= 1.0):
+            return False
+        for j in range(d2):
+            cj = -tau if j % (d + 1) == 0 else 0.0
+            out[o + j] = phi[o + j] + theta * (cj - phi[o + j])
+    return strictly_feasible(Cup, beta, out, K, d)
+
+
+@jit
+def sym_min_eig(M):
+    """Smallest eigenvalue of a symmetric d x d matrix (d = 2 closed form, else LAPACK)."""
+    if M.shape[0] == 2:
+        a, b, c = M[0, 0], M[0, 1], M[1, 1]
+        return 0.5 * (a + c) - math.sqrt(0.25 * (a - c) ** 2 + b * b)
+    return np.linalg.eigvalsh(M)[0]
+
+
+@jit
+def min_root3(A):
+    """:func:`emp_core.ds.lyapunov_ipm._min_root3` (smallest root of the characteristic
+    polynomial of a 3 x 3 matrix with a real spectrum)."""
+    tr = A[0, 0] + A[1, 1] + A[2, 2]
+    c1 = (
+        A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0] + A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+        + A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    )  # fmt: skip
+    det = (
+        A[0, 0] * (A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1])
+        - A[0, 1] * (A[1, 0] * A[2, 2] - A[1, 2] * A[2, 0])
+        + A[0, 2] * (A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0])
+    )
+    q = tr / 3.0
+    p3 = max(q * q - c1 / 3.0, 0.0)
+    s = math.sqrt(p3)
+    den = 2.0 * s * p3
+    if den <= 1e-300:
+        return q
+    r = c1 * q - 2.0 * q**3 - det
+    arg = min(max(-r / den, -1.0), 1.0)
+    return q + 2.0 * s * math.cos(math.acos(arg) / 3.0 + _TWO_PI_3)
+
+
+@jit
+def hinge_step_eig(M, Minv, dM, W):
+    """Smallest eigenvalue of ``M^{-1} dM`` as the numpy solver computes it: d = 2 from
+    ``det(dM - l M) = 0``, d = 3 by :func:`min_root3` on ``Minv dM``."""
+    if M.shape[0] == 2:
+        a, b, c = M[0, 0], M[0, 1], M[1, 1]
+        e, f, g = dM[0, 0], dM[0, 1], dM[1, 1]
+        qa = a * c - b * b
+        qb = a * g + c * e - 2.0 * b * f
+        qc = e * g - f * f
+        disc = math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))
+        return (qb - disc) / (2.0 * qa)
+    for r in range(3):
+        for c in range(3):
+            W[r, c] = Minv[r, 0] * dM[0, c] + Minv[r, 1] * dM[1, c] + Minv[r, 2] * dM[2, c]
+    return min_root3(W)
+
+
+@jit
+def lu_solve_small(H, r, x):
+    """x = H^{-1} r by Gaussian elimination with partial pivoting (m x m, m <= 5); False
+    when H is singular."""
+    m = H.shape[0]
+    A = H.copy()
+    b = r.copy()
+    for j in range(m):
+        piv = j
+        for i in range(j + 1, m):
+            if abs(A[i, j]) > abs(A[piv, j]):
+                piv = i
+        if A[piv, j] == 0.0:
+            return False
+        if piv != j:
+            for c in range(m):
+                tmp = A[j, c]
+                A[j, c] = A[piv, c]
+                A[piv, c] = tmp
+            tmp = b[j]
+            b[j] = b[piv]
+            b[piv] = tmp
+        for i in range(j + 1, m):
+            f = A[i, j] / A[j, j]
+            for c in range(j + 1, m):
+                A[i, c] -= f * A[j, c]
+            b[i] -= f * b[j]
+    for i in range(m - 1, -1, -1):
+        s = b[i]
+        for c in range(i + 1, m):
+            s -= A[i, c] * x[c]
+        x[i] = s / A[i, i]
+    return True

@@ -1,0 +1,183 @@
+"""The compiled interior-point kernels (numba) against the numpy implementations.
+
+Both backends run the same method; their iterates differ only by rounding (sums taken in
+another order), so the iteration counts are equal and the solutions agree far inside the
+solvers' tolerances. Skipped where numba is not installed (the numpy paths are the ones
+every other test then runs).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from emp_core.adapt.elastic import ElasticMotionPolicy
+from emp_core.data.datasets import load_demo
+from emp_core.data.preprocess import preprocess
+from emp_core.ds import ipm_kernels
+from emp_core.ds.lmi import fit_lpv_matrices
+from emp_core.ds.lmi_ipm import LmiProblem, solve_ipm_batch
+from emp_core.ds.lyapunov_ipm import hinge_coefficients, solve_hinge
+from emp_core.ds.policy import Se3Policy
+from emp_core.exceptions import InvalidInputError
+from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
+from emp_core.tasks.task import task_from_demo
+
+needs_numba = pytest.mark.skipif(not ipm_kernels.AVAILABLE, reason="numba not available")
+
+
+def _lmi_problem(rng, K, d, *, max_norm=20.0, rate=0.0, noise=0.3):
+    """A random LPV least-squares problem: samples of a stable linear DS with noise,
+    scheduled by K random Gaussians, and a random SPD P."""
+    N = 40 * K
+    X = rng.normal(size=(N, d))
+    A_true = -np.eye(d) + 0.4 * rng.normal(size=(d, d))
+    V = X @ A_true.T + noise * rng.normal(size=(N, d))
+    C = rng.normal(size=(K, d))
+    logits = -((X[:, None, :] - C[None]) ** 2).sum(axis=2)
+    G = np.exp(logits - logits.max(axis=1, keepdims=True))
+    G /= G.sum(axis=1, keepdims=True)
+    Q = rng.normal(size=(d, d))
+    P = Q @ Q.T + d * np.eye(d)
+    P /= np.trace(P)
+    return {"x_rel": X, "xdot": V, "gamma": G, "P": P, "max_norm": max_norm, "rate": rate}
+
+
+def _solve_both(p, tol=1e-3, A0=None):
+    X, V, G, P = p["x_rel"], p["xdot"], p["gamma"], p["P"]
+    pb = LmiProblem(X, V, G, P, 1e-2, p["max_norm"], None, p["rate"])
+    phi0 = None if A0 is None else pb.from_A(A0)
+    (a, ia, fa), = solve_ipm_batch([pb], tol, [phi0], backend="numpy")
+    (b, ib, fb), = solve_ipm_batch([pb], tol, [phi0], backend="numba")
+    return pb, (a, ia, fa), (b, ib, fb)
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("K", [2, 5])
+@pytest.mark.parametrize("case", ["plain", "rate", "norm_bound", "warm"])
+def test_lmi_kernel_matches_numpy(d, K, case):
+    rng = np.random.default_rng(100 * d + 10 * K + len(case))
+    kw = {"rate": 0.5} if case == "rate" else {"max_norm": 1.2} if case == "norm_bound" else {}
+    p = _lmi_problem(rng, K, d, **kw)
+    A0 = None
+    if case == "warm":  # the previous solution of a perturbed problem, as in an update
+        q = dict(p, xdot=p["xdot"] + 0.05 * rng.normal(size=p["xdot"].shape))
+        A0 = fit_lpv_matrices(q["x_rel"], q["xdot"], q["gamma"], q["P"], max_norm=20.0)
+    pb, (a, ia, fa), (b, ib, fb) = _solve_both(p, A0=A0)
+    assert ia == ib
+    assert fb == pytest.approx(fa, rel=1e-9)
+    Aa, Ab = pb.to_A(a), pb.to_A(b)
+    assert np.abs(Aa - Ab).max() <= 1e-7 * np.abs(Aa).max()
+    if case == "norm_bound":  # the bound is active: the balls are where the optimum is
+        nrm = np.linalg.norm(b.reshape(K, -1), axis=1)
+        assert nrm.max() > 0.99 * 1.2
+        assert nrm.max() < 1.2
+
+
+@needs_numba
+def test_lmi_kernel_tight_tolerance():
+    rng = np.random.default_rng(7)
+    p = _lmi_problem(rng, 4, 3, rate=0.2)
+    pb, (a, ia, fa), (b, ib, fb) = _solve_both(p, tol=1e-9)
+    assert ia == ib
+    assert np.abs(a - b).max() <= 1e-8 * np.abs(a).max()
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+def test_hinge_kernel_matches_numpy(d):
+    rng = np.random.default_rng(d)
+    n_active = n_other_count = 0
+    for trial in range(20):
+        N = 6 + 4 * trial
+        X = rng.normal(size=(N, d))
+        M = -np.eye(d) + 0.8 * rng.normal(size=(d, d))
+        V = X @ M.T + 0.5 * rng.normal(size=(N, d))
+        scale = 1.0 / (np.linalg.norm(X, axis=1) * np.linalg.norm(V, axis=1))
+        G, c = hinge_coefficients(X, V, scale)
+        c = c + 0.1  # a margin
+        Pa, ja, ia = solve_hinge(G, c, d, 1e-2, 1e-9, backend="numpy")
+        Pb, jb, ib = solve_hinge(G, c, d, 1e-2, 1e-9, backend="numba")
+        # rounding can move the stopping test by one iteration (the gap crosses tol)
+        assert abs(ia - ib) <= 1
+        n_other_count += ia != ib
+        assert jb == pytest.approx(ja, rel=1e-8, abs=1e-12)
+        assert np.trace(Pb) == pytest.approx(1.0, abs=1e-12)
+        assert np.linalg.eigvalsh(Pb)[0] >= 1e-2
+        if ja > 1e-3:  # active hinge: a unique minimiser (else a region of optimal P)
+            n_active += 1
+            # a gap of tol = 1e-9 fixes P to ~sqrt(tol) where the optimum is degenerate
+            assert np.abs(Pa - Pb).max() < 1e-5
+    assert n_active >= 10
+    assert n_other_count <= 2
+
+
+def _book_update_policies(backend_numba: bool, monkeypatch):
+    monkeypatch.setattr(ipm_kernels, "AVAILABLE", backend_numba)
+    demo = preprocess(
+        load_demo(Path(__file__).resolve().parents[1] / "data/se3_demos/book_placing.h5",
+                  demo="demo_001")
+    )  # fmt: skip
+    policy = Se3Policy.fit(demo, n_components=6)
+    nominal = {
+        "start_object": np.asarray(demo.poses[0]),
+        "end_object": np.asarray(policy.attractor_pose),
+    }
+    task = task_from_demo(
+        demo, nominal, end_object="end_object", start_object="start_object",
+        end_pose=policy.attractor_pose,
+    )  # fmt: skip
+    emp = ElasticMotionPolicy(policy, demo, task)
+    out = []
+    for i, (dx, yaw) in enumerate(((0.1, 30.0), (-0.08, -45.0), (0.05, 60.0))):
+        moved = dict(nominal)
+        q = quat_multiply(quaternion_from_rotvec([0.0, 0.0, np.deg2rad(yaw)]), nominal["end_object"][3:])
+        moved["end_object"] = np.concatenate(
+            [nominal["end_object"][:3] + [dx, 0.04 * i, 0.0], q]
+        )
+        res = emp.adapt(moved)
+        assert res.report.ok, res.report.reason
+        out.append(res)
+    return policy, out
+
+
+@needs_numba
+def test_elastic_update_equal_on_both_backends(monkeypatch):
+    nominal_a, ra = _book_update_policies(True, monkeypatch)
+    nominal_b, rb = _book_update_policies(False, monkeypatch)
+    # the nominal fits (P-QLF and LMI through the same solvers) agree too
+    assert np.abs(nominal_a.position.A - nominal_b.position.A).max() < 1e-6
+    for a, b in zip(ra, rb, strict=True):
+        pa, pb = a.policy, b.policy
+        for part in ("position", "orientation"):
+            Aa, Ab = np.asarray(getattr(pa, part).A), np.asarray(getattr(pb, part).A)
+            assert np.abs(Aa - Ab).max() <= 1e-6 * np.abs(Ab).max(), part
+            Pa, Pb = np.asarray(getattr(pa, part).P), np.asarray(getattr(pb, part).P)
+            assert np.abs(Pa - Pb).max() <= 1e-6, part
+        assert a.report.certificate.ok and b.report.certificate.ok
+
+
+def test_backend_argument_is_checked():
+    rng = np.random.default_rng(0)
+    p = _lmi_problem(rng, 2, 2)
+    pb = LmiProblem(p["x_rel"], p["xdot"], p["gamma"], p["P"], 1e-2, 20.0)
+    with pytest.raises(InvalidInputError, match="Expected backend None, 'numba' or 'numpy'"):
+        solve_ipm_batch([pb], 1e-3, [None], backend="fortran")
+    G, c = hinge_coefficients(p["x_rel"], p["xdot"], np.ones(p["x_rel"].shape[0]))
+    with pytest.raises(InvalidInputError, match="Expected backend"):
+        solve_hinge(G, c, 2, 1e-2, 1e-9, backend="C")
+
+
+def test_numba_backend_refused_when_unavailable(monkeypatch):
+    monkeypatch.setattr(ipm_kernels, "AVAILABLE", False)
+    rng = np.random.default_rng(1)
+    p = _lmi_problem(rng, 2, 2)
+    pb = LmiProblem(p["x_rel"], p["xdot"], p["gamma"], p["P"], 1e-2, 20.0)
+    with pytest.raises(InvalidInputError, match="numba is not available"):
+        solve_ipm_batch([pb], 1e-3, [None], backend="numba")
+    # the default falls back to numpy
+    (phi, _, _), = solve_ipm_batch([pb], 1e-3, [None])
+    assert np.all(np.isfinite(phi))
