@@ -34,10 +34,11 @@ The default, :data:`DEFAULT_MIN_CHANGE` = 1 mm / 0.5 deg
   1.4-1.9 mm / 0.6 deg of the truth at 0.5-1.0 m): a smaller move cannot be told from the
   measurement error, and re-morphing for it chases noise.
 * A reused segment's goal is off the goal at the newest poses by at most
-  ``1 mm + r * 8.7e-3`` (r: the keypose's distance from its object's origin; at most 0.13 m in
-  the pick and place, the retreat above the box: 2.1 mm), a fifth of the sequencer's 1 cm
-  completion tolerance and far inside its 5 deg: a robot at a reused attractor still completes
-  at the newest goal (:meth:`~emp_core.tasks.sequencer.TaskSequencer.set_object_poses`).
+  ``1 mm + r * 8.7e-3`` (r: the keypose's distance from its object's origin; at most 0.17 m in
+  the pick and place, the retreat above the box: 2.5 mm) and 0.5 deg, a quarter of the
+  sequencer's 1 cm completion tolerance and a tenth of its 5 deg: a robot at a reused attractor
+  still completes at the newest goal
+  (:meth:`~emp_core.tasks.sequencer.TaskSequencer.set_object_poses`).
 * The pose gate (:class:`emp_core.control.pose_gate.PoseGate`) lets single steps of up to
   0.15 m / 0.8 rad through (and confirmed jumps beyond): every such step is 150x / 90x this
   threshold and re-morphs. The policy node's ``min_pose_change_m`` / ``_rad``
