@@ -15,7 +15,10 @@ importing only the ones above it:
 * :mod:`~benchmarks.table2.trial` -- one trial in-process (``--backend inproc``);
 * :mod:`~benchmarks.table2.ros` -- one trial through the ROS nodes (``--backend ros``);
 * :mod:`~benchmarks.table2.table` -- all trials, the results files, the plots, the command
-  line.
+  line;
+* :mod:`~benchmarks.table2.live_scenario`, :mod:`~benchmarks.table2.live_camera`,
+  :mod:`~benchmarks.table2.live` -- ``--live``: the camera in the loop, moving objects and a
+  push, through the ROS nodes (issue 15).
 """
 
 from benchmarks.table2.common import CONTROLLER_PARAMETERS, PAPER, TrialOutcome, ik, trial_seed

@@ -221,6 +221,10 @@ class Progress:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if "--live" in (sys.argv[1:] if argv is None else argv):  # camera in the loop (issue 15)
+        from benchmarks.table2.live import main as live_main
+
+        return live_main(argv)
     ap = argparse.ArgumentParser(prog="python -m benchmarks.table2",
                                  description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=10)
