@@ -218,8 +218,9 @@ def test_every_sample_of_every_demonstration_is_used(two_starts):
     policy, labels = Se3Policy.fit_with_labels(ds, n_components=6)
     N = ds.n_samples
     assert labels.shape == (N,)
-    for a, b in ds.ranges:  # each demonstration's samples are clustered
-        assert labels[a:b].min() == 0 or labels[a:b].size > 0
+    for a, b in ds.ranges:  # each demonstration's samples run from the start to the goal
+        lab = labels[a:b]
+        assert len(np.unique(lab)) >= 3 and lab[-1] == 5 and lab[0] < lab[-1]
     # the orientation mixture's priors count the samples of both
     np.testing.assert_allclose(
         policy.orientation.mixture.priors, np.bincount(labels, minlength=6) / N, atol=1e-12
@@ -235,6 +236,41 @@ def test_every_sample_of_every_demonstration_is_used(two_starts):
     assert policy.meta["demos"][1]["name"] == "b" and len(policy.meta["demo_ranges"]) == 2
     # the certified rate uses the longest demonstration
     assert policy.position.rate == pytest.approx(0.1 / ds.durations.max())
+
+
+@pytest.mark.parametrize("p_method", ["gmm", "convex"])
+def test_the_orientation_p_qlf_and_a_k_use_every_sample(two_starts, p_method):
+    from emp_core.ds.quaternion_ds import fit_quaternion_ds
+
+    ds = make_demo_set(list(two_starts))
+    policy, labels = Se3Policy.fit_with_labels(ds, n_components=6, orientation_p_method=p_method)
+    t = np.concatenate([d.t for d in ds.demos])
+    ref = fit_quaternion_ds(ds.quaternions, t, labels, trajectory_ids=ds.trajectory_ids,
+                            attractor=ds.goal[3:], p_method=p_method,
+                            rate=policy.orientation.rate)
+    np.testing.assert_allclose(ref.P, policy.orientation.P, atol=1e-10)
+    np.testing.assert_allclose(ref.A, policy.orientation.A, atol=1e-8)
+    first = slice(*ds.ranges[0])
+    alone = fit_quaternion_ds(ds.quaternions[first], t[first], labels[first] * 0,
+                              p_method=p_method, rate=policy.orientation.rate)
+    assert not np.allclose(alone.P, policy.orientation.P, atol=1e-3)
+    assert policy.certify().ok
+
+
+def test_stacked_orientations_need_their_trajectory_ids(two_starts):
+    from emp_core.ds.quaternion_ds import fit_quaternion_ds
+
+    ds = make_demo_set(list(two_starts))
+    t = np.concatenate([d.t - d.t[0] for d in ds.demos])  # each demonstration from t = 0
+    labels = np.zeros(ds.n_samples, dtype=int)
+    with pytest.raises(DemonstrationError, match="strictly increasing"):
+        fit_quaternion_ds(ds.quaternions, t, labels)
+    fit_quaternion_ds(ds.quaternions, t, labels, trajectory_ids=ds.trajectory_ids)
+    with pytest.raises(InvalidInputError, match="consecutive rows"):
+        fit_quaternion_ds(ds.quaternions, t, labels,
+                          trajectory_ids=np.arange(ds.n_samples) % 2)
+    with pytest.raises(InvalidInputError, match="integer trajectory_ids"):
+        fit_quaternion_ds(ds.quaternions, t, labels, trajectory_ids=np.zeros(3, dtype=int))
 
 
 def test_the_policy_reproduces_each_demonstration_and_converges_from_each_start(fitted_two):
@@ -329,6 +365,29 @@ def test_the_elastic_morph_of_a_two_demonstration_policy(segment_two):
         assert r.converged
 
 
+def test_learn_task_expresses_each_layout_in_the_first_one():
+    from emp_core.tasks.learning import learn_task
+
+    a = _renamed(_book(0), "here")
+    shelf = np.array([0.6, 0.2, 0.15, 0.0, 0.0, 0.0, 1.0])
+    moved = np.concatenate([[0.5, 0.3, 0.18],
+                            quaternion_from_rotvec([0.0, 0.0, np.deg2rad(-25.0)])])
+    b = express_in_layout(_moved_start(_book(1), [0.0, -0.06, 0.0], "there"), shelf, moved)
+    table = np.array([0.45, -0.25, 0.0, 0.0, 0.0, 0.0, 1.0])
+    seg = learn_task([a, b], end_object="shelf", end_object_pose=np.stack([shelf, moved]),
+                     start_object="table", start_object_pose=table)
+    task = seg.task
+    np.testing.assert_allclose(task.nominal_object_poses["shelf"], shelf)
+    # the goal is the task's keypose at the nominal (first) layout
+    np.testing.assert_allclose(task.nominal_end_pose()[:3], seg.policy.position.attractor,
+                               atol=1e-9)
+    assert np.linalg.norm(seg.policy.position.attractor - a.positions[-1]) < 2e-3
+    # the start is the first demonstration's, in the start object's frame
+    np.testing.assert_allclose(task.nominal_start_pose()[:3], a.positions[0], atol=1e-9)
+    with pytest.raises(InvalidInputError, match=r"shape \(7,\) or \(2, 7\)"):
+        learn_task([a, b], end_object="shelf", end_object_pose=np.stack([shelf] * 3))
+
+
 def test_the_task_file_records_the_demonstrations(segment_two, tmp_path):
     from emp_core.tasks.taskfile import load_task_file, save_task_file
 
@@ -408,6 +467,18 @@ def test_book_placing_two_real_demonstrations():
 
 
 @needs_shared
+def test_emp_learn_on_two_real_files(tmp_path):
+    from emp_core.tasks.taskfile import load_task_file
+    from emp_ros.learn import main
+
+    out = tmp_path / "book.npz"
+    assert main([str(BOOK_H5), "--demos", "2,4", "-o", str(out)]) == 0
+    seg = load_task_file(out).segments[0]
+    assert [d["name"] for d in seg.policy.meta["demos"]] == ["book_placing#2", "book_placing#4"]
+    assert seg.policy.meta["reproduction_failures"] == []
+
+
+@needs_shared
 def test_all_five_real_demonstrations_share_a_goal():
     from emp_core.tasks.learning import load_demos
 
@@ -416,3 +487,26 @@ def test_all_five_real_demonstrations_share_a_goal():
     assert ds.goal_offsets_m.max() < DEFAULT_GOAL_TOL_M
     policy = Se3Policy.fit(ds)
     assert policy.certify().ok
+
+
+def test_a_rigid_move_of_the_whole_scene_moves_the_two_demonstration_policy_rigidly(two_starts):
+    """Both ends move by one rigid motion: the chain (and every Gaussian and sample with it)
+    moves rigidly, so the rollout from the moved second start is the moved nominal rollout."""
+    from emp_core.geometry.rotations import matrix_from_quaternion
+    from emp_core.tasks.learning import learn_task
+
+    seg = learn_task(list(two_starts), end_object="shelf", start_object="table")
+    emp = seg.make_adapter("emp")
+    move_q = quaternion_from_rotvec([0.0, 0.0, np.deg2rad(20.0)])
+    move = np.concatenate([[0.05, -0.03, 0.02], move_q])
+    poses = {k: compose_poses(move, v) for k, v in seg.task.nominal_object_poses.items()}
+    res = emp.adapt(poses)
+    assert res.report.ok, res.report.reason
+    start_b = np.asarray(split_stacked(seg.demo)[1].poses[0])
+    nominal = seg.policy.rollout(start_b, max_steps=4000, max_speed=0.25)
+    moved = res.policy.rollout(compose_poses(move, start_b), max_steps=4000, max_speed=0.25)
+    assert nominal.converged and moved.converged
+    R = matrix_from_quaternion(move_q)
+    expected = nominal.poses[:, :3] @ R.T + move[:3]
+    n = min(len(expected), len(moved.poses))
+    assert np.max(np.linalg.norm(moved.poses[:n, :3] - expected[:n], axis=1)) < 3e-3
