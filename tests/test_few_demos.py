@@ -197,6 +197,12 @@ def test_bad_inputs():
         Se3Policy.fit([_book(0), planar])
     with pytest.raises(InvalidInputError, match="goal tolerances"):
         make_demo_set([_book(0), _book(1)], goal_tol_m=0.0)
+    ds = make_demo_set([_book(0), _book(1)])
+    assert make_demo_set(ds) is ds
+    with pytest.raises(InvalidInputError, match="already in one layout"):
+        make_demo_set(ds, object_poses=[np.r_[0, 0, 0, 0, 0, 0, 1.0]] * 2)
+    with pytest.raises(InvalidInputError, match="needs the object_poses"):
+        make_demo_set([_book(0), _book(1)], nominal_object_pose=np.r_[0, 0, 0, 0, 0, 0, 1.0])
 
 
 # ----------------------------------------------------------------------------- the fit
@@ -510,3 +516,17 @@ def test_a_rigid_move_of_the_whole_scene_moves_the_two_demonstration_policy_rigi
     expected = nominal.poses[:, :3] @ R.T + move[:3]
     n = min(len(expected), len(moved.poses))
     assert np.max(np.linalg.norm(moved.poses[:n, :3] - expected[:n], axis=1)) < 3e-3
+
+
+def test_demo_numbers_of_the_command_lines(capsys):
+    from emp_ros.learn import parse_demo_numbers
+    from emp_ros.learn_multistep import main as multistep_main
+
+    assert parse_demo_numbers(None) is None
+    assert parse_demo_numbers("1, 3") == [1, 3]
+    for bad in ("", "a,b", "0,2", "-1"):
+        with pytest.raises(ValueError, match="--demos"):
+            parse_demo_numbers(bad)
+    rc = multistep_main(["builtin:book_placing", "--demos", "x", "-o", "/tmp/never.npz",
+                         "--object", "cube", "0.5", "0", "0", "0", "0", "0", "1"])
+    assert rc == 1 and "--demos" in capsys.readouterr().err

@@ -362,6 +362,8 @@ def make_demo_set(
         Two goals disagree beyond the tolerances (the message names the pairs).
     """
     if isinstance(demos, DemoSet):
+        if object_poses is not None or nominal_object_pose is not None:
+            raise InvalidInputError("A DemoSet is already in one layout: give no object poses")
         return demos
     ds = as_demonstrations(demos)
     names = tuple(d.name or f"demo {i}" for i, d in enumerate(ds))
