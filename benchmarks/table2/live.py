@@ -26,7 +26,8 @@ task's ID distribution. The policy node assumes the nominal (demonstration) pose
 until the tracker has published it once (``assume_nominal_objects``: pouring starts with the
 cup in the hand, which hides all but one of its tags -- a single tag's pose is ambiguous and
 the tracker refuses it -- and the cup matters only for the last segment, after it is set
-down, where it is seen). Occlusions: a tag hidden
+down, where it is seen; while it is in the hand the policy node freezes it, ``held_at_start``).
+Occlusions: a tag hidden
 by the arm or by the held object makes the tracker publish nothing for that body (its
 ``<name>_state`` on ``/emp/status`` says ``not_visible`` / ``rejected``); the policy node HOLDS
 the last accepted pose (the policy stays adapted to it; ``stale_objects`` in its status names
@@ -181,7 +182,8 @@ def run_trial_live(task_name: str, layout: dict, method: str, scenario: Scenario
             {"name": "policy", "module": "emp_ros.policy_node",
              "parameters": [{"task_file": str(task_file), "use_sim_time": True,
                              "method": method, "object_topic_prefix": "/objects",
-                             "assume_nominal_objects": True, "status_rate_hz": 5.0}]},
+                             "assume_nominal_objects": True, "status_rate_hz": 5.0,
+                             "held_at_start": task.graspable[0] if task.start_in_hand else ""}]},
         ],
     }, Path.cwd(), "<table2 live graph>")
     log = open(tmp / "graph.log", "w")  # noqa: SIM115
@@ -385,7 +387,8 @@ def run_trial_live(task_name: str, layout: dict, method: str, scenario: Scenario
         "frame_to_twist_ms": [round((tt - tp) * 1e3, 2) for tp, tt in pairs],
         "perception": perception, "stale_objects_seen": sorted(policy_flags["stale_seen"]),
         "adaptation_failures": policy_flags["max_failures"],
-        "tracker_states": {k: v for k, v in tracker_status.items() if k.endswith("_state")},
+        "tracker_states": {k: v for k, v in tracker_status.items()
+                           if k.endswith(("_state", "_reason")) and v not in ("", "not_visible")},
         "layout": {k: np.round(np.asarray(v), 4).tolist() for k, v in layout.items()},
         "final": final, "grasps": [(e.kind, e.object, round(e.t, 3)) for e in grasp.events],
         "trace": trace, "objects_truth": truth,

@@ -1,9 +1,9 @@
 # Table II book LIVE (python -m benchmarks.table2 --live, benchmarks/table2/live.py): the
-# objects, tags and camera pose of table2_book_tagged.yaml, with the camera at 640x480 and
-# fx = fy = 450 px (the same field of view at half the resolution: a frame renders in ~4x less
-# time) streaming at 30 Hz of simulated time, and no demonstration gripper (the robot does the task).
-# The tracker (emp_ros.tracker_node with config/tags_table2.yaml) uses the camera pose below as
-# its extrinsic (a calibrated fixed camera): the base reference cube may be hidden by the arm.
+# objects and tags of table2_book_tagged.yaml (objects verbatim), no demonstration gripper (the
+# robot does the task), and a 640x480 camera placed for the robot's hand (its comment says why)
+# that the harness renders at 30 Hz of simulated time (benchmarks/table2/live_camera.py). The
+# tracker (emp_ros.tracker_node with config/tags_table2.yaml) uses the camera pose below as its
+# extrinsic (a calibrated fixed camera): the base reference cube may be hidden by the arm.
 version: 1
 name: table2_book_live
 gravity: [0.0, 0.0, -9.81]
@@ -35,17 +35,19 @@ objects:
       - {size: [0.20, 0.01, 0.16], position: [0.0, 0.0375, 0.09]}
       - {size: [0.20, 0.01, 0.16], position: [0.0, 0.1125, 0.09]}
 camera:
-  # the tagged scene's camera pose and field of view (71 x 56 deg) at half its resolution:
-  # the book's -y face and the rack's back wall and divider tags at ~20 px
+  # in front of the workspace, lower than the tagged scene's (~40 deg down) and narrower (56 x 44
+  # deg): the rack's back-wall and divider tags and the book's side tags are vertical, and from the
+  # tagged scene's pose (50 deg down, fx 450 at 640 px) the rack was refused as too uncertain
+  # (one foreshortened tag) once it had slid towards +x: the first live book trial failed on it
   width: 640
   height: 480
-  fx: 450.0
-  fy: 450.0
+  fx: 600.0
+  fy: 600.0
   cx: 319.5
   cy: 239.5
   near: 0.05
   far: 4.0
-  position: [1.00, 0.0, 0.95]
-  look_at: [0.38, 0.0, 0.15]
+  position: [1.10, -0.15, 0.70]
+  look_at: [0.45, -0.05, 0.10]
   up: [0.0, 0.0, 1.0]
   rate_hz: 30.0

@@ -1,9 +1,9 @@
 # Table II pouring LIVE (python -m benchmarks.table2 --live, benchmarks/table2/live.py): the
-# objects, tags and camera pose of table2_pouring_tagged.yaml, with the camera at 640x480 and
-# fx = fy = 450 px (the same field of view at half the resolution: a frame renders in ~4x less
-# time) streaming at 30 Hz of simulated time, and no demonstration gripper (the robot does the task).
-# The tracker (emp_ros.tracker_node with config/tags_table2.yaml) uses the camera pose below as
-# its extrinsic (a calibrated fixed camera): the base reference cube may be hidden by the arm.
+# objects and tags of table2_pouring_tagged.yaml (objects verbatim), no demonstration gripper (the
+# robot does the task), and a 640x480 camera placed for the robot's hand (its comment says why)
+# that the harness renders at 30 Hz of simulated time (benchmarks/table2/live_camera.py). The
+# tracker (emp_ros.tracker_node with config/tags_table2.yaml) uses the camera pose below as its
+# extrinsic (a calibrated fixed camera): the base reference cube may be hidden by the arm.
 version: 1
 name: table2_pouring_live
 gravity: [0.0, 0.0, -9.81]
