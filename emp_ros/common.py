@@ -21,6 +21,8 @@ __all__ = [
     "StatusReporter",
     "PolledSubscription",
     "SubscriptionWaitSet",
+    "RawView",
+    "RawClockReader",
     "NewestJobThread",
     "ParamSpec",
     "declare_parameters",
@@ -110,6 +112,9 @@ def run_node(
     rclpy.init(args=args)  # its C handlers chain to the Python ones above
     node = None
     executor = MultiThreadedExecutor(num_threads=2) if multithreaded else SingleThreadedExecutor()
+    if os.environ.get("EMP_EXECUTOR_" + str(getattr(node_factory, "__name__", ""))) == "events":
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
     code = 0
     try:
         node = node_factory()
@@ -224,14 +229,18 @@ class PolledSubscription:
         Topic name (relative names resolve in the node's namespace; remaps apply).
     qos : rclpy.qos.QoSProfile
         Use keep-last with a small depth (1: only the newest message is ever read).
+    raw : bool
+        :meth:`take_latest` returns the CDR bytes (decoded by the caller, e.g. with
+        :mod:`emp_core.io.cdr`: rclpy's message objects cost tens of us) instead of a message.
     """
 
-    def __init__(self, node, msg_type, topic: str, qos) -> None:
+    def __init__(self, node, msg_type, topic: str, qos, raw: bool = False) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
         from rclpy.type_support import check_is_valid_msg_type
 
         check_is_valid_msg_type(msg_type)  # imports the type support the C layer needs
         self.msg_type = msg_type
+        self.raw = bool(raw)
         self.topic = node.resolve_topic_name(topic)
         with node.handle:
             self._handle = _rclpy.Subscription(
@@ -245,7 +254,7 @@ class PolledSubscription:
         latest = None
         with self._handle:
             while True:
-                info = self._handle.take_message(self.msg_type, False)
+                info = self._handle.take_message(self.msg_type, self.raw)
                 if info is None:
                     break
                 if latest is not None:
@@ -328,6 +337,79 @@ class SubscriptionWaitSet:
             if not self._wait([sub for sub, _ in entries], timeout_s):
                 return False
         return False
+
+
+class RawView:
+    """A subscription as :class:`SubscriptionWaitSet` reads it, as CDR bytes whatever its own
+    ``raw`` flag (e.g. rclpy's ``/clock`` reader, a plain subscription, read raw on a fast
+    path).
+
+    Parameters
+    ----------
+    sub : rclpy.subscription.Subscription
+    """
+
+    __slots__ = ("handle", "msg_type", "raw")
+
+    def __init__(self, sub) -> None:
+        self.handle = sub.handle
+        self.msg_type = sub.msg_type
+        self.raw = True
+
+
+class RawClockReader:
+    """rclpy's ``/clock`` reader of a node (``use_sim_time``), for a fast path's wait set.
+
+    :meth:`entry` is the (subscription, handler) pair for :meth:`SubscriptionWaitSet.serve`:
+    the message is taken as CDR bytes, decoded by :func:`emp_core.io.cdr.parse_clock` and
+    handed to the node's time source (rclpy's Python message would cost ~20 us more per
+    message). ``undecodable`` counts messages that were not a Clock.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+    """
+
+    def __init__(self, node) -> None:
+        from rosgraph_msgs.msg import Clock
+
+        self._time_source = node._time_source
+        self._msg = Clock()
+        self.undecodable = 0
+
+    def entry(self):
+        """(RawView of the /clock reader, handler), or None without ``use_sim_time``."""
+        sub = getattr(self._time_source, "_clock_sub", None)
+        return None if sub is None else (RawView(sub), self.on_raw)
+
+    def drain(self) -> None:
+        """Take the newest /clock waiting, if any, into the time source (no wait; reading it
+        when its time is needed instead of waking up for every message)."""
+        sub = getattr(self._time_source, "_clock_sub", None)
+        if sub is None:
+            return
+        latest = None
+        with sub.handle:
+            while True:
+                info = sub.handle.take_message(sub.msg_type, True)
+                if info is None:
+                    break
+                latest = info[0]
+        if latest is not None:
+            self.on_raw(latest)
+
+    def on_raw(self, raw: bytes) -> None:
+        """One /clock message as CDR bytes: the node's clock jumps to it."""
+        from emp_core.exceptions import InvalidInputError
+        from emp_core.io.cdr import parse_clock
+
+        c = self._msg.clock
+        try:
+            c.sec, c.nanosec = parse_clock(raw)
+        except InvalidInputError:
+            self.undecodable += 1
+            return
+        self._time_source.clock_callback(self._msg)
 
 
 class NewestJobThread:

@@ -61,10 +61,13 @@ Hot path
 rclpy's message objects and its executor's generic wait each cost a few hundred us per tick
 on a 2-core machine, more than the control law itself. So ``joint_states`` is subscribed raw
 and decoded by :mod:`emp_core.io.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
-published as pre-serialised bytes, and after answering a state the callback keeps serving
-``joint_states``, ``/clock`` (``use_sim_time``) and ``emp/desired_twist`` directly from a
-private wait set for up to ``lockstep_burst_s`` [s] (0 disables it); timers and parameter
-services run between bursts.
+published as pre-serialised bytes, ``emp/desired_twist`` is subscribed raw too
+(:class:`emp_core.io.cdr.TwistStampedParser`), and after answering a state the callback keeps
+serving ``joint_states`` and ``emp/desired_twist`` directly from a private wait set for up to
+``lockstep_burst_s`` [s] (0 disables it); timers and parameter services run between bursts.
+``/clock`` (``use_sim_time``) never wakes the loop: the newest one is read (as bytes) when a
+joint state comes, before the node clock is used, so the twist ages are on a clock at most
+one ``/clock`` period behind the state.
 
 Status (``emp/status`` and the standard ``/diagnostics``, name ``controller``, every
 ``status_period`` of WALL time -- a steady-clock timer, so it keeps reporting when joint states or
@@ -111,12 +114,14 @@ from emp_core.io.cdr import (
     JointStateParser,
     PoseStampedEncoder,
     TwistStampedEncoder,
+    TwistStampedParser,
 )
 from emp_core.robot.fr3 import BASE_FRAME, DQ_MAX, JOINT_NAMES, Q_HOME, TAU_MAX, URDF_TCP_FRAME
 from emp_core.robot.model import RobotModel
 
 from .common import (
     ParamSpec,
+    RawClockReader,
     StatusReporter,
     SubscriptionWaitSet,
     command_qos,
@@ -286,8 +291,8 @@ SPECS: dict[str, ParamSpec] = {
         read_only=False,
     ),
     "lockstep_burst_s": ParamSpec(
-        0.02,
-        "after a joint state, serve joint states, /clock and twists without the executor this "
+        0.05,
+        "after a joint state, serve joint states and twists without the executor this "
         "long [s] of wall time (0: off)",
         0.0,
         1.0,
@@ -395,8 +400,10 @@ class ControllerNode(Node):
             JointState, "joint_states", self._on_joint_state_sub, js_qos, raw=True
         )
         self._twist_sub = self.create_subscription(
-            TwistStamped, "emp/desired_twist", self._on_twist, sensor_qos(1)
+            TwistStamped, "emp/desired_twist", self._on_twist_raw, sensor_qos(1), raw=True
         )
+        self._twist_parser = TwistStampedParser()
+        self._clock_reader = RawClockReader(self)
         self._fast = SubscriptionWaitSet(self.context, 3)
         self._clock_handle = self.get_clock().handle
         # Status on the steady clock: it keeps flowing when joint states or /clock stop.
@@ -475,9 +482,22 @@ class ControllerNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def _on_twist(self, msg) -> None:
+        """A desired twist as a geometry_msgs/TwistStamped object."""
         t = msg.twist
         tw = np.array([t.linear.x, t.linear.y, t.linear.z, t.angular.x, t.angular.y, t.angular.z])
-        frame = msg.header.frame_id
+        self._accept_twist(tw, msg.header.frame_id)
+
+    def _on_twist_raw(self, raw: bytes) -> None:
+        """The subscription callback: CDR bytes (rclpy's message object costs ~30-80 us)."""
+        try:
+            _, _, frame, tw = self._twist_parser.parse(raw)
+        except InvalidInputError as exc:
+            self.counts["rejected_twists"] += 1
+            self._warn("cdr-twist", f"rejected an undecodable desired twist: {exc}")
+            return
+        self._accept_twist(tw, frame)
+
+    def _accept_twist(self, tw: np.ndarray, frame: str) -> None:
         verdict = guard_twist(tw, frame, self._base_frame, self._max_v, self._max_w)
         if verdict == "frame":
             self.counts["rejected_twists"] += 1
@@ -492,7 +512,8 @@ class ControllerNode(Node):
         if verdict == "clipped":
             self.counts["clipped_twists"] += 1
         self._twist = tw
-        self._twist_ns = self.get_clock().now().nanoseconds
+        with self._clock_handle:  # = get_clock().now(), without building a Time object
+            self._twist_ns = self._clock_handle.get_now().nanoseconds
         self.counts["twists"] += 1
 
     # ------------------------------------------------------------------ control path
@@ -503,18 +524,14 @@ class ControllerNode(Node):
             self._serve_burst()
 
     def _serve_burst(self) -> None:
-        """Keep serving joint states, /clock and twists without the executor.
+        """Keep serving joint states and twists without the executor.
 
         The executor's generic wait over every entity of the node costs a few hundred us per
         wake-up on a 2-core machine; in a 1 kHz loop that is most of the budget. For at most
-        ``lockstep_burst_s`` [s] the three hot subscriptions are waited on directly; timers
-        and parameter services run in between bursts.
+        ``lockstep_burst_s`` [s] the two hot subscriptions are waited on directly (``/clock``
+        is read at each joint state); timers and parameter services run in between bursts.
         """
-        ts = self._time_source
-        clock_sub = getattr(ts, "_clock_sub", None)  # rclpy's /clock reader (use_sim_time)
-        entries = [(self._js_sub, self._on_joint_state_raw), (self._twist_sub, self._on_twist)]
-        if clock_sub is not None:
-            entries.insert(0, (clock_sub, ts.clock_callback))
+        entries = [(self._js_sub, self._on_joint_state_raw), (self._twist_sub, self._on_twist_raw)]
         deadline = time.perf_counter() + self._burst_s
         while self.context.ok():
             remaining = deadline - time.perf_counter()
@@ -525,6 +542,7 @@ class ControllerNode(Node):
         """The subscription callback: raw CDR bytes (rclpy's message objects cost ~30 us)."""
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        self._clock_reader.drain()  # /clock (use_sim_time) is read here, never waited for
         try:
             js = self._parser.parse(raw)
         except InvalidInputError as exc:

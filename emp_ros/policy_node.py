@@ -80,6 +80,17 @@ Behaviour
   :mod:`emp_core.control.scheduling`). The adaptation runs in its own process
   (``adaptation_process``), so it shares no GIL with the control path; markers are built by
   one long-lived thread, off the control path.
+* Hot path: rclpy's executor costs ~0.5-1 ms of Python per wake-up here, and with
+  ``use_sim_time`` every ``/clock`` message (500 Hz from the simulator) is one. So the control
+  timer's callback runs a tick and then, for up to ``control_burst_s`` [s] of wall time, serves
+  ``/clock`` itself from a private wait set (:class:`~emp_ros.common.SubscriptionWaitSet`, the
+  messages read as CDR bytes) and runs the ticks that fall due -- on the node clock, at the
+  multiples of the control period, as the timer would -- and the input polls; without
+  ``use_sim_time`` it sleeps until the next tick is due. Status, markers and parameter
+  services run between bursts (at most ``control_burst_s`` late); ``control_burst_s: 0``
+  gives every tick from the executor's timer. ``/ee_pose`` is read as CDR bytes
+  (:class:`emp_core.io.cdr.PoseStampedParser`) and the twist published as pre-serialised bytes.
+  Markers are built only while ``emp/markers`` has a subscriber.
 * ``/emp/status`` reports the gaps between control ticks: ``max_control_gap_ms`` (wall
   clock, since start), and on the timer's own clock -- simulated time with
   ``use_sim_time``, the time base of the control period and of the twists' stamps --
@@ -142,27 +153,28 @@ from visualization_msgs.msg import MarkerArray
 
 from emp_core.adapt.runtime import AdaptiveServer
 from emp_core.control.obstacle_tracking import ObstacleSet, parse_obstacles
-from emp_core.control.obstacles import modulate_impl
 from emp_core.control.policy_serving import (
     ObjectSymmetries,
     PolicyHealth,
     TickGaps,
+    TickSchedule,
     poses_moved,
-    saturate_twist,
+    serve_twist,
 )
 from emp_core.control.pose_gate import PoseInputGates
 from emp_core.control.scheduling import check_priorities, scheduling_of, set_control_priority
 from emp_core.control.task_adapter import make_task_adapter
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
-from emp_core.robot.fr3 import BASE_FRAME
+from emp_core.io.cdr import PoseStampedParser, TwistStampedEncoder
 from emp_core.tasks.taskfile import load_task_file
 
 from .common import (
     NewestJobThread,
-    ParamSpec,
     PolledSubscription,
+    RawClockReader,
     StatusReporter,
+    SubscriptionWaitSet,
     command_qos,
     declare_parameters,
     latched_qos,
@@ -170,140 +182,12 @@ from .common import (
     sensor_qos,
     usage_text,
 )
-from .conversions import fill_twist_msg, pose_from_msg, stamp_to_sec
+from .conversions import pose_from_msg, stamp_to_sec
 from .markers import policy_markers
+from .policy_parameters import GATE_PARAMETERS, LIVE_PARAMETERS, PARAMETERS, SPECS, refusal
 
 __all__ = ["PolicyNode", "make_policy_node_class", "main", "PARAMETERS", "SPECS"]
 
-_INF = 1e9  # "no upper bound" in a parameter range
-
-#: Every parameter: default, description (unit), range, runtime or read-only (``--help`` lists them).
-SPECS: dict[str, ParamSpec] = {
-    "task_file": ParamSpec("", "task file (.npz) written by emp-learn / emp-extract; required"),
-    "method": ParamSpec(
-        "emp", "adaptation method", choices=("emp", "baseline", "nominal")
-    ),
-    "control_rate_hz": ParamSpec(200.0, "desired-twist rate [Hz] (node clock)", 1.0, 2000.0),
-    "status_rate_hz": ParamSpec(
-        5.0, "status report rate [Hz] of wall time", 0.1, 100.0, read_only=False
-    ),
-    "marker_rate_hz": ParamSpec(1.0, "marker rate [Hz] (node clock)", 0.01, 30.0),
-    "max_linear_speed": ParamSpec(
-        0.25, "saturation of the linear twist [m/s]", 1e-3, 100.0, read_only=False
-    ),
-    "max_angular_speed": ParamSpec(
-        1.0, "saturation of the angular twist [rad/s]", 1e-3, 100.0, read_only=False
-    ),
-    "ee_pose_timeout_s": ParamSpec(
-        0.25,
-        "/ee_pose older than this [s] (stamp, or arrival on the node clock) gives a zero twist",
-        1e-3,
-        10.0,
-        read_only=False,
-    ),
-    "pose_max_age_s": ParamSpec(
-        0.5,
-        "object / obstacle pose stamps older than this [s] are refused; <= 0: no stamp-age "
-        "check on any pose input (replaying a bag without its clock)",
-        -1.0,
-        3600.0,
-        read_only=False,
-    ),
-    "pose_max_future_s": ParamSpec(
-        0.05,
-        "pose stamps more than this [s] ahead of the node clock are refused (< 0: off)",
-        -1.0,
-        10.0,
-        read_only=False,
-    ),
-    "frame_transforms": ParamSpec(
-        "",
-        "YAML {frame: [x, y, z, qx, qy, qz, qw]}: poses in these frames (frame2base [m]) are "
-        "transformed into base_frame; poses in other frames are refused",
-    ),
-    "accept_empty_frame_id": ParamSpec(
-        False, "treat an empty header.frame_id as base_frame (default: refuse)"
-    ),
-    "input_rate_hz": ParamSpec(
-        100.0, "object / obstacle pose topics are read at this rate [Hz], newest wins", 1.0, 1000.0
-    ),
-    "max_consecutive_failures": ParamSpec(
-        3, "failed adaptations in a row before the status says ERROR", 1, 1000
-    ),
-    "control_stall_s": ParamSpec(
-        0.5, "wall time [s] without a control tick before the status says ERROR", 0.01, 60.0
-    ),
-    "max_pose_jump_m": ParamSpec(
-        0.15, "object pose jump [m] refused until confirmed", 1e-4, 100.0, read_only=False
-    ),
-    "max_pose_jump_rad": ParamSpec(
-        0.8, "object pose jump [rad] refused until confirmed", 1e-4, 4.0, read_only=False
-    ),
-    "jump_confirm_count": ParamSpec(
-        5, "consecutive consistent poses that confirm a jump", 1, 1000, read_only=False
-    ),
-    "min_pose_change_m": ParamSpec(
-        2e-4, "object moves below this [m] (and min_pose_change_rad) do not re-morph",
-        0.0, 1.0, read_only=False,
-    ),
-    "min_pose_change_rad": ParamSpec(
-        1e-3, "object turns below this [rad] do not re-morph", 0.0, 1.0, read_only=False
-    ),
-    "object_topic_prefix": ParamSpec("objects", "object pose topics: <prefix>/<name>/pose"),
-    "base_frame": ParamSpec(BASE_FRAME, "frame of every pose and twist the node uses"),
-    "assume_nominal_objects": ParamSpec(
-        True, "assume the demonstration's object poses until every object has been seen"
-    ),
-    "adaptation_process": ParamSpec(
-        True, "adapt in a child process (no GIL shared with the control path)"
-    ),
-    "adaptation_niceness": ParamSpec(0, "nice increment of the adaptation process", 0, 19),
-    "control_priority": ParamSpec(
-        10, "SCHED_FIFO priority of the node's threads (0: normal scheduling)", 0, 99
-    ),
-    "adaptation_priority": ParamSpec(
-        5, "SCHED_FIFO priority of the adaptation process (below control_priority; 0: normal)",
-        0, 98,
-    ),
-    "activation_position_tol": ParamSpec(
-        0.01, "multi-step: a segment completes within this distance [m] of its goal", 1e-4, 1.0
-    ),
-    "activation_orientation_tol": ParamSpec(
-        0.0872664626, "multi-step: ... and within this angle [rad] (5 deg)", 1e-4, 3.14159
-    ),
-    "gripper_dwell_s": ParamSpec(
-        0.5, "wait [s] after a gripper command before the next segment", 0.0, 60.0
-    ),
-    "object_symmetries": ParamSpec(
-        "",
-        "override of the task file's object symmetry groups, e.g. 'cube_a:cube, cube_b:none' "
-        "(groups of emp_core.geometry.symmetry; 'none' turns one off)"
-    ),
-    "symmetry_hysteresis": ParamSpec(
-        0.1745329252, "keep the previous symmetric equivalent within this angle [rad]", 0.0, 3.14159
-    ),
-    "obstacles": ParamSpec(
-        "", "YAML/JSON list of spheres / ellipsoids (module docstring, 'Obstacles')"
-    ),
-    "obstacle_margin": ParamSpec(0.02, "default obstacle safety margin [m]", 0.0, 1.0),
-    "obstacle_rho": ParamSpec(1.0, "reactivity of the obstacle modulation (> 0)", 1e-3, 100.0),
-    "obstacle_topic_prefix": ParamSpec(
-        "obstacles", "tracked obstacle topics: <prefix>/<name>/pose"
-    ),
-}
-#: Parameter defaults (``SPECS`` holds their descriptions and ranges).
-PARAMETERS = {name: spec.default for name, spec in SPECS.items()}
-
-
-_LIVE_PARAMETERS = ("ee_pose_timeout_s", "max_linear_speed", "max_angular_speed")
-_GATE_PARAMETERS = {  # runtime parameters of the pose gates -> PoseInputGates.configure keyword
-    "pose_max_age_s": "max_age",
-    "pose_max_future_s": "max_future",
-    "max_pose_jump_m": "max_jump_m",
-    "max_pose_jump_rad": "max_jump_rad",
-    "jump_confirm_count": "confirm_after",
-    "ee_pose_timeout_s": "ee_timeout",
-}
 _RECENT_TICKS = 1000  # control ticks behind the status' control_gap_ms_p50/p99/max_recent
 
 
@@ -315,7 +199,7 @@ class PolicyNode(Node):
         declare_parameters(self, SPECS)
         # run-time tunables read on every control tick: cached here, refreshed by the
         # parameter callback (no get_parameter() calls in the control path)
-        self._live = {n: float(self.get_parameter(n).value) for n in _LIVE_PARAMETERS}
+        self._live = {n: float(self.get_parameter(n).value) for n in LIVE_PARAMETERS}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         task_file = str(g("task_file"))
@@ -380,7 +264,9 @@ class PolicyNode(Node):
         self.health = PolicyHealth(int(g("max_consecutive_failures")), float(g("control_stall_s")))
         self.object_poses: dict[str, np.ndarray] = {}
         # multi-step: the object in the gripper (its pose frozen while held)
-        self.held_object: str | None = None
+        self.held_object: str | None = str(g("held_at_start")) or None
+        if self.held_object is not None and self.held_object not in self.bundle.object_names:
+            raise ValueError(f"held_at_start: {self.held_object!r} is not an object of the task")
         widths = [s.gripper_after for s in self.bundle.segments if s.gripper_after is not None]
         self._closed_below = 0.5 * max(widths) if widths else 0.0
         if g("assume_nominal_objects"):
@@ -420,7 +306,8 @@ class PolicyNode(Node):
         # Pose inputs are polled (PolledSubscription): /ee_pose at every control tick, the
         # object and obstacle poses at input_rate_hz -- a flood on any of them is dropped
         # by DDS (keep-last 1) and never reaches Python (module docstring, "Inputs").
-        self._ee_sub = PolledSubscription(self, PoseStamped, "ee_pose", sensor_qos(1))
+        self._ee_sub = PolledSubscription(self, PoseStamped, "ee_pose", sensor_qos(1), raw=True)
+        self._ee_parser = PoseStampedParser()
         prefix = str(g("object_topic_prefix")).rstrip("/")
         oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
         self._pose_inputs = [
@@ -435,10 +322,16 @@ class PolicyNode(Node):
         input_rate = float(g("input_rate_hz"))
         if not input_rate > 0:
             raise InvalidInputError(f"input_rate_hz must be > 0, got {input_rate}")
-        self._twist_msg = TwistStamped()
-        self._twist_msg.header.frame_id = str(g("base_frame"))
+        self._twist_enc = TwistStampedEncoder(str(g("base_frame")))
+        self._twist_buf = np.zeros(6)
+        self._clock_handle = self.get_clock().handle
+        self._burst_s = float(g("control_burst_s"))
+        self._fast = SubscriptionWaitSet(self.context, 1)
+        self._tick_schedule = TickSchedule(max(1, round(self.control_period * 1e9)))
+        self._input_schedule = TickSchedule(max(1, round(1e9 / input_rate)))
         self.create_timer(self.control_period, self._on_control)
-        self.create_timer(1.0 / input_rate, self._poll_inputs)
+        self._input_timer = self.create_timer(1.0 / input_rate, self._poll_inputs)
+        self._clock_reader = RawClockReader(self)
         # status on the steady clock: it keeps reporting when simulated time stops
         self.status = StatusReporter(
             self, "emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
@@ -475,23 +368,23 @@ class PolicyNode(Node):
         rclpy has already enforced the descriptors (read-only, ranges); what is left are
         the rules ranges cannot say. Read-only parameters are refused by rclpy after start.
         """
+        refused = refusal(params)
+        if refused is not None:
+            return refused
         result = SetParametersResult
-        for p in params:
-            if p.name == "method" and p.value not in ("emp", "baseline", "nominal"):
-                return result(successful=False, reason="method: emp | baseline | nominal")
         if not hasattr(self, "bundle"):
             return result(successful=True)  # declaration time: read in __init__
         for p in params:
-            if p.name in _LIVE_PARAMETERS:
+            if p.name in LIVE_PARAMETERS:
                 self._live[p.name] = float(p.value)
             if p.name == "status_rate_hz":
                 self.status.timer.timer_period_ns = int(1e9 / float(p.value))
-            elif p.name in _GATE_PARAMETERS:
-                self.inputs.configure(**{_GATE_PARAMETERS[p.name]: p.value})
+            elif p.name in GATE_PARAMETERS:
+                self.inputs.configure(**{GATE_PARAMETERS[p.name]: p.value})
         return result(successful=True)
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self._now_ns() * 1e-9
 
     def _warn(self, key: str, text: str, period: float = 2.0) -> None:
         t = time.monotonic()
@@ -502,14 +395,19 @@ class PolicyNode(Node):
     # -------------------------------------------------------------- inputs
     def _gate_pose(self, gate, msg, what: str):
         """Frame, then the gate's rules; the accepted pose (7,) in the base frame, or None."""
-        frame = msg.header.frame_id
+        return self._gate(
+            gate, msg.header.frame_id, pose_from_msg(msg), stamp_to_sec(msg.header.stamp), what
+        )
+
+    def _gate(self, gate, frame: str, pose, stamp: float, what: str):
+        """:meth:`_gate_pose` of a decoded pose (7,) in ``frame``, stamped ``stamp`` [s]."""
         why = self.frames.refusal(frame)
         if why:
             gate.reject(why)
             self._warn(f"frame-{what}", f"{what}: pose rejected ({why})", 5.0)
             return None
-        pose = self.frames.to_base(pose_from_msg(msg), frame)
-        d = gate.check(pose, stamp_to_sec(msg.header.stamp), self._now(), time.monotonic())
+        pose = self.frames.to_base(pose, frame)
+        d = gate.check(pose, stamp, self._now(), time.monotonic())
         if not d.accepted:
             self._warn(f"pose-{what}", f"{what}: pose rejected ({d.reason})")
             return None
@@ -521,8 +419,16 @@ class PolicyNode(Node):
             if msg is not None:
                 handle(msg)
 
-    def _on_ee_pose(self, msg) -> None:
-        p = self._gate_pose(self.inputs.ee, msg, "/ee_pose")
+    def _on_ee_pose(self, raw: bytes) -> None:
+        """One /ee_pose, as CDR bytes (decoded here: rclpy's message objects cost ~50 us)."""
+        try:
+            sec, nanosec, frame, pose = self._ee_parser.parse(raw)
+        except InvalidInputError as exc:
+            self.inputs.ee.reject(f"undecodable: {exc}")
+            self._warn("cdr-ee", f"/ee_pose: undecodable message ({exc})")
+            p = None
+        else:
+            p = self._gate(self.inputs.ee, frame, pose, sec + 1e-9 * nanosec, "/ee_pose")
         if p is None:
             self.counts["ee_poses_rejected"] += 1
             return
@@ -580,17 +486,58 @@ class PolicyNode(Node):
 
     # -------------------------------------------------------------- control path
     def _on_control(self) -> None:
-        now = self.get_clock().now()
+        """The control timer: a tick; with ``control_burst_s`` the ticks that follow too."""
+        if self._burst_s <= 0.0:
+            self._control_tick(self._now_ns())
+            return
+        self._step_if_due()
+        self._serve_control_burst()
+
+    def _serve_control_burst(self) -> None:
+        """Serve /clock (use_sim_time) and the ticks and input polls that fall due, without
+        the executor, for up to ``control_burst_s`` of wall time (module docstring)."""
+        clock = self._clock_reader.entry()  # /clock with use_sim_time
+        deadline = time.perf_counter() + self._burst_s
+        try:
+            while self.context.ok():
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0.0:
+                    return
+                if clock is not None:
+                    if not self._fast.serve([clock], remaining):
+                        return  # /clock stopped: the executor (status, parameters) takes over
+                else:
+                    wait = (self._tick_schedule.next_ns - self._now_ns()) * 1e-9
+                    if wait > remaining:
+                        return
+                    if wait > 0.0:
+                        time.sleep(wait)
+                self._step_if_due()
+        finally:
+            self._input_timer.reset()  # the burst polled the inputs
+
+    def _step_if_due(self) -> None:
+        now_ns = self._now_ns()
+        if self._input_schedule.due(now_ns):
+            self._poll_inputs()
+        if self._tick_schedule.due(now_ns):
+            self._control_tick(now_ns)
+
+    def _now_ns(self) -> int:
+        with self._clock_handle:  # = get_clock().now(), without building a Time object
+            return self._clock_handle.get_now().nanoseconds
+
+    def _control_tick(self, now_ns: int) -> None:
+        now_s = now_ns * 1e-9
         # gaps on the wall clock and on the timer's own clock (simulated time with
         # use_sim_time): the stamps' time base
-        if self.gaps.tick(time.perf_counter(), now.nanoseconds * 1e-9):
+        if self.gaps.tick(time.perf_counter(), now_s):
             self.counts["control_gaps_over_2_periods"] += 1
-        ee_msg = self._ee_sub.take_latest()
-        if ee_msg is not None:
-            self._on_ee_pose(ee_msg)
-        msg = self._twist_msg
-        msg.header.stamp = now.to_msg()
-        v = w = None
+        ee_raw = self._ee_sub.take_latest()
+        if ee_raw is not None:
+            self._on_ee_pose(ee_raw)
+        twist = self._twist_buf
+        twist[:] = 0.0
         if (
             self.sequencer is None
             and self._await_first_adaptation
@@ -599,34 +546,28 @@ class PolicyNode(Node):
             # the nominal policy neither starts at the robot nor knows the objects yet:
             # hold still until the first certified adaptation is in
             self.counts["zero_twist_waiting"] += 1
-        elif (
-            self.ee_pose is not None
-            and self._now() - self.ee_time <= self._live["ee_pose_timeout_s"]
-        ):
-            try:
-                policy = self.server.policy if self.sequencer is None else self._sequence_step()
-                v, w = policy._velocity(self.ee_pose)
-                obstacles = self.obstacles.active
-                if obstacles:
-                    v = modulate_impl(self.ee_pose[:3], v, obstacles, self.obstacle_rho)
-            except Exception as exc:  # noqa: BLE001 - never let the control path die
-                self._warn("vel", f"policy evaluation failed: {exc}")
-            if v is not None and not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
-                self.counts["non_finite"] += 1
-                v = w = None
+        elif self.ee_pose is not None and now_s - self.ee_time <= self._live["ee_pose_timeout_s"]:
+            outcome, error = serve_twist(
+                self._select_policy,
+                self.ee_pose,
+                self.obstacles.active,
+                self.obstacle_rho,
+                self._live["max_linear_speed"],
+                self._live["max_angular_speed"],
+                twist,
+            )
+            if outcome == "failed":
+                self._warn("vel", f"policy evaluation failed: {error}")
+            elif outcome != "ok":
+                self.counts[outcome] += 1  # non_finite, saturated
         else:
             self.counts["zero_twist_no_pose"] += 1
-        if v is None:
-            v = w = np.zeros(3)
-        else:
-            v, w, saturated = saturate_twist(
-                v, w, self._live["max_linear_speed"], self._live["max_angular_speed"]
-            )
-            if saturated:
-                self.counts["saturated"] += 1
-        fill_twist_msg(msg.twist, v, w)
-        self.twist_pub.publish(msg)
+        sec, nanosec = divmod(now_ns, 1_000_000_000)
+        self.twist_pub.publish(self._twist_enc.encode(sec, nanosec, twist))
         self.counts["twists"] += 1
+
+    def _select_policy(self):
+        return self.server.policy if self.sequencer is None else self._sequence_step()
 
     def _sequence_step(self):
         """Activation step of a multi-step task; returns the active segment's policy."""
@@ -726,6 +667,9 @@ class PolicyNode(Node):
         # The predicted path is a rollout (~10 ms of Python): the marker thread builds and
         # publishes it, so the control timer is never held up by it (the GIL switch
         # interval is 0.5 ms, see main()). A job not started yet is replaced by the newest.
+        # Nobody listening: nothing is built (a late subscriber gets the next period's).
+        if self.marker_pub.get_subscription_count() == 0:
+            return
         policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
         pose = None if self.ee_pose is None else self.ee_pose.copy()
         frame = self.get_parameter("base_frame").value

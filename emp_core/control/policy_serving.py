@@ -3,6 +3,10 @@
 Used by ``emp_ros.policy_node``, each rule testable without rclpy:
 
 * :func:`saturate_twist`: the desired twist scaled down to the speed limits, direction kept;
+* :func:`serve_twist`: one control tick's twist from the served policy (obstacle modulation,
+  non-finite refusal, saturation), into a buffer;
+* :class:`TickSchedule`: events (control ticks, input polls) at the multiples of a period of
+  the node clock, as a timer on that clock fires them;
 * :class:`TickGaps`: the gaps between control ticks, on the wall clock (largest since start)
   and on the timer's own clock (simulated time with ``use_sim_time``: recent percentiles, and
   gaps over 2 control periods);
@@ -15,18 +19,29 @@ Used by ``emp_ros.policy_node``, each rule testable without rclpy:
 
 from __future__ import annotations
 
+import math
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core.control.obstacles import Obstacle, modulate_impl
 from emp_core.control.status import ERROR, OK, WARN
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import quaternion_distance
 from emp_core.geometry.symmetry import canonical_pose, parse_symmetries
 
-__all__ = ["saturate_twist", "TickGaps", "PolicyHealth", "poses_moved", "ObjectSymmetries"]
+__all__ = [
+    "saturate_twist",
+    "serve_twist",
+    "TickSchedule",
+    "TickGaps",
+    "PolicyHealth",
+    "poses_moved",
+    "ObjectSymmetries",
+]
 
 
 def saturate_twist(
@@ -34,13 +49,81 @@ def saturate_twist(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
     """(v, w, saturated): v (3,) [m/s] and w (3,) [rad/s] scaled down to ``max_linear`` /
     ``max_angular`` where faster (each keeps its direction); ``saturated`` if either was."""
-    sv, sw = np.linalg.norm(v), np.linalg.norm(w)
+    # math on the 3 components: np.linalg.norm costs ~5 us a call, this runs every tick
+    sv = math.sqrt(float(v[0]) ** 2 + float(v[1]) ** 2 + float(v[2]) ** 2)
+    sw = math.sqrt(float(w[0]) ** 2 + float(w[1]) ** 2 + float(w[2]) ** 2)
     saturated = bool(sv > max_linear or sw > max_angular)
     if sv > max_linear:
         v = v * (max_linear / sv)
     if sw > max_angular:
         w = w * (max_angular / sw)
     return v, w, saturated
+
+
+def serve_twist(
+    select_policy: Callable[[], Any],
+    pose: NDArray[np.float64],
+    obstacles: tuple[Obstacle, ...],
+    rho: float,
+    max_linear: float,
+    max_angular: float,
+    out: NDArray[np.float64],
+) -> tuple[str, str]:
+    """One tick's desired twist into ``out`` (6,) = (v [m/s], w [rad/s]), base frame.
+
+    ``select_policy()`` gives the policy to serve (an ``Se3Policy``; a multi-step task's
+    activation step runs in it), evaluated at the TCP ``pose`` (7,) = (x, y, z, qx, qy, qz, qw)
+    [m]; the linear part is modulated around ``obstacles`` (reactivity ``rho``; see
+    :func:`emp_core.control.obstacles.modulate_impl`), then the twist saturated at
+    ``max_linear`` [m/s] / ``max_angular`` [rad/s] (:func:`saturate_twist`). Returns
+    ``(outcome, error)``: ``"ok"`` or ``"saturated"``; ``"non_finite"`` or ``"failed"`` (an
+    exception, its text in ``error``) with a zero twist -- the control path never raises.
+    """
+    try:
+        policy = select_policy()
+        v, w = policy._velocity(pose)
+        if obstacles:
+            v = modulate_impl(pose[:3], v, obstacles, rho)
+    except Exception as exc:  # noqa: BLE001 - a zero twist, never a dead control path
+        out[:] = 0.0
+        return "failed", str(exc)
+    if not (np.isfinite(v).all() and np.isfinite(w).all()):
+        out[:] = 0.0
+        return "non_finite", ""
+    v, w, saturated = saturate_twist(v, w, max_linear, max_angular)
+    out[:3] = v
+    out[3:] = w
+    return ("saturated" if saturated else "ok"), ""
+
+
+class TickSchedule:
+    """Events at the multiples of ``period_ns`` of a clock: :meth:`due` is True at the first
+    time seen at or after each multiple (the first call is always due), as a timer on that
+    clock fires; missed multiples are skipped, not caught up. A clock that goes back (a
+    simulator restarted) starts the schedule again.
+
+    Parameters
+    ----------
+    period_ns : int
+        > 0 [ns].
+    """
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = int(period_ns)
+        if self.period_ns <= 0:
+            raise InvalidInputError(f"period_ns must be > 0, got {period_ns}")
+        self.next_ns = 0  # [ns] the next event is due at or after this time
+        self.last_ns: int | None = None  # [ns] the time of the last event
+
+    def due(self, now_ns: int) -> bool:
+        """True if an event is due at ``now_ns`` [ns] (then the next one is scheduled)."""
+        if self.last_ns is not None and now_ns < self.last_ns:
+            self.next_ns = now_ns
+        if now_ns < self.next_ns:
+            return False
+        self.last_ns = now_ns
+        self.next_ns = (now_ns // self.period_ns + 1) * self.period_ns
+        return True
 
 
 class TickGaps:
