@@ -46,7 +46,10 @@ What is measured per condition
   dropped for a newer one (a burst: on a loaded machine this process's 30 Hz stream arrives
   bunched).
 * ``cpu_cores`` -- cores used by each process of the graph (``/proc``; ``adapt_worker`` is the
-  policy node's adaptation process) and by the rest of the machine (``others``).
+  policy node's adaptation process) and by the rest of the machine (``others``);
+  ``cpu_s_per_sim_s`` -- the same CPU seconds per simulated second (= cores at RTF 1; on a
+  loaded machine the lockstep graph runs slower than real time and ``cpu_cores`` falls with
+  it, this does not).
 * ``run_queue_wait_ms_per_s`` -- per process, the time its threads were runnable but waiting
   for a CPU (``/proc/<pid>/task/*/schedstat``), per wall second; ``policy_main``: the
   policy node's spinning thread alone.
@@ -418,6 +421,13 @@ def run(args: argparse.Namespace) -> dict:
                     "poses_per_s": acc["poses"] / acc["wall"],
                     "rtf": sim_span / max(float(wg.sum()), 1e-9),
                     "cpu_cores": acc["cpu"].cores(),
+                    # CPU seconds per simulated second: the lockstep graph's work per unit of
+                    # simulated time, = cpu_cores at RTF 1 (robust to a loaded machine's
+                    # slower lockstep, which lowers cpu_cores with the RTF)
+                    "cpu_s_per_sim_s": {
+                        r: c * float(wg.sum()) / max(sim_span, 1e-9)
+                        for r, c in acc["cpu"].cores().items()
+                    },
                     "run_queue_wait_ms_per_s": acc["cpu"].run_queue_wait(),
                 }
             streamer.stop()
@@ -513,6 +523,7 @@ def main(argv: list[str] | None = None) -> int:
         ("adaptations / s (object poses sent / s; coalesced / s)", None),
         ("real-time factor (sim s / wall s)", None),
         ("CPU cores", cpu),
+        ("CPU s per simulated s", cpu),
         ("run-queue wait [ms/s]", cpu),
     ]
     w = max(len(r[0]) for r in rows)
@@ -522,7 +533,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"{'metric':<{w}}  " + "  ".join(f"{h:>36}" for h in heads))
     for (name, fmt), key in zip(
-        rows, ("wall", "sim", "node", "adapt", "rtf", "cpu", "wait"), strict=True
+        rows, ("wall", "sim", "node", "adapt", "rtf", "cpu", "cpu_sim", "wait"), strict=True
     ):
         vals = []
         for c in conds:
@@ -539,9 +550,11 @@ def main(argv: list[str] | None = None) -> int:
                 vals.append(f"{c['rtf']:.3f}")
             elif key == "cpu":
                 vals.append(fmt(c["cpu_cores"]))
+            elif key == "cpu_sim":
+                vals.append(fmt(c["cpu_s_per_sim_s"]))
             else:
                 vals.append(fmt(c["run_queue_wait_ms_per_s"], digits=0))
-        if key in ("cpu", "wait"):
+        if key in ("cpu", "cpu_sim", "wait"):
             for label, v in zip(("moving", "static", "flood"), vals, strict=False):
                 print(f"{name if label == 'moving' else '':<{w}}  {label}: {v}")
         else:
