@@ -14,7 +14,12 @@ the time it waited for the CPU on a loaded machine), and the per-stage medians. 
 reference is
 the same update "the plain way" (``solver="cvxpy"``: the P-QLF and both LMI problems built
 and solved through cvxpy + Clarabel on each call, no warm start), timed on the first
-``--reference-poses`` poses in the same run.
+``--reference-poses`` poses in the same run. Beside it, every update is also run with the
+solvers' numpy implementations (:func:`emp_core.ds.ipm_kernels.numpy_only`: the interior
+points without their compiled kernels, i.e. the update as it was before them), on its own
+adapter and interleaved pose by pose, so that both see the same load: its CPU p50 / p99,
+their ratio to the default path's and the largest differences between the two results
+(A_k relative, P absolute, the certificate's LMI eigenvalues and sampled Vdot relative).
 
 ``OPENBLAS_NUM_THREADS`` is set to 1 unless already set (the solvers do many small dense
 operations; multi-threaded BLAS on 2 loaded cores made one LMI solve up to 100x slower).
@@ -42,10 +47,12 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from emp_core.adapt import elastic as elastic_module  # noqa: E402
 from emp_core.adapt.elastic import STAGES, ElasticMotionPolicy  # noqa: E402
 from emp_core.data.datasets import find_datasets_dir, load_demo  # noqa: E402
 from emp_core.data.preprocess import preprocess  # noqa: E402
 from emp_core.data.synthetic import generate_demo  # noqa: E402
+from emp_core.ds import ipm_kernels  # noqa: E402
 from emp_core.ds.policy import Se3Policy  # noqa: E402
 from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec  # noqa: E402
 from emp_core.tasks.task import task_from_demo  # noqa: E402
@@ -103,9 +110,17 @@ def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tu
     emp = ElasticMotionPolicy(policy, demo, task)
     rng = np.random.default_rng(seed)
     poses = [random_poses(rng, dict(task.nominal_object_poses)) for _ in range(n_poses)]
+    # the same updates with the solvers' numpy implementations (compiled kernels off), on
+    # its own adapter (its own warm starts), interleaved pose by pose with the default path
+    # (made through the module, not this module's name ElasticMotionPolicy, which
+    # tools/behaviour_snapshot.py replaces to record the default path's adaptations)
+    emp_np = elastic_module.ElasticMotionPolicy(policy, demo, task)
     for p in poses[:5]:  # warm-up (imports, caches)
         emp.adapt(p)
+        with ipm_kernels.numpy_only():
+            emp_np.adapt(p)
     lat, cpu, stages, ok = [], [], {s: [] for s in STAGES}, 0
+    np_lat, np_cpu, diff = [], [], {"A": 0.0, "P": 0.0, "lmi": 0.0, "vdot": 0.0}
     shape, oshape, disp = [], [], []
     for p in poses:
         c0 = time.thread_time()
@@ -113,6 +128,14 @@ def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tu
         res = emp.adapt(p)
         lat.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
+        with ipm_kernels.numpy_only():
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            res_np = emp_np.adapt(p)
+            np_lat.append(time.perf_counter() - t0)
+            np_cpu.append(time.thread_time() - c0)
+        if res.report.ok and res_np.report.ok:
+            _update_differences(diff, res, res_np)
         if res.report.ok:
             ok += 1
             for s in STAGES:
@@ -128,11 +151,19 @@ def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tu
         ref_lat.append(time.perf_counter() - t0)
         ref_ok += int(r.report.ok)
     row = {
+        "solver_backend": "numba" if ipm_kernels.AVAILABLE else "numpy",
         "p50_ms": _pct(lat, 50),
         "p99_ms": _pct(lat, 99),
         "max_ms": float(np.max(lat) * 1e3),
         "cpu_p50_ms": _pct(cpu, 50),
         "cpu_p99_ms": _pct(cpu, 99),
+        "numpy_p50_ms": _pct(np_lat, 50),
+        "numpy_p99_ms": _pct(np_lat, 99),
+        "numpy_cpu_p50_ms": _pct(np_cpu, 50),
+        "numpy_cpu_p99_ms": _pct(np_cpu, 99),
+        "numpy_over_default_cpu_p50": _pct(np_cpu, 50) / _pct(cpu, 50),
+        "numpy_over_default_cpu_p99": _pct(np_cpu, 99) / _pct(cpu, 99),
+        "max_rel_diff_vs_numpy": diff,
         "reference_p50_ms": _pct(ref_lat, 50),
         "speedup_p50": _pct(ref_lat, 50) / _pct(lat, 50),
         "n_poses": n_poses,
@@ -146,6 +177,27 @@ def bench_k(demo, K: int, n_poses: int, n_ref: int, seed: int) -> tuple[dict, tu
         "elastic_displacement_max_m": float(np.max(disp)) if disp else float("nan"),
     }
     return row, (policy, task, emp, poses)
+
+
+def _update_differences(diff: dict, a, b) -> None:
+    """Largest differences so far between two results of the same update: A_k of both DS
+    (relative to the largest entry), P of both (absolute; trace 1 / the carried chart P),
+    the certificate's LMI eigenvalues and sampled Vdot maxima (relative)."""
+    pa, pb = a.policy, b.policy
+    for part in ("position", "orientation"):
+        Aa, Ab = np.asarray(getattr(pa, part).A), np.asarray(getattr(pb, part).A)
+        diff["A"] = max(diff["A"], float(np.abs(Aa - Ab).max() / np.abs(Ab).max()))
+        Pa, Pb = np.asarray(getattr(pa, part).P), np.asarray(getattr(pb, part).P)
+        diff["P"] = max(diff["P"], float(np.abs(Pa - Pb).max()))
+    ca, cb = a.report.certificate, b.report.certificate
+    for key, xa, xb in (
+        ("lmi", ca.position_lmi, cb.position_lmi),
+        ("lmi", ca.orientation_lmi, cb.orientation_lmi),
+        ("vdot", ca.position_vdot_max, cb.position_vdot_max),
+        ("vdot", ca.orientation_vdot_max, cb.orientation_vdot_max),
+    ):
+        xa, xb = np.asarray(xa, dtype=float), np.asarray(xb, dtype=float)
+        diff[key] = max(diff[key], float(np.abs(xa - xb).max() / np.abs(xb).max()))
 
 
 #: Object moves of the morph figure: (object, translation [m], yaw [deg], tilt about x [deg]).
@@ -255,9 +307,10 @@ def main(argv=None) -> int:
     results, keep = {}, None
     load0 = os.getloadavg()
     print(f"load average (1, 5, 15 min): {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}")
+    print(f"solvers: {'compiled kernels (numba)' if ipm_kernels.AVAILABLE else 'numpy'}")
     print(
         f"{'K':>3} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} {'cpu p50':>8} {'cpu p99':>8}"
-        f" {'ref p50':>9} {'x':>6}  stage p50 [ms]"
+        f" {'np cpu50':>8} {'np cpu99':>8} {'x np99':>6} {'ref p50':>9} {'x':>6}  stage p50 [ms]"
     )
     for K in args.ks:
         row, ctx = bench_k(demo, K, args.poses, args.reference_poses, args.seed + K)
@@ -265,10 +318,17 @@ def main(argv=None) -> int:
         st = " ".join(f"{k}={v:.2f}" for k, v in row["stage_p50_ms"].items())
         print(
             f"{K:>3} {row['p50_ms']:8.2f} {row['p99_ms']:8.2f} {row['max_ms']:8.2f} "
-            f"{row['cpu_p50_ms']:8.2f} {row['cpu_p99_ms']:8.2f} {row['reference_p50_ms']:9.1f} "
+            f"{row['cpu_p50_ms']:8.2f} {row['cpu_p99_ms']:8.2f} {row['numpy_cpu_p50_ms']:8.2f} "
+            f"{row['numpy_cpu_p99_ms']:8.2f} {row['numpy_over_default_cpu_p99']:6.2f} "
+            f"{row['reference_p50_ms']:9.1f} "
             f"{row['speedup_p50']:6.0f}  {st}  "
             f"(ok {row['n_ok']}/{row['n_poses']}, "
             f"ref ok {row['n_reference_ok']}/{row['n_reference']})"
+        )
+        d = row["max_rel_diff_vs_numpy"]
+        print(
+            f"    vs numpy: max rel |dA| {d['A']:.2g}, max |dP| {d['P']:.2g}, "
+            f"certificate LMI {d['lmi']:.2g}, Vdot {d['vdot']:.2g}"
         )
         if keep is None or K == 8:
             keep = ctx

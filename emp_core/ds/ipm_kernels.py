@@ -25,8 +25,9 @@ iteration limit with a duality gap above 1 % of the objective) and :data:`SCHUR_
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,7 @@ from .kernel_blocks import (
     cho_solve,
     hinge_step_eig,
     lu_solve_small,
+    matvec,
     min_gen_eig,
     objective,
     pull_into_balls,
@@ -53,6 +55,7 @@ __all__ = [
     "SCHUR_FAILED",
     "hinge_ipm_kernel",
     "lmi_ipm_kernel",
+    "numpy_only",
     "use_kernel",
 ]
 
@@ -135,12 +138,9 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
             sy += yt_[k]
         gap = zs + sy
         rmax = 0.0
+        matvec(H, phi, Hphi)
         for i in range(n):
-            s = 0.0
-            for j in range(n):
-                s += H[i, j] * phi[j]
-            Hphi[i] = s
-            gq[i] = s + q[i]
+            gq[i] = Hphi[i] + q[i]
         for k in range(K):
             o = k * d2
             for a in range(d):
@@ -637,12 +637,26 @@ def _arg(a: np.ndarray) -> np.ndarray:
     return np.require(a, dtype=np.float64, requirements=("C", "W"))
 
 
+_DISABLED = [0]  # depth of nested numpy_only() blocks
+
+
+@contextlib.contextmanager
+def numpy_only() -> Iterator[None]:
+    """Within the block the solvers' default backend is numpy (process-wide: for same-run
+    comparisons in benchmarks and tests; not thread-safe against concurrent solves)."""
+    _DISABLED[0] += 1
+    try:
+        yield
+    finally:
+        _DISABLED[0] -= 1
+
+
 def use_kernel(backend: str | None) -> bool:
     """Whether a solver runs its compiled kernel: ``backend`` None (the default: the kernel
-    when :data:`AVAILABLE`), ``"numba"`` (required: InvalidInputError without numba) or
-    ``"numpy"`` (the numpy implementation)."""
+    when :data:`AVAILABLE` and not inside :func:`numpy_only`), ``"numba"`` (required:
+    InvalidInputError without numba) or ``"numpy"`` (the numpy implementation)."""
     if backend is None:
-        return AVAILABLE
+        return AVAILABLE and not _DISABLED[0]
     if backend == "numpy":
         return False
     if backend == "numba":

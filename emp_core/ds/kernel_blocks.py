@@ -24,7 +24,9 @@ __all__ = [
     "cho_solve",
     "hinge_step_eig",
     "jit",
+    "jit_sums",
     "lu_solve_small",
+    "matvec",
     "min_gen_eig",
     "min_root3",
     "objective",
@@ -56,6 +58,15 @@ JIT_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "num
 def jit(f: Callable[..., Any]) -> Callable[..., Any]:
     """``numba.njit(**JIT_OPTIONS)(f)``, or ``f`` itself without numba."""
     return f if NUMBA is None else NUMBA.njit(**JIT_OPTIONS)(f)
+
+
+def jit_sums(f: Callable[..., Any]) -> Callable[..., Any]:
+    """:func:`jit` that lets the compiler reorder sums (``fastmath`` reassociation and
+    fused multiply-adds only, no assumptions on inf / nan): the long dot products of the
+    Newton solves vectorised. Deterministic (one compiled order), not numpy's order."""
+    if NUMBA is None:
+        return f
+    return NUMBA.njit(fastmath={"reassoc", "contract"}, **JIT_OPTIONS)(f)
 
 
 _TWO_PI_3 = 2.0 * math.pi / 3.0
@@ -123,20 +134,32 @@ def min_gen_eig(Minv, dM, A):
     return q + 2.0 * s * math.cos(math.acos(arg) * (1.0 / 3.0) + _TWO_PI_3)
 
 
-@jit
+@jit_sums
 def cho_solve(L, b, x):
-    """x = (L L^T)^{-1} b for a lower triangular L (forward and back substitution)."""
+    """x = (L L^T)^{-1} b for a lower triangular L (forward substitution with row dot
+    products, back substitution as column updates: both on contiguous rows of L)."""
     n = L.shape[0]
     for i in range(n):
-        s = b[i]
+        s = 0.0
         for j in range(i):
-            s -= L[i, j] * x[j]
-        x[i] = s / L[i, i]
+            s += L[i, j] * x[j]
+        x[i] = (b[i] - s) / L[i, i]
     for i in range(n - 1, -1, -1):
-        s = x[i]
-        for j in range(i + 1, n):
-            s -= L[j, i] * x[j]
-        x[i] = s / L[i, i]
+        xi = x[i] / L[i, i]
+        x[i] = xi
+        for j in range(i):
+            x[j] -= L[i, j] * xi
+
+
+@jit_sums
+def matvec(H, v, out):
+    """out = H v ((n, n) by (n,))."""
+    n = H.shape[0]
+    for i in range(n):
+        s = 0.0
+        for j in range(n):
+            s += H[i, j] * v[j]
+        out[i] = s
 
 
 @jit
