@@ -68,14 +68,14 @@ def test_windows_render_the_same_pixels_as_the_full_frame():
             full.close()
             win.close()
     assert a.shape == b.shape == (scene.camera.height, scene.camera.width, 3)
-    assert 1 <= len(rects) <= 3
+    assert len(rects) >= 2
     inside = np.zeros(a.shape[:2], dtype=bool)
     for u0, v0, u1, v1 in rects:
         inside[v0:v1, u0:u1] = True
     same = np.all(a == b, axis=2)
     assert same[inside].mean() > 0.995  # a few edge pixels may round differently
     assert np.all(b[~inside] == BACKGROUND)
-    assert inside.mean() < 0.6  # the point: most of the frame is not rendered
+    assert inside.mean() < 0.25  # the point: most of the frame is not rendered
 
 
 def test_reaction_clock_pairs_each_served_policy_with_its_pose_stamp():

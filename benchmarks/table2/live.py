@@ -36,14 +36,16 @@ object's pose is frozen by the policy node while it is in the hand (its docstrin
 records, per object, the frames it was published in and its longest gap.
 
 **Reaction latency** (end to end, all stamps simulated time): for a motion that begins at
-``t_m`` (the first lockstep advance at which the harness set a moved pose), the first camera
-frame stamped at or after ``t_m`` in which the tracker published the moved object, its
-adaptation and the swap give the first desired twist computed by a policy adapted to that
-frame's poses, stamped ``t_twist``; ``reaction = t_twist - t_m`` (camera sampling + tracker +
-transport + adaptation + swap + next control tick). The policy node reports, per swap, the
-pair (image stamp of the newest pose in the adapted set, stamp of the first twist from it)
-(:class:`emp_core.control.reaction.ReactionClock`); the per-swap ``t_twist - t_frame``
-(``frame_to_twist_ms``) is reported beside it, over every swap of every trial.
+``t_m`` (the first lockstep advance at which the harness set a moved pose), take the first
+served adaptation whose newest object pose comes from a camera frame stamped at or after
+``t_m`` (the frames after the onset show the object moving; the policy node adapts when a pose
+moved more than ``min_pose_change_m`` / ``_rad`` since the last submission), and the first
+desired twist computed with it, stamped ``t_twist``: ``reaction = t_twist - t_m`` (camera
+sampling + tracker + transport + pose gate + adaptation + swap + next control tick). The
+policy node reports, per swap, the pair (image stamp of the newest pose in the adapted set,
+stamp of the first twist from it) (:class:`emp_core.control.reaction.ReactionClock`); the
+per-swap ``t_twist - t_frame`` (``frame_to_twist_ms``) is reported beside it, over every swap
+of every trial.
 
 Results: per trial one line in ``<out>/table2_live_trials.jsonl`` (resumable: a rerun skips
 the trials already there), the table in ``<out>/table2_live.json``, the traces with the

@@ -108,13 +108,13 @@ camera:
   # (~25-30 px tags); from the tagged scene's pose the hand hid the cup and the stand
   width: 640
   height: 480
-  fx: 700.0
-  fy: 700.0
+  fx: 650.0
+  fy: 650.0
   cx: 319.5
   cy: 239.5
   near: 0.05
   far: 4.0
-  position: [0.75, 0.45, 0.45]
+  position: [0.85, 0.45, 0.60]
   look_at: [0.50, 0.0, 0.08]
   up: [0.0, 0.0, 1.0]
   rate_hz: 30.0
