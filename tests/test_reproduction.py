@@ -8,17 +8,19 @@ import pytest
 from emp_core.data.datasets import load_demo
 from emp_core.data.demonstration import Demonstration
 from emp_core.data.preprocess import preprocess
+from emp_core.data.synthetic import turn_away_carry
 from emp_core.ds.certificate import certify
 from emp_core.ds.policy import Se3Policy
 from emp_core.ds.reproduction import (
     DEFAULT_ARRIVAL_FACTOR,
+    DEFAULT_END_ORI_DEG,
     fit_reproducing,
     reproduction_deviation,
     reproduction_measures,
     reproduction_tolerance,
 )
 from emp_core.exceptions import InvalidInputError
-from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec
+from emp_core.geometry.rotations import quaternion_distance
 
 
 def _corner_demo(seed: int) -> Demonstration:
@@ -95,47 +97,17 @@ def test_bad_arguments():
     for bad in (0, 2.5, True):
         with pytest.raises(InvalidInputError, match="min_components"):
             fit_reproducing(demo, min_components=bad)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(InvalidInputError, match="end_orientation_tol"):
+            fit_reproducing(demo, end_orientation_tol=bad)
 
 
 # ------------------------------------------------------------------ turning away first (issue 20)
 
 
-def _min_jerk(u):
-    return 10 * u**3 - 15 * u**4 + 6 * u**5
-
-
-def _turn_away_demo(
-    seed: int = 0,
-    duration: float = 6.0,
-    frac: float = 0.3,
-    angles_deg: tuple[float, float] = (93.0, 99.0),
-    swing_deg: float = 70.0,
-) -> Demonstration:
-    """A 47 cm carry whose hand first turns AWAY from its final orientation (issue 20).
-
-    In the chart at the goal (gripper down), z = angle * direction: over the first ``frac`` of
-    the duration the angle to the goal grows from ``angles_deg[0]`` to ``angles_deg[1]`` while
-    its direction swings by ``swing_deg``, then it falls to 0 (minimum-jerk profiles); the
-    position moves on a minimum-jerk line; 0.3 mm tracker noise, 100 Hz."""
-    rng = np.random.default_rng(seed)
-    t = np.arange(0.0, duration + 1e-9, 0.01)
-    s = t / duration
-    x = np.array([0.45, 0.25, 0.30]) + np.outer(_min_jerk(s), [0.05, -0.45, -0.12])
-    rise = _min_jerk(np.clip(s / frac, 0.0, 1.0))
-    fall = _min_jerk(np.clip((s - frac) / (1.0 - frac), 0.0, 1.0))
-    angle = np.deg2rad(angles_deg[0] + (angles_deg[1] - angles_deg[0]) * rise) * (1.0 - fall)
-    phi = np.deg2rad(swing_deg) * rise
-    axis = np.stack([np.cos(phi), np.sin(phi), 0.3 * np.sin(phi)], axis=1)
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    q_goal = quaternion_from_rotvec([np.pi, 0.0, 0.0])
-    q = np.array(
-        [
-            quat_multiply(quaternion_from_rotvec(a * u), q_goal)
-            for a, u in zip(angle, axis, strict=True)
-        ]
-    )
-    x = x + 3e-4 * rng.normal(size=x.shape)
-    return preprocess(Demonstration(t=t, positions=x, quaternions=q, name="turn_away"))
+def _turn_away_demo(**options) -> Demonstration:
+    """:func:`emp_core.data.synthetic.turn_away_carry`, preprocessed (issue 20)."""
+    return preprocess(turn_away_carry(**options))
 
 
 #: (demo options, bound [deg] on the orientation error at the demo's end time; measured
@@ -145,6 +117,10 @@ TURN_AWAY_CASES = [
     ({}, 2.0),
     ({"duration": 10.0, "frac": 0.8}, 2.0),
     ({"angles_deg": (60.0, 80.0), "swing_deg": 80.0}, 2.0),
+    # these two pass the 2 x arrival check at the automatic K = 3 while 26.6 and 21.4 deg off
+    # at the demo's end time; the end-time check takes them to K = 6 (measured 0.0 deg)
+    ({"frac": 0.8, "swing_deg": 150.0}, DEFAULT_END_ORI_DEG),
+    ({"duration": 10.0, "frac": 0.5, "swing_deg": 0.0}, DEFAULT_END_ORI_DEG),
 ]
 
 
@@ -191,3 +167,29 @@ def test_the_timing_check_raises_k_where_the_path_alone_would_pass():
     policy, rep = fit_reproducing(demo)
     assert rep.tried[0][0] == auto.n_components < policy.n_components
     assert rep.ok and rep.arrival_ratio <= DEFAULT_ARRIVAL_FACTOR
+
+
+def test_the_end_time_check_catches_an_orientation_that_arrives_late_within_the_factor():
+    # K = 3 on this straight carry: path to the mm and arrival within 2 x the duration, but
+    # the orientation turns late -- 26.6 deg from the goal at the demo's end time
+    demo = _turn_away_demo(frac=0.8, swing_deg=150.0)
+    auto = Se3Policy.fit(demo)
+    m = reproduction_measures(auto, demo)
+    assert m.deviation_m <= reproduction_tolerance(demo)
+    assert m.arrival_ratio <= DEFAULT_ARRIVAL_FACTOR
+    assert np.rad2deg(m.orientation_end_rad) > DEFAULT_END_ORI_DEG
+    # held to the automatic K alone, the fallback fit options (twice the orientation rate)
+    # meet it at the same K
+    pol3, rep = fit_reproducing(demo, candidates=())
+    assert rep.ok and rep.fallback and pol3.n_components == auto.n_components, rep.summary()
+    assert rep.orientation_end_rad <= rep.end_orientation_tolerance_rad
+    # a limit nothing meets: the report names the end-time failure
+    _, rep = fit_reproducing(demo, candidates=(), end_orientation_tol=1e-6)
+    assert not rep.ok
+    assert any("demo's end time" in f for f in rep.failures), rep.failures
+    assert "end time" in rep.summary()
+    # with the candidates, the first pass finds a larger K that meets it
+    policy, rep = fit_reproducing(demo)
+    assert rep.ok, rep.summary()
+    assert policy.n_components > auto.n_components
+    assert rep.orientation_end_rad <= rep.end_orientation_tolerance_rad

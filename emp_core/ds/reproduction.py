@@ -33,7 +33,15 @@ rollout is therefore also held to
   goal position and within DEFAULT_ARRIVAL_ORI_DEG (5 deg) of the goal orientation, at most
   DEFAULT_ARRIVAL_FACTOR (2) times the demonstration's duration. The factor allows for the
   check's speed limit (0.25 m/s, the policy node's default, while the se3_demos peak at
-  0.27-0.31 m/s) and for the exponential tail of a DS where a demonstration simply stops.
+  0.27-0.31 m/s) and for the exponential tail of a DS where a demonstration simply stops;
+* the orientation at the demonstration's end time: the rollout's angle to its goal
+  orientation after the demo's duration, at most DEFAULT_END_ORI_DEG (10 deg). The
+  demonstration is at its goal then. The arrival factor is there for the position, whose
+  rollout is slowed by the speed limit; the orientation DS is not, so it is held to the demo's
+  own time: an orientation that arrives within 2 x the duration can still be 15-40 deg off at
+  the demo's end time (a straight carry clustered into 3 Gaussians, the orientation turning
+  late), which is the lag a user sees. 10 deg is twice the arrival tolerance: the DS's
+  exponential tail may still be closing the last degrees.
 
 When no K passes every check, the K sequence is tried once more with the fallback fit
 options :data:`FALLBACK_FIT_OPTIONS` (position DS at the LMI margin only, as the paper,
@@ -50,6 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core.data.demo_set import DemoSet, make_demo_set
 from emp_core.data.demonstration import Demonstration
 from emp_core.exceptions import EmpError, InvalidInputError
 from emp_core.geometry.rotations import quaternion_distance
@@ -62,6 +71,7 @@ __all__ = [
     "DEFAULT_ORI_TOL_REL",
     "DEFAULT_ARRIVAL_FACTOR",
     "DEFAULT_ARRIVAL_ORI_DEG",
+    "DEFAULT_END_ORI_DEG",
     "FALLBACK_FIT_OPTIONS",
     "ReproductionMeasures",
     "reproduction_measures",
@@ -88,6 +98,8 @@ DEFAULT_ORI_TOL_REL = 0.25
 DEFAULT_ARRIVAL_FACTOR = 2.0
 #: Orientation error [deg] to the goal that counts as arrived.
 DEFAULT_ARRIVAL_ORI_DEG = 5.0
+#: Largest orientation error [deg] to the goal at the demonstration's end time.
+DEFAULT_END_ORI_DEG = 10.0
 #: Fit options of the second pass over the K candidates (module docstring).
 FALLBACK_FIT_OPTIONS = {
     "position_rate_per_duration": 0.0,
@@ -108,6 +120,9 @@ class ReproductionMeasures:
     arrival_s : time after which the rollout stays arrived (module docstring) [s]; inf if
         it never arrives within the rollout.
     duration_s : the demonstration's duration [s].
+    orientation_end_rad : the rollout's angle to its goal orientation at the demonstration's
+        end time (``duration_s`` after the start; the last pose if the rollout converged
+        before) [rad].
     """
 
     deviation_m: float
@@ -115,6 +130,7 @@ class ReproductionMeasures:
     orientation_lag_rad: float
     arrival_s: float
     duration_s: float
+    orientation_end_rad: float = float("nan")
 
     @property
     def arrival_ratio(self) -> float:
@@ -135,10 +151,15 @@ class ReproductionReport:
     orientation_lag_rad, orientation_tolerance_rad : the orientation lag and its tolerance
         [rad] (module docstring).
     arrival_ratio, arrival_factor : arrival time over the demo's duration, and its limit.
+    orientation_end_rad, end_orientation_tolerance_rad : the angle to the goal orientation at
+        the demo's end time and its limit [rad] (module docstring).
     failures : what the returned policy fails, empty when ``ok``.
     fallback : the returned policy was fitted with :data:`FALLBACK_FIT_OPTIONS`.
     labels : (N,) the clustering labels of the returned policy's fit
-        (:meth:`~emp_core.ds.policy.Se3Policy.fit_with_labels`; what the elastic step edits).
+        (:meth:`~emp_core.ds.policy.Se3Policy.fit_with_labels`; what the elastic step edits;
+        of the stacked samples for several demonstrations).
+    demo_deviations_m, demo_tolerances_m : path deviation [m] and its tolerance [m] of each
+        demonstration (several demonstrations; ``fit_reproducing``).
     """
 
     n_components: int
@@ -153,9 +174,13 @@ class ReproductionReport:
     arrival_factor: float = DEFAULT_ARRIVAL_FACTOR
     failures: tuple[str, ...] = ()
     fallback: bool = False
+    orientation_end_rad: float = float("nan")
+    end_orientation_tolerance_rad: float = float(np.deg2rad(DEFAULT_END_ORI_DEG))
     labels: NDArray[np.int64] = field(
         default_factory=lambda: np.zeros(0, dtype=np.int64), compare=False, repr=False
     )
+    demo_deviations_m: tuple[float, ...] = ()
+    demo_tolerances_m: tuple[float, ...] = ()
 
     def summary(self) -> str:
         steps = ", ".join(f"K={k}: {d * 100:.1f} cm" for k, d in self.tried)
@@ -166,9 +191,11 @@ class ReproductionReport:
             f"{'within' if path_ok else 'NOT within'} {self.tolerance_m * 100:.1f} cm; "
             f"orientation lag {np.rad2deg(self.orientation_lag_rad):.1f} deg "
             f"(tolerance {np.rad2deg(self.orientation_tolerance_rad):.1f} deg; "
-            f"largest angle to the demo {np.rad2deg(self.orientation_deviation_rad):.1f} deg); arrival at "
-            f"{self.arrival_ratio:.2f} x the demo's duration (limit {self.arrival_factor:g}): "
-            f"{verdict} the tolerances"
+            f"largest angle to the demo {np.rad2deg(self.orientation_deviation_rad):.1f} deg); "
+            f"{np.rad2deg(self.orientation_end_rad):.1f} deg from the goal orientation at the "
+            f"demo's end time (limit {np.rad2deg(self.end_orientation_tolerance_rad):.1f} deg); "
+            f"arrival at {self.arrival_ratio:.2f} x the demo's duration "
+            f"(limit {self.arrival_factor:g}): {verdict} the tolerances"
         )
         if self.fallback:
             text += " with the fallback fit options"
@@ -229,7 +256,7 @@ def reproduction_measures(
     tol_m = reproduction_tolerance(demo) if arrival_tol_m is None else float(arrival_tol_m)
     pos_err = np.linalg.norm(X - np.asarray(policy.position.attractor), axis=1)
     q_goal = np.asarray(policy.orientation.attractor)
-    ang_err = quaternion_distance(poses[:, 3:], q_goal)
+    ang_err = np.asarray(quaternion_distance(poses[:, 3:], q_goal), dtype=float)
     lag = float(max(0.0, np.max(ang_err - quaternion_distance(Qd[idx], q_goal))))
     out = np.flatnonzero((pos_err > tol_m) | (ang_err > np.deg2rad(arrival_ori_deg)))
     if out.size == 0:
@@ -238,12 +265,14 @@ def reproduction_measures(
         arrival = float("inf")
     else:
         arrival = float(out[-1] + 1) * float(dt)
+    n_end = min(int(round(duration / float(dt))), poses.shape[0] - 1)
     return ReproductionMeasures(
         deviation_m=float(np.max(dist)),
         orientation_deviation_rad=float(np.max(ori_dev)),
         orientation_lag_rad=lag,
         arrival_s=arrival,
         duration_s=duration,
+        orientation_end_rad=float(ang_err[n_end]),
     )
 
 
@@ -256,7 +285,9 @@ def orientation_tolerance(
     return max(np.deg2rad(float(tol_deg)), float(tol_rel) * span)
 
 
-def _failures(m: ReproductionMeasures, tol_m: float, tol_ori: float, factor: float) -> list[str]:
+def _failures(
+    m: ReproductionMeasures, tol_m: float, tol_ori: float, factor: float, tol_end: float
+) -> list[str]:
     out = []
     if not m.deviation_m <= tol_m:
         out.append(f"path {m.deviation_m * 100:.1f} cm > {tol_m * 100:.1f} cm")
@@ -269,11 +300,16 @@ def _failures(m: ReproductionMeasures, tol_m: float, tol_ori: float, factor: flo
         out.append(
             f"arrival after {m.arrival_ratio:.2f} x the demo's duration > {factor:g} x"
         )
+    if not m.orientation_end_rad <= tol_end:
+        out.append(
+            f"orientation {np.rad2deg(m.orientation_end_rad):.1f} deg from the goal at the demo's "
+            f"end time > {np.rad2deg(tol_end):.1f} deg"
+        )
     return out
 
 
 def fit_reproducing(
-    demo: Demonstration,
+    demo: Demonstration | Sequence[Demonstration] | DemoSet,
     *,
     tol: float | None = None,
     candidates: Sequence[int] = DEFAULT_K_CANDIDATES,
@@ -281,17 +317,25 @@ def fit_reproducing(
     min_components: int = 1,
     orientation_tol: float | None = None,
     arrival_factor: float = DEFAULT_ARRIVAL_FACTOR,
+    end_orientation_tol: float | None = None,
     **fit_options,
 ):
-    """Learn an :class:`~emp_core.ds.policy.Se3Policy` whose rollout reproduces the demo.
+    """Learn an :class:`~emp_core.ds.policy.Se3Policy` whose rollout reproduces the demo(s).
 
     Parameters
     ----------
-    demo : Demonstration
-        3D, preprocessed (as for :meth:`Se3Policy.fit`).
+    demo : Demonstration, sequence of Demonstration, or DemoSet
+        3D, preprocessed (as for :meth:`Se3Policy.fit`). With several, every check is made
+        on each (aligned, :func:`emp_core.data.demo_set.make_demo_set`) demonstration from
+        its own start against its own path and tolerances, and a K passes when every
+        demonstration passes; the report's single-demo fields are those of the demonstration
+        with the largest path deviation relative to its tolerance, ``demo_deviations_m`` and
+        ``demo_tolerances_m`` hold every demonstration's, failures are prefixed with the
+        demonstration's name.
     tol : float, optional
         Tolerance [m] on :func:`reproduction_deviation`; default
-        :func:`reproduction_tolerance` (``max(1 cm, 2 % of the path length)``).
+        :func:`reproduction_tolerance` (``max(1 cm, 2 % of the path length)``, per
+        demonstration).
     candidates : sequence of int
         K tried in order after the automatic K fails (those <= the automatic K skipped).
     seed : int
@@ -305,6 +349,9 @@ def fit_reproducing(
         Tolerance [rad] of the orientation path (default :func:`orientation_tolerance`).
     arrival_factor : float
         Arrival within this many demo durations (default :data:`DEFAULT_ARRIVAL_FACTOR`).
+    end_orientation_tol : float, optional
+        Largest angle [rad] to the goal orientation at the demo's end time (default
+        :data:`DEFAULT_END_ORI_DEG`).
     **fit_options
         Passed to :meth:`Se3Policy.fit` (``p_method``, ``orientation_dt``, ...).
 
@@ -319,14 +366,17 @@ def fit_reproducing(
     Raises
     ------
     InvalidInputError
-        ``tol`` not positive, a candidate K < 1 or ``min_components`` < 1.
+        ``tol``, ``orientation_tol``, ``arrival_factor`` or ``end_orientation_tol`` not
+        positive, a candidate K < 1 or ``min_components`` < 1.
     EmpError
         The automatic fit itself fails (as :meth:`Se3Policy.fit` raises).
     """
     from .policy import Se3Policy
 
-    tolerance = reproduction_tolerance(demo) if tol is None else float(tol)
-    if not np.isfinite(tolerance) or tolerance <= 0.0:
+    dset = make_demo_set(demo)
+    demos = dset.demos
+    tols = [reproduction_tolerance(d) if tol is None else float(tol) for d in demos]
+    if not all(np.isfinite(v) and v > 0.0 for v in tols):
         raise InvalidInputError(f"Expected tol > 0 [m], got {tol}")
     ks = [int(k) for k in candidates]
     if any(k < 1 for k in ks):
@@ -337,12 +387,20 @@ def fit_reproducing(
         or (min_components < 1)
     ):
         raise InvalidInputError(f"Expected an integer min_components >= 1, got {min_components!r}")
-    tol_ori = orientation_tolerance(demo) if orientation_tol is None else float(orientation_tol)
+    tol_oris = [
+        orientation_tolerance(d) if orientation_tol is None else float(orientation_tol)
+        for d in demos
+    ]
     factor = float(arrival_factor)
-    if not (np.isfinite(tol_ori) and tol_ori > 0.0 and np.isfinite(factor) and factor > 0.0):
+    tol_end = (
+        float(np.deg2rad(DEFAULT_END_ORI_DEG))
+        if end_orientation_tol is None
+        else float(end_orientation_tol)
+    )
+    if not all(np.isfinite(v) and v > 0.0 for v in (*tol_oris, factor, tol_end)):
         raise InvalidInputError(
-            f"Expected orientation_tol > 0 [rad] and arrival_factor > 0, got {orientation_tol}, "
-            f"{arrival_factor}"
+            f"Expected orientation_tol > 0 [rad], arrival_factor > 0 and end_orientation_tol > 0 "
+            f"[rad], got {orientation_tol}, {arrival_factor}, {end_orientation_tol}"
         )
     tried: list[tuple[int, float]] = []
     best = None  # (n failures, deviation, policy, measures, failures, fallback, labels)
@@ -350,21 +408,26 @@ def fit_reproducing(
     def consider(fitted, fallback):
         nonlocal best
         pol, labels = fitted
-        m = reproduction_measures(pol, demo)
-        fails = _failures(m, tolerance, tol_ori, factor)
+        ms = [reproduction_measures(pol, d) for d in demos]
+        fails = []
+        for d, mi, t_m, t_o in zip(demos, ms, tols, tol_oris, strict=True):
+            own = _failures(mi, t_m, t_o, factor, tol_end)
+            fails += [f"{d.name}: {f}" for f in own] if len(demos) > 1 else own
+        worst = int(np.argmax([mi.deviation_m / t_m for mi, t_m in zip(ms, tols, strict=True)]))
+        m = ms[worst]
         tried.append((pol.n_components, m.deviation_m))
         key = (len(fails), m.deviation_m)
         if best is None or key < (len(best[4]), best[1]):
-            best = (len(fails), m.deviation_m, pol, m, fails, fallback, labels)
+            best = (len(fails), m.deviation_m, pol, m, fails, fallback, labels, worst, ms)
         return not fails
 
     for fallback, extra in ((False, {}), (True, FALLBACK_FIT_OPTIONS)):
         opts = {**fit_options, **extra}
         try:
-            first = Se3Policy.fit_with_labels(demo, n_components=None, seed=seed, **opts)
+            first = Se3Policy.fit_with_labels(dset, n_components=None, seed=seed, **opts)
             if first[0].n_components < min_components:
                 first = Se3Policy.fit_with_labels(
-                    demo, n_components=int(min_components), seed=seed, **opts
+                    dset, n_components=int(min_components), seed=seed, **opts
                 )
         except EmpError:
             if not fallback:
@@ -378,7 +441,7 @@ def fit_reproducing(
             if k <= k_first:
                 continue
             try:
-                cand = Se3Policy.fit_with_labels(demo, n_components=k, seed=seed, **opts)
+                cand = Se3Policy.fit_with_labels(dset, n_components=k, seed=seed, **opts)
             except EmpError:
                 tried.append((k, float("nan")))
                 continue
@@ -388,22 +451,26 @@ def fit_reproducing(
         if done:
             break
     assert best is not None
-    _, dev, policy, m, fails, fallback, labels = best
+    _, dev, policy, m, fails, fallback, labels, worst, ms = best
     policy.meta["reproduction_deviation_m"] = dev
     policy.meta["reproduction_failures"] = list(fails)
     report = ReproductionReport(
         n_components=policy.n_components,
         deviation_m=dev,
-        tolerance_m=tolerance,
+        tolerance_m=tols[worst],
         ok=not fails,
         tried=tuple(tried),
         orientation_deviation_rad=m.orientation_deviation_rad,
         orientation_lag_rad=m.orientation_lag_rad,
-        orientation_tolerance_rad=tol_ori,
+        orientation_tolerance_rad=tol_oris[worst],
         arrival_ratio=m.arrival_ratio,
         arrival_factor=factor,
         failures=tuple(fails),
         fallback=fallback,
+        orientation_end_rad=m.orientation_end_rad,
+        end_orientation_tolerance_rad=tol_end,
         labels=labels,
+        demo_deviations_m=tuple(mi.deviation_m for mi in ms),
+        demo_tolerances_m=tuple(tols),
     )
     return policy, report
