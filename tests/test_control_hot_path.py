@@ -108,10 +108,15 @@ def test_tick_schedule_refuses_a_non_positive_period():
 
 # ---------------------------------------------------------------- serve_twist
 @pytest.fixture(scope="module")
-def policy():
+def segment():
     from emp_core.tasks.learning import learn_task, load_any_demo
 
-    return learn_task(load_any_demo("builtin:book_placing"), end_object="target").policy
+    return learn_task(load_any_demo("builtin:book_placing"), end_object="target")
+
+
+@pytest.fixture(scope="module")
+def policy(segment):
+    return segment.policy
 
 
 def test_serve_twist_is_the_policy_velocity_saturated(policy):
@@ -147,7 +152,9 @@ def test_serve_twist_zero_for_non_finite_and_failures(policy):
 
 # ---------------------------------------------------------------- the policy node on sim time
 @pytest.mark.ros
-def test_policy_node_on_sim_time_ticks_on_the_period_grid_and_refuses_a_stale_pose(tmp_path):
+def test_policy_node_on_sim_time_ticks_on_the_period_grid_and_refuses_a_stale_pose(
+    tmp_path, segment
+):
     """/clock every 2 ms of simulated time, /ee_pose with each 2nd: one twist per 5 ms
     period, stamped with the first /clock at or after its multiple (as the rclpy timer
     would); when /ee_pose stops (the clock going on), zero twists after ee_pose_timeout_s."""
@@ -155,13 +162,12 @@ def test_policy_node_on_sim_time_ticks_on_the_period_grid_and_refuses_a_stale_po
     from geometry_msgs.msg import PoseStamped, TwistStamped
     from rosgraph_msgs.msg import Clock
 
-    from emp_core.tasks.learning import learn_task, load_any_demo
     from emp_core.tasks.taskfile import save_task_file
     from emp_ros.common import command_qos
     from emp_ros.conversions import fill_pose_msg, twist_from_msg
     from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until
 
-    seg = learn_task(load_any_demo("builtin:book_placing"), end_object="target")
+    seg = segment
     task = save_task_file(tmp_path / "task.npz", seg)
     dom = unique_domain_id()
     params = {"task_file": str(task), "use_sim_time": True, "ee_pose_timeout_s": 0.25}
@@ -210,13 +216,16 @@ def test_policy_node_on_sim_time_ticks_on_the_period_grid_and_refuses_a_stale_po
         msgs = twists.snapshot()
         stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in msgs]
         clocks = set(sent)
-        assert all(s in clocks for s in stamps)  # stamped with a /clock the node saw
+        foreign = [s for s in stamps if s not in clocks]
+        assert not foreign, (foreign[:5], node.log_tail())  # stamped with a /clock it saw
         periods = [s // 5_000_000 for s in stamps]
-        assert all(b > a for a, b in zip(periods, periods[1:], strict=False))  # <= 1 per period
+        twice = [a for a, b in zip(periods, periods[1:], strict=False) if b <= a]
+        assert not twice, (twice[:5], node.log_tail())  # at most one twist per period
         expected = (sent[-1] - stamps[0]) // 5_000_000
         assert len(stamps) >= 0.8 * expected, (len(stamps), expected, node.log_tail())
         # the last ~0.7 s of simulated time without /ee_pose: zero twists only
         late = [m for m, s in zip(msgs[n_before:], stamps[n_before:], strict=True)
                 if s > last_pose_ns + 300_000_000]
         assert late, node.log_tail()
-        assert all(np.allclose(twist_from_msg(m)[0], 0.0) for m in late)
+        moving_late = [m.header.stamp for m in late if not np.allclose(twist_from_msg(m)[0], 0.0)]
+        assert not moving_late, (moving_late[:3], last_pose_ns, node.log_tail())
