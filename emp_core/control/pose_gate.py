@@ -130,6 +130,8 @@ class PoseGate:
         return GateDecision(True, "", p)
 
     def _is_jump(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+        if self.max_jump_m == np.inf and self.max_jump_rad == np.inf:
+            return False  # no jump rule (the TCP stream): skip the distances, every pose
         return bool(
             np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
             or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad

@@ -29,6 +29,9 @@ __all__ = [
     "Float64ArrayEncoder",
     "PoseStampedEncoder",
     "TwistStampedEncoder",
+    "PoseStampedParser",
+    "TwistStampedParser",
+    "parse_clock",
 ]
 
 _HEADER = b"\x00\x01\x00\x00"  # CDR_LE encapsulation
@@ -232,3 +235,73 @@ class TwistStampedEncoder(_StampedEncoder):
 
     def __init__(self, frame_id: str) -> None:
         super().__init__(frame_id, 6)
+
+
+def parse_clock(raw: bytes) -> tuple[int, int]:
+    """(sec, nanosec) of a CDR-serialised rosgraph_msgs/Clock (or any message that starts
+    with a builtin_interfaces/Time).
+
+    Raises
+    ------
+    InvalidInputError
+        Not little-endian CDR, or truncated.
+    """
+    if raw[:2] != _HEADER[:2] or len(raw) < 12:
+        raise InvalidInputError(f"not a little-endian CDR Clock ({len(raw)} bytes)")
+    sec, nanosec = _STAMP.unpack_from(raw, 4)
+    return sec, nanosec
+
+
+class _StampedParser:
+    """Header (stamp, frame_id) + ``n`` doubles: the decoder of PoseStamped and TwistStamped."""
+
+    def __init__(self, n: int, what: str) -> None:
+        self._n, self._what = n, what
+        self._frame_raw = b""
+        self._frame = ""
+
+    def parse(self, raw: bytes) -> tuple[int, int, str, NDArray[np.float64]]:
+        """One message: (sec, nanosec, frame_id, values (n,)) -- a new array, unchecked.
+
+        Raises
+        ------
+        InvalidInputError
+            Not little-endian CDR, or truncated.
+        """
+        what, nv = self._what, self._n
+        if raw[:2] != _HEADER[:2]:
+            raise InvalidInputError(f"unsupported CDR encapsulation {bytes(raw[:4]).hex()}")
+        try:
+            sec, nanosec = _STAMP.unpack_from(raw, 4)
+            (n,) = _U32.unpack_from(raw, 12)
+        except struct.error as exc:
+            raise InvalidInputError(f"truncated {what} ({len(raw)} bytes)") from exc
+        at = _align(16 + n, 8)
+        if n < 1 or at + 8 * nv > len(raw):
+            raise InvalidInputError(f"truncated {what} ({len(raw)} bytes, frame id of {n})")
+        frame_raw = raw[16 : 15 + n]
+        if frame_raw != self._frame_raw:
+            self._frame_raw = bytes(frame_raw)
+            self._frame = self._frame_raw.decode(errors="replace")
+        return sec, nanosec, self._frame, np.frombuffer(raw, "<f8", nv, at).copy()
+
+
+class PoseStampedParser(_StampedParser):
+    """geometry_msgs/PoseStamped: ``parse(raw) -> (sec, nanosec, frame_id, pose)``.
+
+    pose (7,) = (x, y, z, qx, qy, qz, qw) [m]. The frame id is decoded once while its bytes
+    do not change (the same ``str`` object is returned).
+    """
+
+    def __init__(self) -> None:
+        super().__init__(7, "PoseStamped")
+
+
+class TwistStampedParser(_StampedParser):
+    """geometry_msgs/TwistStamped: ``parse(raw) -> (sec, nanosec, frame_id, twist)``.
+
+    twist (6,) = (v [m/s], w [rad/s]), in the frame ``frame_id``.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(6, "TwistStamped")
