@@ -421,6 +421,18 @@ def _failure_key(reason: str) -> str:
     return re.sub(r"-?\d+(\.\d+)?", "#", key)
 
 
+def _never_tracked(rows: list[dict]) -> dict:
+    """task -> object -> trials in which the tracker never published it (the policy node then
+    ran on its nominal pose all along)."""
+    out: dict = {}
+    for r in rows:
+        for n, p in r.get("perception", {}).items():
+            if p["published"] == 0:
+                d = out.setdefault(r["task"], {})
+                d[n] = d.get(n, 0) + 1
+    return out
+
+
 def _pct(values, q) -> float | None:
     v = [x for x in values if x is not None]
     return round(float(np.percentile(v, q)), 1) if v else None
@@ -450,6 +462,7 @@ def summarize(rows: list[dict], meta_extra: dict | None = None) -> dict:
         "frame_to_twist_ms": {"p50": _pct(per_swap, 50), "p99": _pct(per_swap, 99),
                               "n": len(per_swap)},
         "camera_hz_sim": CAMERA_HZ,
+        "objects_never_tracked": _never_tracked(rows),
         "trials_run": {t: {m: c["trials"] for m, c in ms.items()} for t, ms in table.items()},
         **(meta_extra or {}),
     }

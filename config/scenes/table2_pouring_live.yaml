@@ -103,18 +103,19 @@ objects:
     color: [0.9, 0.75, 0.1, 1.0]
     friction: 0.5
 camera:
-  # in front of the workspace on the +y side, low: the robot's hand holds the cup from -y, so
-  # the camera sees the cup's +y tag, two faces of the stand and the pot's -y and +x walls
-  # (~25-30 px tags); from the tagged scene's pose the hand hid the cup and the stand
+  # in front of the workspace (+x), 45 deg down, fx 600 (56 x 44 deg): the stand's +x and +y tags
+  # and the pot's +x / -y walls over its whole 10 cm slide. The hand holds the cup from -y and hides
+  # its tags: the cup is frozen while held (policy node held_at_start) and seen once set down. From
+  # the +y side (tried first) the pot hid the stand: it was never tracked in the first trial.
   width: 640
   height: 480
-  fx: 650.0
-  fy: 650.0
+  fx: 600.0
+  fy: 600.0
   cx: 319.5
   cy: 239.5
   near: 0.05
   far: 4.0
-  position: [0.85, 0.45, 0.60]
+  position: [1.00, -0.10, 0.60]
   look_at: [0.50, 0.0, 0.08]
   up: [0.0, 0.0, 1.0]
   rate_hz: 30.0
