@@ -530,3 +530,23 @@ def test_demo_numbers_of_the_command_lines(capsys):
     rc = multistep_main(["builtin:book_placing", "--demos", "x", "-o", "/tmp/never.npz",
                          "--object", "cube", "0.5", "0", "0", "0", "0", "0", "1"])
     assert rc == 1 and "--demos" in capsys.readouterr().err
+
+
+@needs_shared
+def test_the_morph_of_a_policy_from_two_real_demonstrations():
+    from emp_core.geometry.rotations import quat_multiply
+    from emp_core.tasks.learning import learn_task, load_demos
+
+    seg = learn_task(load_demos([str(BOOK_H5)], [1, 2]), end_object="shelf")
+    emp = seg.make_adapter("emp")
+    shelf = np.array(seg.task.nominal_object_poses["shelf"])
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        o = shelf.copy()
+        o[:3] += rng.normal(0.0, 0.05, 3)
+        o[3:] = quat_multiply(quaternion_from_rotvec([0.0, 0.0, rng.normal(0.0, 0.3)]), o[3:])
+        res = emp.adapt({"shelf": o})
+        assert res.report.ok and res.report.certificate.ok, res.report.reason
+        assert res.report.target_error[0] < 1e-9
+        for part in split_stacked(seg.demo):  # from each demonstration's start
+            assert res.policy.rollout(part.poses[0], max_steps=5000, max_speed=0.25).converged

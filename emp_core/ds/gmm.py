@@ -43,7 +43,11 @@ Algorithm (deterministic: no random numbers are drawn)
 6. Ordering. Components are sorted by the mean arc-length phase (0 at a trajectory's
    start, 1 at its end) of their samples: component 0 covers the start, K-1 the end
    (the attractor). For one trajectory the labels are contiguous in time and consecutive
-   components are neighbours along the path.
+   components are neighbours along the path. For several (demonstrations of one task from
+   different starts) the order is that of the mixture's flow: a component shared by the
+   trajectories sits at its mean phase among them, and two consecutive components may lie on
+   different trajectories at the same phase (the elastic step builds its chain in this
+   order, :mod:`emp_core.adapt.elastic`).
 
 The choice of a deterministic agglomeration over DAMM's collapsed Gibbs sampler follows
 from what the rest of the pipeline needs: identical output for identical input, a chain of
