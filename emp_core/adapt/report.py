@@ -84,9 +84,9 @@ class AdaptationReport:
 class AdaptationResult:
     """``policy``: the certified policy to serve (the last valid one if ``report.ok`` is False).
 
-    ``policy`` is None only in an entry of
-    :meth:`emp_core.tasks.sequencer.SegmentAdapters.adapt` whose adapter raised instead of
-    reporting: nothing to serve.
+    (An entry of :meth:`emp_core.tasks.sequencer.SegmentAdapters.adapt`, a
+    :class:`~emp_core.tasks.sequencer.SegmentResult`, has a None ``policy`` when its adapter
+    raised instead of reporting: nothing to serve.)
     """
 
     policy: Se3Policy | None
