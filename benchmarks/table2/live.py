@@ -476,7 +476,8 @@ def _plot(path: Path, task: str, rows: list[dict]) -> None:
     import matplotlib.pyplot as plt
 
     methods = [m for m in LIVE_METHODS if any(r["method"] == m for r in rows)]
-    fig, axes = plt.subplots(1, len(methods), figsize=(5.0 * len(methods), 5.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(methods), figsize=(max(7.5, 5.0 * len(methods)), 5.5),
+                             squeeze=False)
     for j, m in enumerate(methods):
         ax = axes[0, j]
         sel = [r for r in rows if r["method"] == m]
@@ -487,9 +488,11 @@ def _plot(path: Path, task: str, rows: list[dict]) -> None:
                         color="tab:blue" if r["success"] else "tab:red")
             for name, pts in r["objects_truth"].items():
                 p = np.asarray(pts)
+                moved = name == r["scenario"]["object"]
                 if len(p):
-                    ax.plot(p[:, 2], p[:, 1], "-", color="0.3", lw=1.6)
-                    ax.plot(p[-1, 2], p[-1, 1], "s", color="0.3", ms=3)
+                    ax.plot(p[:, 2], p[:, 1], "-", color="0.2" if moved else "0.75",
+                            lw=2.0 if moved else 0.8)
+                    ax.plot(p[-1, 2], p[-1, 1], "s", color="0.2" if moved else "0.75", ms=3)
                 q = np.asarray(r["objects_tracked"].get(name, []))
                 if len(q):
                     ax.plot(q[:, 2], q[:, 1], ".", color="tab:orange", ms=1.5)
@@ -500,8 +503,9 @@ def _plot(path: Path, task: str, rows: list[dict]) -> None:
         ax.invert_xaxis()
         ax.set_aspect("equal")
         ax.grid(alpha=0.3)
-    fig.suptitle(f"Table II live, {task}: TCP paths (top view); grey: objects' true paths "
-                 "(square: end), orange: tracked poses")
+    fig.suptitle(f"Table II live, {task}: TCP paths (top view)\ndark grey: the moved object's "
+                 "true path, light grey: the others', squares: ends; orange: tracked poses",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
