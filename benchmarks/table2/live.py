@@ -218,7 +218,8 @@ def run_trial_live(task_name: str, layout: dict, method: str, scenario: Scenario
         kind, obj = motion.trigger
         if st["trigger_t"] is None:
             if (kind == "time" or (kind == "grasp" and grasp.held == obj)
-                    or (kind == "release" and obj in st["released"])):
+                    or (kind == "release" and obj in st["released"])
+                    or (kind == "segment" and st["segment"] >= obj)):
                 st["trigger_t"] = t
         elif t >= st["trigger_t"] + motion.delay_s:
             if st["motion_start_pose"] is None:

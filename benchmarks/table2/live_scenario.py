@@ -11,7 +11,9 @@ yaw turned in proportion; no pushing body. Ranges (:data:`MOTION_RANGES`):
   and its tags are seen from one side), starting 0.5-2.0 s after the start (the cup is in the
   hand from the start: during the carry);
 * **pick_and_place**: the box slides 10 cm in a random direction and turns by up to +-15 deg,
-  starting 0-0.5 s after cube_a is released in it (between the picks; cube_a rides along);
+  starting 0-0.5 s after the approach to cube_b became the active segment (between the picks,
+  the hand out of the box; cube_a rides along). Started 0-0.5 s after cube_a's release instead,
+  the box slid into the finger still retreating from it (the first live run's trial 1);
 
 speed uniform in 3-5 cm/s. A direction whose end position would leave the ring
 0.35-0.70 m from the robot's base axis (or cross y = 0 towards the other objects of the task) is
@@ -39,14 +41,15 @@ from emp_core.exceptions import InvalidInputError
 __all__ = ["MOTION_RANGES", "ObjectMotion", "Push", "Scenario", "draw_scenario", "yaw_rotate"]
 
 #: Per task: object moved, trigger (``("grasp", obj)``: once ``obj`` is held, ``("release",
-#: obj)``: once ``obj`` was released, ``("time", None)``: from the start), delay [s] range after
+#: obj)``: once ``obj`` was released, ``("segment", k)``: once the policy node reports segment
+#: ``k`` active, ``("time", None)``: from the start), delay [s] range after
 #: the trigger, distance [m] range, |yaw| [deg] maximum, side (sign of y the object stays on).
 MOTION_RANGES: dict[str, dict[str, Any]] = {
     "book": {"object": "rack", "trigger": ("grasp", "book"), "delay_s": (0.0, 0.5),
              "distance_m": (0.10, 0.15), "yaw_deg": 20.0, "side": -1.0},
     "cube_pouring": {"object": "pot", "trigger": ("time", None), "delay_s": (0.5, 2.0),
                      "distance_m": (0.10, 0.10), "yaw_deg": 0.0, "side": 1.0},
-    "pick_and_place": {"object": "box", "trigger": ("release", "cube_a"), "delay_s": (0.0, 0.5),
+    "pick_and_place": {"object": "box", "trigger": ("segment", 3), "delay_s": (0.0, 0.5),
                        "distance_m": (0.10, 0.10), "yaw_deg": 15.0, "side": 1.0},
 }
 SPEED_M_S = (0.03, 0.05)  # [m/s]
