@@ -105,10 +105,11 @@ from .adapter import DEFAULT_CERTIFY_SAMPLES, PolicyAdapter
 from .laplacian import (
     ChainEdit,
     ChainEditor,
+    ChainPair,
     apply_segment_maps,
     blend_segment_maps,
     chain_nodes,
-    transform_mixture_impl,
+    transform_mixtures_impl,
 )
 from .report import AdaptationReport, AdaptationResult
 from .samples import DemoSamples
@@ -155,9 +156,11 @@ _P_QLF_TOL = 1e-6
 
 #: Timed stages of :meth:`ElasticMotionPolicy.adapt` (``AdaptationReport.stage_latency_s``):
 #: pose validation; Laplacian editing of the position and orientation chains (with the
-#: mixtures and samples); ``position_relearn``: the P-QLF and the position scheduling
-#: weights; ``orientation_relearn``: the orientation scheduling weights; ``lmi_fit``: the
-#: A_k of both DS (one lockstep interior-point solve); the certificate.
+#: mixtures and samples; the two chain edits and the two moved mixtures are computed
+#: together and counted in ``position_edit``); ``position_relearn``: the P-QLF and the
+#: scheduling weights of both DS (normalised together); ``orientation_relearn``: the
+#: orientation problem; ``lmi_fit``: the A_k of both DS (one lockstep interior-point
+#: solve); the certificate.
 STAGES = (
     "validate",
     "position_edit",
@@ -423,6 +426,8 @@ class ElasticMotionPolicy(PolicyAdapter):
             end_segments=n_end,
             refine_iterations=refine_iterations,
         )
+        # both chains edited as one set of array operations (the same results)
+        self._chains = ChainPair(self._pos_editor, self._ori_editor)
         # orientations of the start block's orientation nodes (start-frame constraint)
         self._q_start_block = quaternions_from_chart_impl(
             self._att_pose[3:], ori_nodes[self._ori_editor.start_fixed]
@@ -448,10 +453,25 @@ class ElasticMotionPolicy(PolicyAdapter):
         stages["validate"] = clock() - t
 
         t = clock()
-        pos = self._edit_positions(start, target, R_s, R_e, dq_s, dq_e)
+        # both chains (stage 2 and 3's Laplacian edits) at once, timed with the positions
+        pos_chain, ori_chain = self._chains.edit(
+            self._pos_editor.rigid_end_anchors(start[:3], R_s, target[:3], R_e),
+            self._orientation_anchors(start, target, R_e, dq_s),
+            R_s, R_e, dq_s, dq_e,
+        )  # fmt: skip
+        # both moved mixtures (their tables computed together), timed with the positions
+        pos_mix, ori_mix = transform_mixtures_impl(
+            (
+                (self._pos_mixture, self._pos_editor.nodes, pos_chain.nodes,
+                 pos_chain.segment_maps),
+                (self._ori_mixture, self._ori_editor.nodes, ori_chain.nodes,
+                 ori_chain.segment_maps),
+            )
+        )  # fmt: skip
+        pos = self._edit_positions(pos_chain, pos_mix)
         stages["position_edit"] = clock() - t
         t = clock()
-        ori = self._edit_orientations(start, target, R_s, R_e, dq_s, dq_e)
+        ori = self._edit_orientations(ori_chain, ori_mix)
         stages["orientation_edit"] = clock() - t
 
         position_ds, orientation_ds = self._relearn(pos, ori, target, R_e, stages)
@@ -498,14 +518,13 @@ class ElasticMotionPolicy(PolicyAdapter):
             target[3:] = -target[3:]
         return start, target
 
-    def _edit_positions(self, start, target, R_s, R_e, dq_s, dq_e):
-        """Stage 2 (an :class:`_EditedPart`): the edited position chain, mixture, samples and
-        velocities."""
+    def _edit_positions(self, pos, pos_mix):
+        """Stage 2 (an :class:`_EditedPart`) from the edited position chain ``pos`` (start
+        block rigid in the start frame, end block in the end frame) and its moved mixture:
+        the samples and their velocities."""
         s = self._samples
         ped = self._pos_editor
-        pos = ped.edit_rigid_ends(start[:3], R_s, target[:3], R_e, dq_s, dq_e)
         S = pos.segment_maps
-        pos_mix = transform_mixture_impl(self._pos_mixture, ped.nodes, pos.nodes, S)
         if self.sample_maps == "blend":
             Xn = blend_segment_maps(s.X, s.Wx, ped.nodes, pos.nodes, S)
             Vn = s.time_derivative(Xn)
@@ -515,12 +534,10 @@ class ElasticMotionPolicy(PolicyAdapter):
             mean_v = np.einsum("kij,kj->ki", S, s.mean_v)
         return _EditedPart(pos, pos_mix, Xn, Vn, mean_v)
 
-    def _edit_orientations(self, start, target, R_s, R_e, dq_s, dq_e):
-        """Stage 3 (an :class:`_EditedPart`): the edited orientation chain (chart at the new
-        attractor, canonical basis), its mixture, chart samples and their time derivatives."""
-        s = self._samples
-        oed = self._ori_editor
-        Zold = oed.nodes
+    def _orientation_anchors(self, start, target, R_e, dq_s):
+        """The orientation chain's (start, end) anchors in the chart at the new attractor
+        (stage 3; see the module docstring)."""
+        Zold = self._ori_editor.nodes
         if self._q_start_block.shape[0]:
             # start-block nodes rotated with the start frame; node 0 = the new start exactly
             dqs = dq_s.tolist()
@@ -534,10 +551,16 @@ class ElasticMotionPolicy(PolicyAdapter):
             start_anchors = chart_from_quaternions_impl(target[3:], q_sb)
         else:
             start_anchors = np.zeros((0, 3))
-        end_anchors = Zold[oed.end_fixed] @ R_e.T
-        ori = oed.edit(start_anchors, end_anchors, R_s, R_e, dq_s, dq_e)
+        end_anchors = Zold[self._ori_editor.end_fixed] @ R_e.T
+        return start_anchors, end_anchors
+
+    def _edit_orientations(self, ori, ori_mix):
+        """Stage 3 (an :class:`_EditedPart`) from the edited orientation chain ``ori`` (chart
+        at the new attractor, canonical basis) and its moved mixture: the chart samples and
+        their time derivatives."""
+        s = self._samples
+        Zold = self._ori_editor.nodes
         So = ori.segment_maps
-        ori_mix = transform_mixture_impl(self._ori_mixture, Zold, ori.nodes, So)
         if self.sample_maps == "blend":
             Zn = blend_segment_maps(s.Z, s.Wz, Zold, ori.nodes, So)
             Zdn = s.time_derivative(Zn)
@@ -566,7 +589,8 @@ class ElasticMotionPolicy(PolicyAdapter):
             P = fit_p_gmm_cvxpy(means_rel, pos.mean_velocities)
         else:
             P = fit_p_gmm(means_rel, pos.mean_velocities, tol=_P_QLF_TOL)
-        gamma = pos_mix._posterior_stacked(Xn)
+        # both DS's scheduling weights, normalised together (the same as one at a time)
+        gamma, gz = GaussianMixture._posteriors_stacked((pos_mix, ori_mix), (Xn, Zn))
         # (rate_prior_samples with the rate and scale checked in the constructor)
         Xp, Vp, Gp = rate_prior_samples_impl(
             gamma, self.position_prior_rate, self.position_prior_scale, 3
@@ -588,7 +612,6 @@ class ElasticMotionPolicy(PolicyAdapter):
         else:
             Po = R_e @ self._nominal.orientation.P @ R_e.T
             Po = 0.5 * (Po + Po.T)
-        gz = ori_mix._posterior_stacked(Zn)
         # orientation_prior_samples (= rate_prior_samples in 3-D), checked in the constructor
         Zp, Zdp, Gp = rate_prior_samples_impl(
             gz, self.orientation_prior_rate, self.orientation_prior_scale, 3

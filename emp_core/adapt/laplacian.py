@@ -74,8 +74,10 @@ __all__ = [
     "blend_segment_maps",
     "transform_mixture",
     "transform_mixture_impl",
+    "transform_mixtures_impl",
     "ChainEdit",
     "ChainEditor",
+    "ChainPair",
 ]
 
 # Segments shorter than this (in the chain's units) are not stretched, only rotated.
@@ -256,9 +258,22 @@ class _OldChain:
         self.u = d_old / np.where(self.short, 1.0, self.length)[:, None]
         self.uu = self.u[:, :, None] * self.u[:, None, :]
 
+    @classmethod
+    def stacked(cls, a: _OldChain, b: _OldChain) -> _OldChain:
+        """The segments of ``a`` then ``b`` (the same per-segment values)."""
+        self = object.__new__(cls)
+        for nm in ("length", "short", "u", "uu"):
+            setattr(self, nm, np.concatenate([getattr(a, nm), getattr(b, nm)]))
+        return self
+
 
 def _segment_maps(old: _OldChain, Y: NDArray[np.float64], F: NDArray[np.float64]):
-    d_new = np.diff(Y, axis=0)
+    return _segment_maps_of_edges(old, np.diff(Y, axis=0), F)
+
+
+def _segment_maps_of_edges(old: _OldChain, d_new: NDArray[np.float64], F: NDArray[np.float64]):
+    """:func:`_segment_maps` from the new edges ``d_new`` (K, 3) (row-wise: the edges of
+    several chains stacked give their maps stacked, bit for bit)."""
     l_new = np.linalg.norm(d_new, axis=1)
     short = old.short | (l_new < _MIN_SEGMENT)
     l_old = np.where(short, 1.0, old.length)
@@ -352,6 +367,19 @@ def transform_mixture_impl(
     mixture, built by the internal :meth:`GaussianMixture._trusted`: no shape checks)."""
     mu, cov = _moved_gaussians(mixture, old_nodes[:-1], new_nodes[:-1], S)
     return GaussianMixture._trusted(mixture.priors, mu, cov)
+
+
+def transform_mixtures_impl(
+    edits: tuple[
+        tuple[GaussianMixture, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], ...
+    ],
+) -> list[GaussianMixture]:
+    """``[transform_mixture_impl(*e) for e in edits]`` (the same mixtures, bit for bit), the
+    new mixtures' tables computed together (:meth:`GaussianMixture._trusted_many`)."""
+    moved = [_moved_gaussians(m, old[:-1], new[:-1], S) for m, old, new, S in edits]
+    return GaussianMixture._trusted_many(
+        [e[0].priors for e in edits], [mu for mu, _ in moved], [cov for _, cov in moved]
+    )
 
 
 # ----------------------------------------------------------------------------- editor
@@ -557,11 +585,91 @@ class ChainEditor:
         ``p'_i = end + R_end (p_i - p_K)`` for i in :attr:`end_fixed` (positions [m], (3,);
         rotations (3, 3) are the world-frame changes of the start and end frames).
         """
+        Rs = np.asarray(R_start, dtype=float)
+        Re = np.asarray(R_end, dtype=float)
+        sa, ea = self.rigid_end_anchors(start, Rs, end, Re)
+        return self.edit(sa, ea, Rs, Re, q_start, q_end)
+
+    def rigid_end_anchors(
+        self,
+        start: npt.ArrayLike,
+        R_start: npt.ArrayLike,
+        end: npt.ArrayLike,
+        R_end: npt.ArrayLike,
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The anchors of :meth:`edit_rigid_ends`: the start block's nodes (len(start_fixed), 3)
+        moved rigidly to ``start`` (3,) with ``R_start`` (3, 3), the end block's
+        (len(end_fixed), 3) to ``end`` with ``R_end``."""
         X = self.nodes
         st = np.asarray(start, dtype=float)
         en = np.asarray(end, dtype=float)
-        Rs = np.asarray(R_start, dtype=float)
-        Re = np.asarray(R_end, dtype=float)
-        sa = st + (X[self.start_fixed] - X[0]) @ Rs.T
-        ea = en + (X[self.end_fixed] - X[-1]) @ Re.T
-        return self.edit(sa, ea, Rs, Re, q_start, q_end)
+        sa = st + (X[self.start_fixed] - X[0]) @ np.asarray(R_start, dtype=float).T
+        ea = en + (X[self.end_fixed] - X[-1]) @ np.asarray(R_end, dtype=float).T
+        return sa, ea
+
+
+class ChainPair:
+    """Two chain editors that are always edited together with the same end rotations (the
+    position and the orientation chains of an elastic policy): :meth:`edit` returns what
+    ``a.edit(...)`` and ``b.edit(...)`` return, bit for bit, with the rotation
+    interpolation, the rotated differential coordinates and the segment maps of both chains
+    computed as one set of array operations (row-wise operations on the two chains stacked).
+
+    Parameters
+    ----------
+    a, b : ChainEditor
+        The editors (any sizes). With ARAP refinements (``refine_iterations > 0``) in either,
+        :meth:`edit` simply calls both editors.
+    """
+
+    def __init__(self, a: ChainEditor, b: ChainEditor) -> None:
+        self.a, self.b = a, b
+        self._stacked = a.refine_iterations == 0 and b.refine_iterations == 0
+        na, nb = a.arc_length.shape[0], b.arc_length.shape[0]
+        self._n_nodes = (na, nb)
+        # slerp parameters: the nodes of a, of b, then the segments of a, of b
+        self._params = readonly(
+            np.concatenate([a.arc_length, b.arc_length, a._segment_s, b._segment_s]), dtype=float
+        )
+        self._delta = readonly(np.concatenate([a.delta, b.delta]), dtype=float)
+        self._old_chain = _OldChain.stacked(a._old_chain, b._old_chain)
+
+    def edit(
+        self,
+        anchors_a: tuple[NDArray[np.float64], NDArray[np.float64]],
+        anchors_b: tuple[NDArray[np.float64], NDArray[np.float64]],
+        R_start: NDArray[np.float64],
+        R_end: NDArray[np.float64],
+        q_start: NDArray[np.float64],
+        q_end: NDArray[np.float64],
+    ) -> tuple[ChainEdit, ChainEdit]:
+        """``(a.edit(*anchors_a, R_start, R_end, q_start, q_end), b.edit(*anchors_b, ...))``.
+
+        ``anchors_*``: (start anchors, end anchors) of each editor (see
+        :meth:`ChainEditor.edit`); ``R_start``, ``R_end`` (3, 3) and the same rotations as
+        unit (x, y, z, w) quaternions ``q_start``, ``q_end`` (4,). Unchecked (hot path).
+        """
+        a, b = self.a, self.b
+        if not self._stacked:
+            return (
+                a.edit(*anchors_a, R_start, R_end, q_start, q_end),
+                b.edit(*anchors_b, R_start, R_end, q_start, q_end),
+            )
+        na, nb = self._n_nodes
+        R_interp = _interpolate_quaternions(q_start, q_end, self._params)
+        R_nodes = R_interp[: na + nb]
+        R_seg = R_interp[na + nb :]
+        target = np.einsum("nij,nj->ni", R_nodes, self._delta)
+        edges, solved = [], []
+        for ed, anchors, tgt in ((a, anchors_a, target[:na]), (b, anchors_b, target[na:])):
+            Y = ed._solve(np.concatenate(anchors), tgt)
+            resid = float(np.linalg.norm(ed._L @ Y - tgt)) / ed._delta_norm
+            edges.append(np.diff(Y, axis=0))
+            solved.append((Y, resid))
+        S = _segment_maps_of_edges(self._old_chain, np.concatenate(edges), R_seg)
+        ka = na - 1
+        (Ya, ra), (Yb, rb) = solved
+        return (
+            ChainEdit(Ya, R_nodes[:na], R_seg[:ka], S[:ka], ra),
+            ChainEdit(Yb, R_nodes[na:], R_seg[ka:], S[ka:], rb),
+        )

@@ -171,9 +171,9 @@ def certify(
     pos = policy.position
     ori = policy.orientation
     Pq = np.asarray(ori.P, dtype=float)  # always set (identity when built without P)
-    finite = all(
-        np.isfinite(a).all() for a in (pos.A, pos.P, pos.attractor, ori.A, Pq, ori.attractor)
-    )
+    parts = (pos.A, pos.P, pos.attractor, ori.A, Pq, ori.attractor)
+    # one finiteness test of all parameters (their shapes are checked below, by use)
+    finite = bool(np.isfinite(np.concatenate([np.ravel(a) for a in parts])).all())
     if not finite:
         nan = np.array([np.nan])
         return CertificateReport(
@@ -181,16 +181,19 @@ def certify(
         )
     A = np.asarray(pos.A)
     Pm = np.asarray(pos.P)
-    # eigenvalues of P and of every position LMI in one call (as
-    # emp_core.ds.linalg.lmi_max_eigenvalues, per matrix)
+    K = A.shape[0]
+    # eigenvalues of P, of every position LMI (as emp_core.ds.linalg.lmi_max_eigenvalues,
+    # per matrix) and of the rate matrices of both parts, in one call (eigvalsh works
+    # matrix by matrix: the same values as separate calls)
     PA = Pm[None] @ A
-    ev = np.linalg.eigvalsh(np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1)]))
+    sym_b, rate_ok = _rate_matrices(A, Pm, np.asarray(ori.A), Pq)
+    ev = np.linalg.eigvalsh(np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1), sym_b]))
     p_min = ev[0, 0]
-    pos_lmi = ev[1:, -1]
+    pos_lmi = ev[1 : K + 1, -1]
     # the orientation DS's own max eigenvalues of A_k + A_k^T, computed from its (read-only)
     # A when it was built (emp_core.ds.linalg.lmi_max_eigenvalues(ori.A, ori.P), bit for bit)
     ori_lmi = np.array(ori.lmi_max_eigenvalues)
-    pos_rate, ori_rate = _certified_rates(A, Pm, np.asarray(ori.A), Pq)
+    pos_rate, ori_rate = _rates(ev[K + 1 :, -1], K, rate_ok)
     if p_min <= 0.0:
         failures.append("P is not positive definite")
     if (pos_lmi > -margin).any():
@@ -256,23 +259,27 @@ def certify(
 _RATE_RTOL = 1e-6
 
 
-def _certified_rates(
+def _rate_matrices(
     A_pos: NDArray[np.float64],
     P_pos: NDArray[np.float64],
     A_ori: NDArray[np.float64],
     P_ori: NDArray[np.float64],
-) -> tuple[float, float]:
-    """Certified exponential rates [1/s] (module docstring, item 3) of the position and
-    orientation parts: ``min_k -lambda_max(sym(T A_k T^-1))`` with ``P = T^T T``; nan for a
-    part whose P is not positive definite."""
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """The (K_pos + K_ori, 3, 3) matrices ``sym(T A_k T^-1)`` whose largest eigenvalues give
+    the certified rates (module docstring, item 3: ``min_k -lambda_max`` with ``P = T^T T``)
+    of the position and the orientation part, and whether each part's P is positive
+    definite (2,) (else its rate is nan)."""
     lam, U = np.linalg.eigh(np.stack([P_pos, P_ori]))
     ok = lam[:, 0] > 0.0
     s = np.sqrt(np.where(ok[:, None], lam, 1.0))
     T = s[:, :, None] * np.swapaxes(U, 1, 2)  # (2, 3, 3): T = diag(sqrt(lam)) U^T
     Ti = U / s[:, None, :]
-    Kp = A_pos.shape[0]
     B = np.concatenate([T[0] @ A_pos @ Ti[0], T[1] @ A_ori @ Ti[1]])
-    top = np.linalg.eigvalsh(0.5 * (B + np.swapaxes(B, 1, 2)))[:, -1]
-    pos = float(-top[:Kp].max()) if ok[0] else float("nan")
-    ori = float(-top[Kp:].max()) if ok[1] else float("nan")
+    return 0.5 * (B + np.swapaxes(B, 1, 2)), ok
+
+
+def _rates(top: NDArray[np.float64], K_pos: int, ok: NDArray[np.bool_]) -> tuple[float, float]:
+    """The two rates from the largest eigenvalues ``top`` of :func:`_rate_matrices`'s."""
+    pos = float(-top[:K_pos].max()) if ok[0] else float("nan")
+    ori = float(-top[K_pos:].max()) if ok[1] else float("nan")
     return pos, ori

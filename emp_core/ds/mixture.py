@@ -102,18 +102,55 @@ class GaussianMixture:
         self._store(priors / priors.sum(), means, cov)
         return self
 
-    def _store(
-        self, pri: NDArray[np.float64], mu: NDArray[np.float64], cov: NDArray[np.float64]
-    ) -> None:
-        """Set the (read-only) arrays from checked, normalised values the mixture may own."""
+    @classmethod
+    def _trusted_many(
+        cls,
+        priors: list[NDArray[np.float64]],
+        means: list[NDArray[np.float64]],
+        covariances: list[NDArray[np.float64]],
+    ) -> list[GaussianMixture]:
+        """``[_trusted(p, m, c) for ...]`` of mixtures of the same (K, d), bit for bit, with
+        the symmetrisation, Cholesky factors, inverses and log normalisers of all of them
+        as one set of (per-matrix, per-row) array operations; each mixture's tables are
+        read-only slices of the stacked ones. Raises as :meth:`_trusted` (the first bad
+        mixture's error)."""
+        R = len(means)
+        K, d = means[0].shape
+        if any(m.shape != (K, d) for m in means):
+            return [cls._trusted(p, m, c) for p, m, c in zip(priors, means, covariances, strict=True)]
+        for m, c in zip(means, covariances, strict=True):
+            if not (np.isfinite(m).all() and np.isfinite(c).all()):
+                # one at a time: the error _trusted raises first
+                return [
+                    cls._trusted(p, m, c) for p, m, c in zip(priors, means, covariances, strict=True)
+                ]
+        covs = np.concatenate(covariances)
+        cov = 0.5 * (covs + np.swapaxes(covs, 1, 2))
+        pri = np.concatenate([p / p.sum() for p in priors])
+        mu = np.concatenate(means)
+        chol, log_norm, chol_inv, chol_inv_t, c = cls._tables(pri, mu, cov)
+        out = []
+        for r in range(R):
+            rows = slice(r * K, (r + 1) * K)
+            self = object.__new__(cls)
+            self._set(
+                pri[rows], means[r], cov[rows], chol[rows], log_norm[rows], chol_inv[rows],
+                chol_inv_t[rows], c[rows].ravel(),
+            )  # fmt: skip
+            out.append(self)
+        return out
+
+    @staticmethod
+    def _tables(
+        pri: NDArray[np.float64], mu: NDArray[np.float64], cov: NDArray[np.float64]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(chol, log_norm, chol_inv, chol_inv_t, c (K, d)) of checked, normalised values
+        (per Gaussian: the rows of several mixtures stacked give their tables stacked)."""
         try:
             chol = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError as exc:
             raise InvalidInputError("Expected positive definite covariances") from exc
         d = mu.shape[1]
-        for nm, a in (("priors", pri), ("means", mu), ("covariances", cov)):
-            a.setflags(write=False)
-            object.__setattr__(self, nm, a)
         # log pi_k - 0.5 log det Sigma_k - d/2 log 2 pi
         logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
         log_norm = np.log(pri) - 0.5 * logdet - 0.5 * d * np.log(2 * np.pi)
@@ -121,7 +158,21 @@ class GaussianMixture:
         # (K, d, d) transposed copy: the batched whitening is one matmul
         chol_inv_t = np.ascontiguousarray(np.swapaxes(chol_inv, 1, 2))
         # stacked whitening: rows k d .. k d + d - 1 of (W x - c) are L_k^-1 (x - mu_k)
-        c = np.einsum("kij,kj->ki", chol_inv, mu).ravel()
+        c = np.einsum("kij,kj->ki", chol_inv, mu)
+        return chol, log_norm, chol_inv, chol_inv_t, c
+
+    def _store(
+        self, pri: NDArray[np.float64], mu: NDArray[np.float64], cov: NDArray[np.float64]
+    ) -> None:
+        """Set the (read-only) arrays from checked, normalised values the mixture may own."""
+        chol, log_norm, chol_inv, chol_inv_t, c = self._tables(pri, mu, cov)
+        self._set(pri, mu, cov, chol, log_norm, chol_inv, chol_inv_t, c.ravel())
+
+    def _set(self, pri, mu, cov, chol, log_norm, chol_inv, chol_inv_t, c) -> None:
+        """Store the arrays and the tables of :meth:`_tables` (``c`` raveled), read-only."""
+        for nm, a in (("priors", pri), ("means", mu), ("covariances", cov)):
+            a.setflags(write=False)
+            object.__setattr__(self, nm, a)
         for nm, table in (
             ("_chol", chol),
             ("_log_norm", log_norm),
@@ -210,6 +261,10 @@ class GaussianMixture:
         se3_demos), not bit for bit; used for the batch posteriors of the elastic
         re-learning.
         """
+        return self._posterior(self._log_joint_stacked(X))
+
+    def _log_joint_stacked(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The (N, K) log joints of :meth:`_posterior_stacked`."""
         K, d = self.means.shape
         z = X @ self._chol_inv.reshape(K * d, d).T  # type: ignore[attr-defined]
         z -= self._c  # type: ignore[attr-defined]
@@ -217,7 +272,19 @@ class GaussianMixture:
         logj = z @ _block_sums(K, d)
         logj *= -0.5
         logj += self._log_norm  # type: ignore[attr-defined]
-        return self._posterior(logj)
+        return logj
+
+    @staticmethod
+    def _posteriors_stacked(
+        mixtures: tuple[GaussianMixture, ...], Xs: tuple[NDArray[np.float64], ...]
+    ) -> list[NDArray[np.float64]]:
+        """``[m._posterior_stacked(X) for m, X in zip(mixtures, Xs)]`` of mixtures with the
+        same K (the same arrays, bit for bit: the normalisation is row-wise), normalised as
+        one (sum N, K) array; the results are row blocks of it."""
+        logj = np.concatenate([m._log_joint_stacked(X) for m, X in zip(mixtures, Xs, strict=True)])
+        w = GaussianMixture._posterior(logj)
+        ends = np.cumsum([X.shape[0] for X in Xs]).tolist()
+        return [w[a:b] for a, b in zip([0] + ends[:-1], ends, strict=True)]
 
     def to_dict(self) -> dict[str, list]:
         """Plain-list representation (for YAML/JSON files)."""
