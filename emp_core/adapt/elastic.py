@@ -49,6 +49,18 @@ certified policy for new object poses. Stages (each timed in the report, :data:`
 5. **certify** (:func:`emp_core.ds.certificate.certify`). A policy that fails is never
    returned: :attr:`ElasticMotionPolicy.current_policy` keeps the last valid one.
 
+Several demonstrations (a policy learned from a few, :mod:`emp_core.data.demo_set`; ``demo``
+is then their stacked form, :meth:`~emp_core.data.demo_set.DemoSet.stacked`): the Gaussians
+do not lie on one demonstration, so the chain follows the mixture's flow. The clustering
+orders them by the mean arc-length phase of their samples over all demonstrations (0 at
+each start, 1 at the shared goal), and the chain runs from the first (reference)
+demonstration's start through the joints of phase-consecutive Gaussians to the goal, with
+the Laplacian of that path; the other demonstrations' samples move with the blended maps
+of their own Gaussians and are re-learned from like the reference's. The start and end
+constraints are the chain's ends, exact as above. At the same K the update costs a little
+more than a single demonstration's (the per-sample stages see all the samples, the LMI
+solve does not grow with them; ``max_samples`` caps them: ``benchmarks/few_demos.py``).
+
 Why a 5 cm approach block: when the last Gaussian covers only the final slow-down, a
 single rigid segment lets the Laplacian edit bend the approach itself; holding the final
 5 cm rigid keeps the approach direction in the end-object frame (``tests/test_elastic.py``).
