@@ -112,11 +112,14 @@ without a gripper event). The adaptation worker (the child process with
 are left alone. A segment with a robot start uses the TCP pose at its activation.
 Held objects: when a segment completes with a closing gripper command (a width below half
 the task's largest ``gripper_after``), its end object is held until the next opening
-command. While held, that object's pose is frozen at its last pose before the grasp for the
-adaptation (its stream still counts for staleness): a tracked object in the hand moves with
+command (``held_at_start`` names an object in the hand from the start). While held, that
+object's pose is frozen at its last pose before the grasp for the adaptation (its stream
+still counts for staleness): a tracked object in the hand moves with
 the robot, and a segment whose start is fixed to it (the lift after a grasp) would otherwise
 be re-morphed at every pose to start where the robot already is, and stall.
-``/emp/status`` reports ``active_segment``, ``n_segments`` and ``task_finished``.
+``/emp/status`` reports ``active_segment``, ``n_segments`` and ``task_finished``, and of the last
+update the segments re-morphed (``segments_remorphed``) and those that kept their policy because
+none of their inputs moved 1 mm / 0.5 deg (``segments_reused``; :mod:`emp_core.tasks.remorph`).
 
 Obstacles
 ---------
@@ -162,6 +165,7 @@ from emp_core.control.policy_serving import (
     serve_twist,
 )
 from emp_core.control.pose_gate import PoseInputGates
+from emp_core.control.reaction import ReactionClock
 from emp_core.control.scheduling import check_priorities, scheduling_of, set_control_priority
 from emp_core.control.task_adapter import make_task_adapter
 from emp_core.exceptions import InvalidInputError
@@ -237,7 +241,8 @@ class PolicyNode(Node):
             float(g("symmetry_hysteresis")),
             task_groups=self.bundle.symmetries,
         )
-        self.server = AdaptiveServer(self.adapter, initial)
+        self.reaction = ReactionClock(self.adapter)  # frame -> twist stamps (status)
+        self.server = AdaptiveServer(self.reaction, initial)
         self._initial_policy = initial
         self._await_first_adaptation = bool(
             self.bundle.needs_robot_start or not g("assume_nominal_objects")
@@ -446,6 +451,7 @@ class PolicyNode(Node):
             self.counts["poses_rejected"] += 1
             return
         self.counts["poses_accepted"] += 1
+        self.reaction.note_stamp(stamp_to_sec(msg.header.stamp))
         if name == self.held_object:
             self.counts["held_poses_frozen"] += 1
             return  # in the hand: frozen at its grasp pose (module docstring)
@@ -472,6 +478,7 @@ class PolicyNode(Node):
         robot_pose = self.robot_start_pose
         if self.sequencer is not None and self.sequencer.activation_pose is not None:
             robot_pose = self.sequencer.activation_pose  # start of the active segment
+        self.reaction.submitted(self.last_submitted)
         self.server.submit(self.last_submitted, robot_pose=robot_pose)
 
     # -------------------------------------------------------------- obstacles
@@ -565,6 +572,7 @@ class PolicyNode(Node):
         sec, nanosec = divmod(now_ns, 1_000_000_000)
         self.twist_pub.publish(self._twist_enc.encode(sec, nanosec, twist))
         self.counts["twists"] += 1
+        self.reaction.served(self.server.policy, now_s)
 
     def _select_policy(self):
         return self.server.policy if self.sequencer is None else self._sequence_step()
@@ -618,6 +626,7 @@ class PolicyNode(Node):
             "input_messages_dropped": str(
                 self._ee_sub.dropped + sum(sub.dropped for sub, _ in self._pose_inputs)
             ),
+            **self.reaction.status(),
         }
         return level, message, extra
 
@@ -649,6 +658,8 @@ class PolicyNode(Node):
             "active_segment": str(getattr(self.adapter, "active_segment", 0)),
             "n_segments": self.bundle.n_segments,
             "task_finished": "" if self.sequencer is None else str(self.sequencer.finished),
+            "segments_remorphed": ",".join(str(k) for k in getattr(report, "adapted", ())),
+            "segments_reused": ",".join(str(k) for k in getattr(report, "reused", ())),
             "n_obstacles": len(self.obstacles.active),
             "min_gamma": self._min_gamma(),
             **{k: v for k, v in self.counts.items()},
