@@ -51,6 +51,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from benchmarks.emp_update import make_task  # noqa: E402
 from emp_core.adapt.elastic import ElasticMotionPolicy  # noqa: E402
 from emp_core.data.datasets import find_datasets_dir, load_demo  # noqa: E402
 from emp_core.data.preprocess import preprocess  # noqa: E402
@@ -63,7 +64,6 @@ from emp_core.ds.reproduction import (  # noqa: E402
     reproduction_measures,
 )
 from emp_core.geometry.rotations import quat_multiply, quaternion_distance, quaternion_from_rotvec  # noqa: E402
-from emp_core.tasks.task import task_from_demo  # noqa: E402
 
 DEMO_FILES = ("book_placing.h5", "umi_traj1.npy", "pouring_clfd.npy", "bottle2shelf.npy")
 DT = 0.01
@@ -160,9 +160,8 @@ def morph_at_yaws(policy: Se3Policy, demo, yaws_deg=MORPH_YAWS_DEG) -> dict:
     rollout's orientation error at the demo's end time [deg] and arrival over the duration."""
     T = float(demo.duration)
     goal = np.asarray(policy.attractor_pose, dtype=float)
-    poses = {"start_object": np.asarray(demo.poses[0], dtype=float), "end_object": goal}
-    task = task_from_demo(demo, poses, end_object="end_object", start_object="start_object",
-                          end_pose=goal)  # fmt: skip
+    task = make_task(demo, policy)
+    poses = dict(task.nominal_object_poses)
     emp = ElasticMotionPolicy(policy, demo, task)
     out = {}
     for yaw in yaws_deg:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks.emp_update import make_task
 from emp_core.adapt.elastic import ElasticMotionPolicy
 from emp_core.data.datasets import load_demo, load_lasa
 from emp_core.data.preprocess import preprocess
@@ -25,7 +26,6 @@ from emp_core.ds.lmi import fit_lpv_matrices, fit_lpv_matrices_cvxpy, lpv_object
 from emp_core.ds.lyapunov import fit_p_convex, fit_p_convex_cvxpy, hinge_objective
 from emp_core.ds.policy import Se3Policy
 from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
-from emp_core.tasks.task import task_from_demo
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 BOOK = DATA / "se3_demos" / "book_placing.h5"
@@ -42,14 +42,8 @@ def _update_problems(K: int) -> list[dict]:
     policy: the end object moved 10 cm and yawed 30 deg."""
     demo = _book()
     policy = Se3Policy.fit(demo, n_components=K)
-    nominal = {
-        "start_object": np.asarray(demo.poses[0]),
-        "end_object": np.asarray(policy.attractor_pose),
-    }
-    task = task_from_demo(
-        demo, nominal, end_object="end_object", start_object="start_object",
-        end_pose=policy.attractor_pose,
-    )  # fmt: skip
+    task = make_task(demo, policy)
+    nominal = dict(task.nominal_object_poses)
     emp = ElasticMotionPolicy(policy, demo, task)
     moved = dict(nominal)
     yaw = quaternion_from_rotvec([0.0, 0.0, np.deg2rad(30.0)])

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from benchmarks.emp_update import make_task
 from emp_core.adapt.elastic import ElasticMotionPolicy
 from emp_core.data.datasets import load_demo
 from emp_core.data.preprocess import preprocess
@@ -24,7 +25,6 @@ from emp_core.ds.lyapunov_ipm import hinge_coefficients, solve_hinge
 from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
-from emp_core.tasks.task import task_from_demo
 
 needs_numba = pytest.mark.skipif(not ipm_kernels.AVAILABLE, reason="numba not available")
 
@@ -126,14 +126,8 @@ def _book_update_policies(backend_numba: bool, monkeypatch):
                   demo="demo_001")
     )  # fmt: skip
     policy = Se3Policy.fit(demo, n_components=6)
-    nominal = {
-        "start_object": np.asarray(demo.poses[0]),
-        "end_object": np.asarray(policy.attractor_pose),
-    }
-    task = task_from_demo(
-        demo, nominal, end_object="end_object", start_object="start_object",
-        end_pose=policy.attractor_pose,
-    )  # fmt: skip
+    task = make_task(demo, policy)
+    nominal = dict(task.nominal_object_poses)
     emp = ElasticMotionPolicy(policy, demo, task)
     out = []
     for i, (dx, yaw) in enumerate(((0.1, 30.0), (-0.08, -45.0), (0.05, 60.0))):
