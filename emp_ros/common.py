@@ -5,6 +5,7 @@ Keep node files thin: they convert messages to arrays, call the core, and conver
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -17,6 +18,7 @@ __all__ = [
     "command_qos",
     "latched_qos",
     "run_node",
+    "freeze_startup_heap",
     "DIAGNOSTICS_TOPIC",
     "StatusReporter",
     "PolledSubscription",
@@ -71,6 +73,19 @@ def latched_qos(depth: int = 1):
     return _keep_last_qos(depth, reliable=True, transient_local=True)
 
 
+def freeze_startup_heap() -> None:
+    """Collect once, then exempt every object alive now from the cyclic garbage collector.
+
+    A full (generation 2) collection walks every tracked object: ~0.1 M of them in a node
+    (the imported modules, the learned policy) take 20-50 ms, a pytest process near the end
+    of the suite (0.3 M) took up to 240 ms. Such a pause in a node that streams desired twists
+    trips the controller's 0.1 s watchdog. After :func:`gc.freeze` a collection walks only
+    what was allocated since; objects freed by reference counting are freed as before.
+    """
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(
     node_factory: Callable[[], object],
     argv: Sequence[str] | None = None,
@@ -118,6 +133,7 @@ def run_node(
     code = 0
     try:
         node = node_factory()
+        freeze_startup_heap()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

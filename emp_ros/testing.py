@@ -46,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from emp_core.robot.fr3 import BASE_FRAME
+from emp_ros.common import freeze_startup_heap
 
 __all__ = [
     "REPO_ROOT",
@@ -566,6 +567,10 @@ class TestClient:
         self._pubs: dict[str, Any] = {}
         self._thread = threading.Thread(target=self._spin, name=f"{name}-spin", daemon=True)
         self._closed = False
+        # the client often plays a real-time part (the policy's twist stream of a closed-loop
+        # test): a full garbage collection of the pytest process's heap paused it for up to
+        # 240 ms late in a suite run, more than the controller's watchdog allows
+        freeze_startup_heap()
         self._thread.start()
 
     def _spin(self) -> None:

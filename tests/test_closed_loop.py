@@ -211,6 +211,21 @@ class Rig:
         assert msg is not None, f"no controller status:\n{self.controller.log_tail()}"
         return _values(msg)
 
+    def wait_for_watchdog(self, mode: str, after_time: float) -> dict[str, str]:
+        """The first controller status stamped at or after ``after_time`` [s] whose watchdog
+        is ``mode`` (the controller reports every watchdog change at once)."""
+        msg = self.ctl_status.wait_for(
+            lambda m: _stamp(m) >= after_time and _values(m)["watchdog"] == mode,
+            timeout=DISCOVERY_S,
+            after_count=max(self.ctl_status.count - 1, 0),
+        )
+        last = self.ctl_status.last
+        assert msg is not None, (
+            f"no controller status with watchdog {mode!r} since t = {after_time:.3f} s; last: "
+            f"{None if last is None else _values(last)}\n{self.controller.log_tail()}"
+        )
+        return _values(msg)
+
     def check_loop_health(self) -> tuple[dict[str, str], dict[str, str]]:
         """Lockstep answered once per state, no torque clamped/rejected, no fallback."""
         t = self.now()
@@ -286,7 +301,10 @@ class TestOneStart:
         r = sim
         r.set_law(constant(np.zeros(6)))
         t0 = r.run_for(0.3)  # the first twists arrive; controller leaves 'waiting'
-        assert r.controller_status(after_time=t0)["watchdog"] == "active"
+        # the first status since t0 in which the controller tracks: not simply the first
+        # status since t0, which shows 'hold' when this client's own twist stream paused for
+        # the 0.1 s watchdog (a CI run caught one, right after the start)
+        r.wait_for_watchdog("active", after_time=t0)
         t1 = r.run_for(10.0)
         t, P = r.trajectory(t0, t1)
         assert t[-1] - t[0] >= 9.99 and len(t) > 1000

@@ -229,3 +229,30 @@ def test_policy_node_on_sim_time_ticks_on_the_period_grid_and_refuses_a_stale_po
         assert late, node.log_tail()
         moving_late = [m.header.stamp for m in late if not np.allclose(twist_from_msg(m)[0], 0.0)]
         assert not moving_late, (moving_late[:3], last_pose_ns, node.log_tail())
+
+
+def test_freeze_startup_heap_exempts_what_is_alive_and_still_collects_new_cycles():
+    """run_node (and the test client) freeze the start-up heap: a full collection afterwards
+    walks only newer objects, and cyclic garbage made later is still collected."""
+    import gc
+    import weakref
+
+    from emp_ros.common import freeze_startup_heap
+
+    class Node:
+        pass
+
+    try:
+        freeze_startup_heap()
+        frozen = gc.get_freeze_count()
+        assert frozen > 1000  # the interpreter, numpy, this test module: all exempt now
+        a, b = Node(), Node()
+        a.other, b.other = b, a  # a cycle made after the freeze
+        ref = weakref.ref(a)
+        del a, b
+        assert ref() is not None  # reference counting cannot free a cycle
+        gc.collect()
+        assert ref() is None
+        assert gc.get_freeze_count() == frozen
+    finally:
+        gc.unfreeze()  # leave the pytest process as it was
