@@ -226,6 +226,11 @@ class PolicyNode(Node):
             position_tol=float(g("activation_position_tol")),
             orientation_tol=float(g("activation_orientation_tol")),
             dwell_s=float(g("gripper_dwell_s")),
+            min_change=(
+                (float(g("segment_min_change_m")), float(g("segment_min_change_rad")))
+                if g("segment_reuse")
+                else None
+            ),
         )
         self.adapter, self.sequencer, initial = served.adapter, served.sequencer, served.initial
         self.obstacle_margin = float(g("obstacle_margin"))

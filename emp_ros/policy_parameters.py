@@ -123,6 +123,20 @@ SPECS: dict[str, ParamSpec] = {
     "gripper_dwell_s": ParamSpec(
         0.5, "wait [s] after a gripper command before the next segment", 0.0, 60.0
     ),
+    "segment_reuse": ParamSpec(
+        True,
+        "multi-step: re-morph only the segments whose inputs moved by segment_min_change_m / "
+        "_rad since their last morph (false: every remaining segment at every update)",
+    ),
+    "segment_min_change_m": ParamSpec(
+        1e-3, "multi-step: a segment input moved less than this [m] keeps its morph", 0.0, 1.0
+    ),
+    "segment_min_change_rad": ParamSpec(
+        0.0087266463,
+        "multi-step: ... and turned less than this [rad] (0.5 deg)",
+        0.0,
+        3.14159,
+    ),
     "held_at_start": ParamSpec(
         "", "multi-step: object in the gripper at the start (its pose frozen until released)"
     ),

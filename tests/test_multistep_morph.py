@@ -410,9 +410,15 @@ def test_task_file_and_node_wiring_pass_min_change(task, tmp_path):
 
 
 @pytest.mark.ros
-def test_policy_node_status_names_the_remorphed_and_reused_segments(task, tmp_path):
+@pytest.mark.parametrize(
+    "reuse, remorphed, reused", [(True, "3,4", "0,1,2,5"), (False, "0,1,2,3,4,5", "")]
+)
+def test_policy_node_status_names_the_remorphed_and_reused_segments(
+    task, tmp_path, reuse, remorphed, reused
+):
     """Real policy node over DDS (adaptation in its child process): after the objects settle,
-    a move of cube_b alone re-morphs segments 3 and 4; the status says so."""
+    a move of cube_b alone re-morphs segments 3 and 4; the status says so. With the node
+    parameter ``segment_reuse`` false every segment is re-morphed at every update."""
     pytest.importorskip("rclpy")
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -424,7 +430,7 @@ def test_policy_node_status_names_the_remorphed_and_reused_segments(task, tmp_pa
     path = save_task_file(tmp_path / "pp.npz", segments, name="pick_and_place")
     dom = unique_domain_id()
     params = {"task_file": str(path), "control_rate_hz": 50.0, "pose_max_age_s": 0.0,
-              "status_rate_hz": 10.0}  # fmt: skip
+              "status_rate_hz": 10.0, "segment_reuse": reuse}  # fmt: skip
 
     def msg(client, pose):
         m = PoseStamped()
@@ -470,9 +476,9 @@ def test_policy_node_status_names_the_remorphed_and_reused_segments(task, tmp_pa
         def moved_in() -> bool:
             publish_all()
             v = values(status.last)
-            return int(v["adaptations"]) > n0 and v["segments_remorphed"] == "3,4"
+            return int(v["adaptations"]) > n0 and v["segments_remorphed"] == remorphed
 
         assert wait_until(moved_in, timeout=30.0, period=0.2), (values(status.last),
                                                                 node.log_tail())  # fmt: skip
         v = values(status.last)
-        assert v["segments_reused"] == "0,1,2,5" and v["adaptation_failures"] == "0", v
+        assert v["segments_reused"] == reused and v["adaptation_failures"] == "0", v
