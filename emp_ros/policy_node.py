@@ -119,7 +119,9 @@ the robot, and a segment whose start is fixed to it (the lift after a grasp) wou
 be re-morphed at every pose to start where the robot already is, and stall.
 ``/emp/status`` reports ``active_segment``, ``n_segments`` and ``task_finished``, and of the last
 update the segments re-morphed (``segments_remorphed``) and those that kept their policy because
-none of their inputs moved 1 mm / 0.5 deg (``segments_reused``; :mod:`emp_core.tasks.remorph`).
+none of their inputs moved ``segment_min_change_m`` / ``_rad`` (default 1 mm / 0.5 deg;
+``segments_reused``; :mod:`emp_core.tasks.remorph`); ``segment_reuse: false`` re-morphs every
+remaining segment at every update.
 
 Obstacles
 ---------
