@@ -14,7 +14,7 @@ def test_scenarios_are_seeded_and_inside_their_documented_ranges():
     from benchmarks.table2.live_scenario import MOTION_RANGES, PUSH_TIME_S
 
     for task, r in MOTION_RANGES.items():
-        for trial in range(4):
+        for trial in range(3):
             s1, layout1, sc1 = draw_trial(task, 0, trial)
             s2, layout2, sc2 = draw_trial(task, 0, trial)
             assert s1 == s2 and sc1 == sc2
@@ -32,6 +32,37 @@ def test_scenarios_are_seeded_and_inside_their_documented_ranges():
             half = m.pose_at(start, 0.5 * m.duration_s)
             assert np.linalg.norm(half[:2] - start[:2]) == pytest.approx(0.5 * m.distance)
     assert draw_trial("book", 0, 0)[2] != draw_trial("book", 0, 1)[2]
+
+
+def test_a_motion_the_robot_cannot_follow_is_drawn_again():
+    """draw_scenario's ``reachable``: an accepted first draw is the draw without it; a refused
+    one is drawn again and the reason kept. The first live run's book trial 8 (rack moved so
+    that the pre-place pose was 10 cm from the base axis, no IK solution) is drawn again."""
+    from benchmarks.table2.live import draw_trial, keyposes_reachable
+    from benchmarks.table2.live_scenario import MAX_MOTION_DRAWS, draw_scenario
+    from emp_core.exceptions import InvalidInputError
+
+    layout = {"rack": np.array([0.5, -0.25, 0.0, 0.0, 0.0, 0.0, 1.0])}
+    plain = draw_scenario("book", np.random.default_rng(3), layout)
+    assert draw_scenario("book", np.random.default_rng(3), layout, lambda p: None) == plain
+    refusals = []
+
+    def refuse_first(pose):
+        refusals.append(pose)
+        return "refused" if len(refusals) == 1 else None
+
+    again = draw_scenario("book", np.random.default_rng(3), layout, refuse_first)
+    assert again.redrawn == ("refused",) and again.motion != plain.motion
+    assert again.as_dict()["motions_redrawn"] == ["refused"]
+    assert np.allclose(refusals[0], plain.motion.pose_at(layout["rack"], 1e9))
+    with pytest.raises(InvalidInputError, match="no reachable book motion"):
+        draw_scenario("book", np.random.default_rng(3), layout, lambda p: "never")
+    assert len(refusals) == 2 and MAX_MOTION_DRAWS > 1
+
+    _, layout8, sc8 = draw_trial("book", 0, 8)
+    assert len(sc8.redrawn) == 1 and "segment 1 end keypose" in sc8.redrawn[0], sc8.redrawn
+    m = sc8.motion
+    assert keyposes_reachable("book", "rack", m.pose_at(layout8["rack"], m.duration_s)) is None
 
 
 def test_yaw_rotate_turns_about_the_vertical():

@@ -68,7 +68,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.table2.common import CONTROLLER_PARAMETERS, SETTLE_S, ik, trial_seed
-from benchmarks.table2.live_scenario import Scenario, draw_scenario
+from benchmarks.table2.live_scenario import MOTION_RANGES, Scenario, draw_scenario
 from benchmarks.table2.tasks import get_task
 from benchmarks.table2.trial import learned
 
@@ -407,11 +407,60 @@ def live_seed(seed: int, task: str, trial: int) -> int:
 
 
 def draw_trial(task: str, seed: int, trial: int):
-    """(seed, layout, scenario) of one live trial."""
+    """(seed, layout, scenario) of one live trial (the motion one the robot can still do:
+    :func:`keyposes_reachable`)."""
     s = live_seed(seed, task, trial)
     rng = np.random.default_rng(s)
     layout = get_task(task).layout("ID", rng, learned(task, 0, "script")[2])
-    return s, layout, draw_scenario(task, rng, layout)
+    moved = str(MOTION_RANGES[task]["object"])
+    return s, layout, draw_scenario(
+        task, rng, layout, reachable=lambda pose: keyposes_reachable(task, moved, pose)
+    )
+
+
+def keyposes_reachable(task: str, obj: str, pose) -> str | None:
+    """None when every keypose of ``task``'s segments tied to ``obj`` (their start or end
+    object) has, with ``obj`` at ``pose`` (7,), an inverse kinematics solution inside the joint
+    limits (:func:`benchmarks.table2.common.ik`, the trials' own); else the reason. Segments
+    with the same keypose are checked once; answers are kept per (task, object, pose) for the
+    process (a draw is repeated for every method)."""
+    from emp_core.exceptions import EmpError
+    from emp_core.geometry.poses import compose_poses
+    from emp_core.robot.fr3 import Q_HOME
+    from emp_core.robot.model import RobotModel
+
+    pose = np.asarray(pose, dtype=float)
+    key = (task, obj, tuple(pose.tolist()))
+    if key in _REACHABLE:
+        return _REACHABLE[key]
+    model = _REACHABLE.setdefault("model", RobotModel())
+    q0 = np.asarray(Q_HOME, dtype=float)
+    seen: list[np.ndarray] = []
+    answer = None
+    for i, seg in enumerate(learned(task, 0, "script")[0]):
+        ends = [("end", seg.task.end.object, seg.task.end.keypose)]
+        if seg.task.start.type == "object":
+            ends.append(("start", seg.task.start.object, seg.task.start.keypose))
+        for which, name, keypose in ends:
+            kp = np.asarray(keypose, dtype=float)
+            if answer is not None or name != obj or any(np.allclose(kp, k) for k in seen):
+                continue
+            seen.append(kp)
+            target = compose_poses(pose, kp)
+            try:  # the four fixed starts find most solutions; the random ones only if not
+                try:
+                    ik(model, target, q0, n_random=0)
+                except EmpError:
+                    ik(model, target, q0)
+            except EmpError:
+                r = float(np.hypot(target[0], target[1]))
+                answer = (f"segment {i} {which} keypose at {np.round(target[:3], 3).tolist()} m "
+                          f"({r:.3f} m from the base axis) has no IK solution in the joint limits")
+    _REACHABLE[key] = answer
+    return answer
+
+
+_REACHABLE: dict = {}  # keyposes_reachable's answers (and its RobotModel)
 
 
 def _failure_key(reason: str) -> str:
@@ -562,9 +611,9 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [(t, m, i) for t in args.tasks for m in args.methods for i in range(args.trials)]
     t0 = time.perf_counter()
     for n, (task, method, i) in enumerate(jobs if not args.plots_only else []):
-        s, layout, scenario = draw_trial(task, args.seed, i)
-        if (task, method, i, s) in done:
+        if (task, method, i, live_seed(args.seed, task, i)) in done:
             continue
+        s, layout, scenario = draw_trial(task, args.seed, i)
         r = run_trial_live(task, layout, method, scenario, seed=s, trial=i)
         rows.append(r)
         with rows_path.open("a") as f:

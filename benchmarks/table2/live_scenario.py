@@ -17,7 +17,13 @@ yaw turned in proportion; no pushing body. Ranges (:data:`MOTION_RANGES`):
 
 speed uniform in 3-5 cm/s. A direction whose end position would leave the ring
 0.35-0.70 m from the robot's base axis (or cross y = 0 towards the other objects of the task) is
-redrawn (up to 100 times; the last draw is kept).
+redrawn (up to 100 times; the last draw is kept). A motion after which the task can no longer be
+done by the robot is drawn again as a whole (``draw_scenario``'s ``reachable``; the live harness
+refuses a motion that leaves a keypose tied to the moved object without an inverse kinematics
+solution inside the joint limits: the first live run's book trial 8 moved the rack so that the
+pre-place pose, 32 cm behind the rack, was 10 cm from the base axis, and the hand stopped short
+of it until the time limit). Such redraws are listed in the trial's scenario
+(``motions_redrawn``).
 
 **Push** (:class:`Push`): 15 N horizontal, random direction, for 0.5 s of simulated time, at a
 random time 1.0-9.0 s after the start (every task's execution takes 12-20 s), through
@@ -30,6 +36,7 @@ from the trial's start.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,7 +45,7 @@ from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError
 
-__all__ = ["MOTION_RANGES", "ObjectMotion", "Push", "Scenario", "draw_scenario", "yaw_rotate"]
+__all__ = ["MAX_MOTION_DRAWS", "MOTION_RANGES", "ObjectMotion", "Push", "Scenario", "draw_scenario", "yaw_rotate"]
 
 #: Per task: object moved, trigger (``("grasp", obj)``: once ``obj`` is held, ``("release",
 #: obj)``: once ``obj`` was released, ``("segment", k)``: once the policy node reports segment
@@ -57,6 +64,7 @@ RING_M = (0.35, 0.70)  # [m] distance from the base's z axis an end position mus
 PUSH_FORCE_N = 15.0
 PUSH_DURATION_S = 0.5
 PUSH_TIME_S = (1.0, 9.0)
+MAX_MOTION_DRAWS = 20  # motions refused by draw_scenario's ``reachable`` before it gives up
 
 
 def yaw_rotate(pose: NDArray[np.float64], dyaw: float) -> NDArray[np.float64]:
@@ -132,22 +140,57 @@ class Scenario:
 
     motion: ObjectMotion
     push: Push
+    redrawn: tuple[str, ...] = ()  # why earlier motion draws were refused (draw_scenario)
 
     def as_dict(self) -> dict:
         m, p = self.motion, self.push
-        return {"object": m.object, "trigger": list(m.trigger), "delay_s": round(m.delay_s, 3),
-                "displacement_m": [round(v, 4) for v in m.displacement],
-                "dyaw_deg": round(math.degrees(m.dyaw), 2), "speed_m_s": round(m.speed, 4),
-                "push_t_s": round(p.t_s, 3), "push_force_n": [round(v, 2) for v in p.force],
-                "push_duration_s": p.duration_s}
+        out = {"object": m.object, "trigger": list(m.trigger), "delay_s": round(m.delay_s, 3),
+               "displacement_m": [round(v, 4) for v in m.displacement],
+               "dyaw_deg": round(math.degrees(m.dyaw), 2), "speed_m_s": round(m.speed, 4),
+               "push_t_s": round(p.t_s, 3), "push_force_n": [round(v, 2) for v in p.force],
+               "push_duration_s": p.duration_s}
+        if self.redrawn:
+            out["motions_redrawn"] = list(self.redrawn)
+        return out
 
 
-def draw_scenario(task: str, rng: np.random.Generator, layout: dict) -> Scenario:
-    """The motion and push of one trial of ``task`` in ``layout`` (module docstring)."""
+def draw_scenario(
+    task: str,
+    rng: np.random.Generator,
+    layout: dict,
+    reachable: Callable[[NDArray[np.float64]], str | None] | None = None,
+) -> Scenario:
+    """The motion and push of one trial of ``task`` in ``layout`` (module docstring).
+
+    ``reachable(pose)``: None when the robot can still do the task with the moved object at
+    ``pose`` (7,) (the end of its motion), else the reason; a motion it refuses is drawn
+    again from ``rng`` (up to :data:`MAX_MOTION_DRAWS` times, then :class:`InvalidInputError`).
+    A first draw it accepts is the draw made without it (the same random numbers).
+    """
     if task not in MOTION_RANGES:
         raise InvalidInputError(f"no live motions for task {task!r}; tasks: {list(MOTION_RANGES)}")
+    start = np.asarray(layout[MOTION_RANGES[task]["object"]], dtype=float)
+    reasons = []
+    for _ in range(MAX_MOTION_DRAWS):
+        motion = _draw_motion(task, rng, start)
+        why = None if reachable is None else reachable(motion.pose_at(start, motion.duration_s))
+        if why is None:
+            break
+        reasons.append(why)
+    else:
+        raise InvalidInputError(
+            f"no reachable {task} motion in {MAX_MOTION_DRAWS} draws; last: {reasons[-1]}"
+        )
+    ang = float(rng.uniform(-math.pi, math.pi))
+    push = Push(t_s=float(rng.uniform(*PUSH_TIME_S)),
+                force=(PUSH_FORCE_N * math.cos(ang), PUSH_FORCE_N * math.sin(ang), 0.0),
+                duration_s=PUSH_DURATION_S)
+    return Scenario(motion, push, redrawn=tuple(reasons))
+
+
+def _draw_motion(task: str, rng: np.random.Generator, start: NDArray[np.float64]) -> ObjectMotion:
+    """One motion of ``task``'s object from ``start`` (7,), drawn from ``rng``."""
     r = MOTION_RANGES[task]
-    start = np.asarray(layout[r["object"]], dtype=float)
     dist = float(rng.uniform(*r["distance_m"]))
     d = np.zeros(2)
     for _ in range(100):
@@ -158,12 +201,7 @@ def draw_scenario(task: str, rng: np.random.Generator, layout: dict) -> Scenario
         if RING_M[0] <= rad <= RING_M[1] and end[1] * r["side"] > 0.05:
             break
     dyaw = math.radians(float(rng.uniform(-r["yaw_deg"], r["yaw_deg"])))
-    motion = ObjectMotion(object=r["object"], trigger=tuple(r["trigger"]),
-                          delay_s=float(rng.uniform(*r["delay_s"])),
-                          displacement=(float(d[0]), float(d[1])), dyaw=dyaw,
-                          speed=float(rng.uniform(*SPEED_M_S)))
-    ang = float(rng.uniform(-math.pi, math.pi))
-    push = Push(t_s=float(rng.uniform(*PUSH_TIME_S)),
-                force=(PUSH_FORCE_N * math.cos(ang), PUSH_FORCE_N * math.sin(ang), 0.0),
-                duration_s=PUSH_DURATION_S)
-    return Scenario(motion, push)
+    return ObjectMotion(object=r["object"], trigger=tuple(r["trigger"]),
+                        delay_s=float(rng.uniform(*r["delay_s"])),
+                        displacement=(float(d[0]), float(d[1])), dyaw=dyaw,
+                        speed=float(rng.uniform(*SPEED_M_S)))
