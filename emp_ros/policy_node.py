@@ -48,7 +48,11 @@ control timer has not ticked for ``control_stall_s`` of wall time (its clock sto
 ``max_consecutive_failures`` failed adaptations in a row (the last certified policy is still
 served); WARN while waiting for the first ``/ee_pose``, with stale object poses, after a failed
 adaptation, with control ticks late (gaps over 2 periods) or poses refused since the previous
-report. The message lists every problem, worst first.
+report, and when the TCP got no closer to the served goal (the active policy's attractor) for
+``stall_window_s`` of the node clock while its twist was served and the TCP was outside the
+activation tolerances: a goal out of the arm's reach or an arm blocked is reported, not waited
+on in silence (:class:`~emp_core.control.policy_serving.ProgressMonitor`; ``no_progress_s``,
+``goal_distance_m``, ``goal_angle_rad`` in the status). The message lists every problem, worst first.
 
 Behaviour
 ---------
@@ -144,6 +148,7 @@ file it is a plain string.
 from __future__ import annotations
 
 import functools
+import math
 import multiprocessing
 import sys
 import time
@@ -161,6 +166,7 @@ from emp_core.control.obstacle_tracking import ObstacleSet, parse_obstacles
 from emp_core.control.policy_serving import (
     ObjectSymmetries,
     PolicyHealth,
+    ProgressMonitor,
     TickGaps,
     TickSchedule,
     poses_moved,
@@ -274,6 +280,12 @@ class PolicyNode(Node):
         )
         self.gates, self.obstacle_gates = self.inputs.objects, self.inputs.obstacles
         self.health = PolicyHealth(int(g("max_consecutive_failures")), float(g("control_stall_s")))
+        self.progress = ProgressMonitor(
+            float(g("stall_window_s")),
+            (float(g("stall_min_progress_m")), float(g("stall_min_progress_rad"))),
+            (float(g("activation_position_tol")), float(g("activation_orientation_tol"))),
+        )
+        self._driving = False  # the last control tick served the policy's twist
         self.object_poses: dict[str, np.ndarray] = {}
         # multi-step: the object in the gripper (its pose frozen while held)
         self.held_object: str | None = str(g("held_at_start")) or None
@@ -560,6 +572,7 @@ class PolicyNode(Node):
             # the nominal policy neither starts at the robot nor knows the objects yet:
             # hold still until the first certified adaptation is in
             self.counts["zero_twist_waiting"] += 1
+            self._driving = False
         elif self.ee_pose is not None and now_s - self.ee_time <= self._live["ee_pose_timeout_s"]:
             outcome, error = serve_twist(
                 self._select_policy,
@@ -570,11 +583,13 @@ class PolicyNode(Node):
                 self._live["max_angular_speed"],
                 twist,
             )
+            self._driving = outcome in ("ok", "saturated")
             if outcome == "failed":
                 self._warn("vel", f"policy evaluation failed: {error}")
             elif outcome != "ok":
                 self.counts[outcome] += 1  # non_finite, saturated
         else:
+            self._driving = False
             self.counts["zero_twist_no_pose"] += 1
         sec, nanosec = divmod(now_ns, 1_000_000_000)
         self.twist_pub.publish(self._twist_enc.encode(sec, nanosec, twist))
@@ -615,6 +630,15 @@ class PolicyNode(Node):
         last_tick = self.gaps.last_wall
         tick_age = None if last_tick is None else time.perf_counter() - last_tick
         rejections = self.inputs.rejections()
+        policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
+        finished = self.sequencer is not None and self.sequencer.finished
+        self.progress.update(
+            self._now(),
+            self.ee_pose,
+            None if policy is None or finished else policy.attractor_pose,
+            getattr(self.adapter, "active_segment", 0),
+            self._driving,
+        )
         level, message = self.health.assess(
             ee_age=ee_age,
             ee_timeout_s=self._live["ee_pose_timeout_s"],
@@ -624,8 +648,13 @@ class PolicyNode(Node):
             stale=stale,
             late_ticks=self.counts["control_gaps_over_2_periods"],
             rejections=rejections,
+            stalled=self.progress.message,
         )
+        stalled_s, (goal_m, goal_rad) = self.progress.stalled_s, self.progress.distance
         extra = {
+            "no_progress_s": "" if stalled_s is None else f"{stalled_s:.2f}",
+            "goal_distance_m": "" if math.isnan(goal_m) else f"{goal_m:.4f}",
+            "goal_angle_rad": "" if math.isnan(goal_rad) else f"{goal_rad:.4f}",
             "ee_pose_age_s": "" if ee_age is None else f"{ee_age:.3f}",
             "control_tick_age_s": "" if tick_age is None else f"{tick_age:.3f}",
             "consecutive_failures": str(st.consecutive_failures),

@@ -82,6 +82,19 @@ SPECS: dict[str, ParamSpec] = {
     "control_stall_s": ParamSpec(
         0.5, "wall time [s] without a control tick before the status says ERROR", 0.01, 60.0
     ),
+    "stall_window_s": ParamSpec(
+        5.0,
+        "status WARN when the TCP got no closer to the served goal for this long [s] of the "
+        "node clock (a goal out of reach, an arm blocked)",
+        0.1,
+        600.0,
+    ),
+    "stall_min_progress_m": ParamSpec(
+        0.005, "progress = a new best distance to the goal, this much closer [m]", 1e-5, 1.0
+    ),
+    "stall_min_progress_rad": ParamSpec(
+        0.0349066, "... or this much closer in angle [rad] (2 deg)", 1e-5, 3.14159
+    ),
     "max_pose_jump_m": ParamSpec(
         0.15, "object pose jump [m] refused until confirmed", 1e-4, 100.0, read_only=False
     ),

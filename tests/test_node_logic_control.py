@@ -28,7 +28,13 @@ import pytest
 from emp_core.control.impedance import ImpedanceGains
 from emp_core.control.obstacle_tracking import ObstacleSet, parse_obstacles
 from emp_core.control.obstacles import EllipsoidObstacle, SphereObstacle
-from emp_core.control.policy_serving import PolicyHealth, TickGaps, poses_moved, saturate_twist
+from emp_core.control.policy_serving import (
+    PolicyHealth,
+    ProgressMonitor,
+    TickGaps,
+    poses_moved,
+    saturate_twist,
+)
 from emp_core.control.status import ERROR, OK, WARN
 from emp_core.control.torque_loop import (
     NON_NEGATIVE_PARAMETERS,
@@ -771,3 +777,66 @@ def test_obstacle_set_min_gamma():
     assert s.min_gamma(np.array([1.2, 0.0, 0.0])) > 1.0
     s.update("hand", np.array([1.2, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), 0.0)
     assert s.min_gamma(np.array([1.2, 0.0, 0.0])) == pytest.approx(0.0)  # the nearest counts
+
+
+# ---------------------------------------------------------------------- ProgressMonitor
+
+_GOAL = np.array([0.5, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0])
+
+
+def _at(x: float) -> np.ndarray:
+    """A TCP pose ``x`` [m] from the goal along y, with the goal's orientation."""
+    return np.r_[0.5, x, 0.3, 1.0, 0.0, 0.0, 0.0]
+
+
+def test_progress_monitor_reports_a_tcp_that_stops_short_of_its_goal():
+    """The first live run's book trial 8: the hand stopped 27 cm short of an unreachable goal."""
+    m = ProgressMonitor(5.0, (0.005, 0.035), (0.01, 0.087))
+    for i, x in enumerate(np.linspace(0.6, 0.27, 11)):  # 1 s: getting closer
+        m.update(0.1 * i, _at(x), _GOAL, 1, True)
+        assert m.message == "" and m.stalled_s == 0.0
+    for t in np.arange(1.2, 6.0, 0.2):  # then stuck (jitter below the 5 mm of progress)
+        m.update(t, _at(0.27 + 0.002 * np.sin(7 * t)), _GOAL, 1, True)
+    assert m.message == ""  # 4.8 s
+    m.update(6.1, _at(0.27), _GOAL, 1, True)
+    assert m.stalled_s == pytest.approx(5.1)
+    assert m.message.startswith("no progress toward the goal for 5.1 s: the TCP is 27.0 cm")
+    level, msg = PolicyHealth(3, 1.0).assess(**_healthy(stalled=m.message))
+    assert level == WARN and msg == m.message
+    m.update(6.3, _at(0.26), _GOAL, 1, True)  # 1 cm closer: progress
+    assert m.message == "" and m.stalled_s == 0.0
+
+
+@pytest.mark.parametrize("restart", ["segment", "not_driving", "at_goal", "clock_back", "no_pose"])
+def test_progress_monitor_starts_again(restart):
+    m = ProgressMonitor(1.0, (0.005, 0.035), (0.01, 0.087))
+    for t in np.arange(0.0, 2.0, 0.1):
+        m.update(t, _at(0.2), _GOAL, 0, True)
+    assert m.message
+    args = {"segment": (2.1, _at(0.2), _GOAL, 1, True),
+            "not_driving": (2.1, _at(0.2), _GOAL, 0, False),
+            "at_goal": (2.1, _at(0.005), _GOAL, 0, True),
+            "clock_back": (0.5, _at(0.2), _GOAL, 0, True),
+            "no_pose": (2.1, None, _GOAL, 0, True)}[restart]  # fmt: skip
+    m.update(*args)
+    assert m.message == ""
+    assert m.stalled_s == (None if restart in ("not_driving", "no_pose") else 0.0)
+
+
+def test_progress_monitor_counts_turning_toward_the_goal_as_progress():
+    from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
+
+    m = ProgressMonitor(1.0, (0.005, 0.035), (0.01, 0.087))
+    for i, t in enumerate(np.arange(0.0, 3.0, 0.1)):  # the same distance, turning 3 deg / 0.1 s
+        q = quat_multiply(quaternion_from_rotvec([0.0, 0.0, np.radians(90.0 - 3.0 * i)]), _GOAL[3:])
+        m.update(t, np.r_[_at(0.2)[:3], q], _GOAL, 0, True)
+        assert m.message == ""
+
+
+@pytest.mark.parametrize(
+    "args", [(0.0, (0.005, 0.03), (0.01, 0.1)), (1.0, (0.0, 0.03), (0.01, 0.1)),
+             (1.0, (0.005, 0.03), (-1.0, 0.1)), (1.0, (math.nan, 0.03), (0.01, 0.1))]
+)  # fmt: skip
+def test_progress_monitor_rejects_bad_settings(args):
+    with pytest.raises(InvalidInputError):
+        ProgressMonitor(*args)

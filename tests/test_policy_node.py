@@ -53,6 +53,7 @@ def running(task_file):
         "pose_max_age_s": 0.5,
         "max_linear_speed": 0.25,
         "max_angular_speed": 1.0,
+        "stall_window_s": 1.0,
     }
     with (
         NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node,
@@ -167,6 +168,50 @@ def test_stale_object_stream_reported(running):
     assert got.status[0].level == DiagnosticStatus.WARN
     n = twists.count
     assert twists.wait_for_count(n + 50, timeout=5.0)  # the twist stream continues
+
+
+def test_a_tcp_that_gets_no_closer_to_its_goal_is_reported(running, task_file):
+    """The arm held 20 cm short of the served goal (out of reach, blocked) while the policy
+    drives it: WARN with the distance after stall_window_s (1 s here), and no longer once the
+    TCP gets closer."""
+    node, client, twists, status = running
+    bundle = load_task_file(task_file)
+    seg = bundle.segments[0]
+    goal = np.asarray(seg.policy.attractor_pose)
+    # the object back at its demonstration pose: the served goal is the nominal attractor
+    nominal = np.array(bundle.nominal_object_poses["target"])
+    v0 = int(_status(status.last)["policy_version"])
+    assert wait_until(
+        lambda: (client.publish("/objects/target/pose", _pose_msg(client, nominal)) or True)
+        and int(_status(status.last)["policy_version"]) > v0,
+        timeout=20.0,
+        period=0.05,
+    ), node.log_tail()
+    stuck = goal.copy()
+    stuck[:3] += [0.0, 0.2, 0.0]
+
+    def publish(pose):
+        return client.publish("/ee_pose", _pose_msg(client, pose)) or True
+
+    def stalled():
+        s = None if status.last is None else _status(status.last)
+        return s is not None and s["no_progress_s"] != "" and float(s["no_progress_s"]) >= 1.3
+
+    assert wait_until(lambda: publish(stuck) and stalled(), timeout=20.0,
+                      period=0.02), (_status(status.last), node.log_tail())  # fmt: skip
+    got = status.last  # stalled for 1.3 s or longer (window 1 s)
+    assert got.status[0].level == DiagnosticStatus.WARN
+    assert "no progress toward the goal for" in got.status[0].message, got.status[0].message
+    assert float(_status(got)["goal_distance_m"]) == pytest.approx(0.2, abs=0.03)
+    # the TCP moves on toward the goal: progress, the warning goes
+    closer = [goal + np.r_[0.0, 0.2 * (1 - f), 0.0, 0, 0, 0, 0] for f in np.linspace(0, 0.9, 60)]
+    for pose in closer:
+        publish(pose)
+        time.sleep(0.02)
+    got = _wait_status(status, lambda s: True, timeout=5.0)  # the first report after
+    assert got is not None
+    assert float(_status(got)["no_progress_s"] or 0.0) < 1.0, _status(got)
+    assert "no progress toward the goal" not in got.status[0].message
 
 
 def test_missing_task_file_fails_cleanly(tmp_path):

@@ -281,6 +281,9 @@ def run_trial_live(task_name: str, layout: dict, method: str, scenario: Scenario
                 pairs.append((float(tp) - t_start, float(tt) - t_start))
             for n in filter(None, kv.get("stale_objects", "").split(",")):
                 policy_flags["stale_seen"].add(n)
+            said = [m for m in s.message.split("; ") if m.startswith("no progress toward")]
+            if said and "no_progress" not in policy_flags:
+                policy_flags["no_progress"] = (round(sim.time - t_start, 3), said[0])
             policy_flags["max_failures"] = max(policy_flags["max_failures"],
                                                int(kv.get("adaptation_failures", 0) or 0))
             if kv.get("task_finished", "") in ("True", "true", "1") and st["finished_at"] is None:
@@ -357,6 +360,9 @@ def run_trial_live(task_name: str, layout: dict, method: str, scenario: Scenario
     if st["finished_at"] is None:
         ok = False
         reasons.append(f"timeout in segment {st['segment']}")
+        if "no_progress" in policy_flags:  # what the policy node said of it (ProgressMonitor)
+            t_np, text = policy_flags["no_progress"]
+            reasons.append(f"policy node at t = {t_np} s: {text}")
     if st["onset"] is None:
         reasons.append("note: the object motion never started (trigger not reached)")
     reasons += why
@@ -390,6 +396,7 @@ def run_trial_live(task_name: str, layout: dict, method: str, scenario: Scenario
         "frame_to_twist_ms": [round((tt - tp) * 1e3, 2) for tp, tt in pairs],
         "perception": perception, "stale_objects_seen": sorted(policy_flags["stale_seen"]),
         "adaptation_failures": policy_flags["max_failures"],
+        "no_progress_reported": policy_flags.get("no_progress"),
         "tracker_states": {k: v for k, v in tracker_status.items()
                            if k.endswith(("_state", "_reason")) and v not in ("", "not_visible")},
         "layout": {k: np.round(np.asarray(v), 4).tolist() for k, v in layout.items()},

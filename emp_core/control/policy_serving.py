@@ -11,6 +11,8 @@ Used by ``emp_ros.policy_node``, each rule testable without rclpy:
   and on the timer's own clock (simulated time with ``use_sim_time``: recent percentiles, and
   gaps over 2 control periods);
 * :class:`PolicyHealth`: the status level and message, every problem found, worst first;
+* :class:`ProgressMonitor`: whether the TCP still gets closer to the goal it is driven to (a
+  goal out of reach or an arm blocked is reported, not waited on in silence);
 * :func:`poses_moved`: whether the object poses moved enough since the last adaptation to
   re-morph the policy;
 * :class:`ObjectSymmetries`: objects with a symmetry are adapted to the equivalent pose whose
@@ -39,6 +41,7 @@ __all__ = [
     "TickSchedule",
     "TickGaps",
     "PolicyHealth",
+    "ProgressMonitor",
     "poses_moved",
     "ObjectSymmetries",
 ]
@@ -211,12 +214,13 @@ class PolicyHealth:
         stale: Sequence[str],
         late_ticks: int,
         rejections: Mapping[str, int],
+        stalled: str = "",
     ) -> tuple[int, str]:
         """(level, message) of one report; counts (``late_ticks``, ``rejections`` by reason)
         are totals since start, compared with those of the previous report.
 
         ``ee_age`` / ``tick_age``: wall time [s] since the last ``/ee_pose`` / control tick
-        (None before the first).
+        (None before the first). ``stalled``: :attr:`ProgressMonitor.message` (WARN when set).
         """
         problems: list[tuple[int, str]] = []
         if ee_age is None:
@@ -238,6 +242,8 @@ class PolicyHealth:
             problems.append((WARN, f"last adaptation failed: {last_error}"))
         if stale:
             problems.append((WARN, f"stale object poses: {stale} (holding the last adaptation)"))
+        if stalled:
+            problems.append((WARN, stalled))
         if late_ticks > self._gaps_reported:
             problems.append(
                 (WARN, f"control loop late: {late_ticks - self._gaps_reported} tick gap(s) "
@@ -253,6 +259,99 @@ class PolicyHealth:
         level = problems[0][0] if problems else OK
         message = "; ".join(m for _, m in problems) if problems else "tracking"
         return level, message
+
+
+class ProgressMonitor:
+    """Whether the TCP still gets closer to the goal (the served policy's attractor).
+
+    Fed at each status report with the node clock, the TCP pose, the goal and whether the
+    policy's twist is being served. Progress is a new best distance to the goal, better than
+    the previous best by ``min_progress`` (position [m] or angle [rad]). With no progress for
+    ``window_s`` while the TCP is farther than ``tolerance`` from the goal, :attr:`message`
+    says so: the goal may be out of the arm's reach (a joint limit holds it), or something
+    blocks the arm. The record starts again when the goal's ``key`` (e.g. the active segment)
+    changes, while no policy twist is served, when the TCP is within ``tolerance`` and when the
+    clock goes back.
+
+    Parameters
+    ----------
+    window_s : float
+        > 0 [s] of the node clock.
+    min_progress : (float, float)
+        (metres > 0, radians > 0).
+    tolerance : (float, float)
+        (metres >= 0, radians >= 0): at the goal.
+    """
+
+    def __init__(
+        self, window_s: float, min_progress: tuple[float, float], tolerance: tuple[float, float]
+    ) -> None:
+        self.window_s = float(window_s)
+        self.min_progress = (float(min_progress[0]), float(min_progress[1]))
+        self.tolerance = (float(tolerance[0]), float(tolerance[1]))
+        if not (
+            self.window_s > 0
+            and min(self.min_progress) > 0
+            and min(self.tolerance) >= 0
+            and all(math.isfinite(v) for v in (*self.min_progress, *self.tolerance))
+        ):
+            raise InvalidInputError(
+                "ProgressMonitor: expected window_s > 0, min_progress > 0 and tolerance >= 0, "
+                f"got {window_s!r}, {min_progress!r}, {tolerance!r}"
+            )
+        self._key: Any = None
+        self._best = (math.inf, math.inf)
+        self._t_best: float | None = None
+        self._t_last: float | None = None
+        self.distance = (math.nan, math.nan)
+        self.stalled_s: float | None = None  # [s] since the last progress; None: not driving
+
+    def update(
+        self,
+        t: float,
+        pose: NDArray[np.float64] | None,
+        goal: NDArray[np.float64] | None,
+        key: Any,
+        driving: bool,
+    ) -> None:
+        """One observation at node time ``t`` [s]: TCP ``pose`` (7,), ``goal`` (7,) (either
+        None: nothing to judge), the goal's ``key``, and whether a policy twist is served."""
+        if not driving or pose is None or goal is None or not np.all(np.isfinite(pose)):
+            self._restart(None, math.nan, math.nan, None)
+            self._t_last = None
+            return
+        dp = float(np.linalg.norm(np.asarray(pose[:3]) - np.asarray(goal[:3])))
+        da = float(quaternion_distance(np.asarray(pose[3:]), np.asarray(goal[3:])))
+        self.distance = (dp, da)
+        at_goal = dp <= self.tolerance[0] and da <= self.tolerance[1]
+        back = self._t_last is not None and t < self._t_last
+        self._t_last = t
+        if key != self._key or self._t_best is None or back or at_goal:
+            self._restart(key, dp, da, t)
+            return
+        best_p, best_a = self._best
+        if dp < best_p - self.min_progress[0]:
+            best_p, self._t_best = dp, t
+        if da < best_a - self.min_progress[1]:
+            best_a, self._t_best = da, t
+        self._best = (best_p, best_a)
+        self.stalled_s = t - self._t_best
+
+    def _restart(self, key: Any, dp: float, da: float, t: float | None) -> None:
+        self._key, self._best, self._t_best = key, (dp, da), t
+        self.distance = (dp, da)
+        self.stalled_s = None if t is None else 0.0
+
+    @property
+    def message(self) -> str:
+        """The WARN text while stalled for ``window_s`` or longer, else ""."""
+        if self.stalled_s is None or self.stalled_s < self.window_s:
+            return ""
+        dp, da = self.distance
+        return (
+            f"no progress toward the goal for {self.stalled_s:.1f} s: the TCP is "
+            f"{dp * 100:.1f} cm / {math.degrees(da):.1f} deg from it (out of reach or blocked?)"
+        )
 
 
 def poses_moved(
