@@ -9,6 +9,7 @@ every other test then runs).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -19,8 +20,8 @@ from emp_core.adapt.elastic import ElasticMotionPolicy
 from emp_core.data.datasets import load_demo
 from emp_core.data.preprocess import preprocess
 from emp_core.ds import ipm_kernels
-from emp_core.ds.lmi import fit_lpv_matrices
-from emp_core.ds.lmi_ipm import LmiProblem, solve_ipm_batch
+from emp_core.ds.lmi import fit_lpv_matrices, lpv_norms
+from emp_core.ds.lmi_ipm import _SETUP_CONSTS, LmiProblem, _start, repair, solve_ipm_batch
 from emp_core.ds.lyapunov_ipm import hinge_coefficients, solve_hinge
 from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import InvalidInputError
@@ -179,3 +180,74 @@ def test_numba_backend_refused_when_unavailable(monkeypatch):
     # the default falls back to numpy
     (phi, _, _), = solve_ipm_batch([pb], 1e-3, [None])
     assert np.all(np.isfinite(phi))
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("case", ["plain", "rate", "warm"])
+def test_compiled_setup_matches_lmi_problem(d, case):
+    # the compiled set-up (Hessian, linear term, LMI bound, start) of fit_lpv_matrices'
+    # compiled path against LmiProblem and _start, the numpy reference
+    rng = np.random.default_rng(10 * d + len(case))
+    K = 4
+    p = _lmi_problem(rng, K, d, rate=0.3 if case == "rate" else 0.0)
+    # a few posteriors far from their Gaussian: below the subnormal threshold, dropped
+    p["gamma"][:3, 0] = 1e-300
+    A0 = None
+    if case == "warm":
+        A0 = fit_lpv_matrices(p["x_rel"], p["xdot"] * 1.1, p["gamma"], p["P"], rate=0.0)
+    X, V, G, P = p["x_rel"], p["xdot"], p["gamma"], p["P"]
+    pb = LmiProblem(X, V, G, P, 1e-2, 20.0, None, p["rate"])
+    H, q, Cup, phi0, qmax, tau = ipm_kernels.lmi_setup_kernel(
+        X, V, G, pb.T, pb.Ti, pb.lam, 1e-2, 20.0, p["rate"], A0, _SETUP_CONSTS
+    )
+    np.testing.assert_allclose(H, pb.H, rtol=1e-12, atol=1e-14 * np.abs(pb.H).max())
+    np.testing.assert_allclose(q, pb.q, rtol=1e-12, atol=1e-14 * np.abs(pb.q).max())
+    np.testing.assert_array_equal(Cup, pb.C_up)
+    assert qmax == pytest.approx(1.0 + np.abs(pb.q).max(), rel=1e-14)
+    assert tau == pytest.approx(math.sqrt(pb.e_b * pb.beta / math.sqrt(d)), rel=1e-15)
+    start = _start(pb, None if A0 is None else pb.from_A(A0))
+    np.testing.assert_allclose(phi0, start, rtol=1e-13, atol=1e-15)
+    if case == "warm":  # the warm start was strictly feasible: the blend, not the centre
+        assert not np.allclose(phi0.reshape(K, d, d), -tau * np.eye(d))
+
+
+@needs_numba
+@pytest.mark.parametrize("case", ["plain", "rate", "norm_bound"])
+def test_compiled_fit_matches_numpy_fit(case):
+    # fit_lpv_matrices by the compiled kernels (set-up, solve, finish) and by numpy
+    rng = np.random.default_rng(len(case))
+    kw = {"rate": 0.5} if case == "rate" else {"max_norm": 1.2} if case == "norm_bound" else {}
+    p = _lmi_problem(rng, 5, 3, **kw)
+    A = fit_lpv_matrices(**p)
+    with ipm_kernels.numpy_only():
+        A_np = fit_lpv_matrices(**p)
+    assert np.abs(A - A_np).max() <= 1e-7 * np.abs(A_np).max()
+    np.testing.assert_array_equal(A, fit_lpv_matrices(**p))  # deterministic
+
+
+@needs_numba
+def test_compiled_finish_flags_and_repairs_the_boundary():
+    rng = np.random.default_rng(5)
+    K, d, beta = 3, 3, 2.0
+    p = _lmi_problem(rng, K, d)
+    pb = LmiProblem(p["x_rel"], p["xdot"], p["gamma"], p["P"], 1e-2, beta)
+    tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
+    B = np.stack([-tau * np.eye(d)] * K) + 0.01 * rng.normal(size=(K, d, d))
+    A, nrm, bad = ipm_kernels.lmi_finish_kernel(B.ravel(), pb.C_up, beta, pb.T, pb.Ti, K, d)
+    assert not bad
+    np.testing.assert_allclose(A, pb.to_A(B.ravel()), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(nrm, lpv_norms(A, p["P"]), rtol=1e-12)
+    # one component just outside the norm ball, one just across the LMI bound: both flagged
+    B[1] *= beta * (1.0 + 1e-12) / np.linalg.norm(B[1])
+    S = 0.5 * (B[2] + B[2].T)
+    B[2] += (np.linalg.eigvalsh(pb.C_up - S)[0] * (1.0 + 1e-9)) * np.eye(d)
+    for k in (1, 2):
+        Bk = B.copy()
+        Bk[3 - k] = -tau * np.eye(d)
+        _, _, bad = ipm_kernels.lmi_finish_kernel(Bk.ravel(), pb.C_up, beta, pb.T, pb.Ti, K, d)
+        assert bad, k
+    fixed = repair(pb, B.ravel())
+    _, _, bad = ipm_kernels.lmi_finish_kernel(fixed, pb.C_up, beta, pb.T, pb.Ti, K, d)
+    assert not bad
+    np.testing.assert_array_equal(fixed.reshape(K, d, d)[0], B[0])  # only the offenders move

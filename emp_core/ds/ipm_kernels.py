@@ -6,8 +6,11 @@ with numpy array operations (:func:`emp_core.ds.lmi_ipm.solve_ipm_batch`, the re
 implementation) an elastic update spends most of its time in the per-call overhead of
 ~5000 small numpy calls, not in arithmetic. :func:`lmi_ipm_kernel` is the same method, the
 same iterates (equal up to rounding: sums are taken in another order), as one compiled
-loop: the Cholesky factorisation of the Newton matrix is LAPACK's (``potrf`` through
-numba's ``np.linalg.cholesky``), everything else is written out on scalars.
+loop: the Cholesky factorisation of the Newton matrix is LAPACK's (``potrf``, in place:
+:func:`~emp_core.ds.kernel_blocks.cholesky_inplace`), everything else is written out on
+scalars. :func:`lmi_setup_kernel` and :func:`lmi_finish_kernel` are the problem's set-up
+(Hessian, linear term, start) and its conversion back to A_k with the norm and boundary
+tests, compiled likewise (:func:`emp_core.ds.lmi_ipm.solve_compiled` chains the three).
 :func:`hinge_ipm_kernel` does the same for the P-QLF interior point of
 :mod:`emp_core.ds.lyapunov_ipm` (:func:`~emp_core.ds.lyapunov_ipm.solve_hinge`). The small
 d x d blocks both use are in :mod:`emp_core.ds.kernel_blocks`.
@@ -38,7 +41,10 @@ from .kernel_blocks import (
     JIT_OPTIONS,
     NUMBA,
     cho_solve,
+    cholesky_inplace,
     hinge_step_eig,
+    lmi_finish,
+    lmi_setup,
     lu_solve_small,
     matvec,
     min_gen_eig,
@@ -54,7 +60,9 @@ __all__ = [
     "NOT_CONVERGED",
     "SCHUR_FAILED",
     "hinge_ipm_kernel",
+    "lmi_finish_kernel",
     "lmi_ipm_kernel",
+    "lmi_setup_kernel",
     "numpy_only",
     "use_kernel",
 ]
@@ -189,22 +197,9 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
                                 Z[k, a, c] * Si[k, b, e] + Z[k, b, c] * Si[k, a, e]
                                 + Z[k, a, e] * Si[k, b, c] + Z[k, b, e] * Si[k, a, c]
                             )  # fmt: skip
-        for i in range(n):
-            for j in range(n):
-                Sch[i, j] = H[i, j]
-        for k in range(K):
-            o = k * d2
-            for r in range(d2):
-                for c in range(d2):
-                    Sch[o + r, o + c] += HKM[k, r, c] + (phi[o + r] * yt[k]) * phi[o + c]
-                Sch[o + r, o + r] += y[k]
-        ok = True
-        try:
-            L = np.linalg.cholesky(Sch)
-        except Exception:  # noqa: BLE001 (numba: np.linalg.LinAlgError)
-            ok = False
-            L = Sch
-        if not ok:
+        _schur_into(H, HKM, phi, yt, y, K, d, Sch)
+        # factorised in place: Sch's lower triangle becomes L
+        if not cholesky_inplace(Sch):
             if not have_f:
                 fval = 0.0
                 for i in range(n):
@@ -214,19 +209,16 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
             if gap <= 1e-2 * fval + 1e-9 and rmax <= 1e-4 * qmax:
                 out[:] = phi
                 return CONVERGED, it, fval, 0
+            _schur_into(H, HKM, phi, yt, y, K, d, Sch)  # (the failed attempt overwrote it)
             dmax = 0.0
             for i in range(n):
                 dmax = max(dmax, abs(Sch[i, i]))
             for i in range(n):
                 Sch[i, i] += 1e-12 * dmax
-            try:
-                L = np.linalg.cholesky(Sch)
-                ok = True
-            except Exception:  # noqa: BLE001
-                ok = False
-            if not ok:
+            if not cholesky_inplace(Sch):
                 out[:] = phi
                 return SCHUR_FAILED, it, fval, 1
+        L = Sch
         # predictor (affine direction)
         for k in range(K):
             o = k * d2
@@ -325,6 +317,26 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
     if not gap <= 1e-2 * fval + 1e-9:
         return NOT_CONVERGED, max_iter - 1, gap, 0
     return CONVERGED, max_iter - 1, fval, 0
+
+
+def _schur_into(H, HKM, phi, yt, y, K, d, Sch):
+    """The Newton (Schur complement) matrix of :func:`_lmi_ipm` into ``Sch`` (n, n): ``H``
+    plus per block k the HKM operator, ``y_k I`` and ``(y_k / t_k) phi_k phi_k^T``."""
+    n = H.shape[0]
+    d2 = d * d
+    for i in range(n):
+        for j in range(n):
+            Sch[i, j] = H[i, j]
+    for k in range(K):
+        o = k * d2
+        for r in range(d2):
+            for c in range(d2):
+                Sch[o + r, o + c] += HKM[k, r, c] + (phi[o + r] * yt[k]) * phi[o + c]
+            Sch[o + r, o + r] += y[k]
+
+
+if NUMBA is not None:
+    _schur_into = NUMBA.njit(**JIT_OPTIONS)(_schur_into)
 
 
 def _hinge_ipm(G, c, E, eps, tol, max_iter, P_out):
@@ -562,20 +574,26 @@ def _hinge_ipm(G, c, E, eps, tol, max_iter, P_out):
     return CONVERGED, val, n_iter, gap_ok
 
 
-def _compile() -> tuple[Callable[..., Any], Callable[..., Any]] | None:
-    """The two solvers compiled for their signatures (at import; loaded from numba's cache
-    after the first time), or None without numba."""
+def _compile() -> tuple[Callable[..., Any], ...] | None:
+    """The two solvers and the LMI problem's set-up and finish compiled for their signatures
+    (at import; loaded from numba's cache after the first time), or None without numba."""
     if NUMBA is None:
         return None
-    f8, i8 = NUMBA.float64, NUMBA.int64
+    f8, i8, b1 = NUMBA.float64, NUMBA.int64, NUMBA.boolean
     v, m, m3 = f8[::1], f8[:, ::1], f8[:, :, ::1]
     lmi_sig = NUMBA.types.Tuple((i8, i8, f8, i8))(
         m, v, m, f8, f8, v, f8, f8, i8, i8, f8, f8, i8, f8, v
     )
     hinge_sig = NUMBA.types.Tuple((i8, f8, i8, f8))(m, v, m3, f8, f8, i8, m)
+    setup_sig = NUMBA.types.UniTuple(f8, 2)(
+        m, m, m, m, m, v, f8, f8, f8, m3, b1, v, m, v, m, v
+    )
+    finish_sig = b1(v, m, f8, m, m, i8, i8, m3, v)
     return (
         NUMBA.njit(lmi_sig, **JIT_OPTIONS)(_lmi_ipm),
         NUMBA.njit(hinge_sig, **JIT_OPTIONS)(_hinge_ipm),
+        NUMBA.njit(setup_sig, **JIT_OPTIONS)(lmi_setup),
+        NUMBA.njit(finish_sig, **JIT_OPTIONS)(lmi_finish),
     )
 
 
@@ -612,6 +630,57 @@ def lmi_ipm_kernel(
     )  # fmt: skip
 
 
+def lmi_setup_kernel(
+    X: np.ndarray,
+    V: np.ndarray,
+    G: np.ndarray,
+    T: np.ndarray,
+    Ti: np.ndarray,
+    lam: np.ndarray,
+    eps: float,
+    beta: float,
+    rate: float,
+    A0: np.ndarray | None,
+    consts: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
+    """The compiled set-up of an LMI problem (see :func:`emp_core.ds.kernel_blocks.lmi_setup`);
+    requires :data:`AVAILABLE`. Arrays float64: ``X``, ``V`` (N, d), ``G`` (N, K), ``T``,
+    ``Ti`` (d, d), ``lam`` (d,), ``A0`` (K, d, d) or None, ``consts`` (3,). Returns
+    ``(H (n, n), q (n,), Cup (d, d), phi_start (n,), qmax, tau)``."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    d = X.shape[1]
+    K = G.shape[1]
+    n = K * d * d
+    H = np.empty((n, n))
+    q = np.empty(n)
+    Cup = np.empty((d, d))
+    phi = np.empty(n)
+    warm = A0 is not None
+    A0a = _NO_A0 if A0 is None else _arg(A0)
+    qmax, tau = _KERNELS[2](
+        _arg(X), _arg(V), _arg(G), _arg(T), _arg(Ti), _arg(lam), eps, beta, rate,
+        A0a, warm, consts, H, q, Cup, phi,
+    )  # fmt: skip
+    return H, q, Cup, phi, qmax, tau
+
+
+_NO_A0 = np.zeros((0, 0, 0))
+
+
+def lmi_finish_kernel(
+    phi: np.ndarray, Cup: np.ndarray, beta: float, T: np.ndarray, Ti: np.ndarray, K: int, d: int
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The compiled finish of an LMI solve (see :func:`emp_core.ds.kernel_blocks.lmi_finish`);
+    requires :data:`AVAILABLE`. Returns ``(A (K, d, d), norms (K,), needs_repair)``."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    A = np.empty((K, d, d))
+    nrm = np.empty(K)
+    bad = _KERNELS[3](_arg(phi), _arg(Cup), beta, _arg(T), _arg(Ti), K, d, A, nrm)
+    return A, nrm, bool(bad)
+
+
 def hinge_ipm_kernel(
     G: np.ndarray,
     c: np.ndarray,
@@ -633,8 +702,16 @@ def hinge_ipm_kernel(
 
 def _arg(a: np.ndarray) -> np.ndarray:
     """``a`` as the kernels' signatures take it: float64, C-contiguous, writeable (numba
-    types read-only arrays apart; a copy only when needed)."""
+    types read-only arrays apart; a copy only when needed). The usual case (already so) is
+    tested first: ``np.require`` alone costs ~20x that test."""
+    if type(a) is np.ndarray and a.dtype == _F8:
+        fl = a.flags
+        if fl.c_contiguous and fl.writeable:
+            return a
     return np.require(a, dtype=np.float64, requirements=("C", "W"))
+
+
+_F8 = np.dtype(np.float64)
 
 
 _DISABLED = [0]  # depth of nested numpy_only() blocks

@@ -22,9 +22,13 @@ __all__ = [
     "JIT_OPTIONS",
     "NUMBA",
     "cho_solve",
+    "cholesky_inplace",
+    "gram",
     "hinge_step_eig",
     "jit",
     "jit_sums",
+    "lmi_finish",
+    "lmi_setup",
     "lu_solve_small",
     "matvec",
     "min_gen_eig",
@@ -70,6 +74,32 @@ def jit_sums(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 _TWO_PI_3 = 2.0 * math.pi / 3.0
+
+# LAPACK's dpotrf as numba's own np.linalg.cholesky calls it (its C helper, which looks
+# dpotrf up in scipy.linalg.cython_lapack): kind, uplo, n, a, lda -> info
+_XXPOTRF = (
+    None
+    if NUMBA is None
+    else NUMBA.types.ExternalFunction(
+        "numba_xxpotrf",
+        NUMBA.types.intc(
+            NUMBA.types.char, NUMBA.types.char, NUMBA.types.intp,
+            NUMBA.types.CPointer(NUMBA.types.float64), NUMBA.types.intp,
+        ),
+    )
+)  # fmt: skip
+
+
+@jit
+def cholesky_inplace(A):
+    """Cholesky factorisation of the symmetric positive definite C-ordered (n, n) ``A`` in
+    place (LAPACK ``potrf``; its lower triangle becomes L with ``A = L L^T``, the strictly
+    upper triangle is left as it was). Returns False when ``A`` is not positive definite
+    (A is then partly overwritten). The factorisation ``np.linalg.cholesky`` computes, bit
+    for bit, without its copy, its zeroing of the upper triangle and its exception."""
+    n = A.shape[0]
+    # the C-ordered lower triangle is the upper triangle of the Fortran view: 'U'
+    return _XXPOTRF(100, 85, n, A.ctypes, n) == 0  # kind 'd', uplo 'U'
 
 
 @jit
@@ -312,3 +342,176 @@ def lu_solve_small(H, r, x):
             s -= A[i, c] * x[c]
         x[i] = s / A[i, i]
     return True
+
+
+@jit_sums
+def gram(ZT, VT, M, C):
+    """``M = ZT ZT^T`` (symmetric, each entry computed once) and ``C = ZT VT^T`` for
+    ``ZT`` (m, N), ``VT`` (d, N): dot products of contiguous rows."""
+    m, N = ZT.shape
+    for i in range(m):
+        for j in range(i, m):
+            s = 0.0
+            for n in range(N):
+                s += ZT[i, n] * ZT[j, n]
+            M[i, j] = s
+            M[j, i] = s
+        for b in range(VT.shape[0]):
+            s = 0.0
+            for n in range(N):
+                s += ZT[i, n] * VT[b, n]
+            C[i, b] = s
+
+
+def lmi_setup(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup, phi):
+    """The problem data of :class:`emp_core.ds.lmi_ipm.LmiProblem` and the start of
+    :func:`emp_core.ds.lmi_ipm._start`, written into ``H`` (n, n), ``q`` (n,), ``Cup``
+    (d, d) and ``phi`` (n,) (n = K d^2): the same formulas (products summed in another
+    order). ``X``, ``V`` (N, d), ``G`` (N, K), ``T``, ``Ti`` (d, d) with ``T^T T = P``,
+    ``lam`` (d,) the eigenvalues of P, ``A0`` (K, d, d) the warm start (used when
+    ``warm``), ``consts`` = (eps inflation, tiny Hessian entry, tiny gamma) of
+    :mod:`emp_core.ds.lmi_ipm`. Returns (qmax = 1 + max |q|, tau of the centre -tau I).
+    Compiled by :mod:`emp_core.ds.ipm_kernels` (explicit signature)."""
+    eps_inflate, tiny, tiny_gamma = consts[0], consts[1], consts[2]
+    N, d = X.shape
+    K = G.shape[1]
+    d2 = d * d
+    Kd = K * d
+    gmax = 0.0
+    for i in range(N):
+        for k in range(K):
+            gmax = max(gmax, G[i, k])
+    thr = tiny_gamma * gmax
+    Xt = np.empty(d)
+    # the transposes of Zm[i, (k, l)] = gamma_ik (T x_i)_l and of T v_i (rows contiguous
+    # for the dot products of the Gram matrix)
+    ZT = np.empty((Kd, N))
+    VT = np.empty((d, N))
+    fs = 0.0
+    for i in range(N):
+        for a in range(d):
+            s = 0.0
+            u = 0.0
+            for b in range(d):
+                s += X[i, b] * T[a, b]
+                u += V[i, b] * T[a, b]
+            Xt[a] = s
+            VT[a, i] = u
+            fs += V[i, a] * V[i, a]
+        for k in range(K):
+            gk = G[i, k]
+            if gk < thr:
+                gk = 0.0
+            for a in range(d):
+                ZT[k * d + a, i] = gk * Xt[a]
+    M = np.empty((Kd, Kd))
+    C = np.empty((Kd, d))  # C[(k, l), b]
+    gram(ZT, VT, M, C)
+    amax = 0.0
+    for i in range(Kd):
+        for j in range(Kd):
+            amax = max(amax, abs(M[i, j]))
+    for i in range(Kd):
+        for j in range(Kd):
+            if abs(M[i, j]) < tiny * amax:
+                M[i, j] = 0.0
+    if fs <= 0.0:
+        fs = 1.0
+    H[:, :] = 0.0
+    qabs = 0.0
+    for k in range(K):
+        for b in range(d):
+            w = 2.0 / (lam[b] * fs)
+            for c in range(d):
+                r = k * d2 + b * d + c
+                for k2 in range(K):
+                    for c2 in range(d):
+                        H[r, k2 * d2 + b * d + c2] = w * M[k * d + c, k2 * d + c2]
+                q[r] = -(C[k * d + c, b] * w)
+                qabs = max(qabs, abs(q[r]))
+    n = K * d2
+    for i in range(n):
+        if abs(q[i]) < tiny * qabs:
+            q[i] = 0.0
+    e_int = eps * (1.0 + eps_inflate)
+    r_int = rate * (1.0 + eps_inflate)
+    for a in range(d):
+        for b in range(d):
+            Cup[a, b] = 0.0
+        Cup[a, a] = -((0.5 * e_int) / lam[a] + r_int)
+    e_b = 0.5 * e_int / lam[0] + r_int
+    tau = math.sqrt(e_b * beta / math.sqrt(d))
+    for k in range(K):
+        for j in range(d2):
+            phi[k * d2 + j] = -tau if j % (d + 1) == 0 else 0.0
+    if warm:
+        # from_A: B_k = T A0_k Ti, blended 0.9 / 0.1 with the centre when strictly feasible
+        blend = np.empty(n)
+        W = np.empty((d, d))
+        for k in range(K):
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for j in range(d):
+                        s += T[a, j] * A0[k, j, b]
+                    W[a, b] = s
+            for a in range(d):
+                for b in range(d):
+                    s = 0.0
+                    for j in range(d):
+                        s += W[a, j] * Ti[j, b]
+                    o = k * d2 + a * d + b
+                    blend[o] = 0.9 * s + 0.1 * phi[o]
+        if strictly_feasible(Cup, beta, blend, K, d):
+            phi[:] = blend
+    return 1.0 + qabs, tau
+
+
+def lmi_finish(phi, Cup, beta, T, Ti, K, d, A, nrm):
+    """The solution ``phi`` (n,) in A-coordinates: ``A_k = Ti B_k T`` into ``A`` (K, d, d)
+    and ``||T A_k Ti||_F`` recomputed from A into ``nrm`` (K,). Returns whether a B_k is on
+    or outside the boundary (``lambda_min(Cup - sym B_k) <= 0`` or ``|B_k|_F >= beta``:
+    :func:`emp_core.ds.lmi_ipm.repair`'s test). Compiled by :mod:`emp_core.ds.ipm_kernels`."""
+    d2 = d * d
+    bad = False
+    Sy = np.empty((d, d))
+    W = np.empty((d, d))
+    Bm = np.empty((d, d))
+    for k in range(K):
+        o = k * d2
+        fro = 0.0
+        for j in range(d2):
+            fro += phi[o + j] * phi[o + j]
+        for a in range(d):
+            for b in range(d):
+                Sy[a, b] = Cup[a, b] - 0.5 * (phi[o + a * d + b] + phi[o + b * d + a])
+        if not (sym_min_eig(Sy) > 0.0 and math.sqrt(fro) < beta):
+            bad = True
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for j in range(d):
+                    s += Ti[a, j] * phi[o + j * d + b]
+                W[a, b] = s
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for j in range(d):
+                    s += W[a, j] * T[j, b]
+                A[k, a, b] = s
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for j in range(d):
+                    s += T[a, j] * A[k, j, b]
+                W[a, b] = s
+        s2 = 0.0
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for j in range(d):
+                    s += W[a, j] * Ti[j, b]
+                Bm[a, b] = s
+                s2 += s * s
+        nrm[k] = math.sqrt(s2)
+    return bad

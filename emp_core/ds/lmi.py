@@ -36,7 +36,11 @@ at a feasible point whose objective is within ``1 + tol`` of the optimum (defaul
 ``tol`` 1e-3). :func:`fit_lpv_matrices_batch` iterates several problems of the same size in
 lockstep. The returned A_k satisfy the constraints exactly; they are re-checked with
 eigenvalues (:func:`emp_core.ds.linalg.lmi_max_eigenvalues`) before returning
-(:class:`~emp_core.exceptions.OptimizationError` otherwise).
+(:class:`~emp_core.exceptions.OptimizationError` otherwise). With the compiled kernels
+(:mod:`emp_core.ds.ipm_kernels`) each problem's set-up, solve and conversion back to A_k
+run compiled (:func:`emp_core.ds.lmi_ipm.solve_compiled`: the same formulas, equal to the
+numpy path up to rounding) and only the input checks and that final eigenvalue check run in
+numpy: the checks are the same on both paths.
 
 :func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
 
@@ -58,8 +62,9 @@ from scipy.linalg import lapack
 
 from emp_core.exceptions import InvalidInputError, OptimizationError
 
+from . import ipm_kernels
 from .linalg import lmi_max_eigenvalues
-from .lmi_ipm import LmiProblem, repair, solve_ipm, solve_ipm_batch
+from .lmi_ipm import LmiProblem, repair, solve_compiled, solve_ipm, solve_ipm_batch
 
 __all__ = [
     "DEFAULT_EPS",
@@ -229,6 +234,10 @@ def fit_lpv_matrices(
         The solver failed, or the result fails the LMI check.
     """
     t = _check_tol(tol)
+    if ipm_kernels.use_kernel(None):
+        kw = {"x_rel": x_rel, "xdot": xdot, "gamma": gamma, "P": P, "eps": eps,
+              "max_norm": max_norm, "A0": A0, "rate": rate}  # fmt: skip
+        return _fit_compiled([kw], t)[0][0]
     pb, phi0, Pm = _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0, rate)
     phi, _, _ = solve_ipm(pb, t, phi0)
     return _finish(pb, phi, Pm)[0]
@@ -279,7 +288,6 @@ def fit_lpv_matrices_batch_with_lmi(
     recompute them (:meth:`emp_core.ds.quaternion_ds.QuaternionDs._trusted`).
     """
     t = _check_tol(tol)
-    prepared = []
     for i, kw in enumerate(problems):
         unknown = set(kw) - _BATCH_KEYS
         missing = {"x_rel", "xdot", "gamma", "P"} - set(kw)
@@ -287,6 +295,10 @@ def fit_lpv_matrices_batch_with_lmi(
             raise InvalidInputError(
                 f"Problem {i}: unknown arguments {sorted(unknown)}, missing {sorted(missing)}"
             )
+    if ipm_kernels.use_kernel(None):
+        return _fit_compiled(problems, t)
+    prepared = []
+    for kw in problems:
         prepared.append(
             _prepare(
                 kw["x_rel"],
@@ -329,13 +341,7 @@ def _prepare(x_rel, xdot, gamma, P, eps, max_norm, A0, rate=0.0):
     X, V, G, Pm, eig = _check_inputs(x_rel, xdot, gamma, P)
     e, b, r = _check_bounds(eps, max_norm, float(eig[0][0]), X.shape[1], rate)
     K, d = G.shape[1], X.shape[1]
-    A0m = None
-    if A0 is not None:
-        A0m = np.asarray(A0, dtype=float)
-        if A0m.shape != (K, d, d) or not np.all(np.isfinite(A0m)):
-            raise InvalidInputError(
-                f"Expected finite A0 with shape ({K}, {d}, {d}), got {A0m.shape}"
-            )
+    A0m = _check_warm_start(A0, K, d)
     pb = LmiProblem(X, V, G, Pm, e, b, eig, r)
     phi0 = None if A0m is None else pb.from_A(A0m)
     return pb, phi0, Pm
@@ -371,11 +377,27 @@ def _finish_batch(
     T = np.stack([pb.T for pb in pbs])[:, None]
     Ti = np.stack([pb.Ti for pb in pbs])[:, None]
     A = Ti @ np.stack(Bs).reshape(R, K, d, d) @ T  # (R, K, d, d)
-    # _verify's tests, all problems at once (the first failing one raises)
+    Bm = (T @ A @ Ti).reshape(R, K, -1)
+    nrm = np.sqrt((Bm * Bm).sum(axis=2))
+    lmi = _verify_stacked(A, Pms, [(pb.eps, pb.beta, pb.rate) for pb in pbs], nrm)
+    return list(A), lmi
+
+
+def _verify_stacked(
+    A: NDArray[np.float64],
+    Pms: list[NDArray[np.float64]],
+    bounds: list[tuple[float, float, float]],
+    nrm: NDArray[np.float64],
+) -> list[NDArray[np.float64]]:
+    """:func:`_verify`'s tests of R problems of the same (K, d) at once (the first failing
+    one raises): ``A`` (R, K, d, d), ``Pms`` their P, ``bounds`` their (eps, beta, rate),
+    ``nrm`` (R, K) the norms ``||T A_k T^-1||_F`` recomputed from A. Returns the (K,) max
+    eigenvalues of ``A_k^T P + P A_k`` per problem (one eigenvalue call for all)."""
+    R = A.shape[0]
     P = np.stack(Pms)[:, None]
     Q = A.transpose(0, 1, 3, 2) @ P + P @ A
     Qs = 0.5 * (Q + Q.transpose(0, 1, 3, 2))
-    rates = np.array([pb.rate for pb in pbs])
+    rates = np.array([b[2] for b in bounds])
     if (rates > 0.0).any():
         # the LMIs with their rates (-eps I - 2 rate P), in the same eigenvalue call
         Qr = Qs + (2.0 * rates)[:, None, None, None] * P
@@ -383,11 +405,58 @@ def _finish_batch(
         lmi, lmi_r = ev[:R], ev[R:]
     else:
         lmi = lmi_r = np.linalg.eigvalsh(Qs)[..., -1]  # (R, K)
-    Bm = (T @ A @ Ti).reshape(R, K, -1)
-    nrm = np.sqrt((Bm * Bm).sum(axis=2))
-    for r, pb in enumerate(pbs):
-        _check_verified(lmi_r[r], nrm[r], pb.eps, pb.beta)
-    return list(A), list(lmi)
+    for r, (e, b, _) in enumerate(bounds):
+        _check_verified(lmi_r[r], nrm[r], e, b)
+    return list(lmi)
+
+
+def _fit_compiled(
+    problems: Sequence[Mapping[str, Any]], tol: float
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """:func:`fit_lpv_matrices_batch_with_lmi` by the compiled kernels
+    (:func:`emp_core.ds.lmi_ipm.solve_compiled`: set-up, solve, repair and norms per problem),
+    verified like the numpy path (:func:`_verify` for one problem, :func:`_verify_stacked`
+    for each group of the same (K, d)): the same checks on the returned A_k."""
+    sols = []
+    for kw in problems:
+        X, V, G, Pm, eig = _check_inputs(kw["x_rel"], kw["xdot"], kw["gamma"], kw["P"])
+        K, d = G.shape[1], X.shape[1]
+        e, b, r = _check_bounds(
+            kw.get("eps", DEFAULT_EPS), kw.get("max_norm", DEFAULT_MAX_NORM),
+            float(eig[0][0]), d, kw.get("rate", 0.0),
+        )  # fmt: skip
+        A0m = _check_warm_start(kw.get("A0"), K, d)
+        A, nrm, _ = solve_compiled(X, V, G, eig, e, b, r, A0m, tol)
+        sols.append((A, nrm, Pm, (e, b, r)))
+    if len(sols) == 1:
+        A, nrm, Pm, (e, b, r) = sols[0]
+        lmi = lmi_max_eigenvalues(A, Pm)
+        _check_verified(lmi if r == 0.0 else lmi_max_eigenvalues(A, Pm, r), nrm, e, b)
+        return [A], [lmi]
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, (A, _, _, _) in enumerate(sols):
+        groups.setdefault(A.shape[:2], []).append(i)
+    out: list[NDArray[np.float64]] = [np.empty(0)] * len(sols)
+    lmis: list[NDArray[np.float64]] = [np.empty(0)] * len(sols)
+    for idx in groups.values():
+        As = np.stack([sols[i][0] for i in idx])
+        ls = _verify_stacked(
+            As, [sols[i][2] for i in idx], [sols[i][3] for i in idx],
+            np.stack([sols[i][1] for i in idx]),
+        )  # fmt: skip
+        for j, i in enumerate(idx):
+            out[i] = As[j]
+            lmis[i] = ls[j]
+    return out, lmis
+
+
+def _check_warm_start(A0: Any, K: int, d: int) -> NDArray[np.float64] | None:
+    if A0 is None:
+        return None
+    A0m = np.asarray(A0, dtype=float)
+    if A0m.shape != (K, d, d) or not np.all(np.isfinite(A0m)):
+        raise InvalidInputError(f"Expected finite A0 with shape ({K}, {d}, {d}), got {A0m.shape}")
+    return A0m
 
 
 def _verify(

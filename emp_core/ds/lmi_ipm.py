@@ -22,7 +22,9 @@ an iterate can lie slightly outside a ball (``g_k < 0``) for a few more iteratio
 iterate with those B_k pulled into their balls along the segment to ``-tau I``. The dual
 start is centred (``Z_k S_k = mu0 I``) at a duality measure ``mu0`` of 1 % of the starting
 objective per barrier unit. :func:`solve_ipm_batch` iterates several problems of the same
-size in lockstep (one set of array operations for all, their own steps and stopping tests).
+size in lockstep (one set of array operations for all, their own steps and stopping tests);
+:func:`solve_compiled` runs the set-up of :class:`LmiProblem`, the method and
+:func:`repair` as compiled kernels (:mod:`emp_core.ds.ipm_kernels`).
 :func:`repair` blends components that rounding left on the boundary with their interior
 point, so that the returned B_k satisfy the constraints exactly.
 
@@ -43,7 +45,7 @@ from emp_core.exceptions import OptimizationError
 from . import ipm_kernels
 from .linalg import min_generalized_eigenvalues, spd_inverses
 
-__all__ = ["LmiProblem", "repair", "solve_ipm", "solve_ipm_batch"]
+__all__ = ["LmiProblem", "repair", "solve_compiled", "solve_ipm", "solve_ipm_batch"]
 
 #: Iteration limit of the interior-point method.
 _MAX_ITER = 60
@@ -191,6 +193,57 @@ def _solve_kernel(
             f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
         )
     return out, it, val
+
+
+# (eps inflation, tiny Hessian entry, tiny gamma) for the compiled set-up (writeable:
+# numba types read-only arrays apart; never written)
+_SETUP_CONSTS = np.array([_EPS_INFLATE, _TINY, _TINY_GAMMA])
+
+
+def solve_compiled(
+    X: NDArray[np.float64],
+    V: NDArray[np.float64],
+    G: NDArray[np.float64],
+    eig: tuple[NDArray[np.float64], NDArray[np.float64]],
+    eps: float,
+    beta: float,
+    rate: float,
+    A0: NDArray[np.float64] | None,
+    tol: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    """The problem of :class:`LmiProblem` set up, solved and converted back by the compiled
+    kernels (requires :data:`emp_core.ds.ipm_kernels.AVAILABLE`): the same formulas, start,
+    method and :func:`repair` as ``LmiProblem`` + :func:`solve_ipm` + :func:`repair` +
+    :meth:`LmiProblem.to_A` (equal up to rounding), without their ~100 small numpy calls.
+
+    Inputs as checked by :func:`emp_core.ds.lmi.fit_lpv_matrices`: ``X``, ``V`` (N, d),
+    ``G`` (N, K), ``eig = (lam (d,), U (d, d))`` of P, ``A0`` (K, d, d) the warm start or
+    None. Returns ``(A (K, d, d), ||T A_k T^-1||_F (K,) recomputed from A, iterations)``.
+    """
+    K, d = G.shape[1], X.shape[1]
+    lam, U = eig
+    sl = np.sqrt(lam)
+    T = sl[:, None] * U.T
+    Ti = U / sl[None, :]
+    H, q, Cup, phi0, qmax, tau = ipm_kernels.lmi_setup_kernel(
+        X, V, G, T, Ti, lam, eps, beta, rate, A0, _SETUP_CONSTS
+    )
+    phi = np.empty(K * d * d)
+    status, it, val, _ = ipm_kernels.lmi_ipm_kernel(
+        H, q, Cup, 0.5 * beta * beta, 1.0, phi0, float(tol), qmax, K, d, tau, float(beta),
+        _MAX_ITER, _MU0_REL, phi,
+    )  # fmt: skip
+    if status == ipm_kernels.SCHUR_FAILED:
+        raise OptimizationError("LMI interior point: Schur complement not positive definite")
+    if status == ipm_kernels.NOT_CONVERGED:
+        raise OptimizationError(
+            f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
+        )
+    A, nrm, bad = ipm_kernels.lmi_finish_kernel(phi, Cup, float(beta), T, Ti, K, d)
+    if bad:  # rare: rounding left a component on the boundary
+        phi = _repair(phi, K, d, Cup, float(beta), tau)
+        A, nrm, _ = ipm_kernels.lmi_finish_kernel(phi, Cup, float(beta), T, Ti, K, d)
+    return A, nrm, it
 
 
 def solve_ipm_batch(
@@ -499,16 +552,27 @@ def repair(pb: LmiProblem, phi: NDArray[np.float64]) -> NDArray[np.float64]:
     Each offending B_k is blended with the interior point ``-tau I`` of its own constraint
     set (convex: the blend is feasible), with the smallest weight 2^-j that works.
     """
-    K, d = pb.K, pb.d
+    tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(pb.d))
+    return _repair(phi, pb.K, pb.d, pb.C_up, pb.beta, tau)
+
+
+def _repair(
+    phi: NDArray[np.float64],
+    K: int,
+    d: int,
+    C_up: NDArray[np.float64],
+    beta: float,
+    tau: float,
+) -> NDArray[np.float64]:
+    """:func:`repair` on the problem's data (``C_up`` (d, d), ``beta``, centre ``-tau I``)."""
     B = phi.reshape(K, d, d).copy()
-    tau = math.sqrt(pb.e_b * pb.beta / math.sqrt(d))
     centre = -tau * np.eye(d)
 
     def bad(Bk):
         Sy = 0.5 * (Bk + Bk.transpose(0, 2, 1))
-        lmin = np.linalg.eigvalsh(pb.C_up[None] - Sy)[:, 0]
+        lmin = np.linalg.eigvalsh(C_up[None] - Sy)[:, 0]
         fro = np.sqrt((Bk.reshape(Bk.shape[0], -1) ** 2).sum(axis=1))
-        return (lmin <= 0.0) | (fro >= pb.beta)
+        return (lmin <= 0.0) | (fro >= beta)
 
     idx = np.flatnonzero(bad(B))
     theta = 2.0**-30
@@ -516,7 +580,7 @@ def repair(pb: LmiProblem, phi: NDArray[np.float64]) -> NDArray[np.float64]:
         B[idx] = (1.0 - theta) * B[idx] + theta * centre
         idx = idx[bad(B[idx])]
         theta *= 2.0
-    return B.reshape(pb.n)
+    return B.reshape(K * d * d)
 
 
 def _strictly_feasible(pb: LmiProblem, phi: NDArray[np.float64]) -> bool:
