@@ -20,11 +20,11 @@ from emp_core.adapt.elastic import ElasticMotionPolicy
 from emp_core.data.datasets import load_demo
 from emp_core.data.preprocess import preprocess
 from emp_core.ds import ipm_kernels
-from emp_core.ds.lmi import fit_lpv_matrices, lpv_norms
+from emp_core.ds.lmi import _check_compiled, fit_lpv_matrices, lmi_max_eigenvalues, lpv_norms
 from emp_core.ds.lmi_ipm import _SETUP_CONSTS, LmiProblem, _start, repair, solve_ipm_batch
 from emp_core.ds.lyapunov_ipm import hinge_coefficients, solve_hinge
 from emp_core.ds.policy import Se3Policy
-from emp_core.exceptions import InvalidInputError
+from emp_core.exceptions import InvalidInputError, OptimizationError
 from emp_core.geometry.rotations import quat_multiply, quaternion_from_rotvec
 
 needs_numba = pytest.mark.skipif(not ipm_kernels.AVAILABLE, reason="numba not available")
@@ -234,7 +234,8 @@ def test_compiled_finish_flags_and_repairs_the_boundary():
     pb = LmiProblem(p["x_rel"], p["xdot"], p["gamma"], p["P"], 1e-2, beta)
     tau = math.sqrt(pb.e_b * beta / math.sqrt(d))
     B = np.stack([-tau * np.eye(d)] * K) + 0.01 * rng.normal(size=(K, d, d))
-    A, nrm, bad = ipm_kernels.lmi_finish_kernel(B.ravel(), pb.C_up, beta, pb.T, pb.Ti, K, d)
+    P = p["P"]
+    A, nrm, bad, _ = ipm_kernels.lmi_finish_kernel(B.ravel(), pb.C_up, beta, pb.T, pb.Ti, P, 0.0, 1e-2, K, d)
     assert not bad
     np.testing.assert_allclose(A, pb.to_A(B.ravel()), rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(nrm, lpv_norms(A, p["P"]), rtol=1e-12)
@@ -245,9 +246,41 @@ def test_compiled_finish_flags_and_repairs_the_boundary():
     for k in (1, 2):
         Bk = B.copy()
         Bk[3 - k] = -tau * np.eye(d)
-        _, _, bad = ipm_kernels.lmi_finish_kernel(Bk.ravel(), pb.C_up, beta, pb.T, pb.Ti, K, d)
+        _, _, bad, _ = ipm_kernels.lmi_finish_kernel(
+            Bk.ravel(), pb.C_up, beta, pb.T, pb.Ti, P, 0.0, 1e-2, K, d
+        )
         assert bad, k
     fixed = repair(pb, B.ravel())
-    _, _, bad = ipm_kernels.lmi_finish_kernel(fixed, pb.C_up, beta, pb.T, pb.Ti, K, d)
+    _, _, bad, _ = ipm_kernels.lmi_finish_kernel(fixed, pb.C_up, beta, pb.T, pb.Ti, P, 0.0, 1e-2, K, d)
     assert not bad
     np.testing.assert_array_equal(fixed.reshape(K, d, d)[0], B[0])  # only the offenders move
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+def test_compiled_lmi_check_agrees_with_eigenvalues(d):
+    # the finish kernel's definiteness test of A_k^T P + P A_k + 2 rate P <= -eps I against
+    # numpy's eigenvalues, with eps on either side of the largest eigenvalue
+    rng = np.random.default_rng(30 + d)
+    K = 6
+    for trial in range(40):
+        Q = rng.normal(size=(d, d))
+        P = Q @ Q.T + 0.5 * np.eye(d)
+        lam, U = np.linalg.eigh(P)
+        T = np.sqrt(lam)[:, None] * U.T
+        Ti = U / np.sqrt(lam)[None, :]
+        A = -np.eye(d) * rng.uniform(0.5, 2.0) + 0.6 * rng.normal(size=(K, d, d))
+        rate = 0.2 * (trial % 2)
+        top = lmi_max_eigenvalues(A, P, rate)
+        phi = (T[None] @ A @ Ti[None]).ravel()
+        Cup = -np.eye(d)
+        for k_bad, rel in ((int(np.argmax(top)), 1e-6), (None, -1e-6)):
+            eps = -top.max() * (1.0 + rel)  # just beyond / just inside the largest eigenvalue
+            if eps <= 0.0:
+                continue
+            _, _, _, ok = ipm_kernels.lmi_finish_kernel(phi, Cup, 1e3, T, Ti, P, rate, eps, K, d)
+            assert ok is (k_bad is None), (trial, rel)
+    # an unstable A_k fails the fit's final check with its eigenvalue in the message
+    A[2] = np.eye(d)
+    with pytest.raises(OptimizationError, match="A_2 fails its LMI"):
+        _check_compiled(A, np.ones(K), False, P, 1e-2, 20.0, 0.0)

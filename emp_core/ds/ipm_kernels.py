@@ -39,6 +39,8 @@ from emp_core.exceptions import InvalidInputError
 
 from .kernel_blocks import (
     JIT_OPTIONS,
+    LMI_FAILS,
+    NEEDS_REPAIR,
     NUMBA,
     cho_solve,
     cholesky_inplace,
@@ -588,7 +590,7 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
     setup_sig = NUMBA.types.UniTuple(f8, 2)(
         m, m, m, m, m, v, f8, f8, f8, m3, b1, v, m, v, m, v
     )
-    finish_sig = b1(v, m, f8, m, m, i8, i8, m3, v)
+    finish_sig = i8(v, m, f8, m, m, m, f8, f8, i8, i8, m3, v)
     return (
         NUMBA.njit(lmi_sig, **JIT_OPTIONS)(_lmi_ipm),
         NUMBA.njit(hinge_sig, **JIT_OPTIONS)(_hinge_ipm),
@@ -669,16 +671,29 @@ _NO_A0 = np.zeros((0, 0, 0))
 
 
 def lmi_finish_kernel(
-    phi: np.ndarray, Cup: np.ndarray, beta: float, T: np.ndarray, Ti: np.ndarray, K: int, d: int
-) -> tuple[np.ndarray, np.ndarray, bool]:
-    """The compiled finish of an LMI solve (see :func:`emp_core.ds.kernel_blocks.lmi_finish`);
-    requires :data:`AVAILABLE`. Returns ``(A (K, d, d), norms (K,), needs_repair)``."""
+    phi: np.ndarray,
+    Cup: np.ndarray,
+    beta: float,
+    T: np.ndarray,
+    Ti: np.ndarray,
+    P: np.ndarray,
+    rate: float,
+    eps: float,
+    K: int,
+    d: int,
+) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """The compiled finish of an LMI solve (see :func:`emp_core.ds.kernel_blocks.lmi_finish`
+    with ``shift = 2 rate``, ``bound = eps``); requires :data:`AVAILABLE`. Returns ``(A (K,
+    d, d), norms (K,), needs_repair, lmi_ok)``, ``lmi_ok``: every
+    ``lambda_max(A_k^T P + P A_k + 2 rate P) < -eps``."""
     if _KERNELS is None:
         raise RuntimeError(_MISSING)
     A = np.empty((K, d, d))
     nrm = np.empty(K)
-    bad = _KERNELS[3](_arg(phi), _arg(Cup), beta, _arg(T), _arg(Ti), K, d, A, nrm)
-    return A, nrm, bool(bad)
+    flags = _KERNELS[3](
+        _arg(phi), _arg(Cup), beta, _arg(T), _arg(Ti), _arg(P), 2.0 * rate, eps, K, d, A, nrm
+    )
+    return A, nrm, bool(flags & NEEDS_REPAIR), not flags & LMI_FAILS
 
 
 def hinge_ipm_kernel(

@@ -20,6 +20,8 @@ import numpy as np
 
 __all__ = [
     "JIT_OPTIONS",
+    "LMI_FAILS",
+    "NEEDS_REPAIR",
     "NUMBA",
     "cho_solve",
     "cholesky_inplace",
@@ -34,6 +36,7 @@ __all__ = [
     "min_gen_eig",
     "min_root3",
     "objective",
+    "positive_definite",
     "pull_into_balls",
     "spd_inverse",
     "strictly_feasible",
@@ -467,16 +470,46 @@ def lmi_setup(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup,
     return 1.0 + qabs, tau
 
 
-def lmi_finish(phi, Cup, beta, T, Ti, K, d, A, nrm):
-    """The solution ``phi`` (n,) in A-coordinates: ``A_k = Ti B_k T`` into ``A`` (K, d, d)
-    and ``||T A_k Ti||_F`` recomputed from A into ``nrm`` (K,). Returns whether a B_k is on
-    or outside the boundary (``lambda_min(Cup - sym B_k) <= 0`` or ``|B_k|_F >= beta``:
-    :func:`emp_core.ds.lmi_ipm.repair`'s test). Compiled by :mod:`emp_core.ds.ipm_kernels`."""
+@jit
+def positive_definite(M, W):
+    """Whether the symmetric d x d ``M`` (d <= 3) is positive definite: every pivot of its
+    LDL^T factorisation (``W`` a d x d work array for L) is > 0 (backward stable: the
+    eigenvalue test ``lambda_min > 0`` up to rounding of the order of eps |M|)."""
+    d = M.shape[0]
+    piv = np.empty(3)
+    for j in range(d):
+        s = M[j, j]
+        for k in range(j):
+            s -= W[j, k] * W[j, k] * piv[k]
+        if not s > 0.0:
+            return False
+        piv[j] = s
+        for i in range(j + 1, d):
+            t = M[i, j]
+            for k in range(j):
+                t -= W[i, k] * W[j, k] * piv[k]
+            W[i, j] = t / s
+    return True
+
+
+#: :func:`lmi_finish` flag: a B_k on or outside the boundary (repair it)
+NEEDS_REPAIR = 1
+#: :func:`lmi_finish` flag: an A_k fails ``A_k^T P + P A_k + shift P <= -bound I``
+LMI_FAILS = 2
+
+
+def lmi_finish(phi, Cup, beta, T, Ti, P, shift, bound, K, d, A, nrm):
+    """The solution ``phi`` (n,) in A-coordinates: ``A_k = Ti B_k T`` into ``A`` (K, d, d),
+    ``||T A_k Ti||_F`` recomputed from A into ``nrm`` (K,), and two tests, returned as the
+    flags :data:`NEEDS_REPAIR` (a B_k on or outside the boundary:
+    ``lambda_min(Cup - sym B_k) <= 0`` or ``|B_k|_F >= beta``, :func:`emp_core.ds.lmi_ipm.repair`'s
+    test) and :data:`LMI_FAILS` (recomputed from A: ``-(A_k^T P + P A_k + shift P) - bound I``
+    not positive definite, i.e. ``lambda_max(A_k^T P + P A_k + shift P) <= -bound`` fails;
+    ``shift = 2 rate``). Compiled by :mod:`emp_core.ds.ipm_kernels`."""
     d2 = d * d
-    bad = False
+    flags = 0
     Sy = np.empty((d, d))
     W = np.empty((d, d))
-    Bm = np.empty((d, d))
     for k in range(K):
         o = k * d2
         fro = 0.0
@@ -485,8 +518,8 @@ def lmi_finish(phi, Cup, beta, T, Ti, K, d, A, nrm):
         for a in range(d):
             for b in range(d):
                 Sy[a, b] = Cup[a, b] - 0.5 * (phi[o + a * d + b] + phi[o + b * d + a])
-        if not (sym_min_eig(Sy) > 0.0 and math.sqrt(fro) < beta):
-            bad = True
+        if not (positive_definite(Sy, W) and math.sqrt(fro) < beta):
+            flags |= NEEDS_REPAIR
         for a in range(d):
             for b in range(d):
                 s = 0.0
@@ -511,7 +544,19 @@ def lmi_finish(phi, Cup, beta, T, Ti, K, d, A, nrm):
                 s = 0.0
                 for j in range(d):
                     s += W[a, j] * Ti[j, b]
-                Bm[a, b] = s
                 s2 += s * s
         nrm[k] = math.sqrt(s2)
-    return bad
+        # the LMI with its rate: W = P A_k, Sy = -(W + W^T + shift P) - bound I
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for j in range(d):
+                    s += P[a, j] * A[k, j, b]
+                W[a, b] = s
+        for a in range(d):
+            for b in range(d):
+                Sy[a, b] = -(W[a, b] + W[b, a] + shift * P[a, b])
+            Sy[a, a] -= bound
+        if not positive_definite(Sy, W):
+            flags |= LMI_FAILS
+    return flags

@@ -414,9 +414,10 @@ def _fit_compiled(
     problems: Sequence[Mapping[str, Any]], tol: float
 ) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
     """:func:`fit_lpv_matrices_batch_with_lmi` by the compiled kernels
-    (:func:`emp_core.ds.lmi_ipm.solve_compiled`: set-up, solve, repair and norms per problem),
-    verified like the numpy path (:func:`_verify` for one problem, :func:`_verify_stacked`
-    for each group of the same (K, d)): the same checks on the returned A_k."""
+    (:func:`emp_core.ds.lmi_ipm.solve_compiled`: set-up, solve, repair, and the final
+    checks' norms and LMIs with their rates recomputed from the returned A_k), verified by
+    :func:`_check_compiled`; the returned LMI eigenvalues by numpy (one call per group of
+    problems of the same (K, d), formed as :func:`lmi_max_eigenvalues` does)."""
     sols = []
     for kw in problems:
         X, V, G, Pm, eig = _check_inputs(kw["x_rel"], kw["xdot"], kw["gamma"], kw["P"])
@@ -426,28 +427,56 @@ def _fit_compiled(
             float(eig[0][0]), d, kw.get("rate", 0.0),
         )  # fmt: skip
         A0m = _check_warm_start(kw.get("A0"), K, d)
-        A, nrm, _ = solve_compiled(X, V, G, eig, e, b, r, A0m, tol)
-        sols.append((A, nrm, Pm, (e, b, r)))
-    if len(sols) == 1:
-        A, nrm, Pm, (e, b, r) = sols[0]
-        lmi = lmi_max_eigenvalues(A, Pm)
-        _check_verified(lmi if r == 0.0 else lmi_max_eigenvalues(A, Pm, r), nrm, e, b)
-        return [A], [lmi]
+        A, nrm, ok, _ = solve_compiled(X, V, G, Pm, eig, e, b, r, A0m, tol, _lmi_bound(e))
+        _check_compiled(A, nrm, ok, Pm, e, b, r)
+        sols.append((A, Pm))
     groups: dict[tuple[int, int], list[int]] = {}
-    for i, (A, _, _, _) in enumerate(sols):
+    for i, (A, _) in enumerate(sols):
         groups.setdefault(A.shape[:2], []).append(i)
     out: list[NDArray[np.float64]] = [np.empty(0)] * len(sols)
     lmis: list[NDArray[np.float64]] = [np.empty(0)] * len(sols)
     for idx in groups.values():
         As = np.stack([sols[i][0] for i in idx])
-        ls = _verify_stacked(
-            As, [sols[i][2] for i in idx], [sols[i][3] for i in idx],
-            np.stack([sols[i][1] for i in idx]),
-        )  # fmt: skip
+        PA = np.stack([sols[i][1] for i in idx])[:, None] @ As
+        ev = np.linalg.eigvalsh(PA + np.swapaxes(PA, 2, 3))[..., -1]
         for j, i in enumerate(idx):
             out[i] = As[j]
-            lmis[i] = ls[j]
+            lmis[i] = ev[j]
     return out, lmis
+
+
+def _check_compiled(
+    A: NDArray[np.float64],
+    nrm: NDArray[np.float64],
+    lmi_ok: bool,
+    P: NDArray[np.float64],
+    eps: float,
+    beta: float,
+    rate: float,
+) -> None:
+    """:func:`_verify`'s tests on the results of :func:`emp_core.ds.lmi_ipm.solve_compiled`:
+    the norms (K,) and the rate LMIs recomputed from A by the kernel (``lmi_ok``: every
+    ``-(A_k^T P + P A_k + 2 rate P) - eps (1 - 1e-9) I`` positive definite, the eigenvalue
+    test of :func:`_check_verified` as a factorisation). A failing LMI raises with its
+    eigenvalue (computed in numpy, as :func:`_verify` would)."""
+    if not lmi_ok:
+        lmi_r = lmi_max_eigenvalues(A, P, rate)
+        _check_verified(lmi_r, nrm, eps, beta)
+        k = int(np.argmax(lmi_r))  # (the eigenvalue test passed on the boundary)
+        raise OptimizationError(
+            f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi_r[k]:.6g}, not < -{eps:.6g}"
+        )
+    _check_norms(nrm, beta)
+
+
+def _lmi_bound(eps: float) -> float:
+    """The bound of the final LMI check: ``lambda_max <= -eps (1 - _LMI_RTOL)``."""
+    return eps * (1.0 - _LMI_RTOL)
+
+
+#: Relative slack of the final LMI check on the margin eps (the solver works with eps
+#: inflated by 1e-8, so rounding never reaches it).
+_LMI_RTOL = 1e-9
 
 
 def _check_warm_start(A0: Any, K: int, d: int) -> NDArray[np.float64] | None:
@@ -485,11 +514,16 @@ def _check_verified(
     lmi: NDArray[np.float64], nrm: NDArray[np.float64], eps: float, beta: float
 ) -> None:
     """Raise OptimizationError unless the (K,) LMI eigenvalues and norms satisfy the bounds."""
-    if not (lmi <= -eps * (1.0 - 1e-9)).all():
+    if not (lmi <= -_lmi_bound(eps)).all():
         k = int(np.argmax(lmi))
         raise OptimizationError(
             f"A_{k} fails its LMI: max eig(A^T P + P A) = {lmi[k]:.6g} > -{eps:.6g}"
         )
+    _check_norms(nrm, beta)
+
+
+def _check_norms(nrm: NDArray[np.float64], beta: float) -> None:
+    """Raise OptimizationError unless the (K,) norms ``||T A_k T^-1||_F`` are within beta."""
     if not (nrm <= beta * (1.0 + 1e-6)).all():
         k = int(np.argmax(nrm))
         raise OptimizationError(f"A_{k} exceeds the norm bound: {nrm[k]:.6g} > {beta:.6g}")

@@ -204,21 +204,26 @@ def solve_compiled(
     X: NDArray[np.float64],
     V: NDArray[np.float64],
     G: NDArray[np.float64],
+    P: NDArray[np.float64],
     eig: tuple[NDArray[np.float64], NDArray[np.float64]],
     eps: float,
     beta: float,
     rate: float,
     A0: NDArray[np.float64] | None,
     tol: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
+    lmi_bound: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], bool, int]:
     """The problem of :class:`LmiProblem` set up, solved and converted back by the compiled
     kernels (requires :data:`emp_core.ds.ipm_kernels.AVAILABLE`): the same formulas, start,
     method and :func:`repair` as ``LmiProblem`` + :func:`solve_ipm` + :func:`repair` +
     :meth:`LmiProblem.to_A` (equal up to rounding), without their ~100 small numpy calls.
 
     Inputs as checked by :func:`emp_core.ds.lmi.fit_lpv_matrices`: ``X``, ``V`` (N, d),
-    ``G`` (N, K), ``eig = (lam (d,), U (d, d))`` of P, ``A0`` (K, d, d) the warm start or
-    None. Returns ``(A (K, d, d), ||T A_k T^-1||_F (K,) recomputed from A, iterations)``.
+    ``G`` (N, K), ``P`` (d, d) and ``eig = (lam (d,), U (d, d))`` its eigendecomposition,
+    ``A0`` (K, d, d) the warm start or None. Returns ``(A (K, d, d), ||T A_k T^-1||_F (K,)
+    and lmi_ok, both recomputed from A, iterations)``; ``lmi_ok``: every
+    ``A_k^T P + P A_k + 2 rate P < -lmi_bound I`` (a definiteness test,
+    :func:`emp_core.ds.kernel_blocks.positive_definite`).
     """
     K, d = G.shape[1], X.shape[1]
     lam, U = eig
@@ -239,11 +244,12 @@ def solve_compiled(
         raise OptimizationError(
             f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
         )
-    A, nrm, bad = ipm_kernels.lmi_finish_kernel(phi, Cup, float(beta), T, Ti, K, d)
+    b = float(beta)
+    A, nrm, bad, ok = ipm_kernels.lmi_finish_kernel(phi, Cup, b, T, Ti, P, rate, lmi_bound, K, d)
     if bad:  # rare: rounding left a component on the boundary
-        phi = _repair(phi, K, d, Cup, float(beta), tau)
-        A, nrm, _ = ipm_kernels.lmi_finish_kernel(phi, Cup, float(beta), T, Ti, K, d)
-    return A, nrm, it
+        phi = _repair(phi, K, d, Cup, b, tau)
+        A, nrm, _, ok = ipm_kernels.lmi_finish_kernel(phi, Cup, b, T, Ti, P, rate, lmi_bound, K, d)
+    return A, nrm, ok, it
 
 
 def solve_ipm_batch(
