@@ -284,3 +284,43 @@ def test_compiled_lmi_check_agrees_with_eigenvalues(d):
     A[2] = np.eye(d)
     with pytest.raises(OptimizationError, match="A_2 fails its LMI"):
         _check_compiled(A, np.ones(K), False, P, 1e-2, 20.0, 0.0)
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "breakage, warning",
+    [
+        ("numba.types.ExternalFunction = None", "cannot declare numba_xxpotrf"),
+        ("numba.types.UniTuple = None", "the compiled interior points are off"),
+    ],
+)
+def test_a_numba_that_cannot_build_the_kernels_falls_back_to_numpy(breakage, warning):
+    """The kernels use one numba internal (the C helper of np.linalg.cholesky) and explicit
+    signatures: a numba release that breaks either must leave the numpy solvers working,
+    with a warning, not fail the import."""
+    import subprocess
+    import sys
+
+    code = f"""
+import warnings
+import numba, numba.types
+{breakage}
+with warnings.catch_warnings(record=True) as w:
+    warnings.simplefilter("always")
+    from emp_core.ds import ipm_kernels
+    from emp_core.ds.lmi import fit_lpv_matrices
+print("AVAILABLE", ipm_kernels.AVAILABLE)
+print("WARNED", any({warning!r} in str(x.message) for x in w))
+import numpy as np
+rng = np.random.default_rng(0)
+X = rng.normal(size=(60, 2)); V = -X + 0.05 * rng.normal(size=X.shape)
+A = fit_lpv_matrices(X, V, np.ones((60, 1)), np.eye(2), eps=1e-2, max_norm=20.0)
+print("FIT", bool(np.all(np.isfinite(A))))
+"""
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+        cwd=Path(__file__).resolve().parents[1],
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "AVAILABLE False" in out.stdout and "WARNED True" in out.stdout, out.stdout
+    assert "FIT True" in out.stdout, out.stdout

@@ -599,7 +599,24 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
     )
 
 
-_KERNELS = _compile()
+def _compile_or_fall_back() -> tuple[Callable[..., Any], ...] | None:
+    """:func:`_compile`, or None (the numpy solvers) with a warning when this numba cannot
+    compile the kernels (e.g. a release that changed an internal the kernels use)."""
+    try:
+        return _compile()
+    except Exception as exc:  # noqa: BLE001 - the numpy solvers are always there
+        import warnings
+
+        warnings.warn(
+            f"the compiled interior points are off ({type(exc).__name__}: {exc}); "
+            "the numpy solvers are used",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+
+
+_KERNELS = _compile_or_fall_back()
 #: True when the compiled kernels are in use (numba importable and not disabled).
 AVAILABLE = _KERNELS is not None
 

@@ -54,8 +54,33 @@ def _import_numba() -> ModuleType | None:
     return numba
 
 
+def _potrf(numba: ModuleType | None) -> Any:
+    """LAPACK's dpotrf as numba's own np.linalg.cholesky calls it (its C helper
+    ``numba_xxpotrf``, which looks dpotrf up in scipy.linalg.cython_lapack): kind, uplo, n,
+    a, lda -> info. None without numba, or when this numba cannot declare it (an internal
+    helper, not numba's public API: then the numpy solvers are used)."""
+    if numba is None:
+        return None
+    try:
+        t = numba.types
+        return t.ExternalFunction(
+            "numba_xxpotrf", t.intc(t.char, t.char, t.intp, t.CPointer(t.float64), t.intp)
+        )
+    except Exception as exc:  # noqa: BLE001 - any API change: fall back, and say so
+        import warnings
+
+        warnings.warn(
+            f"numba {getattr(numba, '__version__', '?')}: cannot declare numba_xxpotrf "
+            f"({type(exc).__name__}: {exc}); the interior points use their numpy code",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+
+
+_XXPOTRF = _potrf(_import_numba())
 #: The numba module when the kernels are compiled, else None.
-NUMBA = _import_numba()
+NUMBA = None if _XXPOTRF is None else _import_numba()
 
 #: Options of every compiled function: cached on disk, releases the GIL, IEEE division
 #: (a zero divisor gives inf / nan as in numpy, no exception).
@@ -77,21 +102,6 @@ def jit_sums(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 _TWO_PI_3 = 2.0 * math.pi / 3.0
-
-# LAPACK's dpotrf as numba's own np.linalg.cholesky calls it (its C helper, which looks
-# dpotrf up in scipy.linalg.cython_lapack): kind, uplo, n, a, lda -> info
-_XXPOTRF = (
-    None
-    if NUMBA is None
-    else NUMBA.types.ExternalFunction(
-        "numba_xxpotrf",
-        NUMBA.types.intc(
-            NUMBA.types.char, NUMBA.types.char, NUMBA.types.intp,
-            NUMBA.types.CPointer(NUMBA.types.float64), NUMBA.types.intp,
-        ),
-    )
-)  # fmt: skip
-
 
 @jit
 def cholesky_inplace(A):
