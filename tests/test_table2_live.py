@@ -152,13 +152,20 @@ def test_summary_has_the_issue_schema():
         {"task": "book", "method": "emp", "success": False, "rtf": 0.3,
          "reasons": ["note: x", "timeout in segment 2 (error 3.1 cm)"],
          "reaction_latency_ms": 120.0, "frame_to_twist_ms": [70.0]},
+        {"task": "book", "method": "baseline", "success": True, "reasons": [], "rtf": 0.25,
+         "reaction_latency_ms": 2000.0, "frame_to_twist_ms": [900.0]},
     ]
     t = summarize(rows)
     m = t["_meta"]
     assert (m["pose_source"], m["moving_objects"], m["push"]) == ("tracker", True, True)
     assert m["rtf"] == pytest.approx(0.25)
     assert set(m["reaction_latency_ms"]) >= {"p50", "p99"}
+    # the headline latencies are EMP's; each method's are beside them
     assert m["reaction_latency_ms"]["p50"] == pytest.approx(100.0)
+    assert m["frame_to_twist_ms"]["n"] == 3
+    by = m["latency_ms_by_method"]
+    assert by["baseline"]["reaction"]["p50"] == pytest.approx(2000.0)
+    assert by["emp"]["reaction"] == m["reaction_latency_ms"]
     assert t["book"]["emp"] == {"success": 1, "trials": 2,
                                 "failures": {"timeout in segment #": 1}}
 

@@ -508,16 +508,25 @@ def summarize(rows: list[dict], meta_extra: dict | None = None) -> dict:
                        "unknown")
             c["failures"][key] = c["failures"].get(key, 0) + 1
     rtf = [r["rtf"] for r in rows if r.get("rtf") is not None and math.isfinite(r["rtf"])]
-    reaction = [r["reaction_latency_ms"] for r in rows if r.get("reaction_latency_ms")]
-    per_swap = [x for r in rows for x in r.get("frame_to_twist_ms", [])]
+    def latencies(method: str | None) -> tuple[dict, dict]:
+        mine = [r for r in rows if method is None or r["method"] == method]
+        reaction = [r["reaction_latency_ms"] for r in mine if r.get("reaction_latency_ms")]
+        per_swap = [x for r in mine for x in r.get("frame_to_twist_ms", [])]
+        return ({"p50": _pct(reaction, 50), "p99": _pct(reaction, 99), "n": len(reaction)},
+                {"p50": _pct(per_swap, 50), "p99": _pct(per_swap, 99), "n": len(per_swap)})
+
+    methods = sorted({r["method"] for r in rows})
+    by_method = {m: latencies(m) for m in methods}
+    # the headline figures are EMP's (the method measured); every method's are beside them
+    reaction, per_swap = by_method["emp"] if "emp" in by_method else latencies(None)
     meta = {
         "pose_source": "tracker", "moving_objects": True, "push": True,
         "rtf": round(float(np.median(rtf)), 3) if rtf else None,
         "rtf_min_max": [round(min(rtf), 3), round(max(rtf), 3)] if rtf else None,
-        "reaction_latency_ms": {"p50": _pct(reaction, 50), "p99": _pct(reaction, 99),
-                                "n": len(reaction)},
-        "frame_to_twist_ms": {"p50": _pct(per_swap, 50), "p99": _pct(per_swap, 99),
-                              "n": len(per_swap)},
+        "reaction_latency_ms": reaction,
+        "frame_to_twist_ms": per_swap,
+        "latency_ms_by_method": {m: {"reaction": a, "frame_to_twist": b}
+                                 for m, (a, b) in by_method.items()},
         "camera_hz_sim": CAMERA_HZ,
         "objects_never_tracked": _never_tracked(rows),
         "trials_run": {t: {m: c["trials"] for m, c in ms.items()} for t, ms in table.items()},
