@@ -324,3 +324,13 @@ print("FIT", bool(np.all(np.isfinite(A))))
     assert out.returncode == 0, out.stderr[-2000:]
     assert "AVAILABLE False" in out.stdout and "WARNED True" in out.stdout, out.stdout
     assert "FIT True" in out.stdout, out.stdout
+
+
+def test_a_failed_kernel_status_is_a_named_optimization_error():
+    from emp_core.ds.lmi_ipm import _raise_on_failure
+
+    _raise_on_failure(ipm_kernels.CONVERGED, 1e-9)  # no error
+    with pytest.raises(OptimizationError, match="Schur complement not positive definite"):
+        _raise_on_failure(ipm_kernels.SCHUR_FAILED, math.nan)
+    with pytest.raises(OptimizationError, match=r"did not converge in \d+ iterations \(gap 0.5\)"):
+        _raise_on_failure(ipm_kernels.NOT_CONVERGED, 0.5)

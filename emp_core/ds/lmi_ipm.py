@@ -173,6 +173,17 @@ def _start(pb: LmiProblem, phi0: NDArray[np.float64] | None) -> NDArray[np.float
     return phi
 
 
+def _raise_on_failure(status: int, val: float) -> None:
+    """:class:`OptimizationError` for a failed status of the compiled LMI kernel (``val``:
+    its last duality gap)."""
+    if status == ipm_kernels.SCHUR_FAILED:
+        raise OptimizationError("LMI interior point: Schur complement not positive definite")
+    if status == ipm_kernels.NOT_CONVERGED:
+        raise OptimizationError(
+            f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
+        )
+
+
 def _solve_kernel(
     pb: LmiProblem, tol: float, phi0: NDArray[np.float64] | None
 ) -> tuple[NDArray[np.float64], int, float]:
@@ -186,12 +197,7 @@ def _solve_kernel(
         _start(pb, phi0), float(tol), 1.0 + float(np.abs(q).max()), K, d, tau,
         float(pb.beta), _MAX_ITER, _MU0_REL, out,
     )  # fmt: skip
-    if status == ipm_kernels.SCHUR_FAILED:
-        raise OptimizationError("LMI interior point: Schur complement not positive definite")
-    if status == ipm_kernels.NOT_CONVERGED:
-        raise OptimizationError(
-            f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
-        )
+    _raise_on_failure(status, val)
     return out, it, val
 
 
@@ -238,12 +244,7 @@ def solve_compiled(
         H, q, Cup, 0.5 * beta * beta, 1.0, phi0, float(tol), qmax, K, d, tau, float(beta),
         _MAX_ITER, _MU0_REL, phi,
     )  # fmt: skip
-    if status == ipm_kernels.SCHUR_FAILED:
-        raise OptimizationError("LMI interior point: Schur complement not positive definite")
-    if status == ipm_kernels.NOT_CONVERGED:
-        raise OptimizationError(
-            f"LMI interior point did not converge in {_MAX_ITER} iterations (gap {val:.3g})"
-        )
+    _raise_on_failure(status, val)
     b = float(beta)
     A, nrm, bad, ok = ipm_kernels.lmi_finish_kernel(phi, Cup, b, T, Ti, P, rate, lmi_bound, K, d)
     if bad:  # rare: rounding left a component on the boundary
