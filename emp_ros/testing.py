@@ -749,7 +749,12 @@ class PoseStreamer:
             if motion is not None:
                 self.pose = motion(time.monotonic())
             fill_pose_msg(m.pose, self.pose)
-            self.client.publish(self.topic, m)
+            try:
+                self.client.publish(self.topic, m)
+            except Exception:  # noqa: BLE001
+                if self.client._closed or not self.client.context.ok():
+                    return  # the client closed under the stream (a test ending): done
+                raise
             self.sent += 1
             next_t += self.period
             time.sleep(max(0.0, next_t - time.monotonic()))
