@@ -596,6 +596,11 @@ class PolicyNode(Node):
         self.counts["twists"] += 1
         self.reaction.served(self.server.policy, now_s)
 
+    def _served_policy(self):
+        """The policy the control timer serves now (the active segment's for a multi-step
+        task), without the activation step."""
+        return self.server.policy if self.sequencer is None else self.sequencer.current_policy
+
     def _select_policy(self):
         return self.server.policy if self.sequencer is None else self._sequence_step()
 
@@ -630,7 +635,7 @@ class PolicyNode(Node):
         last_tick = self.gaps.last_wall
         tick_age = None if last_tick is None else time.perf_counter() - last_tick
         rejections = self.inputs.rejections()
-        policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
+        policy = self._served_policy()
         finished = self.sequencer is not None and self.sequencer.finished
         self.progress.update(
             self._now(),
@@ -717,7 +722,7 @@ class PolicyNode(Node):
         # Nobody listening: nothing is built (a late subscriber gets the next period's).
         if self.marker_pub.get_subscription_count() == 0:
             return
-        policy = self.server.policy if self.sequencer is None else self.sequencer.current_policy
+        policy = self._served_policy()
         pose = None if self.ee_pose is None else self.ee_pose.copy()
         frame = self.get_parameter("base_frame").value
         stamp = self.get_clock().now().to_msg()
