@@ -11,7 +11,10 @@ is a stream of ``--updates`` pose updates fed to two
 to each in turn (so both see the same machine load):
 
 * **reuse**: the default, a segment is re-morphed only when its inputs moved at least
-  ``min_change`` (1 mm / 0.5 deg, :mod:`emp_core.tasks.remorph`);
+  ``min_change`` (1 mm / 0.5 deg, :mod:`emp_core.tasks.remorph`), and a segment whose inputs
+  all moved by one rigid motion (the two in the box's frame alone, when the box moves) is
+  served its last morph moved by it (``rigid_moves``, :mod:`emp_core.adapt.rigid`; certified
+  like a morph);
 * **reference**: ``min_change=None``, every remaining segment re-morphed at every update (the
   behaviour before reuse).
 
@@ -21,13 +24,15 @@ update, objects still), and static objects seen through tracking jitter below th
 (0.3 mm / 0.1 deg, about the tracker's mean error). Moves are drawn from the test layouts of
 :func:`benchmarks.pick_and_place.ood_layout` (every update a new layout for the moving objects).
 
-Reported per scenario: the segments re-morphed per update, p50 / p99 / max [ms] of the
+Reported per scenario: the segments re-morphed and moved per update, p50 / p99 / max [ms] of the
 wall-clock time of an update and the p50 / p99 of its thread CPU time (``time.thread_time``:
 the cost without the waits for the CPU of a loaded 2-core machine) for both, and whether the
 served policies of the two are identical (every array of every segment, bit for bit; the
 header's count of morphs aside) after every update -- they must be wherever the objects that
-did not move are exactly still; for the jitter scenario the largest distance between the two's
-attractors is given instead (bounded by the threshold). The first update of each stream
+did not move are exactly still and no segment was moved; otherwise the largest distance
+between the two's attractors (for the jitter scenario bounded by the threshold) and the
+largest relative difference of their A, P matrices (a moved segment against its morph:
+the solver's tolerance). The first update of each stream
 (every segment morphs: nothing to reuse yet) is left out of the statistics and reported on its
 own. The cost of one segment's morph (its report's ``latency_s``, over every re-morph of the
 run) is printed too, so that a faster single morph shows in the totals.
@@ -111,6 +116,16 @@ def _same_policy(a, b) -> bool:
     return xa.keys() == xb.keys() and all(np.array_equal(xa[k], xb[k]) for k in keys)
 
 
+def _matrix_deviation(a, b) -> float:
+    """Largest relative difference of the two policies' A and P (position and orientation)."""
+    xa, xb = a.to_arrays(), b.to_arrays()
+    out = 0.0
+    for k in ("pos_A", "pos_P", "ori_A", "ori_P"):
+        u, v = np.asarray(xa[k], dtype=float), np.asarray(xb[k], dtype=float)
+        out = max(out, float(np.max(np.abs(u - v)) / max(np.max(np.abs(v)), 1e-300)))
+    return out
+
+
 def _pct(values, q) -> float:
     return float(np.percentile(np.asarray(values, dtype=float) * 1e3, q)) if values else float("nan")
 
@@ -128,7 +143,9 @@ def run_scenario(segments, stream) -> dict:
     first: dict[str, float] = {}
     morph_s: list[float] = []
     remorphed: list[int] = []
+    moved: list[int] = []
     identical = 0
+    max_rel_dev = 0.0
     max_att_dev = (0.0, 0.0)
     failures = 0
     for i, (poses, robot_pose) in enumerate(stream):
@@ -145,16 +162,18 @@ def run_scenario(segments, stream) -> dict:
                 continue
             wall[side].append(dt_w)
             cpu[side].append(dt_c)
-            fresh = [r for r in res.values() if not r.reused]
+            fresh = [r for r in res.values() if not r.reused and not r.moved]
             morph_s += [r.report.latency_s for r in fresh if r.report is not None]
             if side == "reuse":
                 remorphed.append(len(fresh))
+                moved.append(sum(r.moved for r in res.values()))
         if i == 0:
             continue
         a, b = served["reuse"], served["reference"]
         if all(_same_policy(a[k].policy, b[k].policy) for k in a):
             identical += 1
         for k in a:
+            max_rel_dev = max(max_rel_dev, _matrix_deviation(a[k].policy, b[k].policy))
             pa, pb = np.asarray(a[k].policy.attractor_pose), np.asarray(b[k].policy.attractor_pose)
             dq = 2.0 * np.arccos(min(abs(float(pa[3:] @ pb[3:])), 1.0))
             max_att_dev = (
@@ -166,6 +185,8 @@ def run_scenario(segments, stream) -> dict:
         "updates": n,
         "segments_remorphed_mean": float(np.mean(remorphed)),
         "segments_remorphed_max": int(np.max(remorphed)),
+        "segments_moved_mean": float(np.mean(moved)),
+        "max_matrix_rel_deviation": max_rel_dev,
         "identical_updates": identical,
         "max_attractor_deviation_mm": max_att_dev[0] * 1e3,
         "max_attractor_deviation_deg": float(np.rad2deg(max_att_dev[1])),
@@ -207,22 +228,22 @@ def main(argv: list[str] | None = None) -> int:
         row = run_scenario(segments, stream)
         all_morphs += row.pop("morph_latencies_s")
         rows[name] = row
-    hdr = (f"{'scenario':<24} {'re-morphed':>10} | {'reuse p50/p99/max ms':>21} {'cpu p50/p99':>12}"
+    hdr = (f"{'scenario':<24} {'morphed+moved':>13} | {'reuse p50/p99/max ms':>21} {'cpu p50/p99':>12}"
            f" | {'reference p50/p99/max':>22} {'cpu p50/p99':>12} | {'p99 ratio':>9} "
-           f"{'identical':>9} {'goal':>5}")
+           f"{'identical':>13} {'goal':>5}")
     print(hdr)
     print("-" * len(hdr))
     for name, r in rows.items():
         a, b = r["reuse"], r["reference"]
         ok = "ok" if a["p99_ms"] <= GOAL_P99_MS else "over"
         same = (f"{r['identical_updates']}/{r['updates']}" if r["identical_updates"] == r["updates"]
-                else f"{r['max_attractor_deviation_mm']:.2f}mm")
-        print(f"{name:<24} {r['segments_remorphed_mean']:>6.2f}/6   | "
+                else f"{r['max_attractor_deviation_mm']:.2f}mm/{r['max_matrix_rel_deviation']:.0e}")
+        print(f"{name:<24} {r['segments_remorphed_mean']:>4.2f}+{r['segments_moved_mean']:.2f}/6 | "
               f"{a['p50_ms']:6.2f} {a['p99_ms']:6.2f} {a['max_ms']:7.2f} "
               f"{a['cpu_p50_ms']:5.2f} {a['cpu_p99_ms']:6.2f} | "
               f"{b['p50_ms']:6.2f} {b['p99_ms']:6.2f} {b['max_ms']:8.2f} "
               f"{b['cpu_p50_ms']:5.2f} {b['cpu_p99_ms']:6.2f} | "
-              f"{b['p99_ms'] / a['p99_ms']:8.1f}x {same:>9} {ok:>5}")
+              f"{b['p99_ms'] / a['p99_ms']:8.1f}x {same:>13} {ok:>5}")
     m50, m99 = _pct(all_morphs, 50), _pct(all_morphs, 99)
     print(f"one segment morph (every re-morph of the run, both sides, n={len(all_morphs)}): "
           f"p50 {m50:.2f} ms, p99 {m99:.2f} ms")

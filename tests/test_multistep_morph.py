@@ -60,6 +60,20 @@ def _same_policy(a, b) -> bool:
     return all(np.array_equal(xa[k], xb[k]) for k in xa if k != "header")
 
 
+def _close_policy(a, b, rtol: float = 1e-7) -> bool:
+    """Equal to the solver's tolerance: A and P within ``rtol`` of the largest entry, every
+    other array (means, covariances, priors, attractors) within 1e-12 of it."""
+    xa, xb = a.to_arrays(), b.to_arrays()
+    for k in xa:
+        if k == "header":
+            continue
+        u, v = np.asarray(xa[k], dtype=float), np.asarray(xb[k], dtype=float)
+        tol = rtol if k.endswith(("_A", "_P")) else 1e-12
+        if u.shape != v.shape or np.max(np.abs(u - v)) > tol * max(1.0, np.max(np.abs(v))):
+            return False
+    return True
+
+
 def _turned(pose, rotvec, dx=(0.0, 0.0, 0.0)):
     out = np.array(pose, dtype=float)
     out[:3] += dx
@@ -69,10 +83,15 @@ def _turned(pose, rotvec, dx=(0.0, 0.0, 0.0)):
 
 
 def _split(res):
+    """(re-morphed or moved, reused) segment indices."""
     return (
         tuple(k for k, r in sorted(res.items()) if not r.reused),
         tuple(k for k, r in sorted(res.items()) if r.reused),
     )
+
+
+def _moved(res):
+    return tuple(k for k, r in sorted(res.items()) if r.moved)
 
 
 # ---------------------------------------------------------------------- the decision, pure
@@ -131,7 +150,9 @@ def test_same_inputs_and_min_change_checks():
 
 def test_only_the_segments_of_what_moved_are_remorphed_and_equal_todays(task):
     """Each update moves one input; the served policies equal those of an unconditional
-    re-morph (``min_change=None``) bit for bit after every update."""
+    re-morph (``min_change=None``) after every update: bit for bit, but for the segments in
+    the box's frame alone (2 and 5), which a box move moves rigidly (to the solver's
+    tolerance)."""
     segments, nominal, start, layout = task
     reuse, ref = _adapters(segments), _adapters(segments, min_change=None)
     rng = np.random.default_rng(11)
@@ -139,6 +160,7 @@ def test_only_the_segments_of_what_moved_are_remorphed_and_equal_todays(task):
     updates = [("first", ALL)]
     for name in ("cube_a", "cube_b", BOX, "robot", "cube_a"):
         updates.append((name, tuple(sorted(USES[name]))))
+    served_moved: set[int] = set()
     for name, expected in updates:
         if name == "robot":
             robot = _turned(robot, [0.0, 0.1, 0.0], [0.03, -0.02, 0.01])
@@ -151,8 +173,14 @@ def test_only_the_segments_of_what_moved_are_remorphed_and_equal_todays(task):
         assert reused == tuple(k for k in ALL if k not in expected)
         assert all(r.report.ok for r in a.values()), [r.report.reason for r in a.values()]
         assert _split(b) == (ALL, ())  # the reference re-morphs everything, always
+        assert _moved(b) == ()
+        assert _moved(a) == ((2, 5) if name == BOX else ())
+        # served moved (now or since): to the tolerance; morphed: bit for bit
+        served_moved = {k for k in served_moved | set(_moved(a)) if k not in remorphed
+                        or a[k].moved}  # fmt: skip
         for k in ALL:
-            assert _same_policy(a[k].policy, b[k].policy), (name, k)
+            same = _close_policy if k in served_moved else _same_policy
+            assert same(a[k].policy, b[k].policy), (name, k)
         # a reused entry is the served policy itself, with the report of its morph
         for k in reused:
             assert a[k].report.ok and a[k].report.certificate is not None
@@ -163,26 +191,32 @@ def test_only_the_segments_of_what_moved_are_remorphed_and_equal_todays(task):
     poses[BOX] = _turned(poses[BOX], [0.0, 0.0, 0.2], [0.02, 0.0, 0.0])
     a = reuse.adapt(poses, robot, first_segment=3)
     b = ref.adapt(poses, robot, first_segment=3)
-    assert sorted(a) == [3, 4, 5] and _split(a) == ((3, 4, 5), ())
-    assert all(_same_policy(a[k].policy, b[k].policy) for k in (3, 4, 5))
+    assert sorted(a) == [3, 4, 5] and _split(a) == ((3, 4, 5), ()) and _moved(a) == (5,)
+    assert all(_same_policy(a[k].policy, b[k].policy) for k in (3, 4))
+    assert _close_policy(a[5].policy, b[5].policy)
 
 
-def test_every_input_changed_gives_todays_policies(task):
+@pytest.mark.parametrize("rigid_moves", [False, True])
+def test_every_input_changed_gives_todays_policies(task, rigid_moves):
+    """Bit for bit without rigid moves; with them, segments 2 and 5 (the box's frame alone)
+    are their first morph moved with the box, equal to today's to the solver's tolerance."""
     segments, nominal, start, layout = task
-    reuse = _adapters(segments)
+    reuse = _adapters(segments, rigid_moves=rigid_moves)
     reuse.adapt(layout, start)
     rng = np.random.default_rng(5)
     moved = ood_layout(rng, nominal)
     robot = _turned(start, [0.05, 0.0, 0.1], [0.02, 0.02, -0.01])
     a = reuse.adapt(moved, robot)
     assert _split(a) == (ALL, ())
+    assert _moved(a) == ((2, 5) if rigid_moves else ())
     # today's: every segment morphed by a fresh adapter, chained by the previous attractor
     fresh = [s.make_adapter("emp") for s in segments]
     for k, (seg, ad) in enumerate(zip(segments, fresh, strict=True)):
         rp = robot if seg.task.start.type == "robot" else None
         res = ad.adapt(moved, robot_pose=rp)
         assert res.report.ok, res.report.reason
-        assert _same_policy(a[k].policy, res.policy), k
+        same = _close_policy if a[k].moved else _same_policy
+        assert same(a[k].policy, res.policy), k
 
 
 def test_min_change_none_remorphs_every_segment_every_time(task):

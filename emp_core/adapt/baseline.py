@@ -24,13 +24,9 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from numpy.typing import NDArray
 
 from emp_core.ds.certificate import certify
-from emp_core.ds.lpvds import LpvDs
-from emp_core.ds.mixture import GaussianMixture
 from emp_core.ds.policy import Se3Policy
-from emp_core.ds.quaternion_ds import QuaternionDs
 from emp_core.exceptions import AdaptationError, InvalidInputError
 from emp_core.geometry.poses import rotation_delta
 from emp_core.geometry.rotations import quaternion_distance
@@ -38,6 +34,7 @@ from emp_core.tasks.task import Task
 
 from .adapter import DEFAULT_CERTIFY_SAMPLES, PolicyAdapter
 from .laplacian import joints_from_mixture
+from .rigid import motion_to, move_policy
 from .validation import (
     DEFAULT_CONSISTENCY_TOL,
     DEFAULT_QUATERNION_TOL,
@@ -49,55 +46,22 @@ from .validation import (
 __all__ = ["RigidObjectCentricPolicy", "rigid_transform_policy"]
 
 
-def _rotate_mixture(
-    m: GaussianMixture, R: NDArray[np.float64], t: NDArray[np.float64]
-) -> GaussianMixture:
-    # a rigid motion of a valid mixture: the internal constructor (the same stored arrays
-    # as GaussianMixture(...), without its shape and prior checks)
-    return GaussianMixture._trusted(
-        m.priors, m.means @ R.T + t, R[None] @ m.covariances @ R.T[None]
-    )
-
-
 def rigid_transform_policy(policy: Se3Policy, target_pose: npt.ArrayLike) -> Se3Policy:
     """The policy moved rigidly so that its attractor becomes ``target_pose`` (7,).
 
     The rotation is the world-frame change ``R(q_t') R(q*)^T`` of the attractor
-    orientation, applied about the attractor (see the module docstring). Unchecked
-    target (internal; :class:`RigidObjectCentricPolicy` validates).
+    orientation, applied about the attractor (see the module docstring;
+    :func:`emp_core.adapt.rigid.move_policy`). Unchecked target (internal;
+    :class:`RigidObjectCentricPolicy` validates).
     """
     tgt = np.asarray(target_pose, dtype=float)
     q_t = tgt[3:] / np.linalg.norm(tgt[3:])
     if q_t[3] < 0.0:
         q_t = -q_t
-    x_att = np.asarray(policy.position.attractor)
-    _, R = rotation_delta(q_t, np.asarray(policy.orientation.attractor))
-    t = tgt[:3] - R @ x_att
-    pos, ori = policy.position, policy.orientation
-    RT = R.T[None]
-    # R P R^T of the nominal (checked) P is symmetric positive definite up to rounding
-    # (symmetrised as by LpvDs(...); certify re-checks P): the internal constructor
-    position = LpvDs._trusted(
-        _rotate_mixture(pos.mixture, R, t),
-        R[None] @ np.asarray(pos.A) @ RT,
-        tgt[:3].copy(),
-        R @ np.asarray(pos.P) @ R.T,
-        pos.rate,
-    )
-    # the chart rotates with R (z -> R z): V = z^T P z becomes z^T (R P R^T) z, same rate
-    Pq = R @ np.asarray(ori.P) @ R.T
-    orientation = QuaternionDs(
-        mixture=_rotate_mixture(ori.mixture, R, np.zeros(3)),
-        A=R[None] @ np.asarray(ori.A) @ RT,
-        attractor=q_t,
-        P=0.5 * (Pq + Pq.T),
-        rate=ori.rate,
-    )
+    target = np.concatenate([tgt[:3], q_t])
     meta = dict(policy.meta)
     meta["rigid_baseline"] = True
-    return Se3Policy(
-        position=position, orientation=orientation, orientation_dt=policy.orientation_dt, meta=meta
-    )
+    return move_policy(policy, motion_to(policy, target), attractor_pose=target, meta=meta)
 
 
 class RigidObjectCentricPolicy(PolicyAdapter):
@@ -140,12 +104,17 @@ class RigidObjectCentricPolicy(PolicyAdapter):
         check_consistency("end", task.nominal_end_pose(), self._att_pose, consistency_tol)
         self._joints = joints_from_mixture(policy.position.mixture)
 
-    def _adapt(self, object_poses, robot_pose, stages):
-        """Move the nominal policy rigidly with the end object (``robot_pose`` is ignored)."""
-        t0 = time.perf_counter()
+    def _target_and_start(self, object_poses, robot_pose):
+        """(None, the validated target end-effector pose (7,)): the start is not constrained."""
         poses = self.validator.object_poses(object_poses, (self.task.end.object,))
         target = self.task.end_pose(poses)
         self.validator.position(target[:3], "target end-effector pose")
+        return None, target
+
+    def _adapt(self, object_poses, robot_pose, stages):
+        """Move the nominal policy rigidly with the end object (``robot_pose`` is ignored)."""
+        t0 = time.perf_counter()
+        _, target = self._target_and_start(object_poses, robot_pose)
         stages["validate"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         policy = rigid_transform_policy(self._nominal, target)
@@ -170,4 +139,5 @@ class RigidObjectCentricPolicy(PolicyAdapter):
                 float(quaternion_distance(policy.orientation.attractor, target[3:])),
             ),
             "certificate": cert,
+            "joint_positions": moved,
         }

@@ -704,4 +704,5 @@ class ElasticMotionPolicy(PolicyAdapter):
                 2.0 * math.acos(min(abs(float(q_att.dot(q_t))), 1.0)),
             ),
             "certificate": cert,
+            "joint_positions": pos_chain.nodes[joints].copy(),
         }

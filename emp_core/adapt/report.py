@@ -49,6 +49,9 @@ class AdaptationReport:
         Distance [m] and angle [rad] between the new attractor and the task target (0
         up to rounding).
     certificate : CertificateReport or None
+    joint_positions : (K-1, 3) [m]
+        Where the position joints are (base frame): the edited chain's; empty when the
+        adapter does not say.
     latency_s : float
         Wall-clock time of the whole call [s].
     stage_latency_s : mapping stage -> [s]
@@ -67,6 +70,7 @@ class AdaptationReport:
     orientation_shape_error: float = float("nan")
     target_error: tuple[float, float] = (float("nan"), float("nan"))
     certificate: CertificateReport | None = None
+    joint_positions: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     latency_s: float = 0.0
     stage_latency_s: Mapping[str, float] = field(default_factory=dict)
 

@@ -28,6 +28,12 @@ the morph it serves (:func:`same_inputs`); otherwise that policy is reused. Henc
 * ``min_change=None``: no snapping and no reuse (every segment morphs at every update, the
   behaviour before reuse existed); ``(0, 0)``: reuse only for bit-identical inputs.
 
+Rigid moves: when a segment's snapped inputs are its last morph's all moved by one rigid
+motion (:func:`common_motion`, to 1e-9 m / rad), :class:`~emp_core.tasks.sequencer.SegmentAdapters`
+serves that morph moved by it instead of morphing (certified; equal to the morph to the
+solver's tolerance, not bit for bit: :mod:`emp_core.adapt.rigid`). The two bullets above that
+say "identical" hold for the segments that are morphed.
+
 The default, :data:`DEFAULT_MIN_CHANGE` = 1 mm / 0.5 deg
 -------------------------------------------------------
 * Below the tracker's accuracy (``benchmarks.tracking``: published tag poses within
@@ -60,10 +66,18 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core.adapt.adapter import MOVED_INPUT_TOL
+from emp_core.adapt.rigid import RigidMotion
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import quaternion_distance
 
-__all__ = ["DEFAULT_MIN_CHANGE", "check_min_change", "PoseSnapper", "same_inputs"]
+__all__ = [
+    "DEFAULT_MIN_CHANGE",
+    "check_min_change",
+    "PoseSnapper",
+    "same_inputs",
+    "common_motion",
+]
 
 #: Default re-morph threshold ([m], [rad]) of a segment's inputs (module docstring).
 DEFAULT_MIN_CHANGE = (1e-3, float(np.deg2rad(0.5)))
@@ -163,3 +177,45 @@ def same_inputs(a: Sequence[Any] | None, b: Sequence[Any] | None) -> bool:
         ):
             return False
     return True
+
+
+def common_motion(old: Sequence[Any] | None, new: Sequence[Any] | None) -> RigidMotion | None:
+    """The one rigid motion ``T`` that takes every pose of input tuple ``old`` to the same
+    entry of ``new`` (within ``MOVED_INPUT_TOL``, 1e-9 m / 1e-9 rad), or None.
+
+    Entries as for :func:`same_inputs`; names and Nones must be equal, and there must be at
+    least one pose. A segment whose objects all moved together (in the pick and place the
+    segments in the box's frame alone, when the box moved) is the morph it serves moved by
+    ``T`` (:meth:`emp_core.adapt.adapter.PolicyAdapter.adapt_moved`).
+    """
+    if old is None or new is None or len(old) != len(new):
+        return None
+    pairs = []
+    for x, y in zip(old, new, strict=True):
+        if (x is None and y is None) or (isinstance(x, str) and isinstance(y, str) and x == y):
+            continue
+        if (
+            isinstance(x, np.ndarray)
+            and isinstance(y, np.ndarray)
+            and x.shape == y.shape == (7,)
+            and x.dtype == y.dtype == np.float64
+            and np.all(np.isfinite(x))
+            and np.all(np.isfinite(y))
+            and np.linalg.norm(x[3:]) > 0.0
+            and np.linalg.norm(y[3:]) > 0.0
+        ):
+            pairs.append((x, y))
+            continue
+        return None
+    if not pairs:
+        return None
+    unit = [(a[:3], a[3:] / np.linalg.norm(a[3:]), b[:3], b[3:] / np.linalg.norm(b[3:]))
+            for a, b in pairs]  # fmt: skip
+    motion = RigidMotion.between(
+        np.concatenate(unit[0][:2]), np.concatenate(unit[0][2:])
+    )
+    tol = (MOVED_INPUT_TOL, MOVED_INPUT_TOL)
+    for xa, qa, xb, qb in unit[1:]:
+        if not motion.takes(np.concatenate([xa, qa]), np.concatenate([xb, qb]), tol):
+            return None
+    return motion

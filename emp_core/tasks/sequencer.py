@@ -68,8 +68,16 @@ others keep their policy (``SegmentResult.reused``; :attr:`SequencerReport.reuse
 start segment 0 only. Every segment reads the same kept pose of an object, so a segment's
 start (in the previous segment's end frame) and the previous segment's end stay computed from
 one pose of that object. When every input moved, every segment is re-morphed with exactly the
-inputs of an unconditional re-morph (``min_change=None``): the same policies. The rules, the
-first call, failures and object symmetries: :mod:`emp_core.tasks.remorph`.
+inputs of an unconditional re-morph (``min_change=None``): the same policies.
+
+A segment whose inputs all moved by ONE rigid motion since its last morph -- in the pick and
+place, segments 2 and 5 (in the box's frame alone) when the box moves -- is not morphed
+again: it is served that morph moved by the motion (``rigid_moves``,
+:meth:`~emp_core.adapt.adapter.PolicyAdapter.adapt_moved`, certified like a morph;
+``SegmentResult.moved``, :attr:`SequencerReport.moved`). The morph is equivariant, so this is
+its result to the solver's tolerance (:mod:`emp_core.adapt.rigid`); a box move then morphs 3
+segments, not 5. A move is always made from the last real morph, so none accumulates. The
+rules, the first call, failures and object symmetries: :mod:`emp_core.tasks.remorph`.
 
 Gripper events are returned by :meth:`TaskSequencer.step` as :class:`GripperEvent` s
 (segment index, width [m], time); after an event the next segment waits ``dwell_s`` [s]
@@ -92,7 +100,16 @@ from emp_core.adapt.report import AdaptationReport
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import check_pose, quaternion_distance
 
-from .remorph import DEFAULT_MIN_CHANGE, PoseSnapper, check_min_change, same_inputs
+from .remorph import (
+    DEFAULT_MIN_CHANGE,
+    PoseSnapper,
+    check_min_change,
+    common_motion,
+    same_inputs,
+)
+
+# a segment's (inputs, result) pair
+_Served = tuple[tuple[Any, ...], "SegmentResult"]
 
 __all__ = [
     "DEFAULT_POSITION_TOL",
@@ -151,6 +168,7 @@ class SequencerReport:
     reason : why not (the first failing segment's reason)
     active_segment : the active segment when the adaptation started
     adapted : indices of the segments re-morphed, whose new policy was installed
+    moved : those of ``adapted`` whose new policy is their served morph moved rigidly
     reused : indices of the segments whose inputs had not changed: their served policy stays
     failed : indices of the segments re-morphed without success: they keep their last valid
         policy
@@ -172,6 +190,7 @@ class SequencerReport:
     latency_s: float = 0.0
     segment_reports: Mapping[int, Any] = field(default_factory=dict)
     reused: tuple[int, ...] = ()
+    moved: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -193,11 +212,14 @@ class SegmentResult:
     report : the adapter's report (``ok``, ``reason``, ``certificate``, ``latency_s``); for a
         reused segment that of the morph that made ``policy``
     reused : True when the segment was not re-morphed (its inputs had not changed)
+    moved : True when the segment's new policy is the morph it served moved rigidly (its
+        inputs had all moved by one rigid motion; :meth:`SegmentAdapters.adapt`)
     """
 
     policy: Any
     report: Any
     reused: bool = False
+    moved: bool = False
 
 
 def _check_index(value: Any, n: int, name: str) -> int:
@@ -224,6 +246,12 @@ class SegmentAdapters:
         or turned at least this much since the morph it serves (default
         :data:`DEFAULT_MIN_CHANGE`, 1 mm / 0.5 deg; :mod:`emp_core.tasks.remorph`). None:
         every segment is re-morphed at every call.
+    rigid_moves : bool
+        With ``min_change``: a segment whose inputs all moved by one rigid motion since the
+        last morph it served (e.g. a segment in the box's frame alone, when the box moved) is
+        served that morph moved by it (``adapter.adapt_moved``, certified; equal to a morph to
+        the solver's tolerance, :mod:`emp_core.adapt.rigid`) instead of being morphed again;
+        False: morphed. Adapters without ``adapt_moved`` are always morphed.
     """
 
     def __init__(
@@ -232,6 +260,7 @@ class SegmentAdapters:
         segments: Sequence[Any] | None = None,
         *,
         min_change: tuple[float, float] | None = DEFAULT_MIN_CHANGE,
+        rigid_moves: bool = True,
     ) -> None:
         ads = tuple(adapters)
         if not ads:
@@ -256,8 +285,10 @@ class SegmentAdapters:
         self.min_change = check_min_change(min_change)
         self._objects_kept = None if self.min_change is None else PoseSnapper(self.min_change)
         self._robot_kept = None if self.min_change is None else PoseSnapper(self.min_change)
-        # per segment: (inputs, result) of the morph whose policy it serves
-        self._served: list[tuple[tuple[Any, ...], SegmentResult] | None] = [None] * len(ads)
+        self.rigid_moves = bool(rigid_moves)
+        # per segment: (inputs, result) of the policy it serves, and (inputs, result) of the
+        # last morph (the base of a rigid move; the same pair when the policy is that morph)
+        self._served: list[tuple[_Served, _Served] | None] = [None] * len(ads)
 
     @property
     def n_segments(self) -> int:
@@ -322,18 +353,39 @@ class SegmentAdapters:
             rp = start if self._robot_start[k] else None
             served = self._served[k]
             inputs = self._inputs(k, poses, rp) if self.min_change is not None else ()
-            if served is not None and same_inputs(served[0], inputs):
-                res = SegmentResult(served[1].policy, served[1].report, reused=True)
+            if served is not None and same_inputs(served[0][0], inputs):
+                res = SegmentResult(served[0][1].policy, served[0][1].report, reused=True)
             else:
-                res = self._morph(k, poses, rp)
+                moved = self._move(k, served, inputs, poses, rp) if served is not None else None
+                res = self._morph(k, poses, rp) if moved is None else moved
                 rep = res.report
                 if res.policy is not None and rep is not None and getattr(rep, "ok", False):
                     if self.min_change is not None:
-                        self._served[k] = (inputs, res)
+                        base = served[1] if res.moved and served is not None else (inputs, res)
+                        self._served[k] = ((inputs, res), base)
             out[k] = res
             pol = res.policy
             start = None if pol is None else np.asarray(pol.attractor_pose, dtype=float)
         return out
+
+    def _move(self, k, served, inputs, poses, rp) -> SegmentResult | None:
+        """Segment ``k``'s last morph moved rigidly, if its inputs are that morph's moved by
+        one rigid motion and the move succeeds; else None (morph it)."""
+        move = getattr(self._adapters[k], "adapt_moved", None)
+        if not self.rigid_moves or not callable(move):
+            return None
+        base_inputs, base = served[1]
+        motion = common_motion(base_inputs, inputs)
+        if motion is None:
+            return None
+        try:
+            res = move(base, motion, poses, robot_pose=rp)
+        except Exception:  # noqa: BLE001 - the morph decides, and reports
+            return None
+        rep = getattr(res, "report", None)
+        if rep is None or not getattr(rep, "ok", False):
+            return None  # e.g. a certificate that fails: the morph reports it
+        return SegmentResult(res.policy, rep, moved=True)
 
     def _morph(self, k: int, poses: Mapping[str, Any], rp: Any) -> SegmentResult:
         try:
@@ -585,6 +637,7 @@ class TaskSequencer:
             robot_pose = self.activation_pose
         results = self._adapter.adapt(object_poses, robot_pose, first_segment=first)
         adapted: list[int] = []
+        moved: list[int] = []
         reused: list[int] = []
         failed: list[int] = []
         reports: dict[int, Any] = {}
@@ -606,6 +659,8 @@ class TaskSequencer:
                 # a reused policy is the one served (in this process, the same object)
                 pols[k] = pol
                 (reused if getattr(res, "reused", False) else adapted).append(k)
+                if getattr(res, "moved", False):
+                    moved.append(k)
             self._policies = tuple(pols)
             self._attractors = tuple(self._attractor(p) for p in self._policies)
             active = self._active
@@ -622,6 +677,7 @@ class TaskSequencer:
             latency_s=time.perf_counter() - t0,
             segment_reports=reports,
             reused=tuple(reused),
+            moved=tuple(moved),
         )
         return SequencerResult(policy, report, self._policies)
 
