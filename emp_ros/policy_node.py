@@ -124,8 +124,11 @@ be re-morphed at every pose to start where the robot already is, and stall.
 ``/emp/status`` reports ``active_segment``, ``n_segments`` and ``task_finished``, and of the last
 update the segments re-morphed (``segments_remorphed``) and those that kept their policy because
 none of their inputs moved ``segment_min_change_m`` / ``_rad`` (default 1 mm / 0.5 deg;
-``segments_reused``; :mod:`emp_core.tasks.remorph`); ``segment_reuse: false`` re-morphs every
-remaining segment at every update.
+``segments_reused``; :mod:`emp_core.tasks.remorph`); of the re-morphed ones, those whose
+inputs all moved by one rigid motion were served their last morph moved by it
+(``segments_moved``: certified, equal to a morph to the solver's tolerance;
+:mod:`emp_core.adapt.rigid`). ``segment_reuse: false`` re-morphs every remaining segment at
+every update.
 
 Obstacles
 ---------
@@ -701,6 +704,7 @@ class PolicyNode(Node):
             "task_finished": "" if self.sequencer is None else str(self.sequencer.finished),
             "segments_remorphed": ",".join(str(k) for k in getattr(report, "adapted", ())),
             "segments_reused": ",".join(str(k) for k in getattr(report, "reused", ())),
+            "segments_moved": ",".join(str(k) for k in getattr(report, "moved", ())),
             "n_obstacles": len(self.obstacles.active),
             "min_gamma": self._min_gamma(),
             **{k: v for k, v in self.counts.items()},

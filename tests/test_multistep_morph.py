@@ -451,8 +451,9 @@ def test_policy_node_status_names_the_remorphed_and_reused_segments(
     task, tmp_path, reuse, remorphed, reused
 ):
     """Real policy node over DDS (adaptation in its child process): after the objects settle,
-    a move of cube_b alone re-morphs segments 3 and 4; the status says so. With the node
-    parameter ``segment_reuse`` false every segment is re-morphed at every update."""
+    a move of cube_b alone re-morphs segments 3 and 4, then a box move 1-5, of which 2 and 5
+    moved rigidly; the status says so. With the node parameter ``segment_reuse`` false every
+    segment is re-morphed at every update."""
     pytest.importorskip("rclpy")
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
@@ -516,3 +517,20 @@ def test_policy_node_status_names_the_remorphed_and_reused_segments(
                                                                 node.log_tail())  # fmt: skip
         v = values(status.last)
         assert v["segments_reused"] == reused and v["adaptation_failures"] == "0", v
+        assert v["segments_moved"] == "", v
+        if not reuse:
+            return
+        # a box move: segments 1-5 brought up to date, 2 and 5 (the box's frame alone) moved
+        n1 = int(v["adaptations"])
+        poses[BOX] = _turned(poses[BOX], [0.0, 0.0, -0.2], [-0.02, 0.02, 0.0])
+
+        def box_in() -> bool:
+            publish_all()
+            v = values(status.last)
+            return int(v["adaptations"]) > n1 and v["segments_remorphed"] == "1,2,3,4,5"
+
+        assert wait_until(box_in, timeout=30.0, period=0.2), (values(status.last),
+                                                              node.log_tail())  # fmt: skip
+        v = values(status.last)
+        assert v["segments_moved"] == "2,5" and v["segments_reused"] == "0", v
+        assert v["adaptation_failures"] == "0", v
