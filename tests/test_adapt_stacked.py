@@ -4,6 +4,10 @@
 ``GaussianMixture._trusted_many`` (the moved mixtures' tables together),
 ``GaussianMixture._posteriors_stacked`` (both scheduling weights normalised together) and the
 certificate's single eigenvalue call (its rates against the generalised eigenvalues).
+These are the numpy implementations: the module runs inside ``ipm_kernels.numpy_only()``
+(the compiled versions the update uses by default, :mod:`emp_core.adapt.edit_kernels` and
+:mod:`emp_core.ds.mixture_kernels`, are equal to them up to rounding:
+``tests/test_edit_kernels.py``, ``tests/test_mixture_kernels.py``).
 """
 
 from __future__ import annotations
@@ -18,9 +22,17 @@ from emp_core.adapt.laplacian import (
     transform_mixture_impl,
     transform_mixtures_impl,
 )
+from emp_core.ds import ipm_kernels
 from emp_core.ds.mixture import GaussianMixture
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import matrix_from_quaternion, quaternion_from_rotvec
+
+
+@pytest.fixture(autouse=True)
+def _numpy_paths():
+    """The numpy implementations (bit for bit claims are theirs)."""
+    with ipm_kernels.numpy_only():
+        yield
 
 
 def _quat(rng: np.random.Generator, max_angle: float) -> np.ndarray:

@@ -85,6 +85,7 @@ from numpy.typing import NDArray
 from emp_core.data.demonstration import Demonstration
 from emp_core.ds import lmi as _lmi_module
 from emp_core.ds import lyapunov as _lyapunov_module
+from emp_core.ds import mixture_kernels
 from emp_core.ds.certificate import CertificateReport, certify
 from emp_core.ds.lmi import DEFAULT_EPS as LMI_DEFAULT_EPS
 from emp_core.ds.lmi import DEFAULT_MAX_NORM as LMI_DEFAULT_MAX_NORM
@@ -109,10 +110,11 @@ from emp_core.geometry.poses import (
     quat_normalize_floats,
     rotation_delta,
 )
-from emp_core.geometry.riemannian import chart_from_quaternions_impl, quaternions_from_chart_impl
+from emp_core.geometry.riemannian import quaternions_from_chart_impl
 from emp_core.geometry.rotations import quaternion_distance
 from emp_core.tasks.task import Task
 
+from . import edit_kernels
 from .adapter import DEFAULT_CERTIFY_SAMPLES, PolicyAdapter
 from .laplacian import (
     ChainEdit,
@@ -189,6 +191,26 @@ def _warm(policy: Se3Policy | None, part: str, cvx: bool) -> dict[str, Any]:
     if policy is None or cvx:
         return {}
     return {"A0": np.asarray(getattr(policy, part).A)}
+
+
+def _blend() -> Any:
+    """The blend of the samples with the segment maps: compiled when the kernels are on."""
+    return edit_kernels.blend_segment_maps if edit_kernels.use_kernels() else blend_segment_maps
+
+
+def _chart_floats(q_att: list[float], q: list[float] | tuple[float, ...]) -> list[float]:
+    """:func:`~emp_core.geometry.riemannian.chart_from_quaternions_impl` of one unit
+    quaternion ``q`` (x, y, z, w) at ``q_att`` on floats: ``z = theta / sin(theta) v`` with
+    ``(v, cos(theta)) = q' q_att^-1`` (``q'`` in the hemisphere of ``q_att``; ``B^T q' = v``
+    for the tangent basis B of ``q_att``, ``theta`` the angle between ``q'`` and ``q_att``),
+    i.e. half the world-frame rotation vector of ``q q_att^-1``."""
+    x, y, z, w = q_att
+    vx, vy, vz, c = quat_multiply_floats(q, (-x, -y, -z, w))
+    if c < 0.0:
+        vx, vy, vz, c = -vx, -vy, -vz, -c
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    f = math.atan2(s, c) / s if s > 0.0 else 1.0
+    return [f * vx, f * vy, f * vz]
 
 
 def _segments_covering(nodes: NDArray[np.float64], length: float, *, from_end: bool) -> int:
@@ -538,7 +560,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         ped = self._pos_editor
         S = pos.segment_maps
         if self.sample_maps == "blend":
-            Xn = blend_segment_maps(s.X, s.Wx, ped.nodes, pos.nodes, S)
+            Xn = _blend()(s.X, s.Wx, ped.nodes, pos.nodes, S)
             Vn = s.time_derivative(Xn)
             mean_v = s.label_average @ Vn  # mean edited velocity of each label
         else:
@@ -553,14 +575,11 @@ class ElasticMotionPolicy(PolicyAdapter):
         if self._q_start_block.shape[0]:
             # start-block nodes rotated with the start frame; node 0 = the new start exactly
             dqs = dq_s.tolist()
-            q_sb = np.array(
-                [
-                    quat_normalize_floats(quat_multiply_floats(dqs, q))
-                    for q in self._q_start_block.tolist()
-                ]
-            )
-            q_sb[0] = start[3:]
-            start_anchors = chart_from_quaternions_impl(target[3:], q_sb)
+            q_sb = [start[3:].tolist()] + [
+                quat_normalize_floats(quat_multiply_floats(dqs, q))
+                for q in self._q_start_block[1:].tolist()
+            ]
+            start_anchors = np.array([_chart_floats(target[3:].tolist(), q) for q in q_sb])
         else:
             start_anchors = np.zeros((0, 3))
         end_anchors = Zold[self._ori_editor.end_fixed] @ R_e.T
@@ -574,7 +593,7 @@ class ElasticMotionPolicy(PolicyAdapter):
         Zold = self._ori_editor.nodes
         So = ori.segment_maps
         if self.sample_maps == "blend":
-            Zn = blend_segment_maps(s.Z, s.Wz, Zold, ori.nodes, So)
+            Zn = _blend()(s.Z, s.Wz, Zold, ori.nodes, So)
             Zdn = s.time_derivative(Zn)
         else:
             Zn, Zdn = apply_segment_maps(s.Z, s.labels, Zold, ori.nodes, So, s.Zdot)
@@ -601,8 +620,13 @@ class ElasticMotionPolicy(PolicyAdapter):
             P = fit_p_gmm_cvxpy(means_rel, pos.mean_velocities)
         else:
             P = fit_p_gmm(means_rel, pos.mean_velocities, tol=_P_QLF_TOL)
-        # both DS's scheduling weights, normalised together (the same as one at a time)
-        gamma, gz = GaussianMixture._posteriors_stacked((pos_mix, ori_mix), (Xn, Zn))
+        if mixture_kernels.use_kernels():
+            # the scheduling weights by the compiled loop (equal up to rounding)
+            gamma = mixture_kernels.posteriors(pos_mix, Xn)
+            gz = mixture_kernels.posteriors(ori_mix, Zn)
+        else:
+            # both DS's scheduling weights, normalised together (the same as one at a time)
+            gamma, gz = GaussianMixture._posteriors_stacked((pos_mix, ori_mix), (Xn, Zn))
         # (rate_prior_samples with the rate and scale checked in the constructor)
         Xp, Vp, Gp = rate_prior_samples_impl(
             gamma, self.position_prior_rate, self.position_prior_scale, 3
@@ -678,24 +702,32 @@ class ElasticMotionPolicy(PolicyAdapter):
         ped = self._pos_editor
         Zold = self._ori_editor.nodes
         joints = slice(1, -1)
-        nj = Zold.shape[0] - 2
-        # the rigidly moved and the edited orientation joints, one chart call
-        q_both = quaternions_from_chart_impl(
-            q_t, np.vstack([Zold[joints] @ R_e.T, ori_chain.nodes[joints]])
-        )
-        # quaternion_distance(q_new, q_rigid)
-        q_ang = 2.0 * np.arccos(np.minimum(np.abs((q_both[nj:] * q_both[:nj]).sum(axis=1)), 1.0))
-        rigid_pos = (ped.nodes[joints] - self._att_pose[:3]) @ R_e.T + x_t
+        if edit_kernels.use_kernels():
+            # the same distances by one compiled loop (equal up to rounding)
+            jd, ed, q_ang = edit_kernels.joint_distances(
+                ped.nodes, pos_chain.nodes, self._att_pose[:3], x_t, R_e, Zold, ori_chain.nodes
+            )
+        else:
+            nj = Zold.shape[0] - 2
+            # the rigidly moved and the edited orientation joints, one chart call
+            q_both = quaternions_from_chart_impl(
+                q_t, np.vstack([Zold[joints] @ R_e.T, ori_chain.nodes[joints]])
+            )
+            # quaternion_distance(q_new, q_rigid)
+            q_ang = 2.0 * np.arccos(
+                np.minimum(np.abs((q_both[nj:] * q_both[:nj]).sum(axis=1)), 1.0)
+            )
+            rigid_pos = (ped.nodes[joints] - self._att_pose[:3]) @ R_e.T + x_t
+            jd = np.linalg.norm(pos_chain.nodes[joints] - ped.nodes[joints], axis=1)
+            ed = np.linalg.norm(pos_chain.nodes[joints] - rigid_pos, axis=1)
         att = policy.position.attractor
         q_att = policy.orientation.attractor
         dx_att = att - x_t
         return {
             "start_pose": start,
             "target_pose": np.concatenate([att, q_att]),
-            "joint_displacement": np.linalg.norm(
-                pos_chain.nodes[joints] - ped.nodes[joints], axis=1
-            ),
-            "elastic_displacement": np.linalg.norm(pos_chain.nodes[joints] - rigid_pos, axis=1),
+            "joint_displacement": jd,
+            "elastic_displacement": ed,
             "shape_error": pos_chain.shape_error,
             "orientation_joint_displacement": np.atleast_1d(q_ang),
             "orientation_shape_error": ori_chain.shape_error,

@@ -62,6 +62,8 @@ from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.poses import matrix_from_quaternion_floats, quat_multiply_floats
 from emp_core.geometry.rotations import quaternion_from_matrix
 
+from . import edit_kernels
+
 __all__ = [
     "joints_from_mixture",
     "chain_nodes",
@@ -375,7 +377,17 @@ def transform_mixtures_impl(
     ],
 ) -> list[GaussianMixture]:
     """``[transform_mixture_impl(*e) for e in edits]`` (the same mixtures, bit for bit), the
-    new mixtures' tables computed together (:meth:`GaussianMixture._trusted_many`)."""
+    new mixtures' tables computed together (:meth:`GaussianMixture._trusted_many`). With
+    the compiled kernels on (:func:`emp_core.adapt.edit_kernels.use_kernels`) each 3-D
+    mixture is moved and tabulated by one compiled call instead (equal up to rounding)."""
+    if edit_kernels.use_kernels() and all(e[0].dim == 3 for e in edits):
+        out = []
+        for m, old, new, S in edits:
+            tables = edit_kernels.move_gaussians(m.priors, m.means, m.covariances, old, new, S)
+            g = object.__new__(GaussianMixture)
+            g._set(*tables)  # stored as computed, read-only (as _trusted_many does)
+            out.append(g)
+        return out
     moved = [_moved_gaussians(m, old[:-1], new[:-1], S) for m, old, new, S in edits]
     return GaussianMixture._trusted_many(
         [e[0].priors for e in edits], [mu for mu, _ in moved], [cov for _, cov in moved]
@@ -633,6 +645,21 @@ class ChainPair:
         )
         self._delta = readonly(np.concatenate([a.delta, b.delta]), dtype=float)
         self._old_chain = _OldChain.stacked(a._old_chain, b._old_chain)
+        # the tables of the compiled edit (edit_kernels.edit_pair), C-ordered
+        oc = self._old_chain
+        self._kernel_old = tuple(
+            np.ascontiguousarray(x) for x in (oc.length, oc.short, oc.u, oc.uu)
+        )
+        self._kernel_chains = tuple(
+            (
+                np.ascontiguousarray(ed._M, dtype=float),
+                np.ascontiguousarray(ed._free, dtype=np.int64),
+                np.ascontiguousarray(ed._fixed, dtype=np.int64),
+                np.ascontiguousarray(ed._L_fixed, dtype=float),
+                np.ascontiguousarray(ed._L, dtype=float),
+            )
+            for ed in (a, b)
+        )
 
     def edit(
         self,
@@ -655,6 +682,8 @@ class ChainPair:
                 a.edit(*anchors_a, R_start, R_end, q_start, q_end),
                 b.edit(*anchors_b, R_start, R_end, q_start, q_end),
             )
+        if edit_kernels.use_kernels():
+            return self._edit_compiled(anchors_a, anchors_b, q_start, q_end)
         na, nb = self._n_nodes
         R_interp = _interpolate_quaternions(q_start, q_end, self._params)
         R_nodes = R_interp[: na + nb]
@@ -672,4 +701,41 @@ class ChainPair:
         return (
             ChainEdit(Ya, R_nodes[:na], R_seg[:ka], S[:ka], ra),
             ChainEdit(Yb, R_nodes[na:], R_seg[ka:], S[ka:], rb),
+        )
+
+    def _edit_compiled(
+        self,
+        anchors_a: tuple[NDArray[np.float64], NDArray[np.float64]],
+        anchors_b: tuple[NDArray[np.float64], NDArray[np.float64]],
+        q_start: NDArray[np.float64],
+        q_end: NDArray[np.float64],
+    ) -> tuple[ChainEdit, ChainEdit]:
+        """:meth:`edit` by the compiled kernel (:func:`emp_core.adapt.edit_kernels.edit_pair`:
+        the same steps, equal up to rounding): the slerp's start rotation, axis and angle
+        computed here as in :func:`_interpolate_quaternions`."""
+        x1, y1, z1, w1 = (float(v) for v in q_start)
+        rx, ry, rz, rw = quat_multiply_floats((-x1, -y1, -z1, w1), [float(v) for v in q_end])
+        if rw < 0.0:
+            rx, ry, rz, rw = -rx, -ry, -rz, -rw
+        sv = math.sqrt(rx * rx + ry * ry + rz * rz)
+        R0 = np.array(matrix_from_quaternion_floats((x1, y1, z1, w1)))
+        if sv == 0.0:
+            angle, U = 0.0, np.zeros((3, 3))  # R = R0 (I + 0): R0 exactly
+        else:
+            angle = 2.0 * math.atan2(sv, min(rw, 1.0))
+            ux, uy, uz = rx / sv, ry / sv, rz / sv
+            U = np.array([[0.0, -uz, uy], [uz, 0.0, -ux], [-uy, ux, 0.0]])
+        (ta, tb) = self._kernel_chains
+        R_interp, Ya, Yb, S, (ra, rb) = edit_kernels.edit_pair(
+            R0, U, angle, self._params, self._delta,
+            (*ta, np.concatenate(anchors_a)), (*tb, np.concatenate(anchors_b)),
+            self._kernel_old, _MIN_SEGMENT, self._n_nodes,
+        )  # fmt: skip
+        na, nb = self._n_nodes
+        R_nodes = R_interp[: na + nb]
+        R_seg = R_interp[na + nb :]
+        ka = na - 1
+        return (
+            ChainEdit(Ya, R_nodes[:na], R_seg[:ka], S[:ka], ra / self.a._delta_norm),
+            ChainEdit(Yb, R_nodes[na:], R_seg[ka:], S[ka:], rb / self.b._delta_norm),
         )

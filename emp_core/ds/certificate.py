@@ -28,7 +28,9 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from . import mixture_kernels
 from .lpvds import LpvDs
+from .mixture import GaussianMixture
 from .quaternion_ds import QuaternionDs
 
 __all__ = ["CertifiablePolicy", "CertificateReport", "certify"]
@@ -182,18 +184,29 @@ def certify(
     A = np.asarray(pos.A)
     Pm = np.asarray(pos.P)
     K = A.shape[0]
+    Ao = np.asarray(ori.A)
+    # the compiled kernels (3-D parts) or numpy: the same values up to rounding
+    use_kernels = (
+        mixture_kernels.use_kernels() and A.shape[1:] == (3, 3) and Ao.shape[1:] == (3, 3)
+    )
     # eigenvalues of P, of every position LMI (as emp_core.ds.linalg.lmi_max_eigenvalues,
     # per matrix) and of the rate matrices of both parts, in one call (eigvalsh works
     # matrix by matrix: the same values as separate calls)
-    PA = Pm[None] @ A
-    sym_b, rate_ok = _rate_matrices(A, Pm, np.asarray(ori.A), Pq)
-    ev = np.linalg.eigvalsh(np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1), sym_b]))
-    p_min = ev[0, 0]
-    pos_lmi = ev[1 : K + 1, -1]
+    if use_kernels:
+        # the same eigenvalues, matrix by matrix in one compiled call
+        pos_lmi, top, pmins = mixture_kernels.certificate_eigenvalues(A, Pm, Ao, Pq)
+        p_min = pmins[0]
+        pos_rate, ori_rate = _rates(top, K, pmins > 0.0)
+    else:
+        PA = Pm[None] @ A
+        sym_b, rate_ok = _rate_matrices(A, Pm, Ao, Pq)
+        ev = np.linalg.eigvalsh(np.concatenate([Pm[None], PA + PA.transpose(0, 2, 1), sym_b]))
+        p_min = ev[0, 0]
+        pos_lmi = ev[1 : K + 1, -1]
+        pos_rate, ori_rate = _rates(ev[K + 1 :, -1], K, rate_ok)
     # the orientation DS's own max eigenvalues of A_k + A_k^T, computed from its (read-only)
     # A when it was built (emp_core.ds.linalg.lmi_max_eigenvalues(ori.A, ori.P), bit for bit)
     ori_lmi = np.array(ori.lmi_max_eigenvalues)
-    pos_rate, ori_rate = _rates(ev[K + 1 :, -1], K, rate_ok)
     if p_min <= 0.0:
         failures.append("P is not positive definite")
     if (pos_lmi > -margin).any():
@@ -218,24 +231,16 @@ def certify(
         (pos.mixture.means.shape, ori.mixture.means.shape),
         3.0,
     )
-    X = _points_around(pos.mixture, np.asarray(pos.attractor), *draws_x)
-    E = X - pos.attractor
-    # the policy's own (unchecked: X is finite) evaluation of the DS
-    F = pos._velocities(X)
-    e2 = _row_dots(E, E)
-    keep = e2 > 1e-12
-    vdot_x = 2.0 * _row_dots(E @ pos.P, F)
-    pos_vdot = float(np.max(vdot_x[keep] / e2[keep])) if keep.any() else -np.inf
-
-    Z = _points_around(ori.mixture, np.zeros(3), *draws_z)
-    # stay inside the chart's domain (geodesic distance < pi/2 on S^3)
-    nz = np.sqrt(_row_dots(Z, Z))  # = np.linalg.norm(Z, axis=1)
-    Z = np.where((nz > 1.5)[:, None], Z * (1.5 / np.maximum(nz, 1e-12))[:, None], Z)
-    Zdot = ori._chart_velocities(Z)
-    z2 = _row_dots(Z, Z)
-    keepz = z2 > 1e-12
-    vdot_q = 2.0 * _row_dots(Z @ Pq, Zdot)
-    ori_vdot = float(np.max(vdot_q[keepz] / z2[keepz])) if keepz.any() else -np.inf
+    if use_kernels and _standard_evaluation(pos, ori):
+        # the same points and Vdot ratios as below, each DS in one compiled loop
+        pos_vdot = mixture_kernels.sampled_vdot_max(
+            pos.mixture, A, Pm, np.asarray(pos.attractor), draws_x, 0.0
+        )
+        ori_vdot = mixture_kernels.sampled_vdot_max(
+            ori.mixture, np.asarray(ori.A), Pq, _ZERO3, draws_z, _CHART_RADIUS
+        )
+    else:
+        pos_vdot, ori_vdot = _sampled_vdots(pos, ori, Pq, draws_x, draws_z)
     if not np.isfinite(pos_vdot) or pos_vdot >= 0.0:
         failures.append(f"sampled position Vdot not negative (max Vdot/|e|^2 = {pos_vdot:.3g})")
     if not np.isfinite(ori_vdot) or ori_vdot >= 0.0:
@@ -254,6 +259,52 @@ def certify(
         orientation_rate_required=float(ori.rate),
     )
 
+
+def _standard_evaluation(pos: LpvDs, ori: QuaternionDs) -> bool:
+    """Whether both DS evaluate by the library's own formulas (their classes' and their
+    mixtures' methods not overridden), which the compiled sampled check computes from the
+    same stored arrays (tested equal up to rounding). A DS evaluated otherwise is sampled
+    through its own methods (the check is evidence that the implementation evaluates what
+    the LMIs certify)."""
+    return (
+        type(pos)._velocities is LpvDs._velocities
+        and type(ori)._chart_velocities is QuaternionDs._chart_velocities
+        and type(pos.mixture) is GaussianMixture
+        and type(ori.mixture) is GaussianMixture
+    )
+
+
+def _sampled_vdots(pos, ori, Pq, draws_x, draws_z) -> tuple[float, float]:
+    """The max sampled ``Vdot / |e|^2`` of both DS (module docstring, item 4) in numpy
+    (:func:`emp_core.ds.mixture_kernels.sampled_vdot_max` is the compiled version)."""
+    X = _points_around(pos.mixture, np.asarray(pos.attractor), *draws_x)
+    E = X - pos.attractor
+    # the policy's own (unchecked: X is finite) evaluation of the DS
+    F = pos._velocities(X)
+    e2 = _row_dots(E, E)
+    keep = e2 > 1e-12
+    vdot_x = 2.0 * _row_dots(E @ pos.P, F)
+    pos_vdot = float(np.max(vdot_x[keep] / e2[keep])) if keep.any() else -np.inf
+
+    Z = _points_around(ori.mixture, _ZERO3, *draws_z)
+    # stay inside the chart's domain (geodesic distance < pi/2 on S^3)
+    nz = np.sqrt(_row_dots(Z, Z))  # = np.linalg.norm(Z, axis=1)
+    Z = np.where(
+        (nz > _CHART_RADIUS)[:, None], Z * (_CHART_RADIUS / np.maximum(nz, 1e-12))[:, None], Z
+    )
+    Zdot = ori._chart_velocities(Z)
+    z2 = _row_dots(Z, Z)
+    keepz = z2 > 1e-12
+    vdot_q = 2.0 * _row_dots(Z @ Pq, Zdot)
+    ori_vdot = float(np.max(vdot_q[keepz] / z2[keepz])) if keepz.any() else -np.inf
+    return pos_vdot, ori_vdot
+
+
+# radius [rad] of the chart points of the orientation samples (|z| = half the rotation
+# angle to the attractor: inside the chart's domain |z| < pi/2)
+_CHART_RADIUS = 1.5
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 
 #: Relative slack on the claimed rates (the LMI solver certifies them with eps > 0 to spare).
 _RATE_RTOL = 1e-6
