@@ -77,6 +77,10 @@ def test_common_motion_of_input_tuples():
     off[0] += 1e-6
     assert common_motion((a, b), (ta, off)) is None
     assert common_motion((a, b), (ta, _turned(tb, [0.0, 0.0, 1e-6]))) is None
+    # the tolerance resolves nanoradians (an angle by atan2, not acos of a dot product)
+    assert T.takes(a, ta, (1e-9, 1e-9))
+    assert T.takes(a, _turned(ta, [0.0, 5e-10, 0.0]), (1e-9, 1e-9))
+    assert not T.takes(a, _turned(ta, [0.0, 3e-9, 0.0]), (1e-9, 1e-9))
     # nothing to move, mismatched or malformed entries
     assert common_motion(("box",), ("box",)) is None
     assert common_motion((a, "box"), (ta, "cube")) is None

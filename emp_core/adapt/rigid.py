@@ -28,6 +28,7 @@ segments that live in one object's frame.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,7 +46,6 @@ from emp_core.geometry.poses import (
     quat_normalize_floats,
     rotation_delta,
 )
-from emp_core.geometry.rotations import quaternion_distance
 
 __all__ = ["RigidMotion", "move_policy", "motion_to"]
 
@@ -81,12 +81,20 @@ class RigidMotion:
         return np.concatenate([self.R @ p[:3] + self.t, q])
 
     def takes(self, old: npt.ArrayLike, new: npt.ArrayLike, tol: tuple[float, float]) -> bool:
-        """True when ``T old`` is within ``tol`` = ([m], [rad]) of ``new`` (poses (7,))."""
-        moved = self.apply(old)
-        b = np.asarray(new, dtype=float)
-        if float(np.linalg.norm(moved[:3] - b[:3])) > tol[0]:
+        """True when ``T old`` is within ``tol`` = ([m], [rad]) of ``new`` (poses (7,), any
+        quaternion sign). Computed on floats."""
+        p = np.asarray(old, dtype=float).tolist()
+        b = np.asarray(new, dtype=float).tolist()
+        R = self.R.tolist()
+        t = self.t.tolist()
+        dx = [R[i][0] * p[0] + R[i][1] * p[1] + R[i][2] * p[2] + t[i] - b[i] for i in range(3)]
+        if math.sqrt(dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]) > tol[0]:
             return False
-        return float(quaternion_distance(moved[3:], b[3:] / np.linalg.norm(b[3:]))) <= tol[1]
+        qa = quat_normalize_floats(quat_multiply_floats(self.dq.tolist(), p[3:]))
+        x, y, z, w = quat_normalize_floats(b[3:])
+        # the angle of qb^-1 qa by atan2 (exact for small angles, unlike acos of a dot)
+        rx, ry, rz, rw = quat_multiply_floats((-x, -y, -z, w), qa)
+        return 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry + rz * rz), abs(rw)) <= tol[1]
 
 
 def _moved_mixture(

@@ -60,6 +60,7 @@ switch to another equivalent changes the grasp and re-morphs the segments that u
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -184,38 +185,43 @@ def common_motion(old: Sequence[Any] | None, new: Sequence[Any] | None) -> Rigid
     entry of ``new`` (within ``MOVED_INPUT_TOL``, 1e-9 m / 1e-9 rad), or None.
 
     Entries as for :func:`same_inputs`; names and Nones must be equal, and there must be at
-    least one pose. A segment whose objects all moved together (in the pick and place the
-    segments in the box's frame alone, when the box moved) is the morph it serves moved by
-    ``T`` (:meth:`emp_core.adapt.adapter.PolicyAdapter.adapt_moved`).
+    least one pose (finite, non-zero quaternion). A segment whose objects all moved together
+    (in the pick and place the segments in the box's frame alone, when the box moved) is the
+    morph it serves moved by ``T`` (:meth:`emp_core.adapt.adapter.PolicyAdapter.adapt_moved`).
     """
     if old is None or new is None or len(old) != len(new):
         return None
-    pairs = []
+    pairs: list[tuple[list[float], list[float]]] = []
     for x, y in zip(old, new, strict=True):
         if (x is None and y is None) or (isinstance(x, str) and isinstance(y, str) and x == y):
             continue
-        if (
-            isinstance(x, np.ndarray)
-            and isinstance(y, np.ndarray)
-            and x.shape == y.shape == (7,)
-            and x.dtype == y.dtype == np.float64
-            and np.all(np.isfinite(x))
-            and np.all(np.isfinite(y))
-            and np.linalg.norm(x[3:]) > 0.0
-            and np.linalg.norm(y[3:]) > 0.0
-        ):
-            pairs.append((x, y))
-            continue
-        return None
+        a, b = _pose_floats(x), _pose_floats(y)
+        if a is None or b is None:
+            return None
+        pairs.append((a, b))
     if not pairs:
         return None
-    unit = [(a[:3], a[3:] / np.linalg.norm(a[3:]), b[:3], b[3:] / np.linalg.norm(b[3:]))
-            for a, b in pairs]  # fmt: skip
-    motion = RigidMotion.between(
-        np.concatenate(unit[0][:2]), np.concatenate(unit[0][2:])
-    )
+    still = [a == b for a, b in pairs]
+    if any(still) and not all(still):
+        return None  # one pose stayed, another moved: no common motion (the common case)
+    first = pairs[0]
+    motion = RigidMotion.between(np.array(first[0]), np.array(first[1]))
     tol = (MOVED_INPUT_TOL, MOVED_INPUT_TOL)
-    for xa, qa, xb, qb in unit[1:]:
-        if not motion.takes(np.concatenate([xa, qa]), np.concatenate([xb, qb]), tol):
+    for a, b in pairs[1:]:
+        if not motion.takes(np.array(a), np.array(b), tol):
             return None
     return motion
+
+
+def _pose_floats(value: Any) -> list[float] | None:
+    """A float64 (7,) pose as 7 floats with a unit quaternion, or None (anything else,
+    non-finite, zero quaternion)."""
+    if not (isinstance(value, np.ndarray) and value.shape == (7,) and value.dtype == np.float64):
+        return None
+    v = value.tolist()
+    if not all(math.isfinite(c) for c in v):
+        return None
+    n = math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6])
+    if not n > 0.0:
+        return None
+    return v[:3] + [c / n for c in v[3:]]
