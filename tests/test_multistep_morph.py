@@ -28,7 +28,11 @@ from emp_core.tasks.remorph import (  # noqa: E402
     check_min_change,
     same_inputs,
 )
-from emp_core.tasks.sequencer import SegmentAdapters, TaskSequencer  # noqa: E402
+from emp_core.tasks.sequencer import (  # noqa: E402
+    CachedSegmentResults,
+    SegmentAdapters,
+    TaskSequencer,
+)
 from emp_core.tasks.taskfile import (  # noqa: E402
     TaskBundle,
     save_task_file,
@@ -438,6 +442,44 @@ def test_task_file_and_node_wiring_pass_min_change(task, tmp_path):
     moved = {k: v.copy() for k, v in layout.items()}
     moved["cube_a"][0] += 1.5e-3  # below this sequencer's 2 mm
     assert served.sequencer.adapt(moved, start).report.reused == ALL
+
+
+def test_reused_segments_are_not_sent_back_and_are_filled_in(task):
+    """send_reused=False leaves the reused entries empty (what a child process pickles); the
+    calling side's CachedSegmentResults fills them in from what it received, and asks again
+    in full for a reused segment it never received."""
+    segments, nominal, start, layout = task
+    remote = _adapters(segments)
+    calls: list[bool] = []
+
+    class Spy:  # the remote side as a ProcessAdapter forwards it (keyword arguments)
+        def adapt(self, poses, robot_pose=None, **kw):
+            calls.append(kw.get("send_reused", True))
+            return remote.adapt(poses, robot_pose, **kw)
+
+    near = CachedSegmentResults(Spy(), len(segments))
+    first = near.adapt(layout, start)
+    assert _split(first) == (ALL, ()) and calls == [False]
+    moved = {k: v.copy() for k, v in layout.items()}
+    moved["cube_b"] = ood_layout(np.random.default_rng(8), nominal)["cube_b"]
+    raw = remote.adapt(moved, start, send_reused=False)
+    assert [k for k, r in raw.items() if r.policy is None] == [0, 1, 2, 5]
+    assert all(raw[k].reused and raw[k].report is None for k in (0, 1, 2, 5))
+    # cube_b's new morphs (3, 4) went out through `raw`, not through `near`: the remote
+    # reuses them, near holds older ones of 3 and 4 (other served_ids) and asks in full
+    again = near.adapt(moved, start)
+    assert _split(again) == ((), ALL) and calls == [False, False, True]
+    assert all(again[k].policy is not None and again[k].report.ok for k in ALL)
+    for k in ALL:
+        assert again[k].served_id == raw[k].served_id > 0
+        assert again[k].policy is remote.adapt(moved, start)[k].policy, k
+    calls.clear()
+    assert _split(near.adapt(moved, start)) == ((), ALL) and calls == [False]
+    fresh = CachedSegmentResults(Spy(), len(segments))
+    calls.clear()
+    res = fresh.adapt(moved, start)  # nothing received yet, everything reused remotely
+    assert calls == [False, True] and _split(res) == ((), ALL)
+    assert all(res[k].policy is not None for k in ALL)
 
 
 # ---------------------------------------------------------------------- the policy node

@@ -18,7 +18,7 @@ from typing import Any
 from emp_core.adapt.runtime import ProcessAdapter
 from emp_core.control.scheduling import build_adapter_at_priority
 from emp_core.tasks.remorph import DEFAULT_MIN_CHANGE
-from emp_core.tasks.sequencer import SegmentAdapters, TaskSequencer
+from emp_core.tasks.sequencer import CachedSegmentResults, SegmentAdapters, TaskSequencer
 from emp_core.tasks.taskfile import (
     TaskBundle,
     adapter_from_task_file,
@@ -65,9 +65,9 @@ def make_task_adapter(
     task_file = str(task_file)
     if bundle.n_segments > 1:
         segs = bundle.segments
-        inner: ProcessAdapter | SegmentAdapters
+        inner: CachedSegmentResults | SegmentAdapters
         if not in_process:
-            inner = ProcessAdapter(
+            remote = ProcessAdapter(
                 functools.partial(
                     build_adapter_at_priority,
                     priority,
@@ -77,6 +77,8 @@ def make_task_adapter(
                 ),
                 niceness=niceness,
             )
+            # the reused segments' policies stay on this side (only what changed is pickled)
+            inner = CachedSegmentResults(remote, len(segs))
         else:
             inner = SegmentAdapters(
                 [s.make_adapter(method) for s in segs], segs, min_change=min_change

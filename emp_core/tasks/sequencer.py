@@ -86,6 +86,7 @@ Gripper events are returned by :meth:`TaskSequencer.step` as :class:`GripperEven
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Mapping, Sequence
@@ -214,12 +215,15 @@ class SegmentResult:
     reused : True when the segment was not re-morphed (its inputs had not changed)
     moved : True when the segment's new policy is the morph it served moved rigidly (its
         inputs had all moved by one rigid motion; :meth:`SegmentAdapters.adapt`)
+    served_id : which served result this is (a number unique within its SegmentAdapters; a
+        reused entry carries that of the result it reuses); 0 for a failed morph
     """
 
     policy: Any
     report: Any
     reused: bool = False
     moved: bool = False
+    served_id: int = 0
 
 
 def _check_index(value: Any, n: int, name: str) -> int:
@@ -286,6 +290,7 @@ class SegmentAdapters:
         self._objects_kept = None if self.min_change is None else PoseSnapper(self.min_change)
         self._robot_kept = None if self.min_change is None else PoseSnapper(self.min_change)
         self.rigid_moves = bool(rigid_moves)
+        self._served_ids = 0  # the last served_id handed out
         # per segment: (inputs, result) of the policy it serves, and (inputs, result) of the
         # last morph (the base of a rigid move; the same pair when the policy is that morph)
         self._served: list[tuple[_Served, _Served] | None] = [None] * len(ads)
@@ -330,6 +335,7 @@ class SegmentAdapters:
         robot_pose: npt.ArrayLike | None = None,
         *,
         first_segment: int = 0,
+        send_reused: bool = True,
     ) -> dict[int, SegmentResult]:
         """Bring segments ``first_segment .. n-1`` up to date; returns index -> SegmentResult.
 
@@ -339,6 +345,11 @@ class SegmentAdapters:
         serves is not re-morphed (``reused``; see ``min_change``). An adapter that raises gives
         a result-less entry (``None`` policy, report with ``ok=False``) instead of
         propagating; a failed morph is tried again at the next call.
+
+        ``send_reused=False``: a reused entry carries no policy and no report
+        (``SegmentResult(None, None, reused=True)``), for a caller in another process that
+        keeps the results it received (:class:`CachedSegmentResults`): only what changed is
+        pickled.
         """
         first = _check_index(first_segment, self.n_segments, "first_segment")
         out: dict[int, SegmentResult] = {}
@@ -354,15 +365,24 @@ class SegmentAdapters:
             served = self._served[k]
             inputs = self._inputs(k, poses, rp) if self.min_change is not None else ()
             if served is not None and same_inputs(served[0][0], inputs):
-                res = SegmentResult(served[0][1].policy, served[0][1].report, reused=True)
-            else:
-                moved = self._move(k, served, inputs, poses, rp) if served is not None else None
-                res = self._morph(k, poses, rp) if moved is None else moved
-                rep = res.report
-                if res.policy is not None and rep is not None and getattr(rep, "ok", False):
-                    if self.min_change is not None:
-                        base = served[1] if res.moved and served is not None else (inputs, res)
-                        self._served[k] = ((inputs, res), base)
+                last = served[0][1]
+                res = SegmentResult(last.policy, last.report, reused=True, served_id=last.served_id)
+                out[k] = (
+                    res
+                    if send_reused
+                    else SegmentResult(None, None, reused=True, served_id=last.served_id)
+                )
+                start = np.asarray(res.policy.attractor_pose, dtype=float)
+                continue
+            moved = self._move(k, served, inputs, poses, rp) if served is not None else None
+            res = self._morph(k, poses, rp) if moved is None else moved
+            rep = res.report
+            if res.policy is not None and rep is not None and getattr(rep, "ok", False):
+                self._served_ids += 1
+                res = dataclasses.replace(res, served_id=self._served_ids)
+                if self.min_change is not None:
+                    base = served[1] if res.moved and served is not None else (inputs, res)
+                    self._served[k] = ((inputs, res), base)
             out[k] = res
             pol = res.policy
             start = None if pol is None else np.asarray(pol.attractor_pose, dtype=float)
@@ -394,6 +414,63 @@ class SegmentAdapters:
             rep = AdaptationReport(ok=False, reason=f"{type(exc).__name__}: {exc}")
             return SegmentResult(None, rep)
         return SegmentResult(getattr(res, "policy", None), getattr(res, "report", None))
+
+
+class CachedSegmentResults:
+    """The calling side of a :class:`SegmentAdapters` in another process (e.g. through a
+    :class:`~emp_core.adapt.runtime.ProcessAdapter`): asks for results without the reused
+    segments' policies (``send_reused=False``) and fills those in from the results it received
+    before, so that an update pickles only the segments that changed (a whole pick and place's
+    results are ~49 kB, ~1.7 ms to pickle and ~1.1 ms to unpickle here).
+
+    ``remote.adapt(object_poses, robot_pose, first_segment=i, send_reused=...)`` is the
+    SegmentAdapters call; ``n_segments`` its segment count. A reused entry names the result
+    it reuses (``served_id``); one this side does not hold (it never received it) is asked for
+    again in full, so a policy is never filled in from another result.
+    """
+
+    def __init__(self, remote: Any, n_segments: int) -> None:
+        self._remote = remote
+        self._n = int(n_segments)
+        self._last: dict[int, SegmentResult] = {}
+
+    @property
+    def n_segments(self) -> int:
+        return self._n
+
+    def adapt(
+        self,
+        object_poses: Mapping[str, npt.ArrayLike],
+        robot_pose: npt.ArrayLike | None = None,
+        *,
+        first_segment: int = 0,
+    ) -> dict[int, Any]:
+        """:meth:`SegmentAdapters.adapt` of the remote side, reused entries filled in."""
+        res = self._remote.adapt(
+            object_poses, robot_pose, first_segment=first_segment, send_reused=False
+        )
+        missing = [
+            k
+            for k, r in res.items()
+            if r.reused and (k not in self._last or self._last[k].served_id != r.served_id)
+        ]
+        if missing:  # nothing here to fill them with: the same call in full (all reused now)
+            full = self._remote.adapt(object_poses, robot_pose, first_segment=first_segment)
+            res = {k: full[k] if k in missing else r for k, r in res.items()}
+        out: dict[int, Any] = {}
+        for k, r in res.items():
+            if r.reused and r.policy is None:
+                last = self._last[k]
+                r = SegmentResult(last.policy, last.report, reused=True, served_id=last.served_id)
+            elif r.policy is not None and getattr(r.report, "ok", False):
+                self._last[k] = r
+            out[k] = r
+        return out
+
+    def close(self) -> None:
+        close = getattr(self._remote, "close", None)
+        if callable(close):
+            close()
 
 
 class TaskSequencer:
