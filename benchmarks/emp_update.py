@@ -15,8 +15,10 @@ reference is
 the same update "the plain way" (``solver="cvxpy"``: the P-QLF and both LMI problems built
 and solved through cvxpy + Clarabel on each call, no warm start), timed on the first
 ``--reference-poses`` poses in the same run. Beside it, every update is also run with the
-solvers' numpy implementations (:func:`emp_core.ds.ipm_kernels.numpy_only`: the interior
-points without their compiled kernels, i.e. the update as it was before them), on its own
+numpy implementations (:func:`emp_core.ds.ipm_kernels.numpy_only`: every compiled kernel
+off -- the interior points', the posteriors' and the certificate's
+(:mod:`emp_core.ds.mixture_kernels`), the chain edit's and the moves'
+(:mod:`emp_core.adapt.edit_kernels`) -- i.e. the update as it was before them), on its own
 adapter and interleaved pose by pose, so that both see the same load: its CPU p50 / p99,
 their ratio to the default path's and the largest differences between the two results
 (A_k relative, P absolute, the certificate's LMI eigenvalues and sampled Vdot relative).

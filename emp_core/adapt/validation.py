@@ -88,7 +88,11 @@ class PoseValidator:
     def position(self, x: NDArray[np.float64], name: str) -> None:
         """Raise AdaptationError unless the position ``x`` (3,) [m] is inside the workspace."""
         lo, hi = self.workspace
-        if (x < lo).any() or (x > hi).any():
+        # on floats (the same comparisons as (x < lo).any() or (x > hi).any())
+        xs = x.tolist()
+        if any(v < a for v, a in zip(xs, lo.tolist(), strict=True)) or any(
+            v > b for v, b in zip(xs, hi.tolist(), strict=True)
+        ):
             raise AdaptationError(
                 f"{name}: position {np.round(x, 4).tolist()} m is outside the workspace box "
                 f"{lo.tolist()} .. {hi.tolist()} m"

@@ -322,17 +322,18 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
 
 
 def _schur_into(H, HKM, phi, yt, y, K, d, Sch):
-    """The Newton (Schur complement) matrix of :func:`_lmi_ipm` into ``Sch`` (n, n): ``H``
-    plus per block k the HKM operator, ``y_k I`` and ``(y_k / t_k) phi_k phi_k^T``."""
+    """The Newton (Schur complement) matrix of :func:`_lmi_ipm` into the lower triangle
+    (with the diagonal) of ``Sch`` (n, n), the part its factorisation reads: ``H`` plus per
+    block k the HKM operator, ``y_k I`` and ``(y_k / t_k) phi_k phi_k^T``."""
     n = H.shape[0]
     d2 = d * d
     for i in range(n):
-        for j in range(n):
+        for j in range(i + 1):
             Sch[i, j] = H[i, j]
     for k in range(K):
         o = k * d2
         for r in range(d2):
-            for c in range(d2):
+            for c in range(r + 1):
                 Sch[o + r, o + c] += HKM[k, r, c] + (phi[o + r] * yt[k]) * phi[o + c]
             Sch[o + r, o + r] += y[k]
 
@@ -751,8 +752,10 @@ _DISABLED = [0]  # depth of nested numpy_only() blocks
 
 @contextlib.contextmanager
 def numpy_only() -> Iterator[None]:
-    """Within the block the solvers' default backend is numpy (process-wide: for same-run
-    comparisons in benchmarks and tests; not thread-safe against concurrent solves)."""
+    """Within the block the solvers' default backend is numpy, and so is every other compiled
+    kernel's caller (:mod:`emp_core.ds.mixture_kernels`, :mod:`emp_core.adapt.edit_kernels`):
+    process-wide, for same-run comparisons in benchmarks and tests; not thread-safe against
+    concurrent solves."""
     _DISABLED[0] += 1
     try:
         yield

@@ -395,9 +395,9 @@ def lmi_setup(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup,
         for k in range(K):
             gmax = max(gmax, G[i, k])
     thr = tiny_gamma * gmax
-    Xt = np.empty(d)
     # the transposes of Zm[i, (k, l)] = gamma_ik (T x_i)_l and of T v_i (rows contiguous
-    # for the dot products of the Gram matrix)
+    # for the dot products of the Gram matrix), each written row by row (contiguous)
+    XT = np.empty((d, N))
     ZT = np.empty((Kd, N))
     VT = np.empty((d, N))
     fs = 0.0
@@ -408,15 +408,16 @@ def lmi_setup(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup,
             for b in range(d):
                 s += X[i, b] * T[a, b]
                 u += V[i, b] * T[a, b]
-            Xt[a] = s
+            XT[a, i] = s
             VT[a, i] = u
             fs += V[i, a] * V[i, a]
-        for k in range(K):
+    for k in range(K):
+        for i in range(N):
             gk = G[i, k]
             if gk < thr:
                 gk = 0.0
             for a in range(d):
-                ZT[k * d + a, i] = gk * Xt[a]
+                ZT[k * d + a, i] = gk * XT[a, i]
     M = np.empty((Kd, Kd))
     C = np.empty((Kd, d))  # C[(k, l), b]
     gram(ZT, VT, M, C)

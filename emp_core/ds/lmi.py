@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -110,9 +111,9 @@ def _check_inputs(x_rel, xdot, gamma, P):
     if Pm.shape != (d, d):
         raise InvalidInputError(f"Expected P with shape ({d}, {d}), got {Pm.shape}")
     for nm, a in (("x_rel", X), ("xdot", V), ("gamma", G), ("P", Pm)):
-        if not np.isfinite(a).all():
+        if not _all_finite(a):
             raise InvalidInputError(f"Expected finite {nm}")
-    if (G < 0.0).any():
+    if G.min() < 0.0:  # (finite: the same test as (G < 0).any())
         raise InvalidInputError("Expected non-negative gamma")
     PmT = Pm.T
     if not (Pm == PmT).all():  # (exactly symmetric: nothing to test or symmetrise)
@@ -128,6 +129,12 @@ def _check_inputs(x_rel, xdot, gamma, P):
     if lam[0] <= 0.0:
         raise InvalidInputError(f"Expected a positive definite P, smallest eigenvalue {lam[0]:.3g}")
     return X, V, G, Pm, (lam, U)
+
+
+def _all_finite(a: NDArray[np.float64]) -> bool:
+    """``np.isfinite(a).all()``: a finite sum has no inf or nan terms (one reduction); only
+    a sum that is not finite (a non-finite entry, or an overflow) needs the entry test."""
+    return math.isfinite(float(a.sum())) or bool(np.isfinite(a).all())
 
 
 def _check_bounds(
@@ -607,12 +614,28 @@ def rate_prior_samples_impl(
     """Unchecked :func:`rate_prior_samples` (gamma finite (N, K), rate > 0, scale >= 0)."""
     K = gamma.shape[1]
     nk = gamma.sum(axis=0)
-    if scale > 0.0 and (nk > 0.0).all():  # every component (posteriors are > 0)
-        X = ((scale * np.sqrt(nk))[:, None, None] * np.eye(dim)[None]).reshape(-1, dim)
-        return X, -rate * X, np.repeat(np.eye(K), dim, axis=0)
+    if scale > 0.0 and nk.min() > 0.0:  # every component (posteriors are > 0)
+        X = ((scale * np.sqrt(nk))[:, None, None] * _eye(dim)[None]).reshape(-1, dim)
+        return X, -rate * X, _one_hot_rows(K, dim).copy()
     ks = np.flatnonzero(nk > 0.0) if scale > 0.0 else np.empty(0, dtype=int)
     a = scale * np.sqrt(nk[ks])
     X = (a[:, None, None] * np.eye(dim)[None]).reshape(-1, dim)
     G = np.zeros((dim * ks.size, K))
     G[np.arange(dim * ks.size), np.repeat(ks, dim)] = 1.0
     return X, -rate * X, G
+
+
+@lru_cache(maxsize=8)
+def _eye(d: int) -> NDArray[np.float64]:
+    """Read-only identity (d, d)."""
+    out = np.eye(d)
+    out.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=32)
+def _one_hot_rows(K: int, dim: int) -> NDArray[np.float64]:
+    """Read-only (dim K, K) one-hot scheduling rows of the rate prior: ``dim`` rows per k."""
+    out = np.repeat(np.eye(K), dim, axis=0)
+    out.setflags(write=False)
+    return out
