@@ -125,3 +125,16 @@ def test_compiled_and_numpy_certificates_switch_with_numpy_only():
     assert mixture_kernels.use_kernels()
     with ipm_kernels.numpy_only():
         assert not mixture_kernels.use_kernels()
+
+
+def test_a_numba_that_cannot_compile_leaves_the_numpy_code_with_a_warning(monkeypatch):
+    from emp_core.adapt import edit_kernels
+
+    for mod in (mixture_kernels, edit_kernels):
+
+        def broken():
+            raise TypeError("an internal changed")
+
+        monkeypatch.setattr(mod, "_compile", broken)
+        with pytest.warns(RuntimeWarning, match="numpy .* used"):
+            assert mod._compile_or_fall_back() is None
