@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv as _dposv
 
 from emp_core._validate import positive
+from emp_core.control import impedance_kernel as _kernel
 from emp_core.control._arrays import check_matrix, check_vector
 from emp_core.control.damping import (
     basis_from_columns,
@@ -481,12 +482,49 @@ class PassiveDsImpedance:
     :attr:`gains` (the state is kept).
     """
 
-    def __init__(self, gains: ImpedanceGains) -> None:
+    def __init__(self, gains: ImpedanceGains, *, compiled: bool = True) -> None:
         if not isinstance(gains, ImpedanceGains):
             raise InvalidInputError(f"Expected ImpedanceGains, got {type(gains).__name__}")
+        #: the law runs as :func:`emp_core.control.impedance_kernel.impedance_tick` (numba;
+        #: the same formulas as the numpy code here, to ~1e-12) when available and not
+        #: switched off with ``compiled=False``
+        self.compiled = bool(compiled) and _kernel.AVAILABLE
+        if self.compiled:
+            _kernel.warm_up()
         self.gains = gains
         self._basis_cols = None  # damping basis columns as float tuples, None = not yet defined
         self._last_cmd = np.zeros(7)  # torque on top of gravity sent last tick [N m]
+
+    @property
+    def gains(self) -> ImpedanceGains:
+        """The gains (assign new ones to change them; the state is kept)."""
+        return self._gains
+
+    @gains.setter
+    def gains(self, gains: ImpedanceGains) -> None:
+        if not isinstance(gains, ImpedanceGains):
+            raise InvalidInputError(f"Expected ImpedanceGains, got {type(gains).__name__}")
+        self._gains = gains
+        gn = gains
+        soft = gn._dq_soft if gn._dq_soft is not None else np.full(7, -1.0)
+        # the kernel's constant arguments, in its order after (..., twist, D)
+        self._kernel_rest = (
+            np.array(gn.posture, dtype=float),
+            float(gn.nullspace_stiffness),
+            float(gn.nullspace_damping),
+            gn.projector == "dynamic",
+            float(gn.regularization),
+            float(gn.joint_limit_stiffness),
+            np.array(gn._jl_lo, dtype=float),
+            np.array(gn._jl_hi, dtype=float),
+            np.array(soft, dtype=float),
+            float(gn.joint_velocity_margin),
+            float(gn.joint_velocity_damping),
+        )
+        self._kernel_step = float(gn.torque_rate_limit * gn.control_period)
+        self._kernel_limits = np.array(gn.torque_limits, dtype=float)
+        self._D = np.zeros((3, 3))
+        self._no_extra = np.zeros(6)
 
     @property
     def basis(self) -> NDArray[np.float64] | None:
@@ -617,6 +655,53 @@ class PassiveDsImpedance:
 
     def step_unchecked(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
         """:meth:`step` without input checks (finite float64 arrays of the documented shapes)."""
+        if self.compiled:
+            cmd = self._step_compiled(q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose)
+            if cmd is not None:
+                return cmd
+        return self._step_numpy(q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose)
+
+    def _step_compiled(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
+        """The law through the compiled kernel; None (state untouched) when its null-space
+        system was not positive definite (the numpy code then solves it by least squares)."""
+        gn = self._gains
+        if hold_pose is None:
+            Dl, basis = ds_damping_lists(
+                twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
+            )
+            extra = self._no_extra
+        else:
+            Dl, basis = gn._hold_D, self._basis_cols
+            extra = _pose_error_wrench_impl(
+                position,
+                quaternion,
+                hold_pose[:3],
+                hold_pose[3:],
+                gn.hold_linear_stiffness,
+                gn.hold_angular_stiffness,
+                gn.hold_max_error,
+                gn.hold_max_angle,
+            )
+        D = self._D
+        D[0, 0], D[0, 1], D[0, 2] = Dl[0]
+        D[1, 0], D[1, 1], D[1, 2] = Dl[1]
+        D[2, 0], D[2, 1], D[2, 2] = Dl[2]
+        out, wrench, u = np.empty(7), np.empty(6), np.empty(7)
+        n_rate, n_sat, n_vel, ok = _kernel.impedance_tick(
+            q, dq, J, Minv, nle, g, twist_des, D, gn.angular_damping, extra,
+            *self._kernel_rest, self._last_cmd, self._kernel_step, gn.gravity_compensation,
+            self._kernel_limits, out, wrench, u,
+        )  # fmt: skip
+        if not ok:
+            return None
+        self._basis_cols = basis
+        self._last_cmd = u
+        return ImpedanceCommand(
+            torque=out, wrench=wrench, saturated=n_sat, rate_limited=n_rate, velocity_limited=n_vel
+        )
+
+    def _step_numpy(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
+        """:meth:`step_unchecked` in numpy (the reference of the compiled kernel)."""
         gn = self.gains
         err = (twist_des - J @ dq).tolist()  # (f - v, w_d - w)
         if hold_pose is None:
