@@ -189,12 +189,14 @@ class StatusReporter:
     def __init__(self, node, status_topic: str, period_s: float, build) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.clock import Clock, ClockType
+        from rclpy.serialization import serialize_message
 
         if not period_s > 0:
             raise ValueError(f"status period must be > 0 s, got {period_s!r}")
         self._node = node
         self._build = build
         self._Array = DiagnosticArray
+        self._serialize = serialize_message
         self._status_pub = node.create_publisher(DiagnosticArray, status_topic, latched_qos(1))
         self._diag_pub = node.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos(10))
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -221,8 +223,9 @@ class StatusReporter:
         arr = self._Array()
         arr.header.stamp = self._node.get_clock().now().to_msg()
         arr.status = statuses
-        self._status_pub.publish(arr)
-        self._diag_pub.publish(arr)
+        raw = self._serialize(arr)  # once for both topics (a message is serialised per publish)
+        self._status_pub.publish(raw)
+        self._diag_pub.publish(raw)
         self.published += 1
 
 
@@ -252,6 +255,7 @@ class PolledSubscription:
 
     def __init__(self, node, msg_type, topic: str, qos, raw: bool = False) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.qos import HistoryPolicy
         from rclpy.type_support import check_is_valid_msg_type
 
         check_is_valid_msg_type(msg_type)  # imports the type support the C layer needs
@@ -264,9 +268,18 @@ class PolledSubscription:
             )
         self.received = 0  # messages taken (read) so far
         self.dropped = 0  # messages taken but superseded by a newer one in the same poll
+        # keep-last 1: the reader holds the newest message only, one take reads it
+        self._single = qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
 
     def take_latest(self):
         """The newest message waiting (older waiting ones are discarded), or None."""
+        if self._single:
+            with self._handle:
+                info = self._handle.take_message(self.msg_type, self.raw)
+            if info is None:
+                return None
+            self.received += 1
+            return info[0]
         latest = None
         with self._handle:
             while True:
@@ -337,6 +350,16 @@ class SubscriptionWaitSet:
                 info = sub.handle.take_message(sub.msg_type, sub.raw)
         return None if info is None else info[0]
 
+    def wait_and_take(self, sub, timeout_s: float):
+        """The next message of ``sub``: wait up to ``timeout_s`` [s], then take it; None if
+        none came. One take per message where :meth:`take` tries one before waiting: for a
+        stream that is read as it arrives (a message already waiting ends the wait at once)."""
+        if not self._wait((sub,), timeout_s):
+            return None
+        with sub.handle, self._ctx.handle:
+            info = sub.handle.take_message(sub.msg_type, sub.raw)
+        return None if info is None else info[0]
+
     def serve(self, entries, timeout_s: float) -> bool:
         """Dispatch every message ready on ``entries`` ((subscription, handler) pairs, in priority
         order); wait up to ``timeout_s`` [s] if none is. False if nothing came."""
@@ -377,9 +400,13 @@ class RawClockReader:
     """rclpy's ``/clock`` reader of a node (``use_sim_time``), for a fast path's wait set.
 
     :meth:`entry` is the (subscription, handler) pair for :meth:`SubscriptionWaitSet.serve`:
-    the message is taken as CDR bytes, decoded by :func:`emp_core.io.cdr.parse_clock` and
-    handed to the node's time source (rclpy's Python message would cost ~20 us more per
-    message). ``undecodable`` counts messages that were not a Clock.
+    the message is taken as CDR bytes and its time handed to the node's time source. rclpy's
+    own path (a Python Clock message, ``TimeSource.clock_callback``, a ``Time`` object per
+    clock) costs ~50 us per message on a loaded 2-core machine; here the stamp is unpacked
+    from the bytes and set on each clock of the time source through its C handle, the same
+    call ``ROSClock.set_ros_time_override`` makes (an rclpy without those internals gets
+    ``clock_callback`` with a message, as before). ``undecodable`` counts messages that were
+    not a Clock; ``newest_ns`` is the newest time set [ns] (None before the first).
 
     Parameters
     ----------
@@ -387,16 +414,33 @@ class RawClockReader:
     """
 
     def __init__(self, node) -> None:
+        from rclpy.clock import ClockType
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.time import Time
         from rosgraph_msgs.msg import Clock
 
+        from emp_core.exceptions import InvalidInputError
+        from emp_core.io.cdr import parse_clock
+
+        self._parse, self._error = parse_clock, InvalidInputError
         self._time_source = node._time_source
         self._msg = Clock()
+        self._Time = Time
+        self._point = _rclpy.rcl_time_point_t
+        self._ros_time = ClockType.ROS_TIME
+        self._fast = isinstance(getattr(self._time_source, "_associated_clocks", None), set)
         self.undecodable = 0
+        self.newest_ns: int | None = None
 
     def entry(self):
         """(RawView of the /clock reader, handler), or None without ``use_sim_time``."""
         sub = getattr(self._time_source, "_clock_sub", None)
         return None if sub is None else (RawView(sub), self.on_raw)
+
+    def view(self):
+        """The /clock reader as a :class:`RawView`, or None without ``use_sim_time``."""
+        sub = getattr(self._time_source, "_clock_sub", None)
+        return None if sub is None else RawView(sub)
 
     def drain(self) -> None:
         """Take the newest /clock waiting, if any, into the time source (no wait; reading it
@@ -415,17 +459,32 @@ class RawClockReader:
             self.on_raw(latest)
 
     def on_raw(self, raw: bytes) -> None:
-        """One /clock message as CDR bytes: the node's clock jumps to it."""
-        from emp_core.exceptions import InvalidInputError
-        from emp_core.io.cdr import parse_clock
-
-        c = self._msg.clock
+        """One /clock message as CDR bytes (:func:`emp_core.io.cdr.parse_clock`'s format):
+        the node's clock jumps to it."""
         try:
-            c.sec, c.nanosec = parse_clock(raw)
-        except InvalidInputError:
+            sec, nanosec = self._parse(raw)
+        except self._error:
             self.undecodable += 1
             return
-        self._time_source.clock_callback(self._msg)
+        ns = sec * 1_000_000_000 + nanosec
+        if sec < 0 or ns >= 1 << 63:
+            self.undecodable += 1
+            return
+        self.newest_ns = ns
+        ts = self._time_source
+        if not self._fast:
+            c = self._msg.clock
+            c.sec, c.nanosec = sec, nanosec
+            ts.clock_callback(self._msg)
+            return
+        point = self._point(ns, self._ros_time)
+        for clock in ts._associated_clocks:
+            with clock.handle:
+                clock.handle.set_ros_time_override(point)
+        # what clock_callback keeps for a clock attached later
+        last = self._Time.__new__(self._Time)
+        last._time_handle = point
+        ts._last_time_set = last
 
 
 class NewestJobThread:

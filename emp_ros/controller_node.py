@@ -19,7 +19,8 @@ publishes
   ``ee_pose`` (geometry_msgs/PoseStamped) and ``ee_twist`` (geometry_msgs/TwistStamped):
   reliable keep-last 1 (reliable and best-effort readers both match); the TCP
   ``fr3_hand_tcp`` (URDF ``panda_hand_tcp``) in ``fr3_link0`` from pinocchio FK, and its twist
-  J dq (base frame), every ``publish_divider``-th tick.
+  J dq (base frame), every ``publish_divider``-th tick while the topic has a subscriber (the
+  counts are read at each status report).
   ``emp/status`` (diagnostic_msgs/DiagnosticArray): reliable transient-local keep-last 1.
 
 Behaviour
@@ -61,13 +62,14 @@ Hot path
 rclpy's message objects and its executor's generic wait each cost a few hundred us per tick
 on a 2-core machine, more than the control law itself. So ``joint_states`` is subscribed raw
 and decoded by :mod:`emp_core.io.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
-published as pre-serialised bytes, ``emp/desired_twist`` is subscribed raw too
-(:class:`emp_core.io.cdr.TwistStampedParser`), and after answering a state the callback keeps
-serving ``joint_states`` and ``emp/desired_twist`` directly from a private wait set for up to
-``lockstep_burst_s`` [s] (0 disables it); timers and parameter services run between bursts.
-``/clock`` (``use_sim_time``) never wakes the loop: the newest one is read (as bytes) when a
-joint state comes, before the node clock is used, so the twist ages are on a clock at most
-one ``/clock`` period behind the state.
+published as pre-serialised bytes, and after answering a state the callback keeps waiting
+for ``joint_states`` directly on a private wait set for up to ``lockstep_burst_s`` [s] (0
+disables it); timers and parameter services run between bursts. Nothing else wakes the loop:
+when a joint state comes, the newest ``emp/desired_twist`` (raw,
+:class:`emp_core.io.cdr.TwistStampedParser`; a polled keep-last 1 reader) is read first -- on
+the node clock it arrived at, which moves only with ``/clock`` at the states -- then the
+newest ``/clock`` (``use_sim_time``, as bytes), before the node clock is used, so the twist
+ages are on a clock at most one ``/clock`` period behind the state.
 
 Status (``emp/status`` and the standard ``/diagnostics``, name ``controller``, every
 ``status_period`` of WALL time -- a steady-clock timer, so it keeps reporting when joint states or
@@ -121,6 +123,7 @@ from emp_core.robot.model import RobotModel
 
 from .common import (
     ParamSpec,
+    PolledSubscription,
     RawClockReader,
     StatusReporter,
     SubscriptionWaitSet,
@@ -382,6 +385,10 @@ class ControllerNode(Node):
         self._make_encoders()
         self._ee_valid = False
         self._ee_vel = np.zeros(6)
+        self._ee_jacobian, self._ee_dq = np.zeros((6, 7)), np.zeros(7)
+        # ee_pose / ee_twist go out while read (subscriber counts, refreshed by the status
+        # timer): a publication nobody takes costs its encoding and the DDS write per tick
+        self._ee_pose_read = self._ee_twist_read = True
         self._cmd_pub = self.create_publisher(
             Float64MultiArray, "effort_controller/commands", command_qos(1)
         )
@@ -399,12 +406,13 @@ class ControllerNode(Node):
         self._js_sub = self.create_subscription(
             JointState, "joint_states", self._on_joint_state_sub, js_qos, raw=True
         )
-        self._twist_sub = self.create_subscription(
-            TwistStamped, "emp/desired_twist", self._on_twist_raw, sensor_qos(1), raw=True
+        # read at each joint state (newest wins), never a wake-up of its own (module docstring)
+        self._twist_sub = PolledSubscription(
+            self, TwistStamped, "emp/desired_twist", sensor_qos(1), raw=True
         )
         self._twist_parser = TwistStampedParser()
         self._clock_reader = RawClockReader(self)
-        self._fast = SubscriptionWaitSet(self.context, 3)
+        self._fast = SubscriptionWaitSet(self.context, 1)
         self._clock_handle = self.get_clock().handle
         # Status on the steady clock: it keeps flowing when joint states or /clock stop.
         self.status = StatusReporter(
@@ -524,24 +532,41 @@ class ControllerNode(Node):
             self._serve_burst()
 
     def _serve_burst(self) -> None:
-        """Keep serving joint states and twists without the executor.
+        """Keep serving joint states without the executor.
 
         The executor's generic wait over every entity of the node costs a few hundred us per
         wake-up on a 2-core machine; in a 1 kHz loop that is most of the budget. For at most
-        ``lockstep_burst_s`` [s] the two hot subscriptions are waited on directly (``/clock``
-        is read at each joint state); timers and parameter services run in between bursts.
+        ``lockstep_burst_s`` [s] the joint states are waited on directly (the desired twist
+        and ``/clock`` are read at each of them); timers and parameter services run in between
+        bursts.
         """
-        entries = [(self._js_sub, self._on_joint_state_raw), (self._twist_sub, self._on_twist_raw)]
+        js, handle, fast = self._js_sub, self._on_joint_state_raw, self._fast
         deadline = time.perf_counter() + self._burst_s
         while self.context.ok():
             remaining = deadline - time.perf_counter()
-            if remaining <= 0.0 or not self._fast.serve(entries, remaining):
+            if remaining <= 0.0:
                 return
+            raw = fast.wait_and_take(js, remaining)
+            if raw is None:
+                return
+            handle(raw)
+
+    def _poll_twist(self) -> None:
+        """The newest desired twist, if one came since the last state (before the clock moves
+        on to this state: the twist is stamped with the node clock it arrived at)."""
+        raw = self._twist_sub.take_latest()
+        if raw is not None:
+            self._on_twist_raw(raw)
+
+    def close(self) -> None:
+        """Release the polled subscription (:func:`emp_ros.common.run_node` calls it)."""
+        self._twist_sub.destroy()
 
     def _on_joint_state_raw(self, raw: bytes) -> None:
         """The subscription callback: raw CDR bytes (rclpy's message objects cost ~30 us)."""
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        self._poll_twist()
         self._clock_reader.drain()  # /clock (use_sim_time) is read here, never waited for
         try:
             js = self._parser.parse(raw)
@@ -554,6 +579,7 @@ class ControllerNode(Node):
         """Same as the raw callback, for a sensor_msgs/JointState object."""
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        self._poll_twist()
         st = msg.header.stamp
         self._tick(
             t0,
@@ -610,8 +636,11 @@ class ControllerNode(Node):
         self._times.add(time.perf_counter() - t0)
         self._cpu_times.add(time.thread_time() - c0)
         if self._ee_valid and self.counts["ticks"] % self._divider == 0:
-            self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
-            self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
+            if self._ee_pose_read:
+                self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
+            if self._ee_twist_read:
+                self._ee_vel = self._ee_jacobian @ self._ee_dq
+                self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
 
     def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
         terms = self.model.terms_unchecked(q, dq)
@@ -659,7 +688,7 @@ class ControllerNode(Node):
         r = float(np.max(np.abs(cmd.torque) * self._inv_torque_limits))
         if r > self.max_torque_ratio:
             self.max_torque_ratio = r
-        self._ee_vel = terms.jacobian @ dq
+        self._ee_jacobian, self._ee_dq = terms.jacobian, dq  # ee_twist = J dq, when published
         self._ee_valid = True
         return cmd.torque
 
@@ -709,6 +738,8 @@ class ControllerNode(Node):
         (wall) -- no torque is being commanded, whatever the last mode was -- or after a
         fallback since the last report; WARN in hold / waiting, or when states came late
         (stamp gaps over 2 control periods) since the last report; OK while tracking."""
+        self._ee_pose_read = _has_readers(self._pose_pub)
+        self._ee_twist_read = _has_readers(self._ee_twist_pub)
         js_age = None if self._js_wall is None else time.perf_counter() - self._js_wall
         late = self.counts["late_states"] - self._late_reported
         self._late_reported = self.counts["late_states"]
@@ -728,6 +759,12 @@ class ControllerNode(Node):
         return [st]
 
     _last_fallbacks_reported = 0
+
+
+def _has_readers(publisher) -> bool:
+    """Whether ``publisher`` has a subscriber (True for one that cannot tell)."""
+    count = getattr(publisher, "get_subscription_count", None)
+    return True if count is None else count() > 0
 
 
 def make_controller_node_class() -> type[ControllerNode]:

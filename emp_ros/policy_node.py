@@ -85,12 +85,16 @@ Behaviour
   (``adaptation_process``), so it shares no GIL with the control path; markers are built by
   one long-lived thread, off the control path.
 * Hot path: rclpy's executor costs ~0.5-1 ms of Python per wake-up here, and with
-  ``use_sim_time`` every ``/clock`` message (500 Hz from the simulator) is one. So the control
-  timer's callback runs a tick and then, for up to ``control_burst_s`` [s] of wall time, serves
-  ``/clock`` itself from a private wait set (:class:`~emp_ros.common.SubscriptionWaitSet`, the
-  messages read as CDR bytes) and runs the ticks that fall due -- on the node clock, at the
-  multiples of the control period, as the timer would -- and the input polls; without
-  ``use_sim_time`` it sleeps until the next tick is due. Status, markers and parameter
+  ``use_sim_time`` every ``/clock`` message is one. So the control timer's callback runs a
+  tick and then, for up to ``control_burst_s`` [s] of wall time, serves ``/clock`` itself from
+  a private wait set (:class:`~emp_ros.common.SubscriptionWaitSet`; the messages read as CDR
+  bytes and set on the node clock by :class:`~emp_ros.common.RawClockReader`) and runs the
+  ticks that fall due -- on the node clock, at the multiples of the control period, as the
+  timer would -- and the input polls; without ``use_sim_time`` it sleeps until the next tick
+  is due. With ``use_sim_time`` a tick runs at the first ``/clock`` at or after its time, so
+  ``/clock`` must come at least at ``control_rate_hz`` (the closed-loop graphs set the
+  simulator's ``clock_hz`` to it; every faster message only wakes this node once more): a
+  median tick gap over 1.5 periods is logged as a warning. Status, markers and parameter
   services run between bursts (at most ``control_burst_s`` late); ``control_burst_s: 0``
   gives every tick from the executor's timer. ``/ee_pose`` is read as CDR bytes
   (:class:`emp_core.io.cdr.PoseStampedParser`) and the twist published as pre-serialised bytes.
@@ -525,7 +529,8 @@ class PolicyNode(Node):
     def _serve_control_burst(self) -> None:
         """Serve /clock (use_sim_time) and the ticks and input polls that fall due, without
         the executor, for up to ``control_burst_s`` of wall time (module docstring)."""
-        clock = self._clock_reader.entry()  # /clock with use_sim_time
+        reader = self._clock_reader
+        clock = reader.view()  # /clock with use_sim_time
         deadline = time.perf_counter() + self._burst_s
         try:
             while self.context.ok():
@@ -533,8 +538,10 @@ class PolicyNode(Node):
                 if remaining <= 0.0:
                     return
                 if clock is not None:
-                    if not self._fast.serve([clock], remaining):
+                    raw = self._fast.wait_and_take(clock, remaining)
+                    if raw is None:
                         return  # /clock stopped: the executor (status, parameters) takes over
+                    reader.on_raw(raw)
                 else:
                     wait = (self._tick_schedule.next_ns - self._now_ns()) * 1e-9
                     if wait > remaining:
@@ -713,11 +720,24 @@ class PolicyNode(Node):
             },
             **extra,
         }
+        self._check_tick_rate(str(values["control_gap_ms_p50"]))
         s = DiagnosticStatus(
             level=bytes([level]), name="emp_policy", message=message, hardware_id="emp"
         )
         s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         return [s]
+
+    def _check_tick_rate(self, p50_ms: str) -> None:
+        """Warn when the ticks come slower than the control rate (module docstring)."""
+        period_ms = 1e3 * self.control_period
+        if p50_ms and float(p50_ms) > 1.5 * period_ms:
+            self._warn(
+                "tick-rate",
+                f"control ticks come every {p50_ms} ms (median), not every {period_ms:.2f} ms: "
+                "with use_sim_time a tick waits for a /clock message -- is /clock slower than "
+                "control_rate_hz (the simulator's clock_hz)?",
+                30.0,
+            )
 
     def _publish_markers(self) -> None:
         # The predicted path is a rollout (~10 ms of Python): the marker thread builds and
