@@ -97,13 +97,20 @@ class RigidMotion:
         return 2.0 * math.atan2(math.sqrt(rx * rx + ry * ry + rz * rz), abs(rw)) <= tol[1]
 
 
-def _moved_mixture(
-    m: GaussianMixture, R: NDArray[np.float64], t: NDArray[np.float64] | None
-) -> GaussianMixture:
-    # a rigid motion of a valid mixture: the internal constructor (the same stored arrays as
-    # GaussianMixture(...), without its shape and prior checks)
-    means = m.means @ R.T if t is None else m.means @ R.T + t
-    return GaussianMixture._trusted(m.priors, means, R[None] @ m.covariances @ R.T[None])
+def _moved_mixtures(
+    pos: GaussianMixture, ori: GaussianMixture, R: NDArray[np.float64], t: NDArray[np.float64]
+) -> tuple[GaussianMixture, GaussianMixture]:
+    """Both mixtures moved (positions by ``x -> R x + t``, the chart by ``z -> R z``): the
+    internal constructor (the public one's stored arrays, without its shape and prior
+    checks), their tables computed together."""
+    covs = R[None] @ np.concatenate([pos.covariances, ori.covariances]) @ R.T[None]
+    K = pos.n_components
+    a, b = GaussianMixture._trusted_many(
+        [pos.priors, ori.priors],
+        [pos.means @ R.T + t, ori.means @ R.T],
+        [covs[:K], covs[K:]],
+    )
+    return a, b
 
 
 def move_policy(
@@ -117,13 +124,14 @@ def move_policy(
 
     ``attractor_pose`` (7,): the moved attractor to store, when the caller has it exactly
     (e.g. the task's target pose; it must be ``T`` of the attractor up to rounding, any
-    quaternion sign); default ``T`` of the attractor. ``meta``: the new policy's meta (default: the policy's). The
-    orientation DS's LMI eigenvalues are recomputed from the moved matrices (a negative
+    quaternion sign); default ``T`` of the attractor. ``meta``: the new policy's meta
+    (default: the policy's). The orientation DS's LMI eigenvalues are recomputed from the moved matrices (a negative
     definite LMI stays so; a non-negative one raises CertificateError).
     """
     R, t = motion.R, motion.t
     pos, ori = policy.position, policy.orientation
     RT = R.T[None]
+    pos_mix, ori_mix = _moved_mixtures(pos.mixture, ori.mixture, R, t)
     if attractor_pose is None:
         x_att = R @ np.asarray(pos.attractor) + t
         q_att = np.array(quat_multiply_floats(motion.dq.tolist(), ori.attractor.tolist()))
@@ -133,7 +141,7 @@ def move_policy(
     # R P R^T of a checked P is symmetric positive definite up to rounding (symmetrised by
     # the internal constructor; certify re-checks it)
     position = LpvDs._trusted(
-        _moved_mixture(pos.mixture, R, t),
+        pos_mix,
         R[None] @ np.asarray(pos.A) @ RT,
         x_att,
         R @ np.asarray(pos.P) @ R.T,
@@ -143,7 +151,7 @@ def move_policy(
     P_q = R @ np.asarray(ori.P) @ R.T
     P_q = 0.5 * (P_q + P_q.T)
     orientation = QuaternionDs._trusted(
-        _moved_mixture(ori.mixture, R, None),
+        ori_mix,
         A_q,
         q_att,
         lmi_max_eigenvalues(A_q, P_q),
