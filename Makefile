@@ -20,9 +20,9 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade "pip>=24"
 	$(PY) -m pip install --quiet -e ".[ros,sim,perception,eval,fast,dev]"
-	# compile the optional numba kernels once into their on-disk cache (about 30 s of CPU),
-	# so that no test, node or demo process pays for it
-	$(PY) -c "import emp_core.ds.ipm_kernels"
+	# compile the optional numba kernels once into their on-disk cache (about a minute of
+	# CPU), so that no test, node or demo process pays for it
+	$(PY) -m emp_core.compiled
 	touch $(STAMP)
 
 demo: venv
