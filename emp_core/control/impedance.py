@@ -479,7 +479,10 @@ class PassiveDsImpedance:
     Call :meth:`step` once per control tick with the model terms at the measured (q, dq). The
     controller remembers the damping basis (for |f| -> 0) and the last command (rate limit);
     :meth:`reset` forgets both. Changing gains: assign a new :class:`ImpedanceGains` to
-    :attr:`gains` (the state is kept).
+    :attr:`gains` (the state is kept). With ``compiled`` (default) and numba available, a tick's
+    law after the damping matrix runs as one compiled function
+    (:mod:`emp_core.control.impedance_kernel`); the numpy code is its reference (equal to
+    rounding, tested) and the fallback.
     """
 
     def __init__(self, gains: ImpedanceGains, *, compiled: bool = True) -> None:
