@@ -7,9 +7,10 @@ table and writes ``benchmarks/results/policy_timing.json`` (``--out`` to change)
      "moving_over_static": {...}, "cpu_cores": {...}, "loadavg": {...}, ...}
 
 The graph is the end-to-end test's (``tests/test_end_to_end.py``): ``sim.sim_node`` (lockstep,
-1 kHz physics paced at real time, control every 2nd step), ``emp_ros.controller_node`` and
-``emp_ros.policy_node`` (``use_sim_time``, default control rate 200 Hz), started with
-``emp-launch`` (:func:`emp_ros.testing.launch_graph`) on a fresh ``ROS_DOMAIN_ID``, on a task
+1 kHz physics paced at real time, control every 2nd step, ``/clock`` at the policy's control
+rate), ``emp_ros.controller_node`` and ``emp_ros.policy_node`` (``use_sim_time``, default
+control rate 200 Hz), started with ``emp-launch`` (:func:`emp_ros.testing.launch_graph`) on a
+fresh ``ROS_DOMAIN_ID``, on a task
 learned from the built-in book-placing demonstration (``--demo`` for another). This process
 streams the target object's pose at 30 Hz (wall clock) and alternates two conditions in
 blocks of ``--block`` seconds until each had ``--duration`` seconds (the first
@@ -57,7 +58,9 @@ What is measured per condition
 
 ``--policy-param NAME=VALUE`` passes parameters to the policy node (``control_priority=0``:
 the node without real-time scheduling); ``--policy-module`` runs another module as the
-policy node (a copy of an older version, to compare).
+policy node (a copy of an older version, to compare); ``--sim-param NAME=VALUE`` passes
+parameters to the simulator (``clock_hz=1000.0``: ``/clock`` with every state instead of at
+the policy's control rate, the graph's default).
 
 The machine is shared (2 cores): the load average at start and end is recorded.
 """
@@ -96,11 +99,21 @@ DECOY_TOPIC = "/benchmark/decoy/pose"  # the flood generator's topic outside the
 RADIUS_M, YAW_RAD, MOTION_PERIOD_S = 0.03, np.deg2rad(10.0), 4.0
 
 
-def _graph(task_file: Path, policy_params: dict, policy_module: str) -> dict:
+def _graph(
+    task_file: Path, policy_params: dict, policy_module: str, sim_params: dict | None = None
+) -> dict:
+    # /clock at the policy's control rate, as the closed-loop graphs publish it (its ticks
+    # fall on /clock messages; --sim-param clock_hz=1000.0 for one message per state)
+    clock_hz = float(policy_params.get("control_rate_hz", 200.0))
     return closed_loop_graph(
         "policy timing benchmark: sim + controller + policy",
         task_file,
-        sim={"lockstep_max_rtf": 1.0, "control_decimation": 2},
+        sim={
+            "lockstep_max_rtf": 1.0,
+            "control_decimation": 2,
+            "clock_hz": clock_hz,
+            **(sim_params or {}),
+        },
         controller={"publish_divider": 2, "control_period": 0.002},
         policy={"assume_nominal_objects": False, **policy_params},
         policy_module=policy_module,
@@ -265,17 +278,21 @@ def run(args: argparse.Namespace) -> dict:
     from emp_core.tasks.taskfile import save_task_file
     from emp_ros.common import command_qos
 
-    policy_params = {}
+    policy_params, sim_params = {}, {}
     for kv in args.policy_param:
         k, v = kv.split("=", 1)
         policy_params[k] = yaml.safe_load(v)
+    for kv in args.sim_param:
+        k, v = kv.split("=", 1)
+        sim_params[k] = yaml.safe_load(v)
     period = 1.0 / float(policy_params.get("control_rate_hz", 200.0))
     tmp = Path(tempfile.mkdtemp(prefix="policy_timing_"))
     seg = learn_task(load_any_demo(args.demo), end_object="target")
     task_file = save_task_file(tmp / "task.npz", seg)
     nominal = np.array(seg.task.nominal_object_poses["target"], dtype=float)
     graph = tmp / "graph.yaml"
-    graph.write_text(yaml.safe_dump(_graph(task_file, policy_params, args.policy_module)))
+    graph_dict = _graph(task_file, policy_params, args.policy_module, sim_params)
+    graph.write_text(yaml.safe_dump(graph_dict))
     dom = unique_domain_id()
     log = tmp / "launch.log"
     proc = launch_graph(graph, dom, log)
@@ -292,7 +309,14 @@ def run(args: argparse.Namespace) -> dict:
 
     streamer = None
     conditions = ("static", "moving", "flood") if args.flood_hz > 0 else ("static", "moving")
-    out: dict = {"domain_id": dom, "policy_params": policy_params, "loadavg": {}}
+    out: dict = {
+        "domain_id": dom,
+        "policy_params": policy_params,
+        "sim_params": sim_params,
+        # every node's parameters as launched (the simulator's clock_hz among them)
+        "graph_parameters": {n["name"]: n["parameters"][0] for n in graph_dict["nodes"]},
+        "loadavg": {},
+    }
     try:
         with TestClient(dom, name="policy_timing", use_sim_time=True) as client:
             status = client.subscribe("/emp/status", DiagnosticArray, maxlen=5000)
@@ -457,6 +481,13 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         metavar="NAME=VALUE",
         help="extra policy node parameter (YAML value), repeatable",
+    )
+    ap.add_argument(
+        "--sim-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="extra simulator parameter (YAML value), repeatable",
     )
     ap.add_argument(
         "--policy-module", default="emp_ros.policy_node", help="module run as the policy node"
