@@ -305,11 +305,21 @@ def closed_loop_graph(
 ) -> dict[str, Any]:
     """The emp-launch graph (a dict, for ``yaml.safe_dump``) of sim + controller + policy.
 
-    Base parameters: the sim in lockstep at 1 kHz in the ``empty`` scene without camera, the
-    controller and the policy (``task_file``) on sim time; ``sim`` / ``controller`` /
-    ``policy`` add to or override them. ``on_exit: stop_all``, ``stop_timeout`` 5 s.
+    Base parameters: the sim in lockstep at 1 kHz in the ``empty`` scene without camera,
+    ``/clock`` at the policy's control rate (``clock_hz`` = ``control_rate_hz``, default 200:
+    the policy's ticks fall on /clock messages, and a faster /clock only costs every
+    ``use_sim_time`` node a message per step), the controller and the policy (``task_file``)
+    on sim time; ``sim`` / ``controller`` / ``policy`` add to or override them.
+    ``on_exit: stop_all``, ``stop_timeout`` 5 s.
     """
-    base_sim = {"scene": "empty", "mode": "lockstep", "step_hz": 1000.0, "camera_enabled": False}
+    clock_hz = float((policy or {}).get("control_rate_hz", 200.0))
+    base_sim = {
+        "scene": "empty",
+        "mode": "lockstep",
+        "step_hz": 1000.0,
+        "camera_enabled": False,
+        "clock_hz": clock_hz,
+    }
     return {
         "description": description,
         "on_exit": "stop_all",

@@ -18,6 +18,7 @@ nodes:
         mode: lockstep
         step_hz: 1000.0
         lockstep_max_rtf: 1.0      # paced: leaves CPU to the policy's adaptation worker
+        clock_hz: 200.0            # /clock at the policy's control rate (its ticks fall on it)
   - name: controller
     module: emp_ros.controller_node
     parameters:
