@@ -183,6 +183,7 @@ from emp_core.control.pose_gate import PoseInputGates
 from emp_core.control.reaction import ReactionClock
 from emp_core.control.scheduling import check_priorities, scheduling_of, set_control_priority
 from emp_core.control.task_adapter import make_task_adapter
+from emp_core.ds.serve_kernels import warm_up as warm_up_point_kernel
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
 from emp_core.io.cdr import PoseStampedParser, TwistStampedEncoder
@@ -231,6 +232,7 @@ class PolicyNode(Node):
         check_priorities(priority, adaptation_priority)
         self.bundle = load_task_file(task_file)
         self.method = str(g("method"))
+        warm_up_point_kernel()  # the compiled twist of the served policy, before the first tick
         served = make_task_adapter(
             task_file,
             self.bundle,

@@ -132,7 +132,9 @@ def test_serve_twist_is_the_policy_velocity_saturated(policy):
         v_ref, w_ref, saturated = saturate_twist(v, w, 0.05, 0.2)
         assert error == ""
         assert outcome == ("saturated" if saturated else "ok")
-        np.testing.assert_allclose(out, np.r_[v_ref, w_ref], rtol=0, atol=1e-15)
+        # the compiled point evaluation (emp_core.ds.serve_kernels) sums in another order:
+        # equal to the numpy policy to rounding (~1e-15 m/s, rad/s)
+        np.testing.assert_allclose(out, np.r_[v_ref, w_ref], rtol=0, atol=1e-13)
 
 
 def test_serve_twist_zero_for_non_finite_and_failures(policy):

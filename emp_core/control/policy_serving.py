@@ -22,6 +22,7 @@ Used by ``emp_ros.policy_node``, each rule testable without rclpy:
 from __future__ import annotations
 
 import math
+from math import isfinite
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
@@ -31,6 +32,7 @@ from numpy.typing import NDArray
 
 from emp_core.control.obstacles import Obstacle, modulate_impl
 from emp_core.control.status import ERROR, OK, WARN
+from emp_core.ds.serve_kernels import twist_into
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import quaternion_distance
 from emp_core.geometry.symmetry import canonical_pose, parse_symmetries
@@ -76,27 +78,37 @@ def serve_twist(
 
     ``select_policy()`` gives the policy to serve (an ``Se3Policy``; a multi-step task's
     activation step runs in it), evaluated at the TCP ``pose`` (7,) = (x, y, z, qx, qy, qz, qw)
-    [m]; the linear part is modulated around ``obstacles`` (reactivity ``rho``; see
-    :func:`emp_core.control.obstacles.modulate_impl`), then the twist saturated at
+    [m] (:func:`emp_core.ds.serve_kernels.twist_into`: compiled, equal to the policy's
+    ``velocity`` up to rounding); the linear part is modulated around ``obstacles``
+    (reactivity ``rho``; see :func:`emp_core.control.obstacles.modulate_impl`), then the twist saturated at
     ``max_linear`` [m/s] / ``max_angular`` [rad/s] (:func:`saturate_twist`). Returns
     ``(outcome, error)``: ``"ok"`` or ``"saturated"``; ``"non_finite"`` or ``"failed"`` (an
     exception, its text in ``error``) with a zero twist -- the control path never raises.
     """
     try:
         policy = select_policy()
-        v, w = policy._velocity(pose)
+        twist_into(policy, pose, out)  # compiled (numba) when available, else policy._velocity
         if obstacles:
-            v = modulate_impl(pose[:3], v, obstacles, rho)
+            out[:3] = modulate_impl(pose[:3], out[:3].copy(), obstacles, rho)
     except Exception as exc:  # noqa: BLE001 - a zero twist, never a dead control path
         out[:] = 0.0
         return "failed", str(exc)
-    if not (np.isfinite(v).all() and np.isfinite(w).all()):
+    # on the 6 floats (numpy's isfinite and norms cost ~10 us a tick): the checks and the
+    # scaling of saturate_twist, the same operations in the same order
+    vx, vy, vz, wx, wy, wz = out.tolist()
+    if not (
+        isfinite(vx) and isfinite(vy) and isfinite(vz)
+        and isfinite(wx) and isfinite(wy) and isfinite(wz)
+    ):  # fmt: skip
         out[:] = 0.0
         return "non_finite", ""
-    v, w, saturated = saturate_twist(v, w, max_linear, max_angular)
-    out[:3] = v
-    out[3:] = w
-    return ("saturated" if saturated else "ok"), ""
+    sv = math.sqrt(vx**2 + vy**2 + vz**2)
+    sw = math.sqrt(wx**2 + wy**2 + wz**2)
+    if sv > max_linear:
+        out[:3] *= max_linear / sv
+    if sw > max_angular:
+        out[3:] *= max_angular / sw
+    return ("saturated" if sv > max_linear or sw > max_angular else "ok"), ""
 
 
 class TickSchedule:

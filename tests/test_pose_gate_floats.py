@@ -1,0 +1,60 @@
+"""PoseGate's float checks decide as the numpy formulas did, on every input."""
+
+import numpy as np
+
+from emp_core.control.pose_gate import PoseGate
+
+
+def _numpy_decision(pose, tol):
+    """The gate's first two rules written with numpy (its code before the float path)."""
+    p = np.asarray(pose, dtype=float)
+    if p.shape != (7,) or not np.all(np.isfinite(p)):
+        return "non-finite", None
+    with np.errstate(over="ignore"):
+        n = float(np.linalg.norm(p[3:]))
+    if abs(n - 1.0) > tol:
+        return "unnormalised", None
+    q = p.copy()
+    q[3:] /= n
+    return "", q
+
+
+def test_float_checks_equal_the_numpy_rules():
+    rng = np.random.default_rng(11)
+    tol = 0.05
+    cases = []
+    for _ in range(3000):
+        pose = np.concatenate([rng.normal(size=3), rng.normal(size=4)])
+        u = rng.uniform()
+        if u < 0.6:  # norms at and around the tolerance band's edges
+            target = 1.0 + rng.choice([-1.0, 1.0]) * tol * (1.0 + rng.normal(scale=1e-9))
+            pose[3:] *= target / np.linalg.norm(pose[3:])
+        elif u < 0.75:
+            pose[rng.integers(7)] = rng.choice([np.nan, np.inf, -np.inf])
+        elif u < 0.8:
+            pose[3:] *= 1e200  # overflowing squares
+        cases.append(pose)
+    cases.append(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0 + tol]))
+    cases.append(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0 - tol]))
+    accepted = 0
+    for pose in cases:
+        gate = PoseGate(max_age=0.0, max_future=-1.0, quat_norm_tol=tol)
+        d = gate.check(pose, 0.0, 0.0)
+        reason, ref = _numpy_decision(pose, tol)
+        assert d.accepted == (reason == ""), (pose, d.reason)
+        if d.accepted:
+            accepted += 1
+            np.testing.assert_allclose(d.pose, ref, rtol=0, atol=4e-16)
+        else:
+            assert d.reason.startswith(reason)
+    assert 500 < accepted < len(cases) - 500  # both outcomes exercised
+
+
+def test_float_checks_do_not_modify_the_input():
+    pose = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 1.02])
+    before = pose.copy()
+    d = PoseGate(max_age=0.0).check(pose, 0.0, 0.0)
+    assert d.accepted
+    np.testing.assert_array_equal(pose, before)
+    assert d.pose is not pose
+    assert abs(np.linalg.norm(d.pose[3:]) - 1.0) < 1e-15
