@@ -74,8 +74,17 @@ def test_parser_fast_path_tracks_layout_changes():
 
 def test_parsed_arrays_are_copies():
     raw = bytearray(serialize_message(_js(*CASES[0], np.random.default_rng(2))))
-    p = JointStateParser().parse(bytes(raw))
-    assert p.position.flags.owndata and p.position.flags.writeable
+    parser = JointStateParser()
+    buf = bytes(raw)
+    for p in (parser.parse(buf), parser.parse(buf)):  # the full parse, then the fast path
+        arrays = (p.position, p.velocity, p.effort)
+        assert all(a.flags.writeable and not np.shares_memory(a, np.frombuffer(buf, np.uint8))
+                   for a in arrays)
+        assert not any(np.shares_memory(a, b) for a in arrays for b in arrays if a is not b)
+        before = p.velocity.copy()
+        p.position[:] = 1e9  # writing one array changes neither the others nor the next parse
+        np.testing.assert_array_equal(p.velocity, before)
+        assert not np.any(parser.parse(buf).position == 1e9)
 
 
 def test_truncated_messages_are_rejected():

@@ -61,7 +61,8 @@ class RawJointState:
         Joint names. :class:`JointStateParser` returns the *same* tuple object while the names
         do not change, so ``names is previous_names`` is a valid cheap test.
     position, velocity, effort : ndarray, shape (n,)
-        Copies (never views into the message buffer) [rad], [rad/s], [N m]; possibly empty.
+        Copies (never views into the message buffer; :class:`JointStateParser`'s fast path
+        gives three views of one fresh copy) [rad], [rad/s], [N m]; possibly empty.
     """
 
     sec: int
@@ -113,6 +114,18 @@ def _arrays(raw: bytes, layout) -> list[NDArray[np.float64]]:
     ]
 
 
+def _one_block(layout) -> tuple | None:
+    """(offset, count, 3 (start, stop) slices) reading the three arrays as one copy: all of
+    them non-empty, 8-byte apart from the first (the counts between them, 4 bytes + padding,
+    come along and are not used); None otherwise. One ``frombuffer`` and copy instead of
+    three: ~3 us instead of ~10 us a message."""
+    off0 = layout[0][0]
+    if any(n == 0 or (off - off0) % 8 for off, n in layout):
+        return None
+    slices = tuple(((off - off0) // 8, (off - off0) // 8 + n) for off, n in layout)
+    return (off0, slices[-1][1], *slices)
+
+
 def parse_joint_state(raw: bytes) -> RawJointState:
     """Decode a CDR-serialised sensor_msgs/JointState.
 
@@ -144,6 +157,7 @@ class JointStateParser:
         self._key = b""
         self._names: tuple[str, ...] = ()
         self._layout: tuple[tuple[int, int], ...] = ()
+        self._block: tuple | None = None
 
     def parse(self, raw: bytes) -> RawJointState:
         """Decode one message (see :func:`parse_joint_state`)."""
@@ -154,7 +168,13 @@ class JointStateParser:
                 n_frame == self._n_frame
                 and b"".join([raw[a:b] for a, b in self._spans]) == self._key
             ):
-                p, v, e = _arrays(raw, self._layout)
+                block = self._block
+                if block is None:
+                    p, v, e = _arrays(raw, self._layout)
+                else:
+                    off, count, (a0, b0), (a1, b1), (a2, b2) = block
+                    b = np.frombuffer(raw, dtype="<f8", count=count, offset=off).copy()
+                    p, v, e = b[a0:b0], b[a1:b1], b[a2:b2]
                 return RawJointState(sec, nanosec, self._names, p, v, e)
         try:
             sec, nanosec, names, spans, layout = _scan(raw)
@@ -166,6 +186,7 @@ class JointStateParser:
         self._key = b"".join([raw[a:b] for a, b in spans])
         self._names = names
         self._layout = layout
+        self._block = _one_block(layout)
         p, v, e = _arrays(raw, layout)
         return RawJointState(sec, nanosec, names, p, v, e)
 
