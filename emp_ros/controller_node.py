@@ -643,7 +643,7 @@ class ControllerNode(Node):
                 self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
 
     def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
-        terms = self.model.terms_unchecked(q, dq)
+        terms = self.model.terms_unchecked(q, dq, mass=False)  # the law needs M^-1 only
         self._last_gravity = terms.gravity
         pose = self._last_pose
         pose[:3] = terms.tcp_position

@@ -225,3 +225,20 @@ def test_hot_path_quaternion_matches_the_checked_conversion(model):
             np.abs(quaternion_from_matrix(R)),
             atol=1e-12,
         )
+
+
+def test_terms_without_mass_are_the_same_terms():
+    """mass=False (the controller's tick) skips M only: the other terms bit for bit as with it,
+    in either call order on the same pinocchio data."""
+    a, b = RobotModel(), RobotModel()
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q = rng.uniform(-2.0, 2.0, 7)
+        dq = rng.normal(size=7)
+        t_full = a.terms_unchecked(q, dq)
+        t_lean = b.terms_unchecked(q, dq, mass=False)
+        assert t_lean.mass is None and t_full.mass is not None
+        for name in ("tcp_position", "tcp_quaternion", "jacobian", "nonlinear", "gravity",
+                     "mass_inverse"):
+            np.testing.assert_array_equal(getattr(t_lean, name), getattr(t_full, name))
+        np.testing.assert_allclose(t_full.mass @ t_lean.mass_inverse, np.eye(7), atol=1e-9)

@@ -22,9 +22,9 @@ Used by ``emp_ros.policy_node``, each rule testable without rclpy:
 from __future__ import annotations
 
 import math
-from math import isfinite
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from math import isfinite
 from typing import Any
 
 import numpy as np

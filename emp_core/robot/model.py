@@ -53,8 +53,9 @@ class DynamicsTerms:
         C(q, dq) dq + g(q) [N m].
     gravity : ndarray, shape (7,)
         g(q) [N m].
-    mass : ndarray, shape (7, 7)
-        Joint-space mass matrix M(q) [kg m^2], symmetric positive definite.
+    mass : ndarray, shape (7, 7), or None
+        Joint-space mass matrix M(q) [kg m^2], symmetric positive definite (None from
+        ``terms_unchecked(..., mass=False)``: the controller's tick needs only M^-1).
     mass_inverse : ndarray, shape (7, 7)
         M(q)^-1, symmetric.
     """
@@ -64,7 +65,7 @@ class DynamicsTerms:
     jacobian: NDArray[np.float64]
     nonlinear: NDArray[np.float64]
     gravity: NDArray[np.float64]
-    mass: NDArray[np.float64]
+    mass: NDArray[np.float64] | None
     mass_inverse: NDArray[np.float64]
 
 
@@ -200,11 +201,14 @@ class RobotModel:
         return self.terms_unchecked(self._check(q, "q"), self._check(dq, "dq"))
 
     # ------------------------------------------------------------------ hot path
-    def terms_unchecked(self, q: NDArray[np.float64], dq: NDArray[np.float64]) -> DynamicsTerms:
+    def terms_unchecked(
+        self, q: NDArray[np.float64], dq: NDArray[np.float64], *, mass: bool = True
+    ) -> DynamicsTerms:
         """Like :meth:`terms` without input checks: q, dq must be finite float64 arrays (7,).
 
         The returned arrays are new arrays (pinocchio returns copies of M, M^-1, n, g and the
-        Jacobian; the TCP pose, a view into pinocchio's data, is copied here).
+        Jacobian; the TCP pose, a view into pinocchio's data, is copied here). ``mass=False``
+        skips M (its ``crba``; ``mass`` is then None): M^-1 has its own algorithm.
         """
         pin, model, data = self._pin, self._model, self._data
         pin.computeJointJacobians(model, data, q)
@@ -215,7 +219,7 @@ class RobotModel:
         quat = _quaternion_from_rotation(oMf.rotation.tolist())
         nle = pin.nonLinearEffects(model, data, q, dq)
         g = pin.computeGeneralizedGravity(model, data, q)
-        M = pin.crba(model, data, q)
+        M = pin.crba(model, data, q) if mass else None
         Minv = pin.computeMinverse(model, data, q)
         if self._minv_upper_only:
             Minv = np.triu(Minv) + np.triu(Minv, 1).T
