@@ -22,6 +22,7 @@ from emp_core.data.preprocess import preprocess
 from emp_core.ds import ipm_kernels
 from emp_core.ds.lmi import _check_compiled, fit_lpv_matrices, lmi_max_eigenvalues, lpv_norms
 from emp_core.ds.lmi_ipm import _SETUP_CONSTS, LmiProblem, _start, repair, solve_ipm_batch
+from emp_core.ds.lyapunov import fit_p_gmm, hinge_objective
 from emp_core.ds.lyapunov_ipm import hinge_coefficients, solve_hinge
 from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import InvalidInputError, OptimizationError
@@ -118,6 +119,58 @@ def test_hinge_kernel_matches_numpy(d):
             assert np.abs(Pa - Pb).max() < 1e-5
     assert n_active >= 10
     assert n_other_count <= 2
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+def test_compiled_gmm_p_qlf_matches_numpy(d):
+    # fit_p_gmm's compiled path (hinge data and interior point in the kernels) against the
+    # numpy code: informative points, weights, margin; the same P up to rounding
+    rng = np.random.default_rng(10 + d)
+    n_active = 0
+    for trial in range(12):
+        K = 4 + trial
+        X = rng.normal(size=(K, d))
+        M = -np.eye(d) + 0.8 * rng.normal(size=(d, d))
+        V = X @ M.T + 1.0 * rng.normal(size=(K, d))
+        X[trial % K] = 0.0  # a point at the attractor carries no information
+        w = rng.uniform(0.5, 2.0, size=K) if trial % 2 else None
+        P = fit_p_gmm(X, V, weights=w, tol=1e-9)
+        with ipm_kernels.numpy_only():
+            P_np = fit_p_gmm(X, V, weights=w, tol=1e-9)
+        assert np.trace(P) == pytest.approx(1.0, abs=1e-12)
+        assert np.linalg.eigvalsh(P)[0] >= 1e-2 * (1.0 - 1e-9)
+        j = hinge_objective(P_np, X, V, weighting="normalized", margin=0.1, weights=w)
+        if j > 1e-3:  # active hinge: a unique minimiser (else a region of optimal P)
+            n_active += 1
+            assert np.abs(P - P_np).max() < 1e-5
+        assert hinge_objective(P, X, V, weighting="normalized", margin=0.1, weights=w) == (
+            pytest.approx(j, rel=1e-6, abs=1e-9)
+        )
+        np.testing.assert_array_equal(P, fit_p_gmm(X, V, weights=w, tol=1e-9))
+    assert n_active >= 4
+    with pytest.raises(InvalidInputError, match="No point with both"):
+        fit_p_gmm(np.zeros((3, d)), np.ones((3, d)))
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+def test_compiled_lmi_eigenvalues_match_eigvalsh(d):
+    # the largest eigenvalues of P A_k + A_k^T P returned with the compiled fit, against
+    # numpy's eigvalsh: random A_k, and A_k near -a I (clustered eigenvalues, where a
+    # closed-form cubic loses digits)
+    rng = np.random.default_rng(d)
+    for trial in range(40):
+        K = 1 + trial % 7
+        Q = rng.normal(size=(d, d))
+        P = Q @ Q.T + 0.1 * np.eye(d) if trial % 3 else np.eye(d) / d
+        spread = (1.0, 1e-6, 1e-12, 0.0)[trial % 4]
+        A = -rng.uniform(0.1, 3.0) * np.eye(d) + spread * rng.normal(size=(K, d, d))
+        ev = ipm_kernels.lmi_top_eigs_kernel(A, P)
+        PA = P[None] @ A
+        ref = np.linalg.eigvalsh(PA + np.swapaxes(PA, 1, 2))[:, -1]
+        scale = np.abs(PA).max()
+        assert np.abs(ev - ref).max() <= 1e-14 * scale, (trial, ev - ref)
 
 
 def _book_update_policies(backend_numba: bool, monkeypatch):
@@ -289,15 +342,12 @@ def test_compiled_lmi_check_agrees_with_eigenvalues(d):
 @needs_numba
 @pytest.mark.parametrize(
     "breakage, warning",
-    [
-        ("numba.types.ExternalFunction = None", "cannot declare numba_xxpotrf"),
-        ("numba.types.UniTuple = None", "the compiled interior points are off"),
-    ],
+    [("numba.types.UniTuple = None", "the compiled interior points are off")],
 )
 def test_a_numba_that_cannot_build_the_kernels_falls_back_to_numpy(breakage, warning):
-    """The kernels use one numba internal (the C helper of np.linalg.cholesky) and explicit
-    signatures: a numba release that breaks either must leave the numpy solvers working,
-    with a warning, not fail the import."""
+    """The kernels are compiled for explicit signatures (no numba internal since the
+    Cholesky factorisation is their own): a numba release that breaks them must leave the
+    numpy solvers working, with a warning, not fail the import."""
     import subprocess
     import sys
 

@@ -194,9 +194,11 @@ def test_batch_equals_separate_fits():
         np.testing.assert_array_equal(A, A_pub)
         np.testing.assert_allclose(lm, lmi_max_eigenvalues(A, kw["P"]), rtol=1e-12, atol=1e-14)
         assert np.all(lm <= -kw["eps"] * (1.0 - 1e-9))
-    np.testing.assert_array_equal(
-        lmis[1], np.linalg.eigvalsh(As[1] + np.swapaxes(As[1], 1, 2))[:, -1]
-    )
+    # (the compiled fit's eigenvalues by Jacobi rotations: numpy's to rounding)
+    np.testing.assert_allclose(
+        lmis[1], np.linalg.eigvalsh(As[1] + np.swapaxes(As[1], 1, 2))[:, -1],
+        rtol=1e-13, atol=1e-15,
+    )  # fmt: skip
     with pytest.raises(InvalidInputError, match="missing"):
         fit_lpv_matrices_batch([{k: v for k, v in problems[0].items() if k != "P"}])
     with pytest.raises(InvalidInputError, match="unknown"):

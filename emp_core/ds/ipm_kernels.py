@@ -6,13 +6,14 @@ with numpy array operations (:func:`emp_core.ds.lmi_ipm.solve_ipm_batch`, the re
 implementation) an elastic update spends most of its time in the per-call overhead of
 ~5000 small numpy calls, not in arithmetic. :func:`lmi_ipm_kernel` is the same method, the
 same iterates (equal up to rounding: sums are taken in another order), as one compiled
-loop: the Cholesky factorisation of the Newton matrix is LAPACK's (``potrf``, in place:
-:func:`~emp_core.ds.kernel_blocks.cholesky_inplace`), everything else is written out on
-scalars. :func:`lmi_setup_kernel` and :func:`lmi_finish_kernel` are the problem's set-up
+loop written out on scalars, the Cholesky factorisation of the Newton matrix included
+(:func:`~emp_core.ds.kernel_blocks.cholesky_lower`, in place: faster than LAPACK's
+``potrf`` at these sizes). :func:`lmi_setup_kernel` and :func:`lmi_finish_kernel` are the problem's set-up
 (Hessian, linear term, start) and its conversion back to A_k with the norm and boundary
 tests, compiled likewise (:func:`emp_core.ds.lmi_ipm.solve_compiled` chains the three).
 :func:`hinge_ipm_kernel` does the same for the P-QLF interior point of
-:mod:`emp_core.ds.lyapunov_ipm` (:func:`~emp_core.ds.lyapunov_ipm.solve_hinge`). The small
+:mod:`emp_core.ds.lyapunov_ipm` (:func:`~emp_core.ds.lyapunov_ipm.solve_hinge`; its body is
+in :mod:`emp_core.ds.hinge_kernel`). The small
 d x d blocks both use are in :mod:`emp_core.ds.kernel_blocks`.
 
 numba is an optional dependency (the ``fast`` extra): when it cannot be imported,
@@ -37,23 +38,24 @@ import numpy as np
 
 from emp_core.exceptions import InvalidInputError
 
+from .hinge_kernel import CONVERGED, NOT_CONVERGED, hinge_ipm
 from .kernel_blocks import (
     JIT_OPTIONS,
     LMI_FAILS,
     NEEDS_REPAIR,
     NUMBA,
     cho_solve,
-    cholesky_inplace,
-    hinge_step_eig,
+    cholesky_lower,
+    hinge_gmm_data,
     lmi_finish,
+    lmi_input_flags,
     lmi_setup,
-    lu_solve_small,
+    lmi_top_eigs,
     matvec,
     min_gen_eig,
     objective,
     pull_into_balls,
     spd_inverse,
-    sym_min_eig,
 )
 
 __all__ = [
@@ -61,16 +63,17 @@ __all__ = [
     "CONVERGED",
     "NOT_CONVERGED",
     "SCHUR_FAILED",
+    "hinge_gmm_data_kernel",
     "hinge_ipm_kernel",
     "lmi_finish_kernel",
+    "lmi_input_flags_kernel",
     "lmi_ipm_kernel",
     "lmi_setup_kernel",
+    "lmi_top_eigs_kernel",
     "numpy_only",
     "use_kernel",
 ]
 
-CONVERGED = 0
-NOT_CONVERGED = 1
 SCHUR_FAILED = 2
 
 
@@ -201,7 +204,7 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
                             )  # fmt: skip
         _schur_into(H, HKM, phi, yt, y, K, d, Sch)
         # factorised in place: Sch's lower triangle becomes L
-        if not cholesky_inplace(Sch):
+        if not cholesky_lower(Sch):
             if not have_f:
                 fval = 0.0
                 for i in range(n):
@@ -217,7 +220,7 @@ def _lmi_ipm(H, q, Cup, half_b2, f0, phi0, tol, qmax, K, d, tau, beta, max_iter,
                 dmax = max(dmax, abs(Sch[i, i]))
             for i in range(n):
                 Sch[i, i] += 1e-12 * dmax
-            if not cholesky_inplace(Sch):
+            if not cholesky_lower(Sch):
                 out[:] = phi
                 return SCHUR_FAILED, it, fval, 1
         L = Sch
@@ -342,244 +345,10 @@ if NUMBA is not None:
     _schur_into = NUMBA.njit(**JIT_OPTIONS)(_schur_into)
 
 
-def _hinge_ipm(G, c, E, eps, tol, max_iter, P_out):
-    """The interior point of :func:`emp_core.ds.lyapunov_ipm.solve_hinge` (see there; the
-    same steps): ``G`` (N, m), ``c`` (N,), ``E`` (m, d, d) the trace-free basis. Writes P
-    (d, d) into ``P_out``; returns (status, objective at P, iterations, duality gap)."""
-    N, m = G.shape
-    d = E.shape[1]
-    p = np.zeros(m)
-    x = np.empty(2 * N)  # [u; t]
-    w = np.full(2 * N, 0.5)  # [y; z]
-    for i in range(N):
-        t0 = max(c[i], 0.0) + 1.0
-        x[i] = t0 - c[i]
-        x[N + i] = t0
-    dx = np.empty(2 * N)
-    dw = np.empty(2 * N)
-    xw = np.empty(2 * N)
-    R = np.empty(2 * N)
-    rw = np.empty(2 * N)
-    Wv = np.empty(N)
-    qv = np.empty(N)
-    dyv = np.empty(N)
-    rhs = np.empty(m)
-    dp = np.empty(m)
-    H = np.empty((m, m))
-    S = np.empty((d, d))
-    Z = np.empty((d, d))
-    Si = np.empty((d, d))
-    Zi = np.empty((d, d))
-    dS = np.empty((d, d))
-    dZ = np.empty((d, d))
-    Zt = np.empty((d, d))
-    T1 = np.empty((d, d))
-    T2 = np.empty((d, d))
-    Wk = np.empty((d, d))
-    EZ = np.empty((m, d, d))
-    ES = np.empty((m, d, d))
-    # dual start: Z = zeta I + E(G^T y)
-    for a in range(d):
-        for b in range(d):
-            Z[a, b] = 0.0
-            S[a, b] = 0.0
-    for j in range(m):
-        gy = 0.0
-        for i in range(N):
-            gy += G[i, j] * w[i]
-        for a in range(d):
-            for b in range(d):
-                Z[a, b] += gy * E[j, a, b]
-    zeta = max(1.0, 1.0 - sym_min_eig(Z))
-    for a in range(d):
-        Z[a, a] += zeta
-        S[a, a] = 1.0 / d - eps
-    nu = 2.0 * N + d
-    obj = 0.0
-    for i in range(N):
-        obj += x[N + i]
-    p_ok = p.copy()
-    S_ok = S.copy()
-    gap_ok = math.inf
-    obj_ok = obj
-    n_iter = 0
-    for it in range(max_iter):
-        n_iter = it
-        gap = 0.0
-        for i in range(2 * N):
-            xw[i] = x[i] * w[i]
-            gap += xw[i]
-        for a in range(d):
-            for b in range(d):
-                gap += Z[a, b] * S[a, b]
-        obj = 0.0
-        for i in range(N):
-            obj += x[N + i]
-        if not (math.isfinite(gap) and sym_min_eig(S) > 0.0):
-            break
-        p_ok[:] = p
-        S_ok[:, :] = S
-        gap_ok = gap
-        obj_ok = obj
-        if gap <= tol * (1.0 + abs(obj)):
-            break
-        mu = gap / nu
-        if d == 2:
-            spd_inverse(S, Si)
-        else:
-            try:
-                Si[:, :] = np.linalg.inv(S)
-            except Exception:  # noqa: BLE001 (numba: np.linalg.LinAlgError)
-                break
-        spd_inverse(Z, Zi)
-        for i in range(2 * N):
-            R[i] = x[i] / w[i]
-        for i in range(N):
-            Wv[i] = 1.0 / (R[i] + R[N + i])
-        # H = G^T diag(W) G + Hs, Hs_jk = tr(E_j Z E_k Si)
-        for j in range(m):
-            for a in range(d):
-                for b in range(d):
-                    s1 = 0.0
-                    s2 = 0.0
-                    for e in range(d):
-                        s1 += E[j, a, e] * Z[e, b]
-                        s2 += E[j, a, e] * Si[e, b]
-                    EZ[j, a, b] = s1
-                    ES[j, a, b] = s2
-        for j in range(m):
-            for k in range(m):
-                s = 0.0
-                for i in range(N):
-                    s += G[i, j] * Wv[i] * G[i, k]
-                h = 0.0
-                for a in range(d):
-                    for b in range(d):
-                        h += EZ[j, a, b] * ES[k, b, a]
-                H[j, k] = s + h
-        for i in range(2 * N):
-            rw[i] = -x[i]
-        for a in range(d):
-            for b in range(d):
-                Zt[a, b] = -Z[a, b]
-        alpha = 0.0
-        broke = False
-        for corrector in range(2):
-            for i in range(N):
-                qv[i] = rw[i] - rw[N + i]
-            for j in range(m):
-                s = 0.0
-                for a in range(d):
-                    for b in range(d):
-                        s += E[j, a, b] * Zt[a, b]
-                s2 = 0.0
-                for i in range(N):
-                    s2 += G[i, j] * (Wv[i] * qv[i])
-                rhs[j] = s - s2
-            if not lu_solve_small(H, rhs, dp):
-                broke = True
-                break
-            for i in range(N):
-                s = 0.0
-                for j in range(m):
-                    s += G[i, j] * dp[j]
-                dyv[i] = Wv[i] * (s + qv[i])
-                dw[i] = dyv[i]
-                dw[N + i] = -dyv[i]
-            for i in range(2 * N):
-                dx[i] = rw[i] - R[i] * dw[i]
-            for a in range(d):
-                for b in range(d):
-                    s = 0.0
-                    for j in range(m):
-                        s += dp[j] * E[j, a, b]
-                    dS[a, b] = s
-            # dZ = Zt - sym(Z dS Si)
-            for a in range(d):
-                for b in range(d):
-                    s = 0.0
-                    for e in range(d):
-                        s += Z[a, e] * dS[e, b]
-                    T1[a, b] = s
-            for a in range(d):
-                for b in range(d):
-                    s = 0.0
-                    for e in range(d):
-                        s += T1[a, e] * Si[e, b]
-                    T2[a, b] = s
-            for a in range(d):
-                for b in range(d):
-                    dZ[a, b] = Zt[a, b] - 0.5 * (T2[a, b] + T2[b, a])
-            rmin = math.inf
-            for i in range(2 * N):
-                rmin = min(rmin, dx[i] / x[i], dw[i] / w[i])
-            mx = max(
-                -rmin, -hinge_step_eig(S, Si, dS, Wk), -hinge_step_eig(Z, Zi, dZ, Wk)
-            )
-            alpha = 1.0 / mx if mx > 0.0 else math.inf
-            if corrector == 0:
-                alpha = min(1.0, alpha)
-                xa = 0.0
-                for i in range(2 * N):
-                    xa += (x[i] + alpha * dx[i]) * (w[i] + alpha * dw[i])
-                for a in range(d):
-                    for b in range(d):
-                        xa += (Z[a, b] + alpha * dZ[a, b]) * (S[a, b] + alpha * dS[a, b])
-                mu_aff = xa / nu
-                smu = (mu_aff / mu) ** 3 * mu
-                for i in range(2 * N):
-                    rw[i] = (smu - xw[i] - dx[i] * dw[i]) / w[i]
-                # C = sym(dZ dS Si); Zt = smu Si - Z - C
-                for a in range(d):
-                    for b in range(d):
-                        s = 0.0
-                        for e in range(d):
-                            s += dZ[a, e] * dS[e, b]
-                        T1[a, b] = s
-                for a in range(d):
-                    for b in range(d):
-                        s = 0.0
-                        for e in range(d):
-                            s += T1[a, e] * Si[e, b]
-                        T2[a, b] = s
-                for a in range(d):
-                    for b in range(d):
-                        Zt[a, b] = (smu * Si[a, b] - Z[a, b]) - 0.5 * (T2[a, b] + T2[b, a])
-            else:
-                alpha = min(1.0, 0.99 * alpha)
-        if broke or not math.isfinite(alpha):
-            break
-        for j in range(m):
-            p[j] += alpha * dp[j]
-        for i in range(2 * N):
-            x[i] += alpha * dx[i]
-            w[i] += alpha * dw[i]
-        for a in range(d):
-            for b in range(d):
-                S[a, b] += alpha * dS[a, b]
-                Z[a, b] += alpha * dZ[a, b]
-    for a in range(d):
-        for b in range(d):
-            P_out[a, b] = S_ok[a, b] + (eps if a == b else 0.0)
-    for a in range(d):
-        for b in range(a + 1, d):
-            v = 0.5 * (P_out[a, b] + P_out[b, a])
-            P_out[a, b] = v
-            P_out[b, a] = v
-    val = 0.0
-    for i in range(N):
-        s = c[i]
-        for j in range(m):
-            s += G[i, j] * p_ok[j]
-        val += max(s, 0.0)
-    if not gap_ok <= 1e-6 * (1.0 + abs(obj_ok)):
-        return NOT_CONVERGED, val, n_iter, gap_ok
-    return CONVERGED, val, n_iter, gap_ok
-
-
 def _compile() -> tuple[Callable[..., Any], ...] | None:
-    """The two solvers and the LMI problem's set-up and finish compiled for their signatures
-    (at import; loaded from numba's cache after the first time), or None without numba."""
+    """The two solvers, the LMI problem's input test, set-up, finish and LMI eigenvalues
+    and the P-QLF's hinge data compiled for their signatures (at import; loaded from numba's cache after the
+    first time), or None without numba."""
     if NUMBA is None:
         return None
     f8, i8, b1 = NUMBA.float64, NUMBA.int64, NUMBA.boolean
@@ -594,9 +363,12 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
     finish_sig = i8(v, m, f8, m, m, m, f8, f8, i8, i8, m3, v)
     return (
         NUMBA.njit(lmi_sig, **JIT_OPTIONS)(_lmi_ipm),
-        NUMBA.njit(hinge_sig, **JIT_OPTIONS)(_hinge_ipm),
+        NUMBA.njit(hinge_sig, **JIT_OPTIONS)(hinge_ipm),
         NUMBA.njit(setup_sig, **JIT_OPTIONS)(lmi_setup),
         NUMBA.njit(finish_sig, **JIT_OPTIONS)(lmi_finish),
+        NUMBA.njit(i8(m, m, m, m), **JIT_OPTIONS)(lmi_input_flags),
+        NUMBA.njit(i8(m, m, v, f8, f8, m3, m, v), **JIT_OPTIONS)(hinge_gmm_data),
+        NUMBA.njit(NUMBA.types.none(m3, m, v), **JIT_OPTIONS)(lmi_top_eigs),
     )
 
 
@@ -723,7 +495,8 @@ def hinge_ipm_kernel(
     max_iter: int,
     P_out: np.ndarray,
 ) -> tuple[int, float, int, float]:
-    """The compiled P-QLF hinge interior point (see :func:`_hinge_ipm`); requires
+    """The compiled P-QLF hinge interior point (see
+    :func:`emp_core.ds.hinge_kernel.hinge_ipm`); requires
     :data:`AVAILABLE`. Arrays float64 C-contiguous: ``G`` (N, m), ``c`` (N,), ``E``
     (m, d, d), ``P_out`` (d, d) (written). Returns (status, objective, iterations, gap)."""
     if _KERNELS is None:
@@ -731,6 +504,51 @@ def hinge_ipm_kernel(
     return _KERNELS[1](
         _arg(G), _arg(c), _arg(E), eps, tol, max_iter, P_out
     )
+
+
+def lmi_input_flags_kernel(
+    X: np.ndarray, V: np.ndarray, G: np.ndarray, P: np.ndarray
+) -> int | None:
+    """The compiled input test of an LMI problem (see
+    :func:`emp_core.ds.kernel_blocks.lmi_input_flags`), or None when an array is not as the
+    kernel takes it (float64, 2-D, C-contiguous, writeable) or the kernels are off: the
+    caller then runs its numpy checks."""
+    if _KERNELS is None or _DISABLED[0]:
+        return None
+    for a in (X, V, G, P):
+        if not (type(a) is np.ndarray and a.dtype == _F8 and a.ndim == 2):
+            return None
+        fl = a.flags
+        if not (fl.c_contiguous and fl.writeable):
+            return None
+    return int(_KERNELS[4](X, V, G, P))
+
+
+def hinge_gmm_data_kernel(
+    X: np.ndarray, V: np.ndarray, w: np.ndarray, margin: float, zero_rel: float, E: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The compiled hinge data of the GMM-informed P-QLF (see
+    :func:`emp_core.ds.kernel_blocks.hinge_gmm_data`); requires :data:`AVAILABLE`. ``X``,
+    ``V`` (N, d), ``w`` (N,), ``E`` (m, d, d). Returns ``G`` (n, m), ``c`` (n,) of the n
+    informative points (n = 0: none)."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    N = X.shape[0]
+    G = np.empty((N, E.shape[0]))
+    c = np.empty(N)
+    r = _KERNELS[5](_arg(X), _arg(V), _arg(w), margin, zero_rel, _arg(E), G, c)
+    return G[:r], c[:r]
+
+
+def lmi_top_eigs_kernel(A: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The compiled (K,) largest eigenvalues of ``P A_k + A_k^T P`` (see
+    :func:`emp_core.ds.kernel_blocks.lmi_top_eigs`); requires :data:`AVAILABLE`. ``A``
+    (K, d, d), ``P`` (d, d) symmetric."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    out = np.empty(A.shape[0])
+    _KERNELS[6](_arg(A), _arg(P), out)
+    return out
 
 
 def _arg(a: np.ndarray) -> np.ndarray:

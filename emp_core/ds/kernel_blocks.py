@@ -24,13 +24,16 @@ __all__ = [
     "NEEDS_REPAIR",
     "NUMBA",
     "cho_solve",
-    "cholesky_inplace",
+    "cholesky_lower",
     "gram",
+    "hinge_gmm_data",
     "hinge_step_eig",
     "jit",
     "jit_sums",
     "lmi_finish",
+    "lmi_input_flags",
     "lmi_setup",
+    "lmi_top_eigs",
     "lu_solve_small",
     "matvec",
     "min_gen_eig",
@@ -40,6 +43,7 @@ __all__ = [
     "pull_into_balls",
     "spd_inverse",
     "strictly_feasible",
+    "sym_max_eig",
     "sym_min_eig",
 ]
 
@@ -54,33 +58,8 @@ def _import_numba() -> ModuleType | None:
     return numba
 
 
-def _potrf(numba: ModuleType | None) -> Any:
-    """LAPACK's dpotrf as numba's own np.linalg.cholesky calls it (its C helper
-    ``numba_xxpotrf``, which looks dpotrf up in scipy.linalg.cython_lapack): kind, uplo, n,
-    a, lda -> info. None without numba, or when this numba cannot declare it (an internal
-    helper, not numba's public API: then the numpy solvers are used)."""
-    if numba is None:
-        return None
-    try:
-        t = numba.types
-        return t.ExternalFunction(
-            "numba_xxpotrf", t.intc(t.char, t.char, t.intp, t.CPointer(t.float64), t.intp)
-        )
-    except Exception as exc:  # noqa: BLE001 - any API change: fall back, and say so
-        import warnings
-
-        warnings.warn(
-            f"numba {getattr(numba, '__version__', '?')}: cannot declare numba_xxpotrf "
-            f"({type(exc).__name__}: {exc}); the interior points use their numpy code",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
-
-
-_XXPOTRF = _potrf(_import_numba())
 #: The numba module when the kernels are compiled, else None.
-NUMBA = None if _XXPOTRF is None else _import_numba()
+NUMBA = _import_numba()
 
 #: Options of every compiled function: cached on disk, releases the GIL, IEEE division
 #: (a zero divisor gives inf / nan as in numpy, no exception).
@@ -102,17 +81,6 @@ def jit_sums(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 _TWO_PI_3 = 2.0 * math.pi / 3.0
-
-@jit
-def cholesky_inplace(A):
-    """Cholesky factorisation of the symmetric positive definite C-ordered (n, n) ``A`` in
-    place (LAPACK ``potrf``; its lower triangle becomes L with ``A = L L^T``, the strictly
-    upper triangle is left as it was). Returns False when ``A`` is not positive definite
-    (A is then partly overwritten). The factorisation ``np.linalg.cholesky`` computes, bit
-    for bit, without its copy, its zeroing of the upper triangle and its exception."""
-    n = A.shape[0]
-    # the C-ordered lower triangle is the upper triangle of the Fortran view: 'U'
-    return _XXPOTRF(100, 85, n, A.ctypes, n) == 0  # kind 'd', uplo 'U'
 
 
 @jit
@@ -175,6 +143,84 @@ def min_gen_eig(Minv, dM, A):
     arg = (det - q * (c1 - 2.0 * qq)) / max(2.0 * s * p3, 1e-300)
     arg = min(max(arg, -1.0), 1.0)
     return q + 2.0 * s * math.cos(math.acos(arg) * (1.0 / 3.0) + _TWO_PI_3)
+
+
+@jit_sums
+def cholesky_lower(A):
+    """Cholesky factorisation ``A = L L^T`` of the symmetric positive definite C-ordered
+    (n, n) ``A`` in place: its lower triangle (with the diagonal) is read and becomes L,
+    the strictly upper triangle is left as it was. Returns False when a pivot is not > 0
+    (not positive definite, or nan; A is then partly overwritten).
+
+    Row by row (``L_ij = (A_ij - <L_i,:j, L_j,:j>) / L_jj``, dot products of contiguous
+    rows), four rows i at a time against two rows j: each loaded element of L serves two
+    or four products, which the compiler vectorises along the rows. For the 36-180 sized
+    Newton matrices of the LMI fit ~1.6x faster than LAPACK's ``dpotrf`` (whose blocking
+    pays off at larger n); the same factorisation up to rounding. (Near the end the last
+    rows repeat, i1..i3 = i: the same values computed and written twice.)"""
+    n = A.shape[0]
+    i = 0
+    while i < n:
+        i1 = min(i + 1, n - 1)
+        i2 = min(i + 2, n - 1)
+        i3 = min(i + 3, n - 1)
+        j = 0
+        while j + 1 < i:
+            s0 = A[i, j]
+            s1 = A[i1, j]
+            s2 = A[i2, j]
+            s3 = A[i3, j]
+            t0 = A[i, j + 1]
+            t1 = A[i1, j + 1]
+            t2 = A[i2, j + 1]
+            t3 = A[i3, j + 1]
+            for k in range(j):
+                r = A[j, k]
+                u = A[j + 1, k]
+                a0 = A[i, k]
+                a1 = A[i1, k]
+                a2 = A[i2, k]
+                a3 = A[i3, k]
+                s0 -= a0 * r
+                s1 -= a1 * r
+                s2 -= a2 * r
+                s3 -= a3 * r
+                t0 -= a0 * u
+                t1 -= a1 * u
+                t2 -= a2 * u
+                t3 -= a3 * u
+            # the 2 x 2 triangle of rows j, j + 1 by substitution
+            p = A[j, j]
+            q = A[j + 1, j]
+            e = A[j + 1, j + 1]
+            s0 /= p
+            s1 /= p
+            s2 /= p
+            s3 /= p
+            A[i, j] = s0
+            A[i1, j] = s1
+            A[i2, j] = s2
+            A[i3, j] = s3
+            A[i, j + 1] = (t0 - s0 * q) / e
+            A[i1, j + 1] = (t1 - s1 * q) / e
+            A[i2, j + 1] = (t2 - s2 * q) / e
+            A[i3, j + 1] = (t3 - s3 * q) / e
+            j += 2
+        # the remaining columns of the four rows, one at a time, and their pivots
+        for r in range(i, i3 + 1):
+            for c in range(j, r):
+                s = A[r, c]
+                for k in range(c):
+                    s -= A[r, k] * A[c, k]
+                A[r, c] = s / A[c, c]
+            s = A[r, r]
+            for k in range(r):
+                s -= A[r, k] * A[r, k]
+            if not s > 0.0:
+                return False
+            A[r, r] = math.sqrt(s)
+        i += 4
+    return True
 
 
 @jit_sums
@@ -357,6 +403,77 @@ def lu_solve_small(H, r, x):
     return True
 
 
+def lmi_input_flags(X, V, G, P):
+    """Bit flags of what :func:`emp_core.ds.lmi._check_inputs` refuses, in one pass over the
+    arrays (``X``, ``V`` (N, d), ``G`` (N, K), ``P`` (d, d)): 1, 2, 4, 8 a non-finite entry
+    in X, V, G, P; 16 a negative weight; 32 P not exactly symmetric. 0: all accepted (the
+    caller runs its numpy checks, with their messages, only otherwise)."""
+    flags = 0
+    for i in range(X.shape[0]):
+        for j in range(X.shape[1]):
+            if not math.isfinite(X[i, j]):
+                flags |= 1
+            if not math.isfinite(V[i, j]):
+                flags |= 2
+    for i in range(G.shape[0]):
+        for j in range(G.shape[1]):
+            g = G[i, j]
+            if not math.isfinite(g):
+                flags |= 4
+            elif g < 0.0:
+                flags |= 16
+    for i in range(P.shape[0]):
+        for j in range(P.shape[1]):
+            if not math.isfinite(P[i, j]):
+                flags |= 8
+            if P[i, j] != P[j, i]:
+                flags |= 32
+    return flags
+
+
+def hinge_gmm_data(X, V, w, margin, zero_rel, E, G, c):
+    """The hinge problem of :func:`emp_core.ds.lyapunov.fit_p_gmm` (normalized weighting)
+    on the informative points: ``G`` (N, m), ``c`` (N,) written in their first rows, the
+    number of informative points returned. ``X``, ``V`` (N, d) the points and velocities,
+    ``w`` (N,) the weights, ``E`` (m, d, d) the trace-free basis. The same formulas as
+    ``_informative``, ``_scores_scale`` and ``hinge_coefficients`` (``c_i + w_i margin``):
+    a point is informative when ``|x_i|`` and ``|xdot_i|`` exceed ``zero_rel`` times the
+    largest norm; its scale is ``w_i / (|x_i| |xdot_i|)``."""
+    N, d = X.shape
+    m = E.shape[0]
+    nx = np.empty(N)
+    nv = np.empty(N)
+    xmax = 1e-300
+    vmax = 1e-300
+    for i in range(N):
+        sx = 0.0
+        sv = 0.0
+        for a in range(d):
+            sx += X[i, a] * X[i, a]
+            sv += V[i, a] * V[i, a]
+        nx[i] = math.sqrt(sx)
+        nv[i] = math.sqrt(sv)
+        xmax = max(xmax, nx[i])
+        vmax = max(vmax, nv[i])
+    r = 0
+    for i in range(N):
+        if not (nx[i] > zero_rel * xmax and nv[i] > zero_rel * vmax):
+            continue
+        scale = w[i] / (nx[i] * nv[i])
+        s = 0.0
+        for a in range(d):
+            s += X[i, a] * V[i, a]
+        c[r] = s * (scale / d) + w[i] * margin
+        for j in range(m):
+            s = 0.0
+            for a in range(d):
+                for b in range(d):
+                    s += V[i, a] * E[j, a, b] * X[i, b]
+            G[r, j] = s * scale
+        r += 1
+    return r
+
+
 @jit_sums
 def gram(ZT, VT, M, C):
     """``M = ZT ZT^T`` (symmetric, each entry computed once) and ``C = ZT VT^T`` for
@@ -479,6 +596,71 @@ def lmi_setup(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup,
         if strictly_feasible(Cup, beta, blend, K, d):
             phi[:] = blend
     return 1.0 + qabs, tau
+
+
+@jit
+def sym_max_eig(M, W):
+    """Largest eigenvalue of a symmetric d x d matrix, d in {2, 3} (``W`` a d x d work
+    array): d = 2 in closed form, d = 3 by cyclic Jacobi rotations to an off-diagonal part
+    below rounding (accurate to ~eps |M| like LAPACK's syevd, also for clustered
+    eigenvalues, where the closed-form cubic loses digits)."""
+    d = M.shape[0]
+    if d == 2:
+        a, b, c = M[0, 0], M[0, 1], M[1, 1]
+        return 0.5 * (a + c) + math.sqrt(0.25 * (a - c) * (a - c) + b * b)
+    for r in range(3):
+        for c in range(3):
+            W[r, c] = M[r, c]
+    for _ in range(32):
+        off = W[0, 1] * W[0, 1] + W[0, 2] * W[0, 2] + W[1, 2] * W[1, 2]
+        dg = W[0, 0] * W[0, 0] + W[1, 1] * W[1, 1] + W[2, 2] * W[2, 2]
+        if off <= 1e-34 * (dg + off) or off == 0.0:
+            break
+        for p, q, r in ((0, 1, 2), (0, 2, 1), (1, 2, 0)):
+            apq = W[p, q]
+            if apq == 0.0:
+                continue
+            theta = (W[q, q] - W[p, p]) / (2.0 * apq)
+            if abs(theta) > 1e150:
+                t = 0.5 / theta
+            else:
+                t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+            cs = 1.0 / math.sqrt(t * t + 1.0)
+            sn = t * cs
+            W[p, p] -= t * apq
+            W[q, q] += t * apq
+            W[p, q] = 0.0
+            W[q, p] = 0.0
+            arp = W[r, p]
+            arq = W[r, q]
+            W[r, p] = cs * arp - sn * arq
+            W[p, r] = W[r, p]
+            W[r, q] = sn * arp + cs * arq
+            W[q, r] = W[r, q]
+    return max(W[0, 0], max(W[1, 1], W[2, 2]))
+
+
+def lmi_top_eigs(A, P, out):
+    """``out[k]`` = the largest eigenvalue of ``P A_k + A_k^T P`` for ``A`` (K, d, d), ``P``
+    (d, d) symmetric (formed as :func:`emp_core.ds.lmi._fit_compiled`'s numpy code forms
+    it: ``PA + (PA)^T``), by :func:`sym_max_eig`. Compiled by :mod:`emp_core.ds.ipm_kernels`."""
+    K, d = A.shape[0], A.shape[1]
+    PA = np.empty((d, d))
+    M = np.empty((d, d))
+    W = np.empty((d, d))
+    for k in range(K):
+        for a in range(d):
+            for b in range(d):
+                s = 0.0
+                for j in range(d):
+                    s += P[a, j] * A[k, j, b]
+                PA[a, b] = s
+        for a in range(d):
+            for b in range(d):
+                M[a, b] = PA[a, b] + PA[b, a]
+        out[k] = sym_max_eig(M, W)
 
 
 @jit

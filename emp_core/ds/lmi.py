@@ -110,17 +110,21 @@ def _check_inputs(x_rel, xdot, gamma, P):
         raise InvalidInputError(f"Expected gamma with shape ({N}, K), K >= 1, got {G.shape}")
     if Pm.shape != (d, d):
         raise InvalidInputError(f"Expected P with shape ({d}, {d}), got {Pm.shape}")
-    for nm, a in (("x_rel", X), ("xdot", V), ("gamma", G), ("P", Pm)):
-        if not _all_finite(a):
-            raise InvalidInputError(f"Expected finite {nm}")
-    if G.min() < 0.0:  # (finite: the same test as (G < 0).any())
-        raise InvalidInputError("Expected non-negative gamma")
-    PmT = Pm.T
-    if not (Pm == PmT).all():  # (exactly symmetric: nothing to test or symmetrise)
-        asym = np.abs(Pm - PmT)
-        if not (asym <= 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(PmT)).all():
-            raise InvalidInputError("Expected a symmetric P")
-    Pm = 0.5 * (Pm + PmT)
+    # the compiled one-pass test first (None: not applicable); any finding (or none of
+    # it) -> the numpy tests, which raise with their messages
+    if ipm_kernels.lmi_input_flags_kernel(X, V, G, Pm) != 0:
+        for nm, a in (("x_rel", X), ("xdot", V), ("gamma", G), ("P", Pm)):
+            if not _all_finite(a):
+                raise InvalidInputError(f"Expected finite {nm}")
+        if G.min() < 0.0:  # (finite: the same test as (G < 0).any())
+            raise InvalidInputError("Expected non-negative gamma")
+        PmT = Pm.T
+        if not (Pm == PmT).all():  # (exactly symmetric: nothing to test or symmetrise)
+            asym = np.abs(Pm - PmT)
+            tol = 1e-12 * max(1.0, float(np.abs(Pm).max())) + 1e-9 * np.abs(PmT)
+            if not (asym <= tol).all():
+                raise InvalidInputError("Expected a symmetric P")
+    Pm = 0.5 * (Pm + Pm.T)
     # LAPACK syevd (np.linalg.eigh's driver) called directly: numpy's wrapper costs ~3x the
     # decomposition of a 3x3 matrix
     lam, U, info = lapack.dsyevd(Pm, compute_v=1, lower=1)
@@ -423,9 +427,11 @@ def _fit_compiled(
     """:func:`fit_lpv_matrices_batch_with_lmi` by the compiled kernels
     (:func:`emp_core.ds.lmi_ipm.solve_compiled`: set-up, solve, repair, and the final
     checks' norms and LMIs with their rates recomputed from the returned A_k), verified by
-    :func:`_check_compiled`; the returned LMI eigenvalues by numpy (one call per group of
-    problems of the same (K, d), formed as :func:`lmi_max_eigenvalues` does)."""
-    sols = []
+    :func:`_check_compiled`; the returned LMI eigenvalues (of ``P A_k + A_k^T P``) by the
+    compiled Jacobi kernel (:func:`emp_core.ds.ipm_kernels.lmi_top_eigs_kernel`: equal to
+    numpy's ``eigvalsh`` up to rounding, ~1e-15 of their magnitude)."""
+    out: list[NDArray[np.float64]] = []
+    lmis: list[NDArray[np.float64]] = []
     for kw in problems:
         X, V, G, Pm, eig = _check_inputs(kw["x_rel"], kw["xdot"], kw["gamma"], kw["P"])
         K, d = G.shape[1], X.shape[1]
@@ -436,19 +442,8 @@ def _fit_compiled(
         A0m = _check_warm_start(kw.get("A0"), K, d)
         A, nrm, ok, _ = solve_compiled(X, V, G, Pm, eig, e, b, r, A0m, tol, _lmi_bound(e))
         _check_compiled(A, nrm, ok, Pm, e, b, r)
-        sols.append((A, Pm))
-    groups: dict[tuple[int, int], list[int]] = {}
-    for i, (A, _) in enumerate(sols):
-        groups.setdefault(A.shape[:2], []).append(i)
-    out: list[NDArray[np.float64]] = [np.empty(0)] * len(sols)
-    lmis: list[NDArray[np.float64]] = [np.empty(0)] * len(sols)
-    for idx in groups.values():
-        As = np.stack([sols[i][0] for i in idx])
-        PA = np.stack([sols[i][1] for i in idx])[:, None] @ As
-        ev = np.linalg.eigvalsh(PA + np.swapaxes(PA, 2, 3))[..., -1]
-        for j, i in enumerate(idx):
-            out[i] = As[j]
-            lmis[i] = ev[j]
+        out.append(A)
+        lmis.append(ipm_kernels.lmi_top_eigs_kernel(A, Pm))
     return out, lmis
 
 

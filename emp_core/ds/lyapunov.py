@@ -75,7 +75,8 @@ from numpy.typing import NDArray
 
 from emp_core.exceptions import InvalidInputError, OptimizationError
 
-from .lyapunov_ipm import hinge_coefficients, solve_hinge
+from . import ipm_kernels
+from .lyapunov_ipm import hinge_coefficients, solve_gmm_hinge, solve_hinge
 
 __all__ = [
     "DEFAULT_EPS",
@@ -108,6 +109,7 @@ DEFAULT_BASELINE_MIN_EIG = 0.1
 DEFAULT_BASELINE_W = 1e-4
 
 _ZERO_REL = 1e-12
+_NO_INFORMATIVE = "No point with both x != x* and xdot != 0: P is undetermined"
 _WEIGHTINGS = ("normalized", "uniform")
 
 
@@ -277,7 +279,7 @@ def _reweighted(X, V, weighting, margin, reweight_iterations, reweight_delta, ba
     + delta)``; ``solve(X, V, n, w)`` -> P. Returns the P with the fewest violations."""
     ok = _informative(X, V)
     if not ok.any():
-        raise InvalidInputError("No point with both x != x* and xdot != 0: P is undetermined")
+        raise InvalidInputError(_NO_INFORMATIVE)
     X, V = X[ok], V[ok]
     w0 = np.ones(X.shape[0]) if base_weights is None else base_weights[ok]
     n = _scores_scale(X, V, weighting)
@@ -448,6 +450,12 @@ def fit_p_gmm(
     X, V, w = _check_gmm(means_rel, mean_velocities, weights)
     e = _check_eps(eps, X.shape[1])
     m, r, rd, t = _check_options(weighting, margin, reweight_iterations, reweight_delta, tol)
+    if weighting == "normalized" and r == 0 and ipm_kernels.use_kernel(None):
+        # one solve: set up and solved by the compiled kernels (equal up to rounding)
+        P = solve_gmm_hinge(X, V, np.ones(X.shape[0]) if w is None else w, m, _ZERO_REL, e, t)
+        if P is None:
+            raise InvalidInputError(_NO_INFORMATIVE)
+        return P
     return _fit_hinge_family(
         X,
         V,
@@ -559,7 +567,7 @@ def fit_p_baseline(
         raise InvalidInputError(f"Expected 0 <= min_eig < 1/d, got {min_eig}")
     ok = _informative(X, V)
     if not ok.any():
-        raise InvalidInputError("No point with both x != x* and xdot != 0: P is undetermined")
+        raise InvalidInputError(_NO_INFORMATIVE)
     X, V = X[ok], V[ok]
     nv = np.linalg.norm(V, axis=1)
     iu = np.triu_indices(d)

@@ -355,6 +355,44 @@ def _small(d: int) -> _Small:
     return _Small2() if d == 2 else _Small3()
 
 
+@lru_cache(maxsize=4)
+def _basis_arg(d: int) -> NDArray[np.float64]:
+    """:func:`trace_free_basis` as the compiled kernels take it (a writeable copy, never
+    written: numba types read-only arrays apart)."""
+    return np.array(trace_free_basis(d))
+
+
+def solve_gmm_hinge(
+    X: NDArray[np.float64],
+    V: NDArray[np.float64],
+    w: NDArray[np.float64],
+    margin: float,
+    zero_rel: float,
+    eps: float,
+    tol: float,
+) -> NDArray[np.float64] | None:
+    """The hinge problem of :func:`emp_core.ds.lyapunov.fit_p_gmm` (normalized weighting,
+    one solve) set up and solved by the compiled kernels: the informative points (``|x_i|``,
+    ``|xdot_i|`` above ``zero_rel`` times the largest), their coefficients with the weights
+    ``w`` (N,) and ``margin``, and :func:`solve_hinge`'s interior point; ``X``, ``V``
+    (N, d). Returns P (d, d), or None when no point is informative. Requires
+    :data:`emp_core.ds.ipm_kernels.AVAILABLE`; equal to the numpy code up to rounding."""
+    d = X.shape[1]
+    E = _basis_arg(d)
+    G, c = ipm_kernels.hinge_gmm_data_kernel(X, V, w, margin, zero_rel, E)
+    if G.shape[0] == 0:
+        return None
+    P = np.empty((d, d))
+    status, _, n_it, gap_k = ipm_kernels.hinge_ipm_kernel(
+        G, c, E, float(eps), float(tol), _MAX_ITER, P
+    )
+    if status != ipm_kernels.CONVERGED:
+        raise OptimizationError(
+            f"P-QLF interior point did not converge in {n_it + 1} iterations (gap {gap_k:.3g})"
+        )
+    return P
+
+
 def solve_hinge(
     G: NDArray[np.float64],
     c: NDArray[np.float64],
@@ -376,7 +414,7 @@ def solve_hinge(
         P = np.empty((d, d))
         status, val, n_it, gap_k = ipm_kernels.hinge_ipm_kernel(
             np.ascontiguousarray(G, dtype=float), np.ascontiguousarray(c, dtype=float),
-            np.asarray(trace_free_basis(d)), float(eps), float(tol), _MAX_ITER, P,
+            _basis_arg(d), float(eps), float(tol), _MAX_ITER, P,
         )  # fmt: skip
         if status != ipm_kernels.CONVERGED:
             raise OptimizationError(
