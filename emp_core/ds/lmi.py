@@ -110,8 +110,8 @@ def _check_inputs(x_rel, xdot, gamma, P):
         raise InvalidInputError(f"Expected gamma with shape ({N}, K), K >= 1, got {G.shape}")
     if Pm.shape != (d, d):
         raise InvalidInputError(f"Expected P with shape ({d}, {d}), got {Pm.shape}")
-    # the compiled one-pass test first (None: not applicable); any finding (or none of
-    # it) -> the numpy tests, which raise with their messages
+    # the compiled one-pass test first: 0 = all accepted; a finding, or None (no kernels, or
+    # arrays it does not take), -> the numpy tests, which raise with their messages
     if ipm_kernels.lmi_input_flags_kernel(X, V, G, Pm) != 0:
         for nm, a in (("x_rel", X), ("xdot", V), ("gamma", G), ("P", Pm)):
             if not _all_finite(a):
