@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from math import isfinite, sqrt
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,13 +100,21 @@ class PoseGate:
         stream's arrival age (:meth:`age`) must still grow.
         """
         p = np.asarray(pose, dtype=float)
-        if p.shape != (7,) or not np.all(np.isfinite(p)):
+        if p.shape != (7,):
             return self._reject("non-finite: pose contains NaN/inf or has the wrong size")
-        n = float(np.linalg.norm(p[3:]))
+        # on the 7 floats: the numpy calls cost ~15 us a pose, every /ee_pose goes through here
+        x, y, z, qx, qy, qz, qw = p.tolist()
+        if not (
+            isfinite(x) and isfinite(y) and isfinite(z)
+            and isfinite(qx) and isfinite(qy) and isfinite(qz) and isfinite(qw)
+        ):  # fmt: skip
+            return self._reject("non-finite: pose contains NaN/inf or has the wrong size")
+        n = sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if abs(abs(n - 1.0) - self.quat_norm_tol) < 1e-12:
+            n = float(np.linalg.norm(p[3:]))  # at the threshold: numpy's sum decides, as ever
         if abs(n - 1.0) > self.quat_norm_tol:
             return self._reject(f"unnormalised: quaternion norm {n:.3f}")
-        p = p.copy()
-        p[3:] /= n
+        p = np.array((x, y, z, qx / n, qy / n, qz / n, qw / n))
         if self.max_age > 0 and (now - stamp) > self.max_age:
             return self._reject(f"stale: stamp {now - stamp:.3f} s old (max {self.max_age:.3f} s)")
         if self.max_future >= 0 and (stamp - now) > self.max_future:
