@@ -21,6 +21,8 @@ from numpy.typing import NDArray
 
 from emp_core.ds import ipm_kernels
 from emp_core.ds.kernel_blocks import JIT_OPTIONS, NUMBA
+from emp_core.ds.kernel_support import compile_or_fall_back
+from emp_core.ds.kernel_support import contiguous as _c
 from emp_core.exceptions import InvalidInputError
 
 __all__ = [
@@ -366,18 +368,10 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
 def _compile_or_fall_back() -> tuple[Callable[..., Any], ...] | None:
     """:func:`_compile`, or None (the numpy version) with a warning when this numba cannot
     compile the kernel."""
-    try:
-        return _compile()
-    except Exception as exc:  # noqa: BLE001 - the numpy version is always there
-        import warnings
-
-        warnings.warn(
-            f"the compiled blend kernel is off ({type(exc).__name__}: {exc}); "
-            "the numpy version is used",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
+    # (a lambda: _compile is looked up when called, so a test can replace it)
+    return compile_or_fall_back(
+        lambda: _compile(), "the compiled edit kernels", "the numpy version is used"
+    )
 
 
 _KERNELS = _compile_or_fall_back()
@@ -390,11 +384,6 @@ def use_kernels() -> bool:
     :func:`emp_core.ds.ipm_kernels.numpy_only` (the same switch as the solvers')."""
     return AVAILABLE and ipm_kernels.use_kernel(None)
 
-
-def _c(a: NDArray[np.float64]) -> NDArray[np.float64]:
-    if a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def blend_segment_maps(

@@ -57,6 +57,7 @@ from .kernel_blocks import (
     pull_into_balls,
     spd_inverse,
 )
+from .kernel_support import compile_or_fall_back
 
 __all__ = [
     "AVAILABLE",
@@ -375,18 +376,10 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
 def _compile_or_fall_back() -> tuple[Callable[..., Any], ...] | None:
     """:func:`_compile`, or None (the numpy solvers) with a warning when this numba cannot
     compile the kernels (e.g. a release that changed an internal the kernels use)."""
-    try:
-        return _compile()
-    except Exception as exc:  # noqa: BLE001 - the numpy solvers are always there
-        import warnings
-
-        warnings.warn(
-            f"the compiled interior points are off ({type(exc).__name__}: {exc}); "
-            "the numpy solvers are used",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
+    # (a lambda: _compile is looked up when called, so a test can replace it)
+    return compile_or_fall_back(
+        lambda: _compile(), "the compiled interior points", "the numpy solvers are used"
+    )
 
 
 _KERNELS = _compile_or_fall_back()

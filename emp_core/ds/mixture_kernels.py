@@ -36,6 +36,8 @@ from numpy.typing import NDArray
 
 from . import ipm_kernels
 from .kernel_blocks import JIT_OPTIONS, NUMBA
+from .kernel_support import compile_or_fall_back
+from .kernel_support import contiguous as _c
 from .mixture import GaussianMixture
 
 __all__ = [
@@ -241,18 +243,10 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
 def _compile_or_fall_back() -> tuple[Callable[..., Any], ...] | None:
     """:func:`_compile`, or None (the numpy code) with a warning when this numba cannot
     compile the kernels."""
-    try:
-        return _compile()
-    except Exception as exc:  # noqa: BLE001 - the numpy code is always there
-        import warnings
-
-        warnings.warn(
-            f"the compiled mixture kernels are off ({type(exc).__name__}: {exc}); "
-            "the numpy code is used",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        return None
+    # (a lambda: _compile is looked up when called, so a test can replace it)
+    return compile_or_fall_back(
+        lambda: _compile(), "the compiled mixture kernels", "the numpy code is used"
+    )
 
 
 _KERNELS = _compile_or_fall_back()
@@ -265,12 +259,6 @@ def use_kernels() -> bool:
     :func:`emp_core.ds.ipm_kernels.numpy_only` (the same switch as the solvers')."""
     return AVAILABLE and ipm_kernels.use_kernel(None)
 
-
-def _c(a: NDArray[Any], dtype: type = np.float64) -> NDArray[Any]:
-    """``a`` as the kernels take it: C-contiguous of ``dtype`` (a copy only when needed)."""
-    if a.dtype == dtype and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=dtype)
 
 
 def posteriors(mixture: GaussianMixture, X: NDArray[np.float64]) -> NDArray[np.float64]:
