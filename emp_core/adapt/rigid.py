@@ -47,6 +47,8 @@ from emp_core.geometry.poses import (
     rotation_delta,
 )
 
+from .laplacian import transform_mixtures_impl
+
 __all__ = ["RigidMotion", "move_policy", "motion_to"]
 
 
@@ -100,17 +102,16 @@ class RigidMotion:
 def _moved_mixtures(
     pos: GaussianMixture, ori: GaussianMixture, R: NDArray[np.float64], t: NDArray[np.float64]
 ) -> tuple[GaussianMixture, GaussianMixture]:
-    """Both mixtures moved (positions by ``x -> R x + t``, the chart by ``z -> R z``): the
-    internal constructor (the public one's stored arrays, without its shape and prior
-    checks), their tables computed together."""
-    covs = R[None] @ np.concatenate([pos.covariances, ori.covariances]) @ R.T[None]
+    """Both mixtures moved (positions by ``x -> R x + t``, the chart by ``z -> R z``), as the
+    elastic update moves its Gaussians (:func:`~emp_core.adapt.laplacian.transform_mixtures_impl`,
+    the compiled kernel when it is on): every segment map ``R``, the nodes from 0 to ``t``."""
     K = pos.n_components
-    a, b = GaussianMixture._trusted_many(
-        [pos.priors, ori.priors],
-        [pos.means @ R.T + t, ori.means @ R.T],
-        [covs[:K], covs[K:]],
+    S = np.broadcast_to(R, (K, 3, 3)).copy()
+    zero = np.zeros((K + 1, 3))
+    moved = transform_mixtures_impl(
+        ((pos, zero, np.broadcast_to(t, (K + 1, 3)).copy(), S), (ori, zero, zero, S))
     )
-    return a, b
+    return moved[0], moved[1]
 
 
 def move_policy(
