@@ -7,8 +7,13 @@ one scripted demonstration: robot -> ``cube_a`` [close] -> box [open] -> lift (b
 ``cube_b`` [close] -> box [open] -> retreat (box)), all six segments remaining
 (``first_segment=0``, the start of the task: the most work an update can cost). Each scenario
 is a stream of ``--updates`` pose updates fed to two
-:class:`~emp_core.tasks.sequencer.SegmentAdapters` over the same learned segments, one update
-to each in turn (so both see the same machine load):
+:class:`~emp_core.tasks.sequencer.SegmentAdapters` over the same learned segments, in blocks of
+``--block`` updates (default 10): a block to one, the same block to the other, the order
+swapped at every block, so both see the same machine load (this VM's speed drifts by 30 %
+and more within a minute: compare a scenario's two sides, not runs). Alternating single
+updates (``--block 1``, the earlier default) runs each side with the other's data just
+through the caches: the reuse side's box moves measured 2-5 % slower against the reference
+that way (three runs each, same minutes):
 
 * **reuse**: the default, a segment is re-morphed only when its inputs moved at least
   ``min_change`` (1 mm / 0.5 deg, :mod:`emp_core.tasks.remorph`), and a segment whose inputs
@@ -63,6 +68,8 @@ from emp_core.tasks.sequencer import SegmentAdapters  # noqa: E402
 #: the goal of issue 19 [ms]: p99 of a whole-task update's CPU time (the ``goal`` column)
 GOAL_P99_MS = 10.0
 JITTER = (3e-4, float(np.deg2rad(0.1)))  # [m], [rad] per axis, static objects
+#: updates fed to one side before the other takes the same ones (``--block``)
+BLOCK = 10
 
 
 def _jitter(rng: np.random.Generator, pose: np.ndarray, m: float, rad: float) -> np.ndarray:
@@ -130,8 +137,9 @@ def _pct(values, q) -> float:
     return float(np.percentile(np.asarray(values, dtype=float) * 1e3, q)) if values else float("nan")
 
 
-def run_scenario(segments, stream) -> dict:
-    """Feed ``stream`` to a reusing and an unconditional SegmentAdapters, one update each in turn."""
+def run_scenario(segments, stream, block: int = BLOCK) -> dict:
+    """Feed ``stream`` to a reusing and an unconditional SegmentAdapters, ``block`` updates to
+    one, then the same to the other, in turn (module docstring)."""
     sides = {
         "reuse": SegmentAdapters([s.make_adapter("emp") for s in segments], segments),
         "reference": SegmentAdapters(
@@ -148,38 +156,44 @@ def run_scenario(segments, stream) -> dict:
     max_rel_dev = 0.0
     max_att_dev = (0.0, 0.0)
     failures = 0
-    for i, (poses, robot_pose) in enumerate(stream):
-        served = {}
-        order = ("reuse", "reference") if i % 2 == 0 else ("reference", "reuse")
+    # the first update alone (every segment morphs on both sides), then blocks
+    chunks = [[0]] + [list(range(i, min(i + block, len(stream)))) for i in range(1, len(stream), block)]
+    for c, chunk in enumerate(chunks):
+        served: dict[str, list] = {}
+        order = ("reuse", "reference") if c % 2 == 0 else ("reference", "reuse")
         for side in order:
-            t_c, t_w = time.thread_time(), time.perf_counter()
-            res = sides[side].adapt(poses, robot_pose, first_segment=0)
-            dt_w, dt_c = time.perf_counter() - t_w, time.thread_time() - t_c
-            failures += sum(not getattr(r.report, "ok", False) for r in res.values())
-            served[side] = res
-            if i == 0:
-                first[side] = dt_w
-                continue
-            wall[side].append(dt_w)
-            cpu[side].append(dt_c)
-            fresh = [r for r in res.values() if not r.reused and not r.moved]
-            morph_s += [r.report.latency_s for r in fresh if r.report is not None]
-            if side == "reuse":
-                remorphed.append(len(fresh))
-                moved.append(sum(r.moved for r in res.values()))
-        if i == 0:
+            served[side] = []
+            for i in chunk:
+                poses, robot_pose = stream[i]
+                t_c, t_w = time.thread_time(), time.perf_counter()
+                res = sides[side].adapt(poses, robot_pose, first_segment=0)
+                dt_w, dt_c = time.perf_counter() - t_w, time.thread_time() - t_c
+                failures += sum(not getattr(r.report, "ok", False) for r in res.values())
+                served[side].append(res)
+                if i == 0:
+                    first[side] = dt_w
+                    continue
+                wall[side].append(dt_w)
+                cpu[side].append(dt_c)
+                fresh = [r for r in res.values() if not r.reused and not r.moved]
+                morph_s += [r.report.latency_s for r in fresh if r.report is not None]
+                if side == "reuse":
+                    remorphed.append(len(fresh))
+                    moved.append(sum(r.moved for r in res.values()))
+        if chunk == [0]:
             continue
-        a, b = served["reuse"], served["reference"]
-        if all(_same_policy(a[k].policy, b[k].policy) for k in a):
-            identical += 1
-        for k in a:
-            max_rel_dev = max(max_rel_dev, _matrix_deviation(a[k].policy, b[k].policy))
-            pa, pb = np.asarray(a[k].policy.attractor_pose), np.asarray(b[k].policy.attractor_pose)
-            dq = 2.0 * np.arccos(min(abs(float(pa[3:] @ pb[3:])), 1.0))
-            max_att_dev = (
-                max(max_att_dev[0], float(np.linalg.norm(pa[:3] - pb[:3]))),
-                max(max_att_dev[1], dq),
-            )
+        for a, b in zip(served["reuse"], served["reference"], strict=True):
+            if all(_same_policy(a[k].policy, b[k].policy) for k in a):
+                identical += 1
+            for k in a:
+                max_rel_dev = max(max_rel_dev, _matrix_deviation(a[k].policy, b[k].policy))
+                pa = np.asarray(a[k].policy.attractor_pose)
+                pb = np.asarray(b[k].policy.attractor_pose)
+                dq = 2.0 * np.arccos(min(abs(float(pa[3:] @ pb[3:])), 1.0))
+                max_att_dev = (
+                    max(max_att_dev[0], float(np.linalg.norm(pa[:3] - pb[:3]))),
+                    max(max_att_dev[1], dq),
+                )
     n = len(stream) - 1
     row = {
         "updates": n,
@@ -207,10 +221,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--updates", type=int, default=100, help="pose updates per scenario")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--block", type=int, default=BLOCK,
+                    help="updates fed to one side before the other takes them (1: alternate)")
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args(argv)
     if args.updates < 2:
         ap.error("--updates must be at least 2")
+    if args.block < 1:
+        ap.error("--block must be at least 1")
     load0 = os.getloadavg()
     t0 = time.perf_counter()
     segments, _, nominal, start = learn(seed=args.seed)
@@ -225,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     all_morphs: list[float] = []
     for name, stream in scenarios(rng, nominal, start, args.updates).items():
-        row = run_scenario(segments, stream)
+        row = run_scenario(segments, stream, args.block)
         all_morphs += row.pop("morph_latencies_s")
         rows[name] = row
     hdr = (f"{'scenario':<24} {'morphed+moved':>13} | {'reuse p50/p99/max ms':>21} {'cpu p50/p99':>12}"
@@ -261,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
         "jitter_m_rad": list(JITTER),
         "goal_p99_ms": GOAL_P99_MS,
         "updates": args.updates,
+        "block": args.block,
         "seed": args.seed,
         "scenarios": rows,
         "segment_morph_ms": {"p50": m50, "p99": m99, "n": len(all_morphs)},
