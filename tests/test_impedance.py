@@ -24,6 +24,22 @@ from emp_core.control.impedance import (
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import quaternion_from_rotvec
 
+
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def law(request, monkeypatch):
+    """Every test of the controller runs on both implementations of a tick's law: the
+    compiled kernel (the default when numba is there) and the numpy code (its reference and
+    fallback), so the behaviour pinned here -- limits, hold, guards -- holds for both (and a
+    mutant of either is caught here, tools/mutants.yaml)."""
+    from emp_core.control import impedance_kernel
+
+    if request.param == "numpy":
+        monkeypatch.setattr(impedance_kernel, "AVAILABLE", False)
+    elif not impedance_kernel.AVAILABLE:
+        pytest.skip("numba not available: the compiled law is not used")
+    return request.param
+
+
 LAM = np.array([120.0, 60.0, 30.0])
 Q_HOME = np.array([0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398])
 Q_LO = np.array([-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159])

@@ -109,9 +109,12 @@
   file: emp_core/control/pose_gate.py
   description: NaN poses pass the finiteness check
   original: |
-    if p.shape != (7,) or not np.all(np.isfinite(p)):
+    if not (
+        isfinite(x) and isfinite(y) and isfinite(z)
+        and isfinite(qx) and isfinite(qy) and isfinite(qz) and isfinite(qw)
+    ):  # fmt: skip
   replacement: |
-    if p.shape != (7,):
+    if False:
   tests: [tests/test_pose_gate.py]
 
 # ------------------------------------------------------------------ controller: watchdog and hold
@@ -253,6 +256,24 @@
     if False:
   tests: [tests/test_impedance.py]
 
+- id: impedance_kernel.rate_limit_removed
+  file: emp_core/control/impedance_kernel.py
+  description: the compiled law does not rate-limit the command (the controller's default path)
+  original: |
+    lo, hi = last[j] - step, last[j] + step
+  replacement: |
+    lo, hi = -math.inf, math.inf
+  tests: [tests/test_impedance.py]
+
+- id: impedance_kernel.torque_not_saturated
+  file: emp_core/control/impedance_kernel.py
+  description: the compiled law does not clip |g + u| to the torque limits
+  original: |
+    o = _clamp(total, -lim[j], lim[j])
+  replacement: |
+    o = total
+  tests: [tests/test_impedance.py]
+
 - id: impedance.gravity_always_added
   file: emp_core/control/impedance.py
   description: gravity_compensation false still commands gravity (libfranka would add it twice)
@@ -343,8 +364,9 @@
   file: emp_core/ds/certificate.py
   description: orientation samples outside the chart's domain (|z| > 1.5 rad) are kept
   original: |
-    Z = np.where((nz > 1.5)[:, None], Z * (1.5 / np.maximum(nz, 1e-12))[:, None], Z)
-  replacement: ""
+    _CHART_RADIUS = 1.5
+  replacement: |
+    _CHART_RADIUS = 1e300
   tests: [tests/test_certificate.py]
 
 - id: certificate.position_lmi_ignored
@@ -508,9 +530,9 @@
   file: emp_core/adapt/validation.py
   description: positions below the workspace box's lower corner are accepted
   original: |
-    if (x < lo).any() or (x > hi).any():
+    if any(v < a for v, a in zip(xs, lo.tolist(), strict=True)) or any(
   replacement: |
-    if (x > hi).any():
+    if False or any(
   tests: [tests/test_elastic.py]
 
 - id: elastic.quaternion_norm_unchecked
@@ -533,13 +555,13 @@
   tests: [tests/test_elastic.py]
 
 - id: baseline.dynamics_not_rotated
-  file: emp_core/adapt/baseline.py
-  description: the rigid baseline moves the Gaussians but not the position A_k
+  file: emp_core/adapt/rigid.py
+  description: a rigid motion of a policy (the baseline's, a moved segment's) moves the Gaussians but not the position A_k
   original: |
     R[None] @ np.asarray(pos.A) @ RT,
   replacement: |
     np.asarray(pos.A),
-  tests: [tests/test_elastic.py]
+  tests: [tests/test_elastic.py, tests/test_rigid_moves.py]
 
 # ------------------------------------------------------------------ sequencer activation
 - id: sequencer.orientation_ignored

@@ -585,15 +585,6 @@ class PassiveDsImpedance:
             out = g + u if gn.gravity_compensation else u
         self._last_cmd = u
         return out, n_rate, n_sat
-        # libfranka adds g itself: |u| and |g + u| within the limits, then the rate once more
-        # (the bounds move with g; the rate is the condition libfranka aborts on).
-        lo = np.maximum(gn._neg_limits, gn._neg_limits - g)
-        hi = np.minimum(gn.torque_limits, gn.torque_limits - g)
-        out = np.minimum(np.maximum(cmd_rl, lo), hi)
-        n_sat = int(np.count_nonzero(out != cmd_rl))
-        out = np.minimum(np.maximum(out, last - step), last + step)
-        self._last_cmd = out
-        return out, n_rate, n_sat
 
     def step(
         self,
