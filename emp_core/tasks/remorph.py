@@ -70,7 +70,6 @@ from numpy.typing import NDArray
 from emp_core.adapt.adapter import MOVED_INPUT_TOL
 from emp_core.adapt.rigid import RigidMotion
 from emp_core.exceptions import InvalidInputError
-from emp_core.geometry.rotations import quaternion_distance
 
 __all__ = [
     "DEFAULT_MIN_CHANGE",
@@ -105,7 +104,12 @@ def _valid_pose(value: Any) -> NDArray[np.float64] | None:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
         return None
-    if arr.shape != (7,) or not np.all(np.isfinite(arr)) or not np.linalg.norm(arr[3:]) > 0.0:
+    if arr.shape != (7,):
+        return None
+    v = arr.tolist()  # the checks on floats (~5x cheaper than numpy's for 7 numbers)
+    if not all(map(math.isfinite, v)):
+        return None
+    if not math.sqrt(v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]) > 0.0:
         return None
     return arr
 
@@ -122,7 +126,8 @@ class PoseSnapper:
 
     def __init__(self, min_change: tuple[float, float]) -> None:
         self.min_change = min_change
-        self._kept: dict[str, NDArray[np.float64]] = {}
+        # name -> (kept pose, its position and unit quaternion as floats)
+        self._kept: dict[str, tuple[NDArray[np.float64], list[float], tuple[float, ...]]] = {}
 
     def snap(self, name: str, value: Any) -> Any:
         """The pose to use for ``name`` given the measurement ``value`` (7,).
@@ -136,24 +141,34 @@ class PoseSnapper:
         if pose is None:
             self._kept.pop(name, None)
             return value
+        v = pose.tolist()
+        x, q = v[:3], _unit(v[3:])
         kept = self._kept.get(name)
-        if kept is not None and not self._moved(pose, kept):
-            return kept
+        if kept is not None and not self._moved(x, q, kept[1], kept[2]):
+            return kept[0]
         pose.setflags(write=False)
-        self._kept[name] = pose
+        self._kept[name] = (pose, x, q)
         return pose
 
-    def _moved(self, pose: NDArray[np.float64], kept: NDArray[np.float64]) -> bool:
+    def _moved(self, x: list[float], q: tuple[float, ...], kx: list[float], kq) -> bool:
+        """Whether position ``x`` / unit quaternion ``q`` (floats) moved at least
+        ``min_change`` from the kept ``kx`` / ``kq``: the position distance, then the
+        rotation angle ``2 acos(|q . kq|)`` (:func:`~emp_core.geometry.rotations.quaternion_distance`)."""
         dm, dr = self.min_change
-        if float(np.linalg.norm(pose[:3] - kept[:3])) >= dm:
+        d0, d1, d2 = x[0] - kx[0], x[1] - kx[1], x[2] - kx[2]
+        if math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= dm:
             return True
-        qa = pose[3:] / np.linalg.norm(pose[3:])
-        qb = kept[3:] / np.linalg.norm(kept[3:])
-        return float(quaternion_distance(qa, qb)) >= dr
+        dot = abs(q[0] * kq[0] + q[1] * kq[1] + q[2] * kq[2] + q[3] * kq[3])
+        return 2.0 * math.acos(min(dot, 1.0)) >= dr
 
     def clear(self) -> None:
         """Forget every kept pose (the next measurement of each counts as a change)."""
         self._kept.clear()
+
+
+def _unit(q: list[float]) -> tuple[float, ...]:
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
 
 
 def same_inputs(a: Sequence[Any] | None, b: Sequence[Any] | None) -> bool:
@@ -174,7 +189,9 @@ def same_inputs(a: Sequence[Any] | None, b: Sequence[Any] | None) -> bool:
             and x.dtype == np.float64
             and y.dtype == np.float64
             and x.shape == y.shape == (7,)
-            and np.array_equal(x, y)
+            # = np.array_equal on floats: -0.0 == 0.0, NaN never equal (tolist makes a new
+            # float object per entry, so list equality's identity shortcut never applies)
+            and x.tolist() == y.tolist()
         ):
             return False
     return True
