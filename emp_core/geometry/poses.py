@@ -102,6 +102,10 @@ def quat_multiply_floats(
 
 def quat_normalize_floats(q: Sequence[float]) -> tuple[float, ...]:
     """``q / |q|`` for a quaternion (or any vector) given as floats."""
+    if len(q) == 4:  # unrolled: the same sum, in the same order, without a generator
+        x, y, z, w = q
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        return (x / n, y / n, z / n, w / n)
     n = math.sqrt(sum(v * v for v in q))
     return tuple(v / n for v in q)
 
