@@ -576,3 +576,24 @@ def test_policy_node_status_names_the_remorphed_and_reused_segments(
         v = values(status.last)
         assert v["segments_moved"] == "2,5" and v["segments_reused"] == "0", v
         assert v["adaptation_failures"] == "0", v
+
+
+def test_benchmark_passes_repeat_the_same_work(task):
+    """benchmarks.multistep_morph's smoke case: every pass serves the first pass's policies
+    bit for bit (its ``best`` columns rely on it), the counts and the two sides' agreement."""
+    from benchmarks.multistep_morph import run_scenario, scenarios
+
+    segments, nominal, start, _ = task
+    streams = scenarios(np.random.default_rng(5), nominal, start, 4)
+    row = run_scenario(segments, streams["cube_a moves"], block=2, passes=2)
+    assert row["passes"] == 2 and row["updates"] == 4
+    assert row["deterministic_passes"]
+    assert row["identical_updates"] == 4  # only cube_a moved: reuse = re-morph, bit for bit
+    assert row["segments_remorphed_mean"] == 2.0 and row["segments_moved_mean"] == 0.0
+    assert row["failed_segment_morphs"] == 0
+    for side in ("reuse", "reference"):
+        r = row[side]
+        assert 0.0 < r["cpu_best_p50_ms"] <= r["cpu_best_p99_ms"] < float("inf")
+        assert 0.0 < r["cpu_p50_ms"] <= r["cpu_p99_ms"] < float("inf")
+    row = run_scenario(segments, streams[f"{BOX} moves"], block=3, passes=2)
+    assert row["deterministic_passes"] and row["segments_moved_mean"] == 2.0
