@@ -90,14 +90,24 @@ class _Capture:
         self.tags.append((d.label, d.size, d.stride))
 
 
-@pytest.fixture
-def node():
+@pytest.fixture(params=["compiled", "pinocchio"])
+def node(request, monkeypatch):
+    """The in-process node on both implementations of its rigid-body terms: the compiled
+    kernel (emp_core.robot.dynamics_kernel, the default with numba) and pinocchio (its
+    reference and fallback)."""
+    from emp_core.robot import dynamics_kernel
+
+    if request.param == "pinocchio":
+        monkeypatch.setattr(dynamics_kernel, "AVAILABLE", False)
+    elif not dynamics_kernel.AVAILABLE:
+        pytest.skip("numba not available: the compiled terms are not used")
     ctx = Context()
     rclpy.init(context=ctx, domain_id=unique_domain_id())
     n = make_controller_node_class()(
         context=ctx, parameter_overrides=[Parameter("watchdog_timeout", value=0.05)]
     )
     n._cmd_pub = _Capture()
+    assert n.model.compiled == (request.param == "compiled")
     try:
         yield n
     finally:

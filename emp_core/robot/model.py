@@ -12,7 +12,12 @@ frame ``panda_hand_tcp`` (ROS name ``fr3_hand_tcp``):
 
 Joint vectors are (7,) in URDF order ``panda_joint1..7`` (= ``fr3_joint1..7``), [rad], [rad/s],
 [rad/s^2]; torques [N m]. The checked public methods validate their input; the control loop calls
-:meth:`RobotModel.terms_unchecked`, which skips the checks.
+:meth:`RobotModel.terms_unchecked` or :meth:`RobotModel.tick_terms`, which skip the checks.
+
+Those two compute their terms with one compiled function (:mod:`emp_core.robot.dynamics_kernel`,
+numba) when it is available, handles the model (7 revolute joints in a chain) and agrees with
+pinocchio at a few states checked at construction; otherwise, or with ``compiled=False``, with
+pinocchio, the reference (``tests/test_dynamics_kernel.py`` keeps both equal to ~1e-13).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from numpy.typing import NDArray
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.rotations import pose_from_transform
 
+from . import dynamics_kernel as _dyn
 from .fr3 import FINGER_JOINT_NAMES, URDF_JOINT_NAMES, URDF_TCP_FRAME, default_urdf_path
 
 __all__ = ["DEFAULT_FINGER_POSITION", "DynamicsTerms", "RobotModel"]
@@ -81,6 +87,9 @@ class RobotModel:
         value the simulator (or real gripper) holds them at, or gravity compensation is biased.
     tcp_frame : str
         URDF frame used as TCP (default ``panda_hand_tcp``).
+    compiled : bool
+        Use the compiled terms (:mod:`emp_core.robot.dynamics_kernel`) on the hot path when
+        possible (:attr:`compiled` says whether they are used).
 
     Raises
     ------
@@ -95,6 +104,7 @@ class RobotModel:
         *,
         finger_position: float = DEFAULT_FINGER_POSITION,
         tcp_frame: str = URDF_TCP_FRAME,
+        compiled: bool = True,
     ) -> None:
         import pinocchio as pin
 
@@ -139,6 +149,42 @@ class RobotModel:
         self.q_upper = np.array(model.upperPositionLimit, dtype=float)
         self.q_lower.setflags(write=False)
         self.q_upper.setflags(write=False)
+        #: whether the hot path runs the compiled kernel (else pinocchio)
+        self.compiled = False
+        self._kernel_args: tuple[NDArray[np.float64], NDArray[np.float64]] = (
+            np.empty((7, 29)), np.empty(16))
+        if compiled and _dyn.AVAILABLE:
+            self._enable_kernel()
+
+    def _enable_kernel(self) -> None:
+        """Use the compiled terms if the kernel handles this model and agrees with pinocchio
+        (to 1e-9 of each term's size at a few states in and beyond the joint limits); else
+        warn and keep pinocchio."""
+        import warnings
+
+        try:
+            self._kernel_args = _dyn.chain_parameters(self._model, self._tcp_id).packed()
+            _dyn.warm_up()
+            self.compiled = True
+            rng = np.random.default_rng(0)
+            for _ in range(8):
+                q = rng.uniform(self.q_lower - 0.5, self.q_upper + 0.5)
+                dq = rng.uniform(-3.0, 3.0, _N_ARM)
+                got = self.tick_terms(q, dq)
+                self.compiled = False
+                ref = self.tick_terms(q, dq)
+                self.compiled = True
+                for a, b in zip(got, ref, strict=True):
+                    if not np.abs(a - b).max() <= 1e-9 * max(np.abs(b).max(), 1.0):
+                        raise InvalidInputError(f"compiled terms differ from pinocchio at q={q}")
+        except Exception as exc:  # noqa: BLE001 - any failure: pinocchio, and say so
+            self.compiled = False
+            warnings.warn(
+                f"robot model: compiled dynamics off ({type(exc).__name__}: {exc}); "
+                "using pinocchio",
+                RuntimeWarning,
+                stacklevel=3,
+            )
 
     @property
     def nq(self) -> int:
@@ -210,6 +256,36 @@ class RobotModel:
         Jacobian; the TCP pose, a view into pinocchio's data, is copied here). ``mass=False``
         skips M (its ``crba``; ``mass`` is then None): M^-1 has its own algorithm.
         """
+        if self.compiled:
+            pose, J, nle, g, Minv = self.tick_terms(q, dq)
+            M = None
+            if mass:
+                M = self._pin.crba(self._model, self._data, q)
+                M = np.triu(M) + np.triu(M, 1).T
+            return DynamicsTerms(pose[:3], pose[3:], J, nle, g, M, Minv)
+        return self._terms_pinocchio(q, dq, mass)
+
+    def tick_terms(
+        self, q: NDArray[np.float64], dq: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], ...]:
+        """(pose (7,), J (6, 7), n (7,), g (7,), M^-1 (7, 7)) at (q, dq), new arrays, unchecked.
+
+        The terms of :class:`DynamicsTerms` without building it (the controller's tick): pose =
+        TCP (x, y, z, qx, qy, qz, qw) in the base frame [m], w >= 0; the rest as there. q, dq
+        must be finite float64 arrays (7,) [rad], [rad/s].
+        """
+        if self.compiled:
+            pose, J, nle, g, Minv = (np.empty(7), np.empty((6, 7)), np.empty(7), np.empty(7),
+                                     np.empty((7, 7)))  # fmt: skip
+            chain, tcp = self._kernel_args
+            if _dyn.arm_terms(q, dq, chain, tcp, pose, J, nle, g, Minv):
+                return pose, J, nle, g, Minv
+        t = self._terms_pinocchio(q, dq, False)
+        return (np.concatenate((t.tcp_position, t.tcp_quaternion)), t.jacobian, t.nonlinear,
+                t.gravity, t.mass_inverse)  # fmt: skip
+
+    def _terms_pinocchio(self, q, dq, mass: bool) -> DynamicsTerms:
+        """:meth:`terms_unchecked` by pinocchio (the reference of the compiled kernel)."""
         pin, model, data = self._pin, self._model, self._data
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacement(model, data, self._tcp_id)
