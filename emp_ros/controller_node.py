@@ -29,9 +29,10 @@ Behaviour
   callback (so a lockstep simulator never waits on a timer). The command carries the stamp of
   the state it answers in ``layout.dim[0]`` (label ``stamp``, size = sec, stride = nanosec),
   the exact-matching convention of ``sim/sim_node.py``. The torque is computed by
-  :class:`emp_core.control.impedance.PassiveDsImpedance` on the pinocchio terms of
-  :class:`emp_core.robot.model.RobotModel`; ``ee_pose``/``ee_twist`` are stamped with the joint
-  state's stamp (the measurement they describe).
+  :class:`emp_core.control.impedance.PassiveDsImpedance` on the rigid-body terms of
+  :class:`emp_core.robot.model.RobotModel` (compiled, :mod:`emp_core.robot.dynamics_kernel`;
+  pinocchio without numba); ``ee_pose``/``ee_twist`` are stamped with the joint state's stamp
+  (the measurement they describe).
 * Watchdog: a twist older than ``watchdog_timeout`` [s] of the node clock (sim time with
   ``use_sim_time``) -- or none yet -- switches to *hold*: zero desired velocity plus a weak
   Cartesian spring (``hold_linear_stiffness``, ``hold_angular_stiffness``) to the pose latched at
@@ -64,7 +65,9 @@ on a 2-core machine, more than the control law itself. So ``joint_states`` is su
 and decoded by :mod:`emp_core.io.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
 published as pre-serialised bytes, and after answering a state the callback keeps waiting
 for ``joint_states`` directly on a private wait set for up to ``lockstep_burst_s`` [s] (0
-disables it); timers and parameter services run between bursts. Nothing else wakes the loop:
+disables it); timers and parameter services run between bursts. The rigid-body terms are one
+compiled call (:meth:`emp_core.robot.model.RobotModel.tick_terms`, ~100 us of pinocchio calls
+before) and the three tick times are recorded in one call. Nothing else wakes the loop:
 when a joint state comes, the newest ``emp/desired_twist`` (raw,
 :class:`emp_core.io.cdr.TwistStampedParser`; a polled keep-last 1 reader) is read first -- on
 the node clock it arrived at, which moves only with ``/clock`` at the states -- then the
@@ -372,9 +375,9 @@ class ControllerNode(Node):
         self._last_state_ns: int | None = None
         self._late_reported = 0
         self._last_warn: dict[str, float] = {}
-        self._compute_times = TickTimes()  # wall time, state received -> torque ready (no DDS)
-        self._times = TickTimes()  # wall time, state received -> torque published
-        self._cpu_times = TickTimes()  # CPU time of the same span (robust to a busy machine)
+        # per tick, in one call: wall time state received -> torque ready (no DDS), -> torque
+        # published, and the CPU time of that span (robust to a busy machine)
+        self._times = TickTimes(columns=3)
         self._torque_limits = np.array(values["torque_limits"], dtype=float)
         self._inv_torque_limits = 1.0 / self._torque_limits
 
@@ -569,11 +572,11 @@ class ControllerNode(Node):
         self._poll_twist()
         self._clock_reader.drain()  # /clock (use_sim_time) is read here, never waited for
         try:
-            js = self._parser.parse(raw)
+            sec, nanosec, names, pos, vel = self._parser.parse_state(raw)
         except InvalidInputError as exc:
             self._warn("cdr", f"undecodable joint state: {exc}")
             return  # no stamp to answer
-        self._tick(t0, c0, js.sec, js.nanosec, js.names, js.position, js.velocity)
+        self._tick(t0, c0, sec, nanosec, names, pos, vel)
 
     def _on_joint_state(self, msg) -> None:
         """Same as the raw callback, for a sensor_msgs/JointState object."""
@@ -593,14 +596,16 @@ class ControllerNode(Node):
 
     def _tick(self, t0: float, c0: float, sec: int, nanosec: int, names, pos, vel) -> None:
         """Answer one joint state with exactly one torque command (never a non-finite one)."""
-        with self._clock_handle:  # = get_clock().now(), without building a Time object
-            now_ns = self._clock_handle.get_now().nanoseconds
-        self.counts["ticks"] += 1
+        clock = self._clock_handle
+        with clock:  # = get_clock().now(), without building a Time object
+            now_ns = clock.get_now().nanoseconds
+        counts = self.counts
+        counts["ticks"] += 1
         self._js_wall = t0
         stamp_ns = sec * 1_000_000_000 + nanosec
         last = self._last_state_ns
         if last is not None and stamp_ns - last > 2 * self._control_period_ns:
-            self.counts["late_states"] += 1  # a state (and so its torque) came late
+            counts["late_states"] += 1  # a state (and so its torque) came late
         self._last_state_ns = stamp_ns
         self._ee_valid = False
         state = self._joints.select(names, pos, vel)
@@ -612,8 +617,6 @@ class ControllerNode(Node):
             except Exception as exc:  # noqa: BLE001 - the answer must go out
                 self._warn("compute", f"controller step failed: {type(exc).__name__}: {exc}")
                 tau = None
-            if tau is not None and not math.isfinite(float(tau @ tau)):
-                tau = None
             if tau is None:
                 self._ee_valid = False
                 try:
@@ -623,7 +626,7 @@ class ControllerNode(Node):
                 except Exception:  # noqa: BLE001
                     pass
         if tau is None:
-            self.counts["fallbacks"] += 1
+            counts["fallbacks"] += 1
             self._warn(
                 "fallback", "non-finite state or torque: sending gravity compensation only"
             )
@@ -631,66 +634,66 @@ class ControllerNode(Node):
             # a zero command) without a torque jump
             tau = self.controller.fallback(self._last_gravity)
         out = self._cmd_enc.encode(tau, sec, nanosec)
-        self._compute_times.add(time.perf_counter() - t0)
+        t1 = time.perf_counter()
         self._cmd_pub.publish(out)
-        self._times.add(time.perf_counter() - t0)
-        self._cpu_times.add(time.thread_time() - c0)
-        if self._ee_valid and self.counts["ticks"] % self._divider == 0:
+        self._times.add(t1 - t0, time.perf_counter() - t0, time.thread_time() - c0)
+        if self._ee_valid and counts["ticks"] % self._divider == 0:
             if self._ee_pose_read:
                 self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
             if self._ee_twist_read:
                 self._ee_vel = self._ee_jacobian @ self._ee_dq
                 self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
 
-    def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray:
-        terms = self.model.terms_unchecked(q, dq, mass=False)  # the law needs M^-1 only
-        self._last_gravity = terms.gravity
-        pose = self._last_pose
-        pose[:3] = terms.tcp_position
-        pose[3:] = terms.tcp_quaternion
+    def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray | None:
+        """The torque (7,) [N m] for the state (q, dq), or None when it is not finite."""
+        # the law needs M^-1 only; pose (7,) is a new array each tick (compiled kernel or
+        # pinocchio, emp_core.robot.model)
+        pose, J, nle, g, Minv = self.model.tick_terms(q, dq)
+        self._last_gravity = g
+        self._last_pose = pose
         # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
+        twist_ns = self._twist_ns
         fresh = (
-            self._twist_ns is not None
+            twist_ns is not None
             and now_ns > 0
-            and now_ns - self._twist_ns <= self._watchdog_ns
+            and now_ns - twist_ns <= self._watchdog_ns
         )
-        event = self.watchdog.update(fresh)
-        if event == "resumed":
-            self._log_mode("tracking the desired twist")
-        elif event == "tripped":
-            self.counts["watchdog_trips"] += 1
-            self._log_mode(
-                f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
-                warn=True,
-            )
+        watchdog = self.watchdog
+        if fresh is not (watchdog.mode == "active"):
+            event = watchdog.update(fresh)
+            if event == "resumed":
+                self._log_mode("tracking the desired twist")
+            elif event == "tripped":
+                self.counts["watchdog_trips"] += 1
+                self._log_mode(
+                    f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
+                    warn=True,
+                )
         if fresh:
             twist, hold = self._twist, None
         else:
-            twist, hold = self._zero_twist, self.watchdog.latch(pose)
+            twist, hold = self._zero_twist, watchdog.latch(pose)
         cmd = self.controller.step_unchecked(
-            q,
-            dq,
-            terms.tcp_position,
-            terms.tcp_quaternion,
-            terms.jacobian,
-            terms.mass_inverse,
-            terms.nonlinear,
-            terms.gravity,
-            twist,
-            hold,
+            q, dq, pose[:3], pose[3:], J, Minv, nle, g, twist, hold
         )
-        if cmd.saturated:
-            self.counts["saturated_ticks"] += 1
-        if cmd.rate_limited:
-            self.counts["rate_limited_ticks"] += 1
-        if cmd.velocity_limited:
-            self.counts["velocity_limited_ticks"] += 1
-        r = float(np.max(np.abs(cmd.torque) * self._inv_torque_limits))
+        if cmd.saturated or cmd.rate_limited or cmd.velocity_limited:
+            counts = self.counts
+            if cmd.saturated:
+                counts["saturated_ticks"] += 1
+            if cmd.rate_limited:
+                counts["rate_limited_ticks"] += 1
+            if cmd.velocity_limited:
+                counts["velocity_limited_ticks"] += 1
+        torque = cmd.torque
+        # one reduction: NaN/inf anywhere makes it non-finite; |tau| / limit at its max
+        r = float((np.abs(torque) * self._inv_torque_limits).max())
+        if not math.isfinite(r):
+            return None
         if r > self.max_torque_ratio:
             self.max_torque_ratio = r
-        self._ee_jacobian, self._ee_dq = terms.jacobian, dq  # ee_twist = J dq, when published
+        self._ee_jacobian, self._ee_dq = J, dq  # ee_twist = J dq, when published
         self._ee_valid = True
-        return cmd.torque
+        return torque
 
     def _log_mode(self, text: str, warn: bool = False) -> None:
         # rclpy loggers pin the severity per call site: one call site per severity.
@@ -703,9 +706,9 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ status
     def status_values(self) -> dict[str, str]:
         """The key/values reported on ``emp/status`` (strings)."""
-        p50, p99, pmax = self._times.percentiles_us()
-        k50, k99, _ = self._compute_times.percentiles_us()
-        c50, c99, _ = self._cpu_times.percentiles_us()
+        k50, k99, _ = self._times.percentiles_us(0)
+        p50, p99, pmax = self._times.percentiles_us(1)
+        c50, c99, _ = self._times.percentiles_us(2)
         hold_err = math.nan
         if self.hold_pose is not None and np.all(np.isfinite(self._last_pose)):
             hold_err = float(np.linalg.norm(self._last_pose[:3] - self.hold_pose[:3]))

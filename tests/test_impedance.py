@@ -540,3 +540,28 @@ def test_fallback_goes_to_gravity_compensation_at_the_rate_limit():
             assert np.max(np.abs(u_new)) <= np.max(np.abs(u)) + 1e-12
             u = u_new
         np.testing.assert_allclose(out, np.clip(g, -TAU_MAX, TAU_MAX) if gc else 0.0, atol=1e-12)
+
+
+def test_a_non_finite_tick_does_not_become_the_rate_limits_reference():
+    """A tick whose terms are not finite (a model failure) gives a non-finite command, which
+    the node replaces by the fallback; the rate limit keeps the last finite command as its
+    reference, so the fallback itself is finite and one step from what was sent."""
+    rng = np.random.default_rng(26)
+    for gc in (True, False):
+        ctl = PassiveDsImpedance(_gains(gravity_compensation=gc))
+        t = _random_terms(rng)
+        for _ in range(5):
+            ctl.step(**t, desired_twist=np.array([0.2, 0, 0, 0, 0, 0.5]))
+        sent = ctl._last_cmd.copy()
+        assert np.all(np.isfinite(sent)) and np.any(sent != 0.0)
+        cmd = ctl.step_unchecked(
+            t["q"], t["dq"], t["position"], t["quaternion"], t["jacobian"],
+            t["mass_inverse"], np.full(7, np.nan), t["gravity"], np.zeros(6), None,
+        )  # fmt: skip
+        assert not np.all(np.isfinite(cmd.torque))
+        np.testing.assert_array_equal(ctl._last_cmd, sent)
+        g = t["gravity"]
+        out = ctl.fallback(g)
+        assert np.all(np.isfinite(out))
+        u = out - g if gc else out
+        assert np.max(np.abs(u - sent)) <= 1.0 + 1e-12

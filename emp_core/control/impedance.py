@@ -583,7 +583,8 @@ class PassiveDsImpedance:
         if (u_rl != u).any():
             u = u_rl
             out = g + u if gn.gravity_compensation else u
-        self._last_cmd = u
+        if math.isfinite(float(u @ u)):  # a non-finite u is never the rate limit's reference
+            self._last_cmd = u
         return out, n_rate, n_sat
 
     def step(
@@ -689,7 +690,8 @@ class PassiveDsImpedance:
         if not ok:
             return None
         self._basis_cols = basis
-        self._last_cmd = u
+        if math.isfinite(float(u @ u)):  # a non-finite u is never the rate limit's reference
+            self._last_cmd = u
         return ImpedanceCommand(
             torque=out, wrench=wrench, saturated=n_sat, rate_limited=n_rate, velocity_limited=n_vel
         )

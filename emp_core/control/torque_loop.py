@@ -13,7 +13,8 @@ here, each rule testable without rclpy:
 * :class:`HoldWatchdog`: tracking while the desired twist is fresh, otherwise *hold* the pose
   latched at the switch;
 * :func:`controller_health`: the status level and message;
-* :class:`TickTimes`: the ring buffer behind the timing percentiles of the status.
+* :class:`TickTimes`: the ring buffer behind the timing percentiles of the status (several
+  values per tick in one call).
 """
 
 from __future__ import annotations
@@ -314,20 +315,29 @@ def controller_health(
 
 
 class TickTimes:
-    """Ring buffer of per-tick times [s] (the last ``size`` ticks)."""
+    """Ring buffer of per-tick times [s] (the last ``size`` ticks), ``columns`` per tick.
 
-    def __init__(self, size: int = 2000) -> None:
-        self.buf = np.zeros(size)
+    ``add(dt0, dt1, ...)`` records one tick's ``columns`` values in one call (the controller
+    records three: compute, tick and CPU time); ``percentiles_us(column)`` reads one of them.
+    """
+
+    def __init__(self, size: int = 2000, columns: int = 1) -> None:
+        if size < 1 or columns < 1:
+            raise InvalidInputError(f"Expected size and columns >= 1, got {size}, {columns}")
+        self._rows: list[tuple[float, ...]] = [(0.0,) * columns] * size
+        self._size = size
         self.n = 0
 
-    def add(self, dt: float) -> None:
-        self.buf[self.n % self.buf.shape[0]] = dt
+    def add(self, *dt: float) -> None:
+        """Record one tick: its ``columns`` values [s] (unchecked: the hot path)."""
+        self._rows[self.n % self._size] = dt
         self.n += 1
 
-    def percentiles_us(self) -> tuple[float, float, float]:
-        """(p50, p99, max) [us] of the buffered ticks (NaN without any)."""
-        k = min(self.n, self.buf.shape[0])
+    def percentiles_us(self, column: int = 0) -> tuple[float, float, float]:
+        """(p50, p99, max) [us] of one column of the buffered ticks (NaN without any)."""
+        k = min(self.n, self._size)
         if k == 0:
             return (math.nan, math.nan, math.nan)
-        p50, p99 = np.percentile(self.buf[:k], [50.0, 99.0])
-        return float(p50 * 1e6), float(p99 * 1e6), float(self.buf[:k].max() * 1e6)
+        x = np.array([row[column] for row in self._rows[:k]], dtype=float)
+        p50, p99 = np.percentile(x, [50.0, 99.0])
+        return float(p50 * 1e6), float(p99 * 1e6), float(x.max() * 1e6)

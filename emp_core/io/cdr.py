@@ -158,24 +158,53 @@ class JointStateParser:
         self._names: tuple[str, ...] = ()
         self._layout: tuple[tuple[int, int], ...] = ()
         self._block: tuple | None = None
+        self._names_range = (0, 0)
+        self._names_raw = b""
 
     def parse(self, raw: bytes) -> RawJointState:
         """Decode one message (see :func:`parse_joint_state`)."""
-        if len(raw) == self._len and raw[:2] == _HEADER[:2]:
-            sec, nanosec = _STAMP.unpack_from(raw, 4)
-            (n_frame,) = _U32.unpack_from(raw, 12)
-            if (
-                n_frame == self._n_frame
-                and b"".join([raw[a:b] for a, b in self._spans]) == self._key
-            ):
-                block = self._block
-                if block is None:
-                    p, v, e = _arrays(raw, self._layout)
-                else:
-                    off, count, (a0, b0), (a1, b1), (a2, b2) = block
-                    b = np.frombuffer(raw, dtype="<f8", count=count, offset=off).copy()
-                    p, v, e = b[a0:b0], b[a1:b1], b[a2:b2]
-                return RawJointState(sec, nanosec, self._names, p, v, e)
+        fast = self._fast(raw)
+        if fast is not None:
+            return RawJointState(fast[0], fast[1], self._names, fast[2], fast[3], fast[4])
+        return self._full(raw)
+
+    def parse_state(
+        self, raw: bytes
+    ) -> tuple[int, int, tuple[str, ...], NDArray[np.float64], NDArray[np.float64]]:
+        """(sec, nanosec, names, position, velocity) of one message: :meth:`parse` without
+        building a :class:`RawJointState` (the controller's tick). Raises as :meth:`parse`."""
+        fast = self._fast(raw)
+        if fast is None:
+            js = self._full(raw)
+            return js.sec, js.nanosec, js.names, js.position, js.velocity
+        return fast[0], fast[1], self._names, fast[2], fast[3]
+
+    def _fast(self, raw: bytes):
+        """(sec, nanosec, p, v, e) when ``raw`` has the cached layout, else None."""
+        if len(raw) != self._len or raw[:2] != _HEADER[:2]:
+            return None
+        sec, nanosec = _STAMP.unpack_from(raw, 4)
+        (n_frame,) = _U32.unpack_from(raw, 12)
+        if n_frame != self._n_frame:
+            return None
+        # the names' whole byte range first (one comparison); the spans without the padding
+        # between them (not zeroed by every writer) only when that differs
+        a, b = self._names_range
+        if raw[a:b] != self._names_raw:
+            if b"".join([raw[a:b] for a, b in self._spans]) != self._key:
+                return None
+            self._names_raw = raw[a:b]
+        block = self._block
+        if block is None:
+            p, v, e = _arrays(raw, self._layout)
+        else:
+            off, count, (a0, b0), (a1, b1), (a2, b2) = block
+            x = np.frombuffer(raw, dtype="<f8", count=count, offset=off).copy()
+            p, v, e = x[a0:b0], x[a1:b1], x[a2:b2]
+        return sec, nanosec, p, v, e
+
+    def _full(self, raw: bytes) -> RawJointState:
+        """Full decode; caches the layout for :meth:`_fast`."""
         try:
             sec, nanosec, names, spans, layout = _scan(raw)
         except struct.error as exc:
@@ -184,6 +213,8 @@ class JointStateParser:
         (self._n_frame,) = _U32.unpack_from(raw, 12)
         self._spans = spans
         self._key = b"".join([raw[a:b] for a, b in spans])
+        self._names_range = (spans[0][0], spans[-1][1]) if spans else (0, 0)
+        self._names_raw = raw[self._names_range[0] : self._names_range[1]]
         self._names = names
         self._layout = layout
         self._block = _one_block(layout)
