@@ -28,6 +28,8 @@ from typing import Any
 
 import numpy as np
 
+from emp_core.control.recent import RecentSamples, percentile_sorted
+
 __all__ = ["ReactionClock"]
 
 
@@ -51,7 +53,7 @@ class ReactionClock:
         self._queued: deque[tuple[dict[str, np.ndarray], float]] = deque(maxlen=32)
         self._adapted: deque[tuple[Any, float]] = deque(maxlen=32)
         self._last_served: Any = None
-        self._samples: deque[float] = deque(maxlen=int(history))
+        self._samples = RecentSamples(int(history))
         self._recent: list[tuple[float, float]] = []
         self.n = 0
 
@@ -86,12 +88,12 @@ class ReactionClock:
     def status(self) -> dict[str, str]:
         """Status values: samples so far, p50 / p99 [ms], and the (pose stamp, twist stamp)
         pairs [s] since the previous call (``"t_pose:t_twist;..."``)."""
-        s = np.asarray(self._samples, dtype=float) * 1e3
+        s = self._samples.sorted(1e3)  # np.percentile's values, without its overhead
         recent, self._recent = self._recent, []
         return {
             "reaction_samples": str(self.n),
-            "reaction_ms_p50": f"{np.percentile(s, 50):.1f}" if s.size else "",
-            "reaction_ms_p99": f"{np.percentile(s, 99):.1f}" if s.size else "",
+            "reaction_ms_p50": f"{percentile_sorted(s, 50.0):.1f}" if s.size else "",
+            "reaction_ms_p99": f"{percentile_sorted(s, 99.0):.1f}" if s.size else "",
             "reaction_recent": ";".join(f"{a:.4f}:{b:.4f}" for a, b in recent),
         }
 
