@@ -96,9 +96,10 @@ Behaviour
   simulator's ``clock_hz`` to it; every faster message only wakes this node once more): a
   median tick gap over 1.5 periods is logged as a warning. Status, markers and parameter
   services run between bursts (at most ``control_burst_s`` late); ``control_burst_s: 0``
-  gives every tick from the executor's timer. ``/ee_pose`` is read as CDR bytes
-  (:class:`emp_core.io.cdr.PoseStampedParser`) and the twist published as pre-serialised bytes.
-  Markers are built only while ``emp/markers`` has a subscriber.
+  gives every tick from the executor's timer. Every pose input is read as CDR bytes
+  (:class:`emp_core.io.cdr.PoseStampedParser`), the twist published as pre-serialised bytes,
+  the status built as plain values (:class:`~emp_core.io.diagnostics_cdr.DiagnosticRecord`,
+  written as CDR bytes). Markers are built only while ``emp/markers`` has a subscriber.
 * ``/emp/status`` reports the gaps between control ticks: ``max_control_gap_ms`` (wall
   clock, since start), and on the timer's own clock -- simulated time with
   ``use_sim_time``, the time base of the control period and of the twists' stamps --
@@ -161,7 +162,6 @@ import sys
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -187,6 +187,7 @@ from emp_core.ds.serve_kernels import warm_up as warm_up_point_kernel
 from emp_core.exceptions import InvalidInputError
 from emp_core.geometry.frames import FrameResolver, parse_frame_transforms
 from emp_core.io.cdr import PoseStampedParser, TwistStampedEncoder
+from emp_core.io.diagnostics_cdr import DiagnosticRecord
 from emp_core.tasks.taskfile import load_task_file
 
 from .common import (
@@ -202,7 +203,6 @@ from .common import (
     sensor_qos,
     usage_text,
 )
-from .conversions import pose_from_msg, stamp_to_sec
 from .markers import policy_markers
 from .policy_parameters import GATE_PARAMETERS, LIVE_PARAMETERS, PARAMETERS, SPECS, refusal
 
@@ -270,6 +270,7 @@ class PolicyNode(Node):
             self.bundle.needs_robot_start or not g("assume_nominal_objects")
         )
         base_frame = str(g("base_frame"))
+        self._base_frame = base_frame
         self.frames = FrameResolver(
             base_frame,
             parse_frame_transforms(str(g("frame_transforms")), base_frame),
@@ -343,19 +344,21 @@ class PolicyNode(Node):
         self._ee_parser = PoseStampedParser()
         prefix = str(g("object_topic_prefix")).rstrip("/")
         oprefix = str(g("obstacle_topic_prefix")).rstrip("/")
+        # read as CDR bytes too, one parser per stream (it keeps the stream's frame id)
         self._pose_inputs = [
-            (PolledSubscription(self, PoseStamped, f"{prefix}/{n}/pose", sensor_qos(1)),
-             functools.partial(self._on_object_pose, n))
+            (PolledSubscription(self, PoseStamped, f"{prefix}/{n}/pose", sensor_qos(1), raw=True),
+             functools.partial(self._on_object_pose, n, PoseStampedParser()))
             for n in self.object_names
         ] + [
-            (PolledSubscription(self, PoseStamped, f"{oprefix}/{n}/pose", sensor_qos(1)),
-             functools.partial(self._on_obstacle_pose, n))
+            (PolledSubscription(self, PoseStamped, f"{oprefix}/{n}/pose", sensor_qos(1), raw=True),
+             functools.partial(self._on_obstacle_pose, n, PoseStampedParser()))
             for n in self.obstacles.tracked_names
         ]
         input_rate = float(g("input_rate_hz"))
         if not input_rate > 0:
             raise InvalidInputError(f"input_rate_hz must be > 0, got {input_rate}")
         self._twist_enc = TwistStampedEncoder(str(g("base_frame")))
+        self._twist_handle = self.twist_pub.handle
         self._twist_buf = np.zeros(6)
         self._clock_handle = self.get_clock().handle
         self._burst_s = float(g("control_burst_s"))
@@ -426,21 +429,27 @@ class PolicyNode(Node):
             self.get_logger().warning(text)
 
     # -------------------------------------------------------------- inputs
-    def _gate_pose(self, gate, msg, what: str):
-        """Frame, then the gate's rules; the accepted pose (7,) in the base frame, or None."""
-        return self._gate(
-            gate, msg.header.frame_id, pose_from_msg(msg), stamp_to_sec(msg.header.stamp), what
-        )
+    def _decode(self, parser, gate, raw: bytes, what: str):
+        """(sec, nanosec, frame_id, pose (7,)) of a pose message's CDR bytes, or None (counted
+        as an ``undecodable`` refusal of ``gate``)."""
+        try:
+            return parser.parse(raw)
+        except InvalidInputError as exc:
+            gate.reject(f"undecodable: {exc}")
+            self._warn(f"cdr-{what}", f"{what}: undecodable message ({exc})")
+            return None
 
-    def _gate(self, gate, frame: str, pose, stamp: float, what: str):
-        """:meth:`_gate_pose` of a decoded pose (7,) in ``frame``, stamped ``stamp`` [s]."""
+    def _gate(self, gate, frame: str, pose, stamp: float, what: str, now: float):
+        """Frame, then the gate's rules, for a pose (7,) in ``frame`` stamped ``stamp`` [s],
+        at ``now`` [s] on the node clock: the accepted pose (7,) in the base frame, or None."""
         why = self.frames.refusal(frame)
         if why:
             gate.reject(why)
             self._warn(f"frame-{what}", f"{what}: pose rejected ({why})", 5.0)
             return None
-        pose = self.frames.to_base(pose, frame)
-        d = gate.check(pose, stamp, self._now(), time.monotonic())
+        if frame != self._base_frame:  # to_base copies; in the base frame the gate does
+            pose = self.frames.to_base(pose, frame)
+        d = gate.check(pose, stamp, now, time.monotonic())
         if not d.accepted:
             self._warn(f"pose-{what}", f"{what}: pose rejected ({d.reason})")
             return None
@@ -452,34 +461,36 @@ class PolicyNode(Node):
             if msg is not None:
                 handle(msg)
 
-    def _on_ee_pose(self, raw: bytes) -> None:
-        """One /ee_pose, as CDR bytes (decoded here: rclpy's message objects cost ~50 us)."""
-        try:
-            sec, nanosec, frame, pose = self._ee_parser.parse(raw)
-        except InvalidInputError as exc:
-            self.inputs.ee.reject(f"undecodable: {exc}")
-            self._warn("cdr-ee", f"/ee_pose: undecodable message ({exc})")
-            p = None
-        else:
-            p = self._gate(self.inputs.ee, frame, pose, sec + 1e-9 * nanosec, "/ee_pose")
+    def _on_ee_pose(self, raw: bytes, now: float) -> None:
+        """One /ee_pose, as CDR bytes (decoded here: rclpy's message objects cost ~50 us), at
+        ``now`` [s] on the node clock."""
+        m = self._decode(self._ee_parser, self.inputs.ee, raw, "/ee_pose")
+        p = None if m is None else self._gate(
+            self.inputs.ee, m[2], m[3], m[0] + 1e-9 * m[1], "/ee_pose", now
+        )
         if p is None:
             self.counts["ee_poses_rejected"] += 1
             return
         self.ee_pose = p
-        self.ee_time = self._now()
+        self.ee_time = now
         self.ee_wall = time.monotonic()
         if self.robot_start_pose is None:
             self.robot_start_pose = p.copy()
             if self.bundle.needs_robot_start:
                 self._maybe_submit(force=True)
 
-    def _on_object_pose(self, name: str, msg) -> None:
-        accepted = self._gate_pose(self.gates[name], msg, f"object '{name}'")
+    def _on_object_pose(self, name: str, parser, raw: bytes) -> None:
+        what = f"object '{name}'"
+        m = self._decode(parser, self.gates[name], raw, what)
+        stamp = 0.0 if m is None else m[0] + 1e-9 * m[1]  # = stamp_to_sec of the message
+        accepted = None if m is None else self._gate(
+            self.gates[name], m[2], m[3], stamp, what, self._now()
+        )
         if accepted is None:
             self.counts["poses_rejected"] += 1
             return
         self.counts["poses_accepted"] += 1
-        self.reaction.note_stamp(stamp_to_sec(msg.header.stamp))
+        self.reaction.note_stamp(stamp)
         if name == self.held_object:
             self.counts["held_poses_frozen"] += 1
             return  # in the hand: frozen at its grasp pose (module docstring)
@@ -495,8 +506,7 @@ class PolicyNode(Node):
         if self.bundle.needs_robot_start and self.robot_start_pose is None:
             return
         if not force and self.last_submitted is not None:
-            g = self.get_parameter
-            dm, dr = g("min_pose_change_m").value, g("min_pose_change_rad").value
+            dm, dr = self._live["min_pose_change_m"], self._live["min_pose_change_rad"]
             if not poses_moved(self.object_poses, self.last_submitted, self.object_names, dm, dr):
                 return
         self.last_submitted = {n: p.copy() for n, p in self.object_poses.items()}
@@ -510,8 +520,10 @@ class PolicyNode(Node):
         self.server.submit(self.last_submitted, robot_pose=robot_pose)
 
     # -------------------------------------------------------------- obstacles
-    def _on_obstacle_pose(self, name: str, msg) -> None:
-        p = self._gate_pose(self.obstacle_gates[name], msg, f"obstacle '{name}'")
+    def _on_obstacle_pose(self, name: str, parser, raw: bytes) -> None:
+        what, gate = f"obstacle '{name}'", self.obstacle_gates[name]
+        m = self._decode(parser, gate, raw, what)
+        p = None if m is None else self._gate(gate, m[2], m[3], m[0] + 1e-9 * m[1], what, self._now())
         if p is None:
             self.counts["obstacle_poses_rejected"] += 1
             return
@@ -533,29 +545,36 @@ class PolicyNode(Node):
         the executor, for up to ``control_burst_s`` of wall time (module docstring)."""
         reader = self._clock_reader
         clock = reader.view()  # /clock with use_sim_time
-        deadline = time.perf_counter() + self._burst_s
+        perf_counter, ok = time.perf_counter, self.context.ok
+        deadline = perf_counter() + self._burst_s
         try:
-            while self.context.ok():
-                remaining = deadline - time.perf_counter()
-                if remaining <= 0.0:
-                    return
-                if clock is not None:
-                    raw = self._fast.wait_and_take(clock, remaining)
-                    if raw is None:
-                        return  # /clock stopped: the executor (status, parameters) takes over
-                    reader.on_raw(raw)
-                else:
+            if clock is None:
+                while ok():
+                    remaining = deadline - perf_counter()
                     wait = (self._tick_schedule.next_ns - self._now_ns()) * 1e-9
-                    if wait > remaining:
+                    if remaining <= 0.0 or wait > remaining:
                         return
                     if wait > 0.0:
                         time.sleep(wait)
-                self._step_if_due()
+                    self._step_if_due()
+                return
+            take, on_raw, step = self._fast.wait_and_take, reader.on_raw, self._step_if_due
+            while ok():
+                remaining = deadline - perf_counter()
+                if remaining <= 0.0:
+                    return
+                raw = take(clock, remaining)
+                if raw is None:
+                    return  # /clock stopped: the executor (status, parameters) takes over
+                # the time /clock set is the node clock's now (None: not a Clock, read it)
+                step(on_raw(raw))
         finally:
             self._input_timer.reset()  # the burst polled the inputs
 
-    def _step_if_due(self) -> None:
-        now_ns = self._now_ns()
+    def _step_if_due(self, now_ns: int | None = None) -> None:
+        """The input poll and the control tick due at ``now_ns`` [ns] (default: clock's now)."""
+        if now_ns is None:
+            now_ns = self._now_ns()
         if self._input_schedule.due(now_ns):
             self._poll_inputs()
         if self._tick_schedule.due(now_ns):
@@ -573,7 +592,7 @@ class PolicyNode(Node):
             self.counts["control_gaps_over_2_periods"] += 1
         ee_raw = self._ee_sub.take_latest()
         if ee_raw is not None:
-            self._on_ee_pose(ee_raw)
+            self._on_ee_pose(ee_raw, now_s)  # the node clock has not moved since now_ns
         twist = self._twist_buf
         twist[:] = 0.0
         if (
@@ -604,7 +623,9 @@ class PolicyNode(Node):
             self._driving = False
             self.counts["zero_twist_no_pose"] += 1
         sec, nanosec = divmod(now_ns, 1_000_000_000)
-        self.twist_pub.publish(self._twist_enc.encode(sec, nanosec, twist))
+        handle = self._twist_handle  # = twist_pub.publish(bytes), without its type tests
+        with handle:
+            handle.publish_raw(self._twist_enc.encode(sec, nanosec, twist))
         self.counts["twists"] += 1
         self.reaction.served(self.server.policy, now_s)
 
@@ -683,8 +704,8 @@ class PolicyNode(Node):
         }
         return level, message, extra
 
-    def _status_report(self) -> list:
-        self.obstacles.expire(self._now(), float(self.get_parameter("pose_max_age_s").value))
+    def _status_report(self) -> list[DiagnosticRecord]:
+        self.obstacles.expire(self._now(), self._live["pose_max_age_s"])
         st = self.server.stats()
         now = self._now()
         wall = time.monotonic()
@@ -723,11 +744,8 @@ class PolicyNode(Node):
             **extra,
         }
         self._check_tick_rate(str(values["control_gap_ms_p50"]))
-        s = DiagnosticStatus(
-            level=bytes([level]), name="emp_policy", message=message, hardware_id="emp"
-        )
-        s.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        return [s]
+        pairs = [(k, str(v)) for k, v in values.items()]  # no message objects: plain values
+        return [DiagnosticRecord(level, "emp_policy", message, "emp", pairs)]
 
     def _check_tick_rate(self, p50_ms: str) -> None:
         """Warn when the ticks come slower than the control rate (module docstring)."""

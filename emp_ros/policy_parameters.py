@@ -175,7 +175,14 @@ PARAMETERS = {name: spec.default for name, spec in SPECS.items()}
 
 
 #: Runtime parameters the control path reads on every tick (the node caches them).
-LIVE_PARAMETERS = ("ee_pose_timeout_s", "max_linear_speed", "max_angular_speed")
+LIVE_PARAMETERS = (
+    "ee_pose_timeout_s",
+    "max_linear_speed",
+    "max_angular_speed",
+    "min_pose_change_m",
+    "min_pose_change_rad",
+    "pose_max_age_s",
+)
 #: Runtime parameters of the pose gates -> ``PoseInputGates.configure`` keyword.
 GATE_PARAMETERS = {
     "pose_max_age_s": "max_age",

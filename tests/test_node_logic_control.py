@@ -594,6 +594,34 @@ def test_poses_moved_translation_or_rotation_at_the_threshold_is_true():
     assert poses_moved({"a": _pose(angle_z=0.02)}, prev, ["a"], 0.005, 0.01) is True
 
 
+def _moved_reference(now, prev, names, dm, dr):
+    """poses_moved's rule written with numpy's norm and quaternion angle (its old code)."""
+    from emp_core.geometry.rotations import quaternion_distance
+
+    return not all(
+        np.linalg.norm(now[n][:3] - prev[n][:3]) < dm
+        and quaternion_distance(now[n][3:], prev[n][3:]) < dr
+        for n in names
+    )
+
+
+def test_poses_moved_decides_as_the_numpy_rule_near_and_at_the_thresholds():
+    # the float path decides away from the thresholds, numpy's formulas within its guard band
+    rng = np.random.default_rng(19)
+    for _ in range(3000):
+        dm, dr = rng.choice([0.0, 2e-4, 0.005]), rng.choice([0.0, 1e-3, 0.01])
+        x0, ang0 = rng.uniform(-0.5, 0.5), rng.uniform(-3, 3)
+        prev = {"a": _pose(x=x0, angle_z=ang0)}
+        kind = int(rng.integers(0, 4))  # at, within rounding of, around, or at zero change
+        step = (dm, dm * (1 + rng.choice([-1, 1]) * 1e-15), rng.uniform(0, 2 * dm + 1e-9), 0.0)
+        turn = (dr, dr * (1 + rng.choice([-1, 1]) * 1e-12), rng.uniform(0, 2 * dr + 1e-9), 0.0)
+        a = _pose(x=x0 + step[kind], angle_z=ang0 + turn[kind])
+        now = {"a": a}
+        assert poses_moved(now, prev, ["a"], dm, dr) == _moved_reference(now, prev, ["a"], dm, dr)
+        same = {"a": prev["a"].copy()}  # the same pose again (a static object)
+        assert poses_moved(same, prev, ["a"], dm, dr) == _moved_reference(same, prev, ["a"], dm, dr)
+
+
 def test_poses_moved_quaternion_sign_does_not_count():
     prev = {"a": _pose()}
     flipped = _pose()

@@ -22,7 +22,6 @@ Used by ``emp_ros.policy_node``, each rule testable without rclpy:
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from math import isfinite
 from typing import Any
@@ -31,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from emp_core.control.obstacles import Obstacle, modulate_impl
+from emp_core.control.recent import RecentSamples, percentile_sorted
 from emp_core.control.status import ERROR, OK, WARN
 from emp_core.ds.serve_kernels import twist_into
 from emp_core.exceptions import InvalidInputError
@@ -157,7 +157,7 @@ class TickGaps:
         self.max_wall_gap = 0.0  # [s], since start
         self.last_wall: float | None = None  # wall time [s] of the last tick
         self._last_stamp: float | None = None
-        self._recent: deque[float] = deque(maxlen=recent)
+        self._recent = RecentSamples(int(recent))
 
     def tick(self, wall: float, stamp: float) -> bool:
         """Record a tick at ``wall`` [s] (steady clock) and ``stamp`` [s] (the timer's clock);
@@ -176,14 +176,13 @@ class TickGaps:
     def recent_values(self) -> dict[str, str]:
         """``control_gap_ms_p50`` / ``_p99`` / ``_max_recent`` [ms] of the recent gaps (empty
         strings before two ticks)."""
-        gaps = np.array(self._recent) * 1e3
-        if gaps.size == 0:
+        if not len(self._recent):
             return {f"control_gap_ms_{k}": "" for k in ("p50", "p99", "max_recent")}
-        p50, p99 = np.percentile(gaps, [50.0, 99.0])
+        gaps = self._recent.sorted(1e3)  # np.percentile's values, without its overhead
         return {
-            "control_gap_ms_p50": f"{p50:.2f}",
-            "control_gap_ms_p99": f"{p99:.2f}",
-            "control_gap_ms_max_recent": f"{gaps.max():.2f}",
+            "control_gap_ms_p50": f"{percentile_sorted(gaps, 50.0):.2f}",
+            "control_gap_ms_p99": f"{percentile_sorted(gaps, 99.0):.2f}",
+            "control_gap_ms_max_recent": f"{gaps[-1]:.2f}",
         }
 
 
@@ -375,14 +374,45 @@ def poses_moved(
 ) -> bool:
     """True if one of the objects ``names`` moved at least ``min_change_m`` [m] or turned at
     least ``min_change_rad`` [rad] from its ``previous`` pose (7,); below both, a re-morph would
-    only chase measurement noise."""
-    return not all(
-        np.linalg.norm(poses[n][:3] - previous[n][:3]) < min_change_m
-        and quaternion_distance(poses[n][3:], previous[n][3:]) < min_change_rad
-        for n in names
+    only chase measurement noise.
+
+    Decided on the 7 floats (every accepted object pose comes here: the numpy norms cost
+    ~25 us); within ``1e-12`` m / ``1e-6`` rad of a threshold the numpy formulas
+    (:func:`_moved_numpy`) decide, as ever -- the two differ by a few rounding units, and
+    near zero the angle's ``arccos`` turns one unit of the dot product into ~1e-8 rad."""
+    for n in names:
+        a, b = poses[n], previous[n]
+        if a.shape != (7,) or b.shape != (7,):
+            if _moved_numpy(a, b, min_change_m, min_change_rad):
+                return True
+            continue
+        ax, ay, az, aqx, aqy, aqz, aqw = a.tolist()
+        bx, by, bz, bqx, bqy, bqz, bqw = b.tolist()
+        dm = math.sqrt((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2)
+        if abs(dm - min_change_m) <= 1e-12:
+            moved = _moved_numpy(a, b, min_change_m, min_change_rad)
+        elif not dm < min_change_m:
+            moved = True
+        else:
+            d = abs(aqx * bqx + aqy * bqy + aqz * bqz + aqw * bqw)
+            angle = 2.0 * math.acos(min(max(d, 0.0), 1.0)) if d == d else math.nan
+            if not abs(angle - min_change_rad) > 1e-6:  # near the threshold, or NaN
+                moved = _moved_numpy(a, b, min_change_m, min_change_rad)
+            else:
+                moved = not angle < min_change_rad
+        if moved:
+            return True
+    return False
+
+
+def _moved_numpy(
+    a: NDArray[np.float64], b: NDArray[np.float64], min_change_m: float, min_change_rad: float
+) -> bool:
+    """:func:`poses_moved`'s rule for one object, with numpy's norm and quaternion angle."""
+    return not (
+        np.linalg.norm(a[:3] - b[:3]) < min_change_m
+        and quaternion_distance(a[3:], b[3:]) < min_change_rad
     )
-
-
 
 
 class ObjectSymmetries:

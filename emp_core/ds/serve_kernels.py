@@ -258,6 +258,9 @@ class PointTables:
 
 
 _TABLES: weakref.WeakKeyDictionary[Any, PointTables] = weakref.WeakKeyDictionary()
+# the last policy served and its tables: a control loop serves one policy for many ticks, and
+# a WeakKeyDictionary look-up makes a weak reference each time (the policy is not kept alive)
+_last: tuple[weakref.ref[Any], PointTables] | None = None
 
 
 def twist_into(policy: Any, pose: NDArray[np.float64], out: NDArray[np.float64]) -> None:
@@ -270,10 +273,16 @@ def twist_into(policy: Any, pose: NDArray[np.float64], out: NDArray[np.float64])
         out[:3] = v
         out[3:] = w
         return
-    tables = _TABLES.get(policy)
-    if tables is None:
-        tables = PointTables.of(policy)
-        _TABLES[policy] = tables
+    global _last
+    last = _last
+    if last is not None and last[0]() is policy:
+        tables = last[1]
+    else:
+        known = _TABLES.get(policy)
+        tables = PointTables.of(policy) if known is None else known
+        if known is None:
+            _TABLES[policy] = tables
+        _last = (weakref.ref(policy), tables)
     tables.twist_into(pose, out)
 
 
