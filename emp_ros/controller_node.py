@@ -98,20 +98,17 @@ from typing import Any
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from emp_core.control.impedance import ImpedanceGains, PassiveDsImpedance
+from emp_core.control.impedance import PassiveDsImpedance
 from emp_core.control.torque_loop import (
     HoldWatchdog,
     JointOrder,
     TickTimes,
     controller_health,
-    gains_from_values,
     guard_twist,
-    validate_values,
 )
 from emp_core.exceptions import InvalidInputError
 from emp_core.io.cdr import (
@@ -121,11 +118,9 @@ from emp_core.io.cdr import (
     TwistStampedEncoder,
     TwistStampedParser,
 )
-from emp_core.robot.fr3 import BASE_FRAME, DQ_MAX, JOINT_NAMES, Q_HOME, TAU_MAX, URDF_TCP_FRAME
 from emp_core.robot.model import RobotModel
 
 from .common import (
-    ParamSpec,
     PolledSubscription,
     RawClockReader,
     StatusReporter,
@@ -135,6 +130,14 @@ from .common import (
     run_node,
     sensor_qos,
     usage_text,
+)
+from .controller_parameters import (
+    PARAMETERS,
+    READ_ONLY_PARAMETERS,
+    SPECS,
+    checked_parameter_set,
+    gains_from_parameters,
+    validate_parameters,
 )
 
 __all__ = [
@@ -147,189 +150,6 @@ __all__ = [
     "make_controller_node_class",
     "main",
 ]
-
-_INF = 1e9  # "no upper bound" in a parameter range
-
-#: Every parameter: default, description (unit), range, runtime or read-only. The defaults live
-#: here (``config/controller.yaml`` mirrors them); rclpy enforces the ranges and read-only flags,
-#: :func:`validate_parameters` the rules a range cannot say (> 0, array shapes, FR3 limits).
-SPECS: dict[str, ParamSpec] = {
-    "urdf_path": ParamSpec(
-        "", "robot model URDF; empty: emp_core.robot.fr3.default_urdf_path(), the simulator's URDF"
-    ),
-    "finger_position": ParamSpec(
-        0.04, "opening per finger [m] in the model (the gripper holds them there)", 0.0, 0.04
-    ),
-    "urdf_tcp_frame": ParamSpec(
-        URDF_TCP_FRAME, "URDF frame of the TCP (published as fr3_hand_tcp)"
-    ),
-    "joint_names": ParamSpec(
-        list(JOINT_NAMES), "the 7 arm joints in joint_states, in controller order"
-    ),
-    "base_frame": ParamSpec(
-        BASE_FRAME,
-        "frame of the desired twist (or empty) and of ee_pose / ee_twist",
-        read_only=False,
-    ),
-    "linear_damping": ParamSpec(
-        [100.0, 100.0, 100.0],
-        "DS damping eigenvalues [N s/m], each > 0: along f(x), then across it",
-        read_only=False,
-    ),
-    "angular_damping": ParamSpec(
-        5.0, "damping on (w - w_d) [N m s/rad]", 0.01, 1000.0, read_only=False
-    ),
-    "speed_threshold": ParamSpec(
-        0.01,
-        "below this desired speed [m/s] the damping basis blends to the previous one",
-        1e-4,
-        1.0,
-        read_only=False,
-    ),
-    "hold_damping": ParamSpec(
-        300.0,
-        "isotropic linear damping while holding (a brake) [N s/m]",
-        1.0,
-        10000.0,
-        read_only=False,
-    ),
-    "hold_linear_stiffness": ParamSpec(
-        300.0, "hold spring to the latched position [N/m]", 0.0, 10000.0, read_only=False
-    ),
-    "hold_angular_stiffness": ParamSpec(
-        10.0, "hold spring to the latched orientation [N m/rad]", 0.0, 1000.0, read_only=False
-    ),
-    "hold_max_error": ParamSpec(
-        0.05, "clip of the hold spring's position error [m]", 1e-4, 1.0, read_only=False
-    ),
-    "hold_max_angle": ParamSpec(
-        0.5, "clip of the hold spring's angle error [rad]", 1e-3, math.pi, read_only=False
-    ),
-    "nullspace_stiffness": ParamSpec(
-        10.0, "null-space spring to nullspace_posture [N m/rad]", 0.0, 1000.0, read_only=False
-    ),
-    "nullspace_damping": ParamSpec(
-        2.0, "null-space joint damping [N m s/rad]", 0.0, 1000.0, read_only=False
-    ),
-    "nullspace_posture": ParamSpec(
-        [float(v) for v in Q_HOME], "null-space posture, 7 joint angles [rad]", read_only=False
-    ),
-    "nullspace_projector": ParamSpec(
-        "dynamic",
-        "null-space projector (dynamic: M-consistent)",
-        choices=("dynamic", "pseudoinverse"),
-        read_only=False,
-    ),
-    "joint_limit_margin": ParamSpec(
-        0.1,
-        "repulsive spring inside this band [rad] of an FR3 joint limit (libfranka q_min/q_max)",
-        0.0,
-        0.5,
-        read_only=False,
-    ),
-    "joint_limit_stiffness": ParamSpec(
-        20.0, "joint-limit spring [N m/rad] (0 disables it)", 0.0, 1000.0, read_only=False
-    ),
-    "torque_limits": ParamSpec(
-        [float(v) for v in TAU_MAX],
-        "magnitude limit per joint [N m], in (0, FR3 tau_max = 87 87 87 87 12 12 12]",
-        read_only=False,
-    ),
-    "torque_rate_limit": ParamSpec(
-        1000.0,
-        "limit of the change of the torque above gravity [N m/s] per command "
-        "(x control_period per command; libfranka aborts above 1000)",
-        1.0,
-        1e6,
-        read_only=False,
-    ),
-    "control_period": ParamSpec(
-        0.001, "nominal tick [s]: the rate limit's step per command", 1e-4, 0.1, read_only=False
-    ),
-    "gravity_compensation": ParamSpec(
-        True,
-        "true: the command includes gravity g(q) (simulator); false: it excludes it "
-        "(libfranka / franka_ros2 add gravity themselves)",
-    ),
-    "joint_velocity_limits": ParamSpec(
-        [float(v) for v in DQ_MAX],
-        "velocity guard dq_max per joint [rad/s], in (joint_velocity_margin, FR3 dq_max]",
-        read_only=False,
-    ),
-    "joint_velocity_margin": ParamSpec(
-        0.5,
-        "velocity guard band [rad/s] below dq_max: torque driving a joint faster fades out",
-        0.01,
-        2.0,
-        read_only=False,
-    ),
-    "joint_velocity_damping": ParamSpec(
-        10.0,
-        "velocity guard brake [N m s/rad] per rad/s inside the band",
-        0.0,
-        100.0,
-        read_only=False,
-    ),
-    "watchdog_timeout": ParamSpec(
-        0.1,
-        "hold when the newest desired twist is older than this [s] of the node clock",
-        1e-3,
-        10.0,
-        read_only=False,
-    ),
-    "max_linear_speed": ParamSpec(
-        1.0, "faster desired linear twists are scaled down [m/s]", 1e-3, 3.0, read_only=False
-    ),
-    "max_angular_speed": ParamSpec(
-        2.5, "faster desired angular twists are scaled down [rad/s]", 1e-3, 5.0, read_only=False
-    ),
-    "publish_divider": ParamSpec(
-        1, "ee_pose / ee_twist every n-th tick [ticks]", 1, 1000, read_only=False
-    ),
-    "status_period": ParamSpec(
-        0.1, "emp/status and /diagnostics period [s] of wall time", 1e-3, 10.0, read_only=False
-    ),
-    "joint_state_timeout_s": ParamSpec(
-        0.5,
-        "status ERROR after this long [s] of wall time without joint_states",
-        1e-3,
-        60.0,
-        read_only=False,
-    ),
-    "lockstep_burst_s": ParamSpec(
-        0.05,
-        "after a joint state, serve joint states and twists without the executor this "
-        "long [s] of wall time (0: off)",
-        0.0,
-        1.0,
-        read_only=False,
-    ),
-    "joint_states_reliability": ParamSpec(
-        "reliable",
-        "QoS reliability of the joint_states reader",
-        choices=("reliable", "best_effort"),
-    ),
-}
-#: Parameter defaults (from :data:`SPECS`).
-PARAMETERS: dict[str, Any] = {name: spec.default for name, spec in SPECS.items()}
-READ_ONLY_PARAMETERS = frozenset(name for name, spec in SPECS.items() if spec.read_only)
-
-
-def gains_from_parameters(values: dict[str, Any]) -> ImpedanceGains:
-    """:class:`ImpedanceGains` from a parameter mapping (missing keys take :data:`PARAMETERS`).
-
-    Raises
-    ------
-    InvalidInputError
-        A value is out of range (the message names the parameter).
-    """
-    return gains_from_values({**PARAMETERS, **values})
-
-
-def validate_parameters(values: dict[str, Any]) -> None:
-    """Check a full or partial parameter mapping; raise :class:`InvalidInputError` if unusable."""
-    validate_values({**PARAMETERS, **values})
-
 
 class ControllerNode(Node):
     """See the module docstring. ``counts`` holds the counters reported on ``emp/status``."""
@@ -345,6 +165,9 @@ class ControllerNode(Node):
             tcp_frame=values["urdf_tcp_frame"],
         )
         self.controller = PassiveDsImpedance(gains_from_parameters(values))
+        #: the whole tick as one compiled call when both the terms and the law are compiled
+        self._fused = self.model.compiled and self.controller.fused
+        self._chain = self.model.kernel_parameters
         self._apply_runtime(values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -388,7 +211,8 @@ class ControllerNode(Node):
         self._make_encoders()
         self._ee_valid = False
         self._ee_vel = np.zeros(6)
-        self._ee_jacobian, self._ee_dq = np.zeros((6, 7)), np.zeros(7)
+        self._ee_jacobian: np.ndarray | None = None  # J, dq of the tick (None: _ee_vel is J dq)
+        self._ee_dq = np.zeros(7)
         # ee_pose / ee_twist go out while read (subscriber counts, refreshed by the status
         # timer): a publication nobody takes costs its encoding and the DDS write per tick
         self._ee_pose_read = self._ee_twist_read = True
@@ -460,26 +284,16 @@ class ControllerNode(Node):
         rclpy has already enforced the descriptors (read-only after start, ranges); this
         checks the rest (:func:`validate_parameters`) and applies every runtime value.
         """
-        result = SetParametersResult
-        new = dict(self._values)
-        for p in params:
-            if p.name not in PARAMETERS:
-                continue  # use_sim_time and friends: rclpy handles them
-            if p.name in READ_ONLY_PARAMETERS and p.value != self._values[p.name]:
-                return result(successful=False, reason=f"{p.name} is read-only after start")
-            new[p.name] = p.value
-        try:
-            validate_parameters(new)
-            gains = gains_from_parameters(new)
-        except (InvalidInputError, TypeError, ValueError) as exc:
-            return result(successful=False, reason=str(exc))
+        result, new, gains = checked_parameter_set(self._values, params)
+        if new is None or gains is None:
+            return result
         self._values = new
         self.controller.gains = gains
         self._torque_limits = np.array(new["torque_limits"], dtype=float)
         self._inv_torque_limits = 1.0 / self._torque_limits
         self._apply_runtime(new)
         self._make_encoders()
-        return result(successful=True)
+        return result
 
     def _make_encoders(self) -> None:
         self._pose_enc = PoseStampedEncoder(self._base_frame)
@@ -641,16 +455,12 @@ class ControllerNode(Node):
             if self._ee_pose_read:
                 self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
             if self._ee_twist_read:
-                self._ee_vel = self._ee_jacobian @ self._ee_dq
+                if self._ee_jacobian is not None:
+                    self._ee_vel = self._ee_jacobian @ self._ee_dq
                 self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
 
     def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray | None:
         """The torque (7,) [N m] for the state (q, dq), or None when it is not finite."""
-        # the law needs M^-1 only; pose (7,) is a new array each tick (compiled kernel or
-        # pinocchio, emp_core.robot.model)
-        pose, J, nle, g, Minv = self.model.tick_terms(q, dq)
-        self._last_gravity = g
-        self._last_pose = pose
         # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
         twist_ns = self._twist_ns
         fresh = (
@@ -669,6 +479,14 @@ class ControllerNode(Node):
                     f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
                     warn=True,
                 )
+        if self._fused:  # the whole tick in one compiled call (emp_core.control.tick_kernel)
+            torque = self._compute_fused(q, dq, fresh)
+            if torque is not None:
+                return torque
+        # the law needs M^-1 only; pose (7,) is a new array each tick
+        pose, J, nle, g, Minv = self.model.tick_terms(q, dq)
+        self._last_gravity = g
+        self._last_pose = pose
         if fresh:
             twist, hold = self._twist, None
         else:
@@ -694,6 +512,41 @@ class ControllerNode(Node):
         self._ee_jacobian, self._ee_dq = J, dq  # ee_twist = J dq, when published
         self._ee_valid = True
         return torque
+
+    def _compute_fused(self, q: np.ndarray, dq: np.ndarray, fresh: bool) -> np.ndarray | None:
+        """:meth:`_compute` after the watchdog in one compiled call; None when that call
+        refused the tick (nothing changed: the separate calls then run it)."""
+        hold_pose = None if fresh else self.watchdog.hold_pose
+        latch = not fresh and hold_pose is None
+        if latch:
+            hold_pose = np.empty(7)  # filled with this tick's pose by the kernel
+        chain, tcp = self._chain
+        res = self.controller.step_fused(
+            q, dq, chain, tcp, self._twist if fresh else self._zero_twist, hold_pose, latch
+        )
+        if res is None:
+            return None
+        out, n_rate, n_sat, n_vel, r = res
+        if not math.isfinite(r):  # the kernel refuses those already: never publish one
+            return None
+        if latch:
+            self.watchdog.hold_pose = hold_pose
+        if n_sat or n_rate or n_vel:
+            counts = self.counts
+            if n_sat:
+                counts["saturated_ticks"] += 1
+            if n_rate:
+                counts["rate_limited_ticks"] += 1
+            if n_vel:
+                counts["velocity_limited_ticks"] += 1
+        if r > self.max_torque_ratio:
+            self.max_torque_ratio = r
+        self._last_pose = out[7:14]
+        self._last_gravity = out[14:21]
+        self._ee_jacobian = None
+        self._ee_vel = out[21:27]  # J dq
+        self._ee_valid = True
+        return out[0:7]
 
     def _log_mode(self, text: str, warn: bool = False) -> None:
         # rclpy loggers pin the severity per call site: one call site per severity.

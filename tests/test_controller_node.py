@@ -240,6 +240,8 @@ def test_non_finite_torque_is_never_published(node, model, monkeypatch):
         raise FloatingPointError("boom")
 
     node._on_joint_state(joint_state(Q_HOME))
+    # the fused tick refusing (as on a non-finite torque) hands the tick to the separate calls
+    monkeypatch.setattr(node.controller, "step_fused", lambda *a, **k: None)
     monkeypatch.setattr(node.controller, "step_unchecked", broken)
     q = Q_HOME + 0.05
     node._on_joint_state(joint_state(q))

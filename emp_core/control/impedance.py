@@ -64,6 +64,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from emp_core._validate import positive
 from emp_core.control import impedance_kernel as _kernel
+from emp_core.control import tick_kernel as _tick
 from emp_core.control._arrays import check_matrix, check_vector
 from emp_core.control.damping import (
     basis_from_columns,
@@ -512,22 +513,23 @@ class PassiveDsImpedance:
         soft = gn._dq_soft if gn._dq_soft is not None else np.full(7, -1.0)
         # the kernel's constant arguments, in its order after (..., twist, D)
         self._kernel_rest = (
-            np.array(gn.posture, dtype=float),
-            float(gn.nullspace_stiffness),
-            float(gn.nullspace_damping),
-            gn.projector == "dynamic",
-            float(gn.regularization),
-            float(gn.joint_limit_stiffness),
-            np.array(gn._jl_lo, dtype=float),
-            np.array(gn._jl_hi, dtype=float),
-            np.array(soft, dtype=float),
-            float(gn.joint_velocity_margin),
-            float(gn.joint_velocity_damping),
-        )
+            np.array(gn.posture, dtype=float), float(gn.nullspace_stiffness),
+            float(gn.nullspace_damping), gn.projector == "dynamic", float(gn.regularization),
+            float(gn.joint_limit_stiffness), np.array(gn._jl_lo, dtype=float),
+            np.array(gn._jl_hi, dtype=float), np.array(soft, dtype=float),
+            float(gn.joint_velocity_margin), float(gn.joint_velocity_damping),
+        )  # fmt: skip
         self._kernel_step = float(gn.torque_rate_limit * gn.control_period)
         self._kernel_limits = np.array(gn.torque_limits, dtype=float)
+        r = self._kernel_rest  # the same constants packed for the fused tick (tick_kernel)
+        self._law7 = np.array([r[0], r[6], r[7], r[8], self._kernel_limits])
+        self._law_s = np.array([gn.angular_damping, *r[1:6], *r[9:], self._kernel_step,
+                                gn.gravity_compensation], dtype=float)  # fmt: skip
+        self._hold_gains = np.array([gn.hold_linear_stiffness, gn.hold_angular_stiffness,
+                                     gn.hold_max_error, gn.hold_max_angle])  # fmt: skip
         self._D = np.zeros((3, 3))
         self._no_extra = np.zeros(6)
+        self._no_hold = np.zeros(7)
 
     @property
     def basis(self) -> NDArray[np.float64] | None:
@@ -655,6 +657,44 @@ class PassiveDsImpedance:
             if cmd is not None:
                 return cmd
         return self._step_numpy(q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose)
+
+    @property
+    def fused(self) -> bool:
+        """Whether :meth:`step_fused` is available (numba compiled the whole tick)."""
+        return self.compiled and _tick.AVAILABLE
+
+    def step_fused(self, q, dq, chain, tcp, twist_des, hold_pose, latch: bool = False):
+        """The arm's terms and :meth:`step_unchecked` in one compiled call (:attr:`fused`).
+
+        q, dq (7,) finite; ``chain``, ``tcp``: the arm (``ChainParameters.packed``);
+        ``hold_pose`` (7,) or None (tracking); ``latch``: hold this tick's pose, written into
+        ``hold_pose`` first. None when the tick did not go through (nothing changed: run the
+        terms and :meth:`step_unchecked`), else ``(out, n_rate, n_sat, n_vel, ratio)``:
+        ``out`` (138,) new (:data:`emp_core.control.tick_kernel.OUT_SIZE`).
+        """
+        gn = self._gains
+        if hold_pose is None:
+            Dl, basis = ds_damping_lists(
+                twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
+            )
+            hold, hold_pose = 0, self._no_hold
+        else:
+            Dl, basis = gn._hold_D, self._basis_cols
+            hold = 2 if latch else 1
+        D = self._D
+        D[0, 0], D[0, 1], D[0, 2] = Dl[0]
+        D[1, 0], D[1, 1], D[1, 2] = Dl[1]
+        D[2, 0], D[2, 1], D[2, 2] = Dl[2]
+        out = np.empty(_tick.OUT_SIZE)  # new each tick: the caller keeps views of it
+        status, n_rate, n_sat, n_vel, ratio = _tick.control_tick(
+            q, dq, chain, tcp, twist_des, D, hold, hold_pose, self._hold_gains, self._law7,
+            self._law_s, self._last_cmd, out,
+        )  # fmt: skip
+        if status != 1:
+            return None
+        self._basis_cols = basis
+        self._last_cmd = out[131:138]
+        return out, n_rate, n_sat, n_vel, ratio
 
     def _step_compiled(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
         """The law through the compiled kernel; None (state untouched) when its null-space

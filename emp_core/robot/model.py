@@ -187,6 +187,12 @@ class RobotModel:
             )
 
     @property
+    def kernel_parameters(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(chain (7, 29), tcp (16,)): the arm as :mod:`emp_core.robot.dynamics_kernel` takes
+        it (meaningful while :attr:`compiled`)."""
+        return self._kernel_args
+
+    @property
     def nq(self) -> int:
         """Number of arm joints (7)."""
         return _N_ARM
