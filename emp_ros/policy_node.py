@@ -592,7 +592,7 @@ class PolicyNode(Node):
             self.counts["control_gaps_over_2_periods"] += 1
         ee_raw = self._ee_sub.take_latest()
         if ee_raw is not None:
-            self._on_ee_pose(ee_raw, now_s)  # the node clock has not moved since now_ns
+            self._on_ee_pose(ee_raw, now_s)  # sim time: only this thread moves the clock
         twist = self._twist_buf
         twist[:] = 0.0
         if (

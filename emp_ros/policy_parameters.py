@@ -174,7 +174,7 @@ SPECS: dict[str, ParamSpec] = {
 PARAMETERS = {name: spec.default for name, spec in SPECS.items()}
 
 
-#: Runtime parameters the control path reads on every tick (the node caches them).
+#: Runtime parameters read on the hot paths (every tick, object pose, report): cached by the node.
 LIVE_PARAMETERS = (
     "ee_pose_timeout_s",
     "max_linear_speed",
