@@ -422,7 +422,13 @@ class ControllerNode(Node):
             counts["late_states"] += 1  # a state (and so its torque) came late
         self._last_state_ns = stamp_ns
         self._ee_valid = False
-        state = self._joints.select(names, pos, vel)
+        joints = self._joints
+        if names is joints.identity_names and len(pos) == 7 and len(vel) == 7:
+            # = joints.select(names, pos, vel) for the names it last mapped 1:1 (one reduction:
+            # NaN/inf anywhere makes the sum non-finite)
+            state = (pos, vel) if math.isfinite(float(pos @ pos + vel @ vel)) else None
+        else:
+            state = joints.select(names, pos, vel)
         tau = None
         if state is not None:
             q, dq = state

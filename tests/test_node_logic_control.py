@@ -259,6 +259,22 @@ def test_joint_order_follows_a_change_of_the_names():
     np.testing.assert_array_equal(q, np.arange(7.0)[::-1])
 
 
+
+def test_joint_order_identity_names_are_the_names_mapped_one_to_one():
+    """identity_names: the node's shortcut around select (the state itself) is taken for
+    exactly the names select maps 1:1 in controller order, 7 of them."""
+    jo = JointOrder(ARM)
+    assert jo.identity_names is None
+    names = tuple(ARM)
+    jo.select(names, np.arange(7.0), np.zeros(7))
+    assert jo.identity_names is names
+    jo.select(tuple(ARM[::-1]), np.arange(7.0), np.zeros(7))
+    assert jo.identity_names is None
+    jo.select(tuple(ARM + ["fr3_finger_joint1"]), np.zeros(8), np.zeros(8))
+    assert jo.identity_names is None
+    jo.select((), np.zeros(7), np.zeros(7))
+    assert jo.identity_names == ()
+
 # ---------------------------------------------------------------- guard_twist
 
 

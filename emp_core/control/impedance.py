@@ -495,6 +495,7 @@ class PassiveDsImpedance:
         self.compiled = bool(compiled) and _kernel.AVAILABLE
         if self.compiled:
             _kernel.warm_up()
+            _tick.warm_up()  # the fused tick too: its first call would load (or compile) it
         self.gains = gains
         self._basis_cols = None  # damping basis columns as float tuples, None = not yet defined
         self._last_cmd = np.zeros(7)  # torque on top of gravity sent last tick [N m]

@@ -180,6 +180,13 @@ class JointOrder:
         self._n_expected = 7
         self._identity = False
 
+    @property
+    def identity_names(self) -> tuple[str, ...] | None:
+        """The names tuple last seen if it lists exactly the 7 arm joints in controller order
+        (then :meth:`select` of a state with 7 positions and velocities under that very
+        tuple object is the state itself, if finite), else None."""
+        return self._names_seen if self._identity else None
+
     def select(
         self, names: tuple[str, ...], pos: NDArray[np.float64], vel: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
@@ -324,13 +331,13 @@ class TickTimes:
     def __init__(self, size: int = 2000, columns: int = 1) -> None:
         if size < 1 or columns < 1:
             raise InvalidInputError(f"Expected size and columns >= 1, got {size}, {columns}")
-        self._rows: list[tuple[float, ...]] = [(0.0,) * columns] * size
+        self._buf = np.zeros((size, columns))
         self._size = size
         self.n = 0
 
     def add(self, *dt: float) -> None:
         """Record one tick: its ``columns`` values [s] (unchecked: the hot path)."""
-        self._rows[self.n % self._size] = dt
+        self._buf[self.n % self._size] = dt
         self.n += 1
 
     def percentiles_us(self, column: int = 0) -> tuple[float, float, float]:
@@ -338,6 +345,6 @@ class TickTimes:
         k = min(self.n, self._size)
         if k == 0:
             return (math.nan, math.nan, math.nan)
-        x = np.array([row[column] for row in self._rows[:k]], dtype=float)
+        x = self._buf[:k, column]
         p50, p99 = np.percentile(x, [50.0, 99.0])
         return float(p50 * 1e6), float(p99 * 1e6), float(x.max() * 1e6)
