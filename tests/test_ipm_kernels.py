@@ -384,3 +384,124 @@ def test_a_failed_kernel_status_is_a_named_optimization_error():
         _raise_on_failure(ipm_kernels.SCHUR_FAILED, math.nan)
     with pytest.raises(OptimizationError, match=r"did not converge in \d+ iterations \(gap 0.5\)"):
         _raise_on_failure(ipm_kernels.NOT_CONVERGED, 0.5)
+
+
+@needs_numba
+@pytest.mark.parametrize("support", ["none", "middle"])
+def test_compiled_setup_with_weights_of_partial_or_no_support(support):
+    # the compiled Gram matrix sums each pair of Gaussians over the samples where both
+    # weights are nonzero: a Gaussian without any weight, one whose weights start late and
+    # end early, equal to LmiProblem's dense products
+    rng = np.random.default_rng(len(support))
+    K, d = 5, 3
+    p = _lmi_problem(rng, K, d)
+    G = p["gamma"]
+    if support == "none":
+        G[:, 2] = 0.0
+    else:
+        G[:25, 1] = 0.0
+        G[-30:, 1] = 0.0
+        G[:7, 4] = 0.0
+    X, V, P = p["x_rel"], p["xdot"], p["P"]
+    pb = LmiProblem(X, V, G, P, 1e-2, 20.0, None, 0.0)
+    H, q, _, _, _, _ = ipm_kernels.lmi_setup_kernel(
+        X, V, G, pb.T, pb.Ti, pb.lam, 1e-2, 20.0, 0.0, None, _SETUP_CONSTS
+    )
+    np.testing.assert_allclose(H, pb.H, rtol=1e-12, atol=1e-14 * np.abs(pb.H).max())
+    np.testing.assert_allclose(q, pb.q, rtol=1e-12, atol=1e-14 * np.abs(pb.q).max())
+    if support == "none":  # nothing couples the empty Gaussian: its rows are zero
+        assert not H[18:27].any() and not q[18:27].any()
+
+
+@needs_numba
+@pytest.mark.parametrize("n", [1, 5, 36, 108, 181])
+def test_compiled_cholesky_equals_lapack(n):
+    from emp_core.ds.kernel_blocks import cholesky_lower
+
+    rng = np.random.default_rng(n)
+    B = rng.normal(size=(n, n))
+    A = B @ B.T + n * np.eye(n)
+    L = A.copy()
+    assert cholesky_lower(L)
+    ref = np.linalg.cholesky(A)
+    np.testing.assert_allclose(np.tril(L), ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+    np.testing.assert_array_equal(np.triu(L, 1), np.triu(A, 1))  # the upper part untouched
+    A[n // 2, n // 2] = -1.0  # not positive definite: refused
+    assert not cholesky_lower(A.copy())
+
+
+def _checked_fit(p, eps=1e-2, A0=None):
+    """fit_lpv_matrices' checked compiled path on problem p: (A, LMI eigenvalues)."""
+    from emp_core.ds.lmi import _check_inputs, _lmi_bound
+    from emp_core.ds.lmi_ipm import solve_compiled
+
+    X, V, G, P, eig = _check_inputs(p["x_rel"], p["xdot"], p["gamma"], p["P"])
+    A, _, ok, _ = solve_compiled(
+        X, V, G, P, eig, eps, p["max_norm"], p["rate"], A0, 1e-3, _lmi_bound(eps)
+    )
+    assert ok
+    return A, ipm_kernels.lmi_top_eigs_kernel(A, P)
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [2, 3])
+@pytest.mark.parametrize("case", ["plain", "rate", "norm_bound", "warm"])
+def test_one_call_fit_equals_the_checked_path(d, case):
+    # solve_compiled_in_one: the checks, the eigendecomposition of P (numba's syevd call,
+    # the same LAPACK routine as scipy's), set-up, solve, finish and eigenvalues in one call
+    from emp_core.ds.lmi import _lmi_bound
+    from emp_core.ds.lmi_ipm import solve_compiled_in_one
+
+    rng = np.random.default_rng(3 * d + len(case))
+    kw = {"rate": 0.5} if case == "rate" else {"max_norm": 1.2} if case == "norm_bound" else {}
+    p = _lmi_problem(rng, 4, d, **kw)
+    A0 = None
+    if case == "warm":  # the solution of a perturbed problem, as in an update
+        A0 = fit_lpv_matrices(p["x_rel"], p["xdot"] * 1.1, p["gamma"], p["P"])
+    got = solve_compiled_in_one(
+        p["x_rel"], p["xdot"], p["gamma"], p["P"], 1e-2, p["max_norm"], p["rate"], 1e-3,
+        _lmi_bound(1e-2), A0,
+    )  # fmt: skip
+    assert got is not None
+    A, lmi = got
+    A_ref, lmi_ref = _checked_fit(p, A0=A0)
+    np.testing.assert_allclose(A, A_ref, rtol=0, atol=1e-12 * np.abs(A_ref).max())
+    np.testing.assert_allclose(lmi, lmi_ref, rtol=1e-12)
+    assert (lmi < 0).all()
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "bad", ["nan_x", "negative_gamma", "asymmetric_p", "indefinite_p", "infeasible_bounds"]
+)
+def test_one_call_fit_leaves_refused_problems_to_the_checked_path(bad):
+    # each refusal -> None, and fit_lpv_matrices (which tries the one call first) raises the
+    # checked path's error
+    from emp_core.ds.lmi import _lmi_bound
+    from emp_core.ds.lmi_ipm import solve_compiled_in_one
+
+    rng = np.random.default_rng(11)
+    p = _lmi_problem(rng, 3, 3)
+    eps = 1e-2
+    match = {
+        "nan_x": "finite x_rel", "negative_gamma": "non-negative gamma",
+        "asymmetric_p": "symmetric P", "indefinite_p": "positive definite P",
+        "infeasible_bounds": "Infeasible bounds",
+    }[bad]  # fmt: skip
+    if bad == "nan_x":
+        p["x_rel"][4, 1] = np.nan
+    elif bad == "negative_gamma":
+        p["gamma"][2, 0] = -1e-3
+    elif bad == "asymmetric_p":
+        p["P"][0, 1] += 1e-3
+    elif bad == "indefinite_p":
+        p["P"] = -p["P"]
+    else:
+        eps = 1e3
+    got = solve_compiled_in_one(
+        p["x_rel"], p["xdot"], p["gamma"], p["P"], eps, p["max_norm"], 0.0, 1e-3,
+        _lmi_bound(eps),
+    )  # fmt: skip
+    assert got is None
+    with pytest.raises(InvalidInputError, match=match):
+        fit_lpv_matrices(p["x_rel"], p["xdot"], p["gamma"], p["P"], eps=eps, max_norm=p["max_norm"])

@@ -10,7 +10,12 @@ loop written out on scalars, the Cholesky factorisation of the Newton matrix inc
 (:func:`~emp_core.ds.kernel_blocks.cholesky_lower`, in place: faster than LAPACK's
 ``potrf`` at these sizes). :func:`lmi_setup_kernel` and :func:`lmi_finish_kernel` are the problem's set-up
 (Hessian, linear term, start) and its conversion back to A_k with the norm and boundary
-tests, compiled likewise (:func:`emp_core.ds.lmi_ipm.solve_compiled` chains the three).
+tests, compiled likewise (bodies in :mod:`emp_core.ds.lmi_blocks`;
+:func:`emp_core.ds.lmi_ipm.solve_compiled` chains the three). :func:`lmi_solve_kernel` is
+the whole fit of one problem in one call: the input checks, the eigendecomposition of P,
+set-up, interior point, finish, norm test and LMI eigenvalues (the same compiled functions;
+~0.1 ms of numpy and call overhead less per problem), falling back to the checked path on
+anything unusual.
 :func:`hinge_ipm_kernel` does the same for the P-QLF interior point of
 :mod:`emp_core.ds.lyapunov_ipm` (:func:`~emp_core.ds.lyapunov_ipm.solve_hinge`; its body is
 in :mod:`emp_core.ds.hinge_kernel`). The small
@@ -41,16 +46,10 @@ from emp_core.exceptions import InvalidInputError
 from .hinge_kernel import CONVERGED, NOT_CONVERGED, hinge_ipm
 from .kernel_blocks import (
     JIT_OPTIONS,
-    LMI_FAILS,
-    NEEDS_REPAIR,
     NUMBA,
     cho_solve,
     cholesky_lower,
     hinge_gmm_data,
-    lmi_finish,
-    lmi_input_flags,
-    lmi_setup,
-    lmi_top_eigs,
     matvec,
     min_gen_eig,
     objective,
@@ -58,6 +57,14 @@ from .kernel_blocks import (
     spd_inverse,
 )
 from .kernel_support import compile_or_fall_back
+from .lmi_blocks import (
+    LMI_FAILS,
+    NEEDS_REPAIR,
+    lmi_finish,
+    lmi_input_flags,
+    lmi_setup,
+    lmi_top_eigs,
+)
 
 __all__ = [
     "AVAILABLE",
@@ -70,6 +77,7 @@ __all__ = [
     "lmi_input_flags_kernel",
     "lmi_ipm_kernel",
     "lmi_setup_kernel",
+    "lmi_solve_kernel",
     "lmi_top_eigs_kernel",
     "numpy_only",
     "use_kernel",
@@ -362,15 +370,96 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
         m, m, m, m, m, v, f8, f8, f8, m3, b1, v, m, v, m, v
     )
     finish_sig = i8(v, m, f8, m, m, m, f8, f8, i8, i8, m3, v)
+    global _C_IPM, _C_SETUP, _C_FINISH, _C_FLAGS, _C_EIGS
+    _C_IPM = NUMBA.njit(lmi_sig, **JIT_OPTIONS)(_lmi_ipm)
+    _C_SETUP = NUMBA.njit(setup_sig, **JIT_OPTIONS)(lmi_setup)
+    _C_FINISH = NUMBA.njit(finish_sig, **JIT_OPTIONS)(lmi_finish)
+    _C_FLAGS = NUMBA.njit(i8(m, m, m, m), **JIT_OPTIONS)(lmi_input_flags)
+    _C_EIGS = NUMBA.njit(NUMBA.types.none(m3, m, v), **JIT_OPTIONS)(lmi_top_eigs)
+    # (the chain calls the five above: compiled after them, with their code linked in)
+    solve_sig = i8(m, m, m, m, f8, f8, f8, m3, b1, f8, f8, v, i8, f8, m3, v, v)
     return (
-        NUMBA.njit(lmi_sig, **JIT_OPTIONS)(_lmi_ipm),
+        _C_IPM,
         NUMBA.njit(hinge_sig, **JIT_OPTIONS)(hinge_ipm),
-        NUMBA.njit(setup_sig, **JIT_OPTIONS)(lmi_setup),
-        NUMBA.njit(finish_sig, **JIT_OPTIONS)(lmi_finish),
-        NUMBA.njit(i8(m, m, m, m), **JIT_OPTIONS)(lmi_input_flags),
+        _C_SETUP,
+        _C_FINISH,
+        _C_FLAGS,
         NUMBA.njit(i8(m, m, v, f8, f8, m3, m, v), **JIT_OPTIONS)(hinge_gmm_data),
-        NUMBA.njit(NUMBA.types.none(m3, m, v), **JIT_OPTIONS)(lmi_top_eigs),
+        _C_EIGS,
+        NUMBA.njit(solve_sig, **JIT_OPTIONS)(_lmi_solve),
     )
+
+
+# the compiled parts of _lmi_solve (set by _compile before it compiles _lmi_solve)
+_C_IPM: Any = None
+_C_SETUP: Any = None
+_C_FINISH: Any = None
+_C_FLAGS: Any = None
+_C_EIGS: Any = None
+
+#: Codes of :func:`lmi_solve_kernel`: solved and every check passed (0), or the first check
+#: that did not pass (the caller then runs the checked path, which raises or repairs).
+SOLVED, REFUSED_INPUT, NOT_POSITIVE_DEFINITE, BAD_BOUNDS, SOLVE_FAILED, NEEDS_CHECKED_FINISH = (
+    0, 1, 2, 3, 4, 5,
+)  # fmt: skip
+
+
+def _lmi_solve(X, V, G, P, eps, beta, rate, A0, warm, tol, bound, consts, max_iter, mu0_rel,
+               A, lmi, nrm):  # fmt: skip
+    """One LMI problem from its checked-path inputs to its verified A_k in one compiled call:
+    the checks of :func:`emp_core.ds.lmi._check_inputs` (:func:`lmi_input_flags`, P
+    symmetrised, its eigendecomposition by LAPACK's syevd, positive definite) and of
+    ``_check_bounds``, :func:`emp_core.ds.lmi_ipm.solve_compiled`'s set-up, interior point
+    and finish, the norm test of ``_check_norms`` and the LMI eigenvalues of
+    :func:`lmi_top_eigs` (the same functions and formulas, hence the same values). Writes
+    ``A`` (K, d, d), ``lmi`` (K,), ``nrm`` (K,); returns :data:`SOLVED`, or the code of the
+    first test that did not pass (rare: the caller then takes the checked path, which raises
+    its error or repairs the boundary). Arguments as :func:`lmi_solve_kernel`'s."""
+    if _C_FLAGS(X, V, G, P) != 0:
+        return REFUSED_INPUT
+    N, d = X.shape
+    K = G.shape[1]
+    Pm = np.empty((d, d))
+    for a in range(d):
+        for b in range(d):
+            Pm[a, b] = 0.5 * (P[a, b] + P[b, a])
+    lam, U = np.linalg.eigh(Pm)
+    if not lam[0] > 0.0:
+        return NOT_POSITIVE_DEFINITE
+    if not (eps > 0.0 and math.isfinite(eps) and beta > 0.0 and math.isfinite(beta)):
+        return BAD_BOUNDS
+    if not (rate >= 0.0 and math.isfinite(rate)):
+        return BAD_BOUNDS
+    if (eps / (2.0 * lam[0]) + rate) * math.sqrt(d) >= beta:
+        return BAD_BOUNDS
+    # T = diag(sqrt(lam)) U^T, Ti = U diag(1 / sqrt(lam)) (solve_compiled's products)
+    T = np.empty((d, d))
+    Ti = np.empty((d, d))
+    for a in range(d):
+        sa = math.sqrt(lam[a])
+        for b in range(d):
+            T[a, b] = sa * U[b, a]
+            Ti[b, a] = U[b, a] / sa
+    n = K * d * d
+    H = np.empty((n, n))
+    q = np.empty(n)
+    Cup = np.empty((d, d))
+    phi0 = np.empty(n)
+    qmax, tau = _C_SETUP(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup, phi0)
+    phi = np.empty(n)
+    status, _, _, _ = _C_IPM(
+        H, q, Cup, 0.5 * beta * beta, 1.0, phi0, tol, qmax, K, d, tau, beta, max_iter,
+        mu0_rel, phi,
+    )  # fmt: skip
+    if status != CONVERGED:
+        return SOLVE_FAILED
+    if _C_FINISH(phi, Cup, beta, T, Ti, Pm, 2.0 * rate, bound, K, d, A, nrm) != 0:
+        return NEEDS_CHECKED_FINISH
+    for k in range(K):
+        if not nrm[k] <= beta * (1.0 + 1e-6):
+            return NEEDS_CHECKED_FINISH
+    _C_EIGS(A, Pm, lmi)
+    return SOLVED
 
 
 def _compile_or_fall_back() -> tuple[Callable[..., Any], ...] | None:
@@ -415,6 +504,42 @@ def lmi_ipm_kernel(
     )  # fmt: skip
 
 
+def lmi_solve_kernel(
+    X: np.ndarray,
+    V: np.ndarray,
+    G: np.ndarray,
+    P: np.ndarray,
+    eps: float,
+    beta: float,
+    rate: float,
+    A0: np.ndarray | None,
+    tol: float,
+    bound: float,
+    consts: np.ndarray,
+    max_iter: int,
+    mu0_rel: float,
+) -> tuple[int, np.ndarray, np.ndarray]:
+    """The whole compiled LMI fit of one problem (see :func:`_lmi_solve`); requires
+    :data:`AVAILABLE`. ``X``, ``V`` (N, d), ``G`` (N, K), ``P`` (d, d) float64 C-contiguous
+    writeable (as :func:`lmi_input_flags_kernel` takes them, else the caller's checked path),
+    ``A0`` (K, d, d) the warm start or None, ``bound`` the final LMI test's
+    ``lambda_max <= -bound``, ``consts`` the set-up's constants. Returns ``(code, A (K, d,
+    d), lmi (K,))``; A and lmi are only meaningful with code :data:`SOLVED`."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    d = X.shape[1]
+    K = G.shape[1]
+    A = np.empty((K, d, d))
+    lmi = np.empty(K)
+    nrm = np.empty(K)
+    warm = A0 is not None
+    code = _KERNELS[7](
+        X, V, G, P, eps, beta, rate, _NO_A0 if A0 is None else _arg(A0), warm, tol, bound,
+        consts, max_iter, mu0_rel, A, lmi, nrm,
+    )  # fmt: skip
+    return int(code), A, lmi
+
+
 def lmi_setup_kernel(
     X: np.ndarray,
     V: np.ndarray,
@@ -428,7 +553,7 @@ def lmi_setup_kernel(
     A0: np.ndarray | None,
     consts: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, float]:
-    """The compiled set-up of an LMI problem (see :func:`emp_core.ds.kernel_blocks.lmi_setup`);
+    """The compiled set-up of an LMI problem (see :func:`emp_core.ds.lmi_blocks.lmi_setup`);
     requires :data:`AVAILABLE`. Arrays float64: ``X``, ``V`` (N, d), ``G`` (N, K), ``T``,
     ``Ti`` (d, d), ``lam`` (d,), ``A0`` (K, d, d) or None, ``consts`` (3,). Returns
     ``(H (n, n), q (n,), Cup (d, d), phi_start (n,), qmax, tau)``."""
@@ -465,7 +590,7 @@ def lmi_finish_kernel(
     K: int,
     d: int,
 ) -> tuple[np.ndarray, np.ndarray, bool, bool]:
-    """The compiled finish of an LMI solve (see :func:`emp_core.ds.kernel_blocks.lmi_finish`
+    """The compiled finish of an LMI solve (see :func:`emp_core.ds.lmi_blocks.lmi_finish`
     with ``shift = 2 rate``, ``bound = eps``); requires :data:`AVAILABLE`. Returns ``(A (K,
     d, d), norms (K,), needs_repair, lmi_ok)``, ``lmi_ok``: every
     ``lambda_max(A_k^T P + P A_k + 2 rate P) < -eps``."""
@@ -503,7 +628,7 @@ def lmi_input_flags_kernel(
     X: np.ndarray, V: np.ndarray, G: np.ndarray, P: np.ndarray
 ) -> int | None:
     """The compiled input test of an LMI problem (see
-    :func:`emp_core.ds.kernel_blocks.lmi_input_flags`), or None when an array is not as the
+    :func:`emp_core.ds.lmi_blocks.lmi_input_flags`), or None when an array is not as the
     kernel takes it (float64, 2-D, C-contiguous, writeable) or the kernels are off: the
     caller then runs its numpy checks."""
     if _KERNELS is None or _DISABLED[0]:
@@ -535,7 +660,7 @@ def hinge_gmm_data_kernel(
 
 def lmi_top_eigs_kernel(A: np.ndarray, P: np.ndarray) -> np.ndarray:
     """The compiled (K,) largest eigenvalues of ``P A_k + A_k^T P`` (see
-    :func:`emp_core.ds.kernel_blocks.lmi_top_eigs`); requires :data:`AVAILABLE`. ``A``
+    :func:`emp_core.ds.lmi_blocks.lmi_top_eigs`); requires :data:`AVAILABLE`. ``A``
     (K, d, d), ``P`` (d, d) symmetric."""
     if _KERNELS is None:
         raise RuntimeError(_MISSING)

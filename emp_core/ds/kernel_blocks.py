@@ -20,20 +20,13 @@ import numpy as np
 
 __all__ = [
     "JIT_OPTIONS",
-    "LMI_FAILS",
-    "NEEDS_REPAIR",
     "NUMBA",
     "cho_solve",
     "cholesky_lower",
-    "gram",
     "hinge_gmm_data",
     "hinge_step_eig",
     "jit",
     "jit_sums",
-    "lmi_finish",
-    "lmi_input_flags",
-    "lmi_setup",
-    "lmi_top_eigs",
     "lu_solve_small",
     "matvec",
     "min_gen_eig",
@@ -157,8 +150,10 @@ def cholesky_lower(A):
     or four products, which the compiler vectorises along the rows. For the 36-180 sized
     Newton matrices of the LMI fit ~1.6x faster than LAPACK's ``dpotrf`` (whose blocking
     pays off at larger n); the same factorisation up to rounding. (Near the end the last
-    rows repeat, i1..i3 = i: the same values computed and written twice.)"""
+    rows repeat, i1..i3 = i: the same values computed and written twice.) The pivots'
+    reciprocals are kept (a product per entry instead of a division: ~15 % faster)."""
     n = A.shape[0]
+    inv = np.empty(n)  # 1 / L_jj
     i = 0
     while i < n:
         i1 = min(i + 1, n - 1)
@@ -190,21 +185,21 @@ def cholesky_lower(A):
                 t2 -= a2 * u
                 t3 -= a3 * u
             # the 2 x 2 triangle of rows j, j + 1 by substitution
-            p = A[j, j]
+            ip = inv[j]
             q = A[j + 1, j]
-            e = A[j + 1, j + 1]
-            s0 /= p
-            s1 /= p
-            s2 /= p
-            s3 /= p
+            ie = inv[j + 1]
+            s0 *= ip
+            s1 *= ip
+            s2 *= ip
+            s3 *= ip
             A[i, j] = s0
             A[i1, j] = s1
             A[i2, j] = s2
             A[i3, j] = s3
-            A[i, j + 1] = (t0 - s0 * q) / e
-            A[i1, j + 1] = (t1 - s1 * q) / e
-            A[i2, j + 1] = (t2 - s2 * q) / e
-            A[i3, j + 1] = (t3 - s3 * q) / e
+            A[i, j + 1] = (t0 - s0 * q) * ie
+            A[i1, j + 1] = (t1 - s1 * q) * ie
+            A[i2, j + 1] = (t2 - s2 * q) * ie
+            A[i3, j + 1] = (t3 - s3 * q) * ie
             j += 2
         # the remaining columns of the four rows, one at a time, and their pivots
         for r in range(i, i3 + 1):
@@ -212,13 +207,15 @@ def cholesky_lower(A):
                 s = A[r, c]
                 for k in range(c):
                     s -= A[r, k] * A[c, k]
-                A[r, c] = s / A[c, c]
+                A[r, c] = s * inv[c]
             s = A[r, r]
             for k in range(r):
                 s -= A[r, k] * A[r, k]
             if not s > 0.0:
                 return False
-            A[r, r] = math.sqrt(s)
+            p = math.sqrt(s)
+            A[r, r] = p
+            inv[r] = 1.0 / p
         i += 4
     return True
 
@@ -251,7 +248,7 @@ def matvec(H, v, out):
         out[i] = s
 
 
-@jit
+@jit_sums
 def objective(H, q, f0, phi):
     n = phi.shape[0]
     acc = 0.0
@@ -403,34 +400,6 @@ def lu_solve_small(H, r, x):
     return True
 
 
-def lmi_input_flags(X, V, G, P):
-    """Bit flags of what :func:`emp_core.ds.lmi._check_inputs` refuses, in one pass over the
-    arrays (``X``, ``V`` (N, d), ``G`` (N, K), ``P`` (d, d)): 1, 2, 4, 8 a non-finite entry
-    in X, V, G, P; 16 a negative weight; 32 P not exactly symmetric. 0: all accepted (the
-    caller runs its numpy checks, with their messages, only otherwise)."""
-    flags = 0
-    for i in range(X.shape[0]):
-        for j in range(X.shape[1]):
-            if not math.isfinite(X[i, j]):
-                flags |= 1
-            if not math.isfinite(V[i, j]):
-                flags |= 2
-    for i in range(G.shape[0]):
-        for j in range(G.shape[1]):
-            g = G[i, j]
-            if not math.isfinite(g):
-                flags |= 4
-            elif g < 0.0:
-                flags |= 16
-    for i in range(P.shape[0]):
-        for j in range(P.shape[1]):
-            if not math.isfinite(P[i, j]):
-                flags |= 8
-            if P[i, j] != P[j, i]:
-                flags |= 32
-    return flags
-
-
 def hinge_gmm_data(X, V, w, margin, zero_rel, E, G, c):
     """The hinge problem of :func:`emp_core.ds.lyapunov.fit_p_gmm` (normalized weighting)
     on the informative points: ``G`` (N, m), ``c`` (N,) written in their first rows, the
@@ -472,130 +441,6 @@ def hinge_gmm_data(X, V, w, margin, zero_rel, E, G, c):
             G[r, j] = s * scale
         r += 1
     return r
-
-
-@jit_sums
-def gram(ZT, VT, M, C):
-    """``M = ZT ZT^T`` (symmetric, each entry computed once) and ``C = ZT VT^T`` for
-    ``ZT`` (m, N), ``VT`` (d, N): dot products of contiguous rows."""
-    m, N = ZT.shape
-    for i in range(m):
-        for j in range(i, m):
-            s = 0.0
-            for n in range(N):
-                s += ZT[i, n] * ZT[j, n]
-            M[i, j] = s
-            M[j, i] = s
-        for b in range(VT.shape[0]):
-            s = 0.0
-            for n in range(N):
-                s += ZT[i, n] * VT[b, n]
-            C[i, b] = s
-
-
-def lmi_setup(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup, phi):
-    """The problem data of :class:`emp_core.ds.lmi_ipm.LmiProblem` and the start of
-    :func:`emp_core.ds.lmi_ipm._start`, written into ``H`` (n, n), ``q`` (n,), ``Cup``
-    (d, d) and ``phi`` (n,) (n = K d^2): the same formulas (products summed in another
-    order). ``X``, ``V`` (N, d), ``G`` (N, K), ``T``, ``Ti`` (d, d) with ``T^T T = P``,
-    ``lam`` (d,) the eigenvalues of P, ``A0`` (K, d, d) the warm start (used when
-    ``warm``), ``consts`` = (eps inflation, tiny Hessian entry, tiny gamma) of
-    :mod:`emp_core.ds.lmi_ipm`. Returns (qmax = 1 + max |q|, tau of the centre -tau I).
-    Compiled by :mod:`emp_core.ds.ipm_kernels` (explicit signature)."""
-    eps_inflate, tiny, tiny_gamma = consts[0], consts[1], consts[2]
-    N, d = X.shape
-    K = G.shape[1]
-    d2 = d * d
-    Kd = K * d
-    gmax = 0.0
-    for i in range(N):
-        for k in range(K):
-            gmax = max(gmax, G[i, k])
-    thr = tiny_gamma * gmax
-    # the transposes of Zm[i, (k, l)] = gamma_ik (T x_i)_l and of T v_i (rows contiguous
-    # for the dot products of the Gram matrix), each written row by row (contiguous)
-    XT = np.empty((d, N))
-    ZT = np.empty((Kd, N))
-    VT = np.empty((d, N))
-    fs = 0.0
-    for i in range(N):
-        for a in range(d):
-            s = 0.0
-            u = 0.0
-            for b in range(d):
-                s += X[i, b] * T[a, b]
-                u += V[i, b] * T[a, b]
-            XT[a, i] = s
-            VT[a, i] = u
-            fs += V[i, a] * V[i, a]
-    for k in range(K):
-        for i in range(N):
-            gk = G[i, k]
-            if gk < thr:
-                gk = 0.0
-            for a in range(d):
-                ZT[k * d + a, i] = gk * XT[a, i]
-    M = np.empty((Kd, Kd))
-    C = np.empty((Kd, d))  # C[(k, l), b]
-    gram(ZT, VT, M, C)
-    amax = 0.0
-    for i in range(Kd):
-        for j in range(Kd):
-            amax = max(amax, abs(M[i, j]))
-    for i in range(Kd):
-        for j in range(Kd):
-            if abs(M[i, j]) < tiny * amax:
-                M[i, j] = 0.0
-    if fs <= 0.0:
-        fs = 1.0
-    H[:, :] = 0.0
-    qabs = 0.0
-    for k in range(K):
-        for b in range(d):
-            w = 2.0 / (lam[b] * fs)
-            for c in range(d):
-                r = k * d2 + b * d + c
-                for k2 in range(K):
-                    for c2 in range(d):
-                        H[r, k2 * d2 + b * d + c2] = w * M[k * d + c, k2 * d + c2]
-                q[r] = -(C[k * d + c, b] * w)
-                qabs = max(qabs, abs(q[r]))
-    n = K * d2
-    for i in range(n):
-        if abs(q[i]) < tiny * qabs:
-            q[i] = 0.0
-    e_int = eps * (1.0 + eps_inflate)
-    r_int = rate * (1.0 + eps_inflate)
-    for a in range(d):
-        for b in range(d):
-            Cup[a, b] = 0.0
-        Cup[a, a] = -((0.5 * e_int) / lam[a] + r_int)
-    e_b = 0.5 * e_int / lam[0] + r_int
-    tau = math.sqrt(e_b * beta / math.sqrt(d))
-    for k in range(K):
-        for j in range(d2):
-            phi[k * d2 + j] = -tau if j % (d + 1) == 0 else 0.0
-    if warm:
-        # from_A: B_k = T A0_k Ti, blended 0.9 / 0.1 with the centre when strictly feasible
-        blend = np.empty(n)
-        W = np.empty((d, d))
-        for k in range(K):
-            for a in range(d):
-                for b in range(d):
-                    s = 0.0
-                    for j in range(d):
-                        s += T[a, j] * A0[k, j, b]
-                    W[a, b] = s
-            for a in range(d):
-                for b in range(d):
-                    s = 0.0
-                    for j in range(d):
-                        s += W[a, j] * Ti[j, b]
-                    o = k * d2 + a * d + b
-                    blend[o] = 0.9 * s + 0.1 * phi[o]
-        if strictly_feasible(Cup, beta, blend, K, d):
-            phi[:] = blend
-    return 1.0 + qabs, tau
 
 
 @jit
@@ -642,27 +487,6 @@ def sym_max_eig(M, W):
     return max(W[0, 0], max(W[1, 1], W[2, 2]))
 
 
-def lmi_top_eigs(A, P, out):
-    """``out[k]`` = the largest eigenvalue of ``P A_k + A_k^T P`` for ``A`` (K, d, d), ``P``
-    (d, d) symmetric (formed as :func:`emp_core.ds.lmi._fit_compiled`'s numpy code forms
-    it: ``PA + (PA)^T``), by :func:`sym_max_eig`. Compiled by :mod:`emp_core.ds.ipm_kernels`."""
-    K, d = A.shape[0], A.shape[1]
-    PA = np.empty((d, d))
-    M = np.empty((d, d))
-    W = np.empty((d, d))
-    for k in range(K):
-        for a in range(d):
-            for b in range(d):
-                s = 0.0
-                for j in range(d):
-                    s += P[a, j] * A[k, j, b]
-                PA[a, b] = s
-        for a in range(d):
-            for b in range(d):
-                M[a, b] = PA[a, b] + PA[b, a]
-        out[k] = sym_max_eig(M, W)
-
-
 @jit
 def positive_definite(M, W):
     """Whether the symmetric d x d ``M`` (d <= 3) is positive definite: every pivot of its
@@ -683,73 +507,3 @@ def positive_definite(M, W):
                 t -= W[i, k] * W[j, k] * piv[k]
             W[i, j] = t / s
     return True
-
-
-#: :func:`lmi_finish` flag: a B_k on or outside the boundary (repair it)
-NEEDS_REPAIR = 1
-#: :func:`lmi_finish` flag: an A_k fails ``A_k^T P + P A_k + shift P <= -bound I``
-LMI_FAILS = 2
-
-
-def lmi_finish(phi, Cup, beta, T, Ti, P, shift, bound, K, d, A, nrm):
-    """The solution ``phi`` (n,) in A-coordinates: ``A_k = Ti B_k T`` into ``A`` (K, d, d),
-    ``||T A_k Ti||_F`` recomputed from A into ``nrm`` (K,), and two tests, returned as the
-    flags :data:`NEEDS_REPAIR` (a B_k on or outside the boundary:
-    ``lambda_min(Cup - sym B_k) <= 0`` or ``|B_k|_F >= beta``, :func:`emp_core.ds.lmi_ipm.repair`'s
-    test) and :data:`LMI_FAILS` (recomputed from A: ``-(A_k^T P + P A_k + shift P) - bound I``
-    not positive definite, i.e. ``lambda_max(A_k^T P + P A_k + shift P) <= -bound`` fails;
-    ``shift = 2 rate``). Compiled by :mod:`emp_core.ds.ipm_kernels`."""
-    d2 = d * d
-    flags = 0
-    Sy = np.empty((d, d))
-    W = np.empty((d, d))
-    for k in range(K):
-        o = k * d2
-        fro = 0.0
-        for j in range(d2):
-            fro += phi[o + j] * phi[o + j]
-        for a in range(d):
-            for b in range(d):
-                Sy[a, b] = Cup[a, b] - 0.5 * (phi[o + a * d + b] + phi[o + b * d + a])
-        if not (positive_definite(Sy, W) and math.sqrt(fro) < beta):
-            flags |= NEEDS_REPAIR
-        for a in range(d):
-            for b in range(d):
-                s = 0.0
-                for j in range(d):
-                    s += Ti[a, j] * phi[o + j * d + b]
-                W[a, b] = s
-        for a in range(d):
-            for b in range(d):
-                s = 0.0
-                for j in range(d):
-                    s += W[a, j] * T[j, b]
-                A[k, a, b] = s
-        for a in range(d):
-            for b in range(d):
-                s = 0.0
-                for j in range(d):
-                    s += T[a, j] * A[k, j, b]
-                W[a, b] = s
-        s2 = 0.0
-        for a in range(d):
-            for b in range(d):
-                s = 0.0
-                for j in range(d):
-                    s += W[a, j] * Ti[j, b]
-                s2 += s * s
-        nrm[k] = math.sqrt(s2)
-        # the LMI with its rate: W = P A_k, Sy = -(W + W^T + shift P) - bound I
-        for a in range(d):
-            for b in range(d):
-                s = 0.0
-                for j in range(d):
-                    s += P[a, j] * A[k, j, b]
-                W[a, b] = s
-        for a in range(d):
-            for b in range(d):
-                Sy[a, b] = -(W[a, b] + W[b, a] + shift * P[a, b])
-            Sy[a, a] -= bound
-        if not positive_definite(Sy, W):
-            flags |= LMI_FAILS
-    return flags

@@ -40,7 +40,11 @@ eigenvalues (:func:`emp_core.ds.linalg.lmi_max_eigenvalues`) before returning
 (:mod:`emp_core.ds.ipm_kernels`) each problem's set-up, solve and conversion back to A_k
 run compiled (:func:`emp_core.ds.lmi_ipm.solve_compiled`: the same formulas, equal to the
 numpy path up to rounding) and only the input checks and that final eigenvalue check run in
-numpy: the checks are the same on both paths.
+numpy: the checks are the same on both paths. A problem of float64 C-contiguous arrays
+first goes through all of that in one compiled call
+(:func:`emp_core.ds.lmi_ipm.solve_compiled_in_one`: the same checks and functions, the same
+values); anything it does not accept (a refused input, a boundary repair, a failed solve)
+takes the checked path, which raises its error or repairs.
 
 :func:`fit_lpv_matrices_cvxpy` states the same problem in cvxpy (Clarabel): the reference.
 
@@ -65,7 +69,14 @@ from emp_core.exceptions import InvalidInputError, OptimizationError
 
 from . import ipm_kernels
 from .linalg import lmi_max_eigenvalues
-from .lmi_ipm import LmiProblem, repair, solve_compiled, solve_ipm, solve_ipm_batch
+from .lmi_ipm import (
+    LmiProblem,
+    repair,
+    solve_compiled,
+    solve_compiled_in_one,
+    solve_ipm,
+    solve_ipm_batch,
+)
 
 __all__ = [
     "DEFAULT_EPS",
@@ -433,6 +444,11 @@ def _fit_compiled(
     out: list[NDArray[np.float64]] = []
     lmis: list[NDArray[np.float64]] = []
     for kw in problems:
+        fast = _fit_one_compiled(kw, tol)
+        if fast is not None:
+            out.append(fast[0])
+            lmis.append(fast[1])
+            continue
         X, V, G, Pm, eig = _check_inputs(kw["x_rel"], kw["xdot"], kw["gamma"], kw["P"])
         K, d = G.shape[1], X.shape[1]
         e, b, r = _check_bounds(
@@ -445,6 +461,49 @@ def _fit_compiled(
         out.append(A)
         lmis.append(ipm_kernels.lmi_top_eigs_kernel(A, Pm))
     return out, lmis
+
+
+def _fit_one_compiled(
+    kw: Mapping[str, Any], tol: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """One problem of :func:`_fit_compiled` in one compiled call
+    (:func:`emp_core.ds.lmi_ipm.solve_compiled_in_one`: this module's checks, the set-up,
+    solve and finish of :func:`emp_core.ds.lmi_ipm.solve_compiled`, the norm test and the
+    LMI eigenvalues; the same functions, the same values) -> ``(A, lmi)``; None when an
+    argument is not as the kernel takes it (not a float64 C-contiguous writeable array of
+    consistent shape, a warm start that is not a finite float64 (K, d, d) array, a bound that
+    is not a number) or a test did not pass:
+    the caller then runs the checked path, which raises its error (or repairs a boundary
+    point) as without this shortcut."""
+    X, V, G, P = kw["x_rel"], kw["xdot"], kw["gamma"], kw["P"]
+    for a in (X, V, G, P):
+        if not (type(a) is np.ndarray and a.dtype == _F8 and a.ndim == 2):
+            return None
+        fl = a.flags
+        if not (fl.c_contiguous and fl.writeable):
+            return None
+    N, d = X.shape
+    if d not in (2, 3) or N < 1 or V.shape != X.shape or G.shape[0] != N or G.shape[1] < 1:
+        return None
+    if P.shape != (d, d):
+        return None
+    A0 = kw.get("A0")
+    if A0 is not None:  # a warm start as _check_warm_start accepts it
+        K = G.shape[1]
+        if not (type(A0) is np.ndarray and A0.dtype == _F8 and A0.shape == (K, d, d)):
+            return None
+        if not _all_finite(A0):
+            return None
+    try:
+        e = float(kw.get("eps", DEFAULT_EPS))
+        b = float(kw.get("max_norm", DEFAULT_MAX_NORM))
+        r = float(kw.get("rate", 0.0))
+    except (TypeError, ValueError):
+        return None
+    return solve_compiled_in_one(X, V, G, P, e, b, r, tol, _lmi_bound(e), A0)
+
+
+_F8 = np.dtype(np.float64)
 
 
 def _check_compiled(

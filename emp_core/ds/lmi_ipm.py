@@ -45,7 +45,14 @@ from emp_core.exceptions import OptimizationError
 from . import ipm_kernels
 from .linalg import min_generalized_eigenvalues, spd_inverses
 
-__all__ = ["LmiProblem", "repair", "solve_compiled", "solve_ipm", "solve_ipm_batch"]
+__all__ = [
+    "LmiProblem",
+    "repair",
+    "solve_compiled",
+    "solve_compiled_in_one",
+    "solve_ipm",
+    "solve_ipm_batch",
+]
 
 #: Iteration limit of the interior-point method.
 _MAX_ITER = 60
@@ -251,6 +258,39 @@ def solve_compiled(
         phi = _repair(phi, K, d, Cup, b, tau)
         A, nrm, _, ok = ipm_kernels.lmi_finish_kernel(phi, Cup, b, T, Ti, P, rate, lmi_bound, K, d)
     return A, nrm, ok, it
+
+
+def solve_compiled_in_one(
+    X: NDArray[np.float64],
+    V: NDArray[np.float64],
+    G: NDArray[np.float64],
+    P: NDArray[np.float64],
+    eps: float,
+    beta: float,
+    rate: float,
+    tol: float,
+    lmi_bound: float,
+    A0: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """:func:`emp_core.ds.lmi.fit_lpv_matrices`'s input checks and :func:`solve_compiled`
+    with the final norm test and the LMI eigenvalues, all in one compiled
+    call (:func:`emp_core.ds.ipm_kernels.lmi_solve_kernel`; requires
+    :data:`emp_core.ds.ipm_kernels.AVAILABLE`): the same functions and values, without
+    the ~15 numpy calls and 5 kernel calls between them. ``X``, ``V`` (N, d), ``G`` (N, K),
+    ``P`` (d, d) float64 C-contiguous writeable arrays of consistent shapes (unchecked
+    otherwise), ``eps``, ``beta``, ``rate`` [1/s] the bounds, ``lmi_bound`` the final LMI
+    test's, ``A0`` (K, d, d) a finite warm start or None. Returns ``(A (K, d, d), lmi
+    (K,))``, the max eigenvalues of ``A_k^T P + P A_k``
+    with A verified, or None when a check did not pass or the solve needs the checked path
+    (a boundary repair, a failed solve): the caller then runs the checked path."""
+    try:
+        code, A, lmi = ipm_kernels.lmi_solve_kernel(
+            X, V, G, P, eps, beta, rate, A0, tol, lmi_bound, _SETUP_CONSTS, _MAX_ITER,
+            _MU0_REL,
+        )  # fmt: skip
+    except np.linalg.LinAlgError:  # (the eigendecomposition of P failed)
+        return None
+    return (A, lmi) if code == ipm_kernels.SOLVED else None
 
 
 def solve_ipm_batch(
