@@ -12,6 +12,7 @@ from emp_core.adapt.laplacian import (
     blend_segment_maps,
     transform_mixtures_impl,
 )
+from emp_core.adapt.samples import TimeDerivative
 from emp_core.ds import ipm_kernels
 from emp_core.ds.mixture import GaussianMixture
 from emp_core.exceptions import InvalidInputError
@@ -166,3 +167,25 @@ def test_joint_distances_equal_the_quaternion_formulas():
     q2 = quaternions_from_chart_impl(q_t, Z_new[j])
     want = 2.0 * np.arccos(np.minimum(np.abs((q1 * q2).sum(axis=1)), 1.0))
     np.testing.assert_allclose(ang, want, rtol=1e-9, atol=1e-7)  # (acos near 1: ~1e-8 rad)
+
+
+@pytest.mark.parametrize("times", ["uniform", "uneven", "two"])
+def test_time_derivative_compiled_equals_numpy_bit_for_bit(times):
+    # TimeDerivative's compiled loop: the numpy formulas element by element, the same values
+    rng = np.random.default_rng(len(times))
+    if times == "uniform":
+        t = 0.01 * np.arange(50)
+    elif times == "uneven":
+        t = np.cumsum(rng.uniform(0.004, 0.03, 60))
+    else:
+        t = np.array([0.0, 0.02])
+    F = rng.normal(size=(t.shape[0], 3))
+    td = TimeDerivative(t)
+    got = td(F)
+    with ipm_kernels.numpy_only():
+        ref = td(F)
+    np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(got, np.gradient(F, t, axis=0))
+    # a Fortran-ordered array: the same values; float32 samples keep the numpy code (and dtype)
+    np.testing.assert_array_equal(td(np.asfortranarray(F)), ref)
+    assert td(F.astype(np.float32)).dtype == np.float32

@@ -31,6 +31,7 @@ __all__ = [
     "edit_pair",
     "joint_distances",
     "move_gaussians",
+    "time_derivative",
     "use_kernels",
 ]
 
@@ -331,6 +332,30 @@ def _joint_distances(P_old, P_new, att_old, x_t, R_e, Z_old, Z_new, out):
         out[2, j] = 2.0 * math.acos(min(abs(dot), 1.0))
 
 
+def _time_derivative(F, a, b, c, dx0, dxn, uniform, out):
+    """``np.gradient(F, t, axis=0)`` (edge order 1) of ``F`` (N, d) into ``out``: the
+    formulas of :class:`emp_core.adapt.samples.TimeDerivative` element by element, in its
+    order (no fused multiply-adds: the same results). ``a``, ``b``, ``c`` (N - 2,) the
+    interior coefficients, ``dx0``, ``dxn`` the first and last time steps [s]; ``uniform``:
+    every step is ``dx0`` (central differences ``(F[i+1] - F[i-1]) / (2 dx0)``)."""
+    N, d = F.shape
+    if uniform:
+        h2 = 2.0 * dx0
+        for i in range(1, N - 1):
+            for j in range(d):
+                out[i, j] = (F[i + 1, j] - F[i - 1, j]) / h2
+    else:
+        for i in range(1, N - 1):
+            ai = a[i - 1]
+            bi = b[i - 1]
+            ci = c[i - 1]
+            for j in range(d):
+                out[i, j] = (ai * F[i - 1, j] + bi * F[i, j]) + ci * F[i + 1, j]
+    for j in range(d):
+        out[0, j] = (F[1, j] - F[0, j]) / dx0
+        out[N - 1, j] = (F[N - 1, j] - F[N - 2, j]) / dxn
+
+
 def _compile() -> tuple[Callable[..., Any], ...] | None:
     """The kernels compiled for their signatures (at import; from numba's cache after the first
     time), or None without numba."""
@@ -362,6 +387,9 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
         NUMBA.njit(
             t.none(ro(2), ro(2), ro(1), ro(1), ro(2), ro(2), ro(2), w2), **JIT_OPTIONS
         )(_joint_distances),
+        NUMBA.njit(
+            t.none(ro(2), ro(1), ro(1), ro(1), f8, f8, t.boolean, w2), **JIT_OPTIONS
+        )(_time_derivative),
     )
 
 
@@ -468,6 +496,27 @@ def move_gaussians(
         raise InvalidInputError(_MOVE_ERRORS[status])
     return out[:7] + (out[7].ravel(),)
 
+
+
+def time_derivative(
+    F: NDArray[np.float64],
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    c: NDArray[np.float64],
+    dx0: float,
+    dxn: float,
+    uniform: bool,
+) -> NDArray[np.float64]:
+    """The compiled :class:`emp_core.adapt.samples.TimeDerivative` (requires
+    :data:`AVAILABLE`): ``F`` (N, d) samples at N >= 2 times, ``a``, ``b``, ``c`` (N - 2,)
+    its interior coefficients, ``dx0``, ``dxn`` [s] its first and last steps, ``uniform``
+    (central differences with step ``dx0``). Returns the (N, d) derivative, a new array
+    (the same values as the numpy formulas)."""
+    if _KERNELS is None:
+        raise RuntimeError(_MISSING)
+    out = np.empty((F.shape[0], F.shape[1]))
+    _KERNELS[4](_c(F), a, b, c, float(dx0), float(dxn), bool(uniform), out)
+    return out
 
 def joint_distances(
     old_nodes: NDArray[np.float64],

@@ -21,29 +21,46 @@ from emp_core.ds.policy import Se3Policy
 from emp_core.exceptions import EmpError, InvalidInputError
 from emp_core.geometry.riemannian import chart_from_quaternions_impl
 
+from . import edit_kernels
+
 __all__ = ["DemoSamples", "TimeDerivative", "recover_labels"]
 
 
 class TimeDerivative:
     """``np.gradient(F, t, axis=0)`` (edge order 1) for a fixed sample time vector t (N,),
-    with its coefficients computed once: the same formulas (and results) as numpy's."""
+    with its coefficients computed once: the same formulas (and results) as numpy's. With
+    the compiled kernels (:func:`emp_core.adapt.edit_kernels.use_kernels`) float64 (N, d)
+    samples go through one compiled loop (the same formulas element by element: the same
+    values, ~10 numpy calls fewer)."""
 
     def __init__(self, t: NDArray[np.float64]) -> None:
         dx = np.diff(t)
         if dx.shape[0] < 1:
             raise InvalidInputError("Expected at least two samples")
         self._uniform = bool((dx == dx[0]).all())
+        self._n = t.shape[0]
         if self._uniform:
             self._dx = float(dx[0])
+            self._flat = (_EMPTY, _EMPTY, _EMPTY, self._dx, self._dx)
         else:
             dx1, dx2 = dx[:-1], dx[1:]
             self._a = (-(dx2) / (dx1 * (dx1 + dx2)))[:, None]
             self._b = ((dx2 - dx1) / (dx1 * dx2))[:, None]
             self._c = (dx1 / (dx2 * (dx1 + dx2)))[:, None]
             self._dx0, self._dxn = dx[0], dx[-1]
+            self._flat = (
+                _read_only(self._a[:, 0]), _read_only(self._b[:, 0]),
+                _read_only(self._c[:, 0]), float(self._dx0), float(self._dxn),
+            )  # fmt: skip
 
     def __call__(self, F: NDArray[np.float64]) -> NDArray[np.float64]:
         """Time derivative (N, d) of the samples ``F`` (N, d) at the times ``t``."""
+        if (
+            type(F) is np.ndarray and F.dtype == _F8 and F.ndim == 2
+            and F.shape[0] == self._n and edit_kernels.use_kernels()
+        ):  # fmt: skip
+            a, b, c, dx0, dxn = self._flat
+            return edit_kernels.time_derivative(F, a, b, c, dx0, dxn, self._uniform)
         out = np.empty_like(F)
         if self._uniform:
             out[1:-1] = (F[2:] - F[:-2]) / (2.0 * self._dx)
@@ -54,6 +71,18 @@ class TimeDerivative:
             out[0] = (F[1] - F[0]) / self._dx0
             out[-1] = (F[-1] - F[-2]) / self._dxn
         return out
+
+
+_F8 = np.dtype(np.float64)
+_EMPTY = np.zeros(0)
+_EMPTY.setflags(write=False)
+
+
+def _read_only(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A C-contiguous read-only copy of ``a``."""
+    out = np.ascontiguousarray(a, dtype=float).copy()
+    out.setflags(write=False)
+    return out
 
 
 def recover_labels(

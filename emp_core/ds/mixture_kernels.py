@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from . import ipm_kernels
-from .kernel_blocks import JIT_OPTIONS, NUMBA
+from .kernel_blocks import JIT_OPTIONS, NUMBA, sym_max_eig
 from .kernel_support import compile_or_fall_back
 from .kernel_support import contiguous as _c
 from .mixture import GaussianMixture
@@ -172,9 +172,14 @@ def _certificate_eigs(A, P, Ao, Pq, pos_lmi, top, pmin):
     ``sym(T A_k T^-1)`` (``P = T^T T``, ``T = diag(sqrt(lam)) U^T``) of the position, then
     the orientation matrices ``Ao`` (Ko, 3, 3) with ``Pq``; ``pmin`` (2,) the smallest
     eigenvalues of ``P`` and ``Pq`` (a part whose P is not positive definite gets
-    ``top`` = nan). LAPACK's ``syevd`` as numpy calls it, matrix by matrix."""
+    ``top`` = nan). The eigendecompositions of P and Pq by LAPACK's ``syevd`` as numpy calls
+    it; the largest eigenvalues of the 3 x 3 LMI and rate matrices by Jacobi rotations
+    (:func:`emp_core.ds.kernel_blocks.sym_max_eig`: accurate to ~1e-15 of the matrix's
+    magnitude like syevd; numba's eigvalsh costs ~2 us per 3 x 3 call in copies and
+    workspace queries)."""
     K = A.shape[0]
     M = np.empty((3, 3))
+    Wj = np.empty((3, 3))
     for k in range(K):
         for a in range(3):
             for b in range(3):
@@ -184,7 +189,7 @@ def _certificate_eigs(A, P, Ao, Pq, pos_lmi, top, pmin):
                 v = M[a, b] + M[b, a]
                 M[a, b] = v
                 M[b, a] = v
-        pos_lmi[k] = np.linalg.eigvalsh(M)[2]
+        pos_lmi[k] = sym_max_eig(M, Wj)
     T = np.empty((3, 3))
     Ti = np.empty((3, 3))
     W = np.empty((3, 3))
@@ -212,7 +217,7 @@ def _certificate_eigs(A, P, Ao, Pq, pos_lmi, top, pmin):
                     v = 0.5 * (M[a, b] + M[b, a])
                     M[a, b] = v
                     M[b, a] = v
-            top[o + k] = np.linalg.eigvalsh(M)[2] if ok else math.nan
+            top[o + k] = sym_max_eig(M, Wj) if ok else math.nan
         o += Ap.shape[0]
 
 
