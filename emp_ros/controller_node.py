@@ -96,7 +96,6 @@ import time
 from typing import Any
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -118,6 +117,7 @@ from emp_core.io.cdr import (
     TwistStampedEncoder,
     TwistStampedParser,
 )
+from emp_core.io.diagnostics_cdr import DiagnosticRecord
 from emp_core.robot.model import RobotModel
 
 from .common import (
@@ -614,11 +614,9 @@ class ControllerNode(Node):
             late,
         )
         self._last_fallbacks_reported = fallbacks
-        st = DiagnosticStatus(
-            level=bytes([level]), name="controller", message=message, hardware_id="fr3"
-        )
-        st.values = [KeyValue(key=k, value=v) for k, v in self.status_values().items()]
-        return [st]
+        # plain values, written as CDR by the reporter (no message objects)
+        return [DiagnosticRecord(level, "controller", message, "fr3",
+                                 tuple(self.status_values().items()))]  # fmt: skip
 
     _last_fallbacks_reported = 0
 

@@ -388,9 +388,9 @@ def test_no_tracking_before_the_first_sim_clock(model):
 
 def test_status_message_reports_the_watchdog_and_limits(node):
     node._on_joint_state(joint_state(Q_HOME))
-    (st,) = node._status_report()  # what the steady-clock status timer publishes
-    assert st.name == "controller"
-    keys = {kv.key for kv in st.values}
+    (st,) = node._status_report()  # what the steady-clock status timer publishes (a record)
+    assert st.name == "controller" and st.hardware_id == "fr3"
+    keys = {key for key, _ in st.values}
     assert {
         "watchdog",
         "tick_time_us_p50",
