@@ -446,9 +446,10 @@ def _checked_fit(p, eps=1e-2, A0=None):
 @needs_numba
 @pytest.mark.parametrize("d", [2, 3])
 @pytest.mark.parametrize("case", ["plain", "rate", "norm_bound", "warm"])
-def test_one_call_fit_equals_the_checked_path(d, case):
+def test_solve_compiled_in_one_equals_the_checked_path(d, case):
     # solve_compiled_in_one: the checks, the eigendecomposition of P (numba's syevd call,
-    # the same LAPACK routine as scipy's), set-up, solve, finish and eigenvalues in one call
+    # the same LAPACK routine as scipy's), set-up, solve, finish and eigenvalues in three
+    # compiled calls
     from emp_core.ds.lmi import _lmi_bound
     from emp_core.ds.lmi_ipm import solve_compiled_in_one
 
@@ -474,8 +475,8 @@ def test_one_call_fit_equals_the_checked_path(d, case):
 @pytest.mark.parametrize(
     "bad", ["nan_x", "negative_gamma", "asymmetric_p", "indefinite_p", "infeasible_bounds"]
 )
-def test_one_call_fit_leaves_refused_problems_to_the_checked_path(bad):
-    # each refusal -> None, and fit_lpv_matrices (which tries the one call first) raises the
+def test_solve_compiled_in_one_leaves_refused_problems_to_the_checked_path(bad):
+    # each refusal -> None, and fit_lpv_matrices (which tries solve_compiled_in_one first) raises the
     # checked path's error
     from emp_core.ds.lmi import _lmi_bound
     from emp_core.ds.lmi_ipm import solve_compiled_in_one

@@ -12,10 +12,10 @@ loop written out on scalars, the Cholesky factorisation of the Newton matrix inc
 (Hessian, linear term, start) and its conversion back to A_k with the norm and boundary
 tests, compiled likewise (bodies in :mod:`emp_core.ds.lmi_blocks`;
 :func:`emp_core.ds.lmi_ipm.solve_compiled` chains the three). :func:`lmi_solve_kernel` is
-the whole fit of one problem in one call: the input checks, the eigendecomposition of P,
-set-up, interior point, finish, norm test and LMI eigenvalues (the same compiled functions;
-~0.1 ms of numpy and call overhead less per problem), falling back to the checked path on
-anything unusual.
+the whole fit of one problem in three calls: the input checks, the eigendecomposition of P
+and the set-up, the interior point, the finish with the norm test and the LMI eigenvalues
+(the same compiled functions; ~0.1 ms of numpy and call overhead less per problem), falling
+back to the checked path on anything unusual.
 :func:`hinge_ipm_kernel` does the same for the P-QLF interior point of
 :mod:`emp_core.ds.lyapunov_ipm` (:func:`~emp_core.ds.lyapunov_ipm.solve_hinge`; its body is
 in :mod:`emp_core.ds.hinge_kernel`). The small
@@ -376,8 +376,11 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
     _C_FINISH = NUMBA.njit(finish_sig, **JIT_OPTIONS)(lmi_finish)
     _C_FLAGS = NUMBA.njit(i8(m, m, m, m), **JIT_OPTIONS)(lmi_input_flags)
     _C_EIGS = NUMBA.njit(NUMBA.types.none(m3, m, v), **JIT_OPTIONS)(lmi_top_eigs)
-    # (the chain calls the five above: compiled after them, with their code linked in)
-    solve_sig = i8(m, m, m, m, f8, f8, f8, m3, b1, f8, f8, v, i8, f8, m3, v, v)
+    # (the two halves of lmi_solve_kernel call the kernels above, compiled after them with
+    # their code linked in; the interior point between them is called on its own: linked
+    # into a caller, its code would be optimised again, ~13 s of compilation)
+    prepare_sig = i8(m, m, m, m, f8, f8, f8, m3, b1, v, m, m, m, v, m, v, m, v, v)
+    conclude_sig = i8(v, m, f8, m, m, m, f8, f8, m3, v, v)
     return (
         _C_IPM,
         NUMBA.njit(hinge_sig, **JIT_OPTIONS)(hinge_ipm),
@@ -386,11 +389,12 @@ def _compile() -> tuple[Callable[..., Any], ...] | None:
         _C_FLAGS,
         NUMBA.njit(i8(m, m, v, f8, f8, m3, m, v), **JIT_OPTIONS)(hinge_gmm_data),
         _C_EIGS,
-        NUMBA.njit(solve_sig, **JIT_OPTIONS)(_lmi_solve),
+        NUMBA.njit(prepare_sig, **JIT_OPTIONS)(_lmi_prepare),
+        NUMBA.njit(conclude_sig, **JIT_OPTIONS)(_lmi_conclude),
     )
 
 
-# the compiled parts of _lmi_solve (set by _compile before it compiles _lmi_solve)
+# the compiled parts of _lmi_prepare / _lmi_conclude (set by _compile before it compiles them)
 _C_IPM: Any = None
 _C_SETUP: Any = None
 _C_FINISH: Any = None
@@ -404,55 +408,49 @@ SOLVED, REFUSED_INPUT, NOT_POSITIVE_DEFINITE, BAD_BOUNDS, SOLVE_FAILED, NEEDS_CH
 )  # fmt: skip
 
 
-def _lmi_solve(X, V, G, P, eps, beta, rate, A0, warm, tol, bound, consts, max_iter, mu0_rel,
-               A, lmi, nrm):  # fmt: skip
-    """One LMI problem from its checked-path inputs to its verified A_k in one compiled call:
-    the checks of :func:`emp_core.ds.lmi._check_inputs` (:func:`lmi_input_flags`, P
-    symmetrised, its eigendecomposition by LAPACK's syevd, positive definite) and of
-    ``_check_bounds``, :func:`emp_core.ds.lmi_ipm.solve_compiled`'s set-up, interior point
-    and finish, the norm test of ``_check_norms`` and the LMI eigenvalues of
-    :func:`lmi_top_eigs` (the same functions and formulas, hence the same values). Writes
-    ``A`` (K, d, d), ``lmi`` (K,), ``nrm`` (K,); returns :data:`SOLVED`, or the code of the
-    first test that did not pass (rare: the caller then takes the checked path, which raises
-    its error or repairs the boundary). Arguments as :func:`lmi_solve_kernel`'s."""
+def _lmi_prepare(X, V, G, P, eps, beta, rate, A0, warm, consts, Pm, T, Ti, lam, H, q, Cup,
+                 phi0, scal):  # fmt: skip
+    """The first half of :func:`lmi_solve_kernel`: the checks of
+    :func:`emp_core.ds.lmi._check_inputs` (:func:`lmi_input_flags`, P symmetrised into
+    ``Pm`` (d, d), its eigendecomposition by LAPACK's syevd, positive definite) and of
+    ``_check_bounds``, then :func:`emp_core.ds.lmi_ipm.solve_compiled`'s ``T``, ``Ti`` (d,
+    d), ``lam`` (d,) and set-up (``H``, ``q``, ``Cup``, ``phi0``; ``scal`` (2,) = qmax,
+    tau): the same functions and formulas. Returns :data:`SOLVED` or the first test's code
+    that did not pass."""
     if _C_FLAGS(X, V, G, P) != 0:
         return REFUSED_INPUT
-    N, d = X.shape
-    K = G.shape[1]
-    Pm = np.empty((d, d))
+    d = X.shape[1]
     for a in range(d):
         for b in range(d):
             Pm[a, b] = 0.5 * (P[a, b] + P[b, a])
-    lam, U = np.linalg.eigh(Pm)
-    if not lam[0] > 0.0:
+    w, U = np.linalg.eigh(Pm)
+    if not w[0] > 0.0:
         return NOT_POSITIVE_DEFINITE
     if not (eps > 0.0 and math.isfinite(eps) and beta > 0.0 and math.isfinite(beta)):
         return BAD_BOUNDS
     if not (rate >= 0.0 and math.isfinite(rate)):
         return BAD_BOUNDS
-    if (eps / (2.0 * lam[0]) + rate) * math.sqrt(d) >= beta:
+    if (eps / (2.0 * w[0]) + rate) * math.sqrt(d) >= beta:
         return BAD_BOUNDS
     # T = diag(sqrt(lam)) U^T, Ti = U diag(1 / sqrt(lam)) (solve_compiled's products)
-    T = np.empty((d, d))
-    Ti = np.empty((d, d))
     for a in range(d):
-        sa = math.sqrt(lam[a])
+        lam[a] = w[a]
+        sa = math.sqrt(w[a])
         for b in range(d):
             T[a, b] = sa * U[b, a]
             Ti[b, a] = U[b, a] / sa
-    n = K * d * d
-    H = np.empty((n, n))
-    q = np.empty(n)
-    Cup = np.empty((d, d))
-    phi0 = np.empty(n)
     qmax, tau = _C_SETUP(X, V, G, T, Ti, lam, eps, beta, rate, A0, warm, consts, H, q, Cup, phi0)
-    phi = np.empty(n)
-    status, _, _, _ = _C_IPM(
-        H, q, Cup, 0.5 * beta * beta, 1.0, phi0, tol, qmax, K, d, tau, beta, max_iter,
-        mu0_rel, phi,
-    )  # fmt: skip
-    if status != CONVERGED:
-        return SOLVE_FAILED
+    scal[0] = qmax
+    scal[1] = tau
+    return SOLVED
+
+
+def _lmi_conclude(phi, Cup, beta, T, Ti, Pm, rate, bound, A, lmi, nrm):
+    """The second half of :func:`lmi_solve_kernel`: :func:`lmi_finish` (A_k, their norms
+    and the boundary and LMI tests), the norm test of ``_check_norms`` and the LMI
+    eigenvalues of :func:`lmi_top_eigs` into ``A`` (K, d, d), ``nrm``, ``lmi`` (K,).
+    Returns :data:`SOLVED` or :data:`NEEDS_CHECKED_FINISH`."""
+    K, d = A.shape[0], A.shape[1]
     if _C_FINISH(phi, Cup, beta, T, Ti, Pm, 2.0 * rate, bound, K, d, A, nrm) != 0:
         return NEEDS_CHECKED_FINISH
     for k in range(K):
@@ -519,26 +517,41 @@ def lmi_solve_kernel(
     max_iter: int,
     mu0_rel: float,
 ) -> tuple[int, np.ndarray, np.ndarray]:
-    """The whole compiled LMI fit of one problem (see :func:`_lmi_solve`); requires
+    """The whole compiled LMI fit of one problem in three compiled calls: the checks of
+    :func:`emp_core.ds.lmi._check_inputs` and ``_check_bounds`` with the set-up
+    (:func:`_lmi_prepare`), the interior point, its finish with the norm test and the LMI
+    eigenvalues (:func:`_lmi_conclude`): the same functions as the checked path
+    (:func:`emp_core.ds.lmi_ipm.solve_compiled`, ...), the same values. Requires
     :data:`AVAILABLE`. ``X``, ``V`` (N, d), ``G`` (N, K), ``P`` (d, d) float64 C-contiguous
     writeable (as :func:`lmi_input_flags_kernel` takes them, else the caller's checked path),
     ``A0`` (K, d, d) the warm start or None, ``bound`` the final LMI test's
     ``lambda_max <= -bound``, ``consts`` the set-up's constants. Returns ``(code, A (K, d,
-    d), lmi (K,))``; A and lmi are only meaningful with code :data:`SOLVED`."""
+    d), lmi (K,))``: :data:`SOLVED` (A and lmi verified), or the first test that did not
+    pass (the caller then takes the checked path, which raises its error or repairs)."""
     if _KERNELS is None:
         raise RuntimeError(_MISSING)
     d = X.shape[1]
     K = G.shape[1]
-    A = np.empty((K, d, d))
-    lmi = np.empty(K)
-    nrm = np.empty(K)
+    n = K * d * d
+    Pm, T, Ti, Cup = np.empty((d, d)), np.empty((d, d)), np.empty((d, d)), np.empty((d, d))
+    lam, scal = np.empty(d), np.empty(2)
+    H, q, phi0, phi = np.empty((n, n)), np.empty(n), np.empty(n), np.empty(n)
+    A, lmi, nrm = np.empty((K, d, d)), np.empty(K), np.empty(K)
     warm = A0 is not None
     code = _KERNELS[7](
-        X, V, G, P, eps, beta, rate, _NO_A0 if A0 is None else _arg(A0), warm, tol, bound,
-        consts, max_iter, mu0_rel, A, lmi, nrm,
+        X, V, G, P, eps, beta, rate, _NO_A0 if A0 is None else _arg(A0), warm, consts,
+        Pm, T, Ti, lam, H, q, Cup, phi0, scal,
     )  # fmt: skip
+    if code != SOLVED:
+        return int(code), A, lmi
+    status, _, _, _ = _KERNELS[0](
+        H, q, Cup, 0.5 * beta * beta, 1.0, phi0, tol, scal[0], K, d, scal[1], beta, max_iter,
+        mu0_rel, phi,
+    )  # fmt: skip
+    if status != CONVERGED:
+        return SOLVE_FAILED, A, lmi
+    code = _KERNELS[8](phi, Cup, beta, T, Ti, Pm, rate, bound, A, lmi, nrm)
     return int(code), A, lmi
-
 
 def lmi_setup_kernel(
     X: np.ndarray,

@@ -41,7 +41,7 @@ eigenvalues (:func:`emp_core.ds.linalg.lmi_max_eigenvalues`) before returning
 run compiled (:func:`emp_core.ds.lmi_ipm.solve_compiled`: the same formulas, equal to the
 numpy path up to rounding) and only the input checks and that final eigenvalue check run in
 numpy: the checks are the same on both paths. A problem of float64 C-contiguous arrays
-first goes through all of that in one compiled call
+first goes through all of that in three compiled calls
 (:func:`emp_core.ds.lmi_ipm.solve_compiled_in_one`: the same checks and functions, the same
 values); anything it does not accept (a refused input, a boundary repair, a failed solve)
 takes the checked path, which raises its error or repairs.
@@ -466,7 +466,7 @@ def _fit_compiled(
 def _fit_one_compiled(
     kw: Mapping[str, Any], tol: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
-    """One problem of :func:`_fit_compiled` in one compiled call
+    """One problem of :func:`_fit_compiled` in three compiled calls
     (:func:`emp_core.ds.lmi_ipm.solve_compiled_in_one`: this module's checks, the set-up,
     solve and finish of :func:`emp_core.ds.lmi_ipm.solve_compiled`, the norm test and the
     LMI eigenvalues; the same functions, the same values) -> ``(A, lmi)``; None when an

@@ -273,10 +273,10 @@ def solve_compiled_in_one(
     A0: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
     """:func:`emp_core.ds.lmi.fit_lpv_matrices`'s input checks and :func:`solve_compiled`
-    with the final norm test and the LMI eigenvalues, all in one compiled
-    call (:func:`emp_core.ds.ipm_kernels.lmi_solve_kernel`; requires
+    with the final norm test and the LMI eigenvalues, in three compiled calls
+    (:func:`emp_core.ds.ipm_kernels.lmi_solve_kernel`; requires
     :data:`emp_core.ds.ipm_kernels.AVAILABLE`): the same functions and values, without
-    the ~15 numpy calls and 5 kernel calls between them. ``X``, ``V`` (N, d), ``G`` (N, K),
+    the ~15 numpy calls and 5 kernel calls of the checked path. ``X``, ``V`` (N, d), ``G`` (N, K),
     ``P`` (d, d) float64 C-contiguous writeable arrays of consistent shapes (unchecked
     otherwise), ``eps``, ``beta``, ``rate`` [1/s] the bounds, ``lmi_bound`` the final LMI
     test's, ``A0`` (K, d, d) a finite warm start or None. Returns ``(A (K, d, d), lmi
