@@ -25,6 +25,8 @@ KERNEL_MODULES = (
     "emp_core.ds.mixture_kernels",
     "emp_core.adapt.edit_kernels",
     "emp_core.control.impedance_kernel",
+    "emp_core.robot.dynamics_kernel",
+    "emp_core.control.tick_kernel",
     "emp_core.ds.serve_kernels",
 )
 

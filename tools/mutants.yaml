@@ -123,9 +123,9 @@
   file: emp_ros/controller_node.py
   description: the controller's watchdog hold keeps sending the stale twist
   original: |
-    twist, hold = self._zero_twist, self.watchdog.latch(pose)
+    twist, hold = self._zero_twist, watchdog.latch(pose)
   replacement: |
-    twist, hold = self._twist, self.watchdog.latch(pose)
+    twist, hold = self._twist, watchdog.latch(pose)
   tests: [tests/test_controller_node.py]
 
 - id: controller.hold_pose_kept_when_tracking
@@ -142,9 +142,9 @@
   file: emp_ros/controller_node.py
   description: the watchdog trips ten times later than watchdog_timeout
   original: |
-    and now_ns - self._twist_ns <= self._watchdog_ns
+    and now_ns - twist_ns <= self._watchdog_ns
   replacement: |
-    and now_ns - self._twist_ns <= 10 * self._watchdog_ns
+    and now_ns - twist_ns <= 10 * self._watchdog_ns
   tests: [tests/test_controller_node.py]
 
 - id: controller.tracks_before_first_clock
@@ -152,9 +152,9 @@
   description: a twist is tracked before the first /clock (node clock at 0, age unknown)
   original: |
     and now_ns > 0
-    and now_ns - self._twist_ns <= self._watchdog_ns
+    and now_ns - twist_ns <= self._watchdog_ns
   replacement: |
-    and now_ns - self._twist_ns <= self._watchdog_ns
+    and now_ns - twist_ns <= self._watchdog_ns
   tests: [tests/test_controller_node.py]
 
 - id: controller.hold_pose_relatched
@@ -173,8 +173,8 @@
   file: emp_ros/controller_node.py
   description: a non-finite torque is published instead of the gravity fallback
   original: |
-    if tau is not None and not math.isfinite(float(tau @ tau)):
-        tau = None
+    if not math.isfinite(r):
+        return None
   replacement: |
     pass
   tests: [tests/test_controller_node.py]
@@ -273,6 +273,77 @@
   replacement: |
     o = total
   tests: [tests/test_impedance.py]
+
+- id: dynamics_kernel.gravity_sign_flipped
+  issue: 19
+  file: emp_core/robot/dynamics_kernel.py
+  description: the compiled rigid-body terms accelerate the base with +gravity (g(q) flips)
+  original: |
+    ap[i] = -tcp[i]
+  replacement: |
+    ap[i] = tcp[i]
+  tests: [tests/test_dynamics_kernel.py]
+
+- id: dynamics_kernel.indefinite_mass_accepted
+  issue: 19
+  file: emp_core/robot/dynamics_kernel.py
+  description: the compiled terms invert a mass matrix that is not positive definite
+  original: |
+    if not s > 0.0:
+        return 0
+    d = math.sqrt(s)
+    M[j, j] = d
+  replacement: |
+    d = math.sqrt(abs(s))
+    M[j, j] = d
+  tests: [tests/test_dynamics_kernel.py]
+
+- id: robot_model.kernel_not_checked_against_pinocchio
+  issue: 19
+  file: emp_core/robot/model.py
+  description: compiled terms that disagree with pinocchio are used anyway
+  original: |
+    if not np.abs(a - b).max() <= 1e-9 * max(np.abs(b).max(), 1.0):
+        raise InvalidInputError(f"compiled terms differ from pinocchio at q={q}")
+  replacement: |
+    pass
+  tests: [tests/test_dynamics_kernel.py]
+
+- id: impedance.non_finite_u_kept_as_rate_reference
+  issue: 19
+  file: emp_core/control/impedance.py
+  description: a non-finite tick becomes the rate limit's reference (the fallback is NaN)
+  original: |
+    self._basis_cols = basis
+    if math.isfinite(float(u @ u)):  # a non-finite u is never the rate limit's reference
+        self._last_cmd = u
+  replacement: |
+    self._basis_cols = basis
+    self._last_cmd = u
+  tests: [tests/test_impedance.py]
+
+- id: tick_kernel.non_finite_torque_accepted
+  issue: 19
+  file: emp_core/control/tick_kernel.py
+  description: the fused controller tick returns a non-finite torque as done
+  original: |
+    if not (math.isfinite(ratio) and math.isfinite(uu)):
+        return 2, n_rate, n_sat, n_vel, ratio
+  replacement: |
+    pass
+  tests: [tests/test_tick_kernel.py]
+
+- id: tick_kernel.hold_pose_not_latched
+  issue: 19
+  file: emp_core/control/tick_kernel.py
+  description: the fused tick does not latch this tick's pose when the hold starts
+  original: |
+    if hold == 2:
+        for i in range(7):
+            hold_pose[i] = pose[i]
+  replacement: |
+    pass
+  tests: [tests/test_tick_kernel.py]
 
 - id: impedance.gravity_always_added
   file: emp_core/control/impedance.py
