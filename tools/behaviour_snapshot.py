@@ -463,8 +463,11 @@ def emp_update_k(demo: Any, K: int) -> tuple[Arrays, dict, tuple]:
     """``emp_update.bench_k`` at K with every adaptation recorded."""
     log: list[tuple[ElasticMotionPolicy, tuple, Any]] = []
     with patched(emp_update, "ElasticMotionPolicy", recording_elastic_class(log)):
+        # one pass: the adaptations as recorded before --passes existed (the later passes
+        # repeat them, and the benchmark checks that they are bit for bit the same)
         row, ctx = emp_update.bench_k(
-            demo, K, EMP_UPDATE_POSES, EMP_UPDATE_REFERENCE_POSES, EMP_UPDATE_SEED + K
+            demo, K, EMP_UPDATE_POSES, EMP_UPDATE_REFERENCE_POSES, EMP_UPDATE_SEED + K,
+            passes=1,
         )
     policy, task, _emp, _poses = ctx
     prefix = f"emp_update/K{K:02d}"
