@@ -51,6 +51,14 @@ What is measured per condition
   ``cpu_s_per_sim_s`` -- the same CPU seconds per simulated second (= cores at RTF 1; on a
   loaded machine the lockstep graph runs slower than real time and ``cpu_cores`` falls with
   it, this does not).
+* ``cpu_relative_to_sim`` -- the controller's, the policy's and its worker's
+  ``cpu_s_per_sim_s`` over the simulator's in the same condition. The simulator does the
+  same work per simulated second in every run (1 kHz PyBullet steps, joint states, /clock),
+  so it measures this VM's speed in the same seconds: the VM's speed drifts by 30-50 %
+  between minutes (the simulator's own figure went 0.32 -> 0.48 between two quiet runs of
+  the same code), which moves every absolute figure with it; these ratios do not move
+  (controller / simulator 0.66-0.69 over the same runs). Comparing two versions of a node
+  by this ratio holds only while the simulator's code is the same in both.
 * ``run_queue_wait_ms_per_s`` -- per process, the time its threads were runnable but waiting
   for a CPU (``/proc/<pid>/task/*/schedstat``), per wall second; ``policy_main``: the
   policy node's spinning thread alone.
@@ -454,6 +462,13 @@ def run(args: argparse.Namespace) -> dict:
                     },
                     "run_queue_wait_ms_per_s": acc["cpu"].run_queue_wait(),
                 }
+                per_sim = out[cond]["cpu_s_per_sim_s"]
+                # the same-run yardstick of this VM's speed (module docstring)
+                out[cond]["cpu_relative_to_sim"] = {
+                    r: c / per_sim["sim"]
+                    for r, c in per_sim.items()
+                    if r in ("controller", "policy", "adapt_worker") and per_sim.get("sim", 0) > 0
+                }
             streamer.stop()
     finally:
         if streamer is not None:
@@ -556,6 +571,7 @@ def main(argv: list[str] | None = None) -> int:
         ("CPU cores", cpu),
         ("CPU s per simulated s", cpu),
         ("run-queue wait [ms/s]", cpu),
+        ("CPU relative to the simulator's (same run)", cpu),
     ]
     w = max(len(r[0]) for r in rows)
     conds = [mv, st] + ([res["flood"]] if "flood" in res else [])
@@ -564,7 +580,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"{'metric':<{w}}  " + "  ".join(f"{h:>36}" for h in heads))
     for (name, fmt), key in zip(
-        rows, ("wall", "sim", "node", "adapt", "rtf", "cpu", "cpu_sim", "wait"), strict=True
+        rows,
+        ("wall", "sim", "node", "adapt", "rtf", "cpu", "cpu_sim", "wait", "rel"),
+        strict=True,
     ):
         vals = []
         for c in conds:
@@ -583,9 +601,11 @@ def main(argv: list[str] | None = None) -> int:
                 vals.append(fmt(c["cpu_cores"]))
             elif key == "cpu_sim":
                 vals.append(fmt(c["cpu_s_per_sim_s"]))
+            elif key == "rel":
+                vals.append(fmt(c.get("cpu_relative_to_sim", {})))
             else:
                 vals.append(fmt(c["run_queue_wait_ms_per_s"], digits=0))
-        if key in ("cpu", "cpu_sim", "wait"):
+        if key in ("cpu", "cpu_sim", "wait", "rel"):
             for label, v in zip(("moving", "static", "flood"), vals, strict=False):
                 print(f"{name if label == 'moving' else '':<{w}}  {label}: {v}")
         else:
