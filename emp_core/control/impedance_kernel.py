@@ -18,22 +18,12 @@ the basis blending of :mod:`emp_core.control.damping` keeps its state there).
 from __future__ import annotations
 
 import math
-import os
-from types import ModuleType
 
 import numpy as np
 
+from emp_core.ds.kernel_support import import_numba
+
 __all__ = ["AVAILABLE", "NUMBA", "impedance_tick", "warm_up"]
-
-
-def _import_numba() -> ModuleType | None:
-    if os.environ.get("EMP_NUMBA", "1") == "0":
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba
 
 
 def _clamp(x: float, lo: float, hi: float) -> float:
@@ -237,7 +227,7 @@ def impedance_tick(
     return n_rate, n_sat, n_vel, 1
 
 
-NUMBA = _import_numba()
+NUMBA = import_numba()
 AVAILABLE = False
 if NUMBA is not None:
     try:

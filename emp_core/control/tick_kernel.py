@@ -31,29 +31,19 @@ from __future__ import annotations
 
 import hashlib
 import math
-import os
 from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 
 from emp_core.control import impedance_kernel as _law
+from emp_core.ds.kernel_support import import_numba
 from emp_core.robot import dynamics_kernel as _dyn
 
 __all__ = ["AVAILABLE", "OUT_SIZE", "control_tick", "warm_up"]
 
 #: Length of ``out``: torque 7 | pose 7 | g 7 | J dq 6 | J 42 | n 7 | M^-1 49 | wrench 6 | u 7.
 OUT_SIZE = 138
-
-
-def _import_numba() -> ModuleType | None:
-    if os.environ.get("EMP_NUMBA", "1") == "0":
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba
 
 
 def _clip_norm3(v, limit):
@@ -196,7 +186,7 @@ def _compile(numba: ModuleType):
         return numba.njit(cache=False)(fn)
 
 
-NUMBA = _import_numba()
+NUMBA = import_numba()
 AVAILABLE = False
 if NUMBA is not None and _dyn.AVAILABLE and _law.AVAILABLE:
     try:

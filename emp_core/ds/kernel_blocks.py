@@ -11,12 +11,12 @@ solvers run their numpy implementations). :data:`NUMBA` is the numba module or N
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
-from types import ModuleType
 from typing import Any
 
 import numpy as np
+
+from .kernel_support import import_numba
 
 __all__ = [
     "JIT_OPTIONS",
@@ -41,18 +41,8 @@ __all__ = [
 ]
 
 
-def _import_numba() -> ModuleType | None:
-    if os.environ.get("EMP_NUMBA", "1") == "0":
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba
-
-
 #: The numba module when the kernels are compiled, else None.
-NUMBA = _import_numba()
+NUMBA = import_numba()
 
 #: Options of every compiled function: cached on disk, releases the GIL, IEEE division
 #: (a zero divisor gives inf / nan as in numpy, no exception).

@@ -1,22 +1,37 @@
 """What the compiled-kernel modules share outside their kernels (plain Python: editing it
 does not invalidate any kernel's disk cache).
 
+:func:`import_numba` -- numba, or None (``EMP_NUMBA=0``, or not installed);
 :func:`compile_or_fall_back` -- a module's kernels, or None (its numpy code) with a warning when
 this numba cannot compile them; :func:`contiguous` -- an array as the kernels take it.
 """
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Callable
+from types import ModuleType
 from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["compile_or_fall_back", "contiguous"]
+__all__ = ["import_numba", "compile_or_fall_back", "contiguous"]
 
 _T = TypeVar("_T")
+
+
+def import_numba() -> ModuleType | None:
+    """The numba module, or None: with ``EMP_NUMBA=0`` in the environment (every kernel off,
+    the numpy code runs) or when numba is not installed."""
+    if os.environ.get("EMP_NUMBA", "1") == "0":
+        return None
+    try:
+        import numba
+    except ImportError:
+        return None
+    return numba
 
 
 def compile_or_fall_back(compile_kernels: Callable[[], _T], what: str, instead: str) -> _T | None:

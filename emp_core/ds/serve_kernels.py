@@ -23,15 +23,14 @@ numpy code.
 from __future__ import annotations
 
 import math
-import os
 import weakref
 from dataclasses import dataclass
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core.ds.kernel_support import import_numba
 from emp_core.geometry.riemannian import tangent_basis_impl
 
 __all__ = ["AVAILABLE", "NUMBA", "LOG_FLOOR", "PointTables", "se3_twist", "twist_into", "warm_up"]
@@ -41,16 +40,6 @@ __all__ = ["AVAILABLE", "NUMBA", "LOG_FLOOR", "PointTables", "se3_twist", "twist
 LOG_FLOOR = 300.0
 #: Below this chart norm sin(theta) / theta is replaced by its series (as the quaternion DS).
 SMALL_SIN = 1e-9
-
-
-def _import_numba() -> ModuleType | None:
-    if os.environ.get("EMP_NUMBA", "1") == "0":
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba
 
 
 def se3_twist(
@@ -173,7 +162,7 @@ def se3_twist(
     out[5] = rz * kr
 
 
-NUMBA = _import_numba()
+NUMBA = import_numba()
 AVAILABLE = False
 if NUMBA is not None:
     try:

@@ -34,14 +34,13 @@ uses pinocchio, which is always the reference.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from emp_core.ds.kernel_support import import_numba
 from emp_core.exceptions import InvalidInputError
 
 __all__ = ["AVAILABLE", "NUMBA", "ChainParameters", "chain_parameters", "arm_terms", "warm_up"]
@@ -49,16 +48,6 @@ __all__ = ["AVAILABLE", "NUMBA", "ChainParameters", "chain_parameters", "arm_ter
 _N = 7
 _AXES = {"JointModelRX": (1.0, 0.0, 0.0), "JointModelRY": (0.0, 1.0, 0.0),
          "JointModelRZ": (0.0, 0.0, 1.0)}  # fmt: skip
-
-
-def _import_numba() -> ModuleType | None:
-    if os.environ.get("EMP_NUMBA", "1") == "0":
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    return numba
 
 
 @dataclass(frozen=True)
@@ -410,7 +399,7 @@ def _quaternion_into(R, pose):
     pose[6] = w / nq
 
 
-NUMBA = _import_numba()
+NUMBA = import_numba()
 AVAILABLE = False
 if NUMBA is not None:
     try:
