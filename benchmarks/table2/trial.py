@@ -100,7 +100,10 @@ def run_trial(task_name: str, layout: dict, method: str, *, seed: int = 0, cell:
     task = get_task(task_name)
     segments, demo, nominal = learned(task_name, 0, demo_source)
     symmetries = TaskBundle(tuple(segments)).symmetries
-    model = RobotModel()
+    # pinocchio's terms, as this trial's results on record were made with (the compiled terms
+    # differ at ~1e-14, and a pouring's contacts amplify that: the cube_pouring ID trial of
+    # tests/test_table2.py lands 6 of 8 cubes with them, 8 of 8 with pinocchio's)
+    model = RobotModel(compiled=False)
     ctrl = PassiveDsImpedance(gains_from_parameters(CONTROLLER_PARAMETERS))
     reasons: list[str] = []
     q0 = np.asarray(Q_HOME, dtype=float)
