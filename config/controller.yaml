@@ -47,6 +47,7 @@
     publish_divider: 1               # ee_pose / ee_twist every n-th tick
     status_period: 0.1               # [s] of wall time, emp/status and /diagnostics
     joint_state_timeout_s: 0.5       # [s] of wall time without joint_states -> status ERROR
-    lockstep_burst_s: 0.05           # [s] wall: after a joint state, serve joint states and twists
-                                     # directly (no executor) this long; 0 disables it
+    lockstep_burst_s: 0.25           # [s] wall: after a joint state, serve joint states, twists and
+                                     # the status directly (no executor) this long; 0 disables it;
+                                     # parameter services wait up to this long
     joint_states_reliability: reliable  # QoS of the joint_states reader: reliable | best_effort

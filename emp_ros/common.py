@@ -11,6 +11,7 @@ import signal
 import struct
 import sys
 import threading
+import time
 from collections.abc import Callable, Sequence
 
 __all__ = [
@@ -207,6 +208,20 @@ class StatusReporter:
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = node.create_timer(period_s, self.publish, clock=self._steady)
         self.published = 0
+        #: ``time.perf_counter()`` [s] at which the next report is due (see
+        #: :meth:`publish_if_due`; the timer keeps its own schedule)
+        self.next_due = time.perf_counter() + period_s
+
+    def publish_if_due(self, now: float) -> bool:
+        """Publish the report if it is due at ``now`` (``time.perf_counter()`` [s]) and restart
+        the timer's period: for a loop that serves its topics without the executor for a while
+        (the report stays on time; the timer does not fire again right after). True if it
+        published."""
+        if now < self.next_due:
+            return False
+        self.publish()
+        self.timer.reset()
+        return True
 
     def publish(self) -> None:
         """Build and publish one report now (also called by the timer)."""
@@ -228,6 +243,7 @@ class StatusReporter:
         self._status_pub.publish(raw)  # the same bytes on both topics
         self._diag_pub.publish(raw)
         self.published += 1
+        self.next_due = time.perf_counter() + self.timer.timer_period_ns * 1e-9
 
     def _failed(self, name: str, text: str):
         """The ERROR status of a report that could not be built (logged, throttled)."""

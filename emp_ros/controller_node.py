@@ -65,7 +65,8 @@ on a 2-core machine, more than the control law itself. So ``joint_states`` is su
 and decoded by :mod:`emp_core.io.cdr`, the torque command and ``ee_pose``/``ee_twist`` are
 published as pre-serialised bytes, and after answering a state the callback keeps waiting
 for ``joint_states`` directly on a private wait set for up to ``lockstep_burst_s`` [s] (0
-disables it); timers and parameter services run between bursts. The rigid-body terms are one
+disables it), making the status report there when it falls due; parameter services run
+between bursts (so a parameter change waits up to one burst). The rigid-body terms are one
 compiled call (:meth:`emp_core.robot.model.RobotModel.tick_terms`, ~100 us of pinocchio calls
 before) and the three tick times are recorded in one call. Nothing else wakes the loop:
 when a joint state comes, the newest ``emp/desired_twist`` (raw,
@@ -355,18 +356,27 @@ class ControllerNode(Node):
         wake-up on a 2-core machine; in a 1 kHz loop that is most of the budget. For at most
         ``lockstep_burst_s`` [s] the joint states are waited on directly (the desired twist
         and ``/clock`` are read at each of them); timers and parameter services run in between
-        bursts.
+        bursts. The status report is made here when it falls due (its timer restarted): the
+        report stays on its wall-clock period however long the burst, and the executor, whose
+        wake-ups cost more than a report, runs a few times a second instead of after every
+        report.
         """
-        js, handle, fast = self._js_sub, self._on_joint_state_raw, self._fast
-        deadline = time.perf_counter() + self._burst_s
-        while self.context.ok():
-            remaining = deadline - time.perf_counter()
-            if remaining <= 0.0:
+        js, handle, fast, status = self._js_sub, self._on_joint_state_raw, self._fast, self.status
+        perf_counter, ok = time.perf_counter, self.context.ok
+        deadline = perf_counter() + self._burst_s
+        while ok():
+            now = perf_counter()
+            if now >= deadline:
                 return
-            raw = fast.wait_and_take(js, remaining)
-            if raw is None:
-                return
-            handle(raw)
+            due = status.next_due
+            if now >= due:
+                status.publish_if_due(now)
+                continue
+            raw = fast.wait_and_take(js, (deadline if deadline < due else due) - now)
+            if raw is not None:
+                handle(raw)
+            elif due >= deadline:
+                return  # no joint state for the rest of the burst: the executor takes over
 
     def _poll_twist(self) -> None:
         """The newest desired twist, if one came since the last state (before the clock moves

@@ -180,9 +180,9 @@ SPECS: dict[str, ParamSpec] = {
         read_only=False,
     ),
     "lockstep_burst_s": ParamSpec(
-        0.05,
-        "after a joint state, serve joint states and twists without the executor this "
-        "long [s] of wall time (0: off)",
+        0.25,
+        "after a joint state, serve joint states, twists and the status report without the "
+        "executor this long [s] of wall time (0: off; parameter services wait up to this long)",
         0.0,
         1.0,
         read_only=False,

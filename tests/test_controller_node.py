@@ -456,6 +456,60 @@ def test_process_answers_every_state_once_on_remapped_topics(model):
         proc.assert_running()
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_status_stays_on_its_period_and_parameters_are_served_during_a_long_burst():
+    """The burst (joint states served without the executor) makes the status report when it
+    falls due: with a 0.6 s burst and a 0.05 s status period, a steady state stream still
+    gets ~20 reports per second (the executor's timer alone would fire about twice a
+    second), and a parameter set is answered within about one burst."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.srv import SetParameters
+
+    dom = unique_domain_id()
+    params = {"status_period": 0.05, "lockstep_burst_s": 0.6}
+    with (
+        NodeProcess("emp_ros.controller_node", domain_id=dom, params=params) as proc,
+        TestClient(dom) as c,
+    ):
+        answers = c.subscribe("/effort_controller/commands", Float64MultiArray, command_qos(10))
+        status = c.subscribe("/emp/status", DiagnosticArray)
+        pub = c.publisher("/joint_states", JointState, command_qos(10))
+        assert c.wait_for_matched("/joint_states", timeout=20.0), proc.log_tail()
+        assert c.wait_for_matched("/effort_controller/commands", timeout=20.0), proc.log_tail()
+        first = joint_state(Q_HOME, t_ns=1_000_000)
+
+        def send_first() -> bool:
+            pub.publish(first)
+            return answers.count > 0
+
+        assert wait_until(send_first, 20.0, period=0.3), proc.log_tail()
+        cli = c.node.create_client(SetParameters, "/controller/set_parameters")
+        assert cli.wait_for_service(timeout_sec=20.0)
+        req = SetParameters.Request()
+        req.parameters = [Parameter("max_linear_speed", value=0.5).to_parameter_msg()]
+
+        k, n0, t0 = 1, status.count, time.monotonic()
+        future, t_req, t_answered = None, None, None
+        while time.monotonic() - t0 < 2.5:  # a hand-played lockstep simulator, ~0.5-1 kHz
+            k += 1
+            before = answers.count
+            pub.publish(joint_state(Q_HOME, t_ns=k * 1_000_000))
+            assert answers.wait_for_count(before + 1, timeout=10.0), proc.log_tail()
+            if future is None and time.monotonic() - t0 > 0.8:
+                t_req, future = time.monotonic(), cli.call_async(req)
+            if future is not None and t_answered is None and future.done():
+                t_answered = time.monotonic()
+        elapsed = time.monotonic() - t0
+        reports = status.count - n0
+        assert k > 300, k  # the stream kept the node in its bursts
+        assert reports / elapsed > 10.0, (reports, elapsed)  # ~20/s; ~2/s if only the timer ran
+        assert t_answered is not None, "set_parameters not answered during the stream"
+        assert future.result().results[0].successful
+        assert t_answered - t_req < 0.6 + 0.5, t_answered - t_req
+        proc.assert_running()
+
+
 # ---------------------------------------------------------------------------- issue 14: descriptors
 def test_every_parameter_has_a_descriptor(node):
     from rcl_interfaces.msg import ParameterType
