@@ -434,9 +434,11 @@ class ControllerNode(Node):
         self._ee_valid = False
         joints = self._joints
         if names is joints.identity_names and len(pos) == 7 and len(vel) == 7:
-            # = joints.select(names, pos, vel) for the names it last mapped 1:1 (one reduction:
-            # NaN/inf anywhere makes the sum non-finite)
-            state = (pos, vel) if math.isfinite(float(pos @ pos + vel @ vel)) else None
+            # = joints.select(names, pos, vel) for the names it last mapped 1:1: NaN/inf
+            # anywhere makes the sum non-finite (so does a sum over ~1e308, refused as well);
+            # on floats, ~3x cheaper than a numpy reduction of 7-vectors
+            finite = math.isfinite(sum(pos.tolist()) + sum(vel.tolist()))
+            state = (pos, vel) if finite else None
         else:
             state = joints.select(names, pos, vel)
         tau = None

@@ -102,6 +102,49 @@ def test_fused_tick_equals_the_separate_calls(reference, kw):
     assert seen["rate"] > 0 and seen["vel"] > 0  # the limits were exercised
 
 
+def test_an_unchanged_twist_reuses_its_damping_and_every_change_recomputes_it(reference):
+    """The damping D of a desired velocity is kept while the same twist comes again (the
+    controller ticks faster than the policy sends twists); a new twist, a slow one (the basis
+    blends), hold and resume, new gains and a refused tick all recompute it: the torques stay
+    those of the law recomputing D every tick."""
+    model, (chain, tcp) = reference
+    fused, parts = PassiveDsImpedance(_gains()), PassiveDsImpedance(_gains(), compiled=False)
+    rng = np.random.default_rng(11)
+    q = Q_HOME.copy()
+    bad = chain.copy()
+    bad[:, 15] = -1.0  # negative masses: the fused tick refuses
+    bad[:, 19:28] *= -1.0
+    reused = 0
+    for k in range(300):
+        if k % 5 == 0:  # a new twist every 5 ticks, some below the speed threshold
+            twist = rng.normal(scale=(0.3, 0.3, 0.3, 0.8, 0.8, 0.8))
+            if k % 35 == 0:
+                twist[:3] *= 1e-3
+        if k == 150:
+            fused.gains = parts.gains = _gains(linear_damping=np.array([90.0, 70.0, 40.0]))
+        dq = rng.normal(scale=0.3, size=7)
+        q = q + 0.002 * dq
+        hold = 100 <= k < 110  # hold, then resume with the twist held before
+        hold_f = np.empty(7) if hold else None
+        if k % 23 == 0:
+            assert fused.step_fused(q, dq, bad, tcp, twist, hold_f, hold) is None
+        key = fused._damp_key
+        res = fused.step_fused(q, dq, chain, tcp, twist, hold_f, hold)
+        reused += key is not None and fused._damp_key is key
+        t = model.terms_unchecked(q, dq, mass=False)
+        hold_p = np.concatenate((t.tcp_position, t.tcp_quaternion)) if hold else None
+        cmd = parts.step_unchecked(
+            q, dq, t.tcp_position, t.tcp_quaternion, t.jacobian, t.mass_inverse, t.nonlinear,
+            t.gravity, twist, hold_p,
+        )  # fmt: skip
+        assert res is not None, k
+        np.testing.assert_allclose(res[0][0:7], cmd.torque, rtol=1e-10, atol=1e-10, err_msg=str(k))
+        np.testing.assert_allclose(res[0][125:131], cmd.wrench, rtol=1e-10, atol=1e-10)
+        if not hold:
+            np.testing.assert_allclose(fused.basis, parts.basis, atol=1e-12)
+    assert reused > 150  # most ticks reused their twist's damping
+
+
 def test_fused_tick_refuses_and_changes_nothing(reference):
     model, (chain, tcp) = reference
     ctl = PassiveDsImpedance(_gains())

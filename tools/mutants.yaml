@@ -183,9 +183,9 @@
   file: emp_core/control/torque_loop.py
   description: a non-finite desired twist is accepted
   original: |
-    if not np.all(np.isfinite(twist)):
+    isfinite = math.isfinite
   replacement: |
-    if False:
+    isfinite = bool
   tests: [tests/test_controller_node.py]
 
 - id: controller.twist_frame_unchecked

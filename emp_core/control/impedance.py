@@ -529,6 +529,7 @@ class PassiveDsImpedance:
         self._hold_gains = np.array([gn.hold_linear_stiffness, gn.hold_angular_stiffness,
                                      gn.hold_max_error, gn.hold_max_angle])  # fmt: skip
         self._D = np.zeros((3, 3))
+        self._damp_key = None  # (f, basis) whose tracking damping _D holds (step_fused)
         self._no_extra = np.zeros(6)
         self._no_hold = np.zeros(7)
 
@@ -540,6 +541,7 @@ class PassiveDsImpedance:
     def reset(self) -> None:
         """Forget the damping basis and the last command (next rate limit starts from 0)."""
         self._basis_cols = None
+        self._damp_key = None
         self._last_cmd = np.zeros(7)
 
     def note_sent(self, torque: npt.ArrayLike, gravity: npt.ArrayLike) -> None:
@@ -674,18 +676,32 @@ class PassiveDsImpedance:
         ``out`` (138,) new (:data:`emp_core.control.tick_kernel.OUT_SIZE`).
         """
         gn = self._gains
+        D = self._D
         if hold_pose is None:
-            Dl, basis = ds_damping_lists(
-                twist_des[:3].tolist(), gn._lam_t, self._basis_cols, gn.speed_threshold
-            )
+            f = twist_des[:3].tolist()
+            key = self._damp_key
+            if key is not None and key[1] is self._basis_cols and key[0] == f:
+                # the desired velocity of the tick that set D and this basis: D is its
+                # damping already (recomputing it would only re-orthogonalise the basis)
+                basis = key[1]
+            else:
+                prev = self._basis_cols
+                Dl, basis = ds_damping_lists(f, gn._lam_t, prev, gn.speed_threshold)
+                D[0, 0], D[0, 1], D[0, 2] = Dl[0]
+                D[1, 0], D[1, 1], D[1, 2] = Dl[1]
+                D[2, 0], D[2, 1], D[2, 2] = Dl[2]
+                # valid once this tick commits ``basis``; not from no basis at all (a slow
+                # first twist blends towards l1 I, the next one towards the kept basis)
+                self._damp_key = None if prev is None else (f, basis)
             hold, hold_pose = 0, self._no_hold
         else:
-            Dl, basis = gn._hold_D, self._basis_cols
+            self._damp_key = None
+            basis = self._basis_cols
+            Dl = gn._hold_D
+            D[0, 0], D[0, 1], D[0, 2] = Dl[0]
+            D[1, 0], D[1, 1], D[1, 2] = Dl[1]
+            D[2, 0], D[2, 1], D[2, 2] = Dl[2]
             hold = 2 if latch else 1
-        D = self._D
-        D[0, 0], D[0, 1], D[0, 2] = Dl[0]
-        D[1, 0], D[1, 1], D[1, 2] = Dl[1]
-        D[2, 0], D[2, 1], D[2, 2] = Dl[2]
         out = np.empty(_tick.OUT_SIZE)  # new each tick: the caller keeps views of it
         status, n_rate, n_sat, n_vel, ratio = _tick.control_tick(
             q, dq, chain, tcp, twist_des, D, hold, hold_pose, self._hold_gains, self._law7,
@@ -719,6 +735,7 @@ class PassiveDsImpedance:
                 gn.hold_max_angle,
             )
         D = self._D
+        self._damp_key = None  # D is overwritten here
         D[0, 0], D[0, 1], D[0, 2] = Dl[0]
         D[1, 0], D[1, 1], D[1, 2] = Dl[1]
         D[2, 0], D[2, 1], D[2, 2] = Dl[2]

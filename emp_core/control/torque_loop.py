@@ -236,10 +236,16 @@ def guard_twist(
     """
     if frame and frame != base_frame:
         return "frame"
-    if not np.all(np.isfinite(twist)):
+    # on floats (a twist per policy tick: numpy calls on 6-vectors cost several times more)
+    vx, vy, vz, wx, wy, wz = twist.tolist()
+    isfinite = math.isfinite
+    if not (
+        isfinite(vx) and isfinite(vy) and isfinite(vz)
+        and isfinite(wx) and isfinite(wy) and isfinite(wz)
+    ):  # fmt: skip
         return "non-finite"
-    sv = math.sqrt(twist[0] ** 2 + twist[1] ** 2 + twist[2] ** 2)
-    sw = math.sqrt(twist[3] ** 2 + twist[4] ** 2 + twist[5] ** 2)
+    sv = math.sqrt(vx * vx + vy * vy + vz * vz)
+    sw = math.sqrt(wx * wx + wy * wy + wz * wz)
     if sv > max_linear_speed or sw > max_angular_speed:
         if sv > max_linear_speed:
             twist[:3] *= max_linear_speed / sv
