@@ -85,18 +85,19 @@ Behaviour
   (``adaptation_process``), so it shares no GIL with the control path; markers are built by
   one long-lived thread, off the control path.
 * Hot path: rclpy's executor costs ~0.5-1 ms of Python per wake-up here, and with
-  ``use_sim_time`` every ``/clock`` message is one. So the control timer's callback runs a
-  tick and then, for up to ``control_burst_s`` [s] of wall time, serves ``/clock`` itself from
-  a private wait set (:class:`~emp_ros.common.SubscriptionWaitSet`; the messages read as CDR
-  bytes and set on the node clock by :class:`~emp_ros.common.RawClockReader`) and runs the
-  ticks that fall due -- on the node clock, at the multiples of the control period, as the
-  timer would -- and the input polls; without ``use_sim_time`` it sleeps until the next tick
-  is due. With ``use_sim_time`` a tick runs at the first ``/clock`` at or after its time, so
-  ``/clock`` must come at least at ``control_rate_hz`` (the closed-loop graphs set the
+  ``use_sim_time`` every ``/clock`` message is one. So the control timer's callback runs a tick
+  and then, for up to ``control_burst_s`` [s] of wall time (default 0.25), serves ``/clock``
+  itself from a private wait set (:class:`~emp_ros.control_burst.ControlBurst`; the messages
+  read as CDR bytes and set on the node clock by :class:`~emp_ros.common.RawClockReader`) and
+  runs the ticks that fall due -- on the node clock, at the multiples of the control period, as
+  the timer would -- and the input polls; without ``use_sim_time`` it sleeps until the next
+  tick is due. With ``use_sim_time`` a tick runs at the first ``/clock`` at or after its time,
+  so ``/clock`` must come at least at ``control_rate_hz`` (the closed-loop graphs set the
   simulator's ``clock_hz`` to it; every faster message only wakes this node once more): a
-  median tick gap over 1.5 periods is logged as a warning. Status, markers and parameter
-  services run between bursts (at most ``control_burst_s`` late); ``control_burst_s: 0``
-  gives every tick from the executor's timer. Every pose input is read as CDR bytes
+  median tick gap over 1.5 periods is logged as a warning. The status report is made in the
+  burst when it falls due (on its wall-clock period); markers and parameter services run
+  between bursts (at most ``control_burst_s`` late); ``control_burst_s: 0`` gives every tick
+  from the executor's timer. Every pose input is read as CDR bytes
   (:class:`emp_core.io.cdr.PoseStampedParser`), the twist published as pre-serialised bytes,
   the status built as plain values (:class:`~emp_core.io.diagnostics_cdr.DiagnosticRecord`,
   written as CDR bytes). Markers are built only while ``emp/markers`` has a subscriber.
@@ -193,9 +194,7 @@ from emp_core.tasks.taskfile import load_task_file
 from .common import (
     NewestJobThread,
     PolledSubscription,
-    RawClockReader,
     StatusReporter,
-    SubscriptionWaitSet,
     command_qos,
     declare_parameters,
     latched_qos,
@@ -203,6 +202,7 @@ from .common import (
     sensor_qos,
     usage_text,
 )
+from .control_burst import ControlBurst
 from .markers import policy_markers
 from .policy_parameters import GATE_PARAMETERS, LIVE_PARAMETERS, PARAMETERS, SPECS, refusal
 
@@ -361,17 +361,19 @@ class PolicyNode(Node):
         self._twist_handle = self.twist_pub.handle
         self._twist_buf = np.zeros(6)
         self._clock_handle = self.get_clock().handle
-        self._burst_s = float(g("control_burst_s"))
-        self._fast = SubscriptionWaitSet(self.context, 1)
         self._tick_schedule = TickSchedule(max(1, round(self.control_period * 1e9)))
         self._input_schedule = TickSchedule(max(1, round(1e9 / input_rate)))
         self.create_timer(self.control_period, self._on_control)
         self._input_timer = self.create_timer(1.0 / input_rate, self._poll_inputs)
-        self._clock_reader = RawClockReader(self)
         # status on the steady clock: it keeps reporting when simulated time stops
         self.status = StatusReporter(
             self, "emp/status", 1.0 / float(g("status_rate_hz")), self._status_report
         )
+        burst_s = float(g("control_burst_s"))
+        self._burst = None if burst_s <= 0.0 else ControlBurst(
+            self, self.status, burst_s, self._step_if_due,
+            lambda: self._tick_schedule.next_ns, self._now_ns,
+        )  # fmt: skip
         # markers are built off the control path, by one long-lived thread
         self._markers = NewestJobThread(
             lambda job: self.marker_pub.publish(policy_markers(*job)),
@@ -534,40 +536,12 @@ class PolicyNode(Node):
     # -------------------------------------------------------------- control path
     def _on_control(self) -> None:
         """The control timer: a tick; with ``control_burst_s`` the ticks that follow too."""
-        if self._burst_s <= 0.0:
+        if self._burst is None:
             self._control_tick(self._now_ns())
             return
         self._step_if_due()
-        self._serve_control_burst()
-
-    def _serve_control_burst(self) -> None:
-        """Serve /clock (use_sim_time) and the ticks and input polls that fall due, without
-        the executor, for up to ``control_burst_s`` of wall time (module docstring)."""
-        reader = self._clock_reader
-        clock = reader.view()  # /clock with use_sim_time
-        perf_counter, ok = time.perf_counter, self.context.ok
-        deadline = perf_counter() + self._burst_s
         try:
-            if clock is None:
-                while ok():
-                    remaining = deadline - perf_counter()
-                    wait = (self._tick_schedule.next_ns - self._now_ns()) * 1e-9
-                    if remaining <= 0.0 or wait > remaining:
-                        return
-                    if wait > 0.0:
-                        time.sleep(wait)
-                    self._step_if_due()
-                return
-            take, on_raw, step = self._fast.wait_and_take, reader.on_raw, self._step_if_due
-            while ok():
-                remaining = deadline - perf_counter()
-                if remaining <= 0.0:
-                    return
-                raw = take(clock, remaining)
-                if raw is None:
-                    return  # /clock stopped: the executor (status, parameters) takes over
-                # the time /clock set is the node clock's now (None: not a Clock, read it)
-                step(on_raw(raw))
+            self._burst.serve()
         finally:
             self._input_timer.reset()  # the burst polled the inputs
 

@@ -70,9 +70,10 @@ SPECS: dict[str, ParamSpec] = {
         100.0, "object / obstacle pose topics are read at this rate [Hz], newest wins", 1.0, 1000.0
     ),
     "control_burst_s": ParamSpec(
-        0.05,
+        0.25,
         "after a control tick, serve /clock and the ticks that follow without the executor "
-        "this long [s] of wall time (0: every tick from the executor's timer)",
+        "this long [s] of wall time, the status report included (parameter services and "
+        "markers wait up to this long; 0: every tick from the executor's timer)",
         0.0,
         1.0,
     ),

@@ -233,6 +233,78 @@ def test_policy_node_on_sim_time_ticks_on_the_period_grid_and_refuses_a_stale_po
         assert not moving_late, (moving_late[:3], last_pose_ns, node.log_tail())
 
 
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_policy_node_reports_on_its_period_and_answers_parameters_during_a_long_burst(
+    tmp_path, segment
+):
+    """The burst (/clock served without the executor) makes the status report when it falls
+    due: with a 0.6 s burst and 20 reports per second, a /clock stream every 5 ms still gets
+    ~20 reports per second (the executor's timer alone would fire about twice a second), the
+    ticks keep coming, and a parameter set is answered within about one burst."""
+    pytest.importorskip("rclpy")
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TwistStamped
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from rosgraph_msgs.msg import Clock
+
+    from emp_core.tasks.taskfile import save_task_file
+    from emp_ros.common import command_qos
+    from emp_ros.testing import NodeProcess, TestClient, unique_domain_id, wait_until
+
+    task = save_task_file(tmp_path / "task.npz", segment)
+    dom = unique_domain_id()
+    params = {
+        "task_file": str(task),
+        "use_sim_time": True,
+        "status_rate_hz": 20.0,
+        "control_burst_s": 0.6,
+    }
+    with (
+        NodeProcess("emp_ros.policy_node", domain_id=dom, params=params) as node,
+        TestClient(dom) as client,
+    ):
+        assert client.wait_for_subscriber("/ee_pose", timeout=30.0), node.log_tail()
+        twists = client.subscribe("/emp/desired_twist", TwistStamped, maxlen=100000)
+        status = client.subscribe("/emp/status", DiagnosticArray)
+        clock_pub = client.node.create_publisher(Clock, "/clock", command_qos(10))
+        assert wait_until(lambda: clock_pub.get_subscription_count() > 0, 30.0)
+        cli = client.node.create_client(SetParameters, "/emp_policy/set_parameters")
+        assert cli.wait_for_service(timeout_sec=20.0)
+        req = SetParameters.Request()
+        req.parameters = [Parameter("max_linear_speed", value=0.2).to_parameter_msg()]
+        clock, k = Clock(), 0
+
+        def tick() -> None:
+            nonlocal k
+            k += 1
+            clock.clock.sec, clock.clock.nanosec = divmod(k * 5_000_000, 1_000_000_000)
+            clock_pub.publish(clock)
+
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.0:  # into the bursts
+            tick()
+            time.sleep(0.005)
+        n0, tw0, t0 = status.count, twists.count, time.monotonic()
+        future, t_req, t_answered = None, None, None
+        while time.monotonic() - t0 < 2.5:
+            tick()
+            if future is None and time.monotonic() - t0 > 0.8:
+                t_req, future = time.monotonic(), cli.call_async(req)
+            if future is not None and t_answered is None and future.done():
+                t_answered = time.monotonic()
+            time.sleep(0.005)
+        elapsed = time.monotonic() - t0
+        reports, ticks = status.count - n0, twists.count - tw0
+        assert ticks > 0.25 * elapsed / 0.005, (ticks, elapsed, node.log_tail())  # ~1 per /clock
+        assert reports / elapsed > 10.0, (reports, elapsed)  # ~20/s; ~2/s if only the timer ran
+        assert t_answered is not None, "set_parameters not answered during the stream"
+        assert future.result().results[0].successful
+        assert t_answered - t_req < 0.6 + 0.5, t_answered - t_req
+        node.assert_running()
+
+
 def test_freeze_startup_heap_exempts_what_is_alive_and_still_collects_new_cycles():
     """run_node (and the test client) freeze the start-up heap: a full collection afterwards
     walks only newer objects, and cyclic garbage made later is still collected."""

@@ -58,3 +58,56 @@ def test_float_checks_do_not_modify_the_input():
     np.testing.assert_array_equal(pose, before)
     assert d.pose is not pose
     assert abs(np.linalg.norm(d.pose[3:]) - 1.0) < 1e-15
+
+
+def _unit(q):
+    return q / np.linalg.norm(q)
+
+
+def test_jump_rule_on_floats_decides_as_the_numpy_formulas():
+    """The jump test (position step, quaternion angle) on the floats accepts and refuses the
+    poses numpy's norm and angle did, at, near and away from both thresholds."""
+    from emp_core.geometry.rotations import (
+        quat_multiply,
+        quaternion_distance,
+        quaternion_from_rotvec,
+    )
+
+    rng = np.random.default_rng(5)
+    max_m, max_rad = 0.15, 0.8
+    jumps = 0
+    for i in range(3000):
+        q0 = _unit(rng.normal(size=4))
+        first = np.concatenate([rng.normal(size=3), q0])
+        step = rng.normal(size=3)
+        kind = i % 4
+        dist = max_m * (1.0 + rng.choice([-1.0, 0.0, 1.0]) * 10 ** rng.uniform(-16, -1))
+        step *= (dist if kind in (0, 1) else rng.uniform(0.0, max_m)) / np.linalg.norm(step)
+        axis = _unit(rng.normal(size=3))
+        angle = max_rad * (1.0 + rng.choice([-1.0, 0.0, 1.0]) * 10 ** rng.uniform(-12, -1))
+        if kind in (0, 3):
+            angle = rng.uniform(0.0, 0.5 * max_rad) if kind == 0 else angle
+        elif kind == 2:
+            angle = rng.uniform(0.0, 1e-7)  # near zero: arccos amplifies rounding
+        else:
+            angle = rng.uniform(0.0, max_rad)
+        q1 = _unit(quat_multiply(quaternion_from_rotvec(axis * angle), q0))
+        if rng.uniform() < 0.5:
+            q1 = -q1  # the same rotation
+        second = np.concatenate([first[:3] + step, q1])
+        gate = PoseGate(max_age=0.0, max_future=-1.0, max_jump_m=max_m, max_jump_rad=max_rad,
+                        confirm_after=10)
+        assert gate.check(first, 0.0, 0.0).accepted
+        last = gate.last.copy()
+        d = gate.check(second, 0.0, 0.0)
+        p = d.pose if d.accepted else None
+        if p is None:  # the gate's normalised candidate, as it compared it
+            n = np.linalg.norm(second[3:])
+            p = np.concatenate([second[:3], second[3:] / n])
+        jump = bool(
+            np.linalg.norm(last[:3] - p[:3]) > max_m
+            or quaternion_distance(last[3:], p[3:]) > max_rad
+        )
+        assert d.accepted == (not jump), (first, second, d.reason)
+        jumps += jump
+    assert 300 < jumps < 2700  # both outcomes exercised

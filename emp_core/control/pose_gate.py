@@ -30,7 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from math import isfinite, sqrt
+from math import acos, isfinite, sqrt
 
 import numpy as np
 from numpy.typing import NDArray
@@ -141,6 +141,25 @@ class PoseGate:
     def _is_jump(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
         if self.max_jump_m == np.inf and self.max_jump_rad == np.inf:
             return False  # no jump rule (the TCP stream): skip the distances, every pose
+        # on the 7 floats of two checked poses (every object pose comes here: numpy's norm and
+        # angle cost ~20 us); within 1e-12 m / 1e-6 rad of a threshold numpy's formulas
+        # decide, as ever (near zero the angle's arccos turns a rounding unit into ~1e-8 rad)
+        ax, ay, az, aqx, aqy, aqz, aqw = a.tolist()
+        bx, by, bz, bqx, bqy, bqz, bqw = b.tolist()
+        dm = sqrt((ax - bx) ** 2 + (ay - by) ** 2 + (az - bz) ** 2)
+        if abs(dm - self.max_jump_m) <= 1e-12:
+            return self._is_jump_numpy(a, b)
+        if dm > self.max_jump_m:
+            return True
+        d = abs(aqx * bqx + aqy * bqy + aqz * bqz + aqw * bqw)
+        angle = 2.0 * acos(min(max(d, 0.0), 1.0))
+        if abs(angle - self.max_jump_rad) <= 1e-6:
+            return self._is_jump_numpy(a, b)
+        return angle > self.max_jump_rad
+
+    def _is_jump_numpy(self, a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+        """The jump rule with numpy's norm and quaternion angle (:meth:`_is_jump` near a
+        threshold)."""
         return bool(
             np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
             or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad
