@@ -115,3 +115,20 @@ def test_numpy_fallback_with_emp_numba_0():
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == "ok"
+
+
+@pytest.mark.skipif(not serve_kernels.AVAILABLE, reason="numba not available")
+def test_packed_tables_give_the_kernel_s_values_bit_for_bit(policies):
+    """twist_into passes the tables as one array (se3_twist_packed): the same kernel on the
+    same numbers as the fifteen-argument call."""
+    rng = np.random.default_rng(9)
+    for policy in policies:
+        t = serve_kernels.PointTables.of(policy)
+        for pose in _random_poses(policy, rng, 100):
+            a, b = np.empty(6), np.empty(6)
+            t.twist_into(pose, a)
+            serve_kernels.se3_twist(
+                pose, t.x_means, t.x_linv, t.x_log_norm, t.x_A, t.x_att, t.q_means, t.q_linv,
+                t.q_log_norm, t.q_A, t.q_att, t.q_basis_t, t.dt, b, np.empty_like(t.scratch),
+            )  # fmt: skip
+            np.testing.assert_array_equal(a, b)

@@ -10,7 +10,8 @@ call (a few microseconds).
 
 :class:`PointTables` holds the arrays of one policy in the layout of the kernel, computed from
 the policy's public arrays with the same numpy calls as the mixtures' own tables;
-:func:`twist_into` evaluates a policy at a pose into a (6,) buffer, with the tables of the
+:func:`twist_into` evaluates a policy at a pose into a (6,) buffer (through
+:func:`se3_twist_packed`: the tables in one array, six arguments instead of fifteen), with the tables of the
 last policies it saw cached (weakly: a policy replaced by an adaptation is not kept alive).
 
 Equal to :meth:`Se3Policy.velocity <emp_core.ds.policy.Se3Policy.velocity>` up to rounding
@@ -22,6 +23,7 @@ numpy code.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import weakref
 from dataclasses import dataclass
@@ -33,7 +35,16 @@ from numpy.typing import NDArray
 from emp_core.ds.kernel_support import import_numba
 from emp_core.geometry.riemannian import tangent_basis_impl
 
-__all__ = ["AVAILABLE", "NUMBA", "LOG_FLOOR", "PointTables", "se3_twist", "twist_into", "warm_up"]
+__all__ = [
+    "AVAILABLE",
+    "NUMBA",
+    "LOG_FLOOR",
+    "PointTables",
+    "se3_twist",
+    "se3_twist_packed",
+    "twist_into",
+    "warm_up",
+]
 
 #: Lower bound of the position posterior's log ratios to the largest, as the mixture's
 #: (:meth:`emp_core.ds.mixture.GaussianMixture.posterior`: exp(-300) ~ 1e-130, no subnormals).
@@ -162,11 +173,49 @@ def se3_twist(
     out[5] = rz * kr
 
 
+def se3_twist_packed(p, tables, n_x, n_q, out, w):
+    """:func:`se3_twist` with its tables in one float64 array (:attr:`PointTables.packed`:
+    ``x_means``, ``x_linv``, ``x_log_norm``, ``x_A``, ``x_att``, ``q_means``, ``q_linv``,
+    ``q_log_norm``, ``q_A``, ``q_att``, ``q_basis_t`` flattened in this order, then ``dt``)
+    for ``n_x`` position and ``n_q`` orientation Gaussians: six arguments to pass instead of
+    fifteen (a compiled call's cost is mostly its arguments' type checks and unboxing)."""
+    i = 0
+    x_means = tables[i : i + 3 * n_x].reshape((n_x, 3))
+    i += 3 * n_x
+    x_linv = tables[i : i + 9 * n_x].reshape((n_x, 3, 3))
+    i += 9 * n_x
+    x_log_norm = tables[i : i + n_x]
+    i += n_x
+    x_A = tables[i : i + 9 * n_x].reshape((n_x, 3, 3))
+    i += 9 * n_x
+    x_att = tables[i : i + 3]
+    i += 3
+    q_means = tables[i : i + 3 * n_q].reshape((n_q, 3))
+    i += 3 * n_q
+    q_linv = tables[i : i + 9 * n_q].reshape((n_q, 3, 3))
+    i += 9 * n_q
+    q_log_norm = tables[i : i + n_q]
+    i += n_q
+    q_A = tables[i : i + 9 * n_q].reshape((n_q, 3, 3))
+    i += 9 * n_q
+    q_att = tables[i : i + 4]
+    i += 4
+    q_basis_t = tables[i : i + 12].reshape((3, 4))
+    i += 12
+    se3_twist(
+        p, x_means, x_linv, x_log_norm, x_A, x_att,
+        q_means, q_linv, q_log_norm, q_A, q_att, q_basis_t, tables[i], out, w,
+    )  # fmt: skip
+
+
 NUMBA = import_numba()
 AVAILABLE = False
 if NUMBA is not None:
     try:
         se3_twist = NUMBA.njit(cache=True, nogil=True, error_model="numpy")(se3_twist)
+        se3_twist_packed = NUMBA.njit(cache=True, nogil=True, error_model="numpy")(
+            se3_twist_packed
+        )
         AVAILABLE = True
     except Exception as exc:  # noqa: BLE001 - any numba failure: the numpy path, and say so
         import warnings
@@ -207,6 +256,16 @@ class PointTables:
     q_basis_t: NDArray[np.float64]
     dt: float
     scratch: NDArray[np.float64]
+    #: every table above flattened in :func:`se3_twist_packed`'s order, then ``dt``
+    packed: NDArray[np.float64] = dataclasses.field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        parts = [
+            self.x_means, self.x_linv, self.x_log_norm, self.x_A, self.x_att,
+            self.q_means, self.q_linv, self.q_log_norm, self.q_A, self.q_att, self.q_basis_t,
+        ]  # fmt: skip
+        flat = np.concatenate([np.ravel(a) for a in parts] + [np.array([self.dt])])
+        object.__setattr__(self, "packed", np.ascontiguousarray(flat, dtype=np.float64))
 
     @classmethod
     def of(cls, policy: Any) -> PointTables:
@@ -239,11 +298,9 @@ class PointTables:
 
     def twist_into(self, pose: NDArray[np.float64], out: NDArray[np.float64]) -> None:
         """:func:`se3_twist` of these tables at ``pose`` (7,) (unit quaternion) into ``out`` (6,)."""
-        se3_twist(
-            pose, self.x_means, self.x_linv, self.x_log_norm, self.x_A, self.x_att,
-            self.q_means, self.q_linv, self.q_log_norm, self.q_A, self.q_att, self.q_basis_t,
-            self.dt, out, self.scratch,
-        )  # fmt: skip
+        se3_twist_packed(
+            pose, self.packed, self.x_means.shape[0], self.q_means.shape[0], out, self.scratch
+        )
 
 
 _TABLES: weakref.WeakKeyDictionary[Any, PointTables] = weakref.WeakKeyDictionary()
@@ -279,18 +336,20 @@ _warm = False
 
 
 def warm_up() -> None:
-    """Compile (or load from the disk cache) :func:`se3_twist` now, once per process (the
-    first call otherwise takes 0.3-3 s, too long for a control tick)."""
+    """Compile (or load from the disk cache) :func:`se3_twist_packed` now, once per process
+    (the first call otherwise takes 0.3-3 s, too long for a control tick)."""
     global _warm
     if _warm or not AVAILABLE:
         return
     eye = np.eye(3)[None]
     one = np.zeros(1)
     z3 = np.zeros((1, 3))
-    pose = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
     q_att = np.array([0.0, 0.0, 0.0, 1.0])
-    se3_twist(
-        pose, z3, eye, one, -eye, np.zeros(3), z3, eye, one, -eye, q_att,
-        np.ascontiguousarray(tangent_basis_impl(q_att).T), 0.01, np.empty(6), np.empty(1),
+    tables = PointTables(
+        x_means=z3, x_linv=eye, x_log_norm=one, x_A=-eye, x_att=np.zeros(3),
+        q_means=z3, q_linv=eye, q_log_norm=one, q_A=-eye, q_att=q_att,
+        q_basis_t=np.ascontiguousarray(tangent_basis_impl(q_att).T), dt=0.01,
+        scratch=np.empty(1),
     )  # fmt: skip
+    tables.twist_into(np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), np.empty(6))
     _warm = True
