@@ -364,19 +364,25 @@ class ControllerNode(Node):
         js, handle, fast, status = self._js_sub, self._on_joint_state_raw, self._fast, self.status
         perf_counter, ok = time.perf_counter, self.context.ok
         deadline = perf_counter() + self._burst_s
+        served = 0
         while ok():
-            now = perf_counter()
-            if now >= deadline:
-                return
-            due = status.next_due
-            if now >= due:
-                status.publish_if_due(now)
-                continue
-            raw = fast.wait_and_take(js, (deadline if deadline < due else due) - now)
-            if raw is not None:
+            while True:  # the context is checked every 16 states (~2 us a check)
+                now = perf_counter()
+                if now >= deadline:
+                    return
+                due = status.next_due
+                if now >= due:
+                    status.publish_if_due(now)
+                    break
+                raw = fast.wait_and_take(js, (deadline if deadline < due else due) - now)
+                if raw is None:
+                    if due >= deadline:
+                        return  # no joint state for the rest of the burst: the executor
+                    break
                 handle(raw)
-            elif due >= deadline:
-                return  # no joint state for the rest of the burst: the executor takes over
+                served += 1
+                if not served & 15:
+                    break
 
     def _poll_twist(self) -> None:
         """The newest desired twist, if one came since the last state (before the clock moves
