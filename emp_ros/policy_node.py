@@ -432,26 +432,28 @@ class PolicyNode(Node):
 
     # -------------------------------------------------------------- inputs
     def _decode(self, parser, gate, raw: bytes, what: str):
-        """(sec, nanosec, frame_id, pose (7,)) of a pose message's CDR bytes, or None (counted
-        as an ``undecodable`` refusal of ``gate``)."""
+        """(sec, nanosec, frame_id, pose as 7 floats) of a pose message's CDR bytes, or None
+        (counted as an ``undecodable`` refusal of ``gate``)."""
         try:
-            return parser.parse(raw)
+            return parser.parse_values(raw)
         except InvalidInputError as exc:
             gate.reject(f"undecodable: {exc}")
             self._warn(f"cdr-{what}", f"{what}: undecodable message ({exc})")
             return None
 
     def _gate(self, gate, frame: str, pose, stamp: float, what: str, now: float):
-        """Frame, then the gate's rules, for a pose (7,) in ``frame`` stamped ``stamp`` [s],
-        at ``now`` [s] on the node clock: the accepted pose (7,) in the base frame, or None."""
+        """Frame, then the gate's rules, for a pose (its 7 floats) in ``frame`` stamped ``stamp``
+        [s], at ``now`` [s] on the node clock: the accepted pose (7,) in the base frame, or
+        None."""
         why = self.frames.refusal(frame)
         if why:
             gate.reject(why)
             self._warn(f"frame-{what}", f"{what}: pose rejected ({why})", 5.0)
             return None
-        if frame != self._base_frame:  # to_base copies; in the base frame the gate does
-            pose = self.frames.to_base(pose, frame)
-        d = gate.check(pose, stamp, now, time.monotonic())
+        if frame != self._base_frame:  # in the base frame the gate reads the floats
+            d = gate.check(self.frames.to_base(pose, frame), stamp, now, time.monotonic())
+        else:
+            d = gate.check_values(pose, stamp, now, time.monotonic())
         if not d.accepted:
             self._warn(f"pose-{what}", f"{what}: pose rejected ({d.reason})")
             return None

@@ -29,6 +29,9 @@ def test_pose_and_twist_parsers_match_rclpy_serialization(frame):
     sec, nanosec, got_frame, got = PoseStampedParser().parse(serialization.serialize_message(m))
     assert (sec, nanosec, got_frame) == (12, 345_678_901, frame)
     np.testing.assert_array_equal(got, pose)
+    values = PoseStampedParser().parse_values(serialization.serialize_message(m))
+    assert values[:3] == (12, 345_678_901, frame)
+    assert type(values[3]) is tuple and values[3] == tuple(pose.tolist())
 
     twist = rng.normal(size=6)
     t = TwistStamped()
@@ -77,6 +80,9 @@ def test_decoders_refuse_truncated_and_big_endian_bytes():
         PoseStampedParser().parse(raw[:10])
     with pytest.raises(InvalidInputError, match="encapsulation"):
         PoseStampedParser().parse(b"\x00\x00" + raw[2:])
+    for bad, match in ((raw[:-8], "truncated PoseStamped"), (b"\x00\x00" + raw[2:], "encapsulation")):
+        with pytest.raises(InvalidInputError, match=match):
+            PoseStampedParser().parse_values(bad)  # the same checks as parse
     with pytest.raises(InvalidInputError, match="truncated TwistStamped"):
         TwistStampedParser().parse(raw[:30])
     with pytest.raises(InvalidInputError, match="Clock"):

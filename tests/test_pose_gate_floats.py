@@ -111,3 +111,31 @@ def test_jump_rule_on_floats_decides_as_the_numpy_formulas():
         assert d.accepted == (not jump), (first, second, d.reason)
         jumps += jump
     assert 300 < jumps < 2700  # both outcomes exercised
+
+
+def test_check_values_decides_as_check_on_every_input():
+    """check_values (the 7 floats, as the policy node reads them from a message) gives check's
+    decision, reason, cleaned pose and gate state on a random stream with bad poses, jumps,
+    stale and future stamps."""
+    rng = np.random.default_rng(17)
+    kw = dict(max_age=0.5, max_future=0.05, max_jump_m=0.15, max_jump_rad=0.8, confirm_after=3)
+    a, b = PoseGate(**kw), PoseGate(**kw)
+    base = np.array([0.4, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0])
+    outcomes = set()
+    for i in range(2000):
+        pose = base.copy()
+        pose[:3] += rng.normal(scale=0.1, size=3)
+        q = rng.normal(size=4)
+        pose[3:] = q / np.linalg.norm(q) * (1.0 + rng.choice([0.0, 0.01, 0.0499999999999, 0.2]))
+        if rng.uniform() < 0.05:
+            pose[rng.integers(7)] = rng.choice([np.nan, np.inf])
+        now = 0.01 * i
+        stamp = now - rng.choice([0.0, 0.1, 0.6, -0.1])
+        da = a.check(pose, stamp, now, now + 1.0)
+        db = b.check_values(pose.tolist(), stamp, now, now + 1.0)
+        assert (da.accepted, da.reason) == (db.accepted, db.reason)
+        if da.accepted:
+            np.testing.assert_array_equal(da.pose, db.pose)
+        outcomes.add(da.reason.split(":")[0])
+        assert (a.last_time, a.last_arrival, a.rejected) == (b.last_time, b.last_arrival, b.rejected)
+    assert {"", "stale", "future", "unnormalised", "non-finite", "jump"} <= outcomes, outcomes

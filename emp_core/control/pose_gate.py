@@ -102,8 +102,19 @@ class PoseGate:
         p = np.asarray(pose, dtype=float)
         if p.shape != (7,):
             return self._reject("non-finite: pose contains NaN/inf or has the wrong size")
+        return self.check_values(p.tolist(), stamp, now, received)
+
+    def check_values(
+        self,
+        values: Sequence[float],
+        stamp: float,
+        now: float,
+        received: float | None = None,
+    ) -> GateDecision:
+        """:meth:`check` of a pose given as its 7 floats (x, y, z, qx, qy, qz, qw) [m], e.g.
+        read from a message's bytes (no array to build and read back)."""
         # on the 7 floats: the numpy calls cost ~15 us a pose, every /ee_pose goes through here
-        x, y, z, qx, qy, qz, qw = p.tolist()
+        x, y, z, qx, qy, qz, qw = values
         if not (
             isfinite(x) and isfinite(y) and isfinite(z)
             and isfinite(qx) and isfinite(qy) and isfinite(qz) and isfinite(qw)
@@ -111,7 +122,8 @@ class PoseGate:
             return self._reject("non-finite: pose contains NaN/inf or has the wrong size")
         n = sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
         if abs(abs(n - 1.0) - self.quat_norm_tol) < 1e-12:
-            n = float(np.linalg.norm(p[3:]))  # at the threshold: numpy's sum decides, as ever
+            # at the threshold: numpy's sum decides, as ever
+            n = float(np.linalg.norm(np.array((qx, qy, qz, qw))))
         if abs(n - 1.0) > self.quat_norm_tol:
             return self._reject(f"unnormalised: quaternion norm {n:.3f}")
         p = np.array((x, y, z, qx / n, qy / n, qz / n, qw / n))
