@@ -66,10 +66,13 @@ and decoded by :mod:`emp_core.io.cdr`, the torque command and ``ee_pose``/``ee_t
 published as pre-serialised bytes, and after answering a state the callback keeps waiting
 for ``joint_states`` directly on a private wait set for up to ``lockstep_burst_s`` [s] (0
 disables it), making the status report there when it falls due; parameter services run
-between bursts (so a parameter change waits up to one burst). The rigid-body terms are one
-compiled call (:meth:`emp_core.robot.model.RobotModel.tick_terms`, ~100 us of pinocchio calls
-before) and the three tick times are recorded in one call. Nothing else wakes the loop:
-when a joint state comes, the newest ``emp/desired_twist`` (raw,
+between bursts (so a parameter change waits up to one burst). A state with the byte
+layout of the last one decoded (length, frame id, names in the configured order) goes from its
+message bytes to the command's bytes in one compiled call -- the rigid-body terms, the law,
+the limits (:meth:`emp_core.control.impedance.PassiveDsImpedance.step_fused_bytes`); any other
+state is decoded first, and a state that call refuses (not finite, say) takes that path too,
+so it is answered the same way. The three tick times are recorded in one call. Nothing else
+wakes the loop: when a joint state comes, the newest ``emp/desired_twist`` (raw,
 :class:`emp_core.io.cdr.TwistStampedParser`; a polled keep-last 1 reader) is read first -- on
 the node clock it arrived at, which moves only with ``/clock`` at the states -- then the
 newest ``/clock`` (``use_sim_time``, as bytes), before the node clock is used, so the twist
@@ -209,6 +212,7 @@ class ControllerNode(Node):
         # tagged with the stamp it answers (sim/sim_node.py lockstep convention).
         self._parser = JointStateParser()
         self._cmd_enc = Float64ArrayEncoder(7, label="stamp")
+        self._cmd_buf, self._cmd_data_at = self._cmd_enc.buffer, self._cmd_enc.data_offset
         self._make_encoders()
         self._ee_valid = False
         self._ee_vel = np.zeros(6)
@@ -401,8 +405,15 @@ class ControllerNode(Node):
         c0 = time.thread_time()
         self._poll_twist()
         self._clock_reader.drain()  # /clock (use_sim_time) is read here, never waited for
+        parser = self._parser
+        if self._fused and parser.names is self._joints.identity_names:
+            # the layout of the last state, whose names mapped 1:1: the compiled tick reads
+            # the state from the message and writes the torque into the command's bytes
+            stamp = parser.stamp_if_cached(raw)
+            if stamp is not None and self._tick_bytes(t0, c0, stamp[0], stamp[1], raw):
+                return
         try:
-            sec, nanosec, names, pos, vel = self._parser.parse_state(raw)
+            sec, nanosec, names, pos, vel = parser.parse_state(raw)
         except InvalidInputError as exc:
             self._warn("cdr", f"undecodable joint state: {exc}")
             return  # no stamp to answer
@@ -424,11 +435,38 @@ class ControllerNode(Node):
             np.array(msg.velocity, dtype=float),
         )
 
-    def _tick(self, t0: float, c0: float, sec: int, nanosec: int, names, pos, vel) -> None:
-        """Answer one joint state with exactly one torque command (never a non-finite one)."""
+    def _tick_bytes(self, t0: float, c0: float, sec: int, nanosec: int, raw: bytes) -> bool:
+        """:meth:`_tick` for a state of the cached layout with its names in order, in one
+        compiled call from the message bytes to the command's; False when that call refused
+        the tick (non-finite state, M or the null-space system not positive definite):
+        nothing was counted or sent, decode the state and run :meth:`_tick`."""
         clock = self._clock_handle
         with clock:  # = get_clock().now(), without building a Time object
             now_ns = clock.get_now().nanoseconds
+        ip, n_p, iv, n_v = self._parser.state_offsets
+        if n_p != 7 or n_v != 7:
+            return False
+        fresh = self._watch_twist(now_ns)
+        hold_pose = None if fresh else self.watchdog.hold_pose
+        latch = not fresh and hold_pose is None
+        if latch:
+            hold_pose = np.empty(7)  # filled with this tick's pose by the kernel
+        chain, tcp = self._chain
+        try:
+            res = self.controller.step_fused_bytes(
+                raw, ip, iv, self._cmd_buf, self._cmd_data_at, chain, tcp,
+                self._twist if fresh else self._zero_twist, hold_pose, latch,
+            )  # fmt: skip
+            if res is None or self._commit_fused(res, latch, hold_pose) is None:
+                return False
+        except Exception:  # noqa: BLE001 - the general path answers, and reports it
+            return False
+        self._count_state(t0, sec, nanosec)
+        self._send(self._cmd_enc.encode_data(sec, nanosec), t0, c0, sec, nanosec)
+        return True
+
+    def _count_state(self, t0: float, sec: int, nanosec: int) -> None:
+        """Count a state answered now: ticks, wall time, stamp gaps over 2 periods."""
         counts = self.counts
         counts["ticks"] += 1
         self._js_wall = t0
@@ -437,6 +475,27 @@ class ControllerNode(Node):
         if last is not None and stamp_ns - last > 2 * self._control_period_ns:
             counts["late_states"] += 1  # a state (and so its torque) came late
         self._last_state_ns = stamp_ns
+
+    def _send(self, out: bytes, t0: float, c0: float, sec: int, nanosec: int) -> None:
+        """Publish the command ``out``, record the tick's times, then ee_pose / ee_twist."""
+        t1 = time.perf_counter()
+        self._cmd_pub.publish(out)
+        self._times.add(t1 - t0, time.perf_counter() - t0, time.thread_time() - c0)
+        if self._ee_valid and self.counts["ticks"] % self._divider == 0:
+            if self._ee_pose_read:
+                self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
+            if self._ee_twist_read:
+                if self._ee_jacobian is not None:
+                    self._ee_vel = self._ee_jacobian @ self._ee_dq
+                self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
+
+    def _tick(self, t0: float, c0: float, sec: int, nanosec: int, names, pos, vel) -> None:
+        """Answer one joint state with exactly one torque command (never a non-finite one)."""
+        clock = self._clock_handle
+        with clock:  # = get_clock().now(), without building a Time object
+            now_ns = clock.get_now().nanoseconds
+        self._count_state(t0, sec, nanosec)
+        counts = self.counts
         self._ee_valid = False
         joints = self._joints
         if names is joints.identity_names and len(pos) == 7 and len(vel) == 7:
@@ -471,27 +530,15 @@ class ControllerNode(Node):
             # u -> 0 at the rate limit: gravity compensation (or, when libfranka adds gravity,
             # a zero command) without a torque jump
             tau = self.controller.fallback(self._last_gravity)
-        out = self._cmd_enc.encode(tau, sec, nanosec)
-        t1 = time.perf_counter()
-        self._cmd_pub.publish(out)
-        self._times.add(t1 - t0, time.perf_counter() - t0, time.thread_time() - c0)
-        if self._ee_valid and counts["ticks"] % self._divider == 0:
-            if self._ee_pose_read:
-                self._pose_pub.publish(self._pose_enc.encode(sec, nanosec, self._last_pose))
-            if self._ee_twist_read:
-                if self._ee_jacobian is not None:
-                    self._ee_vel = self._ee_jacobian @ self._ee_dq
-                self._ee_twist_pub.publish(self._twist_enc.encode(sec, nanosec, self._ee_vel))
+        self._send(self._cmd_enc.encode(tau, sec, nanosec), t0, c0, sec, nanosec)
 
-    def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray | None:
-        """The torque (7,) [N m] for the state (q, dq), or None when it is not finite."""
+    def _watch_twist(self, now_ns: int) -> bool:
+        """Whether the desired twist is fresh at ``now_ns`` [ns] of the node clock; the
+        watchdog switches (and says so) when that changed. Calling it again at the same time
+        changes nothing."""
         # now_ns == 0: use_sim_time before the first /clock -- no trustworthy age, hold.
         twist_ns = self._twist_ns
-        fresh = (
-            twist_ns is not None
-            and now_ns > 0
-            and now_ns - twist_ns <= self._watchdog_ns
-        )
+        fresh = twist_ns is not None and now_ns > 0 and now_ns - twist_ns <= self._watchdog_ns
         watchdog = self.watchdog
         if fresh is not (watchdog.mode == "active"):
             event = watchdog.update(fresh)
@@ -503,10 +550,16 @@ class ControllerNode(Node):
                     f"no desired twist for > {self._watchdog_ns * 1e-9:.3f} s: holding pose",
                     warn=True,
                 )
+        return fresh
+
+    def _compute(self, q: np.ndarray, dq: np.ndarray, now_ns: int) -> np.ndarray | None:
+        """The torque (7,) [N m] for the state (q, dq), or None when it is not finite."""
+        fresh = self._watch_twist(now_ns)
         if self._fused:  # the whole tick in one compiled call (emp_core.control.tick_kernel)
             torque = self._compute_fused(q, dq, fresh)
             if torque is not None:
                 return torque
+        watchdog = self.watchdog
         # the law needs M^-1 only; pose (7,) is a new array each tick
         pose, J, nle, g, Minv = self.model.tick_terms(q, dq)
         self._last_gravity = g
@@ -548,8 +601,11 @@ class ControllerNode(Node):
         res = self.controller.step_fused(
             q, dq, chain, tcp, self._twist if fresh else self._zero_twist, hold_pose, latch
         )
-        if res is None:
-            return None
+        return None if res is None else self._commit_fused(res, latch, hold_pose)
+
+    def _commit_fused(self, res, latch: bool, hold_pose) -> np.ndarray | None:
+        """Take the fused tick's result ``res`` (``step_fused``'s): the hold latch, counts,
+        pose, gravity, J dq; the torque (7,) [N m], or None when it is not finite."""
         out, n_rate, n_sat, n_vel, r = res
         if not math.isfinite(r):  # the kernel refuses those already: never publish one
             return None

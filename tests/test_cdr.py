@@ -127,3 +127,40 @@ def test_encoder_does_not_alias_its_output():
     a = enc.encode(np.ones(7), 1, 1)
     enc.encode(np.zeros(7), 2, 2)
     assert deserialize_message(a, Float64MultiArray).data.tolist() == [1.0] * 7
+
+
+def test_state_offsets_and_the_cached_layout_stamp():
+    """stamp_if_cached answers only for the cached layout (same length, frame id, names), and
+    state_offsets then locate the positions and velocities in the message bytes."""
+    rng = np.random.default_rng(5)
+    parser = JointStateParser()
+    assert parser.stamp_if_cached(serialize_message(_js(*CASES[0], rng))) is None  # none yet
+    for case in CASES:
+        m = _js(*case, rng)
+        parser.parse(serialize_message(m))
+        for k in range(3):
+            m2 = _js(*case, rng, sec=100 + k, nsec=k)
+            raw = serialize_message(m2)
+            assert parser.stamp_if_cached(raw) == (100 + k, k)
+            ip, n_p, iv, n_v = parser.state_offsets
+            assert (n_p, n_v) == (len(m2.position), len(m2.velocity))
+            np.testing.assert_array_equal(np.frombuffer(raw, "<f8", n_p, ip), m2.position)
+            np.testing.assert_array_equal(np.frombuffer(raw, "<f8", n_v, iv), m2.velocity)
+    same = _js(*CASES[-1], rng)
+    other_names = _js("", ["k1", "k2", "k3"], 3, 3, 3, rng)  # same lengths, other names
+    other_frame = _js("a", ["j1", "j2", "j3"], 3, 3, 3, rng)
+    longer = _js("", ["j1", "j2", "j3"], 3, 3, 2, rng)
+    assert parser.stamp_if_cached(serialize_message(same)) is not None
+    for m in (other_names, other_frame, longer):
+        assert parser.stamp_if_cached(serialize_message(m)) is None
+    assert parser.stamp_if_cached(b"\x00\x00" + serialize_message(same)[2:]) is None
+
+
+def test_encode_data_sends_what_was_written_into_the_buffer():
+    enc = Float64ArrayEncoder(7, label="stamp")
+    data = np.arange(7.0) - 3.5
+    enc.buffer[enc.data_offset : enc.data_offset + 56] = data.tobytes()
+    m = deserialize_message(enc.encode_data(9, 8), Float64MultiArray)
+    np.testing.assert_array_equal(m.data, data)
+    assert [(d.label, d.size, d.stride) for d in m.layout.dim] == [("stamp", 9, 8)]
+    assert enc.encode_data(9, 8) == enc.encode(data, 9, 8)  # the same bytes as encode

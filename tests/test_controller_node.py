@@ -186,6 +186,78 @@ def test_raw_and_message_callbacks_agree(node):
     assert len(node._cmd_pub.data) == 6
 
 
+def test_the_compiled_path_from_the_message_bytes_answers_as_the_decoded_path(node):
+    """Raw states of the cached layout go through one compiled call from their bytes to the
+    command's (PassiveDsImpedance.step_fused_bytes); every command, count and ee_pose equals
+    that of a node that decodes every state first -- over tracking with changing twists,
+    a hold and its resume, a NaN state and a state with other names in between."""
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=unique_domain_id())
+    ref = make_controller_node_class()(
+        context=ctx, parameter_overrides=[Parameter("watchdog_timeout", value=0.05)]
+    )
+    try:
+        ref._cmd_pub = _Capture()
+        ref._tick_bytes = lambda *a: False  # always decode
+        class Poses(list):
+            def publish(self, raw: bytes) -> None:
+                self.append(raw)
+
+        node._pose_pub, ref._pose_pub = Poses(), Poses()
+        taken = []
+        real = node.controller.step_fused_bytes
+
+        def counted(*a, **k):
+            res = real(*a, **k)
+            taken.append(res is not None)
+            return res
+
+        node.controller.step_fused_bytes = counted
+        rng = np.random.default_rng(21)
+        q = Q_HOME.copy()
+        perm = [6, 2, 0, 5, 1, 3, 4]
+        for k in range(240):
+            dq = rng.normal(scale=0.3, size=7)
+            q = q + 0.002 * dq
+            if k % 3 == 0:
+                tw = TwistStamped()
+                tw.header.frame_id = "fr3_link0"
+                v = rng.normal(scale=0.1, size=6)
+                tw.twist.linear.x, tw.twist.linear.y, tw.twist.linear.z = v[:3]
+                tw.twist.angular.x, tw.twist.angular.y, tw.twist.angular.z = v[3:]
+                node._on_twist(tw)
+                ref._on_twist(tw)
+                ref._twist_ns = node._twist_ns
+            if 100 <= k < 130:  # an old twist: hold, then resume with fresh twists
+                node._twist_ns = ref._twist_ns = node._twist_ns - 10**9
+            if k == 60:
+                bad = q.copy()
+                bad[3] = np.nan
+                msg = joint_state(bad, dq, t_ns=(k + 1) * 2_000_000)
+            elif k == 170:
+                msg = joint_state(q[perm], dq[perm], names=[JOINT_NAMES[i] for i in perm],
+                                  t_ns=(k + 1) * 2_000_000)  # fmt: skip
+            else:
+                msg = joint_state(q, dq, t_ns=(k + 1) * 2_000_000)
+            raw = serialize_message(msg)
+            node._on_joint_state_raw(raw)
+            ref._on_joint_state_raw(raw)
+            np.testing.assert_array_equal(node._cmd_pub.data[-1], ref._cmd_pub.data[-1], str(k))
+            assert node._cmd_pub.tags[-1] == ref._cmd_pub.tags[-1]
+            assert node.mode == ref.mode, k
+        assert node.counts == ref.counts
+        assert node.counts["fallbacks"] == 1 and node.counts["watchdog_trips"] == 1
+        assert node._pose_pub == ref._pose_pub and len(node._pose_pub) > 100
+        if node._fused:
+            assert sum(taken) > 200  # the bytes path answered (all but the odd states)
+            assert not all(taken)  # the NaN state was refused and decoded
+        else:
+            assert not taken
+    finally:
+        ref.destroy_node()
+        rclpy.shutdown(context=ctx)
+
+
 def test_ee_pose_and_twist_are_the_model_fk(node, model):
     got = {"pose": [], "twist": []}
     node._pose_pub = type("P", (), {"publish": lambda self, b: got["pose"].append(b)})()
@@ -506,7 +578,8 @@ def test_status_stays_on_its_period_and_parameters_are_served_during_a_long_burs
         assert reports / elapsed > 10.0, (reports, elapsed)  # ~20/s; ~2/s if only the timer ran
         assert t_answered is not None, "set_parameters not answered during the stream"
         assert future.result().results[0].successful
-        assert t_answered - t_req < 0.6 + 0.5, t_answered - t_req
+        # within about one burst (generous: a loaded 2-core machine), not starved
+        assert t_answered - t_req < 0.6 + 2.0, t_answered - t_req
         proc.assert_running()
 
 

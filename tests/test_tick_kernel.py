@@ -169,3 +169,32 @@ def test_the_fused_tick_cache_is_stamped_with_the_kernels_it_calls():
     if not stamp_file.is_file():
         pytest.skip("uncached build (numba's cache internals not found)")
     assert stamp_file.read_text() == tick_kernel._deps_stamp()
+
+
+def test_the_tick_from_message_bytes_equals_the_tick_on_decoded_arrays(reference):
+    """control_tick_bytes reads q, dq from the message bytes (any alignment), writes the
+    torque into the command bytes on success only, refuses a non-finite state (status 3,
+    nothing written), and raises TypeError (never compiles) for other argument types."""
+    _, (chain, tcp) = reference
+    ctl = PassiveDsImpedance(_gains())
+    rng = np.random.default_rng(5)
+    z = np.zeros(7)
+    for shift in (0, 1, 3, 4):  # byte offsets of the doubles: every alignment
+        q, dq = Q_HOME + rng.normal(scale=0.2, size=7), rng.normal(scale=0.3, size=7)
+        raw = bytes(shift) + q.tobytes() + bytes(5) + dq.tobytes()
+        ip, iv = shift, shift + 56 + 5
+        cmd = bytearray(80)
+        args = (chain, tcp, np.array([0.1, 0, 0, 0, 0, 0.2]), np.eye(3) * 50.0, 0, np.zeros(7),
+                ctl._hold_gains, ctl._law7, ctl._law_s, z)  # fmt: skip
+        out_a, out_b = np.empty(tick_kernel.OUT_SIZE), np.empty(tick_kernel.OUT_SIZE)
+        ra = tick_kernel.control_tick(q, dq, *args, out_a)
+        rb = tick_kernel.control_tick_bytes(raw, ip, iv, *args, out_b, cmd, 3 + shift)
+        assert ra == rb and ra[0] == 1
+        np.testing.assert_array_equal(out_a, out_b)
+        np.testing.assert_array_equal(np.frombuffer(bytes(cmd), "<f8", 7, 3 + shift), out_a[:7])
+        nan = bytes(shift) + np.r_[q[:6], np.nan].tobytes() + bytes(5) + dq.tobytes()
+        before = bytes(cmd)
+        assert tick_kernel.control_tick_bytes(nan, ip, iv, *args, out_b, cmd, 3 + shift)[0] == 3
+        assert bytes(cmd) == before
+    with pytest.raises(TypeError):  # a bytearray state: not a compiled signature
+        tick_kernel.control_tick_bytes(bytearray(raw), ip, iv, *args, out_b, cmd, 3)

@@ -16,10 +16,9 @@
   file: emp_core/control/pose_gate.py
   description: the pose gate ignores rotation jumps
   original: |
-    np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
-    or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad
+    return angle > self.max_jump_rad
   replacement: |
-    np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
+    return False
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.disagreeing_confirmations
@@ -36,18 +35,18 @@
   file: emp_core/control/pose_gate.py
   description: rotation jump threshold twice max_jump_rad
   original: |
-    or quaternion_distance(a[3:], b[3:]) > self.max_jump_rad
+    return angle > self.max_jump_rad
   replacement: |
-    or quaternion_distance(a[3:], b[3:]) > 2.0 * self.max_jump_rad
+    return angle > 2.0 * self.max_jump_rad
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.translation_threshold_x10
   file: emp_core/control/pose_gate.py
   description: translation jump threshold ten times max_jump_m
   original: |
-    np.linalg.norm(a[:3] - b[:3]) > self.max_jump_m
+    if dm > self.max_jump_m:
   replacement: |
-    np.linalg.norm(a[:3] - b[:3]) > 10.0 * self.max_jump_m
+    if dm > 10.0 * self.max_jump_m:
   tests: [tests/test_pose_gate.py]
 
 - id: pose_gate.confirm_off_by_one
@@ -142,19 +141,18 @@
   file: emp_ros/controller_node.py
   description: the watchdog trips ten times later than watchdog_timeout
   original: |
-    and now_ns - twist_ns <= self._watchdog_ns
+    fresh = twist_ns is not None and now_ns > 0 and now_ns - twist_ns <= self._watchdog_ns
   replacement: |
-    and now_ns - twist_ns <= 10 * self._watchdog_ns
+    fresh = twist_ns is not None and now_ns > 0 and now_ns - twist_ns <= 10 * self._watchdog_ns
   tests: [tests/test_controller_node.py]
 
 - id: controller.tracks_before_first_clock
   file: emp_ros/controller_node.py
   description: a twist is tracked before the first /clock (node clock at 0, age unknown)
   original: |
-    and now_ns > 0
-    and now_ns - twist_ns <= self._watchdog_ns
+    fresh = twist_ns is not None and now_ns > 0 and now_ns - twist_ns <= self._watchdog_ns
   replacement: |
-    and now_ns - twist_ns <= self._watchdog_ns
+    fresh = twist_ns is not None and now_ns - twist_ns <= self._watchdog_ns
   tests: [tests/test_controller_node.py]
 
 - id: controller.hold_pose_relatched
@@ -178,6 +176,17 @@
   replacement: |
     pass
   tests: [tests/test_controller_node.py]
+
+- id: tick_kernel.nan_state_from_bytes_used
+  file: emp_core/control/tick_kernel.py
+  description: the tick from message bytes computes on a non-finite joint state
+  original: |
+    if not math.isfinite(s):
+        return 3, 0, 0, 0, 0.0
+  replacement: |
+    if False:
+        return 3, 0, 0, 0, 0.0
+  tests: [tests/test_tick_kernel.py]
 
 - id: controller.nan_twist_accepted
   file: emp_core/control/torque_loop.py

@@ -72,6 +72,7 @@ from emp_core.control.damping import (
     ds_damping_lists,
     ds_damping_matrix,
 )
+from emp_core.control.impedance_fused import FusedTick
 from emp_core.exceptions import InvalidInputError
 
 __all__ = [
@@ -468,7 +469,7 @@ class ImpedanceCommand:
     velocity_limited: int = 0
 
 
-class PassiveDsImpedance:
+class PassiveDsImpedance(FusedTick):
     """Stateful passive DS impedance controller (state: damping basis, last command).
 
     Parameters
@@ -483,7 +484,8 @@ class PassiveDsImpedance:
     :attr:`gains` (the state is kept). With ``compiled`` (default) and numba available, a tick's
     law after the damping matrix runs as one compiled function
     (:mod:`emp_core.control.impedance_kernel`); the numpy code is its reference (equal to
-    rounding, tested) and the fallback.
+    rounding, tested) and the fallback. The whole tick with the arm's terms as one compiled
+    call: :class:`emp_core.control.impedance_fused.FusedTick`.
     """
 
     def __init__(self, gains: ImpedanceGains, *, compiled: bool = True) -> None:
@@ -660,58 +662,6 @@ class PassiveDsImpedance:
             if cmd is not None:
                 return cmd
         return self._step_numpy(q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose)
-
-    @property
-    def fused(self) -> bool:
-        """Whether :meth:`step_fused` is available (numba compiled the whole tick)."""
-        return self.compiled and _tick.AVAILABLE
-
-    def step_fused(self, q, dq, chain, tcp, twist_des, hold_pose, latch: bool = False):
-        """The arm's terms and :meth:`step_unchecked` in one compiled call (:attr:`fused`).
-
-        q, dq (7,) finite; ``chain``, ``tcp``: the arm (``ChainParameters.packed``);
-        ``hold_pose`` (7,) or None (tracking); ``latch``: hold this tick's pose, written into
-        ``hold_pose`` first. None when the tick did not go through (nothing changed: run the
-        terms and :meth:`step_unchecked`), else ``(out, n_rate, n_sat, n_vel, ratio)``:
-        ``out`` (138,) new (:data:`emp_core.control.tick_kernel.OUT_SIZE`).
-        """
-        gn = self._gains
-        D = self._D
-        if hold_pose is None:
-            f = twist_des[:3].tolist()
-            key = self._damp_key
-            if key is not None and key[1] is self._basis_cols and key[0] == f:
-                # the desired velocity of the tick that set D and this basis: D is its
-                # damping already (recomputing it would only re-orthogonalise the basis)
-                basis = key[1]
-            else:
-                prev = self._basis_cols
-                Dl, basis = ds_damping_lists(f, gn._lam_t, prev, gn.speed_threshold)
-                D[0, 0], D[0, 1], D[0, 2] = Dl[0]
-                D[1, 0], D[1, 1], D[1, 2] = Dl[1]
-                D[2, 0], D[2, 1], D[2, 2] = Dl[2]
-                # valid once this tick commits ``basis``; not from no basis at all (a slow
-                # first twist blends towards l1 I, the next one towards the kept basis)
-                self._damp_key = None if prev is None else (f, basis)
-            hold, hold_pose = 0, self._no_hold
-        else:
-            self._damp_key = None
-            basis = self._basis_cols
-            Dl = gn._hold_D
-            D[0, 0], D[0, 1], D[0, 2] = Dl[0]
-            D[1, 0], D[1, 1], D[1, 2] = Dl[1]
-            D[2, 0], D[2, 1], D[2, 2] = Dl[2]
-            hold = 2 if latch else 1
-        out = np.empty(_tick.OUT_SIZE)  # new each tick: the caller keeps views of it
-        status, n_rate, n_sat, n_vel, ratio = _tick.control_tick(
-            q, dq, chain, tcp, twist_des, D, hold, hold_pose, self._hold_gains, self._law7,
-            self._law_s, self._last_cmd, out,
-        )  # fmt: skip
-        if status != 1:
-            return None
-        self._basis_cols = basis
-        self._last_cmd = out[131:138]
-        return out, n_rate, n_sat, n_vel, ratio
 
     def _step_compiled(self, q, dq, position, quaternion, J, Minv, nle, g, twist_des, hold_pose):
         """The law through the compiled kernel; None (state untouched) when its null-space

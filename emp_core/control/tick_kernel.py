@@ -40,7 +40,7 @@ from emp_core.control import impedance_kernel as _law
 from emp_core.ds.kernel_support import import_numba
 from emp_core.robot import dynamics_kernel as _dyn
 
-__all__ = ["AVAILABLE", "OUT_SIZE", "control_tick", "warm_up"]
+__all__ = ["AVAILABLE", "OUT_SIZE", "control_tick", "control_tick_bytes", "warm_up"]
 
 #: Length of ``out``: torque 7 | pose 7 | g 7 | J dq 6 | J 42 | n 7 | M^-1 49 | wrench 6 | u 7.
 OUT_SIZE = 138
@@ -159,6 +159,57 @@ def control_tick(q, dq, chain, tcp, twist, D, hold, hold_pose, hold_gains, law7,
     return 1, n_rate, n_sat, n_vel, ratio
 
 
+def _read_doubles(raw, off, dst):
+    """dst (n,) <- n little-endian doubles of the bytes ``raw`` from byte ``off`` on (any
+    alignment: copied byte by byte through an aligned 8-byte buffer)."""
+    t = np.empty(8, np.uint8)
+    v = t.view(np.float64)
+    for j in range(dst.shape[0]):
+        b = off + 8 * j
+        for k in range(8):
+            t[k] = raw[b + k]
+        dst[j] = v[0]
+
+
+def _write_doubles(src, buf, off):
+    """The doubles of src (n,) into the bytearray ``buf`` from byte ``off`` on (any alignment)."""
+    t = np.empty(1, np.float64)
+    b = t.view(np.uint8)
+    for j in range(src.shape[0]):
+        t[0] = src[j]
+        at = off + 8 * j
+        for k in range(8):
+            buf[at + k] = b[k]
+
+
+def control_tick_bytes(raw, ip, iv, chain, tcp, twist, D, hold, hold_pose, hold_gains, law7,
+                       law_s, last, out, cmd, icmd):  # fmt: skip
+    """:func:`control_tick` on a joint state read from its message bytes, its torque written
+    into the command's bytes.
+
+    ``raw``: the serialised JointState (bytes); ``ip``, ``iv``: byte offsets of its 7 positions
+    [rad] and 7 velocities [rad/s] (little-endian doubles). ``cmd`` (bytearray): the command
+    message, whose 7 doubles from byte ``icmd`` on get the torque when the status is 1 (left
+    as they were otherwise). Returns :func:`control_tick`'s tuple, with status 3 when the
+    state is not finite (a sum over it is not: NaN or inf anywhere, or above ~1e308) -- then
+    nothing was computed. The other arguments: :func:`control_tick`.
+    """
+    q = np.empty(7)
+    dq = np.empty(7)
+    _read_doubles(raw, ip, q)
+    _read_doubles(raw, iv, dq)
+    s = 0.0
+    for j in range(7):
+        s += q[j] + dq[j]
+    if not math.isfinite(s):
+        return 3, 0, 0, 0, 0.0
+    res = control_tick(q, dq, chain, tcp, twist, D, hold, hold_pose, hold_gains, law7, law_s,
+                       last, out)  # fmt: skip
+    if res[0] == 1:
+        _write_doubles(out[0:7], cmd, icmd)
+    return res
+
+
 def _deps_stamp() -> str:
     """Hash of the sources compiled into :func:`control_tick` besides this file."""
     h = hashlib.sha256()
@@ -168,29 +219,35 @@ def _deps_stamp() -> str:
 
 
 def _compile(numba: ModuleType):
-    """The compiled :func:`control_tick`, its disk cache cleared when the kernels it calls
-    changed (numba checks this file only); uncached if the cache cannot be checked."""
-    global _clip_norm3, hold_wrench
+    """The compiled :func:`control_tick` and :func:`control_tick_bytes`, their disk caches
+    cleared when the kernels they call changed (numba checks this file only); uncached if the
+    caches cannot be checked."""
+    global _clip_norm3, hold_wrench, _read_doubles, _write_doubles
     _clip_norm3 = numba.njit(cache=True, inline="always")(_clip_norm3)
     hold_wrench = numba.njit(cache=True)(hold_wrench)
-    fn = control_tick
+    _read_doubles = numba.njit(cache=True, inline="always")(_read_doubles)
+    _write_doubles = numba.njit(cache=True, inline="always")(_write_doubles)
+    fns = (control_tick, control_tick_bytes)
     try:
-        dispatcher = numba.njit(cache=True)(fn)
-        stamp_file = Path(dispatcher._cache._cache_path) / "tick_kernel.deps"
+        dispatchers = tuple(numba.njit(cache=True)(fn) for fn in fns)
+        stamp_file = Path(dispatchers[0]._cache._cache_path) / "tick_kernel.deps"
         stamp = _deps_stamp()
         if not stamp_file.is_file() or stamp_file.read_text() != stamp:
-            dispatcher._cache.flush()
+            for dispatcher in dispatchers:
+                dispatcher._cache.flush()
             stamp_file.write_text(stamp)
-        return dispatcher
+        return dispatchers
     except Exception:  # noqa: BLE001 - numba's cache internals moved: never run stale code
-        return numba.njit(cache=False)(fn)
+        return tuple(numba.njit(cache=False)(fn) for fn in fns)
 
 
 NUMBA = import_numba()
 AVAILABLE = False
+#: :func:`control_tick_bytes` compiled (known after :func:`warm_up`)
+BYTES_AVAILABLE = False
 if NUMBA is not None and _dyn.AVAILABLE and _law.AVAILABLE:
     try:
-        control_tick = _compile(NUMBA)
+        control_tick, control_tick_bytes = _compile(NUMBA)
         AVAILABLE = True
     except Exception as exc:  # noqa: BLE001 - any numba failure: the separate calls, say so
         import warnings
@@ -207,8 +264,9 @@ _warm = False
 
 
 def warm_up() -> None:
-    """Compile (or load from the disk cache) :func:`control_tick` now, once per process."""
-    global _warm
+    """Compile (or load from the disk cache) :func:`control_tick` and
+    :func:`control_tick_bytes` now, once per process."""
+    global _warm, BYTES_AVAILABLE
     if _warm or not AVAILABLE:
         return
     chain = np.zeros((7, 29))
@@ -223,4 +281,22 @@ def warm_up() -> None:
     for hold in (0, 2):
         control_tick(z7, z7, chain, tcp, np.zeros(6), np.eye(3), hold, np.zeros(7),
                      np.ones(4), law7, law_s, np.zeros(7), np.empty(OUT_SIZE))  # fmt: skip
+    try:
+        for hold in (0, 2):
+            control_tick_bytes(bytes(128), 4, 68, chain, tcp, np.zeros(6), np.eye(3), hold,
+                               np.zeros(7), np.ones(4), law7, law_s, np.zeros(7),
+                               np.empty(OUT_SIZE), bytearray(64), 4)  # fmt: skip
+        BYTES_AVAILABLE = True
+    except Exception as exc:  # noqa: BLE001 - the tick on decoded arrays still works
+        import warnings
+
+        warnings.warn(
+            f"the controller tick from message bytes is not available ({type(exc).__name__}: "
+            f"{exc}); states are decoded first",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    # its argument types are fixed (bytes, ints, float arrays, a bytearray): a call of other
+    # types raises TypeError instead of compiling for ~40 s inside a control loop
+    control_tick_bytes.disable_compile()  # type: ignore[attr-defined]
     _warm = True

@@ -160,6 +160,7 @@ class JointStateParser:
         self._block: tuple | None = None
         self._names_range = (0, 0)
         self._names_raw = b""
+        self._state_offsets = (0, 0, 0, 0)
 
     def parse(self, raw: bytes) -> RawJointState:
         """Decode one message (see :func:`parse_joint_state`)."""
@@ -179,8 +180,25 @@ class JointStateParser:
             return js.sec, js.nanosec, js.names, js.position, js.velocity
         return fast[0], fast[1], self._names, fast[2], fast[3]
 
-    def _fast(self, raw: bytes):
-        """(sec, nanosec, p, v, e) when ``raw`` has the cached layout, else None."""
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The names of the cached layout (the tuple :meth:`parse` returns for it)."""
+        return self._names
+
+    @property
+    def state_offsets(self) -> tuple[int, int, int, int]:
+        """(byte offset, count) of the positions, then of the velocities, in the cached layout
+        (little-endian doubles; (0, 0, 0, 0) before the first message)."""
+        return self._state_offsets
+
+    def stamp_if_cached(self, raw: bytes) -> tuple[int, int] | None:
+        """(sec, nanosec) when ``raw`` has the cached layout -- the length, frame id and names
+        of the last message :meth:`parse` decoded in full (:attr:`names`), so its arrays are
+        at :attr:`state_offsets` --, else None (decode it with :meth:`parse`)."""
+        return self._same_layout(raw)
+
+    def _same_layout(self, raw: bytes):
+        """(sec, nanosec) when ``raw`` has the cached layout, else None."""
         if len(raw) != self._len or raw[:2] != _HEADER[:2]:
             return None
         sec, nanosec = _STAMP.unpack_from(raw, 4)
@@ -194,6 +212,14 @@ class JointStateParser:
             if b"".join([raw[a:b] for a, b in self._spans]) != self._key:
                 return None
             self._names_raw = raw[a:b]
+        return sec, nanosec
+
+    def _fast(self, raw: bytes):
+        """(sec, nanosec, p, v, e) when ``raw`` has the cached layout, else None."""
+        stamp = self._same_layout(raw)
+        if stamp is None:
+            return None
+        sec, nanosec = stamp
         block = self._block
         if block is None:
             p, v, e = _arrays(raw, self._layout)
@@ -218,6 +244,7 @@ class JointStateParser:
         self._names = names
         self._layout = layout
         self._block = _one_block(layout)
+        self._state_offsets = (*layout[0], *layout[1])
         p, v, e = _arrays(raw, layout)
         return RawJointState(sec, nanosec, names, p, v, e)
 
@@ -249,6 +276,24 @@ class Float64ArrayEncoder:
         buf = self._buf
         self._dims.pack_into(buf, self._dims_at, size, stride)
         buf[self._data_at :] = data.astype("<f8", copy=False).tobytes()
+        return bytes(buf)
+
+    @property
+    def buffer(self) -> bytearray:
+        """The message buffer :meth:`encode_data` sends: its n doubles (little-endian) start at
+        byte :attr:`data_offset` (a compiled step can write its result there)."""
+        return self._buf
+
+    @property
+    def data_offset(self) -> int:
+        """Byte offset of the data in :attr:`buffer`."""
+        return self._data_at
+
+    def encode_data(self, size: int, stride: int) -> bytes:
+        """Serialised message (new bytes object) with the data now in :attr:`buffer` (as
+        :meth:`encode` left it, or written there) and the tag."""
+        buf = self._buf
+        self._dims.pack_into(buf, self._dims_at, size, stride)
         return bytes(buf)
 
 
@@ -309,6 +354,7 @@ class _StampedParser:
 
     def __init__(self, n: int, what: str) -> None:
         self._n, self._what = n, what
+        self._values = struct.Struct(f"<{n}d")
         self._frame_raw = b""
         self._frame = ""
 
@@ -320,6 +366,17 @@ class _StampedParser:
         InvalidInputError
             Not little-endian CDR, or truncated.
         """
+        sec, nanosec, at = self._header(raw)
+        return sec, nanosec, self._frame, np.frombuffer(raw, "<f8", self._n, at).copy()
+
+    def parse_values(self, raw: bytes) -> tuple[int, int, str, tuple[float, ...]]:
+        """:meth:`parse` with the values as a tuple of ``n`` floats (for a caller that reads
+        them one by one: no array). Raises as :meth:`parse`."""
+        sec, nanosec, at = self._header(raw)
+        return sec, nanosec, self._frame, self._values.unpack_from(raw, at)
+
+    def _header(self, raw: bytes) -> tuple[int, int, int]:
+        """(sec, nanosec, offset of the values) of one message; keeps its frame id."""
         what, nv = self._what, self._n
         if raw[:2] != _HEADER[:2]:
             raise InvalidInputError(f"unsupported CDR encapsulation {bytes(raw[:4]).hex()}")
@@ -335,7 +392,7 @@ class _StampedParser:
         if frame_raw != self._frame_raw:
             self._frame_raw = bytes(frame_raw)
             self._frame = self._frame_raw.decode(errors="replace")
-        return sec, nanosec, self._frame, np.frombuffer(raw, "<f8", nv, at).copy()
+        return sec, nanosec, at
 
 
 class PoseStampedParser(_StampedParser):
