@@ -443,6 +443,21 @@ def test_tick_times_ring_keeps_the_last_ticks():
     assert tt.n == 8
 
 
+def test_tick_times_percentiles_are_numpys_bit_for_bit():
+    rng = np.random.default_rng(8)
+    for size, n in ((2000, 2000), (2000, 3333), (7, 5), (1, 3)):
+        tt = TickTimes(size=size, columns=3)
+        rows = rng.lognormal(mean=-9.0, sigma=0.7, size=(n, 3))
+        for r in rows:
+            tt.add(*r)
+        kept = rows[-min(n, size) :]
+        for c in range(3):
+            p50, p99 = np.percentile(kept[:, c], [50.0, 99.0])
+            assert tt.percentiles_us(c) == (
+                float(p50 * 1e6), float(p99 * 1e6), float(kept[:, c].max() * 1e6)
+            )
+
+
 # ---------------------------------------------------------------- saturate_twist
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from emp_core.control.impedance import ImpedanceGains
+from emp_core.control.recent import percentile_sorted
 from emp_core.control.status import ERROR, OK, WARN
 from emp_core.exceptions import InvalidInputError
 from emp_core.robot.fr3 import DQ_MAX, Q_LOWER, Q_UPPER, TAU_MAX
@@ -351,6 +352,6 @@ class TickTimes:
         k = min(self.n, self._size)
         if k == 0:
             return (math.nan, math.nan, math.nan)
-        x = self._buf[:k, column]
-        p50, p99 = np.percentile(x, [50.0, 99.0])
-        return float(p50 * 1e6), float(p99 * 1e6), float(x.max() * 1e6)
+        x = np.sort(self._buf[:k, column])  # np.percentile's values, bit for bit, ~10x cheaper
+        p50, p99 = percentile_sorted(x, 50.0), percentile_sorted(x, 99.0)
+        return p50 * 1e6, p99 * 1e6, float(x[-1]) * 1e6
