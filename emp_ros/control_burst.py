@@ -66,7 +66,8 @@ class ControlBurst:
         self._fast = SubscriptionWaitSet(node.context, 1)
 
     def serve(self) -> None:
-        """One burst: returns after ``burst_s``, when the context shuts down, or (with
+        """One burst: returns after ``burst_s``, when the context shuts down (seen at most 16
+        ``/clock`` messages later, or at the wait's timeout when they stop), or (with
         ``use_sim_time``) when no ``/clock`` came until the end of the burst."""
         if self._clock is None:
             self._serve_wall()
@@ -74,20 +75,26 @@ class ControlBurst:
         perf_counter, ok, status = time.perf_counter, self._ok, self._status
         take, clock, on_raw, step = self._fast.wait_and_take, self._clock, self._reader.on_raw, self._step
         deadline = perf_counter() + self.burst_s
+        served = 0
         while ok():
-            now = perf_counter()
-            if now >= deadline:
-                return
-            due = status.next_due
-            if now >= due:
-                status.publish_if_due(now)  # on its wall-clock period, timer restarted
-                continue
-            raw = take(clock, (deadline if deadline < due else due) - now)
-            if raw is not None:
+            while True:  # the context is checked every 16 messages (~2 us of Python a check)
+                now = perf_counter()
+                if now >= deadline:
+                    return
+                due = status.next_due
+                if now >= due:
+                    status.publish_if_due(now)  # on its wall-clock period, timer restarted
+                    break
+                raw = take(clock, (deadline if deadline < due else due) - now)
+                if raw is None:
+                    if due >= deadline:
+                        return  # /clock stopped: the executor (parameters, markers) takes over
+                    break
                 # the time /clock set is the node clock's now (None: not a Clock, read it)
                 step(on_raw(raw))
-            elif due >= deadline:
-                return  # /clock stopped: the executor (parameters, markers) takes over
+                served += 1
+                if not served & 15:
+                    break
 
     def _serve_wall(self) -> None:
         """Without ``use_sim_time``: sleep until each tick (or the report) is due."""
