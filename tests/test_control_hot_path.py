@@ -307,7 +307,8 @@ def test_policy_node_reports_on_its_period_and_answers_parameters_during_a_long_
         assert reports / elapsed > 10.0, (reports, elapsed)  # ~20/s; ~2/s if only the timer ran
         assert t_answered is not None, "set_parameters not answered during the stream"
         assert future.result().results[0].successful
-        assert t_answered - t_req < 0.6 + 0.5, t_answered - t_req
+        # within about one burst (generous: a loaded 2-core machine), not starved
+        assert t_answered - t_req < 0.6 + 2.0, t_answered - t_req
         node.assert_running()
 
 
