@@ -447,10 +447,7 @@ class ControllerNode(Node):
         if n_p != 7 or n_v != 7:
             return False
         fresh = self._watch_twist(now_ns)
-        hold_pose = None if fresh else self.watchdog.hold_pose
-        latch = not fresh and hold_pose is None
-        if latch:
-            hold_pose = np.empty(7)  # filled with this tick's pose by the kernel
+        hold_pose, latch = self._fused_hold(fresh)
         chain, tcp = self._chain
         try:
             res = self.controller.step_fused_bytes(
@@ -593,15 +590,22 @@ class ControllerNode(Node):
     def _compute_fused(self, q: np.ndarray, dq: np.ndarray, fresh: bool) -> np.ndarray | None:
         """:meth:`_compute` after the watchdog in one compiled call; None when that call
         refused the tick (nothing changed: the separate calls then run it)."""
-        hold_pose = None if fresh else self.watchdog.hold_pose
-        latch = not fresh and hold_pose is None
-        if latch:
-            hold_pose = np.empty(7)  # filled with this tick's pose by the kernel
+        hold_pose, latch = self._fused_hold(fresh)
         chain, tcp = self._chain
         res = self.controller.step_fused(
             q, dq, chain, tcp, self._twist if fresh else self._zero_twist, hold_pose, latch
         )
         return None if res is None else self._commit_fused(res, latch, hold_pose)
+
+    def _fused_hold(self, fresh: bool) -> tuple[np.ndarray | None, bool]:
+        """(hold pose (7,) or None while tracking, latch): a new array for the kernel to fill
+        with this tick's pose when holding starts (the watchdog takes it on commit)."""
+        if fresh:
+            return None, False
+        hold_pose = self.watchdog.hold_pose
+        if hold_pose is None:
+            return np.empty(7), True
+        return hold_pose, False
 
     def _commit_fused(self, res, latch: bool, hold_pose) -> np.ndarray | None:
         """Take the fused tick's result ``res`` (``step_fused``'s): the hold latch, counts,
