@@ -155,6 +155,17 @@
     fresh = twist_ns is not None and now_ns - twist_ns <= self._watchdog_ns
   tests: [tests/test_controller_node.py]
 
+- id: controller.fused_hold_pose_relatched
+  file: emp_ros/controller_node.py
+  description: the compiled tick re-latches the hold pose every tick (the arm drifts with any push)
+  original: |
+    hold_pose = self.watchdog.hold_pose
+    if hold_pose is None:
+  replacement: |
+    hold_pose = self.watchdog.hold_pose
+    if True:
+  tests: [tests/test_controller_node.py]
+
 - id: controller.hold_pose_relatched
   file: emp_core/control/torque_loop.py
   description: the hold pose is re-latched every tick (the arm drifts with any push)
